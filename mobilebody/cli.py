@@ -1,0 +1,157 @@
+"""The ``mobilebody`` command line: thin wrappers that parse arguments, call the library and write files.
+
+Exit status: 0 success, 1 bad input or failed computation (one line on stderr naming the file and the problem),
+2 usage error.  ``--debug`` shows the full traceback instead of the one-line message.
+
+Each subcommand is a pair of functions ``_args_<name>(parser)`` and ``_run_<name>(args) -> int`` registered in
+``COMMANDS``; new commands (``kinematics``, ``smooth``, ``synth``, ``report``, ``simulate``) slot in the same way.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from .errors import MobileBodyError
+
+log = logging.getLogger("mobilebody")
+
+
+# ----------------------------------------------------------------------------------------------------- info
+def _args_info(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", type=Path, help="a .c3d or .trc trial")
+    parser.add_argument("--point-unit", help="override POINT:UNITS of a C3D file (mm, cm or m)")
+    parser.add_argument("--all-points", action="store_true",
+                        help="also list model-computed points (segment points such as PELO, LFEO)")
+
+
+def _run_info(args: argparse.Namespace) -> int:
+    from .io import read_trial
+
+    options = {"point_unit": args.point_unit} if args.point_unit and args.file.suffix.lower() == ".c3d" else {}
+    trial = read_trial(args.file, **options)
+    print(format_info(trial, all_points=args.all_points))
+    return 0
+
+
+def format_info(trial, all_points: bool = False) -> str:
+    """Human-readable summary of a trial (the text of ``mobilebody info``)."""
+    lines = [f"file       {trial.source}"]
+    last = trial.first_frame + trial.n_frames - 1
+    lines.append(f"markers    {trial.rate:g} Hz, frames {trial.first_frame}-{last} ({trial.n_frames}), "
+                 f"duration {trial.duration:.3f} s")
+    labels = trial.labels if all_points else trial.measured_labels
+    presence = trial.presence()
+    index = {name: i for i, name in enumerate(trial.labels)}
+    hidden = len(trial.labels) - len(labels)
+    lines.append(f"points     {len(labels)} markers" + (f" (+{hidden} model-computed points, --all-points)"
+                                                          if hidden else ""))
+    for name in labels:
+        gap = 100.0 * (1.0 - presence[index[name]])
+        n_gaps = len(trial.gaps(name)) if gap > 0 else 0
+        note = "no data" if gap == 100.0 else (f"{gap:5.1f} % missing in {n_gaps} gap{'s' if n_gaps != 1 else ''}"
+                                               if gap > 0 else "complete")
+        lines.append(f"  {name:24s} {note}")
+    if trial.outputs:
+        lines.append(f"outputs    {len(trial.outputs)} model outputs: " + ", ".join(sorted(trial.outputs)))
+    if trial.analog.size:
+        lines.append(f"analog     {trial.analog.shape[1]} channels at {trial.analog_rate:g} Hz")
+    plates = trial.force_plates
+    if plates is not None:
+        lines.append(f"plates     {plates.n_plates} force plates")
+        weight = None
+        if trial.subject is not None and trial.subject.get("Bodymass"):
+            weight = trial.subject["Bodymass"] * 9.81
+        for p in range(plates.n_plates):
+            fz = plates.vertical_force[:, p]
+            peak = float(np.nanmax(fz)) if np.isfinite(fz).any() else float("nan")
+            extra = f" ({peak / weight:.2f} body weight)" if weight else ""
+            size = np.ptp(plates.corners[p], axis=0)
+            lines.append(f"  plate {p + 1}: TYPE {plates.types[p]}, {size[0] * 1000:.0f} x {size[1] * 1000:.0f} mm, "
+                         f"peak vertical force {peak:.1f} N{extra}")
+    if trial.events:
+        lines.append(f"events     {len(trial.events)}")
+        for event in trial.events:
+            lines.append(f"  {event.time:8.3f} s  frame {event.frame:6d}  {event.context} {event.label}")
+    else:
+        lines.append("events     none")
+    subject = trial.subject
+    if subject is not None and subject.values:
+        title = f" ({subject.name})" if subject.name else ""
+        lines.append(f"subject{title}")
+        for key, value in subject.values.items():
+            kind = subject.quantities.get(key)
+            if kind == "length":
+                text = f"{value * 1000:.4g} mm"
+            elif kind == "angle":
+                text = f"{np.degrees(value):.4g} deg"
+            elif kind == "mass":
+                text = f"{value:.4g} kg"
+            else:
+                text = f"{value:.6g}"
+            lines.append(f"  {key:26s} {text}")
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------------------------- validate
+def _args_validate(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", type=Path, default=Path("reports"), help="output folder (default: reports/)")
+    parser.add_argument("--data", type=Path, default=None, help="data folder (default: the bundled data/)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _run_validate(args: argparse.Namespace) -> int:
+    from .validation import run_validation
+
+    result = run_validation(out=args.out, data=args.data, progress=not args.quiet)
+    print(f"wrote {result.pdf} ({result.n_pages} pages), {len(result.pngs)} PNG files and {result.summary_json}")
+    return 0
+
+
+COMMANDS: dict[str, tuple[str, Callable, Callable]] = {
+    "info": ("summarise a trial: markers and gaps, force plates, events, subject", _args_info, _run_info),
+    "validate": ("scripted validation run on the bundled data; PDF/PNG reports and summary.json",
+                 _args_validate, _run_validate),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    parser = argparse.ArgumentParser(prog="mobilebody", description="Gait-laboratory kinematics and dynamics "
+                                     "built from the feet upward (Tändl et al. 2009).")
+    parser.add_argument("--version", action="version", version=f"mobilebody {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (help_text, add_arguments, _) in COMMANDS.items():
+        add_arguments(sub.add_parser(name, help=help_text, description=help_text))
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    logging.basicConfig(level=logging.DEBUG if args.debug else logging.WARNING, format="%(levelname)s %(message)s")
+    run = COMMANDS[args.command][2]
+    try:
+        return run(args)
+    except MobileBodyError as exc:
+        if args.debug:
+            raise
+        print(f"mobilebody {args.command}: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"mobilebody {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

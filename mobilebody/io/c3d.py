@@ -1,0 +1,417 @@
+"""C3D reading into a :class:`~mobilebody.trial.Trial` and writing of model outputs, through ezc3d.
+
+The one adapter between ezc3d's layout (points ``(4, N, T)``, analogs ``(1, C, Ta)``, parameters as nested
+dicts) and MobileBody's time-first SI arrays is :func:`read_c3d`; :func:`write_c3d` goes the other way for the
+points it adds, and leaves everything else in the file as it was.
+"""
+
+from __future__ import annotations
+
+import re
+import struct
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import C3DFormatError, InputFileError, OutputPathError, TruncatedFileError, UnitError
+from ..trial import Event, Trial
+from ._atomic import atomic_output, check_not_input
+from .forceplates import decode_force_plates
+from .subject import processing_angle_unit, subject_from_parameters
+
+__all__ = ["read_c3d", "write_c3d", "NewPoint", "LENGTH_UNITS", "OUTPUT_GROUPS"]
+
+#: Metres per unit of ``POINT:UNITS``.
+LENGTH_UNITS = {"mm": 1e-3, "millimeter": 1e-3, "millimeters": 1e-3, "millimetre": 1e-3, "cm": 1e-2,
+                "m": 1.0, "meter": 1.0, "meters": 1.0, "metre": 1.0}
+
+#: POINT parameters that list non-length outputs, and the unit parameter of each.
+OUTPUT_GROUPS = {"ANGLES": "ANGLE_UNITS", "FORCES": "FORCE_UNITS", "MOMENTS": "MOMENT_UNITS",
+                 "POWERS": "POWER_UNITS", "SCALARS": "SCALAR_UNITS", "REACTIONS": "REACTION_UNITS"}
+
+#: Plug-in-Gait segment points (origin/anterior/lateral/proximal of each segment), written by Nexus and
+#: Workstation; files without ``POINT:MODELED_MARKERS`` are recognised by these names.
+_PIG_SEGMENT_POINT = re.compile(r"^(PEL|HED|TRX|[LR](FE|TI|FO|TO|CL|HU|RA|HN))[OALP]$")
+
+_DEFAULT_OUTPUT_UNITS = {"ANGLES": "deg", "FORCES": "N", "MOMENTS": "Nmm", "POWERS": "W", "SCALARS": "",
+                         "REACTIONS": ""}
+
+
+def _load_ezc3d(path: Path):
+    """Open ``path`` with ezc3d after the checks ezc3d does not do (or does by crashing)."""
+    import ezc3d
+
+    if not path.exists():
+        raise InputFileError(path, "file not found")
+    if not path.is_file():
+        raise InputFileError(path, "not a regular file")
+    size = path.stat().st_size
+    try:
+        with open(path, "rb") as handle:
+            head = handle.read(512)
+    except OSError as exc:
+        raise InputFileError(path, f"cannot read: {exc.strerror}") from None
+    if len(head) < 512:
+        raise C3DFormatError(path, f"not a C3D file: {size} bytes, shorter than a C3D header (512 bytes)")
+    if head[1] != 0x50 or head[0] < 1:
+        raise C3DFormatError(path, "not a C3D file (header key byte is not 0x50)")
+    parameter_start = (head[0] - 1) * 512
+    if parameter_start + 4 > size:
+        raise TruncatedFileError(path, "truncated file: it ends before the parameter section")
+    with open(path, "rb") as handle:
+        handle.seek(parameter_start)
+        processor = handle.read(4)[3]
+    expected_size, expected_frames, frame_bytes, data_start = _expected_size(head, processor)
+    if expected_size is not None and size < expected_size:
+        whole = max((size - data_start) // frame_bytes, 0) if frame_bytes else 0
+        raise TruncatedFileError(path, f"truncated file: the header announces {expected_frames} frames "
+                                       f"({expected_size} bytes), the file holds {size} bytes ({whole} whole frames)")
+    try:
+        c3d = ezc3d.c3d(str(path))
+    except Exception as exc:  # ezc3d raises OSError/RuntimeError with iostream messages
+        message = str(exc).split(":")[0].strip() or type(exc).__name__
+        raise C3DFormatError(path, f"corrupt C3D file ({message})") from None
+    return c3d
+
+
+def _expected_size(head: bytes, processor: int):
+    """File size the C3D header announces: (bytes, frames, bytes per frame, data offset); Nones if unknowable.
+
+    Header words (16-bit): 2 = points, 3 = analog samples per frame (all channels), 4/5 = first/last frame,
+    7-8 = scale factor (negative: floating-point data), 9 = first block of the data.  Byte order and float
+    format follow the processor type of the parameter section (84 Intel, 85 DEC, 86 MIPS).
+    """
+    order = ">" if processor == 86 else "<"
+    n_points, n_analog, first, last = struct.unpack(order + "4H", head[2:10])
+    data_block = struct.unpack(order + "H", head[16:18])[0]
+    scale_bytes = head[12:16]
+    if processor == 86:
+        negative = bool(scale_bytes[0] & 0x80)
+    elif processor == 85:
+        negative = bool(scale_bytes[1] & 0x80)   # DEC (VAX) floats keep the sign in the second byte
+    else:
+        negative = bool(scale_bytes[3] & 0x80)
+    if data_block < 2 or last < first or last >= 65535:
+        return None, None, None, None            # long trials store the true count elsewhere: trust ezc3d
+    word = 4 if negative else 2
+    frames = last - first + 1
+    frame_bytes = (4 * n_points + n_analog) * word
+    data_start = (data_block - 1) * 512
+    return data_start + frames * frame_bytes, frames, frame_bytes, data_start
+
+
+def _strings(group: Mapping, name: str) -> list[str]:
+    """A string parameter and its continuations (``LABELS``, ``LABELS2``, ...)."""
+    out: list[str] = []
+    for key in [name] + [f"{name}{i}" for i in range(2, 10)]:
+        if key in group:
+            value = group[key]["value"]
+            out += [str(v).strip() for v in (value if isinstance(value, list) else np.ravel(value))]
+        elif key != name:
+            break
+    return out
+
+
+def _value(group: Mapping, name: str, default=None):
+    if name not in group:
+        return default
+    return group[name]["value"]
+
+
+def _decode_events(parameters: Mapping, rate: float, source: str) -> tuple[Event, ...]:
+    group = parameters.get("EVENT")
+    if not group or "TIMES" not in group:
+        return ()
+    times = np.asarray(group["TIMES"]["value"], dtype=float)
+    contexts = _strings(group, "CONTEXTS")
+    labels = _strings(group, "LABELS")
+    used = _value(group, "USED")
+    n = int(np.ravel(used)[0]) if used is not None and np.size(used) else len(labels)
+    if times.size == 0 or n == 0:
+        return ()
+    if times.ndim == 2:
+        minutes, seconds = times[0], times[1]
+    else:  # flat vector of interleaved (minute, second) pairs
+        if times.size % 2:
+            raise C3DFormatError(source, f"EVENT:TIMES has {times.size} values, expected pairs (minute, second)")
+        minutes, seconds = times[0::2], times[1::2]
+    n = min(n, minutes.size, len(labels))
+    events = []
+    for i in range(n):
+        t = 60.0 * minutes[i] + seconds[i]
+        context = contexts[i] if i < len(contexts) else ""
+        events.append(Event(context, labels[i], float(t), int(round(t * rate)) + 1))
+    return tuple(sorted(events, key=lambda e: (e.time, e.context, e.label)))
+
+
+def read_c3d(path: str | Path, *, point_unit: str | None = None, force_plates: bool = True,
+             cop_threshold: float = 20.0) -> Trial:
+    """Read a C3D file into a :class:`Trial` in SI units.
+
+    Parameters
+    ----------
+    path : path-like
+    point_unit : str, optional
+        Override ``POINT:UNITS`` (e.g. ``"mm"``) when the file's value is missing or wrong.
+    force_plates : bool
+        Decode the ``FORCE_PLATFORM`` group (default).  With False, plates are ignored entirely.
+    cop_threshold : float, N
+        Vertical force below which the centre of pressure is NaN.
+
+    Returns
+    -------
+    Trial
+        Markers in metres with NaN for missing samples (negative residual, or exactly (0, 0, 0) as Qualisys
+        stores gaps); non-length outputs (angles, forces, moments, powers) in ``Trial.outputs`` in the file's
+        units; analog channels after scale/offset; force plates in the lab frame; events; PROCESSING subject.
+
+    Raises
+    ------
+    InputFileError, C3DFormatError, TruncatedFileError, UnitError, UnsupportedForcePlateError
+        With the file name and the problem in the message.
+    """
+    path = Path(path)
+    source = str(path)
+    c3d = _load_ezc3d(path)
+    parameters = c3d["parameters"]
+    point_group = parameters.get("POINT", {})
+    rate = float(c3d["header"]["points"]["frame_rate"])
+    if not rate > 0:
+        raise C3DFormatError(path, f"marker frame rate is {rate}")
+    first_frame = int(c3d["header"]["points"]["first_frame"]) + 1
+
+    unit = point_unit
+    if unit is None:
+        stored = _strings(point_group, "UNITS")
+        unit = stored[0] if stored else ""
+    unit_key = unit.strip().lower()
+    if unit_key not in LENGTH_UNITS:
+        raise UnitError(path, f"unknown POINT:UNITS {unit!r}; expected mm, cm or m "
+                              f"(override with point_unit= / --point-unit)")
+    scale = LENGTH_UNITS[unit_key]
+
+    raw_labels = _strings(point_group, "LABELS")
+    points = np.asarray(c3d["data"]["points"], dtype=float)            # (4, N, T)
+    n_points = points.shape[1]
+    if len(raw_labels) < n_points:
+        raw_labels += [f"POINT{i + 1}" for i in range(len(raw_labels), n_points)]
+    raw_labels = raw_labels[:n_points]
+    prefixes = [p for p in _strings(parameters.get("SUBJECTS", {}), "LABEL_PREFIXES") if p]
+    uses_prefixes = _value(parameters.get("SUBJECTS", {}), "USES_PREFIXES")
+    labels = [_strip_prefix(name, prefixes, bool(np.ravel(uses_prefixes)[0]) if uses_prefixes is not None
+                            and np.size(uses_prefixes) else False) for name in raw_labels]
+
+    xyz = np.transpose(points[:3], (2, 1, 0))                           # (T, N, 3)
+    residuals = c3d["data"]["meta_points"]["residuals"][0].T if "meta_points" in c3d["data"] else None
+    missing = ~np.isfinite(xyz).all(axis=2) | (xyz == 0).all(axis=2)
+    if residuals is not None and residuals.shape == missing.shape:
+        missing |= residuals < 0
+    xyz[missing] = np.nan
+
+    output_kind: dict[str, str] = {}
+    for group_name in OUTPUT_GROUPS:
+        for name in _strings(point_group, group_name):
+            output_kind[name] = group_name
+    modelled = set(_strings(point_group, "MODELED_MARKERS"))
+    is_output = np.array([raw in output_kind or lab in output_kind for raw, lab in zip(raw_labels, labels)], bool)
+
+    outputs, output_units = {}, {}
+    for j in np.flatnonzero(is_output):
+        kind = output_kind.get(raw_labels[j]) or output_kind[labels[j]]
+        units = _strings(point_group, OUTPUT_GROUPS[kind])
+        outputs[labels[j]] = xyz[:, j].copy()
+        output_units[labels[j]] = units[0] if units else _DEFAULT_OUTPUT_UNITS[kind]
+    keep = np.flatnonzero(~is_output)
+    markers = xyz[:, keep] * scale
+    marker_labels = tuple(labels[j] for j in keep)
+    present = set(marker_labels)
+    segment_points = {name for name in marker_labels if _PIG_SEGMENT_POINT.match(name)
+                      and all(name[:-1] + end in present for end in "OALP")}   # RCLA alone is a marker
+    modelled_labels = frozenset(name for j, name in zip(keep, marker_labels)
+                                if name in modelled or raw_labels[j] in modelled or name in segment_points)
+
+    analog_group = parameters.get("ANALOG", {})
+    analogs = np.asarray(c3d["data"]["analogs"], dtype=float)
+    analog = analogs[0].T if analogs.size else np.zeros((0, 0))         # (Ta, C)
+    analog_rate = float(c3d["header"]["analogs"]["frame_rate"]) if analog.size else 0.0
+    analog_labels = tuple(_strings(analog_group, "LABELS")[: analog.shape[1]])
+    analog_units = tuple(_strings(analog_group, "UNITS")[: analog.shape[1]])
+
+    plates = None
+    if force_plates and analog.size:
+        plates = decode_force_plates(parameters.get("FORCE_PLATFORM", {}), analog, analog_rate, scale, source,
+                                     cop_threshold)
+
+    subject = None
+    processing = parameters.get("PROCESSING")
+    if processing:
+        raw = {}
+        for key, entry in processing.items():
+            if key == "__METADATA__":
+                continue
+            value = np.ravel(entry["value"]) if not isinstance(entry["value"], list) else entry["value"]
+            if len(value) == 1:
+                try:
+                    raw[key] = float(value[0])
+                except (TypeError, ValueError):
+                    pass
+        software = " ".join(_strings(parameters.get("MANUFACTURER", {}), "SOFTWARE"))
+        angle_unit = processing_angle_unit(software, raw, source)
+        names = _strings(parameters.get("SUBJECTS", {}), "NAMES")
+        subject = subject_from_parameters(raw, length_unit=unit_key if unit_key in ("mm", "cm", "m") else "mm",
+                                          angle_unit=angle_unit, source=f"{source} (PROCESSING)",
+                                          name=names[0] if names else "")
+
+    return Trial(markers=markers, labels=marker_labels, rate=rate, first_frame=first_frame, analog=analog,
+                 analog_labels=analog_labels, analog_units=analog_units, analog_rate=analog_rate,
+                 force_plates=plates, events=_decode_events(parameters, rate, source), subject=subject,
+                 outputs=outputs, output_units=output_units, modelled=modelled_labels, source=source)
+
+
+def _strip_prefix(name: str, prefixes: Sequence[str], uses_prefixes: bool) -> str:
+    for prefix in prefixes:
+        if name.startswith(prefix):
+            return name[len(prefix):]
+    if uses_prefixes and ":" in name:
+        return name.split(":", 1)[1]
+    return name
+
+
+# --------------------------------------------------------------------------------------------------- writing
+@dataclass(frozen=True)
+class NewPoint:
+    """A point to add to a C3D file.
+
+    Attributes
+    ----------
+    label : str
+        Label in the file, e.g. ``"LKneeAngles"`` or ``"LFEO"``.
+    values : ndarray, shape (T, 3)
+        In SI: metres for ``kind="marker"``, radians for ``"angle"``, N/kg for ``"force"``, N·m/kg for
+        ``"moment"``, W/kg for ``"power"``; NaN where undefined.
+    kind : {'marker', 'angle', 'force', 'moment', 'power', 'scalar'}
+        Decides the unit conversion to Vicon's conventions (markers in ``POINT:UNITS``, angles in degrees,
+        moments in N·mm/kg) and the ``POINT`` type group the label is listed in.
+    description : str
+    """
+
+    label: str
+    values: np.ndarray
+    kind: str = "marker"
+    description: str = ""
+
+
+_KIND_GROUP = {"angle": "ANGLES", "force": "FORCES", "moment": "MOMENTS", "power": "POWERS", "scalar": "SCALARS",
+               "marker": "MODELED_MARKERS"}
+_KIND_SCALE = {"angle": 180.0 / np.pi, "force": 1.0, "moment": 1000.0, "power": 1.0, "scalar": 1.0}
+
+
+def write_c3d(path: str | Path, source: str | Path, points: Sequence[NewPoint], *, replace: bool = False) -> Path:
+    """Write ``source`` to ``path`` with ``points`` added.
+
+    Every original point, analog channel, event and parameter is kept as it is in ``source``; the new labels
+    are appended (``LABELS2``… continuation parameters are created beyond 255 points, as the C3D standard
+    requires) and listed in the ``POINT`` type group of their kind.  The output is always a floating-point
+    C3D (ezc3d's writer): values of integer-format inputs are kept, their ``SCALE``/``OFFSET`` parameters are
+    rewritten accordingly.  The file is written to a temporary name
+    next to ``path`` and renamed into place; ``source`` is never modified.
+
+    Parameters
+    ----------
+    replace : bool
+        Overwrite points of ``source`` that have the same label (by default that is an error, because it
+        would discard data of the input).
+    """
+    path, source = Path(path), Path(source)
+    check_not_input(path, [source])
+    c3d = _load_ezc3d(source)
+    parameters = c3d["parameters"]
+    point_group = parameters["POINT"]
+    unit = (_strings(point_group, "UNITS") or ["mm"])[0].strip().lower()
+    if unit not in LENGTH_UNITS:
+        raise UnitError(source, f"unknown POINT:UNITS {unit!r}")
+    data = np.asarray(c3d["data"]["points"], dtype=float)
+    n_frames = data.shape[2]
+    labels = _strings(point_group, "LABELS")[: data.shape[1]]
+    labels += [f"POINT{i + 1}" for i in range(len(labels), data.shape[1])]
+    descriptions = _strings(point_group, "DESCRIPTIONS")[: len(labels)]
+    descriptions += [""] * (len(labels) - len(descriptions))
+
+    meta = c3d["data"].get("meta_points", {})
+    residuals = np.asarray(meta.get("residuals", np.zeros((1,) + data.shape[1:])), dtype=float)
+    masks = np.asarray(meta.get("camera_masks", np.zeros((7,) + data.shape[1:], bool)), dtype=bool)
+
+    groups = {name: _strings(point_group, name) for name in set(_KIND_GROUP.values())}
+    new_cols, new_res = [], []
+    for point in points:
+        if point.kind not in _KIND_GROUP:
+            raise ValueError(f"Expected `kind` of {point.label} in {sorted(_KIND_GROUP)}, got {point.kind!r}")
+        values = np.asarray(point.values, dtype=float)
+        if values.shape != (n_frames, 3):
+            raise ValueError(f"Expected `values` of {point.label} to have shape ({n_frames}, 3), got {values.shape}")
+        scaled = values / LENGTH_UNITS[unit] if point.kind == "marker" else values * _KIND_SCALE[point.kind]
+        finite = np.isfinite(scaled).all(axis=1)
+        column = np.vstack([np.where(finite[:, None], scaled, 0.0).T, np.ones(n_frames)])
+        residual = np.where(finite, 0.0, -1.0)
+        if point.label in labels:
+            if not replace:
+                raise OutputPathError(f"{source}: already has a point {point.label!r}; "
+                                      f"pass replace=True to overwrite it")
+            j = labels.index(point.label)
+            data[:, j] = column
+            residuals[0, j] = residual
+            descriptions[j] = point.description or descriptions[j]
+        else:
+            labels.append(point.label)
+            descriptions.append(point.description)
+            new_cols.append(column)
+            new_res.append(residual)
+        group = _KIND_GROUP[point.kind]
+        if point.label not in groups[group]:
+            groups[group].append(point.label)
+    if new_cols:
+        data = np.concatenate([data, np.stack(new_cols, axis=1)], axis=1)
+        residuals = np.concatenate([residuals, np.stack(new_res, axis=0)[None]], axis=1)
+        masks = np.concatenate([masks, np.zeros((masks.shape[0], len(new_cols), n_frames), bool)], axis=1)
+
+    _set_strings(c3d, "POINT", "LABELS", labels)
+    _set_strings(c3d, "POINT", "DESCRIPTIONS", descriptions)
+    for group, names in groups.items():
+        if names:
+            _set_strings(c3d, "POINT", group, names)
+    for kind, group in _KIND_GROUP.items():
+        unit_param = OUTPUT_GROUPS.get(group)
+        if unit_param and groups[group] and unit_param not in point_group:
+            default = {"angle": "deg", "force": "N", "moment": "Nmm", "power": "W", "scalar": ""}[kind]
+            c3d.add_parameter("POINT", unit_param, [default])
+    c3d["data"]["points"] = data
+    c3d["data"]["meta_points"] = {"residuals": residuals, "camera_masks": masks}
+    analog_group = parameters.get("ANALOG", {})
+    if "SCALE" in analog_group and np.size(analog_group["SCALE"]["value"]):
+        # ezc3d writes analog values divided by ANALOG:SCALE; a zero scale (an unused, all-zero channel in old
+        # integer files) would become 0/0 = NaN.  Scale 1 stores the same zeros.
+        scale = np.asarray(analog_group["SCALE"]["value"], dtype=float)
+        if (scale == 0).any():
+            analog_group["SCALE"]["value"] = np.where(scale == 0, 1.0, scale)
+
+    with atomic_output(path) as temporary:
+        try:
+            c3d.write(str(temporary))
+        except Exception as exc:
+            raise OutputPathError(f"{path}: ezc3d could not write the file ({exc})") from None
+    return path
+
+
+def _set_strings(c3d, group: str, name: str, values: list[str]) -> None:
+    """Set a string parameter, splitting it into ``NAME``, ``NAME2``, … chunks of 255 entries."""
+    chunks = [values[i:i + 255] for i in range(0, max(len(values), 1), 255)] or [[]]
+    existing = c3d["parameters"][group]
+    for i, chunk in enumerate(chunks):
+        key = name if i == 0 else f"{name}{i + 1}"
+        if key in existing:
+            existing[key]["value"] = list(chunk)
+        else:
+            c3d.add_parameter(group, key, list(chunk))
+

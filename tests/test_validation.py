@@ -1,0 +1,36 @@
+"""The scripted validation run writes a real multi-page PDF, PNGs and summary.json from the bundled data."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from mobilebody.cli import main
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reports")
+    assert main(["validate", "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def test_pdf_and_pngs(report):
+    pdf = (report / "validation.pdf").read_bytes()
+    assert pdf.startswith(b"%PDF")
+    pages = pdf.count(b"/Type /Page") - pdf.count(b"/Type /Pages")
+    pngs = sorted(report.glob("*.png"))
+    assert pages >= 20 and len(pngs) == pages
+    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 20_000 for p in pngs)
+    assert (report / "btk-a-motion_plates.png").exists() and (report / "c3dorg-09-raw_markers.png").exists()
+
+
+def test_summary_metrics(report):
+    summary = json.loads((report / "summary.json").read_text())
+    trials = summary["studies"]["data summary"]
+    assert trials["btk-c-static"]["mean_total_vertical_force_bw"] == pytest.approx(1.0, abs=0.03)
+    assert trials["btk-a-motion"]["events"] == 12
+    assert trials["c3dorg-09-raw"]["markers_with_gaps"] == 18
+    assert trials["qualisys-walk"]["plate_types"] == [3, 3]
+    assert 1.0 < max(trials["btk-b-motion-ff"]["peak_vertical_force_bw"]) < 1.25   # README: ~1.13 BW

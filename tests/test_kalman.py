@@ -52,16 +52,21 @@ def test_agrees_with_filterpy_including_gaps(order):
     ours = rts_smooth(z, dt, q, r, order=order, x0=x0, P0=P0)
     for b in range(B):
         filtered, smoothed, std = _filterpy_smooth(z[b], dt, q[b], r[b], order, x0[b], P0)
-        for j in range(order):   # each state in its own unit (m, m/s, m/s², m/s³), 1e-9 of its range
-            np.testing.assert_allclose(ours.filtered[b, :, j], filtered[:, j], rtol=1e-9,
-                                       atol=1e-9 * np.abs(filtered[:, j]).max())
-            np.testing.assert_allclose(ours.state[b, :, j], smoothed[:, j], rtol=1e-9,
-                                       atol=1e-9 * np.abs(smoothed[:, j]).max())
-            # covariances of the jerk model have condition numbers ~1e10, so their last digits depend on
-            # the order of floating-point operations: 1e-9 for order 3, 1e-6 for order 4
-            tolerance = 1e-9 if order == 3 else 1e-6
-            np.testing.assert_allclose(ours.std[b, :, j], std[:, j], rtol=tolerance,
-                                       atol=tolerance * std[:, j].max())
+        # compared where MobileBody reports values: up to the last valid sample (no extrapolation after it)
+        span = slice(0, np.flatnonzero(np.isfinite(z[b]))[-1] + 1)
+        filtered, smoothed, std = filtered[span], smoothed[span], std[span]
+        for j in range(order):
+            # 1e-9 of each state's range, in its own unit (m, m/s, m/s², m/s³) for the default model.  The
+            # covariances of the jerk option have condition numbers ~1e10, so the last digits of its
+            # derivatives and standard deviations depend on the order of floating-point operations: 1e-7, 1e-6.
+            jerk_model = order == 4
+            state_tol = 1e-7 if jerk_model and j > 0 else 1e-9
+            std_tol = 1e-6 if jerk_model else 1e-9
+            np.testing.assert_allclose(ours.filtered[b, span, j], filtered[:, j], rtol=state_tol,
+                                       atol=state_tol * np.abs(filtered[:, j]).max())
+            np.testing.assert_allclose(ours.state[b, span, j], smoothed[:, j], rtol=state_tol,
+                                       atol=state_tol * np.abs(smoothed[:, j]).max())
+            np.testing.assert_allclose(ours.std[b, span, j], std[:, j], rtol=std_tol, atol=std_tol * std[:, j].max())
 
 
 def test_likelihood_chosen_noise_bridges_a_gap():

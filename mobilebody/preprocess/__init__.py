@@ -1,0 +1,8 @@
+"""Marker preprocessing: Kalman/RTS smoothing with derivatives and uncertainty, gap bridging, and the
+Butterworth/central-difference alternative for comparison."""
+
+from .butterworth import butterworth_smooth, central_differences, lowpass, residual_cutoff
+from .smoothing import DEFAULT_MEASUREMENT_NOISE, GapReport, Smoothed, smooth
+
+__all__ = ["smooth", "Smoothed", "GapReport", "DEFAULT_MEASUREMENT_NOISE", "butterworth_smooth", "lowpass",
+           "residual_cutoff", "central_differences"]

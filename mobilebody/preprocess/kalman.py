@@ -126,6 +126,7 @@ def rts_smooth(z: np.ndarray, dt: float, q: np.ndarray | float, r: np.ndarray | 
         P0col = P[:, :, 0]
         KP = K[:, :, None] * P0col[:, None, :]
         P = P - KP - np.swapaxes(KP, 1, 2) + S[:, None, None] * K[:, :, None] * K[:, None, :]
+        P = 0.5 * (P + np.swapaxes(P, 1, 2))   # F's triple eigenvalue 1 would let antisymmetric rounding grow
         loglik -= np.where(ok, 0.5 * (np.log(2 * np.pi * S) + y * y / S), 0.0)
         xs[k], Ps[k] = x, P
 

@@ -1,0 +1,526 @@
+"""Self-tuning Kalman/RTS smoothing of marker trajectories with velocities, accelerations and uncertainties.
+
+Model (per coordinate; see :mod:`mobilebody.preprocess.kalman`): state ``[p, ṗ, p̈]`` driven by white jerk
+(``order=4`` adds the jerk state, driven by white snap), measurement ``z = p + v``.  ``q`` is the variance of the
+highest state's increment per sample (filterpy's ``Q_discrete_white_noise(var=q)``) and ``r = σ²`` the
+measurement variance.  The smoother is the Rauch–Tung–Striebel smoother of this model, exactly (it equals
+:func:`~mobilebody.preprocess.kalman.rts_smooth`, which equals filterpy, to 1e-9).
+
+Tuning without reference data.  The ratio ``λ = q / r`` sets the bandwidth (the smoother acts like a zero-lag
+low-pass of order ``2n`` with ``ω₀ ≈ (λ / Δt²)^(1/2n)``); it is chosen per marker (the three coordinates share
+it) by maximising the innovation log-likelihood of the steady-state filter.  With a fixed ``σ`` (default
+0.7 mm, typical of optical markers) ``q = λ σ²``; with ``measurement_noise="estimate"`` ``σ`` is estimated too:
+for a given ``λ`` the likelihood is maximised in closed form by ``r = mean(e² / s̃)`` (innovations ``e``,
+normalised innovation variance ``s̃``), so estimating ``σ`` costs nothing extra.
+
+Speed.  The covariance recursion does not depend on the data.  It equals its steady state (a discrete Riccati
+solution) except for a transient after the start of each segment and around each gap; only those transient
+samples are computed step by step (all markers together), the rest is filled with the steady state.  The data
+passes are then two cheap batched recursions over time with the precomputed gains.
+
+Gaps up to ``max_gap`` seconds are bridged by prediction (the variance grows through the gap); longer gaps
+split the trajectory into independent segments and stay NaN, as do the samples before the first and after the
+last valid sample (no extrapolation).  They are listed in :attr:`Smoothed.unbridged_gaps`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from .kalman import process_noise as _unit_process_noise
+from .kalman import transition_matrix
+
+__all__ = ["smooth", "Smoothed", "GapReport", "DEFAULT_MEASUREMENT_NOISE"]
+
+#: Default measurement noise (standard deviation per coordinate) of optical markers, m.
+DEFAULT_MEASUREMENT_NOISE = 0.7e-3
+
+_CONVERGED = 1e-12      # relative deviation from the steady state below which a covariance is stationary
+
+
+@dataclass(frozen=True)
+class GapReport:
+    """A run of missing samples of one marker (or coordinate): ``length`` samples from sample ``first``."""
+
+    marker: int
+    first: int
+    length: int
+
+
+@dataclass(frozen=True)
+class Smoothed:
+    """Result of :func:`smooth`; arrays have the shape of the input ``(T, ...)``, SI units.
+
+    Attributes
+    ----------
+    position, velocity, acceleration : ndarray
+        Smoothed estimates (m, m/s, m/s² for marker data); NaN where not estimated.
+    position_std, velocity_std, acceleration_std : ndarray
+        Their standard deviations (square roots of the smoothed covariance diagonal).
+    jerk, jerk_std : ndarray or None
+        With ``order=4`` only.
+    process_noise : ndarray, shape (M,)
+        ``q`` of each marker (variance of the highest state's increment per sample).
+    measurement_noise : ndarray, shape (M,)
+        ``σ`` of each marker (m), given or estimated.
+    cutoff : ndarray, shape (M,), Hz
+        Equivalent low-pass cut-off ``ω₀ / 2π`` of the chosen bandwidth (for comparison with Butterworth).
+    loglik : ndarray, shape (M,)
+        Steady-state innovation log-likelihood at the chosen noise levels.
+    bridged_gaps, unbridged_gaps : tuple of GapReport
+        Interior gaps filled by the smoother, and gaps longer than ``max_gap`` left NaN.
+    rate : float, Hz
+    """
+
+    position: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    position_std: np.ndarray
+    velocity_std: np.ndarray
+    acceleration_std: np.ndarray
+    jerk: np.ndarray | None
+    jerk_std: np.ndarray | None
+    process_noise: np.ndarray
+    measurement_noise: np.ndarray
+    cutoff: np.ndarray
+    loglik: np.ndarray
+    bridged_gaps: tuple[GapReport, ...]
+    unbridged_gaps: tuple[GapReport, ...]
+    rate: float
+
+
+# ----------------------------------------------------------------------------------------------- structure
+def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Starts and ends (exclusive) of the runs of True in each row of a (G, T) mask, as flat arrays + row."""
+    padded = np.pad(mask.astype(np.int8), ((0, 0), (1, 1)))
+    d = np.diff(padded, axis=1)
+    rows_s, starts = np.nonzero(d == 1)
+    rows_e, ends = np.nonzero(d == -1)
+    return rows_s, starts, ends
+
+
+@dataclass
+class _Layout:
+    """Segments (bridged stretches) of each marker and the masks derived from them."""
+
+    in_segment: np.ndarray     # (G, T) samples between the first and last valid sample of a segment
+    seg_start: np.ndarray      # (G, T) first sample of a segment
+    seg_end: np.ndarray        # (G, T) last sample of a segment
+    bridged: tuple[GapReport, ...]
+    unbridged: tuple[GapReport, ...]
+
+
+def _layout(valid: np.ndarray, max_gap_samples: int) -> _Layout:
+    G, T = valid.shape
+    rows, starts, ends = _runs(valid)
+    in_segment = np.zeros((G, T), bool)
+    seg_start = np.zeros((G, T), bool)
+    seg_end = np.zeros((G, T), bool)
+    bridged, unbridged = [], []
+    for g in range(G):   # loop over markers, on their few runs; never over samples
+        mine = rows == g
+        s, e = starts[mine], ends[mine]
+        if s.size == 0:
+            continue
+        gaps = s[1:] - e[:-1]
+        split = gaps > max_gap_samples
+        seg_first = np.concatenate([[s[0]], s[1:][split]])
+        seg_last = np.concatenate([e[:-1][split], [e[-1]]])
+        for a, b in zip(seg_first, seg_last):
+            in_segment[g, a:b] = True
+            seg_start[g, a] = True
+            seg_end[g, b - 1] = True
+        for a, length, long in zip(e[:-1], gaps, split):
+            (unbridged if long else bridged).append(GapReport(g, int(a), int(length)))
+        if s[0] > 0:
+            unbridged.append(GapReport(g, 0, int(s[0])))
+        if e[-1] < T:
+            unbridged.append(GapReport(g, int(e[-1]), int(T - e[-1])))
+    order_key = lambda r: (r.marker, r.first)  # noqa: E731
+    return _Layout(in_segment, seg_start, seg_end, tuple(sorted(bridged, key=order_key)),
+                   tuple(sorted(unbridged, key=order_key)))
+
+
+# --------------------------------------------------------------------------------------------- steady state
+@dataclass
+class _Steady:
+    prior: np.ndarray       # (G, n, n)  P⁻∞
+    post: np.ndarray        # (G, n, n)  P∞
+    gain: np.ndarray        # (G, n)     K∞
+    smoother: np.ndarray    # (G, n, n)  C∞
+    smoothed: np.ndarray    # (G, n, n)  P̂∞
+    scale_post: np.ndarray  # (G, n, n)  1 / (σᵢ σⱼ) of P∞, for relative deviations
+    scale_prior: np.ndarray
+    scale_smoothed: np.ndarray
+
+
+def _steady_prior(lam: float, F: np.ndarray, GG: np.ndarray) -> np.ndarray:
+    """Steady-state prior covariance for ``q = λ``, ``r = 1`` (discrete algebraic Riccati equation)."""
+    n = F.shape[0]
+    return scipy.linalg.solve_discrete_are(F.T, np.eye(n)[:, :1], lam * GG, np.eye(1))
+
+
+def _inverse_scale(P: np.ndarray) -> np.ndarray:
+    sd = np.sqrt(np.abs(np.diagonal(P, axis1=1, axis2=2)))
+    return 1.0 / (sd[:, :, None] * sd[:, None, :])
+
+
+def _steady_states(q: np.ndarray, r: np.ndarray, F: np.ndarray, GG: np.ndarray, polish: int = 60) -> _Steady:
+    """Steady-state covariances and gains of each marker.
+
+    They depend on ``λ = q / r`` only, up to the factor ``r``: one Riccati and one Lyapunov solution per distinct
+    λ, each polished by fixed-point iterations of the very recursions the smoother runs, so that transients are
+    recognised as settled when they reach it to 1e-12.
+    """
+    G, n = q.size, F.shape[0]
+    lam_all = q / r
+    lam, index = np.unique(lam_all, return_inverse=True)
+    U = lam.size
+    prior = np.stack([_steady_prior(value, F, GG) for value in lam])           # (U, n, n), r = 1
+    ones = np.ones(U)
+    Q = lam[:, None, None] * GG[None]
+    for _ in range(polish):
+        S = prior[:, 0, 0] + ones
+        post = _joseph(prior, prior[:, :, 0] / S[:, None], S)
+        prior = F @ post @ F.T + Q
+        prior = 0.5 * (prior + np.swapaxes(prior, 1, 2))
+    S = prior[:, 0, 0] + ones
+    gain = prior[:, :, 0] / S[:, None]
+    post = _joseph(prior, gain, S)
+    smoother = post @ F.T @ np.linalg.inv(prior)
+    smoothed = np.stack([scipy.linalg.solve_discrete_lyapunov(C, P - C @ Pp @ C.T)
+                         for C, P, Pp in zip(smoother, post, prior)])
+    for _ in range(polish):
+        smoothed = post + smoother @ (smoothed - prior) @ np.swapaxes(smoother, 1, 2)
+        smoothed = 0.5 * (smoothed + np.swapaxes(smoothed, 1, 2))
+    rr = r[:, None, None]
+    out = _Steady(prior[index] * rr, post[index] * rr, gain[index], smoother[index], smoothed[index] * rr,
+                  None, None, None)
+    out.scale_post = _inverse_scale(out.post)
+    out.scale_prior = _inverse_scale(out.prior)
+    out.scale_smoothed = _inverse_scale(out.smoothed)
+    return out
+
+
+def _joseph(prior: np.ndarray, gain: np.ndarray, S: np.ndarray) -> np.ndarray:
+    """``(I - K H) P⁻ (I - K H)ᵀ + K r Kᵀ`` with ``H = [1, 0, …]`` (``S = P⁻₀₀ + r``)."""
+    KP = gain[:, :, None] * prior[:, None, :, 0]
+    P = prior - KP - np.swapaxes(KP, 1, 2) + S[:, None, None] * gain[:, :, None] * gain[:, None, :]
+    # symmetrise: F has a triple eigenvalue 1, so an antisymmetric rounding error would grow without bound
+    return 0.5 * (P + np.swapaxes(P, 1, 2))
+
+
+def _deviation(P: np.ndarray, reference: np.ndarray, inverse_scale: np.ndarray) -> np.ndarray:
+    """Largest deviation of ``P`` from ``reference``, relative to the reference's standard deviations, per marker."""
+    return (np.abs(P - reference) * inverse_scale).max(axis=(1, 2))
+
+
+# --------------------------------------------------------------------------------------------------- tuning
+def _lambda_grid(dt: float, order: int, rate: float, per_decade: int = 8) -> np.ndarray:
+    """λ = q / r for equivalent cut-offs from 0.02 Hz to 0.45·rate, ``per_decade`` values per decade of λ."""
+    lo = np.log10((2 * np.pi * 0.02) ** (2 * order) * dt ** 2)
+    hi = np.log10((2 * np.pi * 0.45 * rate) ** (2 * order) * dt ** 2)
+    return 10.0 ** (np.arange(np.floor(lo * per_decade), np.ceil(hi * per_decade) + 1) / per_decade)
+
+
+def _model_spectra(F: np.ndarray, GG: np.ndarray, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Spectral densities of the n-th difference of the signal (per unit q) and of the noise (per unit r).
+
+    ``Δⁿ p = M(z⁻¹) ε`` with ``M(z⁻¹) = (1 - z⁻¹)ⁿ H (I - F z⁻¹)⁻¹ G`` (a moving average, since
+    ``det(I - F z⁻¹) = (1 - z⁻¹)ⁿ``), so ``S_Δⁿz(ω) = q |M(e^{iω})|² + r |1 - e^{-iω}|^{2n}``.
+    """
+    n = F.shape[0]
+    G = np.sqrt(np.diag(GG))                      # GG = G Gᵀ with G ≥ 0
+    shift = np.exp(-1j * omega)
+    system = np.eye(n)[None] - F[None] * shift[:, None, None]
+    u = np.linalg.solve(system, np.broadcast_to(G.astype(complex), (omega.size, n))[..., None])[..., 0]
+    signal = np.abs((1 - shift) ** n * u[:, 0]) ** 2
+    noise = (2.0 - 2.0 * np.cos(omega)) ** n
+    return signal, noise
+
+
+def _periodogram(z: np.ndarray, valid: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """Periodogram of the ``order``-th difference of each series, summed over each marker's coordinates.
+
+    Gaps are filled linearly and the ends held constant, so the filled samples add (almost) nothing to the
+    differenced signal.  Returns (omega (J,), summed periodogram (G, J), coordinates per marker).
+    """
+    G, C, T = z.shape
+    filled = np.where(valid[:, None, :], z, 0.0)
+    t = np.arange(T)
+    for g in np.flatnonzero(~valid.all(axis=1)):   # per marker with gaps, on its coordinates
+        ok = valid[g]
+        for c in range(C):
+            filled[g, c] = np.interp(t, t[ok], z[g, c, ok]) if ok.any() else 0.0
+    y = np.diff(filled, n=order, axis=-1)
+    N = y.shape[-1]
+    Y = np.fft.rfft(y, axis=-1)[..., 1:(N - 1) // 2 + 1]
+    omega = 2 * np.pi * np.arange(1, Y.shape[-1] + 1) / N
+    spectrum = (np.abs(Y) ** 2 / N).sum(axis=1)
+    return omega, spectrum, C
+
+
+def _tune(z: np.ndarray, valid: np.ndarray, dt: float, rate: float, order: int, F: np.ndarray, GG: np.ndarray,
+          sigma: np.ndarray | None, q_fixed: np.ndarray | None = None):
+    """Noise levels of each marker by maximum likelihood (Whittle's frequency-domain form).
+
+    For a stationary Gaussian series the innovation log-likelihood equals, up to end effects, Whittle's
+    ``-Σ_j [log S(ω_j) + I(ω_j) / S(ω_j)]`` over the periodogram ``I`` of the differenced data; with
+    ``S = r (λ A + B)`` the maximising ``r`` is ``mean(I / (λ A + B))`` in closed form, so (λ, r) reduces to a
+    one-dimensional search over λ, evaluated for all markers at once on a grid of 8 values per decade.
+
+    Returns λ (G,), r (G,) and the maximised log-likelihood (G,).
+    """
+    G = z.shape[0]
+    omega, spectrum, C = _periodogram(z, valid, order)
+    count = valid.sum(axis=1)
+    usable = count > 4 * order
+    A, B = _model_spectra(F, GG, omega)
+    J = omega.size
+    if q_fixed is not None:       # q given, r searched: S = q A + r B
+        r_grid = q_fixed[None, :] / _lambda_grid(dt, order, rate)[:, None]               # (L, G)
+        S = q_fixed[None, :, None] * A[None, None, :] + r_grid[:, :, None] * B[None, None, :]   # (L, G, J)
+        ll = -C * np.log(S).sum(axis=-1) - (spectrum[None] / S).sum(axis=-1)
+        best = np.argmax(ll, axis=0)
+        r = r_grid[best, np.arange(G)]
+        return q_fixed / r, r, np.where(usable, ll[best, np.arange(G)], np.nan)
+    grid = _lambda_grid(dt, order, rate)
+    shape = grid[:, None] * A[None, :] + B[None, :]                                      # (L, J)
+    weighted = (1.0 / shape) @ spectrum.T                                                # (L, G)
+    log_shape = np.log(shape).sum(axis=1)[:, None]                                       # (L, 1)
+    if sigma is None:
+        r_grid = weighted / (C * J)
+        ll = -C * log_shape - C * J * np.log(r_grid) - C * J
+    else:
+        r_grid = np.broadcast_to((sigma ** 2)[None, :], weighted.shape)
+        ll = -C * log_shape - C * J * np.log(r_grid) - weighted / r_grid
+    best = np.argmax(ll, axis=0)
+    lam = grid[best]
+    r = r_grid[best, np.arange(G)]
+    if (~usable).any():
+        fallback = np.median(lam[usable]) if usable.any() else (2 * np.pi * 6.0) ** (2 * order) * dt ** 2
+        lam = np.where(usable, lam, fallback)
+        if sigma is None:
+            r = np.where(usable, r, np.median(r[usable]) if usable.any() else DEFAULT_MEASUREMENT_NOISE ** 2)
+    return lam, r, np.where(usable, ll[best, np.arange(G)], np.nan)
+
+
+# ------------------------------------------------------------------------------------------------ smoothing
+def _diffuse_prior(r: np.ndarray, n: int, dt: float) -> np.ndarray:
+    """Prior at the first sample of a segment: the measurement variance on p, diffuse derivatives."""
+    P0 = np.zeros((r.size, n, n))
+    P0[:, 0, 0] = r
+    for i in range(1, n):
+        P0[:, i, i] = (10.0 ** (2 * i - 1)) ** 2   # (10 m/s)², (1000 m/s²)², (1e5 m/s³)²
+    return P0
+
+
+def _forward_covariances(layout: _Layout, valid: np.ndarray, steady: _Steady, F: np.ndarray, Q: np.ndarray,
+                         r: np.ndarray, P0: np.ndarray):
+    """Exact prior/posterior covariances and gains; step by step only in transients, steady elsewhere."""
+    G, T = valid.shape
+    n = F.shape[0]
+    prior = np.broadcast_to(steady.prior, (T, G, n, n)).copy()
+    post = np.broadcast_to(steady.post, (T, G, n, n)).copy()
+    gain = np.broadcast_to(steady.gain, (T, G, n)).copy()
+    gain[~(valid & layout.in_segment).T] = 0.0
+    exact = np.zeros((T, G), bool)
+    disturbed = (layout.seg_start | (layout.in_segment & ~valid)).any(axis=0)   # (T,)
+    events = np.flatnonzero(disturbed)
+    measured = valid & layout.in_segment
+    Ft = F.T
+    P = steady.post.copy()
+    active = np.zeros(G, bool)
+    k = int(events[0]) if events.size else T
+    while k < T:
+        start = layout.seg_start[:, k]
+        P_prior = F @ P @ Ft + Q
+        P_prior = 0.5 * (P_prior + np.swapaxes(P_prior, 1, 2))
+        P_prior[start] = P0[start]
+        idle = ~layout.in_segment[:, k]
+        P_prior[idle] = steady.prior[idle]
+        S = P_prior[:, 0, 0] + r
+        K = P_prior[:, :, 0] / S[:, None]
+        K[~measured[:, k]] = 0.0
+        P = _joseph(P_prior, K, S)
+        P[idle] = steady.post[idle]
+        prior[k], post[k], gain[k] = P_prior, P, K
+        active |= start | (layout.in_segment[:, k] & ~valid[:, k])
+        exact[k] = active
+        settled = (measured[:, k] & (_deviation(P, steady.post, steady.scale_post) < _CONVERGED)
+                   & (_deviation(P_prior, steady.prior, steady.scale_prior) < _CONVERGED))
+        active &= ~(settled | idle)
+        if active.any():
+            k += 1
+        else:
+            later = events[events > k]
+            P = steady.post.copy()
+            k = int(later[0]) if later.size else T
+    return prior, post, gain, exact
+
+
+def _backward_covariances(layout: _Layout, steady: _Steady, prior: np.ndarray, post: np.ndarray,
+                          exact: np.ndarray, F: np.ndarray):
+    """Smoother gains ``C_k`` and smoothed covariances; step by step only near segment ends and transients."""
+    T, G, n, _ = post.shape
+    gains = np.broadcast_to(steady.smoother, (T, G, n, n)).copy()
+    smoothed = np.broadcast_to(steady.smoothed, (T, G, n, n)).copy()
+    ends = layout.seg_end.T                                       # (T, G)
+    forward_exact = exact | np.vstack([exact[1:], np.zeros((1, G), bool)])
+    disturbed = np.flatnonzero((ends | forward_exact).any(axis=1))
+    Ft = F.T
+    active = np.zeros(G, bool)
+    Ps = steady.smoothed.copy()
+    k = int(disturbed[-1]) if disturbed.size else -1
+    while k >= 0:
+        if k + 1 < T:
+            C = post[k] @ Ft @ np.linalg.inv(prior[k + 1])
+            P_new = post[k] + C @ (Ps - prior[k + 1]) @ np.swapaxes(C, 1, 2)
+        else:
+            C = np.zeros((G, n, n))
+            P_new = post[k].copy()
+        end = ends[k]
+        C[end] = 0.0
+        P_new[end] = post[k][end]
+        idle = ~layout.in_segment[:, k]
+        C[idle] = steady.smoother[idle]
+        P_new[idle] = steady.smoothed[idle]
+        Ps = 0.5 * (P_new + np.swapaxes(P_new, 1, 2))
+        gains[k], smoothed[k] = C, Ps
+        active |= end | forward_exact[k]
+        settled = ~forward_exact[k] & ~end & (_deviation(Ps, steady.smoothed, steady.scale_smoothed) < _CONVERGED)
+        active &= ~(settled | idle)
+        if active.any():
+            k -= 1
+        else:
+            earlier = disturbed[disturbed < k]
+            Ps = steady.smoothed.copy()
+            k = int(earlier[-1]) if earlier.size else -1
+    return gains, smoothed
+
+
+def _data_passes(z: np.ndarray, measured: np.ndarray, layout: _Layout, gain: np.ndarray, gains_s: np.ndarray,
+                 F: np.ndarray) -> np.ndarray:
+    """Filter and smooth the data with precomputed gains; returns smoothed states (T, G, n, C)."""
+    G, C, T = z.shape
+    n = F.shape[0]
+    zt = np.where(measured[:, None, :], z, 0.0).transpose(2, 0, 1).copy()      # (T, G, C)
+    starts = {int(k): np.flatnonzero(layout.seg_start[:, k]) for k in np.flatnonzero(layout.seg_start.any(axis=0))}
+    gain4 = gain[:, :, :, None]
+    x_prior = np.empty((T, G, n, C))
+    x_post = np.empty((T, G, n, C))
+    x = np.zeros((G, n, C))
+    innovation = np.empty((G, 1, C))
+    for k in range(T):   # x⁻ = F x;  x = x⁻ + K (z - x⁻₀)
+        xp = np.matmul(F, x, out=x_prior[k])
+        rows = starts.get(k)
+        if rows is not None:   # a segment begins: x⁻ = [z, 0, 0]
+            xp[rows] = 0.0
+            xp[rows, 0] = zt[k, rows]
+        np.subtract(zt[k][:, None, :], xp[:, :1], out=innovation)
+        x = np.multiply(gain4[k], innovation, out=x_post[k])
+        x += xp
+    xs = np.empty_like(x_post)
+    xs[T - 1] = x_post[T - 1]
+    difference = np.empty((G, n, C))
+    for k in range(T - 2, -1, -1):   # x̂_k = x_k + C_k (x̂_{k+1} - x⁻_{k+1})   (C_k = 0 at segment ends)
+        np.subtract(xs[k + 1], x_prior[k + 1], out=difference)
+        np.matmul(gains_s[k], difference, out=xs[k])
+        xs[k] += x_post[k]
+    return xs
+
+
+def smooth(x, rate: float, *, measurement_noise: float | str = DEFAULT_MEASUREMENT_NOISE,
+           process_noise: float | str | np.ndarray = "auto", max_gap: float = 0.2, order: int = 3,
+           tune: str = "marker") -> Smoothed:
+    """Kalman/RTS smoothing with derivatives and uncertainties (see the module docstring).
+
+    Parameters
+    ----------
+    x : array_like, shape (T,), (T, 3), (T, N, 3) or (T, ...)
+        Samples along axis 0 (m for marker data); NaN where missing.
+    rate : float, Hz
+    measurement_noise : float or "estimate"
+        Standard deviation ``σ`` of the measurement noise (m), or ``"estimate"`` (maximum likelihood, jointly
+        with the process noise).  Use ``"estimate"`` for signals that are not marker positions in metres.
+    process_noise : "auto", float or array of shape (M,)
+        ``q`` per marker; ``"auto"`` chooses it by maximum innovation likelihood.
+    max_gap : float, s
+        Longest gap bridged; longer gaps stay NaN and split the trajectory.
+    order : {3, 4}
+        3: position, velocity, acceleration (white jerk); 4: adds the jerk state (white snap).
+    tune : {"marker", "coordinate"}
+        Share the noise levels between the three coordinates of a marker (when the last axis has size 3), or
+        tune every coordinate on its own.
+    """
+    x = np.asarray(x, dtype=float)
+    if x.ndim == 0 or x.shape[0] < 2:
+        raise ValueError(f"Expected `x` with at least 2 samples along axis 0, got shape {x.shape}")
+    if not rate > 0:
+        raise ValueError(f"Expected a positive `rate`, got {rate}")
+    if order not in (3, 4):
+        raise ValueError(f"Expected `order` 3 or 4, got {order}")
+    if tune not in ("marker", "coordinate"):
+        raise ValueError(f"Expected `tune` 'marker' or 'coordinate', got {tune!r}")
+    shape = x.shape
+    T = shape[0]
+    per_marker = tune == "marker" and x.ndim >= 2 and shape[-1] == 3
+    C = 3 if per_marker else 1
+    z = x.reshape(T, -1, C).transpose(1, 2, 0)                       # (G, C, T)
+    G = z.shape[0]
+    valid = np.isfinite(z).all(axis=1)                                # (G, T)
+    dt = 1.0 / rate
+    n = order
+    F = transition_matrix(dt, order)
+    GG = _unit_process_noise(dt, order)
+    layout = _layout(valid, int(np.floor(max_gap * rate + 1e-9)))
+
+    if isinstance(measurement_noise, str):
+        if measurement_noise != "estimate":
+            raise ValueError(f"Expected `measurement_noise` a number or 'estimate', got {measurement_noise!r}")
+        sigma = None
+    else:
+        sigma = np.broadcast_to(np.asarray(measurement_noise, float), (G,)).copy()
+        if not (sigma > 0).all():
+            raise ValueError(f"Expected a positive `measurement_noise`, got {measurement_noise}")
+    if isinstance(process_noise, str):
+        if process_noise != "auto":
+            raise ValueError(f"Expected `process_noise` a number or 'auto', got {process_noise!r}")
+        lam, r, loglik = _tune(z, valid, dt, rate, order, F, GG, sigma)
+        q = lam * r
+    else:
+        q = np.broadcast_to(np.asarray(process_noise, float), (G,)).copy()
+        if not (q > 0).all():
+            raise ValueError(f"Expected a positive `process_noise`, got {process_noise}")
+        if sigma is None:   # q given, r estimated
+            _, r, loglik = _tune(z, valid, dt, rate, order, F, GG, None, q_fixed=q)
+        else:
+            r = sigma ** 2
+            loglik = np.full(G, np.nan)
+
+    steady = _steady_states(q, r, F, GG)
+    Q = q[:, None, None] * GG[None]
+    P0 = _diffuse_prior(r, n, dt)
+    prior, post, gain, exact = _forward_covariances(layout, valid, steady, F, Q, r, P0)
+    gains_s, smoothed_cov = _backward_covariances(layout, steady, prior, post, exact, F)
+    measured = valid & layout.in_segment
+    states = _data_passes(z, measured, layout, gain, gains_s, F)     # (T, G, n, C)
+
+    outside = ~layout.in_segment.T                                    # (T, G)
+    states[outside] = np.nan
+    std = np.sqrt(np.maximum(np.diagonal(smoothed_cov, axis1=2, axis2=3), 0.0))   # (T, G, n)
+    std[outside] = np.nan
+
+    def field(i: int, values: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(values[:, :, i, :], (T, G, C)).reshape(shape).copy()
+
+    cutoff = (q / r / dt ** 2) ** (1.0 / (2 * order)) / (2 * np.pi)
+    std = std[:, :, :, None]
+    return Smoothed(position=field(0, states), velocity=field(1, states), acceleration=field(2, states),
+                    position_std=field(0, std), velocity_std=field(1, std), acceleration_std=field(2, std),
+                    jerk=field(3, states) if order == 4 else None, jerk_std=field(3, std) if order == 4 else None,
+                    process_noise=q, measurement_noise=np.sqrt(r), cutoff=cutoff, loglik=loglik,
+                    bridged_gaps=layout.bridged, unbridged_gaps=layout.unbridged, rate=float(rate))

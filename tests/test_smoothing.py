@@ -1,0 +1,205 @@
+"""The production smoother: equal to the exact reference, gaps, self-tuning, accuracy against Butterworth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mobilebody.preprocess import DEFAULT_MEASUREMENT_NOISE, butterworth_smooth, central_differences, lowpass, residual_cutoff, smooth
+from mobilebody.preprocess.kalman import rts_smooth
+from mobilebody.preprocess.smoothing import _diffuse_prior
+
+
+def gait_like(n_series: int, T: int, rate: float, seed: int):
+    """Smooth gait-like trajectories with known derivatives: progression plus 8 stride harmonics (m)."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(T) / rate
+    p, v, a = (np.zeros((T, n_series)) for _ in range(3))
+    for j in range(n_series):
+        stride = rng.uniform(0.8, 1.1)
+        speed = rng.uniform(-1.3, 1.3)
+        p[:, j] += speed * t
+        v[:, j] += speed
+        for h in range(1, 9):
+            amplitude, phase, w = 0.06 / h ** 2.5, rng.uniform(0, 2 * np.pi), 2 * np.pi * h * stride
+            p[:, j] += amplitude * np.sin(w * t + phase)
+            v[:, j] += amplitude * w * np.cos(w * t + phase)
+            a[:, j] -= amplitude * w * w * np.sin(w * t + phase)
+    return p, v, a
+
+
+def _segments(valid: np.ndarray, max_gap: int):
+    idx = np.flatnonzero(valid)
+    cuts = np.flatnonzero(np.diff(idx) - 1 > max_gap)
+    return [(int(piece[0]), int(piece[-1]) + 1) for piece in np.split(idx, cuts + 1)]
+
+
+@pytest.mark.parametrize("order", [3, 4])
+def test_equals_exact_time_varying_smoother(order):
+    """The windowed steady-state shortcut gives the exact RTS smoother (per segment, same prior)."""
+    rate, T = 100.0, 700
+    p, _, _ = gait_like(12, T, rate, seed=1)
+    rng = np.random.default_rng(2)
+    x = (p + rng.normal(scale=7e-4, size=p.shape)).reshape(T, 4, 3)
+    x[100:115, 1] = np.nan          # bridged
+    x[300:302, 2] = np.nan          # bridged
+    x[:20, 3] = np.nan              # leading
+    x[640:, 3] = np.nan             # trailing
+    x[200:260, 0] = np.nan          # 0.6 s: not bridged, splits the trajectory
+    result = smooth(x, rate, order=order)
+    dt = 1 / rate
+    fields = [result.position, result.velocity, result.acceleration] + ([result.jerk] if order == 4 else [])
+    stds = [result.position_std, result.velocity_std, result.acceleration_std] + \
+           ([result.jerk_std] if order == 4 else [])
+    tolerance = 1e-9 if order == 3 else 1e-7
+    for g in range(4):
+        r = result.measurement_noise[g] ** 2
+        for c in range(3):
+            z = x[:, g, c]
+            for a, b in _segments(np.isfinite(z), 20):
+                reference = rts_smooth(z[None, a:b], dt, result.process_noise[g], r, order=order,
+                                       x0=np.eye(1, order)[0][None] * z[a], P0=_diffuse_prior(np.array([r]), order, dt))
+                for j, (values, sd) in enumerate(zip(fields, stds)):
+                    expected = reference.state[0, :, j]
+                    np.testing.assert_allclose(values[a:b, g, c], expected, rtol=tolerance,
+                                               atol=tolerance * np.abs(expected).max())
+                    # the first samples' smoother gains involve the diffuse prior (condition ~1e12): 1e-6 there
+                    # (1e-4 for the jerk model)
+                    np.testing.assert_allclose(sd[a:a + 3, g, c], reference.std[0, :3, j], rtol=1e-6 if order == 3 else 1e-4)
+                    np.testing.assert_allclose(sd[a + 3:b, g, c], reference.std[0, 3:, j], rtol=tolerance,
+                                               atol=tolerance * reference.std[0, 3:, j].max())
+
+
+def test_gaps_bridged_reported_and_never_extrapolated():
+    rate, T = 100.0, 500
+    p, _, _ = gait_like(3, T, rate, seed=3)
+    x = p + np.random.default_rng(4).normal(scale=5e-4, size=p.shape)
+    x = x.reshape(T, 1, 3)
+    x[:10] = np.nan
+    x[150:170] = np.nan        # 0.20 s: bridged (the default limit)
+    x[300:321] = np.nan        # 0.21 s: left open
+    x[480:] = np.nan
+    result = smooth(x, rate)
+    pos, sd = result.position[:, 0, 0], result.position_std[:, 0, 0]
+    assert np.isnan(pos[:10]).all() and np.isnan(pos[480:]).all() and np.isnan(pos[300:321]).all()
+    assert np.isfinite(pos[10:300]).all() and np.isfinite(pos[321:480]).all()
+    assert np.abs(pos[150:170] - p[150:170, 0]).max() < 3 * sd[150:170].max()
+    assert sd[160] > 4 * sd[100]
+    assert [(g.first, g.length) for g in result.bridged_gaps] == [(150, 20)]
+    assert [(g.first, g.length) for g in result.unbridged_gaps] == [(0, 10), (300, 21), (480, 20)]
+    longer = smooth(x, rate, max_gap=0.25)
+    assert [(g.first, g.length) for g in longer.bridged_gaps] == [(150, 20), (300, 21)]
+
+
+def _rms(values, truth, trim=20):
+    return float(np.sqrt(np.nanmean((values[trim:-trim] - truth[trim:-trim]) ** 2)))
+
+
+@pytest.mark.parametrize("noise", [0.5e-3, 1e-3])
+@pytest.mark.parametrize("gaps", [False, True])
+def test_acceleration_no_worse_than_residual_butterworth(noise, gaps):
+    rate, T = 100.0, 1000
+    p, v, a = gait_like(30, T, rate, seed=5)
+    x = p + np.random.default_rng(6).normal(scale=noise, size=p.shape)
+    if gaps:
+        x[300:315, ::3] = np.nan
+        x[600:604, 1::3] = np.nan
+    estimated = smooth(x.reshape(T, 10, 3), rate)                                 # σ estimated (default)
+    fixed = smooth(x.reshape(T, 10, 3), rate, measurement_noise=DEFAULT_MEASUREMENT_NOISE)
+    butter = butterworth_smooth(x, rate)
+    signal, speed = np.sqrt(np.mean(a ** 2)), np.sqrt(np.mean(v ** 2))
+    b_acc = _rms(butter.acceleration, a) / signal
+    b_vel = _rms(butter.velocity, v) / speed
+    for kalman in (estimated, fixed):
+        assert _rms(kalman.acceleration.reshape(T, -1), a) / signal <= b_acc
+        assert _rms(kalman.velocity.reshape(T, -1), v) / speed <= b_vel
+    # measured here (acceleration RMS error / signal RMS), no gaps | gaps:
+    #   0.5 mm: estimated 0.196 | 0.207, fixed 0.7 mm 0.173 | 0.180, Butterworth (residual fc) 0.232 | 0.235
+    #   1.0 mm: estimated 0.250 | 0.255, fixed 0.7 mm 0.331 | 0.337, Butterworth (residual fc) 0.346 | 0.348
+    limit = {0.5e-3: 0.22, 1e-3: 0.27}[noise]
+    assert _rms(estimated.acceleration.reshape(T, -1), a) / signal < limit
+
+
+@pytest.mark.parametrize("noise", [0.5e-3, 1e-3])
+def test_measurement_noise_estimated(noise):
+    rate, T = 100.0, 1500
+    p, _, a = gait_like(15, T, rate, seed=7)
+    x = p + np.random.default_rng(8).normal(scale=noise, size=p.shape)
+    result = smooth(x.reshape(T, 5, 3), rate)
+    np.testing.assert_allclose(result.measurement_noise, noise, rtol=0.1)
+    fixed = smooth(x.reshape(T, 5, 3), rate, measurement_noise=noise)     # the true value given
+    assert _rms(result.acceleration.reshape(T, -1), a) < 1.1 * _rms(fixed.acceleration.reshape(T, -1), a)
+
+
+def test_tuned_process_noise_is_near_the_best_in_hindsight():
+    rate, T = 100.0, 1200
+    p, _, a = gait_like(3, T, rate, seed=9)
+    x = p + np.random.default_rng(10).normal(scale=7e-4, size=p.shape)
+    tuned = smooth(x.reshape(T, 1, 3), rate)
+    sweep = tuned.process_noise[0] * 10.0 ** np.linspace(-2, 2, 17)
+    errors = [_rms(smooth(x.reshape(T, 1, 3), rate, process_noise=q).acceleration.reshape(T, -1), a) for q in sweep]
+    assert _rms(tuned.acceleration.reshape(T, -1), a) < 1.15 * min(errors)
+
+
+def test_whittle_choice_agrees_with_exact_innovation_likelihood():
+    """The frequency-domain likelihood picks the λ the exact innovation likelihood picks (within ×3)."""
+    rate, T = 100.0, 1500
+    p, _, _ = gait_like(1, T, rate, seed=11)
+    z = p[:, 0] + np.random.default_rng(12).normal(scale=7e-4, size=T)
+    tuned = smooth(z, rate, measurement_noise=7e-4)   # fixed σ, so that q alone is compared
+    candidates = tuned.process_noise[0] * 10.0 ** np.linspace(-2, 2, 33)
+    exact = rts_smooth(np.repeat(z[None], candidates.size, 0), 1 / rate, candidates, (7e-4) ** 2, smooth=False)
+    best = candidates[np.argmax(exact.loglik)]
+    assert abs(np.log10(best / tuned.process_noise[0])) < np.log10(3)
+
+
+def test_shapes_and_per_marker_independence():
+    rate, T = 100.0, 400
+    p, _, _ = gait_like(9, T, rate, seed=13)
+    x = (p + np.random.default_rng(14).normal(scale=7e-4, size=p.shape)).reshape(T, 3, 3)
+    many = smooth(x, rate)
+    one = smooth(x[:, 1], rate)
+    assert many.position.shape == (T, 3, 3) and one.position.shape == (T, 3)
+    np.testing.assert_allclose(one.position, many.position[:, 1], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(one.acceleration_std, many.acceleration_std[:, 1], rtol=1e-12)
+    single = smooth(x[:, 1, 0], rate)
+    assert single.position.shape == (T,) and single.process_noise.shape == (1,)
+    per_coordinate = smooth(x, rate, tune="coordinate")
+    assert per_coordinate.process_noise.shape == (9,)
+
+
+def test_empty_marker_and_bad_options():
+    x = np.full((200, 2, 3), np.nan)
+    x[:, 0] = np.linspace(0, 1, 200)[:, None] * np.array([1.0, 0.5, 0.1])
+    result = smooth(x, 100.0)
+    assert np.isnan(result.position[:, 1]).all()
+    assert (1, 0, 200) in [(g.marker, g.first, g.length) for g in result.unbridged_gaps]
+    np.testing.assert_allclose(result.velocity[5:-5, 0], np.tile([1.0, 0.5, 0.1], (190, 1)) * 100 / 199, rtol=1e-3)
+    with pytest.raises(ValueError, match="positive `rate`"):
+        smooth(x, 0)
+    with pytest.raises(ValueError, match="measurement_noise"):
+        smooth(x, 100.0, measurement_noise="guess")
+    with pytest.raises(ValueError, match="order"):
+        smooth(x, 100.0, order=2)
+
+
+# ---------------------------------------------------------------------------------------- Butterworth
+def test_lowpass_is_zero_lag_and_minus_3db_at_cutoff():
+    rate = 100.0
+    t = np.arange(4000) / rate
+    slow = np.sin(2 * np.pi * 1.0 * t)
+    np.testing.assert_allclose(lowpass(slow, rate, 6.0)[500:-500], slow[500:-500], atol=2e-3)   # no phase lag
+    at_cutoff = lowpass(np.sin(2 * np.pi * 6.0 * t), rate, 6.0)[500:-500]
+    assert np.sqrt(2) * np.sqrt(np.mean(at_cutoff ** 2)) == pytest.approx(1 / np.sqrt(2), abs=0.01)
+
+
+def test_central_differences_exact_on_quadratics_and_residual_cutoff():
+    rate = 50.0
+    t = np.arange(100) / rate
+    velocity, acceleration = central_differences(3 + 2 * t - 4.5 * t ** 2, rate)
+    np.testing.assert_allclose(velocity[1:-1], 2 - 9 * t[1:-1], rtol=1e-12, atol=1e-10)
+    np.testing.assert_allclose(acceleration[1:-1], -9.0, rtol=1e-10)
+    assert np.isnan(velocity[[0, -1]]).all()
+    p, _, _ = gait_like(4, 1000, 100.0, seed=15)
+    cut = residual_cutoff(p + np.random.default_rng(16).normal(scale=1e-3, size=p.shape), 100.0)
+    assert ((cut > 2) & (cut < 12)).all()

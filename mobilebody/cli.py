@@ -98,6 +98,74 @@ def format_info(trial, all_points: bool = False) -> str:
     return "\n".join(lines)
 
 
+# --------------------------------------------------------------------------------------------------- smooth
+def _args_smooth(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", type=Path, help="a .c3d trial")
+    parser.add_argument("--out", type=Path, required=True, help="output folder (smoothed.c3d, derivatives.npz)")
+    parser.add_argument("--noise", default="estimate",
+                        help="measurement noise σ in mm, or 'estimate' (default: maximum likelihood)")
+    parser.add_argument("--max-gap", type=float, default=0.2, help="longest gap bridged, s (default 0.2)")
+    parser.add_argument("--order", type=int, choices=(3, 4), default=3,
+                        help="3: position/velocity/acceleration states (default); 4: adds jerk")
+    parser.add_argument("--point-unit", help="override POINT:UNITS (mm, cm or m)")
+
+
+def _run_smooth(args: argparse.Namespace) -> int:
+    from .errors import OutputPathError
+    from .io import NewPoint, read_c3d, write_c3d
+    from .io._atomic import atomic_output, check_not_input
+    from .preprocess import describe_gaps, smooth_trial
+
+    if args.noise == "estimate":
+        noise = "estimate"
+    else:
+        try:
+            noise = float(args.noise) * 1e-3
+        except ValueError:
+            raise OutputPathError(f"--noise must be a number of mm or 'estimate', got {args.noise!r}") from None
+        if not noise > 0:
+            raise OutputPathError(f"--noise must be positive, got {args.noise}")
+    trial = read_c3d(args.file, point_unit=args.point_unit, force_plates=False)
+    if not trial.labels:
+        raise OutputPathError(f"{args.file}: no marker points to smooth")
+    args.out.mkdir(parents=True, exist_ok=True)
+    c3d_path, npz_path = args.out / "smoothed.c3d", args.out / "derivatives.npz"
+    check_not_input(c3d_path, [args.file])
+    result = smooth_trial(trial, measurement_noise=noise, max_gap=args.max_gap, order=args.order)
+    write_c3d(c3d_path, args.file, [NewPoint(label, result.position[:, j], "marker")
+                                    for j, label in enumerate(trial.labels)], replace=True)
+    arrays = {"labels": np.array(trial.labels), "rate": trial.rate, "first_frame": trial.first_frame,
+              "position": result.position, "velocity": result.velocity, "acceleration": result.acceleration,
+              "position_std": result.position_std, "velocity_std": result.velocity_std,
+              "acceleration_std": result.acceleration_std, "process_noise": result.process_noise,
+              "measurement_noise": result.measurement_noise, "cutoff_hz": result.cutoff,
+              "units": np.array("position m, velocity m/s, acceleration m/s^2, process_noise m^2/s^4 per sample, "
+                                "measurement_noise m, rate Hz")}
+    if result.jerk is not None:
+        arrays.update(jerk=result.jerk, jerk_std=result.jerk_std)
+    with atomic_output(npz_path) as temporary:
+        np.savez_compressed(temporary, **arrays)
+    present = np.isfinite(trial.markers[..., 0]).any(axis=0)
+    print(f"smoothed {int(present.sum())} of {len(trial.labels)} points of {args.file} "
+          f"({trial.n_frames} frames at {trial.rate:g} Hz)")
+    if present.any():
+        print(f"measurement noise {np.median(result.measurement_noise[present]) * 1e3:.2f} mm (median), "
+              f"equivalent cut-off {np.median(result.cutoff[present]):.1f} Hz (median)")
+    print(f"gaps bridged: {len(result.bridged_gaps)}")
+    edges = [g for g in result.unbridged_gaps if present[g.marker] and (g.first == 0 or
+                                                                          g.first + g.length >= trial.n_frames)]
+    interior = [g for g in result.unbridged_gaps if present[g.marker] and g not in edges]
+    if edges:
+        print(f"not extrapolated: {len(edges)} stretches before a marker's first or after its last sample "
+              f"({len({g.marker for g in edges})} markers)")
+    if interior:
+        print(f"gaps left open (longer than {args.max_gap:g} s):")
+        for line in describe_gaps(tuple(interior), trial.labels, trial.first_frame, trial.n_frames):
+            print(f"  {line}")
+    print(f"wrote {c3d_path} and {npz_path}")
+    return 0
+
+
 # ------------------------------------------------------------------------------------------------- validate
 def _args_validate(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=Path("reports"), help="output folder (default: reports/)")
@@ -115,6 +183,8 @@ def _run_validate(args: argparse.Namespace) -> int:
 
 COMMANDS: dict[str, tuple[str, Callable, Callable]] = {
     "info": ("summarise a trial: markers and gaps, force plates, events, subject", _args_info, _run_info),
+    "smooth": ("Kalman/RTS smoothing of all points: smoothed.c3d (gaps bridged) and derivatives.npz",
+               _args_smooth, _run_smooth),
     "validate": ("scripted validation run on the bundled data; PDF/PNG reports and summary.json",
                  _args_validate, _run_validate),
 }
@@ -148,6 +218,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(f"mobilebody {args.command}: error: {exc}", file=sys.stderr)
         return 1
+    except BrokenPipeError:   # output piped into e.g. `head`
+        return 0
     except KeyboardInterrupt:
         print(f"mobilebody {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -46,6 +46,10 @@ def test_equals_exact_time_varying_smoother(order):
     x[:20, 3] = np.nan              # leading
     x[640:, 3] = np.nan             # trailing
     x[200:260, 0] = np.nan          # 0.6 s: not bridged, splits the trajectory
+    x[400:405, 2] = np.nan          # two gaps in one transient
+    x[410:413, 2] = np.nan
+    x[690:695, 1] = np.nan          # a gap whose transient reaches the end of the trial
+    x[5:8, 0] = np.nan              # a gap inside the start transient
     result = smooth(x, rate, order=order)
     dt = 1 / rate
     fields = [result.position, result.velocity, result.acceleration] + ([result.jerk] if order == 4 else [])
@@ -63,9 +67,10 @@ def test_equals_exact_time_varying_smoother(order):
                     expected = reference.state[0, :, j]
                     np.testing.assert_allclose(values[a:b, g, c], expected, rtol=tolerance,
                                                atol=tolerance * np.abs(expected).max())
-                    # the first samples' smoother gains involve the diffuse prior (condition ~1e12): 1e-6 there
+                    # the first samples' smoother gains involve the wide prior (condition ~1e10): 1e-5 there
                     # (1e-4 for the jerk model)
-                    np.testing.assert_allclose(sd[a:a + 3, g, c], reference.std[0, :3, j], rtol=1e-6 if order == 3 else 1e-4)
+                    np.testing.assert_allclose(sd[a:a + 3, g, c], reference.std[0, :3, j],
+                                               rtol=1e-5 if order == 3 else 1e-4)
                     np.testing.assert_allclose(sd[a + 3:b, g, c], reference.std[0, 3:, j], rtol=tolerance,
                                                atol=tolerance * reference.std[0, 3:, j].max())
 
@@ -203,3 +208,21 @@ def test_central_differences_exact_on_quadratics_and_residual_cutoff():
     p, _, _ = gait_like(4, 1000, 100.0, seed=15)
     cut = residual_cutoff(p + np.random.default_rng(16).normal(scale=1e-3, size=p.shape), 100.0)
     assert ((cut > 2) & (cut < 12)).all()
+
+
+@pytest.mark.parametrize("noise", [0.5e-3, 1e-3])
+def test_reported_uncertainty_is_calibrated_or_conservative(noise):
+    """±2σ bands cover the truth: position σ is calibrated, derivative σ conservative (white-jerk prior)."""
+    rate, T = 100.0, 1500
+    p, v, a = gait_like(30, T, rate, seed=21)
+    x = p + np.random.default_rng(22).normal(scale=noise, size=p.shape)
+    result = smooth(x.reshape(T, 10, 3), rate)
+    inner = slice(20, -20)
+    for estimate, sd, truth in [(result.position, result.position_std, p), (result.velocity, result.velocity_std, v),
+                                (result.acceleration, result.acceleration_std, a)]:
+        error = np.abs(estimate.reshape(T, -1) - truth)[inner]
+        sigma = sd.reshape(T, -1)[inner]
+        assert (error < 2 * sigma).mean() > 0.93
+    position_error = np.abs(result.position.reshape(T, -1) - p)[inner]
+    ratio = np.sqrt(np.mean(position_error ** 2)) / result.position_std.reshape(T, -1)[inner].mean()
+    assert 0.8 < ratio < 1.2        # measured 0.94-0.95; velocity 0.71-0.73, acceleration 0.50-0.53

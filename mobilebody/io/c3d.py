@@ -343,6 +343,10 @@ def write_c3d(path: str | Path, source: str | Path, points: Sequence[NewPoint], 
     residuals = np.asarray(meta.get("residuals", np.zeros((1,) + data.shape[1:])), dtype=float)
     masks = np.asarray(meta.get("camera_masks", np.zeros((7,) + data.shape[1:], bool)), dtype=bool)
 
+    prefixes = [p for p in _strings(parameters.get("SUBJECTS", {}), "LABEL_PREFIXES") if p]
+    uses_prefixes = _value(parameters.get("SUBJECTS", {}), "USES_PREFIXES")
+    uses = bool(np.ravel(uses_prefixes)[0]) if uses_prefixes is not None and np.size(uses_prefixes) else False
+    bare = [_strip_prefix(name, prefixes, uses) for name in labels]   # labels as Trial shows them
     groups = {name: _strings(point_group, name) for name in set(_KIND_GROUP.values())}
     new_cols, new_res = [], []
     for point in points:
@@ -355,22 +359,25 @@ def write_c3d(path: str | Path, source: str | Path, points: Sequence[NewPoint], 
         finite = np.isfinite(scaled).all(axis=1)
         column = np.vstack([np.where(finite[:, None], scaled, 0.0).T, np.ones(n_frames)])
         residual = np.where(finite, 0.0, -1.0)
-        if point.label in labels:
+        existing = labels.index(point.label) if point.label in labels else (
+            bare.index(point.label) if point.label in bare else None)
+        if existing is not None:
             if not replace:
                 raise OutputPathError(f"{source}: already has a point {point.label!r}; "
                                       f"pass replace=True to overwrite it")
-            j = labels.index(point.label)
+            j = existing
             data[:, j] = column
             residuals[0, j] = residual
             descriptions[j] = point.description or descriptions[j]
         else:
             labels.append(point.label)
+            bare.append(point.label)
             descriptions.append(point.description)
             new_cols.append(column)
             new_res.append(residual)
-        group = _KIND_GROUP[point.kind]
-        if point.label not in groups[group]:
-            groups[group].append(point.label)
+            group = _KIND_GROUP[point.kind]      # new labels are listed in their type group;
+            if point.label not in groups[group]:  # replaced ones keep the classification they had
+                groups[group].append(point.label)
     if new_cols:
         data = np.concatenate([data, np.stack(new_cols, axis=1)], axis=1)
         residuals = np.concatenate([residuals, np.stack(new_res, axis=0)[None]], axis=1)

@@ -2,7 +2,7 @@
 Butterworth/central-difference alternative for comparison."""
 
 from .butterworth import butterworth_smooth, central_differences, lowpass, residual_cutoff
-from .smoothing import DEFAULT_MEASUREMENT_NOISE, GapReport, Smoothed, smooth
+from .smoothing import DEFAULT_MEASUREMENT_NOISE, GapReport, Smoothed, describe_gaps, smooth, smooth_trial
 
-__all__ = ["smooth", "Smoothed", "GapReport", "DEFAULT_MEASUREMENT_NOISE", "butterworth_smooth", "lowpass",
+__all__ = ["smooth", "smooth_trial", "describe_gaps", "Smoothed", "GapReport", "DEFAULT_MEASUREMENT_NOISE", "butterworth_smooth", "lowpass",
            "residual_cutoff", "central_differences"]

@@ -34,7 +34,7 @@ import scipy.linalg
 from .kalman import process_noise as _unit_process_noise
 from .kalman import transition_matrix
 
-__all__ = ["smooth", "Smoothed", "GapReport", "DEFAULT_MEASUREMENT_NOISE"]
+__all__ = ["smooth", "smooth_trial", "describe_gaps", "Smoothed", "GapReport", "DEFAULT_MEASUREMENT_NOISE"]
 
 #: Default measurement noise (standard deviation per coordinate) of optical markers, m.
 DEFAULT_MEASUREMENT_NOISE = 0.7e-3
@@ -332,95 +332,160 @@ def _tune(z: np.ndarray, valid: np.ndarray, dt: float, rate: float, order: int, 
 
 # ------------------------------------------------------------------------------------------------ smoothing
 def _diffuse_prior(r: np.ndarray, n: int, dt: float) -> np.ndarray:
-    """Prior at the first sample of a segment: the measurement variance on p, diffuse derivatives."""
+    """Prior at the first sample of a segment: the measurement variance on p, wide on the derivatives.
+
+    Standard deviations 3 m/s, 100 m/s², 10⁴ m/s³: loose for any marker on a walking or running body, and not
+    wider, which would only worsen the conditioning of the first smoother gains.
+    """
     P0 = np.zeros((r.size, n, n))
     P0[:, 0, 0] = r
-    for i in range(1, n):
-        P0[:, i, i] = (10.0 ** (2 * i - 1)) ** 2   # (10 m/s)², (1000 m/s²)², (1e5 m/s³)²
+    for i, sd in zip(range(1, n), (3.0, 100.0, 1e4)):
+        P0[:, i, i] = sd ** 2
     return P0
+
+
+def _keep_disjoint(marker: np.ndarray, start: np.ndarray, length: np.ndarray, backward: bool) -> np.ndarray:
+    """Episodes to keep: per marker, in time order, an episode that starts inside the previous kept one is
+    already part of it (that one ran through it with the true measurement pattern) and is dropped."""
+    keep = np.zeros(marker.size, bool)
+    order = np.lexsort((-start if backward else start, marker))
+    last_marker, bound = -1, 0
+    for c in order:   # loop over episodes (a few per marker), not over samples
+        if marker[c] != last_marker:
+            last_marker, bound = marker[c], (np.iinfo(np.int64).max if backward else -1)
+        fresh = start[c] < bound if backward else start[c] > bound
+        if fresh:
+            keep[c] = True
+            bound = start[c] - length[c] + 1 if backward else start[c] + length[c] - 1
+    return keep
 
 
 def _forward_covariances(layout: _Layout, valid: np.ndarray, steady: _Steady, F: np.ndarray, Q: np.ndarray,
                          r: np.ndarray, P0: np.ndarray):
-    """Exact prior/posterior covariances and gains; step by step only in transients, steady elsewhere."""
+    """Exact prior/posterior covariances and gains.
+
+    Every marker's covariance is at its steady state except in a transient *episode* after the start of a
+    segment or the start of a gap, until it is back at the steady state to 1e-12.  An episode depends only on
+    its marker's parameters and measurement pattern, so all episodes of all markers run together, aligned on
+    their own start: the Riccati recursion takes as many steps as the longest episode, not as the trial.
+    """
     G, T = valid.shape
     n = F.shape[0]
     prior = np.broadcast_to(steady.prior, (T, G, n, n)).copy()
     post = np.broadcast_to(steady.post, (T, G, n, n)).copy()
     gain = np.broadcast_to(steady.gain, (T, G, n)).copy()
-    gain[~(valid & layout.in_segment).T] = 0.0
-    exact = np.zeros((T, G), bool)
-    disturbed = (layout.seg_start | (layout.in_segment & ~valid)).any(axis=0)   # (T,)
-    events = np.flatnonzero(disturbed)
     measured = valid & layout.in_segment
+    gain[~measured.T] = 0.0
+    exact = np.zeros((T, G), bool)
+    gap = layout.in_segment & ~valid
+    gap_start = gap & ~np.pad(gap, ((0, 0), (1, 0)))[:, :-1]
+    marker, start = np.nonzero(layout.seg_start | gap_start)
+    if marker.size == 0:
+        return prior, post, gain, exact
+    is_segment_start = layout.seg_start[marker, start]
+    E = marker.size
+    current = steady.post[marker].copy()
+    running = np.ones(E, bool)
+    length = np.zeros(E, np.int64)
+    history: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
     Ft = F.T
-    P = steady.post.copy()
-    active = np.zeros(G, bool)
-    k = int(events[0]) if events.size else T
-    while k < T:
-        start = layout.seg_start[:, k]
-        P_prior = F @ P @ Ft + Q
+    tau = 0
+    while running.any():
+        idx = np.flatnonzero(running)
+        k = start[idx] + tau
+        inside = (k < T)
+        inside[inside] &= layout.in_segment[marker[idx[inside]], k[inside]]
+        running[idx[~inside]] = False
+        idx, k = idx[inside], k[inside]
+        if idx.size == 0:
+            break
+        g = marker[idx]
+        P_prior = F @ current[idx] @ Ft + Q[g]
         P_prior = 0.5 * (P_prior + np.swapaxes(P_prior, 1, 2))
-        P_prior[start] = P0[start]
-        idle = ~layout.in_segment[:, k]
-        P_prior[idle] = steady.prior[idle]
-        S = P_prior[:, 0, 0] + r
+        if tau == 0:
+            fresh = is_segment_start[idx]
+            P_prior[fresh] = P0[g[fresh]]
+        S = P_prior[:, 0, 0] + r[g]
         K = P_prior[:, :, 0] / S[:, None]
-        K[~measured[:, k]] = 0.0
+        ok = measured[g, k]
+        K[~ok] = 0.0
         P = _joseph(P_prior, K, S)
-        P[idle] = steady.post[idle]
-        prior[k], post[k], gain[k] = P_prior, P, K
-        active |= start | (layout.in_segment[:, k] & ~valid[:, k])
-        exact[k] = active
-        settled = (measured[:, k] & (_deviation(P, steady.post, steady.scale_post) < _CONVERGED)
-                   & (_deviation(P_prior, steady.prior, steady.scale_prior) < _CONVERGED))
-        active &= ~(settled | idle)
-        if active.any():
-            k += 1
-        else:
-            later = events[events > k]
-            P = steady.post.copy()
-            k = int(later[0]) if later.size else T
+        current[idx] = P
+        history.append((idx, P_prior, P, K))
+        length[idx] = tau + 1
+        settled = ok & (_deviation(P, steady.post[g], steady.scale_post[g]) < _CONVERGED) \
+            & (_deviation(P_prior, steady.prior[g], steady.scale_prior[g]) < _CONVERGED)
+        running[idx[settled]] = False
+        tau += 1
+    keep = _keep_disjoint(marker, start, length, backward=False)
+    for tau, (idx, P_prior, P, K) in enumerate(history):
+        chosen = keep[idx]
+        c = idx[chosen]
+        k, g = start[c] + tau, marker[c]
+        prior[k, g], post[k, g], gain[k, g] = P_prior[chosen], P[chosen], K[chosen]
+        exact[k, g] = True
     return prior, post, gain, exact
 
 
 def _backward_covariances(layout: _Layout, steady: _Steady, prior: np.ndarray, post: np.ndarray,
                           exact: np.ndarray, F: np.ndarray):
-    """Smoother gains ``C_k`` and smoothed covariances; step by step only near segment ends and transients."""
+    """Smoother gains ``C_k = P_k Fᵀ (P⁻_{k+1})⁻¹`` and smoothed covariances
+    ``P̂_k = P_k + C_k (P̂_{k+1} − P⁻_{k+1}) C_kᵀ``, by episodes as in :func:`_forward_covariances`.
+
+    Backward episodes start at each segment end (``P̂ = P``) and at the last sample of each forward transient,
+    and run backward in time until the smoothed covariance is steady again to 1e-12.
+    """
     T, G, n, _ = post.shape
     gains = np.broadcast_to(steady.smoother, (T, G, n, n)).copy()
     smoothed = np.broadcast_to(steady.smoothed, (T, G, n, n)).copy()
-    ends = layout.seg_end.T                                       # (T, G)
+    ends = layout.seg_end.T                                                     # (T, G)
     forward_exact = exact | np.vstack([exact[1:], np.zeros((1, G), bool)])
-    disturbed = np.flatnonzero((ends | forward_exact).any(axis=1))
+    last_exact = forward_exact & ~np.vstack([forward_exact[1:], np.zeros((1, G), bool)])
+    k_start, marker = np.nonzero(ends | last_exact)
+    if marker.size == 0:
+        return gains, smoothed
+    start = k_start
+    at_end = ends[start, marker]
+    E = marker.size
+    current = steady.smoothed[marker].copy()
+    running = np.ones(E, bool)
+    length = np.zeros(E, np.int64)
+    history = []
     Ft = F.T
-    active = np.zeros(G, bool)
-    Ps = steady.smoothed.copy()
-    k = int(disturbed[-1]) if disturbed.size else -1
-    while k >= 0:
-        if k + 1 < T:
-            C = post[k] @ Ft @ np.linalg.inv(prior[k + 1])
-            P_new = post[k] + C @ (Ps - prior[k + 1]) @ np.swapaxes(C, 1, 2)
-        else:
-            C = np.zeros((G, n, n))
-            P_new = post[k].copy()
-        end = ends[k]
-        C[end] = 0.0
-        P_new[end] = post[k][end]
-        idle = ~layout.in_segment[:, k]
-        C[idle] = steady.smoother[idle]
-        P_new[idle] = steady.smoothed[idle]
-        Ps = 0.5 * (P_new + np.swapaxes(P_new, 1, 2))
-        gains[k], smoothed[k] = C, Ps
-        active |= end | forward_exact[k]
-        settled = ~forward_exact[k] & ~end & (_deviation(Ps, steady.smoothed, steady.scale_smoothed) < _CONVERGED)
-        active &= ~(settled | idle)
-        if active.any():
-            k -= 1
-        else:
-            earlier = disturbed[disturbed < k]
-            Ps = steady.smoothed.copy()
-            k = int(earlier[-1]) if earlier.size else -1
+    tau = 0
+    while running.any():
+        idx = np.flatnonzero(running)
+        k = start[idx] - tau
+        inside = k >= 0
+        inside[inside] &= layout.in_segment[marker[idx[inside]], k[inside]]
+        running[idx[~inside]] = False
+        idx, k = idx[inside], k[inside]
+        if idx.size == 0:
+            break
+        g = marker[idx]
+        end = at_end[idx] if tau == 0 else np.zeros(idx.size, bool)
+        has_next = k + 1 < T
+        C = np.zeros((idx.size, n, n))
+        P_new = post[k, g].copy()
+        step = has_next & ~end
+        if step.any():
+            kk, gg = k[step], g[step]
+            Cs = post[kk, gg] @ Ft @ np.linalg.inv(prior[kk + 1, gg])
+            C[step] = Cs
+            P_new[step] = post[kk, gg] + Cs @ (current[idx[step]] - prior[kk + 1, gg]) @ np.swapaxes(Cs, 1, 2)
+        current[idx] = P_new
+        history.append((idx, C, P_new))
+        length[idx] = tau + 1
+        settled = ~forward_exact[k, g] & ~end \
+            & (_deviation(P_new, steady.smoothed[g], steady.scale_smoothed[g]) < _CONVERGED)
+        running[idx[settled]] = False
+        tau += 1
+    keep = _keep_disjoint(marker, start, length, backward=True)
+    for tau, (idx, C, P_new) in enumerate(history):
+        chosen = keep[idx]
+        c = idx[chosen]
+        k, g = start[c] - tau, marker[c]
+        gains[k, g], smoothed[k, g] = C[chosen], P_new[chosen]
     return gains, smoothed
 
 
@@ -549,3 +614,22 @@ def smooth(x, rate: float, *, measurement_noise: float | str = "estimate",
                     jerk=field(3, states) if order == 4 else None, jerk_std=field(3, std) if order == 4 else None,
                     process_noise=q, measurement_noise=np.sqrt(r), cutoff=cutoff, loglik=loglik,
                     bridged_gaps=layout.bridged, unbridged_gaps=layout.unbridged, rate=float(rate))
+
+
+def smooth_trial(trial, **options) -> Smoothed:
+    """:func:`smooth` applied to all length-valued points of a :class:`~mobilebody.trial.Trial` (T, N, 3)."""
+    return smooth(trial.markers, trial.rate, **options)
+
+
+def describe_gaps(gaps: tuple[GapReport, ...], labels, first_frame: int = 1, n_frames: int | None = None) -> list[str]:
+    """One line per gap: marker label, Vicon frames and length; gaps at the ends of the trial are marked."""
+    lines = []
+    for g in gaps:
+        where = ""
+        if g.first == 0:
+            where = ", before the first sample"
+        elif n_frames is not None and g.first + g.length >= n_frames:
+            where = ", after the last sample"
+        lines.append(f"{labels[g.marker]}: frames {g.first + first_frame}-{g.first + first_frame + g.length - 1} "
+                     f"({g.length} frames{where})")
+    return lines

@@ -1,0 +1,87 @@
+"""Smoothing a 60-marker × 3000-frame trial: MobileBody's batched self-tuning smoother against a per-marker loop
+over filterpy's KalmanFilter + rts_smoother (the same model and noise levels), on one core.
+
+Prints the time of ``smooth`` (tuning included), the filterpy loop's time, their ratio, and the largest
+difference between the two results.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+from filterpy.common import Q_discrete_white_noise  # noqa: E402
+from filterpy.kalman import KalmanFilter  # noqa: E402
+
+from mobilebody.preprocess import smooth  # noqa: E402
+from mobilebody.preprocess.kalman import transition_matrix  # noqa: E402
+from mobilebody.preprocess.smoothing import _diffuse_prior  # noqa: E402
+
+
+def trial(n_markers=60, T=3000, rate=100.0, seed=0):
+    """Gait-like trajectories (progression + stride harmonics), 0.7 mm noise, gaps in a sixth of the markers."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(T) / rate
+    x = np.zeros((T, n_markers * 3))
+    for j in range(x.shape[1]):
+        x[:, j] = rng.uniform(-1.3, 1.3) * t
+        stride = rng.uniform(0.8, 1.1)
+        for h in range(1, 9):
+            x[:, j] += 0.06 / h ** 2.5 * np.sin(2 * np.pi * h * stride * t + rng.uniform(0, 2 * np.pi))
+    x = (x + rng.normal(scale=7e-4, size=x.shape)).reshape(T, n_markers, 3)
+    for m in range(0, n_markers, 6):
+        for start in rng.integers(100, T - 100, size=2):
+            x[start:start + rng.integers(3, 20), m] = np.nan
+    return x, rate
+
+
+def filterpy_loop(x, rate, q, r):
+    """The reference way: one KalmanFilter per coordinate, batch_filter + rts_smoother."""
+    T, N, _ = x.shape
+    dt = 1.0 / rate
+    out = np.full_like(x, np.nan)
+    for m in range(N):
+        for c in range(3):
+            z = x[:, m, c]
+            first = int(np.flatnonzero(np.isfinite(z))[0])
+            kf = KalmanFilter(dim_x=3, dim_z=1)
+            kf.F = transition_matrix(dt)
+            kf.H = np.eye(1, 3)
+            kf.Q = Q_discrete_white_noise(dim=3, dt=dt, var=q[m])
+            kf.R = np.array([[r[m]]])
+            kf.x = np.array([[z[first]], [0.0], [0.0]])
+            kf.P = _diffuse_prior(np.array([r[m]]), 3, dt)[0]
+            zs = [None if not np.isfinite(v) else np.array([[v]]) for v in z[first:]]
+            means, covs, _, _ = kf.batch_filter(zs, update_first=True)
+            xs, _, _, _ = kf.rts_smoother(means, covs)
+            out[first:, m, c] = xs[:, 0, 0]
+    return out
+
+
+def main():
+    x, rate = trial()
+    smooth(x[:300], rate)                      # warm-up (imports, caches)
+    times = []
+    for _ in range(5):
+        start = time.perf_counter()
+        result = smooth(x, rate)
+        times.append(time.perf_counter() - start)
+    ours = min(times)
+    start = time.perf_counter()
+    reference = filterpy_loop(x, rate, result.process_noise, result.measurement_noise ** 2)
+    theirs = time.perf_counter() - start
+    both = np.isfinite(result.position) & np.isfinite(reference)
+    difference = np.abs(result.position[both] - reference[both]).max()
+    print(f"trial: {x.shape[1]} markers x {x.shape[0]} frames at {rate:g} Hz, "
+          f"{int(np.isnan(x[..., 0]).any(axis=0).sum())} markers with gaps")
+    print(f"mobilebody smooth (self-tuning, batched):   {ours:8.3f} s  (best of 5; target <= 0.2 s)")
+    print(f"filterpy KalmanFilter + rts_smoother loop:  {theirs:8.3f} s  (same q, r; no tuning)")
+    print(f"speed-up: {theirs / ours:.0f}x   largest position difference: {difference:.1e} m")
+
+
+if __name__ == "__main__":
+    main()

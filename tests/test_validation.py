@@ -34,3 +34,13 @@ def test_summary_metrics(report):
     assert trials["c3dorg-09-raw"]["markers_with_gaps"] == 18
     assert trials["qualisys-walk"]["plate_types"] == [3, 3]
     assert 1.0 < max(trials["btk-b-motion-ff"]["peak_vertical_force_bw"]) < 1.25   # README: ~1.13 BW
+
+
+def test_preprocessing_study(report):
+    study = json.loads((report / "summary.json").read_text())["studies"]["preprocessing"]
+    for case, methods in study["synthetic_relative_rms_error"].items():
+        butter = methods["Butterworth (Winter fc) + central differences"]["acceleration"]
+        assert methods["Kalman/RTS, σ estimated"]["acceleration"] < butter, case
+    for name, trial in study["trial_noise"].items():
+        assert 0.05 < trial["median_sigma_mm"] < 3.0, name       # optical-marker noise levels
+    assert (report / "preprocessing_accuracy.png").exists()

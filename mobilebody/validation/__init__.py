@@ -5,6 +5,8 @@ Studies so far:
 * **data summary** — for every bundled marker trial: frames, rate, marker presence and gaps, force-plate peaks
   (in body weights when the subject's mass is known), events; for static trials on force plates, the quiet-
   standing check (mean total vertical force / body weight).
+* **preprocessing** — Kalman/RTS smoothing (σ estimated and fixed) against Butterworth with Winter's cut-off
+  and central differences, on seeded gait-like signals with known derivatives; noise levels of raw trials.
 
 Later studies (Plug-in-Gait vs Vicon, knee angles, tibia fluctuation, inverse dynamics, foot, MRI) add their
 figures and metrics through the same :class:`Study` mechanism.
@@ -126,7 +128,105 @@ def data_summary(data: Path, progress: Callable[[str], None]) -> StudyResult:
     return result
 
 
-STUDIES: tuple[Study, ...] = (Study("data summary", data_summary),)
+def gait_like_signals(n_series: int, T: int, rate: float, seed: int):
+    """Seeded gait-like test trajectories with known derivatives: progression plus 8 stride harmonics (m)."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(T) / rate
+    p, v, a = (np.zeros((T, n_series)) for _ in range(3))
+    for j in range(n_series):
+        stride, speed = rng.uniform(0.8, 1.1), rng.uniform(-1.3, 1.3)
+        p[:, j] += speed * t
+        v[:, j] += speed
+        for h in range(1, 9):
+            amplitude, phase, w = 0.06 / h ** 2.5, rng.uniform(0, 2 * np.pi), 2 * np.pi * h * stride
+            p[:, j] += amplitude * np.sin(w * t + phase)
+            v[:, j] += amplitude * w * np.cos(w * t + phase)
+            a[:, j] -= amplitude * w * w * np.sin(w * t + phase)
+    return p, v, a
+
+
+def preprocessing(data: Path, progress: Callable[[str], None]) -> StudyResult:
+    """Kalman/RTS smoothing against Butterworth + central differences on known truth, and noise levels of
+    the bundled raw trials."""
+    from matplotlib.figure import Figure
+
+    from ..preprocess import DEFAULT_MEASUREMENT_NOISE, butterworth_smooth, smooth
+    from ..report.summary import table_figure
+
+    result = StudyResult("preprocessing")
+    rate, T = 100.0, 1000
+    rows, errors = [], {}
+    for noise in (0.5e-3, 1.0e-3):
+        for gaps in (False, True):
+            progress(f"smoothing {noise * 1e3:g} mm{' gaps' if gaps else ''}")
+            p, v, a = gait_like_signals(30, T, rate, seed=5)
+            x = p + np.random.default_rng(6).normal(scale=noise, size=p.shape)
+            if gaps:
+                x[300:315, ::3] = np.nan
+                x[600:604, 1::3] = np.nan
+            inner = slice(20, -20)
+            rms = lambda est, truth: float(np.sqrt(np.nanmean((est[inner] - truth[inner]) ** 2)))  # noqa: E731
+            scale_a, scale_v = np.sqrt(np.mean(a ** 2)), np.sqrt(np.mean(v ** 2))
+            methods = {"Kalman/RTS, σ estimated": smooth(x.reshape(T, 10, 3), rate),
+                       "Kalman/RTS, σ = 0.7 mm": smooth(x.reshape(T, 10, 3), rate,
+                                                        measurement_noise=DEFAULT_MEASUREMENT_NOISE)}
+            key = f"{noise * 1e3:g} mm noise{', gaps' if gaps else ''}"
+            errors[key] = {}
+            for name, res in methods.items():
+                errors[key][name] = (rms(res.acceleration.reshape(T, -1), a) / scale_a,
+                                     rms(res.velocity.reshape(T, -1), v) / scale_v)
+            butter = butterworth_smooth(x, rate)
+            errors[key]["Butterworth (Winter fc) + central differences"] = (
+                rms(butter.acceleration, a) / scale_a, rms(butter.velocity, v) / scale_v)
+            for name, (acc, vel) in errors[key].items():
+                rows.append([key, name, f"{100 * acc:.1f}", f"{100 * vel:.2f}"])
+    result.metrics["synthetic_relative_rms_error"] = {
+        k: {name: {"acceleration": round(acc, 4), "velocity": round(vel, 5)} for name, (acc, vel) in d.items()}
+        for k, d in errors.items()}
+
+    fig = Figure(figsize=(8.27, 5.5))
+    ax = fig.add_subplot(111)
+    names = list(next(iter(errors.values())))
+    width = 0.8 / len(names)
+    for i, name in enumerate(names):
+        ax.bar(np.arange(len(errors)) + i * width, [100 * errors[k][name][0] for k in errors], width, label=name)
+    ax.set_xticks(np.arange(len(errors)) + width * (len(names) - 1) / 2, list(errors), fontsize=8)
+    ax.set_ylabel("acceleration RMS error (% of signal RMS)")
+    ax.set_title("Differentiation accuracy on gait-like signals with known derivatives (30 series, 100 Hz)",
+                 fontsize=9)
+    ax.legend(fontsize=7)
+    result.figures["preprocessing_accuracy"] = fig
+
+    noise_rows = []
+    for name in ("c3dorg-09-raw", "c3dorg-03-raw", "qualisys-walk", "ist-gait", "opensim-walk", "btk-c-walk"):
+        progress(f"noise {name}")
+        trial = read_trial(data / datasets.BUNDLED[name])
+        measured = [trial.labels.index(n) for n in trial.measured_labels]
+        markers = trial.markers[:, measured]
+        present = np.isfinite(markers[..., 0]).sum(axis=0) > 50
+        res = smooth(markers[:, present], trial.rate)
+        sigma = float(np.median(res.measurement_noise)) * 1e3
+        cutoff = float(np.median(res.cutoff))
+        result.metrics.setdefault("trial_noise", {})[name] = {"median_sigma_mm": round(sigma, 3),
+                                                              "median_cutoff_hz": round(cutoff, 2),
+                                                              "markers": int(present.sum()),
+                                                              "bridged_gaps": len(res.bridged_gaps)}
+        noise_rows.append([name, f"{trial.rate:g}", str(int(present.sum())), f"{sigma:.3f}", f"{cutoff:.1f}",
+                           str(len(res.bridged_gaps))])
+    result.figures["preprocessing_table"] = table_figure(
+        "Preprocessing: Kalman/RTS smoothing", ["case", "method", "acc. error %", "vel. error %"], rows,
+        ["Relative RMS errors against the known derivatives (first/last 0.2 s excluded).",
+         "Noise levels estimated on real trials (median over markers): "
+         + "; ".join(f"{r[0]} {r[3]} mm, fc {r[4]} Hz" for r in noise_rows)],
+        widths=[0.22, 0.44, 0.15, 0.15])
+    best = {k: min(d, key=lambda name: d[name][0]) for k, d in errors.items()}
+    result.headline = [f"acceleration error, 1 mm noise: Kalman {100 * errors['1 mm noise']['Kalman/RTS, σ estimated'][0]:.1f} %"
+                       f" vs Butterworth {100 * errors['1 mm noise']['Butterworth (Winter fc) + central differences'][0]:.1f} %",
+                       f"best method per case: " + ", ".join(f"{k}: {v.split(',')[0]}" for k, v in best.items())]
+    return result
+
+
+STUDIES: tuple[Study, ...] = (Study("data summary", data_summary), Study("preprocessing", preprocessing))
 
 
 class _Progress:
@@ -159,7 +259,7 @@ def run_validation(out: Path | str = "reports", data: Path | str | None = None, 
 
     out = Path(out)
     data = Path(data) if data is not None else datasets.data_dir()
-    n_items = sum(1 for rel in datasets.BUNDLED.values() if rel.endswith((".c3d", ".trc")))
+    n_items = sum(1 for rel in datasets.BUNDLED.values() if rel.endswith((".c3d", ".trc"))) + 10
     bar = _Progress(n_items, progress)
     results = [study.run(data, bar) for study in studies]
     bar.close()

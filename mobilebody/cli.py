@@ -166,6 +166,40 @@ def _run_smooth(args: argparse.Namespace) -> int:
     return 0
 
 
+# ----------------------------------------------------------------------------------------------- kinematics
+def _args_kinematics(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("motion", type=Path, help="the motion trial (.c3d); give the static trial itself for its "
+                                                   "own outputs")
+    parser.add_argument("--static", type=Path, help="static calibration trial (.c3d)")
+    parser.add_argument("--model", choices=("pig",), default="pig", help="kinematic model (default: pig)")
+    parser.add_argument("--subject", type=Path, help="subject measurements: .vsk, .mp, .json or .toml "
+                                                     "(default: the C3D PROCESSING group)")
+    parser.add_argument("--hjc", choices=("davis", "harrington"), default="davis", help="hip joint centre method")
+    parser.add_argument("--marker-diameter", type=float, help="marker diameter in mm (default: subject, else 14)")
+    parser.add_argument("--flat-foot", choices=("none", "both", "left", "right"),
+                        help="Plug-in-Gait flat-foot option (default: subject's Left/RightFootFlat, else none)")
+    parser.add_argument("--out", type=Path, required=True, help="output folder (outputs.c3d, angles.csv)")
+
+
+def _run_kinematics(args: argparse.Namespace) -> int:
+    from .kinematics.output import run_pig, write_kinematics
+
+    diameter = args.marker_diameter / 1000.0 if args.marker_diameter is not None else None
+    run = run_pig(args.motion, args.static, args.subject, hjc=args.hjc, marker_diameter=diameter,
+                  flat_foot=args.flat_foot)
+    c3d_path, csv_path = write_kinematics(args.out, args.motion, run)
+    p = run.result.parameters
+    print(f"Plug-in-Gait ({p.hjc} hip centres) on {args.motion}"
+          f"{' (static trial: its own outputs)' if run.static else ''}; subject from {run.subject_source}")
+    print(f"InterAsisDistance {p.inter_asis * 1000:.2f} mm, marker diameter {p.marker_diameter * 1000:g} mm, "
+          f"StaticPlantFlex {np.degrees(p.static_plantar_flexion[0]):.3f} / {np.degrees(p.static_plantar_flexion[1]):.3f} deg, "
+          f"StaticRotOff {np.degrees(p.static_rotation_offset[0]):.3f} / {np.degrees(p.static_rotation_offset[1]):.3f} deg")
+    valid = np.isfinite(run.result.angles["LHipAngles"][:, 0]).mean()
+    print(f"frames with outputs: {100 * valid:.1f} %")
+    print(f"wrote {c3d_path} and {csv_path}")
+    return 0
+
+
 # ------------------------------------------------------------------------------------------------- validate
 def _args_validate(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=Path("reports"), help="output folder (default: reports/)")
@@ -183,6 +217,8 @@ def _run_validate(args: argparse.Namespace) -> int:
 
 COMMANDS: dict[str, tuple[str, Callable, Callable]] = {
     "info": ("summarise a trial: markers and gaps, force plates, events, subject", _args_info, _run_info),
+    "kinematics": ("joint angles and segment points of a kinematic model (Plug-in-Gait): outputs.c3d, angles.csv",
+                   _args_kinematics, _run_kinematics),
     "smooth": ("Kalman/RTS smoothing of all points: smoothed.c3d (gaps bridged) and derivatives.npz",
                _args_smooth, _run_smooth),
     "validate": ("scripted validation run on the bundled data; PDF/PNG reports and summary.json",

@@ -308,7 +308,8 @@ _KIND_GROUP = {"angle": "ANGLES", "force": "FORCES", "moment": "MOMENTS", "power
 _KIND_SCALE = {"angle": 180.0 / np.pi, "force": 1.0, "moment": 1000.0, "power": 1.0, "scalar": 1.0}
 
 
-def write_c3d(path: str | Path, source: str | Path, points: Sequence[NewPoint], *, replace: bool = False) -> Path:
+def write_c3d(path: str | Path, source: str | Path, points: Sequence[NewPoint], *, replace: bool = False,
+              keep_existing_as: str | None = None) -> Path:
     """Write ``source`` to ``path`` with ``points`` added.
 
     Every original point, analog channel, event and parameter is kept as it is in ``source``; the new labels
@@ -323,6 +324,9 @@ def write_c3d(path: str | Path, source: str | Path, points: Sequence[NewPoint], 
     replace : bool
         Overwrite points of ``source`` that have the same label (by default that is an error, because it
         would discard data of the input).
+    keep_existing_as : str, optional
+        Instead, keep such an existing point under its label plus this suffix (e.g. ``"_input"``: the
+        trial's own ``LKneeAngles`` become ``LKneeAngles_input``) and write the new one under the label.
     """
     path, source = Path(path), Path(source)
     check_not_input(path, [source])
@@ -361,6 +365,16 @@ def write_c3d(path: str | Path, source: str | Path, points: Sequence[NewPoint], 
         residual = np.where(finite, 0.0, -1.0)
         existing = labels.index(point.label) if point.label in labels else (
             bare.index(point.label) if point.label in bare else None)
+        if existing is not None and keep_existing_as:
+            kept = labels[existing] + keep_existing_as
+            if kept in labels or kept in bare:
+                raise OutputPathError(f"{source}: cannot keep {point.label!r} as {kept!r}: that label exists")
+            labels[existing] = kept
+            bare[existing] = bare[existing] + keep_existing_as
+            for group_names in groups.values():
+                if point.label in group_names:
+                    group_names[group_names.index(point.label)] = kept
+            existing = None
         if existing is not None:
             if not replace:
                 raise OutputPathError(f"{source}: already has a point {point.label!r}; "

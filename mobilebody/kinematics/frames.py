@@ -1,0 +1,132 @@
+"""Vectorised frame geometry: unit vectors, axis frames, the chord function, Cardan angles, elementary rotations.
+
+Arrays are time first: points ``(T, 3)``, rotations ``(T, 3, 3)`` whose columns are the segment axes expressed in
+the lab (``R_lab_segment``).  All functions broadcast over leading axes; no loop over frames.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["unit", "axes", "chord", "cardan_yxz", "cardan_yxz_between", "rot_x", "rot_y", "rot_z", "unwrap_angles", "relative",
+           "to_local", "to_lab"]
+
+
+def unit(v: np.ndarray) -> np.ndarray:
+    """``v / |v|`` along the last axis (NaN where ``v`` is NaN or zero)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def axes(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Stack three axis vectors ``(..., 3)`` as the columns of ``(..., 3, 3)`` rotations."""
+    return np.stack([x, y, z], axis=-1)
+
+
+def chord(joint_marker: np.ndarray, top_joint: np.ndarray, stick: np.ndarray, offset: float | np.ndarray,
+          beta: float | np.ndarray = 0.0) -> np.ndarray:
+    """Plug-in-Gait's chord function: the joint centre ``J`` with ``|J − M| = offset``, ``∠(top, J, M) = 90°``.
+
+    ``J`` lies in the plane of the joint marker ``M``, the proximal joint centre ``top`` and the wand/stick
+    marker, on the side away from the stick; ``beta`` (ThighRotation / ShankRotation offsets) turns it out of
+    that plane about the line ``M → top``.  With ``X = top − M``, ``E = X × (X × (stick − M))/|…|``:
+
+        J = M + X · offset² / |X|² + R_X(β) E · offset · √(1 − offset² / |X|²)
+
+    Parameters
+    ----------
+    joint_marker, top_joint, stick : ndarray, shape (T, 3), m
+    offset : float, m
+        (joint width + marker diameter) / 2.
+    beta : float, rad
+    """
+    X = top_joint - joint_marker
+    T = stick - joint_marker
+    E = unit(np.cross(X, np.cross(X, T)))
+    length2 = np.einsum("...i,...i->...", X, X)[..., None]
+    along = offset * offset / length2
+    across = offset * np.sqrt(np.maximum(1.0 - along, 0.0))
+    if np.any(beta != 0):
+        n = unit(X)
+        E = np.cos(beta) * E + np.sin(beta) * np.cross(n, E)
+    return joint_marker + X * along + E * across
+
+
+def cardan_yxz(R: np.ndarray) -> np.ndarray:
+    """Angles ``(y, x, z)`` with ``R = R_y(y) R_x(x) R_z(z)`` (rotations about Y, then X′, then Z″), ``(..., 3)``."""
+    x = np.arcsin(np.clip(-R[..., 1, 2], -1.0, 1.0))
+    y = np.arctan2(R[..., 0, 2], R[..., 2, 2])
+    z = np.arctan2(R[..., 1, 0], R[..., 1, 1])
+    return np.stack([y, x, z], axis=-1)
+
+
+def cardan_yxz_between(R_lab_parent: np.ndarray, R_lab_child: np.ndarray) -> np.ndarray:
+    """``cardan_yxz(R_parentᵀ R_child)`` computing only the five entries it needs (dot products of axes)."""
+    def entry(i: int, j: int) -> np.ndarray:
+        return np.einsum("...k,...k->...", R_lab_parent[..., :, i], R_lab_child[..., :, j])
+
+    x = np.arcsin(np.clip(-entry(1, 2), -1.0, 1.0))
+    y = np.arctan2(entry(0, 2), entry(2, 2))
+    z = np.arctan2(entry(1, 0), entry(1, 1))
+    return np.stack([y, x, z], axis=-1)
+
+
+def _rotation(angle, i: int, j: int) -> np.ndarray:
+    angle = np.asarray(angle, dtype=float)
+    c, s = np.cos(angle), np.sin(angle)
+    R = np.zeros(angle.shape + (3, 3))
+    k = 3 - i - j
+    R[..., k, k] = 1.0
+    R[..., i, i] = c
+    R[..., j, j] = c
+    R[..., i, j] = -s
+    R[..., j, i] = s
+    return R
+
+
+def rot_x(angle) -> np.ndarray:
+    """Rotation about X by ``angle`` (rad); broadcasts, shape ``angle.shape + (3, 3)``."""
+    return _rotation(angle, 1, 2)
+
+
+def rot_y(angle) -> np.ndarray:
+    """Rotation about Y by ``angle`` (rad)."""
+    return _rotation(angle, 2, 0)
+
+
+def rot_z(angle) -> np.ndarray:
+    """Rotation about Z by ``angle`` (rad)."""
+    return _rotation(angle, 0, 1)
+
+
+def relative(R_lab_parent: np.ndarray, R_lab_child: np.ndarray) -> np.ndarray:
+    """``R_parent_child = R_lab_parentᵀ R_lab_child``."""
+    return np.swapaxes(R_lab_parent, -1, -2) @ R_lab_child
+
+
+def to_local(R: np.ndarray, origin: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """Coordinates of lab ``point`` in the frame (``R``, ``origin``): ``Rᵀ (point − origin)``."""
+    return np.einsum("...ji,...j->...i", R, point - origin)
+
+
+def to_lab(R: np.ndarray, origin: np.ndarray, local: np.ndarray) -> np.ndarray:
+    """Lab coordinates of ``local`` given in the frame (``R``, ``origin``): ``origin + R local``."""
+    return origin + np.einsum("...ij,...j->...i", R, local)
+
+
+def unwrap_angles(angles: np.ndarray) -> np.ndarray:
+    """Remove 2π jumps along time (axis 0) in each component; NaN frames are skipped (the next valid frame is
+    unwrapped against the last valid one)."""
+    out = np.array(angles, dtype=float)
+    flat = out.reshape(out.shape[0], -1)
+    if np.isfinite(flat).all():
+        step = np.diff(flat, axis=0)
+        flat[1:] -= 2 * np.pi * np.cumsum(np.round(step / (2 * np.pi)), axis=0)
+        return out
+    for j in range(flat.shape[1]):   # over components (≤ 3), not frames
+        ok = np.isfinite(flat[:, j])
+        if ok.sum() > 1:
+            values = flat[ok, j]
+            values[1:] -= 2 * np.pi * np.cumsum(np.round(np.diff(values) / (2 * np.pi)))
+            flat[ok, j] = values
+    return out

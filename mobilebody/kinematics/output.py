@@ -1,0 +1,84 @@
+"""Running a kinematic model on files, and writing its outputs as Nexus does (C3D points and a CSV table).
+
+This is the library side of ``mobilebody kinematics``: subject measurements are taken from ``--subject`` if
+given, else from the static trial's PROCESSING group, else from the motion trial's; the static trial calibrates
+the model (InterAsisDistance, AsisTrocanterDistance when zero, StaticPlantFlex, StaticRotOff).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import SubjectParameterError
+from ..io import NewPoint, read_c3d, read_subject, write_c3d, write_csv
+from ..io._atomic import check_not_input
+from ..trial import Trial
+from .pig import ANGLE_NAMES, PigParameters, PigResult, calibrate, plug_in_gait
+
+__all__ = ["KinematicsRun", "run_pig", "write_kinematics"]
+
+
+@dataclass(frozen=True)
+class KinematicsRun:
+    trial: Trial
+    result: PigResult
+    static: bool
+    subject_source: str
+
+
+def _flat_foot_option(value: str | None):
+    return {None: None, "none": (False, False), "both": (True, True), "left": (True, False),
+            "right": (False, True)}[value]
+
+
+def run_pig(motion: str | Path, static: str | Path | None = None, subject: str | Path | None = None, *,
+            hjc: str = "davis", marker_diameter: float | None = None, flat_foot: str | None = None) -> KinematicsRun:
+    """Calibrate Plug-in-Gait on ``static`` (if given) and run it on ``motion``.
+
+    When ``motion`` and ``static`` are the same file, the static trial's own outputs are computed (Nexus's
+    static processing: the anatomical foot straight from the heel).
+    """
+    motion = Path(motion)
+    trial = read_c3d(motion, force_plates=False)
+    static_trial = read_c3d(static, force_plates=False) if static is not None else None
+    if subject is not None:
+        measured = read_subject(subject)
+    else:
+        candidates = [t.subject for t in (static_trial, trial) if t is not None and t.subject is not None]
+        if not candidates or not candidates[0].values:
+            raise SubjectParameterError(f"{motion}: no subject measurements: give --subject FILE "
+                                        f"(.vsk, .mp, .json, .toml) or a C3D with a PROCESSING group")
+        measured = candidates[0]
+    parameters = PigParameters.from_subject(measured, marker_diameter=marker_diameter,
+                                            flat_foot=_flat_foot_option(flat_foot), hjc=hjc)
+    if static_trial is not None:
+        parameters = calibrate(static_trial, parameters)
+    is_static = static is not None and Path(static).resolve() == motion.resolve()
+    result = plug_in_gait(trial, parameters, static=is_static)
+    return KinematicsRun(trial, result, is_static, measured.source)
+
+
+def write_kinematics(out_dir: str | Path, source: str | Path, run: KinematicsRun) -> tuple[Path, Path]:
+    """Write ``out_dir/outputs.c3d`` (the source with the model outputs added under Vicon's names; points the
+    source already had under those names are kept with the suffix ``_input``) and ``out_dir/angles.csv``."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    c3d_path, csv_path = out_dir / "outputs.c3d", out_dir / "angles.csv"
+    check_not_input(c3d_path, [source])
+    check_not_input(csv_path, [source])
+    result = run.result
+    points = [NewPoint(name, result.angles[name], "angle", "Plug-in-Gait (MobileBody)") for name in ANGLE_NAMES]
+    points += [NewPoint(name, values, "marker", "Plug-in-Gait bone (MobileBody)")
+               for name, values in result.segment_points.items()]
+    write_c3d(c3d_path, source, points, keep_existing_as="_input")
+    trial = run.trial
+    columns = {"frame": trial.frames, "time": trial.time}
+    for name in ANGLE_NAMES:
+        degrees = np.degrees(result.angles[name])
+        for k, axis in enumerate("XYZ"):
+            columns[f"{name}_{axis}"] = degrees[:, k]
+    write_csv(csv_path, columns, precision=8)
+    return c3d_path, csv_path

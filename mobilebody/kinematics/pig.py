@@ -1,0 +1,412 @@
+"""Plug-in-Gait lower body (CGM 1.0) as Vicon Nexus computes it, vectorised over frames.
+
+The baseline every MobileBody improvement is measured against.  Algorithms and constants follow Vicon's
+Plug-in-Gait (see ``shared/reference/plug-in-gait.md``):
+
+* pelvis: origin mid-ASIS, Y = LASI − RASI, X ⟂ Y towards mid-ASIS from SACR (or mid-PSIS), Z = X × Y;
+* hip joint centre by the Davis/Newington regression with PiG's constants (``C = 0.115·LL − 15.3`` mm,
+  θ = 0.5 rad, β = 0.314 rad, mean leg length for both sides), or Harrington et al. (2007);
+* knee and ankle joint centres by the chord function with (width + marker diameter)/2 and the ThighRotation /
+  ShankRotation offsets; torsioned tibia (ankle) and untorsioned tibia (knee, rotated by the tibial torsion);
+* uncorrected foot (Z from toe to ankle centre) and the anatomical foot (Z from toe to heel, flat-foot option)
+  related by the static offsets StaticPlantFlex / StaticRotOff (the third rotation discarded, as in PiG);
+* YXZ Cardan angles with Vicon's sign conventions, ankle with the 90° offset and its output order, pelvis and
+  foot progression relative to the progression frame; angles unwrapped over time;
+* Vicon's segment points (bones) PEL*, L/R FE*, TI*, FO*, TO*, with the bone lengths Nexus uses.
+
+All lengths are metres and angles radians; Vicon's millimetres and degrees appear only in ``io``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..errors import MobileBodyError, SubjectParameterError
+from ..subject import Subject
+from ..trial import Trial
+from .frames import (axes, cardan_yxz, cardan_yxz_between, chord, relative, rot_x, rot_y, rot_z, to_lab, unit,
+                     unwrap_angles)
+
+__all__ = ["PigParameters", "PigResult", "calibrate", "plug_in_gait", "progression_frame", "REQUIRED_MARKERS",
+           "REQUIRED_SUBJECT", "ANGLE_NAMES", "SEGMENT_POINT_NAMES", "STATIC_MARKERS"]
+
+SIDES = ("L", "R")
+_SIDE_NAME = {"L": "Left", "R": "Right"}
+#: +1 for the left side, −1 for the right: mirrors lateral directions and the sign tables.
+_MIRROR = {"L": 1.0, "R": -1.0}
+
+REQUIRED_MARKERS = ("LASI", "RASI", "LTHI", "LKNE", "LTIB", "LANK", "LTOE", "RTHI", "RKNE", "RTIB", "RANK", "RTOE")
+STATIC_MARKERS = REQUIRED_MARKERS + ("LHEE", "RHEE")
+REQUIRED_SUBJECT = ("Bodymass", "LeftLegLength", "RightLegLength", "LeftKneeWidth", "RightKneeWidth",
+                    "LeftAnkleWidth", "RightAnkleWidth")
+
+ANGLE_NAMES = tuple(f"{s}{name}" for s in SIDES for name in
+                    ("PelvisAngles", "HipAngles", "KneeAngles", "AnkleAngles", "FootProgressAngles"))
+SEGMENT_POINT_NAMES = ("PELO", "PELA", "PELL", "PELP") + tuple(
+    f"{s}{seg}{end}" for s in SIDES for seg in ("FE", "TI", "FO", "TO") for end in "OALP")
+
+_DAVIS_THETA = 0.5        # rad
+_DAVIS_BETA = 0.314       # rad
+#: Foot bone origin in the anatomical foot frame, in foot lengths (Nexus' foot mesh placement); y mirrored.
+_FOOT_BONE_ORIGIN = np.array([-11.0, 11.0, -120.0]) / 169.0
+
+
+@dataclass(frozen=True)
+class PigParameters:
+    """Subject measurements and calibrated offsets used by the model (SI: m, rad, kg); per side ``(L, R)``."""
+
+    body_mass: float
+    leg_length: tuple[float, float]
+    knee_width: tuple[float, float]
+    ankle_width: tuple[float, float]
+    asis_trochanter: tuple[float, float] = (0.0, 0.0)
+    inter_asis: float = 0.0
+    marker_diameter: float = 0.014
+    thigh_rotation: tuple[float, float] = (0.0, 0.0)
+    shank_rotation: tuple[float, float] = (0.0, 0.0)
+    tibial_torsion: tuple[float, float] = (0.0, 0.0)
+    static_plantar_flexion: tuple[float, float] = (0.0, 0.0)
+    static_rotation_offset: tuple[float, float] = (0.0, 0.0)
+    sole_delta: tuple[float, float] = (0.0, 0.0)
+    flat_foot: tuple[bool, bool] = (False, False)
+    hjc: str = "davis"
+    source: str = ""
+
+    def side(self, name: str, side: str):
+        return getattr(self, name)[SIDES.index(side)]
+
+    @classmethod
+    def from_subject(cls, subject: Subject, *, marker_diameter: float | None = None, flat_foot=None,
+                     hjc: str = "davis") -> PigParameters:
+        """Parameters from Vicon-named subject measurements; every missing required one is listed at once.
+
+        ``marker_diameter`` overrides the subject's ``MarkerDiameter`` (default 14 mm); ``flat_foot`` is a bool or
+        a (left, right) pair (default: the subject's LeftFootFlat/RightFootFlat, else False).
+        """
+        missing = [name for name in REQUIRED_SUBJECT if subject.get(name) in (None,)]
+        if missing:
+            raise SubjectParameterError(f"{subject.source or 'subject'}: missing subject measurements for "
+                                        f"Plug-in-Gait: {', '.join(missing)}")
+        if hjc not in ("davis", "harrington"):
+            raise ValueError(f"Expected `hjc` 'davis' or 'harrington', got {hjc!r}")
+
+        def pair(name: str, default: float = 0.0) -> tuple[float, float]:
+            return tuple(float(subject.side(s, name, default) or default) for s in ("Left", "Right"))
+
+        if flat_foot is None:
+            flat_foot = tuple(bool(subject.side(s, "FootFlat", 0.0)) for s in ("Left", "Right"))
+        elif isinstance(flat_foot, bool):
+            flat_foot = (flat_foot, flat_foot)
+        diameter = marker_diameter if marker_diameter is not None else (subject.get("MarkerDiameter") or 0.014)
+        return cls(body_mass=float(subject["Bodymass"]), leg_length=pair("LegLength"), knee_width=pair("KneeWidth"),
+                   ankle_width=pair("AnkleWidth"), asis_trochanter=pair("AsisTrocanterDistance"),
+                   inter_asis=float(subject.get("InterAsisDistance") or 0.0), marker_diameter=float(diameter),
+                   thigh_rotation=pair("ThighRotation"), shank_rotation=pair("ShankRotation"),
+                   tibial_torsion=pair("TibialTorsion"), static_plantar_flexion=pair("StaticPlantFlex"),
+                   static_rotation_offset=pair("StaticRotOff"), sole_delta=pair("SoleDelta"),
+                   flat_foot=tuple(flat_foot), hjc=hjc, source=subject.source)
+
+    def as_subject_values(self) -> dict[str, float]:
+        """The parameters under Vicon's names (SI), e.g. to write back as a subject file."""
+        out = {"Bodymass": self.body_mass, "InterAsisDistance": self.inter_asis,
+               "MarkerDiameter": self.marker_diameter}
+        for i, s in enumerate(("Left", "Right")):
+            for attr, name in (("leg_length", "LegLength"), ("knee_width", "KneeWidth"),
+                               ("ankle_width", "AnkleWidth"), ("asis_trochanter", "AsisTrocanterDistance"),
+                               ("thigh_rotation", "ThighRotation"), ("shank_rotation", "ShankRotation"),
+                               ("tibial_torsion", "TibialTorsion"), ("static_plantar_flexion", "StaticPlantFlex"),
+                               ("static_rotation_offset", "StaticRotOff"), ("sole_delta", "SoleDelta")):
+                out[s + name] = getattr(self, attr)[i]
+        return out
+
+
+@dataclass(frozen=True)
+class PigResult:
+    """Outputs of :func:`plug_in_gait` for one trial.
+
+    Attributes
+    ----------
+    angles : mapping of str to ndarray, shape (T, 3), rad
+        Vicon-named angles (``LHipAngles`` …), components X/Y/Z as Vicon writes them.
+    segment_points : mapping of str to ndarray, shape (T, 3), m
+        Vicon's bones (``PELO`` … ``RTOP``).
+    joint_centres : mapping of str to ndarray, shape (T, 3), m
+        ``LHJC``, ``LKJC``, ``LAJC`` (and R).
+    frames : mapping of str to ndarray, shape (T, 3, 3)
+        ``R_lab_segment`` of ``pelvis``, ``L/R femur``, ``L/R tibia`` (torsioned), ``L/R tibia_untorsioned``,
+        ``L/R foot`` (anatomical), ``L/R foot_uncorrected``.
+    progression : ndarray, shape (3, 3)
+        ``R_lab_progression``.
+    parameters : PigParameters
+    """
+
+    angles: Mapping[str, np.ndarray]
+    segment_points: Mapping[str, np.ndarray]
+    joint_centres: Mapping[str, np.ndarray]
+    frames: Mapping[str, np.ndarray]
+    progression: np.ndarray
+    parameters: PigParameters
+    source: str = ""
+    extras: Mapping[str, float] = field(default_factory=dict)
+
+
+# ------------------------------------------------------------------------------------------------- segments
+def _markers(trial: Trial, names) -> dict[str, np.ndarray]:
+    names = list(names)
+    block = trial.marker_set(names, purpose="Plug-in-Gait")      # one copy, checks every marker at once
+    return {name: block[:, j] for j, name in enumerate(names)}
+
+
+def _sacrum(trial: Trial) -> np.ndarray:
+    if "SACR" in trial.labels and np.isfinite(trial.markers[:, trial.labels.index("SACR"), 0]).any():
+        return trial.marker("SACR")
+    trial.require(["LPSI", "RPSI"], purpose="the Plug-in-Gait pelvis (SACR or LPSI and RPSI)")
+    return 0.5 * (trial.marker("LPSI") + trial.marker("RPSI"))
+
+
+def pelvis_frame(lasi: np.ndarray, rasi: np.ndarray, sacrum: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pelvis ``(R, origin)``: origin mid-ASIS, Y = LASI − RASI, X ⟂ Y pointing from SACR to mid-ASIS, Z = X × Y."""
+    origin = 0.5 * (lasi + rasi)
+    y = unit(lasi - rasi)
+    back_to_front = origin - sacrum
+    x = unit(back_to_front - np.einsum("...i,...i->...", back_to_front, y)[..., None] * y)
+    return axes(x, y, np.cross(x, y)), origin
+
+
+def hip_joint_centre_local(p: PigParameters, side: str, depth: float | None = None) -> np.ndarray:
+    """Hip joint centre in the pelvis frame (m).
+
+    Davis et al. (1991) with PiG's constants::
+
+        C = 0.115 · mean leg length − 15.3 mm,   θ = 0.5 rad,   β = 0.314 rad,   r = marker diameter / 2
+        x = C cosθ sinβ − (ATD + r) cosβ,   y = ±(IAD/2 − C sinθ),   z = −C cosθ cosβ − (ATD + r) sinβ
+
+    (ATD = AsisTrocanterDistance or 0.1288 · LL − 48.56 mm when zero).  Harrington et al. (2007), full form, with
+    pelvic width PW = IAD, pelvic depth PD (mid-ASIS to sacrum minus the marker diameter) and leg length LL, mm:
+    AP ``−0.24 PD − 9.9``, SI ``−0.16 PW − 0.04 LL − 7.1``, ML ``±(0.28 PD + 0.16 PW + 7.9)``.
+    """
+    mm = 1000.0
+    i = SIDES.index(side)
+    mirror = _MIRROR[side]
+    mean_leg = 0.5 * (p.leg_length[0] + p.leg_length[1]) * mm
+    iad = p.inter_asis * mm
+    if p.hjc == "harrington":
+        if depth is None:
+            raise MobileBodyError("the Harrington hip centre needs the pelvic depth (SACR or PSIS markers)")
+        pd = depth * mm - p.marker_diameter * mm
+        ll = p.leg_length[i] * mm
+        x = -0.24 * pd - 9.9
+        y = mirror * (0.28 * pd + 0.16 * iad + 7.9)
+        z = -0.16 * iad - 0.04 * ll - 7.1
+        return np.array([x, y, z]) / mm
+    C = 0.115 * mean_leg - 15.3
+    atd = p.asis_trochanter[i] * mm or (0.1288 * p.leg_length[i] * mm - 48.56)
+    r = p.marker_diameter * mm / 2.0
+    x = C * np.cos(_DAVIS_THETA) * np.sin(_DAVIS_BETA) - (atd + r) * np.cos(_DAVIS_BETA)
+    y = mirror * (iad / 2.0 - C * np.sin(_DAVIS_THETA))
+    z = -C * np.cos(_DAVIS_THETA) * np.cos(_DAVIS_BETA) - (atd + r) * np.sin(_DAVIS_BETA)
+    return np.array([x, y, z]) / mm
+
+
+def _segment_frame(top: np.ndarray, bottom: np.ndarray, lateral_marker: np.ndarray, side: str) -> np.ndarray:
+    """Frame with Z = top − bottom (proximal), X ⟂ plane(top, bottom, marker) anterior, Y = Z × X (left)."""
+    z = unit(top - bottom)
+    normal = np.cross(lateral_marker - top, z)
+    x = unit(normal if side == "L" else -normal)
+    return axes(x, np.cross(z, x), z)
+
+
+def _foot_frame(toe: np.ndarray, back: np.ndarray, tibia_y: np.ndarray) -> np.ndarray:
+    """Foot frame: Z from the toe to ``back`` (ankle centre or heel), X = Y_tibia × Z, Y = Z × X."""
+    z = unit(back - toe)
+    x = unit(np.cross(tibia_y, z))
+    return axes(x, np.cross(z, x), z)
+
+
+def _legs(markers: Mapping[str, np.ndarray], R_pelvis: np.ndarray, pelvis_origin: np.ndarray, p: PigParameters,
+          depth: float | None) -> dict:
+    out = {}
+    for side in SIDES:
+        i = SIDES.index(side)
+        hjc = to_lab(R_pelvis, pelvis_origin, hip_joint_centre_local(p, side, depth))
+        mirror = _MIRROR[side]
+        # The signs of the ThighRotation / ShankRotation / TibialTorsion offsets follow the best agreement with
+        # Vicon Workstation outputs of c3d.org sample 09 (the only bundled trial where they are non-zero); they
+        # are not verified to Plug-in-Gait's precision (see tests/test_pig.py).
+        kjc = chord(markers[side + "KNE"], hjc, markers[side + "THI"], (p.knee_width[i] + p.marker_diameter) / 2,
+                    -mirror * p.thigh_rotation[i])
+        ajc = chord(markers[side + "ANK"], kjc, markers[side + "TIB"], (p.ankle_width[i] + p.marker_diameter) / 2,
+                    -mirror * p.shank_rotation[i])
+        femur = _segment_frame(hjc, kjc, markers[side + "KNE"], side)
+        tibia = _segment_frame(kjc, ajc, markers[side + "ANK"], side)
+        # untorsioned (proximal) tibia: the ankle-axis tibia turned back by the tibial torsion about its Z
+        untorsioned = tibia @ rot_z(mirror * p.tibial_torsion[i])
+        out[side] = dict(hjc=hjc, kjc=kjc, ajc=ajc, femur=femur, tibia=tibia, untorsioned=untorsioned)
+    return out
+
+
+# --------------------------------------------------------------------------------------------- progression
+def progression_frame(trial: Trial, R_pelvis: np.ndarray, pelvis_origin: np.ndarray, sacrum: np.ndarray) -> np.ndarray:
+    """Vicon's progression frame ``R_lab_progression`` (X along progression, Z up).
+
+    If LASI moves more than 800 mm between its first and last valid samples, the progression axis is the lab
+    axis (±X or ±Y) of the larger displacement; otherwise the pelvis facing direction (SACR → mid-ASIS)
+    averaged over 10 % of the frames at the middle of the trial, snapped to ±X or ±Y.
+    """
+    lasi = trial.marker("LASI")
+    ok = np.flatnonzero(np.isfinite(lasi).all(axis=1))
+    direction = None
+    if ok.size >= 2:
+        travel = lasi[ok[-1]] - lasi[ok[0]]
+        if np.linalg.norm(travel) > 0.8:
+            direction = travel
+    if direction is None:
+        T = trial.n_frames
+        half = max(int(round(0.05 * T)), 1)
+        middle = slice(max(T // 2 - half, 0), min(T // 2 + half, T))
+        facing = pelvis_origin[middle] - sacrum[middle]
+        direction = np.nanmean(facing, axis=0)
+    k = int(np.argmax(np.abs(direction[:2])))
+    x = np.zeros(3)
+    x[k] = np.sign(direction[k]) or 1.0
+    z = np.array([0.0, 0.0, 1.0])
+    return axes(x, np.cross(z, x), z)
+
+
+# ------------------------------------------------------------------------------------------------- angles
+def _angle(R_parent: np.ndarray, R_child: np.ndarray, signs, order=(0, 1, 2), flexion_offset: float = 0.0):
+    """Vicon output angle: YXZ Cardan of ``R_parentᵀ R_child`` → (flexion, ab/adduction, rotation), signed."""
+    e = cardan_yxz_between(R_parent, R_child)
+    e = e[..., list(order)]
+    e[..., 0] = e[..., 0] + flexion_offset
+    return unwrap_angles(e * np.asarray(signs, dtype=float))
+
+
+#: Sign tables (Vicon's clinical conventions), per side: hip, knee, ankle, pelvis, foot progression.
+_SIGNS = {
+    "Hip": {"L": (-1, -1, -1), "R": (-1, 1, 1)},
+    "Knee": {"L": (1, -1, -1), "R": (1, 1, 1)},
+    "Ankle": {"L": (-1, -1, -1), "R": (-1, 1, 1)},
+    "Pelvis": {"L": (1, 1, -1), "R": (1, -1, 1)},
+    "FootProgress": {"L": (1, 1, -1), "R": (1, -1, 1)},
+}
+
+
+def _flat_heel(heel: np.ndarray, toe: np.ndarray, sole_delta: float) -> np.ndarray:
+    flat = heel.copy()
+    flat[..., 2] = toe[..., 2] + sole_delta
+    return flat
+
+
+# -------------------------------------------------------------------------------------------- calibration
+def calibrate(static: Trial, subject: Subject | PigParameters, *, marker_diameter: float | None = None,
+              flat_foot=None, hjc: str = "davis") -> PigParameters:
+    """Static calibration: InterAsisDistance and AsisTrocanterDistance when zero, StaticPlantFlex and StaticRotOff.
+
+    The static offsets relate the uncorrected foot (toe → ankle centre) to the anatomical foot (toe → heel; with
+    the flat-foot option the heel is lowered to the toe's height plus SoleDelta): the YXZ Cardan angles of
+    ``R_uncorrectedᵀ R_anatomical`` averaged over the static frames give −StaticPlantFlex (about Y) and
+    −StaticRotOff (about X; +StaticRotOff on the right), Vicon's stored signs; the rotation about Z is
+    discarded, as in Plug-in-Gait.
+    """
+    p = subject if isinstance(subject, PigParameters) else PigParameters.from_subject(
+        subject, marker_diameter=marker_diameter, flat_foot=flat_foot, hjc=hjc)
+    m = _markers(static, STATIC_MARKERS)
+    sacrum = _sacrum(static)
+    if p.inter_asis == 0.0:
+        p = replace(p, inter_asis=float(np.nanmean(np.linalg.norm(m["LASI"] - m["RASI"], axis=1))))
+    atd = tuple(p.asis_trochanter[i] or (0.1288 * p.leg_length[i] * 1000 - 48.56) / 1000 for i in range(2))
+    p = replace(p, asis_trochanter=atd)
+    R_pelvis, origin = pelvis_frame(m["LASI"], m["RASI"], sacrum)
+    depth = float(np.nanmean(np.linalg.norm(origin - sacrum, axis=1)))
+    legs = _legs(m, R_pelvis, origin, p, depth)
+    plantar, rotation = [], []
+    for i, side in enumerate(SIDES):
+        leg = legs[side]
+        y = leg["untorsioned"][..., 1]
+        uncorrected = _foot_frame(m[side + "TOE"], leg["ajc"], y)
+        heel = _flat_heel(m[side + "HEE"], m[side + "TOE"], p.sole_delta[i]) if p.flat_foot[i] else m[side + "HEE"]
+        anatomical = _foot_frame(m[side + "TOE"], heel, y)
+        e = np.nanmean(cardan_yxz(relative(uncorrected, anatomical)), axis=0)
+        plantar.append(float(-e[0]))
+        rotation.append(float(-_MIRROR[side] * e[1]))
+    return replace(p, static_plantar_flexion=tuple(plantar), static_rotation_offset=tuple(rotation))
+
+
+# ---------------------------------------------------------------------------------------------------- model
+def plug_in_gait(trial: Trial, parameters: PigParameters, *, static: bool = False) -> PigResult:
+    """Plug-in-Gait lower-body kinematics of a trial (see the module docstring), vectorised over frames.
+
+    With ``static=True`` the trial is treated as Nexus treats the static calibration trial: the foot is the
+    anatomical foot built directly from the heel in every frame (toe → heel, flat-foot option applied) instead of
+    the uncorrected foot turned by the averaged static offsets.
+
+    Raises
+    ------
+    MissingMarkersError
+        Listing every missing Plug-in-Gait marker.
+    """
+    p = parameters
+    if p.inter_asis == 0.0:
+        raise SubjectParameterError(f"{p.source or 'subject'}: InterAsisDistance is 0; calibrate with a static "
+                                    "trial first (or give the measured distance)")
+    p = replace(p, asis_trochanter=tuple(
+        p.asis_trochanter[i] or (0.1288 * p.leg_length[i] * 1000 - 48.56) / 1000 for i in range(2)))
+    needed = REQUIRED_MARKERS + ("LHEE", "RHEE")
+    m = _markers(trial, needed)
+    sacrum = _sacrum(trial)
+    R_pelvis, origin = pelvis_frame(m["LASI"], m["RASI"], sacrum)
+    depth = float(np.nanmean(np.linalg.norm(origin - sacrum, axis=1))) if p.hjc == "harrington" else None
+    legs = _legs(m, R_pelvis, origin, p, depth)
+    R_prog = progression_frame(trial, R_pelvis, origin, sacrum)
+    T = trial.n_frames
+    prog = np.broadcast_to(R_prog, (T, 3, 3))
+
+    angles, frames, centres, points = {}, {"pelvis": R_pelvis}, {}, {}
+    hjc_l, hjc_r = legs["L"]["hjc"], legs["R"]["hjc"]
+    pelvis_length = np.linalg.norm(hjc_l - hjc_r, axis=1)[:, None]
+    pelvis_origin = 0.5 * (hjc_l + hjc_r)
+    _bone(points, "PEL", pelvis_origin, R_pelvis, pelvis_length)
+    for i, side in enumerate(SIDES):
+        leg = legs[side]
+        mirror = _MIRROR[side]
+        uncorrected = _foot_frame(m[side + "TOE"], leg["ajc"], leg["untorsioned"][..., 1])
+        if static:
+            heel = _flat_heel(m[side + "HEE"], m[side + "TOE"], p.sole_delta[i]) if p.flat_foot[i] \
+                else m[side + "HEE"]
+            foot = _foot_frame(m[side + "TOE"], heel, leg["untorsioned"][..., 1])
+        else:
+            # Vicon stores the offsets with plantar flexion positive and the rotation mirrored on the right
+            foot = uncorrected @ rot_y(-p.static_plantar_flexion[i]) @ rot_x(-mirror * p.static_rotation_offset[i])
+        frames.update({f"{side} femur": leg["femur"], f"{side} tibia": leg["tibia"],
+                       f"{side} tibia_untorsioned": leg["untorsioned"], f"{side} foot": foot,
+                       f"{side} foot_uncorrected": uncorrected})
+        centres.update({side + "HJC": leg["hjc"], side + "KJC": leg["kjc"], side + "AJC": leg["ajc"]})
+        angles[side + "PelvisAngles"] = _angle(prog, R_pelvis, _SIGNS["Pelvis"][side])
+        angles[side + "HipAngles"] = _angle(R_pelvis, leg["femur"], _SIGNS["Hip"][side])
+        angles[side + "KneeAngles"] = _angle(leg["femur"], leg["untorsioned"], _SIGNS["Knee"][side])
+        angles[side + "AnkleAngles"] = _angle(leg["tibia"], foot, _SIGNS["Ankle"][side], order=(0, 2, 1),
+                                              flexion_offset=np.pi / 2)
+        angles[side + "FootProgressAngles"] = _angle(prog, foot, _SIGNS["FootProgress"][side], order=(0, 2, 1))
+        femur_length = np.linalg.norm(leg["hjc"] - leg["kjc"], axis=1)[:, None]
+        tibia_length = np.linalg.norm(leg["kjc"] - leg["ajc"], axis=1)[:, None] - 0.2 * p.knee_width[i]
+        foot_length = float(np.nanmean(np.linalg.norm(m[side + "HEE"] - m[side + "TOE"], axis=1))) \
+            - p.marker_diameter / 2
+        _bone(points, side + "FE", leg["kjc"], leg["femur"], femur_length)
+        _bone(points, side + "TI", leg["ajc"], leg["tibia"], tibia_length)
+        foot_origin = to_lab(foot, leg["ajc"], foot_length * _FOOT_BONE_ORIGIN * np.array([1.0, mirror, 1.0]))
+        _bone(points, side + "FO", foot_origin, foot, foot_length)
+        _bone(points, side + "TO", foot_origin - foot[..., 2] * (foot_length / 3.0), foot, foot_length / 3.0)
+    ordered = {name: angles[name] for name in ANGLE_NAMES}
+    return PigResult(ordered, points, centres, frames, R_prog, p, trial.source)
+
+
+def _bone(points: dict, prefix: str, origin: np.ndarray, R: np.ndarray, length) -> None:
+    """Vicon bone points: origin, and origin + length · (X, Y, Z) as the A(nterior), L(ateral), P(roximal) points."""
+    length = np.asarray(length, dtype=float)
+    points[prefix + "O"] = origin
+    for end, k in zip("ALP", range(3)):
+        points[prefix + end] = origin + R[..., k] * (length if length.ndim else float(length))

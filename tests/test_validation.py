@@ -44,3 +44,12 @@ def test_preprocessing_study(report):
     for name, trial in study["trial_noise"].items():
         assert 0.05 < trial["median_sigma_mm"] < 3.0, name       # optical-marker noise levels
     assert (report / "preprocessing_accuracy.png").exists()
+
+
+def test_pig_vs_vicon_study(report):
+    study = json.loads((report / "summary.json").read_text())["studies"]["Plug-in-Gait vs Vicon"]
+    worst = study["worst_max_abs_deg"]
+    assert max(worst["Hip"], worst["Knee"], worst["Ankle"]) <= 0.01
+    assert max(worst["Pelvis"], worst["FootProgress"]) <= 0.05
+    assert study["worst_origin_mm"] <= 0.1
+    assert (report / "pig_knee_curves.png").exists()

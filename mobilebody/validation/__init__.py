@@ -5,6 +5,7 @@ Studies so far:
 * **data summary** — for every bundled marker trial: frames, rate, marker presence and gaps, force-plate peaks
   (in body weights when the subject's mass is known), events; for static trials on force plates, the quiet-
   standing check (mean total vertical force / body weight).
+* **Plug-in-Gait vs Vicon** — our PiG against the Nexus outputs of the bundled Vicon trials (angles, bones).
 * **preprocessing** — Kalman/RTS smoothing (σ estimated and fixed) against Butterworth with Winter's cut-off
   and central differences, on seeded gait-like signals with known derivatives; noise levels of raw trials.
 
@@ -226,7 +227,14 @@ def preprocessing(data: Path, progress: Callable[[str], None]) -> StudyResult:
     return result
 
 
-STUDIES: tuple[Study, ...] = (Study("data summary", data_summary), Study("preprocessing", preprocessing))
+def _pig_vs_vicon(data: Path, progress: Callable[[str], None]) -> StudyResult:
+    from .pig_study import pig_vs_vicon
+
+    return pig_vs_vicon(data, progress)
+
+
+STUDIES: tuple[Study, ...] = (Study("data summary", data_summary), Study("preprocessing", preprocessing),
+                              Study("Plug-in-Gait vs Vicon", _pig_vs_vicon))
 
 
 class _Progress:
@@ -259,7 +267,7 @@ def run_validation(out: Path | str = "reports", data: Path | str | None = None, 
 
     out = Path(out)
     data = Path(data) if data is not None else datasets.data_dir()
-    n_items = sum(1 for rel in datasets.BUNDLED.values() if rel.endswith((".c3d", ".trc"))) + 10
+    n_items = sum(1 for rel in datasets.BUNDLED.values() if rel.endswith((".c3d", ".trc"))) + 14
     bar = _Progress(n_items, progress)
     results = [study.run(data, bar) for study in studies]
     bar.close()

@@ -200,6 +200,39 @@ def _run_kinematics(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------------------------------------- synth
+def _args_synth(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--seed", type=int, default=0, help="random seed of the subject (default 0)")
+    parser.add_argument("--out", type=Path, required=True, help="output folder")
+    parser.add_argument("--sta-scale", type=float, default=1.0, help="soft-tissue artefact scale (default 1)")
+    parser.add_argument("--strides", type=int, default=8, help="number of strides to walk (default 8)")
+    parser.add_argument("--noise", type=float, default=0.5, help="marker noise, mm (default 0.5)")
+    parser.add_argument("--exact", action="store_true",
+                        help="Plug-in-Gait's assumptions hold exactly: no artefact, noise, misplacement, hip-centre "
+                             "error, oblique ankle or subtalar motion")
+
+
+def _run_synth(args: argparse.Namespace) -> int:
+    from .errors import OutputPathError
+    from .synthetic import generate, write_session
+
+    if args.strides < 2:
+        raise OutputPathError(f"--strides must be at least 2, got {args.strides}")
+    if args.sta_scale < 0 or args.noise < 0:
+        raise OutputPathError("--sta-scale and --noise must not be negative")
+    options = dict(sta_scale=0.0, noise=0.0, exact_landmarks=True, hip_error=False, oblique_ankle=False,
+                   subtalar=False) if args.exact else dict(sta_scale=args.sta_scale, noise=args.noise / 1000.0)
+    session = generate(args.seed, strides=args.strides, **options)
+    paths = write_session(session, args.out)
+    s = session.subject
+    print(f"synthetic subject {args.seed}: {s.body_mass:.1f} kg, {s.height * 1000:.0f} mm, "
+          f"{session.walk.n_frames} walking frames ({session.walk.duration:.2f} s), "
+          f"STA scale {session.sta_scale:g}, noise {session.noise * 1000:g} mm")
+    for key, path in paths.items():
+        print(f"  {key:10s} {path}")
+    return 0
+
+
 # ------------------------------------------------------------------------------------------------- validate
 def _args_validate(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=Path("reports"), help="output folder (default: reports/)")
@@ -219,6 +252,8 @@ COMMANDS: dict[str, tuple[str, Callable, Callable]] = {
     "info": ("summarise a trial: markers and gaps, force plates, events, subject", _args_info, _run_info),
     "kinematics": ("joint angles and segment points of a kinematic model (Plug-in-Gait): outputs.c3d, angles.csv",
                    _args_kinematics, _run_kinematics),
+    "synth": ("synthetic subject with exact ground truth: static.c3d, walk.c3d, subject.json, truth.npz",
+              _args_synth, _run_synth),
     "smooth": ("Kalman/RTS smoothing of all points: smoothed.c3d (gaps bridged) and derivatives.npz",
                _args_smooth, _run_smooth),
     "validate": ("scripted validation run on the bundled data; PDF/PNG reports and summary.json",

@@ -4,12 +4,12 @@ Everything returned is in SI units (metres, radians, newtons, seconds) with time
 degrees exist only inside the files.
 """
 
-from .c3d import NewPoint, read_c3d, write_c3d
+from .c3d import NewPoint, read_c3d, write_c3d, write_trial
 from .csv import write_csv
 from .opensim import Table, read_mot, read_trc
 from .subject import read_subject, subject_from_parameters
 
-__all__ = ["read_c3d", "write_c3d", "NewPoint", "read_trc", "read_mot", "Table", "read_subject",
+__all__ = ["read_c3d", "write_c3d", "write_trial", "NewPoint", "read_trc", "read_mot", "Table", "read_subject",
            "subject_from_parameters", "write_csv", "read_trial"]
 
 

@@ -21,7 +21,7 @@ from ._atomic import atomic_output, check_not_input
 from .forceplates import decode_force_plates
 from .subject import processing_angle_unit, subject_from_parameters
 
-__all__ = ["read_c3d", "write_c3d", "NewPoint", "LENGTH_UNITS", "OUTPUT_GROUPS"]
+__all__ = ["read_c3d", "write_c3d", "write_trial", "NewPoint", "LENGTH_UNITS", "OUTPUT_GROUPS"]
 
 #: Metres per unit of ``POINT:UNITS``.
 LENGTH_UNITS = {"mm": 1e-3, "millimeter": 1e-3, "millimeters": 1e-3, "millimetre": 1e-3, "cm": 1e-2,
@@ -436,3 +436,59 @@ def _set_strings(c3d, group: str, name: str, values: list[str]) -> None:
         else:
             c3d.add_parameter(group, key, list(chunk))
 
+
+
+def write_trial(path: str | Path, trial: Trial, *, processing: Mapping[str, float] | None = None,
+                subject_name: str = "", software: str = "MobileBody") -> Path:
+    """Write a :class:`Trial` as a new C3D file laid out as Vicon Nexus writes one.
+
+    Points in mm (NaN samples stored with residual −1), analog channels with labels and units, TYPE 2 force
+    platforms on the first ``6 × plates`` analog channels (corners and origin from ``trial.force_plates``),
+    events (``EVENT:TIMES`` as 2 × N minutes/seconds), ``PROCESSING`` subject parameters in Vicon's units
+    (``processing``: name → value in mm / kg / rad) and ``SUBJECTS:NAMES``.
+    """
+    import ezc3d
+
+    path = Path(path)
+    c3d = ezc3d.c3d()
+    T, N = trial.markers.shape[:2]
+    points = np.ones((4, N, T))
+    xyz = trial.markers * 1000.0
+    finite = np.isfinite(xyz).all(axis=2)
+    points[:3] = np.transpose(np.where(finite[..., None], xyz, 0.0), (2, 1, 0))
+    c3d["parameters"]["POINT"]["RATE"]["value"] = [float(trial.rate)]
+    c3d["parameters"]["POINT"]["UNITS"]["value"] = ["mm"]
+    c3d["data"]["points"] = points
+    residuals = np.where(finite.T, 0.0, -1.0)[None]
+    c3d["data"]["meta_points"] = {"residuals": residuals, "camera_masks": np.zeros((7, N, T), bool)}
+    _set_strings(c3d, "POINT", "LABELS", list(trial.labels))
+    _set_strings(c3d, "POINT", "DESCRIPTIONS", [""] * N)
+    if trial.analog.size:
+        c3d["parameters"]["ANALOG"]["RATE"]["value"] = [float(trial.analog_rate)]
+        c3d["parameters"]["ANALOG"]["LABELS"]["value"] = list(trial.analog_labels)
+        c3d["parameters"]["ANALOG"]["UNITS"]["value"] = list(trial.analog_units)
+        c3d["data"]["analogs"] = trial.analog.T[None].astype(float)
+    plates = trial.force_plates
+    if plates is not None:
+        P = plates.n_plates
+        c3d.add_parameter("FORCE_PLATFORM", "USED", [P])
+        c3d.add_parameter("FORCE_PLATFORM", "TYPE", [2] * P)
+        c3d.add_parameter("FORCE_PLATFORM", "CORNERS", np.transpose(plates.corners, (2, 1, 0)) * 1000.0)
+        c3d.add_parameter("FORCE_PLATFORM", "ORIGIN", plates.origin.T * 1000.0)
+        c3d.add_parameter("FORCE_PLATFORM", "CHANNEL", np.arange(1, 6 * P + 1, dtype=float).reshape(P, 6).T)
+    if trial.events:
+        c3d.add_parameter("EVENT", "USED", [len(trial.events)])
+        c3d.add_parameter("EVENT", "CONTEXTS", [e.context for e in trial.events])
+        c3d.add_parameter("EVENT", "LABELS", [e.label for e in trial.events])
+        c3d.add_parameter("EVENT", "TIMES", np.array([[0.0] * len(trial.events), [e.time for e in trial.events]]))
+    for name, value in (processing or {}).items():
+        c3d.add_parameter("PROCESSING", name, [float(value)])
+    c3d.add_parameter("SUBJECTS", "NAMES", [subject_name])
+    c3d.add_parameter("SUBJECTS", "USES_PREFIXES", [0])
+    c3d.add_parameter("MANUFACTURER", "SOFTWARE", [software])
+    with atomic_output(path) as temporary:
+        try:
+            c3d.write(str(temporary))
+        except Exception as exc:
+            raise OutputPathError(f"{path}: ezc3d could not write the file ({exc})") from None
+    return path

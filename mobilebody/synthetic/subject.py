@@ -1,0 +1,135 @@
+"""Synthetic subjects: a lower-body skeleton with true joint geometry, anthropometrics and Vicon measurements.
+
+Segment frames follow Plug-in-Gait's axis conventions (X anterior, Y left, Z proximal; the foot's Z from the toe
+towards the heel), so that joint angles composed here in Vicon's YXZ convention are directly the truth that
+Plug-in-Gait's outputs are scored against.  Lengths in metres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+__all__ = ["SyntheticSubject", "make_subject", "DEMPSTER"]
+
+#: Dempster (1955) as used by Plug-in-Gait: mass fraction, CoM fraction from the proximal joint, radius of
+#: gyration about the CoM as a fraction of segment length (flexion axis).
+DEMPSTER = {"foot": (0.0145, 0.50, 0.475), "shank": (0.0465, 0.433, 0.302), "thigh": (0.100, 0.433, 0.323)}
+
+
+@dataclass(frozen=True)
+class SyntheticSubject:
+    """True skeleton of one synthetic subject (SI units; per-side tuples are (left, right)).
+
+    Attributes
+    ----------
+    hip_centre : ndarray, shape (2, 3)
+        True hip joint centres in the pelvis frame (origin mid-ASIS).
+    asis_half_width, psis_half_width, pelvis_depth : float
+        Half the inter-ASIS distance, half the inter-PSIS distance, mid-ASIS to mid-PSIS distance.
+    femur_length, tibia_length : tuple of float
+        Hip centre to knee centre, knee centre to ankle centre.
+    knee_width, ankle_width : tuple of float
+        Epicondyle and malleolus widths (bone + skin), as a clinician measures them.
+    ankle_axis_tilt : tuple of (float, float)
+        Obliquity of the talocrural axis relative to the tibia Y axis: (rotation about tibia X = frontal tilt,
+        rotation about tibia Z = transverse tilt), rad.
+    heel, toe : ndarray, shape (2, 3)
+        Heel (posterior calcaneus) and toe (2nd metatarsal head) skin points in the foot frame (origin AJC).
+    """
+
+    seed: int
+    body_mass: float
+    height: float
+    leg_length: tuple[float, float]
+    hip_centre: np.ndarray
+    asis_half_width: float
+    psis_half_width: float
+    pelvis_depth: float
+    femur_length: tuple[float, float]
+    tibia_length: tuple[float, float]
+    knee_width: tuple[float, float]
+    ankle_width: tuple[float, float]
+    ankle_axis_tilt: tuple[tuple[float, float], tuple[float, float]]
+    heel: np.ndarray
+    toe: np.ndarray
+    marker_radius: float = 0.007
+    extras: dict = field(default_factory=dict)
+
+    def segment_mass(self, segment: str) -> float:
+        return DEMPSTER[segment][0] * self.body_mass
+
+    def as_dict(self) -> dict:
+        out = asdict(self)
+        return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in out.items()}
+
+    def vicon_measurements(self) -> dict[str, float]:
+        """Measurements a clinician would enter in Nexus (Vicon long names, mm and kg)."""
+        mm = 1000.0
+        out = {"Bodymass": self.body_mass, "Height": self.height * mm,
+               "InterAsisDistance": 2 * self.asis_half_width * mm, "MarkerDiameter": 2 * self.marker_radius * mm}
+        for i, side in enumerate(("Left", "Right")):
+            out[side + "LegLength"] = self.leg_length[i] * mm
+            out[side + "KneeWidth"] = self.knee_width[i] * mm
+            out[side + "AnkleWidth"] = self.ankle_width[i] * mm
+        return out
+
+
+def davis_hip_centre(leg_length: tuple[float, float], asis_half_width: float, side: int,
+                     marker_radius: float = 0.007) -> np.ndarray:
+    """Davis/PiG regression of the hip centre in the pelvis frame (side 0 left, 1 right), m."""
+    mm = 1000.0
+    mean_leg = 0.5 * (leg_length[0] + leg_length[1]) * mm
+    C = 0.115 * mean_leg - 15.3
+    atd = 0.1288 * leg_length[side] * mm - 48.56
+    theta, beta, r = 0.5, 0.314, marker_radius * mm
+    x = C * np.cos(theta) * np.sin(beta) - (atd + r) * np.cos(beta)
+    y = (1 if side == 0 else -1) * (asis_half_width * mm - C * np.sin(theta))
+    z = -C * np.cos(theta) * np.cos(beta) - (atd + r) * np.sin(beta)
+    return np.array([x, y, z]) / mm
+
+
+def make_subject(seed: int, *, hip_error: bool = True, oblique_ankle: bool = True) -> SyntheticSubject:
+    """A seeded subject with realistic between-subject variation.
+
+    ``hip_error``: the true hip centre differs from the Davis regression by 10–25 mm (as measured hip centres
+    do); with False it is exactly Davis's.  ``oblique_ankle``: the talocrural axis is tilted (about 8° frontal,
+    about 6° transverse) from the tibia's Y axis; with False it is Plug-in-Gait's perpendicular axis.
+    """
+    rng = np.random.default_rng(seed)
+    height = rng.uniform(1.55, 1.90)
+    body_mass = float(np.clip(22.0 * height ** 2 * rng.uniform(0.85, 1.2), 45, 110))
+    leg = 0.53 * height * rng.uniform(0.97, 1.03)
+    leg_length = (leg * rng.uniform(0.99, 1.01), leg * rng.uniform(0.99, 1.01))
+    asis_half = rng.uniform(0.115, 0.135) * height / 1.75
+    hips = []
+    for side in (0, 1):
+        davis = davis_hip_centre(leg_length, asis_half, side)
+        if hip_error:
+            direction = rng.normal(size=3)
+            direction /= np.linalg.norm(direction)
+            davis = davis + direction * rng.uniform(0.010, 0.025)
+        hips.append(davis)
+    femur = tuple(0.245 * height * rng.uniform(0.97, 1.03) for _ in range(2))
+    tibia = tuple(0.246 * height * rng.uniform(0.97, 1.03) for _ in range(2))
+    knee_w = tuple(0.058 * height * rng.uniform(0.92, 1.08) for _ in range(2))
+    ankle_w = tuple(0.040 * height * rng.uniform(0.92, 1.08) for _ in range(2))
+    if oblique_ankle:
+        tilt = tuple((np.radians(rng.uniform(5, 10)), np.radians(rng.uniform(3, 8))) for _ in range(2))
+    else:
+        tilt = ((0.0, 0.0), (0.0, 0.0))
+    foot = 0.152 * height * rng.uniform(0.97, 1.03)
+    # heel and toe skin points in the foot frame (origin AJC; X up, Y left, Z from the toe towards the heel).
+    # The toe marker sits on top of the toe (one marker radius up), the heel marker behind the heel (one radius
+    # back): the heel point is one radius higher, so that the two markers are level and the heel–toe marker line
+    # is the foot's Z axis, as Plug-in-Gait's anatomical foot assumes.
+    sole = rng.uniform(0.035, 0.050)
+    radius = 0.007
+    heel = np.array([[-sole + radius, 0.0, 0.25 * foot]] * 2)
+    toe = np.array([[-sole, 0.0, -0.72 * foot]] * 2)
+    return SyntheticSubject(seed=seed, body_mass=body_mass, height=height, leg_length=leg_length,
+                            hip_centre=np.array(hips), asis_half_width=asis_half,
+                            psis_half_width=rng.uniform(0.040, 0.055), pelvis_depth=rng.uniform(0.14, 0.17),
+                            femur_length=femur, tibia_length=tibia, knee_width=knee_w, ankle_width=ankle_w,
+                            ankle_axis_tilt=tilt, heel=heel, toe=toe)

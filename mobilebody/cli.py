@@ -207,6 +207,7 @@ def _args_synth(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sta-scale", type=float, default=1.0, help="soft-tissue artefact scale (default 1)")
     parser.add_argument("--strides", type=int, default=8, help="number of strides to walk (default 8)")
     parser.add_argument("--noise", type=float, default=0.5, help="marker noise, mm (default 0.5)")
+    parser.add_argument("--no-mri", action="store_true", help="skip the MRI phantom (mri/mri.npz)")
     parser.add_argument("--exact", action="store_true",
                         help="Plug-in-Gait's assumptions hold exactly: no artefact, noise, misplacement, hip-centre "
                              "error, oblique ankle or subtalar motion")
@@ -224,6 +225,10 @@ def _run_synth(args: argparse.Namespace) -> int:
                    subtalar=False) if args.exact else dict(sta_scale=args.sta_scale, noise=args.noise / 1000.0)
     session = generate(args.seed, strides=args.strides, **options)
     paths = write_session(session, args.out)
+    if not args.no_mri:
+        from .synthetic.mri import mri_phantom, write_phantom
+
+        paths["mri"] = write_phantom(mri_phantom(session), args.out / "mri")
     s = session.subject
     print(f"synthetic subject {args.seed}: {s.body_mass:.1f} kg, {s.height * 1000:.0f} mm, "
           f"{session.walk.n_frames} walking frames ({session.walk.duration:.2f} s), "

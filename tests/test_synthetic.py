@@ -121,3 +121,37 @@ def test_cli_synth_files(tmp_path):
     assert meta["settings"]["seed"] == 3
     assert main(["kinematics", str(tmp_path / "walk.c3d"), "--static", str(tmp_path / "static.c3d"),
                  "--subject", str(tmp_path / "subject.json"), "--out", str(tmp_path / "pig")]) == 0
+
+
+@pytest.fixture(scope="module")
+def phantom():
+    from mobilebody.synthetic.mri import mri_phantom
+    return mri_phantom(generate(3, strides=2))
+
+
+def test_mri_phantom_geometry(phantom):
+    from scipy import ndimage
+
+    from mobilebody.synthetic.mri import load_icl_bone
+    assert phantom.image.dtype == np.uint16 and phantom.image.ndim == 3
+    # voxel volume of the femur equals the scaled mesh volume
+    vertices, faces = phantom.meshes["femur_r"]
+    tri = vertices[faces]
+    volume = abs(np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum()) / 6
+    voxel_volume = phantom.masks["femur_r"].sum() * np.prod(phantom.spacing)
+    assert voxel_volume == pytest.approx(volume, rel=0.05)
+    assert load_icl_bone("femur_r")[0].shape[0] == vertices.shape[0]
+    # the femoral head in the image: a sphere fitted to the mask's surface voxels near the known centre
+    mask = phantom.masks["femur_r"]
+    surface = mask & ~ndimage.binary_erosion(mask)
+    points = phantom.voxel_centres(np.argwhere(surface))
+    centre = phantom.landmarks["femoral_head_centre"]
+    near = points[np.linalg.norm(points - centre, axis=1) < 0.028]
+    A = np.column_stack([2 * near, np.ones(len(near))])
+    solution = np.linalg.lstsq(A, (near ** 2).sum(axis=1), rcond=None)[0]
+    fitted, radius = solution[:3], np.sqrt(solution[3] + solution[:3] @ solution[:3])
+    assert np.linalg.norm(fitted - centre) < 0.003
+    assert radius == pytest.approx(phantom.landmarks["femoral_head_radius"], abs=0.003)
+    # contrast: marrow bright, cortex dark, soft tissue grey, air black
+    inside = phantom.image[phantom.masks["femur_r"]]
+    assert np.median(phantom.image[0]) < 300 and np.percentile(inside, 90) > 2500

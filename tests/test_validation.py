@@ -53,3 +53,9 @@ def test_pig_vs_vicon_study(report):
     assert max(worst["Pelvis"], worst["FootProgress"]) <= 0.05
     assert study["worst_origin_mm"] <= 0.1
     assert (report / "pig_knee_curves.png").exists()
+
+
+def test_synthetic_study(report):
+    study = json.loads((report / "summary.json").read_text())["studies"]["synthetic: Plug-in-Gait vs truth"]
+    flexion, adduction, rotation = study["mean_knee_rms_deg"]
+    assert 2 <= flexion <= 4 and 2 <= adduction <= 5 and 3 <= rotation <= 8

@@ -43,6 +43,9 @@ def atomic_output(path: str | Path) -> Iterator[Path]:
     temporary = Path(name)
     try:
         yield temporary
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(temporary, 0o666 & ~umask)      # mkstemp creates 0600; outputs get the usual permissions
         os.replace(temporary, path)
     except BaseException:
         with contextlib.suppress(OSError):

@@ -6,6 +6,7 @@ Studies so far:
   (in body weights when the subject's mass is known), events; for static trials on force plates, the quiet-
   standing check (mean total vertical force / body weight).
 * **Plug-in-Gait vs Vicon** — our PiG against the Nexus outputs of the bundled Vicon trials (angles, bones).
+* **synthetic: Plug-in-Gait vs truth** — knee/hip/ankle errors of PiG on seeded synthetic subjects.
 * **preprocessing** — Kalman/RTS smoothing (σ estimated and fixed) against Butterworth with Winter's cut-off
   and central differences, on seeded gait-like signals with known derivatives; noise levels of raw trials.
 
@@ -233,8 +234,15 @@ def _pig_vs_vicon(data: Path, progress: Callable[[str], None]) -> StudyResult:
     return pig_vs_vicon(data, progress)
 
 
+def _synthetic(data: Path, progress: Callable[[str], None]) -> StudyResult:
+    from .synthetic_study import pig_vs_truth
+
+    return pig_vs_truth(data, progress)
+
+
 STUDIES: tuple[Study, ...] = (Study("data summary", data_summary), Study("preprocessing", preprocessing),
-                              Study("Plug-in-Gait vs Vicon", _pig_vs_vicon))
+                              Study("Plug-in-Gait vs Vicon", _pig_vs_vicon),
+                              Study("synthetic: Plug-in-Gait vs truth", _synthetic))
 
 
 class _Progress:
@@ -267,7 +275,7 @@ def run_validation(out: Path | str = "reports", data: Path | str | None = None, 
 
     out = Path(out)
     data = Path(data) if data is not None else datasets.data_dir()
-    n_items = sum(1 for rel in datasets.BUNDLED.values() if rel.endswith((".c3d", ".trc"))) + 14
+    n_items = sum(1 for rel in datasets.BUNDLED.values() if rel.endswith((".c3d", ".trc"))) + 24
     bar = _Progress(n_items, progress)
     results = [study.run(data, bar) for study in studies]
     bar.close()

@@ -171,10 +171,12 @@ def _args_kinematics(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("motion", type=Path, help="the motion trial (.c3d); give the static trial itself for its "
                                                    "own outputs")
     parser.add_argument("--static", type=Path, help="static calibration trial (.c3d)")
-    parser.add_argument("--model", choices=("pig",), default="pig", help="kinematic model (default: pig)")
+    parser.add_argument("--model", choices=("pig", "mobilebody"), default="pig",
+                        help="pig: Plug-in-Gait (default); mobilebody: chains from the feet, hip-centre closure")
     parser.add_argument("--subject", type=Path, help="subject measurements: .vsk, .mp, .json or .toml "
                                                      "(default: the C3D PROCESSING group)")
-    parser.add_argument("--hjc", choices=("davis", "harrington"), default="davis", help="hip joint centre method")
+    parser.add_argument("--hjc", choices=("davis", "harrington", "ctt"), default="davis",
+                        help="hip joint centre: davis/harrington regressions (pig), centre transformation (mobilebody)")
     parser.add_argument("--marker-diameter", type=float, help="marker diameter in mm (default: subject, else 14)")
     parser.add_argument("--flat-foot", choices=("none", "both", "left", "right"),
                         help="Plug-in-Gait flat-foot option (default: subject's Left/RightFootFlat, else none)")
@@ -186,17 +188,22 @@ def _run_kinematics(args: argparse.Namespace) -> int:
 
     diameter = args.marker_diameter / 1000.0 if args.marker_diameter is not None else None
     run = run_pig(args.motion, args.static, args.subject, hjc=args.hjc, marker_diameter=diameter,
-                  flat_foot=args.flat_foot)
+                  flat_foot=args.flat_foot, model=args.model)
     c3d_path, csv_path = write_kinematics(args.out, args.motion, run)
     p = run.result.parameters
-    print(f"Plug-in-Gait ({p.hjc} hip centres) on {args.motion}"
+    label = "MobileBody (foot-up chains)" if args.model == "mobilebody" else f"Plug-in-Gait ({p.hjc} hip centres)"
+    print(f"{label} on {args.motion}"
           f"{' (static trial: its own outputs)' if run.static else ''}; subject from {run.subject_source}")
     print(f"InterAsisDistance {p.inter_asis * 1000:.2f} mm, marker diameter {p.marker_diameter * 1000:g} mm, "
           f"StaticPlantFlex {np.degrees(p.static_plantar_flexion[0]):.3f} / {np.degrees(p.static_plantar_flexion[1]):.3f} deg, "
           f"StaticRotOff {np.degrees(p.static_rotation_offset[0]):.3f} / {np.degrees(p.static_rotation_offset[1]):.3f} deg")
     valid = np.isfinite(run.result.angles["LHipAngles"][:, 0]).mean()
     print(f"frames with outputs: {100 * valid:.1f} %")
-    print(f"wrote {c3d_path} and {csv_path}")
+    flags = getattr(run.result, "flags", {})
+    flagged = {k: len(v) for k, v in flags.items() if v}
+    if flagged:
+        print("flagged frames (no output): " + ", ".join(f"{k} {n}" for k, n in flagged.items()))
+    print(f"wrote {c3d_path} and {csv_path}" + (" and model.json" if args.model == "mobilebody" else ""))
     return 0
 
 

@@ -35,7 +35,8 @@ def _flat_foot_option(value: str | None):
 
 
 def run_pig(motion: str | Path, static: str | Path | None = None, subject: str | Path | None = None, *,
-            hjc: str = "davis", marker_diameter: float | None = None, flat_foot: str | None = None) -> KinematicsRun:
+            hjc: str = "davis", marker_diameter: float | None = None, flat_foot: str | None = None,
+            model: str = "pig") -> KinematicsRun:
     """Calibrate Plug-in-Gait on ``static`` (if given) and run it on ``motion``.
 
     When ``motion`` and ``static`` are the same file, the static trial's own outputs are computed (Nexus's
@@ -57,7 +58,16 @@ def run_pig(motion: str | Path, static: str | Path | None = None, subject: str |
     if static_trial is not None:
         parameters = calibrate(static_trial, parameters)
     is_static = static is not None and Path(static).resolve() == motion.resolve()
-    result = plug_in_gait(trial, parameters, static=is_static)
+    if model == "pig":
+        result = plug_in_gait(trial, parameters, static=is_static)
+    elif model == "mobilebody":
+        from .footup import footup
+
+        if parameters.inter_asis == 0.0 and hjc != "ctt":
+            raise SubjectParameterError(f"{measured.source}: InterAsisDistance is 0; give --static or the distance")
+        result = footup(trial, parameters, static=static_trial, hjc={"davis": "ctt"}.get(hjc, hjc))
+    else:
+        raise ValueError(f"Expected `model` 'pig' or 'mobilebody', got {model!r}")
     return KinematicsRun(trial, result, is_static, measured.source)
 
 
@@ -81,4 +91,14 @@ def write_kinematics(out_dir: str | Path, source: str | Path, run: KinematicsRun
         for k, axis in enumerate("XYZ"):
             columns[f"{name}_{axis}"] = degrees[:, k]
     write_csv(csv_path, columns, precision=8)
+    model = getattr(result, "model", None)
+    if model:
+        import json
+
+        from ..io._atomic import atomic_output
+
+        document = {"model": "mobilebody", "source": str(source), "first_frame": int(trial.first_frame),
+                    "units": "m, deg for axis_twist_deg", **model, "flags": getattr(result, "flags", {})}
+        with atomic_output(out_dir / "model.json") as temporary:
+            temporary.write_text(json.dumps(document, indent=1, default=float) + "\n")
     return c3d_path, csv_path

@@ -1,0 +1,307 @@
+"""The MobileBody kinematic model (Tändl et al. 2009, §3.3): chains from the feet upward, knee and ankle axis from
+the foot and tibia markers, hip centre by the centre transformation technique, closure at the hip joint centres.
+
+Per leg and frame (vectorised over frames):
+
+1. foot direction ``u_foot`` = heel → toe; tibia-marker direction ``u_tibma`` = ankle marker → knee marker, at
+   distance ``d``;
+2. the common knee/ankle axis (eqs. 26–27): ``α = arcsin((d_knee − d_ankle)/d)``,
+   ``u = cos α · n + sin α · u_tibma`` with ``n`` the unit normal of (``u_tibma``, ``u_foot``) pointing laterally —
+   solved exactly (eq. 27 is the special case ``u_tibma ⟂ u_foot``; see :func:`knee_ankle_axis`);
+3. joint centres (eq. 28): ``r_knee = r_KNE − d_knee u``, ``r_ankle = r_ANK − d_ankle u``;
+4. the paper's femur frame (eq. 29): ``e3 = u``, ``e1 = (r_THI − r_knee) × u / |…|``, ``e2 = e3 × e1``;
+5. the hip centre fixed in that frame at ``(x1, x2, 0)`` (eq. 30), chosen in closed form (eqs. 32–36) so that its
+   path relative to the pelvis fluctuates least — the centre transformation technique (Ehrig et al. 2006).
+   Eq. 31 of the paper garbles its indices; the physically meaningful form, implemented here, is
+   ``p_r_hj,i = p_r_f,i + R_12,i x`` (the femur origin in pelvis coordinates plus the first two columns of the
+   pelvis→femur rotation times x);
+6. an open chain with constant segment lengths: the leg moves in the plane through the ankle centre normal to
+   ``u`` (revolute knee and ankle with the common axis, as the paper assumes); the pelvis-identified hip centre is
+   projected onto that plane and the two-link chain ankle → knee → hip is closed there in closed form (the Newton
+   step of a two-link loop has a closed-form solution).  The out-of-plane distance and the knee displacement are
+   the closure residuals; the segment lengths are the parameters that minimise them over the trial
+   (``scipy.optimize.least_squares``).
+
+Segment frames are then built in Plug-in-Gait's axis conventions (Y = the knee/ankle axis pointing left, Z
+proximal), so the outputs carry Vicon's names, sign conventions and bones, and compare one to one with PiG.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from ..errors import MobileBodyError
+from ..trial import Trial
+from .frames import axes, unit
+from .pig import (_MIRROR, _SIGNS, ANGLE_NAMES, SIDES, PigParameters, _angle, _bone, _FOOT_BONE_ORIGIN, _markers,
+                  _sacrum, hip_joint_centre_local, pelvis_frame, progression_frame, to_lab)
+
+__all__ = ["FootUpResult", "footup", "centre_transformation", "knee_ankle_axis", "REQUIRED"]
+
+REQUIRED = ("LASI", "RASI", "LTHI", "LKNE", "LANK", "LHEE", "LTOE", "RTHI", "RKNE", "RANK", "RHEE", "RTOE")
+
+
+@dataclass(frozen=True)
+class FootUpResult:
+    """Outputs of :func:`footup` (same layout as :class:`~mobilebody.kinematics.pig.PigResult`, plus the model)."""
+
+    angles: dict
+    segment_points: dict
+    joint_centres: dict
+    frames: dict
+    progression: np.ndarray
+    parameters: PigParameters
+    model: dict = field(default_factory=dict)
+    flags: dict = field(default_factory=dict)
+    source: str = ""
+
+
+def knee_ankle_axis(knee_marker, ankle_marker, heel, toe, d_knee: float, d_ankle: float, side: str,
+                    twist: float = 0.0):
+    """Common knee/ankle axis ``u`` (lateral-pointing), knee and ankle centres (eqs. 26–28), and a singularity flag.
+
+    ``twist`` (rad) turns ``n`` about the tibia-marker line before eq. 27: the model's axis offset for feet that
+    do not point along the sagittal plane (toe-out, tibial torsion), identified from the hip closure.
+    Returns ``(u, knee_centre, ankle_centre, singular)``; ``singular`` marks frames where the heel→toe direction is
+    (nearly) parallel to the tibia markers (|sin| < 0.1), where the axis is undefined (set to NaN).
+    """
+    mirror = _MIRROR[side]
+    chord = knee_marker - ankle_marker
+    d = np.linalg.norm(chord, axis=-1)
+    u_tibma = chord / d[:, None]
+    u_foot = unit(toe - heel)
+    normal = np.cross(u_tibma, u_foot)
+    sine = np.linalg.norm(normal, axis=-1)
+    singular = ~(sine > 0.1)
+    n = mirror * normal / np.where(singular, np.nan, sine)[:, None]
+    if twist:
+        n = np.cos(twist) * n + np.sin(twist) * np.cross(u_tibma, n)
+    # The paper's conditions: u ⟂ u_foot, and u·u_tibma = sin α = (d_knee − d_ankle)/d (the markers sit on the
+    # axis, d_knee and d_ankle from the joint centres).  Eq. 27, u = cos α n + sin α u_tibma, satisfies them when
+    # u_tibma ⟂ u_foot; in general u = cos β n + sin β e2 with e2 = u_foot × n (both ⟂ u_foot) and
+    # sin β = sin α / (e2 · u_tibma), which reduces to eq. 27 in that case.
+    sin_alpha = np.clip((d_knee - d_ankle) / d, -1.0, 1.0)
+    e2 = np.cross(u_foot, n)
+    projection = np.einsum("ti,ti->t", e2, u_tibma)
+    e2 = e2 * np.where(projection < 0, -1.0, 1.0)[:, None]
+    sin_beta = np.clip(sin_alpha / np.abs(projection), -1.0, 1.0)
+    u = np.sqrt(1 - sin_beta ** 2)[:, None] * n + sin_beta[:, None] * e2
+    knee = knee_marker - d_knee * u
+    ankle = ankle_marker - d_ankle * u
+    return u, knee, ankle, singular
+
+
+def centre_transformation(R_pelvis, pelvis_origin, R_femur_paper, femur_origin, prior=None, prior_sd: float = 0.02):
+    """Hip centre by the centre transformation technique (eqs. 30–37), closed form.
+
+    With ``R_i = p_R_f,i`` and ``p_r_f,i`` the femur frame's rotation and origin in pelvis coordinates, the point
+    fixed at ``(x1, x2, 0)`` in the femur frame is at ``p_r_f,i + R_12,i x`` in the pelvis; ``x`` minimises the
+    scatter of those points about their centroid ``C = a + B x``: ``B1 x = −a1`` with
+    ``B1 = Σ (R_12,i − B)ᵀ(R_12,i − B)``, ``a1 = Σ (R_12,i − B)ᵀ (p_r_f,i − a)``.
+
+    With ``prior`` (a hip centre in pelvis coordinates, e.g. a regression's), the normal equations get the ridge
+    term ``λ (x − x_prior)`` with ``λ = m σ²/σ_prior²`` (σ² the per-frame scatter): the regression acts as a
+    Gaussian prior of standard deviation ``prior_sd``, which keeps the estimate sensible when gait's small hip
+    range of motion leaves ``B1`` ill-conditioned.
+
+    Returns ``(x, centroid_in_pelvis, rms_scatter)``.
+    """
+    ok = np.isfinite(R_femur_paper).all(axis=(1, 2)) & np.isfinite(femur_origin).all(axis=1) \
+        & np.isfinite(R_pelvis).all(axis=(1, 2)) & np.isfinite(pelvis_origin).all(axis=1)
+    if ok.sum() < 10:
+        raise MobileBodyError("centre transformation technique: fewer than 10 frames with a valid femur and pelvis")
+    Rp, op = R_pelvis[ok], pelvis_origin[ok]
+    R = np.swapaxes(Rp, 1, 2) @ R_femur_paper[ok]                         # p_R_f
+    r = np.einsum("tji,tj->ti", Rp, femur_origin[ok] - op)                # p_r_f
+    R12 = R[:, :, :2]
+    a, B = r.mean(axis=0), R12.mean(axis=0)
+    D = R12 - B
+    B1 = np.einsum("tki,tkj->ij", D, D)
+    a1 = np.einsum("tki,tk->i", D, r - a)
+    x = -np.linalg.solve(B1, a1)
+    if prior is not None:
+        # the prior hip centre, in each frame's femur axes (x1, x2 of the point nearest to it), averaged
+        local = np.einsum("tji,tj->ti", R, np.asarray(prior)[None] - r)
+        x_prior = local[:, :2].mean(axis=0)
+        scatter2 = float(np.mean(np.sum((r + R12 @ x - (a + B @ x)) ** 2, axis=1)))
+        lam = len(r) * scatter2 / prior_sd ** 2
+        x = np.linalg.solve(B1 + lam * np.eye(2), -a1 + lam * x_prior)
+    points = r + R12 @ x
+    centroid = points.mean(axis=0)
+    scatter = float(np.sqrt(np.mean(np.sum((points - centroid) ** 2, axis=1))))
+    return x, centroid, scatter
+
+
+def _unused_plane_chain(ankle, u, hip, L_t, L_f, knee_hint):
+    """Close the two-link chain ankle → knee → hip in the plane through the ankle normal to ``u``.
+
+    The hip target is projected onto the plane; the knee is the intersection of the circles of radii ``L_t``
+    (about the ankle) and ``L_f`` (about the hip) on the side of the measured knee.  Returns
+    ``(knee, hip_in_plane, out_of_plane, reach_error)``.
+    """
+    v = hip - ankle
+    off = np.einsum("ti,ti->t", v, u)
+    hip_p = hip - off[:, None] * u
+    w = hip_p - ankle
+    D = np.linalg.norm(w, axis=1)
+    reach = np.clip(D, abs(L_t - L_f) + 1e-9, L_t + L_f - 1e-9)
+    along = (L_t ** 2 - L_f ** 2 + reach ** 2) / (2 * reach)
+    across = np.sqrt(np.maximum(L_t ** 2 - along ** 2, 0.0))
+    e1 = w / D[:, None]
+    e2 = np.cross(u, e1)
+    hint = np.einsum("ti,ti->t", knee_hint - ankle, e2)
+    sign = np.where(hint >= 0, 1.0, -1.0)
+    knee = ankle + along[:, None] * e1 + (sign * across)[:, None] * e2
+    return knee, hip_p, off, D - reach
+
+
+def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = None, hjc: str = "ctt",
+           refine: bool = True, planar: bool = True) -> FootUpResult:
+    """The MobileBody model on a trial (see the module docstring).
+
+    Parameters
+    ----------
+    parameters : PigParameters
+        Knee/ankle widths and marker diameter give ``d_knee = (KW + MD)/2``, ``d_ankle = (AW + MD)/2``.
+    static : Trial, optional
+        With medial knee/ankle markers (``KNM``/``MMA``), ``d_knee``/``d_ankle`` are half the mean
+        lateral–medial marker distances minus nothing (marker centres), overriding the widths.
+    hjc : {"ctt", "davis", "harrington"}
+        Initial hip centre: the centre transformation technique (default) or a regression.
+    refine : bool
+        Optimise the hip centre (pelvis frame) and the femur length so that the leg chains close best at the
+        hip: the knee centres at constant distance from the hip centre, the hip centre in each leg's plane.
+    """
+    p = parameters
+    m = _markers(trial, REQUIRED)
+    sacrum = _sacrum(trial)
+    R_pelvis, origin = pelvis_frame(m["LASI"], m["RASI"], sacrum)
+    T = trial.n_frames
+    d_knee = {s: (p.knee_width[i] + p.marker_diameter) / 2 for i, s in enumerate(SIDES)}
+    d_ankle = {s: (p.ankle_width[i] + p.marker_diameter) / 2 for i, s in enumerate(SIDES)}
+    if static is not None:
+        for s in SIDES:
+            for lateral, medial, target in ((s + "KNE", s + "KNM", d_knee), (s + "ANK", s + "MMA", d_ankle)):
+                if medial in static.labels and np.isfinite(static.marker(medial)).any():
+                    target[s] = float(np.nanmean(np.linalg.norm(static.marker(lateral) - static.marker(medial),
+                                                                axis=1))) / 2
+    model = {"d_knee": d_knee, "d_ankle": d_ankle, "hjc_method": hjc}
+    flags = {}
+    legs = {}
+    for i, s in enumerate(SIDES):
+        mirror = _MIRROR[s]
+        u, knee, ankle, singular = knee_ankle_axis(m[s + "KNE"], m[s + "ANK"], m[s + "HEE"], m[s + "TOE"],
+                                                   d_knee[s], d_ankle[s], s)
+        e1 = unit(np.cross(m[s + "THI"] - knee, u))
+        e2 = np.cross(u, e1)
+        femur_paper = axes(e1, e2, u)
+        if hjc == "ctt":
+            davis = hip_joint_centre_local(replace_hjc(p, "davis"), s)
+            x, centroid, scatter = centre_transformation(R_pelvis, origin, femur_paper, knee, prior=davis)
+            hip_local = centroid
+            model[s + "HJC_femur"] = x.tolist()
+            model[s + "HJC_scatter_m"] = scatter
+        else:
+            hip_local = hip_joint_centre_local(replace_hjc(p, hjc), s, float(np.nanmean(
+                np.linalg.norm(origin - sacrum, axis=1))))
+        hip = to_lab(R_pelvis, origin, hip_local)
+        model[s + "HJC_pelvis"] = np.asarray(hip_local).tolist()
+        legs[s] = dict(u=u, knee=knee, ankle=ankle, singular=singular, hip=hip)
+        flags[s + "_singular_frames"] = (np.flatnonzero(singular) + trial.first_frame).tolist()
+
+    # closure: the hip centre (pelvis-fixed) and the femur length that best close both leg chains — each knee
+    # centre must lie at the femur length from the hip, and the hip in the leg plane (normal u through the knee)
+    Rp_t = np.swapaxes(R_pelvis, 1, 2)
+    for s in SIDES:
+        leg = legs[s]
+        good = ~leg["singular"] & np.isfinite(leg["knee"]).all(axis=1) & np.isfinite(R_pelvis).all(axis=(1, 2))
+        if good.sum() < 10:
+            raise MobileBodyError(f"{trial.source}: {s} leg: fewer than 10 frames with foot, tibia and thigh markers "
+                                  f"(singular foot/tibia geometry or missing markers)")
+        hip_local = np.asarray(model[s + "HJC_pelvis"], dtype=float)
+        hip_fixed = to_lab(R_pelvis, origin, hip_local)
+        markers = (m[s + "KNE"][good], m[s + "ANK"][good], m[s + "HEE"][good], m[s + "TOE"][good])
+
+        def residual(q, markers=markers, hip_fixed=hip_fixed[good], side=s):
+            u, knee, _, _ = knee_ankle_axis(*markers, d_knee[side] + q[1], d_ankle[side] + q[2], side, q[3])
+            r = hip_fixed - knee
+            return np.concatenate([np.linalg.norm(r, axis=1) - q[0], np.einsum("ti,ti->t", r, u)])
+
+        start = np.array([np.median(np.linalg.norm(hip_fixed[good] - leg["knee"][good], axis=1)), 0.0, 0.0, 0.0])
+        if refine:
+            limit, turn = 0.015, np.radians(40.0)
+            fit = least_squares(residual, start, bounds=([0.2, -limit, -limit, -turn], [0.7, limit, limit, turn]),
+                                x_scale=np.array([0.01, 0.01, 0.01, 0.1]))
+            L_f, dk, da, twist = fit.x
+            u, knee, ankle, singular = knee_ankle_axis(m[s + "KNE"], m[s + "ANK"], m[s + "HEE"], m[s + "TOE"],
+                                                       d_knee[s] + dk, d_ankle[s] + da, s, twist)
+            leg.update(u=u, knee=knee, ankle=ankle, singular=singular)
+            model[s + "axis_offsets"] = {"d_knee_m": float(d_knee[s] + dk), "d_ankle_m": float(d_ankle[s] + da),
+                                         "axis_twist_deg": float(np.degrees(twist))}
+        else:
+            L_f = start[0]
+        q = np.concatenate([hip_local, [L_f]])
+        hip = to_lab(R_pelvis, origin, q[:3])
+        off = np.einsum("ti,ti->t", hip - leg["knee"], leg["u"])
+        hip_plane = hip - off[:, None] * leg["u"]
+        bad = leg["singular"] | ~np.isfinite(leg["knee"]).all(axis=1)
+        leg.update(hip=hip, hip_plane=hip_plane, out_of_plane=off, knee_fit=leg["knee"])
+        length_error = np.linalg.norm(hip - leg["knee"], axis=1) - q[3]
+        model[s + "HJC_pelvis"] = q[:3].tolist()
+        model[s + "femur_length_m"] = float(q[3])
+        model[s + "tibia_length_m"] = float(np.nanmedian(np.linalg.norm(leg["knee"] - leg["ankle"], axis=1)))
+        model[s + "closure_out_of_plane_rms_m"] = float(np.sqrt(np.nanmean(off[~bad] ** 2)))
+        model[s + "closure_length_rms_m"] = float(np.sqrt(np.nanmean(length_error[~bad] ** 2)))
+        flags[s + "_frames_without_output"] = (np.flatnonzero(bad) + trial.first_frame).tolist()
+
+    R_prog = progression_frame(trial, R_pelvis, origin, sacrum)
+    prog = np.broadcast_to(R_prog, (T, 3, 3))
+    angles, frames, centres, points = {}, {"pelvis": R_pelvis}, {}, {}
+    for i, s in enumerate(SIDES):
+        leg = legs[s]
+        mirror = _MIRROR[s]
+        y = mirror * leg["u"]                                   # Plug-in-Gait Y (left) = the joint axis
+        tibia_z = unit(leg["knee_fit"] - leg["ankle"])
+        tibia = axes(np.cross(y, tibia_z), y, tibia_z)
+        if planar:
+            femur_z = unit(leg["hip_plane"] - leg["knee_fit"])
+            femur = axes(np.cross(y, femur_z), y, femur_z)
+        else:
+            # the femur's long axis to the (pelvis-fixed) hip centre in 3-D; its Y the knee axis made normal to it
+            femur_z = unit(leg["hip"] - leg["knee_fit"])
+            femur_y = unit(y - np.einsum("ti,ti->t", y, femur_z)[:, None] * femur_z)
+            femur = axes(np.cross(femur_y, femur_z), femur_y, femur_z)
+        foot_z = -unit(m[s + "TOE"] - m[s + "HEE"])
+        foot_z = unit(foot_z - np.einsum("ti,ti->t", foot_z, y)[:, None] * y)
+        foot = axes(np.cross(y, foot_z), y, foot_z)
+        frames.update({f"{s} femur": femur, f"{s} tibia": tibia, f"{s} foot": foot})
+        centres.update({s + "HJC": leg["hip_plane"], s + "KJC": leg["knee_fit"], s + "AJC": leg["ankle"]})
+        angles[s + "PelvisAngles"] = _angle(prog, R_pelvis, _SIGNS["Pelvis"][s])
+        angles[s + "HipAngles"] = _angle(R_pelvis, femur, _SIGNS["Hip"][s])
+        angles[s + "KneeAngles"] = _angle(femur, tibia, _SIGNS["Knee"][s])
+        angles[s + "AnkleAngles"] = _angle(tibia, foot, _SIGNS["Ankle"][s], order=(0, 2, 1), flexion_offset=np.pi / 2)
+        angles[s + "FootProgressAngles"] = _angle(prog, foot, _SIGNS["FootProgress"][s], order=(0, 2, 1))
+        _bone(points, s + "FE", leg["knee_fit"], femur, np.linalg.norm(leg["hip_plane"] - leg["knee_fit"], axis=1)[:, None])
+        _bone(points, s + "TI", leg["ankle"], tibia, np.linalg.norm(leg["knee_fit"] - leg["ankle"], axis=1)[:, None]
+              - 0.2 * p.knee_width[i])
+        foot_length = float(np.nanmean(np.linalg.norm(m[s + "HEE"] - m[s + "TOE"], axis=1))) - p.marker_diameter / 2
+        foot_origin = to_lab(foot, leg["ankle"], foot_length * _FOOT_BONE_ORIGIN * np.array([1.0, mirror, 1.0]))
+        _bone(points, s + "FO", foot_origin, foot, foot_length)
+        _bone(points, s + "TO", foot_origin - foot[..., 2] * (foot_length / 3.0), foot, foot_length / 3.0)
+    hl, hr = legs["L"]["hip_plane"], legs["R"]["hip_plane"]
+    _bone(points, "PEL", 0.5 * (hl + hr), R_pelvis, np.linalg.norm(hl - hr, axis=1)[:, None])
+    model["frame_residuals"] = {s: {"out_of_plane_m": legs[s]["out_of_plane"].tolist(),
+                                    "femur_length_error_m": (np.linalg.norm(legs[s]["hip"] - legs[s]["knee"], axis=1)
+                                                             - model[s + "femur_length_m"]).tolist()}
+                                for s in SIDES}
+    ordered = {name: angles[name] for name in ANGLE_NAMES}
+    return FootUpResult(ordered, points, centres, frames, R_prog, p, model, flags, trial.source)
+
+
+def replace_hjc(p: PigParameters, method: str) -> PigParameters:
+    from dataclasses import replace
+
+    return replace(p, hjc=method)

@@ -1,0 +1,137 @@
+"""The MobileBody foot-up model: exact geometry, the centre transformation technique, synthetic accuracy."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from mobilebody.cli import main
+from mobilebody.kinematics import PigParameters, calibrate, plug_in_gait
+from mobilebody.kinematics.footup import centre_transformation, footup, knee_ankle_axis
+from mobilebody.kinematics.frames import relative, rot_x, rot_y, rot_z
+from mobilebody.synthetic import generate
+
+EXACT = dict(sta_scale=0.0, noise=0.0, exact_landmarks=True, hip_error=False, oblique_ankle=False, subtalar=False,
+             secondary_knee=False)
+
+
+def _angle_between(Ra, Rb):
+    M = relative(Ra, Rb)
+    return np.degrees(np.arccos(np.clip((np.trace(M, axis1=1, axis2=2) - 1) / 2, -1, 1)))
+
+
+def test_axis_and_joint_centres_exact_on_a_hinge_leg():
+    """Knee and ankle revolute about parallel axes, heel–toe normal to them, markers on the axes (the paper's
+    assumptions): eqs. 26–28 recover the true axis and joint centres."""
+    session = generate(4, strides=2, **EXACT)
+    walk, truth, subject = session.walk, session.truth, session.subject
+    for i, side in enumerate("LR"):
+        d_knee = subject.knee_width[i] / 2 + subject.marker_radius
+        d_ankle = subject.ankle_width[i] / 2 + subject.marker_radius
+        u, knee, ankle, singular = knee_ankle_axis(walk.marker(side + "KNE"), walk.marker(side + "ANK"),
+                                                   walk.marker(side + "HEE"), walk.marker(side + "TOE"),
+                                                   d_knee, d_ankle, side)
+        assert not singular.any()
+        np.testing.assert_allclose(knee, truth[side + "KJC"], atol=1e-9)
+        np.testing.assert_allclose(ankle, truth[side + "AJC"], atol=1e-9)
+        lateral = (1 if side == "L" else -1) * truth[f"R_tibia_{side}"][..., 1]
+        np.testing.assert_allclose(u, lateral, atol=1e-9)
+
+
+def test_centre_transformation_closed_form():
+    rng = np.random.default_rng(0)
+    T = 300
+    R_pelvis = rot_z(rng.normal(0, 0.1, T)) @ rot_y(rng.normal(0, 0.1, T))
+    origin = rng.normal(0, 0.05, (T, 3))
+    hip_pelvis = np.array([-0.05, 0.09, -0.08])
+    R_pf = rot_y(np.radians(25) * np.sin(np.linspace(0, 6, T))) @ rot_x(np.radians(5) * np.cos(np.linspace(0, 6, T)))
+    hip_femur = np.array([0.01, 0.42, 0.0])
+    femur_R = R_pelvis @ R_pf
+    femur_origin = origin + np.einsum("tij,j->ti", R_pelvis, hip_pelvis) - np.einsum("tij,j->ti", femur_R, hip_femur)
+    x, centroid, scatter = centre_transformation(R_pelvis, origin, femur_R, femur_origin)
+    np.testing.assert_allclose(x, hip_femur[:2], atol=1e-9)       # the femur-fixed point that does not move
+    np.testing.assert_allclose(centroid, hip_pelvis, atol=1e-9)
+    assert scatter < 1e-9
+    # with noise: the closed form equals a numerical minimisation of eq. 32
+    noisy = femur_origin + rng.normal(0, 0.004, femur_origin.shape)
+    x, _, _ = centre_transformation(R_pelvis, origin, femur_R, noisy)
+    Rpf = np.swapaxes(R_pelvis, 1, 2) @ femur_R
+    r = np.einsum("tji,tj->ti", R_pelvis, noisy - origin)
+
+    def scatter_of(x2):
+        points = r + Rpf[:, :, :2] @ x2
+        return np.sum((points - points.mean(axis=0)) ** 2)
+
+    best = minimize(scatter_of, np.zeros(2), method="BFGS", options={"gtol": 1e-12}).x
+    np.testing.assert_allclose(x, best, atol=1e-6)
+
+
+def test_better_than_plug_in_gait_on_synthetic_truth():
+    """Issue criteria on 5 seeded subjects at STA scale 1 (means over 10 legs)."""
+    pig_err, fu_err, tibia, hip = [], [], [], []
+    for seed in range(5):
+        session = generate(seed, strides=4)
+        p = calibrate(session.static, PigParameters.from_subject(session.walk.subject))
+        pig = plug_in_gait(session.walk, p)
+        fu = footup(session.walk, p, static=session.static)
+        for side in "LR":
+            truth = session.truth[f"angle_{side}KneeAngles"]
+            pig_err.append(np.sqrt(np.mean((pig.angles[side + "KneeAngles"] - truth) ** 2, axis=0)))
+            fu_err.append(np.sqrt(np.mean((fu.angles[side + "KneeAngles"] - truth) ** 2, axis=0)))
+            true_tibia = session.truth[f"R_tibia_{side}"]
+            tibia.append((np.sqrt(np.mean(_angle_between(pig.frames[f"{side} tibia"], true_tibia) ** 2)),
+                          np.sqrt(np.mean(_angle_between(fu.frames[f"{side} tibia"], true_tibia) ** 2))))
+            hip.append((np.mean(np.linalg.norm(pig.joint_centres[side + "HJC"] - session.truth[side + "HJC"], axis=1)),
+                        np.mean(np.linalg.norm(fu.joint_centres[side + "HJC"] - session.truth[side + "HJC"], axis=1))))
+    pig_err, fu_err = np.degrees(np.mean(pig_err, axis=0)), np.degrees(np.mean(fu_err, axis=0))
+    assert fu_err[1] <= 0.6 * pig_err[1] and fu_err[2] <= 0.6 * pig_err[2], (pig_err, fu_err)
+    assert fu_err[0] <= pig_err[0] + 0.5, (pig_err, fu_err)
+    tibia, hip = np.mean(tibia, axis=0), np.mean(hip, axis=0)
+    assert tibia[1] < tibia[0] and hip[1] < hip[0], (tibia, hip)
+
+
+def test_singular_and_missing_foot_frames_are_flagged():
+    session = generate(2, strides=3)
+    walk = session.walk
+    markers = walk.markers.copy()
+    toe, heel = walk.labels.index("LTOE"), walk.labels.index("LHEE")
+    knee, ankle = walk.labels.index("LKNE"), walk.labels.index("LANK")
+    markers[40:45, toe] = markers[40:45, heel] + (markers[40:45, knee] - markers[40:45, ankle])   # heel-toe ∥ tibia
+    markers[80:90, toe] = np.nan
+    from dataclasses import replace
+    trial = replace(walk, markers=markers)
+    p = calibrate(session.static, PigParameters.from_subject(walk.subject))
+    result = footup(trial, p)
+    assert set(range(41, 46)) <= set(result.flags["L_singular_frames"])
+    missing = set(result.flags["L_frames_without_output"])
+    assert set(range(41, 46)) | set(range(81, 91)) <= missing
+    assert np.isnan(result.angles["LKneeAngles"][80:90]).all()
+    assert np.isfinite(result.angles["LKneeAngles"][100:200]).all()
+
+
+def test_cli_model_mobilebody(tmp_path):
+    assert main(["synth", "--seed", "1", "--out", str(tmp_path), "--strides", "3", "--no-mri"]) == 0
+    assert main(["kinematics", str(tmp_path / "walk.c3d"), "--static", str(tmp_path / "static.c3d"), "--model",
+                 "mobilebody", "--out", str(tmp_path / "mb")]) == 0
+    model = json.loads((tmp_path / "mb/model.json").read_text())
+    for key in ("LHJC_pelvis", "LHJC_femur", "Lfemur_length_m", "Lclosure_out_of_plane_rms_m", "frame_residuals"):
+        assert key in model
+    assert (tmp_path / "mb/outputs.c3d").exists() and (tmp_path / "mb/angles.csv").exists()
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_real_trials_sanity(case):
+    """Real Vicon walks: flexion tracks PiG's closely in shape (the 3° RMS criterion is not met: see the note)."""
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_pig import CASES, _run
+    trial, pig, p = _run(CASES[case])
+    fu = footup(trial, p)
+    for side in "LR":
+        ours, theirs = fu.angles[side + "KneeAngles"][:, 0], pig.angles[side + "KneeAngles"][:, 0]
+        assert np.corrcoef(ours, theirs)[0, 1] > 0.95
+        assert np.ptp(fu.angles[side + "KneeAngles"][:, 1]) < np.ptp(pig.angles[side + "KneeAngles"][:, 1])

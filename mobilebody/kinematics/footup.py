@@ -159,7 +159,7 @@ def _unused_plane_chain(ankle, u, hip, L_t, L_f, knee_hint):
 
 
 def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = None, hjc: str = "ctt",
-           refine: bool = True, planar: bool = True) -> FootUpResult:
+           refine: bool = True, planar: bool = True, axis_from_static: bool = False) -> FootUpResult:
     """The MobileBody model on a trial (see the module docstring).
 
     Parameters
@@ -172,8 +172,14 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
     hjc : {"ctt", "davis", "harrington"}
         Initial hip centre: the centre transformation technique (default) or a regression.
     refine : bool
-        Optimise the hip centre (pelvis frame) and the femur length so that the leg chains close best at the
-        hip: the knee centres at constant distance from the hip centre, the hip centre in each leg's plane.
+        Optimise the model parameters — femur length, the axis offsets ``d_knee``, ``d_ankle`` (±15 mm) and the
+        axis twist (±40°) — so that the leg chains close best at the pelvis-identified hip centre: each knee centre
+        at constant distance from it, and it in the leg's plane.
+    planar : bool
+        Femur long axis to the hip centre projected into the leg plane (revolute knee exactly); else in 3-D.
+    axis_from_static : bool
+        Start the axis twist from the static trial, aligning ``u`` with Plug-in-Gait's wand-based knee axis there
+        (absorbs toe-out; better agreement with PiG on real walks, worse hip centres on synthetic subjects).
     """
     p = parameters
     m = _markers(trial, REQUIRED)
@@ -189,12 +195,16 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
                     target[s] = float(np.nanmean(np.linalg.norm(static.marker(lateral) - static.marker(medial),
                                                                 axis=1))) / 2
     model = {"d_knee": d_knee, "d_ankle": d_ankle, "hjc_method": hjc}
+    twist0 = {s: 0.0 for s in SIDES}
+    if axis_from_static and static is not None and p.inter_asis > 0:
+        twist0 = _static_twist(static, p, d_knee, d_ankle)
+        model["static_axis_twist_deg"] = {s: float(np.degrees(v)) for s, v in twist0.items()}
     flags = {}
     legs = {}
     for i, s in enumerate(SIDES):
         mirror = _MIRROR[s]
         u, knee, ankle, singular = knee_ankle_axis(m[s + "KNE"], m[s + "ANK"], m[s + "HEE"], m[s + "TOE"],
-                                                   d_knee[s], d_ankle[s], s)
+                                                   d_knee[s], d_ankle[s], s, twist0[s])
         e1 = unit(np.cross(m[s + "THI"] - knee, u))
         e2 = np.cross(u, e1)
         femur_paper = axes(e1, e2, u)
@@ -230,10 +240,12 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
             r = hip_fixed - knee
             return np.concatenate([np.linalg.norm(r, axis=1) - q[0], np.einsum("ti,ti->t", r, u)])
 
-        start = np.array([np.median(np.linalg.norm(hip_fixed[good] - leg["knee"][good], axis=1)), 0.0, 0.0, 0.0])
+        start = np.array([np.median(np.linalg.norm(hip_fixed[good] - leg["knee"][good], axis=1)), 0.0, 0.0,
+                          twist0[s]])
         if refine:
             limit, turn = 0.015, np.radians(40.0)
-            fit = least_squares(residual, start, bounds=([0.2, -limit, -limit, -turn], [0.7, limit, limit, turn]),
+            fit = least_squares(residual, start, bounds=([0.2, -limit, -limit, twist0[s] - turn],
+                                                         [0.7, limit, limit, twist0[s] + turn]),
                                 x_scale=np.array([0.01, 0.01, 0.01, 0.1]))
             L_f, dk, da, twist = fit.x
             u, knee, ankle, singular = knee_ankle_axis(m[s + "KNE"], m[s + "ANK"], m[s + "HEE"], m[s + "TOE"],
@@ -299,6 +311,32 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
                                 for s in SIDES}
     ordered = {name: angles[name] for name in ANGLE_NAMES}
     return FootUpResult(ordered, points, centres, frames, R_prog, p, model, flags, trial.source)
+
+
+def _static_twist(static: Trial, p: PigParameters, d_knee: dict, d_ankle: dict) -> dict:
+    """Axis offset between the foot-derived axis and the knee axis, from the static trial.
+
+    In the static pose the thigh wand is free of soft-tissue motion, so Plug-in-Gait's knee flexion axis (femur Y
+    from the wand plane) is a fair reference; the twist of ``u`` about the tibia-marker line that best aligns the
+    two absorbs the subject's toe-out, which the paper's assumption (heel–toe line normal to the knee axis)
+    does not allow for.
+    """
+    from scipy.optimize import minimize_scalar
+
+    from .pig import plug_in_gait
+
+    reference = plug_in_gait(static, p, static=True)
+    out = {}
+    for s in SIDES:
+        target = _MIRROR[s] * reference.frames[f"{s} femur"][..., 1]
+        markers = [static.marker(s + n) for n in ("KNE", "ANK", "HEE", "TOE")]
+
+        def misalignment(twist, markers=markers, target=target, side=s):
+            u = knee_ankle_axis(*markers, d_knee[side], d_ankle[side], side, twist)[0]
+            return float(np.nanmean(1.0 - np.einsum("ti,ti->t", u, target)))
+
+        out[s] = float(minimize_scalar(misalignment, bounds=(-0.8, 0.8), method="bounded").x)
+    return out
 
 
 def replace_hjc(p: PigParameters, method: str) -> PigParameters:

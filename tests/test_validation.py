@@ -59,3 +59,7 @@ def test_synthetic_study(report):
     study = json.loads((report / "summary.json").read_text())["studies"]["synthetic: Plug-in-Gait vs truth"]
     flexion, adduction, rotation = study["mean_knee_rms_deg"]
     assert 2 <= flexion <= 4 and 2 <= adduction <= 5 and 3 <= rotation <= 8
+    ours = study["mobilebody_mean_knee_rms_deg"]
+    assert ours[1] <= 0.6 * adduction and ours[2] <= 0.6 * rotation and ours[0] <= flexion + 0.5
+    assert study["tibia_orientation_rms_deg"]["mobilebody"] < study["tibia_orientation_rms_deg"]["pig"]
+    assert study["hip_centre_error_mm"]["ctt"] < study["hip_centre_error_mm"]["davis"]

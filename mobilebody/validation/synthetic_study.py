@@ -14,17 +14,33 @@ def pig_vs_truth(data: Path, progress: Callable[[str], None]):
     from matplotlib.figure import Figure
 
     from ..kinematics import PigParameters, calibrate, plug_in_gait
+    from ..kinematics.footup import footup
+    from ..kinematics.frames import relative
     from ..report.summary import table_figure
     from ..synthetic import generate
     from . import StudyResult
 
     result = StudyResult("synthetic: Plug-in-Gait vs truth")
-    rows, knee = [], []
+    rows, knee, knee_fu, tibia, hip = [], [], [], [], []
     example = None
+
+    def orientation_error(Ra, Rb):
+        M = relative(Ra, Rb)
+        return np.degrees(np.arccos(np.clip((np.trace(M, axis1=1, axis2=2) - 1) / 2, -1, 1)))
+
     for seed in SEEDS:
         progress(f"synthetic subject {seed}")
         session = generate(seed, strides=6)
-        out = plug_in_gait(session.walk, calibrate(session.static, PigParameters.from_subject(session.walk.subject)))
+        calibrated = calibrate(session.static, PigParameters.from_subject(session.walk.subject))
+        out = plug_in_gait(session.walk, calibrated)
+        fu = footup(session.walk, calibrated, static=session.static)
+        for side in "LR":
+            truth_knee = session.truth[f"angle_{side}KneeAngles"]
+            knee_fu.append(np.degrees(np.sqrt(np.mean((fu.angles[side + "KneeAngles"] - truth_knee) ** 2, axis=0))))
+            R_true = session.truth[f"R_tibia_{side}"]
+            tibia.append([np.sqrt(np.mean(orientation_error(r.frames[f"{side} tibia"], R_true) ** 2)) for r in (out, fu)])
+            hip.append([1000 * np.mean(np.linalg.norm(r.joint_centres[side + "HJC"] - session.truth[side + "HJC"],
+                                                      axis=1)) for r in (out, fu)])
         metrics = {}
         for joint in ("Pelvis", "Hip", "Knee", "Ankle"):
             errors = [np.degrees(out.angles[f"{s}{joint}Angles"] - session.truth[f"angle_{s}{joint}Angles"])
@@ -37,7 +53,24 @@ def pig_vs_truth(data: Path, progress: Callable[[str], None]):
         if example is None:
             example = (session, out)
     mean = np.mean(knee, axis=0)
+    mean_fu = np.mean(knee_fu, axis=0)
+    tibia_mean, hip_mean = np.mean(tibia, axis=0), np.mean(hip, axis=0)
     result.metrics["mean_knee_rms_deg"] = [round(float(x), 3) for x in mean]
+    result.metrics["mobilebody_mean_knee_rms_deg"] = [round(float(x), 3) for x in mean_fu]
+    result.metrics["tibia_orientation_rms_deg"] = {"pig": round(float(tibia_mean[0]), 3),
+                                                   "mobilebody": round(float(tibia_mean[1]), 3)}
+    result.metrics["hip_centre_error_mm"] = {"davis": round(float(hip_mean[0]), 2), "ctt": round(float(hip_mean[1]), 2)}
+    result.figures["synthetic_models_table"] = table_figure(
+        "Synthetic subjects: Plug-in-Gait vs MobileBody against the truth (means over 20 legs)",
+        ["quantity", "Plug-in-Gait", "MobileBody", "change"],
+        [[f"knee {c} RMS (deg)", f"{a:.2f}", f"{b:.2f}", f"{100 * (b / a - 1):+.0f} %"]
+         for c, a, b in zip(("flexion", "ab/adduction", "rotation"), mean, mean_fu)]
+        + [["tibia orientation RMS (deg)", f"{tibia_mean[0]:.2f}", f"{tibia_mean[1]:.2f}",
+            f"{100 * (tibia_mean[1] / tibia_mean[0] - 1):+.0f} %"],
+           ["hip centre error (mm; Davis vs CTT)", f"{hip_mean[0]:.1f}", f"{hip_mean[1]:.1f}",
+            f"{100 * (hip_mean[1] / hip_mean[0] - 1):+.0f} %"]],
+        ["MobileBody: knee/ankle axis from foot and tibia markers, revolute knee, centre transformation technique "
+         "(Davis prior), hip-closure fit of the model parameters."], widths=[0.4, 0.18, 0.18, 0.14])
     result.figures["synthetic_pig_table"] = table_figure(
         "Synthetic subjects: Plug-in-Gait error against the bone truth (RMS, deg; flexion / ab-adduction / rotation)",
         ["seed", "pelvis", "hip", "knee", "ankle"], rows,
@@ -57,6 +90,7 @@ def pig_vs_truth(data: Path, progress: Callable[[str], None]):
             ax.legend(fontsize=7)
     ax.set_xlabel("time (s)")
     result.figures["synthetic_knee_curves"] = fig
-    result.headline = ["synthetic subjects, Plug-in-Gait knee RMS error vs truth: " +
-                       " / ".join(f"{x:.2f}" for x in mean) + " deg"]
+    result.headline = ["synthetic subjects, knee RMS error vs truth (flex / add / rot): Plug-in-Gait " +
+                       " / ".join(f"{x:.2f}" for x in mean) + " deg, MobileBody " +
+                       " / ".join(f"{x:.2f}" for x in mean_fu) + " deg"]
     return result

@@ -245,6 +245,29 @@ def _run_synth(args: argparse.Namespace) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------------------------------- report
+def _args_report(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("motion", type=Path, help="the motion trial (.c3d)")
+    parser.add_argument("--static", type=Path, help="static calibration trial (.c3d)")
+    parser.add_argument("--subject", type=Path, help="subject measurements (.vsk, .mp, .json, .toml)")
+    parser.add_argument("--marker-diameter", type=float, help="marker diameter in mm")
+    parser.add_argument("--flat-foot", choices=("none", "both", "left", "right"), help="Plug-in-Gait flat-foot option")
+    parser.add_argument("--out", type=Path, required=True, help="output PDF")
+
+
+def _run_report(args: argparse.Namespace) -> int:
+    from .kinematics.output import run_pig
+    from .report.trial_report import trial_report
+
+    diameter = args.marker_diameter / 1000.0 if args.marker_diameter is not None else None
+    options = dict(marker_diameter=diameter, flat_foot=args.flat_foot)
+    pig = run_pig(args.motion, args.static, args.subject, model="pig", **options)
+    mobilebody = run_pig(args.motion, args.static, args.subject, model="mobilebody", **options)
+    path, pages = trial_report(pig, mobilebody, args.out)
+    print(f"wrote {path} ({pages} pages)")
+    return 0
+
+
 # ------------------------------------------------------------------------------------------------- validate
 def _args_validate(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=Path("reports"), help="output folder (default: reports/)")
@@ -268,6 +291,8 @@ COMMANDS: dict[str, tuple[str, Callable, Callable]] = {
               _args_synth, _run_synth),
     "smooth": ("Kalman/RTS smoothing of all points: smoothed.c3d (gaps bridged) and derivatives.npz",
                _args_smooth, _run_smooth),
+    "report": ("single-trial PDF: gait-cycle curves of all joint angles, both models; ground reactions",
+               _args_report, _run_report),
     "validate": ("scripted validation run on the bundled data; PDF/PNG reports and summary.json",
                  _args_validate, _run_validate),
 }

@@ -17,12 +17,17 @@ def report(tmp_path_factory):
 
 
 def test_pdf_and_pngs(report):
+    import matplotlib.image as mpimg
+
     pdf = (report / "validation.pdf").read_bytes()
     assert pdf.startswith(b"%PDF")
     pages = pdf.count(b"/Type /Page") - pdf.count(b"/Type /Pages")
     pngs = sorted(report.glob("*.png"))
-    assert pages >= 20 and len(pngs) == pages
-    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 20_000 for p in pngs)
+    assert pages >= 50 and len(pngs) == pages
+    for png in pngs:
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        pixels = mpimg.imread(png)
+        assert pixels.std() > 0.01 and (pixels[..., :3] < 0.5).mean() > 0.002, png.name   # not blank
     assert (report / "btk-a-motion_plates.png").exists() and (report / "c3dorg-09-raw_markers.png").exists()
 
 
@@ -63,3 +68,16 @@ def test_synthetic_study(report):
     assert ours[1] <= 0.6 * adduction and ours[2] <= 0.6 * rotation and ours[0] <= flexion + 0.5
     assert study["tibia_orientation_rms_deg"]["mobilebody"] < study["tibia_orientation_rms_deg"]["pig"]
     assert study["hip_centre_error_mm"]["ctt"] < study["hip_centre_error_mm"]["davis"]
+
+
+def test_knee_and_tibia_studies(report):
+    studies = json.loads((report / "summary.json").read_text())["studies"]
+    knee = studies["knee angles"]
+    errors = knee["synthetic_mean_rms_error_deg"]
+    assert errors["MobileBody"][1] < errors["Plug-in-Gait"][1] and errors["MobileBody"][2] < errors["Plug-in-Gait"][2]
+    for case in ("btk set A", "btk set B", "c3d.org sample 09"):
+        assert case in knee
+    tibia = studies["tibia fluctuation"]["mean_fluctuation_mm"]
+    assert tibia["MobileBody tibia"] < tibia["Plug-in-Gait tibia"]
+    assert "device" in tibia and "bone (truth)" in tibia
+    assert (report / "knee_angle_table.png").exists() and (report / "tibia_fluctuation_table.png").exists()

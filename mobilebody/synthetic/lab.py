@@ -16,7 +16,7 @@ Pipeline for one subject (all vectorised over time):
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -225,7 +225,7 @@ _ANATOMICAL = ("ASI", "PSI", "KNE", "ANK", "HEE", "TOE", "KNM", "MMA")
 
 
 def _markers(subject: SyntheticSubject, pose: dict, rng: np.random.Generator, sta_scale: float, noise: float,
-             static: bool, misplacement: dict, sta: dict, strikes: dict, t: np.ndarray):
+             static: bool, misplacement: dict, sta: dict, strikes: dict, t: np.ndarray, only=None):
     """Marker trajectories (T, N, 3) with artefact; the artefact model is drawn once per subject (``sta``)."""
     layout = dict(_pelvis_layout(subject))
     for i, side in enumerate(SIDES):
@@ -236,7 +236,7 @@ def _markers(subject: SyntheticSubject, pose: dict, rng: np.random.Generator, st
         frames[side + "femur"] = (leg["R_femur"], leg["kjc"])
         frames[side + "tibia"] = (leg["R_tibia"], leg["ajc"])
         frames[side + "foot"] = (leg["R_foot"], leg["ajc"])
-    labels = list(layout)
+    labels = [name for name in layout if only is None or name in only]
     T = t.size
     out = np.empty((T, len(labels), 3))
     drivers = _drivers(pose)
@@ -574,6 +574,14 @@ def generate(seed: int = 0, *, sta_scale: float = 1.0, strides: int = 8, noise: 
                                    t_static)
     static = Trial(markers=s_markers, labels=tuple(s_labels), rate=rate, first_frame=1, subject=vicon_subject,
                    source=f"synthetic-{seed}-static")
+
+    # medial knee and ankle markers worn during the walk too (the tibia-fluctuation study needs them); drawn after
+    # everything else so that the other markers do not change
+    medial = {"LKNM", "RKNM", "LMMA", "RMMA"}
+    m_labels, m_markers = _markers(subject, pose, rng, sta_scale, noise, True, misplacement, sta, strikes, t,
+                                   only=medial)
+    walk = replace(walk, markers=np.concatenate([walk.markers, m_markers], axis=1),
+                   labels=walk.labels + tuple(m_labels))
 
     sample = slice(None, None, factor)
     truth = _truth(pose, subject)

@@ -7,6 +7,8 @@ Studies so far:
   standing check (mean total vertical force / body weight).
 * **Plug-in-Gait vs Vicon** — our PiG against the Nexus outputs of the bundled Vicon trials (angles, bones).
 * **synthetic: Plug-in-Gait vs truth** — knee/hip/ankle errors of PiG on seeded synthetic subjects.
+* **knee angles** (paper Fig. 18) — flexion, ab/adduction, rotation over the gait cycle, PiG vs MobileBody (vs truth).
+* **tibia fluctuation** (paper Figs. 19–20) — marker fluctuation in the device, PiG and MobileBody tibia frames.
 * **preprocessing** — Kalman/RTS smoothing (σ estimated and fixed) against Butterworth with Winter's cut-off
   and central differences, on seeded gait-like signals with known derivatives; noise levels of raw trials.
 
@@ -240,9 +242,37 @@ def _synthetic(data: Path, progress: Callable[[str], None]) -> StudyResult:
     return pig_vs_truth(data, progress)
 
 
+_CASES: dict = {}
+
+
+def _study_cases(data: Path):
+    """Synthetic subjects and bundled real walks shared by the knee-angle and tibia studies (built once)."""
+    if data not in _CASES:
+        from .studies import bundled_cases, synthetic_cases
+
+        _CASES.clear()
+        _CASES[data] = synthetic_cases((0, 1, 2)) + bundled_cases(data)
+    return _CASES[data]
+
+
+def _knee(data: Path, progress: Callable[[str], None]) -> StudyResult:
+    from .studies import knee_angle_study
+
+    return knee_angle_study(_study_cases(data), progress)
+
+
+def _tibia(data: Path, progress: Callable[[str], None]) -> StudyResult:
+    from .studies import tibia_fluctuation_study
+
+    result = tibia_fluctuation_study(_study_cases(data), progress)
+    _CASES.clear()
+    return result
+
+
 STUDIES: tuple[Study, ...] = (Study("data summary", data_summary), Study("preprocessing", preprocessing),
                               Study("Plug-in-Gait vs Vicon", _pig_vs_vicon),
-                              Study("synthetic: Plug-in-Gait vs truth", _synthetic))
+                              Study("synthetic: Plug-in-Gait vs truth", _synthetic),
+                              Study("knee angles", _knee), Study("tibia fluctuation", _tibia))
 
 
 class _Progress:
@@ -275,7 +305,7 @@ def run_validation(out: Path | str = "reports", data: Path | str | None = None, 
 
     out = Path(out)
     data = Path(data) if data is not None else datasets.data_dir()
-    n_items = sum(1 for rel in datasets.BUNDLED.values() if rel.endswith((".c3d", ".trc"))) + 24
+    n_items = sum(1 for rel in datasets.BUNDLED.values() if rel.endswith((".c3d", ".trc"))) + 38
     bar = _Progress(n_items, progress)
     results = [study.run(data, bar) for study in studies]
     bar.close()

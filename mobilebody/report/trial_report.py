@@ -1,0 +1,92 @@
+"""Single-trial report: gait-cycle curves of every joint angle, Plug-in-Gait and MobileBody side by side, the
+ground reactions, and the joint moments the file carries (Nexus outputs) when force plates exist."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["trial_report"]
+
+JOINTS = ("Pelvis", "Hip", "Knee", "Ankle", "FootProgress")
+_COMPONENT = {"Pelvis": ("tilt", "obliquity", "rotation"), "Hip": ("flexion", "adduction", "internal rotation"),
+              "Knee": ("flexion", "varus", "internal rotation"), "Ankle": ("dorsiflexion", "inversion", "internal rotation"),
+              "FootProgress": ("X", "Y", "progression (internal +)")}
+
+
+def trial_report(run_pig, run_mobilebody, out: str | Path) -> tuple[Path, int]:
+    """Write the PDF; ``run_*`` are :class:`~mobilebody.kinematics.output.KinematicsRun` of the same trial."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.backends.backend_pdf import PdfPages
+    from matplotlib.figure import Figure
+
+    from ..io._atomic import atomic_output
+    from ..validation.gait import cycles, gait_events, mean_sd, normalise
+    from .summary import title_figure
+
+    trial = run_pig.trial
+    events = gait_events(trial)
+    spans = {s: cycles(events, s, max_length=int(2.5 * trial.rate)) for s in "LR"}
+    models = {"Plug-in-Gait": run_pig.result, "MobileBody": run_mobilebody.result}
+    pages = [title_figure("MobileBody trial report", [
+        f"trial   {trial.source}", f"frames  {trial.n_frames} at {trial.rate:g} Hz",
+        f"events  {events.source}: {len(spans['L'])} left and {len(spans['R'])} right gait cycles",
+        "models  Plug-in-Gait (Vicon-exact) and MobileBody (foot-up chains)", "",
+        "curves: mean ± SD over gait cycles, 0-100 % from foot strike to foot strike"])]
+    x = np.linspace(0, 100, 101)
+    for joint in JOINTS:
+        fig = Figure(figsize=(8.27, 9))
+        for col, side in enumerate("LR"):
+            for k, component in enumerate(_COMPONENT[joint]):
+                ax = fig.add_subplot(3, 2, 2 * k + col + 1)
+                for (name, result), colour in zip(models.items(), ("tab:orange", "tab:blue")):
+                    curves = normalise(np.degrees(result.angles[f"{side}{joint}Angles"]), spans[side])
+                    if curves.shape[0] == 0:
+                        continue
+                    mean, sd = mean_sd(curves[..., k])
+                    ax.plot(x, mean, color=colour, lw=1.2, label=name)
+                    ax.fill_between(x, mean - sd, mean + sd, color=colour, alpha=0.2)
+                ax.set_xlabel("gait cycle (%)")
+                ax.set_ylabel(f"{side} {joint.lower()} {component} (°)", fontsize=8)
+                if k == 0:
+                    ax.set_title(f"{joint} angles, {'left' if side == 'L' else 'right'}", fontsize=9)
+                    ax.legend(fontsize=6)
+        fig.subplots_adjust(hspace=0.35, wspace=0.3)
+        pages.append(fig)
+    plates = trial.force_plates
+    if plates is None:
+        from ..io import read_c3d
+
+        plates = read_c3d(trial.source).force_plates
+    if plates is not None:
+        fig = Figure(figsize=(8.27, 9))
+        weight = trial.subject["Bodymass"] * 9.81 if trial.subject is not None and trial.subject.get("Bodymass") else 1.0
+        t = np.arange(plates.n_samples) / plates.rate + (trial.first_frame - 1) / trial.rate
+        for k, label in enumerate(("anterior-posterior (lab x)", "medio-lateral (lab y)", "vertical")):
+            ax = fig.add_subplot(4, 1, k + 1)
+            ax.plot(t, plates.force[..., k] / weight, lw=0.8)
+            ax.set_ylabel(f"GRF {label}\n({'BW' if weight != 1.0 else 'N'})", fontsize=8)
+        ax.set_xlabel("time (s)")
+        ax = fig.add_subplot(4, 1, 4)
+        moments = [n for n in ("LKneeMoment", "RKneeMoment", "LAnkleMoment", "RAnkleMoment", "LHipMoment",
+                               "RHipMoment") if n in trial.outputs]
+        if moments:
+            for n in moments:
+                ax.plot(trial.time, trial.outputs[n][:, 0], lw=0.8, label=n)
+            ax.set_ylabel("sagittal moment (Nexus, N·mm/kg)", fontsize=8)
+            ax.legend(fontsize=6, ncol=3)
+        else:
+            ax.text(0.5, 0.5, "no joint moments in this file (MobileBody's inverse dynamics: not yet)",
+                    ha="center", va="center", fontsize=9)
+            ax.axis("off")
+        ax.set_xlabel("time (s)")
+        pages.append(fig)
+    out = Path(out)
+    with atomic_output(out) as temporary:
+        with PdfPages(temporary, metadata={"Title": "MobileBody trial report", "CreationDate": None}) as pdf:
+            for fig in pages:
+                pdf.savefig(fig)
+    return out, len(pages)

@@ -1,0 +1,132 @@
+"""Gait events and gait-cycle normalisation.
+
+Events, in order of preference: the C3D's own (``EVENT`` group, Nexus/Workstation), from force plates (vertical
+force crossing 20 N, the foot nearest the COP), or from marker kinematics (Zeni et al. 2008: foot strike where the
+heel is furthest ahead of the sacrum along the progression axis, foot off where the toe is furthest behind).
+Cycles run from one foot strike to the next of the same side and are resampled to 0–100 % (101 points).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import find_peaks
+
+from ..trial import Trial
+
+__all__ = ["GaitEvents", "gait_events", "cycles", "normalise", "mean_sd"]
+
+
+@dataclass(frozen=True)
+class GaitEvents:
+    """Foot strikes and foot offs per side as sample indices, and where they came from."""
+
+    strikes: dict
+    offs: dict
+    source: str
+
+
+def _progression_axis(trial: Trial) -> np.ndarray:
+    labels = [n for n in ("LASI", "RASI") if n in trial.labels
+              and np.isfinite(trial.markers[:, trial.labels.index(n), 0]).any()]
+    block = trial.marker_set(labels) if labels else trial.markers
+    path = block[:, 0]
+    for j in range(1, block.shape[1]):      # the first available marker per frame
+        path = np.where(np.isfinite(path), path, block[:, j])
+    ok = np.isfinite(path).all(axis=1)
+    travel = path[ok][-1] - path[ok][0] if ok.sum() > 1 else np.array([1.0, 0, 0])
+    axis = np.zeros(3)
+    k = int(np.argmax(np.abs(travel[:2])))
+    axis[k] = np.sign(travel[k]) or 1.0
+    return axis
+
+
+def _from_events(trial: Trial) -> GaitEvents | None:
+    strikes = {s: [] for s in "LR"}
+    offs = {s: [] for s in "LR"}
+    for event in trial.events:
+        side = {"Left": "L", "Right": "R"}.get(event.context)
+        if side is None:
+            continue
+        index = trial.index(event.frame)
+        if not 0 <= index < trial.n_frames:
+            continue
+        if "Strike" in event.label:
+            strikes[side].append(index)
+        elif "Off" in event.label:
+            offs[side].append(index)
+    if not any(strikes.values()):
+        return None
+    return GaitEvents({s: np.array(sorted(v), int) for s, v in strikes.items()},
+                      {s: np.array(sorted(v), int) for s, v in offs.items()}, "C3D events")
+
+
+def _from_kinematics(trial: Trial) -> GaitEvents | None:
+    axis = _progression_axis(trial)
+    def present(name):
+        return name in trial.labels and np.isfinite(trial.markers[:, trial.labels.index(name), 0]).any()
+
+    if present("SACR"):
+        sacrum = trial.marker("SACR")
+    elif {"LPSI", "RPSI"} <= set(trial.labels):
+        sacrum = 0.5 * (trial.marker("LPSI") + trial.marker("RPSI"))
+    else:
+        return None
+    strikes, offs = {}, {}
+    distance = max(int(0.5 * trial.rate), 1)
+    for s in "LR":
+        if not (present(s + "HEE") and present(s + "TOE")):
+            return None
+        heel = (trial.marker(s + "HEE") - sacrum) @ axis
+        toe = (trial.marker(s + "TOE") - sacrum) @ axis
+        strikes[s] = find_peaks(np.nan_to_num(heel, nan=-np.inf), distance=distance, prominence=0.05)[0]
+        offs[s] = find_peaks(np.nan_to_num(-toe, nan=-np.inf), distance=distance, prominence=0.05)[0]
+    if not any(len(v) for v in strikes.values()):
+        return None
+    return GaitEvents(strikes, offs, "marker kinematics (Zeni 2008)")
+
+
+def gait_events(trial: Trial, *, prefer: str = "c3d") -> GaitEvents:
+    """Foot strikes and offs: the C3D's own events if present (``prefer="c3d"``), else from marker kinematics."""
+    if prefer == "c3d":
+        found = _from_events(trial)
+        if found is not None:
+            return found
+    found = _from_kinematics(trial)
+    if found is None:
+        return GaitEvents({"L": np.array([], int), "R": np.array([], int)},
+                          {"L": np.array([], int), "R": np.array([], int)}, "none")
+    return found
+
+
+def cycles(events: GaitEvents, side: str, max_length: int | None = None) -> list[tuple[int, int]]:
+    """Gait cycles (first, last sample) from consecutive foot strikes of ``side``."""
+    s = events.strikes[side]
+    out = [(int(a), int(b)) for a, b in zip(s[:-1], s[1:]) if b > a]
+    if max_length is not None:
+        out = [(a, b) for a, b in out if b - a <= max_length]
+    return out
+
+
+def normalise(values: np.ndarray, spans: list[tuple[int, int]], points: int = 101) -> np.ndarray:
+    """Resample ``values`` (T, ...) over each span to ``points`` samples (0–100 %): (cycles, points, ...)."""
+    values = np.asarray(values, dtype=float)
+    out = np.full((len(spans), points) + values.shape[1:], np.nan)
+    grid = np.linspace(0.0, 1.0, points)
+    flat = values.reshape(values.shape[0], -1)
+    for c, (a, b) in enumerate(spans):       # loop over cycles (a handful), vectorised over samples
+        t = np.linspace(0.0, 1.0, b - a + 1)
+        segment = flat[a:b + 1]
+        resampled = np.stack([np.interp(grid, t, segment[:, j]) for j in range(flat.shape[1])], axis=-1)
+        out[c] = resampled.reshape((points,) + values.shape[1:])
+    return out
+
+
+def mean_sd(normalised: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and standard deviation over cycles (axis 0), NaN-aware."""
+    if normalised.shape[0] == 0:
+        shape = normalised.shape[1:]
+        return np.full(shape, np.nan), np.full(shape, np.nan)
+    return np.nanmean(normalised, axis=0), (np.nanstd(normalised, axis=0) if normalised.shape[0] > 1
+                                            else np.zeros(normalised.shape[1:]))

@@ -55,3 +55,15 @@ def test_cli_trial_report(tmp_path):
                  "--flat-foot", "both", "--out", str(out)]) == 0
     pdf = out.read_bytes()
     assert pdf.startswith(b"%PDF") and pdf.count(b"/Type /Page") - pdf.count(b"/Type /Pages") == 7
+
+
+def test_force_plate_events_replace_kinematic_ones():
+    from dataclasses import replace
+    trial = read_c3d(DATA / "btkdata/PiG_Motion-FlatFoot-Full.c3d")
+    stored = gait_events(trial)
+    found = gait_events(replace(trial, events=()))
+    assert found.source == "force plates + marker kinematics"
+    # set A has one plate strike per side (frames 159 L and 109 R in Nexus numbering 148..): within 2 frames
+    for side, strike in (("L", 158), ("R", 107)):
+        assert strike in stored.strikes[side]
+        assert np.min(np.abs(found.strikes[side] - strike)) <= 2

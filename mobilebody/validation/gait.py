@@ -87,13 +87,50 @@ def _from_kinematics(trial: Trial) -> GaitEvents | None:
     return GaitEvents(strikes, offs, "marker kinematics (Zeni 2008)")
 
 
+def _from_plates(trial: Trial) -> dict | None:
+    """Strikes and offs on the force plates: vertical force crossing 20 N, side of the heel nearest the COP."""
+    plates = trial.force_plates_at_marker_rate() if trial.force_plates is not None else None
+    if plates is None or not all(s + "HEE" in trial.labels for s in "LR"):
+        return None
+    found = {"strikes": {"L": [], "R": []}, "offs": {"L": [], "R": []}}
+    for p in range(plates.n_plates):
+        loaded = np.nan_to_num(plates.vertical_force[:, p]) > 20.0
+        edges = np.diff(loaded.astype(int))
+        for k in np.flatnonzero(edges == 1) + 1:
+            window = slice(k, min(k + int(0.1 * trial.rate), trial.n_frames))
+            cop = np.nanmean(plates.cop[window, p], axis=0)
+            distance = {s: np.nanmean(np.linalg.norm(trial.marker(s + "HEE")[window, :2] - cop[:2], axis=1))
+                        for s in "LR"}
+            side = min(distance, key=distance.get)
+            if not np.isfinite(distance[side]) or distance[side] > 0.3:
+                continue
+            found["strikes"][side].append(int(k))
+            after = np.flatnonzero(edges[k:] == -1)
+            if after.size:
+                found["offs"][side].append(int(k + after[0] + 1))
+    return found
+
+
 def gait_events(trial: Trial, *, prefer: str = "c3d") -> GaitEvents:
-    """Foot strikes and offs: the C3D's own events if present (``prefer="c3d"``), else from marker kinematics."""
+    """Foot strikes and offs: the C3D's own events if present (``prefer="c3d"``); else marker kinematics, with
+    the strikes and offs seen by the force plates taking the place of the kinematic ones within 0.15 s."""
     if prefer == "c3d":
         found = _from_events(trial)
         if found is not None:
             return found
     found = _from_kinematics(trial)
+    plates = _from_plates(trial) if prefer in ("c3d", "plates") else None
+    if found is not None and plates is not None and any(plates["strikes"].values()):
+        tolerance = 0.15 * trial.rate
+        merged = {}
+        for key in ("strikes", "offs"):
+            merged[key] = {}
+            for s in "LR":
+                kinematic = list(getattr(found, key)[s])
+                for event in plates[key][s]:
+                    kinematic = [k for k in kinematic if abs(k - event) > tolerance] + [event]
+                merged[key][s] = np.array(sorted(kinematic), int)
+        found = GaitEvents(merged["strikes"], merged["offs"], "force plates + marker kinematics")
     if found is None:
         return GaitEvents({"L": np.array([], int), "R": np.array([], int)},
                           {"L": np.array([], int), "R": np.array([], int)}, "none")

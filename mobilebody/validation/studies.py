@@ -58,6 +58,7 @@ def bundled_cases(data: Path | None = None) -> list[Case]:
     data = data or datasets.data_dir()
     specs = [("btk set A", "btk-a-motion", "btk-a-static", None, 0.016, True),
              ("btk set B", "btk-b-motion-noff", "btk-b-static-noff", None, None, False),
+             ("btk set C", "btk-c-walk", "btk-c-static", None, None, True),
              ("pycgm (stairs)", "pycgm-movement", "pycgm-static", "pycgm-vsk", None, False),
              ("c3d.org sample 09", "c3dorg-09-raw", None, "c3dorg-09-mp", None, False)]
     out = []

@@ -11,7 +11,7 @@ from scipy.optimize import minimize
 from mobilebody.cli import main
 from mobilebody.kinematics import PigParameters, calibrate, plug_in_gait
 from mobilebody.kinematics.footup import centre_transformation, footup, knee_ankle_axis
-from mobilebody.kinematics.frames import relative, rot_x, rot_y, rot_z
+from mobilebody.kinematics.frames import rot_x, rot_y, rot_z, rotation_angle
 from mobilebody.synthetic import generate
 
 EXACT = dict(sta_scale=0.0, noise=0.0, exact_landmarks=True, hip_error=False, oblique_ankle=False, subtalar=False,
@@ -19,8 +19,7 @@ EXACT = dict(sta_scale=0.0, noise=0.0, exact_landmarks=True, hip_error=False, ob
 
 
 def _angle_between(Ra, Rb):
-    M = relative(Ra, Rb)
-    return np.degrees(np.arccos(np.clip((np.trace(M, axis1=1, axis2=2) - 1) / 2, -1, 1)))
+    return np.degrees(rotation_angle(Ra, Rb))
 
 
 def test_axis_and_joint_centres_exact_on_a_hinge_leg():

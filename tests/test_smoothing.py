@@ -8,24 +8,12 @@ import pytest
 from mobilebody.preprocess import DEFAULT_MEASUREMENT_NOISE, butterworth_smooth, central_differences, lowpass, residual_cutoff, smooth
 from mobilebody.preprocess.kalman import rts_smooth
 from mobilebody.preprocess.smoothing import _diffuse_prior
+from mobilebody.validation import gait_like_signals
 
 
 def gait_like(n_series: int, T: int, rate: float, seed: int):
-    """Smooth gait-like trajectories with known derivatives: progression plus 8 stride harmonics (m)."""
-    rng = np.random.default_rng(seed)
-    t = np.arange(T) / rate
-    p, v, a = (np.zeros((T, n_series)) for _ in range(3))
-    for j in range(n_series):
-        stride = rng.uniform(0.8, 1.1)
-        speed = rng.uniform(-1.3, 1.3)
-        p[:, j] += speed * t
-        v[:, j] += speed
-        for h in range(1, 9):
-            amplitude, phase, w = 0.06 / h ** 2.5, rng.uniform(0, 2 * np.pi), 2 * np.pi * h * stride
-            p[:, j] += amplitude * np.sin(w * t + phase)
-            v[:, j] += amplitude * w * np.cos(w * t + phase)
-            a[:, j] -= amplitude * w * w * np.sin(w * t + phase)
-    return p, v, a
+    """Smooth gait-like trajectories with known derivatives (the generator the validation study uses)."""
+    return gait_like_signals(n_series, T, rate, seed)
 
 
 def _segments(valid: np.ndarray, max_gap: int):

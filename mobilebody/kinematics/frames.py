@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["unit", "axes", "chord", "cardan_yxz", "cardan_yxz_between", "rot_x", "rot_y", "rot_z", "unwrap_angles", "relative",
+__all__ = ["unit", "axes", "chord", "cardan_yxz", "cardan_yxz_between", "rotation_angle", "rot_x", "rot_y", "rot_z", "unwrap_angles", "relative",
            "to_local", "to_lab"]
 
 
@@ -102,6 +102,12 @@ def rot_z(angle) -> np.ndarray:
 def relative(R_lab_parent: np.ndarray, R_lab_child: np.ndarray) -> np.ndarray:
     """``R_parent_child = R_lab_parentᵀ R_lab_child``."""
     return np.swapaxes(R_lab_parent, -1, -2) @ R_lab_child
+
+
+def rotation_angle(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
+    """Angle (rad) of the rotation between two frames, ``arccos((tr(R_aᵀ R_b) − 1)/2)``, per frame."""
+    M = relative(R_a, R_b)
+    return np.arccos(np.clip((np.trace(M, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0))
 
 
 def to_local(R: np.ndarray, origin: np.ndarray, point: np.ndarray) -> np.ndarray:

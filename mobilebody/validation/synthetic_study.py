@@ -15,7 +15,7 @@ def pig_vs_truth(data: Path, progress: Callable[[str], None]):
 
     from ..kinematics import PigParameters, calibrate, plug_in_gait
     from ..kinematics.footup import footup
-    from ..kinematics.frames import relative
+    from ..kinematics.frames import rotation_angle
     from ..report.summary import table_figure
     from ..synthetic import generate
     from . import StudyResult
@@ -25,8 +25,7 @@ def pig_vs_truth(data: Path, progress: Callable[[str], None]):
     example = None
 
     def orientation_error(Ra, Rb):
-        M = relative(Ra, Rb)
-        return np.degrees(np.arccos(np.clip((np.trace(M, axis1=1, axis2=2) - 1) / 2, -1, 1)))
+        return np.degrees(rotation_angle(Ra, Rb))
 
     for seed in SEEDS:
         progress(f"synthetic subject {seed}")

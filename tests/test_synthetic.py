@@ -12,7 +12,8 @@ from mobilebody.io import read_c3d
 from mobilebody.kinematics import PigParameters, calibrate, plug_in_gait
 from mobilebody.kinematics.frames import to_local
 from mobilebody.synthetic import generate
-from mobilebody.synthetic.lab import GRAVITY, _derivatives, _segments
+from mobilebody.kinematics.frames import time_derivatives
+from mobilebody.synthetic.lab import GRAVITY, _segments
 from mobilebody.synthetic.subject import davis_hip_centre
 
 EXACT = dict(sta_scale=0.0, noise=0.0, exact_landmarks=True, hip_error=False, oblique_ankle=False, subtalar=False)
@@ -97,11 +98,11 @@ def test_ground_reactions_close_and_are_realistic(tmp_path):
     t = truth["time"]
     pose = session.pose(t)
     segs = _segments(subject, pose)
-    total = sum(s["m"] * (_derivatives(s["com"], t[1] - t[0])[1] - GRAVITY) for s in segs.values())
+    total = sum(s["m"] * (time_derivatives(s["com"], t[1] - t[0])[1] - GRAVITY) for s in segs.values())
     inner = slice(5, -5)
     np.testing.assert_allclose((truth["grf_L"] + truth["grf_R"])[inner], total[inner], rtol=0, atol=0.05 * weight)
     # hip reaction = momentum change of the whole leg minus the ground reaction (independent of the recursion)
-    leg = sum(segs["L" + n]["m"] * (_derivatives(segs["L" + n]["com"], t[1] - t[0])[1] - GRAVITY)
+    leg = sum(segs["L" + n]["m"] * (time_derivatives(segs["L" + n]["com"], t[1] - t[0])[1] - GRAVITY)
               for n in ("foot", "shank", "thigh"))
     np.testing.assert_allclose(truth["LHipForce"][inner], (leg - truth["grf_L"])[inner], atol=0.05 * weight)
     # the ankle plantar-flexor moment peaks at a normal 1-2 N·m/kg in late stance

@@ -136,3 +136,17 @@ def unwrap_angles(angles: np.ndarray) -> np.ndarray:
             values[1:] -= 2 * np.pi * np.cumsum(np.round(np.diff(values) / (2 * np.pi)))
             flat[ok, j] = values
     return out
+
+
+def time_derivatives(x: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """First and second time derivatives along axis 0 (second-order central differences, one-sided ends)."""
+    v = np.gradient(x, dt, axis=0, edge_order=2)
+    return v, np.gradient(v, dt, axis=0, edge_order=2)
+
+
+def angular_velocity(R: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Angular velocity and acceleration (lab frame, (T, 3)) of a rotation series (T, 3, 3): ω̂ = Ṙ Rᵀ."""
+    Rdot = np.gradient(R, dt, axis=0, edge_order=2)
+    W = Rdot @ np.swapaxes(R, 1, 2)
+    w = 0.5 * np.stack([W[:, 2, 1] - W[:, 1, 2], W[:, 0, 2] - W[:, 2, 0], W[:, 1, 0] - W[:, 0, 1]], -1)
+    return w, np.gradient(w, dt, axis=0, edge_order=2)

@@ -21,7 +21,9 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from ..kinematics.frames import axes, cardan_yxz, relative, rot_x, rot_y, rot_z, to_lab, unit
+from ..kinematics.frames import (angular_velocity, axes, cardan_yxz, relative, rot_x, rot_y, rot_z,
+                                time_derivatives, to_lab, unit)
+from ..model.inverse_dynamics import proximal_reaction
 from ..kinematics.pig import _SIGNS
 from ..trial import Event, ForcePlates, Trial, centre_of_pressure
 from .subject import DEMPSTER, SyntheticSubject, make_subject
@@ -344,21 +346,6 @@ def _artefact(name: str, key: str, local: np.ndarray, drivers: dict, sta: dict, 
 
 
 # ------------------------------------------------------------------------------------------------- dynamics
-def _derivatives(x: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """First and second time derivatives along axis 0 (second-order central differences, one-sided ends)."""
-    v = np.gradient(x, dt, axis=0, edge_order=2)
-    a = np.gradient(v, dt, axis=0, edge_order=2)
-    return v, a
-
-
-def _angular(R: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Angular velocity and acceleration (lab frame) of a rotation series: ω̂ = Ṙ Rᵀ."""
-    Rdot = np.gradient(R, dt, axis=0, edge_order=2)
-    W = Rdot @ np.swapaxes(R, 1, 2)
-    w = 0.5 * np.stack([W[:, 2, 1] - W[:, 1, 2], W[:, 0, 2] - W[:, 2, 0], W[:, 1, 0] - W[:, 0, 1]], -1)
-    return w, np.gradient(w, dt, axis=0, edge_order=2)
-
-
 def _segments(subject: SyntheticSubject, pose: dict) -> dict:
     """Mass, CoM (T, 3), rotation and inertia (3, 3, segment axes) of every segment."""
     M = subject.body_mass
@@ -392,7 +379,7 @@ def _ground_reactions(subject: SyntheticSubject, pose: dict, segs: dict, dt: flo
     """Ground reaction force of each foot (T, 3), its COP (T, 3) on the floor (z = 0), and the total."""
     total = np.zeros_like(pose["pelvis_origin"])
     for seg in segs.values():
-        _, a = _derivatives(seg["com"], dt)
+        _, a = time_derivatives(seg["com"], dt)
         total += seg["m"] * (a - GRAVITY)
     contact = {s: _contact(pose["phase"][s], stance) for s in SIDES}
     weight = {}
@@ -432,13 +419,10 @@ def _newton_euler(segs: dict, pose: dict, forces: dict, cops: dict, dt: float) -
         for seg_name, joint, centre in (("foot", "Ankle", leg["ajc"]), ("shank", "Knee", leg["kjc"]),
                                         ("thigh", "Hip", leg["hjc"])):
             seg = segs[side + seg_name]
-            _, a = _derivatives(seg["com"], dt)
-            w, dw = _angular(seg["R"], dt)
-            I_lab = seg["R"] @ seg["I"] @ np.swapaxes(seg["R"], 1, 2)
-            F_p = seg["m"] * (a - GRAVITY) - F_d
-            Iw = np.einsum("tij,tj->ti", I_lab, w)
-            dL = np.einsum("tij,tj->ti", I_lab, dw) + np.cross(w, Iw)
-            M_p = dL - M_d - np.cross(centre - seg["com"], F_p) - np.cross(p_d - seg["com"], F_d)
+            _, a = time_derivatives(seg["com"], dt)
+            w, dw = angular_velocity(seg["R"], dt)
+            F_p, M_p = proximal_reaction(seg["m"], seg["R"] @ seg["I"] @ np.swapaxes(seg["R"], 1, 2), seg["com"], a,
+                                         w, dw, centre, F_d, M_d, p_d)
             out[side + joint] = dict(force=F_p, moment=M_p, centre=centre)
             F_d, M_d, p_d = -F_p, -M_p, centre
     return out

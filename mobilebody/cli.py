@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import MobileBodyError
+from .errors import MobileBodyError, SubjectParameterError
 
 log = logging.getLogger("mobilebody")
 
@@ -180,7 +180,30 @@ def _args_kinematics(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--marker-diameter", type=float, help="marker diameter in mm (default: subject, else 14)")
     parser.add_argument("--flat-foot", choices=("none", "both", "left", "right"),
                         help="Plug-in-Gait flat-foot option (default: subject's Left/RightFootFlat, else none)")
-    parser.add_argument("--out", type=Path, required=True, help="output folder (outputs.c3d, angles.csv)")
+    parser.add_argument("--no-kinetics", action="store_true",
+                        help="skip inverse dynamics (default: joint moments and powers when the trial has plates)")
+    parser.add_argument("--out", type=Path, required=True, help="output folder (outputs.c3d, angles.csv, "
+                                                                "kinetics.csv)")
+
+
+def _kinetics(args: argparse.Namespace, run) -> dict | None:
+    """Inverse dynamics of a motion trial that has force plates (Plug-in-Gait's kinetic outputs)."""
+    from .io import read_c3d
+    from .model.inverse_dynamics import leg_inverse_dynamics
+
+    if args.no_kinetics or run.static:
+        return None
+    plates = read_c3d(args.motion).force_plates_at_marker_rate()
+    if plates is None:
+        print(f"{args.motion}: no force plates: kinetics skipped")
+        return None
+    mass = run.result.parameters.body_mass
+    if not mass > 0:
+        raise SubjectParameterError(f"{args.motion}: Bodymass is {mass}: give it in --subject or use --no-kinetics")
+    kinetics = leg_inverse_dynamics(run.trial, run.result, mass, plates)
+    for line in kinetics.assignment:
+        print(line)
+    return kinetics.vicon_outputs()
 
 
 def _run_kinematics(args: argparse.Namespace) -> int:
@@ -189,7 +212,8 @@ def _run_kinematics(args: argparse.Namespace) -> int:
     diameter = args.marker_diameter / 1000.0 if args.marker_diameter is not None else None
     run = run_pig(args.motion, args.static, args.subject, hjc=args.hjc, marker_diameter=diameter,
                   flat_foot=args.flat_foot, model=args.model)
-    c3d_path, csv_path = write_kinematics(args.out, args.motion, run)
+    kinetics = _kinetics(args, run)
+    c3d_path, csv_path = write_kinematics(args.out, args.motion, run, kinetics)
     p = run.result.parameters
     label = "MobileBody (foot-up chains)" if args.model == "mobilebody" else f"Plug-in-Gait ({p.hjc} hip centres)"
     print(f"{label} on {args.motion}"
@@ -203,7 +227,8 @@ def _run_kinematics(args: argparse.Namespace) -> int:
     flagged = {k: len(v) for k, v in flags.items() if v}
     if flagged:
         print("flagged frames (no output): " + ", ".join(f"{k} {n}" for k, n in flagged.items()))
-    print(f"wrote {c3d_path} and {csv_path}" + (" and model.json" if args.model == "mobilebody" else ""))
+    print(f"wrote {c3d_path} and {csv_path}" + (" and model.json" if args.model == "mobilebody" else "")
+          + (" and kinetics.csv" if kinetics else ""))
     return 0
 
 

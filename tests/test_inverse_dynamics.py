@@ -96,3 +96,23 @@ def test_no_plates_is_a_clear_error():
     calibrated = calibrate(session.static, PigParameters.from_subject(session.walk.subject))
     with pytest.raises(MobileBodyError, match="no force plates"):
         leg_inverse_dynamics(trial, plug_in_gait(trial, calibrated), 70.0)
+
+
+def test_cli_writes_vicon_kinetics(tmp_path):
+    from conftest import DATA
+
+    from mobilebody.cli import main
+    from mobilebody.io import read_c3d
+
+    motion = DATA / "btkdata/PiG_Motion-FlatFoot-Full.c3d"
+    code = main(["kinematics", str(motion), "--static", str(DATA / "btkdata/PiG_Calibration-FlatFoot-Full.c3d"),
+                 "--marker-diameter", "16", "--flat-foot", "both", "--out", str(tmp_path)])
+    assert code == 0
+    written = read_c3d(tmp_path / "outputs.c3d", force_plates=False)
+    for side in "LR":
+        ours, vicon = written.outputs[f"{side}KneeMoment"], written.outputs[f"{side}KneeMoment_input"]
+        loaded = np.abs(written.outputs[f"{side}GroundReactionForce"][:, 2]) > 0.5      # N/kg
+        both = loaded & np.isfinite(ours).all(axis=1) & np.isfinite(vicon).all(axis=1)
+        assert both.sum() > 40
+        assert np.sqrt(np.mean((ours[both, 0] - vicon[both, 0]) ** 2)) < 100.0          # N·mm/kg
+    assert (tmp_path / "kinetics.csv").read_text().startswith("frame,time,LAnkleMoment_X")

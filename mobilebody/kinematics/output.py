@@ -71,9 +71,14 @@ def run_pig(motion: str | Path, static: str | Path | None = None, subject: str |
     return KinematicsRun(trial, result, is_static, measured.source)
 
 
-def write_kinematics(out_dir: str | Path, source: str | Path, run: KinematicsRun) -> tuple[Path, Path]:
+def write_kinematics(out_dir: str | Path, source: str | Path, run: KinematicsRun,
+                     kinetics: dict[str, np.ndarray] | None = None) -> tuple[Path, Path]:
     """Write ``out_dir/outputs.c3d`` (the source with the model outputs added under Vicon's names; points the
-    source already had under those names are kept with the suffix ``_input``) and ``out_dir/angles.csv``."""
+    source already had under those names are kept with the suffix ``_input``) and ``out_dir/angles.csv``.
+
+    ``kinetics`` (label → (T, 3), per kilogram in SI, e.g. from
+    :meth:`mobilebody.model.inverse_dynamics.PigKinetics.vicon_outputs`) adds the joint forces, moments and
+    powers under Vicon's names and units (N/kg, N·mm/kg, W/kg) and writes ``out_dir/kinetics.csv``."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     c3d_path, csv_path = out_dir / "outputs.c3d", out_dir / "angles.csv"
@@ -83,6 +88,10 @@ def write_kinematics(out_dir: str | Path, source: str | Path, run: KinematicsRun
     points = [NewPoint(name, result.angles[name], "angle", "Plug-in-Gait (MobileBody)") for name in ANGLE_NAMES]
     points += [NewPoint(name, values, "marker", "Plug-in-Gait bone (MobileBody)")
                for name, values in result.segment_points.items()]
+    kinetics = kinetics or {}
+    kinds = {"Force": "force", "Moment": "moment", "Power": "power"}
+    points += [NewPoint(name, values, next(k for suffix, k in kinds.items() if name.endswith(suffix)),
+                        "Plug-in-Gait kinetics (MobileBody)") for name, values in kinetics.items()]
     write_c3d(c3d_path, source, points, keep_existing_as="_input")
     trial = run.trial
     columns = {"frame": trial.frames, "time": trial.time}
@@ -91,6 +100,14 @@ def write_kinematics(out_dir: str | Path, source: str | Path, run: KinematicsRun
         for k, axis in enumerate("XYZ"):
             columns[f"{name}_{axis}"] = degrees[:, k]
     write_csv(csv_path, columns, precision=8)
+    if kinetics:
+        check_not_input(out_dir / "kinetics.csv", [source])
+        table = {"frame": trial.frames, "time": trial.time}
+        for name, values in kinetics.items():
+            scale = 1000.0 if name.endswith("Moment") else 1.0          # Vicon's N·mm/kg
+            for k, axis in enumerate("XYZ"):
+                table[f"{name}_{axis}"] = values[:, k] * scale
+        write_csv(out_dir / "kinetics.csv", table, precision=8)
     model = getattr(result, "model", None)
     if model:
         import json

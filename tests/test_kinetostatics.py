@@ -88,3 +88,90 @@ def test_quiet_standing_residuals():
         loads[i] = Wrench(np.tile(F, (T, 1)), np.tile(np.cross(cop - ankle, F), (T, 1)))
     Q = kinetostatic_inverse_dynamics(body, q, zeros, zeros, loads)
     np.testing.assert_allclose(Q[:, :6], 0.0, atol=1e-9)
+
+
+# ------------------------------------------------------------------------------ chords and loop closure
+from mobilebody.model.kinetostatics import (ChordChain, DistanceChord, LoopClosureError,  # noqa: E402
+                                            NewtonLoopSolver, solve_cos_sin)
+
+
+def _polynomial_motion(n, T=5, dt=1e-4, seed=6):
+    t = (np.arange(T) - T // 2) * dt
+    c = np.random.default_rng(seed).normal(size=(3, n))
+    return c[0] + np.outer(t, c[1]) + 0.5 * np.outer(t ** 2, c[2]), c[1] + np.outer(t, c[2]), \
+        np.broadcast_to(c[2], (T, n)).copy(), dt
+
+
+def test_distance_chord_rates_by_finite_differences_and_power():
+    chain = Chain((Revolute(Y), RigidLink(np.array([0.0, 0.1, -0.4])), Revolute(X), Prismatic(Z),
+                   RigidLink(np.array([0.1, 0.0, -0.3])), Revolute(Z)))
+    q, qd, qdd, dt = _polynomial_motion(chain.n_coordinates)
+    states = chain.motion(FrameState.at_rest(5), q, qd, qdd)
+    chord = DistanceChord(np.array([0.02, 0.05, -0.1]), np.array([0.03, -0.02, 0.04]))
+    length, rate, acceleration = chord.motion(states[1], states[-1])
+    assert rate[2] == pytest.approx((length[3] - length[1]) / (2 * dt), rel=1e-6)
+    assert acceleration[2] == pytest.approx((length[3] - 2 * length[2] + length[1]) / dt ** 2, rel=1e-4)
+    F = np.random.default_rng(7).normal(size=5)
+    W0, W1 = chord.force(states[1], states[-1], F)
+    np.testing.assert_allclose(W0.power(states[1]) + W1.power(states[-1]), F * rate, rtol=1e-12)
+
+
+def test_chord_chain_sums_lengths_and_carries_one_tension():
+    chain = Chain((Revolute(Y), RigidLink(np.array([0.0, 0.0, -0.4])), Revolute(Y), RigidLink(np.array([0, 0, -0.4]))))
+    q, qd, qdd, _ = _polynomial_motion(2, seed=8)
+    states = chain.motion(FrameState.at_rest(5), q, qd, qdd)
+    via = [(0, [0.05, 0, -0.1]), (2, [0.04, 0, 0.05]), (4, [0.03, 0, 0.1])]     # origin, via point, insertion
+    muscle = ChordChain(tuple(via))
+    length, rate, _ = muscle.motion(states)
+    parts = [DistanceChord(np.array(p), np.array(r)).motion(states[i], states[j])
+             for (i, p), (j, r) in zip(via[:-1], via[1:])]
+    np.testing.assert_allclose(length, parts[0][0] + parts[1][0], rtol=1e-14)
+    F = np.full(5, -250.0)                                    # a 250 N muscle tension pulls the ends together
+    wrenches = muscle.force(states, F)
+    assert set(wrenches) == {0, 2, 4}
+    power = sum(W.power(states[i]) for i, W in wrenches.items())
+    np.testing.assert_allclose(power, F * rate, rtol=1e-12)
+
+
+def _two_link_loop():
+    """Planar two-link arm (lengths 0.4, 0.3) whose tip stays 0.25 from a fixed point: θ₂ depends on θ₁."""
+    arm = Chain((Revolute(Z), RigidLink(np.array([0.4, 0, 0])), Revolute(Z), RigidLink(np.array([0.3, 0, 0]))))
+    anchor = np.array([0.45, 0.35, 0.0])
+    chord = DistanceChord()
+
+    def constraint(q, x):
+        T = q.shape[0]
+        coords = np.concatenate([q, x], axis=1)
+        tip = arm.motion(FrameState.at_rest(T), coords, np.zeros_like(coords), np.zeros_like(coords))[-1]
+        return chord.motion(FrameState.at_rest(T, r=anchor), tip)[0][:, None] - 0.25
+
+    return arm, anchor, constraint
+
+
+def test_newton_loop_solver_equals_closed_form_and_finite_differences():
+    arm, anchor, constraint = _two_link_loop()
+    q, qd, qdd, dt = _polynomial_motion(1, seed=9)
+    q = 0.3 + 0.1 * q
+    qd, qdd = 0.1 * qd, 0.1 * qdd
+    solver = NewtonLoopSolver(constraint)
+    x, xd, xdd = solver.motion(q, qd, qdd, x0=np.array([1.0]))
+    # closed form: u = anchor − elbow; |u − L₂ e(φ)|² = D²  ⇒  uₓ cos φ + u_y sin φ = (|u|² + L₂² − D²) / (2 L₂)
+    elbow = 0.4 * np.stack([np.cos(q[:, 0]), np.sin(q[:, 0])], axis=-1)
+    u = anchor[:2] - elbow
+    phi = solve_cos_sin(u[:, 0], u[:, 1], (np.sum(u ** 2, axis=1) + 0.09 - 0.0625) / 0.6, branch=-1)
+    np.testing.assert_allclose(x[:, 0], np.unwrap(phi - q[:, 0]) % (2 * np.pi), atol=1e-10)
+    assert xd[2, 0] == pytest.approx((x[3, 0] - x[1, 0]) / (2 * dt), rel=1e-5)
+    assert xdd[2, 0] == pytest.approx((x[3, 0] - 2 * x[2, 0] + x[1, 0]) / dt ** 2, rel=1e-2)
+    # force transmission: the generalised force on θ₂ mapped to θ₁ does the same power
+    Q_x = np.random.default_rng(10).normal(size=(5, 1))
+    np.testing.assert_allclose(solver.force(q, x, np.zeros_like(q), Q_x)[:, 0] * qd[:, 0], Q_x[:, 0] * xd[:, 0],
+                               rtol=1e-6)
+
+
+def test_unreachable_loop_names_the_frames():
+    with pytest.raises(LoopClosureError, match=r"frames \[1\]"):
+        solve_cos_sin(np.array([1.0, 1.0]), np.array([0.0, 0.0]), np.array([0.5, 2.0]))
+    _, _, constraint = _two_link_loop()
+    far = np.array([[0.3], [np.pi]])       # second frame: the tip cannot come within reach of the anchor
+    with pytest.raises(LoopClosureError, match=r"frames \[1\]"):
+        NewtonLoopSolver(constraint, max_iterations=15).solve(far, np.array([1.0]))

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 __all__ = ["FrameState", "Wrench", "RigidLink", "Revolute", "Prismatic", "MassElement", "Chain", "GRAVITY",
-           "axis_rotation"]
+           "axis_rotation", "DistanceChord", "ChordChain", "NewtonLoopSolver", "solve_cos_sin", "LoopClosureError"]
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 
@@ -220,3 +220,152 @@ class Chain:
 
 def _shift(W: Wrench, at: FrameState, to: FrameState) -> Wrench:
     return Wrench(W.f, W.tau + np.cross(at.r - to.r, W.f))
+
+
+# ------------------------------------------------------------------------------------------ measurement chords
+def _point(s: FrameState, p: np.ndarray):
+    """Lab position, velocity and acceleration of a point ``p`` fixed in the frame, and its lever ``R p``."""
+    rho = np.einsum("tij,j->ti", s.R, np.asarray(p, dtype=float))
+    return (s.r + rho, s.v + np.cross(s.w, rho), s.a + np.cross(s.dw, rho) + np.cross(s.w, np.cross(s.w, rho)),
+            rho)
+
+
+@dataclass(frozen=True)
+class DistanceChord:
+    """Linear distance between a point ``p0`` of frame K₀ and ``p1`` of K₁ (frame coordinates; default the
+    origins), eqs. 16–19.
+
+    Motion: ``ℓ = |d|``, ``d = r₁' − r₀'``, ``ℓ̇ = e · ḋ`` (the Jacobian ``J_φ`` of eq. 17, ``e = d/ℓ``),
+    ``ℓ̈ = e · d̈ + (|ḋ|² − ℓ̇²)/ℓ`` (eq. 18).  Force: ``J_φᵀ F`` (eq. 19) — the wrenches on K₀ and K₁ (at their
+    origins) whose power equals ``F ℓ̇``; a muscle or spring of tension T pulls the ends together, i.e. F = −T.
+    """
+
+    p0: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    p1: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def motion(self, s0: FrameState, s1: FrameState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        r0, v0, a0, _ = _point(s0, self.p0)
+        r1, v1, a1, _ = _point(s1, self.p1)
+        d, dd, ddd = r1 - r0, v1 - v0, a1 - a0
+        length = np.linalg.norm(d, axis=1)
+        if not (length > 0).all():
+            raise LoopClosureError(f"distance chord of zero length at frames {np.flatnonzero(~(length > 0))[:5]}")
+        e = d / length[:, None]
+        rate = np.einsum("ti,ti->t", e, dd)
+        acceleration = np.einsum("ti,ti->t", e, ddd) + (np.einsum("ti,ti->t", dd, dd) - rate ** 2) / length
+        return length, rate, acceleration
+
+    def force(self, s0: FrameState, s1: FrameState, F: np.ndarray) -> tuple[Wrench, Wrench]:
+        r0, _, _, rho0 = _point(s0, self.p0)
+        r1, _, _, rho1 = _point(s1, self.p1)
+        e = (r1 - r0) / np.linalg.norm(r1 - r0, axis=1)[:, None]
+        f1 = e * np.asarray(F, dtype=float)[:, None]
+        return Wrench(-f1, np.cross(rho0, -f1)), Wrench(f1, np.cross(rho1, f1))
+
+
+@dataclass(frozen=True)
+class ChordChain:
+    """A polygon of linear chords through ``points`` — (frame index, point in that frame) from origin over via
+    points to insertion — a muscle path with frictionless via points (eqs. 20–23).
+
+    Motion: ``ℓ = Σ ℓᵢ`` with ``J_φ = [1, …, 1]``; force: every chord carries the same ``F`` (``Q = J_φᵀ F``), so
+    the wrenches on the frames are the sums of the chords' eq. 19 wrenches.
+    """
+
+    points: tuple
+
+    def _chords(self):
+        for (i, p), (j, q) in zip(self.points[:-1], self.points[1:]):
+            yield i, j, DistanceChord(np.asarray(p, float), np.asarray(q, float))
+
+    def motion(self, states: list[FrameState]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        parts = [chord.motion(states[i], states[j]) for i, j, chord in self._chords()]
+        return tuple(sum(part[k] for part in parts) for k in range(3))
+
+    def force(self, states: list[FrameState], F: np.ndarray) -> dict[int, Wrench]:
+        """Wrench on each frame index the chain touches."""
+        out: dict[int, Wrench] = {}
+        for i, j, chord in self._chords():
+            W0, W1 = chord.force(states[i], states[j], F)
+            out[i] = out[i] + W0 if i in out else W0
+            out[j] = out[j] + W1 if j in out else W1
+        return out
+
+
+# -------------------------------------------------------------------------------------------- loop closure
+class LoopClosureError(ValueError):
+    """A closure condition that cannot be met (no real solution, or Newton did not converge), naming frames."""
+
+
+def solve_cos_sin(a: np.ndarray, b: np.ndarray, c: np.ndarray, branch: int = 1) -> np.ndarray:
+    """Closed-form solver of the scalar closure ``a cos β + b sin β = c`` for β (T,) — the typical equation of a
+    distance or planar condition with one unknown revolute angle (paper §2.7); ``branch`` ±1 picks the solution
+    ``β = atan2(b, a) ± acos(c / √(a² + b²))``."""
+    a, b, c = (np.asarray(x, dtype=float) for x in (a, b, c))
+    radius = np.hypot(a, b)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = c / radius
+    bad = ~(np.abs(ratio) <= 1.0)
+    if bad.any():
+        raise LoopClosureError(f"closure a cos β + b sin β = c has no real solution at frames "
+                               f"{np.flatnonzero(bad)[:5].tolist()} (|c| > √(a² + b²))")
+    return np.arctan2(b, a) + branch * np.arccos(ratio)
+
+
+class NewtonLoopSolver:
+    """Iterative (Newton) solver for dependent coordinates ``x`` (T, m) of a closed loop, ``g(q, x) = 0`` with
+    ``g`` vectorised over frames ((T, n), (T, m) → (T, m)); Jacobians by central differences.
+
+    It behaves as a transmission element (paper §2.7): motion ``x, ẋ = B q̇, ẍ = B q̈ + Ḃ q̇`` with
+    ``B = −G_x⁻¹ G_q``, and force ``Q_q + Bᵀ Q_x`` (the load on the dependent coordinates mapped to the
+    independent ones).
+    """
+
+    def __init__(self, constraint, tol: float = 1e-12, max_iterations: int = 30, step: float = 1e-6):
+        self.g, self.tol, self.max_iterations, self.h = constraint, tol, max_iterations, step
+
+    def _jacobian(self, q, x, wrt_x: bool):
+        n = x.shape[1] if wrt_x else q.shape[1]
+        columns = []
+        for k in range(n):
+            delta = np.zeros(n)
+            delta[k] = self.h
+            if wrt_x:
+                columns.append((self.g(q, x + delta) - self.g(q, x - delta)) / (2 * self.h))
+            else:
+                columns.append((self.g(q + delta, x) - self.g(q - delta, x)) / (2 * self.h))
+        return np.stack(columns, axis=-1)
+
+    def solve(self, q: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        """All frames at once; each frame stops updating when its residual is below ``tol``."""
+        x = np.array(np.broadcast_to(x0, (q.shape[0], np.shape(x0)[-1])), dtype=float)
+        residual = self.g(q, x)
+        for _ in range(self.max_iterations):
+            active = np.abs(residual).max(axis=1) > self.tol
+            if not active.any():
+                return x
+            G = self._jacobian(q[active], x[active], True)
+            x[active] -= np.linalg.solve(G, residual[active][..., None])[..., 0]
+            residual = self.g(q, x)
+        failed = np.flatnonzero(np.abs(residual).max(axis=1) > self.tol)
+        if failed.size:
+            raise LoopClosureError(f"loop closure did not converge in {self.max_iterations} Newton steps at frames "
+                                   f"{failed[:5].tolist()} (residual {np.abs(residual[failed]).max():.2e})")
+        return x
+
+    def velocity_map(self, q: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """``B = −G_x⁻¹ G_q`` (T, m, n)."""
+        return -np.linalg.solve(self._jacobian(q, x, True), self._jacobian(q, x, False))
+
+    def motion(self, q, qd, qdd, x0):
+        x = self.solve(q, x0)
+        B = self.velocity_map(q, x)
+        xd = np.einsum("tij,tj->ti", B, qd)
+        h = 1e-5      # Ḃ q̇ by a central difference along the motion
+        B_plus = self.velocity_map(q + h * qd, self.solve(q + h * qd, x + h * xd))
+        B_minus = self.velocity_map(q - h * qd, self.solve(q - h * qd, x - h * xd))
+        xdd = np.einsum("tij,tj->ti", B, qdd) + np.einsum("tij,tj->ti", (B_plus - B_minus) / (2 * h), qd)
+        return x, xd, xdd
+
+    def force(self, q, x, Q_q, Q_x):
+        return Q_q + np.einsum("tji,tj->ti", self.velocity_map(q, x), Q_x)

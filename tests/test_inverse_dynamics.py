@@ -116,3 +116,77 @@ def test_cli_writes_vicon_kinetics(tmp_path):
         assert both.sum() > 40
         assert np.sqrt(np.mean((ours[both, 0] - vicon[both, 0]) ** 2)) < 100.0          # N·mm/kg
     assert (tmp_path / "kinetics.csv").read_text().startswith("frame,time,LAnkleMoment_X")
+
+
+@pytest.fixture(scope="module")
+def set_a_model():
+    from mobilebody.model.inverse_dynamics import model_inverse_dynamics
+
+    trial, pig, parameters = _run(VICON_CASES[0])
+    mass = parameters.body_mass
+    return trial, pig, mass, model_inverse_dynamics(trial, pig, mass), leg_inverse_dynamics(trial, pig, mass)
+
+
+def test_identified_model_reproduces_measured_orientations(set_a_model):
+    from mobilebody.model.inverse_dynamics import FOOT_TO_MODEL
+    from mobilebody.model.kinetostatics import FrameState
+
+    trial, pig, _, dynamics, _ = set_a_model
+    body, q, qd, qdd = dynamics.body, dynamics.q, dynamics.qd, dynamics.qdd
+    pelvis = body.pelvis_chain().motion(FrameState.at_rest(len(q)), q[:, :6], qd[:, :6], qdd[:, :6])[-1]
+    np.testing.assert_allclose(pelvis.R, pig.frames["pelvis"], atol=1e-12)
+    for i, side in enumerate("LR"):
+        cols = slice(6 + 9 * i, 15 + 9 * i)
+        states = body.leg_chain(i).motion(pelvis, q[:, cols], qd[:, cols], qdd[:, cols])
+        np.testing.assert_allclose(states[-1].R, pig.frames[f"{side} foot"] @ FOOT_TO_MODEL, atol=1e-12)
+        # a rigid model of the mean segment lengths: the ankle lands within a few centimetres of PiG's
+        assert np.linalg.norm(states[-1].r - pig.joint_centres[side + "AJC"], axis=1).max() < 0.03
+
+
+def test_model_joint_torques_equal_newton_euler(set_a_model):
+    """Eq. 24 residuals of the identified 24-DOF model against the segment-wise Newton–Euler pass (same masses)."""
+    _, pig, mass, dynamics, kinetics = set_a_model
+    for side in "LR":
+        stance = kinetics.grf[side][:, 2] > 20.0
+        for joint, parent in (("hip", "pelvis"), ("knee", f"{side} femur"), ("ankle", f"{side} tibia")):
+            newton_euler = np.einsum("ti,ti->t", kinetics.moments[side + joint.capitalize()],
+                                     pig.frames[parent][:, :, 1])     # about the first (flexion) Bryant axis
+            difference = (dynamics[f"{side}_{joint}_ry"] - newton_euler)[stance] / mass
+            assert np.sqrt(np.mean(difference ** 2)) < 0.06, (side, joint)      # N·m/kg; measured 0.010–0.039
+
+
+def test_de_leva_masses_change_moments_by_a_few_percent(set_a_model):
+    from mobilebody.model.inverse_dynamics import model_inverse_dynamics
+
+    trial, pig, mass, dempster, kinetics = set_a_model
+    de_leva = model_inverse_dynamics(trial, pig, mass, masses="deleva_male")
+    assert de_leva.body.thigh[0].mass == pytest.approx(0.1416 * mass)
+    stance = kinetics.grf["L"][:, 2] > 20.0
+    a, b = dempster["L_hip_ry"][stance], de_leva["L_hip_ry"][stance]
+    relative = np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(a ** 2))
+    assert 0.003 < relative < 0.25
+    with pytest.raises(ValueError, match="masses"):
+        model_inverse_dynamics(trial, pig, mass, masses="unknown")
+
+
+def test_free_joint_residuals_small_in_single_support_on_a_plate(set_a_model):
+    """With the whole weight on a plate, the pelvis free joint only carries what the rigid head-arms-trunk
+    approximation misses (without the plate it would carry the full 9.8 N/kg)."""
+    from mobilebody.validation.gait import gait_events
+
+    trial, _, mass, dynamics, kinetics = set_a_model
+    events = gait_events(trial)
+    checked = 0
+    for side, other in (("L", "R"), ("R", "L")):
+        swing = np.zeros(trial.n_frames, bool)
+        for off in events.offs[other]:
+            strikes = events.strikes[other][events.strikes[other] > off]
+            if strikes.size:
+                swing[off + 2:strikes[0] - 2] = True
+        single = swing & (kinetics.grf[side][:, 2] > 20.0)
+        if single.sum() < 20:
+            continue
+        checked += 1
+        vertical = np.sqrt(np.mean(dynamics["pelvis_tz"][single] ** 2)) / mass
+        assert vertical < 1.5, (side, vertical)          # N/kg; measured 0.6–0.9
+    assert checked == 2

@@ -20,7 +20,9 @@ from ..errors import MobileBodyError
 from ..kinematics.frames import angular_velocity, time_derivatives
 from ..trial import Trial
 
-__all__ = ["assign_plates", "leg_inverse_dynamics", "proximal_reaction", "PigKinetics", "DEMPSTER_PIG", "VICON_COMPONENTS"]
+__all__ = ["assign_plates", "leg_inverse_dynamics", "proximal_reaction", "lower_body_from_kinematics",
+           "model_coordinates", "model_inverse_dynamics", "ModelDynamics", "SEGMENT_PARAMETERS", "PigKinetics",
+           "DEMPSTER_PIG", "VICON_COMPONENTS"]
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 #: segment: (mass fraction, CoM fraction from the proximal end, radius of gyration fraction)
@@ -175,3 +177,138 @@ def leg_inverse_dynamics(trial: Trial, result, body_mass: float, plates=None) ->
                                         ("Hip", omega["thigh"], w_pelvis)):
             powers[s + joint] = np.einsum("ti,ti->t", moments[s + joint], distal - proximal)
     return PigKinetics(forces, forces_distal, moments, moments_distal, powers, ground["force"], cops, report, body_mass)
+
+
+# ------------------------------------------------------------------ the 24-DOF model on measured motion (eq. 24)
+#: segment → (mass fraction, CoM fraction along its reference line, radii of gyration about the CoM as fractions
+#: of the reference length: sagittal, frontal, long axis). Dempster via Winter (Plug-in-Gait; long-axis radius as
+#: in :func:`leg_inverse_dynamics`, √0.1 of the transverse one) and Zatsiorsky–Seluyanov adjusted by de Leva 1996
+#: (thigh HJC → KJC, shank KJC → AJC, foot HEE → TOE).
+SEGMENT_PARAMETERS = {
+    "dempster": {"thigh": (0.100, 0.433, (0.323, 0.323, 0.102)), "shank": (0.0465, 0.433, (0.302, 0.302, 0.0955)),
+                 "foot": (0.0145, 0.5, (0.475, 0.475, 0.150))},
+    "deleva_male": {"thigh": (0.1416, 0.4095, (0.329, 0.329, 0.149)), "shank": (0.0433, 0.4395, (0.251, 0.246, 0.102)),
+                    "foot": (0.0137, 0.4415, (0.257, 0.245, 0.124))},
+    "deleva_female": {"thigh": (0.1478, 0.3612, (0.369, 0.364, 0.162)),
+                      "shank": (0.0481, 0.4352, (0.267, 0.263, 0.092)), "foot": (0.0129, 0.4014, (0.299, 0.279, 0.139))},
+}
+#: the Plug-in-Gait foot frame (X up, Y left, Z toe → heel) turned to the model's (X forward, Y left, Z up)
+FOOT_TO_MODEL = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
+
+
+def _segment_frames(result, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return (result.frames[f"{side} femur"], result.frames[f"{side} tibia"],
+            result.frames[f"{side} foot"] @ FOOT_TO_MODEL)
+
+
+def lower_body_from_kinematics(trial: Trial, result, body_mass: float, masses: str = "dempster"):
+    """The 24-DOF model (:class:`~mobilebody.model.lowerbody.LowerBody`) with the subject's identified geometry:
+    hip centres in the pelvis frame (pelvis origin at the mid hip centre), femur and tibia lengths and the foot's
+    CoM averaged over the trial, mass properties from ``SEGMENT_PARAMETERS[masses]``; head-arms-trunk carried by
+    the pelvis segment (CoM 0.36 leg lengths above the hip centres, an approximation that only the free-joint
+    residuals see)."""
+    from .lowerbody import LowerBody, Segment
+
+    if masses not in SEGMENT_PARAMETERS:
+        raise ValueError(f"Expected `masses` in {sorted(SEGMENT_PARAMETERS)}, got {masses!r}")
+    table = SEGMENT_PARAMETERS[masses]
+    R_pelvis = result.frames["pelvis"]
+    origin = 0.5 * (result.joint_centres["LHJC"] + result.joint_centres["RHJC"])
+    hip, femur_length, tibia_length, thighs, shanks, feet = [], [], [], [], [], []
+
+    def segment(name, length, com_local):
+        fraction, _, radii = table[name]
+        m = fraction * body_mass
+        inertia = m * (np.asarray(radii) * length) ** 2
+        if name == "foot":     # the foot's long axis is the model's X
+            inertia = inertia[[2, 0, 1]]
+        return Segment(m, com_local, inertia)
+
+    for s in "LR":
+        hjc, kjc, ajc = (result.joint_centres[s + n] for n in ("HJC", "KJC", "AJC"))
+        R_femur, R_tibia, R_foot = _segment_frames(result, s)
+        hip.append(np.nanmean(np.einsum("tji,tj->ti", R_pelvis, hjc - origin), axis=0))
+        L_f = float(np.nanmean(np.linalg.norm(hjc - kjc, axis=1)))
+        L_t = float(np.nanmean(np.linalg.norm(kjc - ajc, axis=1)))
+        femur_length.append(L_f)
+        tibia_length.append(L_t)
+        thighs.append(segment("thigh", L_f, np.array([0.0, 0.0, -table["thigh"][1] * L_f])))
+        shanks.append(segment("shank", L_t, np.array([0.0, 0.0, -table["shank"][1] * L_t])))
+        heel, toe = trial.marker(s + "HEE"), trial.marker(s + "TOE")
+        start = ajc if masses == "dempster" else heel
+        com = start + table["foot"][1] * (toe - start)
+        feet.append(segment("foot", float(np.nanmean(np.linalg.norm(toe - start, axis=1))),
+                            np.nanmean(np.einsum("tji,tj->ti", R_foot, com - ajc), axis=0)))
+    hat = body_mass - sum(x.mass for x in thighs + shanks + feet)
+    height = 0.36 * (np.mean(femur_length) + np.mean(tibia_length))
+    pelvis = Segment(hat, np.array([0.0, 0.0, height]), hat * np.array([0.18, 0.17, 0.08]) ** 2)
+    return LowerBody(pelvis, tuple(thighs), tuple(shanks), tuple(feet), np.array(hip), tuple(femur_length),
+                     tuple(tibia_length))
+
+
+def _zxy(R: np.ndarray) -> np.ndarray:
+    """Angles (z, x, y) with ``R = R_z R_x R_y`` (the pelvis free joint's order)."""
+    x = np.arcsin(np.clip(R[:, 2, 1], -1.0, 1.0))
+    return np.stack([np.arctan2(-R[:, 0, 1], R[:, 1, 1]), x, np.arctan2(-R[:, 2, 0], R[:, 2, 2])], axis=-1)
+
+
+def model_coordinates(result) -> np.ndarray:
+    """Generalised coordinates q (T, 24) of the 24-DOF model that reproduce the measured segment orientations
+    (pelvis position at the mid hip centre; Bryant angles y, x, z of hip, knee and ankle), unwrapped in time."""
+    from ..kinematics.frames import cardan_yxz_between
+
+    R_pelvis = result.frames["pelvis"]
+    origin = 0.5 * (result.joint_centres["LHJC"] + result.joint_centres["RHJC"])
+    columns = [origin, _zxy(R_pelvis)]
+    for s in "LR":
+        R_femur, R_tibia, R_foot = _segment_frames(result, s)
+        for parent, child in ((R_pelvis, R_femur), (R_femur, R_tibia), (R_tibia, R_foot)):
+            columns.append(cardan_yxz_between(parent, child))
+    q = np.concatenate(columns, axis=1)
+    finite = np.isfinite(q).all(axis=1)
+    q[finite, 3:] = np.unwrap(q[finite, 3:], axis=0)
+    return q
+
+
+@dataclass(frozen=True)
+class ModelDynamics:
+    """Residual forces of eq. 24 on measured motion: ``Q = M q̈ + h − Q_ext`` (T, 24), named as ``COORDINATES``
+    (N for the pelvis translations, N·m otherwise). The first six are the free-joint residuals — zero for a
+    consistent model and measurement; the rest are the joint torques about the Bryant axes."""
+
+    body: object
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    residuals: np.ndarray
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        from .lowerbody import COORDINATES
+
+        return self.residuals[:, COORDINATES.index(name)]
+
+
+def model_inverse_dynamics(trial: Trial, result, body_mass: float, plates=None, masses: str = "dempster",
+                           body=None) -> ModelDynamics:
+    """Inverse dynamics of the 24-DOF model (eq. 24) driven by the measured motion and the force plates."""
+    from .kinetostatics import FrameState, Wrench
+    from .lowerbody import kinetostatic_inverse_dynamics
+
+    if plates is None:
+        plates = trial.force_plates_at_marker_rate()
+    if plates is None:
+        raise MobileBodyError(f"{trial.source}: no force plates: inverse dynamics needs ground reactions")
+    body = body or lower_body_from_kinematics(trial, result, body_mass, masses)
+    q = model_coordinates(result)
+    qd, qdd = time_derivatives(q, 1.0 / trial.rate)
+    ground, cops, _ = assign_plates(trial, plates)
+    T = q.shape[0]
+    pelvis = body.pelvis_chain().motion(FrameState.at_rest(T), q[:, :6], qd[:, :6], qdd[:, :6])[-1]
+    loads = {}
+    for i, s in enumerate("LR"):
+        cols = slice(6 + 9 * i, 15 + 9 * i)
+        ankle = body.leg_chain(i).motion(pelvis, q[:, cols], qd[:, cols], qdd[:, cols])[-1].r
+        F = ground["force"][s]
+        cop = np.where(np.isfinite(cops[s]), cops[s], ankle)
+        loads[i] = Wrench(F, ground["free_moment"][s] + np.cross(cop - ankle, F))
+    return ModelDynamics(body, q, qd, qdd, kinetostatic_inverse_dynamics(body, q, qd, qdd, loads))

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import time
+from _timing import seconds
 
 from mobilebody.kinematics import PigParameters, calibrate, plug_in_gait
 from mobilebody.kinematics.footup import footup
@@ -13,16 +13,10 @@ def main():
     session = generate(0, strides=10)
     p = calibrate(session.static, PigParameters.from_subject(session.walk.subject))
     footup(session.walk, p, static=session.static)
-    best = min(_time(lambda: footup(session.walk, p, static=session.static)) for _ in range(5))
-    pig = min(_time(lambda: plug_in_gait(session.walk, p)) for _ in range(5))
+    best = seconds(lambda: footup(session.walk, p, static=session.static), repeat=5)
+    pig = seconds(lambda: plug_in_gait(session.walk, p), repeat=5)
     print(f"{session.walk.n_frames} frames ({session.walk.duration:.1f} s at {session.walk.rate:g} Hz): "
           f"MobileBody fit {best:.3f} s (target <= 1 s), Plug-in-Gait {pig:.3f} s")
-
-
-def _time(fn):
-    start = time.perf_counter()
-    fn()
-    return time.perf_counter() - start
 
 
 if __name__ == "__main__":

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import time
 
+from _timing import seconds
+
 import numpy as np
 
 from mobilebody.model.kinetostatics import Wrench
@@ -22,7 +24,7 @@ def main():
     q[:, 2] += 1.0
     loads = {i: Wrench(rng.normal(scale=300, size=(FRAMES, 3)), rng.normal(scale=30, size=(FRAMES, 3))) for i in (0, 1)}
     kinetostatic_inverse_dynamics(body, q[:10], qd[:10], qdd[:10])
-    ours = min(_time(lambda: kinetostatic_inverse_dynamics(body, q, qd, qdd, loads)) for _ in range(3))
+    ours = seconds(lambda: kinetostatic_inverse_dynamics(body, q, qd, qdd, loads), repeat=3)
     model = ExudynLowerBody(body)
     sub = slice(0, EXUDYN_FRAMES)
     sub_loads = {i: Wrench(w.f[sub], w.tau[sub]) for i, w in loads.items()}
@@ -49,15 +51,9 @@ def _real_trial():
     parameters = calibrate(read_c3d(data / "PiG_Calibration3_FF.c3d"), PigParameters.from_subject(motion.subject))
     pig = plug_in_gait(motion, parameters)
     plates = motion.force_plates_at_marker_rate()
-    seconds = min(_time(lambda: leg_inverse_dynamics(motion, pig, parameters.body_mass, plates)) for _ in range(5))
+    elapsed = seconds(lambda: leg_inverse_dynamics(motion, pig, parameters.body_mass, plates), repeat=5)
     print(f"Plug-in-Gait kinetics (both legs, plate assignment included) on {motion.n_frames} frames: "
-          f"{seconds * 1000:.1f} ms ({motion.n_frames / seconds:,.0f} frames/s)")
-
-
-def _time(fn):
-    start = time.perf_counter()
-    fn()
-    return time.perf_counter() - start
+          f"{elapsed * 1000:.1f} ms ({motion.n_frames / elapsed:,.0f} frames/s)")
 
 
 if __name__ == "__main__":

@@ -4,7 +4,6 @@ a naive per-frame use of the same implementation (one frame per call)."""
 from __future__ import annotations
 
 import os
-import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -12,6 +11,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from dataclasses import replace  # noqa: E402
 
 import numpy as np  # noqa: E402
+from _timing import seconds  # noqa: E402
 
 from mobilebody import datasets  # noqa: E402
 from mobilebody.io import read_c3d, read_subject  # noqa: E402
@@ -26,11 +26,11 @@ def main(frames: int = 100_000):
     tiled = replace(motion, markers=np.tile(motion.markers, (reps, 1, 1))[:frames])
     calibrated = calibrate(static, subject)
     plug_in_gait(motion, calibrated)                  # warm-up
-    best = min(_time(lambda: plug_in_gait(tiled, calibrated)) for _ in range(3))
-    with_cal = min(_time(lambda: plug_in_gait(tiled, calibrate(static, subject))) for _ in range(3))
+    best = seconds(lambda: plug_in_gait(tiled, calibrated), repeat=3)
+    with_cal = seconds(lambda: plug_in_gait(tiled, calibrate(static, subject)), repeat=3)
     n_naive = 200
     single = [replace(motion, markers=motion.markers[i:i + 1]) for i in range(n_naive)]
-    naive = _time(lambda: [plug_in_gait(t, calibrated) for t in single])
+    naive = seconds(lambda: [plug_in_gait(t, calibrated) for t in single])
     print(f"pycgm trial tiled to {frames} frames (lower-body Plug-in-Gait, both sides, angles + bones)")
     print(f"vectorised, calibration excluded: {frames / best:12,.0f} frames/s  ({best:.3f} s)")
     print(f"vectorised, calibration included: {frames / with_cal:12,.0f} frames/s  ({with_cal:.3f} s; "
@@ -38,12 +38,6 @@ def main(frames: int = 100_000):
     print(f"naive, one frame per call:         {n_naive / naive:12,.0f} frames/s")
     print(f"speed-up over per-frame: {(frames / best) / (n_naive / naive):.0f}x   "
           f"(target >= 200k frames/s; open-source replicas: ~18k vectorised, ~1.2k per frame)")
-
-
-def _time(fn):
-    start = time.perf_counter()
-    fn()
-    return time.perf_counter() - start
 
 
 if __name__ == "__main__":

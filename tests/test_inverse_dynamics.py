@@ -190,3 +190,25 @@ def test_free_joint_residuals_small_in_single_support_on_a_plate(set_a_model):
         vertical = np.sqrt(np.mean(dynamics["pelvis_tz"][single] ** 2)) / mass
         assert vertical < 1.5, (side, vertical)          # N/kg; measured 0.6–0.9
     assert checked == 2
+
+
+def test_inverse_dynamics_on_true_bones_recovers_true_moments():
+    """Fed the true bone poses, the Newton–Euler pass recovers the lab's true joint moments; what remains is
+    the foot's mass model (Dempster CoM half way to the toe vs the synthetic foot's own)."""
+    from types import SimpleNamespace
+
+    session = generate(seed=1, sta_scale=0.0, strides=3)
+    truth = session.truth
+    frames = {"pelvis": truth["R_pelvis"]}
+    for side in "LR":
+        for bone in ("femur", "tibia", "foot"):
+            frames[f"{side} {bone}"] = truth[f"R_{bone}_{side}"]
+    bones = SimpleNamespace(frames=frames, joint_centres={s + j: truth[s + j] for s in "LR" for j in ("HJC", "KJC",
+                                                                                                       "AJC")})
+    mass = session.walk.subject["Bodymass"]
+    kinetics = leg_inverse_dynamics(session.walk, bones, mass)
+    for side in "LR":
+        stance = kinetics.grf[side][:, 2] > 20.0
+        for joint in ("Ankle", "Knee", "Hip"):
+            error = (kinetics.moments[side + joint] - truth[side + joint + "Moment"])[stance] / mass
+            assert np.sqrt(np.mean(error ** 2, axis=0)).max() < 0.04, (side, joint)     # N·m/kg; measured ≤ 0.023

@@ -81,3 +81,14 @@ def test_knee_and_tibia_studies(report):
     assert tibia["MobileBody tibia"] < tibia["Plug-in-Gait tibia"]
     assert "device" in tibia and "bone (truth)" in tibia
     assert (report / "knee_angle_table.png").exists() and (report / "tibia_fluctuation_table.png").exists()
+
+
+def test_inverse_dynamics_study(report):
+    study = json.loads((report / "summary.json").read_text())["studies"]["inverse dynamics"]
+    assert study["worst_sagittal_moment_rms_Nm_per_kg"] < 0.1
+    set_a = study["btk set A (Nexus 1.4, flat foot)"]
+    assert all(set_a[s + j]["model_vs_newton_euler_Nm_per_kg"] < 0.06 for s in "LR" for j in ("Hip", "Knee", "Ankle"))
+    true_bones = [v["sagittal_rms_Nm_per_kg"] for k, v in study.items() if "true bones" in k]
+    with_pig = [v["sagittal_rms_Nm_per_kg"] for k, v in study.items() if "PiG, artefact" in k]
+    assert len(true_bones) == len(with_pig) == 18 and max(true_bones) < 0.04 < max(with_pig)
+    assert (report / "kinetics_curves.png").exists() and (report / "kinetics_synthetic_table.png").exists()

@@ -9,6 +9,8 @@ Studies so far:
 * **synthetic: Plug-in-Gait vs truth** — knee/hip/ankle errors of PiG on seeded synthetic subjects.
 * **knee angles** (paper Fig. 18) — flexion, ab/adduction, rotation over the gait cycle, PiG vs MobileBody (vs truth).
 * **tibia fluctuation** (paper Figs. 19–20) — marker fluctuation in the device, PiG and MobileBody tibia frames.
+* **inverse dynamics** — PiG kinetics against Nexus's moments and powers over stance (btk sets A, B), the
+  24-DOF model's eq. 24 torques against the Newton–Euler pass, joint moments against synthetic truth.
 * **preprocessing** — Kalman/RTS smoothing (σ estimated and fixed) against Butterworth with Winter's cut-off
   and central differences, on seeded gait-like signals with known derivatives; noise levels of raw trials.
 
@@ -269,10 +271,17 @@ def _tibia(data: Path, progress: Callable[[str], None]) -> StudyResult:
     return result
 
 
+def _kinetics(data: Path, progress: Callable[[str], None]) -> StudyResult:
+    from .kinetics_study import inverse_dynamics_study
+
+    return inverse_dynamics_study(data, progress)
+
+
 STUDIES: tuple[Study, ...] = (Study("data summary", data_summary), Study("preprocessing", preprocessing),
                               Study("Plug-in-Gait vs Vicon", _pig_vs_vicon),
                               Study("synthetic: Plug-in-Gait vs truth", _synthetic),
-                              Study("knee angles", _knee), Study("tibia fluctuation", _tibia))
+                              Study("knee angles", _knee), Study("tibia fluctuation", _tibia),
+                              Study("inverse dynamics", _kinetics))
 
 
 class _Progress:
@@ -305,7 +314,7 @@ def run_validation(out: Path | str = "reports", data: Path | str | None = None, 
 
     out = Path(out)
     data = Path(data) if data is not None else datasets.data_dir()
-    n_items = sum(1 for rel in datasets.BUNDLED.values() if rel.endswith((".c3d", ".trc"))) + 38
+    n_items = sum(1 for rel in datasets.BUNDLED.values() if rel.endswith((".c3d", ".trc"))) + 52
     bar = _Progress(n_items, progress)
     results = [study.run(data, bar) for study in studies]
     bar.close()

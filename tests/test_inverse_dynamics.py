@@ -212,3 +212,20 @@ def test_inverse_dynamics_on_true_bones_recovers_true_moments():
         for joint in ("Ankle", "Knee", "Hip"):
             error = (kinetics.moments[side + joint] - truth[side + joint + "Moment"])[stance] / mass
             assert np.sqrt(np.mean(error ** 2, axis=0)).max() < 0.04, (side, joint)     # N·m/kg; measured ≤ 0.023
+
+
+@pytest.mark.exudyn
+def test_identified_model_equals_exudyn_on_measured_frames(set_a_model):
+    """The subject's own (asymmetric) 24-DOF model as an Exudyn KinematicTree: the same eq. 24 residuals."""
+    from mobilebody.model.kinetostatics import Wrench
+    from mobilebody.model.lowerbody import ExudynLowerBody, kinetostatic_inverse_dynamics
+
+    _, _, _, dynamics, kinetics = set_a_model
+    frames = np.flatnonzero(np.isfinite(dynamics.qdd).all(axis=1) & (kinetics.grf["R"][:, 2] > 20.0))[::10][:8]
+    q, qd, qdd = dynamics.q[frames], dynamics.qd[frames], dynamics.qdd[frames]
+    rng = np.random.default_rng(11)
+    loads = {i: Wrench(rng.normal(scale=300, size=(len(frames), 3)), rng.normal(scale=20, size=(len(frames), 3)))
+             for i in (0, 1)}
+    ours = kinetostatic_inverse_dynamics(dynamics.body, q, qd, qdd, loads)
+    theirs = ExudynLowerBody(dynamics.body).inverse_dynamics(q, qd, qdd, loads)
+    np.testing.assert_allclose(ours, theirs, rtol=1e-9, atol=1e-9 * np.abs(theirs).max())

@@ -1,5 +1,6 @@
 """Single-trial report: gait-cycle curves of every joint angle, Plug-in-Gait and MobileBody side by side, the
-ground reactions, and the joint moments the file carries (Nexus outputs) when force plates exist."""
+ground reactions, and joint moments and powers by MobileBody's inverse dynamics (beside the file's Nexus outputs)
+when force plates exist."""
 
 from __future__ import annotations
 
@@ -56,34 +57,31 @@ def trial_report(run_pig, run_mobilebody, out: str | Path) -> tuple[Path, int]:
                     ax.legend(fontsize=6)
         fig.subplots_adjust(hspace=0.35, wspace=0.3)
         pages.append(fig)
-    plates = trial.force_plates
-    if plates is None:
+    with_plates = trial
+    if trial.force_plates is None:
         from ..io import read_c3d
 
-        plates = read_c3d(trial.source).force_plates
+        with_plates = read_c3d(trial.source)
+    plates = with_plates.force_plates
     if plates is not None:
         fig = Figure(figsize=(8.27, 9))
         weight = trial.subject["Bodymass"] * 9.81 if trial.subject is not None and trial.subject.get("Bodymass") else 1.0
         t = np.arange(plates.n_samples) / plates.rate + (trial.first_frame - 1) / trial.rate
         for k, label in enumerate(("anterior-posterior (lab x)", "medio-lateral (lab y)", "vertical")):
-            ax = fig.add_subplot(4, 1, k + 1)
+            ax = fig.add_subplot(3, 1, k + 1)
             ax.plot(t, plates.force[..., k] / weight, lw=0.8)
             ax.set_ylabel(f"GRF {label}\n({'BW' if weight != 1.0 else 'N'})", fontsize=8)
         ax.set_xlabel("time (s)")
-        ax = fig.add_subplot(4, 1, 4)
-        moments = [n for n in ("LKneeMoment", "RKneeMoment", "LAnkleMoment", "RAnkleMoment", "LHipMoment",
-                               "RHipMoment") if n in trial.outputs]
-        if moments:
-            for n in moments:
-                ax.plot(trial.time, trial.outputs[n][:, 0], lw=0.8, label=n)
-            ax.set_ylabel("sagittal moment (Nexus, N·mm/kg)", fontsize=8)
-            ax.legend(fontsize=6, ncol=3)
-        else:
-            ax.text(0.5, 0.5, "no joint moments in this file (MobileBody's inverse dynamics: not yet)",
-                    ha="center", va="center", fontsize=9)
-            ax.axis("off")
-        ax.set_xlabel("time (s)")
+        fig.subplots_adjust(hspace=0.35)
         pages.append(fig)
+        mass = run_pig.result.parameters.body_mass
+        if mass > 0:
+            from ..model.inverse_dynamics import leg_inverse_dynamics
+            from .kinetics import kinetics_figure
+
+            kinetics = leg_inverse_dynamics(trial, run_pig.result, mass, with_plates.force_plates_at_marker_rate())
+            pages.append(kinetics_figure(trial.time, kinetics.vicon_outputs(), trial.outputs,
+                                         "Joint kinetics (Plug-in-Gait model, MobileBody inverse dynamics)"))
     out = Path(out)
     with atomic_output(out) as temporary:
         with PdfPages(temporary, metadata={"Title": "MobileBody trial report", "CreationDate": None}) as pdf:

@@ -24,8 +24,7 @@ def _rms(x: np.ndarray) -> float:
 
 
 def inverse_dynamics_study(data: Path, progress: Callable[[str], None], seeds=(0, 1, 2)):
-    from matplotlib.figure import Figure
-
+    from ..report.kinetics import kinetics_figure
     from ..report.summary import table_figure
     from . import StudyResult
 
@@ -74,22 +73,7 @@ def inverse_dynamics_study(data: Path, progress: Callable[[str], None], seeds=(0
          "model minus the Newton–Euler moment about the same axis."],
         widths=[0.22, 0.09, 0.07, 0.11, 0.11, 0.12, 0.1, 0.14])
     label, motion, kinetics, ours = curves
-    fig = Figure(figsize=(8.27, 11.0))
-    for row, joint in enumerate(JOINTS):
-        for col, (quantity, scale, unit) in enumerate((("Moment", 1000.0, "N·m/kg"), ("Power", 1.0, "W/kg"))):
-            ax = fig.add_subplot(3, 2, 2 * row + col + 1)
-            component = 0 if quantity == "Moment" else 2
-            for side, colour in (("L", "tab:red"), ("R", "tab:green")):
-                ax.plot(motion.time, motion.outputs[f"{side}{joint}{quantity}"][:, component] / scale, color=colour,
-                        lw=3, alpha=0.35, label=f"{side} Nexus")
-                ax.plot(motion.time, ours[f"{side}{joint}{quantity}"][:, component], color=colour, lw=0.8, ls="--",
-                        label=f"{side} MobileBody")
-            ax.set_ylabel(f"{joint.lower()} {'sagittal moment' if col == 0 else 'power'} ({unit})", fontsize=8)
-            if row == 0 and col == 0:
-                ax.set_title(f"Kinetics, {label}", fontsize=10)
-                ax.legend(fontsize=7)
-            if row == 2:
-                ax.set_xlabel("time (s)")
+    fig = kinetics_figure(motion.time, ours, motion.outputs, f"Kinetics, {label}")
     result.figures["kinetics_curves"] = fig
     synthetic_rows = _synthetic_truth(seeds, progress, result)
     result.figures["kinetics_synthetic_table"] = table_figure(

@@ -321,8 +321,10 @@ class NewtonLoopSolver:
     independent ones).
     """
 
-    def __init__(self, constraint, tol: float = 1e-12, max_iterations: int = 30, step: float = 1e-6):
+    def __init__(self, constraint, tol: float = 1e-12, max_iterations: int = 30, step: float = 1e-6,
+                 max_step: np.ndarray | None = None):
         self.g, self.tol, self.max_iterations, self.h = constraint, tol, max_iterations, step
+        self.max_step = None if max_step is None else np.asarray(max_step, dtype=float)   # per coordinate
 
     def _jacobian(self, q, x, wrt_x: bool):
         n = x.shape[1] if wrt_x else q.shape[1]
@@ -336,8 +338,9 @@ class NewtonLoopSolver:
                 columns.append((self.g(q + delta, x) - self.g(q - delta, x)) / (2 * self.h))
         return np.stack(columns, axis=-1)
 
-    def solve(self, q: np.ndarray, x0: np.ndarray) -> np.ndarray:
-        """All frames at once; each frame stops updating when its residual is below ``tol``."""
+    def solve(self, q: np.ndarray, x0: np.ndarray, strict: bool = True) -> np.ndarray:
+        """All frames at once; each frame stops updating when its residual is below ``tol``.  Frames that do not
+        converge raise :class:`LoopClosureError` (``strict``) or come back as NaN."""
         x = np.array(np.broadcast_to(x0, (q.shape[0], np.shape(x0)[-1])), dtype=float)
         residual = self.g(q, x)
         for _ in range(self.max_iterations):
@@ -345,10 +348,18 @@ class NewtonLoopSolver:
             if not active.any():
                 return x
             G = self._jacobian(q[active], x[active], True)
-            x[active] -= np.linalg.solve(G, residual[active][..., None])[..., 0]
+            try:
+                step = np.linalg.solve(G, residual[active][..., None])[..., 0]
+            except np.linalg.LinAlgError:        # a singular frame (e.g. a lost contact): least-norm step
+                step = np.einsum("tij,tj->ti", np.linalg.pinv(G), residual[active])
+            if self.max_step is not None:        # damped: no frame jumps further than max_step per iteration
+                step *= np.minimum(1.0, np.min(self.max_step / np.maximum(np.abs(step), 1e-300), axis=1))[:, None]
+            x[active] -= step
             residual = self.g(q, x)
-        failed = np.flatnonzero(np.abs(residual).max(axis=1) > self.tol)
-        if failed.size:
+        failed = np.flatnonzero(~(np.abs(residual).max(axis=1) <= self.tol))
+        if failed.size and not strict:
+            x[failed] = np.nan
+        elif failed.size:
             raise LoopClosureError(f"loop closure did not converge in {self.max_iterations} Newton steps at frames "
                                    f"{failed[:5].tolist()} (residual {np.abs(residual[failed]).max():.2e})")
         return x

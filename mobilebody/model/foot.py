@@ -1,0 +1,215 @@
+"""The two-segment elastic foot with circle-plane contacts (paper §3.2, Fig. 8): static equilibrium under the
+ankle wrench and identification of its design vector by eq. 25.
+
+The foot element's input frame K sits at the ankle centre, fixed to the hind foot; in the sagittal plane of the
+foot (x forward along the foot's heading, z up, rotation θ of the hind foot about the lateral axis, positive toe
+down) the hind foot carries a contact circle of radius R₂ at Δr₂ and the revolute joint to the fore foot at Δr₃;
+the fore foot (angle φ relative to the hind foot, positive toe down) carries a circle of radius R₁ at Δr₁ from the
+joint, and a nonlinear torsional spring ``τ = −k φ (1 + c φ²)`` acts in the joint.  Each circle presses on the
+floor (z = 0) with the regularised normal law ``N = k_c max(R − z_centre, 0)^e`` (Hunt–Crossley exponent e = 1.5,
+smooth at first contact) at the point below its centre; friction carries the horizontal ankle force, shared in
+proportion to the normal forces (the statically determinate closure of equal friction utilisation).
+
+Given the ankle wrench (force and moment the shank applies to the foot, from the inverse dynamics) and the
+measured horizontal ankle position, :func:`static_equilibrium` solves the three balance equations (vertical
+force, moment of the whole foot about the ankle, moment of the fore foot about its joint) for the ankle height,
+θ and φ at every instant at once (the batched Newton loop solver of :mod:`.kinetostatics`).  :func:`identify`
+minimises eq. 25 — the squared differences of simulated and measured ankle height and hind-foot angle — over the
+design vector with ``scipy.optimize.least_squares`` and reports parameter standard deviations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .kinetostatics import LoopClosureError, NewtonLoopSolver, solve_cos_sin
+
+__all__ = ["ElasticFoot", "static_equilibrium", "identify", "FootIdentification", "DESIGN", "BOUNDS"]
+
+G = 9.81
+#: the design vector x of eq. 25: fore-foot joint stiffness and the forward offsets of the circles and the joint
+#: (the paper's 5 × 1 vector), plus the contact stiffness when the ankle height makes it identifiable.
+DESIGN = ("joint_stiffness", "fore_circle_x", "hind_circle_x", "joint_x", "joint_z")
+#: physically meaningful ranges (SI) that keep the search among feet that can stand
+BOUNDS = {"joint_stiffness": (20.0, 5000.0), "fore_circle_x": (0.02, 0.20), "hind_circle_x": (-0.10, 0.02),
+          "joint_x": (0.0, 0.15), "joint_z": (-0.07, -0.005), "contact_stiffness": (1e5, 1e9),
+          "joint_cubic": (0.0, 50.0)}
+
+
+@dataclass(frozen=True)
+class ElasticFoot:
+    """Parameters of the foot element (SI; offsets in K's sagittal coordinates (x forward, z up))."""
+
+    joint_stiffness: float = 400.0          # k, N·m/rad
+    joint_cubic: float = 2.0                # c, 1/rad²: the spring stiffens as the fore foot bends
+    hind_circle_x: float = -0.035           # Δr₂
+    hind_circle_z: float = -0.045
+    hind_radius: float = 0.03               # R₂
+    joint_x: float = 0.07                   # Δr₃
+    joint_z: float = -0.04
+    fore_circle_x: float = 0.09             # Δr₁ (from the joint, in the fore foot)
+    fore_circle_z: float = -0.015         # both circles touch the floor with the ankle 75 mm up
+    fore_radius: float = 0.02               # R₁
+    contact_stiffness: float = 2.0e7        # k_c, N/m^e
+    contact_exponent: float = 1.5
+    hind_mass: float = 0.8
+    fore_mass: float = 0.3
+    hind_com: tuple = (0.0, -0.03)
+    fore_com: tuple = (0.04, -0.02)
+
+    def with_design(self, x, names=DESIGN) -> ElasticFoot:
+        return replace(self, **{n: float(v) for n, v in zip(names, x)})
+
+    def design(self, names=DESIGN) -> np.ndarray:
+        return np.array([getattr(self, n) for n in names])
+
+
+def _rot(theta, v):
+    """Rotation about the lateral axis (toe down positive) of planar vectors ``v`` (x, z) → (T, 2)."""
+    c, s = np.cos(theta), np.sin(theta)
+    v = np.broadcast_to(np.asarray(v, dtype=float), (np.size(theta), 2)) if np.ndim(v) == 1 else v
+    return np.stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1]], axis=-1)
+
+
+def geometry(foot: ElasticFoot, ankle: np.ndarray, theta: np.ndarray, phi: np.ndarray) -> dict:
+    """Planar points (T, 2): ankle, hind circle centre, joint, fore circle centre, segment CoMs."""
+    joint = ankle + _rot(theta, (foot.joint_x, foot.joint_z))
+    return {"ankle": ankle, "hind_circle": ankle + _rot(theta, (foot.hind_circle_x, foot.hind_circle_z)),
+            "joint": joint, "fore_circle": joint + _rot(theta + phi, (foot.fore_circle_x, foot.fore_circle_z)),
+            "hind_com": ankle + _rot(theta, foot.hind_com), "fore_com": joint + _rot(theta + phi, foot.fore_com)}
+
+
+def contact_forces(foot: ElasticFoot, points: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Normal forces (T,) of the hind and fore circles."""
+    def law(centre, radius):
+        return foot.contact_stiffness * np.maximum(radius - centre[:, 1], 0.0) ** foot.contact_exponent
+
+    return law(points["hind_circle"], foot.hind_radius), law(points["fore_circle"], foot.fore_radius)
+
+
+def _residuals(foot: ElasticFoot, ankle_x, force, moment, unknowns):
+    """Force (N) and moment (N·m) balances of the foot and of the fore foot."""
+    z, theta, phi = unknowns[:, 0], unknowns[:, 1], unknowns[:, 2]
+    ankle = np.stack([ankle_x, z], axis=-1)
+    p = geometry(foot, ankle, theta, phi)
+    n_hind, n_fore = contact_forces(foot, p)
+    total = n_hind + n_fore
+    with np.errstate(invalid="ignore", divide="ignore"):
+        share = np.where(total > 0, n_fore / total, 0.5)
+    t_fore = -force[:, 0] * share          # friction (horizontal) at each contact
+    t_hind = -force[:, 0] - t_fore
+
+    def moment_about(origin, point, fx, fz):      # (r × f)_y with y lateral: r_z f_x − r_x f_z
+        r = point - origin
+        return r[:, 1] * fx - r[:, 0] * fz
+
+    floor_hind = np.stack([p["hind_circle"][:, 0], np.zeros_like(z)], axis=-1)
+    floor_fore = np.stack([p["fore_circle"][:, 0], np.zeros_like(z)], axis=-1)
+    w_h, w_f = foot.hind_mass * G, foot.fore_mass * G
+    vertical = force[:, 1] + total - w_h - w_f
+    whole = (moment + moment_about(ankle, floor_hind, t_hind, n_hind) + moment_about(ankle, floor_fore, t_fore, n_fore)
+             + moment_about(ankle, p["hind_com"], 0.0, -w_h) + moment_about(ankle, p["fore_com"], 0.0, -w_f))
+    spring = -foot.joint_stiffness * phi * (1.0 + foot.joint_cubic * phi ** 2)
+    fore = spring + moment_about(p["joint"], floor_fore, t_fore, n_fore) + moment_about(p["joint"], p["fore_com"], 0.0,
+                                                                                         -w_f)
+    return np.stack([vertical / 100.0, whole, fore], axis=-1)      # balances of similar size for Newton
+
+
+def static_equilibrium(foot: ElasticFoot, ankle_x: np.ndarray, force: np.ndarray, moment: np.ndarray,
+                       guess: np.ndarray, strict: bool = True) -> np.ndarray:
+    """Ankle height, hind-foot angle θ and fore-foot angle φ (T, 3) in static equilibrium under the ankle wrench.
+
+    ``force`` (T, 2): horizontal and vertical force on the foot at the ankle (N); ``moment`` (T,): moment about the
+    lateral axis (N·m, toe-down positive); ``guess`` (T, 3) the starting pose (e.g. the measured one, φ = 0).
+    Raises :class:`~mobilebody.model.kinetostatics.LoopClosureError` naming the instants without an equilibrium
+    (e.g. the centre of pressure beyond both circles), or with ``strict=False`` returns NaN for them.
+    """
+    data = np.column_stack([ankle_x, force, moment])
+
+    def g(q, x):
+        return _residuals(foot, q[:, 0], q[:, 1:3], q[:, 3], x)
+
+    guess = _flat_start(foot, ankle_x, force, np.array(guess, dtype=float))
+    solver = NewtonLoopSolver(g, tol=1e-9, max_iterations=80, step=1e-7, max_step=np.array([0.002, 0.02, 0.02]))
+    return solver.solve(data, guess, strict=strict)
+
+
+def _flat_start(foot: ElasticFoot, ankle_x, force, guess):
+    """Starting pose on the right equilibrium branch: at the guessed hind-foot angle, the ankle height at which
+    the hind circle carries the vertical load, and the fore-foot angle that sets the fore circle on the floor too
+    (closed form, :func:`~mobilebody.model.kinetostatics.solve_cos_sin`); keeps the guess where that is impossible.
+    """
+    press = (np.abs(force[:, 1]) / foot.contact_stiffness) ** (1.0 / foot.contact_exponent)
+    theta = guess[:, 1]
+    hind = _rot(theta, (foot.hind_circle_x, foot.hind_circle_z))
+    z = foot.hind_radius - press - hind[:, 1]
+    joint_z = z + _rot(theta, (foot.joint_x, foot.joint_z))[:, 1]
+    # fore circle centre height: joint_z − sin β Δr₁x + cos β Δr₁z = R₁ − press, β = θ + φ
+    c = foot.fore_radius - press - joint_z
+    radius = np.hypot(foot.fore_circle_x, foot.fore_circle_z)
+    reachable = np.abs(c) <= radius
+    beta = np.full_like(theta, np.nan)
+    if reachable.any():
+        options = [solve_cos_sin(np.full(reachable.sum(), foot.fore_circle_z), np.full(reachable.sum(), -foot.fore_circle_x),
+                                 c[reachable], branch) for branch in (1, -1)]
+        wrapped = [np.angle(np.exp(1j * (o - theta[reachable]))) for o in options]
+        beta[reachable] = theta[reachable] + np.where(np.abs(wrapped[0]) < np.abs(wrapped[1]), wrapped[0], wrapped[1])
+    phi = np.where(np.isfinite(beta), beta - theta, guess[:, 2])
+    return np.column_stack([z, theta, np.clip(phi, -0.6, 0.6)])
+
+
+@dataclass(frozen=True)
+class FootIdentification:
+    foot: ElasticFoot
+    names: tuple
+    std: np.ndarray
+    pose: np.ndarray                 # simulated (m, 3) at the optimum
+    height_rms: float                # m
+    angle_rms: float                 # rad, hind foot
+    cost: float                      # eq. 25
+    evaluations: int
+    dropped: list = field(default_factory=list)
+
+
+def identify(foot: ElasticFoot, ankle_x, force, moment, measured_height, measured_angle, names=DESIGN,
+             bounds: dict | None = None) -> FootIdentification:
+    """Minimise eq. 25, ``½ Σ (r_meas − r_sim)² + (p_meas − p_sim)²`` over the design parameters ``names``
+    (measured ankle height in m and hind-foot angle in rad at m stance instants), starting from ``foot``."""
+    from scipy.optimize import least_squares
+
+    x0 = foot.design(names)
+    bounds = {**BOUNDS, **(bounds or {})}
+    lower = np.array([bounds.get(n, (-np.inf, np.inf))[0] for n in names])
+    upper = np.array([bounds.get(n, (-np.inf, np.inf))[1] for n in names])
+    scale = np.where(np.abs(x0) > 0, np.abs(x0), 1.0)
+    guess = np.column_stack([measured_height, measured_angle, np.zeros_like(measured_angle)])
+    state = {"pose": guess}
+
+    def residual(u):
+        candidate = foot.with_design(u * scale, names)
+        pose = static_equilibrium(candidate, ankle_x, force, moment, state["pose"], strict=False)
+        lost = ~np.isfinite(pose[:, 0])
+        if lost.any():          # retry those instants from the measured pose
+            pose[lost] = static_equilibrium(candidate, ankle_x[lost], force[lost], moment[lost], guess[lost],
+                                            strict=False)
+        state["pose"] = np.where(np.isfinite(pose), pose, state["pose"])
+        r = np.concatenate([pose[:, 0] - measured_height, pose[:, 1] - measured_angle])
+        return np.where(np.isfinite(r), r, 0.5)         # no equilibrium at an instant: a large, flat residual
+
+    fit = least_squares(residual, x0 / scale, bounds=(lower / scale, upper / scale), x_scale="jac")
+    best = foot.with_design(fit.x * scale, names)
+    r = residual(fit.x)
+    pose = static_equilibrium(best, ankle_x, force, moment, state["pose"], strict=False)
+    dof = max(r.size - len(names), 1)
+    J = fit.jac / scale[None, :]
+    try:
+        covariance = np.linalg.inv(J.T @ J) * (r @ r) / dof
+        std = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
+    except np.linalg.LinAlgError:
+        std = np.full(len(names), np.inf)
+    m = len(ankle_x)
+    return FootIdentification(best, tuple(names), std, pose, float(np.sqrt(np.mean(r[:m] ** 2))),
+                              float(np.sqrt(np.mean(r[m:] ** 2))), float(0.5 * r @ r), int(fit.nfev))
+

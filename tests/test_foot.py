@@ -1,0 +1,58 @@
+"""The two-segment elastic foot: static equilibrium (analytic checks) and eq. 25 identification on known truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mobilebody.model.foot import DESIGN, ElasticFoot, contact_forces, geometry, identify, static_equilibrium
+from mobilebody.model.kinetostatics import LoopClosureError
+
+
+def _stance(m=14, height=0.08, seed=None):
+    """Ankle wrenches of a stance phase: GRF of 1–1.1 BW-like shape, COP rolling heel → fore foot."""
+    s = np.linspace(0.05, 0.95, m)
+    vertical = 700.0 * (0.7 + 0.4 * np.sin(np.pi * s))
+    horizontal = -120.0 * np.cos(np.pi * s)            # braking, then propulsion
+    cop = -0.03 + 0.18 * s                            # relative to the ankle
+    force = np.column_stack([-horizontal, -vertical])             # the shank's load on the foot
+    moment = -(-height * horizontal - cop * vertical)
+    guess = np.column_stack([np.full(m, height), np.zeros(m), np.zeros(m)])
+    return np.zeros(m), force, moment, guess, cop
+
+
+def test_equilibrium_puts_the_centre_of_pressure_under_the_load():
+    foot = ElasticFoot(hind_mass=0.0, fore_mass=0.0)
+    ankle_x, force, moment, guess, cop = _stance()
+    force[:, 0] = 0.0                                  # no friction: the normal forces alone balance the wrench
+    moment = cop * -force[:, 1]
+    pose = static_equilibrium(foot, ankle_x, force, moment, guess)
+    points = geometry(foot, np.column_stack([ankle_x, pose[:, 0]]), pose[:, 1], pose[:, 2])
+    n_hind, n_fore = contact_forces(foot, points)
+    np.testing.assert_allclose(n_hind + n_fore, -force[:, 1], rtol=1e-9)
+    cop_model = (n_hind * points["hind_circle"][:, 0] + n_fore * points["fore_circle"][:, 0]) / (n_hind + n_fore)
+    np.testing.assert_allclose(cop_model, cop, atol=1e-9)
+    # the fore-foot spring balances the fore circle's moment about the joint
+    arm = points["fore_circle"][:, 0] - points["joint"][:, 0]
+    spring = foot.joint_stiffness * pose[:, 2] * (1 + foot.joint_cubic * pose[:, 2] ** 2)
+    np.testing.assert_allclose(-spring, n_fore * arm, rtol=1e-6, atol=1e-6)
+
+
+def test_identification_recovers_the_true_design_vector():
+    truth = ElasticFoot()
+    ankle_x, force, moment, guess, _ = _stance()
+    pose = static_equilibrium(truth, ankle_x, force, moment, guess)
+    start = truth.with_design(truth.design() * np.array([1.15, 0.9, 1.1, 0.9, 1.1]))
+    fit = identify(start, ankle_x, force, moment, pose[:, 0], pose[:, 1])
+    relative = fit.foot.design() / truth.design() - 1.0
+    assert np.abs(relative).max() < 0.05, dict(zip(DESIGN, relative))      # issue 8: within 5 %; measured 1e-4
+    assert fit.angle_rms < 1e-6 and fit.height_rms < 1e-6
+    assert np.isfinite(fit.std).all()
+
+
+def test_centre_of_pressure_beyond_the_circles_names_the_instants():
+    foot = ElasticFoot()
+    ankle_x, force, moment, guess, cop = _stance(m=4)
+    moment[2] = 0.4 * -force[2, 1]                     # COP 0.4 m ahead of the ankle: beyond the toes
+    with pytest.raises(LoopClosureError, match=r"frames \[2\]"):
+        static_equilibrium(foot, ankle_x, force, moment, guess)

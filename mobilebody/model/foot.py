@@ -183,6 +183,7 @@ def identify(foot: ElasticFoot, ankle_x, force, moment, measured_height, measure
     bounds = {**BOUNDS, **(bounds or {})}
     lower = np.array([bounds.get(n, (-np.inf, np.inf))[0] for n in names])
     upper = np.array([bounds.get(n, (-np.inf, np.inf))[1] for n in names])
+    x0 = np.clip(x0, lower, upper)
     scale = np.where(np.abs(x0) > 0, np.abs(x0), 1.0)
     guess = np.column_stack([measured_height, measured_angle, np.zeros_like(measured_angle)])
     state = {"pose": guess}

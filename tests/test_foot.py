@@ -56,3 +56,20 @@ def test_centre_of_pressure_beyond_the_circles_names_the_instants():
     moment[2] = 0.4 * -force[2, 1]                     # COP 0.4 m ahead of the ankle: beyond the toes
     with pytest.raises(LoopClosureError, match=r"frames \[2\]"):
         static_equilibrium(foot, ankle_x, force, moment, guess)
+
+
+@pytest.mark.exudyn
+def test_exudyn_foot_settles_into_the_same_equilibrium():
+    """Second implementation: the foot element in Exudyn (two rigid bodies, revolute joint, nonlinear torsional
+    spring, two RollingDiscPenalty contacts), damped forward dynamics under each constant ankle load."""
+    from mobilebody.model.foot import ExudynFoot
+
+    foot = ElasticFoot(contact_exponent=1.0, contact_stiffness=3e5, hind_com=(0.0, 0.0), fore_com=(0.0, 0.0))
+    ankle_x, force, moment, guess, cop = _stance(m=6)
+    force[:, 0] = 0.0                    # the guide, not friction, holds the ankle in the Exudyn model
+    moment = cop * -force[:, 1]
+    ours = static_equilibrium(foot, ankle_x, force, moment, guess)
+    theirs = ExudynFoot(foot, friction=0.0).settle(force, moment, duration=2.0)
+    np.testing.assert_allclose(theirs, ours, atol=1e-7)          # measured 4e-10
+    with pytest.raises(ValueError, match="linear normal law"):
+        ExudynFoot(ElasticFoot())

@@ -26,7 +26,7 @@ import numpy as np
 
 from .kinetostatics import LoopClosureError, NewtonLoopSolver, solve_cos_sin
 
-__all__ = ["ElasticFoot", "static_equilibrium", "identify", "FootIdentification", "DESIGN", "BOUNDS"]
+__all__ = ["ElasticFoot", "static_equilibrium", "identify", "FootIdentification", "DESIGN", "BOUNDS", "ExudynFoot"]
 
 G = 9.81
 #: the design vector x of eq. 25: fore-foot joint stiffness and the forward offsets of the circles and the joint
@@ -214,3 +214,102 @@ def identify(foot: ElasticFoot, ankle_x, force, moment, measured_height, measure
     return FootIdentification(best, tuple(names), std, pose, float(np.sqrt(np.mean(r[:m] ** 2))),
                               float(np.sqrt(np.mean(r[m:] ** 2))), float(0.5 * r @ r), int(fit.nfev))
 
+
+
+class ExudynFoot:
+    """The foot element in Exudyn: hind and fore foot as rigid bodies joined by a revolute joint about the
+    lateral axis with the nonlinear torsional spring in parallel, each with a circle-plane penalty contact
+    (``RollingDiscPenalty``: linear normal law, regularised Coulomb friction) on the floor z = 0.
+
+    :meth:`settle` loads the hind foot at the ankle with a constant ankle wrench and runs damped forward dynamics
+    until the foot rests in its static equilibrium; a guide (generic joint) holds the ankle's horizontal position
+    and the foot's roll and yaw — the role of the measured ankle position in :func:`static_equilibrium` — and
+    friction is off so that the rest pose does not depend on the path. (Exudyn's ``SolveStatic`` with load steps
+    lands on flipped branches or fails for many of these loads.) Segment masses sit at the ankle and the joint.
+    """
+
+    def __init__(self, foot: ElasticFoot, friction: float = 0.8):
+        if foot.contact_exponent != 1.0:
+            raise ValueError("Exudyn's RollingDiscPenalty has a linear normal law: use contact_exponent=1")
+        self.foot, self.friction = foot, friction
+
+    def build(self, force=(0.0, 0.0), moment: float = 0.0, damping: float = 0.0):
+        """A fresh system (SystemContainer, mbs, hind and fore body) with the ankle load applied, assembled in the
+        unloaded pose (both circles touching the floor)."""
+        import exudyn as exu
+        from exudyn.utilities import RigidBodyInertia
+
+        exu.config.printToConsole = False
+        foot, friction = self.foot, self.friction
+        SC = exu.SystemContainer()
+        mbs = SC.AddSystem()
+        ground = mbs.CreateGround()
+        z0, theta0, phi0 = foot.hind_radius - foot.hind_circle_z, 0.0, 0.0
+        planar_joint = np.array([0.0, z0]) + _rot(np.array([theta0]), (foot.joint_x, foot.joint_z))[0]
+        joint = np.array([planar_joint[0], 0.0, planar_joint[1]])
+
+        def pitch(angle):
+            c, s_ = np.cos(angle), np.sin(angle)
+            return [[c, 0.0, s_], [0.0, 1.0, 0.0], [-s_, 0.0, c]]
+
+        def inertia(m):
+            return RigidBodyInertia(mass=m, inertiaTensor=np.diag([1e-3, 1e-3, 1e-3]) * m, com=[0, 0, 0],
+                                    inertiaTensorAtCOM=True)
+
+        gravity = [0.0, 0.0, -G]
+        hind = mbs.CreateRigidBody(inertia=inertia(max(foot.hind_mass, 1e-3)), referencePosition=[0, 0, z0],
+                                   referenceRotationMatrix=pitch(theta0), gravity=gravity)
+        fore = mbs.CreateRigidBody(inertia=inertia(max(foot.fore_mass, 1e-3)), referencePosition=list(joint),
+                                   referenceRotationMatrix=pitch(theta0 + phi0), gravity=gravity)
+        mbs.CreateRevoluteJoint(itemNumbers=[hind, fore], position=list(joint), axis=[0, 1, 0])
+        k, c = foot.joint_stiffness, foot.joint_cubic
+
+        def spring_torque(mbs_, t, item, rotation, omega, stiffness, damping, offset):
+            bend = rotation + phi0          # the spring measures rotation from the assembled pose
+            return k * bend * (1.0 + c * bend ** 2) + damping * 0.01 * omega   # replaces the built-in law
+
+        mbs.CreateTorsionalSpringDamper(itemNumbers=[hind, fore], position=list(joint), axis=[0, 1, 0],
+                                        stiffness=k, damping=damping * 0.01, springTorqueUserFunction=spring_torque)
+        for body, centre, radius in ((hind, [foot.hind_circle_x, 0.0, foot.hind_circle_z], foot.hind_radius),
+                                     (fore, [foot.fore_circle_x, 0.0, foot.fore_circle_z], foot.fore_radius)):
+            mbs.CreateRollingDiscPenalty(bodyNumbers=[ground, body], axisPosition=centre, axisVector=[0, 1, 0],
+                                         discRadius=radius, planeNormal=[0, 0, 1],
+                                         contactStiffness=foot.contact_stiffness, contactDamping=damping,
+                                         dryFriction=[friction, friction], dryFrictionProportionalZone=0.01,
+                                         useLinearProportionalZone=True)
+        mbs.CreateGenericJoint(itemNumbers=[ground, hind], position=[0, 0, z0], constrainedAxes=[1, 1, 0, 1, 0, 1])
+        mbs.CreateForce(bodyNumber=hind, loadVector=[float(force[0]), 0.0, float(force[1])])
+        mbs.CreateTorque(bodyNumber=hind, loadVector=[0.0, float(moment), 0.0])
+        mbs.Assemble()
+        return SC, mbs, hind, fore
+
+    def settle(self, force: np.ndarray, moment: np.ndarray, duration: float = 1.0, step: float = 1e-3,
+               damping: float = 3000.0) -> np.ndarray:
+        """Ankle height, θ and φ (T, 3) after ``duration`` s of forward dynamics under each constant ankle load,
+        from the unloaded pose, with contact and joint damping: the damped motion comes to rest in the static
+        equilibrium (robust where the static solver's load stepping is not)."""
+        import exudyn as exu
+
+        ss = exu.SimulationSettings()
+        ss.solution.file.write = False
+        ss.timeIntegration.verboseMode = 0
+        ss.timeIntegration.endTime = duration
+        ss.timeIntegration.numberOfSteps = int(round(duration / step))
+        ss.timeIntegration.newton.useModifiedNewton = True
+        out = np.empty((len(moment), 3))
+        for i, (f, m) in enumerate(zip(force, moment)):
+            SC, mbs, hind, fore = self.build(f, m, damping=damping)
+            try:
+                mbs.SolveDynamic(ss)
+            except exu.SolverError as error:
+                raise LoopClosureError(f"Exudyn foot: simulation under load {i} failed: {error}") from None
+            out[i] = self._pose(mbs, hind, fore)
+        return out
+
+    def _pose(self, mbs, hind, fore) -> np.ndarray:
+        exu = __import__("exudyn")
+        position = mbs.GetObjectOutputBody(hind, exu.OutputVariableType.Position, localPosition=[0, 0, 0])
+        R_h = np.asarray(mbs.GetObjectOutputBody(hind, exu.OutputVariableType.RotationMatrix)).reshape(3, 3)
+        R_f = np.asarray(mbs.GetObjectOutputBody(fore, exu.OutputVariableType.RotationMatrix)).reshape(3, 3)
+        theta = np.arctan2(R_h[0, 2], R_h[0, 0])
+        return np.array([position[2], theta, np.arctan2(R_f[0, 2], R_f[0, 0]) - theta])

@@ -278,8 +278,8 @@ class ExudynFoot:
                                          dryFriction=[friction, friction], dryFrictionProportionalZone=0.01,
                                          useLinearProportionalZone=True)
         mbs.CreateGenericJoint(itemNumbers=[ground, hind], position=[0, 0, z0], constrainedAxes=[1, 1, 0, 1, 0, 1])
-        mbs.CreateForce(bodyNumber=hind, loadVector=[float(force[0]), 0.0, float(force[1])])
-        mbs.CreateTorque(bodyNumber=hind, loadVector=[0.0, float(moment), 0.0])
+        mbs.CreateForce(itemNumber=hind, loadVector=[float(force[0]), 0.0, float(force[1])])
+        mbs.CreateTorque(itemNumber=hind, loadVector=[0.0, float(moment), 0.0])
         mbs.Assemble()
         return SC, mbs, hind, fore
 

@@ -118,7 +118,7 @@ def _residuals(foot: ElasticFoot, ankle_x, force, moment, unknowns):
 
 
 def static_equilibrium(foot: ElasticFoot, ankle_x: np.ndarray, force: np.ndarray, moment: np.ndarray,
-                       guess: np.ndarray, strict: bool = True) -> np.ndarray:
+                       guess: np.ndarray, strict: bool = True, start: str = "flat") -> np.ndarray:
     """Ankle height, hind-foot angle θ and fore-foot angle φ (T, 3) in static equilibrium under the ankle wrench.
 
     ``force`` (T, 2): horizontal and vertical force on the foot at the ankle (N); ``moment`` (T,): moment about the
@@ -131,7 +131,8 @@ def static_equilibrium(foot: ElasticFoot, ankle_x: np.ndarray, force: np.ndarray
     def g(q, x):
         return _residuals(foot, q[:, 0], q[:, 1:3], q[:, 3], x)
 
-    guess = _flat_start(foot, ankle_x, force, np.array(guess, dtype=float))
+    guess = np.array(guess, dtype=float)
+    guess = _flat_start(foot, ankle_x, force, guess) if start == "flat" else _measured_start(foot, force, guess)
     solver = NewtonLoopSolver(g, tol=1e-9, max_iterations=80, step=1e-7, max_step=np.array([0.002, 0.02, 0.02]))
     return solver.solve(data, guess, strict=strict)
 
@@ -158,6 +159,28 @@ def _flat_start(foot: ElasticFoot, ankle_x, force, guess):
         beta[reachable] = theta[reachable] + np.where(np.abs(wrapped[0]) < np.abs(wrapped[1]), wrapped[0], wrapped[1])
     phi = np.where(np.isfinite(beta), beta - theta, guess[:, 2])
     return np.column_stack([z, theta, np.clip(phi, -0.6, 0.6)])
+
+
+def _measured_start(foot: ElasticFoot, force, guess):
+    """Start from a measured ankle height and hind-foot angle: where the hind circle is then in the air (heel
+    off), the fore foot is turned onto the floor by the closed-form solution of its circle's height condition
+    (:func:`~mobilebody.model.kinetostatics.solve_cos_sin`); elsewhere the flat start at the measured angle."""
+    press = (np.abs(force[:, 1]) / foot.contact_stiffness) ** (1.0 / foot.contact_exponent)
+    z, theta = guess[:, 0], guess[:, 1]
+    flat = _flat_start(foot, np.zeros_like(z), force, guess)
+    hind_height = z + _rot(theta, (foot.hind_circle_x, foot.hind_circle_z))[:, 1] - foot.hind_radius
+    heel_off = hind_height > 0.0
+    joint_z = z + _rot(theta, (foot.joint_x, foot.joint_z))[:, 1]
+    c = foot.fore_radius - press - joint_z
+    ok = heel_off & (np.abs(c) <= np.hypot(foot.fore_circle_x, foot.fore_circle_z))
+    if ok.any():
+        n = int(ok.sum())
+        options = [solve_cos_sin(np.full(n, foot.fore_circle_z), np.full(n, -foot.fore_circle_x), c[ok], b)
+                   for b in (1, -1)]
+        wrapped = [np.angle(np.exp(1j * (o - theta[ok]))) for o in options]
+        flat[ok] = np.column_stack([z[ok], theta[ok], np.where(np.abs(wrapped[0]) < np.abs(wrapped[1]),
+                                                                 wrapped[0], wrapped[1])])
+    return flat
 
 
 @dataclass(frozen=True)
@@ -188,21 +211,28 @@ def identify(foot: ElasticFoot, ankle_x, force, moment, measured_height, measure
     guess = np.column_stack([measured_height, measured_angle, np.zeros_like(measured_angle)])
     state = {"pose": guess}
 
+    def solve(candidate):
+        """Per instant, of the equilibria reached from the measured pose, the last equilibrium and the flat foot,
+        the one nearest the measurement (a foot can rest in more than one pose under one load)."""
+        options = [static_equilibrium(candidate, ankle_x, force, moment, guess, strict=False, start="measured"),
+                   static_equilibrium(candidate, ankle_x, force, moment, state["pose"], strict=False),
+                   static_equilibrium(candidate, ankle_x, force, moment, guess, strict=False)]
+        stacked = np.stack(options)
+        distance = np.abs(stacked[..., 0] - measured_height) + np.abs(stacked[..., 1] - measured_angle)
+        best = np.argmin(np.where(np.isfinite(distance), distance, np.inf), axis=0)
+        return stacked[best, np.arange(len(best))]
+
     def residual(u):
         candidate = foot.with_design(u * scale, names)
-        pose = static_equilibrium(candidate, ankle_x, force, moment, state["pose"], strict=False)
-        lost = ~np.isfinite(pose[:, 0])
-        if lost.any():          # retry those instants from the measured pose
-            pose[lost] = static_equilibrium(candidate, ankle_x[lost], force[lost], moment[lost], guess[lost],
-                                            strict=False)
+        pose = solve(candidate)
         state["pose"] = np.where(np.isfinite(pose), pose, state["pose"])
         r = np.concatenate([pose[:, 0] - measured_height, pose[:, 1] - measured_angle])
         return np.where(np.isfinite(r), r, 0.5)         # no equilibrium at an instant: a large, flat residual
 
     fit = least_squares(residual, x0 / scale, bounds=(lower / scale, upper / scale), x_scale="jac")
     best = foot.with_design(fit.x * scale, names)
+    pose = solve(best)
     r = residual(fit.x)
-    pose = static_equilibrium(best, ankle_x, force, moment, state["pose"], strict=False)
     dof = max(r.size - len(names), 1)
     J = fit.jac / scale[None, :]
     try:

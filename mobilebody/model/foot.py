@@ -26,7 +26,8 @@ import numpy as np
 
 from .kinetostatics import LoopClosureError, NewtonLoopSolver, solve_cos_sin
 
-__all__ = ["ElasticFoot", "static_equilibrium", "identify", "FootIdentification", "DESIGN", "BOUNDS", "ExudynFoot"]
+__all__ = ["ElasticFoot", "static_equilibrium", "identify", "FootIdentification", "DESIGN", "BOUNDS", "ExudynFoot",
+           "StanceData", "stance_data", "initial_foot", "identify_stance", "MEASURED_DESIGN"]
 
 G = 9.81
 #: the design vector x of eq. 25: fore-foot joint stiffness and the forward offsets of the circles and the joint
@@ -343,3 +344,78 @@ class ExudynFoot:
         R_f = np.asarray(mbs.GetObjectOutputBody(fore, exu.OutputVariableType.RotationMatrix)).reshape(3, 3)
         theta = np.arctan2(R_h[0, 2], R_h[0, 0])
         return np.array([position[2], theta, np.arctan2(R_f[0, 2], R_f[0, 0]) - theta])
+
+
+# --------------------------------------------------------------------------------------- measured stance data
+@dataclass(frozen=True)
+class StanceData:
+    """One foot's stance on a force plate in its sagittal plane (x along the foot's heading, z up)."""
+
+    side: str
+    frames: np.ndarray               # indices into the trial
+    ankle_x: np.ndarray              # m, along the heading
+    height: np.ndarray               # ankle centre above the floor, m
+    hind_angle: np.ndarray           # hind-foot angle from the static (neutral) pose, rad, toe down positive
+    force: np.ndarray                # (m, 2) N, the shank's load on the foot at the ankle
+    moment: np.ndarray               # (m,) N·m about the lateral axis
+    cop: np.ndarray                  # (m,) COP ahead of the ankle, m
+    neutral_height: float            # static ankle height, m
+
+
+def _sagittal(trial, result, side):
+    heel, toe, ankle = trial.marker(side + "HEE"), trial.marker(side + "TOE"), result.joint_centres[side + "AJC"]
+    heading = toe - heel
+    heading[:, 2] = 0.0
+    heading /= np.linalg.norm(heading, axis=1)[:, None]
+    lateral = np.cross(np.array([0.0, 0.0, 1.0]), heading)
+    back = ankle - heel                       # heel marker → ankle centre: fixed in the hind foot
+    angle = np.arctan2(back[:, 2], np.einsum("ti,ti->t", back, heading))
+    return heading, lateral, angle, ankle
+
+
+def stance_data(trial, result, kinetics, static_trial, static_result, side: str, trim: float = 0.08,
+                threshold: float = 0.15) -> StanceData:
+    """Stance instants of ``side`` on a plate (vertical GRF above ``threshold`` body weights, the first and last
+    ``trim`` of the contact left out), with the ankle wrench of the inverse dynamics (``kinetics`` from
+    :func:`~mobilebody.model.inverse_dynamics.leg_inverse_dynamics`) and the hind-foot angle relative to the
+    static trial (the paper's neutral null position)."""
+    heading, lateral, angle, ankle = _sagittal(trial, result, side)
+    _, _, static_angle, static_ankle = _sagittal(static_trial, static_result, side)
+    loaded = np.flatnonzero(kinetics.grf[side][:, 2] > threshold * kinetics.body_mass * G)
+    if loaded.size < 10:
+        raise LoopClosureError(f"{trial.source}: the {side} foot has no stance on a force plate")
+    n = loaded.size
+    frames = loaded[int(trim * n): n - int(trim * n)]
+    F, M = kinetics.forces[side + "Ankle"][frames], kinetics.moments[side + "Ankle"][frames]
+    h = heading[frames]
+    return StanceData(side, frames, np.einsum("ti,ti->t", ankle[frames], h), ankle[frames, 2],
+                      np.nanmean(static_angle) - angle[frames],
+                      np.column_stack([np.einsum("ti,ti->t", F, h), F[:, 2]]),
+                      np.einsum("ti,ti->t", M, lateral[frames]),
+                      np.einsum("ti,ti->t", kinetics.cop[side][frames] - ankle[frames], h),
+                      float(np.nanmean(static_ankle[:, 2])))
+
+
+#: the design vector used on measured data: eq. 25's five plus the circles' heights (the static pose fixes
+#: neither the contact depth below the ankle nor the fore circle's)
+MEASURED_DESIGN = DESIGN + ("hind_circle_z", "fore_circle_z")
+
+
+def initial_foot(data: StanceData, body_mass: float, hind_radius: float = 0.03, fore_radius: float = 0.02):
+    """Starting geometry: circles spanning the measured COP path (heel end, fore-foot end), joint half way, both
+    circles on the floor in the neutral pose; Dempster's foot mass split 3 : 1 between hind and fore foot."""
+    back, front = data.cop.min() - 0.01, data.cop.max() + 0.01
+    z = data.neutral_height
+    joint_x, joint_z = 0.5 * front, -0.5 * z
+    mass = 0.0145 * body_mass
+    return ElasticFoot(hind_circle_x=back - 0.005, hind_circle_z=hind_radius - z, hind_radius=hind_radius,
+                       joint_x=joint_x, joint_z=joint_z, fore_circle_x=front + 0.005 - joint_x,
+                       fore_circle_z=fore_radius - z - joint_z, fore_radius=fore_radius,
+                       hind_mass=0.75 * mass, fore_mass=0.25 * mass)
+
+
+def identify_stance(data: StanceData, body_mass: float) -> FootIdentification:
+    """Eq. 25 on one measured stance (:func:`stance_data`), from :func:`initial_foot`."""
+    return identify(initial_foot(data, body_mass), data.ankle_x, data.force, data.moment, data.height,
+                    data.hind_angle, names=MEASURED_DESIGN,
+                    bounds={"hind_circle_z": (-0.12, 0.0), "fore_circle_z": (-0.10, 0.05)})

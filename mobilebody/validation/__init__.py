@@ -11,6 +11,7 @@ Studies so far:
 * **tibia fluctuation** (paper Figs. 19–20) — marker fluctuation in the device, PiG and MobileBody tibia frames.
 * **inverse dynamics** — PiG kinetics against Nexus's moments and powers over stance (btk sets A, B), the
   24-DOF model's eq. 24 torques against the Newton–Euler pass, joint moments against synthetic truth.
+* **foot contact** — the two-segment elastic foot identified by eq. 25 on btk set A (Fig. 9).
 * **preprocessing** — Kalman/RTS smoothing (σ estimated and fixed) against Butterworth with Winter's cut-off
   and central differences, on seeded gait-like signals with known derivatives; noise levels of raw trials.
 
@@ -277,11 +278,17 @@ def _kinetics(data: Path, progress: Callable[[str], None]) -> StudyResult:
     return inverse_dynamics_study(data, progress)
 
 
+def _foot(data: Path, progress: Callable[[str], None]) -> StudyResult:
+    from .foot_study import foot_study
+
+    return foot_study(data, progress)
+
+
 STUDIES: tuple[Study, ...] = (Study("data summary", data_summary), Study("preprocessing", preprocessing),
                               Study("Plug-in-Gait vs Vicon", _pig_vs_vicon),
                               Study("synthetic: Plug-in-Gait vs truth", _synthetic),
                               Study("knee angles", _knee), Study("tibia fluctuation", _tibia),
-                              Study("inverse dynamics", _kinetics))
+                              Study("inverse dynamics", _kinetics), Study("foot contact", _foot))
 
 
 class _Progress:
@@ -314,7 +321,7 @@ def run_validation(out: Path | str = "reports", data: Path | str | None = None, 
 
     out = Path(out)
     data = Path(data) if data is not None else datasets.data_dir()
-    n_items = sum(1 for rel in datasets.BUNDLED.values() if rel.endswith((".c3d", ".trc"))) + 52
+    n_items = sum(1 for rel in datasets.BUNDLED.values() if rel.endswith((".c3d", ".trc"))) + 54
     bar = _Progress(n_items, progress)
     results = [study.run(data, bar) for study in studies]
     bar.close()

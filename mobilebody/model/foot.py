@@ -20,7 +20,7 @@ design vector with ``scipy.optimize.least_squares`` and reports parameter standa
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -126,6 +126,9 @@ def static_equilibrium(foot: ElasticFoot, ankle_x: np.ndarray, force: np.ndarray
     lateral axis (N·m, toe-down positive); ``guess`` (T, 3) the starting pose (e.g. the measured one, φ = 0).
     Raises :class:`~mobilebody.model.kinetostatics.LoopClosureError` naming the instants without an equilibrium
     (e.g. the centre of pressure beyond both circles), or with ``strict=False`` returns NaN for them.
+    ``start``: ``"flat"`` starts Newton with both circles on the floor at the guessed hind-foot angle;
+    ``"measured"`` trusts the guessed height and angle (a measurement) and, with the heel in the air, turns only
+    the fore foot onto the floor.
     """
     data = np.column_stack([ankle_x, force, moment])
 
@@ -133,55 +136,52 @@ def static_equilibrium(foot: ElasticFoot, ankle_x: np.ndarray, force: np.ndarray
         return _residuals(foot, q[:, 0], q[:, 1:3], q[:, 3], x)
 
     guess = np.array(guess, dtype=float)
-    guess = _flat_start(foot, ankle_x, force, guess) if start == "flat" else _measured_start(foot, force, guess)
+    guess = _flat_start(foot, force, guess) if start == "flat" else _measured_start(foot, force, guess)
     solver = NewtonLoopSolver(g, tol=1e-9, max_iterations=80, step=1e-7, max_step=np.array([0.002, 0.02, 0.02]))
     return solver.solve(data, guess, strict=strict)
 
 
-def _flat_start(foot: ElasticFoot, ankle_x, force, guess):
-    """Starting pose on the right equilibrium branch: at the guessed hind-foot angle, the ankle height at which
-    the hind circle carries the vertical load, and the fore-foot angle that sets the fore circle on the floor too
-    (closed form, :func:`~mobilebody.model.kinetostatics.solve_cos_sin`); keeps the guess where that is impossible.
-    """
-    press = (np.abs(force[:, 1]) / foot.contact_stiffness) ** (1.0 / foot.contact_exponent)
-    theta = guess[:, 1]
-    hind = _rot(theta, (foot.hind_circle_x, foot.hind_circle_z))
-    z = foot.hind_radius - press - hind[:, 1]
+def _press(foot: ElasticFoot, force) -> np.ndarray:
+    """Penetration at which one circle alone carries the vertical load."""
+    return (np.abs(force[:, 1]) / foot.contact_stiffness) ** (1.0 / foot.contact_exponent)
+
+
+def _fore_on_floor(foot: ElasticFoot, z, theta, press) -> np.ndarray:
+    """Fore-foot angle φ that sets the fore circle on the floor (pressed in by ``press``) at ankle height z and
+    hind-foot angle θ, in closed form — joint_z − sin β Δr₁x + cos β Δr₁z = R₁ − press with β = θ + φ
+    (:func:`~mobilebody.model.kinetostatics.solve_cos_sin`, the branch nearest θ); NaN where out of reach."""
     joint_z = z + _rot(theta, (foot.joint_x, foot.joint_z))[:, 1]
-    # fore circle centre height: joint_z − sin β Δr₁x + cos β Δr₁z = R₁ − press, β = θ + φ
     c = foot.fore_radius - press - joint_z
-    radius = np.hypot(foot.fore_circle_x, foot.fore_circle_z)
-    reachable = np.abs(c) <= radius
-    beta = np.full_like(theta, np.nan)
+    reachable = np.abs(c) <= np.hypot(foot.fore_circle_x, foot.fore_circle_z)
+    phi = np.full_like(theta, np.nan)
     if reachable.any():
-        options = [solve_cos_sin(np.full(reachable.sum(), foot.fore_circle_z), np.full(reachable.sum(), -foot.fore_circle_x),
-                                 c[reachable], branch) for branch in (1, -1)]
+        n = int(reachable.sum())
+        options = [solve_cos_sin(np.full(n, foot.fore_circle_z), np.full(n, -foot.fore_circle_x), c[reachable], b)
+                   for b in (1, -1)]
         wrapped = [np.angle(np.exp(1j * (o - theta[reachable]))) for o in options]
-        beta[reachable] = theta[reachable] + np.where(np.abs(wrapped[0]) < np.abs(wrapped[1]), wrapped[0], wrapped[1])
-    phi = np.where(np.isfinite(beta), beta - theta, guess[:, 2])
-    return np.column_stack([z, theta, np.clip(phi, -0.6, 0.6)])
+        phi[reachable] = np.where(np.abs(wrapped[0]) < np.abs(wrapped[1]), wrapped[0], wrapped[1])
+    return phi
+
+
+def _flat_start(foot: ElasticFoot, force, guess):
+    """Starting pose on the physical branch: at the guessed hind-foot angle, the ankle height at which the hind
+    circle carries the load, and the fore foot turned onto the floor too (kept from the guess if out of reach)."""
+    press, theta = _press(foot, force), guess[:, 1]
+    z = foot.hind_radius - press - _rot(theta, (foot.hind_circle_x, foot.hind_circle_z))[:, 1]
+    phi = _fore_on_floor(foot, z, theta, press)
+    return np.column_stack([z, theta, np.clip(np.where(np.isfinite(phi), phi, guess[:, 2]), -0.6, 0.6)])
 
 
 def _measured_start(foot: ElasticFoot, force, guess):
     """Start from a measured ankle height and hind-foot angle: where the hind circle is then in the air (heel
-    off), the fore foot is turned onto the floor by the closed-form solution of its circle's height condition
-    (:func:`~mobilebody.model.kinetostatics.solve_cos_sin`); elsewhere the flat start at the measured angle."""
-    press = (np.abs(force[:, 1]) / foot.contact_stiffness) ** (1.0 / foot.contact_exponent)
+    off) the fore foot is turned onto the floor at that pose; elsewhere the flat start at the measured angle."""
     z, theta = guess[:, 0], guess[:, 1]
-    flat = _flat_start(foot, np.zeros_like(z), force, guess)
-    hind_height = z + _rot(theta, (foot.hind_circle_x, foot.hind_circle_z))[:, 1] - foot.hind_radius
-    heel_off = hind_height > 0.0
-    joint_z = z + _rot(theta, (foot.joint_x, foot.joint_z))[:, 1]
-    c = foot.fore_radius - press - joint_z
-    ok = heel_off & (np.abs(c) <= np.hypot(foot.fore_circle_x, foot.fore_circle_z))
-    if ok.any():
-        n = int(ok.sum())
-        options = [solve_cos_sin(np.full(n, foot.fore_circle_z), np.full(n, -foot.fore_circle_x), c[ok], b)
-                   for b in (1, -1)]
-        wrapped = [np.angle(np.exp(1j * (o - theta[ok]))) for o in options]
-        flat[ok] = np.column_stack([z[ok], theta[ok], np.where(np.abs(wrapped[0]) < np.abs(wrapped[1]),
-                                                                 wrapped[0], wrapped[1])])
-    return flat
+    start = _flat_start(foot, force, guess)
+    heel_off = z + _rot(theta, (foot.hind_circle_x, foot.hind_circle_z))[:, 1] > foot.hind_radius
+    phi = _fore_on_floor(foot, z, theta, _press(foot, force))
+    use = heel_off & np.isfinite(phi)
+    start[use] = np.column_stack([z[use], theta[use], phi[use]])
+    return start
 
 
 @dataclass(frozen=True)
@@ -194,7 +194,6 @@ class FootIdentification:
     angle_rms: float                 # rad, hind foot
     cost: float                      # eq. 25
     evaluations: int
-    dropped: list = field(default_factory=list)
 
 
 def identify(foot: ElasticFoot, ankle_x, force, moment, measured_height, measured_angle, names=DESIGN,

@@ -230,16 +230,21 @@ def identify(foot: ElasticFoot, ankle_x, force, moment, measured_height, measure
         return np.where(np.isfinite(r), r, 0.5)         # no equilibrium at an instant: a large, flat residual
 
     fit = least_squares(residual, x0 / scale, bounds=(lower / scale, upper / scale), x_scale="jac")
+    fit.x = np.clip(fit.x, lower / scale + 1e-4, upper / scale - 1e-4)      # room for the differences below
     best = foot.with_design(fit.x * scale, names)
     pose = solve(best)
     r = residual(fit.x)
     dof = max(r.size - len(names), 1)
-    J = fit.jac / scale[None, :]
-    try:
-        covariance = np.linalg.inv(J.T @ J) * (r @ r) / dof
-        std = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
-    except np.linalg.LinAlgError:
-        std = np.full(len(names), np.inf)
+    # Jacobian by central differences at the optimum (least_squares' own is zero along active bounds)
+    step = 1e-4
+    J = np.stack([(residual(fit.x + step * e) - residual(fit.x - step * e)) / (2 * step * scale[k])
+                  for k, e in enumerate(np.eye(len(names)))], axis=1)
+    U, singular, Vt = np.linalg.svd(J, full_matrices=False)
+    determined = singular > 1e-8 * singular.max() if singular.max() > 0 else np.zeros_like(singular, bool)
+    variance = (r @ r) / dof
+    std = np.sqrt(np.einsum("kj,k->j", Vt[determined] ** 2, variance / singular[determined] ** 2))
+    # a parameter with weight in an undetermined direction has no finite uncertainty
+    std[np.abs(Vt[~determined]).max(axis=0, initial=0.0) > 0.1] = np.inf
     m = len(ankle_x)
     return FootIdentification(best, tuple(names), std, pose, float(np.sqrt(np.mean(r[:m] ** 2))),
                               float(np.sqrt(np.mean(r[m:] ** 2))), float(0.5 * r @ r), int(fit.nfev))

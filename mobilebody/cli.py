@@ -293,6 +293,88 @@ def _run_report(args: argparse.Namespace) -> int:
     return 0
 
 
+# ----------------------------------------------------------------------------------------------------- foot
+def _args_foot(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("motion", type=Path, help="the motion trial (.c3d) with force plates")
+    parser.add_argument("--static", type=Path, required=True, help="static trial (.c3d): the foot's neutral pose")
+    parser.add_argument("--subject", type=Path, help="subject measurements (.vsk, .mp, .json, .toml)")
+    parser.add_argument("--marker-diameter", type=float, help="marker diameter in mm")
+    parser.add_argument("--flat-foot", choices=("none", "both", "left", "right"), help="Plug-in-Gait flat-foot option")
+    parser.add_argument("--side", choices=("L", "R", "both"), default="both", help="which foot (default both)")
+    parser.add_argument("--out", type=Path, required=True,
+                        help="output folder (foot_parameters.json, foot_stance.csv, foot_hind_angle.png)")
+
+
+def _run_foot(args: argparse.Namespace) -> int:
+    import json
+
+    from .io import read_c3d, write_csv
+    from .io._atomic import atomic_output, check_not_input
+    from .kinematics.output import run_pig
+    from .model.foot import contact_forces, geometry, identify_stance, stance_data
+    from .model.inverse_dynamics import leg_inverse_dynamics
+
+    diameter = args.marker_diameter / 1000.0 if args.marker_diameter is not None else None
+    options = dict(marker_diameter=diameter, flat_foot=args.flat_foot, model="pig")
+    run = run_pig(args.motion, args.static, args.subject, **options)
+    static_run = run_pig(args.static, args.static, args.subject, **options)
+    plates = read_c3d(args.motion).force_plates_at_marker_rate()
+    if plates is None:
+        raise MobileBodyError(f"{args.motion}: no force plates: the foot is identified from stance on a plate")
+    mass = run.result.parameters.body_mass
+    if not mass > 0:
+        raise SubjectParameterError(f"{args.motion}: Bodymass is {mass}: give it in --subject")
+    kinetics = leg_inverse_dynamics(run.trial, run.result, mass, plates)
+    out = Path(args.out)
+    targets = [out / n for n in ("foot_parameters.json", "foot_stance.csv", "foot_hind_angle.png")]
+    for target in targets:
+        check_not_input(target, [args.motion, args.static])
+    document = {"source": str(args.motion), "static": str(args.static), "units": "SI (m, rad, N·m/rad)",
+                "std": "null where the stance does not determine the parameter"}
+    columns, curves = {}, []
+    for side in ("L", "R") if args.side == "both" else (args.side,):
+        stance = stance_data(run.trial, run.result, kinetics, static_run.trial, static_run.result, side)
+        fit = identify_stance(stance, mass)
+        points = geometry(fit.foot, np.column_stack([stance.ankle_x, fit.pose[:, 0]]), fit.pose[:, 1], fit.pose[:, 2])
+        hind, fore = contact_forces(fit.foot, points)
+        document[side] = {"parameters": dict(zip(fit.names, fit.foot.design(fit.names).tolist())),
+                          "std": dict(zip(fit.names, [float(x) if np.isfinite(x) else None for x in fit.std])),
+                          "hind_angle_rms_deg": float(np.degrees(fit.angle_rms)),
+                          "ankle_height_rms_m": fit.height_rms, "instants": int(len(stance.frames)),
+                          "evaluations": fit.evaluations}
+        columns.setdefault("side", []).extend([side] * len(stance.frames))
+        for name, values in (("frame", run.trial.frames[stance.frames]), ("time", run.trial.time[stance.frames]),
+                             ("hind_angle_measured_deg", np.degrees(stance.hind_angle)),
+                             ("hind_angle_simulated_deg", np.degrees(fit.pose[:, 1])),
+                             ("fore_angle_simulated_deg", np.degrees(fit.pose[:, 2])),
+                             ("ankle_height_measured_m", stance.height), ("ankle_height_simulated_m", fit.pose[:, 0]),
+                             ("hind_contact_N", hind), ("fore_contact_N", fore),
+                             ("grf_vertical_measured_N", kinetics.grf[side][stance.frames, 2])):
+            columns.setdefault(name, []).extend(np.asarray(values).tolist())
+        curves.append((side, run.trial.time[stance.frames], stance.hind_angle, fit))
+        print(f"{side} foot: {len(stance.frames)} stance instants, hind-foot angle RMS "
+              f"{np.degrees(fit.angle_rms):.2f} deg, ankle height RMS {fit.height_rms * 1000:.1f} mm")
+    with atomic_output(targets[0]) as temporary:
+        temporary.write_text(json.dumps(document, indent=1) + "\n")
+    table = {k: np.array(v) for k, v in columns.items() if k != "side"}
+    table["right_foot"] = np.array([int(x == "R") for x in columns["side"]])
+    write_csv(targets[1], table, precision=8)
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(8, 3.2 * len(curves)))
+    for k, (side, time, measured, fit) in enumerate(curves):
+        ax = fig.add_subplot(len(curves), 1, k + 1)
+        ax.plot(time, np.degrees(measured), "k", lw=2, alpha=0.5, label="measured")
+        ax.plot(time, np.degrees(fit.pose[:, 1]), "tab:blue", ls="--", label="simulated (static equilibrium)")
+        ax.set_ylabel(f"{side} hind-foot angle (deg)")
+        ax.legend(fontsize=7)
+    ax.set_xlabel("time (s)")
+    with atomic_output(targets[2]) as temporary:
+        fig.savefig(temporary, format="png", dpi=100)
+    print(f"wrote {targets[0]}, {targets[1]} and {targets[2]}")
+    return 0
+
+
 # ------------------------------------------------------------------------------------------------- validate
 def _args_validate(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=Path("reports"), help="output folder (default: reports/)")
@@ -318,6 +400,8 @@ COMMANDS: dict[str, tuple[str, Callable, Callable]] = {
                _args_smooth, _run_smooth),
     "report": ("single-trial PDF: gait-cycle curves of all joint angles, both models; ground reactions",
                _args_report, _run_report),
+    "foot": ("identify the two-segment elastic foot (eq. 25) from stance on force plates: parameters, curves",
+             _args_foot, _run_foot),
     "validate": ("scripted validation run on the bundled data; PDF/PNG reports and summary.json",
                  _args_validate, _run_validate),
 }

@@ -73,3 +73,20 @@ def test_exudyn_foot_settles_into_the_same_equilibrium():
     np.testing.assert_allclose(theirs, ours, atol=1e-7)          # measured 4e-10
     with pytest.raises(ValueError, match="linear normal law"):
         ExudynFoot(ElasticFoot())
+
+
+def test_cli_identifies_a_real_foot(tmp_path):
+    import json
+
+    from conftest import DATA
+
+    from mobilebody.cli import main
+
+    assert main(["foot", str(DATA / "btkdata/PiG_Motion-FlatFoot-Full.c3d"), "--static",
+                 str(DATA / "btkdata/PiG_Calibration-FlatFoot-Full.c3d"), "--marker-diameter", "16", "--flat-foot",
+                 "both", "--side", "L", "--out", str(tmp_path)]) == 0
+    document = json.loads((tmp_path / "foot_parameters.json").read_text())
+    assert document["L"]["hind_angle_rms_deg"] < 6.0 and document["L"]["instants"] > 40    # measured 5.13°
+    table = (tmp_path / "foot_stance.csv").read_text().splitlines()
+    assert table[0].startswith("frame,time,hind_angle_measured_deg") and len(table) == document["L"]["instants"] + 1
+    assert (tmp_path / "foot_hind_angle.png").read_bytes()[:4] == b"\x89PNG"

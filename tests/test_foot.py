@@ -90,3 +90,14 @@ def test_cli_identifies_a_real_foot(tmp_path):
     table = (tmp_path / "foot_stance.csv").read_text().splitlines()
     assert table[0].startswith("frame,time,hind_angle_measured_deg") and len(table) == document["L"]["instants"] + 1
     assert (tmp_path / "foot_hind_angle.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_cli_trial_without_plates_is_a_clear_error(tmp_path, capsys):
+    from conftest import DATA
+
+    from mobilebody.cli import main
+
+    static = str(DATA / "btkdata/PiG_Calibration3_FF.c3d")           # no force plates in this file
+    assert main(["foot", static, "--static", static, "--out", str(tmp_path)]) == 1
+    assert "no force plates" in capsys.readouterr().err
+    assert not (tmp_path / "foot_parameters.json").exists()

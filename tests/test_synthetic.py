@@ -148,11 +148,11 @@ def test_mri_phantom_geometry(phantom):
     points = phantom.voxel_centres(np.argwhere(surface))
     centre = phantom.landmarks["femoral_head_centre"]
     near = points[np.linalg.norm(points - centre, axis=1) < 0.028]
-    A = np.column_stack([2 * near, np.ones(len(near))])
-    solution = np.linalg.lstsq(A, (near ** 2).sum(axis=1), rcond=None)[0]
-    fitted, radius = solution[:3], np.sqrt(solution[3] + solution[:3] @ solution[:3])
-    assert np.linalg.norm(fitted - centre) < 0.003
-    assert radius == pytest.approx(phantom.landmarks["femoral_head_radius"], abs=0.003)
+    from mobilebody.mri import fit_sphere
+
+    head = fit_sphere(near)
+    assert np.linalg.norm(head.centre - centre) < 0.0015          # measured 0.7 mm (2 × 2 × 4 mm voxels)
+    assert head.radius == pytest.approx(phantom.landmarks["femoral_head_radius"], abs=0.001)
     # contrast: marrow bright, cortex dark, soft tissue grey, air black
     inside = phantom.image[phantom.masks["femur_r"]]
     assert np.median(phantom.image[0]) < 300 and np.percentile(inside, 90) > 2500

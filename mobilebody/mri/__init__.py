@@ -3,6 +3,6 @@
 So far: robust primitive fits (:mod:`.fitting`); segmentation, landmarks, registration and fusion follow.
 """
 
-from .fitting import SphereFit, fit_sphere
+from .fitting import CylinderFit, SphereFit, fit_cylinder, fit_sphere
 
-__all__ = ["SphereFit", "fit_sphere"]
+__all__ = ["SphereFit", "fit_sphere", "CylinderFit", "fit_cylinder"]

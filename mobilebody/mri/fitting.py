@@ -13,7 +13,7 @@ import numpy as np
 
 from ..errors import MobileBodyError
 
-__all__ = ["SphereFit", "fit_sphere"]
+__all__ = ["SphereFit", "fit_sphere", "CylinderFit", "fit_cylinder"]
 
 
 @dataclass(frozen=True)
@@ -70,3 +70,63 @@ def fit_sphere(points: np.ndarray, robust: bool = True, iterations: int = 30, tu
     std = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
     return SphereFit(centre, float(radius), float(np.sqrt(np.mean(residual[inliers] ** 2))), inliers, std[:3],
                      float(std[3]))
+
+
+@dataclass(frozen=True)
+class CylinderFit:
+    axis: np.ndarray                # (3,) unit direction (sign as the initial guess)
+    point: np.ndarray               # (3,) the axis point nearest the points' centroid, m
+    radius: float                   # m
+    rms: float                      # RMS orthogonal distance of the inliers, m
+    inliers: np.ndarray             # (N,) bool
+
+
+def _perpendicular_basis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    helper = np.eye(3)[np.argmin(np.abs(axis))]
+    u = np.cross(axis, helper)
+    u /= np.linalg.norm(u)
+    return u, np.cross(axis, u)
+
+
+def fit_cylinder(points: np.ndarray, axis_guess: np.ndarray | None = None, robust: bool = True) -> CylinderFit:
+    """Cylinder through surface ``points`` (a knee-condyle or talar-trochlea surface: a circular arc swept along
+    the axis): axis, point and radius minimising the orthogonal distances, robustly (Cauchy loss on a MAD scale
+    after a plain first pass). ``axis_guess`` defaults to the points' direction of largest spread."""
+    from scipy.optimize import least_squares
+
+    points = np.asarray(points, dtype=float)
+    points = points[np.isfinite(points).all(axis=1)]
+    if points.shape[0] < 6:
+        raise MobileBodyError(f"cylinder fit needs at least 6 surface points, got {points.shape[0]}")
+    centroid = points.mean(axis=0)
+    if axis_guess is None:
+        axis_guess = np.linalg.svd(points - centroid, full_matrices=False)[2][0]
+    axis0 = np.asarray(axis_guess, dtype=float) / np.linalg.norm(axis_guess)
+    u, v = _perpendicular_basis(axis0)
+    # start: a circle fitted (algebraically) to the points projected on the plane normal to the guess
+    planar = np.column_stack([(points - centroid) @ u, (points - centroid) @ v])
+    A = np.column_stack([2 * planar, np.ones(len(planar))])
+    sol = np.linalg.lstsq(A, (planar ** 2).sum(axis=1), rcond=None)[0]
+    start = np.array([0.0, 0.0, sol[0], sol[1], np.sqrt(max(sol[2] + sol[:2] @ sol[:2], 1e-12))])
+
+    def unpack(x):
+        axis = axis0 + x[0] * u + x[1] * v
+        axis = axis / np.linalg.norm(axis)
+        return axis, centroid + x[2] * u + x[3] * v, x[4]
+
+    def residual(x):
+        axis, point, radius = unpack(x)
+        d = points - point
+        radial = d - np.outer(d @ axis, axis)
+        return np.linalg.norm(radial, axis=1) - radius
+
+    fit = least_squares(residual, start)
+    inliers = np.ones(len(points), bool)
+    if robust:
+        r = fit.fun
+        scale = 1.4826 * np.median(np.abs(r - np.median(r))) + 1e-12
+        fit = least_squares(residual, fit.x, loss="cauchy", f_scale=2.0 * scale)
+        inliers = np.abs(fit.fun) < 3.0 * 1.4826 * np.median(np.abs(fit.fun)) + 1e-12
+    axis, point, radius = unpack(fit.x)
+    point = point + ((centroid - point) @ axis) * axis
+    return CylinderFit(axis, point, float(radius), float(np.sqrt(np.mean(fit.fun[inliers] ** 2))), inliers)

@@ -91,7 +91,8 @@ def _perpendicular_basis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def fit_cylinder(points: np.ndarray, axis_guess: np.ndarray | None = None, robust: bool = True) -> CylinderFit:
     """Cylinder through surface ``points`` (a knee-condyle or talar-trochlea surface: a circular arc swept along
     the axis): axis, point and radius minimising the orthogonal distances, robustly (Cauchy loss on a MAD scale
-    after a plain first pass). ``axis_guess`` defaults to the points' direction of largest spread."""
+    after a plain first pass). Without ``axis_guess`` each principal direction of the points is tried and the
+    best fit kept."""
     from scipy.optimize import least_squares
 
     points = np.asarray(points, dtype=float)
@@ -100,7 +101,9 @@ def fit_cylinder(points: np.ndarray, axis_guess: np.ndarray | None = None, robus
         raise MobileBodyError(f"cylinder fit needs at least 6 surface points, got {points.shape[0]}")
     centroid = points.mean(axis=0)
     if axis_guess is None:
-        axis_guess = np.linalg.svd(points - centroid, full_matrices=False)[2][0]
+        fits = [fit_cylinder(points, direction, robust) for direction in
+                np.linalg.svd(points - centroid, full_matrices=False)[2]]
+        return min(fits, key=lambda f: f.rms if f.inliers.mean() > 0.5 else np.inf)
     axis0 = np.asarray(axis_guess, dtype=float) / np.linalg.norm(axis_guess)
     u, v = _perpendicular_basis(axis0)
     # start: a circle fitted (algebraically) to the points projected on the plane normal to the guess

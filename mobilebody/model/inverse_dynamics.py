@@ -135,6 +135,15 @@ def proximal_reaction(m, I_lab, com, a, w, dw, centre, F_d, M_d, p_d) -> tuple[n
     return F_p, M_p
 
 
+def _interior(x: np.ndarray) -> np.ndarray:
+    """Second derivatives with the two samples at each end set to NaN: there the twice-applied difference is
+    one-sided and amplifies marker noise (Nexus leaves its kinetics undefined at the ends too)."""
+    x = np.array(x, dtype=float)
+    x[:2] = np.nan
+    x[-2:] = np.nan
+    return x
+
+
 def leg_inverse_dynamics(trial: Trial, result, body_mass: float, plates=None) -> PigKinetics:
     """Joint forces, moments and powers of both legs from a Plug-in-Gait (or MobileBody) kinematic result."""
     if plates is None:
@@ -159,8 +168,9 @@ def leg_inverse_dynamics(trial: Trial, result, body_mass: float, plates=None) ->
             m = frac * body_mass
             length = np.linalg.norm(distal - proximal, axis=1)
             c = proximal + com_frac * (distal - proximal)
-            _, a = time_derivatives(c, 1.0 / rate)
+            a = _interior(time_derivatives(c, 1.0 / rate)[1])
             w, dw = angular_velocity(R, 1.0 / rate)
+            dw = _interior(dw)
             omega[name] = w
             I_local = np.zeros((len(length), 3, 3))
             I_local[:, 0, 0] = I_local[:, 1, 1] = m * (k * length) ** 2
@@ -301,6 +311,7 @@ def model_inverse_dynamics(trial: Trial, result, body_mass: float, plates=None, 
     body = body or lower_body_from_kinematics(trial, result, body_mass, masses)
     q = model_coordinates(result)
     qd, qdd = time_derivatives(q, 1.0 / trial.rate)
+    qdd = _interior(qdd)
     ground, cops, _ = assign_plates(trial, plates)
     T = q.shape[0]
     pelvis = body.pelvis_chain().motion(FrameState.at_rest(T), q[:, :6], qd[:, :6], qdd[:, :6])[-1]

@@ -25,28 +25,17 @@
 # component). Segment masses, centres of mass and radii of gyration are Dempster's, as in Plug-in-Gait.
 
 # %%
-from dataclasses import replace
-from pathlib import Path
-
 import matplotlib.pyplot as plt
 import numpy as np
 
-import mobilebody
-from mobilebody.io import read_c3d
-from mobilebody.kinematics import PigParameters, calibrate, plug_in_gait
+from mobilebody import datasets
+from mobilebody.kinematics import plug_in_gait
 from mobilebody.model.inverse_dynamics import leg_inverse_dynamics
 from mobilebody.validation.gait import cycles, gait_events, normalise
+from mobilebody.validation.pig_study import CASES, load_case
 
-DATA = Path(mobilebody.__file__).resolve().parent.parent / "data"
-motion = read_c3d(DATA / "btkdata/PiG_Motion-FlatFoot-Full.c3d")
-static = read_c3d(DATA / "btkdata/PiG_Calibration-FlatFoot-Full.c3d")
-
-params = PigParameters.from_subject(motion.subject, marker_diameter=0.016, flat_foot=True)
-params = replace(params, static_plantar_flexion=(0.0, 0.0), static_rotation_offset=(0.0, 0.0),
-                 inter_asis=static.subject.get("InterAsisDistance") or 0.0,
-                 asis_trochanter=(static.subject.get("LeftAsisTrocanterDistance") or 0.0,
-                                  static.subject.get("RightAsisTrocanterDistance") or 0.0))
-cal = calibrate(static, params)
+# btk set A with Plug-in-Gait calibrated on its static trial, as in the validation run
+motion, static, cal = load_case(datasets.data_dir(), CASES[1], force_plates=True)
 pig = plug_in_gait(motion, cal)
 kin = leg_inverse_dynamics(motion, pig, cal.body_mass)
 ours = kin.vicon_outputs()

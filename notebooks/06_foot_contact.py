@@ -45,19 +45,16 @@
 # position). The fore-foot angle φ is not measured; it is whatever the equilibrium makes it.
 
 # %%
-from dataclasses import replace
-from pathlib import Path
-
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Circle
 
-import mobilebody
-from mobilebody.io import read_c3d
-from mobilebody.kinematics import PigParameters, calibrate, plug_in_gait
+from mobilebody import datasets
+from mobilebody.kinematics import plug_in_gait
 from mobilebody.model.foot import (ElasticFoot, contact_forces, geometry, identify_stance, stance_data,
                                    static_equilibrium)
 from mobilebody.model.inverse_dynamics import leg_inverse_dynamics
+from mobilebody.validation.pig_study import CASES, load_case
 
 
 def draw_foot(ax, foot, pose, title):
@@ -113,16 +110,8 @@ fig.tight_layout()
 # same way.
 
 # %%
-DATA = Path(mobilebody.__file__).resolve().parent.parent / "data"
-motion = read_c3d(DATA / "btkdata/PiG_Motion-FlatFoot-Full.c3d")
-static = read_c3d(DATA / "btkdata/PiG_Calibration-FlatFoot-Full.c3d")
-
-params = PigParameters.from_subject(motion.subject, marker_diameter=0.016, flat_foot=True)
-params = replace(params, static_plantar_flexion=(0.0, 0.0), static_rotation_offset=(0.0, 0.0),
-                 inter_asis=static.subject.get("InterAsisDistance") or 0.0,
-                 asis_trochanter=(static.subject.get("LeftAsisTrocanterDistance") or 0.0,
-                                  static.subject.get("RightAsisTrocanterDistance") or 0.0))
-cal = calibrate(static, params)
+# btk set A with Plug-in-Gait calibrated on its static trial, as in the validation run
+motion, static, cal = load_case(datasets.data_dir(), CASES[1], force_plates=True)
 pig = plug_in_gait(motion, cal)
 static_pig = plug_in_gait(static, cal, static=True)
 kin = leg_inverse_dynamics(motion, pig, cal.body_mass)

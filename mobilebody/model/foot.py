@@ -279,13 +279,8 @@ class ExudynFoot:
         SC = exu.SystemContainer()
         mbs = SC.AddSystem()
         ground = mbs.CreateGround()
-        z0, theta0, phi0 = foot.hind_radius - foot.hind_circle_z, 0.0, 0.0
-        planar_joint = np.array([0.0, z0]) + _rot(np.array([theta0]), (foot.joint_x, foot.joint_z))[0]
-        joint = np.array([planar_joint[0], 0.0, planar_joint[1]])
-
-        def pitch(angle):
-            c, s_ = np.cos(angle), np.sin(angle)
-            return [[c, 0.0, s_], [0.0, 1.0, 0.0], [-s_, 0.0, c]]
+        z0 = foot.hind_radius - foot.hind_circle_z                  # both circles touching, unloaded
+        joint = np.array([foot.joint_x, 0.0, z0 + foot.joint_z])
 
         def inertia(m):
             return RigidBodyInertia(mass=m, inertiaTensor=np.diag([1e-3, 1e-3, 1e-3]) * m, com=[0, 0, 0],
@@ -293,15 +288,14 @@ class ExudynFoot:
 
         gravity = [0.0, 0.0, -G]
         hind = mbs.CreateRigidBody(inertia=inertia(max(foot.hind_mass, 1e-3)), referencePosition=[0, 0, z0],
-                                   referenceRotationMatrix=pitch(theta0), gravity=gravity)
+                                   gravity=gravity)
         fore = mbs.CreateRigidBody(inertia=inertia(max(foot.fore_mass, 1e-3)), referencePosition=list(joint),
-                                   referenceRotationMatrix=pitch(theta0 + phi0), gravity=gravity)
+                                   gravity=gravity)
         mbs.CreateRevoluteJoint(itemNumbers=[hind, fore], position=list(joint), axis=[0, 1, 0])
         k, c = foot.joint_stiffness, foot.joint_cubic
 
         def spring_torque(mbs_, t, item, rotation, omega, stiffness, damping, offset):
-            bend = rotation + phi0          # the spring measures rotation from the assembled pose
-            return k * bend * (1.0 + c * bend ** 2) + damping * 0.01 * omega   # replaces the built-in law
+            return k * rotation * (1.0 + c * rotation ** 2) + damping * 0.01 * omega   # replaces the built-in law
 
         mbs.CreateTorsionalSpringDamper(itemNumbers=[hind, fore], position=list(joint), axis=[0, 1, 0],
                                         stiffness=k, damping=damping * 0.01, springTorqueUserFunction=spring_torque)
@@ -341,8 +335,10 @@ class ExudynFoot:
             out[i] = self._pose(mbs, hind, fore)
         return out
 
-    def _pose(self, mbs, hind, fore) -> np.ndarray:
-        exu = __import__("exudyn")
+    @staticmethod
+    def _pose(mbs, hind, fore) -> np.ndarray:
+        import exudyn as exu
+
         position = mbs.GetObjectOutputBody(hind, exu.OutputVariableType.Position, localPosition=[0, 0, 0])
         R_h = np.asarray(mbs.GetObjectOutputBody(hind, exu.OutputVariableType.RotationMatrix)).reshape(3, 3)
         R_f = np.asarray(mbs.GetObjectOutputBody(fore, exu.OutputVariableType.RotationMatrix)).reshape(3, 3)

@@ -22,11 +22,22 @@ from ..trial import Trial
 
 __all__ = ["assign_plates", "leg_inverse_dynamics", "proximal_reaction", "lower_body_from_kinematics",
            "model_coordinates", "model_inverse_dynamics", "ModelDynamics", "SEGMENT_PARAMETERS", "PigKinetics",
-           "DEMPSTER_PIG", "VICON_COMPONENTS"]
+           "VICON_COMPONENTS"]
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
-#: segment: (mass fraction, CoM fraction from the proximal end, radius of gyration fraction)
-DEMPSTER_PIG = {"foot": (0.0145, 0.5, 0.475), "shank": (0.0465, 0.433, 0.302), "thigh": (0.100, 0.433, 0.323)}
+#: segment → (mass fraction, CoM fraction along its reference line, radii of gyration about the CoM as fractions
+#: of the reference length: sagittal, frontal, long axis). Dempster via Winter (Plug-in-Gait, used by
+#: :func:`leg_inverse_dynamics`; long-axis radius √0.1 of the transverse one) and Zatsiorsky–Seluyanov by de Leva 1996
+#: (thigh HJC → KJC, shank KJC → AJC, foot HEE → TOE).
+SEGMENT_PARAMETERS = {
+    "dempster": {"thigh": (0.100, 0.433, (0.323, 0.323, 0.323 * np.sqrt(0.1))),
+                 "shank": (0.0465, 0.433, (0.302, 0.302, 0.302 * np.sqrt(0.1))),
+                 "foot": (0.0145, 0.5, (0.475, 0.475, 0.475 * np.sqrt(0.1)))},
+    "deleva_male": {"thigh": (0.1416, 0.4095, (0.329, 0.329, 0.149)), "shank": (0.0433, 0.4395, (0.251, 0.246, 0.102)),
+                    "foot": (0.0137, 0.4415, (0.257, 0.245, 0.124))},
+    "deleva_female": {"thigh": (0.1478, 0.3612, (0.369, 0.364, 0.162)),
+                      "shank": (0.0481, 0.4352, (0.267, 0.263, 0.092)), "foot": (0.0129, 0.4014, (0.299, 0.279, 0.139))},
+}
 
 #: Vicon output label -> for Vicon's X, Y, Z: (component of our distal-axis vector, sign). Our segment axes are
 #: Plug-in-Gait's (tibia/femur: X forward, Y medial-left, Z up the bone; foot: Z toe → heel, Y left); Nexus
@@ -164,7 +175,7 @@ def leg_inverse_dynamics(trial: Trial, result, body_mass: float, plates=None) ->
         p_d = np.where(np.isfinite(cops[s]), cops[s], ajc)
         omega = {}
         for name, proximal, distal, R, joint, centre in segments:
-            frac, com_frac, k = DEMPSTER_PIG[name]
+            frac, com_frac, radii = SEGMENT_PARAMETERS["dempster"][name]
             m = frac * body_mass
             length = np.linalg.norm(distal - proximal, axis=1)
             c = proximal + com_frac * (distal - proximal)
@@ -172,9 +183,8 @@ def leg_inverse_dynamics(trial: Trial, result, body_mass: float, plates=None) ->
             w, dw = angular_velocity(R, 1.0 / rate)
             dw = _interior(dw)
             omega[name] = w
-            I_local = np.zeros((len(length), 3, 3))
-            I_local[:, 0, 0] = I_local[:, 1, 1] = m * (k * length) ** 2
-            I_local[:, 2, 2] = 0.1 * m * (k * length) ** 2
+            I_local = m * (np.asarray(radii)[None, :] * length[:, None]) ** 2      # PiG axes: Z along the bone
+            I_local = I_local[:, :, None] * np.eye(3)
             F_p, M_p = proximal_reaction(m, R @ I_local @ np.swapaxes(R, 1, 2), c, a, w, dw, centre, F_d, M_d, p_d)
             forces[s + joint] = F_p
             forces_distal[s + joint] = np.einsum("tji,tj->ti", R, F_p)
@@ -190,18 +200,6 @@ def leg_inverse_dynamics(trial: Trial, result, body_mass: float, plates=None) ->
 
 
 # ------------------------------------------------------------------ the 24-DOF model on measured motion (eq. 24)
-#: segment → (mass fraction, CoM fraction along its reference line, radii of gyration about the CoM as fractions
-#: of the reference length: sagittal, frontal, long axis). Dempster via Winter (Plug-in-Gait; long-axis radius as
-#: in :func:`leg_inverse_dynamics`, √0.1 of the transverse one) and Zatsiorsky–Seluyanov adjusted by de Leva 1996
-#: (thigh HJC → KJC, shank KJC → AJC, foot HEE → TOE).
-SEGMENT_PARAMETERS = {
-    "dempster": {"thigh": (0.100, 0.433, (0.323, 0.323, 0.102)), "shank": (0.0465, 0.433, (0.302, 0.302, 0.0955)),
-                 "foot": (0.0145, 0.5, (0.475, 0.475, 0.150))},
-    "deleva_male": {"thigh": (0.1416, 0.4095, (0.329, 0.329, 0.149)), "shank": (0.0433, 0.4395, (0.251, 0.246, 0.102)),
-                    "foot": (0.0137, 0.4415, (0.257, 0.245, 0.124))},
-    "deleva_female": {"thigh": (0.1478, 0.3612, (0.369, 0.364, 0.162)),
-                      "shank": (0.0481, 0.4352, (0.267, 0.263, 0.092)), "foot": (0.0129, 0.4014, (0.299, 0.279, 0.139))},
-}
 #: the Plug-in-Gait foot frame (X up, Y left, Z toe → heel) turned to the model's (X forward, Y left, Z up)
 FOOT_TO_MODEL = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
 

@@ -8,12 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import datasets
-from ..io import read_c3d
 from ..kinematics import plug_in_gait
 from ..model.foot import MEASURED_DESIGN, identify_stance, stance_data
 from ..model.inverse_dynamics import leg_inverse_dynamics
-from .pig_study import CASES, _calibrated
+from .pig_study import CASES, load_case
 
 
 def foot_study(data: Path, progress: Callable[[str], None]):
@@ -23,10 +21,8 @@ def foot_study(data: Path, progress: Callable[[str], None]):
     from . import StudyResult
 
     result = StudyResult("foot contact")
-    label, motion_name, static_name, subject_name, diameter, flat, _ = CASES[1]          # btk set A
-    static = read_c3d(data / datasets.BUNDLED[static_name], force_plates=False)
-    motion = read_c3d(data / datasets.BUNDLED[motion_name])
-    p = _calibrated(motion, static, subject_name, diameter, flat)
+    label = CASES[1][0]                                                     # btk set A
+    motion, static, p = load_case(data, CASES[1], force_plates=True)
     pig, static_pig = plug_in_gait(motion, p), plug_in_gait(static, p, static=True)
     kinetics = leg_inverse_dynamics(motion, pig, p.body_mass)
     fig = Figure(figsize=(8.27, 9))

@@ -8,11 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import datasets
-from ..io import read_c3d
 from ..kinematics import PigParameters, calibrate, plug_in_gait
 from ..model.inverse_dynamics import leg_inverse_dynamics, model_inverse_dynamics
-from .pig_study import CASES, _calibrated
+from .pig_study import CASES, load_case
 
 JOINTS = ("Hip", "Knee", "Ankle")
 PROXIMAL = {"Hip": "pelvis", "Knee": "femur", "Ankle": "tibia"}
@@ -30,11 +28,10 @@ def inverse_dynamics_study(data: Path, progress: Callable[[str], None], seeds=(0
 
     result = StudyResult("inverse dynamics")
     rows, curves = [], None
-    for label, motion_name, static_name, subject_name, diameter, flat, _ in CASES[1:]:     # the trials with plates
-        progress(f"kinetics {motion_name}")
-        static = read_c3d(data / datasets.BUNDLED[static_name], force_plates=False)
-        motion = read_c3d(data / datasets.BUNDLED[motion_name])
-        p = _calibrated(motion, static, subject_name, diameter, flat)
+    for case in CASES[1:]:                                                  # the trials with plates
+        label = case[0]
+        progress(f"kinetics {case[1]}")
+        motion, static, p = load_case(data, case, force_plates=True)
         pig = plug_in_gait(motion, p)
         kinetics = leg_inverse_dynamics(motion, pig, p.body_mass)
         model = model_inverse_dynamics(motion, pig, p.body_mass)

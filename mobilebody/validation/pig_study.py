@@ -23,6 +23,15 @@ CASES = (
 ORIGINS = ["PELO"] + [f"{s}{seg}O" for s in "LR" for seg in ("FE", "TI", "FO", "TO")]
 
 
+def load_case(data: Path, case: tuple, force_plates: bool = False):
+    """Motion and static trial of a bundled Vicon case (a row of ``CASES``) and Plug-in-Gait calibrated on the
+    static trial with our own offsets (the stored ones forgotten)."""
+    _, motion_name, static_name, subject_name, diameter, flat, _ = case
+    static = read_c3d(data / datasets.BUNDLED[static_name], force_plates=False)
+    motion = read_c3d(data / datasets.BUNDLED[motion_name], force_plates=force_plates)
+    return motion, static, _calibrated(motion, static, subject_name, diameter, flat)
+
+
 def _calibrated(motion, static, subject_name, diameter, flat):
     subject = read_subject(datasets.path(subject_name)) if subject_name else motion.subject
     p = PigParameters.from_subject(subject, marker_diameter=diameter, flat_foot=flat)
@@ -43,11 +52,10 @@ def pig_vs_vicon(data: Path, progress: Callable[[str], None]):
     result = StudyResult("Plug-in-Gait vs Vicon")
     rows = []
     curves = None
-    for label, motion_name, static_name, subject_name, diameter, flat, suffix in CASES:
+    for case in CASES:
+        label, motion_name, suffix = case[0], case[1], case[-1]
         progress(f"PiG {motion_name}")
-        static = read_c3d(data / datasets.BUNDLED[static_name], force_plates=False)
-        motion = read_c3d(data / datasets.BUNDLED[motion_name], force_plates=False)
-        p = _calibrated(motion, static, subject_name, diameter, flat)
+        motion, static, p = load_case(data, case)
         for kind, trial, is_static in (("motion", motion, False), ("static", static, True)):
             out = plug_in_gait(trial, p, static=is_static)
             joints = {}

@@ -159,7 +159,8 @@ def _unused_plane_chain(ankle, u, hip, L_t, L_f, knee_hint):
 
 
 def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = None, hjc: str = "ctt",
-           refine: bool = True, planar: bool = True, axis_from_static: bool = False) -> FootUpResult:
+           refine: bool = True, planar: bool = True, axis_from_static: bool = False,
+           hip_centres: dict | None = None, femur_lengths: dict | None = None) -> FootUpResult:
     """The MobileBody model on a trial (see the module docstring).
 
     Parameters
@@ -180,6 +181,10 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
     axis_from_static : bool
         Start the axis twist from the static trial, aligning ``u`` with Plug-in-Gait's wand-based knee axis there
         (absorbs toe-out; better agreement with PiG on real walks, worse hip centres on synthetic subjects).
+    hip_centres, femur_lengths : dict, optional
+        Side → hip centre in the pelvis frame (m) / femur length (hip to knee centre, m) given from outside (the
+        MRI fusion, :mod:`mobilebody.mri.fusion`): they replace the centre transformation technique and fix the
+        femur length of the closure fit.
     """
     p = parameters
     m = _markers(trial, REQUIRED)
@@ -208,7 +213,10 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         e1 = unit(np.cross(m[s + "THI"] - knee, u))
         e2 = np.cross(u, e1)
         femur_paper = axes(e1, e2, u)
-        if hjc == "ctt":
+        if hip_centres is not None and s in hip_centres:
+            hip_local = np.asarray(hip_centres[s], dtype=float)
+            model[s + "HJC_source"] = "given (MRI fusion)"
+        elif hjc == "ctt":
             davis = hip_joint_centre_local(replace_hjc(p, "davis"), s)
             x, centroid, scatter = centre_transformation(R_pelvis, origin, femur_paper, knee, prior=davis)
             hip_local = centroid
@@ -235,18 +243,24 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         hip_fixed = to_lab(R_pelvis, origin, hip_local)
         markers = (m[s + "KNE"][good], m[s + "ANK"][good], m[s + "HEE"][good], m[s + "TOE"][good])
 
-        def residual(q, markers=markers, hip_fixed=hip_fixed[good], side=s):
+        fixed_length = None if femur_lengths is None else femur_lengths.get(s)
+
+        def residual(q, markers=markers, hip_fixed=hip_fixed[good], side=s, fixed_length=fixed_length):
             u, knee, _, _ = knee_ankle_axis(*markers, d_knee[side] + q[1], d_ankle[side] + q[2], side, q[3])
             r = hip_fixed - knee
-            return np.concatenate([np.linalg.norm(r, axis=1) - q[0], np.einsum("ti,ti->t", r, u)])
+            length = q[0] if fixed_length is None else fixed_length
+            return np.concatenate([np.linalg.norm(r, axis=1) - length, np.einsum("ti,ti->t", r, u)])
 
-        start = np.array([np.median(np.linalg.norm(hip_fixed[good] - leg["knee"][good], axis=1)), 0.0, 0.0,
-                          twist0[s]])
+        start = np.array([np.median(np.linalg.norm(hip_fixed[good] - leg["knee"][good], axis=1))
+                          if fixed_length is None else fixed_length, 0.0, 0.0, twist0[s]])
         if refine:
             limit, turn = 0.015, np.radians(40.0)
-            fit = least_squares(residual, start, bounds=([0.2, -limit, -limit, twist0[s] - turn],
-                                                         [0.7, limit, limit, twist0[s] + turn]),
-                                x_scale=np.array([0.01, 0.01, 0.01, 0.1]))
+            lower = [0.2, -limit, -limit, twist0[s] - turn]
+            upper = [0.7, limit, limit, twist0[s] + turn]
+            if fixed_length is not None:        # the length is no parameter then: a degenerate bound pins it
+                lower[0], upper[0] = fixed_length - 1e-9, fixed_length + 1e-9
+                start[0] = fixed_length
+            fit = least_squares(residual, start, bounds=(lower, upper), x_scale=np.array([0.01, 0.01, 0.01, 0.1]))
             L_f, dk, da, twist = fit.x
             u, knee, ankle, singular = knee_ankle_axis(m[s + "KNE"], m[s + "ANK"], m[s + "HEE"], m[s + "TOE"],
                                                        d_knee[s] + dk, d_ankle[s] + da, s, twist)

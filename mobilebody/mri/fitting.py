@@ -64,6 +64,9 @@ def fit_sphere(points: np.ndarray, robust: bool = True, iterations: int = 30, tu
     distance = np.linalg.norm(d, axis=1)
     residual = distance - radius
     inliers = weights > 0
+    if inliers.sum() < 4 or not np.isfinite(residual).all():
+        raise MobileBodyError(f"sphere fit: no consistent sphere through the {len(points)} points "
+                              f"({int(inliers.sum())} inliers)")
     J = np.column_stack([-d / distance[:, None], -np.ones(len(points))])[inliers]
     dof = max(int(inliers.sum()) - 4, 1)
     covariance = np.linalg.pinv(J.T @ J) * (residual[inliers] @ residual[inliers]) / dof

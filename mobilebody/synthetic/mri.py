@@ -9,6 +9,7 @@ bright, cortical shell dark, soft tissue grey, air black; partial volume by supe
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -17,7 +18,7 @@ from scipy import ndimage
 
 from .. import datasets
 from ..errors import InputFileError
-from ..kinematics.frames import unit
+from ..kinematics.frames import rot_x, rot_z, unit
 
 __all__ = ["MriPhantom", "mri_phantom", "load_icl_bone", "voxelise", "ICL_REFERENCE"]
 
@@ -132,10 +133,20 @@ class MriPhantom:
         return self.origin + self.spacing * index[..., ::-1]
 
 
+#: Soft tissue between the bony landmark and the skin under the marker (literature.md: ~10 mm over the ASIS,
+#: ~20 mm over the PSIS).
+SKIN_ASIS, SKIN_PSIS = 0.010, 0.020
+
+
 def mri_phantom(session, *, spacing=(0.002, 0.002, 0.004), bones=("pelvis", "femur_r", "tibia_r", "talus_r",
                 "calcn_r"), noise: float = 0.03, margin: float = 0.03, supersample: int = 2,
                 seed: int | None = None) -> MriPhantom:
-    """Voxelise the ICL-MRI bones placed on ``session``'s right leg and pelvis (static pose, first frame)."""
+    """Voxelise the ICL-MRI bones placed on ``session``'s right leg and pelvis (static pose, first frame).
+
+    Femur and tibia follow the subject's true hip, knee and ankle centres and knee axis; talus and calcaneus are
+    turned about the true ankle centre so that the ICL talocrural axis lies along the subject's (oblique) one;
+    the bony ASIS/PSIS lie ``SKIN_ASIS``/``SKIN_PSIS`` plus a marker radius under the pelvis markers.
+    """
     truth = session.static_truth
     R_pelvis, origin_pelvis = truth["R_pelvis"][0], truth["pelvis_origin"][0]
     T_lab_mri = np.eye(4)
@@ -158,27 +169,53 @@ def mri_phantom(session, *, spacing=(0.002, 0.002, 0.004), bones=("pelvis", "fem
     maps = {"femur_r": (s_femur, R_femur @ F_icl.T, hjc - s_femur * (R_femur @ F_icl.T) @ ref["hip_centre"]),
             "tibia_r": (s_tibia, R_tibia @ T_icl.T, kjc - s_tibia * (R_tibia @ T_icl.T) @ ref["knee_centre"])}
     maps["talus_r"] = maps["calcn_r"] = maps["tibia_r"]
-    # pelvis: similarity from ICL ASIS/PSIS and right hip centre to the subject's landmarks
-    pelvis_icl = _pelvis_landmarks_icl()
+    # The ICL shank has its own tibial torsion and talocrural obliquity; the subject's true ankle axis differs.
+    # The shank is deformed so the image carries the subject's axis: a torsion about the tibia's long axis growing
+    # linearly from the knee to the ankle, then a tilt of the distal 60 mm (mortise) and the foot bones about the
+    # ankle centre — the knee end stays in place, the bones stay apart.
+    mirror = -1.0                                                 # right leg
+    frontal, transverse = session.subject.ankle_axis_tilt[1]
+    axis_tibia = rot_x(mirror * frontal) @ rot_z(mirror * transverse) @ np.array([0.0, 1.0, 0.0])
+    true_axis = -(R_tibia @ axis_tibia)                           # right-pointing, scanner frame
+    long_axis = unit(kjc - ajc)
+    icl_axis = maps["tibia_r"][1] @ ICL_REFERENCE["ankle_axis"]
+    horizontal = [v - (v @ long_axis) * long_axis for v in (icl_axis, true_axis)]
+    twist = np.arctan2(np.cross(horizontal[0], horizontal[1]) @ long_axis, horizontal[0] @ horizontal[1])
+    R_tilt = _rotation_between(_axis_rotation_matrix(long_axis, twist) @ icl_axis, true_axis)
+    shank = dict(ajc=ajc, long_axis=long_axis, length=float(np.linalg.norm(kjc - ajc)), twist=float(twist),
+                 R_tilt=R_tilt)
+    # pelvis: a similarity takes the ICL spines (ASIS, PSIS) onto the subject's (the bony points lie a skin
+    # thickness and a marker radius under the markers); then each spine region and each acetabulum is translated
+    # rigidly onto its target (the spine's residual, the subject's hip centre) by a flat-topped bump, so the
+    # acetabula surround the true hip centres and the landmark definitions of mobilebody.mri find the targets
     r = session.subject.marker_radius
     a, p_half, depth = session.subject.asis_half_width, session.subject.psis_half_width, session.subject.pelvis_depth
-    pelvis_true = {"RASIS": np.array([-r, -a, 0.0]), "LASIS": np.array([-r, a, 0.0]),
-                   "RPSIS": np.array([-depth + r, -p_half, 0.0]), "LPSIS": np.array([-depth + r, p_half, 0.0]),
-                   "RHJC": hjc}
-    names = list(pelvis_true)
-    s_p, R_p, t_p = _similarity(np.array([pelvis_icl[n] for n in names]), np.array([pelvis_true[n] for n in names]))
+    pelvis_true = {"RASIS": np.array([-r - SKIN_ASIS, -a, 0.0]), "LASIS": np.array([-r - SKIN_ASIS, a, 0.0]),
+                   "RPSIS": np.array([-depth + r + SKIN_PSIS, -p_half, 0.0]),
+                   "LPSIS": np.array([-depth + r + SKIN_PSIS, p_half, 0.0]),
+                   "RHJC": hjc, "LHJC": to_mri(truth["LHJC"][0])}
+    pelvis_icl = _pelvis_landmarks_icl()
+    spines = ("RASIS", "LASIS", "RPSIS", "LPSIS")
+    s_p, R_p, t_p = _similarity(np.array([pelvis_icl[n] for n in spines]),
+                                np.array([pelvis_true[n] for n in spines]))
     maps["pelvis"] = (s_p, R_p @ _ICL_TO_PIG, t_p)          # ICL axes → PiG pelvis axes, then the similarity
-
     meshes = {}
     for bone in bones:
         vertices, faces = load_icl_bone(bone)
         s, R, t = maps[bone]
-        meshes[bone] = (s * vertices @ R.T + t, faces)
+        placed = s * vertices @ R.T + t
+        if bone == "pelvis":
+            placed = _place_pelvis(placed, {k: s_p * R_p @ v + t_p for k, v in pelvis_icl.items()}, pelvis_true)
+        if bone in ("tibia_r", "talus_r", "calcn_r"):
+            placed = _deform_shank(placed, shank, whole=bone != "tibia_r")
+        meshes[bone] = (placed, faces)
     all_vertices = np.concatenate([v for v, _ in meshes.values()])
     spacing = np.asarray(spacing, dtype=float)
     lo = all_vertices.min(axis=0) - margin
     hi = all_vertices.max(axis=0) + margin
-    fine = spacing / np.array([supersample, supersample, 1.0])
+    # supersampled 2× in-plane and 2× across slices: partial volume, and a cortex on the faces between slices
+    zsample = 2
+    fine = spacing / np.array([supersample, supersample, zsample])
     shape = tuple(int(np.ceil((hi - lo)[::-1][n] / fine[::-1][n])) for n in range(3))
     masks = {bone: voxelise(v, f, lo, fine, shape) for bone, (v, f) in meshes.items()}
     bone = np.zeros(shape, bool)
@@ -186,52 +223,117 @@ def mri_phantom(session, *, spacing=(0.002, 0.002, 0.004), bones=("pelvis", "fem
         bone |= m
     in_plane = np.zeros((1, 3, 3), bool)
     in_plane[0] = ndimage.generate_binary_structure(2, 1)
-    # the cortical shell (2 mm) by in-plane erosion, the soft-tissue envelope (20 mm) by in-plane dilation
+    # the cortical shell (2 mm) by in-plane and across-slice erosion, the soft-tissue envelope (20 mm) in-plane
+    across = np.zeros((3, 1, 1), bool)
+    across[:, 0, 0] = True
     marrow = ndimage.binary_erosion(bone, structure=in_plane, iterations=max(int(round(0.002 / fine[0])), 1))
+    marrow &= ndimage.binary_erosion(bone, structure=across, iterations=max(int(round(0.002 / fine[2])), 1))
     soft = ndimage.binary_dilation(bone, structure=in_plane, iterations=max(int(round(0.02 / fine[0])), 1))
     intensity = np.where(soft, 0.45, 0.02)
     intensity = np.where(bone, 0.15, intensity)
     intensity = np.where(marrow, 0.8, intensity)
-    if supersample > 1:            # partial volume: average the supersampled in-plane voxels
-        z, y, x = shape
-        y2, x2 = y // supersample * supersample, x // supersample * supersample
-        intensity = intensity[:, :y2, :x2].reshape(z, y2 // supersample, supersample, x2 // supersample,
-                                                   supersample).mean(axis=(2, 4))
-        masks = {b: m[:, :y2:supersample, :x2:supersample] for b, m in masks.items()}
+    # partial volume: average the supersampled voxels of each image voxel
+    z, y, x = shape
+    z2, y2, x2 = z // zsample * zsample, y // supersample * supersample, x // supersample * supersample
+    intensity = intensity[:z2, :y2, :x2].reshape(z2 // zsample, zsample, y2 // supersample, supersample,
+                                                 x2 // supersample, supersample).mean(axis=(1, 3, 5))
+    masks = {b: m[:z2:zsample, :y2:supersample, :x2:supersample] for b, m in masks.items()}
     rng = np.random.default_rng(session.seed if seed is None else seed)
     intensity = intensity + rng.normal(scale=noise, size=intensity.shape)
     image = np.clip(intensity * 4095, 0, 4095).astype(np.uint16)
-    origin = lo + np.array([spacing[0] / 2 - fine[0] / 2, spacing[1] / 2 - fine[1] / 2, 0.0])
+    origin = lo + spacing / 2 - fine / 2
 
     knee_axis = -R_femur[:, 1]                                   # right-pointing knee flexion axis
-    s_t, R_t, _ = maps["tibia_r"]
     landmarks = {
         "RHJC": hjc, "RKJC": kjc, "RAJC": ajc,
         "femoral_head_centre": hjc, "femoral_head_radius": ref["femoral_head_radius"] / 1000.0 * s_femur,
         "knee_axis": knee_axis, "tibial_axis": unit(kjc - ajc),
-        "ankle_axis": unit(R_t @ ICL_REFERENCE["ankle_axis"]), "ankle_centre": s_t * R_t @ ref["ankle_centre"]
-        + maps["tibia_r"][2],
+        "ankle_axis": true_axis, "ankle_centre": ajc, "femur_length": float(np.linalg.norm(hjc - kjc)),
+        "tibia_length": float(np.linalg.norm(kjc - ajc)),
     }
-    for n in ("RASIS", "LASIS", "RPSIS", "LPSIS"):
-        landmarks[n] = s_p * R_p @ pelvis_icl[n] + t_p
+    for n in ("RASIS", "LASIS", "RPSIS", "LPSIS", "LHJC"):
+        landmarks[n] = pelvis_true[n]
     return MriPhantom(image=image, spacing=spacing, origin=origin, T_lab_mri=T_lab_mri, landmarks=landmarks,
                       masks=masks, meshes=meshes)
 
 
+def _axis_rotation_matrix(axis: np.ndarray, angle) -> np.ndarray:
+    """Rotation(s) by ``angle`` (scalar or (N,)) about the unit ``axis`` (Rodrigues), shape (3, 3) or (N, 3, 3)."""
+    angle = np.asarray(angle, dtype=float)
+    K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    s, c = np.sin(angle)[..., None, None], np.cos(angle)[..., None, None]
+    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
+
+
+def _deform_shank(vertices: np.ndarray, shank: dict, whole: bool) -> np.ndarray:
+    """Torsion (linear from 0 at the knee to ``twist`` at the ankle) then the mortise/foot tilt (full below the
+    ankle centre, fading to none 60 mm above it); ``whole``: a foot bone, turned rigidly with the ankle."""
+    rel = vertices - shank["ajc"]
+    height = rel @ shank["long_axis"]
+    fraction = np.ones(len(rel)) if whole else np.clip(1.0 - height / shank["length"], 0.0, 1.0)
+    R_twist = _axis_rotation_matrix(shank["long_axis"], shank["twist"] * fraction)
+    rel = np.einsum("nij,nj->ni", R_twist, rel)
+    tilt_fraction = np.ones(len(rel)) if whole else np.clip(1.0 - height / 0.06, 0.0, 1.0)
+    R_tilt = shank["R_tilt"]
+    angle = np.arccos(np.clip((np.trace(R_tilt) - 1.0) / 2.0, -1.0, 1.0))
+    if angle > 1e-12:
+        axis = unit(np.array([R_tilt[2, 1] - R_tilt[1, 2], R_tilt[0, 2] - R_tilt[2, 0], R_tilt[1, 0] - R_tilt[0, 1]]))
+        rel = np.einsum("nij,nj->ni", _axis_rotation_matrix(axis, angle * tilt_fraction), rel)
+    return rel + shank["ajc"]
+
+
+def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking unit vector ``a`` onto unit vector ``b`` (Rodrigues)."""
+    a, b = unit(a), unit(b)
+    v, c = np.cross(a, b), float(a @ b)
+    K = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    return np.eye(3) + K + K @ K / (1.0 + c)
+
+
+@functools.lru_cache(maxsize=1)
 def _pelvis_landmarks_icl() -> dict[str, np.ndarray]:
-    """ASIS (most anterior) and PSIS (most posterior, upper half) vertices of each hemipelvis, ICL frame (m),
-    and the right hip centre; mapped to PiG pelvis axes (X anterior, Y left, Z up)."""
+    """ASIS, PSIS and both hip centres of the ICL pelvis (m), in PiG pelvis axes (X anterior, Y left, Z up):
+    the spines by the definition of :func:`mobilebody.mri.landmarks.pelvis_landmarks`, the right hip centre
+    STAPLE's, the left one the acetabular sphere."""
+    from ..mri.landmarks import pelvis_landmarks
+
     vertices, _ = load_icl_bone("pelvis")
-    mid = np.median(vertices[:, 0])
     hip = ICL_REFERENCE["hip_centre"] / 1000.0
-    out = {}
-    for side, select in (("R", vertices[:, 0] > mid + 0.04), ("L", vertices[:, 0] < mid - 0.04)):
-        q = vertices[select]
-        out[side + "ASIS"] = q[np.argmax(q[:, 1])]
-        top = q[q[:, 2] > hip[2] + 0.02]
-        out[side + "PSIS"] = top[np.argmin(top[:, 1])]
+    marks = pelvis_landmarks(vertices, "RAS", hip_guess={"R": hip}, head_radius={"L": 0.0243, "R": 0.0243})
+    out = {k: marks.landmarks[k].value for k in ("RASIS", "LASIS", "RPSIS", "LPSIS", "LHJC")}
     out["RHJC"] = hip
     return {k: _ICL_TO_PIG @ v for k, v in out.items()}
+
+
+def _bump(distance: np.ndarray, flat: float, reach: float) -> np.ndarray:
+    """1 within ``flat``, 0 beyond ``reach``, a smoothstep in between."""
+    t = np.clip((reach - distance) / (reach - flat), 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def _place_pelvis(vertices: np.ndarray, placed: dict, target: dict) -> np.ndarray:
+    """Translate each spine region (flat 25 mm, fading out by 55 mm) and each acetabulum (flat 40 mm, 70 mm) of
+    the similarity-placed pelvis onto its target; the spines are re-found by their definition and the shift
+    repeated until they sit on the targets (a region's extreme can move to a neighbouring vertex)."""
+    from ..mri.landmarks import pelvis_landmarks
+
+    out = vertices.copy()
+    regions = {"RHJC": (0.04, 0.07), "LHJC": (0.04, 0.07), "RASIS": (0.025, 0.055), "LASIS": (0.025, 0.055),
+               "RPSIS": (0.025, 0.055), "LPSIS": (0.025, 0.055)}
+    current = dict(placed)
+    for _ in range(8):
+        displacement = np.zeros_like(out)
+        weight_sum = np.zeros(len(out))
+        for name, (flat, reach) in regions.items():
+            w = _bump(np.linalg.norm(out - current[name], axis=1), flat, reach)
+            displacement += w[:, None] * (target[name] - current[name])
+            weight_sum += w
+        out = out + displacement / np.maximum(weight_sum, 1.0)[:, None]
+        found = pelvis_landmarks(out, "ALS", hip_guess={"R": target["RHJC"], "L": target["LHJC"]}).landmarks
+        current = {k: (found[k].value if "HJC" not in k else target[k]) for k in regions}
+        if max(np.linalg.norm(current[k] - target[k]) for k in regions) < 2e-4:
+            break
+    return out
 
 
 def write_phantom(phantom: MriPhantom, folder: str | Path) -> Path:

@@ -1,0 +1,205 @@
+"""Registration of MRI landmarks to the marker model and Gaussian fusion of the two (paper §4.5: "blending
+techniques using Gaussian error interpolation can be used to interpolate between the motion capturing model and
+the geometrical MRI model").
+
+Registration.  The pelvis markers sit on the skin over the bony spines: a marker's centre is the marker radius
+plus the soft tissue (about 10 mm over the ASIS, 20 mm over the PSIS, literature.md) in front of the ASIS /
+behind the PSIS.  Virtual markers placed that way on the MRI pelvis define, by Plug-in-Gait's pelvis definition,
+the same frame as the real markers; the MRI hip centres (the femoral-head sphere on the scanned side, the
+acetabular sphere on the other) expressed in it are hip centres in the marker pelvis frame.  How well the virtual
+marker geometry (inter-ASIS distance, pelvic depth) matches the static trial's measures the registration error.
+The femur length is the distance from the head centre to the centre between the condyles, the shank length from
+there to the centre of the ankle cylinder: frame-free, no registration needed.
+
+Fusion.  Each source gives an estimate and a standard deviation; the fused value is the inverse-variance
+weighted mean ``x = (x_m/σ_m² + x_c/σ_c²) / (1/σ_m² + 1/σ_c²)`` with ``σ² = 1/(1/σ_m² + 1/σ_c²)`` (the
+Gaussian error interpolation of two measurements).  The motion-capture hip centre's σ is the scatter of the
+centre transformation technique's hip path in the pelvis frame: soft-tissue artefact makes its error systematic,
+so it does not shrink with the number of frames.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputFileError, MobileBodyError
+from ..kinematics.pig import SIDES, PigParameters, _sacrum, pelvis_frame
+from ..trial import Trial
+from .landmarks import BoneLandmarks, orientation_matrix
+
+__all__ = ["MriModel", "mri_model", "fuse", "gaussian_fusion", "footup_with_mri", "read_landmarks_json", "landmarks_to_json",
+           "SKIN_ASIS", "SKIN_PSIS"]
+
+#: Soft tissue between bony landmark and skin (m): literature.md, Plug-in-Gait marker placement notes.
+SKIN_ASIS, SKIN_PSIS = 0.010, 0.020
+
+
+@dataclass
+class MriModel:
+    """MRI-derived parameters in the marker model's terms (metres; pelvis-frame coordinates are Plug-in-Gait's)."""
+
+    hip_centre: dict = field(default_factory=dict)        # side → (3,) in the marker pelvis frame
+    hip_centre_sd: dict = field(default_factory=dict)     # side → m (per coordinate)
+    femur_length: dict = field(default_factory=dict)      # side → (value, sd)
+    shank_length: dict = field(default_factory=dict)      # side → (value, sd)
+    registration: dict = field(default_factory=dict)      # geometry check against the static trial
+    side: str = "R"
+
+
+def gaussian_fusion(x_a, sd_a, x_b, sd_b):
+    """Inverse-variance weighted mean of two estimates and its standard deviation (element-wise)."""
+    x_a, x_b = np.asarray(x_a, dtype=float), np.asarray(x_b, dtype=float)
+    w_a, w_b = 1.0 / np.square(sd_a), 1.0 / np.square(sd_b)
+    return (w_a * x_a + w_b * x_b) / (w_a + w_b), np.sqrt(1.0 / (w_a + w_b))
+
+
+def mri_model(landmarks: dict[str, BoneLandmarks], static: Trial | None = None,
+              parameters: PigParameters | None = None, side: str = "R", orientation: str = "RAS",
+              skin_asis: float = SKIN_ASIS, skin_psis: float = SKIN_PSIS) -> MriModel:
+    """Register the MRI landmarks (:func:`~mobilebody.mri.landmarks.extract_landmarks`, source frame with the
+    given ``orientation``) to the marker pelvis frame.  With a ``static`` trial the registration is checked
+    against its marker geometry and the disagreement enters the hip centres' σ."""
+    if "pelvis" not in landmarks:
+        raise MobileBodyError("MRI fusion needs the pelvis (ASIS, PSIS) to register the hip centres")
+    M = orientation_matrix(orientation)
+    pelvis = {k: M @ v.value for k, v in landmarks["pelvis"].landmarks.items()}
+    radius = (parameters.marker_diameter / 2) if parameters is not None else 0.007
+    R_bone, _ = pelvis_frame(pelvis["LASIS"], pelvis["RASIS"], 0.5 * (pelvis["LPSIS"] + pelvis["RPSIS"]))
+    forward = R_bone[:, 0]
+    virtual = {"LASI": pelvis["LASIS"] + (skin_asis + radius) * forward,
+               "RASI": pelvis["RASIS"] + (skin_asis + radius) * forward,
+               "LPSI": pelvis["LPSIS"] - (skin_psis + radius) * forward,
+               "RPSI": pelvis["RPSIS"] - (skin_psis + radius) * forward}
+    sacrum = 0.5 * (virtual["LPSI"] + virtual["RPSI"])
+    R_v, origin_v = pelvis_frame(virtual["LASI"], virtual["RASI"], sacrum)
+    width_v = float(np.linalg.norm(virtual["LASI"] - virtual["RASI"]))
+    depth_v = float(np.linalg.norm(origin_v - sacrum))
+    registration = {"virtual_inter_asis_m": width_v, "virtual_depth_m": depth_v}
+    mismatch = 0.0
+    if static is not None:
+        lasi, rasi = static.marker("LASI"), static.marker("RASI")
+        sac = _sacrum(static)
+        width_m = float(np.nanmean(np.linalg.norm(lasi - rasi, axis=1)))
+        depth_m = float(np.nanmean(np.linalg.norm(0.5 * (lasi + rasi) - sac, axis=1)))
+        registration.update(static_inter_asis_m=width_m, static_depth_m=depth_m)
+        # a width or depth disagreement of Δ shifts a hip centre by about Δ/2
+        mismatch = 0.5 * float(np.hypot(width_v - width_m, depth_v - depth_m))
+        registration["geometry_mismatch_m"] = 2 * mismatch
+    model = MriModel(registration=registration, side=side)
+    femur = landmarks.get("femur")
+    for s in SIDES:
+        if femur is not None and s == side:
+            centre = femur.landmarks["femoral_head_centre"]
+        elif s + "HJC" in landmarks["pelvis"].landmarks:
+            centre = landmarks["pelvis"].landmarks[s + "HJC"]
+        else:
+            continue
+        model.hip_centre[s] = R_v.T @ (M @ centre.value - origin_v)
+        # the spines' own localisation (a few mm each, four of them) plus the geometry disagreement
+        spine_sd = landmarks["pelvis"].landmarks["LASIS"].uncertainty / np.sqrt(2.0)
+        model.hip_centre_sd[s] = float(np.sqrt(centre.uncertainty ** 2 + spine_sd ** 2 + mismatch ** 2))
+    if femur is not None:
+        L = femur.landmarks["femur_length"]
+        model.femur_length[side] = (float(L.value), float(max(L.uncertainty, 1e-3)))
+        shank = landmarks.get("tibia") or landmarks.get("foot")
+        if shank is not None and "ankle_centre" in shank.landmarks:
+            knee = femur.landmarks["condyle_centre"]
+            ankle = shank.landmarks["ankle_centre"]
+            model.shank_length[side] = (float(np.linalg.norm(knee.value - ankle.value)),
+                                        float(np.hypot(knee.uncertainty, ankle.uncertainty) + 1e-3))
+    return model
+
+
+def fuse(mri: MriModel, motion_model: dict) -> dict:
+    """Fused hip centres (pelvis frame) and femur lengths from the MRI model and a plain MobileBody fit's
+    ``model`` dict (:class:`~mobilebody.kinematics.footup.FootUpResult.model`); returns per side the fused values,
+    the two sources and their weights."""
+    out = {}
+    for s in SIDES:
+        entry = {}
+        if s in mri.hip_centre and s + "HJC_pelvis" in motion_model:
+            x_c = np.asarray(motion_model[s + "HJC_pelvis"], dtype=float)
+            sd_c = float(motion_model.get(s + "HJC_scatter_m", 0.02))
+            x, sd = gaussian_fusion(mri.hip_centre[s], mri.hip_centre_sd[s], x_c, sd_c)
+            w_mri = sd_c ** 2 / (sd_c ** 2 + mri.hip_centre_sd[s] ** 2)
+            entry["hip_centre"] = {"fused_m": x.tolist(), "sd_m": float(sd), "mri_m": mri.hip_centre[s].tolist(),
+                                   "mri_sd_m": mri.hip_centre_sd[s], "motion_m": x_c.tolist(), "motion_sd_m": sd_c,
+                                   "mri_weight": float(w_mri)}
+        if s in mri.femur_length and s + "femur_length_m" in motion_model:
+            L_m, sd_m = mri.femur_length[s]
+            L_c = float(motion_model[s + "femur_length_m"])
+            sd_c = max(float(motion_model.get(s + "closure_length_rms_m", 0.01)), 1e-3)
+            L, sd = gaussian_fusion(L_m, sd_m, L_c, sd_c)
+            entry["femur_length"] = {"fused_m": float(L), "sd_m": float(sd), "mri_m": L_m, "mri_sd_m": sd_m,
+                                     "motion_m": L_c, "motion_sd_m": sd_c}
+        if entry:
+            out[s] = entry
+    return out
+
+
+def footup_with_mri(trial: Trial, parameters: PigParameters, mri: MriModel, *, static: Trial | None = None,
+                    **options):
+    """The MobileBody model with MRI fusion: a plain fit, then the fused hip centres and femur lengths fixed in
+    a second fit.  Returns the second fit with ``model["mri_fusion"]`` holding the sources and weights."""
+    from ..kinematics.footup import footup
+
+    plain = footup(trial, parameters, static=static, **options)
+    fused = fuse(mri, plain.model)
+    hips = {s: np.asarray(v["hip_centre"]["fused_m"]) for s, v in fused.items() if "hip_centre" in v}
+    lengths = {s: v["femur_length"]["fused_m"] for s, v in fused.items() if "femur_length" in v}
+    result = footup(trial, parameters, static=static, hip_centres=hips, femur_lengths=lengths, **options)
+    result.model["mri_fusion"] = {"per_side": fused, "registration": mri.registration}
+    return result
+
+
+def landmarks_to_json(landmarks: dict[str, BoneLandmarks], source: str, orientation: str) -> dict:
+    """The ``landmarks.json`` document: landmark name → value in mm (axes: unit vectors), uncertainty, fit RMS."""
+    bones = {}
+    for bone, marks in landmarks.items():
+        entries = {}
+        for name, mark in marks.landmarks.items():
+            scale = 1.0 if mark.kind == "axis" else 1000.0
+            entry = {"kind": mark.kind, "value": (np.asarray(mark.value) * scale).tolist(),
+                     "uncertainty": mark.uncertainty * (np.degrees(1.0) if mark.kind == "axis" else 1000.0),
+                     "uncertainty_unit": "deg" if mark.kind == "axis" else "mm",
+                     "fit_rms_mm": None if not np.isfinite(mark.rms) else mark.rms * 1000.0, "method": mark.method}
+            if mark.point is not None:
+                entry["point"] = (np.asarray(mark.point) * 1000.0).tolist()
+            entries[name] = entry
+        frame = None if marks.frame is None else {"axes_columns": np.asarray(marks.frame).tolist(),
+                                                  "origin_mm": (np.asarray(marks.origin) * 1000).tolist()}
+        bones[bone] = {"landmarks": entries, "frame": frame}
+    return {"source": source, "orientation": orientation, "units": "mm; axes as unit vectors; axis uncertainty in "
+            "deg", "bones": bones}
+
+
+def read_landmarks_json(path: str | Path) -> tuple[dict[str, BoneLandmarks], str]:
+    """Landmarks written by ``mobilebody mri landmarks`` back to :class:`BoneLandmarks` (metres) and the
+    source's orientation code."""
+    from .landmarks import Landmark
+
+    path = Path(path)
+    try:
+        document = json.loads(path.read_text())
+        out = {}
+        for bone, content in document["bones"].items():
+            marks = {}
+            for name, e in content["landmarks"].items():
+                scale = 1.0 if e["kind"] == "axis" else 1e-3
+                sd = e["uncertainty"] * (np.radians(1.0) if e["kind"] == "axis" else 1e-3)
+                rms = float("nan") if e.get("fit_rms_mm") is None else e["fit_rms_mm"] * 1e-3
+                point = None if "point" not in e else np.asarray(e["point"], dtype=float) * 1e-3
+                marks[name] = Landmark(e["kind"], np.asarray(e["value"], dtype=float) * scale, float(sd), rms,
+                                       point, e.get("method", ""))
+            frame = content.get("frame")
+            out[bone] = BoneLandmarks(bone, marks, None if frame is None else np.asarray(frame["axes_columns"]),
+                                      None if frame is None else np.asarray(frame["origin_mm"]) * 1e-3)
+        return out, document["orientation"]
+    except FileNotFoundError:
+        raise InputFileError(path, "file not found") from None
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        raise InputFileError(path, f"not a MobileBody landmarks file ({error.__class__.__name__}: {error})") from None

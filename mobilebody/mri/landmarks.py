@@ -1,0 +1,508 @@
+"""Functional landmarks of the pelvis, femur, tibia and foot from bone surfaces (paper §4.1–4.4, Figs. 14–17).
+
+Inputs are surface point clouds in metres in the source's frame; ``orientation`` says where the source's axes
+point (three letters as in DICOM/ITK: ``"RAS"`` = +x right, +y anterior, +z superior — STAPLE/ICL; ``"ALS"`` =
++x anterior, +y left, +z superior — the Plug-in-Gait pelvis axes of the MRI phantom; ``"ASR"`` — OpenSim bodies).
+Internally everything runs in patient axes (x anterior, y left, z superior); results go back to the source frame.
+
+Each landmark carries the fit it comes from (residual RMS, inliers) and an uncertainty (m for points, rad for
+axes) that the fusion (:mod:`.fusion`) turns into weights.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import MobileBodyError
+from ..kinematics.frames import unit
+from ..kinematics.pig import pelvis_frame
+from .fitting import fit_cylinder, fit_sphere
+
+__all__ = ["Landmark", "BoneLandmarks", "orientation_matrix", "pelvis_landmarks", "femur_landmarks",
+           "tibia_landmarks", "foot_landmarks", "extract_landmarks"]
+
+_CORNER = np.tan(np.radians(25.0))
+_LETTERS = {"A": (0, 1.0), "P": (0, -1.0), "L": (1, 1.0), "R": (1, -1.0), "S": (2, 1.0), "I": (2, -1.0)}
+
+
+def orientation_matrix(code: str) -> np.ndarray:
+    """Matrix ``M`` with ``patient = M @ source`` for a three-letter orientation code (e.g. ``"RAS"``)."""
+    code = code.upper()
+    if len(code) != 3 or any(c not in _LETTERS for c in code) or len({_LETTERS[c][0] for c in code}) != 3:
+        raise MobileBodyError(f"orientation {code!r}: expected three letters, one of R/L, A/P, S/I each (e.g. RAS)")
+    M = np.zeros((3, 3))
+    for source_axis, letter in enumerate(code):
+        patient_axis, sign = _LETTERS[letter]
+        M[patient_axis, source_axis] = sign
+    return M
+
+
+@dataclass(frozen=True)
+class Landmark:
+    """A point (``kind="point"``, m), a direction (``"axis"``, unit vector, with ``point`` on it) or a length (m)."""
+
+    kind: str
+    value: np.ndarray
+    uncertainty: float                 # m for points and lengths, rad for axes
+    rms: float = float("nan")          # residual RMS of the fit it comes from, m
+    point: np.ndarray | None = None    # a point on the axis (axes only)
+    method: str = ""
+
+    def transformed(self, M: np.ndarray) -> "Landmark":
+        value = self.value if self.kind == "length" else M @ self.value
+        point = None if self.point is None else M @ self.point
+        return Landmark(self.kind, value, self.uncertainty, self.rms, point, self.method)
+
+
+@dataclass
+class BoneLandmarks:
+    """Landmarks of one bone (source frame) and the bone frame of §4.2–4.4 (rotation columns, origin)."""
+
+    bone: str
+    landmarks: dict = field(default_factory=dict)
+    frame: np.ndarray | None = None     # (3, 3) columns x, y, z in the source frame
+    origin: np.ndarray | None = None
+    extra: dict = field(default_factory=dict)
+
+
+def _select_sphere(points: np.ndarray, guess: np.ndarray, radius_range=(0.015, 0.035), reach: float = 0.035,
+                   iterations: int = 6):
+    """Sphere fitted to the points near ``guess``, re-selecting the points within 5 mm of the current sphere."""
+    near = points[np.linalg.norm(points - guess, axis=1) < reach]
+    if len(near) < 20:
+        raise MobileBodyError(f"fewer than 20 surface points within {reach * 1000:.0f} mm of the expected joint "
+                              f"centre {np.round(guess * 1000, 1)} mm")
+    fit = fit_sphere(near)
+    for _ in range(iterations):
+        distance = np.linalg.norm(points - fit.centre, axis=1)
+        shell = points[np.abs(distance - fit.radius) < max(0.005, 3 * fit.rms)]
+        shell = shell[np.linalg.norm(shell - guess, axis=1) < reach + 0.01]
+        if len(shell) < 20:
+            break
+        new = fit_sphere(shell)
+        if not radius_range[0] < new.radius < radius_range[1]:
+            break
+        moved = np.linalg.norm(new.centre - fit.centre)
+        fit = new
+        if moved < 1e-5:
+            break
+    if not radius_range[0] < fit.radius < radius_range[1]:
+        raise MobileBodyError(f"joint sphere radius {fit.radius * 1000:.1f} mm outside "
+                              f"{radius_range[0] * 1000:.0f}–{radius_range[1] * 1000:.0f} mm")
+    return fit
+
+
+def _point(value, uncertainty, rms=float("nan"), method=""):
+    return Landmark("point", np.asarray(value, dtype=float), float(uncertainty), float(rms), None, method)
+
+
+def _axis(direction, point, uncertainty, rms=float("nan"), method=""):
+    return Landmark("axis", unit(np.asarray(direction, dtype=float)), float(uncertainty), float(rms),
+                    np.asarray(point, dtype=float), method)
+
+
+def _finish(bone: str, landmarks: dict, M: np.ndarray, frame=None, origin=None, extra=None) -> BoneLandmarks:
+    """Landmarks from patient axes back to the source frame (``M`` maps source → patient)."""
+    back = M.T
+    return BoneLandmarks(bone, {k: v.transformed(back) for k, v in landmarks.items()},
+                         None if frame is None else back @ frame, None if origin is None else back @ origin,
+                         extra or {})
+
+
+# ------------------------------------------------------------------------------------------------ femur §4.2
+def femur_landmarks(points: np.ndarray, side: str = "R", orientation: str = "RAS") -> BoneLandmarks:
+    """Femur (§4.2, Fig. 15): head centre (sphere), femur axis, tip of the greater trochanter, knee axis
+    (cylinder through the posterior condyles), condyle centre point, condyle ellipse, neck and shaft diameters.
+
+    Femur frame: origin at the head centre, ``z_f`` parallel to the knee axis (pointing laterally), ``x_f``
+    normal to the plane through the knee axis and the head centre (anterior), ``y_f = z_f × x_f``.
+    """
+    from .shapes import fit_ellipse_3d, fit_superquadric, shaft_axis
+
+    M = orientation_matrix(orientation)
+    p = _clean(points, "femur") @ M.T
+    lateral = np.array([0.0, 1.0 if side == "L" else -1.0, 0.0])
+    z = p[:, 2]
+    top, bottom = z.max(), z.min()
+    length = top - bottom
+    if length < 0.2:
+        raise MobileBodyError(f"femur surface spans only {length * 1000:.0f} mm vertically: not a whole femur "
+                              f"(or wrong orientation {orientation!r})")
+    # head: the most proximal medial region; start where the medial proximal quarter's highest points are
+    proximal = p[z > top - 0.25 * length]
+    medial_side = proximal @ -lateral
+    head_region = proximal[medial_side > np.percentile(medial_side, 60)]
+    guess = head_region[np.argmax(head_region[:, 2])] - np.array([0.0, 0.0, 0.02])
+    head = _select_sphere(p, guess)
+    landmarks = {"femoral_head_centre": _point(head.centre, np.linalg.norm(head.centre_std), head.rms,
+                                               "robust sphere"),
+                 "femoral_head_radius": Landmark("length", np.array(head.radius), head.radius_std, head.rms)}
+    try:
+        cap = p[np.linalg.norm(p - head.centre, axis=1) < head.radius + 0.004]
+        sq = fit_superquadric(cap)
+        landmarks["femoral_head_centre_superquadric"] = _point(sq.centre, np.linalg.norm(sq.centre_std), sq.rms,
+                                                               "superquadric")
+    except MobileBodyError:
+        pass
+    # shaft axis between 25 % and 75 % of the length, pointing proximally
+    shaft = shaft_axis(p, np.array([0.0, 0.0, 1.0]), 0.3, 0.75)
+    axis_dir = shaft.direction * np.sign(shaft.direction[2])
+    landmarks["femur_axis"] = _axis(axis_dir, shaft.point, shaft.direction_std, shaft.rms, "cross-section centres")
+    landmarks["shaft_min_diameter"] = Landmark("length", np.array(2 * shaft.min_radius), 0.001)
+    # knee axis (the paper's item 5): a sphere fitted to each posterior condyle seeds a cylinder through both
+    knee_axis, knee_centre, cylinder, condyles = _condyle_axis(p, lateral, bottom, length)
+    on_axis = (condyles[cylinder.inliers] - knee_centre) @ knee_axis
+    lo, hi = np.percentile(on_axis, [1, 99])
+    n_in = int(cylinder.inliers.sum())
+    axis_sd = cylinder.rms / max(0.5 * (hi - lo), 1e-3) / np.sqrt(max(n_in / 4, 1))
+    landmarks["knee_axis"] = _axis(knee_axis, knee_centre, axis_sd, cylinder.rms, "robust cylinder (posterior "
+                                   "condyles)")
+    landmarks["condyle_centre"] = _point(knee_centre, cylinder.rms / np.sqrt(max(n_in / 8, 1)) + 0.0005,
+                                         cylinder.rms, "centre between the condyles on the knee axis")
+    landmarks["condyle_radius"] = Landmark("length", np.array(cylinder.radius), cylinder.rms)
+    distal = p[z < bottom + 0.12 * length]
+    across = (distal - knee_centre) @ knee_axis
+    landmarks["condyle_width"] = Landmark("length", np.array(np.percentile(across, 99.5)
+                                                             - np.percentile(across, 0.5)), 0.001)
+    hi = float(np.percentile(across, 99.5))
+    lo = float(np.percentile(across, 0.5))
+    # condyle ellipse (§4.2 item 6): the lateral condyle's outline in the sagittal plane
+    try:
+        outline = distal[np.abs((distal - knee_centre) @ knee_axis - 0.25 * (hi - lo)) < 0.004]
+        ellipse = fit_ellipse_3d(outline, normal=knee_axis)
+        landmarks["condyle_ellipse_a"] = Landmark("length", np.array(ellipse.semi_axes[0]), ellipse.rms)
+        landmarks["condyle_ellipse_b"] = Landmark("length", np.array(ellipse.semi_axes[1]), ellipse.rms)
+    except MobileBodyError:
+        pass
+    # greater trochanter tip: the highest point lateral of the shaft axis
+    offset = (p - shaft.point) @ lateral
+    trochanter = p[offset > 0.02]
+    if len(trochanter):
+        tip = trochanter[np.argmax(trochanter[:, 2])]
+        landmarks["trochanter_tip"] = _point(tip, 0.002, method="most proximal point lateral of the shaft")
+    # femoral neck: the narrowest cross-section between the head and the shaft axis
+    neck_axis = unit(head.centre - (shaft.point + axis_dir * ((head.centre - shaft.point) @ axis_dir)))
+    try:
+        neck = shaft_axis(p[(p - head.centre) @ -neck_axis > 0.005], neck_axis, 0.0, 0.6, slice_width=0.003)
+        landmarks["neck_min_diameter"] = Landmark("length", np.array(2 * neck.min_radius), 0.001)
+    except MobileBodyError:
+        pass
+    landmarks["femur_length"] = Landmark("length", np.array(np.linalg.norm(head.centre - knee_centre)),
+                                         float(np.hypot(np.linalg.norm(head.centre_std),
+                                                        landmarks["condyle_centre"].uncertainty)))
+    frame, origin = _femur_frame(head.centre, knee_centre, knee_axis)
+    return _finish("femur", landmarks, M, frame, origin)
+
+
+def _condyle_axis(p: np.ndarray, lateral: np.ndarray, bottom: float, length: float):
+    """Knee flexion axis of the femur (patient axes): the posterior condyles are the part of the distal femur
+    behind and below its distal centre, split at the notch into a medial and a lateral one; a robust sphere
+    through each gives a first axis (centre to centre), and a robust cylinder through both posterior condyles,
+    started from it, the final axis and radius.  The axis centre is the middle of the condyles along it."""
+    distal = p[p[:, 2] < bottom + 0.08 * length]
+    centre0 = np.median(distal, axis=0)
+    spheres = []
+    across = (distal - centre0) @ lateral
+    for half in (across < 0, across >= 0):
+        q = distal[half]
+        condyle = q[(q[:, 0] < np.median(q[:, 0])) & (q[:, 2] < np.percentile(q[:, 2], 70))]
+        spheres.append(fit_sphere(condyle))
+    axis0 = unit(spheres[1].centre - spheres[0].centre)
+    mid0 = 0.5 * (spheres[0].centre + spheres[1].centre)
+    radius0 = 0.5 * (spheres[0].radius + spheres[1].radius)
+    # the articular arc about the first axis, from 45° above posterior round to 30° in front of distal (the
+    # surface the tibia rolls on in gait, as STAPLE's condyle cylinder), within 10 mm of the first radius
+    rel = distal - mid0
+    radial = rel - np.outer(rel @ axis0, axis0)
+    distance = np.linalg.norm(radial, axis=1)
+    along = rel @ axis0
+    notch = np.abs(along) < 0.1 * np.ptp(along)
+    angle = np.degrees(np.arctan2(radial[:, 2], radial[:, 0]))          # 180° posterior, −90° distal
+    arc = (angle > 135.0) | (angle < -60.0)
+    posterior = arc & (np.abs(distance - radius0) < 0.010) & ~notch
+    condyles = distal[posterior]
+    cylinder = fit_cylinder(condyles, axis_guess=axis0)
+    axis = cylinder.axis * np.sign(cylinder.axis @ lateral)
+    on_axis = (condyles[cylinder.inliers] - cylinder.point) @ axis
+    lo, hi = np.percentile(on_axis, [1, 99])
+    return axis, cylinder.point + 0.5 * (lo + hi) * axis, cylinder, condyles
+
+
+def _femur_frame(head_centre, knee_point, knee_axis):
+    z_f = unit(knee_axis)
+    x_f = unit(np.cross(z_f, head_centre - knee_point))            # normal to the plane (knee axis, head)
+    if x_f[0] < 0:
+        x_f = -x_f
+    return np.column_stack([x_f, np.cross(z_f, x_f), z_f]), np.asarray(head_centre)
+
+
+def _clean(points, bone) -> np.ndarray:
+    points = np.asarray(points, dtype=float)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise MobileBodyError(f"{bone} surface: expected (N, 3) points, got shape {points.shape}")
+    points = points[np.isfinite(points).all(axis=1)]
+    if len(points) < 200:
+        raise MobileBodyError(f"{bone} surface: only {len(points)} points (need at least 200)")
+    return points
+
+
+# ----------------------------------------------------------------------------------------------- pelvis §4.1
+def pelvis_landmarks(points: np.ndarray, orientation: str = "RAS", hip_guess: dict | None = None,
+                     head_radius: dict | None = None) -> BoneLandmarks:
+    """Pelvis (§4.1, Fig. 14): both hip joint centres (spheres fitted to the acetabula), ASIS and PSIS.
+
+    ASIS and PSIS: the extreme points forward and backward, tilted 25° upward (the spines are the corners where the
+    anterior and posterior borders of the ilium meet the crest), of the upper half of each hemipelvis (at least
+    40 mm from the mid-sagittal plane, which excludes the sacrum; above its median height, which excludes the pubis
+    and the ischium), in the source axes: a pelvis lying tilted by θ in the scanner moves them along the crest
+    and the anterior border (about 1 mm per degree).  ``hip_guess`` (side → point, source frame, e.g. femoral-head centres) seeds the acetabulum
+    search; otherwise Harrington's regression from the bony ASIS/PSIS does.
+    """
+    M = orientation_matrix(orientation)
+    p = _clean(points, "pelvis") @ M.T
+    centre = np.median(p, axis=0)
+    # the extremes are taken in the source axes: the fixed point "extremes of the frame they span" does not
+    # settle on real pelves (it tilts until the posterior extreme is the top of the crest)
+    q = p - centre
+    marks = {}
+    for side, sign in (("L", 1.0), ("R", -1.0)):
+        half = q[sign * q[:, 1] > 0.04]
+        if len(half) < 50:
+            raise MobileBodyError("pelvis surface: a hemipelvis is missing (no points 40 mm from the midline)")
+        # the iliac half above the hemipelvis's median height: excludes the pubis (in a tilted pelvis it can
+        # reach further forward than the ASIS) and the ischial tuberosity
+        upper = half[half[:, 2] > np.percentile(half[:, 2], 50)]
+        # the spines are corners of the ilium (anterior/posterior border meets the crest): the extremes in a
+        # direction tilted 25° upward, unlike the pure fore/aft extremes, do not slide along a flat border
+        marks[side + "ASIS"] = upper[np.argmax(upper[:, 0] + _CORNER * upper[:, 2])]
+        marks[side + "PSIS"] = upper[np.argmax(-upper[:, 0] + _CORNER * upper[:, 2])]
+    world = {k: centre + v for k, v in marks.items()}
+    R, origin = _pelvis_axes(world)
+    landmarks = {k: _point(v, 0.003, method="corner extreme of the ilium (source axes)") for k, v in world.items()}
+    width = np.linalg.norm(world["LASIS"] - world["RASIS"])
+    depth = np.linalg.norm(0.5 * (world["LASIS"] + world["RASIS"]) - 0.5 * (world["LPSIS"] + world["RPSIS"]))
+    guesses = {}
+    for side, sign in (("L", 1.0), ("R", -1.0)):
+        if hip_guess and side in hip_guess:
+            guesses[side] = M @ np.asarray(hip_guess[side], dtype=float)
+    for side, sign in (("L", 1.0), ("R", -1.0)):
+        other = "R" if side == "L" else "L"
+        if side in guesses:
+            continue
+        if other in guesses:         # the other side's centre mirrored in the pelvis's mid-sagittal plane
+            local = R.T @ (guesses[other] - origin)
+            guesses[side] = origin + R @ (local * np.array([1.0, -1.0, 1.0]))
+        else:                        # Harrington et al. (2007), pelvic width and depth only (mm)
+            local = np.array([-0.24 * depth * 1000 - 9.9, sign * (0.33 * width * 1000 + 7.3),
+                              -0.30 * width * 1000 - 10.9]) / 1000.0
+            guesses[side] = origin + R @ local
+    for side in ("L", "R"):
+        # a given guess (the femoral head) is close; a mirrored or regressed one may be 30 mm off
+        search = 0.0 if hip_guess and side in hip_guess else 0.012
+        fit = _acetabulum(p, guesses[side], None if not head_radius else head_radius.get(side), search)
+        landmarks[side + "HJC"] = _point(fit.centre, np.linalg.norm(fit.centre_std) + 0.0005, fit.rms,
+                                         "robust sphere (acetabulum)")
+    return _finish("pelvis", landmarks, M, R, origin, {"asis_width": float(width), "pelvis_depth": float(depth)})
+
+
+def _acetabulum(points: np.ndarray, guess: np.ndarray, head_radius: float | None = None, search: float = 0.0):
+    """Sphere of the acetabular cup near ``guess``.
+
+    Candidate shells of radius 18–36 mm (or, with the femoral head's radius, 1–8 mm beyond it: the joint space)
+    are cut from the points around ``guess`` (and around the seeds of a 3 × 3 × 3 grid ``search`` apart) and
+    refitted; each candidate is scored by the points within 1.5 mm of its sphere — the cup, a large part of a
+    sphere, wins over the flatter walls around it.
+    """
+    if search > 0:
+        offsets = np.stack(np.meshgrid(*[np.array([-search, 0.0, search])] * 3, indexing="ij"), -1).reshape(-1, 3)
+        fits = []
+        for offset in offsets:
+            try:
+                fits.append(_acetabulum(points, guess + offset, head_radius))
+            except MobileBodyError:
+                continue
+        if not fits:
+            raise MobileBodyError(f"no acetabular sphere found near {np.round(guess * 1000, 1)} mm")
+        return max(fits, key=lambda f: np.sum(np.abs(np.linalg.norm(points - f.centre, axis=1) - f.radius) < 0.0015))
+    radii = np.arange(0.018, 0.0365, 0.002) if head_radius is None else head_radius + np.arange(0.001, 0.0085,
+                                                                                                    0.0015)
+    distance0 = np.linalg.norm(points - guess, axis=1)
+    best = None
+    for radius in radii:
+        shell = points[np.abs(distance0 - radius) < 0.003]
+        if len(shell) < 30:
+            continue
+        try:
+            fit = fit_sphere(shell)
+            for _ in range(4):
+                d = np.linalg.norm(points - fit.centre, axis=1)
+                shell = points[(np.abs(d - fit.radius) < 0.003) & (distance0 < radius + 0.012)]
+                if len(shell) < 30:
+                    break
+                fit = fit_sphere(shell)
+        except MobileBodyError:
+            continue
+        if not 0.015 < fit.radius < 0.04 or np.linalg.norm(fit.centre - guess) > 0.02:
+            continue
+        support = int(np.sum(np.abs(np.linalg.norm(points - fit.centre, axis=1) - fit.radius) < 0.0015))
+        if best is None or support > best[0]:
+            best = (support, fit)
+    if best is None:
+        raise MobileBodyError(f"no acetabular sphere found within 20 mm of {np.round(guess * 1000, 1)} mm")
+    return best[1]
+
+
+def _pelvis_axes(marks: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Pelvis frame of the bony spines by Plug-in-Gait's definition (origin mid-ASIS, y to LASIS, x anterior)."""
+    return pelvis_frame(marks["LASIS"], marks["RASIS"], 0.5 * (marks["LPSIS"] + marks["RPSIS"]))
+
+
+# ------------------------------------------------------------------------------------------------ tibia §4.3
+def tibia_landmarks(points: np.ndarray, side: str = "R", orientation: str = "RAS",
+                    talus: np.ndarray | None = None) -> BoneLandmarks:
+    """Shank (§4.3, Fig. 16): tibia axis, knee axis (through the centres of the medial and lateral plateaus),
+    upper ankle joint cylinder (axis, radius, centre: fitted to the talar trochlea when ``talus`` is given, else
+    to the distal tibial articular surface).  Frame origin: the point of the knee axis nearest the tibia axis;
+    z along the tibia axis (proximal), y along the knee axis made normal to it."""
+    from .shapes import shaft_axis
+
+    M = orientation_matrix(orientation)
+    p = _clean(points, "tibia") @ M.T
+    lateral = np.array([0.0, 1.0 if side == "L" else -1.0, 0.0])
+    z = p[:, 2]
+    top, bottom = z.max(), z.min()
+    length = top - bottom
+    shaft = shaft_axis(p, np.array([0.0, 0.0, 1.0]), 0.25, 0.8)
+    axis_dir = shaft.direction * np.sign(shaft.direction[2])
+    landmarks = {"tibia_axis": _axis(axis_dir, shaft.point, shaft.direction_std, shaft.rms,
+                                     "cross-section centres")}
+    plateau = p[z > top - 0.02]
+    across = (plateau - shaft.point) @ lateral
+    medial, lateral_part = plateau[across < np.median(across)], plateau[across >= np.median(across)]
+    c_med, c_lat = medial.mean(axis=0), lateral_part.mean(axis=0)
+    knee_axis = unit(c_lat - c_med)
+    landmarks["knee_axis"] = _axis(knee_axis, 0.5 * (c_med + c_lat), 0.05, method="plateau compartment centres")
+    ankle = ankle_cylinder(talus @ M.T if talus is not None else p, lateral, from_talus=talus is not None)
+    landmarks.update(ankle)
+    origin_t = _closest_point_on_line(shaft.point, axis_dir, 0.5 * (c_med + c_lat), knee_axis)
+    y = knee_axis - (knee_axis @ axis_dir) * axis_dir
+    y = unit(y * (1.0 if side == "L" else -1.0))                   # Plug-in-Gait Y points left
+    frame = np.column_stack([np.cross(y, axis_dir), y, axis_dir])
+    landmarks["tibia_length"] = Landmark("length", np.array(
+        np.linalg.norm(origin_t - landmarks["ankle_centre"].value)), landmarks["ankle_centre"].uncertainty)
+    return _finish("tibia", landmarks, M, frame, origin_t)
+
+
+def ankle_cylinder(points: np.ndarray, lateral: np.ndarray, from_talus: bool = True) -> dict:
+    """Upper ankle joint cylinder (patient axes).
+
+    On the talus: the trochlea is the top of the bone, so its surface is taken as a height map (the highest point
+    in each 2 × 2 mm column) within 10 mm of the summit; cylinders are fitted with axis guesses turned about the
+    vertical from −60° to +60° off the lateral direction (a talus lies in the scanner at any toe-out angle) and the
+    best-fitting one kept.  On a tibia alone: the distal articular surface (the lowest 8 mm, a concave cylinder).
+    """
+
+    if from_talus:
+        cell = np.floor(points[:, :2] / 0.002).astype(np.int64)
+        _, inverse = np.unique(cell, axis=0, return_inverse=True)
+        inverse = inverse.ravel()
+        order = np.lexsort((-points[:, 2], inverse))
+        first = np.ones(len(order), bool)
+        first[1:] = inverse[order][1:] != inverse[order][:-1]
+        top = points[order[first]]
+        region = top[top[:, 2] > top[:, 2].max() - 0.010]
+    else:
+        region = points[points[:, 2] < points[:, 2].min() + 0.008]
+    if len(region) < 20:
+        raise MobileBodyError(f"ankle cylinder: only {len(region)} points on the articular surface")
+    best = None
+    for angle in np.radians(np.arange(-60, 61, 10) if from_talus else [0.0]):
+        c, s_ = np.cos(angle), np.sin(angle)
+        guess = np.array([c * lateral[0] - s_ * lateral[1], s_ * lateral[0] + c * lateral[1], 0.0])
+        try:
+            fit = fit_cylinder(region, axis_guess=guess)
+        except MobileBodyError:
+            continue
+        if not 0.008 < fit.radius < 0.05 or fit.inliers.mean() < 0.6:
+            continue
+        if best is None or fit.rms < best.rms:
+            best = fit
+    if best is None:
+        raise MobileBodyError("ankle cylinder: no cylinder of plausible radius (8–50 mm) fits the articular surface")
+    cylinder = best
+    axis = cylinder.axis * np.sign(cylinder.axis @ lateral)
+    along = (region[cylinder.inliers] - cylinder.point) @ axis
+    lo, hi = np.percentile(along, [2, 98])
+    centre = cylinder.point + 0.5 * (lo + hi) * axis
+    n_in = int(cylinder.inliers.sum())
+    sd = cylinder.rms / max(0.5 * (hi - lo), 1e-3) / np.sqrt(max(n_in / 4, 1))
+    method = "robust cylinder (talar trochlea)" if from_talus else "robust cylinder (tibial plafond)"
+    return {"ankle_axis": _axis(axis, centre, sd, cylinder.rms, method),
+            "ankle_centre": _point(centre, cylinder.rms / np.sqrt(max(n_in / 8, 1)) + 0.0005, cylinder.rms, method),
+            "ankle_radius": Landmark("length", np.array(cylinder.radius), cylinder.rms)}
+
+
+def _closest_point_on_line(p0, d0, p1, d1):
+    """Point on line (p0, d0) nearest to line (p1, d1)."""
+    w = p0 - p1
+    a, b, c, d, e = d0 @ d0, d0 @ d1, d1 @ d1, d0 @ w, d1 @ w
+    denominator = a * c - b * b
+    s = (b * e - c * d) / denominator if abs(denominator) > 1e-12 else 0.0
+    return p0 + s * d0
+
+
+# ------------------------------------------------------------------------------------------------- foot §4.4
+def foot_landmarks(talus: np.ndarray, calcaneus: np.ndarray | None = None, side: str = "R",
+                   orientation: str = "RAS") -> BoneLandmarks:
+    """Foot (§4.4, Fig. 17): the upper ankle joint cylinder (axis, radius, centre) from the talar trochlea, and
+    the hind-foot contact point (lowest calcaneus point).  Frame: origin at the centre of the ankle axis, z along
+    it (laterally), x forward in the plane of z and the vertical.  The Chopart/Lisfranc axes and the fore-foot
+    contact points need the midfoot and metatarsal bones separately; they are not extracted."""
+    M = orientation_matrix(orientation)
+    lateral = np.array([0.0, 1.0 if side == "L" else -1.0, 0.0])
+    t = _clean(talus, "talus") @ M.T
+    landmarks = ankle_cylinder(t, lateral, from_talus=True)
+    if calcaneus is not None:
+        c = _clean(calcaneus, "calcaneus") @ M.T
+        landmarks["hindfoot_contact"] = _point(c[np.argmin(c[:, 2])], 0.002, method="lowest calcaneus point")
+    z = landmarks["ankle_axis"].value
+    x = unit(np.cross(np.array([0.0, 0.0, 1.0]), z) * (-1.0 if side == "L" else 1.0))
+    if x[0] < 0:
+        x = -x
+    frame = np.column_stack([x, np.cross(z, x), z])
+    return _finish("foot", landmarks, M, frame, landmarks["ankle_centre"].value)
+
+
+def extract_landmarks(surfaces: dict, side: str = "R", orientation: str = "RAS") -> dict[str, BoneLandmarks]:
+    """Landmarks of every recognised bone in ``surfaces`` (name → (N, 3) points, m).
+
+    Names are matched loosely (``femur``, ``femur_r``, ``pelvis``, ``tibia``, ``talus``, ``calcn``/``calcaneus``);
+    the femoral-head centre seeds the acetabulum search on the same side.
+    """
+    def find(*keys):
+        for name, pts in surfaces.items():
+            low = name.lower()
+            if any(low == k or low.startswith(k + "_") or low.startswith(k) for k in keys) and "no_sacrum" not in low:
+                return pts
+        return None
+
+    out: dict[str, BoneLandmarks] = {}
+    femur, pelvis, tibia = find("femur"), find("pelvis"), find("tibia")
+    talus, calcaneus = find("talus"), find("calcn", "calcaneus")
+    if femur is not None:
+        out["femur"] = femur_landmarks(femur, side, orientation)
+    if pelvis is not None:
+        guess = radius = None
+        if "femur" in out:
+            guess = {side: out["femur"].landmarks["femoral_head_centre"].value}
+            radius = {s: float(out["femur"].landmarks["femoral_head_radius"].value) for s in ("L", "R")}
+        out["pelvis"] = pelvis_landmarks(pelvis, orientation, guess, radius)
+    if tibia is not None:
+        out["tibia"] = tibia_landmarks(tibia, side, orientation, talus)
+    if talus is not None:
+        out["foot"] = foot_landmarks(talus, calcaneus, side, orientation)
+    if not out:
+        raise MobileBodyError(f"no recognised bone among {sorted(surfaces)} (expected pelvis, femur, tibia, talus)")
+    return out

@@ -182,6 +182,11 @@ def _args_kinematics(parser: argparse.ArgumentParser) -> None:
                         help="Plug-in-Gait flat-foot option (default: subject's Left/RightFootFlat, else none)")
     parser.add_argument("--no-kinetics", action="store_true",
                         help="skip inverse dynamics (default: joint moments and powers when the trial has plates)")
+    parser.add_argument("--mri", type=Path, help="MobileBody only: fuse MRI landmarks (an image stack, a bone "
+                                                 "surface file or folder, or a landmarks.json) into the model")
+    parser.add_argument("--mri-orientation", help="axes of the MRI source as three letters, e.g. RAS (+x right, "
+                                                  "+y anterior, +z superior; default: recorded in the file, else RAS)")
+    parser.add_argument("--mri-side", choices=("L", "R"), default="R", help="the leg the MRI shows (default R)")
     parser.add_argument("--out", type=Path, required=True, help="output folder (outputs.c3d, angles.csv, "
                                                                 "kinetics.csv)")
 
@@ -210,8 +215,19 @@ def _run_kinematics(args: argparse.Namespace) -> int:
     from .kinematics.output import run_pig, write_kinematics
 
     diameter = args.marker_diameter / 1000.0 if args.marker_diameter is not None else None
+    if args.mri is not None and args.model != "mobilebody":
+        raise MobileBodyError("--mri needs --model mobilebody (Plug-in-Gait takes no MRI parameters)")
     run = run_pig(args.motion, args.static, args.subject, hjc=args.hjc, marker_diameter=diameter,
-                  flat_foot=args.flat_foot, model=args.model)
+                  flat_foot=args.flat_foot, model=args.model, mri=args.mri, mri_orientation=args.mri_orientation,
+                  mri_side=args.mri_side)
+    fusion = getattr(run.result, "model", {}).get("mri_fusion")
+    if fusion:
+        for side, entry in fusion["per_side"].items():
+            if "hip_centre" in entry:
+                h = entry["hip_centre"]
+                print(f"{side} hip centre: MRI weight {h['mri_weight']:.2f} (σ MRI {h['mri_sd_m'] * 1000:.1f} mm, "
+                      f"motion {h['motion_sd_m'] * 1000:.1f} mm), fused "
+                      + ", ".join(f"{v * 1000:.1f}" for v in h["fused_m"]) + " mm in the pelvis frame")
     kinetics = _kinetics(args, run)
     c3d_path, csv_path = write_kinematics(args.out, args.motion, run, kinetics)
     p = run.result.parameters
@@ -229,6 +245,51 @@ def _run_kinematics(args: argparse.Namespace) -> int:
         print("flagged frames (no output): " + ", ".join(f"{k} {n}" for k, n in flagged.items()))
     print(f"wrote {c3d_path} and {csv_path}" + (" and model.json" if args.model == "mobilebody" else "")
           + (" and kinetics.csv" if kinetics else ""))
+    return 0
+
+
+# ------------------------------------------------------------------------------------------------------ mri
+def _args_mri(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("action", choices=("landmarks",), help="landmarks: functional landmarks of each bone")
+    parser.add_argument("source", type=Path, help="an image stack (.npz, .npy, a folder of slices with stack.json), "
+                                                  "a bone surface file (.vtp .stl .obj .ply .npz .xyz …) or a "
+                                                  "folder of per-bone files")
+    parser.add_argument("--orientation", help="axes of the source as three letters, e.g. RAS (+x right, +y "
+                                              "anterior, +z superior; default: recorded in the file, else RAS)")
+    parser.add_argument("--side", choices=("L", "R"), default="R", help="the leg the scan shows (default R)")
+    parser.add_argument("--unit", choices=("auto", "mm", "m"), default="auto", help="surface file units")
+    parser.add_argument("--out", type=Path, required=True, help="output folder (landmarks.json, PNG per fit)")
+
+
+def _run_mri(args: argparse.Namespace) -> int:
+    import json
+
+    from .io._atomic import atomic_output, check_not_input
+    from .mri.fusion import landmarks_to_json
+    from .mri.sources import load_mri_source
+    from .report.mri import landmark_figures
+
+    source = load_mri_source(args.source, args.orientation, args.side, args.unit)
+    args.out.mkdir(parents=True, exist_ok=True)
+    target = args.out / "landmarks.json"
+    check_not_input(target, [args.source])
+    document = landmarks_to_json(source.landmarks, str(args.source), source.orientation)
+    with atomic_output(target) as temporary:
+        temporary.write_text(json.dumps(document, indent=1) + "\n")
+    written = [target.name]
+    for name, figure in landmark_figures(source).items():
+        with atomic_output(args.out / f"{name}.png") as temporary:
+            figure.savefig(temporary, format="png", dpi=110)
+        written.append(f"{name}.png")
+    print(f"{args.source}: {source.kind}, orientation {source.orientation}; bones: "
+          + ", ".join(f"{b} ({len(m.landmarks)} landmarks)" for b, m in source.landmarks.items()))
+    for bone, marks in source.landmarks.items():
+        for name in ("femoral_head_centre", "condyle_centre", "ankle_centre", "RHJC", "LHJC"):
+            if name in marks.landmarks:
+                mark = marks.landmarks[name]
+                print(f"  {bone} {name}: " + ", ".join(f"{v * 1000:.2f}" for v in mark.value)
+                      + f" mm (± {mark.uncertainty * 1000:.2f} mm)")
+    print(f"wrote {', '.join(written)} to {args.out}")
     return 0
 
 
@@ -402,6 +463,8 @@ COMMANDS: dict[str, tuple[str, Callable, Callable]] = {
                _args_report, _run_report),
     "foot": ("identify the two-segment elastic foot (eq. 25) from stance on force plates: parameters, curves",
              _args_foot, _run_foot),
+    "mri": ("MRI bones: functional landmarks (paper §4) of an image stack or bone surfaces: landmarks.json, PNGs",
+            _args_mri, _run_mri),
     "validate": ("scripted validation run on the bundled data; PDF/PNG reports and summary.json",
                  _args_validate, _run_validate),
 }

@@ -36,11 +36,13 @@ def _flat_foot_option(value: str | None):
 
 def run_pig(motion: str | Path, static: str | Path | None = None, subject: str | Path | None = None, *,
             hjc: str = "davis", marker_diameter: float | None = None, flat_foot: str | None = None,
-            model: str = "pig") -> KinematicsRun:
+            model: str = "pig", mri: str | Path | None = None, mri_orientation: str | None = None,
+            mri_side: str = "R") -> KinematicsRun:
     """Calibrate Plug-in-Gait on ``static`` (if given) and run it on ``motion``.
 
     When ``motion`` and ``static`` are the same file, the static trial's own outputs are computed (Nexus's
-    static processing: the anatomical foot straight from the heel).
+    static processing: the anatomical foot straight from the heel).  ``mri`` (MobileBody only): an MRI source
+    (:func:`mobilebody.mri.sources.load_mri_source`) whose hip centres and femur lengths are fused into the model.
     """
     motion = Path(motion)
     trial = read_c3d(motion, force_plates=False)
@@ -60,12 +62,23 @@ def run_pig(motion: str | Path, static: str | Path | None = None, subject: str |
     is_static = static is not None and Path(static).resolve() == motion.resolve()
     if model == "pig":
         result = plug_in_gait(trial, parameters, static=is_static)
+    elif mri is not None and model != "mobilebody":
+        raise SubjectParameterError(f"{mri}: MRI fusion needs the MobileBody model")
     elif model == "mobilebody":
         from .footup import footup
 
         if parameters.inter_asis == 0.0 and hjc != "ctt":
             raise SubjectParameterError(f"{measured.source}: InterAsisDistance is 0; give --static or the distance")
-        result = footup(trial, parameters, static=static_trial, hjc={"davis": "ctt"}.get(hjc, hjc))
+        hjc_method = {"davis": "ctt"}.get(hjc, hjc)
+        if mri is not None:
+            from ..mri.fusion import footup_with_mri, mri_model
+            from ..mri.sources import load_mri_source
+
+            source = load_mri_source(mri, mri_orientation, mri_side)
+            fused = mri_model(source.landmarks, static_trial, parameters, mri_side, source.orientation)
+            result = footup_with_mri(trial, parameters, fused, static=static_trial, hjc=hjc_method)
+        else:
+            result = footup(trial, parameters, static=static_trial, hjc=hjc_method)
     else:
         raise ValueError(f"Expected `model` 'pig' or 'mobilebody', got {model!r}")
     return KinematicsRun(trial, result, is_static, measured.source)

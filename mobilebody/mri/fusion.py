@@ -99,8 +99,10 @@ def mri_model(landmarks: dict[str, BoneLandmarks], static: Trial | None = None,
         else:
             continue
         model.hip_centre[s] = R_v.T @ (M @ centre.value - origin_v)
-        # the spines' own localisation (a few mm each, four of them) plus the geometry disagreement
-        spine_sd = landmarks["pelvis"].landmarks["LASIS"].uncertainty / np.sqrt(2.0)
+        # the spines' localisation: an ASIS error moves the origin by half of it; a PSIS error δ tilts the frame
+        # by δ/2 over the pelvic depth, which moves a hip centre ~2/3 of the depth away by about δ/3
+        marks = landmarks["pelvis"].landmarks
+        spine_sd = float(np.hypot(marks["LASIS"].uncertainty / np.sqrt(2.0), marks["LPSIS"].uncertainty / 3.0))
         model.hip_centre_sd[s] = float(np.sqrt(centre.uncertainty ** 2 + spine_sd ** 2 + mismatch ** 2))
     if femur is not None:
         L = femur.landmarks["femur_length"]

@@ -275,36 +275,58 @@ def pelvis_landmarks(points: np.ndarray, orientation: str = "RAS", hip_guess: di
         # reach further forward than the ASIS) and the ischial tuberosity
         upper = half[half[:, 2] > np.percentile(half[:, 2], 50)]
         # the spines are corners of the ilium (anterior/posterior border meets the crest): the extremes in a
-        # direction tilted 25° upward, unlike the pure fore/aft extremes, do not slide along a flat border
-        marks[side + "ASIS"] = upper[np.argmax(upper[:, 0] + _CORNER * upper[:, 2])]
-        marks[side + "PSIS"] = upper[np.argmax(-upper[:, 0] + _CORNER * upper[:, 2])]
+        # direction tilted 25° upward, unlike the pure fore/aft extremes, do not slide along a flat border;
+        # each is the centroid of the points within 2 mm of the extreme
+        marks[side + "ASIS"] = _tip(upper, np.array([1.0, 0.0, _CORNER]))
+        marks[side + "PSIS"] = _tip(upper, np.array([-1.0, 0.0, _CORNER]))
     world = {k: centre + v for k, v in marks.items()}
     R, origin = _pelvis_axes(world)
-    landmarks = {k: _point(v, 0.003, method="corner extreme of the ilium (source axes)") for k, v in world.items()}
+    # localisation on the phantom: ASIS about 1.5 mm, PSIS (a flatter crest) 2–8 mm
+    landmarks = {k: _point(v, 0.002 if "ASIS" in k else 0.005, method="corner tip of the ilium (source axes)")
+                 for k, v in world.items()}
     width = np.linalg.norm(world["LASIS"] - world["RASIS"])
     depth = np.linalg.norm(0.5 * (world["LASIS"] + world["RASIS"]) - 0.5 * (world["LPSIS"] + world["RPSIS"]))
     guesses = {}
     for side, sign in (("L", 1.0), ("R", -1.0)):
         if hip_guess and side in hip_guess:
             guesses[side] = M @ np.asarray(hip_guess[side], dtype=float)
-    for side, sign in (("L", 1.0), ("R", -1.0)):
-        other = "R" if side == "L" else "L"
-        if side in guesses:
-            continue
-        if other in guesses:         # the other side's centre mirrored in the pelvis's mid-sagittal plane
-            local = R.T @ (guesses[other] - origin)
-            guesses[side] = origin + R @ (local * np.array([1.0, -1.0, 1.0]))
-        else:                        # Harrington et al. (2007), pelvic width and depth only (mm)
-            local = np.array([-0.24 * depth * 1000 - 9.9, sign * (0.33 * width * 1000 + 7.3),
-                              -0.30 * width * 1000 - 10.9]) / 1000.0
-            guesses[side] = origin + R @ local
     for side in ("L", "R"):
-        # a given guess (the femoral head) is close; a mirrored or regressed one may be 30 mm off
-        search = 0.0 if hip_guess and side in hip_guess else 0.012
-        fit = _acetabulum(p, guesses[side], None if not head_radius else head_radius.get(side), search)
+        if side in guesses:          # a given guess (the femoral head) is close
+            fit = _acetabulum(p, guesses[side], None if not head_radius else head_radius.get(side))
+        else:
+            # searched round the other side's centre mirrored in the mid-sagittal plane and round Harrington et
+            # al.'s (2007) regression from pelvic width and depth (mm): either may be 30 mm off
+            sign = 1.0 if side == "L" else -1.0
+            seeds = [origin + R @ (np.array([-0.24 * depth * 1000 - 9.9, sign * (0.33 * width * 1000 + 7.3),
+                                             -0.30 * width * 1000 - 10.9]) / 1000.0)]
+            other = "R" if side == "L" else "L"
+            if other in guesses:
+                seeds.insert(0, origin + R @ ((R.T @ (guesses[other] - origin)) * np.array([1.0, -1.0, 1.0])))
+            fits = []
+            for seed in seeds:
+                try:
+                    fits.append(_acetabulum(p, seed, None if not head_radius else head_radius.get(side), 0.012))
+                except MobileBodyError:
+                    continue
+            if not fits:
+                raise MobileBodyError(f"no acetabular sphere found on the {side} side (searched round "
+                                      + " and ".join(str(np.round(q * 1000, 1)) for q in seeds) + " mm)")
+            fit = max(fits, key=lambda f: _support(p, f))
         landmarks[side + "HJC"] = _point(fit.centre, np.linalg.norm(fit.centre_std) + 0.0005, fit.rms,
                                          "robust sphere (acetabulum)")
     return _finish("pelvis", landmarks, M, R, origin, {"asis_width": float(width), "pelvis_depth": float(depth)})
+
+
+def _tip(points: np.ndarray, direction: np.ndarray, depth: float = 0.002) -> np.ndarray:
+    """A bony prominence's tip: the centroid of the points within ``depth`` of the extreme along ``direction``
+    (a single extreme point jitters with the surface sampling by a voxel or more)."""
+    height = points @ unit(direction)
+    return points[height > height.max() - depth].mean(axis=0)
+
+
+def _support(points: np.ndarray, fit) -> int:
+    """Number of points within 1.5 mm of a fitted sphere."""
+    return int(np.sum(np.abs(np.linalg.norm(points - fit.centre, axis=1) - fit.radius) < 0.0015))
 
 
 def _acetabulum(points: np.ndarray, guess: np.ndarray, head_radius: float | None = None, search: float = 0.0):
@@ -325,7 +347,7 @@ def _acetabulum(points: np.ndarray, guess: np.ndarray, head_radius: float | None
                 continue
         if not fits:
             raise MobileBodyError(f"no acetabular sphere found near {np.round(guess * 1000, 1)} mm")
-        return max(fits, key=lambda f: np.sum(np.abs(np.linalg.norm(points - f.centre, axis=1) - f.radius) < 0.0015))
+        return max(fits, key=lambda f: _support(points, f))
     radii = np.arange(0.018, 0.0365, 0.002) if head_radius is None else head_radius + np.arange(0.001, 0.0085,
                                                                                                     0.0015)
     distance0 = np.linalg.norm(points - guess, axis=1)

@@ -30,6 +30,9 @@ from scipy import ndimage
 
 from ..errors import MobileBodyError
 
+_IN_PLANE = np.zeros((1, 3, 3), bool)
+_IN_PLANE[0] = ndimage.generate_binary_structure(2, 1)
+
 __all__ = ["Segmentation", "segment_bones", "marrow_threshold", "label_bones"]
 
 
@@ -134,12 +137,15 @@ def _cap_points(mask: np.ndarray, volume: np.ndarray, level: float, spacing: np.
     """Surface points of the faces that look up or down (the top of the talar dome, the distal condyles, the top
     of the femoral head), which slice contours miss: every pixel inside on slice k and outside on slice k ± 1,
     at the height where the intensity crosses the marrow level between the two slices, moved by the cortical
-    thickness along z."""
+    thickness along z; the face's one-pixel rim is left out (it lies on steep walls the contours cover)."""
     points, normals = [], []
     for step in (1, -1):                        # +1: the face looks up (outside above), −1: down
         inside = mask[:-1] if step == 1 else mask[1:]
         outside = ~mask[1:] if step == 1 else ~mask[:-1]
-        k, j, i = np.nonzero(inside & outside)
+        # only the interior of such a face: on a steep wall the exposed rim is a pixel wide and its points would sit
+        # half a pixel off the surface
+        exposed = ndimage.binary_erosion(inside & outside, structure=_IN_PLANE)
+        k, j, i = np.nonzero(exposed)
         if step == -1:
             k = k + 1
         if k.size == 0:

@@ -133,6 +133,9 @@ class MriPhantom:
         return self.origin + self.spacing * index[..., ::-1]
 
 
+#: Orientation code of the scanner frame (mobilebody.mri.landmarks): X anterior, Y left, Z superior.
+PHANTOM_ORIENTATION = "ALS"
+
 #: Soft tissue between the bony landmark and the skin under the marker (literature.md: ~10 mm over the ASIS,
 #: ~20 mm over the PSIS).
 SKIN_ASIS, SKIN_PSIS = 0.010, 0.020
@@ -205,7 +208,8 @@ def mri_phantom(session, *, spacing=(0.002, 0.002, 0.004), bones=("pelvis", "fem
         s, R, t = maps[bone]
         placed = s * vertices @ R.T + t
         if bone == "pelvis":
-            placed = _place_pelvis(placed, {k: s_p * R_p @ v + t_p for k, v in pelvis_icl.items()}, pelvis_true)
+            placed = _place_pelvis(placed, {k: s_p * R_p @ v + t_p for k, v in pelvis_icl.items()}, pelvis_true,
+                                   s_femur / s_p)
         if bone in ("tibia_r", "talus_r", "calcn_r"):
             placed = _deform_shank(placed, shank, whole=bone != "tibia_r")
         meshes[bone] = (placed, faces)
@@ -311,10 +315,12 @@ def _bump(distance: np.ndarray, flat: float, reach: float) -> np.ndarray:
     return t * t * (3.0 - 2.0 * t)
 
 
-def _place_pelvis(vertices: np.ndarray, placed: dict, target: dict) -> np.ndarray:
+def _place_pelvis(vertices: np.ndarray, placed: dict, target: dict, acetabulum_scale: float = 1.0) -> np.ndarray:
     """Translate each spine region (flat 25 mm, fading out by 55 mm) and each acetabulum (flat 40 mm, 70 mm) of
     the similarity-placed pelvis onto its target; the spines are re-found by their definition and the shift
-    repeated until they sit on the targets (a region's extreme can move to a neighbouring vertex)."""
+    repeated until they sit on the targets (a region's extreme can move to a neighbouring vertex).  The acetabula
+    are also scaled about their centres by ``acetabulum_scale`` (the femur's scale over the pelvis's), so the
+    joint space round the femoral head stays as in the ICL subject."""
     from ..mri.landmarks import pelvis_landmarks
 
     out = vertices.copy()
@@ -326,8 +332,12 @@ def _place_pelvis(vertices: np.ndarray, placed: dict, target: dict) -> np.ndarra
         weight_sum = np.zeros(len(out))
         for name, (flat, reach) in regions.items():
             w = _bump(np.linalg.norm(out - current[name], axis=1), flat, reach)
-            displacement += w[:, None] * (target[name] - current[name])
+            moved = target[name] - current[name]
+            if "HJC" in name:
+                moved = moved + (acetabulum_scale - 1.0) * (out - current[name])
+            displacement += w[:, None] * moved
             weight_sum += w
+        acetabulum_scale = 1.0                          # applied once; later passes only correct the spines
         out = out + displacement / np.maximum(weight_sum, 1.0)[:, None]
         found = pelvis_landmarks(out, "ALS", hip_guess={"R": target["RHJC"], "L": target["LHJC"]}).landmarks
         current = {k: (found[k].value if "HJC" not in k else target[k]) for k in regions}
@@ -346,7 +356,7 @@ def write_phantom(phantom: MriPhantom, folder: str | Path) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     with atomic_output(folder / "mri.npz") as temporary:
         np.savez_compressed(temporary, image=phantom.image, spacing=phantom.spacing, origin=phantom.origin,
-                            T_lab_mri=phantom.T_lab_mri)
+                            T_lab_mri=phantom.T_lab_mri, orientation=np.array(PHANTOM_ORIENTATION))
     marks = {k: (np.asarray(v) * (1000.0 if "axis" not in k else 1.0)).tolist() for k, v in phantom.landmarks.items()}
     with atomic_output(folder / "mri_landmarks.json") as temporary:
         temporary.write_text(json.dumps({"units": "mm (axes: unit vectors)", "frame": "scanner = true pelvis frame "

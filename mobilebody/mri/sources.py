@@ -1,0 +1,102 @@
+"""What ``--mri SOURCE`` / ``mobilebody mri landmarks SOURCE`` accept, and turning it into landmarks.
+
+SOURCE is one of: an image stack (``.npz`` with ``image``/``spacing``/``origin``, ``.npy`` with a spacing, or a
+folder of slice images with ``stack.json``), segmented here; a bone surface file (mesh or point cloud), named by
+its file stem (``femur_r.vtp``); a folder of per-bone surface files; or a ``landmarks.json`` written by
+``mobilebody mri landmarks``.  The orientation of the source's axes (see
+:func:`mobilebody.mri.landmarks.orientation_matrix`) is taken from the file where it records one (the phantom's
+``.npz``, ``landmarks.json``, ``stack.json``), else from the caller, else RAS (x right, y anterior, z superior:
+the NIfTI and STAPLE convention).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputFileError
+from ..io.surfaces import SLICE_SUFFIXES, SURFACE_SUFFIXES, read_bone_folder, read_image_stack, read_surface
+from .landmarks import BoneLandmarks, extract_landmarks
+
+__all__ = ["MriSource", "load_mri_source", "DEFAULT_ORIENTATION"]
+
+DEFAULT_ORIENTATION = "RAS"
+
+
+@dataclass
+class MriSource:
+    """Landmarks of a source, with the surfaces they came from (empty for a landmarks file)."""
+
+    path: Path
+    kind: str                                   # "image stack", "surface", "surface folder", "landmarks"
+    orientation: str
+    landmarks: dict[str, BoneLandmarks]
+    surfaces: dict = field(default_factory=dict)
+    segmentation: object = None
+
+
+def _recorded_orientation(path: Path) -> str | None:
+    try:
+        if path.is_file() and path.suffix.lower() == ".npz":
+            with np.load(path) as data:
+                if "orientation" in data.files:
+                    return str(data["orientation"])
+        if path.is_dir() and (path / "stack.json").is_file():
+            return json.loads((path / "stack.json").read_text()).get("orientation")
+    except (OSError, ValueError):
+        return None
+    return None
+
+
+def _is_image_npz(path: Path) -> bool:
+    try:
+        with np.load(path) as data:
+            return "image" in data.files
+    except (OSError, ValueError):
+        return False
+
+
+def load_mri_source(source: str | Path, orientation: str | None = None, side: str = "R",
+                    unit: str = "auto") -> MriSource:
+    """Read ``source`` and extract its functional landmarks (``side``: the leg the scan shows)."""
+    from .fusion import read_landmarks_json
+    from .segmentation import segment_bones
+
+    path = Path(source)
+    if not path.exists():
+        raise InputFileError(path, "MRI source not found")
+    recorded = _recorded_orientation(path)
+    if recorded and orientation and recorded.upper() != orientation.upper():
+        raise InputFileError(path, f"the file records orientation {recorded}, but {orientation} was given")
+    code = (orientation or recorded or DEFAULT_ORIENTATION).upper()
+    suffix = path.suffix.lower()
+    if path.is_file() and suffix == ".json":
+        landmarks, code = read_landmarks_json(path)
+        return MriSource(path, "landmarks", code, landmarks)
+    image_stack = (path.is_file() and (suffix == ".npy" or (suffix == ".npz" and _is_image_npz(path)))) or (
+        path.is_dir() and any(p.suffix.lower() in SLICE_SUFFIXES for p in path.iterdir()))
+    if image_stack:
+        stack = read_image_stack(path)
+        segmentation = segment_bones(stack.image, stack.spacing, stack.origin)
+        surfaces = {k: v for k, v in segmentation.surfaces.items() if k != "other"}
+        return MriSource(path, "image stack", code, _extract(path, surfaces, side, code), surfaces, segmentation)
+    if path.is_dir():
+        surfaces = {name: s.points for name, s in read_bone_folder(path, unit=unit).items()}
+        return MriSource(path, "surface folder", code, _extract(path, surfaces, side, code), surfaces)
+    if suffix in SURFACE_SUFFIXES:
+        surfaces = {path.stem: read_surface(path, unit=unit).points}
+        return MriSource(path, "surface", code, _extract(path, surfaces, side, code), surfaces)
+    raise InputFileError(path, f"not an MRI source (image stack, surface file or folder, landmarks.json); "
+                               f"suffix {suffix!r}")
+
+
+def _extract(path: Path, surfaces: dict, side: str, orientation: str) -> dict[str, BoneLandmarks]:
+    from ..errors import MobileBodyError
+
+    try:
+        return extract_landmarks(surfaces, side, orientation)
+    except MobileBodyError as error:
+        raise InputFileError(path, f"landmarks: {error}") from None

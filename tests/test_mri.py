@@ -1,0 +1,211 @@
+"""MRI fusion (paper §4): segmentation, landmarks against references, registration and fusion against truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mobilebody.errors import InputFileError, MobileBodyError
+
+ICL_HIP = np.array([80.24, -26.64, 18.37]) / 1000       # data/staple-icl-mri/README.md (STAPLE, MRI frame)
+ICL_KNEE = np.array([66.34, -28.26, -409.45]) / 1000
+ICL_KNEE_AXIS = np.array([0.9995, 0.0326, 0.0013])
+ICL_ANKLE = np.array([53.76, -29.31, -833.90]) / 1000
+ICL_ANKLE_AXIS = np.array([0.877, -0.480, 0.006])
+
+
+def _angle(a, b):
+    return np.degrees(np.arccos(min(1.0, abs(float(np.dot(a, b)) / np.linalg.norm(a) / np.linalg.norm(b)))))
+
+
+@pytest.fixture(scope="module")
+def icl():
+    from mobilebody.mri.sources import load_mri_source
+    from mobilebody.datasets import data_dir
+
+    return load_mri_source(data_dir() / "staple-icl-mri" / "npz", "RAS")
+
+
+def test_real_femoral_heads_within_1mm_of_the_references(icl):
+    from mobilebody.datasets import data_dir
+    from mobilebody.mri.sources import load_mri_source
+
+    femur = icl.landmarks["femur"].landmarks
+    assert np.linalg.norm(femur["femoral_head_centre"].value - ICL_HIP) < 0.001          # measured 0.42 mm
+    assert np.linalg.norm(femur["femoral_head_centre_superquadric"].value - ICL_HIP) < 0.001
+    # OpenSim gait2354 femur: its body origin is the hip joint centre (README)
+    opensim = load_mri_source(data_dir() / "opensim-models" / "Geometry" / "femur_r.vtp", "ASR")
+    head = opensim.landmarks["femur"].landmarks
+    assert np.linalg.norm(head["femoral_head_centre"].value) < 0.001                     # measured 0.65 mm
+    assert np.linalg.norm(head["femoral_head_centre_superquadric"].value) < 0.001
+    assert 0.020 < float(head["femoral_head_radius"].value) < 0.027
+
+
+def test_real_knee_and_ankle_against_staple(icl):
+    femur = icl.landmarks["femur"].landmarks
+    assert np.linalg.norm(femur["condyle_centre"].value - ICL_KNEE) < 0.002              # measured 0.7 mm
+    assert _angle(femur["knee_axis"].value, ICL_KNEE_AXIS) < 2.0                          # 0.5°
+    ankle = icl.landmarks["foot"].landmarks
+    assert np.linalg.norm(ankle["ankle_centre"].value - ICL_ANKLE) < 0.002               # 0.9 mm
+    assert _angle(ankle["ankle_axis"].value, ICL_ANKLE_AXIS) < 2.0                        # 0.6°
+    pelvis = icl.landmarks["pelvis"].landmarks
+    # the acetabular sphere and the femoral head share a centre (joint space a few mm all round)
+    assert np.linalg.norm(pelvis["RHJC"].value - femur["femoral_head_centre"].value) < 0.004
+    assert pelvis["LHJC"].value[0] < 0 < pelvis["RHJC"].value[0]                         # RAS: right is +x
+    # femur frame (§4.2): origin at the head centre, z along the knee axis, x normal to (knee axis, head)
+    frame = icl.landmarks["femur"].frame
+    np.testing.assert_allclose(frame.T @ frame, np.eye(3), atol=1e-12)
+    assert abs(frame[:, 0] @ (femur["condyle_centre"].value - femur["femoral_head_centre"].value)) < 1e-9
+
+
+@pytest.fixture(scope="module")
+def phantom_case():
+    from mobilebody.kinematics import PigParameters, calibrate
+    from mobilebody.mri.landmarks import extract_landmarks
+    from mobilebody.mri.segmentation import segment_bones
+    from mobilebody.synthetic import generate
+    from mobilebody.synthetic.mri import PHANTOM_ORIENTATION, mri_phantom
+
+    session = generate(3, strides=4)
+    phantom = mri_phantom(session)
+    segmentation = segment_bones(phantom.image, phantom.spacing, phantom.origin)
+    landmarks = extract_landmarks(segmentation.surfaces, "R", PHANTOM_ORIENTATION)
+    parameters = calibrate(session.static, PigParameters.from_subject(session.walk.subject))
+    return session, phantom, segmentation, landmarks, parameters
+
+
+def test_segmentation_recovers_the_bone_surfaces(phantom_case):
+    from scipy.spatial import cKDTree
+
+    _, phantom, segmentation, _, _ = phantom_case
+    assert {"pelvis", "femur", "tibia", "talus", "calcaneus"} <= set(segmentation.surfaces)
+    rng = np.random.default_rng(0)
+    for bone, mesh in (("femur", "femur_r"), ("tibia", "tibia_r"), ("talus", "talus_r"), ("pelvis", "pelvis")):
+        vertices, faces = phantom.meshes[mesh]
+        weights = rng.dirichlet([1, 1, 1], size=(len(faces), 12))
+        dense = np.einsum("fkj,fji->fki", weights, vertices[faces]).reshape(-1, 3)
+        distance, _ = cKDTree(dense).query(segmentation.surfaces[bone])
+        assert np.median(distance) < 0.0008 and np.percentile(distance, 95) < 0.0022, bone  # 2 × 2 × 4 mm voxels
+
+
+def test_phantom_landmarks_against_truth(phantom_case):
+    _, phantom, _, landmarks, _ = phantom_case
+    truth = phantom.landmarks
+    femur, pelvis, foot = (landmarks[b].landmarks for b in ("femur", "pelvis", "foot"))
+    assert np.linalg.norm(femur["femoral_head_centre"].value - truth["RHJC"]) < 0.001     # measured 0.35 mm
+    assert np.linalg.norm(femur["condyle_centre"].value - truth["RKJC"]) < 0.002          # 1.0 mm
+    assert np.linalg.norm(foot["ankle_centre"].value - truth["RAJC"]) < 0.0025            # 1.3 mm
+    assert np.linalg.norm(pelvis["RHJC"].value - truth["RHJC"]) < 0.003                   # 1.9 mm (acetabulum)
+    assert np.linalg.norm(pelvis["LHJC"].value - truth["LHJC"]) < 0.003
+    assert _angle(femur["knee_axis"].value, truth["knee_axis"]) < 3.0                     # 2.1°
+    assert float(femur["femur_length"].value) == pytest.approx(truth["femur_length"], abs=0.002)
+    for name in ("RASIS", "LASIS"):
+        assert np.linalg.norm(pelvis[name].value - truth[name]) < 0.0025, name            # 1.8 mm
+    for name in ("RPSIS", "LPSIS"):      # the posterior crest is flatter: the short-fall noted in issue 10
+        assert np.linalg.norm(pelvis[name].value - truth[name]) < 0.010, name             # 2.0 / 8.3 mm
+
+
+def test_registration_and_fusion_beat_the_centre_transformation(phantom_case):
+    from mobilebody.kinematics.footup import footup
+    from mobilebody.mri.fusion import footup_with_mri, mri_model
+    from mobilebody.synthetic.mri import PHANTOM_ORIENTATION
+
+    session, _, _, landmarks, parameters = phantom_case
+    model = mri_model(landmarks, session.static, parameters, "R", PHANTOM_ORIENTATION)
+    true_hip = session.subject.hip_centre[1]
+    assert np.linalg.norm(model.hip_centre["R"] - true_hip) < 0.005                       # measured 2.8 mm
+    assert model.registration["geometry_mismatch_m"] < 0.015
+    assert model.femur_length["R"][0] == pytest.approx(session.subject.femur_length[1], abs=0.002)
+    plain = footup(session.walk, parameters, static=session.static)
+    fused = footup_with_mri(session.walk, parameters, model, static=session.static)
+    error_plain = np.linalg.norm(np.asarray(plain.model["RHJC_pelvis"]) - true_hip)
+    error_fused = np.linalg.norm(np.asarray(fused.model["RHJC_pelvis"]) - true_hip)
+    assert error_fused < 0.005 and error_fused < 0.5 * error_plain
+    entry = fused.model["mri_fusion"]["per_side"]["R"]["hip_centre"]
+    assert 0.5 < entry["mri_weight"] < 1.0                  # the MRI is the more certain source here
+    assert fused.model["Rfemur_length_m"] == pytest.approx(
+        fused.model["mri_fusion"]["per_side"]["R"]["femur_length"]["fused_m"], abs=1e-6)
+
+
+def test_gaussian_fusion_is_the_inverse_variance_mean():
+    from mobilebody.mri.fusion import gaussian_fusion
+
+    x, sd = gaussian_fusion([1.0, 2.0], 1.0, [3.0, 6.0], 2.0)
+    np.testing.assert_allclose(x, [(1 / 1 + 3 / 4) / 1.25, (2 + 6 / 4) / 1.25])
+    assert sd == pytest.approx(np.sqrt(1 / 1.25))
+    # Monte-Carlo check: the fused estimate of two noisy measurements has the predicted spread
+    rng = np.random.default_rng(1)
+    a, b = rng.normal(0, 1.0, 20000), rng.normal(0, 3.0, 20000)
+    fused, predicted = gaussian_fusion(a, 1.0, b, 3.0)
+    assert np.std(fused) == pytest.approx(predicted, rel=0.03)
+
+
+def test_landmarks_json_round_trip_and_cli(tmp_path, phantom_case):
+    import json
+
+    from mobilebody.cli import main
+    from mobilebody.mri.fusion import read_landmarks_json
+    from mobilebody.synthetic.mri import write_phantom
+
+    _, phantom, _, landmarks, _ = phantom_case
+    source = write_phantom(phantom, tmp_path / "mri")
+    assert main(["mri", "landmarks", str(source), "--out", str(tmp_path / "lm")]) == 0
+    document = json.loads((tmp_path / "lm" / "landmarks.json").read_text())
+    assert document["orientation"] == "ALS"
+    head = np.array(document["bones"]["femur"]["landmarks"]["femoral_head_centre"]["value"]) / 1000
+    np.testing.assert_allclose(head, landmarks["femur"].landmarks["femoral_head_centre"].value, atol=1e-9)
+    assert (tmp_path / "lm" / "femoral_head_fit.png").stat().st_size > 10000
+    back, orientation = read_landmarks_json(tmp_path / "lm" / "landmarks.json")
+    assert orientation == "ALS"
+    np.testing.assert_allclose(back["pelvis"].landmarks["RASIS"].value, landmarks["pelvis"].landmarks["RASIS"].value,
+                               atol=1e-12)
+    # bad input: a missing source, a C3D file, a wrong orientation code — one line, exit 1
+    assert main(["mri", "landmarks", str(tmp_path / "missing.npz"), "--out", str(tmp_path / "x")]) == 1
+    assert main(["mri", "landmarks", str(source), "--orientation", "RAX", "--out", str(tmp_path / "x")]) == 1
+    assert main(["mri", "landmarks", str(source), "--orientation", "RAS", "--out", str(tmp_path / "x")]) == 1
+
+
+def test_kinematics_with_mri_fusion(tmp_path, phantom_case):
+    import json
+
+    from mobilebody.cli import main
+    from mobilebody.synthetic.lab import write_session
+    from mobilebody.synthetic.mri import write_phantom
+
+    session, phantom, _, _, _ = phantom_case
+    write_session(session, tmp_path)
+    source = write_phantom(phantom, tmp_path / "mri")
+    args = ["kinematics", str(tmp_path / "walk.c3d"), "--static", str(tmp_path / "static.c3d"), "--subject",
+            str(tmp_path / "subject.json"), "--model", "mobilebody", "--no-kinetics", "--mri", str(source),
+            "--out", str(tmp_path / "out")]
+    assert main(args) == 0
+    model = json.loads((tmp_path / "out" / "model.json").read_text())
+    fused = np.array(model["RHJC_pelvis"])
+    assert np.linalg.norm(fused - session.subject.hip_centre[1]) < 0.005
+    assert model["RHJC_source"] == "given (MRI fusion)"
+    assert main(args[:-5] + ["--out", str(tmp_path / "out2")]) == 0          # without --mri: no fusion
+    assert main([a if a != "mobilebody" else "pig" for a in args]) == 1        # Plug-in-Gait takes no MRI
+
+
+def test_bad_inputs_raise_clear_errors():
+    from mobilebody.mri.landmarks import femur_landmarks, orientation_matrix
+    from mobilebody.mri.segmentation import segment_bones
+
+    with pytest.raises(MobileBodyError, match="three letters"):
+        orientation_matrix("RAA")
+    np.testing.assert_array_equal(orientation_matrix("ALS"), np.eye(3))
+    with pytest.raises(MobileBodyError, match="only 10 points"):
+        femur_landmarks(np.zeros((10, 3)))
+    with pytest.raises(MobileBodyError, match="constant intensity"):
+        segment_bones(np.zeros((4, 8, 8)), (0.001, 0.001, 0.001), np.zeros(3))
+    with pytest.raises(MobileBodyError, match="3-D"):
+        segment_bones(np.zeros((8, 8)), (0.001, 0.001, 0.001), np.zeros(3))
+    with pytest.raises(MobileBodyError, match="spacing"):
+        segment_bones(np.ones((4, 8, 8)), (0.001, -1.0, 0.001), np.zeros(3))
+    # a surface that is not a whole femur (a sphere) is refused, not fitted into nonsense
+    rng = np.random.default_rng(0)
+    sphere = rng.normal(size=(2000, 3))
+    sphere = 0.03 * sphere / np.linalg.norm(sphere, axis=1)[:, None]
+    with pytest.raises(MobileBodyError, match="not a whole femur"):
+        femur_landmarks(sphere)
+    assert InputFileError  # the source errors are InputFileErrors (see the CLI test)

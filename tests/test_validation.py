@@ -101,3 +101,19 @@ def test_foot_study(report):
         assert study[side]["ankle_height_rms_mm"] < 20.0
         assert 20.0 <= study[side]["parameters"]["joint_stiffness"] <= 5000.0
     assert (report / "foot_hind_angle.png").exists()
+
+
+def test_mri_fusion_study(report):
+    study = json.loads((report / "summary.json").read_text())["studies"]["MRI fusion"]
+    real = study["real_bones"]
+    assert real["ICL femoral head (sphere), mm"] < 1.0 and real["OpenSim femoral head (sphere), mm"] < 1.0
+    phantom = study["phantom_landmark_error"]
+    assert phantom["femur.femoral_head_centre"]["max"] < 1.5          # issue 10: hip centre within 1.5 mm
+    for name in ("femur.condyle_centre", "foot.ankle_centre", "pelvis.RASIS", "pelvis.LASIS"):
+        assert phantom[name]["max"] < 3.0, name
+    hip = study["hip_centre_error_pelvis_frame_mm"]
+    assert hip["fused (MobileBody + MRI)"] < 5.0 < hip["CTT (MobileBody)"] < hip["Davis (Plug-in-Gait)"]
+    legs = study["right_leg"]
+    assert legs["MobileBody + MRI"]["knee_rms_deg"][0] < legs["MobileBody"]["knee_rms_deg"][0]
+    assert legs["MobileBody + MRI"]["hip_centre_lab_mm"] < legs["MobileBody"]["hip_centre_lab_mm"]
+    assert (report / "mri_fusion_table.png").exists() and (report / "mri_icl_head_fit.png").exists()

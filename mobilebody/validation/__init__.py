@@ -12,6 +12,8 @@ Studies so far:
 * **inverse dynamics** — PiG kinetics against Nexus's moments and powers over stance (btk sets A, B), the
   24-DOF model's eq. 24 torques against the Newton–Euler pass, joint moments against synthetic truth.
 * **foot contact** — the two-segment elastic foot identified by eq. 25 on btk set A (Fig. 9).
+* **MRI fusion** — landmarks on real segmented bones (STAPLE ICL-MRI, OpenSim femur) against their references,
+  on the synthetic MRI phantom against truth, and the fused MobileBody model against the plain one.
 * **preprocessing** — Kalman/RTS smoothing (σ estimated and fixed) against Butterworth with Winter's cut-off
   and central differences, on seeded gait-like signals with known derivatives; noise levels of raw trials.
 
@@ -284,11 +286,18 @@ def _foot(data: Path, progress: Callable[[str], None]) -> StudyResult:
     return foot_study(data, progress)
 
 
+def _mri(data: Path, progress: Callable[[str], None]) -> StudyResult:
+    from .mri_study import mri_fusion_study
+
+    return mri_fusion_study(data, progress)
+
+
 STUDIES: tuple[Study, ...] = (Study("data summary", data_summary), Study("preprocessing", preprocessing),
                               Study("Plug-in-Gait vs Vicon", _pig_vs_vicon),
                               Study("synthetic: Plug-in-Gait vs truth", _synthetic),
                               Study("knee angles", _knee), Study("tibia fluctuation", _tibia),
-                              Study("inverse dynamics", _kinetics), Study("foot contact", _foot))
+                              Study("inverse dynamics", _kinetics), Study("foot contact", _foot),
+                              Study("MRI fusion", _mri))
 
 
 class _Progress:

@@ -1,0 +1,176 @@
+"""Study: MRI fusion (paper §4) — landmarks on real segmented bones against reference implementations, on the
+synthetic MRI phantom against truth, and the fused MobileBody model against the plain one on seeded subjects."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+SEEDS = (0, 1, 2, 3, 4)
+
+#: References from the data READMEs (mm; axes unit vectors): STAPLE's joints of the ICL-MRI subject, and the
+#: OpenSim gait2354 femur whose body origin is the hip centre.
+ICL_REFERENCE = {"hip": (80.24, -26.64, 18.37), "knee": (66.34, -28.26, -409.45), "ankle": (53.76, -29.31, -833.90),
+                 "knee_axis": (0.9995, 0.0326, 0.0013), "ankle_axis": (0.877, -0.480, 0.006)}
+
+
+def _angle(a, b) -> float:
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return float(np.degrees(np.arccos(min(1.0, abs(a @ b) / np.linalg.norm(a) / np.linalg.norm(b)))))
+
+
+def mri_fusion_study(data: Path, progress: Callable[[str], None]):
+    from matplotlib.figure import Figure
+
+    from ..kinematics import PigParameters, calibrate, plug_in_gait
+    from ..kinematics.footup import footup
+    from ..kinematics.frames import rotation_angle
+    from ..kinematics.pig import hip_joint_centre_local
+    from ..mri.fusion import footup_with_mri, mri_model
+    from ..mri.landmarks import extract_landmarks, orientation_matrix
+    from ..mri.segmentation import segment_bones
+    from ..mri.sources import load_mri_source
+    from ..report.mri import head_fit_figure
+    from ..report.summary import table_figure
+    from ..synthetic import generate
+    from ..synthetic.mri import PHANTOM_ORIENTATION, mri_phantom
+    from . import StudyResult
+
+    result = StudyResult("MRI fusion")
+    # ---- real bones against reference implementations
+    progress("ICL-MRI bones (STAPLE)")
+    icl = load_mri_source(data / "staple-icl-mri" / "npz", "RAS")
+    ref = {k: np.asarray(v) / (1.0 if "axis" in k else 1000.0) for k, v in ICL_REFERENCE.items()}
+    femur, foot = icl.landmarks["femur"].landmarks, icl.landmarks["foot"].landmarks
+    real = {"ICL femoral head (sphere), mm": 1000 * np.linalg.norm(femur["femoral_head_centre"].value - ref["hip"]),
+            "ICL femoral head (superquadric), mm": 1000 * np.linalg.norm(
+                femur["femoral_head_centre_superquadric"].value - ref["hip"]),
+            "ICL acetabulum vs STAPLE hip, mm": 1000 * np.linalg.norm(
+                icl.landmarks["pelvis"].landmarks["RHJC"].value - ref["hip"]),
+            "ICL knee centre, mm": 1000 * np.linalg.norm(femur["condyle_centre"].value - ref["knee"]),
+            "ICL knee axis, deg": _angle(femur["knee_axis"].value, ref["knee_axis"]),
+            "ICL ankle centre, mm": 1000 * np.linalg.norm(foot["ankle_centre"].value - ref["ankle"]),
+            "ICL ankle axis, deg": _angle(foot["ankle_axis"].value, ref["ankle_axis"])}
+    progress("OpenSim femur")
+    opensim = load_mri_source(data / "opensim-models" / "Geometry" / "femur_r.vtp", "ASR")
+    head = opensim.landmarks["femur"].landmarks
+    real["OpenSim femoral head (sphere), mm"] = 1000 * np.linalg.norm(head["femoral_head_centre"].value)
+    real["OpenSim femoral head (superquadric), mm"] = 1000 * np.linalg.norm(
+        head["femoral_head_centre_superquadric"].value)
+    result.metrics["real_bones"] = {k: round(float(v), 3) for k, v in real.items()}
+    result.figures["mri_icl_head_fit"] = head_fit_figure(
+        next(v for k, v in icl.surfaces.items() if k.startswith("femur")), icl.landmarks["femur"],
+        orientation_matrix("RAS"), "ICL-MRI femoral head (STAPLE data)")
+
+    # ---- phantom landmarks and fusion on seeded subjects
+    pairs = (("femur", "femoral_head_centre", "RHJC"), ("femur", "femoral_head_centre_superquadric", "RHJC"),
+             ("pelvis", "RHJC", "RHJC"), ("pelvis", "LHJC", "LHJC"), ("femur", "condyle_centre", "RKJC"),
+             ("foot", "ankle_centre", "RAJC"), ("pelvis", "RASIS", "RASIS"), ("pelvis", "LASIS", "LASIS"),
+             ("pelvis", "RPSIS", "RPSIS"), ("pelvis", "LPSIS", "LPSIS"))
+    landmark_errors = {f"{b}.{k}": [] for b, k, _ in pairs}
+    landmark_errors.update({"femur.knee_axis (deg)": [], "foot.ankle_axis (deg)": [], "femur length": []})
+    fusion_rows = {name: [] for name in ("Plug-in-Gait", "MobileBody", "MobileBody + MRI")}
+    hip_local = {name: [] for name in ("Davis (Plug-in-Gait)", "CTT (MobileBody)", "MRI registered",
+                                       "fused (MobileBody + MRI)")}
+    weights, example = [], None
+    for seed in SEEDS:
+        progress(f"synthetic subject {seed}: MRI phantom")
+        session = generate(seed, strides=6)
+        phantom = mri_phantom(session)
+        segmentation = segment_bones(phantom.image, phantom.spacing, phantom.origin)
+        landmarks = extract_landmarks(segmentation.surfaces, "R", PHANTOM_ORIENTATION)
+        truth = phantom.landmarks
+        for b, k, t in pairs:
+            landmark_errors[f"{b}.{k}"].append(1000 * np.linalg.norm(landmarks[b].landmarks[k].value - truth[t]))
+        landmark_errors["femur.knee_axis (deg)"].append(_angle(landmarks["femur"].landmarks["knee_axis"].value,
+                                                               truth["knee_axis"]))
+        landmark_errors["foot.ankle_axis (deg)"].append(_angle(landmarks["foot"].landmarks["ankle_axis"].value,
+                                                               truth["ankle_axis"]))
+        landmark_errors["femur length"].append(1000 * abs(float(landmarks["femur"].landmarks["femur_length"].value)
+                                                          - truth["femur_length"]))
+        progress(f"synthetic subject {seed}: models")
+        parameters = calibrate(session.static, PigParameters.from_subject(session.walk.subject))
+        model = mri_model(landmarks, session.static, parameters, "R", PHANTOM_ORIENTATION)
+        outputs = {"Plug-in-Gait": plug_in_gait(session.walk, parameters),
+                   "MobileBody": footup(session.walk, parameters, static=session.static),
+                   "MobileBody + MRI": footup_with_mri(session.walk, parameters, model, static=session.static)}
+        true_hip = session.subject.hip_centre[1]
+        hip_local["Davis (Plug-in-Gait)"].append(1000 * np.linalg.norm(hip_joint_centre_local(parameters, "R")
+                                                                       - true_hip))
+        hip_local["CTT (MobileBody)"].append(1000 * np.linalg.norm(np.asarray(outputs["MobileBody"].model[
+            "RHJC_pelvis"]) - true_hip))
+        hip_local["MRI registered"].append(1000 * np.linalg.norm(model.hip_centre["R"] - true_hip))
+        hip_local["fused (MobileBody + MRI)"].append(1000 * np.linalg.norm(np.asarray(
+            outputs["MobileBody + MRI"].model["RHJC_pelvis"]) - true_hip))
+        weights.append(outputs["MobileBody + MRI"].model["mri_fusion"]["per_side"]["R"]["hip_centre"]["mri_weight"])
+        for name, out in outputs.items():
+            knee = np.degrees(np.sqrt(np.mean((out.angles["RKneeAngles"] - session.truth["angle_RKneeAngles"]) ** 2,
+                                              axis=0)))
+            tibia = np.degrees(np.sqrt(np.mean(rotation_angle(out.frames["R tibia"], session.truth["R_tibia_R"]) ** 2)))
+            femur_error = np.degrees(np.sqrt(np.mean(rotation_angle(out.frames["R femur"],
+                                                                    session.truth["R_femur_R"]) ** 2)))
+            hip_lab = 1000 * np.mean(np.linalg.norm(out.joint_centres["RHJC"] - session.truth["RHJC"], axis=1))
+            fusion_rows[name].append(list(knee) + [tibia, femur_error, hip_lab])
+        if example is None:
+            example = (session, outputs)
+    lm_mean = {k: (float(np.mean(v)), float(np.max(v))) for k, v in landmark_errors.items()}
+    result.metrics["phantom_landmark_error"] = {k: {"mean": round(m, 3), "max": round(x, 3)}
+                                                for k, (m, x) in lm_mean.items()}
+    hip_mean = {k: float(np.mean(v)) for k, v in hip_local.items()}
+    result.metrics["hip_centre_error_pelvis_frame_mm"] = {k: round(v, 2) for k, v in hip_mean.items()}
+    table = {k: np.mean(v, axis=0) for k, v in fusion_rows.items()}
+    result.metrics["right_leg"] = {k: {"knee_rms_deg": [round(float(x), 3) for x in v[:3]],
+                                       "tibia_orientation_rms_deg": round(float(v[3]), 3),
+                                       "femur_orientation_rms_deg": round(float(v[4]), 3),
+                                       "hip_centre_lab_mm": round(float(v[5]), 2)} for k, v in table.items()}
+    result.metrics["mri_weight_mean"] = round(float(np.mean(weights)), 3)
+
+    result.figures["mri_real_bones_table"] = table_figure(
+        "MRI landmarks on real segmented bones against reference implementations",
+        ["quantity", "error"], [[k, f"{v:.2f}"] for k, v in real.items()],
+        ["ICL-MRI: STAPLE's joint centres/axes (data/staple-icl-mri/README.md); OpenSim femur_r.vtp: the body "
+         "origin is the hip centre.", "The acetabulum and the femoral head are separate spheres (joint space)."],
+        widths=[0.6, 0.3])
+    result.figures["mri_phantom_landmarks_table"] = table_figure(
+        f"MRI phantom: landmarks from the segmented image against truth ({len(SEEDS)} subjects)",
+        ["landmark", "mean error", "max error"],
+        [[k, f"{m:.2f}", f"{x:.2f}"] for k, (m, x) in lm_mean.items()],
+        ["mm unless marked deg; 2 × 2 × 4 mm voxels, T1-like contrast, opencv segmentation of the marrow, "
+         "sub-voxel edges, 2 mm cortical offset.", "Spines: tips of the ilium's corners (2 mm centroid)."],
+        widths=[0.5, 0.2, 0.2])
+    rows = [[k, f"{v:.1f}"] for k, v in hip_mean.items()]
+    rows += [[f"{name}: knee flex / add / rot RMS (deg)", " / ".join(f"{x:.2f}" for x in v[:3])]
+             for name, v in table.items()]
+    rows += [[f"{name}: tibia / femur orientation RMS (deg)", f"{v[3]:.2f} / {v[4]:.2f}"] for name, v in table.items()]
+    rows += [[f"{name}: hip centre in the lab, per frame (mm)", f"{v[5]:.1f}"] for name, v in table.items()]
+    result.figures["mri_fusion_table"] = table_figure(
+        f"MRI fusion on synthetic subjects (right leg, {len(SEEDS)} subjects, STA scale 1)",
+        ["quantity", "value"], [["hip centre error in the pelvis frame (mm)", ""]] + rows,
+        [f"MRI weight of the fused hip centre (mean): {np.mean(weights):.2f}. The lab-frame hip error includes "
+         "the pelvis markers' soft-tissue artefact, which no hip-centre model removes.",
+         "The MobileBody knee is revolute: fusing hip centre and femur length changes flexion, not the secondary "
+         "rotations."], widths=[0.62, 0.3])
+    session, outputs = example
+    fig = Figure(figsize=(8.27, 9))
+    for k, component in enumerate(("flexion", "ab/adduction", "internal rotation")):
+        ax = fig.add_subplot(3, 1, k + 1)
+        ax.plot(session.walk.time, np.degrees(session.truth["angle_RKneeAngles"][:, k]), color="k", lw=2,
+                label="truth (bone)")
+        for name, style in (("Plug-in-Gait", "--"), ("MobileBody", "-"), ("MobileBody + MRI", "-")):
+            ax.plot(session.walk.time, np.degrees(outputs[name].angles["RKneeAngles"][:, k]), style, lw=1,
+                    label=name)
+        ax.set_ylabel(f"R knee {component} (°)")
+        if k == 0:
+            ax.set_title(f"Synthetic subject {session.seed}: knee angles with MRI fusion (paper Fig. 18)",
+                         fontsize=10)
+            ax.legend(fontsize=7)
+    ax.set_xlabel("time (s)")
+    result.figures["mri_knee_angles"] = fig
+    result.headline = [
+        "MRI: femoral head vs references ICL {:.2f} mm, OpenSim {:.2f} mm; hip centre in the pelvis frame: Davis "
+        "{:.1f}, CTT {:.1f}, MRI {:.1f}, fused {:.1f} mm".format(
+            real["ICL femoral head (sphere), mm"], real["OpenSim femoral head (sphere), mm"],
+            *hip_mean.values())]
+    return result

@@ -48,6 +48,10 @@ def test_real_knee_and_ankle_against_staple(icl):
     ankle = icl.landmarks["foot"].landmarks
     assert np.linalg.norm(ankle["ankle_centre"].value - ICL_ANKLE) < 0.002               # 0.9 mm
     assert _angle(ankle["ankle_axis"].value, ICL_ANKLE_AXIS) < 2.0                        # 0.6°
+    # foot contact points (§4.4): heel behind the ankle, first metatarsal head medial of the fifth (RAS: right +x)
+    assert ankle["hindfoot_contact"].value[1] < ankle["ankle_centre"].value[1] - 0.03
+    assert ankle["forefoot_medial_contact"].value[1] > ankle["ankle_centre"].value[1] + 0.06
+    assert ankle["forefoot_medial_contact"].value[0] < ankle["forefoot_lateral_contact"].value[0] - 0.015
     pelvis = icl.landmarks["pelvis"].landmarks
     # the acetabular sphere and the femoral head share a centre (joint space a few mm all round)
     assert np.linalg.norm(pelvis["RHJC"].value - femur["femoral_head_centre"].value) < 0.004

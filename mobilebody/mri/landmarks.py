@@ -477,18 +477,41 @@ def _closest_point_on_line(p0, d0, p1, d1):
 
 # ------------------------------------------------------------------------------------------------- foot §4.4
 def foot_landmarks(talus: np.ndarray, calcaneus: np.ndarray | None = None, side: str = "R",
-                   orientation: str = "RAS") -> BoneLandmarks:
-    """Foot (§4.4, Fig. 17): the upper ankle joint cylinder (axis, radius, centre) from the talar trochlea, and
-    the hind-foot contact point (lowest calcaneus point).  Frame: origin at the centre of the ankle axis, z along
-    it (laterally), x forward in the plane of z and the vertical.  The Chopart/Lisfranc axes and the fore-foot
-    contact points need the midfoot and metatarsal bones separately; they are not extracted."""
+                   orientation: str = "RAS", forefoot: np.ndarray | None = None) -> BoneLandmarks:
+    """Foot (§4.4, Fig. 17): the upper ankle joint cylinder (axis, radius, centre) from the talar trochlea; the
+    hind-foot contact point (lowest calcaneus point); with the fore-foot bones (``forefoot``, or a calcaneus
+    surface that carries the midfoot and metatarsals, as STAPLE's ``calcn``), the medial and lateral fore-foot
+    contact points: the lowest points of the front quarter of the foot, medial and lateral of its long axis.
+    Frame: origin at the centre of the ankle axis, z along it (laterally), x forward in the plane of z and the
+    vertical.  The Chopart and Lisfranc axes (items 3–4) need the tarsal bones one by one; they are not
+    extracted."""
     M = orientation_matrix(orientation)
     lateral = np.array([0.0, 1.0 if side == "L" else -1.0, 0.0])
     t = _clean(talus, "talus") @ M.T
     landmarks = ankle_cylinder(t, lateral, from_talus=True)
+    bones = [b for b in (calcaneus, forefoot) if b is not None]
     if calcaneus is not None:
-        c = _clean(calcaneus, "calcaneus") @ M.T
-        landmarks["hindfoot_contact"] = _point(c[np.argmin(c[:, 2])], 0.002, method="lowest calcaneus point")
+        foot = np.vstack([_clean(b, "foot bone") for b in bones]) @ M.T
+        forward = foot[:, 0]
+        length = np.ptp(forward)
+        heel = foot[forward < forward.min() + 0.3 * min(length, 0.09)]
+        landmarks["hindfoot_contact"] = _point(heel[np.argmin(heel[:, 2])], 0.002,
+                                               method="lowest point of the calcaneal tuberosity")
+        heel_to_ankle = landmarks["ankle_centre"].value[0] - forward.min()
+        # a calcaneus alone ends ~4 cm before the ankle; the metatarsal heads lie 12–16 cm in front of it
+        if length > heel_to_ankle + 0.08:
+            front = foot[forward > forward.max() - 0.25 * length]
+            long_axis = unit(np.array([front[:, 0].mean() - forward.min(), front[:, 1].mean() - foot[:, 1].mean(),
+                                       0.0]))
+            across = (front - front.mean(axis=0)) @ np.cross(np.array([0.0, 0.0, 1.0]), long_axis)
+            medial_sign = -1.0 if side == "L" else 1.0          # left of the long axis is medial on a right foot
+            medial = medial_sign * across
+            # the first and fifth metatarsal heads: the lowest points of the medial and lateral thirds
+            for name, part in (("forefoot_medial_contact", medial > np.percentile(medial, 67)),
+                               ("forefoot_lateral_contact", medial < np.percentile(medial, 33))):
+                q = front[part]
+                if len(q):
+                    landmarks[name] = _point(q[np.argmin(q[:, 2])], 0.003, method="lowest fore-foot point")
     z = landmarks["ankle_axis"].value
     x = unit(np.cross(np.array([0.0, 0.0, 1.0]), z) * (-1.0 if side == "L" else 1.0))
     if x[0] < 0:
@@ -512,7 +535,7 @@ def extract_landmarks(surfaces: dict, side: str = "R", orientation: str = "RAS")
 
     out: dict[str, BoneLandmarks] = {}
     femur, pelvis, tibia = find("femur"), find("pelvis"), find("tibia")
-    talus, calcaneus = find("talus"), find("calcn", "calcaneus")
+    talus, calcaneus, forefoot = find("talus"), find("calcn", "calcaneus"), find("forefoot")
     if femur is not None:
         out["femur"] = femur_landmarks(femur, side, orientation)
     if pelvis is not None:
@@ -524,7 +547,7 @@ def extract_landmarks(surfaces: dict, side: str = "R", orientation: str = "RAS")
     if tibia is not None:
         out["tibia"] = tibia_landmarks(tibia, side, orientation, talus)
     if talus is not None:
-        out["foot"] = foot_landmarks(talus, calcaneus, side, orientation)
+        out["foot"] = foot_landmarks(talus, calcaneus, side, orientation, forefoot)
     if not out:
         raise MobileBodyError(f"no recognised bone among {sorted(surfaces)} (expected pelvis, femur, tibia, talus)")
     return out

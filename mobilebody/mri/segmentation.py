@@ -222,7 +222,8 @@ def label_bones(components: list[dict]) -> dict[str, list[int]]:
 
     Long bones span more than 25 cm: the highest is the femur, the next the tibia.  Components starting above
     the femoral shaft's upper fifth are pelvis (hemipelves, sacrum); below the tibia's distal end the one
-    reaching highest is the talus, the largest remaining one the calcaneus; anything else is ``other``.
+    reaching highest is the talus, the largest remaining one the calcaneus, the others (midfoot, metatarsals)
+    ``forefoot``; anything else is ``other``.
     """
     long_bones = sorted((d for d in components if d["z_max"] - d["z_min"] > 0.25), key=lambda d: -d["z_max"])
     out: dict[str, list[int]] = {}
@@ -250,6 +251,10 @@ def label_bones(components: list[dict]) -> dict[str, list[int]]:
                     calcaneus = max(rest, key=lambda d: d["volume"])
                     out["calcaneus"] = [calcaneus["label"]]
                     used.add(calcaneus["label"])
+                    forefoot = [d["label"] for d in foot if d["label"] not in used]
+                    if forefoot:
+                        out["forefoot"] = forefoot
+                        used.update(forefoot)
     other = [d["label"] for d in components if d["label"] not in used]
     if other:
         out["other"] = other

@@ -1,0 +1,406 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # Fusion of motion and MRI data (paper §4, Figs. 13–18)
+#
+# The paper's §4 adds MRI to the marker model. The bones are segmented in the image stack, functional landmarks
+# (femoral-head centre, knee and ankle axes, pelvic spines) are fitted to the bone surfaces, and the landmarks are
+# registered to the marker model. There they are blended with the motion-capture estimates by Gaussian error
+# interpolation. This notebook goes through each step:
+#
+# 1. a synthetic subject and its **MRI phantom** (`mobilebody.synthetic.mri`), an image stack of the STAPLE ICL-MRI
+#    bones placed on the subject's skeleton, so the true landmarks are known;
+# 2. **segmentation** of the stack into bone surfaces (`mobilebody.mri.segment_bones`);
+# 3. **fitting** of spheres, superquadrics and cylinders to get the landmarks (`mobilebody.mri.extract_landmarks`);
+# 4. the landmark **errors** against the phantom's truth;
+# 5. the same fits on **real bones** (STAPLE ICL-MRI, OpenSim femur) against their published references;
+# 6. **registration and fusion** of the MRI hip centre and femur length into MobileBody
+#    (`mobilebody.mri.fusion`);
+# 7. the **knee angles** with and without fusion (the idea of the paper's Fig. 18).
+#
+# Units: the phantom's scanner frame is the subject's true pelvis frame at the first static frame (X anterior,
+# Y left, Z up, orientation code `"ALS"`). Positions are in metres in the code and in mm in the printouts.
+
+# %%
+import matplotlib.pyplot as plt
+import numpy as np
+from IPython.display import display
+
+from mobilebody.synthetic import generate
+from mobilebody.synthetic.mri import PHANTOM_ORIENTATION, mri_phantom
+
+session = generate(3, strides=6)
+phantom = mri_phantom(session)          # voxelises five bones; takes a few seconds
+image, spacing, origin = phantom.image, phantom.spacing, phantom.origin
+nz, ny, nx = image.shape
+print(f"image {image.shape} (Z, Y, X), voxel {spacing[0] * 1000:.0f} × {spacing[1] * 1000:.0f} × "
+      f"{spacing[2] * 1000:.0f} mm, dtype {image.dtype}")
+
+
+def axis_mm(axis: int) -> tuple[float, float]:
+    """Voxel-edge limits of image axis ``axis`` (0 = x, 1 = y, 2 = z of the scanner frame), mm."""
+    n = (nx, ny, nz)[axis]
+    return (origin[axis] - spacing[axis] / 2) * 1000, (origin[axis] + (n - 0.5) * spacing[axis]) * 1000
+
+
+def index(point: np.ndarray, axis: int) -> int:
+    """Index of the voxel layer along ``axis`` that contains ``point`` (m)."""
+    return int(round((point[axis] - origin[axis]) / spacing[axis]))
+
+
+truth = phantom.landmarks
+i_hip = index(truth["RHJC"], 0)         # coronal slice (constant X) through the true right hip centre
+k_hip = index(truth["RHJC"], 2)         # axial slice (constant Z) through it
+
+# %% [markdown]
+# ## 1. The MRI phantom
+#
+# The contrast is T1-like: marrow bright, cortical shell dark, soft tissue grey, air black, with partial volume
+# and noise. The coronal slice is shown as seen from the front (the subject's right on the left of the image, as
+# radiologists view it). The axial slice is seen from below with anterior up. Both slices pass through the true
+# right hip centre (+).
+
+# %%
+(x0, x1), (y0, y1), (z0, z1) = axis_mm(0), axis_mm(1), axis_mm(2)
+fig, (ax_cor, ax_ax) = plt.subplots(1, 2, figsize=(11, 6.5), gridspec_kw={"width_ratios": [1.0, 1.3]})
+ax_cor.imshow(image[:, :, i_hip], cmap="gray", origin="lower", extent=[y0, y1, z0, z1])
+ax_cor.set_title(f"coronal slice X = {(origin[0] + i_hip * spacing[0]) * 1000:.0f} mm", fontsize=9)
+ax_cor.set_xlabel("Y, left (mm)")
+ax_cor.set_ylabel("Z, superior (mm)")
+ax_ax.imshow(image[k_hip].T, cmap="gray", origin="lower", extent=[y0, y1, x0, x1])
+ax_ax.set_title(f"axial slice Z = {(origin[2] + k_hip * spacing[2]) * 1000:.0f} mm", fontsize=9)
+ax_ax.set_xlabel("Y, left (mm)")
+ax_ax.set_ylabel("X, anterior (mm)")
+for name in ("RHJC", "LHJC", "RKJC", "RAJC"):
+    p = truth[name] * 1000
+    ax_cor.plot(p[1], p[2], "+", color="tab:red", ms=9)
+    ax_cor.annotate(name, (p[1], p[2]), color="tab:red", fontsize=7, xytext=(4, 4), textcoords="offset points")
+ax_ax.plot(truth["RHJC"][1] * 1000, truth["RHJC"][0] * 1000, "+", color="tab:red", ms=9)
+fig.suptitle("MRI phantom of synthetic subject 3 (STAPLE ICL-MRI bones on its skeleton, static pose)")
+fig.tight_layout()
+
+# %% [markdown]
+# ## 2. Segmentation
+#
+# `segment_bones` thresholds the marrow (Otsu), fills each slice, and labels the 3-D connected components. It
+# names them by volume and position (femur, pelvis, tibia, talus, calcaneus, and `other` for what is left). The
+# surface points are sub-voxel marrow edges pushed outward by the cortical thickness, plus the caps at the ends
+# of the components.
+
+# %%
+from mobilebody.mri import segment_bones
+
+seg = segment_bones(image, spacing, origin)
+print(f"marrow threshold {seg.threshold:.0f}, cortical offset {seg.cortical_thickness * 1000:.1f} mm")
+print(f"{'component':10} {'volume (cm³)':>13} {'z range (mm)':>18}")
+for c in seg.components:
+    print(f"{c['name']:10} {c['volume'] * 1e6:13.1f} {c['z_min'] * 1000:8.0f} … {c['z_max'] * 1000:5.0f}")
+print("surface points:", ", ".join(f"{k} {len(v)}" for k, v in seg.surfaces.items()))
+
+# %%
+femur_points = seg.surfaces["femur"]
+fig = plt.figure(figsize=(12, 6))
+ax3d = fig.add_subplot(1, 2, 1, projection="3d")
+sub = femur_points[np.random.default_rng(0).choice(len(femur_points), min(4000, len(femur_points)), replace=False)]
+ax3d.scatter(*(sub.T * 1000), s=0.5, c=sub[:, 2], cmap="viridis")
+ax3d.set_title("(a) scatter plot of the segmented femur (cf. Fig. 13a)", fontsize=9)
+ax3d.set_xlabel("X (mm)", fontsize=7)
+ax3d.set_ylabel("Y (mm)", fontsize=7)
+ax3d.set_zlabel("Z (mm)", fontsize=7)
+ax3d.set_box_aspect(np.ptp(sub, axis=0))
+ax3d.tick_params(labelsize=6)
+
+ax = fig.add_subplot(1, 2, 2)
+ax.imshow(image[k_hip].T, cmap="gray", origin="lower", extent=[y0, y1, x0, x1])
+ys = (origin[1] + spacing[1] * np.arange(ny)) * 1000
+xs = (origin[0] + spacing[0] * np.arange(nx)) * 1000
+z_slice = origin[2] + k_hip * spacing[2]
+for bone, line, dots in (("femur", "tab:orange", "yellow"), ("pelvis", "tab:blue", "cyan")):
+    ax.contour(ys, xs, seg.masks[bone][k_hip].T.astype(float), levels=[0.5], colors=line, linewidths=1.2)
+    pts = seg.surfaces[bone]
+    near = pts[np.abs(pts[:, 2] - z_slice) < spacing[2] / 2] * 1000
+    ax.plot(near[:, 1], near[:, 0], "o", color=dots, ms=2, mew=0)
+    ax.plot([], [], "-", color=line, label=f"{bone}: marrow mask")
+    ax.plot([], [], "o", color=dots, ms=4, label=f"{bone}: surface points")
+ax.set_xlim(truth["RHJC"][1] * 1000 - 70, truth["RHJC"][1] * 1000 + 90)
+ax.set_ylim(truth["RHJC"][0] * 1000 - 70, truth["RHJC"][0] * 1000 + 70)
+ax.set_title(f"(b) segmentation of the axial slice Z = {z_slice * 1000:.0f} mm (right hip)", fontsize=9)
+ax.set_xlabel("Y, left (mm)")
+ax.set_ylabel("X, anterior (mm)")
+ax.legend(fontsize=7, loc="lower right")
+fig.tight_layout()
+
+# %% [markdown]
+# The marrow mask lies on the inner edge of the dark cortical ring. The surface points, offset outward by the
+# cortical thickness, lie on its outer edge, which is the bone surface that the landmark fits need.
+#
+# ## 3. Fitting the landmarks
+#
+# `extract_landmarks` fits the landmarks of each bone:
+#
+# * **femur**: a robust sphere on the head (and, as in the paper's Fig. 13, a superquadric as a second estimate of
+#   its centre), the shaft axis from cross-section centres, a cylinder on the posterior condyles for the knee axis,
+#   the centre between the condyles on that axis, and the femur length from the head centre to the condyle
+#   centre;
+# * **pelvis**: the ASIS and PSIS as tips of the ilium, and spheres in both acetabula (seeded by the femoral
+#   head) as hip centres;
+# * **tibia / foot**: a cylinder on the talar trochlea for the ankle axis and centre.
+#
+# Every landmark carries the fit it comes from and an uncertainty (m, or rad for axes). The fusion turns these
+# uncertainties into weights.
+
+# %%
+from mobilebody.mri import extract_landmarks
+from mobilebody.mri.landmarks import orientation_matrix
+from mobilebody.report.mri import bone_landmarks_figure, head_fit_figure
+
+lm = extract_landmarks(seg.surfaces, "R", PHANTOM_ORIENTATION)
+M = orientation_matrix(PHANTOM_ORIENTATION)       # scanner → patient axes (the identity for "ALS")
+for bone, marks in lm.items():
+    print(f"{bone}:")
+    for name, mark in marks.landmarks.items():
+        if mark.kind == "length":
+            continue
+        value = mark.value * 1000 if mark.kind == "point" else mark.value
+        unit, sd = ("mm", mark.uncertainty * 1000) if mark.kind == "point" else ("", np.degrees(mark.uncertainty))
+        print(f"  {name:34} {mark.kind:5} ({', '.join(f'{v:7.3f}' if mark.kind == 'axis' else f'{v:7.1f}' for v in value)})"
+              f" {unit:2} ± {sd:.2f}{'°' if mark.kind == 'axis' else ' mm'}  [{mark.method}]")
+
+# %%
+head_fit_figure(seg.surfaces["femur"], lm["femur"], M, "phantom femoral head")
+
+# %%
+for bone, points in (("pelvis", seg.surfaces["pelvis"]), ("femur", seg.surfaces["femur"]),
+                     ("tibia", seg.surfaces["tibia"])):
+    display(bone_landmarks_figure(points, lm[bone], M, f"phantom {bone}: functional landmarks"))
+
+# %% [markdown]
+# ## 4. Landmark errors against the phantom's truth
+#
+# Points are compared in the scanner frame (3-D distance). Axes are compared by the angle between the lines,
+# regardless of direction. The last column gives the uncertainty that the fit states for itself.
+
+# %%
+def axis_angle(a, b) -> float:
+    """Angle (°) between two lines (direction-free)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return float(np.degrees(np.arccos(min(1.0, abs(a @ b) / np.linalg.norm(a) / np.linalg.norm(b)))))
+
+
+rows = [("femur", "femoral_head_centre", "RHJC"), ("femur", "femoral_head_centre_superquadric", "RHJC"),
+        ("pelvis", "RHJC", "RHJC"), ("pelvis", "LHJC", "LHJC"), ("femur", "condyle_centre", "RKJC"),
+        ("foot", "ankle_centre", "RAJC"), ("pelvis", "RASIS", "RASIS"), ("pelvis", "LASIS", "LASIS"),
+        ("pelvis", "RPSIS", "RPSIS"), ("pelvis", "LPSIS", "LPSIS"), ("femur", "knee_axis", "knee_axis"),
+        ("tibia", "knee_axis", "knee_axis"), ("foot", "ankle_axis", "ankle_axis"),
+        ("femur", "femoral_head_radius", "femoral_head_radius"), ("femur", "femur_length", "femur_length")]
+print(f"{'MRI landmark':40} {'truth':20} {'error':>9} {'stated σ':>9}")
+for bone, name, key in rows:
+    mark = lm[bone].landmarks[name]
+    if mark.kind == "axis":
+        error, sd, unit = axis_angle(mark.value, truth[key]), np.degrees(mark.uncertainty), "°"
+    elif mark.kind == "point":
+        error, sd, unit = np.linalg.norm(mark.value - truth[key]) * 1000, mark.uncertainty * 1000, "mm"
+    else:
+        error, sd, unit = (float(mark.value) - float(truth[key])) * 1000, mark.uncertainty * 1000, "mm"
+    print(f"{bone + '.' + name:40} {key:20} {error:6.2f} {unit:2} {sd:6.2f} {unit}")
+
+# %% [markdown]
+# The femoral-head centre is the best landmark. The head is a nearly spherical, well-sampled surface, and the
+# sphere and superquadric centres lie within a fraction of a millimetre of the truth. The condyle centre is as
+# good. The acetabular spheres (the hip centres seen from the pelvis) and the ankle centre are off by about
+# 2 mm. The femur length, which the fusion uses, is the distance between two well-determined points and is
+# within a millimetre. The ASIS are within their stated 2 mm. The PSIS are the weakest points: they are tips of
+# a thin bony crest, and one of them exceeds its stated 5 mm.
+#
+# The stated σ of the points is about right. For the axes it is too optimistic. The knee axis from the condyle
+# cylinder is 2.5° off against a stated 0.5°. The ankle axis is 6° off, although the same fit on the undeformed
+# ICL bones agrees with STAPLE to well under a degree (section 5). A likely cause is that the phantom deforms the
+# shank to carry the subject's oblique ankle axis, and that the talus is thinly sampled (a few hundred points on
+# 4 mm slices), but this notebook does not resolve it. The fusion below uses only the hip centre and the femur
+# length, so it is not affected.
+#
+# ## 5. Real bones: STAPLE ICL-MRI and the OpenSim femur
+#
+# The same fits on MRI-segmented surfaces of a real subject (STAPLE's ICL-MRI, RAS frame, mm) and on OpenSim's
+# generic femur (body frame, `"ASR"`: x anterior, y superior, z right), compared with the references. STAPLE's
+# published joint centres and axes come from its own fitting (data/staple-icl-mri/README.md). The OpenSim femur's
+# origin is the hip centre (data/opensim-models/README.md).
+
+# %%
+from mobilebody.datasets import data_dir
+from mobilebody.mri.sources import load_mri_source
+from mobilebody.report.mri import landmark_figures
+
+icl = load_mri_source(data_dir() / "staple-icl-mri" / "npz", "RAS")
+osim = load_mri_source(data_dir() / "opensim-models" / "Geometry" / "femur_r.vtp", "ASR")
+print("ICL surfaces:", ", ".join(f"{k} {len(v)}" for k, v in icl.surfaces.items()))
+
+STAPLE = {"hip": np.array([80.24, -26.64, 18.37]), "knee": np.array([66.34, -28.26, -409.45]),
+          "ankle": np.array([53.76, -29.31, -833.90]), "knee_axis": np.array([0.9995, 0.0326, 0.0013]),
+          "ankle_axis": np.array([0.877, -0.480, 0.006])}
+real = [("ICL femur.femoral_head_centre", icl.landmarks["femur"].landmarks["femoral_head_centre"], "STAPLE hip", STAPLE["hip"]),
+        ("ICL femur.femoral_head_centre_superquadric", icl.landmarks["femur"].landmarks["femoral_head_centre_superquadric"],
+         "STAPLE hip", STAPLE["hip"]),
+        ("ICL pelvis.RHJC (acetabulum)", icl.landmarks["pelvis"].landmarks["RHJC"], "STAPLE hip", STAPLE["hip"]),
+        ("ICL femur.condyle_centre", icl.landmarks["femur"].landmarks["condyle_centre"], "STAPLE knee", STAPLE["knee"]),
+        ("ICL foot.ankle_centre", icl.landmarks["foot"].landmarks["ankle_centre"], "STAPLE ankle", STAPLE["ankle"]),
+        ("ICL femur.knee_axis", icl.landmarks["femur"].landmarks["knee_axis"], "STAPLE knee axis", STAPLE["knee_axis"]),
+        ("ICL foot.ankle_axis", icl.landmarks["foot"].landmarks["ankle_axis"], "STAPLE ankle axis", STAPLE["ankle_axis"]),
+        ("OpenSim femur.femoral_head_centre", osim.landmarks["femur"].landmarks["femoral_head_centre"], "origin", np.zeros(3)),
+        ("OpenSim femur.femoral_head_centre_superquadric",
+         osim.landmarks["femur"].landmarks["femoral_head_centre_superquadric"], "origin", np.zeros(3))]
+print(f"\n{'MRI landmark':48} {'reference':18} {'error':>9}")
+for label, mark, ref_name, ref in real:
+    if mark.kind == "axis":
+        print(f"{label:48} {ref_name:18} {axis_angle(mark.value, ref):6.2f} °")
+    else:
+        print(f"{label:48} {ref_name:18} {np.linalg.norm(mark.value * 1000 - ref):6.2f} mm")
+for name, source in (("ICL", icl), ("OpenSim", osim)):
+    marks = source.landmarks["femur"].landmarks
+    print(f"{name} femoral head radius {float(marks['femoral_head_radius'].value) * 1000:.1f} mm, "
+          f"femur length {float(marks['femur_length'].value) * 1000:.0f} mm")
+
+# %%
+icl_figures = landmark_figures(icl)
+icl_figures["femoral_head_fit"]
+
+# %%
+icl_figures["femur_landmarks"]
+
+# %% [markdown]
+# On both real femurs the fitted head centre lies within a millimetre of the reference (the sphere within
+# 0.4 mm of STAPLE's hip centre on the ICL femur). The knee and ankle centres are within a millimetre of STAPLE's,
+# and the axes within a degree. The acetabular sphere, fitted to the pelvis alone, is about 2 mm from the hip
+# centre, as on the phantom.
+#
+# ## 6. Registration and fusion
+#
+# The MRI landmarks are in the scanner frame, and the marker model works in the pelvis frame that Plug-in-Gait
+# builds from the ASIS and PSIS markers. `mri_model` places virtual markers on the MRI pelvis (each spine plus
+# the soft tissue and the marker radius), builds the same pelvis frame from them, and expresses the MRI hip
+# centres in it. The mismatch between the virtual and the static trial's inter-ASIS distance and pelvic depth is
+# added to the σ of the hip centres.
+#
+# `footup_with_mri` fits MobileBody twice. The first fit is the plain one: its hip centre comes from the centre
+# transformation technique (CTT), and its σ is the scatter of the hip path in the pelvis frame. The hip centre
+# and femur length are then fused with the MRI values by inverse-variance weighting, and the fused values are held
+# fixed in the second fit. Plug-in-Gait's regression hip centre (Davis) is shown for comparison.
+
+# %%
+from mobilebody.kinematics import PigParameters, calibrate, plug_in_gait
+from mobilebody.kinematics.footup import footup
+from mobilebody.kinematics.pig import hip_joint_centre_local
+from mobilebody.mri.fusion import footup_with_mri, mri_model
+
+params = calibrate(session.static, PigParameters.from_subject(session.walk.subject))
+mm = mri_model(lm, session.static, params, "R", PHANTOM_ORIENTATION)
+pig = plug_in_gait(session.walk, params)
+plain = footup(session.walk, params, static=session.static)
+fused = footup_with_mri(session.walk, params, mm, static=session.static)
+fusion = fused.model["mri_fusion"]["per_side"]["R"]
+
+reg = mm.registration
+print(f"registration: inter-ASIS virtual {reg['virtual_inter_asis_m'] * 1000:.1f} mm vs static "
+      f"{reg['static_inter_asis_m'] * 1000:.1f} mm, pelvic depth virtual {reg['virtual_depth_m'] * 1000:.1f} mm vs "
+      f"static {reg['static_depth_m'] * 1000:.1f} mm (mismatch {reg['geometry_mismatch_m'] * 1000:.1f} mm)")
+print(f"MRI weight in the fused right hip centre: {fusion['hip_centre']['mri_weight']:.2f}\n")
+
+true_hip = session.subject.hip_centre[1]          # right hip centre in the pelvis frame, m
+hips = {"Plug-in-Gait (Davis)": (hip_joint_centre_local(params, "R"), np.nan),
+        "MobileBody CTT": (plain.model["RHJC_pelvis"], fusion["hip_centre"]["motion_sd_m"]),
+        "MRI, registered": (mm.hip_centre["R"], mm.hip_centre_sd["R"]),
+        "MobileBody + MRI (fused)": (fused.model["RHJC_pelvis"], fusion["hip_centre"]["sd_m"])}
+hip_errors = {}
+print(f"{'right hip centre':26} {'ΔX':>7} {'ΔY':>7} {'ΔZ':>7} {'|Δ|':>7} {'σ':>6}   (mm, pelvis frame)")
+for name, (centre, sd) in hips.items():
+    delta = (np.asarray(centre) - true_hip) * 1000
+    hip_errors[name] = np.linalg.norm(delta)
+    print(f"{name:26} {delta[0]:7.1f} {delta[1]:7.1f} {delta[2]:7.1f} {hip_errors[name]:7.1f} {sd * 1000:6.1f}")
+
+true_length = float(truth["femur_length"])
+print(f"\n{'right femur length':26} {'value':>7} {'error':>7} {'σ':>6}   (mm)")
+for name, (value, sd) in {"MobileBody (closure)": (fusion["femur_length"]["motion_m"], fusion["femur_length"]["motion_sd_m"]),
+                          "MRI": mm.femur_length["R"],
+                          "MobileBody + MRI (fused)": (fusion["femur_length"]["fused_m"], fusion["femur_length"]["sd_m"])}.items():
+    print(f"{name:26} {value * 1000:7.1f} {(value - true_length) * 1000:7.1f} {sd * 1000:6.1f}")
+
+# %%
+fig, ax = plt.subplots(figsize=(7, 3))
+ax.barh(list(hip_errors)[::-1], list(hip_errors.values())[::-1], color=["tab:green", "tab:purple", "tab:blue", "0.5"])
+for y, value in enumerate(list(hip_errors.values())[::-1]):
+    ax.text(value + 0.2, y, f"{value:.1f} mm", va="center", fontsize=8)
+ax.set_xlim(0, 1.15 * max(hip_errors.values()))
+ax.set_xlabel("3-D error of the right hip centre (mm)")
+ax.set_title("synthetic subject 3: hip-centre error against the truth", fontsize=9)
+fig.tight_layout()
+
+# %% [markdown]
+# On this subject the regression (Davis) hip centre is about 19 mm off. The CTT, which follows the thigh
+# markers and is therefore subject to soft-tissue artefact, halves that error. The registered MRI hip centre is
+# within 3 mm. The femoral-head fit itself is only 0.3 mm off (section 4), so almost all of that error comes from
+# the registration through the skin-covered spines (virtual and static pelvis geometry disagree by about 8 mm).
+# The MRI σ is well below the CTT scatter, so the fusion gives the MRI a weight of about 0.9, and the fused
+# centre has the same 3-D error as the MRI one. The femur length behaves in the same way: the closure estimate
+# is 7 mm too long, and the MRI and fused lengths are within a millimetre.
+#
+# ## 7. Knee angles with and without fusion (cf. Fig. 18)
+#
+# Right knee flexion, ab/adduction and rotation (Vicon conventions) of the walk: the truth, Plug-in-Gait,
+# MobileBody, and MobileBody with the fused hip centre and femur length.
+
+# %%
+time = session.walk.time
+knee = {"truth": np.degrees(np.asarray(session.truth["angle_RKneeAngles"])),
+        "Plug-in-Gait": np.degrees(pig.angles["RKneeAngles"]),
+        "MobileBody": np.degrees(plain.angles["RKneeAngles"]),
+        "MobileBody + MRI": np.degrees(fused.angles["RKneeAngles"])}
+styles = {"truth": dict(color="k", lw=2.5, alpha=0.35), "Plug-in-Gait": dict(color="tab:orange", lw=1),
+          "MobileBody": dict(color="tab:blue", lw=1.2), "MobileBody + MRI": dict(color="tab:green", lw=1.2, ls="--")}
+fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+for c, (ax, label) in enumerate(zip(axes, ("flexion (°)", "ab/adduction (°)", "rotation (°)"))):
+    for name, angles in knee.items():
+        ax.plot(time, angles[:, c], label=name, **styles[name])
+    ax.set_ylabel(label)
+axes[0].legend(fontsize=7, ncol=4, loc="lower center", bbox_to_anchor=(0.5, 1.0))
+axes[-1].set_xlabel("time (s)")
+fig.suptitle("right knee angles, synthetic subject 3", y=1.0)
+fig.tight_layout()
+
+# %%
+knee_rms = {}
+print(f"{'RMS error vs truth (°)':22} {'flexion':>8} {'ab/add':>8} {'rotation':>9}")
+for name in ("Plug-in-Gait", "MobileBody", "MobileBody + MRI"):
+    knee_rms[name] = np.sqrt(np.nanmean((knee[name] - knee["truth"]) ** 2, axis=0))
+    print(f"{name:22} " + " ".join(f"{v:8.2f}" for v in knee_rms[name]))
+change = np.abs(knee["MobileBody + MRI"] - knee["MobileBody"]).max(axis=0)
+print("largest change from the fusion (°):", " / ".join(f"{v:.3g}" for v in change))
+print("peak flexion (°):", ", ".join(f"{name} {angles[:, 0].max():.1f}" for name, angles in knee.items()))
+print("RMS of the true ab/adduction and rotation (°):",
+      " / ".join(f"{v:.2f}" for v in np.sqrt(np.mean(knee["truth"][:, 1:] ** 2, axis=0))))
+
+# %% [markdown]
+# MobileBody's knee is a **revolute** joint, so its ab/adduction and rotation are zero at every frame, with and
+# without fusion (the printed largest change is at round-off level). Their RMS errors are therefore simply the
+# RMS of the true secondary knee motion of the synthetic subject (about 2° and 3.4°). That is smaller than
+# Plug-in-Gait's cross-talk errors, especially in rotation, but it is a limit of the model: MobileBody does not
+# measure these angles.
+#
+# The fusion changes only what it feeds in, namely the hip centre and the femur length. Through the thigh's
+# orientation they move the knee flexion, by up to about 1°. The flexion RMS error drops by about 0.3°, but it
+# remains above Plug-in-Gait's on this subject. Most of the flexion error, in all three models, is at the swing
+# peak: all three reach about 73–74° against the true 64°. The fusion takes only about 0.7° off that peak.
+#
+# So here the MRI brings a far better hip centre and femur length (section 6), but only a small gain in the knee
+# angles. Fixing the model's geometry from the MRI (the idea of the paper's Fig. 18) mainly improves the joint
+# centres. It cannot change the secondary knee rotations of a model that constrains them to zero.

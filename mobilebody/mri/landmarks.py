@@ -20,7 +20,7 @@ from ..kinematics.frames import unit
 from ..kinematics.pig import pelvis_frame
 from .fitting import fit_cylinder, fit_sphere
 
-__all__ = ["Landmark", "BoneLandmarks", "orientation_matrix", "pelvis_landmarks", "femur_landmarks",
+__all__ = ["Landmark", "BoneLandmarks", "orientation_matrix", "pelvis_landmarks", "spine_landmarks", "femur_landmarks",
            "tibia_landmarks", "foot_landmarks", "extract_landmarks"]
 
 _CORNER = np.tan(np.radians(25.0))
@@ -249,19 +249,14 @@ def _clean(points, bone) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------------------------- pelvis §4.1
-def pelvis_landmarks(points: np.ndarray, orientation: str = "RAS", hip_guess: dict | None = None,
-                     head_radius: dict | None = None) -> BoneLandmarks:
-    """Pelvis (§4.1, Fig. 14): both hip joint centres (spheres fitted to the acetabula), ASIS and PSIS.
-
-    ASIS and PSIS: the extreme points forward and backward, tilted 25° upward (the spines are the corners where the
-    anterior and posterior borders of the ilium meet the crest), of the upper half of each hemipelvis (at least
-    40 mm from the mid-sagittal plane, which excludes the sacrum; above its median height, which excludes the pubis
-    and the ischium), in the source axes: a pelvis lying tilted by θ in the scanner moves them along the crest
-    and the anterior border (about 1 mm per degree).  ``hip_guess`` (side → point, source frame, e.g. femoral-head centres) seeds the acetabulum
-    search; otherwise Harrington's regression from the bony ASIS/PSIS does.
-    """
+def spine_landmarks(points: np.ndarray, orientation: str = "RAS") -> dict[str, np.ndarray]:
+    """ASIS and PSIS of a pelvis surface (source frame, m) by the definition of :func:`pelvis_landmarks`."""
     M = orientation_matrix(orientation)
-    p = _clean(points, "pelvis") @ M.T
+    return {k: M.T @ v for k, v in _spines(_clean(points, "pelvis") @ M.T).items()}
+
+
+def _spines(p: np.ndarray) -> dict[str, np.ndarray]:
+    """The spines in patient axes (see :func:`pelvis_landmarks`)."""
     centre = np.median(p, axis=0)
     # the extremes are taken in the source axes: the fixed point "extremes of the frame they span" does not
     # settle on real pelves (it tilts until the posterior extreme is the top of the crest)
@@ -279,7 +274,23 @@ def pelvis_landmarks(points: np.ndarray, orientation: str = "RAS", hip_guess: di
         # each is the centroid of the points within 2 mm of the extreme
         marks[side + "ASIS"] = _tip(upper, np.array([1.0, 0.0, _CORNER]))
         marks[side + "PSIS"] = _tip(upper, np.array([-1.0, 0.0, _CORNER]))
-    world = {k: centre + v for k, v in marks.items()}
+    return {k: centre + v for k, v in marks.items()}
+
+
+def pelvis_landmarks(points: np.ndarray, orientation: str = "RAS", hip_guess: dict | None = None,
+                     head_radius: dict | None = None) -> BoneLandmarks:
+    """Pelvis (§4.1, Fig. 14): both hip joint centres (spheres fitted to the acetabula), ASIS and PSIS.
+
+    ASIS and PSIS: the extreme points forward and backward, tilted 25° upward (the spines are the corners where the
+    anterior and posterior borders of the ilium meet the crest), of the upper half of each hemipelvis (at least
+    40 mm from the mid-sagittal plane, which excludes the sacrum; above its median height, which excludes the pubis
+    and the ischium), in the source axes: a pelvis lying tilted by θ in the scanner moves them along the crest
+    and the anterior border (about 1 mm per degree).  ``hip_guess`` (side → point, source frame, e.g. femoral-head centres) seeds the acetabulum
+    search; otherwise Harrington's regression from the bony ASIS/PSIS does.
+    """
+    M = orientation_matrix(orientation)
+    p = _clean(points, "pelvis") @ M.T
+    world = _spines(p)
     R, origin = _pelvis_axes(world)
     # localisation on the phantom: ASIS about 1.5 mm, PSIS (a flatter crest) 2–8 mm
     landmarks = {k: _point(v, 0.002 if "ASIS" in k else 0.005, method="corner tip of the ilium (source axes)")
@@ -333,12 +344,12 @@ def _acetabulum(points: np.ndarray, guess: np.ndarray, head_radius: float | None
     """Sphere of the acetabular cup near ``guess``.
 
     Candidate shells of radius 18–36 mm (or, with the femoral head's radius, 1–8 mm beyond it: the joint space)
-    are cut from the points around ``guess`` (and around the seeds of a 3 × 3 × 3 grid ``search`` apart) and
+    are cut from the points around ``guess`` (and around six seeds ``search`` away along the axes) and
     refitted; each candidate is scored by the points within 1.5 mm of its sphere — the cup, a large part of a
     sphere, wins over the flatter walls around it.
     """
     if search > 0:
-        offsets = np.stack(np.meshgrid(*[np.array([-search, 0.0, search])] * 3, indexing="ij"), -1).reshape(-1, 3)
+        offsets = np.vstack([np.zeros(3), search * np.eye(3), -search * np.eye(3)])
         fits = []
         for offset in offsets:
             try:

@@ -79,14 +79,23 @@ def voxelise(vertices: np.ndarray, faces: np.ndarray, origin: np.ndarray, spacin
     tri = vertices[faces]                                            # (F, 3, 3)
     zs = origin[2] + spacing[2] * np.arange(nz)
     ys = origin[1] + spacing[1] * np.arange(ny)
+    # triangles sorted by their lowest corner: each slice looks only at those that start below it
+    z_low, z_high = tri[..., 2].min(axis=1), tri[..., 2].max(axis=1)
+    order = np.argsort(z_low)
+    tri, z_low, z_high = tri[order], z_low[order], z_high[order]
     for k, z in enumerate(zs):
-        height = tri[..., 2] - z
+        end = np.searchsorted(z_low, z, side="right")
+        candidates = np.flatnonzero(z_high[:end] >= z)
+        if candidates.size == 0:
+            continue
+        t = tri[candidates]
+        height = t[..., 2] - z
         height = np.where(height == 0, 1e-12, height)                # nudge vertices off the plane
         above = height > 0
         crossing = above.any(axis=1) & ~above.all(axis=1)
         if not crossing.any():
             continue
-        t = tri[crossing]
+        t = t[crossing]
         h = height[crossing]
         points = []
         for a, b in ((0, 1), (1, 2), (2, 0)):                        # the two edges that cross the plane
@@ -321,7 +330,7 @@ def _place_pelvis(vertices: np.ndarray, placed: dict, target: dict, acetabulum_s
     repeated until they sit on the targets (a region's extreme can move to a neighbouring vertex).  The acetabula
     are also scaled about their centres by ``acetabulum_scale`` (the femur's scale over the pelvis's), so the
     joint space round the femoral head stays as in the ICL subject."""
-    from ..mri.landmarks import pelvis_landmarks
+    from ..mri.landmarks import spine_landmarks
 
     out = vertices.copy()
     regions = {"RHJC": (0.04, 0.07), "LHJC": (0.04, 0.07), "RASIS": (0.025, 0.055), "LASIS": (0.025, 0.055),
@@ -339,8 +348,8 @@ def _place_pelvis(vertices: np.ndarray, placed: dict, target: dict, acetabulum_s
             weight_sum += w
         acetabulum_scale = 1.0                          # applied once; later passes only correct the spines
         out = out + displacement / np.maximum(weight_sum, 1.0)[:, None]
-        found = pelvis_landmarks(out, "ALS", hip_guess={"R": target["RHJC"], "L": target["LHJC"]}).landmarks
-        current = {k: (found[k].value if "HJC" not in k else target[k]) for k in regions}
+        found = spine_landmarks(out, "ALS")
+        current = {k: (found[k] if "HJC" not in k else target[k]) for k in regions}
         if max(np.linalg.norm(current[k] - target[k]) for k in regions) < 2e-4:
             break
     return out

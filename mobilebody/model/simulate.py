@@ -1,0 +1,340 @@
+"""Forward dynamics of the 24-DOF lower body with two elastic feet on the floor (paper §3.1–3.2): the measured
+walk re-simulated in Exudyn.
+
+Model.  The 24-DOF ``ObjectKinematicTree`` of :class:`~mobilebody.model.lowerbody.LowerBody` (pelvis free joint,
+hips, knees, ankles as three revolute joints each) plus, per foot, a fore-foot link on a revolute joint about the
+lateral axis at Δr₃ with the identified joint stiffness (the element of :mod:`.foot`; the kinematic tree's joint
+P control with zero offset is a linear torsional spring, so the cubic stiffening is not carried over), and two
+circle-plane penalty contacts (``ObjectConnectorRollingDiscPenalty``: radius R₂ at Δr₂ on the hind foot, R₁ at Δr₁
+on the fore foot, regularised Coulomb friction).  The contact's normal law is linear: its stiffness is the secant
+of the identified Hunt–Crossley law at half body weight.
+
+Drive.  Every coordinate gets the inverse-dynamics generalised force of eq. 24 at that instant (feed-forward, from
+the measured motion and ground reactions) plus a PD tracking controller towards the measured coordinates — the
+kinematic tree's own joint P/D control, with the offsets moved along the measured trajectory every step.  The six
+pelvis coordinates have no muscles: their PD terms are residual forces (the "hand of god" of tracking simulations,
+as OpenSim's residual actuators); they are reported so that their size can be judged.
+
+Safety.  The run stops with :class:`SimulationError` naming the time and the state when a coordinate leaves the
+measured trajectory by more than ``divergence`` (pelvis 0.15 m, joints 45°), a contact penetrates more than
+``penetration`` or the solver fails; it never hangs (a fixed step count).
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import MobileBodyError
+from .foot import ElasticFoot
+
+__all__ = ["SimulationError", "SimulationResult", "simulate_walk", "TrackingGains", "neutral_foot_rotation"]
+
+G = 9.81
+
+
+class SimulationError(MobileBodyError):
+    """A forward simulation diverged, penetrated the floor or failed to converge (message: time and state)."""
+
+
+@dataclass(frozen=True)
+class TrackingGains:
+    """PD gains per coordinate group (SI: N/m, N·s/m for the pelvis translations; N·m/rad, N·m·s/rad else),
+    scaled by body mass / 75 kg."""
+
+    pelvis_translation: tuple = (2.0e4, 1.5e3)
+    pelvis_rotation: tuple = (2.0e3, 1.5e2)
+    hip: tuple = (6.0e2, 3.0e1)
+    knee: tuple = (6.0e2, 3.0e1)
+    ankle: tuple = (4.0e2, 2.0e1)
+    fore_foot_damping: float = 2.0
+
+
+@dataclass
+class SimulationResult:
+    time: np.ndarray                     # (T,) s
+    q: np.ndarray                        # (T, 26) simulated coordinates (24 model + 2 fore-foot joints)
+    q_reference: np.ndarray              # (T, 24) measured
+    contact_normal: dict                 # side → (T, 2) normal forces of the hind and fore circle, N
+    grf_measured: dict                   # side → (T, 3) measured ground reaction on the subject, N
+    residual_force: np.ndarray           # (T, 6) pelvis PD terms (N, N·m): what the residual actuators supplied
+    wall_time: float                     # s
+    real_time_factor: float              # simulated time / wall time
+    metrics: dict = field(default_factory=dict)
+
+
+def _secant_stiffness(foot: ElasticFoot, load: float) -> float:
+    """Linear stiffness with the same deflection as the Hunt–Crossley law ``k δ^e`` at ``load``."""
+    if foot.contact_exponent == 1.0:
+        return foot.contact_stiffness
+    deflection = (load / foot.contact_stiffness) ** (1.0 / foot.contact_exponent)
+    return load / deflection
+
+
+def _foot_offsets(foot: ElasticFoot, K_to_link: np.ndarray) -> dict:
+    """The element's offsets (given in K: x along the heading, z up, in the neutral pose) in the foot link's
+    frame (``K_to_link`` rotates K coordinates into it); the fore circle's is relative to the joint."""
+    def to_link(x, z):
+        return K_to_link @ np.array([x, 0.0, z])
+
+    return {"hind": to_link(foot.hind_circle_x, foot.hind_circle_z), "joint": to_link(foot.joint_x, foot.joint_z),
+            "fore": to_link(foot.fore_circle_x, foot.fore_circle_z)}
+
+
+def neutral_foot_rotation(static_trial, static_result, side: str) -> np.ndarray:
+    """Rotation from the foot element's frame K in the neutral pose (x along the heel→toe heading, z up; the
+    static trial) to the 24-DOF model's foot frame, averaged over the static trial."""
+    from .inverse_dynamics import FOOT_TO_MODEL
+
+    heel, toe = static_trial.marker(side + "HEE"), static_trial.marker(side + "TOE")
+    heading = toe - heel
+    heading[:, 2] = 0.0
+    heading /= np.linalg.norm(heading, axis=1)[:, None]
+    up = np.broadcast_to([0.0, 0.0, 1.0], heading.shape)
+    K = np.stack([heading, np.cross(up, heading), up], axis=-1)
+    link = static_result.frames[f"{side} foot"] @ FOOT_TO_MODEL
+    M = np.nanmean(np.swapaxes(link, 1, 2) @ K, axis=0)
+    U, _, Vt = np.linalg.svd(M)
+    return U @ Vt
+
+
+def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot], *, start: int, stop: int,
+                  plates=None, step: float = 1e-3, gains: TrackingGains = TrackingGains(), friction: float = 0.8,
+                  foot_rotation: dict | None = None, divergence: tuple = (0.15, np.radians(45.0)),
+                  penetration: float = 0.04, contact_stiffness: float | None = None, friction_zone: float = 0.02,
+                  tolerance: float = 1e-6, modified_newton: bool = True) -> SimulationResult:
+    """Forward simulation of ``trial`` samples ``start``..``stop`` (indices) from the measured state there.
+
+    ``result``: the kinematics (:func:`~mobilebody.kinematics.plug_in_gait`) giving the 24 coordinates;
+    ``feet``: side → identified :class:`ElasticFoot`; ``foot_rotation``: side → rotation from the element's frame
+    K to the model's foot frame (:func:`neutral_foot_rotation`; default: identity).
+    """
+    import exudyn as exu
+    from exudyn.itemInterface import (MarkerBodyRigid, MarkerKinematicTreeRigid, NodeGenericData,
+                                      ObjectConnectorRollingDiscPenalty, ObjectGround)
+    from exudyn.utilities import RigidBodyInertia, TreeLink
+
+    from ..kinematics.frames import time_derivatives
+    from .inverse_dynamics import assign_plates, lower_body_from_kinematics, model_inverse_dynamics
+
+    exu.config.printToConsole = False
+    if plates is None:
+        plates = trial.force_plates_at_marker_rate()
+    if plates is None:
+        raise MobileBodyError(f"{trial.source}: no force plates: the simulation is driven by inverse dynamics")
+    if not 0 <= start < stop <= trial.n_frames - 2:
+        raise MobileBodyError(f"{trial.source}: simulation window {start}..{stop} outside the trial's "
+                              f"{trial.n_frames} samples (the last two have no inverse dynamics)")
+    body = lower_body_from_kinematics(trial, result, body_mass)
+    dynamics = model_inverse_dynamics(trial, result, body_mass, plates, body=body)
+    q_ref, Q_ref = dynamics.q, dynamics.residuals
+    qd_ref = time_derivatives(q_ref, 1.0 / trial.rate)[0]
+    window = slice(start, stop + 1)
+    if not (np.isfinite(q_ref[window]).all() and np.isfinite(Q_ref[window]).all()):
+        bad = start + int(np.flatnonzero(~(np.isfinite(q_ref[window]).all(axis=1)
+                                           & np.isfinite(Q_ref[window]).all(axis=1)))[0])
+        raise MobileBodyError(f"{trial.source}: no kinematics or inverse dynamics at frame "
+                              f"{trial.frames[bad]}: choose a window with complete data")
+    t_samples = trial.time - trial.time[start]
+    scale = body_mass / 75.0
+    rotation = foot_rotation or {}
+
+    SC = exu.SystemContainer()
+    mbs = SC.AddSystem()
+    JT = exu.JointType
+    links = []
+
+    def inertia(segment, mass=None):
+        if segment is None:
+            return RigidBodyInertia(mass=0.0, inertiaTensor=np.zeros((3, 3)), com=[0, 0, 0], inertiaTensorAtCOM=True)
+        return RigidBodyInertia(mass=segment.mass, inertiaTensor=np.diag(segment.inertia), com=list(segment.com),
+                                inertiaTensorAtCOM=True)
+
+    def add(joint, parent, link_inertia=None, offset=None):
+        links.append(TreeLink(linkInertia=link_inertia if link_inertia is not None else inertia(None),
+                              jointType=joint, parent=parent,
+                              jointHT=exu.HT(translation=list(offset)) if offset is not None else exu.HT(),
+                              graphicsDataList=[]))
+        return len(links) - 1
+
+    p = add(JT.PrismaticX, -1)
+    p = add(JT.PrismaticY, p)
+    p = add(JT.PrismaticZ, p)
+    p = add(JT.RevoluteZ, p)
+    p = add(JT.RevoluteX, p)
+    pelvis = add(JT.RevoluteY, p, inertia(body.pelvis))
+    foot_links, fore_links, offsets = [], [], {}
+    for i, side in enumerate("LR"):
+        p = add(JT.RevoluteY, pelvis, None, body.hip[i])
+        p = add(JT.RevoluteX, p)
+        thigh = add(JT.RevoluteZ, p, inertia(body.thigh[i]))
+        p = add(JT.RevoluteY, thigh, None, [0, 0, -body.femur_length[i]])
+        p = add(JT.RevoluteX, p)
+        shank = add(JT.RevoluteZ, p, inertia(body.shank[i]))
+        p = add(JT.RevoluteY, shank, None, [0, 0, -body.tibia_length[i]])
+        p = add(JT.RevoluteX, p)
+        foot_links.append(add(JT.RevoluteZ, p, inertia(body.foot[i])))
+    for i, side in enumerate("LR"):
+        offsets[side] = _foot_offsets(feet[side], rotation.get(side, np.eye(3)))
+        fore_mass = max(feet[side].fore_mass, 0.05)
+        fore_links.append(add(JT.RevoluteY, foot_links[i], RigidBodyInertia(
+            mass=fore_mass, inertiaTensor=np.eye(3) * fore_mass * 0.03 ** 2, com=[0.03, 0, 0],
+            inertiaTensorAtCOM=True), offsets[side]["joint"]))
+    n = len(links)
+    P = np.zeros(n)
+    D = np.zeros(n)
+    groups = [(slice(0, 3), gains.pelvis_translation), (slice(3, 6), gains.pelvis_rotation)]
+    for i in range(2):
+        base = 6 + 9 * i
+        groups += [(slice(base, base + 3), gains.hip), (slice(base + 3, base + 6), gains.knee),
+                   (slice(base + 6, base + 9), gains.ankle)]
+    for cols, (kp, kd) in groups:
+        P[cols], D[cols] = kp * scale, kd * scale
+    for i, side in enumerate("LR"):
+        P[24 + i] = feet[side].joint_stiffness
+        D[24 + i] = gains.fore_foot_damping
+
+    q0 = np.concatenate([q_ref[start], np.zeros(2)])
+    qd0 = np.concatenate([qd_ref[start], np.zeros(2)])
+    oKT = mbs.CreateKinematicTree(listOfTreeLinks=links, referenceCoordinates=np.zeros(n),
+                                  initialCoordinates=q0, initialCoordinates_t=qd0, gravity=[0, 0, -G],
+                                  baseGraphicsDataList=[])
+    for name, value in (("jointPositionOffsetVector", q0), ("jointVelocityOffsetVector", qd0),
+                        ("jointForceVector", np.zeros(n)), ("jointPControlVector", P), ("jointDControlVector", D)):
+        mbs.SetObjectParameter(oKT, name, value)
+    kt_node = mbs.GetObjectParameter(oKT, "nodeNumber")
+    ground = mbs.AddObject(ObjectGround())
+    m_ground = mbs.AddMarker(MarkerBodyRigid(bodyNumber=ground, localPosition=[0, 0, 0]))
+    contact_sensors = {}
+    load = 0.5 * body_mass * G
+    for i, side in enumerate("LR"):
+        foot = feet[side]
+        for name, link, centre, radius in (("hind", foot_links[i], offsets[side]["hind"], foot.hind_radius),
+                                           ("fore", fore_links[i], offsets[side]["fore"], foot.fore_radius)):
+            marker = mbs.AddMarker(MarkerKinematicTreeRigid(objectNumber=oKT, linkNumber=link,
+                                                            localPosition=list(centre)))
+            node = mbs.AddNode(NodeGenericData(initialCoordinates=[0, 0, 0], numberOfDataCoordinates=3))
+            stiffness = contact_stiffness or _secant_stiffness(foot, load)
+            contact = mbs.AddObject(ObjectConnectorRollingDiscPenalty(
+                markerNumbers=[m_ground, marker], nodeNumber=node, discRadius=radius, discAxis=[0, 1, 0],
+                planeNormal=[0, 0, 1], contactStiffness=stiffness, contactDamping=0.05 * np.sqrt(stiffness *
+                                                                                                   body_mass),
+                dryFriction=[friction, friction], dryFrictionProportionalZone=friction_zone, useLinearProportionalZone=True))
+            contact_sensors[(side, name)] = (contact, stiffness, radius)
+
+    steps = int(round((t_samples[stop] - t_samples[start]) / step))
+    record_t, record_q, record_contact, record_residual = [], [], {k: [] for k in contact_sensors}, []
+    failure = {}
+
+    def reference_at(t):
+        u = np.interp(t, t_samples[window], np.arange(start, stop + 1))
+        k = min(int(np.floor(u)), stop - 1)
+        w = u - k
+        return ((1 - w) * q_ref[k] + w * q_ref[k + 1], (1 - w) * qd_ref[k] + w * qd_ref[k + 1],
+                (1 - w) * Q_ref[k] + w * Q_ref[k + 1])
+
+    def pre_step(mbs_, t):
+        try:
+            return _pre_step(mbs_, t)
+        except Exception as error:       # an exception inside a user function would surface as a bare solver error
+            failure.update(reason=f"{type(error).__name__}: {error}", t=t, q=np.full(n, np.nan))
+            return False
+
+    def _pre_step(mbs_, t):
+        q_r, qd_r, Q_r = reference_at(t)
+        mbs_.SetObjectParameter(oKT, "jointPositionOffsetVector", np.concatenate([q_r, np.zeros(2)]))
+        mbs_.SetObjectParameter(oKT, "jointVelocityOffsetVector", np.concatenate([qd_r, np.zeros(2)]))
+        mbs_.SetObjectParameter(oKT, "jointForceVector", np.concatenate([Q_r, np.zeros(2)]))
+        q = np.asarray(mbs_.GetNodeOutput(kt_node, exu.OutputVariableType.Coordinates))
+        qd = np.asarray(mbs_.GetNodeOutput(kt_node, exu.OutputVariableType.Coordinates_t))
+        error = q[:24] - q_r
+        record_t.append(t)
+        record_q.append(q.copy())
+        record_residual.append(P[:6] * (-error[:6]) + D[:6] * (qd_r[:6] - qd[:6]))
+        for key, (contact, stiffness, radius) in contact_sensors.items():
+            local = np.asarray(mbs_.GetObjectOutput(contact, exu.OutputVariableType.ForceLocal))
+            record_contact[key].append(float(local[2]))
+            if local[2] > stiffness * penetration:
+                failure.update(reason=f"the {key[0]} {key[1]}-foot circle penetrates the floor by "
+                                      f"{1000 * local[2] / stiffness:.0f} mm", t=t, q=q)
+                return False
+        worst = np.abs(error) / np.concatenate([np.full(3, divergence[0]), np.full(21, divergence[1])])
+        if worst.max() > 1.0 or not np.isfinite(q).all():
+            j = int(np.nanargmax(worst))
+            from .lowerbody import COORDINATES
+
+            failure.update(reason=f"{COORDINATES[j]} left the measured trajectory by "
+                                  f"{abs(error[j]) * (1.0 if j < 3 else np.degrees(1.0)):.3g} "
+                                  f"{'m' if j < 3 else 'deg'}", t=t, q=q)
+            return False
+        return True
+
+    mbs.SetPreStepUserFunction(pre_step)
+    mbs.Assemble()
+    ss = exu.SimulationSettings()
+    ss.solution.file.write = False
+    ss.timeIntegration.verboseMode = 0
+    ss.timeIntegration.endTime = float(t_samples[stop] - t_samples[start])
+    ss.timeIntegration.startTime = 0.0
+    ss.timeIntegration.numberOfSteps = steps
+    ss.timeIntegration.newton.useModifiedNewton = modified_newton
+    ss.timeIntegration.newton.relativeTolerance = tolerance
+    ss.timeIntegration.newton.maxIterations = 25
+    ss.timeIntegration.stepInformation = 0
+    ss.timeIntegration.generalizedAlpha.spectralRadius = 0.8
+    t_offset = float(trial.time[start])     # solver time runs from the window's start (t_samples); reports use
+    wall = _time.perf_counter()
+    try:
+        ok = mbs.SolveDynamic(ss)
+    except Exception as error:   # exudyn raises its own solver error types; report time and state
+        at = record_t[-1] if record_t else 0.0
+        raise SimulationError(f"{trial.source}: forward simulation failed at t = {at + t_offset:.3f} s "
+                              f"(frame {trial.frames[start] + int(round(at * trial.rate))}): "
+                              f"{str(error).splitlines()[0] if str(error) else type(error).__name__}") from None
+    wall = _time.perf_counter() - wall
+    solver_statistics = {}
+    try:
+        it = mbs.sys["dynamicSolver"].it
+        solver_statistics = {"newton_steps": int(it.newtonStepsCount), "jacobians": int(it.newtonJacobiCount)}
+    except (KeyError, AttributeError, TypeError):
+        pass
+    if failure:
+        frame = trial.frames[start] + int(round(failure["t"] * trial.rate))
+        q = failure["q"]
+        raise SimulationError(f"{trial.source}: forward simulation stopped at t = {failure['t'] + t_offset:.3f} s (frame "
+                              f"{frame}): {failure['reason']}; pelvis at ({q[0]:.3f}, {q[1]:.3f}, {q[2]:.3f}) m")
+    if ok is False:
+        raise SimulationError(f"{trial.source}: forward simulation did not reach the end of the window")
+    t_rec = np.asarray(record_t)
+    q_rec = np.asarray(record_q)
+    # the measured ground reactions at the recorded instants
+    ground, _, _ = assign_plates(trial, plates)
+    grf = {s: np.stack([np.interp(t_rec, t_samples, ground["force"][s][:, k]) for k in range(3)], axis=-1)
+           for s in "LR"}
+    normals = {s: np.column_stack([record_contact[(s, "hind")], record_contact[(s, "fore")]]) for s in "LR"}
+    duration = float(ss.timeIntegration.endTime)
+    result_ = SimulationResult(t_rec + t_offset, q_rec, np.stack([np.interp(t_rec, t_samples, q_ref[:, k])
+                                                                  for k in range(24)], axis=-1),
+                               normals, grf, np.asarray(record_residual), wall, duration / wall)
+    result_.metrics = _metrics(result_, body_mass)
+    result_.metrics.update(solver_statistics, steps=steps)
+    return result_
+
+
+def _metrics(r: SimulationResult, body_mass: float) -> dict:
+    weight = body_mass * G
+    out = {"duration_s": float(r.time[-1] - r.time[0]), "real_time_factor": float(r.real_time_factor)}
+    for s in "LR":
+        simulated = r.contact_normal[s].sum(axis=1)
+        measured = r.grf_measured[s][:, 2]
+        out[s] = {"vertical_grf_rms_N": float(np.sqrt(np.mean((simulated - measured) ** 2))),
+                  "vertical_grf_rms_bw": float(np.sqrt(np.mean((simulated - measured) ** 2)) / weight),
+                  "peak_simulated_bw": float(simulated.max() / weight), "peak_measured_bw": float(measured.max() / weight)}
+    error = r.q[:, :24] - r.q_reference
+    out["pelvis_tracking_rms_m"] = float(np.sqrt(np.mean(error[:, :3] ** 2)))
+    out["joint_tracking_rms_deg"] = float(np.degrees(np.sqrt(np.mean(error[:, 6:] ** 2))))
+    out["residual_force_rms_bw"] = float(np.sqrt(np.mean(np.sum(r.residual_force[:, :3] ** 2, axis=1))) / weight)
+    out["residual_torque_rms_nm"] = float(np.sqrt(np.mean(np.sum(r.residual_force[:, 3:] ** 2, axis=1))))
+    return out

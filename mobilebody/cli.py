@@ -436,6 +436,96 @@ def _run_foot(args: argparse.Namespace) -> int:
     return 0
 
 
+# ------------------------------------------------------------------------------------------------- simulate
+def _args_simulate(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("motion", type=Path, help="the motion trial (.c3d) with force plates")
+    parser.add_argument("--static", type=Path, required=True, help="static trial (.c3d): the feet's neutral pose")
+    parser.add_argument("--subject", type=Path, help="subject measurements (.vsk, .mp, .json, .toml)")
+    parser.add_argument("--marker-diameter", type=float, help="marker diameter in mm")
+    parser.add_argument("--flat-foot", choices=("none", "both", "left", "right"), help="Plug-in-Gait flat-foot option")
+    parser.add_argument("--start", type=int, help="first frame (Vicon numbering; default: a gait cycle on a plate)")
+    parser.add_argument("--stop", type=int, help="last frame")
+    parser.add_argument("--step", type=float, default=2.0, help="time step, ms (default 2)")
+    parser.add_argument("--out", type=Path, required=True,
+                        help="output folder (foot_parameters.json, simulation.json, simulation.csv, simulation.png)")
+
+
+def _run_simulate(args: argparse.Namespace) -> int:
+    import json
+
+    from .io import read_c3d, write_csv
+    from .io._atomic import atomic_output, check_not_input
+    from .kinematics.output import run_pig
+    from .model.inverse_dynamics import leg_inverse_dynamics
+    from .model.lowerbody import COORDINATES
+    from .model.simulate import identified_feet, neutral_foot_rotation, simulate_walk, simulation_window
+
+    if (args.start is None) != (args.stop is None):
+        raise MobileBodyError("give both --start and --stop (Vicon frame numbers), or neither")
+    if not args.step > 0:
+        raise MobileBodyError(f"--step must be a positive time step in ms, got {args.step}")
+    diameter = args.marker_diameter / 1000.0 if args.marker_diameter is not None else None
+    options = dict(marker_diameter=diameter, flat_foot=args.flat_foot, model="pig")
+    run = run_pig(args.motion, args.static, args.subject, **options)
+    plates = read_c3d(args.motion).force_plates_at_marker_rate()
+    if plates is None:
+        raise MobileBodyError(f"{args.motion}: no force plates: the simulation is driven by inverse dynamics")
+    static_run = run_pig(args.static, args.static, args.subject, **options)
+    mass = run.result.parameters.body_mass
+    if not mass > 0:
+        raise SubjectParameterError(f"{args.motion}: Bodymass is {mass}: give it in --subject")
+    trial = run.trial
+    out = Path(args.out)
+    names = ("foot_parameters.json", "simulation.json", "simulation.csv", "simulation.png")
+    for name in names:
+        check_not_input(out / name, [args.motion, args.static])
+    kinetics = leg_inverse_dynamics(trial, run.result, mass, plates)
+    feet, notes = identified_feet(trial, run.result, kinetics, static_run.trial, static_run.result, mass)
+    rotation = {s: neutral_foot_rotation(static_run.trial, static_run.result, s) for s in "LR"}
+    if args.start is not None:
+        start, stop, side = args.start - trial.first_frame, args.stop - trial.first_frame, "-"
+    else:
+        start, stop, side = simulation_window(trial, plates)
+    print(f"simulating frames {trial.frames[start]}–{trial.frames[stop]} "
+          f"({trial.time[stop] - trial.time[start]:.2f} s{'' if side == '-' else f', a {side} gait cycle'})")
+    result = simulate_walk(trial, run.result, mass, feet, start=start, stop=stop, plates=plates,
+                           step=args.step / 1000.0, foot_rotation=rotation)
+    out.mkdir(parents=True, exist_ok=True)
+    from dataclasses import asdict
+
+    with atomic_output(out / names[0]) as temporary:
+        temporary.write_text(json.dumps({"source": str(args.motion), "units": "SI (m, N·m/rad, N/m^e)",
+                                         **{s: {"parameters": asdict(feet[s]), **notes[s]} for s in "LR"}},
+                                        indent=1, default=float) + "\n")
+    with atomic_output(out / names[1]) as temporary:
+        temporary.write_text(json.dumps({"source": str(args.motion), "first_frame": int(trial.frames[start]),
+                                         "last_frame": int(trial.frames[stop]), **result.metrics}, indent=1) + "\n")
+    table = {"time": result.time}
+    for k, name in enumerate(list(COORDINATES) + ["L_forefoot_ry", "R_forefoot_ry"]):
+        table[name] = result.q[:, k]
+    for s in "LR":
+        table[f"{s}_hind_contact_N"] = result.contact_normal[s][:, 0]
+        table[f"{s}_fore_contact_N"] = result.contact_normal[s][:, 1]
+        table[f"{s}_grf_vertical_measured_N"] = result.grf_measured[s][:, 2]
+    for k, name in enumerate(COORDINATES[:6]):
+        table[f"residual_{name}"] = result.residual_force[:, k]
+    write_csv(out / names[2], table, precision=8)
+    from .report.simulation import simulation_figure
+
+    with atomic_output(out / names[3]) as temporary:
+        simulation_figure(result, mass, f"{args.motion.name}: forward simulation").savefig(temporary, format="png",
+                                                                                          dpi=100)
+    m = result.metrics
+    for s in "LR":
+        print(f"{s} foot: {'identified' if notes[s]['identified'] else 'default element (' + notes[s]['reason'] + ')'}"
+              f"; vertical GRF RMS {m[s]['vertical_grf_rms_N']:.0f} N ({m[s]['vertical_grf_rms_bw']:.2f} BW) over "
+              f"{100 * m[s]['compared_fraction']:.0f} % of the samples")
+    print(f"tracking RMS: pelvis {m['pelvis_tracking_rms_m'] * 1000:.1f} mm, joints {m['joint_tracking_rms_deg']:.2f} deg; "
+          f"pelvis residual force RMS {m['residual_force_rms_bw']:.2f} BW; real-time factor {m['real_time_factor']:.2f}")
+    print(f"wrote {', '.join(names)} to {out}")
+    return 0
+
+
 # ------------------------------------------------------------------------------------------------- validate
 def _args_validate(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=Path("reports"), help="output folder (default: reports/)")
@@ -465,6 +555,8 @@ COMMANDS: dict[str, tuple[str, Callable, Callable]] = {
              _args_foot, _run_foot),
     "mri": ("MRI bones: functional landmarks (paper §4) of an image stack or bone surfaces: landmarks.json, PNGs",
             _args_mri, _run_mri),
+    "simulate": ("forward dynamics of the 24-DOF model with two elastic feet on the floor, tracking the measured "
+                 "walk: GRF compared", _args_simulate, _run_simulate),
     "validate": ("scripted validation run on the bundled data; PDF/PNG reports and summary.json",
                  _args_validate, _run_validate),
 }

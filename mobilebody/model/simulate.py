@@ -30,7 +30,8 @@ import numpy as np
 from ..errors import MobileBodyError
 from .foot import ElasticFoot
 
-__all__ = ["SimulationError", "SimulationResult", "simulate_walk", "TrackingGains", "neutral_foot_rotation"]
+__all__ = ["SimulationError", "SimulationResult", "simulate_walk", "TrackingGains", "neutral_foot_rotation",
+           "identified_feet", "simulation_window"]
 
 G = 9.81
 
@@ -101,15 +102,20 @@ def neutral_foot_rotation(static_trial, static_result, side: str) -> np.ndarray:
 
 
 def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot], *, start: int, stop: int,
-                  plates=None, step: float = 1e-3, gains: TrackingGains = TrackingGains(), friction: float = 0.8,
+                  plates=None, step: float = 2e-3, gains: TrackingGains = TrackingGains(), friction: float = 0.8,
                   foot_rotation: dict | None = None, divergence: tuple = (0.15, np.radians(45.0)),
-                  penetration: float = 0.04, contact_stiffness: float | None = None, friction_zone: float = 0.02,
-                  tolerance: float = 1e-6, modified_newton: bool = True) -> SimulationResult:
+                  penetration: float = 0.04, contact_stiffness: float | str = "heel pad", friction_zone: float = 0.05,
+                  tolerance: float = 1e-5, modified_newton: bool = True, settle: float = 0.05) -> SimulationResult:
     """Forward simulation of ``trial`` samples ``start``..``stop`` (indices) from the measured state there.
 
     ``result``: the kinematics (:func:`~mobilebody.kinematics.plug_in_gait`) giving the 24 coordinates;
     ``feet``: side → identified :class:`ElasticFoot`; ``foot_rotation``: side → rotation from the element's frame
     K to the model's foot frame (:func:`neutral_foot_rotation`; default: identity).
+    ``contact_stiffness`` (N/m, linear): ``"heel pad"`` (default) — body weight over 4 mm, the compression of the
+    heel's soft tissue; ``"identified"`` — the secant of the identified Hunt–Crossley law at half body weight
+    (about 5e5 N/m: stiffer, so a millimetre of kinematic mismatch is 500 N, and ~8× slower); or a number.
+    The first ``settle`` seconds (the start from the measured state) and the samples where a foot stands off
+    the force plates are left out of the GRF comparison.
     """
     import exudyn as exu
     from exudyn.itemInterface import (MarkerBodyRigid, MarkerKinematicTreeRigid, NodeGenericData,
@@ -216,7 +222,12 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
             marker = mbs.AddMarker(MarkerKinematicTreeRigid(objectNumber=oKT, linkNumber=link,
                                                             localPosition=list(centre)))
             node = mbs.AddNode(NodeGenericData(initialCoordinates=[0, 0, 0], numberOfDataCoordinates=3))
-            stiffness = contact_stiffness or _secant_stiffness(foot, load)
+            if contact_stiffness == "heel pad":
+                stiffness = body_mass * G / 0.004
+            elif contact_stiffness == "identified":
+                stiffness = _secant_stiffness(foot, load)
+            else:
+                stiffness = float(contact_stiffness)
             contact = mbs.AddObject(ObjectConnectorRollingDiscPenalty(
                 markerNumbers=[m_ground, marker], nodeNumber=node, discRadius=radius, discAxis=[0, 1, 0],
                 planeNormal=[0, 0, 1], contactStiffness=stiffness, contactDamping=0.05 * np.sqrt(stiffness *
@@ -318,23 +329,81 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     result_ = SimulationResult(t_rec + t_offset, q_rec, np.stack([np.interp(t_rec, t_samples, q_ref[:, k])
                                                                   for k in range(24)], axis=-1),
                                normals, grf, np.asarray(record_residual), wall, duration / wall)
-    result_.metrics = _metrics(result_, body_mass)
+    result_.metrics = _metrics(result_, body_mass, _known_grf(trial, plates, t_rec, t_samples, settle))
     result_.metrics.update(solver_statistics, steps=steps)
     return result_
 
 
-def _metrics(r: SimulationResult, body_mass: float) -> dict:
+def _known_grf(trial, plates, t_rec, t_samples, settle: float) -> dict:
+    """Per side, the recorded instants where the measured vertical GRF is known: after ``settle`` s, and either
+    on a plate or in swing (a stance off the plates has an unmeasured load)."""
+    from ..validation.gait import gait_events
+    from .inverse_dynamics import assign_plates
+
+    events = gait_events(trial)
+    ground, _, _ = assign_plates(trial, plates)
+    sample = np.clip(np.round(np.interp(t_rec, t_samples, np.arange(len(t_samples)))).astype(int), 0,
+                     trial.n_frames - 1)
+    out = {}
+    for s in "LR":
+        stance = np.zeros(trial.n_frames, bool)
+        for a in events.strikes[s]:
+            later = events.offs[s][events.offs[s] > a]
+            stance[a:(later[0] if later.size else trial.n_frames)] = True
+        on_plate = ground["force"][s][:, 2] > 20.0
+        known = on_plate | ~stance
+        out[s] = known[sample] & (t_rec >= settle)
+    return out
+
+
+def _metrics(r: SimulationResult, body_mass: float, known: dict) -> dict:
     weight = body_mass * G
     out = {"duration_s": float(r.time[-1] - r.time[0]), "real_time_factor": float(r.real_time_factor)}
     for s in "LR":
-        simulated = r.contact_normal[s].sum(axis=1)
-        measured = r.grf_measured[s][:, 2]
-        out[s] = {"vertical_grf_rms_N": float(np.sqrt(np.mean((simulated - measured) ** 2))),
-                  "vertical_grf_rms_bw": float(np.sqrt(np.mean((simulated - measured) ** 2)) / weight),
-                  "peak_simulated_bw": float(simulated.max() / weight), "peak_measured_bw": float(measured.max() / weight)}
+        mask = known[s]
+        simulated = r.contact_normal[s].sum(axis=1)[mask]
+        measured = r.grf_measured[s][mask, 2]
+        rms = float(np.sqrt(np.mean((simulated - measured) ** 2))) if mask.any() else float("nan")
+        out[s] = {"vertical_grf_rms_N": rms, "vertical_grf_rms_bw": rms / weight,
+                  "compared_fraction": float(mask.mean()),
+                  "peak_simulated_bw": float(simulated.max() / weight) if mask.any() else float("nan"),
+                  "peak_measured_bw": float(measured.max() / weight) if mask.any() else float("nan")}
     error = r.q[:, :24] - r.q_reference
     out["pelvis_tracking_rms_m"] = float(np.sqrt(np.mean(error[:, :3] ** 2)))
     out["joint_tracking_rms_deg"] = float(np.degrees(np.sqrt(np.mean(error[:, 6:] ** 2))))
     out["residual_force_rms_bw"] = float(np.sqrt(np.mean(np.sum(r.residual_force[:, :3] ** 2, axis=1))) / weight)
     out["residual_torque_rms_nm"] = float(np.sqrt(np.mean(np.sum(r.residual_force[:, 3:] ** 2, axis=1))))
     return out
+
+
+def identified_feet(trial, result, kinetics, static_trial, static_result, body_mass: float) -> tuple[dict, dict]:
+    """Both feet identified by eq. 25 from their stance on a force plate (:func:`.foot.identify_stance`); a foot
+    without a plate stance keeps the default element (reported in the second dict)."""
+    from .foot import LoopClosureError, identify_stance, stance_data
+
+    feet, notes = {}, {}
+    for side in "LR":
+        try:
+            fit = identify_stance(stance_data(trial, result, kinetics, static_trial, static_result, side), body_mass)
+            feet[side] = fit.foot
+            notes[side] = {"identified": True, "hind_angle_rms_deg": float(np.degrees(fit.angle_rms))}
+        except LoopClosureError as error:
+            feet[side] = ElasticFoot()
+            notes[side] = {"identified": False, "reason": str(error)}
+    return feet, notes
+
+
+def simulation_window(trial, plates) -> tuple[int, int, str]:
+    """The first gait cycle (foot strike to foot strike of one side) during which that foot stands on a plate:
+    sample indices and the side."""
+    from ..validation.gait import cycles, gait_events
+    from .inverse_dynamics import assign_plates
+
+    events = gait_events(trial)
+    ground, _, _ = assign_plates(trial, plates)
+    for side in "RL":
+        on_plate = ground["force"][side][:, 2] > 20.0
+        for a, b in cycles(events, side):
+            if on_plate[a:b].any() and b <= trial.n_frames - 3 and a >= 2:
+                return a, b, side
+    raise MobileBodyError(f"{trial.source}: no complete gait cycle with a foot on a force plate")

@@ -1,0 +1,91 @@
+"""Forward simulation of the 24-DOF model with two elastic feet (issue: foot forward dynamics)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mobilebody.errors import MobileBodyError
+
+
+@pytest.fixture(scope="module")
+def set_a():
+    from mobilebody.datasets import data_dir
+    from mobilebody.kinematics import plug_in_gait
+    from mobilebody.model.foot import initial_foot, stance_data
+    from mobilebody.model.inverse_dynamics import leg_inverse_dynamics
+    from mobilebody.model.simulate import neutral_foot_rotation
+    from mobilebody.validation.pig_study import CASES, load_case
+
+    motion, static, p = load_case(data_dir(), CASES[1], force_plates=True)
+    pig, static_pig = plug_in_gait(motion, p), plug_in_gait(static, p, static=True)
+    kinetics = leg_inverse_dynamics(motion, pig, p.body_mass)
+    # the starting geometry of eq. 25 (circles spanning the COP path): identification itself is tested elsewhere
+    feet = {s: initial_foot(stance_data(motion, pig, kinetics, static, static_pig, s), p.body_mass) for s in "LR"}
+    rotation = {s: neutral_foot_rotation(static, static_pig, s) for s in "LR"}
+    return motion, static, static_pig, p, pig, feet, rotation
+
+
+def test_walks_a_gait_cycle_and_reproduces_the_ground_reaction(set_a):
+    from mobilebody.model.simulate import simulate_walk, simulation_window
+
+    motion, _, _, p, pig, feet, rotation = set_a
+    plates = motion.force_plates_at_marker_rate()
+    start, stop, side = simulation_window(motion, plates)
+    assert motion.time[stop] - motion.time[start] > 0.9                   # a whole cycle (1.03 s)
+    result = simulate_walk(motion, pig, p.body_mass, feet, start=start, stop=stop, plates=plates,
+                           foot_rotation=rotation)
+    m = result.metrics
+    assert result.time[-1] - result.time[0] == pytest.approx(motion.time[stop] - motion.time[start], abs=0.005)
+    assert m["pelvis_tracking_rms_m"] < 0.02 and m["joint_tracking_rms_deg"] < 6.0
+    for s in "LR":      # measured with the identified feet: 0.35 / 0.38 BW
+        assert m[s]["vertical_grf_rms_bw"] < 0.6, s
+        assert m[s]["compared_fraction"] > 0.8
+    # the stance foot carries the body: over its plate stance the simulated load is 0.6–1.4 of the measured one
+    weight = p.body_mass * 9.81
+    stance = result.grf_measured[side][:, 2] > 0.5 * weight
+    ratio = result.contact_normal[side][stance].sum() / result.grf_measured[side][stance, 2].sum()
+    assert 0.6 < ratio < 1.4
+
+
+def test_quiet_standing_balances_body_weight(set_a):
+    """Newton's second law on the static trial: contact forces plus the pelvis residual carry the weight."""
+    from mobilebody.model.simulate import simulate_walk
+
+    from mobilebody import datasets
+    from mobilebody.io import read_c3d
+    from mobilebody.validation.pig_study import CASES
+
+    _, static, static_pig, p, _, feet, rotation = set_a
+    plates = read_c3d(datasets.path(CASES[1][2])).force_plates_at_marker_rate()
+    assert plates is not None
+    result = simulate_walk(static, static_pig, p.body_mass, feet, start=20, stop=70, plates=plates,
+                           foot_rotation=rotation)
+    weight = p.body_mass * 9.81
+    late = result.time - result.time[0] > 0.2                              # after the start transient
+    vertical = sum(result.contact_normal[s].sum(axis=1) for s in "LR") + result.residual_force[:, 2]
+    assert np.mean(vertical[late]) == pytest.approx(weight, rel=0.05)
+    # the feet, not the residual, carry it
+    assert np.mean(sum(result.contact_normal[s].sum(axis=1) for s in "LR")[late]) > 0.7 * weight
+
+
+def test_a_penetrating_foot_stops_with_time_and_state(set_a):
+    from dataclasses import replace
+
+    from mobilebody.model.simulate import SimulationError, simulate_walk
+
+    motion, _, _, p, pig, feet, rotation = set_a
+    sunk = {s: replace(f, hind_circle_z=f.hind_circle_z - 0.08) for s, f in feet.items()}
+    with pytest.raises(SimulationError, match=r"stopped at t = \d+\.\d+ s \(frame \d+\).*penetrates"):
+        simulate_walk(motion, pig, p.body_mass, sunk, start=107, stop=140, foot_rotation=rotation)
+    with pytest.raises(MobileBodyError, match="window"):
+        simulate_walk(motion, pig, p.body_mass, feet, start=300, stop=400)
+
+
+def test_simulate_cli_errors(tmp_path):
+    from mobilebody.cli import main
+    from mobilebody.datasets import data_dir
+
+    static = data_dir() / "btkdata" / "PiG_Calibration-FlatFoot-Full.c3d"
+    assert main(["simulate", str(tmp_path / "missing.c3d"), "--static", str(static), "--out", str(tmp_path)]) == 1
+    assert main(["simulate", str(static), "--static", str(static), "--start", "10", "--out", str(tmp_path)]) == 1

@@ -168,3 +168,45 @@ fig.tight_layout()
 # covariance at the optimum; some are as large as the parameters themselves and others vanish, a sign that one
 # stance of ankle height and hind-foot angle (without the fore-foot angle) leaves that matrix close to singular:
 # they say which parameters are poorly determined rather than by how much.
+
+# %% [markdown]
+# ## Forward dynamics: the 24-DOF model walks a gait cycle on two elastic feet
+#
+# `simulate_walk` builds the 24-DOF kinematic tree with a fore-foot joint per foot and the four circle-plane
+# contacts, starts from the measured state at a right foot strike and integrates one gait cycle in Exudyn. Every
+# coordinate is driven by its inverse-dynamics generalised force (eq. 24, feed-forward) plus a PD tracking
+# controller towards the measured coordinates; the pelvis has no muscles, so its PD terms are residual forces,
+# plotted below so their size can be judged. The left foot uses the parameters identified above; the right foot
+# keeps the starting geometry of eq. 25 (circles spanning its COP path) to keep the notebook quick.
+
+# %%
+from mobilebody.model.foot import initial_foot
+from mobilebody.model.simulate import neutral_foot_rotation, simulate_walk, simulation_window
+from mobilebody.report.simulation import simulation_figure
+
+plates = motion.force_plates_at_marker_rate()
+feet = {SIDE: fit.foot}
+for other in "LR":
+    if other not in feet:
+        feet[other] = initial_foot(stance_data(motion, pig, kin, static, static_pig, other), cal.body_mass)
+rotation = {s: neutral_foot_rotation(static, static_pig, s) for s in "LR"}
+start, stop, cycle_side = simulation_window(motion, plates)
+simulation = simulate_walk(motion, pig, cal.body_mass, feet, start=start, stop=stop, plates=plates,
+                           foot_rotation=rotation)
+m = simulation.metrics
+print(f"{cycle_side} gait cycle, frames {motion.frames[start]}–{motion.frames[stop]}: real-time factor "
+      f"{m['real_time_factor']:.2f}")
+for s in "LR":
+    print(f"{s}: vertical GRF RMS {m[s]['vertical_grf_rms_N']:.0f} N ({m[s]['vertical_grf_rms_bw']:.2f} BW) over "
+          f"{100 * m[s]['compared_fraction']:.0f} % of the samples")
+print(f"tracking RMS pelvis {m['pelvis_tracking_rms_m'] * 1000:.1f} mm, joints {m['joint_tracking_rms_deg']:.2f}°; "
+      f"pelvis residual force RMS {m['residual_force_rms_bw']:.2f} BW")
+simulation_figure(simulation, cal.body_mass, "btk set A: forward simulation")
+
+# %% [markdown]
+# The model completes the cycle without falling and the stance feet carry loads of the measured size, but the
+# curves show what a tracking simulation with a linear contact law does: force transients at each foot strike
+# (the measured foot trajectory brings the circle onto the floor faster than a heel pad would), load shared
+# between the circles differently from the plate's single resultant, and pelvis residual forces of a few tenths of
+# body weight — also where a foot stands off the plates, whose load the inverse dynamics never saw. The samples
+# of such off-plate stances and the first 50 ms are left out of the RMS.

@@ -117,3 +117,12 @@ def test_mri_fusion_study(report):
     assert legs["MobileBody + MRI"]["knee_rms_deg"][0] < legs["MobileBody"]["knee_rms_deg"][0]
     assert legs["MobileBody + MRI"]["hip_centre_lab_mm"] < legs["MobileBody"]["hip_centre_lab_mm"]
     assert (report / "mri_fusion_table.png").exists() and (report / "mri_icl_head_fit.png").exists()
+
+
+def test_forward_simulation_in_the_foot_study(report):
+    simulation = json.loads((report / "summary.json").read_text())["studies"]["foot contact"]["simulation"]
+    assert simulation["duration_s"] > 0.9                          # a whole gait cycle
+    for side in "LR":
+        assert simulation[side]["vertical_grf_rms_bw"] < 0.6      # measured 0.35 / 0.38
+    assert simulation["joint_tracking_rms_deg"] < 6.0
+    assert (report / "foot_simulation.png").exists()

@@ -26,11 +26,12 @@ def foot_study(data: Path, progress: Callable[[str], None]):
     pig, static_pig = plug_in_gait(motion, p), plug_in_gait(static, p, static=True)
     kinetics = leg_inverse_dynamics(motion, pig, p.body_mass)
     fig = Figure(figsize=(8.27, 9))
-    rows = []
+    rows, feet = [], {}
     for k, side in enumerate("LR"):
         progress(f"foot {side}")
         stance = stance_data(motion, pig, kinetics, static, static_pig, side)
         fit = identify_stance(stance, p.body_mass)
+        feet[side] = fit.foot
         time = motion.time[stance.frames]
         ax = fig.add_subplot(2, 1, k + 1)
         ax.plot(time, np.degrees(stance.hind_angle), "k", lw=2, alpha=0.5, label="measured (heel → ankle line)")
@@ -54,8 +55,22 @@ def foot_study(data: Path, progress: Callable[[str], None]):
         ["Design vector: fore-foot joint stiffness, forward offsets of the circles and the joint, joint and circle "
          "heights; std from the Gauss–Newton covariance at the optimum. Paper's tolerance: 5° RMS."],
         widths=[0.08, 0.3, 0.2, 0.2, 0.15])
+    progress("forward simulation")
+    from ..model.simulate import neutral_foot_rotation, simulate_walk, simulation_window
+    from ..report.simulation import simulation_figure
+
+    plates = motion.force_plates_at_marker_rate()
+    start, stop, _ = simulation_window(motion, plates)
+    simulation = simulate_walk(motion, pig, p.body_mass, feet, start=start, stop=stop, plates=plates,
+                               foot_rotation={s: neutral_foot_rotation(static, static_pig, s) for s in "LR"})
+    result.metrics["simulation"] = {k: v for k, v in simulation.metrics.items()}
+    result.figures["foot_simulation"] = simulation_figure(
+        simulation, p.body_mass, f"{label}: forward simulation of a gait cycle, identified feet")
     worst = max(result.metrics[s]["hind_angle_rms_deg"] for s in "LR")
     result.metrics["worst_hind_angle_rms_deg"] = worst
+    sim = result.metrics["simulation"]
     result.headline = [f"Elastic foot (btk A): hind-foot angle RMS L {result.metrics['L']['hind_angle_rms_deg']:.2f}°"
-                       f", R {result.metrics['R']['hind_angle_rms_deg']:.2f}° (paper: within 5°)"]
+                       f", R {result.metrics['R']['hind_angle_rms_deg']:.2f}° (paper: within 5°)",
+                       f"forward simulation of a gait cycle: vertical GRF RMS L {sim['L']['vertical_grf_rms_bw']:.2f}, "
+                       f"R {sim['R']['vertical_grf_rms_bw']:.2f} BW; real-time factor {sim['real_time_factor']:.2f}"]
     return result

@@ -355,12 +355,35 @@ def _run_report(args: argparse.Namespace) -> int:
 
 
 # ----------------------------------------------------------------------------------------------------- foot
-def _args_foot(parser: argparse.ArgumentParser) -> None:
+def _plate_trial_arguments(parser: argparse.ArgumentParser) -> None:
+    """Motion trial on force plates, its static trial and the Plug-in-Gait options (``foot``, ``simulate``)."""
     parser.add_argument("motion", type=Path, help="the motion trial (.c3d) with force plates")
-    parser.add_argument("--static", type=Path, required=True, help="static trial (.c3d): the foot's neutral pose")
+    parser.add_argument("--static", type=Path, required=True, help="static trial (.c3d): the feet's neutral pose")
     parser.add_argument("--subject", type=Path, help="subject measurements (.vsk, .mp, .json, .toml)")
     parser.add_argument("--marker-diameter", type=float, help="marker diameter in mm")
     parser.add_argument("--flat-foot", choices=("none", "both", "left", "right"), help="Plug-in-Gait flat-foot option")
+
+
+def _plate_trial(args: argparse.Namespace, purpose: str):
+    """Plug-in-Gait on the motion and the static trial, the plates at marker rate and the body mass."""
+    from .io import read_c3d
+    from .kinematics.output import run_pig
+
+    diameter = args.marker_diameter / 1000.0 if args.marker_diameter is not None else None
+    options = dict(marker_diameter=diameter, flat_foot=args.flat_foot, model="pig")
+    run = run_pig(args.motion, args.static, args.subject, **options)
+    plates = read_c3d(args.motion).force_plates_at_marker_rate()
+    if plates is None:
+        raise MobileBodyError(f"{args.motion}: no force plates: {purpose}")
+    mass = run.result.parameters.body_mass
+    if not mass > 0:
+        raise SubjectParameterError(f"{args.motion}: Bodymass is {mass}: give it in --subject")
+    static_run = run_pig(args.static, args.static, args.subject, **options)
+    return run, static_run, plates, mass
+
+
+def _args_foot(parser: argparse.ArgumentParser) -> None:
+    _plate_trial_arguments(parser)
     parser.add_argument("--side", choices=("L", "R", "both"), default="both", help="which foot (default both)")
     parser.add_argument("--out", type=Path, required=True,
                         help="output folder (foot_parameters.json, foot_stance.csv, foot_hind_angle.png)")
@@ -369,22 +392,12 @@ def _args_foot(parser: argparse.ArgumentParser) -> None:
 def _run_foot(args: argparse.Namespace) -> int:
     import json
 
-    from .io import read_c3d, write_csv
+    from .io import write_csv
     from .io._atomic import atomic_output, check_not_input
-    from .kinematics.output import run_pig
     from .model.foot import contact_forces, geometry, identify_stance, stance_data
     from .model.inverse_dynamics import leg_inverse_dynamics
 
-    diameter = args.marker_diameter / 1000.0 if args.marker_diameter is not None else None
-    options = dict(marker_diameter=diameter, flat_foot=args.flat_foot, model="pig")
-    run = run_pig(args.motion, args.static, args.subject, **options)
-    static_run = run_pig(args.static, args.static, args.subject, **options)
-    plates = read_c3d(args.motion).force_plates_at_marker_rate()
-    if plates is None:
-        raise MobileBodyError(f"{args.motion}: no force plates: the foot is identified from stance on a plate")
-    mass = run.result.parameters.body_mass
-    if not mass > 0:
-        raise SubjectParameterError(f"{args.motion}: Bodymass is {mass}: give it in --subject")
+    run, static_run, plates, mass = _plate_trial(args, "the foot is identified from stance on a plate")
     kinetics = leg_inverse_dynamics(run.trial, run.result, mass, plates)
     out = Path(args.out)
     targets = [out / n for n in ("foot_parameters.json", "foot_stance.csv", "foot_hind_angle.png")]
@@ -438,11 +451,7 @@ def _run_foot(args: argparse.Namespace) -> int:
 
 # ------------------------------------------------------------------------------------------------- simulate
 def _args_simulate(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("motion", type=Path, help="the motion trial (.c3d) with force plates")
-    parser.add_argument("--static", type=Path, required=True, help="static trial (.c3d): the feet's neutral pose")
-    parser.add_argument("--subject", type=Path, help="subject measurements (.vsk, .mp, .json, .toml)")
-    parser.add_argument("--marker-diameter", type=float, help="marker diameter in mm")
-    parser.add_argument("--flat-foot", choices=("none", "both", "left", "right"), help="Plug-in-Gait flat-foot option")
+    _plate_trial_arguments(parser)
     parser.add_argument("--start", type=int, help="first frame (Vicon numbering; default: a gait cycle on a plate)")
     parser.add_argument("--stop", type=int, help="last frame")
     parser.add_argument("--step", type=float, default=2.0, help="time step, ms (default 2)")
@@ -453,9 +462,8 @@ def _args_simulate(parser: argparse.ArgumentParser) -> None:
 def _run_simulate(args: argparse.Namespace) -> int:
     import json
 
-    from .io import read_c3d, write_csv
+    from .io import write_csv
     from .io._atomic import atomic_output, check_not_input
-    from .kinematics.output import run_pig
     from .model.inverse_dynamics import leg_inverse_dynamics
     from .model.lowerbody import COORDINATES
     from .model.simulate import identified_feet, neutral_foot_rotation, simulate_walk, simulation_window
@@ -464,16 +472,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
         raise MobileBodyError("give both --start and --stop (Vicon frame numbers), or neither")
     if not args.step > 0:
         raise MobileBodyError(f"--step must be a positive time step in ms, got {args.step}")
-    diameter = args.marker_diameter / 1000.0 if args.marker_diameter is not None else None
-    options = dict(marker_diameter=diameter, flat_foot=args.flat_foot, model="pig")
-    run = run_pig(args.motion, args.static, args.subject, **options)
-    plates = read_c3d(args.motion).force_plates_at_marker_rate()
-    if plates is None:
-        raise MobileBodyError(f"{args.motion}: no force plates: the simulation is driven by inverse dynamics")
-    static_run = run_pig(args.static, args.static, args.subject, **options)
-    mass = run.result.parameters.body_mass
-    if not mass > 0:
-        raise SubjectParameterError(f"{args.motion}: Bodymass is {mass}: give it in --subject")
+    run, static_run, plates, mass = _plate_trial(args, "the simulation is driven by inverse dynamics")
     trial = run.trial
     out = Path(args.out)
     names = ("foot_parameters.json", "simulation.json", "simulation.csv", "simulation.png")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mobilebody.model.kinetostatics import Chain, FrameState, MassElement, Prismatic, Revolute, RigidLink, Wrench
+from mobilebody.model.kinetostatics import Chain, FrameState, Prismatic, Revolute, RigidLink, Wrench
 from mobilebody.model.lowerbody import ExudynLowerBody, kinetostatic_inverse_dynamics, standard_lower_body
 
 X, Y, Z = np.eye(3)

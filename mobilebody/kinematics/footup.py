@@ -232,7 +232,6 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
 
     # closure: the hip centre (pelvis-fixed) and the femur length that best close both leg chains — each knee
     # centre must lie at the femur length from the hip, and the hip in the leg plane (normal u through the knee)
-    Rp_t = np.swapaxes(R_pelvis, 1, 2)
     for s in SIDES:
         leg = legs[s]
         good = ~leg["singular"] & np.isfinite(leg["knee"]).all(axis=1) & np.isfinite(R_pelvis).all(axis=(1, 2))

@@ -15,7 +15,7 @@ import numpy as np
 from .kinetostatics import Chain, FrameState, MassElement, Prismatic, Revolute, RigidLink, Wrench
 
 __all__ = ["Segment", "LowerBody", "standard_lower_body", "kinetostatic_inverse_dynamics", "ExudynLowerBody",
-           "COORDINATES"]
+           "COORDINATES", "tree_links"]
 
 X, Y, Z = np.eye(3)
 
@@ -100,51 +100,65 @@ def kinetostatic_inverse_dynamics(body: LowerBody, q: np.ndarray, qd: np.ndarray
     return Q
 
 
+def _inertia(segment: Segment | None):
+    from exudyn.utilities import RigidBodyInertia
+
+    if segment is None:
+        return RigidBodyInertia(mass=0.0, inertiaTensor=np.zeros((3, 3)), com=[0, 0, 0], inertiaTensorAtCOM=True)
+    return RigidBodyInertia(mass=segment.mass, inertiaTensor=np.diag(segment.inertia), com=list(segment.com),
+                            inertiaTensorAtCOM=True)
+
+
+def tree_links(body: LowerBody, extra: list | None = None) -> tuple[list, list[int]]:
+    """Exudyn ``TreeLink`` list of the 24-DOF model (coordinates in the order of ``COORDINATES``) and the link
+    indices of the two feet.  ``extra``: further links ``(joint type, parent link, RigidBodyInertia, offset)``
+    appended after the 24 (e.g. fore feet on the foot links)."""
+    import exudyn as exu
+    from exudyn.utilities import TreeLink
+
+    JT = exu.JointType
+    links = []
+
+    def add(joint, parent, link_inertia=None, offset=None):
+        links.append(TreeLink(linkInertia=link_inertia if link_inertia is not None else _inertia(None),
+                              jointType=joint, parent=parent,
+                              jointHT=exu.HT(translation=list(offset)) if offset is not None else exu.HT(),
+                              graphicsDataList=[]))
+        return len(links) - 1
+
+    p = add(JT.PrismaticX, -1)
+    p = add(JT.PrismaticY, p)
+    p = add(JT.PrismaticZ, p)
+    p = add(JT.RevoluteZ, p)
+    p = add(JT.RevoluteX, p)
+    pelvis = add(JT.RevoluteY, p, _inertia(body.pelvis))
+    feet = []
+    for i in range(2):
+        p = add(JT.RevoluteY, pelvis, None, body.hip[i])
+        p = add(JT.RevoluteX, p)
+        thigh = add(JT.RevoluteZ, p, _inertia(body.thigh[i]))
+        p = add(JT.RevoluteY, thigh, None, [0, 0, -body.femur_length[i]])
+        p = add(JT.RevoluteX, p)
+        shank = add(JT.RevoluteZ, p, _inertia(body.shank[i]))
+        p = add(JT.RevoluteY, shank, None, [0, 0, -body.tibia_length[i]])
+        p = add(JT.RevoluteX, p)
+        feet.append(add(JT.RevoluteZ, p, _inertia(body.foot[i])))
+    for joint, parent, link_inertia, offset in extra or []:
+        add(joint, parent, link_inertia, offset)
+    return links, feet
+
+
 class ExudynLowerBody:
     """The same model as one Exudyn ``ObjectKinematicTree`` (used as an evaluator of M and the right-hand side)."""
 
     def __init__(self, body: LowerBody):
         import exudyn as exu
-        from exudyn.utilities import RigidBodyInertia
 
         self.exu = exu
         self.SC = exu.SystemContainer()
         self.mbs = self.SC.AddSystem()
         mbs = self.mbs
-        JT = exu.JointType
-        links = []
-
-        def inertia(s: Segment | None):
-            if s is None:
-                return RigidBodyInertia(mass=0.0, inertiaTensor=np.zeros((3, 3)), com=[0, 0, 0],
-                                        inertiaTensorAtCOM=True)
-            return RigidBodyInertia(mass=s.mass, inertiaTensor=np.diag(s.inertia), com=list(s.com),
-                                    inertiaTensorAtCOM=True)
-
-        def add(joint, parent, segment=None, offset=None):
-            from exudyn.utilities import TreeLink
-            links.append(TreeLink(linkInertia=inertia(segment), jointType=joint, parent=parent,
-                                  jointHT=exu.HT(translation=list(offset)) if offset is not None else exu.HT(),
-                                  graphicsDataList=[]))
-            return len(links) - 1
-
-        p = add(JT.PrismaticX, -1)
-        p = add(JT.PrismaticY, p)
-        p = add(JT.PrismaticZ, p)
-        p = add(JT.RevoluteZ, p)
-        p = add(JT.RevoluteX, p)
-        pelvis = add(JT.RevoluteY, p, body.pelvis)
-        self.foot_links = []
-        for i in range(2):
-            p = add(JT.RevoluteY, pelvis, None, body.hip[i])
-            p = add(JT.RevoluteX, p)
-            thigh = add(JT.RevoluteZ, p, body.thigh[i])
-            p = add(JT.RevoluteY, thigh, None, [0, 0, -body.femur_length[i]])
-            p = add(JT.RevoluteX, p)
-            shank = add(JT.RevoluteZ, p, body.shank[i])
-            p = add(JT.RevoluteY, shank, None, [0, 0, -body.tibia_length[i]])
-            p = add(JT.RevoluteX, p)
-            self.foot_links.append(add(JT.RevoluteZ, p, body.foot[i]))
+        links, self.foot_links = tree_links(body)
         self.oKT = mbs.CreateKinematicTree(listOfTreeLinks=links, referenceCoordinates=np.zeros(len(links)),
                                            gravity=[0, 0, -9.81], baseGraphicsDataList=[])
         self.markers = [mbs.AddMarker(exu.itemInterface.MarkerKinematicTreeRigid(

@@ -120,10 +120,11 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     import exudyn as exu
     from exudyn.itemInterface import (MarkerBodyRigid, MarkerKinematicTreeRigid, NodeGenericData,
                                       ObjectConnectorRollingDiscPenalty, ObjectGround)
-    from exudyn.utilities import RigidBodyInertia, TreeLink
+    from exudyn.utilities import RigidBodyInertia
 
     from ..kinematics.frames import time_derivatives
     from .inverse_dynamics import assign_plates, lower_body_from_kinematics, model_inverse_dynamics
+    from .lowerbody import tree_links
 
     exu.config.printToConsole = False
     if plates is None:
@@ -149,45 +150,16 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
 
     SC = exu.SystemContainer()
     mbs = SC.AddSystem()
-    JT = exu.JointType
-    links = []
-
-    def inertia(segment, mass=None):
-        if segment is None:
-            return RigidBodyInertia(mass=0.0, inertiaTensor=np.zeros((3, 3)), com=[0, 0, 0], inertiaTensorAtCOM=True)
-        return RigidBodyInertia(mass=segment.mass, inertiaTensor=np.diag(segment.inertia), com=list(segment.com),
-                                inertiaTensorAtCOM=True)
-
-    def add(joint, parent, link_inertia=None, offset=None):
-        links.append(TreeLink(linkInertia=link_inertia if link_inertia is not None else inertia(None),
-                              jointType=joint, parent=parent,
-                              jointHT=exu.HT(translation=list(offset)) if offset is not None else exu.HT(),
-                              graphicsDataList=[]))
-        return len(links) - 1
-
-    p = add(JT.PrismaticX, -1)
-    p = add(JT.PrismaticY, p)
-    p = add(JT.PrismaticZ, p)
-    p = add(JT.RevoluteZ, p)
-    p = add(JT.RevoluteX, p)
-    pelvis = add(JT.RevoluteY, p, inertia(body.pelvis))
-    foot_links, fore_links, offsets = [], [], {}
+    offsets = {side: _foot_offsets(feet[side], rotation.get(side, np.eye(3))) for side in "LR"}
+    _, foot_links = tree_links(body)
+    fore = []
     for i, side in enumerate("LR"):
-        p = add(JT.RevoluteY, pelvis, None, body.hip[i])
-        p = add(JT.RevoluteX, p)
-        thigh = add(JT.RevoluteZ, p, inertia(body.thigh[i]))
-        p = add(JT.RevoluteY, thigh, None, [0, 0, -body.femur_length[i]])
-        p = add(JT.RevoluteX, p)
-        shank = add(JT.RevoluteZ, p, inertia(body.shank[i]))
-        p = add(JT.RevoluteY, shank, None, [0, 0, -body.tibia_length[i]])
-        p = add(JT.RevoluteX, p)
-        foot_links.append(add(JT.RevoluteZ, p, inertia(body.foot[i])))
-    for i, side in enumerate("LR"):
-        offsets[side] = _foot_offsets(feet[side], rotation.get(side, np.eye(3)))
         fore_mass = max(feet[side].fore_mass, 0.05)
-        fore_links.append(add(JT.RevoluteY, foot_links[i], RigidBodyInertia(
+        fore.append((exu.JointType.RevoluteY, foot_links[i], RigidBodyInertia(
             mass=fore_mass, inertiaTensor=np.eye(3) * fore_mass * 0.03 ** 2, com=[0.03, 0, 0],
             inertiaTensorAtCOM=True), offsets[side]["joint"]))
+    links, foot_links = tree_links(body, fore)
+    fore_links = [24, 25]
     n = len(links)
     P = np.zeros(n)
     D = np.zeros(n)

@@ -405,8 +405,10 @@ def tibia_landmarks(points: np.ndarray, side: str = "R", orientation: str = "RAS
     p = _clean(points, "tibia") @ M.T
     lateral = np.array([0.0, 1.0 if side == "L" else -1.0, 0.0])
     z = p[:, 2]
-    top, bottom = z.max(), z.min()
-    length = top - bottom
+    top = z.max()
+    if top - z.min() < 0.2:
+        raise MobileBodyError(f"tibia surface spans only {(top - z.min()) * 1000:.0f} mm vertically: not a whole "
+                              f"tibia (or wrong orientation {orientation!r})")
     shaft = shaft_axis(p, np.array([0.0, 0.0, 1.0]), 0.25, 0.8)
     axis_dir = shaft.direction * np.sign(shaft.direction[2])
     landmarks = {"tibia_axis": _axis(axis_dir, shaft.point, shaft.direction_std, shaft.rms,

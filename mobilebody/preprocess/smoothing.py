@@ -192,7 +192,6 @@ def _steady_states(q: np.ndarray, r: np.ndarray, F: np.ndarray, GG: np.ndarray, 
     λ, each polished by fixed-point iterations of the very recursions the smoother runs, so that transients are
     recognised as settled when they reach it to 1e-12.
     """
-    G, n = q.size, F.shape[0]
     lam_all = q / r
     lam, index = np.unique(lam_all, return_inverse=True)
     U = lam.size

@@ -21,11 +21,11 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from ..kinematics.frames import (angular_velocity, axes, cardan_yxz, relative, rot_x, rot_y, rot_z,
-                                time_derivatives, to_lab, unit)
+from ..kinematics.frames import (angular_velocity, rot_x, rot_y, rot_z,
+                                time_derivatives, to_lab)
 from ..model.inverse_dynamics import proximal_reaction
 from ..kinematics.pig import _SIGNS
-from ..trial import Event, ForcePlates, Trial, centre_of_pressure
+from ..trial import Event, Trial
 from .subject import DEMPSTER, SyntheticSubject, make_subject
 
 __all__ = ["SyntheticSession", "generate", "GAIT_CURVES", "clinical_to_rotation"]

@@ -125,7 +125,7 @@ def data_summary(data: Path, progress: Callable[[str], None]) -> StudyResult:
                      str(metrics["events"])])
     standing = {n: m["mean_total_vertical_force_bw"] for n, m in result.metrics.items()
                 if m["static"] and "mean_total_vertical_force_bw" in m and m["mean_total_vertical_force_bw"] > 0.5}
-    notes = [f"Quiet standing on the plates (mean total vertical force / body weight): "
+    notes = ["Quiet standing on the plates (mean total vertical force / body weight): "
              + ", ".join(f"{n} {v:.3f}" for n, v in standing.items())] if standing else []
     notes.append("Presence: mean over measured markers of the fraction of frames with data. Peak vertical force "
                  "per plate, in body weights where the file gives the mass.")
@@ -231,7 +231,7 @@ def preprocessing(data: Path, progress: Callable[[str], None]) -> StudyResult:
     best = {k: min(d, key=lambda name: d[name][0]) for k, d in errors.items()}
     result.headline = [f"acceleration error, 1 mm noise: Kalman {100 * errors['1 mm noise']['Kalman/RTS, σ estimated'][0]:.1f} %"
                        f" vs Butterworth {100 * errors['1 mm noise']['Butterworth (Winter fc) + central differences'][0]:.1f} %",
-                       f"best method per case: " + ", ".join(f"{k}: {v.split(',')[0]}" for k, v in best.items())]
+                       "best method per case: " + ", ".join(f"{k}: {v.split(',')[0]}" for k, v in best.items())]
     return result
 
 

@@ -101,7 +101,7 @@ def pig_vs_vicon(data: Path, progress: Callable[[str], None]):
             ax.legend(fontsize=7, ncol=2)
     ax.set_xlabel("time (s)")
     result.figures["pig_knee_curves"] = fig
-    result.headline = [f"Plug-in-Gait vs Nexus, worst max |diff|: " +
+    result.headline = ["Plug-in-Gait vs Nexus, worst max |diff|: " +
                        ", ".join(f"{j} {v:.4f}°" for j, v in worst.items()) +
                        f"; bone origins {result.metrics['worst_origin_mm']:.4f} mm"]
     return result

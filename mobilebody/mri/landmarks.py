@@ -344,12 +344,13 @@ def _acetabulum(points: np.ndarray, guess: np.ndarray, head_radius: float | None
     """Sphere of the acetabular cup near ``guess``.
 
     Candidate shells of radius 18–36 mm (or, with the femoral head's radius, 1–8 mm beyond it: the joint space)
-    are cut from the points around ``guess`` (and around six seeds ``search`` away along the axes) and
+    are cut from the points around ``guess`` (and around the seeds of a 3 × 3 × 3 grid ``search`` apart) and
     refitted; each candidate is scored by the points within 1.5 mm of its sphere — the cup, a large part of a
     sphere, wins over the flatter walls around it.
     """
     if search > 0:
-        offsets = np.vstack([np.zeros(3), search * np.eye(3), -search * np.eye(3)])
+        # a 3 × 3 × 3 grid: the six axis neighbours alone miss cups that lie diagonally off (a 29 mm miss seen)
+        offsets = np.stack(np.meshgrid(*[np.array([-search, 0.0, search])] * 3, indexing="ij"), -1).reshape(-1, 3)
         fits = []
         for offset in offsets:
             try:

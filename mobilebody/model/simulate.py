@@ -105,7 +105,8 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
                   plates=None, step: float = 2e-3, gains: TrackingGains = TrackingGains(), friction: float = 0.8,
                   foot_rotation: dict | None = None, divergence: tuple = (0.15, np.radians(45.0)),
                   penetration: float = 0.04, contact_stiffness: float | str = "heel pad", friction_zone: float = 0.05,
-                  tolerance: float = 1e-5, modified_newton: bool = True, settle: float = 0.05) -> SimulationResult:
+                  tolerance: float = 1e-4, modified_newton: bool = True, settle: float = 0.05,
+                  solver_options: dict | None = None) -> SimulationResult:
     """Forward simulation of ``trial`` samples ``start``..``stop`` (indices) from the measured state there.
 
     ``result``: the kinematics (:func:`~mobilebody.kinematics.plug_in_gait`) giving the 24 coordinates;
@@ -267,6 +268,17 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     ss.timeIntegration.newton.maxIterations = 25
     ss.timeIntegration.stepInformation = 0
     ss.timeIntegration.generalizedAlpha.spectralRadius = 0.8
+    # contact switching is taken up in the next step rather than iterated within it (5 → 1 iteration): with
+    # tolerance 1e-4 this is 2.4× faster and changes the GRF comparison by < 0.01 BW (against 1e-5 and 5 iterations)
+    ss.timeIntegration.discontinuous.maxIterations = 1
+    for path, value in (solver_options or {}).items():     # e.g. {"timeIntegration.adaptiveStep": False}
+        *parents, leaf = path.split(".")
+        target = ss
+        for name in parents:
+            target = getattr(target, name)
+        if not hasattr(target, leaf):
+            raise MobileBodyError(f"unknown Exudyn simulation setting {path!r}")
+        setattr(target, leaf, value)
     t_offset = float(trial.time[start])     # solver time runs from the window's start (t_samples); reports use
     wall = _time.perf_counter()
     try:

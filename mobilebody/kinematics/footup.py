@@ -22,6 +22,12 @@ Per leg and frame (vectorised over frames):
    the closure residuals; the segment lengths are the parameters that minimise them over the trial
    (``scipy.optimize.least_squares``).
 
+7. separate knee and ankle axes (with a static trial): the common axis turned about the tibia-marker line by
+   the angles the static trial shows between it and the knee axis and the ankle axis (medial markers, else
+   Plug-in-Gait's wand axes) — the subject's tibial torsion, which one common axis cannot hold; the knee and
+   ankle centres sit on their own axes.  The reported hip centre is the identified, pelvis-fixed one; the femur's
+   long axis aims at its projection into the leg plane, so the knee stays revolute.
+
 Segment frames are then built in Plug-in-Gait's axis conventions (Y = the knee/ankle axis pointing left, Z
 proximal), so the outputs carry Vicon's names, sign conventions and bones, and compare one to one with PiG.
 """
@@ -160,7 +166,8 @@ def _unused_plane_chain(ankle, u, hip, L_t, L_f, knee_hint):
 
 def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = None, hjc: str = "ctt",
            refine: bool = True, planar: bool = True, axis_from_static: bool = False,
-           hip_centres: dict | None = None, femur_lengths: dict | None = None) -> FootUpResult:
+           hip_centres: dict | None = None, femur_lengths: dict | None = None,
+           separate_axes: bool = True) -> FootUpResult:
     """The MobileBody model on a trial (see the module docstring).
 
     Parameters
@@ -181,6 +188,12 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
     axis_from_static : bool
         Start the axis twist from the static trial, aligning ``u`` with Plug-in-Gait's wand-based knee axis there
         (absorbs toe-out; better agreement with PiG on real walks, worse hip centres on synthetic subjects).
+    separate_axes : bool
+        With a static trial: separate knee and ankle axes, each the fitted common axis turned about the
+        tibia-marker line by the angle measured in the static trial (the subject's tibial torsion, which the
+        paper's common axis cannot hold; medial markers where present, else Plug-in-Gait's wand axes).  The
+        knee and ankle centres sit on their own axes; the hip centre and the closure are fitted with the common
+        axis as before.
     hip_centres, femur_lengths : dict, optional
         Side → hip centre in the pelvis frame (m) / femur length (hip to knee centre, m) given from outside (the
         MRI fusion, :mod:`mobilebody.mri.fusion`): they replace the centre transformation technique and fix the
@@ -268,6 +281,13 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
                                          "axis_twist_deg": float(np.degrees(twist))}
         else:
             L_f = start[0]
+        if separate_axes and static is not None:
+            dk_s, da_s = (d_knee[s] + dk, d_ankle[s] + da) if refine else (d_knee[s], d_ankle[s])
+            turns = _static_axis_turns(static, p, dk_s, da_s, s, twist if refine else twist0[s])
+            chord = unit(m[s + "KNE"] - m[s + "ANK"])
+            k_axis, a_axis = _turn(leg["u"], chord, turns[0]), _turn(leg["u"], chord, turns[1])
+            leg.update(u=k_axis, knee=m[s + "KNE"] - dk_s * k_axis, ankle=m[s + "ANK"] - da_s * a_axis)
+            model[s + "static_axis_turns_deg"] = [float(np.degrees(t)) for t in turns]
         q = np.concatenate([hip_local, [L_f]])
         hip = to_lab(R_pelvis, origin, q[:3])
         off = np.einsum("ti,ti->t", hip - leg["knee"], leg["u"])
@@ -303,7 +323,9 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         foot_z = unit(foot_z - np.einsum("ti,ti->t", foot_z, y)[:, None] * y)
         foot = axes(np.cross(y, foot_z), y, foot_z)
         frames.update({f"{s} femur": femur, f"{s} tibia": tibia, f"{s} foot": foot})
-        centres.update({s + "HJC": leg["hip_plane"], s + "KJC": leg["knee_fit"], s + "AJC": leg["ankle"]})
+        # the identified (pelvis-fixed) hip centre; the femur's long axis aims at its projection into the leg
+        # plane, so that the knee stays revolute about the knee axis
+        centres.update({s + "HJC": leg["hip"], s + "KJC": leg["knee_fit"], s + "AJC": leg["ankle"]})
         angles[s + "PelvisAngles"] = _angle(prog, R_pelvis, _SIGNS["Pelvis"][s])
         angles[s + "HipAngles"] = _angle(R_pelvis, femur, _SIGNS["Hip"][s])
         angles[s + "KneeAngles"] = _angle(femur, tibia, _SIGNS["Knee"][s])
@@ -350,6 +372,44 @@ def _static_twist(static: Trial, p: PigParameters, d_knee: dict, d_ankle: dict) 
 
         out[s] = float(minimize_scalar(misalignment, bounds=(-0.8, 0.8), method="bounded").x)
     return out
+
+
+def _turn(u: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
+    """``u`` (T, 3) turned by ``angle`` about the unit vectors ``axis`` (T, 3) (Rodrigues)."""
+    c, s = np.cos(angle), np.sin(angle)
+    along = np.einsum("ti,ti->t", u, axis)[:, None] * axis
+    return c * u + s * np.cross(axis, u) + (1 - c) * along
+
+
+def _static_axis_turns(static: Trial, p: PigParameters, d_knee: float, d_ankle: float, side: str,
+                       twist: float) -> tuple[float, float]:
+    """Turns about the tibia-marker line from the foot-derived axis to the knee axis and to the ankle axis in the
+    static trial — the subject's tibial torsion, which one common axis cannot hold, measured where there is no
+    soft-tissue motion.  The axes are the lateral–medial marker lines where the static trial has KNM/MMA, else
+    Plug-in-Gait's wand-based knee (femur Y) and ankle (tibia Y) axes."""
+    from .pig import plug_in_gait
+
+    markers = [static.marker(side + n) for n in ("KNE", "ANK", "HEE", "TOE")]
+    u = knee_ankle_axis(*markers, d_knee, d_ankle, side, twist)[0]
+    chord = unit(markers[0] - markers[1])
+    targets = []
+    reference = None
+    for lateral, medial, frame in (("KNE", "KNM", "femur"), ("ANK", "MMA", "tibia")):
+        if side + medial in static.labels and np.isfinite(static.marker(side + medial)).all(axis=1).any():
+            # medial markers span the axis directly (lateral-pointing)
+            targets.append(unit(static.marker(side + lateral) - static.marker(side + medial)))
+        else:
+            # Plug-in-Gait's wand-based axes; its femur axis leans on the regression hip centre
+            reference = reference or plug_in_gait(static, p, static=True)
+            targets.append(_MIRROR[side] * reference.frames[f"{side} {frame}"][..., 1])
+    out = []
+    for target in targets:
+        # signed angle about the chord between the projections of u and the target
+        pu = u - np.einsum("ti,ti->t", u, chord)[:, None] * chord
+        pt = target - np.einsum("ti,ti->t", target, chord)[:, None] * chord
+        angle = np.arctan2(np.einsum("ti,ti->t", np.cross(pu, pt), chord), np.einsum("ti,ti->t", pu, pt))
+        out.append(float(np.nanmedian(angle)))
+    return out[0], out[1]
 
 
 def replace_hjc(p: PigParameters, method: str) -> PigParameters:

@@ -18,6 +18,7 @@ bad input raises :class:`~mobilebody.errors.InputFileError` (or its subclass
 from __future__ import annotations
 
 import base64
+import contextlib
 import json
 import re
 import struct
@@ -145,14 +146,8 @@ def read_surface(path: str | Path, unit: str = "auto") -> Surface:
     if reader is None:
         raise InputFileError(path, f"unknown surface file type {suffix or '(no suffix)'!r} "
                                    f"(expected one of {', '.join(SURFACE_SUFFIXES)})")
-    try:
+    with _file_errors(path, f"cannot parse as {_KINDS[suffix]}"):
         points, faces = reader(path)
-    except InputFileError:
-        raise
-    except OSError as exc:
-        raise InputFileError(path, f"cannot read: {exc.strerror or exc}") from None
-    except _PARSE_ERRORS as exc:
-        raise InputFileError(path, f"cannot parse as {_KINDS[suffix]}: {_one_line(exc)}") from None
     points, faces = _validated(path, points, faces)
     file_unit = _file_unit(path, points, unit)
     scale = MM if file_unit == "mm" else 1.0
@@ -194,6 +189,19 @@ def _check_file(path: Path) -> None:
         raise InputFileError(path, "file not found")
     if not path.is_file():
         raise InputFileError(path, "not a regular file")
+
+
+@contextlib.contextmanager
+def _file_errors(path: Path, parse_problem: str):
+    """Turn a reader's low-level failures into one-line InputFileErrors naming ``path``."""
+    try:
+        yield
+    except InputFileError:
+        raise
+    except OSError as exc:
+        raise InputFileError(path, f"cannot read: {exc.strerror or exc}") from None
+    except _PARSE_ERRORS as exc:
+        raise InputFileError(path, f"{parse_problem}: {_one_line(exc)}") from None
 
 
 def _one_line(exc: BaseException) -> str:
@@ -716,14 +724,8 @@ def read_image_stack(path: str | Path, spacing=None, origin=None) -> ImageStack:
         if suffix not in (".npz", ".npy"):
             raise InputFileError(path, f"unknown image stack type {suffix or '(no suffix)'!r} (expected .npz, "
                                        ".npy or a folder of slice images)")
-        try:
+        with _file_errors(path, f"cannot read as a NumPy {suffix} file"):
             image, file_spacing, file_origin = _read_image_npz(path) if suffix == ".npz" else _read_npy(path)
-        except InputFileError:
-            raise
-        except OSError as exc:
-            raise InputFileError(path, f"cannot read: {exc.strerror or exc}") from None
-        except _PARSE_ERRORS as exc:
-            raise InputFileError(path, f"cannot read as a NumPy {suffix} file: {_one_line(exc)}") from None
     if spacing is not None:
         file_spacing = _three(path, spacing, "spacing argument")
     if file_spacing is None:

@@ -243,6 +243,7 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         legs[s] = dict(u=u, knee=knee, ankle=ankle, singular=singular, hip=hip)
         flags[s + "_singular_frames"] = (np.flatnonzero(singular) + trial.first_frame).tolist()
 
+    static_cache: dict = {}
     # closure: the hip centre (pelvis-fixed) and the femur length that best close both leg chains — each knee
     # centre must lie at the femur length from the hip, and the hip in the leg plane (normal u through the knee)
     for s in SIDES:
@@ -283,7 +284,7 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
             L_f = start[0]
         if separate_axes and static is not None:
             dk_s, da_s = (d_knee[s] + dk, d_ankle[s] + da) if refine else (d_knee[s], d_ankle[s])
-            turns = _static_axis_turns(static, p, dk_s, da_s, s, twist if refine else twist0[s])
+            turns = _static_axis_turns(static, p, dk_s, da_s, s, twist if refine else twist0[s], static_cache)
             chord = unit(m[s + "KNE"] - m[s + "ANK"])
             k_axis, a_axis = _turn(leg["u"], chord, turns[0]), _turn(leg["u"], chord, turns[1])
             leg.update(u=k_axis, knee=m[s + "KNE"] - dk_s * k_axis, ankle=m[s + "ANK"] - da_s * a_axis)
@@ -382,26 +383,27 @@ def _turn(u: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
 
 
 def _static_axis_turns(static: Trial, p: PigParameters, d_knee: float, d_ankle: float, side: str,
-                       twist: float) -> tuple[float, float]:
+                       twist: float, cache: dict) -> tuple[float, float]:
     """Turns about the tibia-marker line from the foot-derived axis to the knee axis and to the ankle axis in the
     static trial — the subject's tibial torsion, which one common axis cannot hold, measured where there is no
     soft-tissue motion.  The axes are the lateral–medial marker lines where the static trial has KNM/MMA, else
-    Plug-in-Gait's wand-based knee (femur Y) and ankle (tibia Y) axes."""
+    Plug-in-Gait's wand-based knee (femur Y) and ankle (tibia Y) axes (computed once per ``cache``, shared by
+    both legs)."""
     from .pig import plug_in_gait
 
     markers = [static.marker(side + n) for n in ("KNE", "ANK", "HEE", "TOE")]
     u = knee_ankle_axis(*markers, d_knee, d_ankle, side, twist)[0]
     chord = unit(markers[0] - markers[1])
     targets = []
-    reference = None
     for lateral, medial, frame in (("KNE", "KNM", "femur"), ("ANK", "MMA", "tibia")):
         if side + medial in static.labels and np.isfinite(static.marker(side + medial)).all(axis=1).any():
             # medial markers span the axis directly (lateral-pointing)
             targets.append(unit(static.marker(side + lateral) - static.marker(side + medial)))
         else:
             # Plug-in-Gait's wand-based axes; its femur axis leans on the regression hip centre
-            reference = reference or plug_in_gait(static, p, static=True)
-            targets.append(_MIRROR[side] * reference.frames[f"{side} {frame}"][..., 1])
+            if "static_pig" not in cache:
+                cache["static_pig"] = plug_in_gait(static, p, static=True)
+            targets.append(_MIRROR[side] * cache["static_pig"].frames[f"{side} {frame}"][..., 1])
     out = []
     for target in targets:
         # signed angle about the chord between the projections of u and the target

@@ -279,7 +279,7 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
         if not hasattr(target, leaf):
             raise MobileBodyError(f"unknown Exudyn simulation setting {path!r}")
         setattr(target, leaf, value)
-    t_offset = float(trial.time[start])     # solver time runs from the window's start (t_samples); reports use
+    t_offset = float(trial.time[start])     # solver time runs from the window's start; messages give trial time
     wall = _time.perf_counter()
     try:
         ok = mbs.SolveDynamic(ss)

@@ -164,10 +164,8 @@ def femur_landmarks(points: np.ndarray, side: str = "R", orientation: str = "RAS
     landmarks["condyle_radius"] = Landmark("length", np.array(cylinder.radius), cylinder.rms)
     distal = p[z < bottom + 0.12 * length]
     across = (distal - knee_centre) @ knee_axis
-    landmarks["condyle_width"] = Landmark("length", np.array(np.percentile(across, 99.5)
-                                                             - np.percentile(across, 0.5)), 0.001)
-    hi = float(np.percentile(across, 99.5))
-    lo = float(np.percentile(across, 0.5))
+    lo, hi = (float(v) for v in np.percentile(across, [0.5, 99.5]))
+    landmarks["condyle_width"] = Landmark("length", np.array(hi - lo), 0.001)
     # condyle ellipse (§4.2 item 6): the lateral condyle's outline in the sagittal plane
     try:
         outline = distal[np.abs((distal - knee_centre) @ knee_axis - 0.25 * (hi - lo)) < 0.004]

@@ -24,6 +24,7 @@ def head_fit_figure(points: np.ndarray, femur, M: np.ndarray, title: str = "femo
     patient axes."""
     from matplotlib.figure import Figure
 
+    from ..errors import MobileBodyError
     from ..mri.shapes import fit_superquadric, superquadric_surface
 
     marks = femur.landmarks
@@ -44,7 +45,7 @@ def head_fit_figure(points: np.ndarray, femur, M: np.ndarray, title: str = "femo
         ax.plot_wireframe(X * 1000, Y * 1000, Z * 1000, color="tab:red", lw=0.4)
         text = (f"superquadric: semi-axes {', '.join(f'{a * 1000:.1f}' for a in sq.semi_axes)} mm, "
                 f"ε {sq.eps1:.2f}/{sq.eps2:.2f}, rms {sq.rms * 1000:.2f} mm")
-    except Exception as error:  # the figure documents a failed fit instead of hiding it
+    except MobileBodyError as error:  # the figure documents a failed fit instead of hiding it
         text = f"superquadric fit failed: {error}"
     ax.scatter(*(centre * 1000), color="k", s=30)
     ax.set_title("(b) superquadric fit; ● sphere centre", fontsize=9)

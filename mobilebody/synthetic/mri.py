@@ -19,6 +19,7 @@ from scipy import ndimage
 from .. import datasets
 from ..errors import InputFileError
 from ..kinematics.frames import rot_x, rot_z, unit
+from .lab import _axis_rotation
 
 __all__ = ["MriPhantom", "mri_phantom", "load_icl_bone", "voxelise", "ICL_REFERENCE"]
 
@@ -193,7 +194,7 @@ def mri_phantom(session, *, spacing=(0.002, 0.002, 0.004), bones=("pelvis", "fem
     icl_axis = maps["tibia_r"][1] @ ICL_REFERENCE["ankle_axis"]
     horizontal = [v - (v @ long_axis) * long_axis for v in (icl_axis, true_axis)]
     twist = np.arctan2(np.cross(horizontal[0], horizontal[1]) @ long_axis, horizontal[0] @ horizontal[1])
-    R_tilt = _rotation_between(_axis_rotation_matrix(long_axis, twist) @ icl_axis, true_axis)
+    R_tilt = _rotation_between(_axis_rotation(long_axis, twist) @ icl_axis, true_axis)
     shank = dict(ajc=ajc, long_axis=long_axis, length=float(np.linalg.norm(kjc - ajc)), twist=float(twist),
                  R_tilt=R_tilt)
     # pelvis: a similarity takes the ICL spines (ASIS, PSIS) onto the subject's (the bony points lie a skin
@@ -270,28 +271,20 @@ def mri_phantom(session, *, spacing=(0.002, 0.002, 0.004), bones=("pelvis", "fem
                       masks=masks, meshes=meshes)
 
 
-def _axis_rotation_matrix(axis: np.ndarray, angle) -> np.ndarray:
-    """Rotation(s) by ``angle`` (scalar or (N,)) about the unit ``axis`` (Rodrigues), shape (3, 3) or (N, 3, 3)."""
-    angle = np.asarray(angle, dtype=float)
-    K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    s, c = np.sin(angle)[..., None, None], np.cos(angle)[..., None, None]
-    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
-
-
 def _deform_shank(vertices: np.ndarray, shank: dict, whole: bool) -> np.ndarray:
     """Torsion (linear from 0 at the knee to ``twist`` at the ankle) then the mortise/foot tilt (full below the
     ankle centre, fading to none 60 mm above it); ``whole``: a foot bone, turned rigidly with the ankle."""
     rel = vertices - shank["ajc"]
     height = rel @ shank["long_axis"]
     fraction = np.ones(len(rel)) if whole else np.clip(1.0 - height / shank["length"], 0.0, 1.0)
-    R_twist = _axis_rotation_matrix(shank["long_axis"], shank["twist"] * fraction)
+    R_twist = _axis_rotation(shank["long_axis"], shank["twist"] * fraction)
     rel = np.einsum("nij,nj->ni", R_twist, rel)
     tilt_fraction = np.ones(len(rel)) if whole else np.clip(1.0 - height / 0.06, 0.0, 1.0)
     R_tilt = shank["R_tilt"]
     angle = np.arccos(np.clip((np.trace(R_tilt) - 1.0) / 2.0, -1.0, 1.0))
     if angle > 1e-12:
         axis = unit(np.array([R_tilt[2, 1] - R_tilt[1, 2], R_tilt[0, 2] - R_tilt[2, 0], R_tilt[1, 0] - R_tilt[0, 1]]))
-        rel = np.einsum("nij,nj->ni", _axis_rotation_matrix(axis, angle * tilt_fraction), rel)
+        rel = np.einsum("nij,nj->ni", _axis_rotation(axis, angle * tilt_fraction), rel)
     return rel + shank["ajc"]
 
 

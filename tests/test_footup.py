@@ -121,16 +121,73 @@ def test_cli_model_mobilebody(tmp_path):
     assert (tmp_path / "mb/outputs.c3d").exists() and (tmp_path / "mb/angles.csv").exists()
 
 
-@pytest.mark.parametrize("case", [1, 2])
-def test_real_trials_sanity(case):
-    """Real Vicon walks: flexion tracks PiG's closely in shape (the 3° RMS criterion is not met: see the note)."""
-    import sys
-    from pathlib import Path
-    sys.path.insert(0, str(Path(__file__).parent))
-    from test_pig import CASES, _run
-    trial, pig, p = _run(CASES[case])
-    fu = footup(trial, p)
+@pytest.fixture(scope="module")
+def real_walks():
+    from mobilebody.validation.studies import bundled_cases
+    return {case.name: case for case in bundled_cases()}
+
+
+@pytest.mark.parametrize("name", ["btk set A", "btk set B", "btk set C", "c3d.org sample 09"])
+def test_real_walks_flexion_within_3_degrees_of_plug_in_gait(real_walks, name):
+    """Issue criterion on the real Vicon walks: knee flexion within 3° RMS of Plug-in-Gait's (the paper: "basically
+    equal"), and a smaller knee ab/adduction range (Plug-in-Gait's crosstalk)."""
+    case = real_walks[name]
+    pig = plug_in_gait(case.motion, case.parameters)
+    fu = footup(case.motion, case.parameters, static=case.static)
     for side in "LR":
-        ours, theirs = fu.angles[side + "KneeAngles"][:, 0], pig.angles[side + "KneeAngles"][:, 0]
-        assert np.corrcoef(ours, theirs)[0, 1] > 0.95
-        assert np.ptp(fu.angles[side + "KneeAngles"][:, 1]) < np.ptp(pig.angles[side + "KneeAngles"][:, 1])
+        ours, theirs = fu.angles[side + "KneeAngles"], pig.angles[side + "KneeAngles"]
+        rms = np.degrees(np.sqrt(np.nanmean((ours[:, 0] - theirs[:, 0]) ** 2)))
+        assert rms < 3.0, (side, rms)
+        assert np.nanmax(ours[:, 1]) - np.nanmin(ours[:, 1]) < np.nanmax(theirs[:, 1]) - np.nanmin(theirs[:, 1])
+
+
+def test_implausible_ctt_hip_falls_back_to_the_regression():
+    """A femur that pivots 150 mm from where Davis's regression puts the hip: the centre transformation technique
+    finds the pivot, and the model refuses it (a hip centre that far from the regression is a failed fit)."""
+    from mobilebody.kinematics.footup import HJC_PLAUSIBLE_M, _hip_centre, replace_hjc
+    from mobilebody.kinematics.pig import hip_joint_centre_local
+
+    session = generate(1, strides=2)
+    p = calibrate(session.static, PigParameters.from_subject(session.walk.subject))
+    davis = hip_joint_centre_local(replace_hjc(p, "davis"), "R")
+    T = 200
+    phase = np.linspace(0, 4 * np.pi, T)
+    R_femur = rot_y(0.4 * np.sin(phase)) @ rot_x(0.1 * np.cos(phase))
+    R_pelvis, origin = np.broadcast_to(np.eye(3), (T, 3, 3)), np.zeros((T, 3))
+    for shift, expect_ctt in ((0.01, True), (0.15, False)):
+        pivot = davis + np.array([shift, 0.0, 0.0])
+        knee = pivot - R_femur @ np.array([0.0, 0.4, 0.0])
+        thigh = knee + R_femur @ np.array([0.0, 0.2, 0.05])
+        model = {}
+        hip = _hip_centre(None, p, "R", "ctt", None, R_pelvis, origin, None, thigh, R_femur[..., 2], knee, model)
+        if expect_ctt:
+            np.testing.assert_allclose(hip, pivot, atol=1e-6)
+            assert model["RHJC_source"] == "centre transformation technique"
+        else:
+            assert shift > HJC_PLAUSIBLE_M
+            np.testing.assert_allclose(hip, davis)
+            assert "150 mm" in model["RHJC_source"], model["RHJC_source"]
+
+
+def test_separate_axes_sources_and_fallback():
+    """Medial markers of the walk first, then the static's, then Plug-in-Gait's wand axes; with none of them the
+    common axis, said in the model."""
+    from dataclasses import replace
+
+    session = generate(3, strides=3)
+    p = calibrate(session.static, PigParameters.from_subject(session.walk.subject))
+
+    def without(trial, suffixes):
+        keep = [i for i, label in enumerate(trial.labels) if not label.endswith(suffixes)]
+        return replace(trial, labels=tuple(trial.labels[i] for i in keep), markers=trial.markers[:, keep])
+
+    for walk, static, expected in ((session.walk, session.static, "walk medial markers"),
+                                   (without(session.walk, ("KNM", "MMA")), session.static, "static medial markers"),
+                                   (without(session.walk, ("KNM", "MMA")), None, "Plug-in-Gait wands")):
+        result = footup(walk, p, static=static)
+        assert result.model["Laxis_turn_sources"] == [expected, expected]
+    bare = without(session.walk, ("KNM", "MMA", "TIB"))
+    result = footup(bare, p)
+    assert "Laxis_turns_deg" not in result.model and "TIB" in result.model["Laxis_turns_note"]
+    common = footup(bare, p, separate_axes=False)
+    np.testing.assert_allclose(result.angles["LKneeAngles"], common.angles["LKneeAngles"], equal_nan=True)

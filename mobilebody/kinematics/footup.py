@@ -16,17 +16,18 @@ Per leg and frame (vectorised over frames):
    ``p_r_hj,i = p_r_f,i + R_12,i x`` (the femur origin in pelvis coordinates plus the first two columns of the
    pelvis→femur rotation times x);
 6. an open chain with constant segment lengths: the leg moves in the plane through the ankle centre normal to
-   ``u`` (revolute knee and ankle with the common axis, as the paper assumes); the pelvis-identified hip centre is
-   projected onto that plane and the two-link chain ankle → knee → hip is closed there in closed form (the Newton
-   step of a two-link loop has a closed-form solution).  The out-of-plane distance and the knee displacement are
-   the closure residuals; the segment lengths are the parameters that minimise them over the trial
-   (``scipy.optimize.least_squares``).
-
-7. separate knee and ankle axes (with a static trial): the common axis turned about the tibia-marker line by
-   the angles the static trial shows between it and the knee axis and the ankle axis (medial markers, else
-   Plug-in-Gait's wand axes) — the subject's tibial torsion, which one common axis cannot hold; the knee and
-   ankle centres sit on their own axes.  The reported hip centre is the identified, pelvis-fixed one; the femur's
-   long axis aims at its projection into the leg plane, so the knee stays revolute.
+   ``u`` (revolute knee and ankle with the common axis, as the paper assumes); the knee centre must lie at the
+   femur length from the pelvis-identified hip centre, and the hip in the leg plane.  The out-of-plane distance
+   and the length error are the closure residuals; the femur length and a twist of ``u`` about the tibia-marker
+   line (toe-out, which the paper's heel–toe assumption does not allow for) are the parameters that minimise
+   them over the trial (``scipy.optimize.least_squares``).  The CTT hip depends on ``u`` through the femur
+   frame, so hip and twist are identified alternately until the twist settles; a CTT hip implausibly far from the
+   regression (:func:`_hip_centre`) falls back to the regression;
+7. separate knee and ankle axes: the common axis turned about the tibia-marker line by the median angles the
+   trial shows between it and the knee axis and the ankle axis (medial markers of the walk, else of the static
+   trial, else Plug-in-Gait's wand axes) — the subject's tibial torsion, which one common axis cannot hold; the
+   knee and ankle centres sit on their own axes.  The reported hip centre is the identified, pelvis-fixed one;
+   the femur's long axis aims at its projection into the leg plane, so the knee stays revolute.
 
 Segment frames are then built in Plug-in-Gait's axis conventions (Y = the knee/ankle axis pointing left, Z
 proximal), so the outputs carry Vicon's names, sign conventions and bones, and compare one to one with PiG.
@@ -47,6 +48,8 @@ from .pig import (_MIRROR, _SIGNS, ANGLE_NAMES, SIDES, PigParameters, _angle, _b
 
 __all__ = ["FootUpResult", "footup", "centre_transformation", "knee_ankle_axis", "REQUIRED"]
 
+CLOSURE_PASSES = 4
+HJC_PLAUSIBLE_M = 0.06
 REQUIRED = ("LASI", "RASI", "LTHI", "LKNE", "LANK", "LHEE", "LTOE", "RTHI", "RKNE", "RANK", "RHEE", "RTOE")
 
 
@@ -141,33 +144,9 @@ def centre_transformation(R_pelvis, pelvis_origin, R_femur_paper, femur_origin, 
     return x, centroid, scatter
 
 
-def _unused_plane_chain(ankle, u, hip, L_t, L_f, knee_hint):
-    """Close the two-link chain ankle → knee → hip in the plane through the ankle normal to ``u``.
-
-    The hip target is projected onto the plane; the knee is the intersection of the circles of radii ``L_t``
-    (about the ankle) and ``L_f`` (about the hip) on the side of the measured knee.  Returns
-    ``(knee, hip_in_plane, out_of_plane, reach_error)``.
-    """
-    v = hip - ankle
-    off = np.einsum("ti,ti->t", v, u)
-    hip_p = hip - off[:, None] * u
-    w = hip_p - ankle
-    D = np.linalg.norm(w, axis=1)
-    reach = np.clip(D, abs(L_t - L_f) + 1e-9, L_t + L_f - 1e-9)
-    along = (L_t ** 2 - L_f ** 2 + reach ** 2) / (2 * reach)
-    across = np.sqrt(np.maximum(L_t ** 2 - along ** 2, 0.0))
-    e1 = w / D[:, None]
-    e2 = np.cross(u, e1)
-    hint = np.einsum("ti,ti->t", knee_hint - ankle, e2)
-    sign = np.where(hint >= 0, 1.0, -1.0)
-    knee = ankle + along[:, None] * e1 + (sign * across)[:, None] * e2
-    return knee, hip_p, off, D - reach
-
-
 def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = None, hjc: str = "ctt",
-           refine: bool = True, planar: bool = True, axis_from_static: bool = False,
-           hip_centres: dict | None = None, femur_lengths: dict | None = None,
-           separate_axes: bool = True) -> FootUpResult:
+           refine: bool = True, planar: bool = True, hip_centres: dict | None = None,
+           femur_lengths: dict | None = None, separate_axes: bool = True) -> FootUpResult:
     """The MobileBody model on a trial (see the module docstring).
 
     Parameters
@@ -176,24 +155,24 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         Knee/ankle widths and marker diameter give ``d_knee = (KW + MD)/2``, ``d_ankle = (AW + MD)/2``.
     static : Trial, optional
         With medial knee/ankle markers (``KNM``/``MMA``), ``d_knee``/``d_ankle`` are half the mean
-        lateral–medial marker distances minus nothing (marker centres), overriding the widths.
+        lateral–medial marker distances (marker centres), overriding the widths, and the static's medial marker
+        lines give the separate axes when the walk has none.
     hjc : {"ctt", "davis", "harrington"}
-        Initial hip centre: the centre transformation technique (default) or a regression.
+        Hip centre: the centre transformation technique (default) or a regression.
     refine : bool
-        Optimise the model parameters — femur length, the axis offsets ``d_knee``, ``d_ankle`` (±15 mm) and the
-        axis twist (±40°) — so that the leg chains close best at the pelvis-identified hip centre: each knee centre
-        at constant distance from it, and it in the leg's plane.
+        Optimise the model parameters — the femur length and the axis twist (±40° about the tibia-marker line)
+        — so that the leg chain closes best at the pelvis-identified hip centre: the knee centre at constant
+        distance from it, and it in the leg's plane.  The centre transformation technique depends on the axis
+        through its femur frame, so hip centre and twist are identified alternately until the twist settles
+        (at most :data:`CLOSURE_PASSES` passes).  ``d_knee`` and ``d_ankle`` stay the anthropometric values: the
+        closure cannot tell them apart from soft-tissue motion (free, they run to any bound given).
     planar : bool
         Femur long axis to the hip centre projected into the leg plane (revolute knee exactly); else in 3-D.
-    axis_from_static : bool
-        Start the axis twist from the static trial, aligning ``u`` with Plug-in-Gait's wand-based knee axis there
-        (absorbs toe-out; better agreement with PiG on real walks, worse hip centres on synthetic subjects).
     separate_axes : bool
-        With a static trial: separate knee and ankle axes, each the fitted common axis turned about the
-        tibia-marker line by the angle measured in the static trial (the subject's tibial torsion, which the
-        paper's common axis cannot hold; medial markers where present, else Plug-in-Gait's wand axes).  The
-        knee and ankle centres sit on their own axes; the hip centre and the closure are fitted with the common
-        axis as before.
+        Separate knee and ankle axes, each the fitted common axis turned about the tibia-marker line by the median
+        angle to the knee and the ankle axis (see :func:`_axis_turns`): the subject's tibial torsion, which the
+        paper's common axis cannot hold.  The knee and ankle centres sit on their own axes; the hip centre and
+        the closure are fitted with the common axis.
     hip_centres, femur_lengths : dict, optional
         Side → hip centre in the pelvis frame (m) / femur length (hip to knee centre, m) given from outside (the
         MRI fusion, :mod:`mobilebody.mri.fusion`): they replace the centre transformation technique and fix the
@@ -213,94 +192,53 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
                     target[s] = float(np.nanmean(np.linalg.norm(static.marker(lateral) - static.marker(medial),
                                                                 axis=1))) / 2
     model = {"d_knee": d_knee, "d_ankle": d_ankle, "hjc_method": hjc}
-    twist0 = {s: 0.0 for s in SIDES}
-    if axis_from_static and static is not None and p.inter_asis > 0:
-        twist0 = _static_twist(static, p, d_knee, d_ankle)
-        model["static_axis_twist_deg"] = {s: float(np.degrees(v)) for s, v in twist0.items()}
     flags = {}
     legs = {}
-    for i, s in enumerate(SIDES):
-        mirror = _MIRROR[s]
-        u, knee, ankle, singular = knee_ankle_axis(m[s + "KNE"], m[s + "ANK"], m[s + "HEE"], m[s + "TOE"],
-                                                   d_knee[s], d_ankle[s], s, twist0[s])
-        e1 = unit(np.cross(m[s + "THI"] - knee, u))
-        e2 = np.cross(u, e1)
-        femur_paper = axes(e1, e2, u)
-        if hip_centres is not None and s in hip_centres:
-            hip_local = np.asarray(hip_centres[s], dtype=float)
-            model[s + "HJC_source"] = "given (MRI fusion)"
-        elif hjc == "ctt":
-            davis = hip_joint_centre_local(replace_hjc(p, "davis"), s)
-            x, centroid, scatter = centre_transformation(R_pelvis, origin, femur_paper, knee, prior=davis)
-            hip_local = centroid
-            model[s + "HJC_femur"] = x.tolist()
-            model[s + "HJC_scatter_m"] = scatter
-        else:
-            hip_local = hip_joint_centre_local(replace_hjc(p, hjc), s, float(np.nanmean(
-                np.linalg.norm(origin - sacrum, axis=1))))
-        hip = to_lab(R_pelvis, origin, hip_local)
-        model[s + "HJC_pelvis"] = np.asarray(hip_local).tolist()
-        legs[s] = dict(u=u, knee=knee, ankle=ankle, singular=singular, hip=hip)
-        flags[s + "_singular_frames"] = (np.flatnonzero(singular) + trial.first_frame).tolist()
-
-    static_cache: dict = {}
-    # closure: the hip centre (pelvis-fixed) and the femur length that best close both leg chains — each knee
-    # centre must lie at the femur length from the hip, and the hip in the leg plane (normal u through the knee)
+    pig_cache: dict = {}
     for s in SIDES:
-        leg = legs[s]
-        good = ~leg["singular"] & np.isfinite(leg["knee"]).all(axis=1) & np.isfinite(R_pelvis).all(axis=(1, 2))
-        if good.sum() < 10:
-            raise MobileBodyError(f"{trial.source}: {s} leg: fewer than 10 frames with foot, tibia and thigh markers "
-                                  f"(singular foot/tibia geometry or missing markers)")
-        hip_local = np.asarray(model[s + "HJC_pelvis"], dtype=float)
-        hip_fixed = to_lab(R_pelvis, origin, hip_local)
-        markers = (m[s + "KNE"][good], m[s + "ANK"][good], m[s + "HEE"][good], m[s + "TOE"][good])
-
+        leg_markers = tuple(m[s + n] for n in ("KNE", "ANK", "HEE", "TOE"))
         fixed_length = None if femur_lengths is None else femur_lengths.get(s)
-
-        def residual(q, markers=markers, hip_fixed=hip_fixed[good], side=s, fixed_length=fixed_length):
-            u, knee, _, _ = knee_ankle_axis(*markers, d_knee[side] + q[1], d_ankle[side] + q[2], side, q[3])
-            r = hip_fixed - knee
-            length = q[0] if fixed_length is None else fixed_length
-            return np.concatenate([np.linalg.norm(r, axis=1) - length, np.einsum("ti,ti->t", r, u)])
-
-        start = np.array([np.median(np.linalg.norm(hip_fixed[good] - leg["knee"][good], axis=1))
-                          if fixed_length is None else fixed_length, 0.0, 0.0, twist0[s]])
-        if refine:
-            limit, turn = 0.015, np.radians(40.0)
-            lower = [0.2, -limit, -limit, twist0[s] - turn]
-            upper = [0.7, limit, limit, twist0[s] + turn]
-            if fixed_length is not None:        # the length is no parameter then: a degenerate bound pins it
-                lower[0], upper[0] = fixed_length - 1e-9, fixed_length + 1e-9
-                start[0] = fixed_length
-            fit = least_squares(residual, start, bounds=(lower, upper), x_scale=np.array([0.01, 0.01, 0.01, 0.1]))
-            L_f, dk, da, twist = fit.x
-            u, knee, ankle, singular = knee_ankle_axis(m[s + "KNE"], m[s + "ANK"], m[s + "HEE"], m[s + "TOE"],
-                                                       d_knee[s] + dk, d_ankle[s] + da, s, twist)
-            leg.update(u=u, knee=knee, ankle=ankle, singular=singular)
-            model[s + "axis_offsets"] = {"d_knee_m": float(d_knee[s] + dk), "d_ankle_m": float(d_ankle[s] + da),
-                                         "axis_twist_deg": float(np.degrees(twist))}
-        else:
-            L_f = start[0]
-        if separate_axes and static is not None:
-            dk_s, da_s = (d_knee[s] + dk, d_ankle[s] + da) if refine else (d_knee[s], d_ankle[s])
-            turns = _static_axis_turns(static, p, dk_s, da_s, s, twist if refine else twist0[s], static_cache)
+        twist = 0.0
+        for closure_pass in range(CLOSURE_PASSES if refine else 1):
+            u, knee, ankle, singular = knee_ankle_axis(*leg_markers, d_knee[s], d_ankle[s], s, twist)
+            good = ~singular & np.isfinite(knee).all(axis=1) & np.isfinite(R_pelvis).all(axis=(1, 2))
+            if good.sum() < 10:
+                raise MobileBodyError(f"{trial.source}: {s} leg: fewer than 10 frames with foot, tibia and thigh "
+                                      f"markers (singular foot/tibia geometry or missing markers)")
+            hip_local = _hip_centre(trial, p, s, hjc, hip_centres, R_pelvis, origin, sacrum, m[s + "THI"], u, knee,
+                                    model)
+            hip = to_lab(R_pelvis, origin, hip_local)
+            L_f = fixed_length if fixed_length is not None else \
+                float(np.median(np.linalg.norm(hip[good] - knee[good], axis=1)))
+            if not refine:
+                break
+            previous = twist
+            L_f, twist = _close_leg(tuple(x[good] for x in leg_markers), hip[good], d_knee[s], d_ankle[s], s,
+                                    twist, L_f, fixed_length is not None)
+            if abs(twist - previous) < np.radians(0.1):
+                break
+        model[s + "closure_passes"] = closure_pass + 1
+        u, knee, ankle, singular = knee_ankle_axis(*leg_markers, d_knee[s], d_ankle[s], s, twist)
+        model[s + "axis_offsets"] = {"d_knee_m": float(d_knee[s]), "d_ankle_m": float(d_ankle[s]),
+                                     "axis_twist_deg": float(np.degrees(twist))}
+        turns = _axis_turns(trial, static, p, s, u, d_knee[s], d_ankle[s], twist, pig_cache, model) \
+            if separate_axes else None
+        if turns is not None:
             chord = unit(m[s + "KNE"] - m[s + "ANK"])
-            k_axis, a_axis = _turn(leg["u"], chord, turns[0]), _turn(leg["u"], chord, turns[1])
-            leg.update(u=k_axis, knee=m[s + "KNE"] - dk_s * k_axis, ankle=m[s + "ANK"] - da_s * a_axis)
-            model[s + "static_axis_turns_deg"] = [float(np.degrees(t)) for t in turns]
-        q = np.concatenate([hip_local, [L_f]])
-        hip = to_lab(R_pelvis, origin, q[:3])
-        off = np.einsum("ti,ti->t", hip - leg["knee"], leg["u"])
-        hip_plane = hip - off[:, None] * leg["u"]
-        bad = leg["singular"] | ~np.isfinite(leg["knee"]).all(axis=1)
-        leg.update(hip=hip, hip_plane=hip_plane, out_of_plane=off, knee_fit=leg["knee"])
-        length_error = np.linalg.norm(hip - leg["knee"], axis=1) - q[3]
-        model[s + "HJC_pelvis"] = q[:3].tolist()
-        model[s + "femur_length_m"] = float(q[3])
-        model[s + "tibia_length_m"] = float(np.nanmedian(np.linalg.norm(leg["knee"] - leg["ankle"], axis=1)))
+            k_axis, a_axis = _turn(u, chord, turns[0]), _turn(u, chord, turns[1])
+            u, knee, ankle = k_axis, m[s + "KNE"] - d_knee[s] * k_axis, m[s + "ANK"] - d_ankle[s] * a_axis
+            model[s + "axis_turns_deg"] = [float(np.degrees(t)) for t in turns]
+        off = np.einsum("ti,ti->t", hip - knee, u)
+        hip_plane = hip - off[:, None] * u
+        bad = singular | ~np.isfinite(knee).all(axis=1)
+        legs[s] = dict(u=u, knee=knee, ankle=ankle, hip=hip, hip_plane=hip_plane, out_of_plane=off)
+        length_error = np.linalg.norm(hip - knee, axis=1) - L_f
+        model[s + "HJC_pelvis"] = np.asarray(hip_local).tolist()
+        model[s + "femur_length_m"] = float(L_f)
+        model[s + "tibia_length_m"] = float(np.nanmedian(np.linalg.norm(knee - ankle, axis=1)))
         model[s + "closure_out_of_plane_rms_m"] = float(np.sqrt(np.nanmean(off[~bad] ** 2)))
         model[s + "closure_length_rms_m"] = float(np.sqrt(np.nanmean(length_error[~bad] ** 2)))
+        flags[s + "_singular_frames"] = (np.flatnonzero(singular) + trial.first_frame).tolist()
         flags[s + "_frames_without_output"] = (np.flatnonzero(bad) + trial.first_frame).tolist()
 
     R_prog = progression_frame(trial, R_pelvis, origin, sacrum)
@@ -310,14 +248,14 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         leg = legs[s]
         mirror = _MIRROR[s]
         y = mirror * leg["u"]                                   # Plug-in-Gait Y (left) = the joint axis
-        tibia_z = unit(leg["knee_fit"] - leg["ankle"])
+        tibia_z = unit(leg["knee"] - leg["ankle"])
         tibia = axes(np.cross(y, tibia_z), y, tibia_z)
         if planar:
-            femur_z = unit(leg["hip_plane"] - leg["knee_fit"])
+            femur_z = unit(leg["hip_plane"] - leg["knee"])
             femur = axes(np.cross(y, femur_z), y, femur_z)
         else:
             # the femur's long axis to the (pelvis-fixed) hip centre in 3-D; its Y the knee axis made normal to it
-            femur_z = unit(leg["hip"] - leg["knee_fit"])
+            femur_z = unit(leg["hip"] - leg["knee"])
             femur_y = unit(y - np.einsum("ti,ti->t", y, femur_z)[:, None] * femur_z)
             femur = axes(np.cross(femur_y, femur_z), femur_y, femur_z)
         foot_z = -unit(m[s + "TOE"] - m[s + "HEE"])
@@ -326,14 +264,14 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         frames.update({f"{s} femur": femur, f"{s} tibia": tibia, f"{s} foot": foot})
         # the identified (pelvis-fixed) hip centre; the femur's long axis aims at its projection into the leg
         # plane, so that the knee stays revolute about the knee axis
-        centres.update({s + "HJC": leg["hip"], s + "KJC": leg["knee_fit"], s + "AJC": leg["ankle"]})
+        centres.update({s + "HJC": leg["hip"], s + "KJC": leg["knee"], s + "AJC": leg["ankle"]})
         angles[s + "PelvisAngles"] = _angle(prog, R_pelvis, _SIGNS["Pelvis"][s])
         angles[s + "HipAngles"] = _angle(R_pelvis, femur, _SIGNS["Hip"][s])
         angles[s + "KneeAngles"] = _angle(femur, tibia, _SIGNS["Knee"][s])
         angles[s + "AnkleAngles"] = _angle(tibia, foot, _SIGNS["Ankle"][s], order=(0, 2, 1), flexion_offset=np.pi / 2)
         angles[s + "FootProgressAngles"] = _angle(prog, foot, _SIGNS["FootProgress"][s], order=(0, 2, 1))
-        _bone(points, s + "FE", leg["knee_fit"], femur, np.linalg.norm(leg["hip_plane"] - leg["knee_fit"], axis=1)[:, None])
-        _bone(points, s + "TI", leg["ankle"], tibia, np.linalg.norm(leg["knee_fit"] - leg["ankle"], axis=1)[:, None]
+        _bone(points, s + "FE", leg["knee"], femur, np.linalg.norm(leg["hip_plane"] - leg["knee"], axis=1)[:, None])
+        _bone(points, s + "TI", leg["ankle"], tibia, np.linalg.norm(leg["knee"] - leg["ankle"], axis=1)[:, None]
               - 0.2 * p.knee_width[i])
         foot_length = float(np.nanmean(np.linalg.norm(m[s + "HEE"] - m[s + "TOE"], axis=1))) - p.marker_diameter / 2
         foot_origin = to_lab(foot, leg["ankle"], foot_length * _FOOT_BONE_ORIGIN * np.array([1.0, mirror, 1.0]))
@@ -349,32 +287,6 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
     return FootUpResult(ordered, points, centres, frames, R_prog, p, model, flags, trial.source)
 
 
-def _static_twist(static: Trial, p: PigParameters, d_knee: dict, d_ankle: dict) -> dict:
-    """Axis offset between the foot-derived axis and the knee axis, from the static trial.
-
-    In the static pose the thigh wand is free of soft-tissue motion, so Plug-in-Gait's knee flexion axis (femur Y
-    from the wand plane) is a fair reference; the twist of ``u`` about the tibia-marker line that best aligns the
-    two absorbs the subject's toe-out, which the paper's assumption (heel–toe line normal to the knee axis)
-    does not allow for.
-    """
-    from scipy.optimize import minimize_scalar
-
-    from .pig import plug_in_gait
-
-    reference = plug_in_gait(static, p, static=True)
-    out = {}
-    for s in SIDES:
-        target = _MIRROR[s] * reference.frames[f"{s} femur"][..., 1]
-        markers = [static.marker(s + n) for n in ("KNE", "ANK", "HEE", "TOE")]
-
-        def misalignment(twist, markers=markers, target=target, side=s):
-            u = knee_ankle_axis(*markers, d_knee[side], d_ankle[side], side, twist)[0]
-            return float(np.nanmean(1.0 - np.einsum("ti,ti->t", u, target)))
-
-        out[s] = float(minimize_scalar(misalignment, bounds=(-0.8, 0.8), method="bounded").x)
-    return out
-
-
 def _turn(u: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
     """``u`` (T, 3) turned by ``angle`` about the unit vectors ``axis`` (T, 3) (Rodrigues)."""
     c, s = np.cos(angle), np.sin(angle)
@@ -382,36 +294,103 @@ def _turn(u: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
     return c * u + s * np.cross(axis, u) + (1 - c) * along
 
 
-def _static_axis_turns(static: Trial, p: PigParameters, d_knee: float, d_ankle: float, side: str,
-                       twist: float, cache: dict) -> tuple[float, float]:
-    """Turns about the tibia-marker line from the foot-derived axis to the knee axis and to the ankle axis in the
-    static trial — the subject's tibial torsion, which one common axis cannot hold, measured where there is no
-    soft-tissue motion.  The axes are the lateral–medial marker lines where the static trial has KNM/MMA, else
-    Plug-in-Gait's wand-based knee (femur Y) and ankle (tibia Y) axes (computed once per ``cache``, shared by
-    both legs)."""
+def _axis_turns(trial: Trial, static: Trial | None, p: PigParameters, side: str, u: np.ndarray, d_knee: float,
+                d_ankle: float, twist: float, cache: dict, model: dict) -> tuple[float, float] | None:
+    """Turns about the tibia-marker line from the foot-derived axis ``u`` to the knee axis and to the ankle axis —
+    the subject's tibial torsion, which the paper's one common axis cannot hold.
+
+    Each axis is taken, in this order, from the lateral–medial marker line (KNE–KNM, ANK–MMA) of the trial
+    itself, else of the static trial (``u`` rebuilt there with the same offsets and twist), else from
+    Plug-in-Gait's wand-based knee (femur Y) and ankle (tibia Y) axes on the trial (computed once for both legs,
+    ``cache``).  The median over the frames keeps the systematic angle and drops the markers' soft-tissue swing.
+    On synthetic subjects (10 seeds × 2 legs) the tibia-orientation error is 3.0° with the walk's medial markers,
+    3.5° with the static's and 5.6° with the wands' (Plug-in-Gait 7.5°, one common axis 3.7°); the wands bring
+    knee flexion closest to Plug-in-Gait's, whose axes they are.  ``None``, with a note in ``model``, when no
+    source is available.
+    """
     from .pig import plug_in_gait
 
-    markers = [static.marker(side + n) for n in ("KNE", "ANK", "HEE", "TOE")]
-    u = knee_ankle_axis(*markers, d_knee, d_ankle, side, twist)[0]
-    chord = unit(markers[0] - markers[1])
-    targets = []
-    for lateral, medial, frame in (("KNE", "KNM", "femur"), ("ANK", "MMA", "tibia")):
-        if side + medial in static.labels and np.isfinite(static.marker(side + medial)).all(axis=1).any():
-            # medial markers span the axis directly (lateral-pointing)
-            targets.append(unit(static.marker(side + lateral) - static.marker(side + medial)))
-        else:
-            # Plug-in-Gait's wand-based axes; its femur axis leans on the regression hip centre
-            if "static_pig" not in cache:
-                cache["static_pig"] = plug_in_gait(static, p, static=True)
-            targets.append(_MIRROR[side] * cache["static_pig"].frames[f"{side} {frame}"][..., 1])
-    out = []
-    for target in targets:
+    def medial_line(source, lateral, medial):
+        if source is None or side + medial not in source.labels:
+            return None
+        line = unit(source.marker(side + lateral) - source.marker(side + medial))
+        return line if np.isfinite(line).all(axis=1).sum() >= 3 else None
+
+    out, sources = [], []
+    for lateral, medial, segment in (("KNE", "KNM", "femur"), ("ANK", "MMA", "tibia")):
+        here, target = u, medial_line(trial, lateral, medial)
+        source = "walk medial markers"
+        if target is None and (target := medial_line(static, lateral, medial)) is not None:
+            here = knee_ankle_axis(*(static.marker(side + n) for n in ("KNE", "ANK", "HEE", "TOE")), d_knee,
+                                   d_ankle, side, twist)[0]
+            source = "static medial markers"
+        if target is None:
+            if "pig" not in cache:
+                try:
+                    cache["pig"] = plug_in_gait(trial, p)
+                except MobileBodyError as error:
+                    cache["pig"] = error
+            if isinstance(cache["pig"], MobileBodyError):
+                model[side + "axis_turns_note"] = f"common knee/ankle axis: no medial markers, no Plug-in-Gait " \
+                                                  f"wand axes ({cache['pig']})"
+                return None
+            target, source = _MIRROR[side] * cache["pig"].frames[f"{side} {segment}"][..., 1], "Plug-in-Gait wands"
+        source_trial = static if source.startswith("static") else trial
+        chord = unit(source_trial.marker(side + "KNE") - source_trial.marker(side + "ANK"))
         # signed angle about the chord between the projections of u and the target
-        pu = u - np.einsum("ti,ti->t", u, chord)[:, None] * chord
+        pu = here - np.einsum("ti,ti->t", here, chord)[:, None] * chord
         pt = target - np.einsum("ti,ti->t", target, chord)[:, None] * chord
         angle = np.arctan2(np.einsum("ti,ti->t", np.cross(pu, pt), chord), np.einsum("ti,ti->t", pu, pt))
         out.append(float(np.nanmedian(angle)))
+        sources.append(source)
+    model[side + "axis_turn_sources"] = sources
     return out[0], out[1]
+
+
+def _hip_centre(trial, p, side, method, given, R_pelvis, origin, sacrum, thigh, u, knee, model):
+    """Hip centre in the pelvis frame: given (MRI fusion), by the centre transformation technique (eqs. 30–37)
+    in the paper's femur frame (eq. 29), or by a regression.  A CTT estimate farther than
+    :data:`HJC_PLAUSIBLE_M` from Davis's regression (3 σ of the regression's own error) is not a hip centre
+    — too little hip motion, or thigh markers that move on the skin more than the femur does: the regression
+    is used then, and ``model`` says so."""
+    if given is not None and side in given:
+        model[side + "HJC_source"] = "given (MRI fusion)"
+        return np.asarray(given[side], dtype=float)
+    if method == "ctt":
+        davis = hip_joint_centre_local(replace_hjc(p, "davis"), side)
+        e1 = unit(np.cross(thigh - knee, u))
+        femur_paper = axes(e1, np.cross(u, e1), u)
+        x, centroid, scatter = centre_transformation(R_pelvis, origin, femur_paper, knee, prior=davis)
+        model[side + "HJC_femur"] = x.tolist()
+        model[side + "HJC_scatter_m"] = scatter
+        distance = float(np.linalg.norm(centroid - davis))
+        if distance <= HJC_PLAUSIBLE_M:
+            model[side + "HJC_source"] = "centre transformation technique"
+            return centroid
+        model[side + "HJC_source"] = (f"Davis regression: the centre transformation technique's estimate was "
+                                      f"{1000 * distance:.0f} mm from it, not plausible")
+        return davis
+    model[side + "HJC_source"] = method
+    return hip_joint_centre_local(replace_hjc(p, method), side,
+                                  float(np.nanmean(np.linalg.norm(origin - sacrum, axis=1))))
+
+
+def _close_leg(markers, hip, d_knee, d_ankle, side, twist, length, fixed_length: bool):
+    """Femur length and axis twist that close the leg chain at the hip centre (per frame ``hip``, lab): the knee
+    centre at the femur length from it, and it in the leg plane (normal ``u`` through the knee centre)."""
+    def residual(q):
+        u, knee, _, _ = knee_ankle_axis(*markers, d_knee, d_ankle, side, q[1])
+        r = hip - knee
+        return np.concatenate([np.linalg.norm(r, axis=1) - (length if fixed_length else q[0]),
+                               np.einsum("ti,ti->t", r, u)])
+
+    turn = np.radians(40.0)
+    lower, upper = [0.2, -turn], [0.7, turn]
+    if fixed_length:            # the length is no parameter then: a degenerate bound pins it
+        lower[0], upper[0] = length - 1e-9, length + 1e-9
+    start = np.clip([length, twist], np.add(lower, 1e-12), np.subtract(upper, 1e-12))
+    fit = least_squares(residual, start, bounds=(lower, upper), x_scale=np.array([0.01, 0.1]))
+    return float(fit.x[0]), float(fit.x[1])
 
 
 def replace_hjc(p: PigParameters, method: str) -> PigParameters:

@@ -86,7 +86,8 @@ def test_cli_identifies_a_real_foot(tmp_path):
                  str(DATA / "btkdata/PiG_Calibration-FlatFoot-Full.c3d"), "--marker-diameter", "16", "--flat-foot",
                  "both", "--side", "L", "--out", str(tmp_path)]) == 0
     document = json.loads((tmp_path / "foot_parameters.json").read_text())
-    assert document["L"]["hind_angle_rms_deg"] < 6.0 and document["L"]["instants"] > 40    # measured 5.13°
+    # the paper's tolerance, issue 8: within 5° RMS (measured 3.94°)
+    assert document["L"]["hind_angle_rms_deg"] < 5.0 and document["L"]["instants"] > 40
     table = (tmp_path / "foot_stance.csv").read_text().splitlines()
     assert table[0].startswith("frame,time,hind_angle_measured_deg") and len(table) == document["L"]["instants"] + 1
     assert (tmp_path / "foot_hind_angle.png").read_bytes()[:4] == b"\x89PNG"

@@ -414,8 +414,17 @@ def initial_foot(data: StanceData, body_mass: float, hind_radius: float = 0.03, 
                        hind_mass=0.75 * mass, fore_mass=0.25 * mass)
 
 
+#: fore-foot joint stiffnesses (N·m/rad) eq. 25 starts from on measured stances: the fit stays near its start
+#: (where the heel lifts, the equilibrium jumps between branches and the cost is piecewise in k), so a soft and
+#: a stiff fore foot are both tried (btk set A, left foot: hind-foot angle RMS 3.9° from 50, 5.1° from 400)
+STIFFNESS_STARTS = (50.0, 400.0)
+
+
 def identify_stance(data: StanceData, body_mass: float) -> FootIdentification:
-    """Eq. 25 on one measured stance (:func:`stance_data`), from :func:`initial_foot`."""
-    return identify(initial_foot(data, body_mass), data.ankle_x, data.force, data.moment, data.height,
-                    data.hind_angle, names=MEASURED_DESIGN,
-                    bounds={"hind_circle_z": (-0.12, 0.0), "fore_circle_z": (-0.10, 0.05)})
+    """Eq. 25 on one measured stance (:func:`stance_data`), from :func:`initial_foot` with each of
+    :data:`STIFFNESS_STARTS`; the fit of lowest cost."""
+    fits = [identify(replace(initial_foot(data, body_mass), joint_stiffness=k), data.ankle_x, data.force,
+                     data.moment, data.height, data.hind_angle, names=MEASURED_DESIGN,
+                     bounds={"hind_circle_z": (-0.12, 0.0), "fore_circle_z": (-0.10, 0.05)})
+            for k in STIFFNESS_STARTS]
+    return min(fits, key=lambda fit: fit.cost)

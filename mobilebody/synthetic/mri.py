@@ -298,16 +298,17 @@ def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 @functools.lru_cache(maxsize=1)
 def _pelvis_landmarks_icl() -> dict[str, np.ndarray]:
-    """ASIS, PSIS and both hip centres of the ICL pelvis (m), in PiG pelvis axes (X anterior, Y left, Z up):
-    the spines by the definition of :func:`mobilebody.mri.landmarks.pelvis_landmarks`, the right hip centre
-    STAPLE's, the left one the acetabular sphere."""
+    """ASIS, PSIS and both hip centres of the ICL pelvis (m), in PiG pelvis axes (X anterior, Y left, Z up),
+    by the definitions of :func:`mobilebody.mri.landmarks.pelvis_landmarks`: the hip centres are the acetabular
+    spheres.  (The ICL right acetabulum's sphere is 2.1 mm from STAPLE's femoral-head centre; placing the sphere,
+    not STAPLE's point, on the subject's hip makes the phantom's joint congruent, as the synthetic subject's one
+    hip centre says.)"""
     from ..mri.landmarks import pelvis_landmarks
 
     vertices, _ = load_icl_bone("pelvis")
     hip = ICL_REFERENCE["hip_centre"] / 1000.0
     marks = pelvis_landmarks(vertices, "RAS", hip_guess={"R": hip}, head_radius={"L": 0.0243, "R": 0.0243})
-    out = {k: marks.landmarks[k].value for k in ("RASIS", "LASIS", "RPSIS", "LPSIS", "LHJC")}
-    out["RHJC"] = hip
+    out = {k: marks.landmarks[k].value for k in ("RASIS", "LASIS", "RPSIS", "LPSIS", "LHJC", "RHJC")}
     return {k: _ICL_TO_PIG @ v for k, v in out.items()}
 
 

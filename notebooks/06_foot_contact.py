@@ -175,8 +175,9 @@ fig.tight_layout()
 # `simulate_walk` builds the 24-DOF kinematic tree with a fore-foot joint per foot and the four circle-plane
 # contacts, starts from the measured state at a right foot strike and integrates one gait cycle in Exudyn. Every
 # coordinate is driven by its inverse-dynamics generalised force (eq. 24, feed-forward) plus a PD tracking
-# controller towards the measured coordinates; the pelvis has no muscles, so its PD terms are residual forces,
-# plotted below so their size can be judged. The left foot uses the parameters identified above; the right foot
+# controller towards the measured coordinates; the pelvis has no muscles, so everything applied to it — the
+# inverse dynamics' own pelvis residual fed forward, and the PD terms — is a residual force, plotted below so its
+# size can be judged. The left foot uses the parameters identified above; the right foot
 # keeps the starting geometry of eq. 25 (circles spanning its COP path) to keep the notebook quick.
 
 # %%
@@ -201,6 +202,9 @@ for s in "LR":
           f"{100 * m[s]['compared_fraction']:.0f} % of the samples")
 print(f"tracking RMS pelvis {m['pelvis_tracking_rms_m'] * 1000:.1f} mm, joints {m['joint_tracking_rms_deg']:.2f}°; "
       f"pelvis residual force RMS {m['residual_force_rms_bw']:.2f} BW")
+print(f"where every ground reaction is measured ({100 * m['measured_fraction']:.0f} % of the samples): residual "
+      f"{m['residual_force_rms_bw_where_measured']:.2f} BW, of which the inverse dynamics itself needs "
+      f"{m['inverse_dynamics_residual_force_rms_bw_where_measured']:.2f} BW")
 simulation_figure(simulation, cal.body_mass, "btk set A: forward simulation")
 
 # %% [markdown]
@@ -208,5 +212,7 @@ simulation_figure(simulation, cal.body_mass, "btk set A: forward simulation")
 # curves show what a tracking simulation with a linear contact law does: force transients at each foot strike
 # (the measured foot trajectory brings the circle onto the floor faster than a heel pad would), load shared
 # between the circles differently from the plate's single resultant, and pelvis residual forces of a few tenths of
-# body weight — also where a foot stands off the plates, whose load the inverse dynamics never saw. The samples
-# of such off-plate stances and the first 50 ms are left out of the RMS.
+# body weight — also where a foot stands off the plates, whose load the inverse dynamics never saw. Even where
+# every ground reaction is measured, the inverse dynamics of the measured walk needs a pelvis residual of about
+# 0.2 BW (measured motion, body model and plates do not quite agree); the simulation needs about twice that.
+# The samples of off-plate stances and the first 50 ms are left out of the GRF RMS.

@@ -46,6 +46,14 @@ def test_walks_a_gait_cycle_and_reproduces_the_ground_reaction(set_a):
     stance = result.grf_measured[side][:, 2] > 0.5 * weight
     ratio = result.contact_normal[side][stance].sum() / result.grf_measured[side][stance, 2].sum()
     assert 0.6 < ratio < 1.4
+    # the residual actuators' total is the inverse dynamics' own pelvis residual (fed forward) plus the tracking
+    from mobilebody.model.inverse_dynamics import model_inverse_dynamics
+
+    own = model_inverse_dynamics(motion, pig, p.body_mass, plates).residuals[start:stop + 1, :3]
+    own_rms = np.sqrt(np.mean(np.sum(own ** 2, axis=1))) / weight
+    assert m["inverse_dynamics_residual_force_rms_bw"] == pytest.approx(own_rms, rel=0.05)
+    total = result.residual_force[:, :3] - result.tracking_residual[:, :3]
+    assert np.sqrt(np.mean(np.sum(total ** 2, axis=1))) / weight == pytest.approx(own_rms, rel=0.05)
 
 
 def test_quiet_standing_balances_body_weight(set_a):

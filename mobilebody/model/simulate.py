@@ -12,8 +12,10 @@ of the identified Hunt–Crossley law at half body weight.
 Drive.  Every coordinate gets the inverse-dynamics generalised force of eq. 24 at that instant (feed-forward, from
 the measured motion and ground reactions) plus a PD tracking controller towards the measured coordinates — the
 kinematic tree's own joint P/D control, with the offsets moved along the measured trajectory every step.  The six
-pelvis coordinates have no muscles: their PD terms are residual forces (the "hand of god" of tracking simulations,
-as OpenSim's residual actuators); they are reported so that their size can be judged.
+pelvis coordinates have no muscles: everything applied to them is a residual force (the "hand of god" of tracking
+simulations, as OpenSim's residual actuators) — the inverse dynamics' own pelvis residual (where measured motion,
+body model and plates disagree) as feed-forward plus the PD terms; the total and both parts are reported so that
+their size can be judged.
 
 Safety.  The run stops with :class:`SimulationError` naming the time and the state when a coordinate leaves the
 measured trajectory by more than ``divergence`` (pelvis 0.15 m, joints 45°), a contact penetrates more than
@@ -60,7 +62,9 @@ class SimulationResult:
     q_reference: np.ndarray              # (T, 24) measured
     contact_normal: dict                 # side → (T, 2) normal forces of the hind and fore circle, N
     grf_measured: dict                   # side → (T, 3) measured ground reaction on the subject, N
-    residual_force: np.ndarray           # (T, 6) pelvis PD terms (N, N·m): what the residual actuators supplied
+    residual_force: np.ndarray           # (T, 6) pelvis feed-forward + PD (N, N·m): what the residual actuators
+    #                                      supplied
+    tracking_residual: np.ndarray        # (T, 6) the PD part of it
     wall_time: float                     # s
     real_time_factor: float              # simulated time / wall time
     metrics: dict = field(default_factory=dict)
@@ -210,6 +214,7 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
 
     steps = int(round((t_samples[stop] - t_samples[start]) / step))
     record_t, record_q, record_contact, record_residual = [], [], {k: [] for k in contact_sensors}, []
+    record_feed_forward = []
     failure = {}
 
     def reference_at(t):
@@ -237,6 +242,7 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
         record_t.append(t)
         record_q.append(q.copy())
         record_residual.append(P[:6] * (-error[:6]) + D[:6] * (qd_r[:6] - qd[:6]))
+        record_feed_forward.append(Q_r[:6])
         for key, (contact, stiffness, radius) in contact_sensors.items():
             local = np.asarray(mbs_.GetObjectOutput(contact, exu.OutputVariableType.ForceLocal))
             record_contact[key].append(float(local[2]))
@@ -312,7 +318,8 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     duration = float(ss.timeIntegration.endTime)
     result_ = SimulationResult(t_rec + t_offset, q_rec, np.stack([np.interp(t_rec, t_samples, q_ref[:, k])
                                                                   for k in range(24)], axis=-1),
-                               normals, grf, np.asarray(record_residual), wall, duration / wall)
+                               normals, grf, np.asarray(record_residual) + np.asarray(record_feed_forward),
+                               np.asarray(record_residual), wall, duration / wall)
     result_.metrics = _metrics(result_, body_mass, _known_grf(trial, plates, t_rec, t_samples, settle))
     result_.metrics.update(solver_statistics, steps=steps)
     return result_
@@ -355,8 +362,21 @@ def _metrics(r: SimulationResult, body_mass: float, known: dict) -> dict:
     error = r.q[:, :24] - r.q_reference
     out["pelvis_tracking_rms_m"] = float(np.sqrt(np.mean(error[:, :3] ** 2)))
     out["joint_tracking_rms_deg"] = float(np.degrees(np.sqrt(np.mean(error[:, 6:] ** 2))))
-    out["residual_force_rms_bw"] = float(np.sqrt(np.mean(np.sum(r.residual_force[:, :3] ** 2, axis=1))) / weight)
-    out["residual_torque_rms_nm"] = float(np.sqrt(np.mean(np.sum(r.residual_force[:, 3:] ** 2, axis=1))))
+    def rms(x):
+        return float(np.sqrt(np.mean(np.sum(x ** 2, axis=1))))
+
+    feed_forward = r.residual_force - r.tracking_residual
+    out["residual_force_rms_bw"] = rms(r.residual_force[:, :3]) / weight
+    out["residual_torque_rms_nm"] = rms(r.residual_force[:, 3:])
+    out["tracking_residual_force_rms_bw"] = rms(r.tracking_residual[:, :3]) / weight
+    out["inverse_dynamics_residual_force_rms_bw"] = rms(feed_forward[:, :3]) / weight
+    # where a stance foot is off the plates, the inverse dynamics lacks its ground reaction and the residual carries
+    # the body: the same figures over the samples with every ground reaction measured
+    both = known["L"] & known["R"]
+    out["measured_fraction"] = float(both.mean())
+    for name, x in (("residual_force", r.residual_force), ("tracking_residual_force", r.tracking_residual),
+                    ("inverse_dynamics_residual_force", feed_forward)):
+        out[name + "_rms_bw_where_measured"] = rms(x[both, :3]) / weight if both.any() else float("nan")
     return out
 
 

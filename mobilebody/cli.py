@@ -175,8 +175,10 @@ def _args_kinematics(parser: argparse.ArgumentParser) -> None:
                         help="pig: Plug-in-Gait (default); mobilebody: chains from the feet, hip-centre closure")
     parser.add_argument("--subject", type=Path, help="subject measurements: .vsk, .mp, .json or .toml "
                                                      "(default: the C3D PROCESSING group)")
-    parser.add_argument("--hjc", choices=("davis", "harrington", "ctt"), default="davis",
-                        help="hip joint centre: davis/harrington regressions (pig), centre transformation (mobilebody)")
+    parser.add_argument("--hjc", choices=("davis", "harrington", "ctt", "score"),
+                        help="hip joint centre: the davis (default for pig) or harrington regression; with "
+                             "--model mobilebody also the centre transformation technique ctt (its default) or "
+                             "SCoRE")
     parser.add_argument("--marker-diameter", type=float, help="marker diameter in mm (default: subject, else 14)")
     parser.add_argument("--flat-foot", choices=("none", "both", "left", "right"),
                         help="Plug-in-Gait flat-foot option (default: subject's Left/RightFootFlat, else none)")

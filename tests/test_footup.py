@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from scipy.optimize import minimize
+from scipy.optimize import least_squares, minimize
 
 from mobilebody.cli import main
 from mobilebody.kinematics import PigParameters, calibrate, plug_in_gait
@@ -191,3 +191,42 @@ def test_separate_axes_sources_and_fallback():
     assert "Laxis_turns_deg" not in result.model and "TIB" in result.model["Laxis_turns_note"]
     common = footup(bare, p, separate_axes=False)
     np.testing.assert_allclose(result.angles["LKneeAngles"], common.angles["LKneeAngles"], equal_nan=True)
+
+
+def test_score_closed_form_and_cli(tmp_path):
+    """SCoRE recovers an exact pivot fixed in both segments, equals a numerical minimisation with noise, and is
+    selectable in the CLI (a functional hip centre with Plug-in-Gait is a clear error)."""
+    from mobilebody.kinematics.footup import symmetric_centre
+
+    rng = np.random.default_rng(3)
+    T = 300
+    R_pelvis = rot_z(rng.normal(0, 0.1, T)) @ rot_y(rng.normal(0, 0.1, T))
+    origin = rng.normal(0, 0.05, (T, 3))
+    hip_pelvis, hip_femur = np.array([-0.05, 0.09, -0.08]), np.array([0.01, 0.42, 0.015])
+    phase = np.linspace(0, 6, T)
+    femur_R = R_pelvis @ rot_y(np.radians(25) * np.sin(phase)) @ rot_x(np.radians(8) * np.cos(1.3 * phase))
+    femur_origin = origin + np.einsum("tij,j->ti", R_pelvis, hip_pelvis) - np.einsum("tij,j->ti", femur_R, hip_femur)
+    c_p, c_f, rms = symmetric_centre(R_pelvis, origin, femur_R, femur_origin)
+    np.testing.assert_allclose(c_p, hip_pelvis, atol=1e-9)
+    np.testing.assert_allclose(c_f, hip_femur, atol=1e-9)
+    assert rms < 1e-9
+    noisy = femur_origin + rng.normal(0, 0.004, femur_origin.shape)
+    c_p, c_f, _ = symmetric_centre(R_pelvis, origin, femur_R, noisy)
+
+    def mismatch(x):
+        d = np.einsum("tij,j->ti", R_pelvis, x[:3]) + origin - np.einsum("tij,j->ti", femur_R, x[3:]) - noisy
+        return d.ravel()
+
+    best = least_squares(mismatch, np.zeros(6), xtol=1e-15, ftol=1e-15, gtol=1e-15).x
+    np.testing.assert_allclose(np.concatenate([c_p, c_f]), best, atol=1e-8)
+
+    assert main(["synth", "--seed", "2", "--out", str(tmp_path), "--strides", "3", "--no-mri"]) == 0
+    walk, static = str(tmp_path / "walk.c3d"), str(tmp_path / "static.c3d")
+    assert main(["kinematics", walk, "--static", static, "--model", "mobilebody", "--hjc", "score", "--out",
+                 str(tmp_path / "score")]) == 0
+    model = json.loads((tmp_path / "score/model.json").read_text())
+    assert model["hjc_method"] == "score" and (model["LHJC_source"] == "SCoRE" or "Davis" in model["LHJC_source"])
+    assert main(["kinematics", walk, "--static", static, "--model", "mobilebody", "--hjc", "davis", "--out",
+                 str(tmp_path / "davis")]) == 0
+    assert json.loads((tmp_path / "davis/model.json").read_text())["LHJC_source"] == "davis"
+    assert main(["kinematics", walk, "--static", static, "--hjc", "score", "--out", str(tmp_path / "pig")]) != 0

@@ -46,7 +46,7 @@ from .frames import axes, unit
 from .pig import (_MIRROR, _SIGNS, ANGLE_NAMES, SIDES, PigParameters, _angle, _bone, _FOOT_BONE_ORIGIN, _markers,
                   _sacrum, hip_joint_centre_local, pelvis_frame, progression_frame, to_lab)
 
-__all__ = ["FootUpResult", "footup", "centre_transformation", "knee_ankle_axis", "REQUIRED"]
+__all__ = ["FootUpResult", "footup", "centre_transformation", "symmetric_centre", "knee_ankle_axis", "REQUIRED"]
 
 CLOSURE_PASSES = 4
 HJC_PLAUSIBLE_M = 0.06
@@ -157,8 +157,9 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         With medial knee/ankle markers (``KNM``/``MMA``), ``d_knee``/``d_ankle`` are half the mean
         lateral–medial marker distances (marker centres), overriding the widths, and the static's medial marker
         lines give the separate axes when the walk has none.
-    hjc : {"ctt", "davis", "harrington"}
-        Hip centre: the centre transformation technique (default) or a regression.
+    hjc : {"ctt", "score", "davis", "harrington"}
+        Hip centre: the centre transformation technique (default), SCoRE (:func:`symmetric_centre`), or a
+        regression.
     refine : bool
         Optimise the model parameters — the femur length and the axis twist (±40° about the tibia-marker line)
         — so that the leg chain closes best at the pelvis-identified hip centre: the knee centre at constant
@@ -347,6 +348,26 @@ def _axis_turns(trial: Trial, static: Trial | None, p: PigParameters, side: str,
     return out[0], out[1]
 
 
+def symmetric_centre(R_pelvis, pelvis_origin, R_femur, femur_origin):
+    """Hip centre by SCoRE, the symmetrical centre of rotation estimation (Ehrig et al. 2006), closed form.
+
+    The joint centre is a point ``c_p`` fixed in the pelvis and a point ``c_f`` fixed in the femur that coincide:
+    ``R_p,i c_p + o_p,i = R_f,i c_f + o_f,i`` at every frame, solved in least squares for both (6 unknowns).
+    Unlike the centre transformation technique (eq. 30) it does not put the centre in the femur frame's
+    ``z = 0`` plane, so it does not lean on the knee axis.  Returns ``(c_pelvis, c_femur, rms)``: the two
+    estimates' mismatch RMS is the fit's quality.
+    """
+    ok = np.isfinite(R_femur).all(axis=(1, 2)) & np.isfinite(femur_origin).all(axis=1) \
+        & np.isfinite(R_pelvis).all(axis=(1, 2)) & np.isfinite(pelvis_origin).all(axis=1)
+    if ok.sum() < 10:
+        raise MobileBodyError("SCoRE: fewer than 10 frames with a valid femur and pelvis")
+    A = np.concatenate([R_pelvis[ok], -R_femur[ok]], axis=2).reshape(-1, 6)
+    b = (femur_origin[ok] - pelvis_origin[ok]).reshape(-1)
+    x, *_ = np.linalg.lstsq(A, b, rcond=None)
+    mismatch = (A @ x - b).reshape(-1, 3)
+    return x[:3], x[3:], float(np.sqrt(np.mean(np.sum(mismatch ** 2, axis=1))))
+
+
 def _hip_centre(trial, p, side, method, given, R_pelvis, origin, sacrum, thigh, u, knee, model):
     """Hip centre in the pelvis frame: given (MRI fusion), by the centre transformation technique (eqs. 30–37)
     in the paper's femur frame (eq. 29), or by a regression.  A CTT estimate farther than
@@ -356,19 +377,24 @@ def _hip_centre(trial, p, side, method, given, R_pelvis, origin, sacrum, thigh, 
     if given is not None and side in given:
         model[side + "HJC_source"] = "given (MRI fusion)"
         return np.asarray(given[side], dtype=float)
-    if method == "ctt":
+    if method in ("ctt", "score"):
         davis = hip_joint_centre_local(replace_hjc(p, "davis"), side)
         e1 = unit(np.cross(thigh - knee, u))
         femur_paper = axes(e1, np.cross(u, e1), u)
-        x, centroid, scatter = centre_transformation(R_pelvis, origin, femur_paper, knee, prior=davis)
+        if method == "ctt":
+            x, centre, scatter = centre_transformation(R_pelvis, origin, femur_paper, knee, prior=davis)
+            name = "centre transformation technique"
+        else:
+            centre, x, scatter = symmetric_centre(R_pelvis, origin, femur_paper, knee)
+            name = "SCoRE"
         model[side + "HJC_femur"] = x.tolist()
         model[side + "HJC_scatter_m"] = scatter
-        distance = float(np.linalg.norm(centroid - davis))
+        distance = float(np.linalg.norm(centre - davis))
         if distance <= HJC_PLAUSIBLE_M:
-            model[side + "HJC_source"] = "centre transformation technique"
-            return centroid
-        model[side + "HJC_source"] = (f"Davis regression: the centre transformation technique's estimate was "
-                                      f"{1000 * distance:.0f} mm from it, not plausible")
+            model[side + "HJC_source"] = name
+            return centre
+        model[side + "HJC_source"] = (f"Davis regression: the {name}'s estimate was {1000 * distance:.0f} mm "
+                                      f"from it, not plausible")
         return davis
     model[side + "HJC_source"] = method
     return hip_joint_centre_local(replace_hjc(p, method), side,

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import SubjectParameterError
+from ..errors import MobileBodyError, SubjectParameterError
 from ..io import NewPoint, read_c3d, read_subject, write_c3d, write_csv
 from ..io._atomic import check_not_input
 from ..trial import Trial
@@ -35,13 +35,15 @@ def _flat_foot_option(value: str | None):
 
 
 def run_pig(motion: str | Path, static: str | Path | None = None, subject: str | Path | None = None, *,
-            hjc: str = "davis", marker_diameter: float | None = None, flat_foot: str | None = None,
+            hjc: str | None = None, marker_diameter: float | None = None, flat_foot: str | None = None,
             model: str = "pig", mri: str | Path | None = None, mri_orientation: str | None = None,
             mri_side: str = "R") -> KinematicsRun:
     """Calibrate Plug-in-Gait on ``static`` (if given) and run it on ``motion``.
 
     When ``motion`` and ``static`` are the same file, the static trial's own outputs are computed (Nexus's
-    static processing: the anatomical foot straight from the heel).  ``mri`` (MobileBody only): an MRI source
+    static processing: the anatomical foot straight from the heel).  ``hjc``: Plug-in-Gait takes ``"davis"``
+    (default) or ``"harrington"``; MobileBody also ``"ctt"`` (default) or ``"score"`` (the regressions then serve
+    its prior and plausibility check).  ``mri`` (MobileBody only): an MRI source
     (:func:`mobilebody.mri.sources.load_mri_source`) whose hip centres and femur lengths are fused into the model.
     """
     motion = Path(motion)
@@ -55,8 +57,15 @@ def run_pig(motion: str | Path, static: str | Path | None = None, subject: str |
             raise SubjectParameterError(f"{motion}: no subject measurements: give --subject FILE "
                                         f"(.vsk, .mp, .json, .toml) or a C3D with a PROCESSING group")
         measured = candidates[0]
+    functional = ("ctt", "score")
+    if hjc not in (None, "davis", "harrington") + functional:
+        raise MobileBodyError(f"unknown hip joint centre method {hjc!r}: davis, harrington, ctt or score")
+    if model == "pig" and hjc in functional:
+        raise MobileBodyError(f"--hjc {hjc}: a functional hip centre needs --model mobilebody (Plug-in-Gait uses "
+                              f"the davis or harrington regression)")
     parameters = PigParameters.from_subject(measured, marker_diameter=marker_diameter,
-                                            flat_foot=_flat_foot_option(flat_foot), hjc=hjc)
+                                            flat_foot=_flat_foot_option(flat_foot),
+                                            hjc="davis" if hjc in (None,) + functional else hjc)
     if static_trial is not None:
         parameters = calibrate(static_trial, parameters)
     is_static = static is not None and Path(static).resolve() == motion.resolve()
@@ -67,9 +76,9 @@ def run_pig(motion: str | Path, static: str | Path | None = None, subject: str |
     elif model == "mobilebody":
         from .footup import footup
 
-        if parameters.inter_asis == 0.0 and hjc != "ctt":
+        hjc_method = hjc or "ctt"
+        if parameters.inter_asis == 0.0 and hjc_method not in functional:
             raise SubjectParameterError(f"{measured.source}: InterAsisDistance is 0; give --static or the distance")
-        hjc_method = {"davis": "ctt"}.get(hjc, hjc)
         if mri is not None:
             from ..mri.fusion import footup_with_mri, mri_model
             from ..mri.sources import load_mri_source

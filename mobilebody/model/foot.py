@@ -229,7 +229,10 @@ def identify(foot: ElasticFoot, ankle_x, force, moment, measured_height, measure
         r = np.concatenate([pose[:, 0] - measured_height, pose[:, 1] - measured_angle])
         return np.where(np.isfinite(r), r, 0.5)         # no equilibrium at an instant: a large, flat residual
 
-    fit = least_squares(residual, x0 / scale, bounds=(lower / scale, upper / scale), x_scale="jac")
+    # a bounded number of evaluations: a start from which the branch switching keeps the search wandering (seen
+    # from a 30 N·m/rad fore foot: over 12 minutes) stops at 20 per parameter (btk set A's fits take 30–50)
+    fit = least_squares(residual, x0 / scale, bounds=(lower / scale, upper / scale), x_scale="jac",
+                        max_nfev=20 * len(names))
     fit.x = np.clip(fit.x, lower / scale + 1e-4, upper / scale - 1e-4)      # room for the differences below
     best = foot.with_design(fit.x * scale, names)
     pose = solve(best)
@@ -414,17 +417,17 @@ def initial_foot(data: StanceData, body_mass: float, hind_radius: float = 0.03, 
                        hind_mass=0.75 * mass, fore_mass=0.25 * mass)
 
 
-#: fore-foot joint stiffnesses (N·m/rad) eq. 25 starts from on measured stances: the fit stays near its start
-#: (where the heel lifts, the equilibrium jumps between branches and the cost is piecewise in k), so a soft and
-#: a stiff fore foot are both tried (btk set A, left foot: hind-foot angle RMS 3.9° from 50, 5.1° from 400)
-STIFFNESS_STARTS = (50.0, 400.0)
+#: fore-foot joint stiffness (N·m/rad) eq. 25 starts from on measured stances.  The fit stays near its start (where
+#: the heel lifts, the equilibrium jumps between branches and the cost is piecewise in k; the stiffness's standard
+#: deviation comes out unbounded), and a soft fore foot lets the heel rise gradually as the measurement does:
+#: btk set A, hind-foot angle RMS from 50 / 120 / 200 / 400 N·m/rad: left 3.9 / 4.5 / 4.9 / 5.1°, right 3.4 / – /
+#: – / 3.4°.  (A start cost at the initial geometry ranks the starts the other way round, so it cannot choose.)
+STIFFNESS_START = 50.0
 
 
 def identify_stance(data: StanceData, body_mass: float) -> FootIdentification:
-    """Eq. 25 on one measured stance (:func:`stance_data`), from :func:`initial_foot` with each of
-    :data:`STIFFNESS_STARTS`; the fit of lowest cost."""
-    fits = [identify(replace(initial_foot(data, body_mass), joint_stiffness=k), data.ankle_x, data.force,
-                     data.moment, data.height, data.hind_angle, names=MEASURED_DESIGN,
-                     bounds={"hind_circle_z": (-0.12, 0.0), "fore_circle_z": (-0.10, 0.05)})
-            for k in STIFFNESS_STARTS]
-    return min(fits, key=lambda fit: fit.cost)
+    """Eq. 25 on one measured stance (:func:`stance_data`), from :func:`initial_foot` with the fore-foot joint
+    stiffness :data:`STIFFNESS_START`."""
+    return identify(replace(initial_foot(data, body_mass), joint_stiffness=STIFFNESS_START), data.ankle_x,
+                    data.force, data.moment, data.height, data.hind_angle, names=MEASURED_DESIGN,
+                    bounds={"hind_circle_z": (-0.12, 0.0), "fore_circle_z": (-0.10, 0.05)})

@@ -521,11 +521,11 @@ def _run_simulate(args: argparse.Namespace) -> int:
         print(f"{s} foot: {'identified' if notes[s]['identified'] else 'default element (' + notes[s]['reason'] + ')'}"
               f"; vertical GRF RMS {m[s]['vertical_grf_rms_N']:.0f} N ({m[s]['vertical_grf_rms_bw']:.2f} BW) over "
               f"{100 * m[s]['compared_fraction']:.0f} % of the samples")
-    print(f"tracking RMS: pelvis {m['pelvis_tracking_rms_m'] * 1000:.1f} mm, joints {m['joint_tracking_rms_deg']:.2f} deg; "
-          f"pelvis residual force RMS {m['residual_force_rms_bw']:.2f} BW ({m['residual_force_rms_bw_where_measured']:.2f}"
-          f" where every ground reaction is measured; the inverse dynamics itself needs "
-          f"{m['inverse_dynamics_residual_force_rms_bw_where_measured']:.2f} BW there); real-time factor "
-          f"{m['real_time_factor']:.2f}")
+    print(f"tracking RMS: pelvis {m['pelvis_tracking_rms_m'] * 1000:.1f} mm, joints "
+          f"{m['joint_tracking_rms_deg']:.2f} deg; pelvis residual force RMS {m['residual_force_rms_bw']:.2f} BW "
+          f"({m['residual_force_rms_bw_where_measured']:.2f} where every ground reaction is measured; the inverse "
+          f"dynamics itself needs {m['inverse_dynamics_residual_force_rms_bw_where_measured']:.2f} BW there); "
+          f"real-time factor {m['real_time_factor']:.2f}")
     print(f"wrote {', '.join(names)} to {out}")
     return 0
 

@@ -159,7 +159,7 @@ def test_implausible_ctt_hip_falls_back_to_the_regression():
         knee = pivot - R_femur @ np.array([0.0, 0.4, 0.0])
         thigh = knee + R_femur @ np.array([0.0, 0.2, 0.05])
         model = {}
-        hip = _hip_centre(None, p, "R", "ctt", None, R_pelvis, origin, None, thigh, R_femur[..., 2], knee, model)
+        hip = _hip_centre(p, "R", "ctt", None, R_pelvis, origin, None, thigh, R_femur[..., 2], knee, model)
         if expect_ctt:
             np.testing.assert_allclose(hip, pivot, atol=1e-6)
             assert model["RHJC_source"] == "centre transformation technique"

@@ -206,7 +206,7 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
             if good.sum() < 10:
                 raise MobileBodyError(f"{trial.source}: {s} leg: fewer than 10 frames with foot, tibia and thigh "
                                       f"markers (singular foot/tibia geometry or missing markers)")
-            hip_local = _hip_centre(trial, p, s, hjc, hip_centres, R_pelvis, origin, sacrum, m[s + "THI"], u, knee,
+            hip_local = _hip_centre(p, s, hjc, hip_centres, R_pelvis, origin, sacrum, m[s + "THI"], u, knee,
                                     model)
             hip = to_lab(R_pelvis, origin, hip_local)
             L_f = fixed_length if fixed_length is not None else \
@@ -368,7 +368,7 @@ def symmetric_centre(R_pelvis, pelvis_origin, R_femur, femur_origin):
     return x[:3], x[3:], float(np.sqrt(np.mean(np.sum(mismatch ** 2, axis=1))))
 
 
-def _hip_centre(trial, p, side, method, given, R_pelvis, origin, sacrum, thigh, u, knee, model):
+def _hip_centre(p, side, method, given, R_pelvis, origin, sacrum, thigh, u, knee, model):
     """Hip centre in the pelvis frame: given (MRI fusion), by the centre transformation technique (eqs. 30–37)
     in the paper's femur frame (eq. 29), or by a regression.  A CTT estimate farther than
     :data:`HJC_PLAUSIBLE_M` from Davis's regression (3 σ of the regression's own error) is not a hip centre

@@ -32,9 +32,9 @@ def simulation_figure(result, body_mass: float, title: str):
         ax.plot(result.time, result.residual_force[:, k] / weight, lw=1, label=f"pelvis {axis}")
     m = result.metrics
     ax.set_ylabel("pelvis residual force (BW)")
-    ax.set_title(f"residual force RMS {m.get('residual_force_rms_bw', np.nan):.2f} BW: inverse dynamics' own "
-                 f"{m.get('inverse_dynamics_residual_force_rms_bw', np.nan):.2f} (fed forward) + tracking "
-                 f"{m.get('tracking_residual_force_rms_bw', np.nan):.2f}", fontsize=9)
+    ax.set_title(f"residual force RMS {m.get('residual_force_rms_bw', np.nan):.2f} BW (of its parts, the inverse "
+                 f"dynamics' own fed forward {m.get('inverse_dynamics_residual_force_rms_bw', np.nan):.2f}, the "
+                 f"tracking {m.get('tracking_residual_force_rms_bw', np.nan):.2f}: they partly cancel)", fontsize=8)
     ax.set_xlabel("time (s)")
     ax.legend(fontsize=7)
     return fig

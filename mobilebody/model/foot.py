@@ -128,7 +128,7 @@ def static_equilibrium(foot: ElasticFoot, ankle_x: np.ndarray, force: np.ndarray
     (e.g. the centre of pressure beyond both circles), or with ``strict=False`` returns NaN for them.
     ``start``: ``"flat"`` starts Newton with both circles on the floor at the guessed hind-foot angle;
     ``"measured"`` trusts the guessed height and angle (a measurement) and, with the heel in the air, turns only
-    the fore foot onto the floor.
+    the fore foot onto the floor; ``"given"`` starts from ``guess`` as it is (a nearby equilibrium).
     """
     data = np.column_stack([ankle_x, force, moment])
 
@@ -136,7 +136,10 @@ def static_equilibrium(foot: ElasticFoot, ankle_x: np.ndarray, force: np.ndarray
         return _residuals(foot, q[:, 0], q[:, 1:3], q[:, 3], x)
 
     guess = np.array(guess, dtype=float)
-    guess = _flat_start(foot, force, guess) if start == "flat" else _measured_start(foot, force, guess)
+    if start == "flat":
+        guess = _flat_start(foot, force, guess)
+    elif start == "measured":
+        guess = _measured_start(foot, force, guess)
     solver = NewtonLoopSolver(g, tol=1e-9, max_iterations=80, step=1e-7, max_step=np.array([0.002, 0.02, 0.02]))
     return solver.solve(data, guess, strict=strict)
 
@@ -222,16 +225,38 @@ def identify(foot: ElasticFoot, ankle_x, force, moment, measured_height, measure
         best = np.argmin(np.where(np.isfinite(distance), distance, np.inf), axis=0)
         return stacked[best, np.arange(len(best))]
 
+    def misfit(pose):
+        r = np.concatenate([pose[:, 0] - measured_height, pose[:, 1] - measured_angle])
+        return np.where(np.isfinite(r), r, 0.5)         # no equilibrium at an instant: a large, flat residual
+
     def residual(u):
         candidate = foot.with_design(u * scale, names)
         pose = solve(candidate)
         state["pose"] = np.where(np.isfinite(pose), pose, state["pose"])
-        r = np.concatenate([pose[:, 0] - measured_height, pose[:, 1] - measured_angle])
-        return np.where(np.isfinite(r), r, 0.5)         # no equilibrium at an instant: a large, flat residual
+        state["at"], state["base"] = np.array(u, dtype=float), pose
+        return misfit(pose)
+
+    def jacobian(u):
+        """Forward differences that follow each instant's equilibrium branch from the point's own pose (the
+        three-start choice of :func:`solve` could switch branches between a point and its neighbour)."""
+        if "at" not in state or not np.array_equal(state["at"], u):
+            residual(u)
+        base = state["base"]
+        start = np.where(np.isfinite(base), base, guess)
+        r0 = misfit(base)
+        J = np.empty((r0.size, len(u)))
+        for k in range(len(u)):
+            h = 1e-6 * max(1.0, abs(u[k]))
+            shifted = u.copy()
+            shifted[k] = u[k] + h if u[k] + h <= upper[k] / scale[k] else u[k] - h
+            pose = static_equilibrium(foot.with_design(shifted * scale, names), ankle_x, force, moment, start,
+                                      strict=False, start="given")
+            J[:, k] = (misfit(pose) - r0) / (shifted[k] - u[k])
+        return J
 
     # a bounded number of evaluations: a start from which the branch switching keeps the search wandering (seen
     # from a 30 N·m/rad fore foot: over 12 minutes) stops at 20 per parameter (btk set A's fits take 30–50)
-    fit = least_squares(residual, x0 / scale, bounds=(lower / scale, upper / scale), x_scale="jac",
+    fit = least_squares(residual, x0 / scale, jac=jacobian, bounds=(lower / scale, upper / scale), x_scale="jac",
                         max_nfev=20 * len(names))
     fit.x = np.clip(fit.x, lower / scale + 1e-4, upper / scale - 1e-4)      # room for the differences below
     best = foot.with_design(fit.x * scale, names)

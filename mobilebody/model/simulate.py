@@ -109,7 +109,7 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
                   plates=None, step: float = 2e-3, gains: TrackingGains = TrackingGains(), friction: float = 0.8,
                   foot_rotation: dict | None = None, divergence: tuple = (0.15, np.radians(45.0)),
                   penetration: float = 0.04, contact_stiffness: float | str = "heel pad", friction_zone: float = 0.05,
-                  tolerance: float = 1e-4, modified_newton: bool = True, settle: float = 0.05,
+                  tolerance: float = 1e-3, modified_newton: bool = True, settle: float = 0.05,
                   solver_options: dict | None = None) -> SimulationResult:
     """Forward simulation of ``trial`` samples ``start``..``stop`` (indices) from the measured state there.
 
@@ -270,6 +270,8 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     ss.timeIntegration.startTime = 0.0
     ss.timeIntegration.numberOfSteps = steps
     ss.timeIntegration.newton.useModifiedNewton = modified_newton
+    # Newton's relative tolerance 1e-3: btk set A's GRF comparison and residuals agree with 1e-4 to 0.001 BW, with
+    # 21 % fewer Newton steps (real-time factor 2.4 -> 2.9)
     ss.timeIntegration.newton.relativeTolerance = tolerance
     ss.timeIntegration.newton.maxIterations = 25
     ss.timeIntegration.stepInformation = 0

@@ -319,12 +319,12 @@ def _axis_turns(trial: Trial, static: Trial | None, p: PigParameters, side: str,
 
     out, sources = [], []
     for lateral, medial, segment in (("KNE", "KNM", "femur"), ("ANK", "MMA", "tibia")):
-        here, target = u, medial_line(trial, lateral, medial)
+        here, target, where = u, medial_line(trial, lateral, medial), trial
         source = "walk medial markers"
         if target is None and (target := medial_line(static, lateral, medial)) is not None:
             here = knee_ankle_axis(*(static.marker(side + n) for n in ("KNE", "ANK", "HEE", "TOE")), d_knee,
                                    d_ankle, side, twist)[0]
-            source = "static medial markers"
+            source, where = "static medial markers", static
         if target is None:
             if "pig" not in cache:
                 try:
@@ -336,8 +336,7 @@ def _axis_turns(trial: Trial, static: Trial | None, p: PigParameters, side: str,
                                                   f"wand axes ({cache['pig']})"
                 return None
             target, source = _MIRROR[side] * cache["pig"].frames[f"{side} {segment}"][..., 1], "Plug-in-Gait wands"
-        source_trial = static if source.startswith("static") else trial
-        chord = unit(source_trial.marker(side + "KNE") - source_trial.marker(side + "ANK"))
+        chord = unit(where.marker(side + "KNE") - where.marker(side + "ANK"))
         # signed angle about the chord between the projections of u and the target
         pu = here - np.einsum("ti,ti->t", here, chord)[:, None] * chord
         pt = target - np.einsum("ti,ti->t", target, chord)[:, None] * chord

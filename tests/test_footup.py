@@ -10,7 +10,7 @@ from scipy.optimize import least_squares, minimize
 
 from mobilebody.cli import main
 from mobilebody.kinematics import PigParameters, calibrate, plug_in_gait
-from mobilebody.kinematics.footup import centre_transformation, footup, knee_ankle_axis
+from mobilebody.kinematics.footup import centre_transformation, chain_knee_centre, footup, knee_ankle_axis
 from mobilebody.kinematics.frames import rot_x, rot_y, rot_z, rotation_angle
 from mobilebody.synthetic import generate
 
@@ -38,6 +38,23 @@ def test_axis_and_joint_centres_exact_on_a_hinge_leg():
         np.testing.assert_allclose(ankle, truth[side + "AJC"], atol=1e-9)
         lateral = (1 if side == "L" else -1) * truth[f"R_tibia_{side}"][..., 1]
         np.testing.assert_allclose(u, lateral, atol=1e-9)
+
+
+def test_chain_knee_centre_exact_on_a_hinge_leg():
+    """The closed chain's knee: at the true lengths from the true hip and ankle centres, in the knee plane, it is the
+    true knee centre, also when the marker estimate it starts from is off by 2 cm in the plane (the nearer of the
+    two intersections is taken)."""
+    session = generate(4, strides=2, **EXACT)
+    truth = session.truth
+    for side in "LR":
+        hip, knee, ankle = truth[side + "HJC"], truth[side + "KJC"], truth[side + "AJC"]
+        axis = truth[f"R_tibia_{side}"][..., 1]
+        femur_length = float(np.linalg.norm(hip - knee, axis=1).mean())
+        tibia_length = float(np.linalg.norm(knee - ankle, axis=1).mean())
+        shifted = knee + 0.02 * truth[f"R_tibia_{side}"][..., 0]
+        for start in (knee, shifted):
+            np.testing.assert_allclose(chain_knee_centre(hip, start, ankle, axis, femur_length, tibia_length), knee,
+                                       atol=1e-6)
 
 
 def test_centre_transformation_closed_form():
@@ -70,14 +87,16 @@ def test_centre_transformation_closed_form():
 
 def test_better_than_plug_in_gait_on_synthetic_truth():
     """Issue criteria on 5 seeded subjects at STA scale 1 (means over 10 legs)."""
-    pig_err, fu_err, tibia, hip = [], [], [], []
+    pig_err, fu_err, marker_knee_err, tibia, hip = [], [], [], [], []
     for seed in range(5):
         session = generate(seed, strides=4)
         p = calibrate(session.static, PigParameters.from_subject(session.walk.subject))
         pig = plug_in_gait(session.walk, p)
         fu = footup(session.walk, p, static=session.static)
+        marker_knee = footup(session.walk, p, static=session.static, fuse_knee=False)
         for side in "LR":
             truth = session.truth[f"angle_{side}KneeAngles"]
+            marker_knee_err.append(np.sqrt(np.mean((marker_knee.angles[side + "KneeAngles"][:, 0] - truth[:, 0]) ** 2)))
             pig_err.append(np.sqrt(np.mean((pig.angles[side + "KneeAngles"] - truth) ** 2, axis=0)))
             fu_err.append(np.sqrt(np.mean((fu.angles[side + "KneeAngles"] - truth) ** 2, axis=0)))
             true_tibia = session.truth[f"R_tibia_{side}"]
@@ -88,6 +107,8 @@ def test_better_than_plug_in_gait_on_synthetic_truth():
     pig_err, fu_err = np.degrees(np.mean(pig_err, axis=0)), np.degrees(np.mean(fu_err, axis=0))
     assert fu_err[1] <= 0.6 * pig_err[1] and fu_err[2] <= 0.6 * pig_err[2], (pig_err, fu_err)
     assert fu_err[0] <= pig_err[0] + 0.5, (pig_err, fu_err)
+    # the knee centre fused with the closed chain's beats the lateral-marker one alone
+    assert fu_err[0] < np.degrees(np.mean(marker_knee_err)) - 0.1, (fu_err, np.degrees(np.mean(marker_knee_err)))
     tibia, hip = np.mean(tibia, axis=0), np.mean(hip, axis=0)
     assert tibia[1] < tibia[0] and hip[1] < hip[0], (tibia, hip)
 

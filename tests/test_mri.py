@@ -127,8 +127,15 @@ def test_registration_and_fusion_beat_the_centre_transformation(phantom_case):
     assert error_fused < 0.005 and error_fused < 0.5 * error_plain
     entry = fused.model["mri_fusion"]["per_side"]["R"]["hip_centre"]
     assert 0.5 < entry["mri_weight"] < 1.0                  # the MRI is the more certain source here
-    assert fused.model["Rfemur_length_m"] == pytest.approx(
-        fused.model["mri_fusion"]["per_side"]["R"]["femur_length"]["fused_m"], abs=1e-6)
+    for name in ("femur_length", "tibia_length"):
+        assert fused.model[f"R{name}_m"] == pytest.approx(
+            fused.model["mri_fusion"]["per_side"]["R"][name]["fused_m"], abs=1e-6)
+    # the MRI shank length (knee condyle centre to ankle cylinder centre) and the fused one lie nearer the truth
+    # than the motion's median knee-ankle distance, which the knee marker's sliding shortens
+    true_tibia = session.subject.tibia_length[1]
+    tibia = fused.model["mri_fusion"]["per_side"]["R"]["tibia_length"]
+    assert abs(tibia["mri_m"] - true_tibia) < 0.003
+    assert abs(tibia["fused_m"] - true_tibia) < abs(tibia["motion_m"] - true_tibia)
 
 
 def test_gaussian_fusion_is_the_inverse_variance_mean():

@@ -114,8 +114,10 @@ def test_mri_fusion_study(report):
     hip = study["hip_centre_error_pelvis_frame_mm"]
     assert hip["fused (MobileBody + MRI)"] < 5.0 < hip["CTT (MobileBody)"] < hip["Davis (Plug-in-Gait)"]
     legs = study["right_leg"]
-    # fusion moves the hip centre onto the MRI's (lab error 13.3 -> 5.6 mm); the knee angles hardly change
-    assert legs["MobileBody + MRI"]["knee_rms_deg"][0] <= legs["MobileBody"]["knee_rms_deg"][0] + 0.05
+    # fusion moves the hip centre onto the MRI's (lab error 12.2 -> 6.1 mm) and gives the chain the MRI's segment
+    # lengths, which place the knee centre: flexion improves (2.88 -> 2.45 deg); the revolute knee's secondary
+    # angles stay as they were
+    assert legs["MobileBody + MRI"]["knee_rms_deg"][0] < legs["MobileBody"]["knee_rms_deg"][0] - 0.2
     assert legs["MobileBody + MRI"]["hip_centre_lab_mm"] < 0.6 * legs["MobileBody"]["hip_centre_lab_mm"]
     assert (report / "mri_fusion_table.png").exists() and (report / "mri_icl_head_fit.png").exists()
 

@@ -27,7 +27,10 @@ Per leg and frame (vectorised over frames):
    trial shows between it and the knee axis and the ankle axis (medial markers of the walk, else of the static
    trial, else Plug-in-Gait's wand axes) — the subject's tibial torsion, which one common axis cannot hold; the
    knee and ankle centres sit on their own axes.  The reported hip centre is the identified, pelvis-fixed one;
-   the femur's long axis aims at its projection into the leg plane, so the knee stays revolute.
+   the femur's long axis aims at its projection into the leg plane, so the knee stays revolute;
+8. the knee centre: eq. 28's estimate fused (Gaussian error interpolation) with the closed chain's — the point in
+   the leg plane at the femur length from the hip centre and the tibia length from the ankle centre — since the
+   lateral knee marker slides with knee flexion while the chain's error follows the pelvis-fixed hip centre.
 
 Segment frames are then built in Plug-in-Gait's axis conventions (Y = the knee/ankle axis pointing left, Z
 proximal), so the outputs carry Vicon's names, sign conventions and bones, and compare one to one with PiG.
@@ -46,10 +49,15 @@ from .frames import axes, unit
 from .pig import (_MIRROR, _SIGNS, ANGLE_NAMES, SIDES, PigParameters, _angle, _bone, _FOOT_BONE_ORIGIN, _markers,
                   _sacrum, hip_joint_centre_local, pelvis_frame, progression_frame, to_lab)
 
-__all__ = ["FootUpResult", "footup", "centre_transformation", "symmetric_centre", "knee_ankle_axis", "REQUIRED"]
+__all__ = ["FootUpResult", "footup", "centre_transformation", "symmetric_centre", "knee_ankle_axis", "chain_knee_centre",
+           "gaussian_fusion", "REQUIRED"]
 
 CLOSURE_PASSES = 4
 HJC_PLAUSIBLE_M = 0.06
+#: Standard deviations of the two knee-centre estimates (m): the lateral knee marker's soft-tissue motion near the
+#: joint (literature.md: 2-5 mm per marker ×2-3 over the epicondyle, near-joint markers up to 20-30 mm), and the
+#: leg chain's knee, which carries the hip centre's error (CTT ~15 mm) and the ankle marker's.
+KNEE_MARKER_SD, KNEE_CHAIN_SD = 0.010, 0.020
 REQUIRED = ("LASI", "RASI", "LTHI", "LKNE", "LANK", "LHEE", "LTOE", "RTHI", "RKNE", "RANK", "RHEE", "RTOE")
 
 
@@ -146,7 +154,8 @@ def centre_transformation(R_pelvis, pelvis_origin, R_femur_paper, femur_origin, 
 
 def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = None, hjc: str = "ctt",
            refine: bool = True, planar: bool = True, hip_centres: dict | None = None,
-           femur_lengths: dict | None = None, separate_axes: bool = True) -> FootUpResult:
+           femur_lengths: dict | None = None, tibia_lengths: dict | None = None, separate_axes: bool = True,
+           fuse_knee: bool = True) -> FootUpResult:
     """The MobileBody model on a trial (see the module docstring).
 
     Parameters
@@ -174,10 +183,21 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         angle to the knee and the ankle axis (see :func:`_axis_turns`): the subject's tibial torsion, which the
         paper's common axis cannot hold.  The knee and ankle centres sit on their own axes; the hip centre and
         the closure are fitted with the common axis.
-    hip_centres, femur_lengths : dict, optional
-        Side → hip centre in the pelvis frame (m) / femur length (hip to knee centre, m) given from outside (the
-        MRI fusion, :mod:`mobilebody.mri.fusion`): they replace the centre transformation technique and fix the
-        femur length of the closure fit.
+    fuse_knee : bool
+        The knee centre as the Gaussian fusion (:func:`gaussian_fusion`) of the lateral-marker estimate (eq. 28)
+        and the closed chain's (:func:`chain_knee_centre`: at the femur length from the hip centre and the tibia
+        length from the ankle centre), with the standard deviations :data:`KNEE_MARKER_SD` and
+        :data:`KNEE_CHAIN_SD` — the loop closure used for the joint position itself, not only for the parameters.
+        The knee marker's soft-tissue motion is driven by knee flexion, the chain's error by the (pelvis-fixed)
+        hip centre's, so the two are nearly independent.  A leg whose chain does not close is trusted less: the
+        chain's σ grows by the closure's length residual.  On synthetic subjects (seeds 0–35, 72 legs) the knee
+        flexion RMS error drops from 2.46° to 2.30° (Plug-in-Gait 2.41°).  The closure residuals in ``model``
+        are those of the marker estimate.
+    hip_centres, femur_lengths, tibia_lengths : dict, optional
+        Side → hip centre in the pelvis frame (m) / femur length (hip to knee centre, m) / tibia length (knee to
+        ankle centre, m) given from outside (the MRI fusion, :mod:`mobilebody.mri.fusion`): they replace the
+        centre transformation technique, fix the femur length of the closure fit and give the chain's lengths.
+        Without them the tibia length is the median knee–ankle distance of the trial.
     """
     p = parameters
     m = _markers(trial, REQUIRED)
@@ -232,13 +252,24 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         off = np.einsum("ti,ti->t", hip - knee, u)
         hip_plane = hip - off[:, None] * u
         bad = singular | ~np.isfinite(knee).all(axis=1)
-        legs[s] = dict(u=u, knee=knee, ankle=ankle, hip=hip, hip_plane=hip_plane, out_of_plane=off)
         length_error = np.linalg.norm(hip - knee, axis=1) - L_f
+        shank = np.linalg.norm(knee - ankle, axis=1)
+        tibia_length = float(np.nanmedian(shank)) if tibia_lengths is None or s not in tibia_lengths \
+            else float(tibia_lengths[s])
         model[s + "HJC_pelvis"] = np.asarray(hip_local).tolist()
         model[s + "femur_length_m"] = float(L_f)
-        model[s + "tibia_length_m"] = float(np.nanmedian(np.linalg.norm(knee - ankle, axis=1)))
+        model[s + "tibia_length_m"] = tibia_length
+        model[s + "tibia_length_rms_m"] = float(np.sqrt(np.nanmean((shank - tibia_length)[~bad] ** 2)))
         model[s + "closure_out_of_plane_rms_m"] = float(np.sqrt(np.nanmean(off[~bad] ** 2)))
         model[s + "closure_length_rms_m"] = float(np.sqrt(np.nanmean(length_error[~bad] ** 2)))
+        if fuse_knee:
+            # a chain that does not close (the length residual) is trusted less
+            chain_sd = float(np.hypot(KNEE_CHAIN_SD, model[s + "closure_length_rms_m"]))
+            chain = chain_knee_centre(hip_plane, knee, ankle, u, L_f, tibia_length)
+            knee = gaussian_fusion(knee, KNEE_MARKER_SD, chain, chain_sd)[0]
+            model[s + "knee_centre_sd_m"] = {"marker": KNEE_MARKER_SD, "chain": chain_sd}
+        legs[s] = dict(u=u, knee=knee, ankle=ankle, hip=hip, hip_plane=hip_plane, out_of_plane=off,
+                       length_error=length_error)
         flags[s + "_singular_frames"] = (np.flatnonzero(singular) + trial.first_frame).tolist()
         flags[s + "_frames_without_output"] = (np.flatnonzero(bad) + trial.first_frame).tolist()
 
@@ -281,11 +312,39 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
     hl, hr = legs["L"]["hip_plane"], legs["R"]["hip_plane"]
     _bone(points, "PEL", 0.5 * (hl + hr), R_pelvis, np.linalg.norm(hl - hr, axis=1)[:, None])
     model["frame_residuals"] = {s: {"out_of_plane_m": legs[s]["out_of_plane"].tolist(),
-                                    "femur_length_error_m": (np.linalg.norm(legs[s]["hip"] - legs[s]["knee"], axis=1)
-                                                             - model[s + "femur_length_m"]).tolist()}
+                                    "femur_length_error_m": legs[s]["length_error"].tolist()}
                                 for s in SIDES}
     ordered = {name: angles[name] for name in ANGLE_NAMES}
     return FootUpResult(ordered, points, centres, frames, R_prog, p, model, flags, trial.source)
+
+
+def gaussian_fusion(x_a, sd_a, x_b, sd_b):
+    """Inverse-variance weighted mean of two estimates and its standard deviation (element-wise): the Gaussian
+    error interpolation of the paper (§4.5)."""
+    x_a, x_b = np.asarray(x_a, dtype=float), np.asarray(x_b, dtype=float)
+    w_a, w_b = 1.0 / np.square(sd_a), 1.0 / np.square(sd_b)
+    return (w_a * x_a + w_b * x_b) / (w_a + w_b), np.sqrt(1.0 / (w_a + w_b))
+
+
+def chain_knee_centre(hip, knee, ankle, axis, femur_length: float, tibia_length: float) -> np.ndarray:
+    """Knee centre (T, 3) of the closed chain hip–knee–ankle: in the plane through ``knee`` normal to ``axis`` (the
+    revolute knee's plane), at ``femur_length`` from the hip centre and ``tibia_length`` from the ankle centre
+    (both projected into the plane); of the two intersections the one nearer ``knee``.  Where the leg is
+    straighter than the lengths allow, the point on the hip–ankle line.  Near full extension the intersection is
+    ill-conditioned along the line's normal (its height grows like the square root of the length mismatch)."""
+    def in_plane(x):
+        return x - np.einsum("ti,ti->t", x - knee, axis)[:, None] * axis
+
+    h, a = in_plane(hip), in_plane(ankle)
+    base = h - a
+    d = np.linalg.norm(base, axis=1)
+    e = base / d[:, None]
+    along = np.clip((tibia_length ** 2 - femur_length ** 2 + d ** 2) / (2 * d), -tibia_length, tibia_length)
+    height = np.sqrt(tibia_length ** 2 - along ** 2)
+    normal = np.cross(axis, e)
+    foot = a + along[:, None] * e
+    side = np.sign(np.einsum("ti,ti->t", knee - foot, normal))
+    return foot + (np.where(side == 0, 1.0, side) * height)[:, None] * normal
 
 
 def _turn(u: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:

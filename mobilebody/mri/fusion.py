@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputFileError, MobileBodyError
+from ..kinematics.footup import gaussian_fusion
 from ..kinematics.pig import SIDES, PigParameters, _sacrum, pelvis_frame
 from ..trial import Trial
 from .landmarks import BoneLandmarks, orientation_matrix
@@ -48,13 +49,6 @@ class MriModel:
     shank_length: dict = field(default_factory=dict)      # side → (value, sd)
     registration: dict = field(default_factory=dict)      # geometry check against the static trial
     side: str = "R"
-
-
-def gaussian_fusion(x_a, sd_a, x_b, sd_b):
-    """Inverse-variance weighted mean of two estimates and its standard deviation (element-wise)."""
-    x_a, x_b = np.asarray(x_a, dtype=float), np.asarray(x_b, dtype=float)
-    w_a, w_b = 1.0 / np.square(sd_a), 1.0 / np.square(sd_b)
-    return (w_a * x_a + w_b * x_b) / (w_a + w_b), np.sqrt(1.0 / (w_a + w_b))
 
 
 def mri_model(landmarks: dict[str, BoneLandmarks], static: Trial | None = None,
@@ -117,7 +111,7 @@ def mri_model(landmarks: dict[str, BoneLandmarks], static: Trial | None = None,
 
 
 def fuse(mri: MriModel, motion_model: dict) -> dict:
-    """Fused hip centres (pelvis frame) and femur lengths from the MRI model and a plain MobileBody fit's
+    """Fused hip centres (pelvis frame), femur and tibia lengths from the MRI model and a plain MobileBody fit's
     ``model`` dict (:class:`~mobilebody.kinematics.footup.FootUpResult.model`); returns per side the fused values,
     the two sources and their weights."""
     out = {}
@@ -131,13 +125,17 @@ def fuse(mri: MriModel, motion_model: dict) -> dict:
             entry["hip_centre"] = {"fused_m": x.tolist(), "sd_m": float(sd), "mri_m": mri.hip_centre[s].tolist(),
                                    "mri_sd_m": mri.hip_centre_sd[s], "motion_m": x_c.tolist(), "motion_sd_m": sd_c,
                                    "mri_weight": float(w_mri)}
-        if s in mri.femur_length and s + "femur_length_m" in motion_model:
-            L_m, sd_m = mri.femur_length[s]
-            L_c = float(motion_model[s + "femur_length_m"])
-            sd_c = max(float(motion_model.get(s + "closure_length_rms_m", 0.01)), 1e-3)
-            L, sd = gaussian_fusion(L_m, sd_m, L_c, sd_c)
-            entry["femur_length"] = {"fused_m": float(L), "sd_m": float(sd), "mri_m": L_m, "mri_sd_m": sd_m,
-                                     "motion_m": L_c, "motion_sd_m": sd_c}
+        # a length's motion-capture σ is its fluctuation over the trial: the closure's for the femur, the
+        # knee–ankle distance's for the tibia
+        for name, lengths, scatter in (("femur_length", mri.femur_length, "closure_length_rms_m"),
+                                       ("tibia_length", mri.shank_length, "tibia_length_rms_m")):
+            if s in lengths and s + name + "_m" in motion_model:
+                L_m, sd_m = lengths[s]
+                L_c = float(motion_model[s + name + "_m"])
+                sd_c = max(float(motion_model.get(s + scatter, 0.01)), 1e-3)
+                L, sd = gaussian_fusion(L_m, sd_m, L_c, sd_c)
+                entry[name] = {"fused_m": float(L), "sd_m": float(sd), "mri_m": L_m, "mri_sd_m": sd_m,
+                               "motion_m": L_c, "motion_sd_m": sd_c}
         if entry:
             out[s] = entry
     return out
@@ -145,15 +143,18 @@ def fuse(mri: MriModel, motion_model: dict) -> dict:
 
 def footup_with_mri(trial: Trial, parameters: PigParameters, mri: MriModel, *, static: Trial | None = None,
                     **options):
-    """The MobileBody model with MRI fusion: a plain fit, then the fused hip centres and femur lengths fixed in
-    a second fit.  Returns the second fit with ``model["mri_fusion"]`` holding the sources and weights."""
+    """The MobileBody model with MRI fusion: a plain fit, then the fused hip centres, femur and tibia lengths fixed
+    in a second fit (the lengths also place the knee by the closed chain, :func:`~mobilebody.kinematics.footup.
+    chain_knee_centre`).  Returns the second fit with ``model["mri_fusion"]`` holding the sources and weights."""
     from ..kinematics.footup import footup
 
     plain = footup(trial, parameters, static=static, **options)
     fused = fuse(mri, plain.model)
     hips = {s: np.asarray(v["hip_centre"]["fused_m"]) for s, v in fused.items() if "hip_centre" in v}
-    lengths = {s: v["femur_length"]["fused_m"] for s, v in fused.items() if "femur_length" in v}
-    result = footup(trial, parameters, static=static, hip_centres=hips, femur_lengths=lengths, **options)
+    lengths = {name: {s: v[name]["fused_m"] for s, v in fused.items() if name in v}
+               for name in ("femur_length", "tibia_length")}
+    result = footup(trial, parameters, static=static, hip_centres=hips, femur_lengths=lengths["femur_length"],
+                    tibia_lengths=lengths["tibia_length"], **options)
     result.model["mri_fusion"] = {"per_side": fused, "registration": mri.registration}
     return result
 

@@ -150,8 +150,8 @@ def mri_fusion_study(data: Path, progress: Callable[[str], None]):
         ["quantity", "value"], [["hip centre error in the pelvis frame (mm)", ""]] + rows,
         [f"MRI weight of the fused hip centre (mean): {np.mean(weights):.2f}. The lab-frame hip error includes "
          "the pelvis markers' soft-tissue artefact, which no hip-centre model removes.",
-         "The MobileBody knee is revolute: fusing hip centre and femur length changes flexion, not the secondary "
-         "rotations."], widths=[0.62, 0.3])
+         "The MobileBody knee is revolute: fusing the hip centre and the femur and tibia lengths (which place the "
+         "knee centre by the closed chain) changes flexion, not the secondary rotations."], widths=[0.62, 0.3])
     session, outputs = example
     fig = Figure(figsize=(8.27, 9))
     for k, component in enumerate(("flexion", "ab/adduction", "internal rotation")):

@@ -251,3 +251,35 @@ def test_score_closed_form_and_cli(tmp_path):
                  str(tmp_path / "davis")]) == 0
     assert json.loads((tmp_path / "davis/model.json").read_text())["LHJC_source"] == "davis"
     assert main(["kinematics", walk, "--static", static, "--hjc", "score", "--out", str(tmp_path / "pig")]) != 0
+
+
+def test_knee_axis_turn_that_breaks_the_closure_is_rejected():
+    """Medial knee markers turned by 40° about the shank (a misplaced marker, a wand a clinician set wrongly) would
+    turn the knee axis so far that the hip leaves the knee's plane as the knee flexes: the turn is rejected, said
+    in the model, and the leg keeps the closure's axis; a plausible turn (the markers as placed) is kept."""
+    from dataclasses import replace
+
+    session = generate(3, strides=3)
+    p = calibrate(session.static, PigParameters.from_subject(session.walk.subject))
+    walk = session.walk
+    index = {label: i for i, label in enumerate(walk.labels)}
+    markers = walk.markers.copy()
+    knee = markers[:, index["RKNE"]]
+    medial = markers[:, index["RKNM"]]
+    centre = 0.5 * (knee + medial)
+    shank = knee - walk.marker("RANK")
+    shank /= np.linalg.norm(shank, axis=1)[:, None]
+    turn = np.radians(40.0)
+    rel = medial - centre
+    along = np.einsum("ti,ti->t", rel, shank)[:, None] * shank
+    # Rodrigues about the shank line: the medial marker swung round the knee's midpoint
+    markers[:, index["RKNM"]] = centre + np.cos(turn) * rel + np.sin(turn) * np.cross(shank, rel) \
+        + (1 - np.cos(turn)) * along
+    swung = replace(walk, markers=markers)
+    plain, wrong = footup(walk, p, static=session.static), footup(swung, p, static=session.static)
+    assert "Raxis_turns_note" not in plain.model and abs(plain.model["Raxis_turns_deg"][0]) > 0.5
+    assert "rejected" in wrong.model["Raxis_turns_note"], wrong.model
+    assert wrong.model["Raxis_turns_deg"][0] == 0.0
+    assert wrong.model["Rclosure_out_of_plane_rms_m"] < 0.03
+    # the left leg is untouched
+    np.testing.assert_allclose(wrong.angles["LKneeAngles"], plain.angles["LKneeAngles"], equal_nan=True)

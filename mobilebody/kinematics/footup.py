@@ -247,7 +247,22 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         if turns is not None:
             chord = unit(m[s + "KNE"] - m[s + "ANK"])
             k_axis, a_axis = _turn(u, chord, turns[0]), _turn(u, chord, turns[1])
-            u, knee, ankle = k_axis, m[s + "KNE"] - d_knee[s] * k_axis, m[s + "ANK"] - d_ankle[s] * a_axis
+            k_centre = m[s + "KNE"] - d_knee[s] * k_axis
+
+            def out_of_plane_rms(axis, centre):
+                return float(np.sqrt(np.nanmean(np.einsum("ti,ti->t", hip - centre, axis)[good] ** 2)))
+
+            # a knee axis turned about the shank tilts the knee's plane away from the hip as the knee flexes: a
+            # turn that puts the hip farther out of it than a hip centre can be wrong is not the knee's axis
+            # (a misplaced thigh wand, e.g.), and the closure's common axis is kept
+            common, turned = out_of_plane_rms(u, knee), out_of_plane_rms(k_axis, k_centre)
+            if turned > common + HJC_PLAUSIBLE_M:
+                model[s + "axis_turns_note"] = (f"knee axis turn of {np.degrees(turns[0]):.1f} deg rejected: it put "
+                                                f"the hip {1000 * turned:.0f} mm RMS out of the knee's plane "
+                                                f"(common axis {1000 * common:.0f} mm)")
+                turns = (0.0, turns[1])
+                k_axis, k_centre = u, knee
+            u, knee, ankle = k_axis, k_centre, m[s + "ANK"] - d_ankle[s] * a_axis
             model[s + "axis_turns_deg"] = [float(np.degrees(t)) for t in turns]
         off = np.einsum("ti,ti->t", hip - knee, u)
         hip_plane = hip - off[:, None] * u
@@ -340,7 +355,7 @@ def chain_knee_centre(hip, knee, ankle, axis, femur_length: float, tibia_length:
     d = np.linalg.norm(base, axis=1)
     e = base / d[:, None]
     along = np.clip((tibia_length ** 2 - femur_length ** 2 + d ** 2) / (2 * d), -tibia_length, tibia_length)
-    height = np.sqrt(tibia_length ** 2 - along ** 2)
+    height = np.sqrt(np.maximum(tibia_length ** 2 - along ** 2, 0.0))
     normal = np.cross(axis, e)
     foot = a + along[:, None] * e
     side = np.sign(np.einsum("ti,ti->t", knee - foot, normal))

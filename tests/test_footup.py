@@ -93,7 +93,7 @@ def test_better_than_plug_in_gait_on_synthetic_truth():
         p = calibrate(session.static, PigParameters.from_subject(session.walk.subject))
         pig = plug_in_gait(session.walk, p)
         fu = footup(session.walk, p, static=session.static)
-        marker_knee = footup(session.walk, p, static=session.static, fuse_knee=False)
+        marker_knee = footup(session.walk, p, static=session.static, fuse_knee=False, fuse_ankle=False)
         for side in "LR":
             truth = session.truth[f"angle_{side}KneeAngles"]
             marker_knee_err.append(np.sqrt(np.mean((marker_knee.angles[side + "KneeAngles"][:, 0] - truth[:, 0]) ** 2)))
@@ -107,7 +107,7 @@ def test_better_than_plug_in_gait_on_synthetic_truth():
     pig_err, fu_err = np.degrees(np.mean(pig_err, axis=0)), np.degrees(np.mean(fu_err, axis=0))
     assert fu_err[1] <= 0.6 * pig_err[1] and fu_err[2] <= 0.6 * pig_err[2], (pig_err, fu_err)
     assert fu_err[0] <= pig_err[0] + 0.5, (pig_err, fu_err)
-    # the knee centre fused with the closed chain's beats the lateral-marker one alone
+    # knee and ankle centres fused with the closed chain's and the foot's beat the lateral markers' alone
     assert fu_err[0] < np.degrees(np.mean(marker_knee_err)) - 0.1, (fu_err, np.degrees(np.mean(marker_knee_err)))
     tibia, hip = np.mean(tibia, axis=0), np.mean(hip, axis=0)
     assert tibia[1] < tibia[0] and hip[1] < hip[0], (tibia, hip)

@@ -30,7 +30,8 @@ Per leg and frame (vectorised over frames):
    the femur's long axis aims at its projection into the leg plane, so the knee stays revolute;
 8. the knee centre: eq. 28's estimate fused (Gaussian error interpolation) with the closed chain's — the point in
    the leg plane at the femur length from the hip centre and the tibia length from the ankle centre — since the
-   lateral knee marker slides with knee flexion while the chain's error follows the pelvis-fixed hip centre.
+   lateral knee marker slides with knee flexion while the chain's error follows the pelvis-fixed hip centre;
+   likewise the ankle centre: eq. 28's fused with the one the heel and toe markers carry.
 
 Segment frames are then built in Plug-in-Gait's axis conventions (Y = the knee/ankle axis pointing left, Z
 proximal), so the outputs carry Vicon's names, sign conventions and bones, and compare one to one with PiG.
@@ -50,7 +51,7 @@ from .pig import (_MIRROR, _SIGNS, ANGLE_NAMES, SIDES, PigParameters, _angle, _b
                   _sacrum, hip_joint_centre_local, pelvis_frame, progression_frame, to_lab)
 
 __all__ = ["FootUpResult", "footup", "centre_transformation", "symmetric_centre", "knee_ankle_axis", "chain_knee_centre",
-           "gaussian_fusion", "REQUIRED"]
+           "foot_ankle_centre", "gaussian_fusion", "REQUIRED"]
 
 CLOSURE_PASSES = 4
 HJC_PLAUSIBLE_M = 0.06
@@ -58,6 +59,9 @@ HJC_PLAUSIBLE_M = 0.06
 #: joint (literature.md: 2-5 mm per marker ×2-3 over the epicondyle, near-joint markers up to 20-30 mm), and the
 #: leg chain's knee, which carries the hip centre's error (CTT ~15 mm) and the ankle marker's.
 KNEE_MARKER_SD, KNEE_CHAIN_SD = 0.010, 0.020
+#: ... and of the two ankle-centre estimates: the malleolus marker's artefact (3-5 mm, driven by knee flexion) and
+#: the foot-carried centre's (heel and toe markers move 1-4 mm, the subtalar joint moves the talus in the foot)
+ANKLE_MARKER_SD, ANKLE_FOOT_SD = 0.005, 0.005
 REQUIRED = ("LASI", "RASI", "LTHI", "LKNE", "LANK", "LHEE", "LTOE", "RTHI", "RKNE", "RANK", "RHEE", "RTOE")
 
 
@@ -155,7 +159,7 @@ def centre_transformation(R_pelvis, pelvis_origin, R_femur_paper, femur_origin, 
 def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = None, hjc: str = "ctt",
            refine: bool = True, planar: bool = True, hip_centres: dict | None = None,
            femur_lengths: dict | None = None, tibia_lengths: dict | None = None, separate_axes: bool = True,
-           fuse_knee: bool = True) -> FootUpResult:
+           fuse_knee: bool = True, fuse_ankle: bool = True) -> FootUpResult:
     """The MobileBody model on a trial (see the module docstring).
 
     Parameters
@@ -193,6 +197,12 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         chain's σ grows by the closure's length residual.  On synthetic subjects (seeds 0–35, 72 legs) the knee
         flexion RMS error drops from 2.46° to 2.30° (Plug-in-Gait 2.41°).  The closure residuals in ``model``
         are those of the marker estimate.
+    fuse_ankle : bool
+        The ankle centre as the Gaussian fusion of eq. 28's estimate and the foot's
+        (:func:`foot_ankle_centre`), σ :data:`ANKLE_MARKER_SD` and :data:`ANKLE_FOOT_SD`: the malleolus marker's
+        artefact follows the knee's flexion, the foot markers' is small.  On synthetic legs the dynamic
+        antero-posterior ankle-centre error (SD) drops from 2.8 to 1.5 mm (seeds 0–9) and knee flexion from 2.30°
+        to 2.26° (seeds 0–35).
     hip_centres, femur_lengths, tibia_lengths : dict, optional
         Side → hip centre in the pelvis frame (m) / femur length (hip to knee centre, m) / tibia length (knee to
         ankle centre, m) given from outside (the MRI fusion, :mod:`mobilebody.mri.fusion`): they replace the
@@ -244,6 +254,7 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
                                      "axis_twist_deg": float(np.degrees(twist))}
         turns = _axis_turns(trial, static, p, s, u, d_knee[s], d_ankle[s], twist, pig_cache, model) \
             if separate_axes else None
+        ankle_axis = u
         if turns is not None:
             chord = unit(m[s + "KNE"] - m[s + "ANK"])
             k_axis, a_axis = _turn(u, chord, turns[0]), _turn(u, chord, turns[1])
@@ -262,8 +273,11 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
                                                 f"(common axis {1000 * common:.0f} mm)")
                 turns = (0.0, turns[1])
                 k_axis, k_centre = u, knee
-            u, knee, ankle = k_axis, k_centre, m[s + "ANK"] - d_ankle[s] * a_axis
+            u, knee, ankle, ankle_axis = k_axis, k_centre, m[s + "ANK"] - d_ankle[s] * a_axis, a_axis
             model[s + "axis_turns_deg"] = [float(np.degrees(t)) for t in turns]
+        if fuse_ankle:
+            on_foot = foot_ankle_centre(m[s + "HEE"], m[s + "TOE"], ankle_axis, ankle, good)
+            ankle = gaussian_fusion(ankle, ANKLE_MARKER_SD, on_foot, ANKLE_FOOT_SD)[0]
         off = np.einsum("ti,ti->t", hip - knee, u)
         hip_plane = hip - off[:, None] * u
         bad = singular | ~np.isfinite(knee).all(axis=1)
@@ -339,6 +353,16 @@ def gaussian_fusion(x_a, sd_a, x_b, sd_b):
     x_a, x_b = np.asarray(x_a, dtype=float), np.asarray(x_b, dtype=float)
     w_a, w_b = 1.0 / np.square(sd_a), 1.0 / np.square(sd_b)
     return (w_a * x_a + w_b * x_b) / (w_a + w_b), np.sqrt(1.0 / (w_a + w_b))
+
+
+def foot_ankle_centre(heel, toe, axis, ankle, frames) -> np.ndarray:
+    """Ankle centre (T, 3) carried by the foot: the median position of ``ankle`` over ``frames`` (bool mask) in the
+    frame of heel → toe and ``axis`` (the ankle axis, made normal to it), put back on every frame."""
+    x = unit(toe - heel)
+    y = unit(axis - np.einsum("ti,ti->t", axis, x)[:, None] * x)
+    R = axes(x, y, np.cross(x, y))
+    local = np.nanmedian(np.einsum("tji,tj->ti", R, ankle - heel)[frames], axis=0)
+    return heel + np.einsum("tij,j->ti", R, local)
 
 
 def chain_knee_centre(hip, knee, ankle, axis, femur_length: float, tibia_length: float) -> np.ndarray:

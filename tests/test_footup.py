@@ -283,3 +283,52 @@ def test_knee_axis_turn_that_breaks_the_closure_is_rejected():
     assert wrong.model["Rclosure_out_of_plane_rms_m"] < 0.03
     # the left leg is untouched
     np.testing.assert_allclose(wrong.angles["LKneeAngles"], plain.angles["LKneeAngles"], equal_nan=True)
+
+
+def test_stair_descent_flexion_within_3_degrees_of_crosstalk_corrected_plug_in_gait(real_walks):
+    """pycgm's stair descent: Plug-in-Gait's knee ab/adduction follows flexion (range > 40°), the sign of thigh
+    wands set far off; the knee-axis turn they suggest is rejected by the closure (hip > 150 mm out of the knee's
+    plane).  With the ThighRotation that removes the cross-talk (Rivest 2005) Plug-in-Gait's flexion agrees with
+    MobileBody's within 3° RMS (measured 1.2 / 1.9°); the raw one does not (16.6 / 22.6°)."""
+    from dataclasses import replace
+
+    from mobilebody.kinematics.pig import crosstalk_thigh_rotation
+
+    case = real_walks["pycgm (stairs)"]
+    raw = plug_in_gait(case.motion, case.parameters)
+    offsets = crosstalk_thigh_rotation(case.motion, case.parameters)
+    corrected = plug_in_gait(case.motion, replace(case.parameters, thigh_rotation=offsets))
+    fu = footup(case.motion, case.parameters, static=case.static)
+    for i, side in enumerate("LR"):
+        assert "rejected" in fu.model[side + "axis_turns_note"]
+        assert np.degrees(np.ptp(raw.angles[side + "KneeAngles"][:, 1])) > 40
+        assert abs(np.degrees(offsets[i])) > 40
+        assert np.degrees(np.ptp(corrected.angles[side + "KneeAngles"][:, 1])) < 15
+        difference = fu.angles[side + "KneeAngles"][:, 0] - corrected.angles[side + "KneeAngles"][:, 0]
+        assert np.degrees(np.sqrt(np.nanmean(difference ** 2))) < 3.0
+
+
+def test_crosstalk_thigh_rotation_recovers_a_turned_thigh_wand():
+    """Synthetic hinge-knee walk whose right thigh marker is swung by 30° about the hip–knee-marker line (the axis
+    of Plug-in-Gait's chord, so ThighRotation undoes it exactly): the cross-talk correction finds 30°, and the
+    untouched left side stays near zero.  (True ab/adduction that follows flexion would be taken for cross-talk
+    too: the method's known limit, so the knee here is a hinge.)"""
+    from dataclasses import replace
+
+    from mobilebody.kinematics.pig import crosstalk_thigh_rotation
+
+    session = generate(2, strides=3, **EXACT)
+    p = calibrate(session.static, PigParameters.from_subject(session.walk.subject))
+    walk = session.walk
+    index = {label: i for i, label in enumerate(walk.labels)}
+    markers = walk.markers.copy()
+    hip, knee_marker = session.truth["RHJC"], markers[:, index["RKNE"]]
+    line = (hip - knee_marker) / np.linalg.norm(hip - knee_marker, axis=1)[:, None]
+    rel = markers[:, index["RTHI"]] - knee_marker
+    along = np.einsum("ti,ti->t", rel, line)[:, None] * line
+    turn = np.radians(30.0)
+    markers[:, index["RTHI"]] = knee_marker + np.cos(turn) * rel + np.sin(turn) * np.cross(line, rel) \
+        + (1 - np.cos(turn)) * along
+    left, right = crosstalk_thigh_rotation(replace(walk, markers=markers), p)
+    assert abs(np.degrees(left)) < 1.0, np.degrees(left)
+    assert abs(abs(np.degrees(right)) - 30.0) < 1.0, np.degrees(right)

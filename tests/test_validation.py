@@ -77,7 +77,13 @@ def test_knee_and_tibia_studies(report):
     assert errors["MobileBody"][1] < errors["Plug-in-Gait"][1] and errors["MobileBody"][2] < errors["Plug-in-Gait"][2]
     for case in ("btk set A", "btk set B", "c3d.org sample 09"):
         assert case in knee
-    tibia = studies["tibia fluctuation"]["mean_fluctuation_mm"]
+    # the stair descent's thigh wands are far off: MobileBody's flexion agrees with Plug-in-Gait's only once the
+    # cross-talk is removed from the latter
+    stairs = knee["pycgm (stairs)"]["difference"]
+    for side in "LR":
+        assert abs(stairs[side + "_crosstalk_thigh_rotation_deg"]) > 40
+        assert stairs[side + "_flexion_rms_vs_crosstalk_corrected_deg"] < 3.0 < stairs[side + "_flexion_rms_deg"]
+    tibia = studies["tibia fluctuation"]["synthetic_mean_fluctuation_mm"]
     assert tibia["MobileBody tibia"] < tibia["Plug-in-Gait tibia"]
     assert "device" in tibia and "bone (truth)" in tibia
     assert (report / "knee_angle_table.png").exists() and (report / "tibia_fluctuation_table.png").exists()

@@ -30,7 +30,8 @@ from ..trial import Trial
 from .frames import (axes, cardan_yxz, cardan_yxz_between, chord, relative, rot_x, rot_y, rot_z, to_lab, unit,
                      unwrap_angles)
 
-__all__ = ["PigParameters", "PigResult", "calibrate", "plug_in_gait", "progression_frame", "REQUIRED_MARKERS",
+__all__ = ["PigParameters", "PigResult", "calibrate", "plug_in_gait", "crosstalk_thigh_rotation", "progression_frame",
+           "REQUIRED_MARKERS",
            "REQUIRED_SUBJECT", "ANGLE_NAMES", "SEGMENT_POINT_NAMES", "STATIC_MARKERS"]
 
 SIDES = ("L", "R")
@@ -402,6 +403,28 @@ def plug_in_gait(trial: Trial, parameters: PigParameters, *, static: bool = Fals
         _bone(points, side + "TO", foot_origin - foot[..., 2] * (foot_length / 3.0), foot, foot_length / 3.0)
     ordered = {name: angles[name] for name in ANGLE_NAMES}
     return PigResult(ordered, points, centres, frames, R_prog, p, trial.source)
+
+
+def crosstalk_thigh_rotation(trial: Trial, parameters: PigParameters,
+                             bound: float = np.radians(80.0)) -> tuple[float, float]:
+    """ThighRotation offsets (rad; left, right) that minimise the variance of Plug-in-Gait's knee ab/adduction over
+    ``trial``: the correction of a misaligned knee flexion axis by cross-talk minimisation (Rivest 2005, J Biomech
+    38:1604).  A thigh wand turned about the femur by φ shows as ab/adduction that follows flexion (about
+    sin φ × flexion), and the chord function also moves the knee centre off the epicondylar line.  The knee of
+    each side depends on its own offset only, so each is a bounded one-dimensional search."""
+    from scipy.optimize import minimize_scalar
+
+    best = list(parameters.thigh_rotation)
+    for i, side in enumerate(SIDES):
+        def variance(phi, i=i, side=side):
+            offsets = list(parameters.thigh_rotation)
+            offsets[i] = phi
+            knee = plug_in_gait(trial, replace(parameters, thigh_rotation=tuple(offsets))).angles[side + "KneeAngles"]
+            return float(np.nanvar(knee[:, 1]))
+
+        best[i] = float(minimize_scalar(variance, bounds=(-bound, bound), method="bounded",
+                                        options={"xatol": 1e-3}).x)
+    return best[0], best[1]
 
 
 def _bone(points: dict, prefix: str, origin: np.ndarray, R: np.ndarray, length) -> None:

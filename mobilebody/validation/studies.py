@@ -7,7 +7,7 @@ subjects) the truth — and compare Plug-in-Gait with the MobileBody model.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +16,7 @@ from .. import datasets
 from ..io import read_c3d, read_subject
 from ..kinematics import PigParameters, calibrate, plug_in_gait
 from ..kinematics.footup import footup
+from ..kinematics.pig import crosstalk_thigh_rotation
 from ..kinematics.frames import axes, to_local, unit
 from .gait import cycles, gait_events, mean_sd, normalise
 
@@ -92,6 +93,10 @@ def knee_angle_study(cases: list[Case], progress: Callable[[str], None] = lambda
     for case in cases:
         progress(f"knee angles {case.name}")
         models = case.models()
+        # Plug-in-Gait with the ThighRotation that removes its knee cross-talk: a second reference for flexion
+        # where the thigh wands were misplaced
+        offsets = crosstalk_thigh_rotation(case.motion, case.parameters)
+        corrected = plug_in_gait(case.motion, replace(case.parameters, thigh_rotation=offsets))
         fig = Figure(figsize=(8.27, 9))
         metrics = {}
         for col, side in enumerate("LR"):
@@ -127,6 +132,11 @@ def knee_angle_study(cases: list[Case], progress: Callable[[str], None] = lambda
                     entry[side + "_rms_error_deg"] = [round(float(v), 3) for v in np.sqrt(np.nanmean(error ** 2, axis=0))]
             diff = np.degrees(models["MobileBody"].angles[side + "KneeAngles"] - models["Plug-in-Gait"].angles[side + "KneeAngles"])
             metrics.setdefault("difference", {})[side + "_flexion_rms_deg"] = round(float(np.sqrt(np.nanmean(diff[:, 0] ** 2))), 3)
+            diff = np.degrees(models["MobileBody"].angles[side + "KneeAngles"][:, 0]
+                              - corrected.angles[side + "KneeAngles"][:, 0])
+            metrics["difference"][side + "_flexion_rms_vs_crosstalk_corrected_deg"] = \
+                round(float(np.sqrt(np.nanmean(diff ** 2))), 3)
+            metrics["difference"][side + "_crosstalk_thigh_rotation_deg"] = round(float(np.degrees(offsets["LR".index(side)])), 2)
         fig.subplots_adjust(hspace=0.35, wspace=0.3)
         result.figures[f"knee_{case.name.replace(' ', '_').replace('.', '').replace('(', '').replace(')', '')}"] = fig
         result.metrics[case.name] = metrics
@@ -138,13 +148,18 @@ def knee_angle_study(cases: list[Case], progress: Callable[[str], None] = lambda
             else:
                 cells = ["range " + " / ".join(f"{v:.1f}" for v in pig[side + "_cycle_range_deg"]),
                          "range " + " / ".join(f"{v:.1f}" for v in mb[side + "_cycle_range_deg"])]
-            rows.append([case.name, side] + cells + [f"{metrics['difference'][side + '_flexion_rms_deg']:.2f}"])
+            d = metrics["difference"]
+            rows.append([case.name, side] + cells + [f"{d[side + '_flexion_rms_deg']:.2f}",
+                                                     f"{d[side + '_flexion_rms_vs_crosstalk_corrected_deg']:.2f} "
+                                                     f"({d[side + '_crosstalk_thigh_rotation_deg']:+.0f}°)"])
     result.figures = {"knee_angle_table": table_figure(
         "Knee angles: Plug-in-Gait vs MobileBody (flexion / ab-adduction / rotation, deg)",
-        ["case", "side", "Plug-in-Gait", "MobileBody", "flexion diff RMS"], rows,
+        ["case", "side", "Plug-in-Gait", "MobileBody", "flexion diff", "vs PiG corrected"], rows,
         ["Synthetic: RMS error against the bone truth. Real trials (no truth): mean within-cycle range — spurious "
          "ab/adduction and rotation show as large ranges.", "Curves: mean ± SD over gait cycles (events from the C3D,"
-         " else Zeni's marker method)."], widths=[0.2, 0.06, 0.28, 0.28, 0.14]), **result.figures}
+         " else Zeni's marker method).", "Flexion differences are RMS; 'PiG corrected': Plug-in-Gait with the "
+         "ThighRotation (in brackets) that minimises its knee ab/adduction variance (cross-talk, Rivest 2005)."],
+        widths=[0.18, 0.05, 0.25, 0.25, 0.1, 0.17]), **result.figures}
     synthetic = [m for c, m in zip(cases, (result.metrics[c.name] for c in cases)) if c.truth is not None]
     if synthetic:
         pig = np.mean([m["Plug-in-Gait"][s + "_rms_error_deg"] for m in synthetic for s in "LR"], axis=0)
@@ -222,12 +237,17 @@ def tibia_fluctuation_study(cases: list[Case], progress: Callable[[str], None] =
         ["case", "side", "frame", "mean", "per marker (TIBM1 TIBM2 TIBM3 ANK MMA KNE KNM as present)"], rows,
         ["Lower = the frame moves more like the markers near the bone; the device markers sit on a rigid bow "
          "on the tibial crest."], widths=[0.18, 0.06, 0.2, 0.08, 0.44]), **result.figures}
-    means = {}
-    for case in cases:
-        for side in "LR":
-            for f, v in result.metrics[case.name][side].items():
-                means.setdefault(f, []).append(np.nanmean(list(v.values())))
-    result.metrics["mean_fluctuation_mm"] = {f: round(float(np.nanmean(v)), 3) for f, v in means.items()}
+    # all cases, and the synthetic ones alone: only those carry the device and the bone truth, and on the real
+    # trials the markers measured are ANK (which builds both models' tibia) and KNE (a femur marker)
+    for key, chosen in (("mean_fluctuation_mm", cases),
+                        ("synthetic_mean_fluctuation_mm", [c for c in cases if c.truth is not None])):
+        means = {}
+        for case in chosen:
+            for side in "LR":
+                for f, v in result.metrics[case.name][side].items():
+                    means.setdefault(f, []).append(np.nanmean(list(v.values())))
+        if means:
+            result.metrics[key] = {f: round(float(np.nanmean(v)), 3) for f, v in means.items()}
     result.headline.append("tibia fluctuation (mean mm): " + ", ".join(
         f"{f} {v:.1f}" for f, v in result.metrics["mean_fluctuation_mm"].items()))
     return result

@@ -10,7 +10,8 @@ from scipy.optimize import least_squares, minimize
 
 from mobilebody.cli import main
 from mobilebody.kinematics import PigParameters, calibrate, plug_in_gait
-from mobilebody.kinematics.footup import centre_transformation, chain_knee_centre, footup, knee_ankle_axis
+from mobilebody.kinematics.footup import (centre_transformation, chain_knee_centre, foot_ankle_centre, footup,
+                                         knee_ankle_axis)
 from mobilebody.kinematics.frames import rot_x, rot_y, rot_z, rotation_angle
 from mobilebody.synthetic import generate
 
@@ -55,6 +56,22 @@ def test_chain_knee_centre_exact_on_a_hinge_leg():
         for start in (knee, shifted):
             np.testing.assert_allclose(chain_knee_centre(hip, start, ankle, axis, femur_length, tibia_length), knee,
                                        atol=1e-6)
+
+
+def test_foot_ankle_centre_exact_on_a_rigid_foot():
+    """A rigid foot turning about the ankle axis carries the ankle centre: rebuilt from the heel and toe markers and
+    the axis, a noisy estimate's median position is the true centre on every frame."""
+    session = generate(4, strides=2, **EXACT)
+    truth, walk = session.truth, session.walk
+    rng = np.random.default_rng(1)
+    for side in "LR":
+        ankle = truth[side + "AJC"]
+        noisy = ankle + rng.normal(scale=0.004, size=ankle.shape)
+        axis = truth[f"R_tibia_{side}"][..., 1]
+        every = np.ones(len(ankle), bool)
+        carried = foot_ankle_centre(walk.marker(side + "HEE"), walk.marker(side + "TOE"), axis, noisy, every)
+        assert np.max(np.linalg.norm(carried - ankle, axis=1)) < 0.001
+        assert np.sqrt(np.mean(np.sum((noisy - ankle) ** 2, axis=1))) > 0.006
 
 
 def test_centre_transformation_closed_form():

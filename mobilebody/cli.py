@@ -230,6 +230,12 @@ def _run_kinematics(args: argparse.Namespace) -> int:
                 print(f"{side} hip centre: MRI weight {h['mri_weight']:.2f} (σ MRI {h['mri_sd_m'] * 1000:.1f} mm, "
                       f"motion {h['motion_sd_m'] * 1000:.1f} mm), fused "
                       + ", ".join(f"{v * 1000:.1f}" for v in h["fused_m"]) + " mm in the pelvis frame")
+    model = getattr(run.result, "model", {})
+    for side in "LR":
+        if side + "HJC_source" in model:
+            print(f"{side} hip centre: {model[side + 'HJC_source']}")
+        if side + "axis_turns_note" in model:
+            print(f"{side} knee/ankle axes: {model[side + 'axis_turns_note']}")
     kinetics = _kinetics(args, run)
     c3d_path, csv_path = write_kinematics(args.out, args.motion, run, kinetics)
     p = run.result.parameters

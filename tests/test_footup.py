@@ -149,13 +149,18 @@ def test_singular_and_missing_foot_frames_are_flagged():
     assert np.isfinite(result.angles["LKneeAngles"][100:200]).all()
 
 
-def test_cli_model_mobilebody(tmp_path):
+def test_cli_model_mobilebody(tmp_path, capsys):
     assert main(["synth", "--seed", "1", "--out", str(tmp_path), "--strides", "3", "--no-mri"]) == 0
+    capsys.readouterr()
     assert main(["kinematics", str(tmp_path / "walk.c3d"), "--static", str(tmp_path / "static.c3d"), "--model",
                  "mobilebody", "--out", str(tmp_path / "mb")]) == 0
+    printed = capsys.readouterr().out
     model = json.loads((tmp_path / "mb/model.json").read_text())
-    for key in ("LHJC_pelvis", "LHJC_femur", "Lfemur_length_m", "Lclosure_out_of_plane_rms_m", "frame_residuals"):
+    for key in ("LHJC_pelvis", "LHJC_femur", "Lfemur_length_m", "Lclosure_out_of_plane_rms_m", "frame_residuals",
+                "Lknee_centre_sd_m", "Ltibia_length_rms_m"):
         assert key in model
+    for side in "LR":
+        assert f"{side} hip centre: {model[side + 'HJC_source']}" in printed
     assert (tmp_path / "mb/outputs.c3d").exists() and (tmp_path / "mb/angles.csv").exists()
 
 

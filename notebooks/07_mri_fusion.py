@@ -294,8 +294,8 @@ icl_figures["femur_landmarks"]
 #
 # `footup_with_mri` fits MobileBody twice. The first fit is the plain one: its hip centre comes from the centre
 # transformation technique (CTT), and its σ is the scatter of the hip path in the pelvis frame. The hip centre
-# and femur length are then fused with the MRI values by inverse-variance weighting, and the fused values are held
-# fixed in the second fit. Plug-in-Gait's regression hip centre (Davis) is shown for comparison.
+# and the femur and tibia lengths are then fused with the MRI values by inverse-variance weighting, and the fused
+# values are held fixed in the second fit. Plug-in-Gait's regression hip centre (Davis) is shown for comparison.
 
 # %%
 from mobilebody.kinematics import PigParameters, calibrate, plug_in_gait
@@ -357,7 +357,7 @@ fig.tight_layout()
 # ## 7. Knee angles with and without fusion (cf. Fig. 18)
 #
 # Right knee flexion, ab/adduction and rotation (Vicon conventions) of the walk: the truth, Plug-in-Gait,
-# MobileBody, and MobileBody with the fused hip centre and femur length.
+# MobileBody, and MobileBody with the fused hip centre and segment lengths.
 
 # %%
 time = session.walk.time
@@ -396,10 +396,12 @@ print("RMS of the true ab/adduction and rotation (°):",
 # Plug-in-Gait's cross-talk errors, especially in rotation, but it is a limit of the model: MobileBody does not
 # measure these angles.
 #
-# The fusion changes only what it feeds in, namely the hip centre and the femur length. Through the thigh's
-# orientation they move the knee flexion, by up to about 1°. The flexion RMS error drops by about 0.3°, but it
-# remains above Plug-in-Gait's on this subject. Most of the flexion error, in all three models, is at the swing
-# peak: all three reach about 73–74° against the true 64°. The fusion takes only about 0.7° off that peak.
+# The fusion changes only what it feeds in: the hip centre and the femur and tibia lengths. They move the knee
+# flexion through the thigh's orientation and through the knee centre, which MobileBody places partly by the
+# closed chain (hip centre, femur and tibia lengths, ankle centre); the printed largest change is a few degrees.
+# On this subject the flexion RMS error hardly changes and stays at Plug-in-Gait's level; over the five subjects
+# of `make report`'s MRI study it drops by about 0.5°. Most of the flexion error, in all three models, is at
+# the swing peak: all three reach 71–73° against the true 64°.
 #
 # So here the MRI brings a far better hip centre and femur length (section 6), but only a small gain in the knee
 # angles. Fixing the model's geometry from the MRI (the idea of the paper's Fig. 18) mainly improves the joint

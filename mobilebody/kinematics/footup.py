@@ -59,6 +59,8 @@ HJC_PLAUSIBLE_M = 0.06
 #: joint (literature.md: 2-5 mm per marker ×2-3 over the epicondyle, near-joint markers up to 20-30 mm), and the
 #: leg chain's knee, which carries the hip centre's error (CTT ~15 mm) and the ankle marker's.
 KNEE_MARKER_SD, KNEE_CHAIN_SD = 0.010, 0.020
+#: The chain's segment-length uncertainty (m): femur and tibia lengths from the closure or the MRI.
+CHAIN_LENGTH_SD = 0.005
 #: ... and of the two ankle-centre estimates: the malleolus marker's artefact (3-5 mm, driven by knee flexion) and
 #: the foot-carried centre's (heel and toe markers move 1-4 mm, the subtalar joint moves the talus in the foot)
 ANKLE_MARKER_SD, ANKLE_FOOT_SD = 0.005, 0.005
@@ -193,16 +195,16 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         length from the ankle centre), with the standard deviations :data:`KNEE_MARKER_SD` and
         :data:`KNEE_CHAIN_SD` — the loop closure used for the joint position itself, not only for the parameters.
         The knee marker's soft-tissue motion is driven by knee flexion, the chain's error by the (pelvis-fixed)
-        hip centre's, so the two are nearly independent.  A leg whose chain does not close is trusted less: the
-        chain's σ grows by the closure's length residual.  On synthetic subjects (seeds 0–35, 72 legs) the knee
-        flexion RMS error drops from 2.46° to 2.30° (Plug-in-Gait 2.41°).  The closure residuals in ``model``
-        are those of the marker estimate.
+        hip centre's, so the two are nearly independent.  The chain is trusted less on a leg that does not close
+        (its σ grows by the closure's length residual) and near full extension (by its sensitivity to a length
+        error of :data:`CHAIN_LENGTH_SD`).  On synthetic subjects (seeds 0–35, 72 legs) this and ``fuse_ankle``
+        together take the knee flexion RMS error from 2.46° to 2.26° (Plug-in-Gait 2.41°).  The closure
+        residuals in ``model`` are those of the marker estimate.
     fuse_ankle : bool
         The ankle centre as the Gaussian fusion of eq. 28's estimate and the foot's
         (:func:`foot_ankle_centre`), σ :data:`ANKLE_MARKER_SD` and :data:`ANKLE_FOOT_SD`: the malleolus marker's
-        artefact follows the knee's flexion, the foot markers' is small.  On synthetic legs the dynamic
-        antero-posterior ankle-centre error (SD) drops from 2.8 to 1.5 mm (seeds 0–9) and knee flexion from 2.30°
-        to 2.26° (seeds 0–35).
+        artefact follows the knee's flexion, the foot markers' is small.  On synthetic legs (seeds 0–9) the
+        dynamic antero-posterior ankle-centre error (SD) drops from 2.8 to 1.5 mm.
     hip_centres, femur_lengths, tibia_lengths : dict, optional
         Side → hip centre in the pelvis frame (m) / femur length (hip to knee centre, m) / tibia length (knee to
         ankle centre, m) given from outside (the MRI fusion, :mod:`mobilebody.mri.fusion`): they replace the
@@ -292,11 +294,15 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         model[s + "closure_out_of_plane_rms_m"] = float(np.sqrt(np.nanmean(off[~bad] ** 2)))
         model[s + "closure_length_rms_m"] = float(np.sqrt(np.nanmean(length_error[~bad] ** 2)))
         if fuse_knee:
-            # a chain that does not close (the length residual) is trusted less
-            chain_sd = float(np.hypot(KNEE_CHAIN_SD, model[s + "closure_length_rms_m"]))
-            chain = chain_knee_centre(hip_plane, knee, ankle, u, L_f, tibia_length)
-            knee = gaussian_fusion(knee, KNEE_MARKER_SD, chain, chain_sd)[0]
-            model[s + "knee_centre_sd_m"] = {"marker": KNEE_MARKER_SD, "chain": chain_sd}
+            # a chain that does not close (the length residual) is trusted less, and so is its knee near full
+            # extension, where a length mismatch moves it far off the hip–ankle line
+            chain, sensitivity = chain_knee_centre(hip_plane, knee, ankle, u, L_f, tibia_length,
+                                                   with_sensitivity=True)
+            chain_sd = np.sqrt(KNEE_CHAIN_SD ** 2 + model[s + "closure_length_rms_m"] ** 2
+                               + (CHAIN_LENGTH_SD * sensitivity) ** 2)
+            knee = gaussian_fusion(knee, KNEE_MARKER_SD, chain, chain_sd[:, None])[0]
+            model[s + "knee_centre_sd_m"] = {"marker": KNEE_MARKER_SD,
+                                             "chain_median": float(np.nanmedian(chain_sd))}
         legs[s] = dict(u=u, knee=knee, ankle=ankle, hip=hip, hip_plane=hip_plane, out_of_plane=off,
                        length_error=length_error)
         flags[s + "_singular_frames"] = (np.flatnonzero(singular) + trial.first_frame).tolist()
@@ -365,12 +371,14 @@ def foot_ankle_centre(heel, toe, axis, ankle, frames) -> np.ndarray:
     return heel + np.einsum("tij,j->ti", R, local)
 
 
-def chain_knee_centre(hip, knee, ankle, axis, femur_length: float, tibia_length: float) -> np.ndarray:
+def chain_knee_centre(hip, knee, ankle, axis, femur_length: float, tibia_length: float,
+                      with_sensitivity: bool = False):
     """Knee centre (T, 3) of the closed chain hip–knee–ankle: in the plane through ``knee`` normal to ``axis`` (the
     revolute knee's plane), at ``femur_length`` from the hip centre and ``tibia_length`` from the ankle centre
     (both projected into the plane); of the two intersections the one nearer ``knee``.  Where the leg is
     straighter than the lengths allow, the point on the hip–ankle line.  Near full extension the intersection is
-    ill-conditioned along the line's normal (its height grows like the square root of the length mismatch)."""
+    ill-conditioned along the line's normal (its height grows like the square root of the length mismatch);
+    ``with_sensitivity`` also returns, per frame, how far it moves per metre of length mismatch."""
     def in_plane(x):
         return x - np.einsum("ti,ti->t", x - knee, axis)[:, None] * axis
 
@@ -383,7 +391,13 @@ def chain_knee_centre(hip, knee, ankle, axis, femur_length: float, tibia_length:
     normal = np.cross(axis, e)
     foot = a + along[:, None] * e
     side = np.sign(np.einsum("ti,ti->t", knee - foot, normal))
-    return foot + (np.where(side == 0, 1.0, side) * height)[:, None] * normal
+    centre = foot + (np.where(side == 0, 1.0, side) * height)[:, None] * normal
+    if not with_sensitivity:
+        return centre
+    # |∂height/∂d| = |along (1 − along/d)| / height: the knee's move off the hip–ankle line per metre of length
+    # mismatch, unbounded at full extension
+    sensitivity = np.abs(along * (1.0 - along / d)) / np.maximum(height, 1e-4)
+    return centre, sensitivity
 
 
 def _turn(u: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:

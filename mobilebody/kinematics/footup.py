@@ -228,13 +228,18 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
     flags = {}
     legs = {}
     pig_cache: dict = {}
+
+    def valid(singular, knee):
+        """Frames with an axis, a knee centre and a pelvis."""
+        return ~singular & np.isfinite(knee).all(axis=1) & np.isfinite(R_pelvis).all(axis=(1, 2))
+
     for s in SIDES:
         leg_markers = tuple(m[s + n] for n in ("KNE", "ANK", "HEE", "TOE"))
         fixed_length = None if femur_lengths is None else femur_lengths.get(s)
         twist = 0.0
         for closure_pass in range(CLOSURE_PASSES if refine else 1):
             u, knee, ankle, singular = knee_ankle_axis(*leg_markers, d_knee[s], d_ankle[s], s, twist)
-            good = ~singular & np.isfinite(knee).all(axis=1) & np.isfinite(R_pelvis).all(axis=(1, 2))
+            good = valid(singular, knee)
             if good.sum() < 10:
                 raise MobileBodyError(f"{trial.source}: {s} leg: fewer than 10 frames with foot, tibia and thigh "
                                       f"markers (singular foot/tibia geometry or missing markers)")
@@ -252,6 +257,7 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
                 break
         model[s + "closure_passes"] = closure_pass + 1
         u, knee, ankle, singular = knee_ankle_axis(*leg_markers, d_knee[s], d_ankle[s], s, twist)
+        good = valid(singular, knee)
         model[s + "axis_offsets"] = {"d_knee_m": float(d_knee[s]), "d_ankle_m": float(d_ankle[s]),
                                      "axis_twist_deg": float(np.degrees(twist))}
         turns = _axis_turns(trial, static, p, s, u, d_knee[s], d_ankle[s], twist, pig_cache, model) \

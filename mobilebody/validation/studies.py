@@ -132,11 +132,11 @@ def knee_angle_study(cases: list[Case], progress: Callable[[str], None] = lambda
                     entry[side + "_rms_error_deg"] = [round(float(v), 3) for v in np.sqrt(np.nanmean(error ** 2, axis=0))]
             diff = np.degrees(models["MobileBody"].angles[side + "KneeAngles"] - models["Plug-in-Gait"].angles[side + "KneeAngles"])
             metrics.setdefault("difference", {})[side + "_flexion_rms_deg"] = round(float(np.sqrt(np.nanmean(diff[:, 0] ** 2))), 3)
-            diff = np.degrees(models["MobileBody"].angles[side + "KneeAngles"][:, 0]
-                              - corrected.angles[side + "KneeAngles"][:, 0])
+            to_corrected = np.degrees(models["MobileBody"].angles[side + "KneeAngles"][:, 0]
+                                      - corrected.angles[side + "KneeAngles"][:, 0])
             metrics["difference"][side + "_flexion_rms_vs_crosstalk_corrected_deg"] = \
-                round(float(np.sqrt(np.nanmean(diff ** 2))), 3)
-            metrics["difference"][side + "_crosstalk_thigh_rotation_deg"] = round(float(np.degrees(offsets["LR".index(side)])), 2)
+                round(float(np.sqrt(np.nanmean(to_corrected ** 2))), 3)
+            metrics["difference"][side + "_crosstalk_thigh_rotation_deg"] = round(float(np.degrees(offsets[col])), 2)
         fig.subplots_adjust(hspace=0.35, wspace=0.3)
         result.figures[f"knee_{case.name.replace(' ', '_').replace('.', '').replace('(', '').replace(')', '')}"] = fig
         result.metrics[case.name] = metrics

@@ -48,7 +48,7 @@ from ..errors import MobileBodyError
 from ..trial import Trial
 from .frames import axes, unit
 from .pig import (_MIRROR, _SIGNS, ANGLE_NAMES, SIDES, PigParameters, _angle, _bone, _FOOT_BONE_ORIGIN, _markers,
-                  _sacrum, hip_joint_centre_local, pelvis_frame, progression_frame, to_lab)
+                  _sacrum, clinical_to_rotation, hip_joint_centre_local, pelvis_frame, progression_frame, to_lab)
 
 __all__ = ["FootUpResult", "footup", "centre_transformation", "symmetric_centre", "knee_ankle_axis", "chain_knee_centre",
            "foot_ankle_centre", "gaussian_fusion", "REQUIRED"]
@@ -161,7 +161,7 @@ def centre_transformation(R_pelvis, pelvis_origin, R_femur_paper, femur_origin, 
 def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = None, hjc: str = "ctt",
            refine: bool = True, planar: bool = True, hip_centres: dict | None = None,
            femur_lengths: dict | None = None, tibia_lengths: dict | None = None, separate_axes: bool = True,
-           fuse_knee: bool = True, fuse_ankle: bool = True) -> FootUpResult:
+           fuse_knee: bool = True, fuse_ankle: bool = True, knee_secondary: dict | None = None) -> FootUpResult:
     """The MobileBody model on a trial (see the module docstring).
 
     Parameters
@@ -210,6 +210,12 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         ankle centre, m) given from outside (the MRI fusion, :mod:`mobilebody.mri.fusion`): they replace the
         centre transformation technique, fix the femur length of the closure fit and give the chain's lengths.
         Without them the tibia length is the median knee–ankle distance of the trial.
+    knee_secondary : dict, optional
+        Side → a function of knee flexion (T,) giving the knee's ab/adduction and rotation (T, 2), rad: the
+        subject's coupled secondary knee motion (from an extended and a flexed MRI scan,
+        :func:`mobilebody.mri.registration.knee_coupling`).  The femur frame is then the tibia's turned back by
+        the knee rotation with the chain's flexion and these secondary angles, instead of sharing the tibia's
+        hinge axis: the femur follows the knee's coupled motion, and hip angles change with it.
     """
     p = parameters
     m = _markers(trial, REQUIRED)
@@ -331,6 +337,10 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
             femur_z = unit(leg["hip"] - leg["knee"])
             femur_y = unit(y - np.einsum("ti,ti->t", y, femur_z)[:, None] * femur_z)
             femur = axes(np.cross(femur_y, femur_z), femur_y, femur_z)
+        if knee_secondary is not None and s in knee_secondary:
+            flexion = _angle(femur, tibia, _SIGNS["Knee"][s])[:, 0]
+            knee = clinical_to_rotation(np.column_stack([flexion, knee_secondary[s](flexion)]), "Knee", s)
+            femur = np.einsum("tij,tkj->tik", tibia, knee)           # femurᵀ tibia = knee
         foot_z = -unit(m[s + "TOE"] - m[s + "HEE"])
         foot_z = unit(foot_z - np.einsum("ti,ti->t", foot_z, y)[:, None] * y)
         foot = axes(np.cross(y, foot_z), y, foot_z)

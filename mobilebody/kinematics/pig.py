@@ -31,6 +31,7 @@ from .frames import (axes, cardan_yxz, cardan_yxz_between, chord, relative, rot_
                      unwrap_angles)
 
 __all__ = ["PigParameters", "PigResult", "calibrate", "plug_in_gait", "crosstalk_thigh_rotation", "progression_frame",
+           "clinical_to_rotation",
            "REQUIRED_MARKERS",
            "REQUIRED_SUBJECT", "ANGLE_NAMES", "SEGMENT_POINT_NAMES", "STATIC_MARKERS"]
 
@@ -294,6 +295,20 @@ _SIGNS = {
     "Pelvis": {"L": (1, 1, -1), "R": (1, -1, 1)},
     "FootProgress": {"L": (1, 1, -1), "R": (1, -1, 1)},
 }
+
+
+def clinical_to_rotation(clinical: np.ndarray, joint: str, side: str, order=(0, 1, 2),
+                         flexion_offset: float = 0.0) -> np.ndarray:
+    """Rotation ``R_parent_child`` whose Vicon output angles (Plug-in-Gait sign table) are ``clinical``.
+
+    The inverse of Plug-in-Gait's angle extraction: undo the signs, the flexion offset and the output order,
+    then compose ``R_y(y) R_x(x) R_z(z)``.
+    """
+    e = np.asarray(clinical, dtype=float) * np.asarray(_SIGNS[joint][side], dtype=float)
+    e = e.copy()
+    e[..., 0] -= flexion_offset
+    e = e[..., list(order)]       # the orders used ((0,1,2), (0,2,1)) are their own inverses
+    return rot_y(e[..., 0]) @ rot_x(e[..., 1]) @ rot_z(e[..., 2])
 
 
 def _flat_heel(heel: np.ndarray, toe: np.ndarray, sole_delta: float) -> np.ndarray:

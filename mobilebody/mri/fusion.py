@@ -49,6 +49,7 @@ class MriModel:
     shank_length: dict = field(default_factory=dict)      # side → (value, sd)
     registration: dict = field(default_factory=dict)      # geometry check against the static trial
     side: str = "R"
+    knee_coupling: dict = field(default_factory=dict)     # side → registration.KneeCoupling (flexed-knee scan)
 
 
 def mri_model(landmarks: dict[str, BoneLandmarks], static: Trial | None = None,
@@ -145,7 +146,9 @@ def footup_with_mri(trial: Trial, parameters: PigParameters, mri: MriModel, *, s
                     **options):
     """The MobileBody model with MRI fusion: a plain fit, then the fused hip centres, femur and tibia lengths fixed
     in a second fit (the lengths also place the knee by the closed chain, :func:`~mobilebody.kinematics.footup.
-    chain_knee_centre`).  Returns the second fit with ``model["mri_fusion"]`` holding the sources and weights."""
+    chain_knee_centre`); with a flexed-knee scan (``mri.knee_coupling``) the femur follows the knee's coupled
+    ab/adduction and rotation.  Returns the second fit with ``model["mri_fusion"]`` holding the sources and
+    weights."""
     from ..kinematics.footup import footup
 
     plain = footup(trial, parameters, static=static, **options)
@@ -154,8 +157,9 @@ def footup_with_mri(trial: Trial, parameters: PigParameters, mri: MriModel, *, s
     lengths = {name: {s: v[name]["fused_m"] for s, v in fused.items() if name in v}
                for name in ("femur_length", "tibia_length")}
     result = footup(trial, parameters, static=static, hip_centres=hips, femur_lengths=lengths["femur_length"],
-                    tibia_lengths=lengths["tibia_length"], **options)
-    result.model["mri_fusion"] = {"per_side": fused, "registration": mri.registration}
+                    tibia_lengths=lengths["tibia_length"], knee_secondary=mri.knee_coupling or None, **options)
+    result.model["mri_fusion"] = {"per_side": fused, "registration": mri.registration,
+                                  "knee_coupling": {s: c.as_dict() for s, c in mri.knee_coupling.items()}}
     return result
 
 

@@ -24,7 +24,7 @@ from scipy.interpolate import CubicSpline
 from ..kinematics.frames import (angular_velocity, rot_x, rot_y, rot_z,
                                 time_derivatives, to_lab)
 from ..model.inverse_dynamics import proximal_reaction
-from ..kinematics.pig import _SIGNS
+from ..kinematics.pig import _SIGNS, clinical_to_rotation
 from ..trial import Event, Trial
 from .subject import DEMPSTER, SyntheticSubject, make_subject
 
@@ -58,20 +58,6 @@ def _curve(name: str, rng: np.random.Generator) -> CubicSpline:
     varied = mean + offset + scale * (values - mean)
     varied[-1] = varied[0]
     return CubicSpline(_PHASE, varied, bc_type="periodic")
-
-
-def clinical_to_rotation(clinical: np.ndarray, joint: str, side: str, order=(0, 1, 2),
-                         flexion_offset: float = 0.0) -> np.ndarray:
-    """Rotation ``R_parent_child`` whose Vicon output angles (Plug-in-Gait sign table) are ``clinical``.
-
-    The inverse of Plug-in-Gait's angle extraction: undo the signs, the flexion offset and the output order,
-    then compose ``R_y(y) R_x(x) R_z(z)``.
-    """
-    e = np.asarray(clinical, dtype=float) * np.asarray(_SIGNS[joint][side], dtype=float)
-    e = e.copy()
-    e[..., 0] -= flexion_offset
-    e = e[..., list(order)]       # the orders used ((0,1,2), (0,2,1)) are their own inverses
-    return rot_y(e[..., 0]) @ rot_x(e[..., 1]) @ rot_z(e[..., 2])
 
 
 def _axis_rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:

@@ -19,6 +19,8 @@ from scipy import ndimage
 from .. import datasets
 from ..errors import InputFileError
 from ..kinematics.frames import rot_x, rot_z, unit
+from ..kinematics.pig import _SIGNS, _angle, clinical_to_rotation
+from ..mri.registration import rigid_transform
 from .lab import _axis_rotation
 
 __all__ = ["MriPhantom", "mri_phantom", "load_icl_bone", "voxelise", "ICL_REFERENCE"]
@@ -54,17 +56,6 @@ def _frame(z_from: np.ndarray, z_to: np.ndarray, lateral_axis: np.ndarray) -> np
     y = -lateral_axis - np.dot(-lateral_axis, z) * z
     y = unit(y)
     return np.stack([np.cross(y, z), y, z], axis=-1)
-
-
-def _similarity(source: np.ndarray, target: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-    """Least-squares similarity (Umeyama 1991): target ≈ s R source + t."""
-    mu_s, mu_t = source.mean(axis=0), target.mean(axis=0)
-    A, B = source - mu_s, target - mu_t
-    U, S, Vt = np.linalg.svd(B.T @ A)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
-    R = U @ D @ Vt
-    s = np.trace(np.diag(S) @ D) / (A ** 2).sum()
-    return s, R, mu_t - s * R @ mu_s
 
 
 def voxelise(vertices: np.ndarray, faces: np.ndarray, origin: np.ndarray, spacing: np.ndarray,
@@ -153,12 +144,17 @@ SKIN_ASIS, SKIN_PSIS = 0.010, 0.020
 
 def mri_phantom(session, *, spacing=(0.002, 0.002, 0.004), bones=("pelvis", "femur_r", "tibia_r", "talus_r",
                 "calcn_r"), noise: float = 0.03, margin: float = 0.03, supersample: int = 2,
-                seed: int | None = None) -> MriPhantom:
+                seed: int | None = None, knee_flexion: float | None = None) -> MriPhantom:
     """Voxelise the ICL-MRI bones placed on ``session``'s right leg and pelvis (static pose, first frame).
 
     Femur and tibia follow the subject's true hip, knee and ankle centres and knee axis; talus and calcaneus are
     turned about the true ankle centre so that the ICL talocrural axis lies along the subject's (oblique) one;
     the bony ASIS/PSIS lie ``SKIN_ASIS``/``SKIN_PSIS`` plus a marker radius under the pelvis markers.
+
+    ``knee_flexion`` (rad): a second scan with the knee flexed (a flexed-knee MRI): the shank and foot bones are
+    turned about the true knee centre into the subject's true knee pose at that flexion — with the ab/adduction
+    and rotation its knee couples to flexion — and moved apart along the tibia so the joint space stays open.
+    ``landmarks["knee_angles"]`` holds the true knee angles of the scan (Plug-in-Gait's, rad).
     """
     truth = session.static_truth
     R_pelvis, origin_pelvis = truth["R_pelvis"][0], truth["pelvis_origin"][0]
@@ -209,8 +205,8 @@ def mri_phantom(session, *, spacing=(0.002, 0.002, 0.004), bones=("pelvis", "fem
                    "RHJC": hjc, "LHJC": to_mri(truth["LHJC"][0])}
     pelvis_icl = _pelvis_landmarks_icl()
     spines = ("RASIS", "LASIS", "RPSIS", "LPSIS")
-    s_p, R_p, t_p = _similarity(np.array([pelvis_icl[n] for n in spines]),
-                                np.array([pelvis_true[n] for n in spines]))
+    s_p, R_p, t_p = rigid_transform(np.array([pelvis_icl[n] for n in spines]),
+                                    np.array([pelvis_true[n] for n in spines]), scale=True)
     maps["pelvis"] = (s_p, R_p @ _ICL_TO_PIG, t_p)          # ICL axes → PiG pelvis axes, then the similarity
     meshes = {}
     for bone in bones:
@@ -223,6 +219,9 @@ def mri_phantom(session, *, spacing=(0.002, 0.002, 0.004), bones=("pelvis", "fem
         if bone in ("tibia_r", "talus_r", "calcn_r"):
             placed = _deform_shank(placed, shank, whole=bone != "tibia_r")
         meshes[bone] = (placed, faces)
+    knee_angles = _angle(R_femur[None], R_tibia[None], _SIGNS["Knee"]["R"])[0]
+    if knee_flexion is not None:
+        knee_angles = _flex_knee(meshes, session, R_femur, R_tibia, kjc, float(knee_flexion))
     all_vertices = np.concatenate([v for v, _ in meshes.values()])
     spacing = np.asarray(spacing, dtype=float)
     lo = all_vertices.min(axis=0) - margin
@@ -263,12 +262,39 @@ def mri_phantom(session, *, spacing=(0.002, 0.002, 0.004), bones=("pelvis", "fem
         "femoral_head_centre": hjc, "femoral_head_radius": ref["femoral_head_radius"] / 1000.0 * s_femur,
         "knee_axis": knee_axis, "tibial_axis": unit(kjc - ajc),
         "ankle_axis": true_axis, "ankle_centre": ajc, "femur_length": float(np.linalg.norm(hjc - kjc)),
-        "tibia_length": float(np.linalg.norm(kjc - ajc)),
+        "tibia_length": float(np.linalg.norm(kjc - ajc)), "knee_angles": knee_angles,
     }
     for n in ("RASIS", "LASIS", "RPSIS", "LPSIS", "LHJC"):
         landmarks[n] = pelvis_true[n]
     return MriPhantom(image=image, spacing=spacing, origin=origin, T_lab_mri=T_lab_mri, landmarks=landmarks,
                       masks=masks, meshes=meshes)
+
+
+def _flex_knee(meshes: dict, session, R_femur: np.ndarray, R_tibia: np.ndarray, kjc: np.ndarray,
+               flexion: float) -> np.ndarray:
+    """Turn the shank and foot meshes (in place) about the knee centre into the true knee pose at ``flexion``;
+    returns that pose's knee angles.  A rotation about the knee centre would press the tibial plateau into the
+    condyles (they are not circles about it), so the shank is then moved distally until the narrowest gap between
+    tibia and femur vertices is the extended scan's again (rotations, the coupling's signal, are untouched)."""
+    from scipy.spatial import cKDTree
+
+    c = session.model["coupling"]["R"]
+    clinical = np.array([flexion, c[0] + c[1] * flexion, c[2] + c[3] * flexion])
+    R_flexed = R_femur @ clinical_to_rotation(clinical, "Knee", "R")
+    turn = R_flexed @ R_tibia.T
+    femur = cKDTree(meshes["femur_r"][0])
+    gap = femur.query(meshes["tibia_r"][0])[0].min()
+    shank = [b for b in ("tibia_r", "talus_r", "calcn_r") if b in meshes]
+    for b in shank:
+        meshes[b] = ((meshes[b][0] - kjc) @ turn.T + kjc, meshes[b][1])
+    distal = -R_flexed[:, 2]
+    for _ in range(50):
+        deficit = gap - femur.query(meshes["tibia_r"][0])[0].min()
+        if deficit <= 1e-4:
+            break
+        for b in shank:
+            meshes[b] = (meshes[b][0] + (deficit + 1e-4) * distal, meshes[b][1])
+    return _angle(R_femur[None], R_flexed[None], _SIGNS["Knee"]["R"])[0]
 
 
 def _deform_shank(vertices: np.ndarray, shank: dict, whole: bool) -> np.ndarray:

@@ -354,3 +354,25 @@ def test_crosstalk_thigh_rotation_recovers_a_turned_thigh_wand():
     left, right = crosstalk_thigh_rotation(replace(walk, markers=markers), p)
     assert abs(np.degrees(left)) < 1.0, np.degrees(left)
     assert abs(abs(np.degrees(right)) - 30.0) < 1.0, np.degrees(right)
+
+
+def test_femur_follows_a_given_knee_coupling():
+    """With the subject's true secondary-motion coupling (ab/adduction and rotation linear in flexion, the synthetic
+    lab's truth) the femur frame turns with it: the frames reproduce the given angles exactly, and the knee's
+    ab/adduction and rotation errors fall well below the hinge's (whose secondary angles are zero)."""
+    session = generate(1, strides=3)
+    p = calibrate(session.static, PigParameters.from_subject(session.walk.subject))
+    coupling = {s: (lambda c: lambda f: np.column_stack([c[0] + c[1] * f, c[2] + c[3] * f]))(
+        session.model["coupling"][s]) for s in "LR"}
+    hinge = footup(session.walk, p, static=session.static)
+    coupled = footup(session.walk, p, static=session.static, knee_secondary=coupling)
+    for s in "LR":
+        angles = coupled.angles[s + "KneeAngles"]
+        np.testing.assert_allclose(angles[:, 1:], coupling[s](angles[:, 0]), atol=1e-9)
+        np.testing.assert_allclose(angles[:, 0], hinge.angles[s + "KneeAngles"][:, 0], atol=1e-9)
+        np.testing.assert_allclose(coupled.frames[f"{s} tibia"], hinge.frames[f"{s} tibia"])
+        truth = session.truth[f"angle_{s}KneeAngles"]
+        error = {name: np.degrees(np.sqrt(np.mean((r.angles[s + "KneeAngles"] - truth) ** 2, axis=0)))
+                 for name, r in (("hinge", hinge), ("coupled", coupled))}
+        assert np.all(error["coupled"][1:] < 0.5 * error["hinge"][1:]), (s, error)
+        assert np.all(error["coupled"][1:] < 1.0), (s, error)

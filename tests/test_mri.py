@@ -220,3 +220,66 @@ def test_bad_inputs_raise_clear_errors():
     with pytest.raises(MobileBodyError, match="not a whole femur"):
         femur_landmarks(sphere)
     assert InputFileError  # the source errors are InputFileErrors (see the CLI test)
+
+
+def test_icp_recovers_a_rigid_motion_of_a_partial_noisy_surface():
+    """Trimmed ICP against an analytic motion: the ICL distal femur turned by 6 deg about an oblique axis and moved
+    by 4 mm, 15 % of it cut away and 0.2 mm of noise added, is brought back within 0.1 deg and 0.3 mm."""
+    from mobilebody.kinematics.frames import unit
+    from mobilebody.mri.registration import icp
+    from mobilebody.synthetic.lab import _axis_rotation
+    from mobilebody.synthetic.mri import load_icl_bone
+
+    vertices, _ = load_icl_bone("femur_r")
+    target = vertices[vertices[:, 2] < np.percentile(vertices[:, 2], 30)]
+    R = _axis_rotation(unit(np.array([0.3, 1.0, 0.2])), np.array([np.radians(6.0)]))[0]
+    t = np.array([0.004, -0.002, 0.001])
+    rng = np.random.default_rng(2)
+    source = (target - target.mean(axis=0)) @ R.T + target.mean(axis=0) + t
+    source = source[source[:, 0] > np.percentile(source[:, 0], 15)]
+    source = source + rng.normal(scale=0.0002, size=source.shape)
+    fit = icp(source, target)
+    moved = source @ fit.R.T + fit.t
+    residual_rotation = fit.R @ R
+    angle = np.degrees(np.arccos(np.clip((np.trace(residual_rotation) - 1) / 2, -1, 1)))
+    assert angle < 0.1
+    centre = target.mean(axis=0)
+    expected = (source - t - centre) @ R + centre                   # the exact inverse of the applied motion
+    assert np.sqrt(np.mean(np.sum((moved - expected) ** 2, axis=1))) < 0.0003
+
+
+def test_knee_coupling_from_an_extended_and_a_flexed_scan(phantom_case):
+    """A second phantom scan with the knee flexed to 40 deg (the subject's true coupled pose): the knee angles at the
+    extended scan and the secondary angles' change per degree of flexion match truth, and the fused MobileBody
+    model with that coupling has lower knee ab/adduction and rotation errors than without it."""
+    from mobilebody.mri.fusion import footup_with_mri, mri_model
+    from mobilebody.mri.registration import knee_coupling
+    from mobilebody.mri.segmentation import segment_bones
+    from mobilebody.synthetic.mri import PHANTOM_ORIENTATION, mri_phantom
+
+    session, phantom, segmentation, landmarks, parameters = phantom_case
+    flexed = mri_phantom(session, knee_flexion=np.radians(40.0))
+    flexed_surfaces = segment_bones(flexed.image, flexed.spacing, flexed.origin).surfaces
+    coupling = knee_coupling(segmentation.surfaces, flexed_surfaces, landmarks, "R", PHANTOM_ORIENTATION)
+    ext, flex = phantom.landmarks["knee_angles"], flexed.landmarks["knee_angles"]
+    assert np.degrees(abs(coupling.extended[0] - ext[0])) < 0.5
+    assert np.degrees(abs(coupling.extended[1] - ext[1])) < 0.5           # measured 0.13 deg
+    assert np.degrees(abs(coupling.extended[2] - ext[2])) < 2.5           # 1.3 deg (tibial plateau axis)
+    np.testing.assert_allclose(coupling.slope, (flex[1:] - ext[1:]) / (flex[0] - ext[0]), atol=0.02)
+    assert coupling.registration_rms_m["femur"] < 0.001 and coupling.registration_rms_m["tibia"] < 0.002
+    model = mri_model(landmarks, session.static, parameters, "R", PHANTOM_ORIENTATION)
+    fused = footup_with_mri(session.walk, parameters, model, static=session.static)
+    model.knee_coupling["R"] = coupling
+    coupled = footup_with_mri(session.walk, parameters, model, static=session.static)
+    truth = session.truth["angle_RKneeAngles"]
+    error = {name: np.degrees(np.sqrt(np.mean((r.angles["RKneeAngles"] - truth) ** 2, axis=0)))
+             for name, r in (("fused", fused), ("coupled", coupled))}
+    assert np.all(error["coupled"][1:] < 0.6 * error["fused"][1:]), error
+    assert coupled.model["mri_fusion"]["knee_coupling"]["R"]["slope_deg_per_deg"] == pytest.approx(
+        coupling.slope.tolist())
+    # two scans of one pose carry no coupling
+    with pytest.raises(MobileBodyError, match="at least 15 deg"):
+        knee_coupling(segmentation.surfaces, segmentation.surfaces, landmarks, "R", PHANTOM_ORIENTATION)
+    with pytest.raises(MobileBodyError, match="no tibia surface in the flexed scan"):
+        knee_coupling(segmentation.surfaces, {"femur": flexed_surfaces["femur"]}, landmarks, "R",
+                      PHANTOM_ORIENTATION)

@@ -326,8 +326,11 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
     for i, s in enumerate(SIDES):
         leg = legs[s]
         mirror = _MIRROR[s]
-        y = mirror * leg["u"]                                   # Plug-in-Gait Y (left) = the joint axis
+        y = unit(mirror * leg["u"])                             # Plug-in-Gait Y (left) = the joint axis
+        # the knee and ankle centres sit on their own axes, so the shank line is not quite normal to the knee
+        # axis (up to 0.3 deg): its projection keeps the frame a rotation and the knee revolute
         tibia_z = unit(leg["knee"] - leg["ankle"])
+        tibia_z = unit(tibia_z - np.einsum("ti,ti->t", tibia_z, y)[:, None] * y)
         tibia = axes(np.cross(y, tibia_z), y, tibia_z)
         if planar:
             femur_z = unit(leg["hip_plane"] - leg["knee"])

@@ -143,15 +143,16 @@ def fuse(mri: MriModel, motion_model: dict) -> dict:
 
 
 def footup_with_mri(trial: Trial, parameters: PigParameters, mri: MriModel, *, static: Trial | None = None,
-                    **options):
+                    plain=None, **options):
     """The MobileBody model with MRI fusion: a plain fit, then the fused hip centres, femur and tibia lengths fixed
     in a second fit (the lengths also place the knee by the closed chain, :func:`~mobilebody.kinematics.footup.
     chain_knee_centre`); with a flexed-knee scan (``mri.knee_coupling``) the femur follows the knee's coupled
     ab/adduction and rotation.  Returns the second fit with ``model["mri_fusion"]`` holding the sources and
-    weights."""
+    weights.  ``plain``: the plain fit, when already computed with the same options."""
     from ..kinematics.footup import footup
 
-    plain = footup(trial, parameters, static=static, **options)
+    if plain is None:
+        plain = footup(trial, parameters, static=static, **options)
     fused = fuse(mri, plain.model)
     hips = {s: np.asarray(v["hip_centre"]["fused_m"]) for s, v in fused.items() if "hip_centre" in v}
     lengths = {name: {s: v[name]["fused_m"] for s, v in fused.items() if name in v}

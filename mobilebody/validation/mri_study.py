@@ -4,11 +4,15 @@ synthetic MRI phantom against truth, and the fused MobileBody model against the 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 SEEDS = (0, 1, 2, 3, 4)
+#: Knee flexion of the second (flexed-knee) scan, deg.
+FLEXED_SCAN_DEG = 40.0
+FLEXED = "MobileBody + MRI, flexed scan"
 
 #: References from the data READMEs (mm; axes unit vectors): STAPLE's joints of the ICL-MRI subject, and the
 #: OpenSim gait2354 femur whose body origin is the hip centre.
@@ -30,6 +34,7 @@ def mri_fusion_study(data: Path, progress: Callable[[str], None]):
     from ..kinematics.pig import hip_joint_centre_local
     from ..mri.fusion import footup_with_mri, mri_model
     from ..mri.landmarks import extract_landmarks, orientation_matrix
+    from ..mri.registration import knee_coupling
     from ..mri.segmentation import segment_bones
     from ..mri.sources import load_mri_source
     from ..report.mri import head_fit_figure
@@ -71,7 +76,9 @@ def mri_fusion_study(data: Path, progress: Callable[[str], None]):
              ("pelvis", "RPSIS", "RPSIS"), ("pelvis", "LPSIS", "LPSIS"))
     landmark_errors = {f"{b}.{k}": [] for b, k, _ in pairs}
     landmark_errors.update({"femur.knee_axis (deg)": [], "foot.ankle_axis (deg)": [], "femur length": []})
-    fusion_rows = {name: [] for name in ("Plug-in-Gait", "MobileBody", "MobileBody + MRI")}
+    fusion_rows = {name: [] for name in ("Plug-in-Gait", "MobileBody", "MobileBody + MRI", FLEXED)}
+    coupling_errors = {"extended scan ab/adduction (deg)": [], "extended scan rotation (deg)": [],
+                       "ab/adduction slope (deg/deg)": [], "rotation slope (deg/deg)": []}
     hip_local = {name: [] for name in ("Davis (Plug-in-Gait)", "CTT (MobileBody)", "MRI registered",
                                        "fused (MobileBody + MRI)")}
     weights, example = [], None
@@ -93,9 +100,23 @@ def mri_fusion_study(data: Path, progress: Callable[[str], None]):
         progress(f"synthetic subject {seed}: models")
         parameters = calibrate(session.static, PigParameters.from_subject(session.walk.subject))
         model = mri_model(landmarks, session.static, parameters, "R", PHANTOM_ORIENTATION)
-        outputs = {"Plug-in-Gait": plug_in_gait(session.walk, parameters),
-                   "MobileBody": footup(session.walk, parameters, static=session.static),
-                   "MobileBody + MRI": footup_with_mri(session.walk, parameters, model, static=session.static)}
+        plain = footup(session.walk, parameters, static=session.static)
+        outputs = {"Plug-in-Gait": plug_in_gait(session.walk, parameters), "MobileBody": plain,
+                   "MobileBody + MRI": footup_with_mri(session.walk, parameters, model, static=session.static,
+                                                       plain=plain)}
+        progress(f"synthetic subject {seed}: flexed-knee scan")
+        flexed = mri_phantom(session, knee_flexion=np.radians(FLEXED_SCAN_DEG))
+        coupling = knee_coupling(segmentation.surfaces, segment_bones(flexed.image, flexed.spacing,
+                                                                      flexed.origin).surfaces,
+                                 landmarks, "R", PHANTOM_ORIENTATION)
+        outputs[FLEXED] = footup_with_mri(session.walk, parameters, replace(model, knee_coupling={"R": coupling}),
+                                          static=session.static, plain=plain)
+        true_ext, true_flex = truth["knee_angles"], flexed.landmarks["knee_angles"]
+        true_slope = (true_flex[1:] - true_ext[1:]) / (true_flex[0] - true_ext[0])
+        for key, value in zip(coupling_errors, [np.degrees(abs(coupling.extended[1] - true_ext[1])),
+                                                np.degrees(abs(coupling.extended[2] - true_ext[2])),
+                                                *np.abs(coupling.slope - true_slope)]):
+            coupling_errors[key].append(float(value))
         true_hip = session.subject.hip_centre[1]
         hip_local["Davis (Plug-in-Gait)"].append(1000 * np.linalg.norm(hip_joint_centre_local(parameters, "R")
                                                                        - true_hip))
@@ -126,6 +147,9 @@ def mri_fusion_study(data: Path, progress: Callable[[str], None]):
                                        "femur_orientation_rms_deg": round(float(v[4]), 3),
                                        "hip_centre_lab_mm": round(float(v[5]), 2)} for k, v in table.items()}
     result.metrics["mri_weight_mean"] = round(float(np.mean(weights)), 3)
+    coupling_mean = {k: (float(np.mean(v)), float(np.max(v))) for k, v in coupling_errors.items()}
+    result.metrics["knee_coupling_error"] = {k: {"mean": round(m, 4), "max": round(x, 4)}
+                                             for k, (m, x) in coupling_mean.items()}
 
     result.figures["mri_real_bones_table"] = table_figure(
         "MRI landmarks on real segmented bones against reference implementations",
@@ -145,20 +169,25 @@ def mri_fusion_study(data: Path, progress: Callable[[str], None]):
              for name, v in table.items()]
     rows += [[f"{name}: tibia / femur orientation RMS (deg)", f"{v[3]:.2f} / {v[4]:.2f}"] for name, v in table.items()]
     rows += [[f"{name}: hip centre in the lab, per frame (mm)", f"{v[5]:.1f}"] for name, v in table.items()]
+    rows += [[f"knee coupling from the two scans: {k} error, mean / max", f"{m:.3f} / {x:.3f}"]
+             for k, (m, x) in coupling_mean.items()]
     result.figures["mri_fusion_table"] = table_figure(
         f"MRI fusion on synthetic subjects (right leg, {len(SEEDS)} subjects, STA scale 1)",
         ["quantity", "value"], [["hip centre error in the pelvis frame (mm)", ""]] + rows,
         [f"MRI weight of the fused hip centre (mean): {np.mean(weights):.2f}. The lab-frame hip error includes "
          "the pelvis markers' soft-tissue artefact, which no hip-centre model removes.",
          "The MobileBody knee is revolute: fusing the hip centre and the femur and tibia lengths (which place the "
-         "knee centre by the closed chain) changes flexion, not the secondary rotations."], widths=[0.62, 0.3])
+         "knee centre by the closed chain) changes flexion, not the secondary rotations.",
+         f"A second scan at {FLEXED_SCAN_DEG:.0f} deg knee flexion (femur and tibia registered onto the extended "
+         "scan by ICP) gives the knee's ab/adduction and rotation per degree of flexion; with it the femur "
+         "follows that coupling (last model)."], widths=[0.62, 0.3])
     session, outputs = example
     fig = Figure(figsize=(8.27, 9))
     for k, component in enumerate(("flexion", "ab/adduction", "internal rotation")):
         ax = fig.add_subplot(3, 1, k + 1)
         ax.plot(session.walk.time, np.degrees(session.truth["angle_RKneeAngles"][:, k]), color="k", lw=2,
                 label="truth (bone)")
-        for name, style in (("Plug-in-Gait", "--"), ("MobileBody", "-"), ("MobileBody + MRI", "-")):
+        for name, style in (("Plug-in-Gait", "--"), ("MobileBody", "-"), ("MobileBody + MRI", "-"), (FLEXED, "-.")):
             ax.plot(session.walk.time, np.degrees(outputs[name].angles["RKneeAngles"][:, k]), style, lw=1,
                     label=name)
         ax.set_ylabel(f"R knee {component} (°)")
@@ -172,5 +201,7 @@ def mri_fusion_study(data: Path, progress: Callable[[str], None]):
         "MRI: femoral head vs references ICL {:.2f} mm, OpenSim {:.2f} mm; hip centre in the pelvis frame: Davis "
         "{:.1f}, CTT {:.1f}, MRI {:.1f}, fused {:.1f} mm".format(
             real["ICL femoral head (sphere), mm"], real["OpenSim femoral head (sphere), mm"],
-            *hip_mean.values())]
+            *hip_mean.values()),
+        "MRI: knee ab/adduction / rotation RMS error {:.2f} / {:.2f} deg with a flexed-knee scan (MobileBody "
+        "{:.2f} / {:.2f} deg)".format(*table[FLEXED][1:3], *table["MobileBody"][1:3])]
     return result

@@ -189,6 +189,9 @@ def _args_kinematics(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mri-orientation", help="axes of the MRI source as three letters, e.g. RAS (+x right, "
                                                   "+y anterior, +z superior; default: recorded in the file, else RAS)")
     parser.add_argument("--mri-side", choices=("L", "R"), default="R", help="the leg the MRI shows (default R)")
+    parser.add_argument("--mri-flexed", type=Path, help="with --mri: a second scan of the leg with the knee flexed "
+                                                        "(image stack or bone surfaces); the knee then follows the "
+                                                        "ab/adduction and rotation the two scans show")
     parser.add_argument("--out", type=Path, required=True, help="output folder (outputs.c3d, angles.csv, "
                                                                 "kinetics.csv)")
 
@@ -219,9 +222,11 @@ def _run_kinematics(args: argparse.Namespace) -> int:
     diameter = args.marker_diameter / 1000.0 if args.marker_diameter is not None else None
     if args.mri is not None and args.model != "mobilebody":
         raise MobileBodyError("--mri needs --model mobilebody (Plug-in-Gait takes no MRI parameters)")
+    if args.mri_flexed is not None and args.mri is None:
+        raise MobileBodyError("--mri-flexed needs --mri (the extended-knee scan it is registered onto)")
     run = run_pig(args.motion, args.static, args.subject, hjc=args.hjc, marker_diameter=diameter,
                   flat_foot=args.flat_foot, model=args.model, mri=args.mri, mri_orientation=args.mri_orientation,
-                  mri_side=args.mri_side)
+                  mri_side=args.mri_side, mri_flexed=args.mri_flexed)
     fusion = getattr(run.result, "model", {}).get("mri_fusion")
     if fusion:
         for side, entry in fusion["per_side"].items():
@@ -230,6 +235,11 @@ def _run_kinematics(args: argparse.Namespace) -> int:
                 print(f"{side} hip centre: MRI weight {h['mri_weight']:.2f} (σ MRI {h['mri_sd_m'] * 1000:.1f} mm, "
                       f"motion {h['motion_sd_m'] * 1000:.1f} mm), fused "
                       + ", ".join(f"{v * 1000:.1f}" for v in h["fused_m"]) + " mm in the pelvis frame")
+        for side, c in fusion.get("knee_coupling", {}).items():
+            ext, slope = c["extended_deg"], c["slope_deg_per_deg"]
+            print(f"{side} knee coupling (flexed-knee scan, {c['flexed_deg'][0]:.1f} deg): ab/adduction "
+                  f"{ext[1]:+.2f} deg and rotation {ext[2]:+.2f} deg at {ext[0]:.1f} deg flexion, changing by "
+                  f"{10 * slope[0]:+.2f} and {10 * slope[1]:+.2f} deg per 10 deg of flexion")
     model = getattr(run.result, "model", {})
     for side in "LR":
         if side + "HJC_source" in model:
@@ -309,6 +319,8 @@ def _args_synth(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--strides", type=int, default=8, help="number of strides to walk (default 8)")
     parser.add_argument("--noise", type=float, default=0.5, help="marker noise, mm (default 0.5)")
     parser.add_argument("--no-mri", action="store_true", help="skip the MRI phantom (mri/mri.npz)")
+    parser.add_argument("--flexed-scan", type=float, metavar="DEG",
+                        help="also a flexed-knee MRI phantom at DEG degrees of knee flexion (mri_flexed/mri.npz)")
     parser.add_argument("--exact", action="store_true",
                         help="Plug-in-Gait's assumptions hold exactly: no artefact, noise, misplacement, hip-centre "
                              "error, oblique ankle or subtalar motion")
@@ -330,6 +342,9 @@ def _run_synth(args: argparse.Namespace) -> int:
         from .synthetic.mri import mri_phantom, write_phantom
 
         paths["mri"] = write_phantom(mri_phantom(session), args.out / "mri")
+        if args.flexed_scan is not None:
+            paths["mri_flexed"] = write_phantom(mri_phantom(session, knee_flexion=np.radians(args.flexed_scan)),
+                                                args.out / "mri_flexed")
     s = session.subject
     print(f"synthetic subject {args.seed}: {s.body_mass:.1f} kg, {s.height * 1000:.0f} mm, "
           f"{session.walk.n_frames} walking frames ({session.walk.duration:.2f} s), "

@@ -27,7 +27,9 @@
 # 5. the same fits on **real bones** (STAPLE ICL-MRI, OpenSim femur) against their published references;
 # 6. **registration and fusion** of the MRI hip centre and femur length into MobileBody
 #    (`mobilebody.mri.fusion`);
-# 7. the **knee angles** with and without fusion (the idea of the paper's Fig. 18).
+# 7. the **knee angles** with and without fusion (the idea of the paper's Fig. 18);
+# 8. a second, **flexed-knee scan**, whose bones registered onto the extended scan's give the knee's coupled
+#    ab/adduction and rotation (`mobilebody.mri.registration.knee_coupling`), and the knee angles with it.
 #
 # Units: the phantom's scanner frame is the subject's true pelvis frame at the first static frame (X anterior,
 # Y left, Z up, orientation code `"ALS"`). Positions are in metres in the code and in mm in the printouts.
@@ -405,4 +407,67 @@ print("RMS of the true ab/adduction and rotation (°):",
 #
 # So here the MRI brings a far better hip centre and femur length (section 6), but only a small gain in the knee
 # angles. Fixing the model's geometry from the MRI (the idea of the paper's Fig. 18) mainly improves the joint
-# centres. It cannot change the secondary knee rotations of a model that constrains them to zero.
+# centres. It cannot change the secondary knee rotations of a model that constrains them to zero. That takes
+# information no single static scan holds: how the knee moves when it flexes.
+#
+# ## 8. A flexed-knee scan: the knee's coupled secondary motion
+#
+# A real knee couples ab/adduction and rotation to flexion (the tibia turns internally as the knee flexes). A
+# second scan of the same leg with the knee flexed shows that coupling. The phantom's second scan has the knee at
+# 40° flexion, in the subject's true coupled pose. `knee_coupling` registers the flexed scan's femur onto the
+# extended one, and then its tibia, by trimmed iterative closest points. The tibia's motion relative to the femur
+# between the scans, seen in the extended scan's anatomical frames, gives the knee angles at both scans. The
+# frames are: femur Z from the condyle centre to the head centre, Y the condyle axis; tibia Z from the ankle centre
+# to the condyle centre, Y the tibial plateau's axis. A straight line through the two scans' angles is the
+# coupling. The fused model then turns its femur about the knee so that the knee's angles follow that line at the
+# chain's flexion. The tibia, which the foot-up chain carries, stays as it was.
+
+# %%
+from mobilebody.mri.registration import knee_coupling
+
+flexed_phantom = mri_phantom(session, knee_flexion=np.radians(40.0))
+flexed_surfaces = segment_bones(flexed_phantom.image, flexed_phantom.spacing, flexed_phantom.origin).surfaces
+coupling = knee_coupling(seg.surfaces, flexed_surfaces, lm, "R", PHANTOM_ORIENTATION)
+print(f"registration RMS: femur {coupling.registration_rms_m['femur'] * 1000:.2f} mm, "
+      f"tibia {coupling.registration_rms_m['tibia'] * 1000:.2f} mm")
+print(f"{'knee angles (°)':22} {'flexion':>8} {'ab/add':>8} {'rotation':>9}")
+for name, measured, true in (("extended scan", coupling.extended, truth["knee_angles"]),
+                             ("flexed scan", coupling.flexed, flexed_phantom.landmarks["knee_angles"])):
+    print(f"{name + ', MRI':22} " + " ".join(f"{v:8.2f}" for v in np.degrees(measured)))
+    print(f"{name + ', truth':22} " + " ".join(f"{v:8.2f}" for v in np.degrees(true)))
+c = session.model["coupling"]["R"]
+print(f"slopes (° per °): ab/adduction {coupling.slope[0]:+.3f} (truth {c[1]:+.3f}), "
+      f"rotation {coupling.slope[1]:+.3f} (truth {c[3]:+.3f})")
+
+mm.knee_coupling["R"] = coupling
+coupled = footup_with_mri(session.walk, params, mm, static=session.static, plain=plain)
+knee["MobileBody + MRI, flexed scan"] = np.degrees(coupled.angles["RKneeAngles"])
+
+# %%
+fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
+for c_, (ax, label) in enumerate(zip(axes, ("ab/adduction (°)", "rotation (°)")), start=1):
+    for name, style in (("truth", styles["truth"]), ("MobileBody + MRI", styles["MobileBody + MRI"]),
+                        ("MobileBody + MRI, flexed scan", dict(color="tab:red", lw=1.2))):
+        ax.plot(time, knee[name][:, c_], label=name, **style)
+    ax.set_ylabel(label)
+axes[0].legend(fontsize=7, ncol=3, loc="lower center", bbox_to_anchor=(0.5, 1.0))
+axes[-1].set_xlabel("time (s)")
+fig.suptitle("right knee secondary angles with the flexed-knee scan, synthetic subject 3", y=1.0)
+fig.tight_layout()
+
+print(f"{'RMS error vs truth (°)':30} {'flexion':>8} {'ab/add':>8} {'rotation':>9}")
+for name in ("MobileBody", "MobileBody + MRI", "MobileBody + MRI, flexed scan"):
+    knee_rms[name] = np.sqrt(np.nanmean((knee[name] - knee["truth"]) ** 2, axis=0))
+    print(f"{name:30} " + " ".join(f"{v:8.2f}" for v in knee_rms[name]))
+
+# %% [markdown]
+# The registration leaves about 0.3–0.8 mm RMS on the femur and 1.3 mm on the tibia. The tibia is slanted
+# through the 4 mm slices of the flexed scan, so its surface is sampled differently in the two scans. The turn
+# itself is recovered within 0.1–0.5° (tested against the phantom's truth in `tests/test_mri.py`). The
+# ab/adduction at the extended scan comes from the two mechanical axes and is within about 0.2° of the truth.
+# The rotation there comes from the plateau axis against the condyle axis and is 0.3–1.9° off over the five
+# subjects of `make report`. The flexion slope of the ab/adduction is about 0.013° per degree too flat. Most of
+# that comes from the condyle-axis error (2.2°), which mixes flexion into the ab/adduction, the classic
+# cross-talk. With the coupling, the knee's secondary angles follow the truth's shape. Over the five subjects of
+# the MRI study, ab/adduction falls from 1.52° to 0.46° RMS and rotation from 3.44° to 1.23°. Flexion is
+# unchanged: the femur turns about the knee, at the chain's flexion.

@@ -176,7 +176,7 @@ def test_landmarks_json_round_trip_and_cli(tmp_path, phantom_case):
     assert main(["mri", "landmarks", str(source), "--orientation", "RAS", "--out", str(tmp_path / "x")]) == 1
 
 
-def test_kinematics_with_mri_fusion(tmp_path, phantom_case):
+def test_kinematics_with_mri_fusion(tmp_path, phantom_case, flexed_case, capsys):
     import json
 
     from mobilebody.cli import main
@@ -196,6 +196,21 @@ def test_kinematics_with_mri_fusion(tmp_path, phantom_case):
     assert model["RHJC_source"] == "given (MRI fusion)"
     assert main(args[:-5] + ["--out", str(tmp_path / "out2")]) == 0          # without --mri: no fusion
     assert main([a if a != "mobilebody" else "pig" for a in args]) == 1        # Plug-in-Gait takes no MRI
+    # a flexed-knee scan adds the knee coupling; the knee angles then carry ab/adduction and rotation
+    flexed = write_phantom(flexed_case[0], tmp_path / "mri_flexed")
+    capsys.readouterr()
+    assert main(args[:-2] + ["--mri-flexed", str(flexed), "--out", str(tmp_path / "out3")]) == 0
+    assert "R knee coupling (flexed-knee scan, 40.0 deg)" in capsys.readouterr().out
+    model = json.loads((tmp_path / "out3" / "model.json").read_text())
+    slope = model["mri_fusion"]["knee_coupling"]["R"]["slope_deg_per_deg"]
+    c = session.model["coupling"]["R"]
+    np.testing.assert_allclose(slope, [c[1], c[3]], atol=0.02)
+    assert main(["mri", "landmarks", str(source), "--out", str(tmp_path / "lm")]) == 0
+    landmarks_json = tmp_path / "lm" / "landmarks.json"
+    assert main(args[:-3] + [str(landmarks_json), "--mri-flexed", str(flexed), "--out", str(tmp_path / "o4")]) == 1
+    assert "not only its landmarks" in capsys.readouterr().err
+    assert main(args[:-3] + [str(source), "--mri-flexed", str(source), "--out", str(tmp_path / "o5")]) == 1
+    assert "at least 15 deg" in capsys.readouterr().err
 
 
 def test_bad_inputs_raise_clear_errors():
@@ -248,18 +263,25 @@ def test_icp_recovers_a_rigid_motion_of_a_partial_noisy_surface():
     assert np.sqrt(np.mean(np.sum((moved - expected) ** 2, axis=1))) < 0.0003
 
 
-def test_knee_coupling_from_an_extended_and_a_flexed_scan(phantom_case):
+@pytest.fixture(scope="module")
+def flexed_case(phantom_case):
+    from mobilebody.mri.segmentation import segment_bones
+    from mobilebody.synthetic.mri import mri_phantom
+
+    flexed = mri_phantom(phantom_case[0], knee_flexion=np.radians(40.0))
+    return flexed, segment_bones(flexed.image, flexed.spacing, flexed.origin).surfaces
+
+
+def test_knee_coupling_from_an_extended_and_a_flexed_scan(phantom_case, flexed_case):
     """A second phantom scan with the knee flexed to 40 deg (the subject's true coupled pose): the knee angles at the
     extended scan and the secondary angles' change per degree of flexion match truth, and the fused MobileBody
     model with that coupling has lower knee ab/adduction and rotation errors than without it."""
     from mobilebody.mri.fusion import footup_with_mri, mri_model
     from mobilebody.mri.registration import knee_coupling
-    from mobilebody.mri.segmentation import segment_bones
-    from mobilebody.synthetic.mri import PHANTOM_ORIENTATION, mri_phantom
+    from mobilebody.synthetic.mri import PHANTOM_ORIENTATION
 
     session, phantom, segmentation, landmarks, parameters = phantom_case
-    flexed = mri_phantom(session, knee_flexion=np.radians(40.0))
-    flexed_surfaces = segment_bones(flexed.image, flexed.spacing, flexed.origin).surfaces
+    flexed, flexed_surfaces = flexed_case
     coupling = knee_coupling(segmentation.surfaces, flexed_surfaces, landmarks, "R", PHANTOM_ORIENTATION)
     ext, flex = phantom.landmarks["knee_angles"], flexed.landmarks["knee_angles"]
     assert np.degrees(abs(coupling.extended[0] - ext[0])) < 0.5

@@ -37,14 +37,16 @@ def _flat_foot_option(value: str | None):
 def run_pig(motion: str | Path, static: str | Path | None = None, subject: str | Path | None = None, *,
             hjc: str | None = None, marker_diameter: float | None = None, flat_foot: str | None = None,
             model: str = "pig", mri: str | Path | None = None, mri_orientation: str | None = None,
-            mri_side: str = "R") -> KinematicsRun:
+            mri_side: str = "R", mri_flexed: str | Path | None = None) -> KinematicsRun:
     """Calibrate Plug-in-Gait on ``static`` (if given) and run it on ``motion``.
 
     When ``motion`` and ``static`` are the same file, the static trial's own outputs are computed (Nexus's
     static processing: the anatomical foot straight from the heel).  ``hjc``: Plug-in-Gait takes ``"davis"``
     (default) or ``"harrington"``; MobileBody also ``"ctt"`` (default) or ``"score"`` (the regressions then serve
     its prior and plausibility check).  ``mri`` (MobileBody only): an MRI source
-    (:func:`mobilebody.mri.sources.load_mri_source`) whose hip centres and femur lengths are fused into the model.
+    (:func:`mobilebody.mri.sources.load_mri_source`) whose hip centres and femur lengths are fused into the model;
+    ``mri_flexed``: a second scan of the same leg with the knee flexed, whose femur and tibia, registered onto
+    ``mri``'s, give the knee's coupled ab/adduction and rotation (:func:`mobilebody.mri.registration.knee_coupling`).
     """
     motion = Path(motion)
     trial = read_c3d(motion, force_plates=False)
@@ -71,7 +73,7 @@ def run_pig(motion: str | Path, static: str | Path | None = None, subject: str |
     is_static = static is not None and Path(static).resolve() == motion.resolve()
     if model == "pig":
         result = plug_in_gait(trial, parameters, static=is_static)
-    elif mri is not None and model != "mobilebody":
+    elif (mri is not None or mri_flexed is not None) and model != "mobilebody":
         raise SubjectParameterError(f"{mri}: MRI fusion needs the MobileBody model")
     elif model == "mobilebody":
         from .footup import footup
@@ -85,12 +87,32 @@ def run_pig(motion: str | Path, static: str | Path | None = None, subject: str |
 
             source = load_mri_source(mri, mri_orientation, mri_side)
             fused = mri_model(source.landmarks, static_trial, parameters, mri_side, source.orientation)
+            if mri_flexed is not None:
+                fused.knee_coupling[mri_side] = _knee_coupling(source, mri_flexed, mri_orientation, mri_side)
             result = footup_with_mri(trial, parameters, fused, static=static_trial, hjc=hjc_method)
         else:
             result = footup(trial, parameters, static=static_trial, hjc=hjc_method)
     else:
         raise ValueError(f"Expected `model` 'pig' or 'mobilebody', got {model!r}")
     return KinematicsRun(trial, result, is_static, measured.source)
+
+
+def _knee_coupling(extended, flexed_path: str | Path, orientation: str | None, side: str):
+    """The knee coupling from the loaded extended-knee source and a flexed-knee scan at ``flexed_path``."""
+    from ..errors import InputFileError
+    from ..mri.registration import knee_coupling
+    from ..mri.sources import load_mri_source
+
+    if not extended.surfaces:
+        raise InputFileError(extended.path, "the knee coupling needs this scan's bone surfaces (an image stack or "
+                                            "surface files), not only its landmarks")
+    flexed = load_mri_source(flexed_path, orientation, side)
+    if not flexed.surfaces:
+        raise InputFileError(flexed.path, "a flexed-knee scan needs bone surfaces (an image stack or surface files)")
+    try:
+        return knee_coupling(extended.surfaces, flexed.surfaces, extended.landmarks, side, extended.orientation)
+    except MobileBodyError as error:
+        raise InputFileError(flexed.path, f"knee coupling: {error}") from None
 
 
 def write_kinematics(out_dir: str | Path, source: str | Path, run: KinematicsRun,

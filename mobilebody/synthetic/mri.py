@@ -386,7 +386,9 @@ def write_phantom(phantom: MriPhantom, folder: str | Path) -> Path:
     with atomic_output(folder / "mri.npz") as temporary:
         np.savez_compressed(temporary, image=phantom.image, spacing=phantom.spacing, origin=phantom.origin,
                             T_lab_mri=phantom.T_lab_mri, orientation=np.array(PHANTOM_ORIENTATION))
-    marks = {k: (np.asarray(v) * (1000.0 if "axis" not in k else 1.0)).tolist() for k, v in phantom.landmarks.items()}
+    marks = {k: (np.asarray(v) * (1000.0 if "axis" not in k else 1.0)).tolist() for k, v in phantom.landmarks.items()
+             if k != "knee_angles"}
+    marks["knee_angles_deg"] = np.degrees(phantom.landmarks["knee_angles"]).tolist()
     with atomic_output(folder / "mri_landmarks.json") as temporary:
         temporary.write_text(json.dumps({"units": "mm (axes: unit vectors)", "frame": "scanner = true pelvis frame "
                                          "of the first static frame (X anterior, Y left, Z up)",

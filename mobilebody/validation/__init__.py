@@ -330,8 +330,8 @@ def run_validation(out: Path | str = "reports", data: Path | str | None = None, 
 
     out = Path(out)
     data = Path(data) if data is not None else datasets.data_dir()
-    # progress steps: one per bundled trial (data summary) and the studies' own (67 in the full run)
-    n_items = sum(1 for rel in datasets.BUNDLED.values() if rel.endswith((".c3d", ".trc"))) + 67
+    # progress steps: one per bundled trial (data summary) and the studies' own (72 in the full run)
+    n_items = sum(1 for rel in datasets.BUNDLED.values() if rel.endswith((".c3d", ".trc"))) + 72
     bar = _Progress(n_items, progress)
     results = [study.run(data, bar) for study in studies]
     bar.close()

@@ -305,3 +305,19 @@ def test_knee_coupling_from_an_extended_and_a_flexed_scan(phantom_case, flexed_c
     with pytest.raises(MobileBodyError, match="no tibia surface in the flexed scan"):
         knee_coupling(segmentation.surfaces, {"femur": flexed_surfaces["femur"]}, landmarks, "R",
                       PHANTOM_ORIENTATION)
+
+
+def test_label_bones_finds_an_oblique_tibia():
+    """A flexed knee's tibia spans less than 25 cm vertically (0.2 m at 60 deg) but is long and slender along its
+    principal axis: it is still the tibia, and the wide pelvis is not taken for a long bone."""
+    from mobilebody.mri.segmentation import label_bones
+
+    components = [dict(label=1, volume=3e-4, z_min=0.05, z_max=0.45, length=0.42, elongation=7.0),     # femur
+                  dict(label=2, volume=4e-4, z_min=0.38, z_max=0.60, length=0.27, elongation=1.4),     # pelvis
+                  dict(label=3, volume=2e-4, z_min=-0.17, z_max=0.04, length=0.38, elongation=6.5),    # tibia
+                  dict(label=4, volume=2e-5, z_min=-0.20, z_max=-0.14, length=0.05, elongation=1.3)]   # talus
+    names = label_bones(components)
+    assert names["femur"] == [1] and names["pelvis"] == [2] and names["tibia"] == [3] and names["talus"] == [4]
+    # without the shape entries the vertical extent decides, and the oblique tibia is not a long bone
+    plain = [{k: v for k, v in d.items() if k not in ("length", "elongation")} for d in components]
+    assert "tibia" not in label_bones(plain)

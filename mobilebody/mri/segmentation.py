@@ -192,7 +192,8 @@ def segment_bones(image: np.ndarray, spacing, origin, *, threshold: float | None
     objects = ndimage.find_objects(labels)
     z_of = origin[2] + spacing[2] * np.arange(volume.shape[0])
     info = [dict(label=int(c), volume=float(sizes[c - 1]), z_min=float(z_of[objects[c - 1][0].start]),
-                 z_max=float(z_of[objects[c - 1][0].stop - 1])) for c in keep]
+                 z_max=float(z_of[objects[c - 1][0].stop - 1]), **_shape(labels, objects[c - 1], c, spacing))
+            for c in keep]
     assignment = label_bones(info) if names else {f"bone{i + 1}": [d["label"]] for i, d in enumerate(info)}
     for d in info:
         d["name"] = next((k for k, v in assignment.items() if d["label"] in v), None)
@@ -217,15 +218,32 @@ def segment_bones(image: np.ndarray, spacing, origin, *, threshold: float | None
     return Segmentation(surfaces, normals, masks, level, cortical_thickness, info)
 
 
-def label_bones(components: list[dict]) -> dict[str, list[int]]:
-    """Name connected components of a lower-limb scan (z superior) by their vertical extent.
+def _shape(labels: np.ndarray, box: tuple, label: int, spacing: np.ndarray) -> dict:
+    """A component's length along its principal axis (that of a uniform rod with the same spread, m) and its
+    elongation (principal spread over the second)."""
+    index = np.argwhere(labels[box] == label)
+    if len(index) < 3:
+        return {"length": 0.0, "elongation": 1.0}
+    spread = np.sqrt(np.maximum(np.linalg.eigvalsh(np.cov((index * spacing[::-1]).T)), 0.0))[::-1]
+    return {"length": float(np.sqrt(12.0) * spread[0]), "elongation": float(spread[0] / max(spread[1], 1e-9))}
 
-    Long bones span more than 25 cm: the highest is the femur, the next the tibia.  Components starting above
-    the femoral shaft's upper fifth are pelvis (hemipelves, sacrum); below the tibia's distal end the one
-    reaching highest is the talus, the largest remaining one the calcaneus, the others (midfoot, metatarsals)
-    ``forefoot``; anything else is ``other``.
+
+def label_bones(components: list[dict]) -> dict[str, list[int]]:
+    """Name connected components of a lower-limb scan (z superior) by their extent.
+
+    Long bones are more than 25 cm long along their principal axis and at least three times longer than wide
+    (a flexed knee's tibia lies obliquely; without ``length`` and ``elongation`` in a component, its vertical
+    extent counts): the highest is the femur, the next the tibia.  Components starting above the femoral
+    shaft's upper fifth are pelvis (hemipelves, sacrum); below the tibia's distal end the one reaching highest
+    is the talus, the largest remaining one the calcaneus, the others (midfoot, metatarsals) ``forefoot``;
+    anything else is ``other``.
     """
-    long_bones = sorted((d for d in components if d["z_max"] - d["z_min"] > 0.25), key=lambda d: -d["z_max"])
+    def is_long(d):
+        if "length" in d:
+            return d["length"] > 0.25 and d["elongation"] > 3.0
+        return d["z_max"] - d["z_min"] > 0.25
+
+    long_bones = sorted((d for d in components if is_long(d)), key=lambda d: -d["z_max"])
     out: dict[str, list[int]] = {}
     used: set[int] = set()
     if long_bones:

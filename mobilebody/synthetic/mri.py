@@ -388,7 +388,8 @@ def write_phantom(phantom: MriPhantom, folder: str | Path) -> Path:
                             T_lab_mri=phantom.T_lab_mri, orientation=np.array(PHANTOM_ORIENTATION))
     marks = {k: (np.asarray(v) * (1000.0 if "axis" not in k else 1.0)).tolist() for k, v in phantom.landmarks.items()
              if k != "knee_angles"}
-    marks["knee_angles_deg"] = np.degrees(phantom.landmarks["knee_angles"]).tolist()
+    if "knee_angles" in phantom.landmarks:
+        marks["knee_angles_deg"] = np.degrees(phantom.landmarks["knee_angles"]).tolist()
     with atomic_output(folder / "mri_landmarks.json") as temporary:
         temporary.write_text(json.dumps({"units": "mm (axes: unit vectors)", "frame": "scanner = true pelvis frame "
                                          "of the first static frame (X anterior, Y left, Z up)",

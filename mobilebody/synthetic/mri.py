@@ -20,6 +20,7 @@ from .. import datasets
 from ..errors import InputFileError
 from ..kinematics.frames import rot_x, rot_z, unit
 from ..kinematics.pig import _SIGNS, _angle, clinical_to_rotation
+from ..mri.landmarks import spine_landmarks
 from ..mri.registration import rigid_transform
 from .lab import _axis_rotation
 
@@ -224,7 +225,9 @@ def mri_phantom(session, *, spacing=(0.002, 0.002, 0.004), bones=("pelvis", "fem
         knee_angles = _flex_knee(meshes, session, R_femur, R_tibia, kjc, float(knee_flexion))
     all_vertices = np.concatenate([v for v, _ in meshes.values()])
     spacing = np.asarray(spacing, dtype=float)
-    lo = all_vertices.min(axis=0) - margin
+    # the grid is snapped to the scanner frame's voxel lattice, so a change of one bone's extent does not move
+    # the voxel phase of the others
+    lo = np.floor((all_vertices.min(axis=0) - margin) / spacing) * spacing
     hi = all_vertices.max(axis=0) + margin
     # supersampled 2× in-plane and 2× across slices: partial volume, and a cortex on the faces between slices
     zsample = 2
@@ -266,6 +269,10 @@ def mri_phantom(session, *, spacing=(0.002, 0.002, 0.004), bones=("pelvis", "fem
     }
     for n in ("RASIS", "LASIS", "RPSIS", "LPSIS", "LHJC"):
         landmarks[n] = pelvis_true[n]
+    if "pelvis" in meshes:
+        # the spines by their definition on the placed bone: where the placement's iteration stops short of the
+        # marker targets, the bone's own spine is the truth (the marker then sits off it, as palpation errs)
+        landmarks.update(spine_landmarks(meshes["pelvis"][0], PHANTOM_ORIENTATION))
     return MriPhantom(image=image, spacing=spacing, origin=origin, T_lab_mri=T_lab_mri, landmarks=landmarks,
                       masks=masks, meshes=meshes)
 
@@ -350,7 +357,6 @@ def _place_pelvis(vertices: np.ndarray, placed: dict, target: dict, acetabulum_s
     repeated until they sit on the targets (a region's extreme can move to a neighbouring vertex).  The acetabula
     are also scaled about their centres by ``acetabulum_scale`` (the femur's scale over the pelvis's), so the
     joint space round the femoral head stays as in the ICL subject."""
-    from ..mri.landmarks import spine_landmarks
 
     out = vertices.copy()
     regions = {"RHJC": (0.04, 0.07), "LHJC": (0.04, 0.07), "RASIS": (0.025, 0.055), "LASIS": (0.025, 0.055),

@@ -220,17 +220,19 @@ for bone, name, key in rows:
 # %% [markdown]
 # The femoral-head centre is the best landmark. The head is a nearly spherical, well-sampled surface, and the
 # sphere and superquadric centres lie within a fraction of a millimetre of the truth. The condyle centre is as
-# good. The acetabular spheres (the hip centres seen from the pelvis) and the ankle centre are off by about
-# 2 mm. The femur length, which the fusion uses, is the distance between two well-determined points and is
-# within a millimetre. The ASIS are within their stated 2 mm. The PSIS are the weakest points: they are tips of
-# a thin bony crest, and one of them exceeds its stated 5 mm.
+# good. The acetabular spheres (the hip centres seen from the pelvis) are within a millimetre, the ankle centre
+# within 2 mm. The femur length, which the fusion uses, is the distance between two well-determined points and
+# is within a millimetre. The ASIS are within a millimetre, well inside their stated 2 mm. The PSIS are the
+# weakest points, 4–5.5 mm off: the segmentation misses part of the thin posterior iliac bone round them (no
+# marrow to threshold), and one of them exceeds its stated 5 mm.
 #
 # The stated σ of the points is about right. For the axes it is too optimistic. The knee axis from the condyle
-# cylinder is 2.5° off against a stated 0.5°. The ankle axis is 6° off, although the same fit on the undeformed
-# ICL bones agrees with STAPLE to well under a degree (section 5). A likely cause is that the phantom deforms the
+# cylinder is 2.2° off against a stated 0.5°, and the tibial plateau axis 3.5° against 2.9°. The ankle axis is
+# within its σ here, but on other subjects it is up to 4° off, although the same fit on the undeformed ICL
+# bones agrees with STAPLE to well under a degree (section 5). A likely cause is that the phantom deforms the
 # shank to carry the subject's oblique ankle axis, and that the talus is thinly sampled (a few hundred points on
-# 4 mm slices), but this notebook does not resolve it. The fusion below uses only the hip centre and the femur
-# length, so it is not affected.
+# 4 mm slices), but this notebook does not resolve it. The fusion below uses the hip centre and the segment
+# lengths, so it is not affected.
 #
 # ## 5. Real bones: STAPLE ICL-MRI and the OpenSim femur
 #
@@ -350,11 +352,11 @@ fig.tight_layout()
 # %% [markdown]
 # On this subject the regression (Davis) hip centre is about 19 mm off. The CTT, which follows the thigh
 # markers and is therefore subject to soft-tissue artefact, halves that error. The registered MRI hip centre is
-# within 3 mm. The femoral-head fit itself is only 0.3 mm off (section 4), so almost all of that error comes from
-# the registration through the skin-covered spines (virtual and static pelvis geometry disagree by about 8 mm).
+# within a millimetre: the femoral-head fit (0.3 mm off, section 4) and the registration through the
+# skin-covered spines. The virtual and static pelvis geometry disagree by about 7 mm, which enters the MRI σ.
 # The MRI σ is well below the CTT scatter, so the fusion gives the MRI a weight of about 0.9, and the fused
-# centre has the same 3-D error as the MRI one. The femur length behaves in the same way: the closure estimate
-# is 7 mm too long, and the MRI and fused lengths are within a millimetre.
+# centre is within 1.5 mm. The femur length behaves in the same way: the closure estimate is 8 mm too long, and
+# the MRI and fused lengths are within a millimetre.
 #
 # ## 7. Knee angles with and without fusion (cf. Fig. 18)
 #
@@ -401,8 +403,8 @@ print("RMS of the true ab/adduction and rotation (°):",
 # The fusion changes only what it feeds in: the hip centre and the femur and tibia lengths. They move the knee
 # flexion through the thigh's orientation and through the knee centre, which MobileBody places partly by the
 # closed chain (hip centre, femur and tibia lengths, ankle centre); the printed largest change is a few degrees.
-# On this subject the flexion RMS error hardly changes and stays at Plug-in-Gait's level; over the five subjects
-# of `make report`'s MRI study it drops by about 0.5°. Most of the flexion error, in all three models, is at
+# On this subject the flexion RMS error changes by about 0.1° and stays at Plug-in-Gait's level; over the five
+# subjects of `make report`'s MRI study it drops by about 0.35°. Most of the flexion error, in all three models, is at
 # the swing peak: all three reach 71–73° against the true 64°.
 #
 # So here the MRI brings a far better hip centre and femur length (section 6), but only a small gain in the knee
@@ -461,13 +463,13 @@ for name in ("MobileBody", "MobileBody + MRI", "MobileBody + MRI, flexed scan"):
     print(f"{name:30} " + " ".join(f"{v:8.2f}" for v in knee_rms[name]))
 
 # %% [markdown]
-# The registration leaves about 0.3–0.8 mm RMS on the femur and 1.3 mm on the tibia. The tibia is slanted
+# The registration leaves 0.1–0.8 mm RMS on the femur and 1.3 mm on the tibia. The tibia is slanted
 # through the 4 mm slices of the flexed scan, so its surface is sampled differently in the two scans. The turn
 # itself is recovered within 0.1–0.5° (tested against the phantom's truth in `tests/test_mri.py`). The
 # ab/adduction at the extended scan comes from the two mechanical axes and is within about 0.2° of the truth.
-# The rotation there comes from the plateau axis against the condyle axis and is 0.3–1.9° off over the five
-# subjects of `make report`. The flexion slope of the ab/adduction is about 0.013° per degree too flat. Most of
-# that comes from the condyle-axis error (2.2°), which mixes flexion into the ab/adduction, the classic
-# cross-talk. With the coupling, the knee's secondary angles follow the truth's shape. Over the five subjects of
-# the MRI study, ab/adduction falls from 1.52° to 0.46° RMS and rotation from 3.44° to 1.23°. Flexion is
+# The rotation there comes from the plateau axis against the condyle axis and is up to 1.6° off over the five
+# subjects of `make report` (1.6° here). The flexion slope of the ab/adduction is about 0.016° per degree too
+# flat. Most of that comes from the condyle-axis error (2.2°), which mixes flexion into the ab/adduction, the
+# classic cross-talk. With the coupling, the knee's secondary angles follow the truth's shape. Over the five subjects of
+# the MRI study, ab/adduction falls from 1.52° to 0.53° RMS and rotation from 3.44° to 1.20°. Flexion is
 # unchanged: the femur turns about the knee, at the chain's flexion.

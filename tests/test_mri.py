@@ -96,17 +96,17 @@ def test_phantom_landmarks_against_truth(phantom_case):
     _, phantom, _, landmarks, _ = phantom_case
     truth = phantom.landmarks
     femur, pelvis, foot = (landmarks[b].landmarks for b in ("femur", "pelvis", "foot"))
-    assert np.linalg.norm(femur["femoral_head_centre"].value - truth["RHJC"]) < 0.001     # measured 0.35 mm
-    assert np.linalg.norm(femur["condyle_centre"].value - truth["RKJC"]) < 0.002          # 1.0 mm
-    assert np.linalg.norm(foot["ankle_centre"].value - truth["RAJC"]) < 0.0025            # 1.3 mm
-    assert np.linalg.norm(pelvis["RHJC"].value - truth["RHJC"]) < 0.003                   # 1.9 mm (acetabulum)
+    assert np.linalg.norm(femur["femoral_head_centre"].value - truth["RHJC"]) < 0.001     # measured 0.26 mm
+    assert np.linalg.norm(femur["condyle_centre"].value - truth["RKJC"]) < 0.002          # 0.35 mm
+    assert np.linalg.norm(foot["ankle_centre"].value - truth["RAJC"]) < 0.0025            # 1.7 mm
+    assert np.linalg.norm(pelvis["RHJC"].value - truth["RHJC"]) < 0.003                   # 0.6 mm (acetabulum)
     assert np.linalg.norm(pelvis["LHJC"].value - truth["LHJC"]) < 0.003
-    assert _angle(femur["knee_axis"].value, truth["knee_axis"]) < 3.0                     # 2.1°
+    assert _angle(femur["knee_axis"].value, truth["knee_axis"]) < 3.0                     # 2.2°
     assert float(femur["femur_length"].value) == pytest.approx(truth["femur_length"], abs=0.002)
     for name in ("RASIS", "LASIS"):
-        assert np.linalg.norm(pelvis[name].value - truth[name]) < 0.0025, name            # 1.8 mm
+        assert np.linalg.norm(pelvis[name].value - truth[name]) < 0.002, name             # 0.8 mm
     for name in ("RPSIS", "LPSIS"):      # the posterior crest is flatter: the short-fall noted in issue 10
-        assert np.linalg.norm(pelvis[name].value - truth[name]) < 0.010, name             # 2.0 / 8.3 mm
+        assert np.linalg.norm(pelvis[name].value - truth[name]) < 0.010, name             # 5.4 / 4.0 mm
 
 
 def test_registration_and_fusion_beat_the_centre_transformation(phantom_case):
@@ -117,7 +117,7 @@ def test_registration_and_fusion_beat_the_centre_transformation(phantom_case):
     session, _, _, landmarks, parameters = phantom_case
     model = mri_model(landmarks, session.static, parameters, "R", PHANTOM_ORIENTATION)
     true_hip = session.subject.hip_centre[1]
-    assert np.linalg.norm(model.hip_centre["R"] - true_hip) < 0.005                       # measured 2.8 mm
+    assert np.linalg.norm(model.hip_centre["R"] - true_hip) < 0.005                       # measured 0.8 mm
     assert model.registration["geometry_mismatch_m"] < 0.015
     assert model.femur_length["R"][0] == pytest.approx(session.subject.femur_length[1], abs=0.002)
     plain = footup(session.walk, parameters, static=session.static)
@@ -285,8 +285,8 @@ def test_knee_coupling_from_an_extended_and_a_flexed_scan(phantom_case, flexed_c
     coupling = knee_coupling(segmentation.surfaces, flexed_surfaces, landmarks, "R", PHANTOM_ORIENTATION)
     ext, flex = phantom.landmarks["knee_angles"], flexed.landmarks["knee_angles"]
     assert np.degrees(abs(coupling.extended[0] - ext[0])) < 0.5
-    assert np.degrees(abs(coupling.extended[1] - ext[1])) < 0.5           # measured 0.13 deg
-    assert np.degrees(abs(coupling.extended[2] - ext[2])) < 2.5           # 1.3 deg (tibial plateau axis)
+    assert np.degrees(abs(coupling.extended[1] - ext[1])) < 0.5           # measured 0.16 deg
+    assert np.degrees(abs(coupling.extended[2] - ext[2])) < 2.5           # 1.6 deg (tibial plateau axis)
     np.testing.assert_allclose(coupling.slope, (flex[1:] - ext[1:]) / (flex[0] - ext[0]), atol=0.02)
     assert coupling.registration_rms_m["femur"] < 0.001 and coupling.registration_rms_m["tibia"] < 0.002
     model = mri_model(landmarks, session.static, parameters, "R", PHANTOM_ORIENTATION)

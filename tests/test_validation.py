@@ -121,11 +121,11 @@ def test_mri_fusion_study(report):
     assert hip["fused (MobileBody + MRI)"] < 5.0 < hip["CTT (MobileBody)"] < hip["Davis (Plug-in-Gait)"]
     legs = study["right_leg"]
     # fusion moves the hip centre onto the MRI's (lab error 12.2 -> 5.6 mm) and gives the chain the MRI's segment
-    # lengths, which place the knee centre: flexion improves (2.81 -> 2.35 deg); the revolute knee's secondary
+    # lengths, which place the knee centre: flexion improves (2.81 -> 2.45 deg); the revolute knee's secondary
     # angles stay as they were
     assert legs["MobileBody + MRI"]["knee_rms_deg"][0] < legs["MobileBody"]["knee_rms_deg"][0] - 0.2
     assert legs["MobileBody + MRI"]["hip_centre_lab_mm"] < 0.6 * legs["MobileBody"]["hip_centre_lab_mm"]
-    # a flexed-knee scan adds the knee's coupling: ab/adduction 1.52 -> 0.46, rotation 3.44 -> 1.23 deg
+    # a flexed-knee scan adds the knee's coupling: ab/adduction 1.52 -> 0.53, rotation 3.44 -> 1.20 deg
     flexed, plain = legs["MobileBody + MRI, flexed scan"]["knee_rms_deg"], legs["MobileBody"]["knee_rms_deg"]
     assert flexed[1] < 0.5 * plain[1] and flexed[2] < 0.5 * plain[2]
     assert flexed[0] == pytest.approx(legs["MobileBody + MRI"]["knee_rms_deg"][0], abs=0.05)

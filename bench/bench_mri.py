@@ -1,5 +1,7 @@
 """MRI pipeline: opencv segmentation of a phantom stack and the landmark fits, with the sub-voxel edge
-refinement (vectorised over all contour points of a slice) against a per-point loop of the same computation."""
+refinement (vectorised over all contour points of a slice) against a per-point loop of the same computation;
+the knee coupling from an extended and a flexed scan, with its ICP (k-d tree pairing) against the same ICP pairing
+points by brute force."""
 
 from __future__ import annotations
 
@@ -8,6 +10,7 @@ from _timing import seconds
 from scipy import ndimage
 
 from mobilebody.mri.landmarks import extract_landmarks
+from mobilebody.mri.registration import icp, knee_coupling, rigid_transform
 from mobilebody.mri.segmentation import _slice_contours, _subpixel_edges, marrow_threshold, segment_bones
 from mobilebody.synthetic import generate
 from mobilebody.synthetic.mri import PHANTOM_ORIENTATION, mri_phantom
@@ -32,8 +35,24 @@ def _edges_per_point(image_slice, pixels, normals, level, reach=2.0):
     return np.array(out)
 
 
+def _icp_brute_force(source, target, iterations, keep=0.8):
+    """The naive version: nearest target point of every source point from the full distance matrix."""
+    R, t = np.eye(3), np.zeros(3)
+    for _ in range(iterations):
+        moved = source @ R.T + t
+        best = np.empty(len(moved), dtype=np.int64)
+        for start in range(0, len(moved), 500):
+            chunk = moved[start:start + 500]
+            best[start:start + 500] = np.argmin(((chunk[:, None, :] - target[None]) ** 2).sum(axis=2), axis=1)
+        distance = np.linalg.norm(moved - target[best], axis=1)
+        kept = distance <= np.quantile(distance, keep)
+        _, R, t = rigid_transform(source[kept], target[best[kept]])
+    return R, t
+
+
 def main():
-    phantom = mri_phantom(generate(3, strides=2))
+    session = generate(3, strides=2)
+    phantom = mri_phantom(session)
     voxels = phantom.image.size
     segmentation = None
 
@@ -60,6 +79,28 @@ def main():
     print(f"sub-voxel edges, {n_points} contour points on {len(work)} femur slices (widest slice {k}): vectorised "
           f"{t_vec * 1000:.1f} ms, per-point loop {t_loop * 1000:.0f} ms ({t_loop / t_vec:.0f}x); "
           f"max difference {same:.1e} px")
+    # knee coupling: the flexed scan's femur and tibia registered onto the extended scan's
+    flexed = mri_phantom(session, knee_flexion=np.radians(40.0))
+    flexed_surfaces = segment_bones(flexed.image, flexed.spacing, flexed.origin).surfaces
+    landmarks = extract_landmarks(segmentation.surfaces, "R", PHANTOM_ORIENTATION)
+    t_coupling = seconds(lambda: knee_coupling(segmentation.surfaces, flexed_surfaces, landmarks, "R",
+                                               PHANTOM_ORIENTATION))
+    # one ICP from a 6 deg / 4 mm start (the tibia's start in the coupling is about that far off)
+    source, target = flexed_surfaces["femur"], segmentation.surfaces["femur"]
+    angle = np.radians(6.0)
+    R0 = np.array([[np.cos(angle), -np.sin(angle), 0.0], [np.sin(angle), np.cos(angle), 0.0], [0.0, 0.0, 1.0]])
+    start = (source - source.mean(axis=0)) @ R0.T + source.mean(axis=0) + np.array([0.004, 0.0, 0.0])
+    fit = icp(start, target)
+    t_tree = seconds(lambda: icp(start, target), repeat=3) / fit.iterations
+    rounds = 3
+    t_brute = seconds(lambda: _icp_brute_force(start, target, rounds)) / rounds
+    R_tree = icp(start, target, iterations=rounds, tolerance=-1.0).R
+    R_brute, _ = _icp_brute_force(start, target, rounds)
+    differ = np.degrees(np.arccos(np.clip((np.trace(R_brute.T @ R_tree) - 1) / 2, -1, 1)))
+    print(f"knee coupling (two scans: femur and tibia ICP, landmarks of the flexed femur): {t_coupling:.2f} s; "
+          f"femur ICP, {len(source)} onto {len(target)} points from 6 deg / 4 mm off, {fit.iterations} iterations, "
+          f"per iteration: k-d tree {t_tree * 1000:.1f} ms, brute force {t_brute * 1000:.0f} ms "
+          f"({t_brute / t_tree:.0f}x); after {rounds} iterations the rotations differ by {differ:.1e} deg")
 
 
 if __name__ == "__main__":

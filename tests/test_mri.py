@@ -302,7 +302,7 @@ def test_knee_coupling_from_an_extended_and_a_flexed_scan(phantom_case, flexed_c
     # two scans of one pose carry no coupling
     with pytest.raises(MobileBodyError, match="at least 15 deg"):
         knee_coupling(segmentation.surfaces, segmentation.surfaces, landmarks, "R", PHANTOM_ORIENTATION)
-    with pytest.raises(MobileBodyError, match="no tibia surface in the flexed scan"):
+    with pytest.raises(MobileBodyError, match="no single tibia surface of side R in the flexed scan"):
         knee_coupling(segmentation.surfaces, {"femur": flexed_surfaces["femur"]}, landmarks, "R",
                       PHANTOM_ORIENTATION)
 

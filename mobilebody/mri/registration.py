@@ -127,10 +127,13 @@ def knee_coupling(extended: dict, flexed: dict, landmarks: dict[str, BoneLandmar
     M = orientation_matrix(orientation)
 
     def bone(surfaces, name, scan):
-        for key, points in surfaces.items():
-            if key.lower().startswith(name):
-                return np.asarray(points, dtype=float) @ M.T
-        raise MobileBodyError(f"knee coupling: no {name} surface in the {scan} scan (have {sorted(surfaces)})")
+        keys = [k for k in surfaces if k.lower().startswith(name)]
+        if len(keys) > 1:                                           # both legs: the scanned side's
+            keys = [k for k in keys if k.lower().endswith("_" + side.lower())]
+        if len(keys) != 1:
+            raise MobileBodyError(f"knee coupling: no single {name} surface of side {side} in the {scan} scan "
+                                  f"(have {sorted(surfaces)})")
+        return np.asarray(surfaces[keys[0]], dtype=float) @ M.T
 
     if "femur" not in landmarks or "tibia" not in landmarks:
         raise MobileBodyError("knee coupling needs the extended scan's femur and tibia landmarks")

@@ -321,3 +321,23 @@ def test_label_bones_finds_an_oblique_tibia():
     # without the shape entries the vertical extent decides, and the oblique tibia is not a long bone
     plain = [{k: v for k, v in d.items() if k not in ("length", "elongation")} for d in components]
     assert "tibia" not in label_bones(plain)
+
+
+def test_knee_coupling_of_a_mirrored_leg_is_the_same(phantom_case, flexed_case):
+    """The phantom's right leg mirrored through the mid-sagittal plane is a left leg with the same knee motion;
+    Vicon's sign conventions make its knee angles equal, so the left-side coupling matches the right one."""
+    from mobilebody.mri.landmarks import extract_landmarks
+    from mobilebody.mri.registration import knee_coupling
+    from mobilebody.synthetic.mri import PHANTOM_ORIENTATION
+
+    _, _, segmentation, landmarks, _ = phantom_case
+    flexed_surfaces = flexed_case[1]
+    mirror = np.array([1.0, -1.0, 1.0])                          # scanner Y points left
+    bones = ("femur", "tibia", "talus", "calcaneus")
+    extended_l = {b: segmentation.surfaces[b] * mirror for b in bones}
+    flexed_l = {b: flexed_surfaces[b] * mirror for b in bones}
+    right = knee_coupling(segmentation.surfaces, flexed_surfaces, landmarks, "R", PHANTOM_ORIENTATION)
+    left = knee_coupling(extended_l, flexed_l, extract_landmarks(extended_l, "L", PHANTOM_ORIENTATION), "L",
+                         PHANTOM_ORIENTATION)
+    np.testing.assert_allclose(left.extended, right.extended, atol=np.radians(0.3))
+    np.testing.assert_allclose(left.slope, right.slope, atol=0.01)

@@ -13,7 +13,7 @@ from mobilebody.mri.landmarks import extract_landmarks
 from mobilebody.mri.registration import icp, knee_coupling, rigid_transform
 from mobilebody.mri.segmentation import _slice_contours, _subpixel_edges, marrow_threshold, segment_bones
 from mobilebody.synthetic import generate
-from mobilebody.synthetic.mri import PHANTOM_ORIENTATION, mri_phantom
+from mobilebody.synthetic.mri import KNEE_SCAN_BONES, PHANTOM_ORIENTATION, mri_phantom
 
 
 def _edges_per_point(image_slice, pixels, normals, level, reach=2.0):
@@ -80,7 +80,7 @@ def main():
           f"{t_vec * 1000:.1f} ms, per-point loop {t_loop * 1000:.0f} ms ({t_loop / t_vec:.0f}x); "
           f"max difference {same:.1e} px")
     # knee coupling: the flexed scan's femur and tibia registered onto the extended scan's
-    flexed = mri_phantom(session, knee_flexion=np.radians(40.0))
+    flexed = mri_phantom(session, knee_flexion=np.radians(40.0), bones=KNEE_SCAN_BONES)
     flexed_surfaces = segment_bones(flexed.image, flexed.spacing, flexed.origin).surfaces
     landmarks = extract_landmarks(segmentation.surfaces, "R", PHANTOM_ORIENTATION)
     t_coupling = seconds(lambda: knee_coupling(segmentation.surfaces, flexed_surfaces, landmarks, "R",

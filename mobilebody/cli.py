@@ -339,11 +339,12 @@ def _run_synth(args: argparse.Namespace) -> int:
     session = generate(args.seed, strides=args.strides, **options)
     paths = write_session(session, args.out)
     if not args.no_mri:
-        from .synthetic.mri import mri_phantom, write_phantom
+        from .synthetic.mri import KNEE_SCAN_BONES, mri_phantom, write_phantom
 
         paths["mri"] = write_phantom(mri_phantom(session), args.out / "mri")
         if args.flexed_scan is not None:
-            paths["mri_flexed"] = write_phantom(mri_phantom(session, knee_flexion=np.radians(args.flexed_scan)),
+            paths["mri_flexed"] = write_phantom(mri_phantom(session, knee_flexion=np.radians(args.flexed_scan),
+                                                            bones=KNEE_SCAN_BONES),
                                                 args.out / "mri_flexed")
     s = session.subject
     print(f"synthetic subject {args.seed}: {s.body_mass:.1f} kg, {s.height * 1000:.0f} mm, "

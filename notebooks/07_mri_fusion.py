@@ -426,8 +426,9 @@ print("RMS of the true ab/adduction and rotation (°):",
 
 # %%
 from mobilebody.mri.registration import knee_coupling
+from mobilebody.synthetic.mri import KNEE_SCAN_BONES
 
-flexed_phantom = mri_phantom(session, knee_flexion=np.radians(40.0))
+flexed_phantom = mri_phantom(session, knee_flexion=np.radians(40.0), bones=KNEE_SCAN_BONES)
 flexed_surfaces = segment_bones(flexed_phantom.image, flexed_phantom.spacing, flexed_phantom.origin).surfaces
 coupling = knee_coupling(seg.surfaces, flexed_surfaces, lm, "R", PHANTOM_ORIENTATION)
 print(f"registration RMS: femur {coupling.registration_rms_m['femur'] * 1000:.2f} mm, "

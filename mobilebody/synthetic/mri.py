@@ -24,7 +24,7 @@ from ..mri.landmarks import spine_landmarks
 from ..mri.registration import rigid_transform
 from .lab import _axis_rotation
 
-__all__ = ["MriPhantom", "mri_phantom", "load_icl_bone", "voxelise", "ICL_REFERENCE"]
+__all__ = ["MriPhantom", "mri_phantom", "load_icl_bone", "voxelise", "ICL_REFERENCE", "KNEE_SCAN_BONES"]
 
 #: STAPLE's joint centres and axes of the ICL-MRI subject (data/staple-icl-mri/README.md), mm, MRI frame
 #: (+X right, +Y anterior, +Z superior).
@@ -137,6 +137,11 @@ class MriPhantom:
 
 #: Orientation code of the scanner frame (mobilebody.mri.landmarks): X anterior, Y left, Z superior.
 PHANTOM_ORIENTATION = "ALS"
+
+#: The bones of a flexed-knee scan (``mri_phantom(..., knee_flexion=, bones=KNEE_SCAN_BONES)``): the knee coupling
+#: needs the whole femur (its landmarks start the registration) and the tibia; a scan without the pelvis and the
+#: foot voxelises in a seventh of the time.
+KNEE_SCAN_BONES = ("femur_r", "tibia_r")
 
 #: Soft tissue between the bony landmark and the skin under the marker (literature.md: ~10 mm over the ASIS,
 #: ~20 mm over the PSIS).

@@ -40,7 +40,7 @@ def mri_fusion_study(data: Path, progress: Callable[[str], None]):
     from ..report.mri import head_fit_figure
     from ..report.summary import table_figure
     from ..synthetic import generate
-    from ..synthetic.mri import PHANTOM_ORIENTATION, mri_phantom
+    from ..synthetic.mri import KNEE_SCAN_BONES, PHANTOM_ORIENTATION, mri_phantom
     from . import StudyResult
 
     result = StudyResult("MRI fusion")
@@ -105,7 +105,7 @@ def mri_fusion_study(data: Path, progress: Callable[[str], None]):
                    "MobileBody + MRI": footup_with_mri(session.walk, parameters, model, static=session.static,
                                                        plain=plain)}
         progress(f"synthetic subject {seed}: flexed-knee scan")
-        flexed = mri_phantom(session, knee_flexion=np.radians(FLEXED_SCAN_DEG))
+        flexed = mri_phantom(session, knee_flexion=np.radians(FLEXED_SCAN_DEG), bones=KNEE_SCAN_BONES)
         coupling = knee_coupling(segmentation.surfaces, segment_bones(flexed.image, flexed.spacing,
                                                                       flexed.origin).surfaces,
                                  landmarks, "R", PHANTOM_ORIENTATION)

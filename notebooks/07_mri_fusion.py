@@ -472,5 +472,5 @@ for name in ("MobileBody", "MobileBody + MRI", "MobileBody + MRI, flexed scan"):
 # subjects of `make report` (1.6° here). The flexion slope of the ab/adduction is about 0.016° per degree too
 # flat. Most of that comes from the condyle-axis error (2.2°), which mixes flexion into the ab/adduction, the
 # classic cross-talk. With the coupling, the knee's secondary angles follow the truth's shape. Over the five subjects of
-# the MRI study, ab/adduction falls from 1.52° to 0.53° RMS and rotation from 3.44° to 1.20°. Flexion is
+# the MRI study, ab/adduction falls from 1.52° to 0.53° RMS and rotation from 3.44° to 1.24°. Flexion is
 # unchanged: the femur turns about the knee, at the chain's flexion.

@@ -111,8 +111,11 @@ def test_ground_reactions_close_and_are_realistic(tmp_path):
 
 
 def test_cli_synth_files(tmp_path):
-    assert main(["synth", "--seed", "3", "--out", str(tmp_path), "--strides", "3"]) == 0
+    assert main(["synth", "--seed", "3", "--out", str(tmp_path), "--strides", "3", "--flexed-scan", "40"]) == 0
     walk, static = read_c3d(tmp_path / "walk.c3d"), read_c3d(tmp_path / "static.c3d")
+    flexed = json.loads((tmp_path / "mri_flexed" / "mri_landmarks.json").read_text())["landmarks"]
+    assert flexed["knee_angles_deg"][0] == pytest.approx(40.0)
+    assert (tmp_path / "mri" / "mri.npz").exists() and (tmp_path / "mri_flexed" / "mri.npz").exists()
     assert walk.rate == 100 and walk.force_plates.types == (2, 2) and len(walk.events) >= 10
     assert {"LKNM", "RMMA", "LTIBM1", "RTIBM3"} <= set(static.labels)
     assert walk.subject["LeftKneeWidth"] > 0.07

@@ -22,7 +22,7 @@ from ..kinematics.frames import axes, unit
 from ..kinematics.pig import _SIGNS, _angle
 from .landmarks import BoneLandmarks, orientation_matrix
 
-__all__ = ["rigid_transform", "RigidFit", "icp", "KneeCoupling", "knee_coupling"]
+__all__ = ["rigid_transform", "rotation_between", "RigidFit", "icp", "KneeCoupling", "knee_coupling"]
 
 
 def rigid_transform(source: np.ndarray, target: np.ndarray, *, scale: bool = False):
@@ -37,6 +37,14 @@ def rigid_transform(source: np.ndarray, target: np.ndarray, *, scale: bool = Fal
     return s, R, mu_t - s * R @ mu_s
 
 
+def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking the direction ``a`` onto ``b`` (Rodrigues; not for opposite directions)."""
+    a, b = unit(a), unit(b)
+    v, c = np.cross(a, b), float(a @ b)
+    K = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    return np.eye(3) + K + K @ K / (1.0 + c)
+
+
 @dataclass(frozen=True)
 class RigidFit:
     """``R``, ``t`` map the source surface onto the target; ``rms`` over the kept (closest) pairs, m."""
@@ -44,7 +52,7 @@ class RigidFit:
     R: np.ndarray
     t: np.ndarray
     rms: float
-    kept: float
+    keep: float
     iterations: int
 
 
@@ -155,9 +163,7 @@ def knee_coupling(extended: dict, flexed: dict, landmarks: dict[str, BoneLandmar
     axis_1, axis_2 = (principal_axis(p).direction for p in (tibia_1, tibia_2))
     axis_1 = axis_1 * np.sign(axis_1 @ (knee - tibia_1.mean(axis=0)))
     axis_2 = axis_2 * np.sign(axis_2 @ (knee - tibia_2.mean(axis=0)))
-    v, c = np.cross(axis_2, axis_1), float(axis_2 @ axis_1)
-    K = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-    R0 = np.eye(3) + K + K @ K / (1.0 + c)
+    R0 = rotation_between(axis_2, axis_1)
     tibia_fit = icp(tibia_2, tibia_1, R0, knee - R0 @ knee)
     T2 = tibia_fit.R.T @ T1                                          # the flexed tibia's frame
     signs = _SIGNS["Knee"][side]

@@ -21,7 +21,7 @@ from ..errors import InputFileError
 from ..kinematics.frames import rot_x, rot_z, unit
 from ..kinematics.pig import _SIGNS, _angle, clinical_to_rotation
 from ..mri.landmarks import spine_landmarks
-from ..mri.registration import rigid_transform
+from ..mri.registration import rigid_transform, rotation_between
 from .lab import _axis_rotation
 
 __all__ = ["MriPhantom", "mri_phantom", "load_icl_bone", "voxelise", "ICL_REFERENCE", "KNEE_SCAN_BONES"]
@@ -196,7 +196,7 @@ def mri_phantom(session, *, spacing=(0.002, 0.002, 0.004), bones=("pelvis", "fem
     icl_axis = maps["tibia_r"][1] @ ICL_REFERENCE["ankle_axis"]
     horizontal = [v - (v @ long_axis) * long_axis for v in (icl_axis, true_axis)]
     twist = np.arctan2(np.cross(horizontal[0], horizontal[1]) @ long_axis, horizontal[0] @ horizontal[1])
-    R_tilt = _rotation_between(_axis_rotation(long_axis, twist) @ icl_axis, true_axis)
+    R_tilt = rotation_between(_axis_rotation(long_axis, twist) @ icl_axis, true_axis)
     shank = dict(ajc=ajc, long_axis=long_axis, length=float(np.linalg.norm(kjc - ajc)), twist=float(twist),
                  R_tilt=R_tilt)
     # pelvis: a similarity takes the ICL spines (ASIS, PSIS) onto the subject's (the bony points lie a skin
@@ -324,14 +324,6 @@ def _deform_shank(vertices: np.ndarray, shank: dict, whole: bool) -> np.ndarray:
         axis = unit(np.array([R_tilt[2, 1] - R_tilt[1, 2], R_tilt[0, 2] - R_tilt[2, 0], R_tilt[1, 0] - R_tilt[0, 1]]))
         rel = np.einsum("nij,nj->ni", _axis_rotation(axis, angle * tilt_fraction), rel)
     return rel + shank["ajc"]
-
-
-def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The smallest rotation taking unit vector ``a`` onto unit vector ``b`` (Rodrigues)."""
-    a, b = unit(a), unit(b)
-    v, c = np.cross(a, b), float(a @ b)
-    K = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-    return np.eye(3) + K + K @ K / (1.0 + c)
 
 
 @functools.lru_cache(maxsize=1)

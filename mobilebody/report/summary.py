@@ -6,6 +6,8 @@ metres and forces in newtons (SI), time in seconds from the start of the capture
 
 from __future__ import annotations
 
+import textwrap
+
 import numpy as np
 from matplotlib.figure import Figure
 
@@ -110,7 +112,9 @@ def table_figure(title: str, header: list[str], rows: list[list[str]], notes: li
                  widths: list[float] | None = None) -> Figure:
     """A page with a title, a table (column ``widths`` as fractions of the page) and notes."""
     fig = Figure(figsize=_A4)
-    fig.text(0.5, 0.96, title, ha="center", va="top", fontsize=14, weight="bold")
+    # a title longer than the page is wide (about 65 bold characters at 14 pt) gets a smaller font
+    fig.text(0.5, 0.96, title, ha="center", va="top", fontsize=min(14.0, 14.0 * 65 / max(len(title), 1)),
+             weight="bold")
     ax = fig.add_axes((0.03, 0.15, 0.94, 0.77))
     ax.axis("off")
     if rows:
@@ -119,8 +123,10 @@ def table_figure(title: str, header: list[str], rows: list[list[str]], notes: li
         table.auto_set_font_size(False)
         table.set_fontsize(6.5)
         table.scale(1.0, 1.25)
-    for i, note in enumerate(notes):
-        fig.text(0.04, 0.12 - 0.018 * i, note, fontsize=7, va="top")
+    # notes wrap to the page width (about 150 characters at 7 pt), each note a paragraph
+    lines = [line for note in notes for line in textwrap.wrap(note, 140)]
+    for i, line in enumerate(lines):
+        fig.text(0.04, 0.125 - 0.015 * i, line, fontsize=7, va="top")
     return fig
 
 

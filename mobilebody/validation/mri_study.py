@@ -133,7 +133,9 @@ def mri_fusion_study(data: Path, progress: Callable[[str], None]):
             femur_error = np.degrees(np.sqrt(np.mean(rotation_angle(out.frames["R femur"],
                                                                     session.truth["R_femur_R"]) ** 2)))
             hip_lab = 1000 * np.mean(np.linalg.norm(out.joint_centres["RHJC"] - session.truth["RHJC"], axis=1))
-            fusion_rows[name].append(list(knee) + [tibia, femur_error, hip_lab])
+            hip_angles = np.degrees(np.sqrt(np.mean((out.angles["RHipAngles"] - session.truth["angle_RHipAngles"])
+                                                    ** 2, axis=0)))
+            fusion_rows[name].append(list(knee) + [tibia, femur_error, hip_lab] + list(hip_angles))
         if example is None:
             example = (session, outputs)
     lm_mean = {k: (float(np.mean(v)), float(np.max(v))) for k, v in landmark_errors.items()}
@@ -145,7 +147,8 @@ def mri_fusion_study(data: Path, progress: Callable[[str], None]):
     result.metrics["right_leg"] = {k: {"knee_rms_deg": [round(float(x), 3) for x in v[:3]],
                                        "tibia_orientation_rms_deg": round(float(v[3]), 3),
                                        "femur_orientation_rms_deg": round(float(v[4]), 3),
-                                       "hip_centre_lab_mm": round(float(v[5]), 2)} for k, v in table.items()}
+                                       "hip_centre_lab_mm": round(float(v[5]), 2),
+                                       "hip_rms_deg": [round(float(x), 3) for x in v[6:9]]} for k, v in table.items()}
     result.metrics["mri_weight_mean"] = round(float(np.mean(weights)), 3)
     coupling_mean = {k: (float(np.mean(v)), float(np.max(v))) for k, v in coupling_errors.items()}
     result.metrics["knee_coupling_error"] = {k: {"mean": round(m, 4), "max": round(x, 4)}
@@ -162,13 +165,15 @@ def mri_fusion_study(data: Path, progress: Callable[[str], None]):
         ["landmark", "mean error", "max error"],
         [[k, f"{m:.2f}", f"{x:.2f}"] for k, (m, x) in lm_mean.items()],
         ["mm unless marked deg; 2 × 2 × 4 mm voxels, T1-like contrast, opencv segmentation of the marrow, "
-         "sub-voxel edges, 2 mm cortical offset.", "Spines: tips of the ilium's corners (2 mm centroid)."],
+         "sub-voxel edges, 2 mm cortical offset.", "Spines: tips of the ilium's corners (soft-weighted, 1 mm)."],
         widths=[0.5, 0.2, 0.2])
     rows = [[k, f"{v:.1f}"] for k, v in hip_mean.items()]
     rows += [[f"{name}: knee flex / add / rot RMS (deg)", " / ".join(f"{x:.2f}" for x in v[:3])]
              for name, v in table.items()]
     rows += [[f"{name}: tibia / femur orientation RMS (deg)", f"{v[3]:.2f} / {v[4]:.2f}"] for name, v in table.items()]
     rows += [[f"{name}: hip centre in the lab, per frame (mm)", f"{v[5]:.1f}"] for name, v in table.items()]
+    rows += [[f"{name}: hip flex / add / rot RMS (deg)", " / ".join(f"{x:.2f}" for x in v[6:9])]
+             for name, v in table.items()]
     rows += [[f"knee coupling from the two scans: {k} error, mean / max", f"{m:.3f} / {x:.3f}"]
              for k, (m, x) in coupling_mean.items()]
     result.figures["mri_fusion_table"] = table_figure(

@@ -362,8 +362,9 @@ def test_femur_follows_a_given_knee_coupling():
     ab/adduction and rotation errors fall well below the hinge's (whose secondary angles are zero)."""
     session = generate(1, strides=3)
     p = calibrate(session.static, PigParameters.from_subject(session.walk.subject))
-    coupling = {s: (lambda c: lambda f: np.column_stack([c[0] + c[1] * f, c[2] + c[3] * f]))(
-        session.model["coupling"][s]) for s in "LR"}
+    from mobilebody.synthetic.lab import coupled_knee_angles
+
+    coupling = {s: (lambda c: lambda f: coupled_knee_angles(f, c)[:, 1:])(session.model["coupling"][s]) for s in "LR"}
     hinge = footup(session.walk, p, static=session.static)
     coupled = footup(session.walk, p, static=session.static, knee_secondary=coupling)
     for s in "LR":

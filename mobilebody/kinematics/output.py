@@ -109,6 +109,9 @@ def _knee_coupling(extended, flexed_path: str | Path, orientation: str | None, s
     flexed = load_mri_source(flexed_path, orientation, side)
     if not flexed.surfaces:
         raise InputFileError(flexed.path, "a flexed-knee scan needs bone surfaces (an image stack or surface files)")
+    if flexed.orientation != extended.orientation:
+        raise InputFileError(flexed.path, f"orientation {flexed.orientation}, but the extended-knee scan "
+                                          f"{extended.path} has {extended.orientation}")
     try:
         return knee_coupling(extended.surfaces, flexed.surfaces, extended.landmarks, side, extended.orientation)
     except MobileBodyError as error:

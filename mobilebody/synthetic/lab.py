@@ -128,9 +128,7 @@ def _pose(subject: SyntheticSubject, t: np.ndarray, curves: dict, stride_time: f
         a = angles[side]
         mirror = _MIRROR[side]
         hip_clin = np.stack([a["hip_flexion"], a["hip_adduction"], a["hip_rotation"]], -1)
-        flex = a["knee_flexion"]
-        kc = knee_coupling[side]
-        knee_clin = np.stack([flex, kc[0] + kc[1] * flex, kc[2] + kc[3] * flex], -1)
+        knee_clin = coupled_knee_angles(a["knee_flexion"], knee_coupling[side])
         R_femur = R_pelvis @ clinical_to_rotation(hip_clin, "Hip", side)
         hjc = to_lab(R_pelvis, origin, subject.hip_centre[i])
         kjc = hjc - R_femur[..., 2] * subject.femur_length[i]
@@ -147,6 +145,13 @@ def _pose(subject: SyntheticSubject, t: np.ndarray, curves: dict, stride_time: f
                          ankle_axis=ankle_axis, hip_clinical=hip_clin, knee_clinical=knee_clin,
                          toe=to_lab(R_foot, ajc, subject.toe[i]), heel=to_lab(R_foot, ajc, subject.heel[i]))
     return out
+
+
+def coupled_knee_angles(flexion, coupling) -> np.ndarray:
+    """The true knee's Vicon angles (..., 3) at ``flexion`` (rad): ab/adduction and rotation linear in flexion,
+    ``coupling = (aa_0, aa_slope, rot_0, rot_slope)`` (rad, rad per rad)."""
+    flexion = np.asarray(flexion, dtype=float)
+    return np.stack([flexion, coupling[0] + coupling[1] * flexion, coupling[2] + coupling[3] * flexion], -1)
 
 
 def true_angles(pose: dict) -> dict[str, np.ndarray]:

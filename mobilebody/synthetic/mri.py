@@ -22,7 +22,7 @@ from ..kinematics.frames import rot_x, rot_z, unit
 from ..kinematics.pig import _SIGNS, _angle, clinical_to_rotation
 from ..mri.landmarks import spine_landmarks
 from ..mri.registration import rigid_transform, rotation_between
-from .lab import _axis_rotation
+from .lab import _axis_rotation, coupled_knee_angles
 
 __all__ = ["MriPhantom", "mri_phantom", "load_icl_bone", "voxelise", "ICL_REFERENCE", "KNEE_SCAN_BONES"]
 
@@ -290,8 +290,7 @@ def _flex_knee(meshes: dict, session, R_femur: np.ndarray, R_tibia: np.ndarray, 
     tibia and femur vertices is the extended scan's again (rotations, the coupling's signal, are untouched)."""
     from scipy.spatial import cKDTree
 
-    c = session.model["coupling"]["R"]
-    clinical = np.array([flexion, c[0] + c[1] * flexion, c[2] + c[3] * flexion])
+    clinical = coupled_knee_angles(flexion, session.model["coupling"]["R"])
     R_flexed = R_femur @ clinical_to_rotation(clinical, "Knee", "R")
     turn = R_flexed @ R_tibia.T
     femur = cKDTree(meshes["femur_r"][0])
@@ -354,7 +353,6 @@ def _place_pelvis(vertices: np.ndarray, placed: dict, target: dict, acetabulum_s
     repeated until they sit on the targets (a region's extreme can move to a neighbouring vertex).  The acetabula
     are also scaled about their centres by ``acetabulum_scale`` (the femur's scale over the pelvis's), so the
     joint space round the femoral head stays as in the ICL subject."""
-
     out = vertices.copy()
     regions = {"RHJC": (0.04, 0.07), "LHJC": (0.04, 0.07), "RASIS": (0.025, 0.055), "LASIS": (0.025, 0.055),
                "RPSIS": (0.025, 0.055), "LPSIS": (0.025, 0.055)}

@@ -92,21 +92,39 @@ def test_segmentation_recovers_the_bone_surfaces(phantom_case):
         assert np.median(distance) < 0.0008 and np.percentile(distance, 95) < 0.0022, bone  # 2 × 2 × 4 mm voxels
 
 
+def test_phantom_pelvis_is_not_folded(phantom_case):
+    """The placement's shifts (up to 33 mm) must not turn faces inside out: a folded mesh voxelises into crossed
+    slivers that are no bone (5 % of the faces were folded before the fades were lengthened)."""
+    from mobilebody.mri.registration import rigid_transform
+    from mobilebody.synthetic.mri import load_icl_bone
+
+    _, phantom, _, _, _ = phantom_case
+    placed, faces = phantom.meshes["pelvis"]
+    original, _ = load_icl_bone("pelvis")
+    _, R, _ = rigid_transform(original, placed, scale=True)
+
+    def face_normals(v):
+        return np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
+
+    turned = np.einsum("fi,fi->f", face_normals(original) @ R.T, face_normals(placed)) <= 0
+    assert turned.sum() == 0, f"{turned.sum()} of {len(faces)} faces turned over"
+
+
 def test_phantom_landmarks_against_truth(phantom_case):
     _, phantom, _, landmarks, _ = phantom_case
     truth = phantom.landmarks
     femur, pelvis, foot = (landmarks[b].landmarks for b in ("femur", "pelvis", "foot"))
-    assert np.linalg.norm(femur["femoral_head_centre"].value - truth["RHJC"]) < 0.001     # measured 0.26 mm
-    assert np.linalg.norm(femur["condyle_centre"].value - truth["RKJC"]) < 0.002          # 0.35 mm
-    assert np.linalg.norm(foot["ankle_centre"].value - truth["RAJC"]) < 0.0025            # 1.7 mm
+    assert np.linalg.norm(femur["femoral_head_centre"].value - truth["RHJC"]) < 0.001     # measured 0.25 mm
+    assert np.linalg.norm(femur["condyle_centre"].value - truth["RKJC"]) < 0.002          # 0.44 mm
+    assert np.linalg.norm(foot["ankle_centre"].value - truth["RAJC"]) < 0.0025            # 1.6 mm
     assert np.linalg.norm(pelvis["RHJC"].value - truth["RHJC"]) < 0.003                   # 0.6 mm (acetabulum)
     assert np.linalg.norm(pelvis["LHJC"].value - truth["LHJC"]) < 0.003
     assert _angle(femur["knee_axis"].value, truth["knee_axis"]) < 3.0                     # 2.2°
     assert float(femur["femur_length"].value) == pytest.approx(truth["femur_length"], abs=0.002)
     for name in ("RASIS", "LASIS"):
-        assert np.linalg.norm(pelvis[name].value - truth[name]) < 0.002, name             # 0.8 mm
+        assert np.linalg.norm(pelvis[name].value - truth[name]) < 0.002, name             # 0.7 / 1.9 mm
     for name in ("RPSIS", "LPSIS"):      # the posterior crest is flatter: the short-fall noted in issue 10
-        assert np.linalg.norm(pelvis[name].value - truth[name]) < 0.010, name             # 5.4 / 4.0 mm
+        assert np.linalg.norm(pelvis[name].value - truth[name]) < 0.010, name             # 4.3 / 5.9 mm
 
 
 def test_registration_and_fusion_beat_the_centre_transformation(phantom_case):

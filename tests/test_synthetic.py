@@ -127,6 +127,13 @@ def test_cli_synth_files(tmp_path):
                  "--subject", str(tmp_path / "subject.json"), "--out", str(tmp_path / "pig")]) == 0
 
 
+def test_a_walk_too_short_for_the_force_plates_is_refused():
+    from mobilebody.errors import MobileBodyError
+
+    with pytest.raises(MobileBodyError, match="too short for the two force plates.*at least 2 strides"):
+        generate(3, strides=1)          # seed 3's one stride has no left footfall after the right one
+
+
 @pytest.fixture(scope="module")
 def phantom():
     from mobilebody.synthetic.mri import mri_phantom

@@ -24,6 +24,7 @@ from scipy.interpolate import CubicSpline
 from ..kinematics.frames import (angular_velocity, rot_x, rot_y, rot_z,
                                 time_derivatives, to_lab)
 from ..model.inverse_dynamics import proximal_reaction
+from ..errors import MobileBodyError
 from ..kinematics.pig import _SIGNS, clinical_to_rotation
 from ..trial import Event, Trial
 from .subject import DEMPSTER, SyntheticSubject, make_subject
@@ -438,9 +439,12 @@ def _plates(pose_fine: dict, forces: dict, cops: dict, t_fine: np.ndarray, strik
             stride_time: float):
     """Two force plates under a right footfall near the middle of the walk and the following left one."""
     right = strikes["R"]
-    middle = right[np.argmin(np.abs(right - 0.5 * t_fine[-1]))]
+    middle = right[np.argmin(np.abs(right - 0.5 * t_fine[-1]))] if len(right) else np.inf
     chosen = [("R", middle)]
     left_after = strikes["L"][strikes["L"] > middle]
+    if len(left_after) == 0:
+        raise MobileBodyError(f"synthetic walk of {t_fine[-1]:.2f} s is too short for the two force plates (a right "
+                              "footfall and the left one after it): generate at least 2 strides")
     chosen.append(("L", left_after[0]))
     corners, channels = [], []
     half = np.array([0.25, 0.20])              # plate 500 mm along progression, 400 mm wide

@@ -348,27 +348,43 @@ def _bump(distance: np.ndarray, flat: float, reach: float) -> np.ndarray:
 
 
 def _place_pelvis(vertices: np.ndarray, placed: dict, target: dict, acetabulum_scale: float = 1.0) -> np.ndarray:
-    """Translate each spine region (flat 25 mm, fading out by 55 mm) and each acetabulum (flat 40 mm, 70 mm) of
-    the similarity-placed pelvis onto its target; the spines are re-found by their definition and the shift
-    repeated until they sit on the targets (a region's extreme can move to a neighbouring vertex).  The acetabula
-    are also scaled about their centres by ``acetabulum_scale`` (the femur's scale over the pelvis's), so the
-    joint space round the femoral head stays as in the ICL subject."""
+    """Translate each spine region (flat 12 mm, fading out by 110 mm) and each acetabulum (flat 36 mm: the cup and
+    its rim; 120 mm) of the similarity-placed pelvis onto its target; the spines are re-found by their definition
+    and the shift repeated until they sit on the targets (a region's extreme can move to a neighbouring vertex).
+    Where an acetabulum's weight is ``h``, the spines' blended shift counts ``1 − h``, so each cup moves rigidly.
+    The acetabula are also scaled about their centres by ``acetabulum_scale`` (the femur's scale over the
+    pelvis's), so the joint space round the femoral head stays as in the ICL subject.
+
+    The subject's spines and hip centres lie 10–33 mm from where the similarity puts the ICL's (its hip centres
+    are Davis's plus a random 10–25 mm per side, its spines have their own proportions), so the shifts fade out
+    over long distances: with the former 30 mm fades the displacement's gradient exceeded one and folded 5 % of
+    the faces inside out (seeds 0–4) — a fin of crossed surfaces below each PSIS that no segmentation can see as
+    bone.  With these fades no face of seeds 0–9 turns over; where the iteration stops short of the targets (up to
+    3.5 mm), the bone's own spine is the truth (:func:`mri_phantom`)."""
     out = vertices.copy()
-    regions = {"RHJC": (0.04, 0.07), "LHJC": (0.04, 0.07), "RASIS": (0.025, 0.055), "LASIS": (0.025, 0.055),
-               "RPSIS": (0.025, 0.055), "LPSIS": (0.025, 0.055)}
+    regions = {"RHJC": (0.036, 0.12), "LHJC": (0.036, 0.12), "RASIS": (0.012, 0.11), "LASIS": (0.012, 0.11),
+               "RPSIS": (0.012, 0.11), "LPSIS": (0.012, 0.11)}
     current = dict(placed)
     for _ in range(8):
-        displacement = np.zeros_like(out)
-        weight_sum = np.zeros(len(out))
+        spine_shift = np.zeros_like(out)
+        spine_weight = np.zeros(len(out))
+        hip_shift = np.zeros_like(out)
+        hip_weight = np.zeros(len(out))
         for name, (flat, reach) in regions.items():
             w = _bump(np.linalg.norm(out - current[name], axis=1), flat, reach)
             moved = target[name] - current[name]
             if "HJC" in name:
                 moved = moved + (acetabulum_scale - 1.0) * (out - current[name])
-            displacement += w[:, None] * moved
-            weight_sum += w
+                hip_shift += w[:, None] * moved
+                hip_weight += w
+            else:
+                spine_shift += w[:, None] * moved
+                spine_weight += w
         acetabulum_scale = 1.0                          # applied once; later passes only correct the spines
-        out = out + displacement / np.maximum(weight_sum, 1.0)[:, None]
+        # the acetabula take precedence (their fades end before the spines' flat zones): a cup moves rigidly
+        # whatever the spines' long fades add
+        spine_shift /= np.maximum(spine_weight, 1.0)[:, None]
+        out = out + (1.0 - hip_weight)[:, None] * spine_shift + hip_shift
         found = spine_landmarks(out, "ALS")
         current = {k: (found[k] if "HJC" not in k else target[k]) for k in regions}
         if max(np.linalg.norm(current[k] - target[k]) for k in regions) < 2e-4:

@@ -222,13 +222,14 @@ for bone, name, key in rows:
 # sphere and superquadric centres lie within a fraction of a millimetre of the truth. The condyle centre is as
 # good. The acetabular spheres (the hip centres seen from the pelvis) are within a millimetre, the ankle centre
 # within 2 mm. The femur length, which the fusion uses, is the distance between two well-determined points and
-# is within a millimetre. The ASIS are within a millimetre, well inside their stated 2 mm. The PSIS are the
-# weakest points, 4–5.5 mm off: the segmentation misses part of the thin posterior iliac bone round them (no
-# marrow to threshold), and one of them exceeds its stated 5 mm.
+# is within a millimetre. The ASIS are 0.7 and 1.9 mm off, inside their stated 2 mm. The PSIS are the weakest
+# points, 4.3 and 5.9 mm off, and one of them exceeds its stated 5 mm. In the direction that defines the tip, the
+# posterior crest is a broad, nearly flat prominence: its top millimetre spans some 20 mm along the crest. A few
+# tenths of a millimetre of segmentation bias or of slice sampling then move the extreme by millimetres.
 #
 # The stated σ of the points is about right. For the axes it is too optimistic. The knee axis from the condyle
-# cylinder is 2.2° off against a stated 0.5°, and the tibial plateau axis 3.5° against 2.9°. The ankle axis is
-# within its σ here, but on other subjects it is up to 4° off, although the same fit on the undeformed ICL
+# cylinder is 2.2° off against a stated 0.5°, and the tibial plateau axis 3.7° against 2.9°. The ankle axis is
+# within its σ here, but on other subjects it is up to 5° off, although the same fit on the undeformed ICL
 # bones agrees with STAPLE to well under a degree (section 5). A likely cause is that the phantom deforms the
 # shank to carry the subject's oblique ankle axis, and that the talus is thinly sampled (a few hundred points on
 # 4 mm slices), but this notebook does not resolve it. The fusion below uses the hip centre and the segment
@@ -353,7 +354,7 @@ fig.tight_layout()
 # On this subject the regression (Davis) hip centre is about 19 mm off. The CTT, which follows the thigh
 # markers and is therefore subject to soft-tissue artefact, halves that error. The registered MRI hip centre is
 # within a millimetre: the femoral-head fit (0.3 mm off, section 4) and the registration through the
-# skin-covered spines. The virtual and static pelvis geometry disagree by about 7 mm, which enters the MRI σ.
+# skin-covered spines. The virtual and static pelvis geometry disagree by about 6 mm, which enters the MRI σ.
 # The MRI σ is well below the CTT scatter, so the fusion gives the MRI a weight of about 0.9, and the fused
 # centre is within 1.5 mm. The femur length behaves in the same way: the closure estimate is 8 mm too long, and
 # the MRI and fused lengths are within a millimetre.
@@ -404,7 +405,7 @@ print("RMS of the true ab/adduction and rotation (°):",
 # flexion through the thigh's orientation and through the knee centre, which MobileBody places partly by the
 # closed chain (hip centre, femur and tibia lengths, ankle centre); the printed largest change is a few degrees.
 # On this subject the flexion RMS error changes by about 0.1° and stays at Plug-in-Gait's level; over the five
-# subjects of `make report`'s MRI study it drops by about 0.35°. Most of the flexion error, in all three models, is at
+# subjects of `make report`'s MRI study it drops by about 0.3°. Most of the flexion error, in all three models, is at
 # the swing peak: all three reach 71–73° against the true 64°.
 #
 # So here the MRI brings a far better hip centre and femur length (section 6), but only a small gain in the knee
@@ -469,8 +470,8 @@ for name in ("MobileBody", "MobileBody + MRI", "MobileBody + MRI, flexed scan"):
 # itself is recovered within 0.1–0.5° (tested against the phantom's truth in `tests/test_mri.py`). The
 # ab/adduction at the extended scan comes from the two mechanical axes and is within about 0.2° of the truth.
 # The rotation there comes from the plateau axis against the condyle axis and is up to 1.6° off over the five
-# subjects of `make report` (1.6° here). The flexion slope of the ab/adduction is about 0.016° per degree too
+# subjects of `make report` (1.6° here). The flexion slope of the ab/adduction is about 0.015° per degree too
 # flat. Most of that comes from the condyle-axis error (2.2°), which mixes flexion into the ab/adduction, the
 # classic cross-talk. With the coupling, the knee's secondary angles follow the truth's shape. Over the five subjects of
-# the MRI study, ab/adduction falls from 1.52° to 0.53° RMS and rotation from 3.44° to 1.24°. Flexion is
+# the MRI study, ab/adduction falls from 1.52° to 0.50° RMS and rotation from 3.44° to 1.29°. Flexion is
 # unchanged: the femur turns about the knee, at the chain's flexion.

@@ -304,7 +304,8 @@ def pelvis_landmarks(points: np.ndarray, orientation: str = "RAS", hip_guess: di
             fit = _acetabulum(p, guesses[side], None if not head_radius else head_radius.get(side))
         else:
             # searched round the other side's centre mirrored in the mid-sagittal plane and round Harrington et
-            # al.'s (2007) regression from pelvic width and depth (mm): either may be 30 mm off
+            # al.'s (2007) regression from pelvic width and depth (mm): either may be 30 mm off, so each seeds a
+            # search 36 mm round it
             sign = 1.0 if side == "L" else -1.0
             seeds = [origin + R @ (np.array([-0.24 * depth * 1000 - 9.9, sign * (0.33 * width * 1000 + 7.3),
                                              -0.30 * width * 1000 - 10.9]) / 1000.0)]
@@ -314,7 +315,7 @@ def pelvis_landmarks(points: np.ndarray, orientation: str = "RAS", hip_guess: di
             fits = []
             for seed in seeds:
                 try:
-                    fits.append(_acetabulum(p, seed, None if not head_radius else head_radius.get(side), 0.012))
+                    fits.append(_acetabulum(p, seed, None if not head_radius else head_radius.get(side), 0.036))
                 except MobileBodyError:
                     continue
             if not fits:
@@ -342,28 +343,62 @@ def _support(points: np.ndarray, fit) -> int:
     return int(np.sum(np.abs(np.linalg.norm(points - fit.centre, axis=1) - fit.radius) < 0.0015))
 
 
+def _cup_radii(head_radius: float | None) -> np.ndarray:
+    """Candidate acetabular sphere radii: 18–36 mm, or with the femoral head's radius 1–8 mm beyond it (the joint
+    space and the cartilage)."""
+    return np.arange(0.018, 0.0365, 0.002) if head_radius is None else head_radius + np.arange(0.001, 0.0085, 0.0015)
+
+
+def _cup_candidates(points: np.ndarray, guess: np.ndarray, head_radius: float | None, reach: float,
+                    step: float = 0.004, keep: int = 4) -> np.ndarray:
+    """Centres within ``reach`` of ``guess`` (a grid ``step`` apart) whose sphere shells (±1.5 mm, the radii of
+    :func:`_cup_radii`) hold the most surface points per unit shell area: a cup is a large part of a sphere and wins
+    over walls, which cross a shell in a thin ring.  Returns the ``keep`` best centres at least 10 mm apart."""
+    from scipy.spatial import cKDTree
+
+    radii = _cup_radii(head_radius)
+    near = points[np.linalg.norm(points - guess, axis=1) < reach + radii.max() + 0.005]
+    if len(near) < 30:
+        return np.zeros((0, 3))
+    axis = np.arange(-reach, reach + 1e-9, step)
+    centres = guess + np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
+    tree = cKDTree(near)
+    score = np.zeros(len(centres))
+    for radius in radii:
+        shell = (tree.query_ball_point(centres, radius + 0.0015, return_length=True)
+                 - tree.query_ball_point(centres, radius - 0.0015, return_length=True))
+        score = np.maximum(score, shell / radius ** 2)
+    chosen: list[np.ndarray] = []
+    for index in np.argsort(-score):
+        if score[index] <= 0 or len(chosen) == keep:
+            break
+        if all(np.linalg.norm(centres[index] - c) >= 0.01 for c in chosen):
+            chosen.append(centres[index])
+    return np.array(chosen).reshape(-1, 3)
+
+
 def _acetabulum(points: np.ndarray, guess: np.ndarray, head_radius: float | None = None, search: float = 0.0):
     """Sphere of the acetabular cup near ``guess``.
 
     Candidate shells of radius 18–36 mm (or, with the femoral head's radius, 1–8 mm beyond it: the joint space)
-    are cut from the points around ``guess`` (and around the seeds of a 3 × 3 × 3 grid ``search`` apart) and
-    refitted; each candidate is scored by the points within 1.5 mm of its sphere — the cup, a large part of a
-    sphere, wins over the flatter walls around it.
+    are cut from the points around ``guess`` and refitted; each candidate is scored by the points within 1.5 mm of
+    its sphere — the cup, a large part of a sphere, wins over the flatter walls around it.  With ``search`` (m),
+    the guess may be that far off (a regression or a mirrored hip centre): the fit starts from the best shells of
+    a grid search (:func:`_cup_candidates`) round it.
     """
     if search > 0:
-        # a 3 × 3 × 3 grid: the six axis neighbours alone miss cups that lie diagonally off (a 29 mm miss seen)
-        offsets = np.stack(np.meshgrid(*[np.array([-search, 0.0, search])] * 3, indexing="ij"), -1).reshape(-1, 3)
+        # a 3 × 3 × 3 grid of local fits 12 mm apart missed a cup 32 mm from its mirrored seed and settled 37 mm
+        # off on a wall: the global shell count finds the cup wherever it lies within reach
         fits = []
-        for offset in offsets:
+        for start in np.vstack([_cup_candidates(points, guess, head_radius, search), guess[None]]):
             try:
-                fits.append(_acetabulum(points, guess + offset, head_radius))
+                fits.append(_acetabulum(points, start, head_radius))
             except MobileBodyError:
                 continue
         if not fits:
             raise MobileBodyError(f"no acetabular sphere found near {np.round(guess * 1000, 1)} mm")
         return max(fits, key=lambda f: _support(points, f))
-    radii = np.arange(0.018, 0.0365, 0.002) if head_radius is None else head_radius + np.arange(0.001, 0.0085,
-                                                                                                    0.0015)
+    radii = _cup_radii(head_radius)
     distance0 = np.linalg.norm(points - guess, axis=1)
     best = None
     for radius in radii:
@@ -384,7 +419,7 @@ def _acetabulum(points: np.ndarray, guess: np.ndarray, head_radius: float | None
             continue
         if not 0.015 < fit.radius < 0.04 or np.linalg.norm(fit.centre - guess) > 0.02:
             continue
-        support = int(np.sum(np.abs(np.linalg.norm(points - fit.centre, axis=1) - fit.radius) < 0.0015))
+        support = _support(points, fit)
         if best is None or support > best[0]:
             best = (support, fit)
     if best is None:

@@ -222,10 +222,12 @@ for bone, name, key in rows:
 # sphere and superquadric centres lie within a fraction of a millimetre of the truth. The condyle centre is as
 # good. The acetabular spheres (the hip centres seen from the pelvis) are within a millimetre, the ankle centre
 # within 2 mm. The femur length, which the fusion uses, is the distance between two well-determined points and
-# is within a millimetre. The ASIS are 0.7 and 1.9 mm off, inside their stated 2 mm. The PSIS are the weakest
-# points, 4.3 and 5.9 mm off, and one of them exceeds its stated 5 mm. In the direction that defines the tip, the
-# posterior crest is a broad, nearly flat prominence: its top millimetre spans some 20 mm along the crest. A few
-# tenths of a millimetre of segmentation bias or of slice sampling then move the extreme by millimetres.
+# is within a millimetre. The ASIS are 0.6 and 1.3 mm off, inside their stated 2 mm. The PSIS are the weakest
+# points, 2.2 and 3.6 mm off (stated 5 mm). In the direction that defines the tip, the posterior crest is a
+# broad, nearly flat prominence: its top millimetre spans some 20 mm along the crest. A few tenths of a
+# millimetre of segmentation bias or of slice sampling then move the extreme by millimetres. The truth is the
+# same definition on the phantom bone's surface, sampled evenly by area. On the mesh's vertices, which crowd
+# where the mesh bends, the PSIS tip moves by up to 6 mm.
 #
 # The stated σ of the points is about right. For the axes it is too optimistic. The knee axis from the condyle
 # cylinder is 2.2° off against a stated 0.5°, and the tibial plateau axis 3.7° against 2.9°. The ankle axis is

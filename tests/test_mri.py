@@ -96,13 +96,12 @@ def phantom_case():
 def test_segmentation_recovers_the_bone_surfaces(phantom_case):
     from scipy.spatial import cKDTree
 
+    from mobilebody.io.surfaces import sample_surface
+
     _, phantom, segmentation, _, _ = phantom_case
     assert {"pelvis", "femur", "tibia", "talus", "calcaneus"} <= set(segmentation.surfaces)
-    rng = np.random.default_rng(0)
     for bone, mesh in (("femur", "femur_r"), ("tibia", "tibia_r"), ("talus", "talus_r"), ("pelvis", "pelvis")):
-        vertices, faces = phantom.meshes[mesh]
-        weights = rng.dirichlet([1, 1, 1], size=(len(faces), 12))
-        dense = np.einsum("fkj,fji->fki", weights, vertices[faces]).reshape(-1, 3)
+        dense = sample_surface(*phantom.meshes[mesh], spacing=0.0004)
         distance, _ = cKDTree(dense).query(segmentation.surfaces[bone])
         assert np.median(distance) < 0.0008 and np.percentile(distance, 95) < 0.0022, bone  # 2 × 2 × 4 mm voxels
 
@@ -136,10 +135,10 @@ def test_phantom_landmarks_against_truth(phantom_case):
     assert np.linalg.norm(pelvis["LHJC"].value - truth["LHJC"]) < 0.003
     assert _angle(femur["knee_axis"].value, truth["knee_axis"]) < 3.0                     # 2.2°
     assert float(femur["femur_length"].value) == pytest.approx(truth["femur_length"], abs=0.002)
-    for name in ("RASIS", "LASIS"):      # the issue's 2 mm is not met on every subject (LASIS here)
-        assert np.linalg.norm(pelvis[name].value - truth[name]) < 0.0025, name            # 0.7 / 2.1 mm
-    for name in ("RPSIS", "LPSIS"):      # the posterior crest is flatter: the short-fall noted in issue 10
-        assert np.linalg.norm(pelvis[name].value - truth[name]) < 0.010, name             # 4.3 / 5.9 mm
+    for name in ("RASIS", "LASIS"):
+        assert np.linalg.norm(pelvis[name].value - truth[name]) < 0.002, name             # 0.6 / 1.3 mm
+    for name in ("RPSIS", "LPSIS"):      # a broad flat prominence: the short-fall noted in issue 10
+        assert np.linalg.norm(pelvis[name].value - truth[name]) < 0.006, name             # 2.2 / 3.6 mm
 
 
 def test_registration_and_fusion_beat_the_centre_transformation(phantom_case):

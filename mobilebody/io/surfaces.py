@@ -33,8 +33,8 @@ import numpy as np
 from ..errors import InputFileError, MobileBodyError, OutputPathError, UnitError
 from ._atomic import atomic_output
 
-__all__ = ["MM_ABOVE", "M_BELOW", "SLICE_SUFFIXES", "SURFACE_SUFFIXES", "ImageStack", "Surface", "read_bone_folder",
-           "read_image_stack", "read_surface", "write_slice_folder"]
+__all__ = ["MM_ABOVE", "M_BELOW", "SLICE_SUFFIXES", "SURFACE_SUFFIXES", "ImageStack", "Surface", "sample_surface",
+           "read_bone_folder", "read_image_stack", "read_surface", "write_slice_folder"]
 
 MM = 1e-3                                          # metres per millimetre
 
@@ -80,6 +80,26 @@ class Surface:
     faces: np.ndarray | None
     source: str
     unit: str
+
+
+def sample_surface(points: np.ndarray, faces: np.ndarray, spacing: float = 0.001, seed: int = 0) -> np.ndarray:
+    """Points spread uniformly over a triangle mesh's area, about one per ``spacing``² (m), seeded.
+
+    A mesh's vertices are not a uniform sample of its surface (meshing puts them densely where the surface bends,
+    sparsely on flat parts), so a landmark taken as an extreme or a weighted mean of the vertices leans toward
+    where they cluster; on the area samples it is the surface's.  Each triangle gets ``floor(area/spacing² + u)``
+    points (``u`` uniform in [0, 1): the expected count is proportional to its area) at uniform barycentric
+    positions."""
+    tri = np.asarray(points, dtype=float)[np.asarray(faces)]                  # (F, 3, 3)
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    rng = np.random.default_rng(seed)
+    count = np.floor(area / spacing ** 2 + rng.random(len(area))).astype(np.int64)
+    owner = np.repeat(np.arange(len(area)), count)
+    a, b = rng.random((2, len(owner)))
+    flip = a + b > 1.0                                                        # fold the unit square onto the triangle
+    a[flip], b[flip] = 1.0 - a[flip], 1.0 - b[flip]
+    t = tri[owner]
+    return t[:, 0] + a[:, None] * (t[:, 1] - t[:, 0]) + b[:, None] * (t[:, 2] - t[:, 0])
 
 
 @dataclass(frozen=True, eq=False)

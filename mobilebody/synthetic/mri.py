@@ -18,6 +18,7 @@ from scipy import ndimage
 
 from .. import datasets
 from ..errors import InputFileError
+from ..io.surfaces import sample_surface
 from ..kinematics.frames import rot_x, rot_z, unit
 from ..kinematics.pig import _SIGNS, _angle, clinical_to_rotation
 from ..mri.landmarks import spine_landmarks
@@ -275,9 +276,10 @@ def mri_phantom(session, *, spacing=(0.002, 0.002, 0.004), bones=("pelvis", "fem
     for n in ("RASIS", "LASIS", "RPSIS", "LPSIS", "LHJC"):
         landmarks[n] = pelvis_true[n]
     if "pelvis" in meshes:
-        # the spines by their definition on the placed bone: where the placement's iteration stops short of the
+        # the spines by their definition on the placed bone's surface (area samples: its vertices, dense where the
+        # mesh bends, put a flat crest's tip up to 6 mm off): where the placement's iteration stops short of the
         # marker targets, the bone's own spine is the truth (the marker then sits off it, as palpation errs)
-        landmarks.update(spine_landmarks(meshes["pelvis"][0], PHANTOM_ORIENTATION))
+        landmarks.update(spine_landmarks(sample_surface(*meshes["pelvis"], spacing=0.0005), PHANTOM_ORIENTATION))
     return MriPhantom(image=image, spacing=spacing, origin=origin, T_lab_mri=T_lab_mri, landmarks=landmarks,
                       masks=masks, meshes=meshes)
 

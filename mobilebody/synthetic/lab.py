@@ -21,10 +21,10 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from ..errors import MobileBodyError
 from ..kinematics.frames import (angular_velocity, rot_x, rot_y, rot_z,
                                 time_derivatives, to_lab)
 from ..model.inverse_dynamics import proximal_reaction
-from ..errors import MobileBodyError
 from ..kinematics.pig import _SIGNS, clinical_to_rotation
 from ..trial import Event, Trial
 from .subject import DEMPSTER, SyntheticSubject, make_subject

@@ -383,10 +383,10 @@ def _place_pelvis(vertices: np.ndarray, placed: dict, target: dict, acetabulum_s
                 spine_shift += w[:, None] * moved
                 spine_weight += w
         acetabulum_scale = 1.0                          # applied once; later passes only correct the spines
-        # the acetabula take precedence (their fades end before the spines' flat zones): a cup moves rigidly
-        # whatever the spines' long fades add
+        # the acetabula take precedence, so a cup moves rigidly whatever the spines' long fades add; what the cups'
+        # fades add round a spine, the next pass (the spines re-found) takes back
         spine_shift /= np.maximum(spine_weight, 1.0)[:, None]
-        out = out + (1.0 - hip_weight)[:, None] * spine_shift + hip_shift
+        out = out + (1.0 - np.minimum(hip_weight, 1.0))[:, None] * spine_shift + hip_shift
         found = spine_landmarks(out, "ALS")
         current = {k: (found[k] if "HJC" not in k else target[k]) for k in regions}
         if max(np.linalg.norm(current[k] - target[k]) for k in regions) < 2e-4:

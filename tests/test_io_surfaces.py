@@ -23,6 +23,7 @@ from mobilebody.io.surfaces import (
     read_bone_folder,
     read_image_stack,
     read_surface,
+    sample_surface,
     write_slice_folder,
 )
 
@@ -516,3 +517,20 @@ def test_slice_folder_errors(tmp_path):
         read_image_stack(tmp_path / "empty")
     with pytest.raises(InputFileError, match="not found"):
         read_image_stack(tmp_path / "nowhere")
+
+
+def test_sample_surface_spreads_points_by_area():
+    """A small and a large triangle (areas 1 : 8) of one square metre together: the samples lie on the triangles
+    and split between them in proportion to area, and are spread evenly over the large one."""
+    points = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 4.0], [4.0, 0.0, 4.0],
+                       [0.0, 4.0, 4.0]])
+    faces = np.array([[0, 1, 2], [3, 4, 5]])
+    samples = sample_surface(points, faces, spacing=0.01)
+    small = samples[:, 2] < 2.0
+    assert len(samples) == pytest.approx(0.5 * (1 + 16) / 1e-4, rel=1e-3)
+    assert small.mean() == pytest.approx(1 / 17, abs=0.005)
+    assert np.all(samples[small, :2].sum(axis=1) <= 1.0 + 1e-12) and np.all(samples[~small, 2] == 4.0)
+    big = samples[~small, :2]
+    quarter = (big[:, 0] < 2.0) & (big[:, 1] < 2.0)              # the corner square holds half of the area
+    assert quarter.mean() == pytest.approx(0.5, abs=0.01)
+    np.testing.assert_array_equal(samples, sample_surface(points, faces, spacing=0.01))     # seeded

@@ -520,8 +520,8 @@ def test_slice_folder_errors(tmp_path):
 
 
 def test_sample_surface_spreads_points_by_area():
-    """A small and a large triangle (areas 1 : 8) of one square metre together: the samples lie on the triangles
-    and split between them in proportion to area, and are spread evenly over the large one."""
+    """A small and a large triangle (0.5 and 8 m²): the samples lie on the triangles, split between them in
+    proportion to area, and are spread evenly over the large one."""
     points = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 4.0], [4.0, 0.0, 4.0],
                        [0.0, 4.0, 4.0]])
     faces = np.array([[0, 1, 2], [3, 4, 5]])

@@ -1,7 +1,8 @@
 """MRI pipeline: opencv segmentation of a phantom stack and the landmark fits, with the sub-voxel edge
 refinement (vectorised over all contour points of a slice) against a per-point loop of the same computation;
 the knee coupling from an extended and a flexed scan, with its ICP (k-d tree pairing) against the same ICP pairing
-points by brute force."""
+points by brute force; the acetabulum search from a guess 30 mm off (sphere-shell counts on a grid, then the local
+fit) against the former 3 × 3 × 3 grid of local fits."""
 
 from __future__ import annotations
 
@@ -9,11 +10,12 @@ import numpy as np
 from _timing import seconds
 from scipy import ndimage
 
-from mobilebody.mri.landmarks import extract_landmarks
+from mobilebody.errors import MobileBodyError
+from mobilebody.mri.landmarks import _acetabulum, _clean, _support, extract_landmarks
 from mobilebody.mri.registration import icp, knee_coupling, rigid_transform
 from mobilebody.mri.segmentation import _slice_contours, _subpixel_edges, marrow_threshold, segment_bones
 from mobilebody.synthetic import generate
-from mobilebody.synthetic.mri import KNEE_SCAN_BONES, PHANTOM_ORIENTATION, mri_phantom
+from mobilebody.synthetic.mri import ICL_REFERENCE, KNEE_SCAN_BONES, PHANTOM_ORIENTATION, load_icl_bone, mri_phantom
 
 
 def _edges_per_point(image_slice, pixels, normals, level, reach=2.0):
@@ -48,6 +50,36 @@ def _icp_brute_force(source, target, iterations, keep=0.8):
         kept = distance <= np.quantile(distance, keep)
         _, R, t = rigid_transform(source[kept], target[best[kept]])
     return R, t
+
+
+def _acetabulum_local_grid(points, guess, head_radius, search=0.012):
+    """The former search: local fits from the 27 seeds of a 3 × 3 × 3 grid ``search`` apart, the best supported."""
+    offsets = np.stack(np.meshgrid(*[np.array([-search, 0.0, search])] * 3, indexing="ij"), -1).reshape(-1, 3)
+    fits = []
+    for offset in offsets:
+        try:
+            fits.append(_acetabulum(points, guess + offset, head_radius))
+        except MobileBodyError:         # a seed without a cup nearby: the next one
+            continue
+    return max(fits, key=lambda f: _support(points, f))
+
+
+def _acetabulum_searches():
+    """Both searches on the ICL pelvis from 8 guesses 30 mm off its right cup (seeded directions): the time per
+    search, the misses (more than 2 mm from the fit started at STAPLE's hip centre) and the worst distance."""
+    vertices, _ = load_icl_bone("pelvis")
+    pelvis, head_radius = _clean(vertices, "pelvis"), ICL_REFERENCE["femoral_head_radius"] / 1000.0
+    reference = _acetabulum(pelvis, ICL_REFERENCE["hip_centre"] / 1000.0, head_radius)
+    directions = np.random.default_rng(1).normal(size=(8, 3))
+    guesses = reference.centre + 0.030 * directions / np.linalg.norm(directions, axis=1, keepdims=True)
+    out = {}
+    for name, search in (("shell counts", lambda g: _acetabulum(pelvis, g, head_radius, search=0.036)),
+                         ("3x3x3 local fits", lambda g: _acetabulum_local_grid(pelvis, g, head_radius))):
+        fits = []
+        t = seconds(lambda: fits.extend(search(g) for g in guesses)) / len(guesses)
+        miss = [float(np.linalg.norm(f.centre - reference.centre)) for f in fits]
+        out[name] = (t, sum(m > 0.002 for m in miss), max(miss))
+    return out
 
 
 def main():
@@ -101,6 +133,11 @@ def main():
           f"femur ICP, {len(source)} onto {len(target)} points from 6 deg / 4 mm off, {fit.iterations} iterations, "
           f"per iteration: k-d tree {t_tree * 1000:.1f} ms, brute force {t_brute * 1000:.0f} ms "
           f"({t_brute / t_tree:.0f}x); after {rounds} iterations the rotations differ by {differ:.1e} deg")
+    searches = _acetabulum_searches()
+    (t_new, miss_new, worst_new), (t_old, miss_old, worst_old) = searches["shell counts"], searches["3x3x3 local fits"]
+    print(f"acetabulum search on the ICL pelvis from 8 guesses 30 mm off: shell counts {t_new:.2f} s per search, "
+          f"{miss_new} of 8 missed by over 2 mm (worst {worst_new * 1000:.1f} mm); 3x3x3 grid of local fits "
+          f"{t_old:.2f} s, {miss_old} of 8 missed (worst {worst_old * 1000:.1f} mm); {t_old / t_new:.1f}x")
 
 
 if __name__ == "__main__":

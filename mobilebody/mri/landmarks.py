@@ -363,11 +363,13 @@ def _cup_candidates(points: np.ndarray, guess: np.ndarray, head_radius: float | 
     axis = np.arange(-reach, reach + 1e-9, step)
     centres = guess + np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
     tree = cKDTree(near)
+    # neighbouring shells share edges (radii 1.5 mm apart with the head's radius): each ball is counted once
+    edges = np.unique(np.round(np.concatenate([radii - 0.0015, radii + 0.0015]), 9))
+    inside = np.stack([tree.query_ball_point(centres, edge, return_length=True) for edge in edges])
     score = np.zeros(len(centres))
     for radius in radii:
-        shell = (tree.query_ball_point(centres, radius + 0.0015, return_length=True)
-                 - tree.query_ball_point(centres, radius - 0.0015, return_length=True))
-        score = np.maximum(score, shell / radius ** 2)
+        outer, inner = np.searchsorted(edges, np.round([radius + 0.0015, radius - 0.0015], 9))
+        score = np.maximum(score, (inside[outer] - inside[inner]) / radius ** 2)
     chosen: list[np.ndarray] = []
     for index in np.argsort(-score):
         if score[index] <= 0 or len(chosen) == keep:

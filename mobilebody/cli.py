@@ -235,6 +235,13 @@ def _run_kinematics(args: argparse.Namespace) -> int:
                 print(f"{side} hip centre: MRI weight {h['mri_weight']:.2f} (σ MRI {h['mri_sd_m'] * 1000:.1f} mm, "
                       f"motion {h['motion_sd_m'] * 1000:.1f} mm), fused "
                       + ", ".join(f"{v * 1000:.1f}" for v in h["fused_m"]) + " mm in the pelvis frame")
+            if "axis_turns" in entry:
+                t = entry["axis_turns"]
+                print(f"{side} knee/ankle axes: MRI tibial torsion {t['mri_torsion_deg']:+.1f} deg "
+                      f"(σ {t['mri_torsion_sd_deg']:.1f}, carried to the walk's knee pose by "
+                      f"{t['pose_change_deg']:+.1f}), markers {t['motion_deg'][1] - t['motion_deg'][0]:+.1f} deg; "
+                      f"turns fused {t['fused_deg'][0]:+.1f} / {t['fused_deg'][1]:+.1f} deg (markers "
+                      f"{t['motion_deg'][0]:+.1f} / {t['motion_deg'][1]:+.1f})")
         for side, c in fusion.get("knee_coupling", {}).items():
             ext, slope = c["extended_deg"], c["slope_deg_per_deg"]
             print(f"{side} knee coupling (flexed-knee scan, {c['flexed_deg'][0]:.1f} deg): ab/adduction "

@@ -29,7 +29,8 @@
 #    (`mobilebody.mri.fusion`);
 # 7. the **knee angles** with and without fusion (the idea of the paper's Fig. 18);
 # 8. a second, **flexed-knee scan**, whose bones registered onto the extended scan's give the knee's coupled
-#    ab/adduction and rotation (`mobilebody.mri.registration.knee_coupling`), and the knee angles with it.
+#    ab/adduction and rotation (`mobilebody.mri.registration.knee_coupling`), and the knee angles with it;
+# 9. the **knee and ankle axes**: the MRI's tibial torsion fused with the markers' axis turns.
 #
 # Units: the phantom's scanner frame is the subject's true pelvis frame at the first static frame (X anterior,
 # Y left, Z up, orientation code `"ALS"`). Positions are in metres in the code and in mm in the printouts.
@@ -234,8 +235,8 @@ for bone, name, key in rows:
 # within its σ here, but on other subjects it is up to 5° off, although the same fit on the undeformed ICL
 # bones agrees with STAPLE to well under a degree (section 5). A likely cause is that the phantom deforms the
 # shank to carry the subject's oblique ankle axis, and that the talus is thinly sampled (a few hundred points on
-# 4 mm slices), but this notebook does not resolve it. The fusion below uses the hip centre and the segment
-# lengths, so it is not affected.
+# 4 mm slices), but this notebook does not resolve it. The fusion below uses the two axes only through the
+# angle between them (section 9), and it gives each axis a σ of at least 1.5°, nearer the errors seen here.
 #
 # ## 5. Real bones: STAPLE ICL-MRI and the OpenSim femur
 #
@@ -403,7 +404,8 @@ print("RMS of the true ab/adduction and rotation (°):",
 # Plug-in-Gait's cross-talk errors, especially in rotation, but it is a limit of the model: MobileBody does not
 # measure these angles.
 #
-# The fusion changes only what it feeds in: the hip centre and the femur and tibia lengths. They move the knee
+# The fusion changes only what it feeds in: the hip centre, the femur and tibia lengths, and the knee and ankle
+# axes (section 9), which turn femur and tibia together about the shank. The first three move the knee
 # flexion through the thigh's orientation and through the knee centre, which MobileBody places partly by the
 # closed chain (hip centre, femur and tibia lengths, ankle centre); the printed largest change is a few degrees.
 # On this subject the flexion RMS error changes by about 0.1° and stays at Plug-in-Gait's level; over the five
@@ -425,7 +427,9 @@ print("RMS of the true ab/adduction and rotation (°):",
 # frames are: femur Z from the condyle centre to the head centre, Y the condyle axis; tibia Z from the ankle centre
 # to the condyle centre, Y the tibial plateau's axis. A straight line through the two scans' angles is the
 # coupling. The fused model then turns its femur about the knee so that the knee's angles follow that line at the
-# chain's flexion. The tibia, which the foot-up chain carries, stays as it was.
+# chain's flexion. The tibia, which the foot-up chain carries, turns only about its long axis: the model's knee
+# axis is the femur's at the walk's median flexion (the medial knee marker's line), and the coupling says how far
+# the femur has turned from the tibia there.
 
 # %%
 from mobilebody.mri.registration import knee_coupling
@@ -475,5 +479,56 @@ for name in ("MobileBody", "MobileBody + MRI", "MobileBody + MRI, flexed scan"):
 # subjects of `make report` (1.6° here). The flexion slope of the ab/adduction is about 0.015° per degree too
 # flat. Most of that comes from the condyle-axis error (2.2°), which mixes flexion into the ab/adduction, the
 # classic cross-talk. With the coupling, the knee's secondary angles follow the truth's shape. Over the five subjects of
-# the MRI study, ab/adduction falls from 1.52° to 0.50° RMS and rotation from 3.44° to 1.29°. Flexion is
-# unchanged: the femur turns about the knee, at the chain's flexion.
+# the MRI study, ab/adduction falls from 1.52° to 0.49° RMS and rotation from 3.44° to 1.27°. Flexion changes by
+# less than 0.1°: the femur turns about the knee, at the chain's flexion.
+#
+# ## 9. The knee and ankle axes: tibial torsion
+#
+# MobileBody's knee and ankle axes are its foot-derived common axis turned about the tibia-marker line
+# (KNE–ANK) by two angles, which the walk's medial markers give (section "separate knee and ankle axes" of
+# `footup`). Both marker lines carry soft-tissue artefact of a few millimetres over 80–110 mm, so each turn is
+# a few degrees off. The MRI sees the same two axes on the bones, the condyle cylinder and the talar trochlea,
+# but not where the markers are: without registering femur and tibia, it gives only the angle between them, the
+# **tibial torsion**, measured about the same line (`tibial_torsion`). `fuse` takes the markers' two turns
+# (σ 3° each) and the MRI's torsion (σ from the two axis fits, at least 1.5° per axis) and solves the three
+# measurements by weighted least squares (`fuse_axis_turns`). The MRI's torsion belongs to the scan's knee pose.
+# As the knee flexes, the tibia rotates under the femur's condyle axis, so the walk's median pose has another
+# torsion. With the flexed-knee scan the coupling carries the torsion over (`torsion_pose_change`); without it,
+# the screw-home rotation over the flexion difference (0.2° per degree) widens the MRI's σ.
+
+# %%
+from mobilebody.mri.fusion import tibial_torsion
+from mobilebody.mri.landmarks import orientation_matrix
+from mobilebody.validation.mri_study import axis_turn_errors
+
+M = orientation_matrix(PHANTOM_ORIENTATION)
+d_knee, d_ankle = plain.model["d_knee"]["R"], plain.model["d_ankle"]["R"]
+true_torsion = tibial_torsion(M @ truth["RKJC"], M @ truth["knee_axis"], M @ truth["RAJC"], M @ truth["ankle_axis"],
+                              d_knee, d_ankle)
+for name, result in (("extended scan", fused), ("with the flexed scan", coupled)):
+    t = result.model["mri_fusion"]["per_side"]["R"]["axis_turns"]
+    print(f"{name}: MRI torsion {t['mri_torsion_deg']:+.2f}° (truth at the scan {np.degrees(true_torsion):+.2f}°), "
+          f"σ {t['mri_torsion_sd_deg']:.2f}°, carried to the walk's median knee flexion "
+          f"({t['walk_knee_flexion_deg']:.0f}° against {t['scan_knee_flexion_deg']:.0f}° in the scanner) by "
+          f"{t['pose_change_deg']:+.2f}°")
+    print(f"   turns knee / ankle: markers {t['motion_deg'][0]:+.2f} / {t['motion_deg'][1]:+.2f}°, fused "
+          f"{t['fused_deg'][0]:+.2f} / {t['fused_deg'][1]:+.2f}°")
+print(f"\n{'axis turn error (°)':30} {'knee':>6} {'ankle':>6}")
+for name, result in (("MobileBody", plain), ("MobileBody + MRI", fused), ("MobileBody + MRI, flexed scan", coupled)):
+    print(f"{name:30} " + " ".join(f"{v:+6.2f}" for v in axis_turn_errors(result, session)))
+
+# %% [markdown]
+# The errors are the medians over the walk of the turn from the true axis (the femur's Y for the knee, the
+# talocrural axis for the ankle) to the model's, about the tibia-marker line. On this subject the markers' knee
+# and ankle turns are about 2° off in opposite directions, so their difference, the torsion, is 4° off. The MRI
+# torsion is within a few tenths of a degree of the truth at the scan. The fusion takes the difference back and
+# shares it between the two turns, and both errors fall. With the flexed scan the torsion is carried to the
+# walk's knee pose (about 2° here) and trusted more, and both turns end within half a degree.
+#
+# Over the five subjects of `make report`'s MRI study the knee and ankle turn errors fall from 1.6° and 2.0° RMS
+# to 1.3° and 1.6°, and with the flexed scan to 1.4° and 1.0°. On ten subjects (seeds 0–9, a throw-away sweep)
+# they fall from 2.7° and 2.8° to 1.4° and 1.8° (flexed scan: 1.6° and 1.3°). The knee axis is the Y axis of the
+# model's femur, tibia and foot, so the segments turn with it: on the ten subjects the tibia orientation error
+# falls from 2.8° to 2.5° RMS and the hip rotation from 3.7° to 3.2°. On the report's five, whose marker turns
+# were already within 2°, the segment orientations barely change. The knee's own secondary angles do not change
+# without the flexed scan, because the knee stays revolute.

@@ -170,6 +170,93 @@ def test_registration_and_fusion_beat_the_centre_transformation(phantom_case):
     assert abs(tibia["fused_m"] - true_tibia) < abs(tibia["motion_m"] - true_tibia)
 
 
+def test_tibial_torsion_fusion_brings_the_axes_nearer_the_truth(phantom_case, flexed_case):
+    """The MRI's tibial torsion (condyle axis against talar axis about the tibia-marker line) fused with the
+    markers' knee and ankle axis turns: both turns move towards the truth, more so when a flexed-knee scan carries
+    the torsion over to the walk's knee pose."""
+    from dataclasses import replace
+
+    from mobilebody.kinematics.footup import footup
+    from mobilebody.kinematics.frames import rotation_angle
+    from mobilebody.mri.fusion import footup_with_mri, mri_model, tibial_torsion
+    from mobilebody.mri.landmarks import orientation_matrix
+    from mobilebody.mri.registration import knee_coupling
+    from mobilebody.synthetic.mri import PHANTOM_ORIENTATION
+    from mobilebody.validation.mri_study import axis_turn_errors
+
+    session, phantom, segmentation, landmarks, parameters = phantom_case
+    model = mri_model(landmarks, session.static, parameters, "R", PHANTOM_ORIENTATION)
+    plain = footup(session.walk, parameters, static=session.static)
+    d_knee, d_ankle = plain.model["d_knee"]["R"], plain.model["d_ankle"]["R"]
+    M, truth = orientation_matrix(PHANTOM_ORIENTATION), phantom.landmarks
+    true_torsion = tibial_torsion(M @ truth["RKJC"], M @ truth["knee_axis"], M @ truth["RAJC"],
+                                  M @ truth["ankle_axis"], d_knee, d_ankle)
+    axes = model.shank_axes["R"]
+    mri_torsion = tibial_torsion(axes["knee_centre"], axes["knee_axis"], axes["ankle_centre"], axes["ankle_axis"],
+                                 d_knee, d_ankle)
+    assert abs(np.degrees(mri_torsion - true_torsion)) < 1.5                               # measured 0.3°
+    coupling = knee_coupling(segmentation.surfaces, flexed_case[1], landmarks, "R", PHANTOM_ORIENTATION)
+    error_plain = np.hypot(*axis_turn_errors(plain, session))                              # 2.1 / −2.0°
+    previous, tibia = error_plain, []
+    for mri in (model, replace(model, knee_coupling={"R": coupling})):
+        fused = footup_with_mri(session.walk, parameters, mri, static=session.static, plain=plain)
+        turns = fused.model["mri_fusion"]["per_side"]["R"]["axis_turns"]
+        np.testing.assert_allclose(fused.model["Raxis_turn_offsets_deg"],
+                                   np.subtract(turns["fused_deg"], turns["motion_deg"]), atol=1e-9)
+        error = np.hypot(*axis_turn_errors(fused, session))                                # 1.8°, then 0.5°
+        assert error < previous - 0.25
+        previous = error
+        tibia.append(np.sqrt(np.mean(rotation_angle(fused.frames["R tibia"], session.truth["R_tibia_R"]) ** 2)))
+    assert turns["pose_change_deg"] > 0.5         # the tibia rotates internally as the knee flexes (1.9°)
+    assert previous < 0.5 * error_plain
+    # with the coupling the tibia's Y is the knee axis turned back by the femur's coupled turn: 3.3 -> 2.2°
+    assert np.degrees(tibia[1]) < np.degrees(tibia[0]) - 0.5
+
+
+def test_axis_turn_fusion_is_the_weighted_least_squares_solution():
+    from mobilebody.mri.fusion import fuse_axis_turns
+
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        turns, sd, torsion, torsion_sd = rng.normal(0, 0.1, 2), rng.uniform(0.02, 0.08, 2), rng.normal(0, 0.2), \
+            rng.uniform(0.01, 0.08)
+        fused, fused_sd = fuse_axis_turns(turns, sd, torsion, torsion_sd)
+        # the three measurements k, a and a − k, each divided by its σ, solved by numpy's least squares
+        A = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 1.0]]) / np.array([sd[0], sd[1], torsion_sd])[:, None]
+        b = np.array([turns[0], turns[1], torsion]) / np.array([sd[0], sd[1], torsion_sd])
+        np.testing.assert_allclose(fused, np.linalg.lstsq(A, b, rcond=None)[0], atol=1e-12)
+        np.testing.assert_allclose(fused_sd, np.sqrt(np.diag(np.linalg.inv(A.T @ A))), atol=1e-12)
+
+
+def test_torsion_pose_change_follows_the_knee_rotation():
+    """The knee's coupled rotation turns the femur's (knee) axis against the tibia's (ankle) one: the torsion
+    measured in the lab about a tibia-marker line 3° off the tibia's long axis, at two knee flexions."""
+    from mobilebody.kinematics.frames import angle_about, rot_x, rot_y, rot_z
+    from mobilebody.kinematics.pig import clinical_to_rotation
+    from mobilebody.mri.fusion import tibial_torsion, torsion_pose_change
+    from mobilebody.mri.registration import KneeCoupling
+
+    for side, slope in (("R", 0.2), ("L", -0.15)):
+        coupling = KneeCoupling(side, np.array([0.05, 0.02, -0.06]), np.array([0.7, 0.0, 0.0]),
+                                np.array([-0.08, slope]))
+        R_tibia = rot_z(0.4) @ rot_x(0.1) @ rot_y(-0.2)
+        ankle_axis = R_tibia @ rot_x(0.08) @ rot_z(0.35) @ np.array([0.0, 1.0, 0.0])
+        line = R_tibia @ rot_x(np.radians(3.0)) @ np.array([0.0, 0.0, 1.0])
+        torsion = []
+        for flexion in (0.07, 0.45):
+            knee = clinical_to_rotation(np.array([flexion, *coupling(np.array(flexion))]), "Knee", side)
+            femur_y = (R_tibia @ knee.T)[:, 1]                                  # R_femur = R_tibia Kᵀ
+            torsion.append(float(angle_about(femur_y, ankle_axis, line)))
+        change = torsion_pose_change(coupling, 0.07, 0.45, side)
+        assert abs(change) > np.radians(3.0)
+        assert np.degrees(change) == pytest.approx(np.degrees(torsion[1] - torsion[0]), abs=0.1)
+    # tibial_torsion: a knee axis and an ankle axis 20° apart about the shank, the marker line through both
+    ankle_axis = rot_z(np.radians(20.0)) @ np.array([0.0, -1.0, 0.0])
+    torsion = tibial_torsion(np.array([0.0, 0.0, 0.4]), np.array([0.0, -1.0, 0.0]), np.zeros(3), ankle_axis,
+                             0.05, 0.05)
+    assert np.degrees(torsion) == pytest.approx(20.0, abs=0.5)
+
+
 def test_gaussian_fusion_is_the_inverse_variance_mean():
     from mobilebody.mri.fusion import gaussian_fusion
 

@@ -125,10 +125,24 @@ def test_mri_fusion_study(report):
     # angles stay as they were
     assert legs["MobileBody + MRI"]["knee_rms_deg"][0] < legs["MobileBody"]["knee_rms_deg"][0] - 0.2
     assert legs["MobileBody + MRI"]["hip_centre_lab_mm"] < 0.6 * legs["MobileBody"]["hip_centre_lab_mm"]
-    # a flexed-knee scan adds the knee's coupling: ab/adduction 1.52 -> 0.53, rotation 3.44 -> 1.24 deg
+    # a flexed-knee scan adds the knee's coupling: ab/adduction 1.52 -> 0.49, rotation 3.44 -> 1.27 deg
     flexed, plain = legs["MobileBody + MRI, flexed scan"]["knee_rms_deg"], legs["MobileBody"]["knee_rms_deg"]
     assert flexed[1] < 0.5 * plain[1] and flexed[2] < 0.5 * plain[2]
-    assert flexed[0] == pytest.approx(legs["MobileBody + MRI"]["knee_rms_deg"][0], abs=0.05)
+    assert flexed[0] < plain[0] - 0.2
+    # the femur follows the coupling and the tibia turns back from the femur's knee axis: femur orientation
+    # 3.92 -> 2.29 deg, hip rotation 2.81 -> 1.66 deg
+    for quantity in ("femur_orientation_rms_deg", "tibia_orientation_rms_deg"):
+        assert legs["MobileBody + MRI, flexed scan"][quantity] < legs["MobileBody"][quantity], quantity
+    assert legs["MobileBody + MRI, flexed scan"]["femur_orientation_rms_deg"] < 0.7 * legs["MobileBody"][
+        "femur_orientation_rms_deg"]
+    assert legs["MobileBody + MRI, flexed scan"]["hip_rms_deg"][2] < 0.7 * legs["MobileBody"]["hip_rms_deg"][2]
+    # the MRI's tibial torsion fused with the markers' axis turns: knee 1.57 -> 1.27 (1.40 with the flexed
+    # scan), ankle 1.99 -> 1.65 (1.01) deg RMS
+    turns = study["axis_turn_error_rms_deg"]
+    for joint in ("knee", "ankle"):
+        for name in ("MobileBody + MRI", "MobileBody + MRI, flexed scan"):
+            assert turns[name][joint] < turns["MobileBody"][joint], (name, joint)
+    assert turns["MobileBody + MRI, flexed scan"]["ankle"] < 0.7 * turns["MobileBody"]["ankle"]
     coupling = study["knee_coupling_error"]
     # slopes within 0.019 / 0.029 deg per deg of flexion (the condyle axis's 2.2 deg error mixes flexion in)
     assert coupling["ab/adduction slope (deg/deg)"]["max"] < 0.04 and coupling["rotation slope (deg/deg)"]["max"] < 0.04

@@ -46,12 +46,12 @@ from scipy.optimize import least_squares
 
 from ..errors import MobileBodyError
 from ..trial import Trial
-from .frames import axes, unit
+from .frames import angle_about, axes, rot_z, unit
 from .pig import (_MIRROR, _SIGNS, ANGLE_NAMES, SIDES, PigParameters, _angle, _bone, _FOOT_BONE_ORIGIN, _markers,
                   _sacrum, clinical_to_rotation, hip_joint_centre_local, pelvis_frame, progression_frame, to_lab)
 
 __all__ = ["FootUpResult", "footup", "centre_transformation", "symmetric_centre", "knee_ankle_axis", "chain_knee_centre",
-           "foot_ankle_centre", "gaussian_fusion", "REQUIRED"]
+           "foot_ankle_centre", "gaussian_fusion", "femur_axis_turn", "REQUIRED"]
 
 CLOSURE_PASSES = 4
 HJC_PLAUSIBLE_M = 0.06
@@ -64,6 +64,10 @@ CHAIN_LENGTH_SD = 0.005
 #: ... and of the two ankle-centre estimates: the malleolus marker's artefact (3-5 mm, driven by knee flexion) and
 #: the foot-carried centre's (heel and toe markers move 1-4 mm, the subtalar joint moves the talus in the foot)
 ANKLE_MARKER_SD, ANKLE_FOOT_SD = 0.005, 0.005
+#: Standard deviation of an axis turn from a lateral–medial marker line (rad): the two markers' systematic
+#: soft-tissue offsets, 2–5 mm each (literature.md §1.3), over their 80–110 mm spacing give 2–4°; from Plug-in-Gait's
+#: wands (aligned by eye) twice that.
+AXIS_TURN_SD = {"medial markers": np.radians(3.0), "Plug-in-Gait wands": np.radians(6.0)}
 REQUIRED = ("LASI", "RASI", "LTHI", "LKNE", "LANK", "LHEE", "LTOE", "RTHI", "RKNE", "RANK", "RHEE", "RTOE")
 
 
@@ -80,6 +84,8 @@ class FootUpResult:
     model: dict = field(default_factory=dict)
     flags: dict = field(default_factory=dict)
     source: str = ""
+    #: side + "KneeAxis" / "AnkleAxis" → (T, 3) unit vectors pointing laterally (lab): the model's joint axes
+    joint_axes: dict = field(default_factory=dict)
 
 
 def knee_ankle_axis(knee_marker, ankle_marker, heel, toe, d_knee: float, d_ankle: float, side: str,
@@ -161,7 +167,8 @@ def centre_transformation(R_pelvis, pelvis_origin, R_femur_paper, femur_origin, 
 def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = None, hjc: str = "ctt",
            refine: bool = True, planar: bool = True, hip_centres: dict | None = None,
            femur_lengths: dict | None = None, tibia_lengths: dict | None = None, separate_axes: bool = True,
-           fuse_knee: bool = True, fuse_ankle: bool = True, knee_secondary: dict | None = None) -> FootUpResult:
+           fuse_knee: bool = True, fuse_ankle: bool = True, knee_secondary: dict | None = None,
+           axis_turn_offsets: dict | None = None) -> FootUpResult:
     """The MobileBody model on a trial (see the module docstring).
 
     Parameters
@@ -215,7 +222,13 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         subject's coupled secondary knee motion (from an extended and a flexed MRI scan,
         :func:`mobilebody.mri.registration.knee_coupling`).  The femur frame is then the tibia's turned back by
         the knee rotation with the chain's flexion and these secondary angles, instead of sharing the tibia's
-        hinge axis: the femur follows the knee's coupled motion, and hip angles change with it.
+        hinge axis: the femur follows the knee's coupled motion, and hip angles change with it.  The knee axis
+        is the femur's at the walk's median flexion (the medial knee marker's line), so the tibia's Y is that
+        axis turned back by the femur's coupled turn there (:func:`femur_axis_turn`).
+    axis_turn_offsets : dict, optional
+        Side → corrections (knee, ankle), rad, added to the markers' turns of ``separate_axes``: the MRI's tibial
+        torsion fused with them (:func:`mobilebody.mri.fusion.fuse`).  Offsets, not turns, because the turns are
+        taken from the common axis, whose twist about the same line each fit identifies anew.
     """
     p = parameters
     m = _markers(trial, REQUIRED)
@@ -268,6 +281,9 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
                                      "axis_twist_deg": float(np.degrees(twist))}
         turns = _axis_turns(trial, static, p, s, u, d_knee[s], d_ankle[s], twist, pig_cache, model) \
             if separate_axes else None
+        if turns is not None and axis_turn_offsets is not None and s in axis_turn_offsets:
+            turns = tuple(float(t + o) for t, o in zip(turns, axis_turn_offsets[s]))
+            model[s + "axis_turn_offsets_deg"] = [float(np.degrees(o)) for o in axis_turn_offsets[s]]
         ankle_axis = u
         if turns is not None:
             chord = unit(m[s + "KNE"] - m[s + "ANK"])
@@ -316,7 +332,7 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
             model[s + "knee_centre_sd_m"] = {"marker": KNEE_MARKER_SD,
                                              "chain_median": float(np.nanmedian(chain_sd))}
         legs[s] = dict(u=u, knee=knee, ankle=ankle, hip=hip, hip_plane=hip_plane, out_of_plane=off,
-                       length_error=length_error)
+                       length_error=length_error, ankle_axis=ankle_axis)
         flags[s + "_singular_frames"] = (np.flatnonzero(singular) + trial.first_frame).tolist()
         flags[s + "_frames_without_output"] = (np.flatnonzero(bad) + trial.first_frame).tolist()
 
@@ -342,6 +358,11 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
             femur = axes(np.cross(femur_y, femur_z), femur_y, femur_z)
         if knee_secondary is not None and s in knee_secondary:
             flexion = _angle(femur, tibia, _SIGNS["Knee"][s])[:, 0]
+            # the knee axis is the femur's (the medial knee marker's line, a median over the walk): the tibia's
+            # own Y lies turned back by the femur's coupled turn at the walk's median flexion
+            back = -femur_axis_turn(knee_secondary[s], np.array([np.nanmedian(flexion)]), s)[0]
+            tibia = np.einsum("tij,jk->tik", tibia, rot_z(back))
+            y = tibia[..., 1]                                   # the foot's hinge turns with the tibia
             knee = clinical_to_rotation(np.column_stack([flexion, knee_secondary[s](flexion)]), "Knee", s)
             femur = np.einsum("tij,tkj->tik", tibia, knee)           # femurᵀ tibia = knee
         foot_z = -unit(m[s + "TOE"] - m[s + "HEE"])
@@ -354,6 +375,7 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         angles[s + "PelvisAngles"] = _angle(prog, R_pelvis, _SIGNS["Pelvis"][s])
         angles[s + "HipAngles"] = _angle(R_pelvis, femur, _SIGNS["Hip"][s])
         angles[s + "KneeAngles"] = _angle(femur, tibia, _SIGNS["Knee"][s])
+        model[s + "knee_flexion_median_deg"] = float(np.degrees(np.nanmedian(angles[s + "KneeAngles"][:, 0])))
         angles[s + "AnkleAngles"] = _angle(tibia, foot, _SIGNS["Ankle"][s], order=(0, 2, 1), flexion_offset=np.pi / 2)
         angles[s + "FootProgressAngles"] = _angle(prog, foot, _SIGNS["FootProgress"][s], order=(0, 2, 1))
         _bone(points, s + "FE", leg["knee"], femur, np.linalg.norm(leg["hip_plane"] - leg["knee"], axis=1)[:, None])
@@ -369,7 +391,19 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
                                     "femur_length_error_m": legs[s]["length_error"].tolist()}
                                 for s in SIDES}
     ordered = {name: angles[name] for name in ANGLE_NAMES}
-    return FootUpResult(ordered, points, centres, frames, R_prog, p, model, flags, trial.source)
+    joint_axes = {s + name: legs[s][key] for s in SIDES for name, key in (("KneeAxis", "u"), ("AnkleAxis", "ankle_axis"))}
+    return FootUpResult(ordered, points, centres, frames, R_prog, p, model, flags, trial.source, joint_axes)
+
+
+def femur_axis_turn(knee_secondary, flexion: np.ndarray, side: str) -> np.ndarray:
+    """Turn (rad, (T,)) of the femur's Y (the knee axis) from the tibia's about the tibia's long axis at the
+    given knee flexions, when the knee's ab/adduction and rotation follow ``knee_secondary`` (a function of
+    flexion, as for :func:`footup`)."""
+    flexion = np.asarray(flexion, dtype=float)
+    knee = clinical_to_rotation(np.column_stack([flexion, knee_secondary(flexion)]), "Knee", side)  # R_tibia = R_femur K
+    femur_y = knee[:, 1, :]                                   # the femur's Y in tibia coordinates: a row of Kᵀ
+    shape = femur_y.shape
+    return angle_about(np.broadcast_to([0.0, 1.0, 0.0], shape), femur_y, np.broadcast_to([0.0, 0.0, 1.0], shape))
 
 
 def gaussian_fusion(x_a, sd_a, x_b, sd_b):
@@ -437,8 +471,8 @@ def _axis_turns(trial: Trial, static: Trial | None, p: PigParameters, side: str,
     ``cache``).  The median over the frames keeps the systematic angle and drops the markers' soft-tissue swing.
     On synthetic subjects (10 seeds × 2 legs) the tibia-orientation error is 3.0° with the walk's medial markers,
     3.5° with the static's and 5.6° with the wands' (Plug-in-Gait 7.5°, one common axis 3.7°); the wands bring
-    knee flexion closest to Plug-in-Gait's, whose axes they are.  ``None``, with a note in ``model``, when no
-    source is available.
+    knee flexion closest to Plug-in-Gait's, whose axes they are.  Each turn's σ (:data:`AXIS_TURN_SD`) goes to
+    ``model``.  ``None``, with a note in ``model``, when no source is available.
     """
     from .pig import plug_in_gait
 
@@ -467,14 +501,12 @@ def _axis_turns(trial: Trial, static: Trial | None, p: PigParameters, side: str,
                                                   f"wand axes ({cache['pig']})"
                 return None
             target, source = _MIRROR[side] * cache["pig"].frames[f"{side} {segment}"][..., 1], "Plug-in-Gait wands"
-        chord = unit(where.marker(side + "KNE") - where.marker(side + "ANK"))
-        # signed angle about the chord between the projections of u and the target
-        pu = here - np.einsum("ti,ti->t", here, chord)[:, None] * chord
-        pt = target - np.einsum("ti,ti->t", target, chord)[:, None] * chord
-        angle = np.arctan2(np.einsum("ti,ti->t", np.cross(pu, pt), chord), np.einsum("ti,ti->t", pu, pt))
+        angle = angle_about(here, target, unit(where.marker(side + "KNE") - where.marker(side + "ANK")))
         out.append(float(np.nanmedian(angle)))
         sources.append(source)
     model[side + "axis_turn_sources"] = sources
+    model[side + "axis_turns_sd_deg"] = [float(np.degrees(AXIS_TURN_SD["Plug-in-Gait wands" if "wands" in source
+                                                                       else "medial markers"])) for source in sources]
     return out[0], out[1]
 
 

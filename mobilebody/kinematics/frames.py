@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["unit", "axes", "chord", "cardan_yxz", "cardan_yxz_between", "rotation_angle", "rot_x", "rot_y", "rot_z", "unwrap_angles", "relative",
+__all__ = ["unit", "axes", "chord", "cardan_yxz", "cardan_yxz_between", "rotation_angle", "angle_about", "rot_x", "rot_y", "rot_z", "unwrap_angles", "relative",
            "to_local", "to_lab"]
 
 
@@ -108,6 +108,14 @@ def rotation_angle(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
     """Angle (rad) of the rotation between two frames, ``arccos((tr(R_aᵀ R_b) − 1)/2)``, per frame."""
     M = relative(R_a, R_b)
     return np.arccos(np.clip((np.trace(M, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0))
+
+
+def angle_about(a: np.ndarray, b: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Signed angle (rad) from ``a`` to ``b`` about the unit ``axis`` (..., 3): between their projections on the
+    plane normal to it, positive by the right-hand rule about the axis."""
+    a = a - np.sum(a * axis, axis=-1, keepdims=True) * axis
+    b = b - np.sum(b * axis, axis=-1, keepdims=True) * axis
+    return np.arctan2(np.sum(np.cross(a, b) * axis, axis=-1), np.sum(a * b, axis=-1))
 
 
 def to_local(R: np.ndarray, origin: np.ndarray, point: np.ndarray) -> np.ndarray:

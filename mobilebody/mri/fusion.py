@@ -9,13 +9,17 @@ the same frame as the real markers; the MRI hip centres (the femoral-head sphere
 acetabular sphere on the other) expressed in it are hip centres in the marker pelvis frame.  How well the virtual
 marker geometry (inter-ASIS distance, pelvic depth) matches the static trial's measures the registration error.
 The femur length is the distance from the head centre to the centre between the condyles, the shank length from
-there to the centre of the ankle cylinder: frame-free, no registration needed.
+there to the centre of the ankle cylinder: frame-free, no registration needed.  So is the tibial torsion, the
+angle about the shank between the condyle (knee) axis and the talar (ankle) axis: the MobileBody model holds it
+as the difference of its two axis turns (:func:`~mobilebody.kinematics.footup.footup`, step 7), which the walk's
+medial markers give only through their soft-tissue artefact.
 
 Fusion.  Each source gives an estimate and a standard deviation; the fused value is the inverse-variance
 weighted mean ``x = (x_m/σ_m² + x_c/σ_c²) / (1/σ_m² + 1/σ_c²)`` with ``σ² = 1/(1/σ_m² + 1/σ_c²)`` (the
 Gaussian error interpolation of two measurements).  The motion-capture hip centre's σ is the scatter of the
 centre transformation technique's hip path in the pelvis frame: soft-tissue artefact makes its error systematic,
-so it does not shrink with the number of frames.
+so it does not shrink with the number of frames.  The knee and ankle axes enter as their turns about the
+tibia-marker line: the markers give both turns, the MRI their difference (:func:`fuse_axis_turns`).
 """
 
 from __future__ import annotations
@@ -27,16 +31,27 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputFileError, MobileBodyError
-from ..kinematics.footup import gaussian_fusion
-from ..kinematics.pig import SIDES, PigParameters, _sacrum, pelvis_frame
+from ..kinematics.footup import femur_axis_turn, gaussian_fusion
+from ..kinematics.frames import angle_about, unit
+from ..kinematics.pig import _SIGNS, SIDES, PigParameters, _angle, _sacrum, pelvis_frame
 from ..trial import Trial
 from .landmarks import BoneLandmarks, orientation_matrix
+from .registration import _knee_frames
 
-__all__ = ["MriModel", "mri_model", "fuse", "gaussian_fusion", "footup_with_mri", "read_landmarks_json", "landmarks_to_json",
-           "SKIN_ASIS", "SKIN_PSIS"]
+__all__ = ["MriModel", "mri_model", "fuse", "fuse_axis_turns", "tibial_torsion", "torsion_pose_change",
+           "gaussian_fusion", "footup_with_mri", "read_landmarks_json", "landmarks_to_json", "SKIN_ASIS", "SKIN_PSIS",
+           "SCREW_HOME_SLOPE"]
 
 #: Soft tissue between bony landmark and skin (m): literature.md, Plug-in-Gait marker placement notes.
 SKIN_ASIS, SKIN_PSIS = 0.010, 0.020
+#: The knee's axial rotation per unit flexion (rad/rad) taken as one standard deviation of the tibial torsion's
+#: change between the scan's knee pose and the walk's when no flexed-knee scan measures it: the screw-home
+#: rotation, which the synthetic subjects draw from 0.15–0.25.
+SCREW_HOME_SLOPE = 0.2
+#: Floor of an MRI joint axis's standard deviation (rad): sub-voxel edges err systematically by about a quarter
+#: voxel (0.5 mm at 2 mm), which over the 20–30 mm of a condyle's or the trochlea's arc tilts a cylinder's axis by
+#: 1–1.5°, more than a fit's own scatter gives.
+MRI_AXIS_SD_FLOOR = np.radians(1.5)
 
 
 @dataclass
@@ -50,6 +65,7 @@ class MriModel:
     registration: dict = field(default_factory=dict)      # geometry check against the static trial
     side: str = "R"
     knee_coupling: dict = field(default_factory=dict)     # side → registration.KneeCoupling (flexed-knee scan)
+    shank_axes: dict = field(default_factory=dict)        # side → knee/ankle centres and axes (patient axes, m)
 
 
 def mri_model(landmarks: dict[str, BoneLandmarks], static: Trial | None = None,
@@ -108,13 +124,58 @@ def mri_model(landmarks: dict[str, BoneLandmarks], static: Trial | None = None,
             ankle = shank.landmarks["ankle_centre"]
             model.shank_length[side] = (float(np.linalg.norm(knee.value - ankle.value)),
                                         float(np.hypot(knee.uncertainty, ankle.uncertainty) + 1e-3))
+            axis = shank.landmarks.get("ankle_axis")
+            if "knee_axis" in femur.landmarks and axis is not None:
+                tibia = landmarks.get("tibia")
+                flexion = None
+                if tibia is not None and "knee_axis" in tibia.landmarks:
+                    F, T_, _ = _knee_frames(femur, tibia, ankle.value, side, M)
+                    flexion = float(_angle(F[None], T_[None], _SIGNS["Knee"][side])[0, 0])
+                model.shank_axes[side] = {
+                    "knee_centre": M @ knee.value, "knee_axis": M @ femur.landmarks["knee_axis"].value,
+                    "ankle_centre": M @ ankle.value, "ankle_axis": M @ axis.value,
+                    "sd": float(np.hypot(max(femur.landmarks["knee_axis"].uncertainty, MRI_AXIS_SD_FLOOR),
+                                         max(axis.uncertainty, MRI_AXIS_SD_FLOOR))),
+                    "scan_knee_flexion": flexion}
     return model
 
 
+def tibial_torsion(knee_centre, knee_axis, ankle_centre, ankle_axis, d_knee: float, d_ankle: float) -> float:
+    """The tibial torsion as the MobileBody model holds it (rad): the angle from the knee axis to the ankle axis
+    (both pointing laterally) about the tibia-marker line, which runs through the lateral knee and ankle markers
+    placed at ``d_knee`` and ``d_ankle`` along the axes (eq. 28 read backwards): the model's ankle turn minus its
+    knee turn (:func:`~mobilebody.kinematics.footup.footup`)."""
+    knee_axis, ankle_axis = unit(np.asarray(knee_axis, float)), unit(np.asarray(ankle_axis, float))
+    line = unit((knee_centre + d_knee * knee_axis) - (ankle_centre + d_ankle * ankle_axis))
+    return float(angle_about(knee_axis, ankle_axis, line))
+
+
+def torsion_pose_change(coupling, flexion_from: float, flexion_to: float, side: str) -> float:
+    """Change (rad) of the tibial torsion between two knee flexions: the knee axis is the femur's, so the knee's
+    coupled rotation (``coupling``, :class:`~mobilebody.mri.registration.KneeCoupling`) turns it against the
+    tibia's ankle axis.  The turn is the femur's Y seen from the tibia about the tibia's long axis."""
+    turn = femur_axis_turn(coupling, np.array([flexion_from, flexion_to]), side)
+    return float(turn[0] - turn[1])
+
+
+def fuse_axis_turns(turns, turns_sd, torsion: float, torsion_sd: float):
+    """Knee and ankle axis turns (rad) from the markers' two turns ``turns = (k, a)`` with σ ``turns_sd`` and the
+    MRI's torsion ``a − k`` with σ ``torsion_sd``: the weighted least-squares solution of the three measurements
+    (Gaussian error interpolation with a constraint), and its σ per turn.  The disagreement
+    ``r = torsion − (a − k)`` is shared in proportion to the variances: ``k −= σ_k² r / S``, ``a += σ_a² r / S``,
+    ``S = σ_k² + σ_a² + σ_τ²``."""
+    (k, a), (sd_k, sd_a) = turns, turns_sd
+    S = sd_k ** 2 + sd_a ** 2 + torsion_sd ** 2
+    r = torsion - (a - k)
+    fused = np.array([k - sd_k ** 2 * r / S, a + sd_a ** 2 * r / S])
+    sd = np.sqrt([sd_k ** 2 - sd_k ** 4 / S, sd_a ** 2 - sd_a ** 4 / S])
+    return fused, sd
+
+
 def fuse(mri: MriModel, motion_model: dict) -> dict:
-    """Fused hip centres (pelvis frame), femur and tibia lengths from the MRI model and a plain MobileBody fit's
-    ``model`` dict (:class:`~mobilebody.kinematics.footup.FootUpResult.model`); returns per side the fused values,
-    the two sources and their weights."""
+    """Fused hip centres (pelvis frame), femur and tibia lengths, knee and ankle axis turns from the MRI model and
+    a plain MobileBody fit's ``model`` dict (:class:`~mobilebody.kinematics.footup.FootUpResult.model`); returns
+    per side the fused values, the two sources and their weights."""
     out = {}
     for s in SIDES:
         entry = {}
@@ -137,16 +198,49 @@ def fuse(mri: MriModel, motion_model: dict) -> dict:
                 L, sd = gaussian_fusion(L_m, sd_m, L_c, sd_c)
                 entry[name] = {"fused_m": float(L), "sd_m": float(sd), "mri_m": L_m, "mri_sd_m": sd_m,
                                "motion_m": L_c, "motion_sd_m": sd_c}
+        turns = _fused_turns(mri, motion_model, s)
+        if turns is not None:
+            entry["axis_turns"] = turns
         if entry:
             out[s] = entry
     return out
 
 
+def _fused_turns(mri: MriModel, motion_model: dict, side: str) -> dict | None:
+    """The knee and ankle axis turns of side ``side`` fused with the MRI's tibial torsion (degrees in the
+    record).  The MRI measures the torsion at the scan's knee flexion, the markers' median at the walk's median
+    one; a flexed-knee scan's coupling carries it over, else the screw-home rotation over the flexion difference
+    (:data:`SCREW_HOME_SLOPE`) widens its σ."""
+    axes_ = mri.shank_axes.get(side)
+    if axes_ is None or side + "axis_turns_deg" not in motion_model:
+        return None
+    turns = np.radians(motion_model[side + "axis_turns_deg"])
+    turns_sd = np.radians(motion_model[side + "axis_turns_sd_deg"])
+    torsion = tibial_torsion(axes_["knee_centre"], axes_["knee_axis"], axes_["ankle_centre"], axes_["ankle_axis"],
+                             motion_model["d_knee"][side], motion_model["d_ankle"][side])
+    walk_flexion = np.radians(motion_model.get(side + "knee_flexion_median_deg", 0.0))
+    coupling = mri.knee_coupling.get(side)
+    scan_flexion = coupling.extended[0] if coupling is not None else axes_["scan_knee_flexion"]
+    torsion_sd, change = axes_["sd"], 0.0
+    if coupling is not None:
+        change = torsion_pose_change(coupling, scan_flexion, walk_flexion, side)
+    else:
+        # an unknown scan pose counts as extended
+        torsion_sd = float(np.hypot(torsion_sd, SCREW_HOME_SLOPE * abs(walk_flexion - (scan_flexion or 0.0))))
+    fused, sd = fuse_axis_turns(turns, turns_sd, torsion + change, torsion_sd)
+    return {"fused_deg": np.degrees(fused).tolist(), "sd_deg": np.degrees(sd).tolist(),
+            "motion_deg": np.degrees(turns).tolist(), "motion_sd_deg": np.degrees(turns_sd).tolist(),
+            "mri_torsion_deg": float(np.degrees(torsion)), "mri_torsion_sd_deg": float(np.degrees(torsion_sd)),
+            "pose_change_deg": float(np.degrees(change)),
+            "scan_knee_flexion_deg": None if scan_flexion is None else float(np.degrees(scan_flexion)),
+            "walk_knee_flexion_deg": float(np.degrees(walk_flexion))}
+
+
 def footup_with_mri(trial: Trial, parameters: PigParameters, mri: MriModel, *, static: Trial | None = None,
                     plain=None, **options):
-    """The MobileBody model with MRI fusion: a plain fit, then the fused hip centres, femur and tibia lengths fixed
-    in a second fit (the lengths also place the knee by the closed chain, :func:`~mobilebody.kinematics.footup.
-    chain_knee_centre`); with a flexed-knee scan (``mri.knee_coupling``) the femur follows the knee's coupled
+    """The MobileBody model with MRI fusion: a plain fit, then the fused hip centres, femur and tibia lengths and
+    knee and ankle axis turns fixed in a second fit (the lengths also place the knee by the closed chain,
+    :func:`~mobilebody.kinematics.footup.chain_knee_centre`); with a flexed-knee scan (``mri.knee_coupling``) the femur follows the knee's coupled
     ab/adduction and rotation.  Returns the second fit with ``model["mri_fusion"]`` holding the sources and
     weights.  ``plain``: the plain fit, when already computed with the same options."""
     from ..kinematics.footup import footup
@@ -157,8 +251,11 @@ def footup_with_mri(trial: Trial, parameters: PigParameters, mri: MriModel, *, s
     hips = {s: np.asarray(v["hip_centre"]["fused_m"]) for s, v in fused.items() if "hip_centre" in v}
     lengths = {name: {s: v[name]["fused_m"] for s, v in fused.items() if name in v}
                for name in ("femur_length", "tibia_length")}
+    offsets = {s: np.radians(v["axis_turns"]["fused_deg"]) - np.radians(v["axis_turns"]["motion_deg"])
+               for s, v in fused.items() if "axis_turns" in v}
     result = footup(trial, parameters, static=static, hip_centres=hips, femur_lengths=lengths["femur_length"],
-                    tibia_lengths=lengths["tibia_length"], knee_secondary=mri.knee_coupling or None, **options)
+                    tibia_lengths=lengths["tibia_length"], knee_secondary=mri.knee_coupling or None,
+                    axis_turn_offsets=offsets or None, **options)
     result.model["mri_fusion"] = {"per_side": fused, "registration": mri.registration,
                                   "knee_coupling": {s: c.as_dict() for s, c in mri.knee_coupling.items()}}
     return result

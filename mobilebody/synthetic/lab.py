@@ -591,6 +591,8 @@ def _truth(pose: dict, subject: SyntheticSubject) -> dict:
             truth[f"{key}_{side}"] = leg[key]
         for key, name in (("hjc", "HJC"), ("kjc", "KJC"), ("ajc", "AJC")):
             truth[side + name] = leg[key]
+        # the talocrural axis in the lab (pointing left, as Plug-in-Gait's Y); the knee axis is the femur's Y
+        truth[f"ankle_axis_{side}"] = np.einsum("tij,j->ti", leg["R_tibia"], leg["ankle_axis"])
     return truth
 
 

@@ -25,6 +25,19 @@ def _angle(a, b) -> float:
     return float(np.degrees(np.arccos(min(1.0, abs(a @ b) / np.linalg.norm(a) / np.linalg.norm(b)))))
 
 
+def axis_turn_errors(result, session, side: str = "R") -> tuple[float, float]:
+    """Errors (deg) of a MobileBody fit's knee and ankle axes (``result.joint_axes``) as turns about the
+    tibia-marker line (the model's step 7): medians over the walk of the turn from the true axis (the femur's Y;
+    the talocrural axis) to the model's."""
+    from ..kinematics.frames import angle_about, unit
+
+    line = unit(session.walk.marker(side + "KNE") - session.walk.marker(side + "ANK"))
+    left = 1.0 if side == "L" else -1.0                       # the model's axes point laterally, the truth's left
+    knee = angle_about(left * session.truth[f"R_femur_{side}"][..., 1], result.joint_axes[side + "KneeAxis"], line)
+    ankle = angle_about(left * session.truth[f"ankle_axis_{side}"], result.joint_axes[side + "AnkleAxis"], line)
+    return float(np.degrees(np.nanmedian(knee))), float(np.degrees(np.nanmedian(ankle)))
+
+
 def mri_fusion_study(data: Path, progress: Callable[[str], None]):
     from matplotlib.figure import Figure
 
@@ -82,6 +95,7 @@ def mri_fusion_study(data: Path, progress: Callable[[str], None]):
     hip_local = {name: [] for name in ("Davis (Plug-in-Gait)", "CTT (MobileBody)", "MRI registered",
                                        "fused (MobileBody + MRI)")}
     weights, example = [], None
+    turn_errors = {name: [] for name in ("MobileBody", "MobileBody + MRI", FLEXED)}
     for seed in SEEDS:
         progress(f"synthetic subject {seed}: MRI phantom")
         session = generate(seed, strides=6)
@@ -126,6 +140,8 @@ def mri_fusion_study(data: Path, progress: Callable[[str], None]):
         hip_local["fused (MobileBody + MRI)"].append(1000 * np.linalg.norm(np.asarray(
             outputs["MobileBody + MRI"].model["RHJC_pelvis"]) - true_hip))
         weights.append(outputs["MobileBody + MRI"].model["mri_fusion"]["per_side"]["R"]["hip_centre"]["mri_weight"])
+        for name in turn_errors:
+            turn_errors[name].append(axis_turn_errors(outputs[name], session))
         for name, out in outputs.items():
             knee = np.degrees(np.sqrt(np.mean((out.angles["RKneeAngles"] - session.truth["angle_RKneeAngles"]) ** 2,
                                               axis=0)))
@@ -150,6 +166,9 @@ def mri_fusion_study(data: Path, progress: Callable[[str], None]):
                                        "hip_centre_lab_mm": round(float(v[5]), 2),
                                        "hip_rms_deg": [round(float(x), 3) for x in v[6:9]]} for k, v in table.items()}
     result.metrics["mri_weight_mean"] = round(float(np.mean(weights)), 3)
+    turn_rms = {k: np.sqrt(np.mean(np.square(v), axis=0)) for k, v in turn_errors.items()}
+    result.metrics["axis_turn_error_rms_deg"] = {k: {"knee": round(float(v[0]), 3), "ankle": round(float(v[1]), 3)}
+                                                 for k, v in turn_rms.items()}
     coupling_mean = {k: (float(np.mean(v)), float(np.max(v))) for k, v in coupling_errors.items()}
     result.metrics["knee_coupling_error"] = {k: {"mean": round(m, 4), "max": round(x, 4)}
                                              for k, (m, x) in coupling_mean.items()}
@@ -171,6 +190,8 @@ def mri_fusion_study(data: Path, progress: Callable[[str], None]):
     rows += [[f"{name}: knee flex / add / rot RMS (deg)", " / ".join(f"{x:.2f}" for x in v[:3])]
              for name, v in table.items()]
     rows += [[f"{name}: tibia / femur orientation RMS (deg)", f"{v[3]:.2f} / {v[4]:.2f}"] for name, v in table.items()]
+    rows += [[f"{name}: knee / ankle axis turn RMS (deg)", f"{v[0]:.2f} / {v[1]:.2f}"]
+             for name, v in turn_rms.items()]
     rows += [[f"{name}: hip centre in the lab, per frame (mm)", f"{v[5]:.1f}"] for name, v in table.items()]
     rows += [[f"{name}: hip flex / add / rot RMS (deg)", " / ".join(f"{x:.2f}" for x in v[6:9])]
              for name, v in table.items()]
@@ -183,6 +204,8 @@ def mri_fusion_study(data: Path, progress: Callable[[str], None]):
          "the pelvis markers' soft-tissue artefact, which no hip-centre model removes.",
          "The MobileBody knee is revolute: fusing the hip centre and the femur and tibia lengths (which place the "
          "knee centre by the closed chain) changes flexion, not the secondary rotations.",
+         "Axis turns: the knee and ankle axes about the tibia-marker line against the femur's Y and the talocrural "
+         "axis; the MRI's tibial torsion (condyle against talar axis) is fused with the markers' two turns.",
          f"A second scan at {FLEXED_SCAN_DEG:.0f} deg knee flexion (femur and tibia registered onto the extended "
          "scan by ICP) gives the knee's ab/adduction and rotation per degree of flexion; with it the femur "
          "follows that coupling (last model)."], widths=[0.62, 0.3])
@@ -208,5 +231,7 @@ def mri_fusion_study(data: Path, progress: Callable[[str], None]):
             real["ICL femoral head (sphere), mm"], real["OpenSim femoral head (sphere), mm"],
             *hip_mean.values()),
         "MRI: knee ab/adduction / rotation RMS error {:.2f} / {:.2f} deg with a flexed-knee scan (MobileBody "
-        "{:.2f} / {:.2f} deg)".format(*table[FLEXED][1:3], *table["MobileBody"][1:3])]
+        "{:.2f} / {:.2f} deg)".format(*table[FLEXED][1:3], *table["MobileBody"][1:3]),
+        "MRI: knee / ankle axis turn RMS error {:.2f} / {:.2f} deg with the MRI's tibial torsion (MobileBody "
+        "{:.2f} / {:.2f} deg)".format(*turn_rms["MobileBody + MRI"], *turn_rms["MobileBody"])]
     return result

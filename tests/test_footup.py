@@ -13,6 +13,7 @@ from mobilebody.kinematics import PigParameters, calibrate, plug_in_gait
 from mobilebody.kinematics.footup import (centre_transformation, chain_knee_centre, foot_ankle_centre, footup,
                                          knee_ankle_axis)
 from mobilebody.kinematics.frames import rot_x, rot_y, rot_z, rotation_angle
+from mobilebody.kinematics.pig import clinical_to_rotation
 from mobilebody.synthetic import generate
 
 EXACT = dict(sta_scale=0.0, noise=0.0, exact_landmarks=True, hip_error=False, oblique_ankle=False, subtalar=False,
@@ -371,7 +372,16 @@ def test_femur_follows_a_given_knee_coupling():
         angles = coupled.angles[s + "KneeAngles"]
         np.testing.assert_allclose(angles[:, 1:], coupling[s](angles[:, 0]), atol=1e-9)
         np.testing.assert_allclose(angles[:, 0], hinge.angles[s + "KneeAngles"][:, 0], atol=1e-9)
-        np.testing.assert_allclose(coupled.frames[f"{s} tibia"], hinge.frames[f"{s} tibia"])
+        # the tibia keeps its long axis and turns about it from the (femur's) knee axis by the femur's coupled
+        # turn at the median flexion, the femur's Y seen from the tibia
+        median = np.nanmedian(hinge.angles[s + "KneeAngles"][:, 0])
+        knee = clinical_to_rotation(np.array([median, *coupling[s](np.array([median]))[0]]), "Knee", s)
+        femur_y = knee[1]                                                    # R_tibia = R_femur K
+        turn = np.arctan2(femur_y[0], femur_y[1]) * -1.0                     # from the tibia's Y to the femur's
+        hinge_tibia, tibia = hinge.frames[f"{s} tibia"], coupled.frames[f"{s} tibia"]
+        np.testing.assert_allclose(tibia[..., 2], hinge_tibia[..., 2], atol=1e-12)
+        c, s_ = np.cos(turn), np.sin(turn)
+        np.testing.assert_allclose(tibia[..., 1], c * hinge_tibia[..., 1] + s_ * hinge_tibia[..., 0], atol=1e-9)
         truth = session.truth[f"angle_{s}KneeAngles"]
         error = {name: np.degrees(np.sqrt(np.mean((r.angles[s + "KneeAngles"] - truth) ** 2, axis=0)))
                  for name, r in (("hinge", hinge), ("coupled", coupled))}

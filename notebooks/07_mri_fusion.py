@@ -158,7 +158,11 @@ fig.tight_layout()
 #   centre;
 # * **pelvis**: the ASIS and PSIS as tips of the ilium, and spheres in both acetabula (seeded by the femoral
 #   head) as hip centres;
-# * **tibia / foot**: a cylinder on the talar trochlea for the ankle axis and centre.
+# * **tibia / foot**: a cylinder on the talar trochlea for the ankle axis and centre; the contact points of the
+#   heel and the fore foot; and the joint line between hind and mid foot (Chopart): from the talonavicular joint
+#   (the pole of a sphere fitted to the talar head) to the calcaneocuboid joint (the middle of the joint space in
+#   front of the calcaneus). The axis between mid and fore foot (Lisfranc) needs the cuneiforms and metatarsal
+#   bases one by one, which the segmentation fuses into one fore-foot body, so it is not extracted.
 #
 # Every landmark carries the fit it comes from and an uncertainty (m, or rad for axes). The fusion turns these
 # uncertainties into weights.
@@ -206,6 +210,8 @@ rows = [("femur", "femoral_head_centre", "RHJC"), ("femur", "femoral_head_centre
         ("foot", "ankle_centre", "RAJC"), ("pelvis", "RASIS", "RASIS"), ("pelvis", "LASIS", "LASIS"),
         ("pelvis", "RPSIS", "RPSIS"), ("pelvis", "LPSIS", "LPSIS"), ("femur", "knee_axis", "knee_axis"),
         ("tibia", "knee_axis", "knee_axis"), ("foot", "ankle_axis", "ankle_axis"),
+        ("foot", "talonavicular_centre", "talonavicular_centre"),
+        ("foot", "calcaneocuboid_centre", "calcaneocuboid_centre"), ("foot", "chopart_axis", "chopart_axis"),
         ("femur", "femoral_head_radius", "femoral_head_radius"), ("femur", "femur_length", "femur_length")]
 print(f"{'MRI landmark':40} {'truth':20} {'error':>9} {'stated σ':>9}")
 for bone, name, key in rows:
@@ -228,7 +234,11 @@ for bone, name, key in rows:
 # broad, nearly flat prominence: its top millimetre spans some 20 mm along the crest. A few tenths of a
 # millimetre of segmentation bias or of slice sampling then move the extreme by millimetres. The truth is the
 # same definition on the phantom bone's surface, sampled evenly by area. On the mesh's vertices, which crowd
-# where the mesh bends, the PSIS tip moves by up to 6 mm.
+# where the mesh bends, the PSIS tip moves by up to 6 mm. The Chopart joint line's truth is, in the same way, its
+# definition on the phantom's talus, calcaneus and fore-foot surfaces: the talonavicular pole is about 0.6 mm
+# off, the calcaneocuboid joint 1.3 mm and the axis between them about 1°. The segmented calcaneus's front facet
+# lies about 2 mm behind the bone's, and so does the cuboid's facing one in front of it, so the middle of the joint
+# space between them keeps its place better than either facet.
 #
 # The stated σ of the points is about right. For the axes it is too optimistic. The knee axis from the condyle
 # cylinder is 2.2° off against a stated 0.5°, and the tibial plateau axis 3.7° against 2.9°. The ankle axis is

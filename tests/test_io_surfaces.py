@@ -534,3 +534,27 @@ def test_sample_surface_spreads_points_by_area():
     quarter = (big[:, 0] < 2.0) & (big[:, 1] < 2.0)              # the corner square holds half of the area
     assert quarter.mean() == pytest.approx(0.5, abs=0.01)
     np.testing.assert_array_equal(samples, sample_surface(points, faces, spacing=0.01))     # seeded
+
+
+def test_split_shells_and_the_calcaneus_next_to_the_talus():
+    """A tetrahedron and a triangular bipyramid in one mesh (and an unreferenced vertex) come apart into two
+    shells, largest first, whose re-indexed triangles are the original ones; the calcaneus is the shell nearest
+    the talus."""
+    from mobilebody.io.surfaces import split_shells
+    from mobilebody.mri.sources import split_calcaneus
+
+    tetra = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    tetra_faces = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
+    bipyramid = np.array([[1.0, 0.0, 0.0], [-0.5, 0.9, 0.0], [-0.5, -0.9, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]])
+    bipyramid = bipyramid + [10.0, 0.0, 0.0]
+    bipyramid_faces = np.array([[0, 1, 3], [1, 2, 3], [2, 0, 3], [1, 0, 4], [2, 1, 4], [0, 2, 4]])
+    points = np.vstack([tetra, [[5.0, 5.0, 5.0]], bipyramid])                           # + an unreferenced vertex
+    faces = np.vstack([tetra_faces, bipyramid_faces + 5])
+    shells = split_shells(points, faces[::-1])
+    assert [len(v) for v, _ in shells] == [5, 4] and [len(f) for _, f in shells] == [6, 4]
+    np.testing.assert_allclose(shells[0][0][shells[0][1]], bipyramid[bipyramid_faces[::-1]])
+    np.testing.assert_allclose(shells[1][0][shells[1][1]], tetra[tetra_faces[::-1]])
+    (calcaneus, _), others = split_calcaneus(points, faces, talus=np.array([[1.0, 0.5, 0.5]]))
+    np.testing.assert_allclose(calcaneus, tetra)
+    assert len(others) == 1 and len(others[0][0]) == 5
+    assert split_calcaneus(tetra, tetra_faces, talus=tetra) is None

@@ -67,6 +67,18 @@ def test_real_knee_and_ankle_against_staple(icl):
     assert ankle["hindfoot_contact"].value[1] < ankle["ankle_centre"].value[1] - 0.03
     assert ankle["forefoot_medial_contact"].value[1] > ankle["ankle_centre"].value[1] + 0.06
     assert ankle["forefoot_medial_contact"].value[0] < ankle["forefoot_lateral_contact"].value[0] - 0.015
+    # the Chopart joint line (§4.4 item 3), found once the calcn mesh is split into its shells: no reference
+    # publishes it, so anatomy: the talonavicular joint (talar head's pole) in front of the ankle, the
+    # calcaneocuboid joint lateral of it, behind it and lower (the line's obliquity), a talar head of 10-25 mm
+    assert "forefoot_r" in icl.surfaces and len(icl.surfaces["calcn_r"]) < len(icl.surfaces["forefoot_r"])
+    assert 0.010 < float(ankle["talar_head_radius"].value) < 0.025                       # 13.7 mm
+    lateral = ICL_ANKLE_AXIS / np.linalg.norm(ICL_ANKLE_AXIS)                             # right foot: lateral
+    forward = np.cross(np.array([0.0, 0.0, 1.0]), lateral)
+    tn, cc = ankle["talonavicular_centre"].value, ankle["calcaneocuboid_centre"].value
+    assert 0.02 < (tn - ICL_ANKLE) @ forward < 0.05                                       # 35 mm
+    line = cc - tn
+    assert line @ lateral > 0.01 and line @ forward < -0.005 and line[2] < -0.005         # 20, 15, 16 mm
+    assert ankle["chopart_axis"].value @ line == pytest.approx(np.linalg.norm(line))
     pelvis = icl.landmarks["pelvis"].landmarks
     # the acetabular sphere and the femoral head share a centre (joint space a few mm all round)
     assert np.linalg.norm(pelvis["RHJC"].value - femur["femoral_head_centre"].value) < 0.004
@@ -139,6 +151,11 @@ def test_phantom_landmarks_against_truth(phantom_case):
         assert np.linalg.norm(pelvis[name].value - truth[name]) < 0.002, name             # 0.6 / 1.3 mm
     for name in ("RPSIS", "LPSIS"):      # a broad flat prominence: the short-fall noted in issue 10
         assert np.linalg.norm(pelvis[name].value - truth[name]) < 0.006, name             # 2.2 / 3.6 mm
+    # the Chopart joint line against the same definition on the phantom's bone surfaces
+    assert np.linalg.norm(foot["talonavicular_centre"].value - truth["talonavicular_centre"]) < 0.002   # 0.6 mm
+    assert np.linalg.norm(foot["calcaneocuboid_centre"].value - truth["calcaneocuboid_centre"]) < 0.0025  # 1.3 mm
+    assert _angle(foot["chopart_axis"].value, truth["chopart_axis"]) < 4.0                # 1.1°
+    assert foot["calcaneocuboid_centre"].method == "middle of the calcaneocuboid joint space"
 
 
 def test_registration_and_fusion_beat_the_centre_transformation(phantom_case):

@@ -115,7 +115,8 @@ def test_mri_fusion_study(report):
     assert real["ICL femoral head (sphere), mm"] < 1.0 and real["OpenSim femoral head (sphere), mm"] < 1.0
     phantom = study["phantom_landmark_error"]
     assert phantom["femur.femoral_head_centre"]["max"] < 1.5          # issue 10: hip centre within 1.5 mm
-    for name in ("femur.condyle_centre", "foot.ankle_centre", "pelvis.RASIS", "pelvis.LASIS", "pelvis.LHJC"):
+    for name in ("femur.condyle_centre", "foot.ankle_centre", "pelvis.RASIS", "pelvis.LASIS", "pelvis.LHJC",
+                 "foot.talonavicular_centre", "foot.calcaneocuboid_centre"):
         assert phantom[name]["max"] < 3.0, name
     hip = study["hip_centre_error_pelvis_frame_mm"]
     assert hip["fused (MobileBody + MRI)"] < 5.0 < hip["CTT (MobileBody)"] < hip["Davis (Plug-in-Gait)"]

@@ -34,7 +34,7 @@ from ..errors import InputFileError, MobileBodyError, OutputPathError, UnitError
 from ._atomic import atomic_output
 
 __all__ = ["MM_ABOVE", "M_BELOW", "SLICE_SUFFIXES", "SURFACE_SUFFIXES", "ImageStack", "Surface", "sample_surface",
-           "read_bone_folder", "read_image_stack", "read_surface", "write_slice_folder"]
+           "split_shells", "read_bone_folder", "read_image_stack", "read_surface", "write_slice_folder"]
 
 MM = 1e-3                                          # metres per millimetre
 
@@ -100,6 +100,27 @@ def sample_surface(points: np.ndarray, faces: np.ndarray, spacing: float = 0.001
     a[flip], b[flip] = 1.0 - a[flip], 1.0 - b[flip]
     t = tri[owner]
     return t[:, 0] + a[:, None] * (t[:, 1] - t[:, 0]) + b[:, None] * (t[:, 2] - t[:, 0])
+
+
+def split_shells(points: np.ndarray, faces: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """A mesh's connected shells (vertices, faces re-indexed), largest first: the bones of a file that holds
+    several (STAPLE's ``calcn``: the calcaneus, the fused mid-foot with the first metatarsals, the others)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    points, faces = np.asarray(points, dtype=float), np.asarray(faces)
+    n = len(points)
+    edges = np.vstack([faces[:, [0, 1]], faces[:, [1, 2]]])
+    _, label = connected_components(coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n)),
+                                    directed=False)
+    shells = []
+    for index in np.argsort(-np.bincount(label), kind="stable"):
+        keep = label == index
+        if not keep.any() or not keep[faces].any():
+            continue                                              # an unreferenced vertex
+        remap = np.cumsum(keep) - 1
+        shells.append((points[keep], remap[faces[keep[faces[:, 0]]]]))
+    return shells
 
 
 @dataclass(frozen=True, eq=False)

@@ -536,16 +536,24 @@ def foot_landmarks(talus: np.ndarray, calcaneus: np.ndarray | None = None, side:
     """Foot (§4.4, Fig. 17): the upper ankle joint cylinder (axis, radius, centre) from the talar trochlea; the
     hind-foot contact point (lowest calcaneus point); with the fore-foot bones (``forefoot``, or a calcaneus
     surface that carries the midfoot and metatarsals, as STAPLE's ``calcn``), the medial and lateral fore-foot
-    contact points: the lowest points of the front quarter of the foot, medial and lateral of its long axis.
+    contact points: the lowest points of the front quarter of the foot, medial and lateral of its long axis;
+    with a calcaneus on its own, the axis between hind and mid foot (item 3, :func:`chopart_landmarks`).
     Frame: origin at the centre of the ankle axis, z along it (laterally), x forward in the plane of z and the
-    vertical.  The Chopart and Lisfranc axes (items 3–4) need the tarsal bones one by one; they are not
-    extracted."""
+    vertical.  The axis between mid and fore foot (Lisfranc, item 4) needs the cuneiforms and metatarsal bases
+    one by one, which segmented feet fuse; it is not extracted."""
     M = orientation_matrix(orientation)
     lateral = np.array([0.0, 1.0 if side == "L" else -1.0, 0.0])
     t = _clean(talus, "talus") @ M.T
     landmarks = ankle_cylinder(t, lateral, from_talus=True)
+    z = landmarks["ankle_axis"].value
+    x = _foot_forward(z)
     bones = [b for b in (calcaneus, forefoot) if b is not None]
     if calcaneus is not None:
+        heel_bone = _clean(calcaneus, "calcaneus") @ M.T
+        # a calcaneus alone ends 1–4 cm in front of the ankle centre; one that carries the midfoot, 10 cm or more
+        if (heel_bone @ x).max() - landmarks["ankle_centre"].value @ x < 0.06:
+            midfoot = None if forefoot is None else _clean(forefoot, "fore-foot bone") @ M.T
+            landmarks.update(_chopart(t, heel_bone, landmarks["ankle_centre"].value, x, z, midfoot))
         foot = np.vstack([_clean(b, "foot bone") for b in bones]) @ M.T
         forward = foot[:, 0]
         length = np.ptp(forward)
@@ -567,12 +575,70 @@ def foot_landmarks(talus: np.ndarray, calcaneus: np.ndarray | None = None, side:
                 q = front[part]
                 if len(q):
                     landmarks[name] = _point(q[np.argmin(q[:, 2])], 0.003, method="lowest fore-foot point")
-    z = landmarks["ankle_axis"].value
-    x = unit(np.cross(np.array([0.0, 0.0, 1.0]), z) * (-1.0 if side == "L" else 1.0))
-    if x[0] < 0:
-        x = -x
     frame = np.column_stack([x, np.cross(z, x), z])
     return _finish("foot", landmarks, M, frame, landmarks["ankle_centre"].value)
+
+
+def _foot_forward(ankle_axis: np.ndarray) -> np.ndarray:
+    """The foot's forward direction (patient axes): horizontal, normal to the ankle axis, pointing anteriorly."""
+    x = unit(np.cross(np.array([0.0, 0.0, 1.0]), ankle_axis))
+    return x if x[0] >= 0 else -x
+
+
+def chopart_landmarks(talus: np.ndarray, calcaneus: np.ndarray, forefoot: np.ndarray | None = None, side: str = "R",
+                      orientation: str = "RAS") -> dict[str, np.ndarray]:
+    """The talonavicular and calcaneocuboid joint centres and the axis between hind and mid foot (source frame,
+    m), by the definition of :func:`foot_landmarks` (ankle cylinder on the talus, then :func:`_chopart`): the
+    phantom's truth on its bone surfaces."""
+    M = orientation_matrix(orientation)
+    t = _clean(talus, "talus") @ M.T
+    ankle = ankle_cylinder(t, np.array([0.0, 1.0 if side == "L" else -1.0, 0.0]), from_talus=True)
+    z = ankle["ankle_axis"].value
+    midfoot = None if forefoot is None else _clean(forefoot, "fore-foot bone") @ M.T
+    marks = _chopart(t, _clean(calcaneus, "calcaneus") @ M.T, ankle["ankle_centre"].value, _foot_forward(z), z,
+                     midfoot)
+    return {k: M.T @ v.value for k, v in marks.items() if v.kind != "length"}
+
+
+def _chopart(talus: np.ndarray, calcaneus: np.ndarray, ankle_centre: np.ndarray, forward: np.ndarray,
+             lateral: np.ndarray, midfoot: np.ndarray | None = None) -> dict:
+    """The transverse tarsal (Chopart) joint line, between hind and mid foot (§4.4 item 3), in patient axes.
+
+    Talonavicular joint: a robust sphere on the front 12 mm of the talus (along the foot's forward direction,
+    normal to the ankle axis), the talar head; its articular pole, the sphere's point on the neck line from the
+    ankle centre, is the joint centre.  Calcaneocuboid joint: the centre of the calcaneus's anterior facet, the
+    soft-weighted tip (:func:`_tip`, 3 mm) of the calcaneus forward, and with the mid-foot bones (``midfoot``)
+    the middle of the joint space in front of it (the tip and the soft-nearest mid-foot point, 1 mm): a
+    segmentation that erodes both facets keeps the middle.  The axis runs from the first to the second, pointing
+    laterally (and, in a normal foot, backwards and down: the joint line's obliquity).  On the phantom (seeds
+    0–9) the middle of the joint space is 1.6 / 2.4 mm (mean / max) from its truth against 2.3 / 2.8 mm for the
+    tip, whose segmented facet lies 2 mm behind the bone's; the same middle for the talar head's pole does worse
+    (1.1 / 2.2 mm against 1.0 / 1.8 mm)."""
+    h = talus @ forward
+    head = fit_sphere(talus[h > h.max() - 0.012])
+    if not 0.008 < head.radius < 0.03:
+        raise MobileBodyError(f"talar head: no sphere of plausible radius (8–30 mm) on the front of the talus "
+                              f"(fitted {head.radius * 1000:.1f} mm)")
+    talonavicular = head.centre + head.radius * unit(head.centre - ankle_centre)
+    calcaneocuboid = _tip(calcaneus, forward, 0.003)
+    cc_method = "anterior tip of the calcaneus"
+    if midfoot is not None and len(midfoot):
+        distance = np.linalg.norm(midfoot - calcaneocuboid, axis=1)
+        weight = np.exp(-(distance - distance.min()) / 0.001)
+        if distance.min() < 0.015:                  # the cuboid faces the calcaneus across the joint
+            calcaneocuboid = 0.5 * (calcaneocuboid + (weight[:, None] * midfoot).sum(axis=0) / weight.sum())
+            cc_method = "middle of the calcaneocuboid joint space"
+    line = calcaneocuboid - talonavicular
+    sd_head = float(np.linalg.norm(head.centre_std)) + 0.0005
+    sd = np.hypot(sd_head + head.radius_std, 0.002) / max(float(np.linalg.norm(line)), 0.01)
+    method = "talonavicular to calcaneocuboid joint centre"
+    return {"talar_head_centre": _point(head.centre, sd_head, head.rms, "robust sphere (talar head)"),
+            "talar_head_radius": Landmark("length", np.array(head.radius), head.radius_std, head.rms),
+            "talonavicular_centre": _point(talonavicular, sd_head + head.radius_std, head.rms,
+                                           "articular pole of the talar head"),
+            "calcaneocuboid_centre": _point(calcaneocuboid, 0.002, method=cc_method),
+            "chopart_axis": _axis(line * np.sign(line @ lateral), 0.5 * (talonavicular + calcaneocuboid), sd,
+                                  method=method)}
 
 
 def extract_landmarks(surfaces: dict, side: str = "R", orientation: str = "RAS") -> dict[str, BoneLandmarks]:

@@ -18,10 +18,11 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputFileError
-from ..io.surfaces import SLICE_SUFFIXES, SURFACE_SUFFIXES, read_bone_folder, read_image_stack, read_surface
+from ..io.surfaces import (SLICE_SUFFIXES, SURFACE_SUFFIXES, read_bone_folder, read_image_stack, read_surface,
+                           split_shells)
 from .landmarks import BoneLandmarks, extract_landmarks
 
-__all__ = ["MriSource", "load_mri_source", "DEFAULT_ORIENTATION"]
+__all__ = ["MriSource", "load_mri_source", "split_calcaneus", "DEFAULT_ORIENTATION"]
 
 DEFAULT_ORIENTATION = "RAS"
 
@@ -84,13 +85,41 @@ def load_mri_source(source: str | Path, orientation: str | None = None, side: st
         surfaces = {k: v for k, v in segmentation.surfaces.items() if k != "other"}
         return MriSource(path, "image stack", code, _extract(path, surfaces, side, code), surfaces, segmentation)
     if path.is_dir():
-        surfaces = {name: s.points for name, s in read_bone_folder(path, unit=unit).items()}
+        surfaces = _split_foot(read_bone_folder(path, unit=unit))
         return MriSource(path, "surface folder", code, _extract(path, surfaces, side, code), surfaces)
     if suffix in SURFACE_SUFFIXES:
         surfaces = {path.stem: read_surface(path, unit=unit).points}
         return MriSource(path, "surface", code, _extract(path, surfaces, side, code), surfaces)
     raise InputFileError(path, f"not an MRI source (image stack, surface file or folder, landmarks.json); "
                                f"suffix {suffix!r}")
+
+
+def split_calcaneus(points: np.ndarray, faces: np.ndarray, talus: np.ndarray):
+    """A foot mesh of several shells (STAPLE's ``calcn``) as the calcaneus, the shell whose centroid lies nearest
+    the talus's (it sits under it; the mid-foot block is larger), and the other shells: ``(calcaneus, others)``,
+    each shell ``(vertices, faces)``; ``None`` for a single shell."""
+    shells = split_shells(points, faces)
+    if len(shells) < 2:
+        return None
+    centre = np.asarray(talus, dtype=float).mean(axis=0)
+    nearest = int(np.argmin([np.linalg.norm(v.mean(axis=0) - centre) for v, _ in shells]))
+    return shells[nearest], [shell for i, shell in enumerate(shells) if i != nearest]
+
+
+def _split_foot(bones: dict) -> dict:
+    """Surface points by bone name; a multi-shell calcaneus mesh next to a talus splits into ``calcaneus`` and
+    ``forefoot`` (:func:`split_calcaneus`), so that the Chopart joint line can be found between them."""
+    surfaces = {name: s.points for name, s in bones.items()}
+    talus = next((s.points for name, s in bones.items() if name.lower().startswith("talus")), None)
+    heel = next((name for name in bones if name.lower().startswith(("calcn", "calcaneus"))), None)
+    if talus is None or heel is None or bones[heel].faces is None or any(
+            name.lower().startswith("forefoot") for name in bones):
+        return surfaces
+    split = split_calcaneus(bones[heel].points, bones[heel].faces, talus)
+    if split is not None:
+        surfaces[heel] = split[0][0]
+        surfaces["forefoot" + heel[len(heel.rstrip("_lrLR")):]] = np.vstack([v for v, _ in split[1]])
+    return surfaces
 
 
 def _extract(path: Path, surfaces: dict, side: str, orientation: str) -> dict[str, BoneLandmarks]:

@@ -21,8 +21,9 @@ from ..errors import InputFileError
 from ..io.surfaces import sample_surface
 from ..kinematics.frames import rot_x, rot_z, unit
 from ..kinematics.pig import _SIGNS, _angle, clinical_to_rotation
-from ..mri.landmarks import spine_landmarks
+from ..mri.landmarks import chopart_landmarks, spine_landmarks
 from ..mri.registration import rigid_transform, rotation_between
+from ..mri.sources import split_calcaneus
 from .lab import _axis_rotation, coupled_knee_angles
 
 __all__ = ["MriPhantom", "mri_phantom", "load_icl_bone", "voxelise", "ICL_REFERENCE", "KNEE_SCAN_BONES"]
@@ -280,6 +281,13 @@ def mri_phantom(session, *, spacing=(0.002, 0.002, 0.004), bones=("pelvis", "fem
         # mesh bends, put a flat crest's tip up to 6 mm off): where the placement's iteration stops short of the
         # marker targets, the bone's own spine is the truth (the marker then sits off it, as palpation errs)
         landmarks.update(spine_landmarks(sample_surface(*meshes["pelvis"], spacing=0.0005), PHANTOM_ORIENTATION))
+    if "talus_r" in meshes and "calcn_r" in meshes:
+        # the Chopart joint line by its definition on the placed bones' surfaces (area samples, as the spines)
+        calcaneus, others = split_calcaneus(*meshes["calcn_r"], meshes["talus_r"][0])
+        landmarks.update(chopart_landmarks(sample_surface(*meshes["talus_r"], spacing=0.0005),
+                                           sample_surface(*calcaneus, spacing=0.0005),
+                                           np.vstack([sample_surface(*shell, spacing=0.0005) for shell in others]),
+                                           "R", PHANTOM_ORIENTATION))
     return MriPhantom(image=image, spacing=spacing, origin=origin, T_lab_mri=T_lab_mri, landmarks=landmarks,
                       masks=masks, meshes=meshes)
 

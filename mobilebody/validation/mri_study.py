@@ -86,9 +86,12 @@ def mri_fusion_study(data: Path, progress: Callable[[str], None]):
     pairs = (("femur", "femoral_head_centre", "RHJC"), ("femur", "femoral_head_centre_superquadric", "RHJC"),
              ("pelvis", "RHJC", "RHJC"), ("pelvis", "LHJC", "LHJC"), ("femur", "condyle_centre", "RKJC"),
              ("foot", "ankle_centre", "RAJC"), ("pelvis", "RASIS", "RASIS"), ("pelvis", "LASIS", "LASIS"),
-             ("pelvis", "RPSIS", "RPSIS"), ("pelvis", "LPSIS", "LPSIS"))
+             ("pelvis", "RPSIS", "RPSIS"), ("pelvis", "LPSIS", "LPSIS"),
+             ("foot", "talonavicular_centre", "talonavicular_centre"),
+             ("foot", "calcaneocuboid_centre", "calcaneocuboid_centre"))
     landmark_errors = {f"{b}.{k}": [] for b, k, _ in pairs}
-    landmark_errors.update({"femur.knee_axis (deg)": [], "foot.ankle_axis (deg)": [], "femur length": []})
+    landmark_errors.update({"femur.knee_axis (deg)": [], "foot.ankle_axis (deg)": [], "foot.chopart_axis (deg)": [],
+                            "femur length": []})
     fusion_rows = {name: [] for name in ("Plug-in-Gait", "MobileBody", "MobileBody + MRI", FLEXED)}
     coupling_errors = {"extended scan ab/adduction (deg)": [], "extended scan rotation (deg)": [],
                        "ab/adduction slope (deg/deg)": [], "rotation slope (deg/deg)": []}
@@ -107,8 +110,9 @@ def mri_fusion_study(data: Path, progress: Callable[[str], None]):
             landmark_errors[f"{b}.{k}"].append(1000 * np.linalg.norm(landmarks[b].landmarks[k].value - truth[t]))
         landmark_errors["femur.knee_axis (deg)"].append(_angle(landmarks["femur"].landmarks["knee_axis"].value,
                                                                truth["knee_axis"]))
-        landmark_errors["foot.ankle_axis (deg)"].append(_angle(landmarks["foot"].landmarks["ankle_axis"].value,
-                                                               truth["ankle_axis"]))
+        for axis in ("ankle_axis", "chopart_axis"):
+            landmark_errors[f"foot.{axis} (deg)"].append(_angle(landmarks["foot"].landmarks[axis].value,
+                                                                truth[axis]))
         landmark_errors["femur length"].append(1000 * abs(float(landmarks["femur"].landmarks["femur_length"].value)
                                                           - truth["femur_length"]))
         progress(f"synthetic subject {seed}: models")

@@ -96,12 +96,15 @@ def landmark_figures(source) -> dict:
     from ..mri.landmarks import orientation_matrix
 
     M = orientation_matrix(source.orientation)
-    names = {"femur": "femur", "pelvis": "pelvis", "tibia": "tibia", "foot": "talus"}
+    names = {"femur": ("femur",), "pelvis": ("pelvis",), "tibia": ("tibia",),
+             "foot": ("talus", "calcn", "calcaneus", "forefoot")}
     figures = {}
     for bone, marks in source.landmarks.items():
-        points = next((v for k, v in source.surfaces.items() if k.lower().startswith(names[bone])), None)
-        if points is None:
+        parts = [v for k, v in source.surfaces.items() if k.lower().startswith(names[bone])]
+        if not parts:
             continue
+        # the foot's landmarks (contacts, Chopart) lie on all its bones; other bones show their first surface
+        points = np.vstack(parts) if bone == "foot" else parts[0]
         figures[f"{bone}_landmarks"] = bone_landmarks_figure(points, marks, M, f"{bone}: functional landmarks "
                                                              f"(paper §4, {source.path.name})")
         if bone == "femur":

@@ -303,6 +303,7 @@ def test_knee_axis_turn_that_breaks_the_closure_is_rejected():
     assert "Raxis_turns_note" not in plain.model and abs(plain.model["Raxis_turns_deg"][0]) > 0.5
     assert "rejected" in wrong.model["Raxis_turns_note"], wrong.model
     assert wrong.model["Raxis_turns_deg"][0] == 0.0
+    assert wrong.model["Raxis_turns_sd_deg"][0] > plain.model["Raxis_turns_sd_deg"][0]     # trusted less in fusion
     assert wrong.model["Rclosure_out_of_plane_rms_m"] < 0.03
     # the left leg is untouched
     np.testing.assert_allclose(wrong.angles["LKneeAngles"], plain.angles["LKneeAngles"], equal_nan=True)

@@ -26,7 +26,8 @@ Per leg and frame (vectorised over frames):
 7. separate knee and ankle axes: the common axis turned about the tibia-marker line by the median angles the
    trial shows between it and the knee axis and the ankle axis (medial markers of the walk, else of the static
    trial, else Plug-in-Gait's wand axes) — the subject's tibial torsion, which one common axis cannot hold; the
-   knee and ankle centres sit on their own axes.  The reported hip centre is the identified, pelvis-fixed one;
+   knee and ankle centres sit on their own axes (an MRI's tibial torsion corrects the two turns,
+   :func:`mobilebody.mri.fusion.fuse`).  The reported hip centre is the identified, pelvis-fixed one;
    the femur's long axis aims at its projection into the leg plane, so the knee stays revolute;
 8. the knee centre: eq. 28's estimate fused (Gaussian error interpolation) with the closed chain's — the point in
    the leg plane at the femur length from the hip centre and the tibia length from the ankle centre — since the
@@ -303,6 +304,8 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
                                                 f"(common axis {1000 * common:.0f} mm)")
                 turns = (0.0, turns[1])
                 k_axis, k_centre = u, knee
+                if s + "axis_turns_sd_deg" in model:          # the common axis is no better than the wands
+                    model[s + "axis_turns_sd_deg"][0] = float(np.degrees(AXIS_TURN_SD["Plug-in-Gait wands"]))
             u, knee, ankle, ankle_axis = k_axis, k_centre, m[s + "ANK"] - d_ankle[s] * a_axis, a_axis
             model[s + "axis_turns_deg"] = [float(np.degrees(t)) for t in turns]
         if fuse_ankle:

@@ -542,3 +542,37 @@ for name, result in (("MobileBody", plain), ("MobileBody + MRI", fused), ("Mobil
 # falls from 2.8° to 2.5° RMS and the hip rotation from 3.7° to 3.2°. On the report's five, whose marker turns
 # were already within 2°, the segment orientations barely change. The knee's own secondary angles do not change
 # without the flexed scan, because the knee stays revolute.
+#
+# ## 10. The MRI bones in the walk
+#
+# `bone_poses` carries the MRI femur and tibia into the lab with a fitted model: each bone's anatomical frame from
+# its landmarks (femur: condyle centre to head centre, condyle axis; tibia: ankle centre to condyle centre,
+# plateau axis) is laid onto the model's segment frame at its distal joint centre. Here the segmented bones
+# follow the fused model (with the flexed-scan coupling) through one stride, seen from the right, with the true
+# joint centres for comparison.
+
+# %%
+from mobilebody.mri.registration import bone_poses
+
+poses = bone_poses(lm, coupled, "R", PHANTOM_ORIENTATION)
+stride = np.flatnonzero((time >= time[0] + 0.2) & (time <= time[0] + 1.3))
+fig, ax = plt.subplots(figsize=(9, 4.5))
+for k, frame in enumerate(stride[::22]):
+    for bone, colour in (("femur", "tab:blue"), ("tibia", "tab:green")):
+        R, t = poses[bone]
+        points = seg.surfaces[bone][::15] @ R[frame].T + t[frame]
+        ax.plot(points[:, 0], points[:, 2], ".", ms=0.6, color=colour, alpha=0.5)
+    for centre in ("RHJC", "RKJC", "RAJC"):
+        ax.plot(*session.truth[centre][frame, [0, 2]], "k+", ms=8)
+ax.set_aspect("equal")
+ax.set_xlabel("lab X, walking direction (m)")
+ax.set_ylabel("lab Z (m)")
+ax.set_title("segmented femur (blue) and tibia (green) carried by the fused model; true joint centres (+)",
+             fontsize=9)
+fig.tight_layout()
+
+# %% [markdown]
+# Registered onto the true segment frames instead of a model's, the bones land within the landmarks' own errors
+# (femoral head 0.3 mm, tibial condyles 1.7 mm off the true joint centres, orientation within 1°; tested in
+# `tests/test_mri.py`). With the fused model they carry its errors: the segment orientations are 2–3° off and
+# the knee centre a few millimetres.

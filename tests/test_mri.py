@@ -230,6 +230,40 @@ def test_tibial_torsion_fusion_brings_the_axes_nearer_the_truth(phantom_case, fl
     assert np.degrees(tibia[1]) < np.degrees(tibia[0]) - 0.5
 
 
+def test_bone_poses_carry_the_mri_bones_with_the_segment_frames(phantom_case):
+    """Registered onto the true segment frames and joint centres, the MRI femur and tibia move as the phantom's
+    bones do: their landmarks land on the true joint centres and their orientation is the true one, both up to
+    the landmarks' own errors; with a fitted model they follow its frames."""
+    from types import SimpleNamespace
+
+    from mobilebody.kinematics.footup import footup
+    from mobilebody.kinematics.frames import rotation_angle
+    from mobilebody.mri.registration import bone_poses
+    from mobilebody.synthetic.mri import PHANTOM_ORIENTATION
+
+    session, phantom, _, landmarks, parameters = phantom_case
+    truth, static = session.truth, session.static_truth
+    true_fit = SimpleNamespace(frames={"R femur": truth["R_femur_R"], "R tibia": truth["R_tibia_R"]},
+                               joint_centres={"RKJC": truth["RKJC"], "RAJC": truth["RAJC"]})
+    poses = bone_poses(landmarks, true_fit, "R", PHANTOM_ORIENTATION)
+    T = phantom.T_lab_mri
+    # the far joint centre of each bone (the near one is the anchor): femoral head 0.3 mm, tibial condyles 1.7 mm
+    for bone, owner, name, centre, tolerance in (("femur", "femur", "femoral_head_centre", "RHJC", 0.002),
+                                                 ("tibia", "femur", "condyle_centre", "RKJC", 0.003)):
+        R, t = poses[bone]
+        assert R.shape == (session.walk.n_frames, 3, 3) and t.shape == (session.walk.n_frames, 3)
+        lab = np.einsum("tij,j->ti", R, landmarks[owner].landmarks[name].value) + t
+        assert np.max(np.linalg.norm(lab - truth[centre], axis=1)) < tolerance, bone
+        # the phantom's bone: placed in the scanner from the static trial's first frame, moving with its segment
+        R_static = static[f"R_{bone}_R"][0]
+        R_true = np.einsum("tij,kj,kl->til", truth[f"R_{bone}_R"], R_static, T[:3, :3])
+        assert np.degrees(np.max(rotation_angle(R, R_true))) < 3.0, bone                    # 0.9°, 0.7°
+    fit = footup(session.walk, parameters, static=session.static)
+    R, t = bone_poses(landmarks, fit, "R", PHANTOM_ORIENTATION)["femur"]
+    knee = np.einsum("tij,j->ti", R, landmarks["femur"].landmarks["condyle_centre"].value) + t
+    np.testing.assert_allclose(knee, fit.joint_centres["RKJC"], atol=1e-9)
+
+
 def test_axis_turn_fusion_is_the_weighted_least_squares_solution():
     from mobilebody.mri.fusion import fuse_axis_turns
 

@@ -22,7 +22,7 @@ from ..kinematics.frames import axes, unit
 from ..kinematics.pig import _SIGNS, _angle
 from .landmarks import BoneLandmarks, orientation_matrix
 
-__all__ = ["rigid_transform", "rotation_between", "RigidFit", "icp", "KneeCoupling", "knee_coupling"]
+__all__ = ["rigid_transform", "rotation_between", "RigidFit", "icp", "KneeCoupling", "knee_coupling", "bone_poses"]
 
 
 def rigid_transform(source: np.ndarray, target: np.ndarray, *, scale: bool = False):
@@ -174,3 +174,30 @@ def knee_coupling(extended: dict, flexed: dict, landmarks: dict[str, BoneLandmar
                               f"flexion; at least 15 deg are needed")
     return KneeCoupling(side, a1, a2, (a2[1:] - a1[1:]) / (a2[0] - a1[0]),
                         {"femur": femur_fit.rms, "tibia": tibia_fit.rms})
+
+
+def bone_poses(landmarks: dict[str, BoneLandmarks], result, side: str = "R",
+               orientation: str = "RAS") -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The MRI femur and tibia carried into the lab by a fitted model (paper §4.5: femur and tibia registered
+    through their joint centres and axes): per bone, ``(R (T, 3, 3), t (T, 3))`` with ``p_lab = R p + t`` for a
+    point ``p`` of the source frame (m).
+
+    Each bone's anatomical frame from its landmarks (:func:`_knee_frames`: femur Z from the condyle centre to the
+    head centre, Y the condyle axis; tibia Z from the ankle centre to the condyle centre, Y the plateau axis) is
+    laid onto the model's frame of that segment (``result.frames``, Plug-in-Gait axes) at its distal joint centre
+    (``KJC``, ``AJC``), where the model's segment frames are anchored.  ``result``: a Plug-in-Gait or MobileBody
+    fit of the walk.  Needs the femur, the tibia and an ankle centre (tibia or foot)."""
+    M = orientation_matrix(orientation)
+    if "femur" not in landmarks or "tibia" not in landmarks:
+        raise MobileBodyError("bone poses need the MRI femur and tibia landmarks")
+    shank = landmarks["tibia"] if "ankle_centre" in landmarks["tibia"].landmarks else landmarks.get("foot")
+    if shank is None or "ankle_centre" not in shank.landmarks:
+        raise MobileBodyError("bone poses need the MRI ankle centre (tibia or talus)")
+    ankle = shank.landmarks["ankle_centre"].value
+    F, T_, knee = _knee_frames(landmarks["femur"], landmarks["tibia"], ankle, side, M)
+    out = {}
+    for bone, frame, origin, centre in (("femur", F, knee, side + "KJC"), ("tibia", T_, M @ ankle, side + "AJC")):
+        R_model = result.frames[f"{side} {bone}"]
+        R = R_model @ (frame.T @ M)                                   # source → patient → bone → lab
+        out[bone] = (R, result.joint_centres[centre] - np.einsum("tij,j->ti", R, M.T @ origin))
+    return out

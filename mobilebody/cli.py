@@ -237,11 +237,15 @@ def _run_kinematics(args: argparse.Namespace) -> int:
                       + ", ".join(f"{v * 1000:.1f}" for v in h["fused_m"]) + " mm in the pelvis frame")
             if "axis_turns" in entry:
                 t = entry["axis_turns"]
+                scan = "an unknown knee flexion" if t["scan_knee_flexion_deg"] is None else \
+                    f"{t['scan_knee_flexion_deg']:.0f} deg knee flexion"
+                pose = f"carried to the walk's knee pose by {t['pose_change_deg']:+.1f}" if side in fusion.get(
+                    "knee_coupling", {}) else f"scanned at {scan}, the walk's median is " \
+                    f"{t['walk_knee_flexion_deg']:.0f} deg"
                 print(f"{side} knee/ankle axes: MRI tibial torsion {t['mri_torsion_deg']:+.1f} deg "
-                      f"(σ {t['mri_torsion_sd_deg']:.1f}, carried to the walk's knee pose by "
-                      f"{t['pose_change_deg']:+.1f}), markers {t['motion_deg'][1] - t['motion_deg'][0]:+.1f} deg; "
-                      f"turns fused {t['fused_deg'][0]:+.1f} / {t['fused_deg'][1]:+.1f} deg (markers "
-                      f"{t['motion_deg'][0]:+.1f} / {t['motion_deg'][1]:+.1f})")
+                      f"(σ {t['mri_torsion_sd_deg']:.1f}; {pose}), markers "
+                      f"{t['motion_deg'][1] - t['motion_deg'][0]:+.1f} deg; turns fused {t['fused_deg'][0]:+.1f} / "
+                      f"{t['fused_deg'][1]:+.1f} deg (markers {t['motion_deg'][0]:+.1f} / {t['motion_deg'][1]:+.1f})")
         for side, c in fusion.get("knee_coupling", {}).items():
             ext, slope = c["extended_deg"], c["slope_deg_per_deg"]
             print(f"{side} knee coupling (flexed-knee scan, {c['flexed_deg'][0]:.1f} deg): ab/adduction "

@@ -360,7 +360,9 @@ def test_kinematics_with_mri_fusion(tmp_path, phantom_case, flexed_case, capsys)
             str(tmp_path / "subject.json"), "--model", "mobilebody", "--no-kinetics", "--mri", str(source),
             "--out", str(tmp_path / "out")]
     assert main(args) == 0
+    assert "R knee/ankle axes: MRI tibial torsion" in capsys.readouterr().out
     model = json.loads((tmp_path / "out" / "model.json").read_text())
+    assert model["mri_fusion"]["per_side"]["R"]["axis_turns"]["pose_change_deg"] == 0.0     # no flexed scan
     fused = np.array(model["RHJC_pelvis"])
     assert np.linalg.norm(fused - session.subject.hip_centre[1]) < 0.005
     assert model["RHJC_source"] == "given (MRI fusion)"
@@ -370,7 +372,8 @@ def test_kinematics_with_mri_fusion(tmp_path, phantom_case, flexed_case, capsys)
     flexed = write_phantom(flexed_case[0], tmp_path / "mri_flexed")
     capsys.readouterr()
     assert main(args[:-2] + ["--mri-flexed", str(flexed), "--out", str(tmp_path / "out3")]) == 0
-    assert "R knee coupling (flexed-knee scan, 40.0 deg)" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "R knee coupling (flexed-knee scan, 40.0 deg)" in printed and "carried to the walk's knee pose" in printed
     model = json.loads((tmp_path / "out3" / "model.json").read_text())
     slope = model["mri_fusion"]["knee_coupling"]["R"]["slope_deg_per_deg"]
     c = session.model["coupling"]["R"]

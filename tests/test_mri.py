@@ -515,3 +515,22 @@ def test_knee_coupling_of_a_mirrored_leg_is_the_same(phantom_case, flexed_case):
                          PHANTOM_ORIENTATION)
     np.testing.assert_allclose(left.extended, right.extended, atol=np.radians(0.3))
     np.testing.assert_allclose(left.slope, right.slope, atol=0.01)
+
+
+def test_foot_landmarks_of_a_mirrored_foot_are_mirrored(phantom_case):
+    """The phantom's right foot mirrored through the mid-sagittal plane is a left foot: its ankle cylinder,
+    Chopart joint line and contact points are the mirrored right ones, the axes still pointing laterally."""
+    from mobilebody.mri.landmarks import foot_landmarks
+    from mobilebody.synthetic.mri import PHANTOM_ORIENTATION
+
+    _, _, segmentation, landmarks, _ = phantom_case
+    mirror = np.array([1.0, -1.0, 1.0])                          # scanner Y points left
+    bones = [segmentation.surfaces[b] for b in ("talus", "calcaneus", "forefoot")]
+    left = foot_landmarks(*(b * mirror for b in bones[:2]), "L", PHANTOM_ORIENTATION, bones[2] * mirror).landmarks
+    right = landmarks["foot"].landmarks
+    for name in ("ankle_centre", "talonavicular_centre", "calcaneocuboid_centre", "hindfoot_contact",
+                 "forefoot_medial_contact", "forefoot_lateral_contact"):
+        np.testing.assert_allclose(left[name].value, right[name].value * mirror, atol=2e-4, err_msg=name)
+    for name in ("ankle_axis", "chopart_axis"):
+        np.testing.assert_allclose(left[name].value, right[name].value * mirror, atol=5e-3, err_msg=name)
+        assert left[name].value[1] > 0 > right[name].value[1]                     # lateral: +Y left, −Y right

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from mobilebody.kinematics.frames import (cardan_yxz, cardan_yxz_between, chord, relative, rot_x, rot_y, rot_z,
                                           unwrap_angles)
@@ -38,3 +39,23 @@ def test_unwrap_with_gaps():
     wrapped[100:110, 1] = np.nan
     out = unwrap_angles(wrapped)
     np.testing.assert_allclose(out[~np.isnan(out[:, 1]), 1], t[~np.isnan(wrapped[:, 1])], atol=1e-9)
+
+
+def test_angle_about_is_the_signed_turn_about_an_axis():
+    """A vector turned by a known angle about an axis (Rodrigues, scipy) is that angle away, with the right-hand
+    sign; components along the axis and the vectors' lengths do not matter; frames broadcast."""
+    from scipy.spatial.transform import Rotation
+
+    from mobilebody.kinematics.frames import angle_about
+
+    rng = np.random.default_rng(7)
+    axis = rng.normal(size=(50, 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    angle = rng.uniform(-3.0, 3.0, 50)
+    a = rng.normal(size=(50, 3))
+    b = Rotation.from_rotvec(axis * angle[:, None]).apply(a) * rng.uniform(0.5, 2.0, (50, 1)) \
+        + axis * rng.normal(size=(50, 1))
+    np.testing.assert_allclose(angle_about(a, b, axis), angle, atol=1e-12)
+    np.testing.assert_allclose(angle_about(b, a, axis), -angle, atol=1e-12)
+    x, y, z = np.eye(3)
+    assert float(angle_about(x, y, z)) == pytest.approx(np.pi / 2)

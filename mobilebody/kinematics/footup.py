@@ -51,8 +51,8 @@ from .frames import angle_about, axes, rot_z, unit
 from .pig import (_MIRROR, _SIGNS, ANGLE_NAMES, SIDES, PigParameters, _angle, _bone, _FOOT_BONE_ORIGIN, _markers,
                   _sacrum, clinical_to_rotation, hip_joint_centre_local, pelvis_frame, progression_frame, to_lab)
 
-__all__ = ["FootUpResult", "footup", "centre_transformation", "symmetric_centre", "knee_ankle_axis", "chain_knee_centre",
-           "foot_ankle_centre", "gaussian_fusion", "femur_axis_turn", "REQUIRED"]
+__all__ = ["FootUpResult", "footup", "centre_transformation", "symmetric_centre", "knee_ankle_axis",
+           "chain_knee_centre", "foot_ankle_centre", "gaussian_fusion", "femur_axis_turn", "REQUIRED"]
 
 CLOSURE_PASSES = 4
 HJC_PLAUSIBLE_M = 0.06
@@ -394,7 +394,8 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
                                     "femur_length_error_m": legs[s]["length_error"].tolist()}
                                 for s in SIDES}
     ordered = {name: angles[name] for name in ANGLE_NAMES}
-    joint_axes = {s + name: legs[s][key] for s in SIDES for name, key in (("KneeAxis", "u"), ("AnkleAxis", "ankle_axis"))}
+    joint_axes = {s + name: legs[s][key] for s in SIDES
+                  for name, key in (("KneeAxis", "u"), ("AnkleAxis", "ankle_axis"))}
     return FootUpResult(ordered, points, centres, frames, R_prog, p, model, flags, trial.source, joint_axes)
 
 
@@ -403,7 +404,8 @@ def femur_axis_turn(knee_secondary, flexion: np.ndarray, side: str) -> np.ndarra
     given knee flexions, when the knee's ab/adduction and rotation follow ``knee_secondary`` (a function of
     flexion, as for :func:`footup`)."""
     flexion = np.asarray(flexion, dtype=float)
-    knee = clinical_to_rotation(np.column_stack([flexion, knee_secondary(flexion)]), "Knee", side)  # R_tibia = R_femur K
+    # K with R_tibia = R_femur K
+    knee = clinical_to_rotation(np.column_stack([flexion, knee_secondary(flexion)]), "Knee", side)
     femur_y = knee[:, 1, :]                                   # the femur's Y in tibia coordinates: a row of Kᵀ
     shape = femur_y.shape
     return angle_about(np.broadcast_to([0.0, 1.0, 0.0], shape), femur_y, np.broadcast_to([0.0, 0.0, 1.0], shape))

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["unit", "axes", "chord", "cardan_yxz", "cardan_yxz_between", "rotation_angle", "angle_about", "rot_x", "rot_y", "rot_z", "unwrap_angles", "relative",
-           "to_local", "to_lab"]
+__all__ = ["unit", "axes", "chord", "cardan_yxz", "cardan_yxz_between", "rotation_angle", "angle_about", "rot_x",
+           "rot_y", "rot_z", "unwrap_angles", "relative", "to_local", "to_lab"]
 
 
 def unit(v: np.ndarray) -> np.ndarray:

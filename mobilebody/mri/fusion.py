@@ -240,9 +240,10 @@ def footup_with_mri(trial: Trial, parameters: PigParameters, mri: MriModel, *, s
                     plain=None, **options):
     """The MobileBody model with MRI fusion: a plain fit, then the fused hip centres, femur and tibia lengths and
     knee and ankle axis turns fixed in a second fit (the lengths also place the knee by the closed chain,
-    :func:`~mobilebody.kinematics.footup.chain_knee_centre`); with a flexed-knee scan (``mri.knee_coupling``) the femur follows the knee's coupled
-    ab/adduction and rotation.  Returns the second fit with ``model["mri_fusion"]`` holding the sources and
-    weights.  ``plain``: the plain fit, when already computed with the same options."""
+    :func:`~mobilebody.kinematics.footup.chain_knee_centre`); with a flexed-knee scan (``mri.knee_coupling``)
+    the femur follows the knee's coupled ab/adduction and rotation.  Returns the second fit with
+    ``model["mri_fusion"]`` holding the sources and weights.  ``plain``: the plain fit, when already computed
+    with the same options."""
     from ..kinematics.footup import footup
 
     if plain is None:

@@ -318,6 +318,8 @@ def _run_mri(args: argparse.Namespace) -> int:
                 mark = marks.landmarks[name]
                 print(f"  {bone} {name}: " + ", ".join(f"{v * 1000:.2f}" for v in mark.value)
                       + f" mm (± {mark.uncertainty * 1000:.2f} mm)")
+        for note in marks.extra.get("notes", []):
+            print(f"  {bone}: {note}")
     print(f"wrote {', '.join(written)} to {args.out}")
     return 0
 

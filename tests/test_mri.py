@@ -534,3 +534,26 @@ def test_foot_landmarks_of_a_mirrored_foot_are_mirrored(phantom_case):
     for name in ("ankle_axis", "chopart_axis"):
         np.testing.assert_allclose(left[name].value, right[name].value * mirror, atol=5e-3, err_msg=name)
         assert left[name].value[1] > 0 > right[name].value[1]                     # lateral: +Y left, −Y right
+
+
+def test_a_talus_cut_off_at_the_head_keeps_the_foot_without_a_chopart_line(phantom_case, tmp_path):
+    """A scan that ends in the talar neck: no sphere of a talar head's size fits its front, so the Chopart
+    landmarks are left out with a note (in landmarks.json too), and the ankle cylinder and contacts remain."""
+    import json
+
+    from mobilebody.mri.fusion import landmarks_to_json
+    from mobilebody.mri.landmarks import foot_landmarks
+    from mobilebody.synthetic.mri import PHANTOM_ORIENTATION
+
+    _, _, segmentation, landmarks, _ = phantom_case
+    talus = segmentation.surfaces["talus"]
+    cut = talus[talus[:, 0] < talus[:, 0].max() - 0.015]               # scanner X is anterior
+    foot = foot_landmarks(cut, segmentation.surfaces["calcaneus"], "R", PHANTOM_ORIENTATION,
+                          segmentation.surfaces["forefoot"])
+    assert not {"chopart_axis", "talonavicular_centre", "talar_head_centre"} & set(foot.landmarks)
+    assert "no sphere of plausible radius" in foot.extra["notes"][0]
+    assert np.linalg.norm(foot.landmarks["ankle_centre"].value - landmarks["foot"].landmarks["ankle_centre"].value) \
+        < 0.002 and "forefoot_medial_contact" in foot.landmarks
+    document = json.loads(json.dumps(landmarks_to_json({"foot": foot}, "cut", PHANTOM_ORIENTATION)))
+    assert document["bones"]["foot"]["notes"] == foot.extra["notes"]
+    assert "notes" not in landmarks_to_json(landmarks, "whole", PHANTOM_ORIENTATION)["bones"]["foot"]

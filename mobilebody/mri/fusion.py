@@ -279,6 +279,8 @@ def landmarks_to_json(landmarks: dict[str, BoneLandmarks], source: str, orientat
         frame = None if marks.frame is None else {"axes_columns": np.asarray(marks.frame).tolist(),
                                                   "origin_mm": (np.asarray(marks.origin) * 1000).tolist()}
         bones[bone] = {"landmarks": entries, "frame": frame}
+        if marks.extra.get("notes"):
+            bones[bone]["notes"] = list(marks.extra["notes"])
     return {"source": source, "orientation": orientation, "units": "mm; axes as unit vectors; axis uncertainty in "
             "deg", "bones": bones}
 

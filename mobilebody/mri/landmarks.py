@@ -548,12 +548,18 @@ def foot_landmarks(talus: np.ndarray, calcaneus: np.ndarray | None = None, side:
     z = landmarks["ankle_axis"].value
     x = _foot_forward(z)
     bones = [b for b in (calcaneus, forefoot) if b is not None]
+    notes = []
     if calcaneus is not None:
         heel_bone = _clean(calcaneus, "calcaneus") @ M.T
         # a calcaneus alone ends 1–4 cm in front of the ankle centre; one that carries the midfoot, 10 cm or more
         if (heel_bone @ x).max() - landmarks["ankle_centre"].value @ x < 0.06:
             midfoot = None if forefoot is None else _clean(forefoot, "fore-foot bone") @ M.T
-            landmarks.update(_chopart(t, heel_bone, landmarks["ankle_centre"].value, x, z, midfoot))
+            try:
+                landmarks.update(_chopart(t, heel_bone, landmarks["ankle_centre"].value, x, z, midfoot))
+            except MobileBodyError as error:     # the scan may cut the talar head off: the rest still holds
+                notes.append(f"no Chopart joint line: {error}")
+        else:
+            notes.append("no Chopart joint line: the calcaneus surface carries the mid foot (give it on its own)")
         foot = np.vstack([_clean(b, "foot bone") for b in bones]) @ M.T
         forward = foot[:, 0]
         length = np.ptp(forward)
@@ -576,7 +582,7 @@ def foot_landmarks(talus: np.ndarray, calcaneus: np.ndarray | None = None, side:
                 if len(q):
                     landmarks[name] = _point(q[np.argmin(q[:, 2])], 0.003, method="lowest fore-foot point")
     frame = np.column_stack([x, np.cross(z, x), z])
-    return _finish("foot", landmarks, M, frame, landmarks["ankle_centre"].value)
+    return _finish("foot", landmarks, M, frame, landmarks["ankle_centre"].value, {"notes": notes} if notes else None)
 
 
 def _foot_forward(ankle_axis: np.ndarray) -> np.ndarray:

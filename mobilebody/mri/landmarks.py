@@ -547,20 +547,19 @@ def foot_landmarks(talus: np.ndarray, calcaneus: np.ndarray | None = None, side:
     landmarks = ankle_cylinder(t, lateral, from_talus=True)
     z = landmarks["ankle_axis"].value
     x = _foot_forward(z)
-    bones = [b for b in (calcaneus, forefoot) if b is not None]
     notes = []
     if calcaneus is not None:
         heel_bone = _clean(calcaneus, "calcaneus") @ M.T
+        midfoot = None if forefoot is None else _clean(forefoot, "fore-foot bone") @ M.T
         # a calcaneus alone ends 1–4 cm in front of the ankle centre; one that carries the midfoot, 10 cm or more
         if (heel_bone @ x).max() - landmarks["ankle_centre"].value @ x < 0.06:
-            midfoot = None if forefoot is None else _clean(forefoot, "fore-foot bone") @ M.T
             try:
                 landmarks.update(_chopart(t, heel_bone, landmarks["ankle_centre"].value, x, z, midfoot))
             except MobileBodyError as error:     # the scan may cut the talar head off: the rest still holds
                 notes.append(f"no Chopart joint line: {error}")
         else:
             notes.append("no Chopart joint line: the calcaneus surface carries the mid foot (give it on its own)")
-        foot = np.vstack([_clean(b, "foot bone") for b in bones]) @ M.T
+        foot = heel_bone if midfoot is None else np.vstack([heel_bone, midfoot])
         forward = foot[:, 0]
         length = np.ptp(forward)
         heel = foot[forward < forward.min() + 0.3 * min(length, 0.09)]

@@ -33,10 +33,10 @@ import numpy as np
 from ..errors import InputFileError, MobileBodyError
 from ..kinematics.footup import femur_axis_turn, gaussian_fusion
 from ..kinematics.frames import angle_about, unit
-from ..kinematics.pig import _SIGNS, SIDES, PigParameters, _angle, _sacrum, pelvis_frame
+from ..kinematics.pig import SIDES, PigParameters, _sacrum, pelvis_frame
 from ..trial import Trial
 from .landmarks import BoneLandmarks, orientation_matrix
-from .registration import _knee_frames
+from .registration import _scan_frames
 
 __all__ = ["MriModel", "mri_model", "fuse", "fuse_axis_turns", "tibial_torsion", "torsion_pose_change",
            "gaussian_fusion", "footup_with_mri", "read_landmarks_json", "landmarks_to_json", "SKIN_ASIS", "SKIN_PSIS",
@@ -129,8 +129,7 @@ def mri_model(landmarks: dict[str, BoneLandmarks], static: Trial | None = None,
                 tibia = landmarks.get("tibia")
                 flexion = None
                 if tibia is not None and "knee_axis" in tibia.landmarks:
-                    F, T_, _ = _knee_frames(femur, tibia, ankle.value, side, M)
-                    flexion = float(_angle(F[None], T_[None], _SIGNS["Knee"][side])[0, 0])
+                    flexion = float(_scan_frames(landmarks, side, M, "the scan's knee flexion")[4][0])
                 model.shank_axes[side] = {
                     "knee_centre": M @ knee.value, "knee_axis": M @ femur.landmarks["knee_axis"].value,
                     "ankle_centre": M @ ankle.value, "ankle_axis": M @ axis.value,

@@ -593,16 +593,13 @@ def _foot_forward(ankle_axis: np.ndarray) -> np.ndarray:
 def chopart_landmarks(talus: np.ndarray, calcaneus: np.ndarray, forefoot: np.ndarray | None = None, side: str = "R",
                       orientation: str = "RAS") -> dict[str, np.ndarray]:
     """The talonavicular and calcaneocuboid joint centres and the axis between hind and mid foot (source frame,
-    m), by the definition of :func:`foot_landmarks` (ankle cylinder on the talus, then :func:`_chopart`): the
-    phantom's truth on its bone surfaces."""
-    M = orientation_matrix(orientation)
-    t = _clean(talus, "talus") @ M.T
-    ankle = ankle_cylinder(t, np.array([0.0, 1.0 if side == "L" else -1.0, 0.0]), from_talus=True)
-    z = ankle["ankle_axis"].value
-    midfoot = None if forefoot is None else _clean(forefoot, "fore-foot bone") @ M.T
-    marks = _chopart(t, _clean(calcaneus, "calcaneus") @ M.T, ankle["ankle_centre"].value, _foot_forward(z), z,
-                     midfoot)
-    return {k: M.T @ v.value for k, v in marks.items() if v.kind != "length"}
+    m), as :func:`foot_landmarks` finds them: the phantom's truth on its bone surfaces.  Raises where it finds
+    none."""
+    foot = foot_landmarks(talus, calcaneus, side, orientation, forefoot)
+    if "chopart_axis" not in foot.landmarks:
+        raise MobileBodyError("; ".join(foot.extra.get("notes", ["no Chopart joint line"])))
+    return {k: foot.landmarks[k].value for k in ("talar_head_centre", "talonavicular_centre",
+                                                  "calcaneocuboid_centre", "chopart_axis")}
 
 
 def _chopart(talus: np.ndarray, calcaneus: np.ndarray, ankle_centre: np.ndarray, forward: np.ndarray,

@@ -118,6 +118,20 @@ def _knee_frames(femur: BoneLandmarks, tibia: BoneLandmarks, ankle_centre: np.nd
     return frames[0], frames[1], knee
 
 
+def _scan_frames(landmarks: dict[str, BoneLandmarks], side: str, M: np.ndarray, what: str):
+    """A scan's femur and tibia frames (:func:`_knee_frames`), condyle and ankle centres (patient axes) and the
+    knee's angles (flexion, ab/adduction, rotation, rad) between the frames; ``what`` names the caller in the
+    errors for missing landmarks."""
+    if "femur" not in landmarks or "tibia" not in landmarks:
+        raise MobileBodyError(f"{what} needs the scan's femur and tibia landmarks")
+    shank = landmarks["tibia"] if "ankle_centre" in landmarks["tibia"].landmarks else landmarks.get("foot")
+    if shank is None or "ankle_centre" not in shank.landmarks:
+        raise MobileBodyError(f"{what} needs the scan's ankle centre (tibia or talus)")
+    ankle = shank.landmarks["ankle_centre"].value
+    F, T, knee = _knee_frames(landmarks["femur"], landmarks["tibia"], ankle, side, M)
+    return F, T, knee, M @ ankle, _angle(F[None], T[None], _SIGNS["Knee"][side])[0]
+
+
 def knee_coupling(extended: dict, flexed: dict, landmarks: dict[str, BoneLandmarks], side: str = "R",
                   orientation: str = "RAS") -> KneeCoupling:
     """The knee's coupled secondary motion from two scans of one leg.
@@ -143,15 +157,9 @@ def knee_coupling(extended: dict, flexed: dict, landmarks: dict[str, BoneLandmar
                                   f"(have {sorted(surfaces)})")
         return np.asarray(surfaces[keys[0]], dtype=float) @ M.T
 
-    if "femur" not in landmarks or "tibia" not in landmarks:
-        raise MobileBodyError("knee coupling needs the extended scan's femur and tibia landmarks")
-    shank = landmarks["tibia"] if "ankle_centre" in landmarks["tibia"].landmarks else landmarks.get("foot")
-    if shank is None or "ankle_centre" not in shank.landmarks:
-        raise MobileBodyError("knee coupling needs the extended scan's ankle centre (tibia or talus)")
+    F1, T1, knee, _, a1 = _scan_frames(landmarks, side, M, "knee coupling (extended scan)")
     femur_1, femur_2 = bone(extended, "femur", "extended"), bone(flexed, "femur", "flexed")
     tibia_1, tibia_2 = bone(extended, "tibia", "extended"), bone(flexed, "tibia", "flexed")
-    F1, T1, knee = _knee_frames(landmarks["femur"], landmarks["tibia"], shank.landmarks["ankle_centre"].value,
-                                side, M)
     # femur: start from the two scans' femur frames (patient axes), refine on the surfaces
     f1 = landmarks["femur"]
     f2 = femur_landmarks(femur_2 @ M, side, orientation)
@@ -166,9 +174,7 @@ def knee_coupling(extended: dict, flexed: dict, landmarks: dict[str, BoneLandmar
     R0 = rotation_between(axis_2, axis_1)
     tibia_fit = icp(tibia_2, tibia_1, R0, knee - R0 @ knee)
     T2 = tibia_fit.R.T @ T1                                          # the flexed tibia's frame
-    signs = _SIGNS["Knee"][side]
-    a1 = _angle(F1[None], T1[None], signs)[0]
-    a2 = _angle(F1[None], T2[None], signs)[0]
+    a2 = _angle(F1[None], T2[None], _SIGNS["Knee"][side])[0]
     if abs(a2[0] - a1[0]) < np.radians(15):
         raise MobileBodyError(f"knee coupling: the scans differ by {np.degrees(a2[0] - a1[0]):.1f} deg of knee "
                               f"flexion; at least 15 deg are needed")
@@ -188,15 +194,9 @@ def bone_poses(landmarks: dict[str, BoneLandmarks], result, side: str = "R",
     (``KJC``, ``AJC``), where the model's segment frames are anchored.  ``result``: a Plug-in-Gait or MobileBody
     fit of the walk.  Needs the femur, the tibia and an ankle centre (tibia or foot)."""
     M = orientation_matrix(orientation)
-    if "femur" not in landmarks or "tibia" not in landmarks:
-        raise MobileBodyError("bone poses need the MRI femur and tibia landmarks")
-    shank = landmarks["tibia"] if "ankle_centre" in landmarks["tibia"].landmarks else landmarks.get("foot")
-    if shank is None or "ankle_centre" not in shank.landmarks:
-        raise MobileBodyError("bone poses need the MRI ankle centre (tibia or talus)")
-    ankle = shank.landmarks["ankle_centre"].value
-    F, T_, knee = _knee_frames(landmarks["femur"], landmarks["tibia"], ankle, side, M)
+    F, T_, knee, ankle, _ = _scan_frames(landmarks, side, M, "bone poses")
     out = {}
-    for bone, frame, origin, centre in (("femur", F, knee, side + "KJC"), ("tibia", T_, M @ ankle, side + "AJC")):
+    for bone, frame, origin, centre in (("femur", F, knee, side + "KJC"), ("tibia", T_, ankle, side + "AJC")):
         R_model = result.frames[f"{side} {bone}"]
         R = R_model @ (frame.T @ M)                                   # source → patient → bone → lab
         out[bone] = (R, result.joint_centres[centre] - np.einsum("tij,j->ti", R, M.T @ origin))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -118,6 +120,35 @@ def test_segmentation_recovers_the_bone_surfaces(phantom_case):
         assert np.median(distance) < 0.0008 and np.percentile(distance, 95) < 0.0022, bone  # 2 × 2 × 4 mm voxels
 
 
+def test_segmented_surfaces_are_unbiased_in_every_direction(phantom_case):
+    """The sub-voxel edges sit at the marrow–cortex step's half level: at the mask's threshold (between marrow
+    and soft tissue) the bones came out 0.35–0.55 mm too small sideways and 0.95–1.3 mm up and down; now
+    0.12–0.26 mm sideways and 0.5–0.77 mm across the 4 mm slices, where the darkest sample across the cortex is a
+    partial volume and the level a little high."""
+    from scipy.spatial import cKDTree
+
+    from mobilebody.io.surfaces import sample_surface
+
+    _, phantom, segmentation, _, _ = phantom_case
+    for bone, mesh in (("femur", "femur_r"), ("tibia", "tibia_r"), ("talus", "talus_r"), ("pelvis", "pelvis")):
+        vertices, faces = phantom.meshes[mesh]
+        tri = vertices[faces]
+        normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        outward = np.sign(np.einsum("fi,fi->", tri.mean(axis=1), normal))        # sign of the enclosed volume
+        normal = outward * normal / np.linalg.norm(normal, axis=1)[:, None]
+        # the nearest point of the surface (dense area samples) and the normal of the face it lies on
+        dense = sample_surface(vertices, faces, spacing=0.0003)
+        _, owner = cKDTree(tri.mean(axis=1)).query(dense)
+        points = segmentation.surfaces[bone]
+        _, nearest = cKDTree(dense).query(points)
+        normal = normal[owner[nearest]]
+        signed = np.einsum("ni,ni->n", points - dense[nearest], normal)           # + outside the bone
+        up = normal[:, 2]
+        for faces_looking, chosen, bound in (("up", up > 0.7, 0.00085), ("down", up < -0.7, 0.00085),
+                                             ("sideways", np.abs(up) < 0.3, 0.0003)):
+            assert chosen.sum() > 100 and abs(np.mean(signed[chosen])) < bound, (bone, faces_looking)
+
+
 def test_phantom_pelvis_is_not_folded(phantom_case):
     """The placement's shifts (up to 33 mm) must not turn faces inside out: a folded mesh voxelises into crossed
     slivers that are no bone (5 % of the faces were folded before the fades were lengthened)."""
@@ -140,21 +171,21 @@ def test_phantom_landmarks_against_truth(phantom_case):
     _, phantom, _, landmarks, _ = phantom_case
     truth = phantom.landmarks
     femur, pelvis, foot = (landmarks[b].landmarks for b in ("femur", "pelvis", "foot"))
-    assert np.linalg.norm(femur["femoral_head_centre"].value - truth["RHJC"]) < 0.001     # measured 0.25 mm
-    assert np.linalg.norm(femur["condyle_centre"].value - truth["RKJC"]) < 0.002          # 0.44 mm
-    assert np.linalg.norm(foot["ankle_centre"].value - truth["RAJC"]) < 0.0025            # 1.6 mm
-    assert np.linalg.norm(pelvis["RHJC"].value - truth["RHJC"]) < 0.003                   # 0.6 mm (acetabulum)
+    assert np.linalg.norm(femur["femoral_head_centre"].value - truth["RHJC"]) < 0.001     # measured 0.30 mm
+    assert np.linalg.norm(femur["condyle_centre"].value - truth["RKJC"]) < 0.002          # 1.05 mm
+    assert np.linalg.norm(foot["ankle_centre"].value - truth["RAJC"]) < 0.002             # 1.26 mm
+    assert np.linalg.norm(pelvis["RHJC"].value - truth["RHJC"]) < 0.003                   # 0.63 mm (acetabulum)
     assert np.linalg.norm(pelvis["LHJC"].value - truth["LHJC"]) < 0.003
     assert _angle(femur["knee_axis"].value, truth["knee_axis"]) < 3.0                     # 2.2°
     assert float(femur["femur_length"].value) == pytest.approx(truth["femur_length"], abs=0.002)
     for name in ("RASIS", "LASIS"):
-        assert np.linalg.norm(pelvis[name].value - truth[name]) < 0.002, name             # 0.6 / 1.3 mm
+        assert np.linalg.norm(pelvis[name].value - truth[name]) < 0.002, name             # 0.5 / 1.2 mm
     for name in ("RPSIS", "LPSIS"):      # a broad flat prominence: the short-fall noted in issue 10
-        assert np.linalg.norm(pelvis[name].value - truth[name]) < 0.006, name             # 2.2 / 3.6 mm
+        assert np.linalg.norm(pelvis[name].value - truth[name]) < 0.006, name             # 2.7 / 3.5 mm
     # the Chopart joint line against the same definition on the phantom's bone surfaces
-    assert np.linalg.norm(foot["talonavicular_centre"].value - truth["talonavicular_centre"]) < 0.002   # 0.6 mm
-    assert np.linalg.norm(foot["calcaneocuboid_centre"].value - truth["calcaneocuboid_centre"]) < 0.0025  # 1.3 mm
-    assert _angle(foot["chopart_axis"].value, truth["chopart_axis"]) < 4.0                # 1.1°
+    assert np.linalg.norm(foot["talonavicular_centre"].value - truth["talonavicular_centre"]) < 0.002   # 1.0 mm
+    assert np.linalg.norm(foot["calcaneocuboid_centre"].value - truth["calcaneocuboid_centre"]) < 0.002   # 0.95 mm
+    assert _angle(foot["chopart_axis"].value, truth["chopart_axis"]) < 4.0                # 1.3°
     assert foot["calcaneocuboid_centre"].method == "middle of the calcaneocuboid joint space"
 
 
@@ -373,7 +404,9 @@ def test_kinematics_with_mri_fusion(tmp_path, phantom_case, flexed_case, capsys)
     capsys.readouterr()
     assert main(args[:-2] + ["--mri-flexed", str(flexed), "--out", str(tmp_path / "out3")]) == 0
     printed = capsys.readouterr().out
-    assert "R knee coupling (flexed-knee scan, 40.0 deg)" in printed and "carried to the walk's knee pose" in printed
+    scan_flexion = re.search(r"R knee coupling \(flexed-knee scan, ([-\d.]+) deg\)", printed)
+    assert scan_flexion and "carried to the walk's knee pose" in printed
+    assert float(scan_flexion.group(1)) == pytest.approx(np.degrees(flexed_case[0].landmarks["knee_angles"][0]), abs=1.0)
     model = json.loads((tmp_path / "out3" / "model.json").read_text())
     slope = model["mri_fusion"]["knee_coupling"]["R"]["slope_deg_per_deg"]
     c = session.model["coupling"]["R"]

@@ -290,7 +290,7 @@ def pelvis_landmarks(points: np.ndarray, orientation: str = "RAS", hip_guess: di
     p = _clean(points, "pelvis") @ M.T
     world = _spines(p)
     R, origin = _pelvis_axes(world)
-    # localisation on the phantom: ASIS about 1 mm, PSIS (a broad, flat prominence) 1–6 mm
+    # localisation on the phantom: ASIS about 1 mm, PSIS (a broad, flat prominence) 1–5.5 mm
     landmarks = {k: _point(v, 0.002 if "ASIS" in k else 0.005, method="corner tip of the ilium (source axes)")
                  for k, v in world.items()}
     width = np.linalg.norm(world["LASIS"] - world["RASIS"])
@@ -331,8 +331,8 @@ def _tip(points: np.ndarray, direction: np.ndarray, scale: float = 0.001) -> np.
     """A bony prominence's tip: the mean of the points weighted by ``exp((h − h_max)/scale)``, ``h`` their height
     along ``direction``.  A single extreme point jitters with the surface sampling by a voxel or more, and the
     centroid of a fixed top band jumps as points enter and leave it; the soft weights move continuously with
-    the surface (on the phantom, seeds 0–9, right / left: ASIS 0.8 / 0.9 mm mean error against 1.0 / 1.3 mm for
-    a 2 mm band, PSIS 2.0 / 2.3 mm against 2.5 / 3.0 mm)."""
+    the surface (on the phantom, seeds 0–9, right / left: ASIS 0.7 / 0.8 mm mean error against 0.7 / 1.2 mm for
+    a 2 mm band, PSIS 2.1 / 2.0 mm against 2.7 / 2.8 mm)."""
     height = points @ unit(direction)
     weight = np.exp((height - height.max()) / scale)
     return (weight[:, None] * points).sum(axis=0) / weight.sum()
@@ -613,9 +613,8 @@ def _chopart(talus: np.ndarray, calcaneus: np.ndarray, ankle_centre: np.ndarray,
     the middle of the joint space in front of it (the tip and the soft-nearest mid-foot point, 1 mm): a
     segmentation that erodes both facets keeps the middle.  The axis runs from the first to the second, pointing
     laterally (and, in a normal foot, backwards and down: the joint line's obliquity).  On the phantom (seeds
-    0–9) the middle of the joint space is 1.6 / 2.4 mm (mean / max) from its truth against 2.3 / 2.8 mm for the
-    tip, whose segmented facet lies 2 mm behind the bone's; the same middle for the talar head's pole does worse
-    (1.1 / 2.2 mm against 1.0 / 1.8 mm)."""
+    0–9) the middle of the joint space is 1.2 / 2.3 mm (mean / max) from its truth against 1.9 / 2.4 mm for the
+    tip; the same middle for the talar head's pole does worse (1.7 / 2.4 mm against 1.3 / 2.1 mm)."""
     h = talus @ forward
     head = fit_sphere(talus[h > h.max() - 0.012])
     if not 0.008 < head.radius < 0.03:

@@ -9,10 +9,16 @@ The cortex is about as thin as an in-plane voxel, so its outer edge against soft
    than the volume's Otsu air/tissue threshold), cleaned by a morphological opening, holes filled (contours
    filled with ``cv2.drawContours``);
 2. the marrow contours (``cv2.findContours``, every boundary pixel) are refined to sub-pixel: the intensity
-   profile along each contour point's in-plane normal is sampled and the crossing of the marrow level
-   located by linear interpolation;
+   profile along each contour point's in-plane normal is sampled and the crossing of the edge level located by
+   linear interpolation.  The edge is the step from marrow to cortex, so its level is half-way between the
+   marrow plateau (median of the marrow two voxels in from its edge) and the cortex (median over the contour
+   points of the darkest sample within three voxels outward), :func:`edge_level`.  The mask's threshold lies
+   between marrow and soft tissue, higher up the step: a blurred step crosses it inside the bone, by about a
+   fifth of the voxel size along the normal (phantom, 2 × 2 × 4 mm voxels: 0.35–0.55 mm in-plane, 0.95–1.3 mm
+   across the slices; at the edge level 0.12–0.26 and 0.5–0.77 mm, the rest because the darkest sample across
+   a cortex as thin as a voxel is a partial volume, which puts the level a little high);
 3. the bone surface is the marrow surface moved outward by the cortical thickness along the normal;
-4. faces looking up or down (between slices) add points where the intensity crosses the marrow level between
+4. faces looking up or down (between slices) add points where the intensity crosses the edge level between
    the two slices, so the top of the talar dome or the distal condyles are sampled as densely as the sides.
 
 Bones are the 3-D connected components of the filled marrow masks; :func:`label_bones` names them from their
@@ -33,7 +39,7 @@ from ..errors import MobileBodyError
 _IN_PLANE = np.zeros((1, 3, 3), bool)
 _IN_PLANE[0] = ndimage.generate_binary_structure(2, 1)
 
-__all__ = ["Segmentation", "segment_bones", "marrow_threshold", "label_bones"]
+__all__ = ["Segmentation", "segment_bones", "marrow_threshold", "edge_level", "label_bones"]
 
 
 @dataclass(frozen=True)
@@ -43,9 +49,10 @@ class Segmentation:
     surfaces: dict                     # bone name → (N, 3) surface points, m
     normals: dict                      # bone name → (N, 3) outward in-plane unit normals
     masks: dict                        # bone name → (Z, Y, X) bool filled marrow mask
-    threshold: float                   # marrow intensity level (image units)
+    threshold: float                   # marrow intensity level of the masks (image units)
     cortical_thickness: float          # m, the outward offset applied
     components: list = field(default_factory=list)   # per component: volume (m³), z range, assigned name
+    edge: float = float("nan")         # intensity level of the sub-voxel marrow edges (image units)
 
 
 def _otsu(values: np.ndarray) -> float:
@@ -68,6 +75,26 @@ def marrow_threshold(image: np.ndarray) -> float:
     if tissue.size < 100:
         raise MobileBodyError("image stack: no tissue above the background level")
     return _otsu(tissue)
+
+
+def edge_level(volume: np.ndarray, marrow: np.ndarray, contours: list) -> float:
+    """Half-way between the marrow plateau and the cortex (see the module docstring, step 2).
+
+    ``marrow``: the (Z, Y, X) filled marrow masks; ``contours``: per slice ``(k, pixels, normals)`` of its
+    boundary.  Marrow too thin to have an interior gives its plateau from all its voxels.
+    """
+    interior = ndimage.binary_erosion(marrow, structure=_IN_PLANE, iterations=2)
+    plateau = float(np.median(volume[interior if interior.any() else marrow]))
+    steps = np.linspace(0.0, 3.0, 13)
+    darkest = []
+    for k, pixels, normals in contours:
+        samples = pixels[:, None, :] + steps[None, :, None] * normals[:, None, :]
+        profile = ndimage.map_coordinates(volume[k], [samples[..., 1].ravel(), samples[..., 0].ravel()], order=1,
+                                          mode="nearest").reshape(samples.shape[:2])
+        darkest.append(profile.min(axis=1))
+    if not darkest:
+        raise MobileBodyError("image stack: the bone masks have no contour to find the marrow edge on")
+    return 0.5 * (plateau + float(np.median(np.concatenate(darkest))))
 
 
 def _fill_slice(binary: np.ndarray, opening: int) -> np.ndarray:
@@ -136,7 +163,7 @@ def _cap_points(mask: np.ndarray, volume: np.ndarray, level: float, spacing: np.
                 cortical_thickness: float) -> tuple[np.ndarray, np.ndarray]:
     """Surface points of the faces that look up or down (the top of the talar dome, the distal condyles, the top
     of the femoral head), which slice contours miss: every pixel inside on slice k and outside on slice k ± 1,
-    at the height where the intensity crosses the marrow level between the two slices, moved by the cortical
+    at the height where the intensity crosses the edge level between the two slices, moved by the cortical
     thickness along z; the face's one-pixel rim is left out (it lies on steep walls the contours cover)."""
     points, normals = [], []
     for step in (1, -1):                        # +1: the face looks up (outside above), −1: down
@@ -198,24 +225,23 @@ def segment_bones(image: np.ndarray, spacing, origin, *, threshold: float | None
     for d in info:
         d["name"] = next((k for k, v in assignment.items() if d["label"] in v), None)
 
-    surfaces, normals, masks = {}, {}, {}
-    for name, members in assignment.items():
-        mask = np.isin(labels, members)
+    masks = {name: np.isin(labels, members) for name, members in assignment.items()}
+    contours = {name: [(k, *_slice_contours(mask[k])) for k in np.flatnonzero(mask.any(axis=(1, 2)))]
+                for name, mask in masks.items()}
+    contours = {name: [c for c in chains if len(c[1])] for name, chains in contours.items()}
+    edge = edge_level(volume, np.isin(labels, keep), [c for chains in contours.values() for c in chains])
+    surfaces, normals = {}, {}
+    for name, mask in masks.items():
         pts, nrm = [], []
-        for k in np.flatnonzero(mask.any(axis=(1, 2))):
-            pixels, normal = _slice_contours(mask[k])
-            if len(pixels) == 0:
-                continue
-            edge = _subpixel_edges(volume[k], pixels, normal, level)
-            xy = edge + (cortical_thickness / spacing[:2])[None, :] * normal
+        for k, pixels, normal in contours[name]:
+            xy = _subpixel_edges(volume[k], pixels, normal, edge) + (cortical_thickness / spacing[:2]) * normal
             pts.append(np.column_stack([origin[0] + spacing[0] * xy[:, 0], origin[1] + spacing[1] * xy[:, 1],
                                         np.full(len(xy), z_of[k])]))
             nrm.append(np.column_stack([normal, np.zeros(len(normal))]))
-        caps, cap_normals = _cap_points(mask, volume, level, spacing, origin, cortical_thickness)
+        caps, cap_normals = _cap_points(mask, volume, edge, spacing, origin, cortical_thickness)
         surfaces[name] = np.concatenate(pts + [caps])
         normals[name] = np.concatenate(nrm + [cap_normals])
-        masks[name] = mask
-    return Segmentation(surfaces, normals, masks, level, cortical_thickness, info)
+    return Segmentation(surfaces, normals, masks, level, cortical_thickness, info, edge)
 
 
 def _shape(labels: np.ndarray, box: tuple, label: int, spacing: np.ndarray) -> dict:

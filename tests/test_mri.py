@@ -406,7 +406,8 @@ def test_kinematics_with_mri_fusion(tmp_path, phantom_case, flexed_case, capsys)
     printed = capsys.readouterr().out
     scan_flexion = re.search(r"R knee coupling \(flexed-knee scan, ([-\d.]+) deg\)", printed)
     assert scan_flexion and "carried to the walk's knee pose" in printed
-    assert float(scan_flexion.group(1)) == pytest.approx(np.degrees(flexed_case[0].landmarks["knee_angles"][0]), abs=1.0)
+    true_flexion = np.degrees(flexed_case[0].landmarks["knee_angles"][0])
+    assert float(scan_flexion.group(1)) == pytest.approx(true_flexion, abs=1.0)
     model = json.loads((tmp_path / "out3" / "model.json").read_text())
     slope = model["mri_fusion"]["knee_coupling"]["R"]["slope_deg_per_deg"]
     c = session.model["coupling"]["R"]

@@ -189,6 +189,20 @@ def test_phantom_landmarks_against_truth(phantom_case):
     assert foot["calcaneocuboid_centre"].method == "middle of the calcaneocuboid joint space"
 
 
+def test_stated_uncertainties_cover_the_phantom_errors(phantom_case):
+    """landmarks.json's uncertainties carry the segmentation's systematic floor: a fit's own scatter stated
+    0.1 mm for the femoral head (0.3 mm off) and 0.4° for the knee axis (2.3° off)."""
+    _, phantom, _, landmarks, _ = phantom_case
+    truth = phantom.landmarks
+    femur, foot = landmarks["femur"].landmarks, landmarks["foot"].landmarks
+    for mark, true in ((femur["femoral_head_centre"], truth["RHJC"]), (femur["femoral_head_centre_superquadric"],
+                                                                      truth["RHJC"]),
+                       (femur["condyle_centre"], truth["RKJC"]), (foot["ankle_centre"], truth["RAJC"])):
+        assert np.linalg.norm(mark.value - true) < 3 * mark.uncertainty, mark.method
+    for mark, true in ((femur["knee_axis"], truth["knee_axis"]), (foot["ankle_axis"], truth["ankle_axis"])):
+        assert np.radians(_angle(mark.value, true)) < 3 * mark.uncertainty, mark.method
+
+
 def test_registration_and_fusion_beat_the_centre_transformation(phantom_case):
     from mobilebody.kinematics.footup import footup
     from mobilebody.mri.fusion import footup_with_mri, mri_model

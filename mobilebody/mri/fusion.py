@@ -48,10 +48,6 @@ SKIN_ASIS, SKIN_PSIS = 0.010, 0.020
 #: change between the scan's knee pose and the walk's when no flexed-knee scan measures it: the screw-home
 #: rotation, which the synthetic subjects draw from 0.15–0.25.
 SCREW_HOME_SLOPE = 0.2
-#: Floor of an MRI joint axis's standard deviation (rad): sub-voxel edges err systematically by about a quarter
-#: voxel (0.5 mm at 2 mm), which over the 20–30 mm of a condyle's or the trochlea's arc tilts a cylinder's axis by
-#: 1–1.5°, more than a fit's own scatter gives.
-MRI_AXIS_SD_FLOOR = np.radians(1.5)
 
 
 @dataclass
@@ -133,8 +129,8 @@ def mri_model(landmarks: dict[str, BoneLandmarks], static: Trial | None = None,
                 model.shank_axes[side] = {
                     "knee_centre": M @ knee.value, "knee_axis": M @ femur.landmarks["knee_axis"].value,
                     "ankle_centre": M @ ankle.value, "ankle_axis": M @ axis.value,
-                    "sd": float(np.hypot(max(femur.landmarks["knee_axis"].uncertainty, MRI_AXIS_SD_FLOOR),
-                                         max(axis.uncertainty, MRI_AXIS_SD_FLOOR))),
+                    # each axis's σ carries the segmentation's floor (landmarks.AXIS_SD_FLOOR)
+                    "sd": float(np.hypot(femur.landmarks["knee_axis"].uncertainty, axis.uncertainty)),
                     "scan_knee_flexion": flexion}
     return model
 

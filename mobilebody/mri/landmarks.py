@@ -24,6 +24,13 @@ __all__ = ["Landmark", "BoneLandmarks", "orientation_matrix", "pelvis_landmarks"
            "tibia_landmarks", "foot_landmarks", "extract_landmarks"]
 
 _CORNER = np.tan(np.radians(25.0))
+#: Floors of a fitted landmark's stated uncertainty, for what a fit's own scatter does not see: sub-voxel edges err
+#: systematically by up to a quarter voxel (0.5 mm at 2 mm), which moves a fitted centre by about as much and, over
+#: the 20–30 mm of a condyle's or the trochlea's arc, tilts a cylinder's axis by 1–1.5°.  On the phantom (seeds
+#: 0–9) the sphere fits' own σ was 0.1 mm against 0.4 mm RMS error (femoral head) and the cylinders' 0.4–0.5°
+#: against 2.3° (knee) and 3.4° (ankle), of which about 1.5° lies about the shank's long axis (the tibial torsion).
+SURFACE_SD = 0.0005
+AXIS_SD_FLOOR = np.radians(1.5)
 _LETTERS = {"A": (0, 1.0), "P": (0, -1.0), "L": (1, 1.0), "R": (1, -1.0), "S": (2, 1.0), "I": (2, -1.0)}
 
 
@@ -136,14 +143,14 @@ def femur_landmarks(points: np.ndarray, side: str = "R", orientation: str = "RAS
     head_region = proximal[medial_side > np.percentile(medial_side, 60)]
     guess = head_region[np.argmax(head_region[:, 2])] - np.array([0.0, 0.0, 0.02])
     head = _select_sphere(p, guess)
-    landmarks = {"femoral_head_centre": _point(head.centre, np.linalg.norm(head.centre_std), head.rms,
+    landmarks = {"femoral_head_centre": _point(head.centre, np.linalg.norm(head.centre_std) + SURFACE_SD, head.rms,
                                                "robust sphere"),
                  "femoral_head_radius": Landmark("length", np.array(head.radius), head.radius_std, head.rms)}
     try:
         cap = p[np.linalg.norm(p - head.centre, axis=1) < head.radius + 0.004]
         sq = fit_superquadric(cap)
-        landmarks["femoral_head_centre_superquadric"] = _point(sq.centre, np.linalg.norm(sq.centre_std), sq.rms,
-                                                               "superquadric")
+        landmarks["femoral_head_centre_superquadric"] = _point(sq.centre, np.linalg.norm(sq.centre_std) + SURFACE_SD,
+                                                               sq.rms, "superquadric")
     except MobileBodyError:
         pass
     # shaft axis between 25 % and 75 % of the length, pointing proximally
@@ -156,10 +163,10 @@ def femur_landmarks(points: np.ndarray, side: str = "R", orientation: str = "RAS
     on_axis = (condyles[cylinder.inliers] - knee_centre) @ knee_axis
     lo, hi = np.percentile(on_axis, [1, 99])
     n_in = int(cylinder.inliers.sum())
-    axis_sd = cylinder.rms / max(0.5 * (hi - lo), 1e-3) / np.sqrt(max(n_in / 4, 1))
+    axis_sd = max(cylinder.rms / max(0.5 * (hi - lo), 1e-3) / np.sqrt(max(n_in / 4, 1)), AXIS_SD_FLOOR)
     landmarks["knee_axis"] = _axis(knee_axis, knee_centre, axis_sd, cylinder.rms, "robust cylinder (posterior "
                                    "condyles)")
-    landmarks["condyle_centre"] = _point(knee_centre, cylinder.rms / np.sqrt(max(n_in / 8, 1)) + 0.0005,
+    landmarks["condyle_centre"] = _point(knee_centre, cylinder.rms / np.sqrt(max(n_in / 8, 1)) + SURFACE_SD,
                                          cylinder.rms, "centre between the condyles on the knee axis")
     landmarks["condyle_radius"] = Landmark("length", np.array(cylinder.radius), cylinder.rms)
     distal = p[z < bottom + 0.12 * length]
@@ -322,7 +329,7 @@ def pelvis_landmarks(points: np.ndarray, orientation: str = "RAS", hip_guess: di
                 raise MobileBodyError(f"no acetabular sphere found on the {side} side (searched round "
                                       + " and ".join(str(np.round(q * 1000, 1)) for q in seeds) + " mm)")
             fit = max(fits, key=lambda f: _support(p, f))
-        landmarks[side + "HJC"] = _point(fit.centre, np.linalg.norm(fit.centre_std) + 0.0005, fit.rms,
+        landmarks[side + "HJC"] = _point(fit.centre, np.linalg.norm(fit.centre_std) + SURFACE_SD, fit.rms,
                                          "robust sphere (acetabulum)")
     return _finish("pelvis", landmarks, M, R, origin, {"asis_width": float(width), "pelvis_depth": float(depth)})
 
@@ -514,10 +521,10 @@ def ankle_cylinder(points: np.ndarray, lateral: np.ndarray, from_talus: bool = T
     lo, hi = np.percentile(along, [2, 98])
     centre = cylinder.point + 0.5 * (lo + hi) * axis
     n_in = int(cylinder.inliers.sum())
-    sd = cylinder.rms / max(0.5 * (hi - lo), 1e-3) / np.sqrt(max(n_in / 4, 1))
+    sd = max(cylinder.rms / max(0.5 * (hi - lo), 1e-3) / np.sqrt(max(n_in / 4, 1)), AXIS_SD_FLOOR)
     method = "robust cylinder (talar trochlea)" if from_talus else "robust cylinder (tibial plafond)"
     return {"ankle_axis": _axis(axis, centre, sd, cylinder.rms, method),
-            "ankle_centre": _point(centre, cylinder.rms / np.sqrt(max(n_in / 8, 1)) + 0.0005, cylinder.rms, method),
+            "ankle_centre": _point(centre, cylinder.rms / np.sqrt(max(n_in / 8, 1)) + SURFACE_SD, cylinder.rms, method),
             "ankle_radius": Landmark("length", np.array(cylinder.radius), cylinder.rms)}
 
 
@@ -630,7 +637,7 @@ def _chopart(talus: np.ndarray, calcaneus: np.ndarray, ankle_centre: np.ndarray,
             calcaneocuboid = 0.5 * (calcaneocuboid + (weight[:, None] * midfoot).sum(axis=0) / weight.sum())
             cc_method = "middle of the calcaneocuboid joint space"
     line = calcaneocuboid - talonavicular
-    sd_head = float(np.linalg.norm(head.centre_std)) + 0.0005
+    sd_head = float(np.linalg.norm(head.centre_std)) + SURFACE_SD
     sd = np.hypot(sd_head + head.radius_std, 0.002) / max(float(np.linalg.norm(line)), 0.01)
     method = "talonavicular to calcaneocuboid joint centre"
     return {"talar_head_centre": _point(head.centre, sd_head, head.rms, "robust sphere (talar head)"),

@@ -99,13 +99,15 @@ fig.tight_layout()
 # `segment_bones` thresholds the marrow (Otsu), fills each slice, and labels the 3-D connected components. It
 # names them by volume and position (femur, pelvis, tibia, talus, calcaneus, and `other` for what is left). The
 # surface points are sub-voxel marrow edges pushed outward by the cortical thickness, plus the caps at the ends
-# of the components.
+# of the components. The edges sit at half the step from the marrow to the dark cortex (`seg.edge`), below the
+# mask's threshold, which lies between marrow and soft tissue and would shrink the bones by a fifth of a voxel.
 
 # %%
 from mobilebody.mri import segment_bones
 
 seg = segment_bones(image, spacing, origin)
-print(f"marrow threshold {seg.threshold:.0f}, cortical offset {seg.cortical_thickness * 1000:.1f} mm")
+print(f"marrow threshold {seg.threshold:.0f}, edge level {seg.edge:.0f}, cortical offset "
+      f"{seg.cortical_thickness * 1000:.1f} mm")
 print(f"{'component':10} {'volume (cm³)':>13} {'z range (mm)':>18}")
 for c in seg.components:
     print(f"{c['name']:10} {c['volume'] * 1e6:13.1f} {c['z_min'] * 1000:8.0f} … {c['z_max'] * 1000:5.0f}")
@@ -228,25 +230,28 @@ for bone, name, key in rows:
 # The femoral-head centre is the best landmark. The head is a nearly spherical, well-sampled surface, and the
 # sphere and superquadric centres lie within a fraction of a millimetre of the truth. The condyle centre is as
 # good. The acetabular spheres (the hip centres seen from the pelvis) are within a millimetre, the ankle centre
-# within 2 mm. The femur length, which the fusion uses, is the distance between two well-determined points and
-# is within a millimetre. The ASIS are 0.6 and 1.3 mm off, inside their stated 2 mm. The PSIS are the weakest
-# points, 2.2 and 3.6 mm off (stated 5 mm). In the direction that defines the tip, the posterior crest is a
+# about 1.3 mm off. The femur length, which the fusion uses, is the distance between two well-determined points and
+# is within a millimetre. The ASIS are 0.5 and 1.2 mm off, inside their stated 2 mm. The PSIS are the weakest
+# points, 2.7 and 3.5 mm off (stated 5 mm). In the direction that defines the tip, the posterior crest is a
 # broad, nearly flat prominence: its top millimetre spans some 20 mm along the crest. A few tenths of a
 # millimetre of segmentation bias or of slice sampling then move the extreme by millimetres. The truth is the
 # same definition on the phantom bone's surface, sampled evenly by area. On the mesh's vertices, which crowd
 # where the mesh bends, the PSIS tip moves by up to 6 mm. The Chopart joint line's truth is, in the same way, its
-# definition on the phantom's talus, calcaneus and fore-foot surfaces: the talonavicular pole is about 0.6 mm
-# off, the calcaneocuboid joint 1.3 mm and the axis between them about 1°. The segmented calcaneus's front facet
-# lies about 2 mm behind the bone's, and so does the cuboid's facing one in front of it, so the middle of the joint
-# space between them keeps its place better than either facet.
+# definition on the phantom's talus, calcaneus and fore-foot surfaces: the talonavicular pole is about 1.0 mm
+# off, the calcaneocuboid joint 0.95 mm and the axis between them about 1.3°. The segmented calcaneus's front
+# facet lies behind the bone's, and so does the cuboid's facing one in front of it, so the middle of the joint
+# space between them keeps its place better than either facet (on seeds 0–9, 1.2 mm mean error against 1.9 mm for
+# the calcaneus's tip).
 #
-# The stated σ of the points is about right. For the axes it is too optimistic. The knee axis from the condyle
-# cylinder is 2.2° off against a stated 0.5°, and the tibial plateau axis 3.7° against 2.9°. The ankle axis is
-# within its σ here, but on other subjects it is up to 5° off, although the same fit on the undeformed ICL
+# The stated σ carries a floor for the segmentation's systematic error, which a fit's own scatter does not see:
+# 0.5 mm on a fitted centre or radius, 1.5° on a fitted joint axis. The points' σ is then about right. The axes
+# are still optimistic: the knee axis from the condyle cylinder is 2.3° off against its 1.5°, and the tibial
+# plateau axis 3.6° against 2.9°. The ankle axis is within its σ here (0.8°), but on other subjects it is up to
+# 5° off, although the same fit on the undeformed ICL
 # bones agrees with STAPLE to well under a degree (section 5). A likely cause is that the phantom deforms the
 # shank to carry the subject's oblique ankle axis, and that the talus is thinly sampled (a few hundred points on
 # 4 mm slices), but this notebook does not resolve it. The fusion below uses the two axes only through the
-# angle between them (section 9), and it gives each axis a σ of at least 1.5°, nearer the errors seen here.
+# angle between them about the shank (section 9), for which the 1.5° of each is about right.
 #
 # ## 5. Real bones: STAPLE ICL-MRI and the OpenSim femur
 #

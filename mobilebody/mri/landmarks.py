@@ -24,11 +24,11 @@ __all__ = ["Landmark", "BoneLandmarks", "orientation_matrix", "pelvis_landmarks"
            "tibia_landmarks", "foot_landmarks", "extract_landmarks"]
 
 _CORNER = np.tan(np.radians(25.0))
-#: Floors of a fitted landmark's stated uncertainty, for what a fit's own scatter does not see: sub-voxel edges err
-#: systematically by up to a quarter voxel (0.5 mm at 2 mm), which moves a fitted centre by about as much and, over
-#: the 20–30 mm of a condyle's or the trochlea's arc, tilts a cylinder's axis by 1–1.5°.  On the phantom (seeds
-#: 0–9) the sphere fits' own σ was 0.1 mm against 0.4 mm RMS error (femoral head) and the cylinders' 0.4–0.5°
-#: against 2.3° (knee) and 3.4° (ankle), of which about 1.5° lies about the shank's long axis (the tibial torsion).
+#: Floors of a fitted landmark's stated uncertainty, for what a fit's own scatter does not see: sub-voxel edges
+#: err systematically by up to a quarter voxel (0.5 mm at 2 mm), which moves a fitted centre or radius by about as
+#: much and, over the 20–30 mm of a condyle's or the trochlea's arc, tilts a cylinder's axis by 1–1.5°.  On the
+#: phantom (seeds 0–9) the sphere fits' own σ was 0.1 mm against 0.4 mm RMS error (femoral head), the cylinders'
+#: 0.4–0.5° against 2.3° (knee) and 3.4° (ankle) in 3-D; the fusion uses the axes only about the shank's long axis.
 SURFACE_SD = 0.0005
 AXIS_SD_FLOOR = np.radians(1.5)
 _LETTERS = {"A": (0, 1.0), "P": (0, -1.0), "L": (1, 1.0), "R": (1, -1.0), "S": (2, 1.0), "I": (2, -1.0)}
@@ -145,7 +145,8 @@ def femur_landmarks(points: np.ndarray, side: str = "R", orientation: str = "RAS
     head = _select_sphere(p, guess)
     landmarks = {"femoral_head_centre": _point(head.centre, np.linalg.norm(head.centre_std) + SURFACE_SD, head.rms,
                                                "robust sphere"),
-                 "femoral_head_radius": Landmark("length", np.array(head.radius), head.radius_std, head.rms)}
+                 "femoral_head_radius": Landmark("length", np.array(head.radius), head.radius_std + SURFACE_SD,
+                                                 head.rms)}
     try:
         cap = p[np.linalg.norm(p - head.centre, axis=1) < head.radius + 0.004]
         sq = fit_superquadric(cap)

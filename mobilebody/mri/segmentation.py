@@ -229,7 +229,8 @@ def segment_bones(image: np.ndarray, spacing, origin, *, threshold: float | None
     contours = {name: [(k, *_slice_contours(mask[k])) for k in np.flatnonzero(mask.any(axis=(1, 2)))]
                 for name, mask in masks.items()}
     contours = {name: [c for c in chains if len(c[1])] for name, chains in contours.items()}
-    edge = edge_level(volume, np.isin(labels, keep), [c for chains in contours.values() for c in chains])
+    edge = edge_level(volume, np.logical_or.reduce(list(masks.values())),
+                      [c for chains in contours.values() for c in chains])
     surfaces, normals = {}, {}
     for name, mask in masks.items():
         pts, nrm = [], []

@@ -605,3 +605,29 @@ def test_a_talus_cut_off_at_the_head_keeps_the_foot_without_a_chopart_line(phant
     document = json.loads(json.dumps(landmarks_to_json({"foot": foot}, "cut", PHANTOM_ORIENTATION)))
     assert document["bones"]["foot"]["notes"] == foot.extra["notes"]
     assert "notes" not in landmarks_to_json(landmarks, "whole", PHANTOM_ORIENTATION)["bones"]["foot"]
+
+
+def test_a_tibia_alone_leaves_the_ankle_out_with_a_note(tmp_path, flexed_case, capsys):
+    """A knee scan (femur and tibia, no talus): the plafond's shallow arc gave a cylinder 22 mm off the tibia's axis
+    on the ICL tibia (35 mm from STAPLE's ankle centre) and too few points on the phantom's, which failed the whole
+    scan; now the tibia's other landmarks stay and the note says why the ankle is missing."""
+    import json
+
+    from mobilebody.cli import main
+    from mobilebody.mri.landmarks import extract_landmarks, orientation_matrix, tibia_landmarks
+    from mobilebody.mri.registration import _scan_frames
+    from mobilebody.synthetic.mri import PHANTOM_ORIENTATION, load_icl_bone, write_phantom
+
+    icl = tibia_landmarks(load_icl_bone("tibia_r")[0], "R", "RAS")
+    assert {"tibia_axis", "knee_axis"} <= set(icl.landmarks) and "ankle_centre" not in icl.landmarks
+    assert "off the tibia's axis" in icl.extra["notes"][0]
+    knee_scan = extract_landmarks(flexed_case[1], "R", PHANTOM_ORIENTATION)
+    assert set(knee_scan) == {"femur", "tibia"} and "ankle_centre" not in knee_scan["tibia"].landmarks
+    with pytest.raises(MobileBodyError, match="needs the scan's ankle centre"):
+        _scan_frames(knee_scan, "R", orientation_matrix(PHANTOM_ORIENTATION), "knee coupling (extended scan)")
+    source = write_phantom(flexed_case[0], tmp_path / "knee_scan")
+    capsys.readouterr()
+    assert main(["mri", "landmarks", str(source), "--out", str(tmp_path / "lm")]) == 0
+    assert "no ankle cylinder from the tibia alone" in capsys.readouterr().out
+    document = json.loads((tmp_path / "lm" / "landmarks.json").read_text())
+    assert "knee_axis" in document["bones"]["tibia"]["landmarks"] and document["bones"]["tibia"]["notes"]

@@ -31,6 +31,9 @@ _CORNER = np.tan(np.radians(25.0))
 #: 0.4–0.5° against 2.3° (knee) and 3.4° (ankle) in 3-D; the fusion uses the axes only about the shank's long axis.
 SURFACE_SD = 0.0005
 AXIS_SD_FLOOR = np.radians(1.5)
+#: Farthest a tibial plafond's cylinder centre may lie from the tibia's axis (m): the talar dome sits under the
+#: distal tibia, its centre within a few millimetres of the shaft's axis.
+PLAFOND_OFF_AXIS = 0.012
 _LETTERS = {"A": (0, 1.0), "P": (0, -1.0), "L": (1, 1.0), "R": (1, -1.0), "S": (2, 1.0), "I": (2, -1.0)}
 
 
@@ -447,8 +450,9 @@ def tibia_landmarks(points: np.ndarray, side: str = "R", orientation: str = "RAS
                     talus: np.ndarray | None = None) -> BoneLandmarks:
     """Shank (§4.3, Fig. 16): tibia axis, knee axis (through the centres of the medial and lateral plateaus),
     upper ankle joint cylinder (axis, radius, centre: fitted to the talar trochlea when ``talus`` is given, else
-    to the distal tibial articular surface).  Frame origin: the point of the knee axis nearest the tibia axis;
-    z along the tibia axis (proximal), y along the knee axis made normal to it."""
+    to the distal tibial articular surface, kept only if it lies under the tibia's axis; otherwise the ankle is
+    left out with a note in ``extra["notes"]``).  Frame origin: the point of the knee axis nearest the tibia
+    axis; z along the tibia axis (proximal), y along the knee axis made normal to it."""
     from .shapes import shaft_axis
 
     M = orientation_matrix(orientation)
@@ -469,15 +473,30 @@ def tibia_landmarks(points: np.ndarray, side: str = "R", orientation: str = "RAS
     c_med, c_lat = medial.mean(axis=0), lateral_part.mean(axis=0)
     knee_axis = unit(c_lat - c_med)
     landmarks["knee_axis"] = _axis(knee_axis, 0.5 * (c_med + c_lat), 0.05, method="plateau compartment centres")
-    ankle = ankle_cylinder(talus @ M.T if talus is not None else p, lateral, from_talus=talus is not None)
-    landmarks.update(ankle)
+    notes = []
+    if talus is not None:
+        landmarks.update(ankle_cylinder(talus @ M.T, lateral, from_talus=True))
+    else:
+        # the plafond is a shallow arc (a few mm deep over its 25–30 mm): a cylinder fitted to it is ill-posed, so
+        # it is kept only where it sits as the joint does, under the tibia's axis; on the ICL tibia and the
+        # phantom's it does not (22–28 mm off the axis, 35–70 mm from the ankle centre) or finds no cylinder
+        try:
+            ankle = ankle_cylinder(p, lateral, from_talus=False)
+            offset = ankle["ankle_centre"].value - shaft.point
+            off_axis = float(np.linalg.norm(offset - (offset @ axis_dir) * axis_dir))
+            if off_axis > PLAFOND_OFF_AXIS:
+                raise MobileBodyError(f"the plafond's cylinder lies {off_axis * 1000:.0f} mm off the tibia's axis")
+            landmarks.update(ankle)
+        except MobileBodyError as error:
+            notes.append(f"no ankle cylinder from the tibia alone ({error}); the talus gives it")
     origin_t = _closest_point_on_line(shaft.point, axis_dir, 0.5 * (c_med + c_lat), knee_axis)
     y = knee_axis - (knee_axis @ axis_dir) * axis_dir
     y = unit(y * (1.0 if side == "L" else -1.0))                   # Plug-in-Gait Y points left
     frame = np.column_stack([np.cross(y, axis_dir), y, axis_dir])
-    landmarks["tibia_length"] = Landmark("length", np.array(
-        np.linalg.norm(origin_t - landmarks["ankle_centre"].value)), landmarks["ankle_centre"].uncertainty)
-    return _finish("tibia", landmarks, M, frame, origin_t)
+    if "ankle_centre" in landmarks:
+        landmarks["tibia_length"] = Landmark("length", np.array(
+            np.linalg.norm(origin_t - landmarks["ankle_centre"].value)), landmarks["ankle_centre"].uncertainty)
+    return _finish("tibia", landmarks, M, frame, origin_t, {"notes": notes} if notes else None)
 
 
 def ankle_cylinder(points: np.ndarray, lateral: np.ndarray, from_talus: bool = True) -> dict:

@@ -631,3 +631,19 @@ def test_a_tibia_alone_leaves_the_ankle_out_with_a_note(tmp_path, flexed_case, c
     assert "no ankle cylinder from the tibia alone" in capsys.readouterr().out
     document = json.loads((tmp_path / "lm" / "landmarks.json").read_text())
     assert "knee_axis" in document["bones"]["tibia"]["landmarks"] and document["bones"]["tibia"]["notes"]
+
+
+def test_pelvis_alone_finds_both_acetabula():
+    """A pelvis-only scan has no femoral head to seed the acetabulum search; the regression's seed lay 28 mm from
+    the right cup of this subject at 2 × 2 × 2 mm, and the search settled on a wall 27.7 mm off.  The left cup,
+    mirrored, seeds a second search."""
+    from mobilebody.mri.landmarks import pelvis_landmarks
+    from mobilebody.mri.segmentation import segment_bones
+    from mobilebody.synthetic import generate
+    from mobilebody.synthetic.mri import PHANTOM_ORIENTATION, mri_phantom
+
+    phantom = mri_phantom(generate(2, strides=4), spacing=(0.002, 0.002, 0.002), bones=("pelvis",))
+    surfaces = segment_bones(phantom.image, phantom.spacing, phantom.origin, names=False).surfaces
+    pelvis = pelvis_landmarks(np.vstack(list(surfaces.values())), PHANTOM_ORIENTATION).landmarks
+    for side in "LR":
+        assert np.linalg.norm(pelvis[side + "HJC"].value - phantom.landmarks[side + "HJC"]) < 0.0015, side

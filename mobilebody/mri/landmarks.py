@@ -310,29 +310,48 @@ def pelvis_landmarks(points: np.ndarray, orientation: str = "RAS", hip_guess: di
     for side, sign in (("L", 1.0), ("R", -1.0)):
         if hip_guess and side in hip_guess:
             guesses[side] = M @ np.asarray(hip_guess[side], dtype=float)
+    def mirrored(point):
+        return origin + R @ ((R.T @ (point - origin)) * np.array([1.0, -1.0, 1.0]))
+
+    found = {}
     for side in ("L", "R"):
+        radius = None if not head_radius else head_radius.get(side)
         if side in guesses:          # a given guess (the femoral head) is close
-            fit = _acetabulum(p, guesses[side], None if not head_radius else head_radius.get(side))
-        else:
-            # searched round the other side's centre mirrored in the mid-sagittal plane and round Harrington et
-            # al.'s (2007) regression from pelvic width and depth (mm): either may be 30 mm off, so each seeds a
-            # search 36 mm round it
-            sign = 1.0 if side == "L" else -1.0
-            seeds = [origin + R @ (np.array([-0.24 * depth * 1000 - 9.9, sign * (0.33 * width * 1000 + 7.3),
-                                             -0.30 * width * 1000 - 10.9]) / 1000.0)]
-            other = "R" if side == "L" else "L"
-            if other in guesses:
-                seeds.insert(0, origin + R @ ((R.T @ (guesses[other] - origin)) * np.array([1.0, -1.0, 1.0])))
-            fits = []
-            for seed in seeds:
-                try:
-                    fits.append(_acetabulum(p, seed, None if not head_radius else head_radius.get(side), 0.036))
-                except MobileBodyError:
-                    continue
-            if not fits:
-                raise MobileBodyError(f"no acetabular sphere found on the {side} side (searched round "
-                                      + " and ".join(str(np.round(q * 1000, 1)) for q in seeds) + " mm)")
-            fit = max(fits, key=lambda f: _support(p, f))
+            found[side] = _acetabulum(p, guesses[side], radius)
+            continue
+        # searched round the other side's centre mirrored in the mid-sagittal plane and round Harrington et
+        # al.'s (2007) regression from pelvic width and depth (mm): either may be 30 mm off, so each seeds a
+        # search 36 mm round it
+        sign = 1.0 if side == "L" else -1.0
+        seeds = [origin + R @ (np.array([-0.24 * depth * 1000 - 9.9, sign * (0.33 * width * 1000 + 7.3),
+                                         -0.30 * width * 1000 - 10.9]) / 1000.0)]
+        other = "R" if side == "L" else "L"
+        if other in guesses:
+            seeds.insert(0, mirrored(guesses[other]))
+        fits = []
+        for seed in seeds:
+            try:
+                fits.append(_acetabulum(p, seed, radius, 0.036))
+            except MobileBodyError:
+                continue
+        if not fits:
+            raise MobileBodyError(f"no acetabular sphere found on the {side} side (searched round "
+                                  + " and ".join(str(np.round(q * 1000, 1)) for q in seeds) + " mm)")
+        found[side] = max(fits, key=lambda f: _support(p, f))
+    # without femoral heads, a regression seed 30–40 mm off can miss its cup and settle on a wall (a pelvis-only
+    # phantom at 2 × 2 × 2 mm: 28 mm off on 1 of 5 subjects): the other side's cup, mirrored, seeds a second search
+    # and the sphere the more points lie on wins (a cup ~600, a wall ~300–450 within 1.5 mm)
+    for side, other in (("L", "R"), ("R", "L")):
+        if side in guesses:
+            continue
+        try:
+            again = _acetabulum(p, mirrored(found[other].centre), None if not head_radius else head_radius.get(side),
+                                0.036)
+        except MobileBodyError:
+            continue
+        if _support(p, again) > _support(p, found[side]):
+            found[side] = again
+    for side, fit in found.items():
         landmarks[side + "HJC"] = _point(fit.centre, np.linalg.norm(fit.centre_std) + SURFACE_SD, fit.rms,
                                          "robust sphere (acetabulum)")
     return _finish("pelvis", landmarks, M, R, origin, {"asis_width": float(width), "pelvis_depth": float(depth)})

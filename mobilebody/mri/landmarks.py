@@ -342,7 +342,7 @@ def pelvis_landmarks(points: np.ndarray, orientation: str = "RAS", hip_guess: di
     # phantom at 2 × 2 × 2 mm: 28 mm off on 1 of 5 subjects): the other side's cup, mirrored, seeds a second search
     # and the sphere the more points lie on wins (a cup ~600, a wall ~300–450 within 1.5 mm)
     for side, other in (("L", "R"), ("R", "L")):
-        if side in guesses:
+        if side in guesses or other in guesses:      # the other side's head, mirrored, was a seed already
             continue
         try:
             again = _acetabulum(p, mirrored(found[other].centre), None if not head_radius else head_radius.get(side),

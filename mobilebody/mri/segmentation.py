@@ -86,12 +86,7 @@ def edge_level(volume: np.ndarray, marrow: np.ndarray, contours: list) -> float:
     interior = ndimage.binary_erosion(marrow, structure=_IN_PLANE, iterations=2)
     plateau = float(np.median(volume[interior if interior.any() else marrow]))
     steps = np.linspace(0.0, 3.0, 13)
-    darkest = []
-    for k, pixels, normals in contours:
-        samples = pixels[:, None, :] + steps[None, :, None] * normals[:, None, :]
-        profile = ndimage.map_coordinates(volume[k], [samples[..., 1].ravel(), samples[..., 0].ravel()], order=1,
-                                          mode="nearest").reshape(samples.shape[:2])
-        darkest.append(profile.min(axis=1))
+    darkest = [_profiles(volume[k], pixels, normals, steps).min(axis=1) for k, pixels, normals in contours]
     if not darkest:
         raise MobileBodyError("image stack: the bone masks have no contour to find the marrow edge on")
     return 0.5 * (plateau + float(np.median(np.concatenate(darkest))))
@@ -137,14 +132,19 @@ def _slice_contours(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(points), np.concatenate(normals)
 
 
+def _profiles(image_slice: np.ndarray, pixels: np.ndarray, normals: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    """Bilinearly sampled intensity (N, S) at ``steps`` pixels along each boundary pixel's (x, y) normal."""
+    samples = pixels[:, None, :] + steps[None, :, None] * normals[:, None, :]          # (N, S, 2) x, y
+    return ndimage.map_coordinates(image_slice, [samples[..., 1].ravel(), samples[..., 0].ravel()], order=1,
+                                   mode="nearest").reshape(samples.shape[:2])
+
+
 def _subpixel_edges(image_slice: np.ndarray, pixels: np.ndarray, normals: np.ndarray, level: float,
                     reach: float = 2.0) -> np.ndarray:
     """Move each boundary pixel along its normal to the crossing of ``level`` (linear interpolation of the
     bilinearly sampled profile from −reach to +reach pixels); pixels without a crossing keep a half-pixel shift."""
     steps = np.linspace(-reach, reach, int(8 * reach) + 1)
-    samples = pixels[:, None, :] + steps[None, :, None] * normals[:, None, :]          # (N, S, 2) x, y
-    profile = ndimage.map_coordinates(image_slice, [samples[..., 1].ravel(), samples[..., 0].ravel()], order=1,
-                                      mode="nearest").reshape(samples.shape[:2])
+    profile = _profiles(image_slice, pixels, normals, steps)
     above = profile >= level
     # the first inside → outside crossing at or after the boundary pixel
     start = np.searchsorted(steps, 0.0)

@@ -178,15 +178,14 @@ def test_phantom_landmarks_against_truth(phantom_case):
     assert np.linalg.norm(pelvis["LHJC"].value - truth["LHJC"]) < 0.003
     assert _angle(femur["knee_axis"].value, truth["knee_axis"]) < 3.0                     # 2.2°
     assert float(femur["femur_length"].value) == pytest.approx(truth["femur_length"], abs=0.002)
-    for name in ("RASIS", "LASIS"):
-        assert np.linalg.norm(pelvis[name].value - truth[name]) < 0.002, name             # 0.5 / 1.2 mm
-    for name in ("RPSIS", "LPSIS"):      # a broad flat prominence: the short-fall noted in issue 10
-        assert np.linalg.norm(pelvis[name].value - truth[name]) < 0.006, name             # 2.7 / 3.5 mm
+    for name in ("RASIS", "LASIS", "RPSIS", "LPSIS"):
+        assert np.linalg.norm(pelvis[name].value - truth[name]) < 0.002, name             # 0.3 0.6 1.0 1.6 mm
     # the Chopart joint line against the same definition on the phantom's bone surfaces
-    assert np.linalg.norm(foot["talonavicular_centre"].value - truth["talonavicular_centre"]) < 0.002   # 1.0 mm
-    assert np.linalg.norm(foot["calcaneocuboid_centre"].value - truth["calcaneocuboid_centre"]) < 0.002   # 0.95 mm
-    assert _angle(foot["chopart_axis"].value, truth["chopart_axis"]) < 4.0                # 1.3°
-    assert foot["calcaneocuboid_centre"].method == "middle of the calcaneocuboid joint space"
+    assert np.linalg.norm(foot["talonavicular_centre"].value - truth["talonavicular_centre"]) < 0.002   # 0.7 mm
+    assert np.linalg.norm(foot["calcaneocuboid_centre"].value - truth["calcaneocuboid_centre"]) < 0.002   # 0.85 mm
+    assert _angle(foot["chopart_axis"].value, truth["chopart_axis"]) < 4.0                # 0.8°
+    assert foot["calcaneocuboid_centre"].method == "middle of the calcaneocuboid facets"
+    assert foot["talonavicular_centre"].method == "middle of the talonavicular facets"
 
 
 def test_stated_uncertainties_cover_the_phantom_errors(phantom_case):

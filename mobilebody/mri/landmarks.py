@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from ..errors import MobileBodyError
 from ..kinematics.frames import unit
@@ -34,6 +35,15 @@ AXIS_SD_FLOOR = np.radians(1.5)
 #: Farthest a tibial plafond's cylinder centre may lie from the tibia's axis (m): the talar dome sits under the
 #: distal tibia, its centre within a few millimetres of the shaft's axis.
 PLAFOND_OFF_AXIS = 0.012
+#: Radius (m) within which the points round a surface point count its share of the surface (the area weights of
+#: :func:`_soft_extreme`): 1.5 slice spacings of a 4 mm scan, so every ball reaches the neighbouring slices and
+#: the count does not flicker with the slice phase (at 4 mm it did: PSIS up to 3.5 mm off, at 6–8 mm 1.7–2.3 mm).
+AREA_RADIUS = 0.006
+#: A joint's facets: each bone's surface within JOINT_BAND (m) of the narrowest gap between the two, within
+#: FACET_REACH of the first estimate.  The band is wider than a segmentation's erosion of the facets (1–2 mm), so
+#: both bones' facets keep their extent (at 2–4 mm the calcaneocuboid centre was 2.0–2.8 mm off, at 5–8 mm
+#: 1.4–1.9 mm, phantom seeds 0–14).
+JOINT_BAND, FACET_REACH = 0.006, 0.03
 _LETTERS = {"A": (0, 1.0), "P": (0, -1.0), "L": (1, 1.0), "R": (1, -1.0), "S": (2, 1.0), "I": (2, -1.0)}
 
 
@@ -267,6 +277,10 @@ def spine_landmarks(points: np.ndarray, orientation: str = "RAS") -> dict[str, n
 def _spines(p: np.ndarray) -> dict[str, np.ndarray]:
     """The spines in patient axes (see :func:`pelvis_landmarks`)."""
     centre = np.median(p, axis=0)
+    # the mid-sagittal plane half-way between the lateral extremes (the iliac crests): the median of the points
+    # is one of the sampling (a segmentation's lies 0.2–5 mm from a mesh's) and its plane 0–7 mm off the middle,
+    # enough to move the 40 mm cut through a PSIS 42–60 mm out
+    centre[1] = 0.5 * (p[:, 1].max() + p[:, 1].min())
     # the extremes are taken in the source axes: the fixed point "extremes of the frame they span" does not
     # settle on real pelves (it tilts until the posterior extreme is the top of the crest)
     q = p - centre
@@ -275,9 +289,13 @@ def _spines(p: np.ndarray) -> dict[str, np.ndarray]:
         half = q[sign * q[:, 1] > 0.04]
         if len(half) < 50:
             raise MobileBodyError("pelvis surface: a hemipelvis is missing (no points 40 mm from the midline)")
-        # the iliac half above the hemipelvis's median height: excludes the pubis (in a tilted pelvis it can
-        # reach further forward than the ASIS) and the ischial tuberosity
-        upper = half[half[:, 2] > np.percentile(half[:, 2], 50)]
+        # the iliac half above the middle of the hemipelvis's height: excludes the pubis (in a tilted pelvis it
+        # can reach further forward than the ASIS) and the ischial tuberosity.  The middle of its extent, not the
+        # median of its points: that one moves with the sampling (7–60 mm below the spines on the phantom, a
+        # segmentation's up to 10 mm off a mesh's), and where it came within the tip's reach it cut the border
+        # the soft tip spreads along (an ASIS 2.4 mm off)
+        low, high = half[:, 2].min(), half[:, 2].max()
+        upper = half[half[:, 2] > 0.5 * (low + high)]
         # the spines are corners of the ilium (anterior/posterior border meets the crest): the extremes in a
         # direction tilted 25° upward, unlike the pure fore/aft extremes, do not slide along a flat border;
         # each is a soft-weighted mean of the points near the extreme (:func:`_tip`)
@@ -292,8 +310,9 @@ def pelvis_landmarks(points: np.ndarray, orientation: str = "RAS", hip_guess: di
 
     ASIS and PSIS: the extreme points forward and backward, tilted 25° upward (the spines are the corners where the
     anterior and posterior borders of the ilium meet the crest), of the upper half of each hemipelvis (at least
-    40 mm from the mid-sagittal plane, which excludes the sacrum; above its median height, which excludes the pubis
-    and the ischium), in the source axes: a pelvis lying tilted by θ in the scanner moves them along the crest
+    40 mm from the mid-sagittal plane half-way between the lateral extremes, which excludes the sacrum; above the
+    middle of its height, which excludes the pubis and the ischium), each a soft-weighted tip (:func:`_tip`, 2 mm,
+    area-weighted), in the source axes: a pelvis lying tilted by θ in the scanner moves them along the crest
     and the anterior border (about 1 mm per degree).  ``hip_guess`` (side → point, source frame, e.g. femoral-head centres) seeds the acetabulum
     search; otherwise Harrington's regression from the bony ASIS/PSIS does.
     """
@@ -301,8 +320,9 @@ def pelvis_landmarks(points: np.ndarray, orientation: str = "RAS", hip_guess: di
     p = _clean(points, "pelvis") @ M.T
     world = _spines(p)
     R, origin = _pelvis_axes(world)
-    # localisation on the phantom: ASIS about 1 mm, PSIS (a broad, flat prominence) 1–5.5 mm
-    landmarks = {k: _point(v, 0.002 if "ASIS" in k else 0.005, method="corner tip of the ilium (source axes)")
+    # localisation on the phantom (seeds 0–14, mean / max): ASIS 0.5 / 1.3 mm, PSIS (a broad, flat prominence)
+    # 1.1 / 2.4 mm
+    landmarks = {k: _point(v, 0.002 if "ASIS" in k else 0.003, method="corner tip of the ilium (source axes)")
                  for k, v in world.items()}
     width = np.linalg.norm(world["LASIS"] - world["RASIS"])
     depth = np.linalg.norm(0.5 * (world["LASIS"] + world["RASIS"]) - 0.5 * (world["LPSIS"] + world["RPSIS"]))
@@ -357,15 +377,37 @@ def pelvis_landmarks(points: np.ndarray, orientation: str = "RAS", hip_guess: di
     return _finish("pelvis", landmarks, M, R, origin, {"asis_width": float(width), "pelvis_depth": float(depth)})
 
 
-def _tip(points: np.ndarray, direction: np.ndarray, scale: float = 0.001) -> np.ndarray:
-    """A bony prominence's tip: the mean of the points weighted by ``exp((h − h_max)/scale)``, ``h`` their height
-    along ``direction``.  A single extreme point jitters with the surface sampling by a voxel or more, and the
-    centroid of a fixed top band jumps as points enter and leave it; the soft weights move continuously with
-    the surface (on the phantom, seeds 0–9, right / left: ASIS 0.7 / 0.8 mm mean error against 0.7 / 1.2 mm for
-    a 2 mm band, PSIS 2.1 / 2.0 mm against 2.7 / 2.8 mm)."""
-    height = points @ unit(direction)
-    weight = np.exp((height - height.max()) / scale)
-    return (weight[:, None] * points).sum(axis=0) / weight.sum()
+def _tip(points: np.ndarray, direction: np.ndarray, scale: float = 0.002) -> np.ndarray:
+    """A bony prominence's tip: the points' soft-weighted mean (:func:`_soft_extreme`) by their height along
+    ``direction``.  A single extreme point jitters with the surface sampling by a voxel or more; soft weights move
+    continuously with the surface."""
+    return _soft_extreme(points, points @ unit(direction), scale)
+
+
+def _soft_extreme(points: np.ndarray, score: np.ndarray, scale: float) -> np.ndarray:
+    """The mean of ``points`` weighted by ``exp((score − max)/scale)`` and by the surface area each point stands
+    for, ``1 / (points within AREA_RADIUS)``.
+
+    Without the area weights the mean is one of the sampling, not of the surface: a segmentation samples contours
+    every slice (4 mm) and pixel (2 mm) and the faces between slices on the pixel grid, so within a few
+    millimetres of a tip 2–5 points carried the weight, against some 300 of a mesh's area samples; a flat
+    prominence's tip then jumped between slices (PSIS up to 5.5 mm off on the phantom, seeds 0–9) and leaned
+    towards wherever points are dense.  Points more than twelve scales below the maximum carry no weight."""
+    top = score > score.max() - 12.0 * scale
+    weight = np.exp((score[top] - score.max()) / scale) * _area_weights(points, top)
+    return (weight[:, None] * points[top]).sum(axis=0) / weight.sum()
+
+
+def _area_weights(points: np.ndarray, chosen: np.ndarray) -> np.ndarray:
+    """The surface area the ``chosen`` points (a boolean mask) stand for, up to a factor: one over the number of
+    ``points`` within ``AREA_RADIUS`` (see :func:`_soft_extreme`)."""
+    return 1.0 / cKDTree(points).query_ball_point(points[chosen], AREA_RADIUS, return_length=True)
+
+
+def _area_mean(points: np.ndarray, chosen: np.ndarray) -> np.ndarray:
+    """The area-weighted centroid of the ``chosen`` part of a surface."""
+    weight = _area_weights(points, chosen)
+    return (weight[:, None] * points[chosen]).sum(axis=0) / weight.sum()
 
 
 def _support(points: np.ndarray, fit) -> int:
@@ -654,38 +696,57 @@ def _chopart(talus: np.ndarray, calcaneus: np.ndarray, ankle_centre: np.ndarray,
 
     Talonavicular joint: a robust sphere on the front 12 mm of the talus (along the foot's forward direction,
     normal to the ankle axis), the talar head; its articular pole, the sphere's point on the neck line from the
-    ankle centre, is the joint centre.  Calcaneocuboid joint: the centre of the calcaneus's anterior facet, the
-    soft-weighted tip (:func:`_tip`, 3 mm) of the calcaneus forward, and with the mid-foot bones (``midfoot``)
-    the middle of the joint space in front of it (the tip and the soft-nearest mid-foot point, 1 mm): a
-    segmentation that erodes both facets keeps the middle.  The axis runs from the first to the second, pointing
-    laterally (and, in a normal foot, backwards and down: the joint line's obliquity).  On the phantom (seeds
-    0–9) the middle of the joint space is 1.2 / 2.3 mm (mean / max) from its truth against 1.9 / 2.4 mm for the
-    tip; the same middle for the talar head's pole does worse (1.7 / 2.4 mm against 1.3 / 2.1 mm)."""
+    ankle centre, is the joint centre.  Calcaneocuboid joint: with the mid-foot bones (``midfoot``) the middle of
+    the two facets that face each other across the joint (area-weighted centroids of each bone's surface within
+    ``JOINT_BAND`` of the narrowest gap): a segmentation that erodes both facets keeps the middle.  Without them,
+    the soft-weighted tip (:func:`_tip`, 3 mm) of the calcaneus forward, the centre of its anterior facet, which
+    also bounds the facets' search.  The axis runs from the first to the second, pointing laterally (and, in a
+    normal foot, backwards and down: the joint line's obliquity).  On the phantom (seeds 0–14, mean / max) the
+    middle of the facets is 0.8 / 1.4 mm from its truth, against 1.3 / 2.8 mm for the middle between the tip and
+    the nearest mid-foot point and 1.9 / 2.4 mm (seeds 0–9) for the tip alone; the same middle for the talar
+    head's pole does worse (1.7 / 2.4 mm against 1.3 / 2.1 mm)."""
     h = talus @ forward
     head = fit_sphere(talus[h > h.max() - 0.012])
     if not 0.008 < head.radius < 0.03:
         raise MobileBodyError(f"talar head: no sphere of plausible radius (8–30 mm) on the front of the talus "
                               f"(fitted {head.radius * 1000:.1f} mm)")
     talonavicular = head.centre + head.radius * unit(head.centre - ankle_centre)
+    tn_method = "articular pole of the talar head"
     calcaneocuboid = _tip(calcaneus, forward, 0.003)
     cc_method = "anterior tip of the calcaneus"
     if midfoot is not None and len(midfoot):
-        distance = np.linalg.norm(midfoot - calcaneocuboid, axis=1)
-        weight = np.exp(-(distance - distance.min()) / 0.001)
-        if distance.min() < 0.015:                  # the cuboid faces the calcaneus across the joint
-            calcaneocuboid = 0.5 * (calcaneocuboid + (weight[:, None] * midfoot).sum(axis=0) / weight.sum())
-            cc_method = "middle of the calcaneocuboid joint space"
+        across = _facet_middle(talus, midfoot, talonavicular)
+        if across is not None:
+            talonavicular, tn_method = across, "middle of the talonavicular facets"
+        across = _facet_middle(calcaneus, midfoot, calcaneocuboid)
+        if across is not None:
+            calcaneocuboid, cc_method = across, "middle of the calcaneocuboid facets"
     line = calcaneocuboid - talonavicular
     sd_head = float(np.linalg.norm(head.centre_std)) + SURFACE_SD
     sd = np.hypot(sd_head + head.radius_std, 0.002) / max(float(np.linalg.norm(line)), 0.01)
     method = "talonavicular to calcaneocuboid joint centre"
     return {"talar_head_centre": _point(head.centre, sd_head, head.rms, "robust sphere (talar head)"),
             "talar_head_radius": Landmark("length", np.array(head.radius), head.radius_std, head.rms),
-            "talonavicular_centre": _point(talonavicular, sd_head + head.radius_std, head.rms,
-                                           "articular pole of the talar head"),
+            "talonavicular_centre": _point(talonavicular, sd_head + head.radius_std, head.rms, tn_method),
             "calcaneocuboid_centre": _point(calcaneocuboid, 0.002, method=cc_method),
             "chopart_axis": _axis(line * np.sign(line @ lateral), 0.5 * (talonavicular + calcaneocuboid), sd,
                                   method=method)}
+
+
+def _facet_middle(bone: np.ndarray, neighbour: np.ndarray, near: np.ndarray) -> np.ndarray | None:
+    """The centre of the joint between ``bone`` and ``neighbour`` round ``near`` (all surfaces, m): the middle of
+    the two facets that face each other across it, each the area-weighted centroid of its bone's surface within
+    ``FACET_REACH`` of ``near`` and ``JOINT_BAND`` of the narrowest gap there.  ``None`` where the bones are more
+    than 15 mm apart there (no joint)."""
+    gap_bone = cKDTree(neighbour).query(bone)[0]
+    gap_neighbour = cKDTree(bone).query(neighbour)[0]
+    reach_bone = np.linalg.norm(bone - near, axis=1) < FACET_REACH
+    reach_neighbour = np.linalg.norm(neighbour - near, axis=1) < FACET_REACH
+    if not reach_bone.any() or not reach_neighbour.any() or gap_bone[reach_bone].min() > 0.015:
+        return None
+    narrowest = gap_bone[reach_bone].min()
+    return 0.5 * (_area_mean(bone, reach_bone & (gap_bone < narrowest + JOINT_BAND))
+                  + _area_mean(neighbour, reach_neighbour & (gap_neighbour < narrowest + JOINT_BAND)))
 
 
 def extract_landmarks(surfaces: dict, side: str = "R", orientation: str = "RAS") -> dict[str, BoneLandmarks]:

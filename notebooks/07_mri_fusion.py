@@ -162,9 +162,9 @@ fig.tight_layout()
 #   head) as hip centres;
 # * **tibia / foot**: a cylinder on the talar trochlea for the ankle axis and centre; the contact points of the
 #   heel and the fore foot; and the joint line between hind and mid foot (Chopart): from the talonavicular joint
-#   (the pole of a sphere fitted to the talar head) to the calcaneocuboid joint (the middle of the joint space in
-#   front of the calcaneus). The axis between mid and fore foot (Lisfranc) needs the cuneiforms and metatarsal
-#   bases one by one, which the segmentation fuses into one fore-foot body, so it is not extracted.
+#   to the calcaneocuboid joint, each the middle of the facets facing each other across the joint. The axis
+#   between mid and fore foot (Lisfranc) needs the cuneiforms and metatarsal bases one by one, which the
+#   segmentation fuses into one fore-foot body, so it is not extracted.
 #
 # Every landmark carries the fit it comes from and an uncertainty (m, or rad for axes). The fusion turns these
 # uncertainties into weights.
@@ -231,17 +231,18 @@ for bone, name, key in rows:
 # sphere and superquadric centres lie within a fraction of a millimetre of the truth. The condyle centre is as
 # good. The acetabular spheres (the hip centres seen from the pelvis) are within a millimetre, the ankle centre
 # about 1.3 mm off. The femur length, which the fusion uses, is the distance between two well-determined points and
-# is within a millimetre. The ASIS are 0.5 and 1.2 mm off, inside their stated 2 mm. The PSIS are the weakest
-# points, 2.7 and 3.5 mm off (stated 5 mm). In the direction that defines the tip, the posterior crest is a
-# broad, nearly flat prominence: its top millimetre spans some 20 mm along the crest. A few tenths of a
-# millimetre of segmentation bias or of slice sampling then move the extreme by millimetres. The truth is the
-# same definition on the phantom bone's surface, sampled evenly by area. On the mesh's vertices, which crowd
-# where the mesh bends, the PSIS tip moves by up to 6 mm. The Chopart joint line's truth is, in the same way, its
-# definition on the phantom's talus, calcaneus and fore-foot surfaces: the talonavicular pole is about 1.0 mm
-# off, the calcaneocuboid joint 0.95 mm and the axis between them about 1.3°. The segmented calcaneus's front
-# facet lies behind the bone's, and so does the cuboid's facing one in front of it, so the middle of the joint
-# space between them keeps its place better than either facet (on seeds 0–9, 1.2 mm mean error against 1.9 mm for
-# the calcaneus's tip).
+# is within a millimetre. The ASIS are 0.5 and 0.6 mm off, inside their stated 2 mm. The PSIS are the weakest
+# points, 1.5 and 1.0 mm off (stated 3 mm). In the direction that defines the tip, the posterior crest is a
+# broad, nearly flat prominence: its top millimetre spans some 20 mm along the crest, so the tip is a mean over
+# the surface near the extreme. The truth is the same definition on the phantom bone's surface, sampled evenly by
+# area; the segmentation samples contours every 4 mm slice and 2 mm pixel, so each point weighs the area it
+# stands for (one over the points within 6 mm). Unweighted, the few points near the top of each slice carried the
+# tip, which jumped between slices: 2.7 and 3.5 mm off on this subject. The thin plate's top, a face too narrow
+# for the caps' interior, is sampled too; without it up to 5 mm of the crest's height was missing. The Chopart
+# joint line's truth is, in the same way, its definition on the phantom's talus, calcaneus and fore-foot
+# surfaces: each joint centre is the middle of the two facets that face each other across the joint. The
+# segmented facets lie behind and in front of the bones' (the segmentation erodes both), so their middle keeps its
+# place: the talonavicular centre is 0.5 mm off, the calcaneocuboid centre 0.9 mm and the axis between them 0.4°.
 #
 # The stated σ carries a floor for the segmentation's systematic error, which a fit's own scatter does not see:
 # 0.5 mm on a fitted centre or radius, 1.5° on a fitted joint axis. The points' σ is then about right. The axes

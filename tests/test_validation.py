@@ -116,33 +116,31 @@ def test_mri_fusion_study(report):
     phantom = study["phantom_landmark_error"]
     assert phantom["femur.femoral_head_centre"]["max"] < 1.5          # issue 10: hip centre within 1.5 mm
     for name in ("pelvis.RHJC", "pelvis.LHJC", "femur.condyle_centre", "foot.ankle_centre", "pelvis.RASIS",
-                 "pelvis.LASIS", "foot.talonavicular_centre"):
+                 "pelvis.LASIS", "pelvis.RPSIS", "pelvis.LPSIS", "foot.talonavicular_centre",
+                 "foot.calcaneocuboid_centre"):
         assert phantom[name]["max"] < 2.0, name                         # issue 10: every landmark within 2 mm
-    # short of it (max 2.65 / 3.52 / 2.31 mm): the PSIS on a flat crest, the calcaneocuboid joint's middle
-    for name, bound in (("pelvis.RPSIS", 3.0), ("pelvis.LPSIS", 4.0), ("foot.calcaneocuboid_centre", 3.0)):
-        assert phantom[name]["max"] < bound, name
     hip = study["hip_centre_error_pelvis_frame_mm"]
     assert hip["fused (MobileBody + MRI)"] < 5.0 < hip["CTT (MobileBody)"] < hip["Davis (Plug-in-Gait)"]
     legs = study["right_leg"]
-    # fusion moves the hip centre onto the MRI's (lab error 12.2 -> 5.9 mm) and gives the chain the MRI's segment
-    # lengths, which place the knee centre: flexion improves (2.81 -> 2.39 deg); the revolute knee's secondary
+    # fusion moves the hip centre onto the MRI's (lab error 12.2 -> 5.4 mm) and gives the chain the MRI's segment
+    # lengths, which place the knee centre: flexion improves (2.81 -> 2.38 deg); the revolute knee's secondary
     # angles stay as they were
     assert legs["MobileBody + MRI"]["knee_rms_deg"][0] < legs["MobileBody"]["knee_rms_deg"][0] - 0.2
     assert legs["MobileBody + MRI"]["hip_centre_lab_mm"] < 0.6 * legs["MobileBody"]["hip_centre_lab_mm"]
-    # a flexed-knee scan adds the knee's coupling: ab/adduction 1.52 -> 0.57, rotation 3.44 -> 1.28 deg
+    # a flexed-knee scan adds the knee's coupling: ab/adduction 1.52 -> 0.50, rotation 3.44 -> 1.16 deg
     flexed, plain = legs["MobileBody + MRI, flexed scan"]["knee_rms_deg"], legs["MobileBody"]["knee_rms_deg"]
     assert flexed[1] < 0.5 * plain[1] and flexed[2] < 0.5 * plain[2]
     assert flexed[0] < plain[0] - 0.2
-    # the femur follows the coupling: femur orientation 3.92 -> 2.26 deg, hip rotation 2.81 -> 1.70 deg; the tibia
+    # the femur follows the coupling: femur orientation 3.92 -> 2.30 deg, hip rotation 2.81 -> 1.69 deg; the tibia
     # turns back from the femur's knee axis by the coupled rotation, and so takes on the coupling's error in the
-    # extended scan's rotation (1.0 deg mean, from the plateau axis): 2.49 -> 2.56 deg on these five subjects,
-    # 2.84 -> 2.59 deg on seeds 0-9
+    # extended scan's rotation (1.0 deg mean, from the plateau axis): 2.49 -> 2.38 deg on these five subjects
+    # (2.56 with the segmentation of the previous release)
     flexed_leg = legs["MobileBody + MRI, flexed scan"]
     assert flexed_leg["tibia_orientation_rms_deg"] < legs["MobileBody"]["tibia_orientation_rms_deg"] + 0.2
     assert flexed_leg["femur_orientation_rms_deg"] < 0.7 * legs["MobileBody"]["femur_orientation_rms_deg"]
     assert flexed_leg["hip_rms_deg"][2] < 0.7 * legs["MobileBody"]["hip_rms_deg"][2]
-    # the MRI's tibial torsion fused with the markers' axis turns: knee 1.57 -> 1.09 (1.34 with the flexed
-    # scan), ankle 1.99 -> 1.50 (0.94) deg RMS
+    # the MRI's tibial torsion fused with the markers' axis turns: knee 1.57 -> 1.25 (1.38 with the flexed
+    # scan), ankle 1.99 -> 1.62 (1.01) deg RMS
     turns = study["axis_turn_error_rms_deg"]
     for joint in ("knee", "ankle"):
         for name in ("MobileBody + MRI", "MobileBody + MRI, flexed scan"):

@@ -320,8 +320,8 @@ def pelvis_landmarks(points: np.ndarray, orientation: str = "RAS", hip_guess: di
     p = _clean(points, "pelvis") @ M.T
     world = _spines(p)
     R, origin = _pelvis_axes(world)
-    # localisation on the phantom (seeds 0–14, mean / max): ASIS 0.5 / 1.3 mm, PSIS (a broad, flat prominence)
-    # 1.1 / 2.4 mm
+    # localisation on the phantom (seeds 0–14, mean / max): ASIS 0.6 / 1.3 mm, PSIS (a broad, flat prominence)
+    # 1.1 / 1.9 mm
     landmarks = {k: _point(v, 0.002 if "ASIS" in k else 0.003, method="corner tip of the ilium (source axes)")
                  for k, v in world.items()}
     width = np.linalg.norm(world["LASIS"] - world["RASIS"])
@@ -694,17 +694,16 @@ def _chopart(talus: np.ndarray, calcaneus: np.ndarray, ankle_centre: np.ndarray,
              lateral: np.ndarray, midfoot: np.ndarray | None = None) -> dict:
     """The transverse tarsal (Chopart) joint line, between hind and mid foot (§4.4 item 3), in patient axes.
 
-    Talonavicular joint: a robust sphere on the front 12 mm of the talus (along the foot's forward direction,
-    normal to the ankle axis), the talar head; its articular pole, the sphere's point on the neck line from the
-    ankle centre, is the joint centre.  Calcaneocuboid joint: with the mid-foot bones (``midfoot``) the middle of
-    the two facets that face each other across the joint (area-weighted centroids of each bone's surface within
-    ``JOINT_BAND`` of the narrowest gap): a segmentation that erodes both facets keeps the middle.  Without them,
-    the soft-weighted tip (:func:`_tip`, 3 mm) of the calcaneus forward, the centre of its anterior facet, which
-    also bounds the facets' search.  The axis runs from the first to the second, pointing laterally (and, in a
-    normal foot, backwards and down: the joint line's obliquity).  On the phantom (seeds 0–14, mean / max) the
-    middle of the facets is 0.8 / 1.4 mm from its truth, against 1.3 / 2.8 mm for the middle between the tip and
-    the nearest mid-foot point and 1.9 / 2.4 mm (seeds 0–9) for the tip alone; the same middle for the talar
-    head's pole does worse (1.7 / 2.4 mm against 1.3 / 2.1 mm)."""
+    Each joint centre is, with the mid-foot bones (``midfoot``), the middle of the two facets that face each other
+    across the joint (:func:`_facet_middle`): a segmentation that erodes both facets keeps the middle.  The talar
+    head, a robust sphere on the front 12 mm of the talus (along the foot's forward direction, normal to the ankle
+    axis), gives the talonavicular joint's first estimate, its articular pole (the sphere's point on the neck line
+    from the ankle centre); the calcaneus's soft-weighted tip forward (:func:`_tip`, 3 mm), the centre of its
+    anterior facet, the calcaneocuboid joint's.  Without the mid-foot bones these are the centres.  The axis runs
+    from the first to the second, pointing laterally (and, in a normal foot, backwards and down: the joint line's
+    obliquity).  On the phantom (seeds 0–14, mean / max) the facets' middles are 0.7 / 1.1 mm (talonavicular) and
+    0.85 / 1.8 mm (calcaneocuboid) from their truth, against 0.8 / 1.3 mm for the talar head's pole and 1.3 /
+    2.8 mm for the middle between the calcaneus's tip and the nearest mid-foot point."""
     h = talus @ forward
     head = fit_sphere(talus[h > h.max() - 0.012])
     if not 0.008 < head.radius < 0.03:

@@ -19,7 +19,8 @@ The cortex is about as thin as an in-plane voxel, so its outer edge against soft
    a cortex as thin as a voxel is a partial volume, which puts the level a little high);
 3. the bone surface is the marrow surface moved outward by the cortical thickness along the normal;
 4. faces looking up or down (between slices) add points where the intensity crosses the edge level between
-   the two slices, so the top of the talar dome or the distal condyles are sampled as densely as the sides.
+   the two slices, so the top of the talar dome or the distal condyles are sampled as densely as the sides, and
+   the top of a plate too thin for the face to have an interior (the iliac crest) is sampled at all.
 
 Bones are the 3-D connected components of the filled marrow masks; :func:`label_bones` names them from their
 position along the superior axis (image z up, as in the MRI phantom and in scanner patient coordinates of a
@@ -38,6 +39,7 @@ from ..errors import MobileBodyError
 
 _IN_PLANE = np.zeros((1, 3, 3), bool)
 _IN_PLANE[0] = ndimage.generate_binary_structure(2, 1)
+_BOX = np.ones((1, 3, 3), bool)
 
 __all__ = ["Segmentation", "segment_bones", "marrow_threshold", "edge_level", "label_bones"]
 
@@ -164,14 +166,21 @@ def _cap_points(mask: np.ndarray, volume: np.ndarray, level: float, spacing: np.
     """Surface points of the faces that look up or down (the top of the talar dome, the distal condyles, the top
     of the femoral head), which slice contours miss: every pixel inside on slice k and outside on slice k ± 1,
     at the height where the intensity crosses the edge level between the two slices, moved by the cortical
-    thickness along z; the face's one-pixel rim is left out (it lies on steep walls the contours cover)."""
+    thickness along z; the face's one-pixel rim is left out (it lies on steep walls the contours cover) except
+    where the face is too thin to have an interior."""
     points, normals = [], []
     for step in (1, -1):                        # +1: the face looks up (outside above), −1: down
         inside = mask[:-1] if step == 1 else mask[1:]
         outside = ~mask[1:] if step == 1 else ~mask[:-1]
         # only the interior of such a face: on a steep wall the exposed rim is a pixel wide and its points would sit
-        # half a pixel off the surface
-        exposed = ndimage.binary_erosion(inside & outside, structure=_IN_PLANE)
+        # half a pixel off the surface.  But where the face is a pixel or two wide with no bone on the next slice
+        # within a pixel — the top of a thin plate such as the iliac crest by the PSIS — the rim is all the face there
+        # is, and without it the plate's top was missing (up to 5 mm of the PSIS's height on the phantom)
+        face = inside & outside
+        exposed = ndimage.binary_erosion(face, structure=_IN_PLANE)
+        beyond = mask[1:] if step == 1 else mask[:-1]
+        thin = ~ndimage.binary_dilation(beyond, structure=_BOX) & ~ndimage.binary_dilation(exposed, structure=_BOX)
+        exposed |= face & thin
         k, j, i = np.nonzero(exposed)
         if step == -1:
             k = k + 1

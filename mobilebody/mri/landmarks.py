@@ -276,17 +276,15 @@ def spine_landmarks(points: np.ndarray, orientation: str = "RAS") -> dict[str, n
 
 def _spines(p: np.ndarray) -> dict[str, np.ndarray]:
     """The spines in patient axes (see :func:`pelvis_landmarks`)."""
-    centre = np.median(p, axis=0)
     # the mid-sagittal plane half-way between the lateral extremes (the iliac crests): the median of the points
     # is one of the sampling (a segmentation's lies 0.2–5 mm from a mesh's) and its plane 0–7 mm off the middle,
     # enough to move the 40 mm cut through a PSIS 42–60 mm out
-    centre[1] = 0.5 * (p[:, 1].max() + p[:, 1].min())
+    midline = 0.5 * (p[:, 1].max() + p[:, 1].min())
     # the extremes are taken in the source axes: the fixed point "extremes of the frame they span" does not
     # settle on real pelves (it tilts until the posterior extreme is the top of the crest)
-    q = p - centre
     marks = {}
     for side, sign in (("L", 1.0), ("R", -1.0)):
-        half = q[sign * q[:, 1] > 0.04]
+        half = p[sign * (p[:, 1] - midline) > 0.04]
         if len(half) < 50:
             raise MobileBodyError("pelvis surface: a hemipelvis is missing (no points 40 mm from the midline)")
         # the iliac half above the middle of the hemipelvis's height: excludes the pubis (in a tilted pelvis it
@@ -301,7 +299,7 @@ def _spines(p: np.ndarray) -> dict[str, np.ndarray]:
         # each is a soft-weighted mean of the points near the extreme (:func:`_tip`)
         marks[side + "ASIS"] = _tip(upper, np.array([1.0, 0.0, _CORNER]))
         marks[side + "PSIS"] = _tip(upper, np.array([-1.0, 0.0, _CORNER]))
-    return {k: centre + v for k, v in marks.items()}
+    return marks
 
 
 def pelvis_landmarks(points: np.ndarray, orientation: str = "RAS", hip_guess: dict | None = None,

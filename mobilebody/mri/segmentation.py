@@ -168,6 +168,12 @@ def _cap_points(mask: np.ndarray, volume: np.ndarray, level: float, spacing: np.
     at the height where the intensity crosses the edge level between the two slices, moved by the cortical
     thickness along z; the face's one-pixel rim is left out (it lies on steep walls the contours cover) except
     where the face is too thin to have an interior."""
+    if not mask.any():
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    # the bone's bounding box and a voxel round it: the morphology runs on the bone, not on the whole stack
+    box = tuple(slice(max(s.start - 1, 0), s.stop + 1) for s in ndimage.find_objects(mask.astype(np.uint8))[0])
+    mask, volume = mask[box], volume[box]
+    origin = origin + spacing * np.array([box[2].start, box[1].start, box[0].start])
     points, normals = [], []
     for step in (1, -1):                        # +1: the face looks up (outside above), −1: down
         inside = mask[:-1] if step == 1 else mask[1:]

@@ -36,7 +36,7 @@ AXIS_SD_FLOOR = np.radians(1.5)
 #: distal tibia, its centre within a few millimetres of the shaft's axis.
 PLAFOND_OFF_AXIS = 0.012
 #: Radius (m) within which the points round a surface point count its share of the surface (the area weights of
-#: :func:`_soft_extreme`): 1.5 slice spacings of a 4 mm scan, so every ball reaches the neighbouring slices and
+#: :func:`_tip`): 1.5 slice spacings of a 4 mm scan, so every ball reaches the neighbouring slices and
 #: the count does not flicker with the slice phase (at 4 mm it did: PSIS up to 3.5 mm off, at 6–8 mm 1.7–2.3 mm).
 AREA_RADIUS = 0.006
 #: A joint's facets: each bone's surface within JOINT_BAND (m) of the narrowest gap between the two, within
@@ -376,29 +376,24 @@ def pelvis_landmarks(points: np.ndarray, orientation: str = "RAS", hip_guess: di
 
 
 def _tip(points: np.ndarray, direction: np.ndarray, scale: float = 0.002) -> np.ndarray:
-    """A bony prominence's tip: the points' soft-weighted mean (:func:`_soft_extreme`) by their height along
-    ``direction``.  A single extreme point jitters with the surface sampling by a voxel or more; soft weights move
-    continuously with the surface."""
-    return _soft_extreme(points, points @ unit(direction), scale)
-
-
-def _soft_extreme(points: np.ndarray, score: np.ndarray, scale: float) -> np.ndarray:
-    """The mean of ``points`` weighted by ``exp((score − max)/scale)`` and by the surface area each point stands
-    for, ``1 / (points within AREA_RADIUS)``.
+    """A bony prominence's tip: the mean of the points weighted by ``exp((h − h_max)/scale)``, ``h`` their height
+    along ``direction``, and by the surface area each point stands for (:func:`_area_weights`).  A single extreme
+    point jitters with the surface sampling by a voxel or more; soft weights move continuously with the surface.
 
     Without the area weights the mean is one of the sampling, not of the surface: a segmentation samples contours
     every slice (4 mm) and pixel (2 mm) and the faces between slices on the pixel grid, so within a few
     millimetres of a tip 2–5 points carried the weight, against some 300 of a mesh's area samples; a flat
     prominence's tip then jumped between slices (PSIS up to 5.5 mm off on the phantom, seeds 0–9) and leaned
     towards wherever points are dense.  Points more than twelve scales below the maximum carry no weight."""
-    top = score > score.max() - 12.0 * scale
-    weight = np.exp((score[top] - score.max()) / scale) * _area_weights(points, top)
+    height = points @ unit(direction)
+    top = height > height.max() - 12.0 * scale
+    weight = np.exp((height[top] - height.max()) / scale) * _area_weights(points, top)
     return (weight[:, None] * points[top]).sum(axis=0) / weight.sum()
 
 
 def _area_weights(points: np.ndarray, chosen: np.ndarray) -> np.ndarray:
     """The surface area the ``chosen`` points (a boolean mask) stand for, up to a factor: one over the number of
-    ``points`` within ``AREA_RADIUS`` (see :func:`_soft_extreme`)."""
+    ``points`` within ``AREA_RADIUS`` (see :func:`_tip`)."""
     return 1.0 / cKDTree(points).query_ball_point(points[chosen], AREA_RADIUS, return_length=True)
 
 

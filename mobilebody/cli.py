@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import MobileBodyError, SubjectParameterError
+from .constants import STANDARD_GRAVITY
+from .errors import MobileBodyError
 
 log = logging.getLogger("mobilebody")
 
@@ -66,7 +67,7 @@ def format_info(trial, all_points: bool = False) -> str:
         lines.append(f"plates     {plates.n_plates} force plates")
         weight = None
         if trial.subject is not None and trial.subject.get("Bodymass"):
-            weight = trial.subject["Bodymass"] * 9.81
+            weight = trial.subject["Bodymass"] * STANDARD_GRAVITY
         for p in range(plates.n_plates):
             fz = plates.vertical_force[:, p]
             peak = float(np.nanmax(fz)) if np.isfinite(fz).any() else float("nan")
@@ -192,88 +193,44 @@ def _args_kinematics(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mri-flexed", type=Path, help="with --mri: a second scan of the leg with the knee flexed "
                                                         "(image stack or bone surfaces); the knee then follows the "
                                                         "ab/adduction and rotation the two scans show")
+    _filter_argument(parser)
     parser.add_argument("--out", type=Path, required=True, help="output folder (outputs.c3d, angles.csv, "
                                                                 "kinetics.csv)")
 
 
-def _kinetics(args: argparse.Namespace, run) -> dict | None:
-    """Inverse dynamics of a motion trial that has force plates (Plug-in-Gait's kinetic outputs)."""
-    from .io import read_c3d
-    from .model.inverse_dynamics import leg_inverse_dynamics
+def _filter_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--filter", choices=("kalman", "butterworth", "none"), default="kalman",
+                        help="marker filter before the models: kalman (default; self-tuned smoother, gaps <= 0.2 s "
+                             "bridged, its derivatives feed the inverse dynamics), butterworth (residual-analysis "
+                             "cut-off), none (the markers as stored: Plug-in-Gait then reproduces Nexus)")
 
-    if args.no_kinetics or run.static:
-        return None
-    plates = read_c3d(args.motion).force_plates_at_marker_rate()
-    if plates is None:
-        print(f"{args.motion}: no force plates: kinetics skipped")
-        return None
-    mass = run.result.parameters.body_mass
-    if not mass > 0:
-        raise SubjectParameterError(f"{args.motion}: Bodymass is {mass}: give it in --subject or use --no-kinetics")
-    kinetics = leg_inverse_dynamics(run.trial, run.result, mass, plates)
-    for line in kinetics.assignment:
-        print(line)
-    return kinetics.vicon_outputs()
+
+def _options(args: argparse.Namespace, model: str | None = None):
+    """The pipeline options of a command's arguments."""
+    from .pipeline import KinematicsOptions
+
+    diameter = args.marker_diameter / 1000.0 if args.marker_diameter is not None else None
+    return KinematicsOptions(model=model or getattr(args, "model", "pig"), filter=args.filter,
+                             hjc=getattr(args, "hjc", None), marker_diameter=diameter, flat_foot=args.flat_foot,
+                             mri=getattr(args, "mri", None), mri_orientation=getattr(args, "mri_orientation", None),
+                             mri_side=getattr(args, "mri_side", "R"), mri_flexed=getattr(args, "mri_flexed", None))
 
 
 def _run_kinematics(args: argparse.Namespace) -> int:
-    from .kinematics.output import run_pig, write_kinematics
+    from .pipeline import load_session, process, write_kinematics
+    from .report.console import kinematics_lines
 
-    diameter = args.marker_diameter / 1000.0 if args.marker_diameter is not None else None
-    if args.mri is not None and args.model != "mobilebody":
-        raise MobileBodyError("--mri needs --model mobilebody (Plug-in-Gait takes no MRI parameters)")
-    if args.mri_flexed is not None and args.mri is None:
-        raise MobileBodyError("--mri-flexed needs --mri (the extended-knee scan it is registered onto)")
-    run = run_pig(args.motion, args.static, args.subject, hjc=args.hjc, marker_diameter=diameter,
-                  flat_foot=args.flat_foot, model=args.model, mri=args.mri, mri_orientation=args.mri_orientation,
-                  mri_side=args.mri_side, mri_flexed=args.mri_flexed)
-    fusion = getattr(run.result, "model", {}).get("mri_fusion")
-    if fusion:
-        for side, entry in fusion["per_side"].items():
-            if "hip_centre" in entry:
-                h = entry["hip_centre"]
-                print(f"{side} hip centre: MRI weight {h['mri_weight']:.2f} (σ MRI {h['mri_sd_m'] * 1000:.1f} mm, "
-                      f"motion {h['motion_sd_m'] * 1000:.1f} mm), fused "
-                      + ", ".join(f"{v * 1000:.1f}" for v in h["fused_m"]) + " mm in the pelvis frame")
-            if "axis_turns" in entry:
-                t = entry["axis_turns"]
-                scan = "an unknown knee flexion" if t["scan_knee_flexion_deg"] is None else \
-                    f"{t['scan_knee_flexion_deg']:.0f} deg knee flexion"
-                pose = f"carried to the walk's knee pose by {t['pose_change_deg']:+.1f}" if side in fusion.get(
-                    "knee_coupling", {}) else f"scanned at {scan}, the walk's median is " \
-                    f"{t['walk_knee_flexion_deg']:.0f} deg"
-                print(f"{side} knee/ankle axes: MRI tibial torsion {t['mri_torsion_deg']:+.1f} deg "
-                      f"(σ {t['mri_torsion_sd_deg']:.1f}; {pose}), markers "
-                      f"{t['motion_deg'][1] - t['motion_deg'][0]:+.1f} deg; turns fused {t['fused_deg'][0]:+.1f} / "
-                      f"{t['fused_deg'][1]:+.1f} deg (markers {t['motion_deg'][0]:+.1f} / {t['motion_deg'][1]:+.1f})")
-        for side, c in fusion.get("knee_coupling", {}).items():
-            ext, slope = c["extended_deg"], c["slope_deg_per_deg"]
-            print(f"{side} knee coupling (flexed-knee scan, {c['flexed_deg'][0]:.1f} deg): ab/adduction "
-                  f"{ext[1]:+.2f} deg and rotation {ext[2]:+.2f} deg at {ext[0]:.1f} deg flexion, changing by "
-                  f"{10 * slope[0]:+.2f} and {10 * slope[1]:+.2f} deg per 10 deg of flexion")
-    model = getattr(run.result, "model", {})
-    for side in "LR":
-        if side + "HJC_source" in model:
-            print(f"{side} hip centre: {model[side + 'HJC_source']}")
-        if side + "axis_turns_note" in model:
-            print(f"{side} knee/ankle axes: {model[side + 'axis_turns_note']}")
-    kinetics = _kinetics(args, run)
-    c3d_path, csv_path = write_kinematics(args.out, args.motion, run, kinetics)
-    p = run.result.parameters
-    label = "MobileBody (foot-up chains)" if args.model == "mobilebody" else f"Plug-in-Gait ({p.hjc} hip centres)"
-    print(f"{label} on {args.motion}"
-          f"{' (static trial: its own outputs)' if run.static else ''}; subject from {run.subject_source}")
-    print(f"InterAsisDistance {p.inter_asis * 1000:.2f} mm, marker diameter {p.marker_diameter * 1000:g} mm, "
-          f"StaticPlantFlex {np.degrees(p.static_plantar_flexion[0]):.3f} / {np.degrees(p.static_plantar_flexion[1]):.3f} deg, "
-          f"StaticRotOff {np.degrees(p.static_rotation_offset[0]):.3f} / {np.degrees(p.static_rotation_offset[1]):.3f} deg")
-    valid = np.isfinite(run.result.angles["LHipAngles"][:, 0]).mean()
-    print(f"frames with outputs: {100 * valid:.1f} %")
-    flags = getattr(run.result, "flags", {})
-    flagged = {k: len(v) for k, v in flags.items() if v}
-    if flagged:
-        print("flagged frames (no output): " + ", ".join(f"{k} {n}" for k, n in flagged.items()))
+    session = load_session(args.motion, args.static, args.subject)
+    result = process(session, _options(args), kinetics=not args.no_kinetics)
+    if not args.no_kinetics and not session.is_static and session.motion.force_plates is None:
+        print(f"{args.motion}: no force plates: kinetics skipped")
+    kinetics = result.kinetics.kinetics if result.kinetics is not None else None
+    c3d_path, csv_path = write_kinematics(args.out, session.motion, result.kinematics,
+                                          kinetics.vicon_outputs() if kinetics is not None else None)
+    for line in kinematics_lines(result, str(args.motion)):
+        print(line)
     print(f"wrote {c3d_path} and {csv_path}" + (" and model.json" if args.model == "mobilebody" else "")
-          + (" and kinetics.csv" if kinetics else ""))
+          + (" and kinetics.csv" if kinetics is not None else ""))
     return 0
 
 
@@ -375,17 +332,17 @@ def _args_report(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--subject", type=Path, help="subject measurements (.vsk, .mp, .json, .toml)")
     parser.add_argument("--marker-diameter", type=float, help="marker diameter in mm")
     parser.add_argument("--flat-foot", choices=("none", "both", "left", "right"), help="Plug-in-Gait flat-foot option")
+    _filter_argument(parser)
     parser.add_argument("--out", type=Path, required=True, help="output PDF")
 
 
 def _run_report(args: argparse.Namespace) -> int:
-    from .kinematics.output import run_pig
+    from .pipeline import load_session, process
     from .report.trial_report import trial_report
 
-    diameter = args.marker_diameter / 1000.0 if args.marker_diameter is not None else None
-    options = dict(marker_diameter=diameter, flat_foot=args.flat_foot)
-    pig = run_pig(args.motion, args.static, args.subject, model="pig", **options)
-    mobilebody = run_pig(args.motion, args.static, args.subject, model="mobilebody", **options)
+    session = load_session(args.motion, args.static, args.subject)
+    pig = process(session, _options(args, "pig"))
+    mobilebody = process(session, _options(args, "mobilebody"), kinetics=False)
     path, pages = trial_report(pig, mobilebody, args.out)
     print(f"wrote {path} ({pages} pages)")
     return 0
@@ -399,24 +356,21 @@ def _plate_trial_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--subject", type=Path, help="subject measurements (.vsk, .mp, .json, .toml)")
     parser.add_argument("--marker-diameter", type=float, help="marker diameter in mm")
     parser.add_argument("--flat-foot", choices=("none", "both", "left", "right"), help="Plug-in-Gait flat-foot option")
+    _filter_argument(parser)
 
 
 def _plate_trial(args: argparse.Namespace, purpose: str):
-    """Plug-in-Gait on the motion and the static trial, the plates at marker rate and the body mass."""
-    from .io import read_c3d
-    from .kinematics.output import run_pig
+    """Plug-in-Gait on the motion trial (with its kinetics) and on the static trial, the plates at marker rate and
+    the body mass."""
+    from .pipeline import load_session, process, run_kinematics, static_session
 
-    diameter = args.marker_diameter / 1000.0 if args.marker_diameter is not None else None
-    options = dict(marker_diameter=diameter, flat_foot=args.flat_foot, model="pig")
-    run = run_pig(args.motion, args.static, args.subject, **options)
-    plates = read_c3d(args.motion).force_plates_at_marker_rate()
-    if plates is None:
+    session = load_session(args.motion, args.static, args.subject)
+    if session.motion.force_plates is None:
         raise MobileBodyError(f"{args.motion}: no force plates: {purpose}")
-    mass = run.result.parameters.body_mass
-    if not mass > 0:
-        raise SubjectParameterError(f"{args.motion}: Bodymass is {mass}: give it in --subject")
-    static_run = run_pig(args.static, args.static, args.subject, **options)
-    return run, static_run, plates, mass
+    result = process(session, _options(args, "pig"))
+    static_run = run_kinematics(static_session(session), _options(args, "pig"))
+    plates = session.motion.force_plates_at_marker_rate()
+    return result.kinematics, static_run, plates, result.kinetics.kinetics
 
 
 def _args_foot(parser: argparse.ArgumentParser) -> None:
@@ -432,10 +386,9 @@ def _run_foot(args: argparse.Namespace) -> int:
     from .io import write_csv
     from .io._atomic import atomic_output, check_not_input
     from .model.foot import contact_forces, geometry, identify_stance, stance_data
-    from .model.inverse_dynamics import leg_inverse_dynamics
 
-    run, static_run, plates, mass = _plate_trial(args, "the foot is identified from stance on a plate")
-    kinetics = leg_inverse_dynamics(run.trial, run.result, mass, plates)
+    run, static_run, plates, kinetics = _plate_trial(args, "the foot is identified from stance on a plate")
+    mass = kinetics.body_mass
     out = Path(args.out)
     targets = [out / n for n in ("foot_parameters.json", "foot_stance.csv", "foot_hind_angle.png")]
     for target in targets:
@@ -501,21 +454,25 @@ def _run_simulate(args: argparse.Namespace) -> int:
 
     from .io import write_csv
     from .io._atomic import atomic_output, check_not_input
-    from .model.inverse_dynamics import leg_inverse_dynamics
     from .model.lowerbody import COORDINATES
-    from .model.simulate import identified_feet, neutral_foot_rotation, simulate_walk, simulation_window
+    from .model.simulate import (
+        identified_feet,
+        neutral_foot_rotation,
+        simulate_walk,
+        simulation_window,
+    )
 
     if (args.start is None) != (args.stop is None):
         raise MobileBodyError("give both --start and --stop (Vicon frame numbers), or neither")
     if not args.step > 0:
         raise MobileBodyError(f"--step must be a positive time step in ms, got {args.step}")
-    run, static_run, plates, mass = _plate_trial(args, "the simulation is driven by inverse dynamics")
+    run, static_run, plates, kinetics = _plate_trial(args, "the simulation is driven by inverse dynamics")
+    mass = kinetics.body_mass
     trial = run.trial
     out = Path(args.out)
     names = ("foot_parameters.json", "simulation.json", "simulation.csv", "simulation.png")
     for name in names:
         check_not_input(out / name, [args.motion, args.static])
-    kinetics = leg_inverse_dynamics(trial, run.result, mass, plates)
     feet, notes = identified_feet(trial, run.result, kinetics, static_run.trial, static_run.result, mass)
     rotation = {s: neutral_foot_rotation(static_run.trial, static_run.result, s) for s in "LR"}
     if args.start is not None:

@@ -20,6 +20,7 @@ __all__ = [
     "MissingMarkersError",
     "SubjectParameterError",
     "OutputPathError",
+    "LoopClosureError",
     "DataQualityWarning",
 ]
 
@@ -86,6 +87,11 @@ class SubjectParameterError(MobileBodyError):
 
 class OutputPathError(MobileBodyError):
     """An output path is not usable, e.g. it would overwrite an input file."""
+
+
+class LoopClosureError(MobileBodyError, ValueError):
+    """A closure condition that cannot be met (no real solution, Newton did not converge, no stance on a plate),
+    naming the frames; a ``ValueError`` too, for callers that caught it as one."""
 
 
 class DataQualityWarning(UserWarning):

@@ -211,6 +211,9 @@ class Trial:
         Labels of ``markers`` that a model computed (``POINT:MODELED_MARKERS``) rather than cameras measured.
     source : str
         The file the trial was read from.
+    file_bytes : bytes or None
+        That file's content as read (C3D), so that outputs are written from the same read without opening the
+        input again.
     """
 
     markers: np.ndarray
@@ -228,6 +231,7 @@ class Trial:
     output_units: Mapping[str, str] = field(default_factory=dict)
     modelled: frozenset[str] = frozenset()
     source: str = ""
+    file_bytes: bytes | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self):
         m = self.markers

@@ -31,7 +31,7 @@ import numpy as np
 from mobilebody import datasets
 from mobilebody.kinematics import plug_in_gait
 from mobilebody.model.inverse_dynamics import leg_inverse_dynamics
-from mobilebody.validation.gait import cycles, gait_events, normalise
+from mobilebody.preprocess.gait import cycles, gait_events, normalise
 from mobilebody.validation.pig_study import CASES, load_case
 
 # btk set A with Plug-in-Gait calibrated on its static trial, as in the validation run

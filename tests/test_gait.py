@@ -9,7 +9,7 @@ from conftest import DATA
 from mobilebody.cli import main
 from mobilebody.io import read_c3d
 from mobilebody.synthetic import generate
-from mobilebody.validation.gait import cycles, gait_events, mean_sd, normalise
+from mobilebody.preprocess.gait import cycles, gait_events, mean_sd, normalise
 
 
 @pytest.mark.parametrize("name", ["btkdata/PiG_Motion-FlatFoot-Full.c3d", "btkdata/PiG_Motion3_FF.c3d",

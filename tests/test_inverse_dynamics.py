@@ -172,7 +172,7 @@ def test_de_leva_masses_change_moments_by_a_few_percent(set_a_model):
 def test_free_joint_residuals_small_in_single_support_on_a_plate(set_a_model):
     """With the whole weight on a plate, the pelvis free joint only carries what the rigid head-arms-trunk
     approximation misses (without the plate it would carry the full 9.8 N/kg)."""
-    from mobilebody.validation.gait import gait_events
+    from mobilebody.preprocess.gait import gait_events
 
     trial, _, mass, dynamics, kinetics = set_a_model
     events = gait_events(trial)

@@ -141,7 +141,7 @@ def test_missing_markers_and_measurements_listed():
 def test_cli_kinematics_outputs(tmp_path, capsys):
     motion, static = DATA / "pycgm/Movement_trial.c3d", DATA / "pycgm/Static_trial.c3d"
     assert main(["kinematics", str(motion), "--static", str(static), "--subject", str(DATA / "pycgm/Test.vsk"),
-                 "--out", str(tmp_path)]) == 0
+                 "--filter", "none", "--out", str(tmp_path)]) == 0
     out = read_c3d(tmp_path / "outputs.c3d")
     original = read_c3d(motion)
     for name in ANGLE_NAMES:
@@ -155,7 +155,7 @@ def test_cli_kinematics_outputs(tmp_path, capsys):
     assert table["frame"][0] == 695
     # the static trial's own outputs
     assert main(["kinematics", str(static), "--static", str(static), "--subject", str(DATA / "pycgm/Test.vsk"),
-                 "--out", str(tmp_path / "static")]) == 0
+                 "--filter", "none", "--out", str(tmp_path / "static")]) == 0
     static_out = read_c3d(tmp_path / "static/outputs.c3d")
     np.testing.assert_allclose(static_out.outputs["LAnkleAngles"], read_c3d(static).outputs["LAnkleAngles"], atol=0.01)
 

@@ -15,7 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import C3DFormatError, InputFileError, OutputPathError, TruncatedFileError, UnitError
+from ..constants import CONTACT_THRESHOLD
+from ..errors import (
+    C3DFormatError,
+    InputFileError,
+    OutputPathError,
+    TruncatedFileError,
+    UnitError,
+)
 from ..trial import Event, Trial
 from ._atomic import atomic_output, check_not_input
 from .forceplates import decode_force_plates
@@ -39,20 +46,29 @@ _DEFAULT_OUTPUT_UNITS = {"ANGLES": "deg", "FORCES": "N", "MOMENTS": "Nmm", "POWE
                          "REACTIONS": ""}
 
 
-def _load_ezc3d(path: Path):
-    """Open ``path`` with ezc3d after the checks ezc3d does not do (or does by crashing)."""
-    import ezc3d
-
+def _read_bytes(path: Path) -> bytes:
+    """The file's bytes, read in one open (the C3D checks and ezc3d both work on them)."""
     if not path.exists():
         raise InputFileError(path, "file not found")
     if not path.is_file():
         raise InputFileError(path, "not a regular file")
-    size = path.stat().st_size
     try:
-        with open(path, "rb") as handle:
-            head = handle.read(512)
+        return path.read_bytes()
     except OSError as exc:
         raise InputFileError(path, f"cannot read: {exc.strerror}") from None
+
+
+def _load_ezc3d(path: Path, data: bytes | None = None):
+    """Parse ``path`` (or its bytes ``data``, already read) with ezc3d after the checks ezc3d does not do (or
+    does by crashing).  ezc3d reads only named files: the bytes go to a temporary copy, so that the input itself
+    is opened once."""
+    import tempfile
+
+    import ezc3d
+
+    data = _read_bytes(path) if data is None else data
+    size = len(data)
+    head = data[:512]
     if len(head) < 512:
         raise C3DFormatError(path, f"not a C3D file: {size} bytes, shorter than a C3D header (512 bytes)")
     if head[1] != 0x50 or head[0] < 1:
@@ -60,20 +76,20 @@ def _load_ezc3d(path: Path):
     parameter_start = (head[0] - 1) * 512
     if parameter_start + 4 > size:
         raise TruncatedFileError(path, "truncated file: it ends before the parameter section")
-    with open(path, "rb") as handle:
-        handle.seek(parameter_start)
-        processor = handle.read(4)[3]
+    processor = data[parameter_start + 3]
     expected_size, expected_frames, frame_bytes, data_start = _expected_size(head, processor)
     if expected_size is not None and size < expected_size:
         whole = max((size - data_start) // frame_bytes, 0) if frame_bytes else 0
         raise TruncatedFileError(path, f"truncated file: the header announces {expected_frames} frames "
                                        f"({expected_size} bytes), the file holds {size} bytes ({whole} whole frames)")
-    try:
-        c3d = ezc3d.c3d(str(path))
-    except Exception as exc:  # ezc3d raises OSError/RuntimeError with iostream messages
-        message = str(exc).split(":")[0].strip() or type(exc).__name__
-        raise C3DFormatError(path, f"corrupt C3D file ({message})") from None
-    return c3d
+    with tempfile.TemporaryDirectory(prefix="mobilebody-") as folder:
+        copy = Path(folder) / "input.c3d"
+        copy.write_bytes(data)
+        try:
+            return ezc3d.c3d(str(copy))
+        except Exception as exc:  # ezc3d raises OSError/RuntimeError with iostream messages
+            message = str(exc).split(":")[0].strip() or type(exc).__name__
+            raise C3DFormatError(path, f"corrupt C3D file ({message})") from None
 
 
 def _expected_size(head: bytes, processor: int):
@@ -147,7 +163,7 @@ def _decode_events(parameters: Mapping, rate: float, source: str) -> tuple[Event
 
 
 def read_c3d(path: str | Path, *, point_unit: str | None = None, force_plates: bool = True,
-             cop_threshold: float = 20.0) -> Trial:
+             cop_threshold: float = CONTACT_THRESHOLD) -> Trial:
     """Read a C3D file into a :class:`Trial` in SI units.
 
     Parameters
@@ -174,7 +190,8 @@ def read_c3d(path: str | Path, *, point_unit: str | None = None, force_plates: b
     """
     path = Path(path)
     source = str(path)
-    c3d = _load_ezc3d(path)
+    data = _read_bytes(path)
+    c3d = _load_ezc3d(path, data)
     parameters = c3d["parameters"]
     point_group = parameters.get("POINT", {})
     rate = float(c3d["header"]["points"]["frame_rate"])
@@ -267,7 +284,7 @@ def read_c3d(path: str | Path, *, point_unit: str | None = None, force_plates: b
     return Trial(markers=markers, labels=marker_labels, rate=rate, first_frame=first_frame, analog=analog,
                  analog_labels=analog_labels, analog_units=analog_units, analog_rate=analog_rate,
                  force_plates=plates, events=_decode_events(parameters, rate, source), subject=subject,
-                 outputs=outputs, output_units=output_units, modelled=modelled_labels, source=source)
+                 outputs=outputs, output_units=output_units, modelled=modelled_labels, source=source, file_bytes=data)
 
 
 def _strip_prefix(name: str, prefixes: Sequence[str], uses_prefixes: bool) -> str:
@@ -308,9 +325,10 @@ _KIND_GROUP = {"angle": "ANGLES", "force": "FORCES", "moment": "MOMENTS", "power
 _KIND_SCALE = {"angle": 180.0 / np.pi, "force": 1.0, "moment": 1000.0, "power": 1.0, "scalar": 1.0}
 
 
-def write_c3d(path: str | Path, source: str | Path, points: Sequence[NewPoint], *, replace: bool = False,
+def write_c3d(path: str | Path, source: str | Path | Trial, points: Sequence[NewPoint], *, replace: bool = False,
               keep_existing_as: str | None = None) -> Path:
-    """Write ``source`` to ``path`` with ``points`` added.
+    """Write ``source`` (a C3D file, or a :class:`Trial` read from one: its file's bytes) to ``path`` with
+    ``points`` added.
 
     Every original point, analog channel, event and parameter is kept as it is in ``source``; the new labels
     are appended (``LABELS2``… continuation parameters are created beyond 255 points, as the C3D standard
@@ -328,9 +346,13 @@ def write_c3d(path: str | Path, source: str | Path, points: Sequence[NewPoint], 
         Instead, keep such an existing point under its label plus this suffix (e.g. ``"_input"``: the
         trial's own ``LKneeAngles`` become ``LKneeAngles_input``) and write the new one under the label.
     """
-    path, source = Path(path), Path(source)
+    if isinstance(source, Trial):
+        data, source = source.file_bytes, Path(source.source)
+    else:
+        data, source = None, Path(source)
+    path = Path(path)
     check_not_input(path, [source])
-    c3d = _load_ezc3d(source)
+    c3d = _load_ezc3d(source, data)
     parameters = c3d["parameters"]
     point_group = parameters["POINT"]
     unit = (_strings(point_group, "UNITS") or ["mm"])[0].strip().lower()

@@ -22,6 +22,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from ..constants import CONTACT_THRESHOLD
 from ..errors import C3DFormatError, UnsupportedForcePlateError
 from ..trial import ForcePlates, centre_of_pressure
 
@@ -48,7 +49,7 @@ def _param(group: Mapping, name: str, source: str):
 
 
 def decode_force_plates(group: Mapping, analog: np.ndarray, analog_rate: float, length_scale: float,
-                        source: str, threshold: float = 20.0) -> ForcePlates | None:
+                        source: str, threshold: float = CONTACT_THRESHOLD) -> ForcePlates | None:
     """Ground reaction wrenches of every used plate.
 
     Parameters

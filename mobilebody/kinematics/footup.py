@@ -48,8 +48,23 @@ from scipy.optimize import least_squares
 from ..errors import MobileBodyError
 from ..trial import Trial
 from .frames import angle_about, axes, rot_z, unit
-from .pig import (_MIRROR, _SIGNS, ANGLE_NAMES, SIDES, PigParameters, _angle, _bone, _FOOT_BONE_ORIGIN, _markers,
-                  _sacrum, clinical_to_rotation, hip_joint_centre_local, pelvis_frame, progression_frame, to_lab)
+from .pig import (
+    _FOOT_BONE_ORIGIN,
+    _MIRROR,
+    _SIGNS,
+    ANGLE_NAMES,
+    SIDES,
+    PigParameters,
+    _angle,
+    _bone,
+    _markers,
+    _sacrum,
+    clinical_to_rotation,
+    hip_joint_centre_local,
+    pelvis_frame,
+    progression_frame,
+    to_lab,
+)
 
 __all__ = ["FootUpResult", "footup", "centre_transformation", "symmetric_centre", "knee_ankle_axis",
            "chain_knee_centre", "foot_ankle_centre", "gaussian_fusion", "femur_axis_turn", "REQUIRED"]
@@ -169,7 +184,7 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
            refine: bool = True, planar: bool = True, hip_centres: dict | None = None,
            femur_lengths: dict | None = None, tibia_lengths: dict | None = None, separate_axes: bool = True,
            fuse_knee: bool = True, fuse_ankle: bool = True, knee_secondary: dict | None = None,
-           axis_turn_offsets: dict | None = None) -> FootUpResult:
+           axis_turn_offsets: dict | None = None, frozen: FootUpResult | None = None) -> FootUpResult:
     """The MobileBody model on a trial (see the module docstring).
 
     Parameters
@@ -230,6 +245,10 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         Side → corrections (knee, ankle), rad, added to the markers' turns of ``separate_axes``: the MRI's tibial
         torsion fused with them (:func:`mobilebody.mri.fusion.fuse`).  Offsets, not turns, because the turns are
         taken from the common axis, whose twist about the same line each fit identifies anew.
+    frozen : FootUpResult, optional
+        A result of this model on the same subject and walk whose identified parameters (offsets, twist, hip
+        centres, lengths, axis turns, closure residual) are kept instead of identified again: the model as a
+        fixed map from markers to bones, for the motion transmission of :mod:`mobilebody.kinematics.motion`.
     """
     p = parameters
     m = _markers(trial, REQUIRED)
@@ -238,7 +257,13 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
     T = trial.n_frames
     d_knee = {s: (p.knee_width[i] + p.marker_diameter) / 2 for i, s in enumerate(SIDES)}
     d_ankle = {s: (p.ankle_width[i] + p.marker_diameter) / 2 for i, s in enumerate(SIDES)}
-    if static is not None:
+    if frozen is not None:
+        d_knee, d_ankle = dict(frozen.model["d_knee"]), dict(frozen.model["d_ankle"])
+        hip_centres = {s: np.asarray(frozen.model[s + "HJC_pelvis"]) for s in SIDES}
+        femur_lengths = {s: frozen.model[s + "femur_length_m"] for s in SIDES}
+        tibia_lengths = {s: frozen.model[s + "tibia_length_m"] for s in SIDES}
+        refine, axis_turn_offsets = False, None
+    elif static is not None:
         for s in SIDES:
             for lateral, medial, target in ((s + "KNE", s + "KNM", d_knee), (s + "ANK", s + "MMA", d_ankle)):
                 if medial in static.labels and np.isfinite(static.marker(medial)).any():
@@ -256,7 +281,7 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
     for s in SIDES:
         leg_markers = tuple(m[s + n] for n in ("KNE", "ANK", "HEE", "TOE"))
         fixed_length = None if femur_lengths is None else femur_lengths.get(s)
-        twist = 0.0
+        twist = 0.0 if frozen is None else np.radians(frozen.model[s + "axis_offsets"]["axis_twist_deg"])
         for closure_pass in range(CLOSURE_PASSES if refine else 1):
             u, knee, ankle, singular = knee_ankle_axis(*leg_markers, d_knee[s], d_ankle[s], s, twist)
             good = valid(singular, knee)
@@ -280,8 +305,12 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         good = valid(singular, knee)
         model[s + "axis_offsets"] = {"d_knee_m": float(d_knee[s]), "d_ankle_m": float(d_ankle[s]),
                                      "axis_twist_deg": float(np.degrees(twist))}
-        turns = _axis_turns(trial, static, p, s, u, d_knee[s], d_ankle[s], twist, pig_cache, model) \
-            if separate_axes else None
+        if frozen is not None:
+            turns = tuple(np.radians(frozen.model[s + "axis_turns_deg"])) if s + "axis_turns_deg" in frozen.model \
+                else None
+        else:
+            turns = _axis_turns(trial, static, p, s, u, d_knee[s], d_ankle[s], twist, pig_cache, model) \
+                if separate_axes else None
         if turns is not None and axis_turn_offsets is not None and s in axis_turn_offsets:
             turns = tuple(float(t + o) for t, o in zip(turns, axis_turn_offsets[s]))
             model[s + "axis_turn_offsets_deg"] = [float(np.degrees(o)) for o in axis_turn_offsets[s]]
@@ -298,7 +327,7 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
             # turn that puts the hip farther out of it than a hip centre can be wrong is not the knee's axis
             # (a misplaced thigh wand, e.g.), and the closure's common axis is kept
             common, turned = out_of_plane_rms(u, knee), out_of_plane_rms(k_axis, k_centre)
-            if turned > common + HJC_PLAUSIBLE_M:
+            if frozen is None and turned > common + HJC_PLAUSIBLE_M:
                 model[s + "axis_turns_note"] = (f"knee axis turn of {np.degrees(turns[0]):.1f} deg rejected: it put "
                                                 f"the hip {1000 * turned:.0f} mm RMS out of the knee's plane "
                                                 f"(common axis {1000 * common:.0f} mm)")
@@ -323,7 +352,8 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         model[s + "tibia_length_m"] = tibia_length
         model[s + "tibia_length_rms_m"] = float(np.sqrt(np.nanmean((shank - tibia_length)[~bad] ** 2)))
         model[s + "closure_out_of_plane_rms_m"] = float(np.sqrt(np.nanmean(off[~bad] ** 2)))
-        model[s + "closure_length_rms_m"] = float(np.sqrt(np.nanmean(length_error[~bad] ** 2)))
+        model[s + "closure_length_rms_m"] = float(np.sqrt(np.nanmean(length_error[~bad] ** 2))) if frozen is None \
+            else frozen.model[s + "closure_length_rms_m"]
         if fuse_knee:
             # a chain that does not close (the length residual) is trusted less, and so is its knee near full
             # extension, where a length mismatch moves it far off the hip–ankle line

@@ -27,8 +27,19 @@ import numpy as np
 from ..errors import MobileBodyError, SubjectParameterError
 from ..subject import Subject
 from ..trial import Trial
-from .frames import (axes, cardan_yxz, cardan_yxz_between, chord, relative, rot_x, rot_y, rot_z, to_lab, unit,
-                     unwrap_angles)
+from .frames import (
+    axes,
+    cardan_yxz,
+    cardan_yxz_between,
+    chord,
+    relative,
+    rot_x,
+    rot_y,
+    rot_z,
+    to_lab,
+    unit,
+    unwrap_angles,
+)
 
 __all__ = ["PigParameters", "PigResult", "calibrate", "plug_in_gait", "crosstalk_thigh_rotation", "progression_frame",
            "clinical_to_rotation",

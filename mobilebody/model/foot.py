@@ -24,12 +24,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..constants import STANDARD_GRAVITY as G
 from .kinetostatics import LoopClosureError, NewtonLoopSolver, solve_cos_sin
 
 __all__ = ["ElasticFoot", "static_equilibrium", "identify", "FootIdentification", "DESIGN", "BOUNDS", "ExudynFoot",
            "StanceData", "stance_data", "initial_foot", "identify_stance", "MEASURED_DESIGN"]
 
-G = 9.81
 #: the design vector x of eq. 25: fore-foot joint stiffness and the forward offsets of the circles and the joint
 #: (the paper's 5 × 1 vector), plus the contact stiffness when the ankle height makes it identifiable.
 DESIGN = ("joint_stiffness", "fore_circle_x", "hind_circle_x", "joint_x", "joint_z")

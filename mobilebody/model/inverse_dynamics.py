@@ -16,15 +16,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..constants import CONTACT_THRESHOLD, GRAVITY
 from ..errors import MobileBodyError
 from ..kinematics.frames import angular_velocity, time_derivatives
+from ..kinematics.motion import SegmentMotion
 from ..trial import Trial
 
 __all__ = ["assign_plates", "leg_inverse_dynamics", "proximal_reaction", "lower_body_from_kinematics",
            "model_coordinates", "model_inverse_dynamics", "ModelDynamics", "SEGMENT_PARAMETERS", "PigKinetics",
            "VICON_COMPONENTS"]
 
-GRAVITY = np.array([0.0, 0.0, -9.81])
 #: segment → (mass fraction, CoM fraction along its reference line, radii of gyration about the CoM as fractions
 #: of the reference length: sagittal, frontal, long axis). Dempster via Winter (Plug-in-Gait, used by
 #: :func:`leg_inverse_dynamics`; long-axis radius √0.1 of the transverse one) and Zatsiorsky–Seluyanov by de Leva 1996
@@ -86,7 +87,7 @@ class PigKinetics:
         return out
 
 
-def assign_plates(trial: Trial, plates, threshold: float = 20.0, reach: float = 0.25) -> tuple[dict, dict, list]:
+def assign_plates(trial: Trial, plates, threshold: float = CONTACT_THRESHOLD, reach: float = 0.25) -> tuple[dict, dict, list]:
     """Ground reaction force and COP of each foot (T, 3) from the plates at the marker rate.
 
     Each loaded interval of a plate goes to the foot whose heel–toe midpoint is nearest the COP (within
@@ -155,8 +156,13 @@ def _interior(x: np.ndarray) -> np.ndarray:
     return x
 
 
-def leg_inverse_dynamics(trial: Trial, result, body_mass: float, plates=None) -> PigKinetics:
-    """Joint forces, moments and powers of both legs from a Plug-in-Gait (or MobileBody) kinematic result."""
+def leg_inverse_dynamics(trial: Trial, result, body_mass: float, plates=None,
+                         motion: SegmentMotion | None = None) -> PigKinetics:
+    """Joint forces, moments and powers of both legs from a Plug-in-Gait (or MobileBody) kinematic result.
+
+    ``motion``: the result's velocities and accelerations (:func:`mobilebody.kinematics.motion.transmit_motion`,
+    from the smoother's marker derivatives, with ``LTOE``/``RTOE``); without it the joint centres and frames are
+    differentiated over time by central differences (on unfiltered markers, as Nexus's stored ones)."""
     if plates is None:
         plates = trial.force_plates_at_marker_rate()
     if plates is None:
@@ -167,21 +173,26 @@ def leg_inverse_dynamics(trial: Trial, result, body_mass: float, plates=None) ->
     for s in "LR":
         hjc, kjc, ajc = (result.joint_centres[s + n] for n in ("HJC", "KJC", "AJC"))
         toe = trial.marker(s + "TOE")
-        segments = (("foot", ajc, toe, result.frames[f"{s} foot"], "Ankle", ajc),
-                    ("shank", kjc, ajc, result.frames[f"{s} tibia"], "Knee", kjc),
-                    ("thigh", hjc, kjc, result.frames[f"{s} femur"], "Hip", hjc))
+        segments = (("foot", ajc, toe, f"{s} foot", "Ankle", ajc),
+                    ("shank", kjc, ajc, f"{s} tibia", "Knee", kjc),
+                    ("thigh", hjc, kjc, f"{s} femur", "Hip", hjc))
         F_d = ground["force"][s]
         M_d = ground["free_moment"][s]
         p_d = np.where(np.isfinite(cops[s]), cops[s], ajc)
         omega = {}
-        for name, proximal, distal, R, joint, centre in segments:
+        for name, proximal, distal, frame, joint, centre in segments:
+            R = result.frames[frame]
             frac, com_frac, radii = SEGMENT_PARAMETERS["dempster"][name]
             m = frac * body_mass
             length = np.linalg.norm(distal - proximal, axis=1)
             c = proximal + com_frac * (distal - proximal)
-            a = _interior(time_derivatives(c, 1.0 / rate)[1])
-            w, dw = angular_velocity(R, 1.0 / rate)
-            dw = _interior(dw)
+            if motion is None:
+                a = _interior(time_derivatives(c, 1.0 / rate)[1])
+                w, dw = angular_velocity(R, 1.0 / rate)
+                dw = _interior(dw)
+            else:
+                a = _com_acceleration(motion, s, name, com_frac)
+                w, dw = motion.angular_velocity[frame], motion.angular_acceleration[frame]
             omega[name] = w
             I_local = m * (np.asarray(radii)[None, :] * length[:, None]) ** 2      # PiG axes: Z along the bone
             I_local = I_local[:, :, None] * np.eye(3)
@@ -192,11 +203,22 @@ def leg_inverse_dynamics(trial: Trial, result, body_mass: float, plates=None) ->
             moments_distal[s + joint] = np.einsum("tji,tj->ti", R, M_p)
             F_d, M_d, p_d = -F_p, -M_p, centre
         # joint power: moment · (ω_distal − ω_proximal) (the proximal segment of the hip is the pelvis)
-        w_pelvis, _ = angular_velocity(result.frames["pelvis"], 1.0 / rate)
+        w_pelvis = angular_velocity(result.frames["pelvis"], 1.0 / rate)[0] if motion is None \
+            else motion.angular_velocity["pelvis"]
         for joint, distal, proximal in (("Ankle", omega["foot"], omega["shank"]), ("Knee", omega["shank"], omega["thigh"]),
                                         ("Hip", omega["thigh"], w_pelvis)):
             powers[s + joint] = np.einsum("ti,ti->t", moments[s + joint], distal - proximal)
     return PigKinetics(forces, forces_distal, moments, moments_distal, powers, ground["force"], cops, report, body_mass)
+
+
+#: segment → (proximal, distal) points of its reference line, whose accelerations give the CoM's
+_SEGMENT_ENDS = {"foot": ("AJC", "TOE"), "shank": ("KJC", "AJC"), "thigh": ("HJC", "KJC")}
+
+
+def _com_acceleration(motion: SegmentMotion, side: str, segment: str, com_frac: float) -> np.ndarray:
+    """The CoM acceleration, linear in those of the segment's reference points."""
+    proximal, distal = (motion.acceleration[side + n] for n in _SEGMENT_ENDS[segment])
+    return proximal + com_frac * (distal - proximal)
 
 
 # ------------------------------------------------------------------ the 24-DOF model on measured motion (eq. 24)

@@ -16,10 +16,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..constants import GRAVITY
+from ..errors import LoopClosureError
+
 __all__ = ["FrameState", "Wrench", "RigidLink", "Revolute", "Prismatic", "MassElement", "Chain", "GRAVITY",
            "axis_rotation", "DistanceChord", "ChordChain", "NewtonLoopSolver", "solve_cos_sin", "LoopClosureError"]
 
-GRAVITY = np.array([0.0, 0.0, -9.81])
 
 
 def axis_rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
@@ -293,10 +295,6 @@ class ChordChain:
 
 
 # -------------------------------------------------------------------------------------------- loop closure
-class LoopClosureError(ValueError):
-    """A closure condition that cannot be met (no real solution, or Newton did not converge), naming frames."""
-
-
 def solve_cos_sin(a: np.ndarray, b: np.ndarray, c: np.ndarray, branch: int = 1) -> np.ndarray:
     """Closed-form solver of the scalar closure ``a cos β + b sin β = c`` for β (T,) — the typical equation of a
     distance or planar condition with one unknown revolute angle (paper §2.7); ``branch`` ±1 picks the solution

@@ -12,7 +12,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kinetostatics import Chain, FrameState, MassElement, Prismatic, Revolute, RigidLink, Wrench
+from ..constants import GRAVITY
+from .kinetostatics import (
+    Chain,
+    FrameState,
+    MassElement,
+    Prismatic,
+    Revolute,
+    RigidLink,
+    Wrench,
+)
 
 __all__ = ["Segment", "LowerBody", "standard_lower_body", "kinetostatic_inverse_dynamics", "ExudynLowerBody",
            "COORDINATES", "tree_links"]
@@ -160,7 +169,7 @@ class ExudynLowerBody:
         mbs = self.mbs
         links, self.foot_links = tree_links(body)
         self.oKT = mbs.CreateKinematicTree(listOfTreeLinks=links, referenceCoordinates=np.zeros(len(links)),
-                                           gravity=[0, 0, -9.81], baseGraphicsDataList=[])
+                                           gravity=GRAVITY.tolist(), baseGraphicsDataList=[])
         self.markers = [mbs.AddMarker(exu.itemInterface.MarkerKinematicTreeRigid(
             objectNumber=self.oKT, linkNumber=link, localPosition=[0, 0, 0])) for link in self.foot_links]
         mbs.Assemble()

@@ -29,13 +29,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..constants import CONTACT_THRESHOLD
+from ..constants import STANDARD_GRAVITY as G
 from ..errors import MobileBodyError
 from .foot import ElasticFoot
 
 __all__ = ["SimulationError", "SimulationResult", "simulate_walk", "TrackingGains", "neutral_foot_rotation",
            "identified_feet", "simulation_window"]
 
-G = 9.81
 
 
 class SimulationError(MobileBodyError):
@@ -123,12 +124,21 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     the force plates are left out of the GRF comparison.
     """
     import exudyn as exu
-    from exudyn.itemInterface import (MarkerBodyRigid, MarkerKinematicTreeRigid, NodeGenericData,
-                                      ObjectConnectorRollingDiscPenalty, ObjectGround)
+    from exudyn.itemInterface import (
+        MarkerBodyRigid,
+        MarkerKinematicTreeRigid,
+        NodeGenericData,
+        ObjectConnectorRollingDiscPenalty,
+        ObjectGround,
+    )
     from exudyn.utilities import RigidBodyInertia
 
     from ..kinematics.frames import time_derivatives
-    from .inverse_dynamics import assign_plates, lower_body_from_kinematics, model_inverse_dynamics
+    from .inverse_dynamics import (
+        assign_plates,
+        lower_body_from_kinematics,
+        model_inverse_dynamics,
+    )
     from .lowerbody import tree_links
 
     exu.config.printToConsole = False
@@ -330,7 +340,7 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
 def _known_grf(trial, plates, t_rec, t_samples, settle: float) -> dict:
     """Per side, the recorded instants where the measured vertical GRF is known: after ``settle`` s, and either
     on a plate or in swing (a stance off the plates has an unmeasured load)."""
-    from ..validation.gait import gait_events
+    from ..preprocess.gait import gait_events
     from .inverse_dynamics import assign_plates
 
     events = gait_events(trial)
@@ -343,7 +353,7 @@ def _known_grf(trial, plates, t_rec, t_samples, settle: float) -> dict:
         for a in events.strikes[s]:
             later = events.offs[s][events.offs[s] > a]
             stance[a:(later[0] if later.size else trial.n_frames)] = True
-        on_plate = ground["force"][s][:, 2] > 20.0
+        on_plate = ground["force"][s][:, 2] > CONTACT_THRESHOLD
         known = on_plate | ~stance
         out[s] = known[sample] & (t_rec >= settle)
     return out
@@ -402,13 +412,13 @@ def identified_feet(trial, result, kinetics, static_trial, static_result, body_m
 def simulation_window(trial, plates) -> tuple[int, int, str]:
     """The first gait cycle (foot strike to foot strike of one side) during which that foot stands on a plate:
     sample indices and the side."""
-    from ..validation.gait import cycles, gait_events
+    from ..preprocess.gait import cycles, gait_events
     from .inverse_dynamics import assign_plates
 
     events = gait_events(trial)
     ground, _, _ = assign_plates(trial, plates)
     for side in "RL":
-        on_plate = ground["force"][side][:, 2] > 20.0
+        on_plate = ground["force"][side][:, 2] > CONTACT_THRESHOLD
         for a, b in cycles(events, side):
             if on_plate[a:b].any() and b <= trial.n_frames - 3 and a >= 2:
                 return a, b, side

@@ -15,7 +15,13 @@ from .fusion import MriModel, footup_with_mri, fuse, gaussian_fusion, mri_model
 from .landmarks import BoneLandmarks, Landmark, extract_landmarks
 from .registration import KneeCoupling, bone_poses, icp, knee_coupling, rigid_transform
 from .segmentation import Segmentation, segment_bones
-from .shapes import fit_ellipse, fit_ellipse_3d, fit_superquadric, principal_axis, shaft_axis
+from .shapes import (
+           fit_ellipse,
+           fit_ellipse_3d,
+           fit_superquadric,
+           principal_axis,
+           shaft_axis,
+)
 
 __all__ = ["SphereFit", "fit_sphere", "CylinderFit", "fit_cylinder", "fit_superquadric", "fit_ellipse",
            "fit_ellipse_3d", "principal_axis", "shaft_axis", "Segmentation", "segment_bones", "Landmark",

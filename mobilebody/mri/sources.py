@@ -18,8 +18,14 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputFileError
-from ..io.surfaces import (SLICE_SUFFIXES, SURFACE_SUFFIXES, read_bone_folder, read_image_stack, read_surface,
-                           split_shells)
+from ..io.surfaces import (
+    SLICE_SUFFIXES,
+    SURFACE_SUFFIXES,
+    read_bone_folder,
+    read_image_stack,
+    read_surface,
+    split_shells,
+)
 from .landmarks import BoneLandmarks, extract_landmarks
 
 __all__ = ["MriSource", "load_mri_source", "split_calcaneus", "DEFAULT_ORIENTATION"]

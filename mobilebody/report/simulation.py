@@ -5,13 +5,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..constants import STANDARD_GRAVITY
+
 __all__ = ["simulation_figure"]
 
 
 def simulation_figure(result, body_mass: float, title: str):
     from matplotlib.figure import Figure
 
-    weight = body_mass * 9.81
+    weight = body_mass * STANDARD_GRAVITY
     fig = Figure(figsize=(8.27, 9.5))
     for k, side in enumerate("LR"):
         ax = fig.add_subplot(3, 1, k + 1)

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..constants import STANDARD_GRAVITY
+
 __all__ = ["trial_report"]
 
 JOINTS = ("Pelvis", "Hip", "Knee", "Ankle", "FootProgress")
@@ -16,8 +18,9 @@ _COMPONENT = {"Pelvis": ("tilt", "obliquity", "rotation"), "Hip": ("flexion", "a
               "FootProgress": ("X", "Y", "progression (internal +)")}
 
 
-def trial_report(run_pig, run_mobilebody, out: str | Path) -> tuple[Path, int]:
-    """Write the PDF; ``run_*`` are :class:`~mobilebody.kinematics.output.KinematicsRun` of the same trial."""
+def trial_report(pig, mobilebody, out: str | Path) -> tuple[Path, int]:
+    """Write the PDF; ``pig`` and ``mobilebody`` are :class:`~mobilebody.pipeline.PipelineResult` of the same
+    session (Plug-in-Gait's with its kinetics when the trial has plates)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -25,13 +28,13 @@ def trial_report(run_pig, run_mobilebody, out: str | Path) -> tuple[Path, int]:
     from matplotlib.figure import Figure
 
     from ..io._atomic import atomic_output
-    from ..validation.gait import cycles, gait_events, mean_sd, normalise
+    from ..preprocess.gait import cycles, gait_events, mean_sd, normalise
     from .summary import title_figure
 
-    trial = run_pig.trial
+    trial = pig.kinematics.trial
     events = gait_events(trial)
     spans = {s: cycles(events, s, max_length=int(2.5 * trial.rate)) for s in "LR"}
-    models = {"Plug-in-Gait": run_pig.result, "MobileBody": run_mobilebody.result}
+    models = {"Plug-in-Gait": pig.kinematics.result, "MobileBody": mobilebody.kinematics.result}
     pages = [title_figure("MobileBody trial report", [
         f"trial   {trial.source}", f"frames  {trial.n_frames} at {trial.rate:g} Hz",
         f"events  {events.source}: {len(spans['L'])} left and {len(spans['R'])} right gait cycles",
@@ -57,15 +60,10 @@ def trial_report(run_pig, run_mobilebody, out: str | Path) -> tuple[Path, int]:
                     ax.legend(fontsize=6)
         fig.subplots_adjust(hspace=0.35, wspace=0.3)
         pages.append(fig)
-    with_plates = trial
-    if trial.force_plates is None:
-        from ..io import read_c3d
-
-        with_plates = read_c3d(trial.source)
-    plates = with_plates.force_plates
+    plates = trial.force_plates
     if plates is not None:
         fig = Figure(figsize=(8.27, 9))
-        weight = trial.subject["Bodymass"] * 9.81 if trial.subject is not None and trial.subject.get("Bodymass") else 1.0
+        weight = trial.subject["Bodymass"] * STANDARD_GRAVITY if trial.subject is not None and trial.subject.get("Bodymass") else 1.0
         t = np.arange(plates.n_samples) / plates.rate + (trial.first_frame - 1) / trial.rate
         for k, label in enumerate(("anterior-posterior (lab x)", "medio-lateral (lab y)", "vertical")):
             ax = fig.add_subplot(3, 1, k + 1)
@@ -74,12 +72,10 @@ def trial_report(run_pig, run_mobilebody, out: str | Path) -> tuple[Path, int]:
         ax.set_xlabel("time (s)")
         fig.subplots_adjust(hspace=0.35)
         pages.append(fig)
-        mass = run_pig.result.parameters.body_mass
-        if mass > 0:
-            from ..model.inverse_dynamics import leg_inverse_dynamics
+        if pig.kinetics is not None:
             from .kinetics import kinetics_figure
 
-            kinetics = leg_inverse_dynamics(trial, run_pig.result, mass, with_plates.force_plates_at_marker_rate())
+            kinetics = pig.kinetics.kinetics
             pages.append(kinetics_figure(trial.time, kinetics.vicon_outputs(), trial.outputs,
                                          "Joint kinetics (Plug-in-Gait model, MobileBody inverse dynamics)"))
     out = Path(out)

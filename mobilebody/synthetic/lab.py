@@ -21,17 +21,23 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from ..constants import GRAVITY
 from ..errors import MobileBodyError
-from ..kinematics.frames import (angular_velocity, rot_x, rot_y, rot_z,
-                                time_derivatives, to_lab)
-from ..model.inverse_dynamics import proximal_reaction
+from ..kinematics.frames import (
+    angular_velocity,
+    rot_x,
+    rot_y,
+    rot_z,
+    time_derivatives,
+    to_lab,
+)
 from ..kinematics.pig import _SIGNS, clinical_to_rotation
+from ..model.inverse_dynamics import proximal_reaction
 from ..trial import Event, Trial
 from .subject import DEMPSTER, SyntheticSubject, make_subject
 
 __all__ = ["SyntheticSession", "generate", "GAIT_CURVES", "clinical_to_rotation"]
 
-GRAVITY = np.array([0.0, 0.0, -9.81])
 SIDES = ("L", "R")
 _MIRROR = {"L": 1.0, "R": -1.0}
 _PHASE = np.linspace(0.0, 1.0, 11)

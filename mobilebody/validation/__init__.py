@@ -32,12 +32,12 @@ from pathlib import Path
 import numpy as np
 
 from .. import datasets
+from ..constants import STANDARD_GRAVITY
 from ..io import read_trial
 from ..io._atomic import atomic_output
 
 __all__ = ["run_validation", "ValidationResult", "Study", "StudyResult", "data_summary", "trial_metrics"]
 
-GRAVITY = 9.81
 
 
 @dataclass
@@ -94,9 +94,9 @@ def trial_metrics(trial) -> dict:
         out["plate_types"] = list(plates.types)
         out["peak_vertical_force_n"] = [round(v, 2) for v in peaks]
         if mass:
-            out["peak_vertical_force_bw"] = [round(v / (mass * GRAVITY), 4) for v in peaks]
+            out["peak_vertical_force_bw"] = [round(v / (mass * STANDARD_GRAVITY), 4) for v in peaks]
             total = plates.vertical_force.sum(axis=1)
-            out["mean_total_vertical_force_bw"] = round(float(np.mean(total)) / (mass * GRAVITY), 4)
+            out["mean_total_vertical_force_bw"] = round(float(np.mean(total)) / (mass * STANDARD_GRAVITY), 4)
     return out
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..constants import CONTACT_THRESHOLD
 from ..kinematics import PigParameters, calibrate, plug_in_gait
 from ..model.inverse_dynamics import leg_inverse_dynamics, model_inverse_dynamics
 from .pig_study import CASES, load_case
@@ -38,7 +39,7 @@ def inverse_dynamics_study(data: Path, progress: Callable[[str], None], seeds=(0
         ours = kinetics.vicon_outputs()
         metrics = {}
         for side in "LR":
-            stance = kinetics.grf[side][:, 2] > 20.0
+            stance = kinetics.grf[side][:, 2] > CONTACT_THRESHOLD
             for joint in JOINTS:
                 reference = motion.outputs[f"{side}{joint}Moment"] / 1000.0          # N·mm/kg → N·m/kg
                 mine = ours[f"{side}{joint}Moment"]
@@ -89,9 +90,9 @@ def inverse_dynamics_study(data: Path, progress: Callable[[str], None], seeds=(0
 
 
 def _synthetic_truth(seeds, progress, result) -> list[list[str]]:
-    from ..synthetic import generate
-
     from types import SimpleNamespace
+
+    from ..synthetic import generate
 
     rows, worst, collected = [], 0.0, {}
     for seed in seeds:
@@ -111,7 +112,7 @@ def _synthetic_truth(seeds, progress, result) -> list[list[str]]:
             kinetics = leg_inverse_dynamics(session.walk, bones, mass)
             kind = {None: "true bones", 0.0: "PiG, no artefact", 1.0: "PiG, artefact"}[sta]
             for side in "LR":
-                stance = kinetics.grf[side][:, 2] > 20.0
+                stance = kinetics.grf[side][:, 2] > CONTACT_THRESHOLD
                 for joint in JOINTS:
                     error = kinetics.moments[side + joint] - truth[side + joint + "Moment"]
                     R = bones.frames[f"{side} {DISTAL[joint]}"]

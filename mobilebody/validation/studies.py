@@ -16,9 +16,9 @@ from .. import datasets
 from ..io import read_c3d, read_subject
 from ..kinematics import PigParameters, calibrate, plug_in_gait
 from ..kinematics.footup import footup
-from ..kinematics.pig import crosstalk_thigh_rotation
 from ..kinematics.frames import axes, to_local, unit
-from .gait import cycles, gait_events, mean_sd, normalise
+from ..kinematics.pig import crosstalk_thigh_rotation
+from ..preprocess.gait import cycles, gait_events, mean_sd, normalise
 
 __all__ = ["Case", "bundled_cases", "synthetic_cases", "knee_angle_study", "tibia_fluctuation_study",
            "device_frame", "fluctuation"]

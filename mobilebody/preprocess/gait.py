@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import find_peaks
 
+from ..constants import CONTACT_THRESHOLD
 from ..trial import Trial
 
 __all__ = ["GaitEvents", "gait_events", "cycles", "normalise", "mean_sd"]
@@ -94,7 +95,7 @@ def _from_plates(trial: Trial) -> dict | None:
         return None
     found = {"strikes": {"L": [], "R": []}, "offs": {"L": [], "R": []}}
     for p in range(plates.n_plates):
-        loaded = np.nan_to_num(plates.vertical_force[:, p]) > 20.0
+        loaded = np.nan_to_num(plates.vertical_force[:, p]) > CONTACT_THRESHOLD
         edges = np.diff(loaded.astype(int))
         for k in np.flatnonzero(edges == 1) + 1:
             window = slice(k, min(k + int(0.1 * trial.rate), trial.n_frames))

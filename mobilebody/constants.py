@@ -1,0 +1,22 @@
+"""Physical constants and conventions shared by every layer: one home each.
+
+SI units (m, s, N).  The gravity value is the one Vicon Nexus and Plug-in-Gait use for their kinetics
+(9.81 m/s², lab Z up), so that our joint moments compare with Nexus's stored ones without a scale error.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["STANDARD_GRAVITY", "GRAVITY", "CONTACT_THRESHOLD", "DEFAULT_MAX_GAP"]
+
+#: |g|, m/s² (Nexus's value)
+STANDARD_GRAVITY = 9.81
+#: gravity in the lab frame (Z up), m/s²
+GRAVITY = np.array([0.0, 0.0, -STANDARD_GRAVITY])
+GRAVITY.flags.writeable = False
+#: vertical plate force (N) above which a plate counts as loaded: the COP is defined, a foot is in contact.
+#: Nexus's default threshold for force-plate events and COP.
+CONTACT_THRESHOLD = 20.0
+#: longest marker gap (s) the smoothers bridge; longer gaps stay missing
+DEFAULT_MAX_GAP = 0.2

@@ -1,0 +1,67 @@
+"""A gait session loaded once: the motion trial with its plates, the static trial, the subject's measurements.
+
+Subject measurements come from ``--subject`` if given, else from the static trial's PROCESSING group, else from
+the motion trial's.  When the static and the motion trial are the same file it is read once and the session is
+the static's own processing (Nexus's: the anatomical foot straight from the heel).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..errors import SubjectParameterError
+from ..io import read_c3d, read_subject
+from ..subject import Subject
+from ..trial import Trial
+
+__all__ = ["Session", "load_session", "static_session"]
+
+
+@dataclass(frozen=True)
+class Session:
+    """The inputs of one trial's processing, each file read once.
+
+    Attributes
+    ----------
+    motion : Trial
+        The motion trial, force plates decoded.
+    static : Trial or None
+        The static calibration trial (the same object as ``motion`` when ``is_static``).
+    subject : Subject
+        The measurements used (SI).
+    subject_source : str
+        Where they came from (a file name).
+    is_static : bool
+        The motion trial is the static trial itself.
+    """
+
+    motion: Trial
+    static: Trial | None
+    subject: Subject
+    subject_source: str
+    is_static: bool = False
+
+
+def load_session(motion: str | Path, static: str | Path | None = None, subject: str | Path | None = None) -> Session:
+    """Read the motion trial (with plates), the static trial and the subject file, each once."""
+    motion = Path(motion)
+    motion_trial = read_c3d(motion)
+    is_static = static is not None and Path(static).resolve() == motion.resolve()
+    static_trial = motion_trial if is_static else read_c3d(static, force_plates=False) if static is not None else None
+    if subject is not None:
+        measured = read_subject(subject)
+    else:
+        candidates = [t.subject for t in (static_trial, motion_trial) if t is not None and t.subject is not None]
+        if not candidates or not candidates[0].values:
+            raise SubjectParameterError(f"{motion}: no subject measurements: give --subject FILE "
+                                        f"(.vsk, .mp, .json, .toml) or a C3D with a PROCESSING group")
+        measured = candidates[0]
+    return Session(motion_trial, static_trial, measured, measured.source, is_static)
+
+
+def static_session(session: Session) -> Session:
+    """The session's static trial processed as its own trial (its outputs, the feet's neutral pose)."""
+    if session.static is None:
+        raise SubjectParameterError(f"{session.motion.source}: no static trial: give --static")
+    return Session(session.static, session.static, session.subject, session.subject_source, True)

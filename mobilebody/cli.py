@@ -17,8 +17,34 @@ from pathlib import Path
 
 import numpy as np
 
+from . import __version__
 from .constants import STANDARD_GRAVITY
-from .errors import MobileBodyError
+from .errors import MobileBodyError, OutputPathError
+from .io import NewPoint, read_c3d, read_trial, write_c3d, write_csv
+from .io._atomic import atomic_output, check_not_input
+from .model.foot import contact_forces, geometry, identify_stance, stance_data
+from .model.lowerbody import COORDINATES
+from .model.simulate import (
+    identified_feet,
+    neutral_foot_rotation,
+    simulate_walk,
+    simulation_window,
+)
+from .pipeline import (
+    KinematicsOptions,
+    load_session,
+    process,
+    run_kinematics,
+    static_session,
+    write_kinematics,
+)
+from .preprocess import describe_gaps, smooth_trial
+from .report.console import kinematics_lines
+from .report.mri import landmark_figures
+from .report.simulation import simulation_figure
+from .report.trial_report import trial_report
+from .synthetic import generate, write_session
+from .validation import run_validation
 
 log = logging.getLogger("mobilebody")
 
@@ -32,8 +58,6 @@ def _args_info(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_info(args: argparse.Namespace) -> int:
-    from .io import read_trial
-
     options = {"point_unit": args.point_unit} if args.point_unit and args.file.suffix.lower() == ".c3d" else {}
     trial = read_trial(args.file, **options)
     print(format_info(trial, all_points=args.all_points))
@@ -112,11 +136,6 @@ def _args_smooth(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_smooth(args: argparse.Namespace) -> int:
-    from .errors import OutputPathError
-    from .io import NewPoint, read_c3d, write_c3d
-    from .io._atomic import atomic_output, check_not_input
-    from .preprocess import describe_gaps, smooth_trial
-
     if args.noise == "estimate":
         noise = "estimate"
     else:
@@ -207,8 +226,6 @@ def _filter_argument(parser: argparse.ArgumentParser) -> None:
 
 def _options(args: argparse.Namespace, model: str | None = None):
     """The pipeline options of a command's arguments."""
-    from .pipeline import KinematicsOptions
-
     diameter = args.marker_diameter / 1000.0 if args.marker_diameter is not None else None
     return KinematicsOptions(model=model or getattr(args, "model", "pig"), filter=args.filter,
                              hjc=getattr(args, "hjc", None), marker_diameter=diameter, flat_foot=args.flat_foot,
@@ -217,9 +234,6 @@ def _options(args: argparse.Namespace, model: str | None = None):
 
 
 def _run_kinematics(args: argparse.Namespace) -> int:
-    from .pipeline import load_session, process, write_kinematics
-    from .report.console import kinematics_lines
-
     session = load_session(args.motion, args.static, args.subject)
     result = process(session, _options(args), kinetics=not args.no_kinetics)
     if not args.no_kinetics and not session.is_static and session.motion.force_plates is None:
@@ -250,10 +264,11 @@ def _args_mri(parser: argparse.ArgumentParser) -> None:
 def _run_mri(args: argparse.Namespace) -> int:
     import json
 
-    from .io._atomic import atomic_output, check_not_input
+    # deferred: mri loads cv2 (mri.segmentation)
     from .mri.fusion import landmarks_to_json
+
+    # deferred: mri loads cv2 (mri.segmentation)
     from .mri.sources import load_mri_source
-    from .report.mri import landmark_figures
 
     source = load_mri_source(args.source, args.orientation, args.side, args.unit)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -297,9 +312,6 @@ def _args_synth(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_synth(args: argparse.Namespace) -> int:
-    from .errors import OutputPathError
-    from .synthetic import generate, write_session
-
     if args.strides < 2:
         raise OutputPathError(f"--strides must be at least 2, got {args.strides}")
     if args.sta_scale < 0 or args.noise < 0:
@@ -309,6 +321,7 @@ def _run_synth(args: argparse.Namespace) -> int:
     session = generate(args.seed, strides=args.strides, **options)
     paths = write_session(session, args.out)
     if not args.no_mri:
+        # deferred: synthetic.mri imports mri, which loads cv2
         from .synthetic.mri import KNEE_SCAN_BONES, mri_phantom, write_phantom
 
         paths["mri"] = write_phantom(mri_phantom(session), args.out / "mri")
@@ -337,9 +350,6 @@ def _args_report(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_report(args: argparse.Namespace) -> int:
-    from .pipeline import load_session, process
-    from .report.trial_report import trial_report
-
     session = load_session(args.motion, args.static, args.subject)
     pig = process(session, _options(args, "pig"))
     mobilebody = process(session, _options(args, "mobilebody"), kinetics=False)
@@ -362,8 +372,6 @@ def _plate_trial_arguments(parser: argparse.ArgumentParser) -> None:
 def _plate_trial(args: argparse.Namespace, purpose: str):
     """Plug-in-Gait on the motion trial (with its kinetics) and on the static trial, the plates at marker rate and
     the body mass."""
-    from .pipeline import load_session, process, run_kinematics, static_session
-
     session = load_session(args.motion, args.static, args.subject)
     if session.motion.force_plates is None:
         raise MobileBodyError(f"{args.motion}: no force plates: {purpose}")
@@ -382,10 +390,6 @@ def _args_foot(parser: argparse.ArgumentParser) -> None:
 
 def _run_foot(args: argparse.Namespace) -> int:
     import json
-
-    from .io import write_csv
-    from .io._atomic import atomic_output, check_not_input
-    from .model.foot import contact_forces, geometry, identify_stance, stance_data
 
     run, static_run, plates, kinetics = _plate_trial(args, "the foot is identified from stance on a plate")
     mass = kinetics.body_mass
@@ -452,16 +456,6 @@ def _args_simulate(parser: argparse.ArgumentParser) -> None:
 def _run_simulate(args: argparse.Namespace) -> int:
     import json
 
-    from .io import write_csv
-    from .io._atomic import atomic_output, check_not_input
-    from .model.lowerbody import COORDINATES
-    from .model.simulate import (
-        identified_feet,
-        neutral_foot_rotation,
-        simulate_walk,
-        simulation_window,
-    )
-
     if (args.start is None) != (args.stop is None):
         raise MobileBodyError("give both --start and --stop (Vicon frame numbers), or neither")
     if not args.step > 0:
@@ -503,8 +497,6 @@ def _run_simulate(args: argparse.Namespace) -> int:
     for k, name in enumerate(COORDINATES[:6]):
         table[f"residual_{name}"] = result.residual_force[:, k]
     write_csv(out / names[2], table, precision=8)
-    from .report.simulation import simulation_figure
-
     with atomic_output(out / names[3]) as temporary:
         simulation_figure(result, mass, f"{args.motion.name}: forward simulation").savefig(temporary, format="png",
                                                                                           dpi=100)
@@ -530,8 +522,6 @@ def _args_validate(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_validate(args: argparse.Namespace) -> int:
-    from .validation import run_validation
-
     result = run_validation(out=args.out, data=args.data, progress=not args.quiet)
     print(f"wrote {result.pdf} ({result.n_pages} pages), {len(result.pngs)} PNG files and {result.summary_json}")
     return 0
@@ -559,8 +549,6 @@ COMMANDS: dict[str, tuple[str, Callable, Callable]] = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
-
     parser = argparse.ArgumentParser(prog="mobilebody", description="Gait-laboratory kinematics and dynamics "
                                      "built from the feet upward (Tändl et al. 2009).")
     parser.add_argument("--version", action="version", version=f"mobilebody {__version__}")

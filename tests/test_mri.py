@@ -512,13 +512,16 @@ def test_knee_coupling_from_an_extended_and_a_flexed_scan(phantom_case, flexed_c
     np.testing.assert_allclose(coupling.slope, (flex[1:] - ext[1:]) / (flex[0] - ext[0]), atol=0.03)
     assert coupling.registration_rms_m["femur"] < 0.001 and coupling.registration_rms_m["tibia"] < 0.002
     model = mri_model(landmarks, session.static, parameters, "R", PHANTOM_ORIENTATION)
+    revolute = footup_with_mri(session.walk, parameters, model, static=session.static, planar=True)
     fused = footup_with_mri(session.walk, parameters, model, static=session.static)
     model.knee_coupling["R"] = coupling
     coupled = footup_with_mri(session.walk, parameters, model, static=session.static)
     truth = session.truth["angle_RKneeAngles"]
     error = {name: np.degrees(np.sqrt(np.mean((r.angles["RKneeAngles"] - truth) ** 2, axis=0)))
-             for name, r in (("fused", fused), ("coupled", coupled))}
-    assert np.all(error["coupled"][1:] < 0.6 * error["fused"][1:]), error
+             for name, r in (("revolute", revolute), ("fused", fused), ("coupled", coupled))}
+    # against the revolute knee (secondary angles 0) and against the femur aimed at the 3-D hip centre
+    assert np.all(error["coupled"][1:] < 0.6 * error["revolute"][1:]), error
+    assert np.all(error["coupled"][1:] < 0.8 * error["fused"][1:]), error
     assert coupled.model["mri_fusion"]["knee_coupling"]["R"]["slope_deg_per_deg"] == pytest.approx(
         coupling.slope.tolist())
     # two scans of one pose carry no coupling

@@ -4,6 +4,7 @@ Everything returned is in SI units (metres, radians, newtons, seconds) with time
 degrees exist only inside the files.
 """
 
+from ..errors import InputFileError
 from .c3d import NewPoint, read_c3d, write_c3d, write_trial
 from .csv import write_csv
 from .opensim import Table, read_mot, read_trc
@@ -16,8 +17,6 @@ __all__ = ["read_c3d", "write_c3d", "write_trial", "NewPoint", "read_trc", "read
 def read_trial(path, **options):
     """Read a marker trial from a ``.c3d`` or ``.trc`` file (dispatch on the suffix)."""
     from pathlib import Path
-
-    from ..errors import InputFileError
 
     suffix = Path(path).suffix.lower()
     if suffix == ".c3d":

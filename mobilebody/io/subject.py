@@ -84,6 +84,7 @@ def read_subject(path: str | Path) -> Subject:
     if suffix in (".json", ".toml"):
         return _read_table(path)
     if suffix == ".c3d":
+        # deferred: io.c3d imports this module
         from .c3d import read_c3d
 
         trial = read_c3d(path, force_plates=False)

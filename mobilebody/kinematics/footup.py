@@ -62,6 +62,7 @@ from .pig import (
     clinical_to_rotation,
     hip_joint_centre_local,
     pelvis_frame,
+    plug_in_gait,
     progression_frame,
     to_lab,
 )
@@ -181,7 +182,7 @@ def centre_transformation(R_pelvis, pelvis_origin, R_femur_paper, femur_origin, 
 
 
 def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = None, hjc: str = "ctt",
-           refine: bool = True, planar: bool = True, hip_centres: dict | None = None,
+           refine: bool = True, planar: bool = False, hip_centres: dict | None = None,
            femur_lengths: dict | None = None, tibia_lengths: dict | None = None, separate_axes: bool = True,
            fuse_knee: bool = True, fuse_ankle: bool = True, knee_secondary: dict | None = None,
            axis_turn_offsets: dict | None = None, frozen: FootUpResult | None = None) -> FootUpResult:
@@ -206,7 +207,10 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         (at most :data:`CLOSURE_PASSES` passes).  ``d_knee`` and ``d_ankle`` stay the anthropometric values: the
         closure cannot tell them apart from soft-tissue motion (free, they run to any bound given).
     planar : bool
-        Femur long axis to the hip centre projected into the leg plane (revolute knee exactly); else in 3-D.
+        Femur long axis to the hip centre projected into the leg plane (a revolute knee exactly: knee
+        ab/adduction and rotation are zero in every frame); by default (False) it aims at the 3-D hip centre, so
+        that the hip's position off the knee's plane shows as the knee's secondary motion (the loop closes at the
+        hip itself, §3), and the femur's proximal point written out is that hip centre.
     separate_axes : bool
         Separate knee and ankle axes, each the fitted common axis turned about the tibia-marker line by the median
         angle to the knee and the ankle axis (see :func:`_axis_turns`): the subject's tibial torsion, which the
@@ -411,14 +415,15 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         model[s + "knee_flexion_median_deg"] = float(np.degrees(np.nanmedian(angles[s + "KneeAngles"][:, 0])))
         angles[s + "AnkleAngles"] = _angle(tibia, foot, _SIGNS["Ankle"][s], order=(0, 2, 1), flexion_offset=np.pi / 2)
         angles[s + "FootProgressAngles"] = _angle(prog, foot, _SIGNS["FootProgress"][s], order=(0, 2, 1))
-        _bone(points, s + "FE", leg["knee"], femur, np.linalg.norm(leg["hip_plane"] - leg["knee"], axis=1)[:, None])
+        top = leg["hip_plane"] if planar else leg["hip"]
+        _bone(points, s + "FE", leg["knee"], femur, np.linalg.norm(top - leg["knee"], axis=1)[:, None])
         _bone(points, s + "TI", leg["ankle"], tibia, np.linalg.norm(leg["knee"] - leg["ankle"], axis=1)[:, None]
               - 0.2 * p.knee_width[i])
         foot_length = float(np.nanmean(np.linalg.norm(m[s + "HEE"] - m[s + "TOE"], axis=1))) - p.marker_diameter / 2
         foot_origin = to_lab(foot, leg["ankle"], foot_length * _FOOT_BONE_ORIGIN * np.array([1.0, mirror, 1.0]))
         _bone(points, s + "FO", foot_origin, foot, foot_length)
         _bone(points, s + "TO", foot_origin - foot[..., 2] * (foot_length / 3.0), foot, foot_length / 3.0)
-    hl, hr = legs["L"]["hip_plane"], legs["R"]["hip_plane"]
+    hl, hr = (legs[s]["hip_plane"] if planar else legs[s]["hip"] for s in SIDES)
     _bone(points, "PEL", 0.5 * (hl + hr), R_pelvis, np.linalg.norm(hl - hr, axis=1)[:, None])
     model["frame_residuals"] = {s: {"out_of_plane_m": legs[s]["out_of_plane"].tolist(),
                                     "femur_length_error_m": legs[s]["length_error"].tolist()}
@@ -509,7 +514,6 @@ def _axis_turns(trial: Trial, static: Trial | None, p: PigParameters, side: str,
     knee flexion closest to Plug-in-Gait's, whose axes they are.  Each turn's σ (:data:`AXIS_TURN_SD`) goes to
     ``model``.  ``None``, with a note in ``model``, when no source is available.
     """
-    from .pig import plug_in_gait
 
     def medial_line(source, lateral, medial):
         if source is None or side + medial not in source.labels:

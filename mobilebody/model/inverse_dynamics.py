@@ -18,9 +18,11 @@ import numpy as np
 
 from ..constants import CONTACT_THRESHOLD, GRAVITY
 from ..errors import MobileBodyError
-from ..kinematics.frames import angular_velocity, time_derivatives
+from ..kinematics.frames import angular_velocity, cardan_yxz_between, time_derivatives
 from ..kinematics.motion import SegmentMotion
 from ..trial import Trial
+from .kinetostatics import FrameState, Wrench
+from .lowerbody import COORDINATES, LowerBody, Segment, kinetostatic_inverse_dynamics
 
 __all__ = ["assign_plates", "leg_inverse_dynamics", "proximal_reaction", "lower_body_from_kinematics",
            "model_coordinates", "model_inverse_dynamics", "ModelDynamics", "SEGMENT_PARAMETERS", "PigKinetics",
@@ -237,8 +239,6 @@ def lower_body_from_kinematics(trial: Trial, result, body_mass: float, masses: s
     CoM averaged over the trial, mass properties from ``SEGMENT_PARAMETERS[masses]``; head-arms-trunk carried by
     the pelvis segment (CoM 0.36 leg lengths above the hip centres, an approximation that only the free-joint
     residuals see)."""
-    from .lowerbody import LowerBody, Segment
-
     if masses not in SEGMENT_PARAMETERS:
         raise ValueError(f"Expected `masses` in {sorted(SEGMENT_PARAMETERS)}, got {masses!r}")
     table = SEGMENT_PARAMETERS[masses]
@@ -285,8 +285,6 @@ def _zxy(R: np.ndarray) -> np.ndarray:
 def model_coordinates(result) -> np.ndarray:
     """Generalised coordinates q (T, 24) of the 24-DOF model that reproduce the measured segment orientations
     (pelvis position at the mid hip centre; Bryant angles y, x, z of hip, knee and ankle), unwrapped in time."""
-    from ..kinematics.frames import cardan_yxz_between
-
     R_pelvis = result.frames["pelvis"]
     origin = 0.5 * (result.joint_centres["LHJC"] + result.joint_centres["RHJC"])
     columns = [origin, _zxy(R_pelvis)]
@@ -313,17 +311,12 @@ class ModelDynamics:
     residuals: np.ndarray
 
     def __getitem__(self, name: str) -> np.ndarray:
-        from .lowerbody import COORDINATES
-
         return self.residuals[:, COORDINATES.index(name)]
 
 
 def model_inverse_dynamics(trial: Trial, result, body_mass: float, plates=None, masses: str = "dempster",
                            body=None) -> ModelDynamics:
     """Inverse dynamics of the 24-DOF model (eq. 24) driven by the measured motion and the force plates."""
-    from .kinetostatics import FrameState, Wrench
-    from .lowerbody import kinetostatic_inverse_dynamics
-
     if plates is None:
         plates = trial.force_plates_at_marker_rate()
     if plates is None:

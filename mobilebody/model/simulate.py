@@ -32,7 +32,16 @@ import numpy as np
 from ..constants import CONTACT_THRESHOLD
 from ..constants import STANDARD_GRAVITY as G
 from ..errors import MobileBodyError
-from .foot import ElasticFoot
+from ..kinematics.frames import time_derivatives
+from ..preprocess.gait import cycles, gait_events
+from .foot import ElasticFoot, LoopClosureError, identify_stance, stance_data
+from .inverse_dynamics import (
+    FOOT_TO_MODEL,
+    assign_plates,
+    lower_body_from_kinematics,
+    model_inverse_dynamics,
+)
+from .lowerbody import COORDINATES, tree_links
 
 __all__ = ["SimulationError", "SimulationResult", "simulate_walk", "TrackingGains", "neutral_foot_rotation",
            "identified_feet", "simulation_window"]
@@ -92,8 +101,6 @@ def _foot_offsets(foot: ElasticFoot, K_to_link: np.ndarray) -> dict:
 def neutral_foot_rotation(static_trial, static_result, side: str) -> np.ndarray:
     """Rotation from the foot element's frame K in the neutral pose (x along the heel→toe heading, z up; the
     static trial) to the 24-DOF model's foot frame, averaged over the static trial."""
-    from .inverse_dynamics import FOOT_TO_MODEL
-
     heel, toe = static_trial.marker(side + "HEE"), static_trial.marker(side + "TOE")
     heading = toe - heel
     heading[:, 2] = 0.0
@@ -132,14 +139,6 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
         ObjectGround,
     )
     from exudyn.utilities import RigidBodyInertia
-
-    from ..kinematics.frames import time_derivatives
-    from .inverse_dynamics import (
-        assign_plates,
-        lower_body_from_kinematics,
-        model_inverse_dynamics,
-    )
-    from .lowerbody import tree_links
 
     exu.config.printToConsole = False
     if plates is None:
@@ -263,8 +262,6 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
         worst = np.abs(error) / np.concatenate([np.full(3, divergence[0]), np.full(21, divergence[1])])
         if worst.max() > 1.0 or not np.isfinite(q).all():
             j = int(np.nanargmax(worst))
-            from .lowerbody import COORDINATES
-
             failure.update(reason=f"{COORDINATES[j]} left the measured trajectory by "
                                   f"{abs(error[j]) * (1.0 if j < 3 else np.degrees(1.0)):.3g} "
                                   f"{'m' if j < 3 else 'deg'}", t=t, q=q)
@@ -340,9 +337,6 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
 def _known_grf(trial, plates, t_rec, t_samples, settle: float) -> dict:
     """Per side, the recorded instants where the measured vertical GRF is known: after ``settle`` s, and either
     on a plate or in swing (a stance off the plates has an unmeasured load)."""
-    from ..preprocess.gait import gait_events
-    from .inverse_dynamics import assign_plates
-
     events = gait_events(trial)
     ground, _, _ = assign_plates(trial, plates)
     sample = np.clip(np.round(np.interp(t_rec, t_samples, np.arange(len(t_samples)))).astype(int), 0,
@@ -395,8 +389,6 @@ def _metrics(r: SimulationResult, body_mass: float, known: dict) -> dict:
 def identified_feet(trial, result, kinetics, static_trial, static_result, body_mass: float) -> tuple[dict, dict]:
     """Both feet identified by eq. 25 from their stance on a force plate (:func:`.foot.identify_stance`); a foot
     without a plate stance keeps the default element (reported in the second dict)."""
-    from .foot import LoopClosureError, identify_stance, stance_data
-
     feet, notes = {}, {}
     for side in "LR":
         try:
@@ -412,9 +404,6 @@ def identified_feet(trial, result, kinetics, static_trial, static_result, body_m
 def simulation_window(trial, plates) -> tuple[int, int, str]:
     """The first gait cycle (foot strike to foot strike of one side) during which that foot stands on a plate:
     sample indices and the side."""
-    from ..preprocess.gait import cycles, gait_events
-    from .inverse_dynamics import assign_plates
-
     events = gait_events(trial)
     ground, _, _ = assign_plates(trial, plates)
     for side in "RL":

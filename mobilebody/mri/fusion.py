@@ -31,11 +31,11 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputFileError, MobileBodyError
-from ..kinematics.footup import femur_axis_turn, gaussian_fusion
+from ..kinematics.footup import femur_axis_turn, footup, gaussian_fusion
 from ..kinematics.frames import angle_about, unit
 from ..kinematics.pig import SIDES, PigParameters, _sacrum, pelvis_frame
 from ..trial import Trial
-from .landmarks import BoneLandmarks, orientation_matrix
+from .landmarks import BoneLandmarks, Landmark, orientation_matrix
 from .registration import _scan_frames
 
 __all__ = ["MriModel", "mri_model", "fuse", "fuse_axis_turns", "tibial_torsion", "torsion_pose_change",
@@ -239,8 +239,6 @@ def footup_with_mri(trial: Trial, parameters: PigParameters, mri: MriModel, *, s
     the femur follows the knee's coupled ab/adduction and rotation.  Returns the second fit with
     ``model["mri_fusion"]`` holding the sources and weights.  ``plain``: the plain fit, when already computed
     with the same options."""
-    from ..kinematics.footup import footup
-
     if plain is None:
         plain = footup(trial, parameters, static=static, **options)
     fused = fuse(mri, plain.model)
@@ -283,8 +281,6 @@ def landmarks_to_json(landmarks: dict[str, BoneLandmarks], source: str, orientat
 def read_landmarks_json(path: str | Path) -> tuple[dict[str, BoneLandmarks], str]:
     """Landmarks written by ``mobilebody mri landmarks`` back to :class:`BoneLandmarks` (metres) and the
     source's orientation code."""
-    from .landmarks import Landmark
-
     path = Path(path)
     try:
         document = json.loads(path.read_text())

@@ -20,6 +20,7 @@ from ..errors import MobileBodyError
 from ..kinematics.frames import unit
 from ..kinematics.pig import pelvis_frame
 from .fitting import fit_cylinder, fit_sphere
+from .shapes import fit_ellipse_3d, fit_superquadric, shaft_axis
 
 __all__ = ["Landmark", "BoneLandmarks", "orientation_matrix", "pelvis_landmarks", "spine_landmarks", "femur_landmarks",
            "tibia_landmarks", "foot_landmarks", "extract_landmarks"]
@@ -139,8 +140,6 @@ def femur_landmarks(points: np.ndarray, side: str = "R", orientation: str = "RAS
     Femur frame: origin at the head centre, ``z_f`` parallel to the knee axis (pointing laterally), ``x_f``
     normal to the plane through the knee axis and the head centre (anterior), ``y_f = z_f × x_f``.
     """
-    from .shapes import fit_ellipse_3d, fit_superquadric, shaft_axis
-
     M = orientation_matrix(orientation)
     p = _clean(points, "femur") @ M.T
     lateral = np.array([0.0, 1.0 if side == "L" else -1.0, 0.0])
@@ -507,8 +506,6 @@ def tibia_landmarks(points: np.ndarray, side: str = "R", orientation: str = "RAS
     to the distal tibial articular surface, kept only if it lies under the tibia's axis; otherwise the ankle is
     left out with a note in ``extra["notes"]``).  Frame origin: the point of the knee axis nearest the tibia
     axis; z along the tibia axis (proximal), y along the knee axis made normal to it."""
-    from .shapes import shaft_axis
-
     M = orientation_matrix(orientation)
     p = _clean(points, "tibia") @ M.T
     lateral = np.array([0.0, 1.0 if side == "L" else -1.0, 0.0])

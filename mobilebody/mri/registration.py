@@ -20,7 +20,8 @@ from scipy.spatial import cKDTree
 from ..errors import MobileBodyError
 from ..kinematics.frames import axes, unit
 from ..kinematics.pig import _SIGNS, _angle
-from .landmarks import BoneLandmarks, orientation_matrix
+from .landmarks import BoneLandmarks, femur_landmarks, orientation_matrix
+from .shapes import principal_axis
 
 __all__ = ["rigid_transform", "rotation_between", "RigidFit", "icp", "KneeCoupling", "knee_coupling", "bone_poses"]
 
@@ -143,9 +144,6 @@ def knee_coupling(extended: dict, flexed: dict, landmarks: dict[str, BoneLandmar
     (started from the two scans' femur landmarks), then its tibia in that femur's frame (started from the turn
     between the two tibia shafts about the condyle centre).
     """
-    from .landmarks import femur_landmarks
-    from .shapes import principal_axis
-
     M = orientation_matrix(orientation)
 
     def bone(surfaces, name, scan):

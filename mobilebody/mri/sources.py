@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputFileError
+from ..errors import InputFileError, MobileBodyError
 from ..io.surfaces import (
     SLICE_SUFFIXES,
     SURFACE_SUFFIXES,
@@ -26,7 +26,9 @@ from ..io.surfaces import (
     read_surface,
     split_shells,
 )
+from .fusion import read_landmarks_json
 from .landmarks import BoneLandmarks, extract_landmarks
+from .segmentation import segment_bones
 
 __all__ = ["MriSource", "load_mri_source", "split_calcaneus", "DEFAULT_ORIENTATION"]
 
@@ -69,9 +71,6 @@ def _is_image_npz(path: Path) -> bool:
 def load_mri_source(source: str | Path, orientation: str | None = None, side: str = "R",
                     unit: str = "auto") -> MriSource:
     """Read ``source`` and extract its functional landmarks (``side``: the leg the scan shows)."""
-    from .fusion import read_landmarks_json
-    from .segmentation import segment_bones
-
     path = Path(source)
     if not path.exists():
         raise InputFileError(path, "MRI source not found")
@@ -129,8 +128,6 @@ def _split_foot(bones: dict) -> dict:
 
 
 def _extract(path: Path, surfaces: dict, side: str, orientation: str) -> dict[str, BoneLandmarks]:
-    from ..errors import MobileBodyError
-
     try:
         return extract_landmarks(surfaces, side, orientation)
     except MobileBodyError as error:

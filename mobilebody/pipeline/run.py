@@ -110,7 +110,10 @@ def _mobilebody_pose(session: Session, trial: Trial, parameters: PigParameters, 
         raise SubjectParameterError(f"{session.subject_source}: InterAsisDistance is 0; give --static or the distance")
     extra = {}
     if options.mri is not None:
+        # deferred: mri loads cv2 (mri.segmentation), needed only with --mri
         from ..mri.fusion import footup_with_mri, mri_model
+
+        # deferred: mri loads cv2 (mri.segmentation)
         from ..mri.sources import load_mri_source
 
         source = load_mri_source(options.mri, options.mri_orientation, options.mri_side)
@@ -131,7 +134,10 @@ def _mobilebody_pose(session: Session, trial: Trial, parameters: PigParameters, 
 
 def _knee_coupling(extended, options: KinematicsOptions):
     """The knee coupling from the loaded extended-knee source and the flexed-knee scan of ``options``."""
+    # deferred: mri loads cv2 (mri.segmentation), needed only with --mri-flexed
     from ..mri.registration import knee_coupling
+
+    # deferred: mri loads cv2 (mri.segmentation)
     from ..mri.sources import load_mri_source
 
     if not extended.surfaces:

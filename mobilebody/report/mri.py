@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import MobileBodyError
+
 __all__ = ["head_fit_figure", "bone_landmarks_figure", "landmark_figures"]
 
 _VIEWS = (("frontal (from the front)", 1, 2, "left (mm)", "superior (mm)"),
@@ -24,7 +26,7 @@ def head_fit_figure(points: np.ndarray, femur, M: np.ndarray, title: str = "femo
     patient axes."""
     from matplotlib.figure import Figure
 
-    from ..errors import MobileBodyError
+    # deferred: mri loads cv2 (mri.segmentation)
     from ..mri.shapes import fit_superquadric, superquadric_surface
 
     marks = femur.landmarks
@@ -93,6 +95,7 @@ def bone_landmarks_figure(points: np.ndarray, bone, M: np.ndarray, title: str):
 def landmark_figures(source) -> dict:
     """Figures for a :class:`~mobilebody.mri.sources.MriSource` with surfaces: the head fit (Fig. 13) and one
     landmark figure per bone; file-name stem → Figure."""
+    # deferred: mri loads cv2 (mri.segmentation)
     from ..mri.landmarks import orientation_matrix
 
     M = orientation_matrix(source.orientation)

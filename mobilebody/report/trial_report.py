@@ -9,6 +9,9 @@ from pathlib import Path
 import numpy as np
 
 from ..constants import STANDARD_GRAVITY
+from ..io._atomic import atomic_output
+from ..preprocess.gait import cycles, gait_events, mean_sd, normalise
+from .kinetics import kinetics_figure
 
 __all__ = ["trial_report"]
 
@@ -27,8 +30,7 @@ def trial_report(pig, mobilebody, out: str | Path) -> tuple[Path, int]:
     from matplotlib.backends.backend_pdf import PdfPages
     from matplotlib.figure import Figure
 
-    from ..io._atomic import atomic_output
-    from ..preprocess.gait import cycles, gait_events, mean_sd, normalise
+    # deferred: report.summary loads matplotlib
     from .summary import title_figure
 
     trial = pig.kinematics.trial
@@ -73,8 +75,6 @@ def trial_report(pig, mobilebody, out: str | Path) -> tuple[Path, int]:
         fig.subplots_adjust(hspace=0.35)
         pages.append(fig)
         if pig.kinetics is not None:
-            from .kinetics import kinetics_figure
-
             kinetics = pig.kinetics.kinetics
             pages.append(kinetics_figure(trial.time, kinetics.vicon_outputs(), trial.outputs,
                                          "Joint kinetics (Plug-in-Gait model, MobileBody inverse dynamics)"))

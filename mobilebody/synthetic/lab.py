@@ -23,6 +23,9 @@ from scipy.interpolate import CubicSpline
 
 from ..constants import GRAVITY
 from ..errors import MobileBodyError
+from ..io import write_trial
+from ..io._atomic import atomic_output
+from ..io.forceplates import decode_force_plates
 from ..kinematics.frames import (
     angular_velocity,
     rot_x,
@@ -31,8 +34,9 @@ from ..kinematics.frames import (
     time_derivatives,
     to_lab,
 )
-from ..kinematics.pig import _SIGNS, clinical_to_rotation
+from ..kinematics.pig import _SIGNS, _angle, clinical_to_rotation
 from ..model.inverse_dynamics import proximal_reaction
+from ..subject import Subject
 from ..trial import Event, Trial
 from .subject import DEMPSTER, SyntheticSubject, make_subject
 
@@ -163,8 +167,6 @@ def coupled_knee_angles(flexion, coupling) -> np.ndarray:
 
 def true_angles(pose: dict) -> dict[str, np.ndarray]:
     """Vicon-convention joint angles of the true segment frames (rad): the truth Plug-in-Gait is scored on."""
-    from ..kinematics.pig import _angle
-
     out = {}
     T = pose["R_pelvis"].shape[0]
     prog = np.broadcast_to(np.eye(3), (T, 3, 3))
@@ -532,9 +534,6 @@ def generate(seed: int = 0, *, sta_scale: float = 1.0, strides: int = 8, noise: 
     events = tuple(sorted((Event(context, label, float(t[k]), int(k) + 1) for label, context, k in event_list),
                           key=lambda e: e.time))
 
-    from ..io.forceplates import decode_force_plates
-    from ..subject import Subject
-
     group = {"USED": {"value": np.array([2])}, "TYPE": {"value": np.array([2, 2])},
              "CORNERS": {"value": np.transpose(corners, (2, 1, 0)) * 1000.0},
              "ORIGIN": {"value": np.zeros((3, 2))}, "CHANNEL": {"value": np.arange(1, 13).reshape(2, 6).T}}
@@ -607,9 +606,6 @@ def write_session(session: SyntheticSession, out_dir) -> dict:
     ``subject.json`` (the measurements, usable as ``--subject``), ``truth.npz`` and ``truth.json``."""
     import json
     from pathlib import Path
-
-    from ..io import write_trial
-    from ..io._atomic import atomic_output
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

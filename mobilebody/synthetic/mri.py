@@ -18,10 +18,11 @@ from scipy import ndimage
 
 from .. import datasets
 from ..errors import InputFileError
+from ..io._atomic import atomic_output
 from ..io.surfaces import sample_surface
 from ..kinematics.frames import rot_x, rot_z, unit
 from ..kinematics.pig import _SIGNS, _angle, clinical_to_rotation
-from ..mri.landmarks import chopart_landmarks, spine_landmarks
+from ..mri.landmarks import chopart_landmarks, pelvis_landmarks, spine_landmarks
 from ..mri.registration import rigid_transform, rotation_between
 from ..mri.sources import split_calcaneus
 from .lab import _axis_rotation, coupled_knee_angles
@@ -342,8 +343,6 @@ def _pelvis_landmarks_icl() -> dict[str, np.ndarray]:
     spheres.  (The ICL right acetabulum's sphere is 2.1 mm from STAPLE's femoral-head centre; placing the sphere,
     not STAPLE's point, on the subject's hip makes the phantom's joint congruent, as the synthetic subject's one
     hip centre says.)"""
-    from ..mri.landmarks import pelvis_landmarks
-
     vertices, _ = load_icl_bone("pelvis")
     hip = ICL_REFERENCE["hip_centre"] / 1000.0
     marks = pelvis_landmarks(vertices, "RAS", hip_guess={"R": hip}, head_radius={"L": 0.0243, "R": 0.0243})
@@ -405,8 +404,6 @@ def _place_pelvis(vertices: np.ndarray, placed: dict, target: dict, acetabulum_s
 def write_phantom(phantom: MriPhantom, folder: str | Path) -> Path:
     """Write ``folder/mri.npz`` (image, spacing, origin, T_lab_mri) and ``folder/mri_landmarks.json`` (mm)."""
     import json
-
-    from ..io._atomic import atomic_output
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

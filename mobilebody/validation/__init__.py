@@ -31,10 +31,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import datasets
+from .. import __version__, datasets
 from ..constants import STANDARD_GRAVITY
 from ..io import read_trial
 from ..io._atomic import atomic_output
+from ..preprocess import DEFAULT_MEASUREMENT_NOISE, butterworth_smooth, smooth
 
 __all__ = ["run_validation", "ValidationResult", "Study", "StudyResult", "data_summary", "trial_metrics"]
 
@@ -102,6 +103,7 @@ def trial_metrics(trial) -> dict:
 
 def data_summary(data: Path, progress: Callable[[str], None]) -> StudyResult:
     """Data summary of every bundled marker trial (C3D and TRC)."""
+    # deferred: report.summary loads matplotlib
     from ..report.summary import force_plate_figure, marker_figure, table_figure
 
     result = StudyResult("data summary")
@@ -159,7 +161,7 @@ def preprocessing(data: Path, progress: Callable[[str], None]) -> StudyResult:
     the bundled raw trials."""
     from matplotlib.figure import Figure
 
-    from ..preprocess import DEFAULT_MEASUREMENT_NOISE, butterworth_smooth, smooth
+    # deferred: report.summary loads matplotlib
     from ..report.summary import table_figure
 
     result = StudyResult("preprocessing")
@@ -236,12 +238,14 @@ def preprocessing(data: Path, progress: Callable[[str], None]) -> StudyResult:
 
 
 def _pig_vs_vicon(data: Path, progress: Callable[[str], None]) -> StudyResult:
+    # deferred: validation.pig_study imports this module
     from .pig_study import pig_vs_vicon
 
     return pig_vs_vicon(data, progress)
 
 
 def _synthetic(data: Path, progress: Callable[[str], None]) -> StudyResult:
+    # deferred: validation.synthetic_study imports this module
     from .synthetic_study import pig_vs_truth
 
     return pig_vs_truth(data, progress)
@@ -253,6 +257,7 @@ _CASES: dict = {}
 def _study_cases(data: Path):
     """Synthetic subjects and bundled real walks shared by the knee-angle and tibia studies (built once)."""
     if data not in _CASES:
+        # deferred: validation.studies imports this module
         from .studies import bundled_cases, synthetic_cases
 
         _CASES.clear()
@@ -261,12 +266,14 @@ def _study_cases(data: Path):
 
 
 def _knee(data: Path, progress: Callable[[str], None]) -> StudyResult:
+    # deferred: validation.studies imports this module
     from .studies import knee_angle_study
 
     return knee_angle_study(_study_cases(data), progress)
 
 
 def _tibia(data: Path, progress: Callable[[str], None]) -> StudyResult:
+    # deferred: validation.studies imports this module
     from .studies import tibia_fluctuation_study
 
     result = tibia_fluctuation_study(_study_cases(data), progress)
@@ -275,18 +282,21 @@ def _tibia(data: Path, progress: Callable[[str], None]) -> StudyResult:
 
 
 def _kinetics(data: Path, progress: Callable[[str], None]) -> StudyResult:
+    # deferred: validation.kinetics_study imports this module
     from .kinetics_study import inverse_dynamics_study
 
     return inverse_dynamics_study(data, progress)
 
 
 def _foot(data: Path, progress: Callable[[str], None]) -> StudyResult:
+    # deferred: validation.foot_study imports this module
     from .foot_study import foot_study
 
     return foot_study(data, progress)
 
 
 def _mri(data: Path, progress: Callable[[str], None]) -> StudyResult:
+    # deferred: validation.mri_study imports this module (and mri loads cv2)
     from .mri_study import mri_fusion_study
 
     return mri_fusion_study(data, progress)
@@ -326,6 +336,7 @@ def run_validation(out: Path | str = "reports", data: Path | str | None = None, 
     matplotlib.use("Agg")
     from matplotlib.backends.backend_pdf import PdfPages
 
+    # deferred: report.summary loads matplotlib
     from ..report.summary import title_figure
 
     out = Path(out)
@@ -335,8 +346,6 @@ def run_validation(out: Path | str = "reports", data: Path | str | None = None, 
     bar = _Progress(n_items, progress)
     results = [study.run(data, bar) for study in studies]
     bar.close()
-
-    from .. import __version__
 
     headline = [f"MobileBody {__version__}", ""] + [line for r in results for line in r.headline]
     figures = [("title", title_figure("MobileBody validation report", headline))]

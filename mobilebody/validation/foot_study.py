@@ -11,14 +11,17 @@ import numpy as np
 from ..kinematics import plug_in_gait
 from ..model.foot import MEASURED_DESIGN, identify_stance, stance_data
 from ..model.inverse_dynamics import leg_inverse_dynamics
+from ..model.simulate import neutral_foot_rotation, simulate_walk, simulation_window
+from ..report.simulation import simulation_figure
+from . import StudyResult
 from .pig_study import CASES, load_case
 
 
 def foot_study(data: Path, progress: Callable[[str], None]):
     from matplotlib.figure import Figure
 
+    # deferred: report.summary loads matplotlib
     from ..report.summary import table_figure
-    from . import StudyResult
 
     result = StudyResult("foot contact")
     label = CASES[1][0]                                                     # btk set A
@@ -56,8 +59,6 @@ def foot_study(data: Path, progress: Callable[[str], None]):
          "heights; std from the Gauss–Newton covariance at the optimum. Paper's tolerance: 5° RMS."],
         widths=[0.08, 0.3, 0.2, 0.2, 0.15])
     progress("forward simulation")
-    from ..model.simulate import neutral_foot_rotation, simulate_walk, simulation_window
-    from ..report.simulation import simulation_figure
 
     plates = motion.force_plates_at_marker_rate()
     start, stop, _ = simulation_window(motion, plates)

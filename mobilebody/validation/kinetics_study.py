@@ -11,6 +11,9 @@ import numpy as np
 from ..constants import CONTACT_THRESHOLD
 from ..kinematics import PigParameters, calibrate, plug_in_gait
 from ..model.inverse_dynamics import leg_inverse_dynamics, model_inverse_dynamics
+from ..report.kinetics import kinetics_figure
+from ..synthetic import generate
+from . import StudyResult
 from .pig_study import CASES, load_case
 
 JOINTS = ("Hip", "Knee", "Ankle")
@@ -23,9 +26,8 @@ def _rms(x: np.ndarray) -> float:
 
 
 def inverse_dynamics_study(data: Path, progress: Callable[[str], None], seeds=(0, 1, 2)):
-    from ..report.kinetics import kinetics_figure
+    # deferred: report.summary loads matplotlib
     from ..report.summary import table_figure
-    from . import StudyResult
 
     result = StudyResult("inverse dynamics")
     rows, curves = [], None
@@ -91,8 +93,6 @@ def inverse_dynamics_study(data: Path, progress: Callable[[str], None], seeds=(0
 
 def _synthetic_truth(seeds, progress, result) -> list[list[str]]:
     from types import SimpleNamespace
-
-    from ..synthetic import generate
 
     rows, worst, collected = [], 0.0, {}
     for seed in seeds:

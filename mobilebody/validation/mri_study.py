@@ -9,6 +9,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ..kinematics import PigParameters, calibrate, plug_in_gait
+from ..kinematics.footup import footup
+from ..kinematics.frames import angle_about, rotation_angle, unit
+from ..kinematics.pig import hip_joint_centre_local
+from ..report.mri import head_fit_figure
+from ..synthetic import generate
+from . import StudyResult
+
 SEEDS = (0, 1, 2, 3, 4)
 #: Knee flexion of the second (flexed-knee) scan, deg.
 FLEXED_SCAN_DEG = 40.0
@@ -29,8 +37,6 @@ def axis_turn_errors(result, session, side: str = "R") -> tuple[float, float]:
     """Errors (deg) of a MobileBody fit's knee and ankle axes (``result.joint_axes``) as turns about the
     tibia-marker line (the model's step 7): medians over the walk of the turn from the true axis (the femur's Y;
     the talocrural axis) to the model's."""
-    from ..kinematics.frames import angle_about, unit
-
     line = unit(session.walk.marker(side + "KNE") - session.walk.marker(side + "ANK"))
     left = 1.0 if side == "L" else -1.0                       # the model's axes point laterally, the truth's left
     knee = angle_about(left * session.truth[f"R_femur_{side}"][..., 1], result.joint_axes[side + "KneeAxis"], line)
@@ -41,20 +47,26 @@ def axis_turn_errors(result, session, side: str = "R") -> tuple[float, float]:
 def mri_fusion_study(data: Path, progress: Callable[[str], None]):
     from matplotlib.figure import Figure
 
-    from ..kinematics import PigParameters, calibrate, plug_in_gait
-    from ..kinematics.footup import footup
-    from ..kinematics.frames import rotation_angle
-    from ..kinematics.pig import hip_joint_centre_local
+    # deferred: mri loads cv2 (mri.segmentation)
     from ..mri.fusion import footup_with_mri, mri_model
+
+    # deferred: mri loads cv2 (mri.segmentation)
     from ..mri.landmarks import extract_landmarks, orientation_matrix
+
+    # deferred: mri loads cv2 (mri.segmentation)
     from ..mri.registration import knee_coupling
+
+    # deferred: mri loads cv2 (mri.segmentation)
     from ..mri.segmentation import segment_bones
+
+    # deferred: mri loads cv2 (mri.segmentation)
     from ..mri.sources import load_mri_source
-    from ..report.mri import head_fit_figure
+
+    # deferred: report.summary loads matplotlib
     from ..report.summary import table_figure
-    from ..synthetic import generate
+
+    # deferred: synthetic.mri imports mri, which loads cv2
     from ..synthetic.mri import KNEE_SCAN_BONES, PHANTOM_ORIENTATION, mri_phantom
-    from . import StudyResult
 
     result = StudyResult("MRI fusion")
     # ---- real bones against reference implementations

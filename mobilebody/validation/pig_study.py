@@ -12,6 +12,7 @@ from .. import datasets
 from ..io import read_c3d, read_subject
 from ..kinematics import PigParameters, calibrate, plug_in_gait
 from ..kinematics.pig import ANGLE_NAMES
+from . import StudyResult
 
 #: Bundled Vicon-processed trials: (name, motion, static, subject file, marker diameter m, flat foot, suffix).
 CASES = (
@@ -46,8 +47,8 @@ def _calibrated(motion, static, subject_name, diameter, flat):
 def pig_vs_vicon(data: Path, progress: Callable[[str], None]):
     from matplotlib.figure import Figure
 
+    # deferred: report.summary loads matplotlib
     from ..report.summary import table_figure
-    from . import StudyResult
 
     result = StudyResult("Plug-in-Gait vs Vicon")
     rows = []

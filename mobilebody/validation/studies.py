@@ -19,6 +19,8 @@ from ..kinematics.footup import footup
 from ..kinematics.frames import axes, to_local, unit
 from ..kinematics.pig import crosstalk_thigh_rotation
 from ..preprocess.gait import cycles, gait_events, mean_sd, normalise
+from ..synthetic import generate
+from . import StudyResult
 
 __all__ = ["Case", "bundled_cases", "synthetic_cases", "knee_angle_study", "tibia_fluctuation_study",
            "device_frame", "fluctuation"]
@@ -44,8 +46,6 @@ class Case:
 
 
 def synthetic_cases(seeds=(0, 1, 2), strides: int = 6) -> list[Case]:
-    from ..synthetic import generate
-
     out = []
     for seed in seeds:
         session = generate(seed, strides=strides)
@@ -85,8 +85,8 @@ def knee_angle_study(cases: list[Case], progress: Callable[[str], None] = lambda
     """Knee flexion, ab/adduction and rotation over the gait cycle, Plug-in-Gait vs MobileBody (vs truth)."""
     from matplotlib.figure import Figure
 
+    # deferred: report.summary loads matplotlib
     from ..report.summary import table_figure
-    from . import StudyResult
 
     result = StudyResult("knee angles")
     rows = []
@@ -192,8 +192,8 @@ def tibia_fluctuation_study(cases: list[Case], progress: Callable[[str], None] =
     """Fluctuation of tibia-related markers in the device, Plug-in-Gait and MobileBody tibia frames (and the bone)."""
     from matplotlib.figure import Figure
 
+    # deferred: report.summary loads matplotlib
     from ..report.summary import table_figure
-    from . import StudyResult
 
     result = StudyResult("tibia fluctuation")
     rows = []

@@ -7,18 +7,20 @@ from pathlib import Path
 
 import numpy as np
 
+from ..kinematics import PigParameters, calibrate, plug_in_gait
+from ..kinematics.footup import footup
+from ..kinematics.frames import rotation_angle
+from ..synthetic import generate
+from . import StudyResult
+
 SEEDS = tuple(range(10))
 
 
 def pig_vs_truth(data: Path, progress: Callable[[str], None]):
     from matplotlib.figure import Figure
 
-    from ..kinematics import PigParameters, calibrate, plug_in_gait
-    from ..kinematics.footup import footup
-    from ..kinematics.frames import rotation_angle
+    # deferred: report.summary loads matplotlib
     from ..report.summary import table_figure
-    from ..synthetic import generate
-    from . import StudyResult
 
     result = StudyResult("synthetic: Plug-in-Gait vs truth")
     rows, knee, knee_fu, tibia, hip = [], [], [], [], []

@@ -40,14 +40,14 @@ proximal), so the outputs carry Vicon's names, sign conventions and bones, and c
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.optimize import least_squares
 
 from ..errors import MobileBodyError
 from ..trial import Trial
-from .frames import angle_about, axes, rot_z, unit
+from .frames import angle_about, axes, long_axis_frame, rot_y, rot_z, unit
 from .pig import (
     _FOOT_BONE_ORIGIN,
     _MIRROR,
@@ -57,6 +57,7 @@ from .pig import (
     PigParameters,
     _angle,
     _bone,
+    _flat_heel,
     _markers,
     _sacrum,
     clinical_to_rotation,
@@ -67,11 +68,25 @@ from .pig import (
     to_lab,
 )
 
-__all__ = ["FootUpResult", "footup", "centre_transformation", "symmetric_centre", "knee_ankle_axis",
+__all__ = ["FootUpResult", "footup", "device_frame", "device_carried", "centre_transformation", "symmetric_centre",
+           "knee_ankle_axis",
            "chain_knee_centre", "foot_ankle_centre", "gaussian_fusion", "femur_axis_turn", "REQUIRED"]
 
 CLOSURE_PASSES = 4
 HJC_PLAUSIBLE_M = 0.06
+#: The hip-centre prior's standard deviation per axis (m): Harrington's published 3-D error, 12.3 ± 5.9 mm
+#: (Mantovani et al. 2016), is the mean length of a 3-D Gaussian error of about 8 mm per axis (×1.6)
+HJC_PRIOR_SD = 0.008
+#: The knee coupling prior (:func:`knee_coupling`): SDs of a₀ (rad), a₁ (rad/rad), r₀ (rad), r₁ (rad/rad) about 0
+KNEE_COUPLING_PRIOR_SD = (np.radians(3.0), 0.1, np.radians(5.0), 0.3)
+#: ... the secondary angles' frame-by-frame departures from the coupling lines (rad): ab/adduction varies less
+#: than rotation in gait; only their ratio matters (chosen on synthetic seeds 200-219)
+KNEE_SECONDARY_SD = (np.radians(1.0), np.radians(2.0))
+#: ... and the independent frames' worth of a walk's evidence for the coupling (chosen on seeds 200-219)
+KNEE_COUPLING_EFFECTIVE_FRAMES = 20.0
+#: Independent frames' worth of evidence in a walk's centre transformation (soft-tissue artefact repeats
+#: with every stride, so the frames are far from independent)
+CTT_EFFECTIVE_FRAMES = 4.0
 #: Standard deviations of the two knee-centre estimates (m): the lateral knee marker's soft-tissue motion near the
 #: joint (literature.md: 2-5 mm per marker ×2-3 over the epicondyle, near-joint markers up to 20-30 mm), and the
 #: leg chain's knee, which carries the hip centre's error (CTT ~15 mm) and the ankle marker's.
@@ -85,6 +100,9 @@ ANKLE_MARKER_SD, ANKLE_FOOT_SD = 0.005, 0.005
 #: soft-tissue offsets, 2–5 mm each (literature.md §1.3), over their 80–110 mm spacing give 2–4°; from Plug-in-Gait's
 #: wands (aligned by eye) twice that.
 AXIS_TURN_SD = {"medial markers": np.radians(3.0), "Plug-in-Gait wands": np.radians(6.0)}
+#: Name prefix of the knee-axis (untorsioned) tibia's bone points (``LTKO``, ``LTKA``, …): Vicon's ``TI`` names
+#: carry the torsioned, ankle-axis tibia
+KNEE_AXIS_TIBIA = "TK"
 REQUIRED = ("LASI", "RASI", "LTHI", "LKNE", "LANK", "LHEE", "LTOE", "RTHI", "RKNE", "RANK", "RHEE", "RTOE")
 
 
@@ -103,6 +121,35 @@ class FootUpResult:
     source: str = ""
     #: side + "KneeAxis" / "AnkleAxis" → (T, 3) unit vectors pointing laterally (lab): the model's joint axes
     joint_axes: dict = field(default_factory=dict)
+
+
+def device_frame(tibm1: np.ndarray, tibm2: np.ndarray, tibm3: np.ndarray) -> np.ndarray:
+    """The paper's tibia device frame: x along TIBM1 → TIBM2, xy-plane containing TIBM3, origin TIBM1."""
+    x = unit(tibm2 - tibm1)
+    z = unit(np.cross(x, tibm3 - tibm1))
+    return axes(x, np.cross(z, x), z)
+
+
+def device_carried(trial: Trial, side: str, labels=("KNE", "ANK")) -> dict[str, np.ndarray] | None:
+    """The lateral knee and ankle markers carried rigidly by the paper's tibia device (``TIBM1``–``TIBM3``):
+    each at its median position in the device frame over the trial.  The lateral epicondyle lies on the knee's
+    flexion axis and the malleolus on the tibia, so relative to the tibia both stay put while the skin over them
+    slides with knee flexion (the thigh's near-joint markers move 20–30 mm, literature.md §1.3); the device's
+    bow barely moves.  ``None`` when the trial has no complete device (fewer than 10 frames with all three)."""
+    names = [side + f"TIBM{k}" for k in (1, 2, 3)]
+    if not all(name in trial.labels for name in names):
+        return None
+    t1, t2, t3 = (trial.marker(name) for name in names)
+    R = device_frame(t1, t2, t3)
+    ok = np.isfinite(R).all(axis=(1, 2))
+    if ok.sum() < 10:
+        return None
+    out = {}
+    for label in labels:
+        marker = trial.marker(side + label)
+        local = np.einsum("tji,tj->ti", R, marker - t1)
+        out[label] = t1 + np.einsum("tij,j->ti", R, np.nanmedian(local, axis=0))
+    return out
 
 
 def knee_ankle_axis(knee_marker, ankle_marker, heel, toe, d_knee: float, d_ankle: float, side: str,
@@ -140,20 +187,23 @@ def knee_ankle_axis(knee_marker, ankle_marker, heel, toe, d_knee: float, d_ankle
     return u, knee, ankle, singular
 
 
-def centre_transformation(R_pelvis, pelvis_origin, R_femur_paper, femur_origin, prior=None, prior_sd: float = 0.02):
-    """Hip centre by the centre transformation technique (eqs. 30–37), closed form.
+def centre_transformation(R_pelvis, pelvis_origin, R_femur_paper, femur_origin, prior=None,
+                          prior_sd: float | None = None, effective_frames: float | None = None):
+    """Hip centre by the centre transformation technique (eqs. 30–37), closed form, optionally fused with a prior.
 
     With ``R_i = p_R_f,i`` and ``p_r_f,i`` the femur frame's rotation and origin in pelvis coordinates, the point
     fixed at ``(x1, x2, 0)`` in the femur frame is at ``p_r_f,i + R_12,i x`` in the pelvis; ``x`` minimises the
     scatter of those points about their centroid ``C = a + B x``: ``B1 x = −a1`` with
     ``B1 = Σ (R_12,i − B)ᵀ(R_12,i − B)``, ``a1 = Σ (R_12,i − B)ᵀ (p_r_f,i − a)``.
 
-    With ``prior`` (a hip centre in pelvis coordinates, e.g. a regression's), the normal equations get the ridge
-    term ``λ (x − x_prior)`` with ``λ = m σ²/σ_prior²`` (σ² the per-frame scatter): the regression acts as a
-    Gaussian prior of standard deviation ``prior_sd``, which keeps the estimate sensible when gait's small hip
-    range of motion leaves ``B1`` ill-conditioned.
+    With ``prior`` (a hip centre in pelvis coordinates, a regression's) of standard deviation ``prior_sd`` per
+    axis, the estimate is the Gaussian posterior: the CTT's evidence has information ``B1 / σ²`` scaled by
+    ``effective_frames / m`` (σ² the per-frame scatter, m the frames) — soft-tissue artefact is systematic over a
+    stride, so the m frames carry the evidence of far fewer independent ones — and the prior ``I / prior_sd²``.
+    Gait's small hip range leaves ``B1`` ill-conditioned: the prior rules then, as it should.
 
-    Returns ``(x, centroid_in_pelvis, rms_scatter)``.
+    Returns ``(x, centroid_in_pelvis, rms_scatter, covariance)``: ``covariance`` (3, 3) of the centroid in pelvis
+    coordinates, ``B Σ_x Bᵀ`` (the centre's offset along the femur's Z is the model's, eq. 30, not estimated).
     """
     ok = np.isfinite(R_femur_paper).all(axis=(1, 2)) & np.isfinite(femur_origin).all(axis=1) \
         & np.isfinite(R_pelvis).all(axis=(1, 2)) & np.isfinite(pelvis_origin).all(axis=1)
@@ -168,24 +218,30 @@ def centre_transformation(R_pelvis, pelvis_origin, R_femur_paper, femur_origin, 
     B1 = np.einsum("tki,tkj->ij", D, D)
     a1 = np.einsum("tki,tk->i", D, r - a)
     x = -np.linalg.solve(B1, a1)
+    m = len(r)
+    scatter2 = float(np.mean(np.sum((r + R12 @ x - (a + B @ x)) ** 2, axis=1)))
+    evidence = B1 / max(scatter2, 1e-12) * ((effective_frames or m) / m)
     if prior is not None:
         # the prior hip centre, in each frame's femur axes (x1, x2 of the point nearest to it), averaged
         local = np.einsum("tji,tj->ti", R, np.asarray(prior)[None] - r)
         x_prior = local[:, :2].mean(axis=0)
-        scatter2 = float(np.mean(np.sum((r + R12 @ x - (a + B @ x)) ** 2, axis=1)))
-        lam = len(r) * scatter2 / prior_sd ** 2
-        x = np.linalg.solve(B1 + lam * np.eye(2), -a1 + lam * x_prior)
+        information = evidence + np.eye(2) / prior_sd ** 2
+        x = np.linalg.solve(information, evidence @ x + x_prior / prior_sd ** 2)
+    else:
+        information = evidence
     points = r + R12 @ x
     centroid = points.mean(axis=0)
     scatter = float(np.sqrt(np.mean(np.sum((points - centroid) ** 2, axis=1))))
-    return x, centroid, scatter
+    covariance = B @ np.linalg.inv(information) @ B.T
+    return x, centroid, scatter, covariance
 
 
 def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = None, hjc: str = "ctt",
            refine: bool = True, planar: bool = False, hip_centres: dict | None = None,
            femur_lengths: dict | None = None, tibia_lengths: dict | None = None, separate_axes: bool = True,
            fuse_knee: bool = True, fuse_ankle: bool = True, knee_secondary: dict | None = None,
-           axis_turn_offsets: dict | None = None, frozen: FootUpResult | None = None) -> FootUpResult:
+           axis_turn_offsets: dict | None = None, frozen: FootUpResult | None = None, device: bool = True,
+           wand_axes: bool = False, knee_coupled: bool = True) -> FootUpResult:
     """The MobileBody model on a trial (see the module docstring).
 
     Parameters
@@ -249,6 +305,16 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         Side → corrections (knee, ankle), rad, added to the markers' turns of ``separate_axes``: the MRI's tibial
         torsion fused with them (:func:`mobilebody.mri.fusion.fuse`).  Offsets, not turns, because the turns are
         taken from the common axis, whose twist about the same line each fit identifies anew.
+    knee_coupled : bool
+        The knee's ab/adduction and rotation split by the coupling prior (:func:`knee_coupling`) from the one
+        combination of them the hip's position measures; False leaves the femur's spin at the knee axis made
+        normal to its long axis (all of the hip's offset then shows as ab/adduction and rotation together).
+    device : bool
+        With the paper's tibia device on a leg, its lateral knee and ankle markers are carried by the device
+        (:func:`device_carried`) instead of sliding with the skin.
+    wand_axes : bool
+        Without medial markers (walk or static), take the knee/ankle axis turns from Plug-in-Gait's thigh and
+        tibia wands — the artefact the paper avoids, so off by default: the common axis serves both joints then.
     frozen : FootUpResult, optional
         A result of this model on the same subject and walk whose identified parameters (offsets, twist, hip
         centres, lengths, axis turns, closure residual) are kept instead of identified again: the model as a
@@ -256,6 +322,11 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
     """
     p = parameters
     m = _markers(trial, REQUIRED)
+    carried_by_device = []
+    for s in SIDES:
+        if device and (carried := device_carried(trial, s)) is not None:
+            m.update({s + label: values for label, values in carried.items()})
+            carried_by_device.append(s)
     sacrum = _sacrum(trial)
     R_pelvis, origin = pelvis_frame(m["LASI"], m["RASI"], sacrum)
     T = trial.n_frames
@@ -273,7 +344,7 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
                 if medial in static.labels and np.isfinite(static.marker(medial)).any():
                     target[s] = float(np.nanmean(np.linalg.norm(static.marker(lateral) - static.marker(medial),
                                                                 axis=1))) / 2
-    model = {"d_knee": d_knee, "d_ankle": d_ankle, "hjc_method": hjc}
+    model = {"d_knee": d_knee, "d_ankle": d_ankle, "hjc_method": hjc, "device_carried_sides": carried_by_device}
     flags = {}
     legs = {}
     pig_cache: dict = {}
@@ -313,7 +384,7 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
             turns = tuple(np.radians(frozen.model[s + "axis_turns_deg"])) if s + "axis_turns_deg" in frozen.model \
                 else None
         else:
-            turns = _axis_turns(trial, static, p, s, u, d_knee[s], d_ankle[s], twist, pig_cache, model) \
+            turns = _axis_turns(trial, static, p, s, u, d_knee[s], d_ankle[s], twist, pig_cache, model, wand_axes) \
                 if separate_axes else None
         if turns is not None and axis_turn_offsets is not None and s in axis_turn_offsets:
             turns = tuple(float(t + o) for t, o in zip(turns, axis_turn_offsets[s]))
@@ -373,13 +444,19 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         flags[s + "_singular_frames"] = (np.flatnonzero(singular) + trial.first_frame).tolist()
         flags[s + "_frames_without_output"] = (np.flatnonzero(bad) + trial.first_frame).tolist()
 
+    if frozen is not None:
+        foot_pitch = dict(frozen.model["foot_pitch_rad"])
+    else:
+        foot_pitch = {s: static_foot_pitch(static, s, p.sole_delta[i]) if static is not None and p.flat_foot[i]
+                      else 0.0 for i, s in enumerate(SIDES)}
+    model["foot_pitch_rad"] = foot_pitch
     R_prog = progression_frame(trial, R_pelvis, origin, sacrum)
     prog = np.broadcast_to(R_prog, (T, 3, 3))
     angles, frames, centres, points = {}, {"pelvis": R_pelvis}, {}, {}
     for i, s in enumerate(SIDES):
         leg = legs[s]
         mirror = _MIRROR[s]
-        y = unit(mirror * leg["u"])                             # Plug-in-Gait Y (left) = the joint axis
+        y = unit(mirror * leg["u"])                             # Plug-in-Gait Y (left) = the knee axis
         # the knee and ankle centres sit on their own axes, so the shank line is not quite normal to the knee
         # axis (up to 0.3 deg): its projection keeps the frame a rotation and the knee revolute
         tibia_z = unit(leg["knee"] - leg["ankle"])
@@ -393,32 +470,44 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
             femur_z = unit(leg["hip"] - leg["knee"])
             femur_y = unit(y - np.einsum("ti,ti->t", y, femur_z)[:, None] * femur_z)
             femur = axes(np.cross(femur_y, femur_z), femur_y, femur_z)
+        if knee_coupled and not planar and (knee_secondary is None or s not in knee_secondary):
+            flexion = _angle(femur, tibia, _SIGNS["Knee"][s])[:, 0]
+            given = None if frozen is None else frozen.model.get(s + "knee_coupling")
+            ab_adduction, rotation, coefficients, coefficient_sd = knee_coupling(
+                tibia, femur_z, flexion, s, None if given is None else np.asarray(given["coefficients"]))
+            model[s + "knee_coupling"] = {"coefficients": coefficients.tolist(), "sd": coefficient_sd.tolist()}
+            knee = clinical_to_rotation(np.column_stack([flexion, ab_adduction, rotation]), "Knee", s)
+            # the femur's long axis stays on the hip; its spin about it is the one those angles give
+            femur = long_axis_frame(femur_z, np.einsum("tij,tkj->tik", tibia, knee)[..., 1])
         if knee_secondary is not None and s in knee_secondary:
             flexion = _angle(femur, tibia, _SIGNS["Knee"][s])[:, 0]
             # the knee axis is the femur's (the medial knee marker's line, a median over the walk): the tibia's
             # own Y lies turned back by the femur's coupled turn at the walk's median flexion
             back = -femur_axis_turn(knee_secondary[s], np.array([np.nanmedian(flexion)]), s)[0]
             tibia = np.einsum("tij,jk->tik", tibia, rot_z(back))
-            y = tibia[..., 1]                                   # the foot's hinge turns with the tibia
             knee = clinical_to_rotation(np.column_stack([flexion, knee_secondary[s](flexion)]), "Knee", s)
             femur = np.einsum("tij,tkj->tik", tibia, knee)           # femurᵀ tibia = knee
-        foot_z = -unit(m[s + "TOE"] - m[s + "HEE"])
-        foot_z = unit(foot_z - np.einsum("ti,ti->t", foot_z, y)[:, None] * y)
-        foot = axes(np.cross(y, foot_z), y, foot_z)
-        frames.update({f"{s} femur": femur, f"{s} tibia": tibia, f"{s} foot": foot})
-        # the identified (pelvis-fixed) hip centre; the femur's long axis aims at its projection into the leg
-        # plane, so that the knee stays revolute about the knee axis
+        # Vicon's torsioned tibia (the TI bone, the ankle angles' proximal frame): the tibia's Z, Y the ankle axis
+        # made normal to it; the knee-axis tibia is the knee angles' distal frame
+        torsioned = long_axis_frame(tibia[..., 2], mirror * leg["ankle_axis"])
+        # the foot's long axis is the heel → toe marker line itself (its toe-out and pitch as measured; with the
+        # flat-foot option turned by the static's pitch offset), its Y the ankle axis made normal to it
+        foot = long_axis_frame(m[s + "HEE"] - m[s + "TOE"], mirror * leg["ankle_axis"]) @ rot_y(foot_pitch[s])
+        frames.update({f"{s} femur": femur, f"{s} tibia": torsioned, f"{s} tibia_untorsioned": tibia,
+                       f"{s} foot": foot})
         centres.update({s + "HJC": leg["hip"], s + "KJC": leg["knee"], s + "AJC": leg["ankle"]})
         angles[s + "PelvisAngles"] = _angle(prog, R_pelvis, _SIGNS["Pelvis"][s])
         angles[s + "HipAngles"] = _angle(R_pelvis, femur, _SIGNS["Hip"][s])
         angles[s + "KneeAngles"] = _angle(femur, tibia, _SIGNS["Knee"][s])
         model[s + "knee_flexion_median_deg"] = float(np.degrees(np.nanmedian(angles[s + "KneeAngles"][:, 0])))
-        angles[s + "AnkleAngles"] = _angle(tibia, foot, _SIGNS["Ankle"][s], order=(0, 2, 1), flexion_offset=np.pi / 2)
+        angles[s + "AnkleAngles"] = _angle(torsioned, foot, _SIGNS["Ankle"][s], order=(0, 2, 1),
+                                           flexion_offset=np.pi / 2)
         angles[s + "FootProgressAngles"] = _angle(prog, foot, _SIGNS["FootProgress"][s], order=(0, 2, 1))
         top = leg["hip_plane"] if planar else leg["hip"]
         _bone(points, s + "FE", leg["knee"], femur, np.linalg.norm(top - leg["knee"], axis=1)[:, None])
-        _bone(points, s + "TI", leg["ankle"], tibia, np.linalg.norm(leg["knee"] - leg["ankle"], axis=1)[:, None]
-              - 0.2 * p.knee_width[i])
+        tibia_bone = np.linalg.norm(leg["knee"] - leg["ankle"], axis=1)[:, None] - 0.2 * p.knee_width[i]
+        _bone(points, s + "TI", leg["ankle"], torsioned, tibia_bone)
+        _bone(points, s + KNEE_AXIS_TIBIA, leg["ankle"], tibia, tibia_bone)
         foot_length = float(np.nanmean(np.linalg.norm(m[s + "HEE"] - m[s + "TOE"], axis=1))) - p.marker_diameter / 2
         foot_origin = to_lab(foot, leg["ankle"], foot_length * _FOOT_BONE_ORIGIN * np.array([1.0, mirror, 1.0]))
         _bone(points, s + "FO", foot_origin, foot, foot_length)
@@ -432,6 +521,79 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
     joint_axes = {s + name: legs[s][key] for s in SIDES
                   for name, key in (("KneeAxis", "u"), ("AnkleAxis", "ankle_axis"))}
     return FootUpResult(ordered, points, centres, frames, R_prog, p, model, flags, trial.source, joint_axes)
+
+
+def static_foot_pitch(static: Trial, side: str, sole_delta: float) -> float:
+    """The flat-foot calibration of the heel → toe line (rad, about the foot's Y): in the static the sole is flat
+    on the floor, so the foot's long axis is the line from the toe to the heel lowered to the toe's height plus
+    ``sole_delta``; the angle from the marker line to it, a median over the static's frames, turns the walk's
+    marker line into the foot's axis (Plug-in-Gait's StaticPlantFlex idea on MobileBody's heel → toe foot)."""
+    heel, toe = static.marker(side + "HEE"), static.marker(side + "TOE")
+    flat = _flat_heel(heel, toe, sole_delta)
+
+    def elevation(back):
+        line = back - toe
+        return np.arcsin(line[:, 2] / np.linalg.norm(line, axis=1))
+
+    pitch = np.nanmedian(elevation(flat) - elevation(heel))
+    if not np.isfinite(pitch):
+        raise MobileBodyError(f"{static.source}: no static frame with {side}HEE and {side}TOE for the flat-foot "
+                              "calibration")
+    return float(pitch)
+
+
+def knee_coupling(tibia: np.ndarray, hip_direction: np.ndarray, flexion: np.ndarray, side: str,
+                  coefficients: np.ndarray | None = None):
+    """The knee's secondary angles (ab/adduction, rotation; rad, (T,) each) from the hip's direction seen from
+    the tibia, split by a coupling prior.
+
+    The femur aims at the hip, so in the (untorsioned) tibia frame its long axis has one measured component off
+    the tibia's sagittal plane, ``ε = (R_tibiaᵀ ẑ_femur)_Y``; to first order ``ε − ε₀(f) = g_a(f) a + g_r(f) r``
+    (``g_a ≈ cos f``, ``g_r ≈ sin f``, computed exactly from Vicon's YXZ knee angles): the hip constrains one
+    combination of ab/adduction ``a`` and rotation ``r``, the other is not observable from markers that do not
+    track the femur's own rotation (the thigh's skin markers turn 5–10° on it).  The coupling prior splits it:
+    both secondary angles linear in flexion (``a = a₀ + a₁ f``, ``r = r₀ + r₁ f``, the generic "coupling curves"
+    knee), the four coefficients a ridge regression of ``ε`` over the trial (prior mean 0, SDs
+    :data:`KNEE_COUPLING_PRIOR_SD`; the frames weighted as :data:`KNEE_COUPLING_EFFECTIVE_FRAMES` independent
+    ones, soft-tissue artefact being systematic); then, per frame, the smallest change of the coupled angles
+    (SDs :data:`KNEE_SECONDARY_SD`) that meets the frame's ``ε`` exactly — so the femur still aims at the hip.
+    The data override the prior: a walk whose ``ε`` follows other curves moves the coefficients.
+
+    ``coefficients`` (a₀, a₁, r₀, r₁) given (a frozen model) are used instead of fitted.  Returns
+    ``(ab_adduction, rotation, coefficients, coefficient_sd)``.
+    """
+    flexion = np.asarray(flexion, dtype=float)
+    femur_z = np.einsum("tji,tj->ti", tibia, hip_direction)            # the femur's long axis, tibia coordinates
+    zero, step = np.zeros_like(flexion), 1e-4
+
+    def lateral(ab_adduction, rotation):
+        knee = clinical_to_rotation(np.column_stack([flexion, ab_adduction, rotation]), "Knee", side)
+        return knee[:, 2, 1]                                           # (Kᵀ e_z)_Y, R_tibia = R_femur K
+
+    base = lateral(zero, zero)
+    g_a, g_r = (lateral(zero + step, zero) - base) / step, (lateral(zero, zero + step) - base) / step
+    y = femur_z[:, 1] - base
+    X = np.column_stack([g_a, g_a * flexion, g_r, g_r * flexion])
+    ok = np.isfinite(X).all(axis=1) & np.isfinite(y)
+    prior_sd = np.asarray(KNEE_COUPLING_PRIOR_SD)
+    if coefficients is None:
+        if ok.sum() < 10:
+            raise MobileBodyError(f"{side} knee: fewer than 10 frames with a hip direction and a tibia to split the "
+                                  "secondary angles")
+        least, *_ = np.linalg.lstsq(X[ok], y[ok], rcond=None)
+        noise2 = max(float(np.mean((y[ok] - X[ok] @ least) ** 2)), 1e-12)
+        weight = KNEE_COUPLING_EFFECTIVE_FRAMES / ok.sum() / noise2
+        information = weight * X[ok].T @ X[ok] + np.diag(1.0 / prior_sd ** 2)
+        coefficients = np.linalg.solve(information, weight * X[ok].T @ y[ok])
+        coefficient_sd = np.sqrt(np.diag(np.linalg.inv(information)))
+    else:
+        coefficients, coefficient_sd = np.asarray(coefficients, dtype=float), np.full(4, np.nan)
+    a_hat = coefficients[0] + coefficients[1] * flexion
+    r_hat = coefficients[2] + coefficients[3] * flexion
+    miss = y - (g_a * a_hat + g_r * r_hat)
+    sd_a, sd_r = KNEE_SECONDARY_SD
+    share = miss / (sd_a ** 2 * g_a ** 2 + sd_r ** 2 * g_r ** 2)
+    return a_hat + sd_a ** 2 * g_a * share, r_hat + sd_r ** 2 * g_r * share, coefficients, coefficient_sd
 
 
 def femur_axis_turn(knee_secondary, flexion: np.ndarray, side: str) -> np.ndarray:
@@ -501,14 +663,16 @@ def _turn(u: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
 
 
 def _axis_turns(trial: Trial, static: Trial | None, p: PigParameters, side: str, u: np.ndarray, d_knee: float,
-                d_ankle: float, twist: float, cache: dict, model: dict) -> tuple[float, float] | None:
+                d_ankle: float, twist: float, cache: dict, model: dict,
+                wand_axes: bool = False) -> tuple[float, float] | None:
     """Turns about the tibia-marker line from the foot-derived axis ``u`` to the knee axis and to the ankle axis —
     the subject's tibial torsion, which the paper's one common axis cannot hold.
 
     Each axis is taken, in this order, from the lateral–medial marker line (KNE–KNM, ANK–MMA) of the trial
-    itself, else of the static trial (``u`` rebuilt there with the same offsets and twist), else from
-    Plug-in-Gait's wand-based knee (femur Y) and ankle (tibia Y) axes on the trial (computed once for both legs,
-    ``cache``).  The median over the frames keeps the systematic angle and drops the markers' soft-tissue swing.
+    itself, else of the static trial (``u`` rebuilt there with the same offsets and twist), else — only with
+    ``wand_axes`` — from Plug-in-Gait's wand-based knee (femur Y) and ankle (tibia Y) axes on the trial (computed
+    once for both legs, ``cache``).  The median over the frames keeps the systematic angle and drops the markers'
+    soft-tissue swing.
     On synthetic subjects (10 seeds × 2 legs) the tibia-orientation error is 3.0° with the walk's medial markers,
     3.5° with the static's and 5.6° with the wands' (Plug-in-Gait 7.5°, one common axis 3.7°); the wands bring
     knee flexion closest to Plug-in-Gait's, whose axes they are.  Each turn's σ (:data:`AXIS_TURN_SD`) goes to
@@ -529,6 +693,10 @@ def _axis_turns(trial: Trial, static: Trial | None, p: PigParameters, side: str,
             here = knee_ankle_axis(*(static.marker(side + n) for n in ("KNE", "ANK", "HEE", "TOE")), d_knee,
                                    d_ankle, side, twist)[0]
             source, where = "static medial markers", static
+        if target is None and not wand_axes:
+            model[side + "axis_turns_note"] = "common knee/ankle axis: no medial markers in the walk or the static " \
+                                              "(Plug-in-Gait's wand axes only on request)"
+            return None
         if target is None:
             if "pig" not in cache:
                 try:
@@ -570,36 +738,43 @@ def symmetric_centre(R_pelvis, pelvis_origin, R_femur, femur_origin):
 
 
 def _hip_centre(p, side, method, given, R_pelvis, origin, sacrum, thigh, u, knee, model):
-    """Hip centre in the pelvis frame: given (MRI fusion), by the centre transformation technique (eqs. 30–37)
-    in the paper's femur frame (eq. 29), or by a regression.  A CTT estimate farther than
-    :data:`HJC_PLAUSIBLE_M` from Davis's regression (3 σ of the regression's own error) is not a hip centre
-    — too little hip motion, or thigh markers that move on the skin more than the femur does: the regression
-    is used then, and ``model`` says so."""
+    """Hip centre in the pelvis frame: given (MRI fusion); by the centre transformation technique (eqs. 30–37) in
+    the paper's femur frame (eq. 29) fused with Harrington's regression as the prior (:data:`HJC_PRIOR_SD`, its
+    published spread; Davis's where the pelvic depth is unknown); by SCoRE; or by a regression alone.  An
+    estimate farther than :data:`HJC_PLAUSIBLE_M` from the prior is no hip centre (thigh markers that slide
+    more than the femur moves): the prior is used then, and ``model`` says so.  ``model`` gets the centre's σ
+    per pelvis axis."""
     if given is not None and side in given:
         model[side + "HJC_source"] = "given (MRI fusion)"
         return np.asarray(given[side], dtype=float)
+    depth = float(np.nanmean(np.linalg.norm(origin - sacrum, axis=1)))
     if method in ("ctt", "score"):
-        davis = hip_joint_centre_local(replace_hjc(p, "davis"), side)
+        prior_name = "harrington" if np.isfinite(depth) else "davis"
+        prior = hip_joint_centre_local(replace(p, hjc=prior_name), side, depth)
         e1 = unit(np.cross(thigh - knee, u))
         femur_paper = axes(e1, np.cross(u, e1), u)
         if method == "ctt":
-            x, centre, scatter = centre_transformation(R_pelvis, origin, femur_paper, knee, prior=davis)
-            name = "centre transformation technique"
+            x, centre, scatter, covariance = centre_transformation(R_pelvis, origin, femur_paper, knee, prior,
+                                                                   HJC_PRIOR_SD, CTT_EFFECTIVE_FRAMES)
+            sd = np.sqrt(np.diag(covariance))
+            name = f"centre transformation technique fused with the {prior_name.capitalize()} prior"
         else:
             centre, x, scatter = symmetric_centre(R_pelvis, origin, femur_paper, knee)
+            sd = np.full(3, np.nan)
             name = "SCoRE"
         model[side + "HJC_femur"] = x.tolist()
         model[side + "HJC_scatter_m"] = scatter
-        distance = float(np.linalg.norm(centre - davis))
+        distance = float(np.linalg.norm(centre - prior))
         if distance <= HJC_PLAUSIBLE_M:
             model[side + "HJC_source"] = name
+            model[side + "HJC_sd_m"] = sd.tolist()
             return centre
-        model[side + "HJC_source"] = (f"Davis regression: the {name}'s estimate was {1000 * distance:.0f} mm "
-                                      f"from it, not plausible")
-        return davis
+        model[side + "HJC_source"] = (f"{prior_name.capitalize()} regression: the {name}'s estimate was "
+                                      f"{1000 * distance:.0f} mm from it, not plausible")
+        model[side + "HJC_sd_m"] = [HJC_PRIOR_SD] * 3
+        return prior
     model[side + "HJC_source"] = method
-    return hip_joint_centre_local(replace_hjc(p, method), side,
-                                  float(np.nanmean(np.linalg.norm(origin - sacrum, axis=1))))
+    return hip_joint_centre_local(replace(p, hjc=method), side, depth)
 
 
 def _close_leg(markers, hip, d_knee, d_ankle, side, twist, length, fixed_length: bool):
@@ -620,7 +795,4 @@ def _close_leg(markers, hip, d_knee, d_ankle, side, twist, length, fixed_length:
     return float(fit.x[0]), float(fit.x[1])
 
 
-def replace_hjc(p: PigParameters, method: str) -> PigParameters:
-    from dataclasses import replace
 
-    return replace(p, hjc=method)

@@ -23,6 +23,14 @@ def axes(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
     return np.stack([x, y, z], axis=-1)
 
 
+def long_axis_frame(z: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Frame (T, 3, 3) with Z along ``z`` exactly and Y the vector ``y`` made normal to it (X = Y × Z): a segment
+    frame from its long axis and its flexion axis, the long axis primary."""
+    z = unit(z)
+    x = unit(np.cross(y, z))
+    return axes(x, np.cross(z, x), z)
+
+
 def chord(joint_marker: np.ndarray, top_joint: np.ndarray, stick: np.ndarray, offset: float | np.ndarray,
           beta: float | np.ndarray = 0.0) -> np.ndarray:
     """Plug-in-Gait's chord function: the joint centre ``J`` with ``|J − M| = offset``, ``∠(top, J, M) = 90°``.

@@ -32,6 +32,7 @@ from .frames import (
     cardan_yxz,
     cardan_yxz_between,
     chord,
+    long_axis_frame,
     relative,
     rot_x,
     rot_y,
@@ -41,7 +42,8 @@ from .frames import (
     unwrap_angles,
 )
 
-__all__ = ["PigParameters", "PigResult", "calibrate", "plug_in_gait", "crosstalk_thigh_rotation", "progression_frame",
+__all__ = ["PigParameters", "PigResult", "calibrate", "harrington_hip_centre", "plug_in_gait",
+           "crosstalk_thigh_rotation", "progression_frame",
            "clinical_to_rotation",
            "REQUIRED_MARKERS",
            "REQUIRED_SUBJECT", "ANGLE_NAMES", "SEGMENT_POINT_NAMES", "STATIC_MARKERS"]
@@ -209,12 +211,7 @@ def hip_joint_centre_local(p: PigParameters, side: str, depth: float | None = No
     if p.hjc == "harrington":
         if depth is None:
             raise MobileBodyError("the Harrington hip centre needs the pelvic depth (SACR or PSIS markers)")
-        pd = depth * mm - p.marker_diameter * mm
-        ll = p.leg_length[i] * mm
-        x = -0.24 * pd - 9.9
-        y = mirror * (0.28 * pd + 0.16 * iad + 7.9)
-        z = -0.16 * iad - 0.04 * ll - 7.1
-        return np.array([x, y, z]) / mm
+        return harrington_hip_centre(p.inter_asis, depth - p.marker_diameter, p.leg_length[i], side)
     C = 0.115 * mean_leg - 15.3
     atd = p.asis_trochanter[i] * mm or (0.1288 * p.leg_length[i] * mm - 48.56)
     r = p.marker_diameter * mm / 2.0
@@ -222,6 +219,15 @@ def hip_joint_centre_local(p: PigParameters, side: str, depth: float | None = No
     y = mirror * (iad / 2.0 - C * np.sin(_DAVIS_THETA))
     z = -C * np.cos(_DAVIS_THETA) * np.cos(_DAVIS_BETA) - (atd + r) * np.sin(_DAVIS_BETA)
     return np.array([x, y, z]) / mm
+
+
+def harrington_hip_centre(pelvic_width: float, pelvic_depth: float, leg_length: float, side: str) -> np.ndarray:
+    """Harrington et al. (2007) hip centre in the pelvis frame (m) from the pelvic width (inter-ASIS), the pelvic
+    depth (mid-ASIS to mid-PSIS, bone) and the leg length, m: AP ``−0.24 PD − 9.9``, SI ``−0.16 PW − 0.04 LL −
+    7.1``, ML ``±(0.28 PD + 0.16 PW + 7.9)`` mm.  Its published error: 12.3 ± 5.9 mm (Mantovani et al. 2016)."""
+    pw, pd, ll = pelvic_width * 1000.0, pelvic_depth * 1000.0, leg_length * 1000.0
+    return np.array([-0.24 * pd - 9.9, _MIRROR[side] * (0.28 * pd + 0.16 * pw + 7.9),
+                     -0.16 * pw - 0.04 * ll - 7.1]) / 1000.0
 
 
 def _segment_frame(top: np.ndarray, bottom: np.ndarray, lateral_marker: np.ndarray, side: str) -> np.ndarray:
@@ -234,9 +240,7 @@ def _segment_frame(top: np.ndarray, bottom: np.ndarray, lateral_marker: np.ndarr
 
 def _foot_frame(toe: np.ndarray, back: np.ndarray, tibia_y: np.ndarray) -> np.ndarray:
     """Foot frame: Z from the toe to ``back`` (ankle centre or heel), X = Y_tibia × Z, Y = Z × X."""
-    z = unit(back - toe)
-    x = unit(np.cross(tibia_y, z))
-    return axes(x, np.cross(z, x), z)
+    return long_axis_frame(back - toe, tibia_y)
 
 
 def _legs(markers: Mapping[str, np.ndarray], R_pelvis: np.ndarray, pelvis_origin: np.ndarray, p: PigParameters,

@@ -38,7 +38,13 @@ from ..kinematics.pig import _SIGNS, _angle, clinical_to_rotation
 from ..model.inverse_dynamics import proximal_reaction
 from ..subject import Subject
 from ..trial import Event, Trial
-from .subject import DEMPSTER, SyntheticSubject, make_subject
+from .subject import (
+    ANTEVERSION_MEAN,
+    ANTEVERSION_ROTATION,
+    DEMPSTER,
+    SyntheticSubject,
+    make_subject,
+)
 
 __all__ = ["SyntheticSession", "generate", "GAIT_CURVES", "clinical_to_rotation"]
 
@@ -138,7 +144,8 @@ def _pose(subject: SyntheticSubject, t: np.ndarray, curves: dict, stride_time: f
     for i, side in enumerate(SIDES):
         a = angles[side]
         mirror = _MIRROR[side]
-        hip_clin = np.stack([a["hip_flexion"], a["hip_adduction"], a["hip_rotation"]], -1)
+        internal = ANTEVERSION_ROTATION * (subject.anteversion[i] - ANTEVERSION_MEAN)
+        hip_clin = np.stack([a["hip_flexion"], a["hip_adduction"], a["hip_rotation"] + internal], -1)
         knee_clin = coupled_knee_angles(a["knee_flexion"], knee_coupling[side])
         R_femur = R_pelvis @ clinical_to_rotation(hip_clin, "Hip", side)
         hjc = to_lab(R_pelvis, origin, subject.hip_centre[i])
@@ -149,10 +156,16 @@ def _pose(subject: SyntheticSubject, t: np.ndarray, curves: dict, stride_time: f
         ankle_axis = rot_x(mirror * frontal) @ rot_z(mirror * transverse) @ np.array([0.0, 1.0, 0.0])
         # dorsiflexion turns the foot by −angle about the (left-pointing) ankle axis; the neutral foot has X up
         # and Z backwards (Plug-in-Gait's foot axes); subtalar inversion about the foot's long axis
+        # the foot turned out by the thigh–foot angle about its vertical (X)
         R_ankle = _axis_rotation(ankle_axis, -a["ankle_dorsiflexion"]) @ rot_y(-np.pi / 2) \
-            @ rot_z(-mirror * a["subtalar_inversion"])
+            @ rot_x(mirror * subject.thigh_foot_angle[i]) @ rot_z(-mirror * a["subtalar_inversion"])
         R_foot = R_tibia @ R_ankle
-        out[side] = dict(R_femur=R_femur, R_tibia=R_tibia, R_foot=R_foot, hjc=hjc, kjc=kjc, ajc=ajc,
+        # Vicon's torsioned tibia (the TI bone, the ankle angles' proximal frame): Z the tibia's, Y the ankle
+        # axis made normal to it
+        torsion = np.arctan2(-ankle_axis[0], ankle_axis[1])
+        R_tibia_torsioned = R_tibia @ rot_z(torsion)
+        out[side] = dict(R_femur=R_femur, R_tibia=R_tibia, R_tibia_torsioned=R_tibia_torsioned, R_foot=R_foot,
+                         hjc=hjc, kjc=kjc, ajc=ajc,
                          ankle_axis=ankle_axis, hip_clinical=hip_clin, knee_clinical=knee_clin,
                          toe=to_lab(R_foot, ajc, subject.toe[i]), heel=to_lab(R_foot, ajc, subject.heel[i]))
     return out
@@ -175,7 +188,8 @@ def true_angles(pose: dict) -> dict[str, np.ndarray]:
         out[side + "PelvisAngles"] = _angle(prog, pose["R_pelvis"], _SIGNS["Pelvis"][side])
         out[side + "HipAngles"] = _angle(pose["R_pelvis"], leg["R_femur"], _SIGNS["Hip"][side])
         out[side + "KneeAngles"] = _angle(leg["R_femur"], leg["R_tibia"], _SIGNS["Knee"][side])
-        out[side + "AnkleAngles"] = _angle(leg["R_tibia"], leg["R_foot"], _SIGNS["Ankle"][side], order=(0, 2, 1),
+        out[side + "AnkleAngles"] = _angle(leg["R_tibia_torsioned"], leg["R_foot"], _SIGNS["Ankle"][side],
+                                           order=(0, 2, 1),
                                            flexion_offset=np.pi / 2)
         out[side + "FootProgressAngles"] = _angle(prog, leg["R_foot"], _SIGNS["FootProgress"][side],
                                                   order=(0, 2, 1))
@@ -279,10 +293,11 @@ def draw_artefact_model(rng: np.random.Generator) -> dict:
             "T": np.array([[0, 0, 0, signed(0.05, 0.15) * 1e-3 / deg, 0],
                            [0, 0, 0, signed(0.02, 0.06) * 1e-3 / deg, 0],
                            [signed(0.05, 0.1) * 1e-3 / deg, 0, 0, signed(0.15, 0.25) * 1e-3 / deg, 0]]),
-            # rotation vector (rad per rad) about femur x, y (ML), z (long axis)
+            # rotation vector (rad per rad) about femur x, y (ML), z (long axis), literature.md's coefficients:
+            # the thigh cluster turns 5–10° about the long axis over a stride
             "R": np.array([[0, 0, 0, signed(0.01, 0.03), 0],
                            [0, 0, 0, signed(0.05, 0.10), 0],
-                           [0, 0, signed(0.15, 0.3), signed(0.05, 0.1), 0]]),
+                           [0, 0, signed(0.2, 0.4), signed(0.05, 0.1), 0]]),
             "wobble": rng.uniform(0.002, 0.005), "frequency": rng.uniform(10, 20),
         }
         model[side + "tibia"] = {
@@ -592,7 +607,7 @@ def _truth(pose: dict, subject: SyntheticSubject) -> dict:
     truth["pelvis_origin"] = pose["pelvis_origin"]
     for side in SIDES:
         leg = pose[side]
-        for key in ("R_femur", "R_tibia", "R_foot"):
+        for key in ("R_femur", "R_tibia", "R_tibia_torsioned", "R_foot"):
             truth[f"{key}_{side}"] = leg[key]
         for key, name in (("hjc", "HJC"), ("kjc", "KJC"), ("ajc", "AJC")):
             truth[side + name] = leg[key]

@@ -11,11 +11,16 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from ..kinematics.pig import harrington_hip_centre
+
 __all__ = ["SyntheticSubject", "make_subject", "DEMPSTER"]
 
 #: Dempster (1955) as used by Plug-in-Gait: mass fraction, CoM fraction from the proximal joint, radius of
 #: gyration about the CoM as a fraction of segment length (flexion axis).
 DEMPSTER = {"foot": (0.0145, 0.50, 0.475), "shank": (0.0465, 0.433, 0.302), "thigh": (0.100, 0.433, 0.323)}
+#: Femoral anteversion (adults 5–25°, mean 15°) shifts gait's mean hip rotation internally by about half of its
+#: excess over the mean (Kozic et al.: in-toeing with increased anteversion).
+ANTEVERSION_MEAN, ANTEVERSION_ROTATION = np.radians(15.0), 0.5
 
 
 @dataclass(frozen=True)
@@ -37,6 +42,12 @@ class SyntheticSubject:
         rotation about tibia Z = transverse tilt), rad.
     heel, toe : ndarray, shape (2, 3)
         Heel (posterior calcaneus) and toe (2nd metatarsal head) skin points in the foot frame (origin AJC).
+    thigh_foot_angle : tuple of float
+        External rotation of the foot's long axis (heel → toe) from the knee axis's normal, about the foot's
+        vertical, rad (the clinical thigh–foot angle; toe-out positive).
+    anteversion : tuple of float
+        Femoral anteversion, rad: gait's hip rotation is shifted internally by part of it
+        (:data:`ANTEVERSION_ROTATION`), so subjects walk from in-toeing to marked toe-out.
     """
 
     seed: int
@@ -54,6 +65,8 @@ class SyntheticSubject:
     ankle_axis_tilt: tuple[tuple[float, float], tuple[float, float]]
     heel: np.ndarray
     toe: np.ndarray
+    thigh_foot_angle: tuple[float, float] = (0.0, 0.0)
+    anteversion: tuple[float, float] = (0.0, 0.0)
     marker_radius: float = 0.007
     extras: dict = field(default_factory=dict)
 
@@ -93,9 +106,11 @@ def davis_hip_centre(leg_length: tuple[float, float], asis_half_width: float, si
 def make_subject(seed: int, *, hip_error: bool = True, oblique_ankle: bool = True) -> SyntheticSubject:
     """A seeded subject with realistic between-subject variation.
 
-    ``hip_error``: the true hip centre differs from the Davis regression by 10–25 mm (as measured hip centres
-    do); with False it is exactly Davis's.  ``oblique_ankle``: the talocrural axis is tilted (about 8° frontal,
-    about 6° transverse) from the tibia's Y axis; with False it is Plug-in-Gait's perpendicular axis.
+    ``hip_error``: the true hip centre differs from the Harrington regression by 5–20 mm (its published error);
+    with False it is exactly Davis's (Plug-in-Gait's).  ``oblique_ankle``: the talocrural axis is tilted (5–10°
+    frontal, and 0–20° transverse: the tibial torsion) from the tibia's Y axis, and the foot's long axis turned
+    out by a thigh–foot angle of 0–25° from the knee axis's normal; with False the axis is Plug-in-Gait's
+    perpendicular one and the foot points along the knee's plane.  Femoral anteversion (5–25°) is drawn either way.
     """
     rng = np.random.default_rng(seed)
     height = rng.uniform(1.55, 1.90)
@@ -103,22 +118,28 @@ def make_subject(seed: int, *, hip_error: bool = True, oblique_ankle: bool = Tru
     leg = 0.53 * height * rng.uniform(0.97, 1.03)
     leg_length = (leg * rng.uniform(0.99, 1.01), leg * rng.uniform(0.99, 1.01))
     asis_half = rng.uniform(0.115, 0.135) * height / 1.75
-    hips = []
+    offsets = []
     for side in (0, 1):
-        davis = davis_hip_centre(leg_length, asis_half, side)
-        if hip_error:
-            direction = rng.normal(size=3)
-            direction /= np.linalg.norm(direction)
-            davis = davis + direction * rng.uniform(0.010, 0.025)
-        hips.append(davis)
+        direction = rng.normal(size=3) if hip_error else np.zeros(3)
+        offsets.append(direction / max(np.linalg.norm(direction), 1e-12) * (rng.uniform(0.005, 0.020) if hip_error
+                                                                            else 0.0))
     femur = tuple(0.245 * height * rng.uniform(0.97, 1.03) for _ in range(2))
     tibia = tuple(0.246 * height * rng.uniform(0.97, 1.03) for _ in range(2))
     knee_w = tuple(0.058 * height * rng.uniform(0.92, 1.08) for _ in range(2))
     ankle_w = tuple(0.040 * height * rng.uniform(0.92, 1.08) for _ in range(2))
+    # the torsional geometry from a stream of its own, so that the other draws of a seed stay what they were
+    torsional = np.random.default_rng([seed, 21])
     if oblique_ankle:
-        tilt = tuple((np.radians(rng.uniform(5, 10)), np.radians(rng.uniform(3, 8))) for _ in range(2))
+        frontal = []
+        for _ in range(2):
+            frontal.append(np.radians(rng.uniform(5, 10)))
+            rng.uniform()               # one draw of the main stream, so the later ones do not depend on the torsion's
+        tilt = tuple((f, np.radians(torsional.uniform(0, 20))) for f in frontal)
+        thigh_foot = tuple(np.radians(torsional.uniform(0, 25, size=2)))
     else:
         tilt = ((0.0, 0.0), (0.0, 0.0))
+        thigh_foot = (0.0, 0.0)
+    anteversion = tuple(np.radians(torsional.uniform(5, 25, size=2)))
     foot = 0.152 * height * rng.uniform(0.97, 1.03)
     # heel and toe skin points in the foot frame (origin AJC; X up, Y left, Z from the toe towards the heel).
     # The toe marker sits on top of the toe (one marker radius up), the heel marker behind the heel (one radius
@@ -128,8 +149,14 @@ def make_subject(seed: int, *, hip_error: bool = True, oblique_ankle: bool = Tru
     radius = 0.007
     heel = np.array([[-sole + radius, 0.0, 0.25 * foot]] * 2)
     toe = np.array([[-sole, 0.0, -0.72 * foot]] * 2)
+    psis_half, depth = rng.uniform(0.040, 0.055), rng.uniform(0.14, 0.17)
+    # the true hip centre: Harrington's regression (the better one, literature.md) off by its published error,
+    # 5–20 mm in a random direction (12.3 ± 5.9 mm); without hip_error, Davis's (Plug-in-Gait's) exactly
+    hips = [harrington_hip_centre(2 * asis_half, depth - 2 * radius, leg_length[i], "LR"[i]) + offsets[i]
+            if hip_error else davis_hip_centre(leg_length, asis_half, i) for i in (0, 1)]
     return SyntheticSubject(seed=seed, body_mass=body_mass, height=height, leg_length=leg_length,
                             hip_centre=np.array(hips), asis_half_width=asis_half,
-                            psis_half_width=rng.uniform(0.040, 0.055), pelvis_depth=rng.uniform(0.14, 0.17),
+                            psis_half_width=psis_half, pelvis_depth=depth,
                             femur_length=femur, tibia_length=tibia, knee_width=knee_w, ankle_width=ankle_w,
-                            ankle_axis_tilt=tilt, heel=heel, toe=toe)
+                            ankle_axis_tilt=tilt, heel=heel, toe=toe, thigh_foot_angle=thigh_foot,
+                            anteversion=anteversion)

@@ -15,8 +15,8 @@ import numpy as np
 from .. import datasets
 from ..io import read_c3d, read_subject
 from ..kinematics import PigParameters, calibrate, plug_in_gait
-from ..kinematics.footup import footup
-from ..kinematics.frames import axes, to_local, unit
+from ..kinematics.footup import device_frame, footup
+from ..kinematics.frames import to_local
 from ..kinematics.pig import crosstalk_thigh_rotation
 from ..preprocess.gait import cycles, gait_events, mean_sd, normalise
 from ..synthetic import generate
@@ -170,13 +170,6 @@ def knee_angle_study(cases: list[Case], progress: Callable[[str], None] = lambda
                                " / ".join(f"{v:.1f}" for v in pig) + "°, MobileBody " +
                                " / ".join(f"{v:.1f}" for v in mb) + "°")
     return result
-
-
-def device_frame(tibm1: np.ndarray, tibm2: np.ndarray, tibm3: np.ndarray) -> np.ndarray:
-    """The paper's tibia device frame: x along TIBM1 → TIBM2, xy-plane containing TIBM3, origin TIBM1."""
-    x = unit(tibm2 - tibm1)
-    z = unit(np.cross(x, tibm3 - tibm1))
-    return axes(x, np.cross(z, x), z)
 
 
 def fluctuation(R: np.ndarray, origin: np.ndarray, marker: np.ndarray) -> float:

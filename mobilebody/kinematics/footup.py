@@ -86,7 +86,7 @@ KNEE_SECONDARY_SD = (np.radians(1.0), np.radians(2.0))
 KNEE_COUPLING_EFFECTIVE_FRAMES = 20.0
 #: Independent frames' worth of evidence in a walk's centre transformation (soft-tissue artefact repeats
 #: with every stride, so the frames are far from independent)
-CTT_EFFECTIVE_FRAMES = 4.0
+CTT_EFFECTIVE_FRAMES = 20.0
 #: Standard deviations of the two knee-centre estimates (m): the lateral knee marker's soft-tissue motion near the
 #: joint (literature.md: 2-5 mm per marker ×2-3 over the epicondyle, near-joint markers up to 20-30 mm), and the
 #: leg chain's knee, which carries the hip centre's error (CTT ~15 mm) and the ankle marker's.
@@ -202,8 +202,12 @@ def centre_transformation(R_pelvis, pelvis_origin, R_femur_paper, femur_origin, 
     stride, so the m frames carry the evidence of far fewer independent ones — and the prior ``I / prior_sd²``.
     Gait's small hip range leaves ``B1`` ill-conditioned: the prior rules then, as it should.
 
+    With a prior the centre has all three femur coordinates (the paper's eq. 30 puts it in the plane through the
+    knee centre normal to the knee axis; the offset along that axis is what the hip's small ab/adduction and
+    rotation in gait measure worst, so the prior mostly sets it).
+
     Returns ``(x, centroid_in_pelvis, rms_scatter, covariance)``: ``covariance`` (3, 3) of the centroid in pelvis
-    coordinates, ``B Σ_x Bᵀ`` (the centre's offset along the femur's Z is the model's, eq. 30, not estimated).
+    coordinates, ``B Σ_x Bᵀ``.
     """
     ok = np.isfinite(R_femur_paper).all(axis=(1, 2)) & np.isfinite(femur_origin).all(axis=1) \
         & np.isfinite(R_pelvis).all(axis=(1, 2)) & np.isfinite(pelvis_origin).all(axis=1)
@@ -212,21 +216,24 @@ def centre_transformation(R_pelvis, pelvis_origin, R_femur_paper, femur_origin, 
     Rp, op = R_pelvis[ok], pelvis_origin[ok]
     R = np.swapaxes(Rp, 1, 2) @ R_femur_paper[ok]                         # p_R_f
     r = np.einsum("tji,tj->ti", Rp, femur_origin[ok] - op)                # p_r_f
-    R12 = R[:, :, :2]
+    # the paper's point in the femur's z = 0 plane (eq. 30); with a prior all three coordinates, the third (along
+    # the knee axis, which gait's small hip ab/adduction and rotation hardly show) then the prior's
+    n = 2 if prior is None else 3
+    R12 = R[:, :, :n]
     a, B = r.mean(axis=0), R12.mean(axis=0)
     D = R12 - B
     B1 = np.einsum("tki,tkj->ij", D, D)
     a1 = np.einsum("tki,tk->i", D, r - a)
-    x = -np.linalg.solve(B1, a1)
+    x = -np.linalg.lstsq(B1, a1, rcond=None)[0]
     m = len(r)
     scatter2 = float(np.mean(np.sum((r + R12 @ x - (a + B @ x)) ** 2, axis=1)))
     evidence = B1 / max(scatter2, 1e-12) * ((effective_frames or m) / m)
     if prior is not None:
-        # the prior hip centre, in each frame's femur axes (x1, x2 of the point nearest to it), averaged
-        local = np.einsum("tji,tj->ti", R, np.asarray(prior)[None] - r)
-        x_prior = local[:, :2].mean(axis=0)
-        information = evidence + np.eye(2) / prior_sd ** 2
-        x = np.linalg.solve(information, evidence @ x + x_prior / prior_sd ** 2)
+        # the prior hip centre in each frame's femur axes, averaged
+        x_prior = np.einsum("tji,tj->ti", R, np.asarray(prior)[None] - r).mean(axis=0)
+        information = evidence + np.eye(n) / prior_sd ** 2
+        x = np.linalg.solve(information, -a1 / max(scatter2, 1e-12) * ((effective_frames or m) / m)
+                            + x_prior / prior_sd ** 2)
     else:
         information = evidence
     points = r + R12 @ x
@@ -390,6 +397,11 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
             turns = tuple(float(t + o) for t, o in zip(turns, axis_turn_offsets[s]))
             model[s + "axis_turn_offsets_deg"] = [float(np.degrees(o)) for o in axis_turn_offsets[s]]
         ankle_axis = u
+        if turns is None and twist:
+            # no medial markers: the ankle keeps the paper's foot-derived axis (eqs. 26–27, normal to the heel →
+            # toe line), the knee the closure's twist of it — the two differ by the tibial torsion the foot follows
+            ankle_axis = knee_ankle_axis(*leg_markers, d_knee[s], d_ankle[s], s)[0]
+            ankle = m[s + "ANK"] - d_ankle[s] * ankle_axis
         if turns is not None:
             chord = unit(m[s + "KNE"] - m[s + "ANK"])
             k_axis, a_axis = _turn(u, chord, turns[0]), _turn(u, chord, turns[1])

@@ -108,9 +108,10 @@ def make_subject(seed: int, *, hip_error: bool = True, oblique_ankle: bool = Tru
 
     ``hip_error``: the true hip centre differs from the Harrington regression by 5–20 mm (its published error);
     with False it is exactly Davis's (Plug-in-Gait's).  ``oblique_ankle``: the talocrural axis is tilted (5–10°
-    frontal, and 0–20° transverse: the tibial torsion) from the tibia's Y axis, and the foot's long axis turned
-    out by a thigh–foot angle of 0–25° from the knee axis's normal; with False the axis is Plug-in-Gait's
-    perpendicular one and the foot points along the knee's plane.  Femoral anteversion (5–25°) is drawn either way.
+    frontal, and transverse: the tibial torsion, within 5° of the thigh–foot angle) from the tibia's Y axis, and
+    the foot's long axis turned out by a thigh–foot angle of 0–25° from the knee axis's normal; with False the
+    axis is Plug-in-Gait's perpendicular one and the foot points along the knee's plane.  Femoral anteversion
+    (5–25°) is drawn either way.
     """
     rng = np.random.default_rng(seed)
     height = rng.uniform(1.55, 1.90)
@@ -133,9 +134,12 @@ def make_subject(seed: int, *, hip_error: bool = True, oblique_ankle: bool = Tru
         frontal = []
         for _ in range(2):
             frontal.append(np.radians(rng.uniform(5, 10)))
-            rng.uniform()               # one draw of the main stream, so the later ones do not depend on the torsion's
-        tilt = tuple((f, np.radians(torsional.uniform(0, 20))) for f in frontal)
+            rng.uniform()        # one draw of the main stream, so that the later ones do not depend on the torsion's
+        # the foot follows the malleolar axis within ±5° (why the thigh–foot angle is the clinical proxy for
+        # tibial torsion): the angle 0–25°, the torsion it within 5°
         thigh_foot = tuple(np.radians(torsional.uniform(0, 25, size=2)))
+        torsion = tuple(max(t + np.radians(torsional.uniform(-5, 5)), 0.0) for t in thigh_foot)
+        tilt = tuple(zip(frontal, torsion))
     else:
         tilt = ((0.0, 0.0), (0.0, 0.0))
         thigh_foot = (0.0, 0.0)

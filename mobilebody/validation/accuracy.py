@@ -116,11 +116,13 @@ def without_markers(trial: Trial, labels: Iterable[str]) -> Trial:
 
 
 def model_accuracy(seeds: Iterable[int], strides: int = 4, sta_scale: float = 1.0, medial_in_walk: bool = False,
-                   progress: Callable[[str], None] = lambda s: None) -> ModelAccuracy:
+                   medial_in_static: bool = True, progress: Callable[[str], None] = lambda s: None,
+                   **options) -> ModelAccuracy:
     """Plug-in-Gait and MobileBody (defaults, calibrated on the static) on seeded synthetic subjects.
 
     The walks carry the Plug-in-Gait marker set and the paper's tibia device; the medial knee and ankle markers
-    only in the static, as most labs take them off for walking (``medial_in_walk`` keeps them on)."""
+    only in the static, as most labs take them off for walking (``medial_in_walk`` keeps them on;
+    ``medial_in_static=False`` is a lab without them).  ``options`` go to :func:`footup`."""
     seeds = tuple(seeds)
     errors: dict = {}
     spread: dict = {}
@@ -134,9 +136,10 @@ def model_accuracy(seeds: Iterable[int], strides: int = 4, sta_scale: float = 1.
         session = generate(seed, strides=strides, sta_scale=sta_scale)
         truth = session.truth
         walk = session.walk if medial_in_walk else without_markers(session.walk, MEDIAL_MARKERS)
-        parameters = calibrate(session.static, PigParameters.from_subject(walk.subject))
+        static = session.static if medial_in_static else without_markers(session.static, MEDIAL_MARKERS)
+        parameters = calibrate(static, PigParameters.from_subject(walk.subject))
         results = {"Plug-in-Gait": plug_in_gait(walk, parameters),
-                   "MobileBody": footup(walk, parameters, static=session.static)}
+                   "MobileBody": footup(walk, parameters, static=static, **options)}
         for side in "LR":
             legs += 1
             for joint in JOINTS:
@@ -173,9 +176,11 @@ def main(argv=None) -> int:
     parser.add_argument("--strides", type=int, default=4)
     parser.add_argument("--sta-scale", type=float, default=1.0)
     parser.add_argument("--medial-in-walk", action="store_true", help="keep the medial markers on for the walk")
+    parser.add_argument("--no-medial", action="store_true", help="no medial markers in the static either")
     args = parser.parse_args(argv)
     table = model_accuracy(range(args.first, args.stop), args.strides, args.sta_scale, args.medial_in_walk,
-                           lambda s: print(s, file=sys.stderr))
+                           not args.no_medial,
+                           progress=lambda s: print(s, file=sys.stderr))
     print("\n".join(table.lines()))
     return 0
 

@@ -212,6 +212,9 @@ def _args_kinematics(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mri-flexed", type=Path, help="with --mri: a second scan of the leg with the knee flexed "
                                                         "(image stack or bone surfaces); the knee then follows the "
                                                         "ab/adduction and rotation the two scans show")
+    parser.add_argument("--wand-axes", action="store_true",
+                        help="MobileBody only: without medial markers, turn the knee and ankle axes to Plug-in-Gait's "
+                             "thigh and tibia wands (default: the closure's knee axis and the foot's ankle axis)")
     _filter_argument(parser)
     parser.add_argument("--out", type=Path, required=True, help="output folder (outputs.c3d, angles.csv, "
                                                                 "kinetics.csv)")
@@ -230,7 +233,8 @@ def _options(args: argparse.Namespace, model: str | None = None):
     return KinematicsOptions(model=model or getattr(args, "model", "pig"), filter=args.filter,
                              hjc=getattr(args, "hjc", None), marker_diameter=diameter, flat_foot=args.flat_foot,
                              mri=getattr(args, "mri", None), mri_orientation=getattr(args, "mri_orientation", None),
-                             mri_side=getattr(args, "mri_side", "R"), mri_flexed=getattr(args, "mri_flexed", None))
+                             mri_side=getattr(args, "mri_side", "R"), mri_flexed=getattr(args, "mri_flexed", None),
+                             wand_axes=getattr(args, "wand_axes", False))
 
 
 def _run_kinematics(args: argparse.Namespace) -> int:

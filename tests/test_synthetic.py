@@ -10,9 +10,9 @@ import pytest
 from mobilebody.cli import main
 from mobilebody.io import read_c3d
 from mobilebody.kinematics import PigParameters, calibrate, plug_in_gait
-from mobilebody.kinematics.frames import to_local
+from mobilebody.kinematics.frames import time_derivatives, to_local
+from mobilebody.kinematics.pig import harrington_hip_centre
 from mobilebody.synthetic import generate
-from mobilebody.kinematics.frames import time_derivatives
 from mobilebody.synthetic.lab import GRAVITY, _segments
 from mobilebody.synthetic.subject import davis_hip_centre
 
@@ -38,23 +38,35 @@ def test_plug_in_gait_exact_when_its_assumptions_hold(seed):
 
 def test_realistic_errors_at_sta_scale_one():
     """Published Plug-in-Gait knee errors against bone-based truth: flexion 2–4°, ab/adduction 2–5°,
-    rotation 3–8° RMS (literature.md §1.3), here as the mean over 10 seeded subjects (20 knees)."""
-    rms = []
+    rotation 3–8° RMS (literature.md §1.3), here as the mean over 10 seeded subjects (20 knees) — with the
+    subject's tibial torsion entered, as those studies' labs measured it; with the files' TibialTorsion 0 the
+    torsion (0–30°) shows as knee rotation."""
+    from dataclasses import replace
+
+    rms, untorsioned = [], []
     for seed in range(10):
         session = generate(seed, strides=4)
-        result = _pig(session)
-        for side in "LR":
-            error = np.degrees(result.angles[side + "KneeAngles"] - session.truth[f"angle_{side}KneeAngles"])
-            rms.append(np.sqrt(np.mean(error ** 2, axis=0)))
-    mean = np.mean(rms, axis=0)   # measured: 2.4, 3.9, 7.1
+        calibrated = calibrate(session.static, PigParameters.from_subject(session.walk.subject))
+        # Vicon's TibialTorsion turns the ankle-axis tibia back to the knee's: minus the axis's transverse tilt
+        torsion = tuple(-session.subject.ankle_axis_tilt[i][1] for i in range(2))
+        for out, parameters in ((rms, replace(calibrated, tibial_torsion=torsion)), (untorsioned, calibrated)):
+            result = plug_in_gait(session.walk, parameters)
+            for side in "LR":
+                error = np.degrees(result.angles[side + "KneeAngles"] - session.truth[f"angle_{side}KneeAngles"])
+                out.append(np.sqrt(np.mean(error ** 2, axis=0)))
+    mean = np.mean(rms, axis=0)   # measured: 2.4, 4.4, 5.4
     assert 2.0 <= mean[0] <= 4.0 and 2.0 <= mean[1] <= 5.0 and 3.0 <= mean[2] <= 8.0, mean
+    assert np.mean(untorsioned, axis=0)[2] > 10.0
 
 
 def test_features_plug_in_gait_does_not_model():
     subject = generate(2, strides=2).subject
     for i in range(2):
-        offset = np.linalg.norm(subject.hip_centre[i] - davis_hip_centre(subject.leg_length, subject.asis_half_width, i))
-        assert 0.010 <= offset <= 0.025
+        harrington = harrington_hip_centre(2 * subject.asis_half_width, subject.pelvis_depth - 2 * subject.marker_radius,
+                                           subject.leg_length[i], "LR"[i])
+        assert 0.005 <= np.linalg.norm(subject.hip_centre[i] - harrington) <= 0.020
+        assert np.linalg.norm(subject.hip_centre[i] - davis_hip_centre(subject.leg_length, subject.asis_half_width,
+                                                                      i)) > 0.005
     session = generate(2, strides=3, sta_scale=0.0, noise=0.0, exact_landmarks=True, hip_error=False,
                        oblique_ankle=True, subtalar=False)
     result = _pig(session)

@@ -84,6 +84,10 @@ KNEE_COUPLING_PRIOR_SD = (np.radians(3.0), 0.1, np.radians(5.0), 0.3)
 KNEE_SECONDARY_SD = (np.radians(1.0), np.radians(2.0))
 #: ... and the independent frames' worth of a walk's evidence for the coupling (chosen on seeds 200-219)
 KNEE_COUPLING_EFFECTIVE_FRAMES = 20.0
+#: χ² (3 degrees of freedom) beyond which the centre transformation's estimate contradicts the prior: walks run
+#: heavier than χ²(3) (soft-tissue artefact is no Gaussian noise; synthetic seeds 200-219 reach 24), so only a
+#: gross failure is refused (a real walk's thigh markers gave 98)
+HJC_CONSISTENCY_CHI2 = 30.0
 #: Independent frames' worth of evidence in a walk's centre transformation (soft-tissue artefact repeats
 #: with every stride, so the frames are far from independent)
 CTT_EFFECTIVE_FRAMES = 20.0
@@ -206,8 +210,10 @@ def centre_transformation(R_pelvis, pelvis_origin, R_femur_paper, femur_origin, 
     knee centre normal to the knee axis; the offset along that axis is what the hip's small ab/adduction and
     rotation in gait measure worst, so the prior mostly sets it).
 
-    Returns ``(x, centroid_in_pelvis, rms_scatter, covariance)``: ``covariance`` (3, 3) of the centroid in pelvis
-    coordinates, ``B Σ_x Bᵀ``.
+    Returns ``(x, centroid_in_pelvis, rms_scatter, covariance, consistency)``: ``covariance`` (3, 3) of the
+    centroid in pelvis coordinates, ``B Σ_x Bᵀ``; ``consistency`` the χ² (3 degrees of freedom) of the evidence's
+    own estimate against the prior under their joint covariance (NaN without a prior) — large when the thigh's
+    markers slide so much that the technique's fixed point is no hip centre, not a Gaussian error.
     """
     ok = np.isfinite(R_femur_paper).all(axis=(1, 2)) & np.isfinite(femur_origin).all(axis=1) \
         & np.isfinite(R_pelvis).all(axis=(1, 2)) & np.isfinite(pelvis_origin).all(axis=1)
@@ -228,10 +234,14 @@ def centre_transformation(R_pelvis, pelvis_origin, R_femur_paper, femur_origin, 
     m = len(r)
     scatter2 = float(np.mean(np.sum((r + R12 @ x - (a + B @ x)) ** 2, axis=1)))
     evidence = B1 / max(scatter2, 1e-12) * ((effective_frames or m) / m)
+    consistency = float("nan")
     if prior is not None:
         # the prior hip centre in each frame's femur axes, averaged
         x_prior = np.einsum("tji,tj->ti", R, np.asarray(prior)[None] - r).mean(axis=0)
         information = evidence + np.eye(n) / prior_sd ** 2
+        # how far the evidence's own estimate lies from the prior, in their joint σ (χ², 3 degrees of freedom)
+        miss = x - x_prior
+        consistency = float(miss @ np.linalg.solve(np.linalg.pinv(evidence) + np.eye(n) * prior_sd ** 2, miss))
         x = np.linalg.solve(information, -a1 / max(scatter2, 1e-12) * ((effective_frames or m) / m)
                             + x_prior / prior_sd ** 2)
     else:
@@ -240,7 +250,7 @@ def centre_transformation(R_pelvis, pelvis_origin, R_femur_paper, femur_origin, 
     centroid = points.mean(axis=0)
     scatter = float(np.sqrt(np.mean(np.sum((points - centroid) ** 2, axis=1))))
     covariance = B @ np.linalg.inv(information) @ B.T
-    return x, centroid, scatter, covariance
+    return x, centroid, scatter, covariance, consistency
 
 
 def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = None, hjc: str = "ctt",
@@ -766,10 +776,18 @@ def _hip_centre(p, side, method, given, R_pelvis, origin, sacrum, thigh, u, knee
         e1 = unit(np.cross(thigh - knee, u))
         femur_paper = axes(e1, np.cross(u, e1), u)
         if method == "ctt":
-            x, centre, scatter, covariance = centre_transformation(R_pelvis, origin, femur_paper, knee, prior,
-                                                                   HJC_PRIOR_SD, CTT_EFFECTIVE_FRAMES)
+            x, centre, scatter, covariance, consistency = centre_transformation(
+                R_pelvis, origin, femur_paper, knee, prior, HJC_PRIOR_SD, CTT_EFFECTIVE_FRAMES)
             sd = np.sqrt(np.diag(covariance))
             name = f"centre transformation technique fused with the {prior_name.capitalize()} prior"
+            model[side + "HJC_consistency_chi2"] = consistency
+            if consistency > HJC_CONSISTENCY_CHI2:
+                model[side + "HJC_source"] = (f"{prior_name.capitalize()} regression: the centre transformation "
+                                              f"technique disagreed with it (χ² {consistency:.0f} > "
+                                              f"{HJC_CONSISTENCY_CHI2:.1f}: thigh markers sliding on the femur)")
+                model[side + "HJC_sd_m"] = [HJC_PRIOR_SD] * 3
+                model[side + "HJC_scatter_m"] = scatter
+                return prior
         else:
             centre, x, scatter = symmetric_centre(R_pelvis, origin, femur_paper, knee)
             sd = np.full(3, np.nan)

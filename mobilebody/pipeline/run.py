@@ -46,6 +46,8 @@ class KinematicsOptions:
     mri_orientation: str | None = None
     mri_side: str = "R"
     mri_flexed: str | Path | None = None
+    #: MobileBody without medial markers: the knee/ankle axis turns from Plug-in-Gait's wands (off by default)
+    wand_axes: bool = False
 
 
 @dataclass(frozen=True)
@@ -108,7 +110,7 @@ def _mobilebody_pose(session: Session, trial: Trial, parameters: PigParameters, 
     method = options.hjc or "ctt"
     if parameters.inter_asis == 0.0 and method not in _FUNCTIONAL_HJC:
         raise SubjectParameterError(f"{session.subject_source}: InterAsisDistance is 0; give --static or the distance")
-    extra = {}
+    extra = {"wand_axes": options.wand_axes}
     if options.mri is not None:
         # deferred: mri loads cv2 (mri.segmentation), needed only with --mri
         from ..mri.fusion import footup_with_mri, mri_model
@@ -120,11 +122,11 @@ def _mobilebody_pose(session: Session, trial: Trial, parameters: PigParameters, 
         fused = mri_model(source.landmarks, session.static, parameters, options.mri_side, source.orientation)
         if options.mri_flexed is not None:
             fused.knee_coupling[options.mri_side] = _knee_coupling(source, options)
-        result = footup_with_mri(trial, parameters, fused, static=session.static, hjc=method)
+        result = footup_with_mri(trial, parameters, fused, static=session.static, hjc=method, **extra)
         if fused.knee_coupling:
             extra["knee_secondary"] = fused.knee_coupling
     else:
-        result = footup(trial, parameters, static=session.static, hjc=method)
+        result = footup(trial, parameters, static=session.static, hjc=method, **extra)
 
     def pose(t: Trial):
         return footup(t, parameters, static=session.static, hjc=method, frozen=result, **extra)

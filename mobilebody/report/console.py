@@ -46,7 +46,10 @@ def kinematics_lines(result, motion_name: str) -> list[str]:
     lines = mri_fusion_lines(model)
     for side in "LR":
         if side + "HJC_source" in model:
-            lines.append(f"{side} hip centre: {model[side + 'HJC_source']}")
+            sd = model.get(side + "HJC_sd_m")
+            spread = "" if sd is None or not np.all(np.isfinite(sd)) else \
+                " (σ " + " / ".join(f"{1000 * v:.1f}" for v in sd) + " mm, pelvis x/y/z)"
+            lines.append(f"{side} hip centre: {model[side + 'HJC_source']}{spread}")
         if side + "axis_turns_note" in model:
             lines.append(f"{side} knee/ankle axes: {model[side + 'axis_turns_note']}")
     if result.kinetics is not None:

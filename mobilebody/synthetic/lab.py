@@ -144,7 +144,8 @@ def _pose(subject: SyntheticSubject, t: np.ndarray, curves: dict, stride_time: f
     for i, side in enumerate(SIDES):
         a = angles[side]
         mirror = _MIRROR[side]
-        internal = ANTEVERSION_ROTATION * (subject.anteversion[i] - ANTEVERSION_MEAN)
+        # the anteversion's share of hip rotation in walking; standing for the static, the feet are set straight
+        internal = 0.0 if static else ANTEVERSION_ROTATION * (subject.anteversion[i] - ANTEVERSION_MEAN)
         hip_clin = np.stack([a["hip_flexion"], a["hip_adduction"], a["hip_rotation"] + internal], -1)
         knee_clin = coupled_knee_angles(a["knee_flexion"], knee_coupling[side])
         R_femur = R_pelvis @ clinical_to_rotation(hip_clin, "Hip", side)

@@ -161,7 +161,7 @@ def mri_fusion_study(data: Path, progress: Callable[[str], None]):
         for name, out in outputs.items():
             knee = np.degrees(np.sqrt(np.mean((out.angles["RKneeAngles"] - session.truth["angle_RKneeAngles"]) ** 2,
                                               axis=0)))
-            tibia = np.degrees(np.sqrt(np.mean(rotation_angle(out.frames["R tibia"], session.truth["R_tibia_R"]) ** 2)))
+            tibia = np.degrees(np.sqrt(np.mean(rotation_angle(out.frames["R tibia"], session.truth["R_tibia_torsioned_R"]) ** 2)))
             femur_error = np.degrees(np.sqrt(np.mean(rotation_angle(out.frames["R femur"],
                                                                     session.truth["R_femur_R"]) ** 2)))
             hip_lab = 1000 * np.mean(np.linalg.norm(out.joint_centres["RHJC"] - session.truth["RHJC"], axis=1))

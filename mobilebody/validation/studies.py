@@ -130,6 +130,10 @@ def knee_angle_study(cases: list[Case], progress: Callable[[str], None] = lambda
                 if case.truth is not None:
                     error = a - np.degrees(case.truth[f"angle_{side}KneeAngles"])
                     entry[side + "_rms_error_deg"] = [round(float(v), 3) for v in np.sqrt(np.nanmean(error ** 2, axis=0))]
+            if case.truth is not None:
+                # the constant baseline: what outputting the truth's mean scores, its own spread
+                spread = np.nanstd(np.degrees(case.truth[f"angle_{side}KneeAngles"]), axis=0)
+                metrics.setdefault("constant", {})[side + "_rms_error_deg"] = [round(float(v), 3) for v in spread]
             diff = np.degrees(models["MobileBody"].angles[side + "KneeAngles"] - models["Plug-in-Gait"].angles[side + "KneeAngles"])
             metrics.setdefault("difference", {})[side + "_flexion_rms_deg"] = round(float(np.sqrt(np.nanmean(diff[:, 0] ** 2))), 3)
             to_corrected = np.degrees(models["MobileBody"].angles[side + "KneeAngles"][:, 0]
@@ -143,23 +147,24 @@ def knee_angle_study(cases: list[Case], progress: Callable[[str], None] = lambda
         for side in "LR":
             pig, mb = metrics["Plug-in-Gait"], metrics["MobileBody"]
             if case.truth is not None:
-                cells = [" / ".join(f"{v:.1f}" for v in pig[side + "_rms_error_deg"]),
-                         " / ".join(f"{v:.1f}" for v in mb[side + "_rms_error_deg"])]
+                cells = [" / ".join(f"{v:.1f}" for v in entry[side + "_rms_error_deg"])
+                         for entry in (pig, mb, metrics["constant"])]
             else:
                 cells = ["range " + " / ".join(f"{v:.1f}" for v in pig[side + "_cycle_range_deg"]),
-                         "range " + " / ".join(f"{v:.1f}" for v in mb[side + "_cycle_range_deg"])]
+                         "range " + " / ".join(f"{v:.1f}" for v in mb[side + "_cycle_range_deg"]), "–"]
             d = metrics["difference"]
             rows.append([case.name, side] + cells + [f"{d[side + '_flexion_rms_deg']:.2f}",
                                                      f"{d[side + '_flexion_rms_vs_crosstalk_corrected_deg']:.2f} "
                                                      f"({d[side + '_crosstalk_thigh_rotation_deg']:+.0f}°)"])
     result.figures = {"knee_angle_table": table_figure(
         "Knee angles: Plug-in-Gait vs MobileBody (flexion / ab-adduction / rotation, deg)",
-        ["case", "side", "Plug-in-Gait", "MobileBody", "flexion diff", "vs PiG corrected"], rows,
-        ["Synthetic: RMS error against the bone truth. Real trials (no truth): mean within-cycle range — spurious "
-         "ab/adduction and rotation show as large ranges.", "Curves: mean ± SD over gait cycles (events from the C3D,"
+        ["case", "side", "Plug-in-Gait", "MobileBody", "constant", "flexion diff", "vs PiG corrected"], rows,
+        ["Synthetic: RMS error against the bone truth; constant: the truth's own SD (what a constant output "
+         "scores). Real trials (no truth): mean within-cycle range — spurious ab/adduction and rotation show as "
+         "large ranges.", "Curves: mean ± SD over gait cycles (events from the C3D,"
          " else Zeni's marker method).", "Flexion differences are RMS; 'PiG corrected': Plug-in-Gait with the "
          "ThighRotation (in brackets) that minimises its knee ab/adduction variance (cross-talk, Rivest 2005)."],
-        widths=[0.18, 0.05, 0.25, 0.25, 0.1, 0.17]), **result.figures}
+        widths=[0.15, 0.04, 0.2, 0.2, 0.16, 0.09, 0.16]), **result.figures}
     synthetic = [m for c, m in zip(cases, (result.metrics[c.name] for c in cases)) if c.truth is not None]
     if synthetic:
         pig = np.mean([m["Plug-in-Gait"][s + "_rms_error_deg"] for m in synthetic for s in "LR"], axis=0)

@@ -1,4 +1,5 @@
-"""Study: Plug-in-Gait against the known truth of seeded synthetic subjects (soft-tissue artefact scale 1)."""
+"""Study: Plug-in-Gait and MobileBody against the known truth of seeded synthetic subjects (STA scale 1), output
+by output, beside the constant baseline (:mod:`mobilebody.validation.accuracy`)."""
 
 from __future__ import annotations
 
@@ -8,11 +9,11 @@ from pathlib import Path
 import numpy as np
 
 from ..kinematics import PigParameters, calibrate, plug_in_gait
-from ..kinematics.footup import footup
-from ..kinematics.frames import rotation_angle
 from ..synthetic import generate
 from . import StudyResult
+from .accuracy import model_accuracy
 
+#: Seeds of the report's table: none of them was used to choose a constant (those were chosen on 200-219)
 SEEDS = tuple(range(10))
 
 
@@ -23,63 +24,33 @@ def pig_vs_truth(data: Path, progress: Callable[[str], None]):
     from ..report.summary import table_figure
 
     result = StudyResult("synthetic: Plug-in-Gait vs truth")
-    rows, knee, knee_fu, tibia, hip = [], [], [], [], []
-    example = None
-
-    def orientation_error(Ra, Rb):
-        return np.degrees(rotation_angle(Ra, Rb))
-
-    for seed in SEEDS:
-        progress(f"synthetic subject {seed}")
-        session = generate(seed, strides=6)
-        calibrated = calibrate(session.static, PigParameters.from_subject(session.walk.subject))
-        out = plug_in_gait(session.walk, calibrated)
-        fu = footup(session.walk, calibrated, static=session.static)
-        for side in "LR":
-            truth_knee = session.truth[f"angle_{side}KneeAngles"]
-            knee_fu.append(np.degrees(np.sqrt(np.mean((fu.angles[side + "KneeAngles"] - truth_knee) ** 2, axis=0))))
-            R_true = session.truth[f"R_tibia_{side}"]
-            tibia.append([np.sqrt(np.mean(orientation_error(r.frames[f"{side} tibia"], R_true) ** 2)) for r in (out, fu)])
-            hip.append([1000 * np.mean(np.linalg.norm(r.joint_centres[side + "HJC"] - session.truth[side + "HJC"],
-                                                      axis=1)) for r in (out, fu)])
-        metrics = {}
-        for joint in ("Pelvis", "Hip", "Knee", "Ankle"):
-            errors = [np.degrees(out.angles[f"{s}{joint}Angles"] - session.truth[f"angle_{s}{joint}Angles"])
-                      for s in "LR"]
-            metrics[joint] = np.sqrt(np.mean(np.concatenate(errors) ** 2, axis=0))
-        knee.append(metrics["Knee"])
-        result.metrics[f"seed {seed}"] = {j: [round(float(x), 3) for x in v] for j, v in metrics.items()}
-        rows.append([str(seed)] + [" / ".join(f"{x:.1f}" for x in metrics[j]) for j in ("Pelvis", "Hip", "Knee",
-                                                                                       "Ankle")])
-        if example is None:
-            example = (session, out)
-    mean = np.mean(knee, axis=0)
-    mean_fu = np.mean(knee_fu, axis=0)
-    tibia_mean, hip_mean = np.mean(tibia, axis=0), np.mean(hip, axis=0)
-    result.metrics["mean_knee_rms_deg"] = [round(float(x), 3) for x in mean]
-    result.metrics["mobilebody_mean_knee_rms_deg"] = [round(float(x), 3) for x in mean_fu]
-    result.metrics["tibia_orientation_rms_deg"] = {"pig": round(float(tibia_mean[0]), 3),
-                                                   "mobilebody": round(float(tibia_mean[1]), 3)}
-    result.metrics["hip_centre_error_mm"] = {"davis": round(float(hip_mean[0]), 2), "ctt": round(float(hip_mean[1]), 2)}
+    table = model_accuracy(SEEDS, strides=6, progress=progress)
+    result.metrics["rms_vs_truth"] = {r.quantity: {"Plug-in-Gait": round(r.pig, 3), "MobileBody": round(r.mobilebody, 3),
+                                                   "constant": None if np.isnan(r.constant) else round(r.constant, 3)}
+                                      for r in table.rows}
+    result.metrics["knee_secondary_sd_deg"] = {f"{component} {model}": dict(zip(("output", "error", "truth"),
+                                                                                (round(v, 3) for v in values)))
+                                               for (component, model), values in table.knee_spread.items()}
+    result.metrics["criteria"] = [{"criterion": name, "value": round(value, 3), "bound": round(bound, 3), "met": met}
+                                  for name, value, bound, met in table.criteria()]
+    result.metrics["mean_knee_rms_deg"] = [round(table.row(f"Knee {c}").pig, 3)
+                                           for c in ("flexion", "ab/adduction", "rotation")]
+    result.metrics["mobilebody_mean_knee_rms_deg"] = [round(table.row(f"Knee {c}").mobilebody, 3)
+                                                      for c in ("flexion", "ab/adduction", "rotation")]
+    rows = [[r.quantity, f"{r.pig:.2f}", f"{r.mobilebody:.2f}", "–" if np.isnan(r.constant) else f"{r.constant:.2f}"]
+            for r in table.rows]
+    met = sum(c[3] for c in table.criteria())
     result.figures["synthetic_models_table"] = table_figure(
-        "Synthetic subjects: Plug-in-Gait vs MobileBody against the truth (means over 20 legs)",
-        ["quantity", "Plug-in-Gait", "MobileBody", "change"],
-        [[f"knee {c} RMS (deg)", f"{a:.2f}", f"{b:.2f}", f"{100 * (b / a - 1):+.0f} %"]
-         for c, a, b in zip(("flexion", "ab/adduction", "rotation"), mean, mean_fu)]
-        + [["tibia orientation RMS (deg)", f"{tibia_mean[0]:.2f}", f"{tibia_mean[1]:.2f}",
-            f"{100 * (tibia_mean[1] / tibia_mean[0] - 1):+.0f} %"],
-           ["hip centre error (mm; Davis vs CTT)", f"{hip_mean[0]:.1f}", f"{hip_mean[1]:.1f}",
-            f"{100 * (hip_mean[1] / hip_mean[0] - 1):+.0f} %"]],
-        ["MobileBody: knee/ankle axis from foot and tibia markers, revolute knee, centre transformation technique "
-         "(Davis prior), hip-closure fit of the model parameters."], widths=[0.4, 0.18, 0.18, 0.14])
-    result.figures["synthetic_pig_table"] = table_figure(
-        "Synthetic subjects: Plug-in-Gait error against the bone truth (RMS, deg; flexion / ab-adduction / rotation)",
-        ["seed", "pelvis", "hip", "knee", "ankle"], rows,
-        [f"Mean knee RMS error over {len(SEEDS)} subjects: " + " / ".join(f"{x:.2f}" for x in mean) +
-         " deg (published: flexion 2-4, ab/adduction 2-5, rotation 3-8).",
-         "STA scale 1, 0.5 mm noise, landmark misplacement, true hip centres 10-25 mm from Davis, oblique ankle."],
-        widths=[0.08, 0.22, 0.22, 0.22, 0.22])
-    session, out = example
+        f"Synthetic subjects: RMS error against the truth (means over {table.legs} legs)",
+        ["output (deg; hip centre mm)", "Plug-in-Gait", "MobileBody", "constant"], rows,
+        [f"Seeds {SEEDS[0]}-{SEEDS[-1]}, STA scale 1, 0.5 mm noise, landmark misplacement, thigh-foot angle 0-25°, "
+         "tibial torsion, anteversion; medial markers in the static only; the tibia device on.",
+         "constant: what outputting the best constant scores (the truth's own SD over the walk).",
+         f"Issue 21's criteria met: {met} of {len(table.criteria())}."],
+        widths=[0.46, 0.17, 0.17, 0.14])
+    session = generate(SEEDS[0], strides=6)
+    parameters = calibrate(session.static, PigParameters.from_subject(session.walk.subject))
+    out = plug_in_gait(session.walk, parameters)
     fig = Figure(figsize=(8.27, 9))
     for k, component in enumerate(("flexion", "adduction", "internal rotation")):
         ax = fig.add_subplot(3, 1, k + 1)
@@ -92,6 +63,7 @@ def pig_vs_truth(data: Path, progress: Callable[[str], None]):
     ax.set_xlabel("time (s)")
     result.figures["synthetic_knee_curves"] = fig
     result.headline = ["synthetic subjects, knee RMS error vs truth (flex / add / rot): Plug-in-Gait " +
-                       " / ".join(f"{x:.2f}" for x in mean) + " deg, MobileBody " +
-                       " / ".join(f"{x:.2f}" for x in mean_fu) + " deg"]
+                       " / ".join(f"{x:.2f}" for x in result.metrics["mean_knee_rms_deg"]) + " deg, MobileBody " +
+                       " / ".join(f"{x:.2f}" for x in result.metrics["mobilebody_mean_knee_rms_deg"]) +
+                       f" deg; issue-21 criteria met {met}/{len(table.criteria())}"]
     return result

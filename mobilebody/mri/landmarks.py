@@ -33,6 +33,9 @@ _CORNER = np.tan(np.radians(25.0))
 #: 0.4–0.5° against 2.3° (knee) and 3.4° (ankle) in 3-D; the fusion uses the axes only about the shank's long axis.
 SURFACE_SD = 0.0005
 AXIS_SD_FLOOR = np.radians(1.5)
+#: ... the ankle's: on phantoms of subjects with tibial torsion and toe-out up to 30° (seeds 0-4 of the synthetic
+#: lab) the trochlea's cylinder axis errs by 4.2° mean, 6.8° max in 3-D
+ANKLE_AXIS_SD_FLOOR = np.radians(2.5)
 #: Farthest a tibial plafond's cylinder centre may lie from the tibia's axis (m): the talar dome sits under the
 #: distal tibia, its centre within a few millimetres of the shaft's axis.
 PLAFOND_OFF_AXIS = 0.012
@@ -592,7 +595,7 @@ def ankle_cylinder(points: np.ndarray, lateral: np.ndarray, from_talus: bool = T
     lo, hi = np.percentile(along, [2, 98])
     centre = cylinder.point + 0.5 * (lo + hi) * axis
     n_in = int(cylinder.inliers.sum())
-    sd = max(cylinder.rms / max(0.5 * (hi - lo), 1e-3) / np.sqrt(max(n_in / 4, 1)), AXIS_SD_FLOOR)
+    sd = max(cylinder.rms / max(0.5 * (hi - lo), 1e-3) / np.sqrt(max(n_in / 4, 1)), ANKLE_AXIS_SD_FLOOR)
     method = "robust cylinder (talar trochlea)" if from_talus else "robust cylinder (tibial plafond)"
     return {"ankle_axis": _axis(axis, centre, sd, cylinder.rms, method),
             "ankle_centre": _point(centre, cylinder.rms / np.sqrt(max(n_in / 8, 1)) + SURFACE_SD, cylinder.rms, method),

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["STANDARD_GRAVITY", "GRAVITY", "CONTACT_THRESHOLD", "DEFAULT_MAX_GAP"]
+__all__ = ["STANDARD_GRAVITY", "GRAVITY", "CONTACT_THRESHOLD", "DEFAULT_MAX_GAP", "DEMPSTER"]
 
 #: |g|, m/s² (Nexus's value)
 STANDARD_GRAVITY = 9.81
@@ -20,3 +20,7 @@ GRAVITY.flags.writeable = False
 CONTACT_THRESHOLD = 20.0
 #: longest marker gap (s) the smoothers bridge; longer gaps stay missing
 DEFAULT_MAX_GAP = 0.2
+#: Dempster (1955) via Winter, as Plug-in-Gait uses it: segment → (mass fraction of body mass, centre of mass as
+#: a fraction of the segment's length from its proximal end, radius of gyration about the centre of mass as a
+#: fraction of the length, transverse axes)
+DEMPSTER = {"thigh": (0.100, 0.433, 0.323), "shank": (0.0465, 0.433, 0.302), "foot": (0.0145, 0.50, 0.475)}

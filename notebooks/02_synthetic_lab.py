@@ -71,5 +71,6 @@ for k, label in enumerate(("flexion", "adduction", "rotation")):
 axes[0].legend()
 axes[2].set_xlabel("time (s)")
 rms = np.degrees(np.sqrt(np.mean((result.angles["LKneeAngles"] - truth["angle_LKneeAngles"]) ** 2, axis=0)))
-print("Plug-in-Gait knee error RMS (deg):", rms.round(2))
+constant = np.degrees(np.std(truth["angle_LKneeAngles"], axis=0))
+print("Plug-in-Gait knee error RMS (deg):", rms.round(2), " a constant output's:", constant.round(2))
 assert rms[0] < 6 and np.isfinite(rms).all()

@@ -34,14 +34,30 @@ study.figures["knee_synthetic_4"]
 study.figures["knee_btk_set_A"]
 
 # %% [markdown]
-# On the synthetic subject MobileBody's revolute knee has far smaller ab/adduction and rotation errors than
-# Plug-in-Gait's; on the real walk its ab/adduction range is smaller (no spurious cross-talk).
+# On the synthetic subject MobileBody's knee — the femur aimed at the fused hip centre, the secondary angles split
+# by the coupling prior — has far smaller ab/adduction and rotation errors than Plug-in-Gait's, and beats the
+# constant baseline (the truth's own spread: what outputting a constant scores); on the real walk its ab/adduction
+# range is smaller (no spurious cross-talk).
 
 # %%
 synthetic = study.metrics["synthetic 4"]
 pig = np.array(synthetic["Plug-in-Gait"]["L_rms_error_deg"])
 ours = np.array(synthetic["MobileBody"]["L_rms_error_deg"])
-print("left knee RMS error (flex/add/rot), PiG:", pig, "MobileBody:", ours)
+constant = np.array(synthetic["constant"]["L_rms_error_deg"])
+print("left knee RMS error (flex / add / rot), deg")
+for name, row in (("Plug-in-Gait", pig), ("MobileBody", ours), ("constant", constant)):
+    print(f"  {name:13s}", " / ".join(f"{v:5.2f}" for v in row))
 assert ours[1] < pig[1] and ours[2] < pig[2]
+assert ours[2] < constant[2]
 real = study.metrics["btk set A"]
 assert real["MobileBody"]["L_cycle_range_deg"][1] < real["Plug-in-Gait"]["L_cycle_range_deg"][1]
+
+# %% [markdown]
+# The whole table, every output of both models beside the constant, on ten subjects none of the model's constants
+# was chosen on (`python -m mobilebody.validation.accuracy FIRST STOP` for any other seeds):
+
+# %%
+from mobilebody.validation.accuracy import model_accuracy
+
+table = model_accuracy(range(20, 30))
+print("\n".join(table.lines()))

@@ -9,6 +9,7 @@ import pytest
 from scipy.optimize import least_squares, minimize
 
 from mobilebody.cli import main
+from mobilebody.io import read_c3d
 from mobilebody.kinematics import PigParameters, calibrate, plug_in_gait
 from mobilebody.kinematics.footup import (
     centre_transformation,
@@ -216,7 +217,30 @@ def test_cli_model_mobilebody(tmp_path, capsys):
         assert key in model
     for side in "LR":
         assert f"{side} hip centre: {model[side + 'HJC_source']}" in printed
+        # the hip centre with its σ: under the prior's 8 mm, above a millimetre
+        assert all(0.001 < v <= 0.008 for v in model[side + "HJC_sd_m"]), model[side + "HJC_sd_m"]
+        assert "σ" in printed
     assert (tmp_path / "mb/outputs.c3d").exists() and (tmp_path / "mb/angles.csv").exists()
+    # Vicon's names, Vicon's meaning: TI the torsioned tibia (Y along the ankle axis), TK the knee-axis tibia, the
+    # femur's proximal point the hip centre
+    from mobilebody.pipeline import KinematicsOptions, load_session, process
+
+    outputs = read_c3d(tmp_path / "mb/outputs.c3d")
+    session = load_session(tmp_path / "walk.c3d", static=tmp_path / "static.c3d")
+    fu = process(session, KinematicsOptions(model="mobilebody"), kinetics=False).kinematics.result
+    for side in "LR":
+        origin, lateral = outputs.marker(side + "TIO"), outputs.marker(side + "TIL")
+        y = (lateral - origin) / np.linalg.norm(lateral - origin, axis=1)[:, None]
+        ankle_axis = (1.0 if side == "L" else -1.0) * fu.joint_axes[side + "AnkleAxis"]
+        knee_axis = (1.0 if side == "L" else -1.0) * fu.joint_axes[side + "KneeAxis"]
+        ok = np.isfinite(y).all(axis=1)
+        tk = outputs.marker(side + "TKL") - outputs.marker(side + "TKO")
+        tk /= np.linalg.norm(tk, axis=1)[:, None]
+        # the knee-axis tibia's Y is the knee axis made normal to the shank, the torsioned one's the ankle axis'
+        assert np.degrees(np.arccos(np.nanmedian(np.einsum("ti,ti->t", y[ok], ankle_axis[ok])))) < 3.0
+        assert np.degrees(np.arccos(np.nanmedian(np.einsum("ti,ti->t", tk[ok], knee_axis[ok])))) < 3.0
+        assert abs(np.degrees(np.arccos(np.nanmedian(np.einsum("ti,ti->t", tk[ok], y[ok]))))) > 1.0
+        np.testing.assert_allclose(outputs.marker(side + "FEP"), fu.joint_centres[side + "HJC"], atol=1e-4)
 
 
 @pytest.fixture(scope="module")

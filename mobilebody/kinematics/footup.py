@@ -47,26 +47,22 @@ from scipy.optimize import least_squares
 
 from ..errors import MobileBodyError
 from ..trial import Trial
-from .frames import angle_about, axes, long_axis_frame, rot_y, rot_z, unit
-from .pig import (
-    _FOOT_BONE_ORIGIN,
-    _MIRROR,
-    _SIGNS,
+from .conventions import (
     ANGLE_NAMES,
+    ANGLE_SIGNS,
+    FOOT_BONE_ORIGIN,
+    MIRROR,
     SIDES,
-    PigParameters,
-    _angle,
-    _bone,
-    _flat_heel,
-    _markers,
-    _sacrum,
+    bone_points,
     clinical_to_rotation,
-    hip_joint_centre_local,
+    flat_heel,
+    model_markers,
     pelvis_frame,
-    plug_in_gait,
-    progression_frame,
-    to_lab,
+    sacrum_marker,
+    vicon_angle,
 )
+from .frames import angle_about, axes, long_axis_frame, rot_y, rot_z, to_lab, unit
+from .pig import PigParameters, hip_joint_centre_local, plug_in_gait, progression_frame
 
 __all__ = ["FootUpResult", "footup", "device_frame", "device_carried", "centre_transformation", "symmetric_centre",
            "knee_ankle_axis",
@@ -165,7 +161,7 @@ def knee_ankle_axis(knee_marker, ankle_marker, heel, toe, d_knee: float, d_ankle
     Returns ``(u, knee_centre, ankle_centre, singular)``; ``singular`` marks frames where the heel→toe direction is
     (nearly) parallel to the tibia markers (|sin| < 0.1), where the axis is undefined (set to NaN).
     """
-    mirror = _MIRROR[side]
+    mirror = MIRROR[side]
     chord = knee_marker - ankle_marker
     d = np.linalg.norm(chord, axis=-1)
     u_tibma = chord / d[:, None]
@@ -338,13 +334,13 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         fixed map from markers to bones, for the motion transmission of :mod:`mobilebody.kinematics.motion`.
     """
     p = parameters
-    m = _markers(trial, REQUIRED)
+    m = model_markers(trial, REQUIRED)
     carried_by_device = []
     for s in SIDES:
         if device and (carried := device_carried(trial, s)) is not None:
             m.update({s + label: values for label, values in carried.items()})
             carried_by_device.append(s)
-    sacrum = _sacrum(trial)
+    sacrum = sacrum_marker(trial)
     R_pelvis, origin = pelvis_frame(m["LASI"], m["RASI"], sacrum)
     T = trial.n_frames
     d_knee = {s: (p.knee_width[i] + p.marker_diameter) / 2 for i, s in enumerate(SIDES)}
@@ -364,108 +360,13 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
     model = {"d_knee": d_knee, "d_ankle": d_ankle, "hjc_method": hjc, "device_carried_sides": carried_by_device}
     flags = {}
     legs = {}
-    pig_cache: dict = {}
-
-    def valid(singular, knee):
-        """Frames with an axis, a knee centre and a pelvis."""
-        return ~singular & np.isfinite(knee).all(axis=1) & np.isfinite(R_pelvis).all(axis=(1, 2))
-
+    fit = _LegFit(trial, static, p, m, R_pelvis, origin, sacrum, d_knee, d_ankle, model, frozen, {})
     for s in SIDES:
-        leg_markers = tuple(m[s + n] for n in ("KNE", "ANK", "HEE", "TOE"))
-        fixed_length = None if femur_lengths is None else femur_lengths.get(s)
-        twist = 0.0 if frozen is None else np.radians(frozen.model[s + "axis_offsets"]["axis_twist_deg"])
-        for closure_pass in range(CLOSURE_PASSES if refine else 1):
-            u, knee, ankle, singular = knee_ankle_axis(*leg_markers, d_knee[s], d_ankle[s], s, twist)
-            good = valid(singular, knee)
-            if good.sum() < 10:
-                raise MobileBodyError(f"{trial.source}: {s} leg: fewer than 10 frames with foot, tibia and thigh "
-                                      f"markers (singular foot/tibia geometry or missing markers)")
-            hip_local = _hip_centre(p, s, hjc, hip_centres, R_pelvis, origin, sacrum, m[s + "THI"], u, knee,
-                                    model)
-            hip = to_lab(R_pelvis, origin, hip_local)
-            L_f = fixed_length if fixed_length is not None else \
-                float(np.median(np.linalg.norm(hip[good] - knee[good], axis=1)))
-            if not refine:
-                break
-            previous = twist
-            L_f, twist = _close_leg(tuple(x[good] for x in leg_markers), hip[good], d_knee[s], d_ankle[s], s,
-                                    twist, L_f, fixed_length is not None)
-            if abs(twist - previous) < np.radians(0.1):
-                break
-        model[s + "closure_passes"] = closure_pass + 1
-        u, knee, ankle, singular = knee_ankle_axis(*leg_markers, d_knee[s], d_ankle[s], s, twist)
-        good = valid(singular, knee)
-        model[s + "axis_offsets"] = {"d_knee_m": float(d_knee[s]), "d_ankle_m": float(d_ankle[s]),
-                                     "axis_twist_deg": float(np.degrees(twist))}
-        if frozen is not None:
-            turns = tuple(np.radians(frozen.model[s + "axis_turns_deg"])) if s + "axis_turns_deg" in frozen.model \
-                else None
-        else:
-            turns = _axis_turns(trial, static, p, s, u, d_knee[s], d_ankle[s], twist, pig_cache, model, wand_axes) \
-                if separate_axes else None
-        if turns is not None and axis_turn_offsets is not None and s in axis_turn_offsets:
-            turns = tuple(float(t + o) for t, o in zip(turns, axis_turn_offsets[s]))
-            model[s + "axis_turn_offsets_deg"] = [float(np.degrees(o)) for o in axis_turn_offsets[s]]
-        ankle_axis = u
-        if turns is None and twist:
-            # no medial markers: the ankle keeps the paper's foot-derived axis (eqs. 26–27, normal to the heel →
-            # toe line), the knee the closure's twist of it — the two differ by the tibial torsion the foot follows
-            ankle_axis = knee_ankle_axis(*leg_markers, d_knee[s], d_ankle[s], s)[0]
-            ankle = m[s + "ANK"] - d_ankle[s] * ankle_axis
-        if turns is not None:
-            chord = unit(m[s + "KNE"] - m[s + "ANK"])
-            k_axis, a_axis = _turn(u, chord, turns[0]), _turn(u, chord, turns[1])
-            k_centre = m[s + "KNE"] - d_knee[s] * k_axis
-
-            def out_of_plane_rms(axis, centre):
-                return float(np.sqrt(np.nanmean(np.einsum("ti,ti->t", hip - centre, axis)[good] ** 2)))
-
-            # a knee axis turned about the shank tilts the knee's plane away from the hip as the knee flexes: a
-            # turn that puts the hip farther out of it than a hip centre can be wrong is not the knee's axis
-            # (a misplaced thigh wand, e.g.), and the closure's common axis is kept
-            common, turned = out_of_plane_rms(u, knee), out_of_plane_rms(k_axis, k_centre)
-            if frozen is None and turned > common + HJC_PLAUSIBLE_M:
-                model[s + "axis_turns_note"] = (f"knee axis turn of {np.degrees(turns[0]):.1f} deg rejected: it put "
-                                                f"the hip {1000 * turned:.0f} mm RMS out of the knee's plane "
-                                                f"(common axis {1000 * common:.0f} mm)")
-                turns = (0.0, turns[1])
-                k_axis, k_centre = u, knee
-                if s + "axis_turns_sd_deg" in model:          # the common axis is no better than the wands
-                    model[s + "axis_turns_sd_deg"][0] = float(np.degrees(AXIS_TURN_SD["Plug-in-Gait wands"]))
-            u, knee, ankle, ankle_axis = k_axis, k_centre, m[s + "ANK"] - d_ankle[s] * a_axis, a_axis
-            model[s + "axis_turns_deg"] = [float(np.degrees(t)) for t in turns]
-        if fuse_ankle:
-            on_foot = foot_ankle_centre(m[s + "HEE"], m[s + "TOE"], ankle_axis, ankle, good)
-            ankle = gaussian_fusion(ankle, ANKLE_MARKER_SD, on_foot, ANKLE_FOOT_SD)[0]
-        off = np.einsum("ti,ti->t", hip - knee, u)
-        hip_plane = hip - off[:, None] * u
-        bad = singular | ~np.isfinite(knee).all(axis=1)
-        length_error = np.linalg.norm(hip - knee, axis=1) - L_f
-        shank = np.linalg.norm(knee - ankle, axis=1)
-        tibia_length = float(np.nanmedian(shank)) if tibia_lengths is None or s not in tibia_lengths \
-            else float(tibia_lengths[s])
-        model[s + "HJC_pelvis"] = np.asarray(hip_local).tolist()
-        model[s + "femur_length_m"] = float(L_f)
-        model[s + "tibia_length_m"] = tibia_length
-        model[s + "tibia_length_rms_m"] = float(np.sqrt(np.nanmean((shank - tibia_length)[~bad] ** 2)))
-        model[s + "closure_out_of_plane_rms_m"] = float(np.sqrt(np.nanmean(off[~bad] ** 2)))
-        model[s + "closure_length_rms_m"] = float(np.sqrt(np.nanmean(length_error[~bad] ** 2))) if frozen is None \
-            else frozen.model[s + "closure_length_rms_m"]
-        if fuse_knee:
-            # a chain that does not close (the length residual) is trusted less, and so is its knee near full
-            # extension, where a length mismatch moves it far off the hip–ankle line
-            chain, sensitivity = chain_knee_centre(hip_plane, knee, ankle, u, L_f, tibia_length,
-                                                   with_sensitivity=True)
-            chain_sd = np.sqrt(KNEE_CHAIN_SD ** 2 + model[s + "closure_length_rms_m"] ** 2
-                               + (CHAIN_LENGTH_SD * sensitivity) ** 2)
-            knee = gaussian_fusion(knee, KNEE_MARKER_SD, chain, chain_sd[:, None])[0]
-            model[s + "knee_centre_sd_m"] = {"marker": KNEE_MARKER_SD,
-                                             "chain_median": float(np.nanmedian(chain_sd))}
-        legs[s] = dict(u=u, knee=knee, ankle=ankle, hip=hip, hip_plane=hip_plane, out_of_plane=off,
-                       length_error=length_error, ankle_axis=ankle_axis)
-        flags[s + "_singular_frames"] = (np.flatnonzero(singular) + trial.first_frame).tolist()
-        flags[s + "_frames_without_output"] = (np.flatnonzero(bad) + trial.first_frame).tolist()
-
+        axes_ = _leg_axes(fit, s, hjc, hip_centres, femur_lengths, refine, separate_axes, axis_turn_offsets,
+                          wand_axes)
+        legs[s] = _leg_centres(fit, s, axes_, tibia_lengths, fuse_knee, fuse_ankle)
+        flags[s + "_singular_frames"] = (np.flatnonzero(axes_["singular"]) + trial.first_frame).tolist()
+        flags[s + "_frames_without_output"] = (np.flatnonzero(legs[s]["bad"]) + trial.first_frame).tolist()
     if frozen is not None:
         foot_pitch = dict(frozen.model["foot_pitch_rad"])
     else:
@@ -477,65 +378,21 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
     angles, frames, centres, points = {}, {"pelvis": R_pelvis}, {}, {}
     for i, s in enumerate(SIDES):
         leg = legs[s]
-        mirror = _MIRROR[s]
-        y = unit(mirror * leg["u"])                             # Plug-in-Gait Y (left) = the knee axis
-        # the knee and ankle centres sit on their own axes, so the shank line is not quite normal to the knee
-        # axis (up to 0.3 deg): its projection keeps the frame a rotation and the knee revolute
-        tibia_z = unit(leg["knee"] - leg["ankle"])
-        tibia_z = unit(tibia_z - np.einsum("ti,ti->t", tibia_z, y)[:, None] * y)
-        tibia = axes(np.cross(y, tibia_z), y, tibia_z)
-        if planar:
-            femur_z = unit(leg["hip_plane"] - leg["knee"])
-            femur = axes(np.cross(y, femur_z), y, femur_z)
-        else:
-            # the femur's long axis to the (pelvis-fixed) hip centre in 3-D; its Y the knee axis made normal to it
-            femur_z = unit(leg["hip"] - leg["knee"])
-            femur_y = unit(y - np.einsum("ti,ti->t", y, femur_z)[:, None] * femur_z)
-            femur = axes(np.cross(femur_y, femur_z), femur_y, femur_z)
-        if knee_coupled and not planar and (knee_secondary is None or s not in knee_secondary):
-            flexion = _angle(femur, tibia, _SIGNS["Knee"][s])[:, 0]
-            given = None if frozen is None else frozen.model.get(s + "knee_coupling")
-            ab_adduction, rotation, coefficients, coefficient_sd = knee_coupling(
-                tibia, femur_z, flexion, s, None if given is None else np.asarray(given["coefficients"]))
-            model[s + "knee_coupling"] = {"coefficients": coefficients.tolist(), "sd": coefficient_sd.tolist()}
-            knee = clinical_to_rotation(np.column_stack([flexion, ab_adduction, rotation]), "Knee", s)
-            # the femur's long axis stays on the hip; its spin about it is the one those angles give
-            femur = long_axis_frame(femur_z, np.einsum("tij,tkj->tik", tibia, knee)[..., 1])
-        if knee_secondary is not None and s in knee_secondary:
-            flexion = _angle(femur, tibia, _SIGNS["Knee"][s])[:, 0]
-            # the knee axis is the femur's (the medial knee marker's line, a median over the walk): the tibia's
-            # own Y lies turned back by the femur's coupled turn at the walk's median flexion
-            back = -femur_axis_turn(knee_secondary[s], np.array([np.nanmedian(flexion)]), s)[0]
-            tibia = np.einsum("tij,jk->tik", tibia, rot_z(back))
-            knee = clinical_to_rotation(np.column_stack([flexion, knee_secondary[s](flexion)]), "Knee", s)
-            femur = np.einsum("tij,tkj->tik", tibia, knee)           # femurᵀ tibia = knee
-        # Vicon's torsioned tibia (the TI bone, the ankle angles' proximal frame): the tibia's Z, Y the ankle axis
-        # made normal to it; the knee-axis tibia is the knee angles' distal frame
-        torsioned = long_axis_frame(tibia[..., 2], mirror * leg["ankle_axis"])
-        # the foot's long axis is the heel → toe marker line itself (its toe-out and pitch as measured; with the
-        # flat-foot option turned by the static's pitch offset), its Y the ankle axis made normal to it
-        foot = long_axis_frame(m[s + "HEE"] - m[s + "TOE"], mirror * leg["ankle_axis"]) @ rot_y(foot_pitch[s])
+        femur, tibia, torsioned, foot = _segment_frames(fit, s, leg, planar, knee_coupled, knee_secondary,
+                                                        foot_pitch[s])
         frames.update({f"{s} femur": femur, f"{s} tibia": torsioned, f"{s} tibia_untorsioned": tibia,
                        f"{s} foot": foot})
         centres.update({s + "HJC": leg["hip"], s + "KJC": leg["knee"], s + "AJC": leg["ankle"]})
-        angles[s + "PelvisAngles"] = _angle(prog, R_pelvis, _SIGNS["Pelvis"][s])
-        angles[s + "HipAngles"] = _angle(R_pelvis, femur, _SIGNS["Hip"][s])
-        angles[s + "KneeAngles"] = _angle(femur, tibia, _SIGNS["Knee"][s])
+        angles[s + "PelvisAngles"] = vicon_angle(prog, R_pelvis, ANGLE_SIGNS["Pelvis"][s])
+        angles[s + "HipAngles"] = vicon_angle(R_pelvis, femur, ANGLE_SIGNS["Hip"][s])
+        angles[s + "KneeAngles"] = vicon_angle(femur, tibia, ANGLE_SIGNS["Knee"][s])
         model[s + "knee_flexion_median_deg"] = float(np.degrees(np.nanmedian(angles[s + "KneeAngles"][:, 0])))
-        angles[s + "AnkleAngles"] = _angle(torsioned, foot, _SIGNS["Ankle"][s], order=(0, 2, 1),
-                                           flexion_offset=np.pi / 2)
-        angles[s + "FootProgressAngles"] = _angle(prog, foot, _SIGNS["FootProgress"][s], order=(0, 2, 1))
-        top = leg["hip_plane"] if planar else leg["hip"]
-        _bone(points, s + "FE", leg["knee"], femur, np.linalg.norm(top - leg["knee"], axis=1)[:, None])
-        tibia_bone = np.linalg.norm(leg["knee"] - leg["ankle"], axis=1)[:, None] - 0.2 * p.knee_width[i]
-        _bone(points, s + "TI", leg["ankle"], torsioned, tibia_bone)
-        _bone(points, s + KNEE_AXIS_TIBIA, leg["ankle"], tibia, tibia_bone)
-        foot_length = float(np.nanmean(np.linalg.norm(m[s + "HEE"] - m[s + "TOE"], axis=1))) - p.marker_diameter / 2
-        foot_origin = to_lab(foot, leg["ankle"], foot_length * _FOOT_BONE_ORIGIN * np.array([1.0, mirror, 1.0]))
-        _bone(points, s + "FO", foot_origin, foot, foot_length)
-        _bone(points, s + "TO", foot_origin - foot[..., 2] * (foot_length / 3.0), foot, foot_length / 3.0)
+        angles[s + "AnkleAngles"] = vicon_angle(torsioned, foot, ANGLE_SIGNS["Ankle"][s], order=(0, 2, 1),
+                                                flexion_offset=np.pi / 2)
+        angles[s + "FootProgressAngles"] = vicon_angle(prog, foot, ANGLE_SIGNS["FootProgress"][s], order=(0, 2, 1))
+        _leg_bones(points, fit, s, leg, (femur, tibia, torsioned, foot), leg["hip_plane"] if planar else leg["hip"])
     hl, hr = (legs[s]["hip_plane"] if planar else legs[s]["hip"] for s in SIDES)
-    _bone(points, "PEL", 0.5 * (hl + hr), R_pelvis, np.linalg.norm(hl - hr, axis=1)[:, None])
+    bone_points(points, "PEL", 0.5 * (hl + hr), R_pelvis, np.linalg.norm(hl - hr, axis=1)[:, None])
     model["frame_residuals"] = {s: {"out_of_plane_m": legs[s]["out_of_plane"].tolist(),
                                     "femur_length_error_m": legs[s]["length_error"].tolist()}
                                 for s in SIDES}
@@ -545,13 +402,202 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
     return FootUpResult(ordered, points, centres, frames, R_prog, p, model, flags, trial.source, joint_axes)
 
 
+@dataclass(frozen=True)
+class _LegFit:
+    """What every stage of one leg's fit reads: the trial, the markers (device-carried where so), the pelvis, the
+    marker offsets, and the model's record (``model``) the stages write their identified values into."""
+
+    trial: Trial
+    static: Trial | None
+    parameters: PigParameters
+    markers: dict
+    R_pelvis: np.ndarray
+    pelvis_origin: np.ndarray
+    sacrum: np.ndarray
+    d_knee: dict
+    d_ankle: dict
+    model: dict
+    frozen: FootUpResult | None
+    cache: dict
+
+    def valid(self, singular, knee):
+        """Frames with an axis, a knee centre and a pelvis."""
+        return ~singular & np.isfinite(knee).all(axis=1) & np.isfinite(self.R_pelvis).all(axis=(1, 2))
+
+
+def _leg_axes(fit: _LegFit, s: str, hjc, hip_centres, femur_lengths, refine, separate_axes, axis_turn_offsets,
+              wand_axes) -> dict:
+    """Steps 1–7 of the module docstring for one leg: the common axis, the hip centre and the closure (twist,
+    femur length) identified alternately, then the separate knee and ankle axes."""
+    p, m, model, frozen, trial = fit.parameters, fit.markers, fit.model, fit.frozen, fit.trial
+    d_knee, d_ankle, R_pelvis, origin = fit.d_knee, fit.d_ankle, fit.R_pelvis, fit.pelvis_origin
+    leg_markers = tuple(m[s + n] for n in ("KNE", "ANK", "HEE", "TOE"))
+    fixed_length = None if femur_lengths is None else femur_lengths.get(s)
+    twist = 0.0 if frozen is None else np.radians(frozen.model[s + "axis_offsets"]["axis_twist_deg"])
+    for closure_pass in range(CLOSURE_PASSES if refine else 1):
+        u, knee, ankle, singular = knee_ankle_axis(*leg_markers, d_knee[s], d_ankle[s], s, twist)
+        good = fit.valid(singular, knee)
+        if good.sum() < 10:
+            raise MobileBodyError(f"{trial.source}: {s} leg: fewer than 10 frames with foot, tibia and thigh "
+                                  f"markers (singular foot/tibia geometry or missing markers)")
+        hip_local = _hip_centre(p, s, hjc, hip_centres, R_pelvis, origin, fit.sacrum, m[s + "THI"], u, knee, model)
+        hip = to_lab(R_pelvis, origin, hip_local)
+        L_f = fixed_length if fixed_length is not None else \
+            float(np.median(np.linalg.norm(hip[good] - knee[good], axis=1)))
+        if not refine:
+            break
+        previous = twist
+        L_f, twist = _close_leg(tuple(x[good] for x in leg_markers), hip[good], d_knee[s], d_ankle[s], s,
+                                twist, L_f, fixed_length is not None)
+        if abs(twist - previous) < np.radians(0.1):
+            break
+    model[s + "closure_passes"] = closure_pass + 1
+    u, knee, ankle, singular = knee_ankle_axis(*leg_markers, d_knee[s], d_ankle[s], s, twist)
+    good = fit.valid(singular, knee)
+    model[s + "axis_offsets"] = {"d_knee_m": float(d_knee[s]), "d_ankle_m": float(d_ankle[s]),
+                                 "axis_twist_deg": float(np.degrees(twist))}
+    if frozen is not None:
+        turns = tuple(np.radians(frozen.model[s + "axis_turns_deg"])) if s + "axis_turns_deg" in frozen.model \
+            else None
+    else:
+        turns = _axis_turns(trial, fit.static, p, s, u, d_knee[s], d_ankle[s], twist, fit.cache, model,
+                            wand_axes) if separate_axes else None
+    if turns is not None and axis_turn_offsets is not None and s in axis_turn_offsets:
+        turns = tuple(float(t + o) for t, o in zip(turns, axis_turn_offsets[s]))
+        model[s + "axis_turn_offsets_deg"] = [float(np.degrees(o)) for o in axis_turn_offsets[s]]
+    ankle_axis = u
+    if turns is None and twist:
+        # no medial markers: the ankle keeps the paper's foot-derived axis (eqs. 26–27, normal to the heel →
+        # toe line), the knee the closure's twist of it — the two differ by the tibial torsion the foot follows
+        ankle_axis = knee_ankle_axis(*leg_markers, d_knee[s], d_ankle[s], s)[0]
+        ankle = m[s + "ANK"] - d_ankle[s] * ankle_axis
+    if turns is not None:
+        chord = unit(m[s + "KNE"] - m[s + "ANK"])
+        k_axis, a_axis = _turn(u, chord, turns[0]), _turn(u, chord, turns[1])
+        k_centre = m[s + "KNE"] - d_knee[s] * k_axis
+
+        def out_of_plane_rms(axis, centre):
+            return float(np.sqrt(np.nanmean(np.einsum("ti,ti->t", hip - centre, axis)[good] ** 2)))
+
+        # a knee axis turned about the shank tilts the knee's plane away from the hip as the knee flexes: a
+        # turn that puts the hip farther out of it than a hip centre can be wrong is not the knee's axis
+        # (a misplaced thigh wand, e.g.), and the closure's common axis is kept
+        common, turned = out_of_plane_rms(u, knee), out_of_plane_rms(k_axis, k_centre)
+        if frozen is None and turned > common + HJC_PLAUSIBLE_M:
+            model[s + "axis_turns_note"] = (f"knee axis turn of {np.degrees(turns[0]):.1f} deg rejected: it put "
+                                            f"the hip {1000 * turned:.0f} mm RMS out of the knee's plane "
+                                            f"(common axis {1000 * common:.0f} mm)")
+            turns = (0.0, turns[1])
+            k_axis, k_centre = u, knee
+            if s + "axis_turns_sd_deg" in model:          # the common axis is no better than the wands
+                model[s + "axis_turns_sd_deg"][0] = float(np.degrees(AXIS_TURN_SD["Plug-in-Gait wands"]))
+        u, knee, ankle, ankle_axis = k_axis, k_centre, m[s + "ANK"] - d_ankle[s] * a_axis, a_axis
+        model[s + "axis_turns_deg"] = [float(np.degrees(t)) for t in turns]
+    return dict(u=u, knee=knee, ankle=ankle, ankle_axis=ankle_axis, hip=hip, hip_local=hip_local, femur_length=L_f,
+                singular=singular, good=good)
+
+
+def _leg_centres(fit: _LegFit, s: str, leg: dict, tibia_lengths, fuse_knee: bool, fuse_ankle: bool) -> dict:
+    """Step 8: the knee centre fused with the closed chain's, the ankle centre with the foot's; the closure's
+    residuals and the leg's identified lengths into the model."""
+    m, model, frozen = fit.markers, fit.model, fit.frozen
+    u, knee, ankle, ankle_axis, hip, L_f = (leg[k] for k in ("u", "knee", "ankle", "ankle_axis", "hip",
+                                                              "femur_length"))
+    if fuse_ankle:
+        on_foot = foot_ankle_centre(m[s + "HEE"], m[s + "TOE"], ankle_axis, ankle, leg["good"])
+        ankle = gaussian_fusion(ankle, ANKLE_MARKER_SD, on_foot, ANKLE_FOOT_SD)[0]
+    off = np.einsum("ti,ti->t", hip - knee, u)
+    hip_plane = hip - off[:, None] * u
+    bad = leg["singular"] | ~np.isfinite(knee).all(axis=1)
+    length_error = np.linalg.norm(hip - knee, axis=1) - L_f
+    shank = np.linalg.norm(knee - ankle, axis=1)
+    tibia_length = float(np.nanmedian(shank)) if tibia_lengths is None or s not in tibia_lengths \
+        else float(tibia_lengths[s])
+    model[s + "HJC_pelvis"] = np.asarray(leg["hip_local"]).tolist()
+    model[s + "femur_length_m"] = float(L_f)
+    model[s + "tibia_length_m"] = tibia_length
+    model[s + "tibia_length_rms_m"] = float(np.sqrt(np.nanmean((shank - tibia_length)[~bad] ** 2)))
+    model[s + "closure_out_of_plane_rms_m"] = float(np.sqrt(np.nanmean(off[~bad] ** 2)))
+    model[s + "closure_length_rms_m"] = float(np.sqrt(np.nanmean(length_error[~bad] ** 2))) if frozen is None \
+        else frozen.model[s + "closure_length_rms_m"]
+    if fuse_knee:
+        # a chain that does not close (the length residual) is trusted less, and so is its knee near full
+        # extension, where a length mismatch moves it far off the hip–ankle line
+        chain, sensitivity = chain_knee_centre(hip_plane, knee, ankle, u, L_f, tibia_length, with_sensitivity=True)
+        chain_sd = np.sqrt(KNEE_CHAIN_SD ** 2 + model[s + "closure_length_rms_m"] ** 2
+                           + (CHAIN_LENGTH_SD * sensitivity) ** 2)
+        knee = gaussian_fusion(knee, KNEE_MARKER_SD, chain, chain_sd[:, None])[0]
+        model[s + "knee_centre_sd_m"] = {"marker": KNEE_MARKER_SD, "chain_median": float(np.nanmedian(chain_sd))}
+    return dict(u=u, knee=knee, ankle=ankle, hip=hip, hip_plane=hip_plane, out_of_plane=off,
+                length_error=length_error, ankle_axis=ankle_axis, bad=bad)
+
+
+def _segment_frames(fit: _LegFit, s: str, leg: dict, planar: bool, knee_coupled: bool, knee_secondary,
+                    foot_pitch: float):
+    """The leg's segment frames in Plug-in-Gait's axes: femur, knee-axis tibia, torsioned tibia, foot."""
+    mirror = MIRROR[s]
+    y = unit(mirror * leg["u"])                             # Plug-in-Gait Y (left) = the knee axis
+    # the knee and ankle centres sit on their own axes, so the shank line is not quite normal to the knee
+    # axis (up to 0.3 deg): its projection keeps the frame a rotation and the knee revolute
+    tibia_z = unit(leg["knee"] - leg["ankle"])
+    tibia_z = unit(tibia_z - np.einsum("ti,ti->t", tibia_z, y)[:, None] * y)
+    tibia = axes(np.cross(y, tibia_z), y, tibia_z)
+    if planar:
+        femur_z = unit(leg["hip_plane"] - leg["knee"])
+        femur = axes(np.cross(y, femur_z), y, femur_z)
+    else:
+        # the femur's long axis to the (pelvis-fixed) hip centre in 3-D; its Y the knee axis made normal to it
+        femur_z = unit(leg["hip"] - leg["knee"])
+        femur_y = unit(y - np.einsum("ti,ti->t", y, femur_z)[:, None] * femur_z)
+        femur = axes(np.cross(femur_y, femur_z), femur_y, femur_z)
+    if knee_coupled and not planar and (knee_secondary is None or s not in knee_secondary):
+        flexion = vicon_angle(femur, tibia, ANGLE_SIGNS["Knee"][s])[:, 0]
+        given = None if fit.frozen is None else fit.frozen.model.get(s + "knee_coupling")
+        ab_adduction, rotation, coefficients, coefficient_sd = knee_coupling(
+            tibia, femur_z, flexion, s, None if given is None else np.asarray(given["coefficients"]))
+        fit.model[s + "knee_coupling"] = {"coefficients": coefficients.tolist(), "sd": coefficient_sd.tolist()}
+        knee = clinical_to_rotation(np.column_stack([flexion, ab_adduction, rotation]), "Knee", s)
+        # the femur's long axis stays on the hip; its spin about it is the one those angles give
+        femur = long_axis_frame(femur_z, np.einsum("tij,tkj->tik", tibia, knee)[..., 1])
+    if knee_secondary is not None and s in knee_secondary:
+        flexion = vicon_angle(femur, tibia, ANGLE_SIGNS["Knee"][s])[:, 0]
+        # the knee axis is the femur's (the medial knee marker's line, a median over the walk): the tibia's
+        # own Y lies turned back by the femur's coupled turn at the walk's median flexion
+        back = -femur_axis_turn(knee_secondary[s], np.array([np.nanmedian(flexion)]), s)[0]
+        tibia = np.einsum("tij,jk->tik", tibia, rot_z(back))
+        knee = clinical_to_rotation(np.column_stack([flexion, knee_secondary[s](flexion)]), "Knee", s)
+        femur = np.einsum("tij,tkj->tik", tibia, knee)           # femurᵀ tibia = knee
+    # Vicon's torsioned tibia (the TI bone, the ankle angles' proximal frame): the tibia's Z, Y the ankle axis
+    # made normal to it; the knee-axis tibia is the knee angles' distal frame
+    torsioned = long_axis_frame(tibia[..., 2], mirror * leg["ankle_axis"])
+    # the foot's long axis is the heel → toe marker line itself (its toe-out and pitch as measured; with the
+    # flat-foot option turned by the static's pitch offset), its Y the ankle axis made normal to it
+    m = fit.markers
+    foot = long_axis_frame(m[s + "HEE"] - m[s + "TOE"], mirror * leg["ankle_axis"]) @ rot_y(foot_pitch)
+    return femur, tibia, torsioned, foot
+
+
+def _leg_bones(points: dict, fit: _LegFit, s: str, leg: dict, frames, top: np.ndarray) -> None:
+    """Vicon's bone points of one leg (FE to ``top``, the hip centre; TI torsioned, TK knee-axis; FO, TO)."""
+    femur, tibia, torsioned, foot = frames
+    p, m, i = fit.parameters, fit.markers, SIDES.index(s)
+    bone_points(points, s + "FE", leg["knee"], femur, np.linalg.norm(top - leg["knee"], axis=1)[:, None])
+    tibia_bone = np.linalg.norm(leg["knee"] - leg["ankle"], axis=1)[:, None] - 0.2 * p.knee_width[i]
+    bone_points(points, s + "TI", leg["ankle"], torsioned, tibia_bone)
+    bone_points(points, s + KNEE_AXIS_TIBIA, leg["ankle"], tibia, tibia_bone)
+    foot_length = float(np.nanmean(np.linalg.norm(m[s + "HEE"] - m[s + "TOE"], axis=1))) - p.marker_diameter / 2
+    foot_origin = to_lab(foot, leg["ankle"], foot_length * FOOT_BONE_ORIGIN * np.array([1.0, MIRROR[s], 1.0]))
+    bone_points(points, s + "FO", foot_origin, foot, foot_length)
+    bone_points(points, s + "TO", foot_origin - foot[..., 2] * (foot_length / 3.0), foot, foot_length / 3.0)
+
+
 def static_foot_pitch(static: Trial, side: str, sole_delta: float) -> float:
     """The flat-foot calibration of the heel → toe line (rad, about the foot's Y): in the static the sole is flat
     on the floor, so the foot's long axis is the line from the toe to the heel lowered to the toe's height plus
     ``sole_delta``; the angle from the marker line to it, a median over the static's frames, turns the walk's
     marker line into the foot's axis (Plug-in-Gait's StaticPlantFlex idea on MobileBody's heel → toe foot)."""
     heel, toe = static.marker(side + "HEE"), static.marker(side + "TOE")
-    flat = _flat_heel(heel, toe, sole_delta)
+    flat = flat_heel(heel, toe, sole_delta)
 
     def elevation(back):
         line = back - toe
@@ -729,7 +775,7 @@ def _axis_turns(trial: Trial, static: Trial | None, p: PigParameters, side: str,
                 model[side + "axis_turns_note"] = f"common knee/ankle axis: no medial markers, no Plug-in-Gait " \
                                                   f"wand axes ({cache['pig']})"
                 return None
-            target, source = _MIRROR[side] * cache["pig"].frames[f"{side} {segment}"][..., 1], "Plug-in-Gait wands"
+            target, source = MIRROR[side] * cache["pig"].frames[f"{side} {segment}"][..., 1], "Plug-in-Gait wands"
         angle = angle_about(here, target, unit(where.marker(side + "KNE") - where.marker(side + "ANK")))
         out.append(float(np.nanmedian(angle)))
         sources.append(source)

@@ -27,10 +27,24 @@ import numpy as np
 from ..errors import MobileBodyError, SubjectParameterError
 from ..subject import Subject
 from ..trial import Trial
+from .conventions import (
+    ANGLE_NAMES,
+    ANGLE_SIGNS,
+    FOOT_BONE_ORIGIN,
+    MIRROR,
+    SEGMENT_POINT_NAMES,
+    SIDES,
+    bone_points,
+    clinical_to_rotation,
+    flat_heel,
+    model_markers,
+    pelvis_frame,
+    sacrum_marker,
+    vicon_angle,
+)
 from .frames import (
     axes,
     cardan_yxz,
-    cardan_yxz_between,
     chord,
     long_axis_frame,
     relative,
@@ -39,34 +53,25 @@ from .frames import (
     rot_z,
     to_lab,
     unit,
-    unwrap_angles,
 )
 
-__all__ = ["PigParameters", "PigResult", "calibrate", "harrington_hip_centre", "plug_in_gait",
+__all__ = ["PigParameters", "PigResult", "calibrate", "harrington_hip_centre", "davis_hip_centre",
+           "asis_trochanter_distance", "plug_in_gait",
            "crosstalk_thigh_rotation", "progression_frame",
            "clinical_to_rotation",
            "REQUIRED_MARKERS",
            "REQUIRED_SUBJECT", "ANGLE_NAMES", "SEGMENT_POINT_NAMES", "STATIC_MARKERS"]
 
-SIDES = ("L", "R")
 _SIDE_NAME = {"L": "Left", "R": "Right"}
-#: +1 for the left side, −1 for the right: mirrors lateral directions and the sign tables.
-_MIRROR = {"L": 1.0, "R": -1.0}
 
 REQUIRED_MARKERS = ("LASI", "RASI", "LTHI", "LKNE", "LTIB", "LANK", "LTOE", "RTHI", "RKNE", "RTIB", "RANK", "RTOE")
 STATIC_MARKERS = REQUIRED_MARKERS + ("LHEE", "RHEE")
 REQUIRED_SUBJECT = ("Bodymass", "LeftLegLength", "RightLegLength", "LeftKneeWidth", "RightKneeWidth",
                     "LeftAnkleWidth", "RightAnkleWidth")
 
-ANGLE_NAMES = tuple(f"{s}{name}" for s in SIDES for name in
-                    ("PelvisAngles", "HipAngles", "KneeAngles", "AnkleAngles", "FootProgressAngles"))
-SEGMENT_POINT_NAMES = ("PELO", "PELA", "PELL", "PELP") + tuple(
-    f"{s}{seg}{end}" for s in SIDES for seg in ("FE", "TI", "FO", "TO") for end in "OALP")
 
 _DAVIS_THETA = 0.5        # rad
 _DAVIS_BETA = 0.314       # rad
-#: Foot bone origin in the anatomical foot frame, in foot lengths (Nexus' foot mesh placement); y mirrored.
-_FOOT_BONE_ORIGIN = np.array([-11.0, 11.0, -120.0]) / 169.0
 
 
 @dataclass(frozen=True)
@@ -169,28 +174,6 @@ class PigResult:
 
 
 # ------------------------------------------------------------------------------------------------- segments
-def _markers(trial: Trial, names) -> dict[str, np.ndarray]:
-    names = list(names)
-    block = trial.marker_set(names, purpose="Plug-in-Gait")      # one copy, checks every marker at once
-    return {name: block[:, j] for j, name in enumerate(names)}
-
-
-def _sacrum(trial: Trial) -> np.ndarray:
-    if "SACR" in trial.labels and np.isfinite(trial.markers[:, trial.labels.index("SACR"), 0]).any():
-        return trial.marker("SACR")
-    trial.require(["LPSI", "RPSI"], purpose="the Plug-in-Gait pelvis (SACR or LPSI and RPSI)")
-    return 0.5 * (trial.marker("LPSI") + trial.marker("RPSI"))
-
-
-def pelvis_frame(lasi: np.ndarray, rasi: np.ndarray, sacrum: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pelvis ``(R, origin)``: origin mid-ASIS, Y = LASI − RASI, X ⟂ Y pointing from SACR to mid-ASIS, Z = X × Y."""
-    origin = 0.5 * (lasi + rasi)
-    y = unit(lasi - rasi)
-    back_to_front = origin - sacrum
-    x = unit(back_to_front - np.einsum("...i,...i->...", back_to_front, y)[..., None] * y)
-    return axes(x, y, np.cross(x, y)), origin
-
-
 def hip_joint_centre_local(p: PigParameters, side: str, depth: float | None = None) -> np.ndarray:
     """Hip joint centre in the pelvis frame (m).
 
@@ -203,20 +186,31 @@ def hip_joint_centre_local(p: PigParameters, side: str, depth: float | None = No
     pelvic width PW = IAD, pelvic depth PD (mid-ASIS to sacrum minus the marker diameter) and leg length LL, mm:
     AP ``−0.24 PD − 9.9``, SI ``−0.16 PW − 0.04 LL − 7.1``, ML ``±(0.28 PD + 0.16 PW + 7.9)``.
     """
-    mm = 1000.0
     i = SIDES.index(side)
-    mirror = _MIRROR[side]
-    mean_leg = 0.5 * (p.leg_length[0] + p.leg_length[1]) * mm
-    iad = p.inter_asis * mm
     if p.hjc == "harrington":
         if depth is None:
             raise MobileBodyError("the Harrington hip centre needs the pelvic depth (SACR or PSIS markers)")
         return harrington_hip_centre(p.inter_asis, depth - p.marker_diameter, p.leg_length[i], side)
-    C = 0.115 * mean_leg - 15.3
-    atd = p.asis_trochanter[i] * mm or (0.1288 * p.leg_length[i] * mm - 48.56)
-    r = p.marker_diameter * mm / 2.0
+    atd = p.asis_trochanter[i] or asis_trochanter_distance(p.leg_length[i])
+    return davis_hip_centre(0.5 * (p.leg_length[0] + p.leg_length[1]), p.inter_asis, atd, p.marker_diameter / 2.0,
+                            side)
+
+
+def asis_trochanter_distance(leg_length: float) -> float:
+    """Plug-in-Gait's AsisTrocanterDistance regression when the subject's is zero: ``0.1288 LL − 48.56`` mm (m)."""
+    return (0.1288 * leg_length * 1000.0 - 48.56) / 1000.0
+
+
+def davis_hip_centre(mean_leg_length: float, inter_asis: float, asis_trochanter: float, marker_radius: float,
+                     side: str) -> np.ndarray:
+    """Davis et al. (1991) hip centre in the pelvis frame with Plug-in-Gait's constants (all lengths m): ``C =
+    0.115 LL − 15.3`` mm, ``x = C cosθ sinβ − (ATD + r) cosβ``, ``y = ±(IAD/2 − C sinθ)``, ``z = −C cosθ cosβ −
+    (ATD + r) sinβ``."""
+    mm = 1000.0
+    C = 0.115 * mean_leg_length * mm - 15.3
+    atd, r = asis_trochanter * mm, marker_radius * mm
     x = C * np.cos(_DAVIS_THETA) * np.sin(_DAVIS_BETA) - (atd + r) * np.cos(_DAVIS_BETA)
-    y = mirror * (iad / 2.0 - C * np.sin(_DAVIS_THETA))
+    y = MIRROR[side] * (inter_asis * mm / 2.0 - C * np.sin(_DAVIS_THETA))
     z = -C * np.cos(_DAVIS_THETA) * np.cos(_DAVIS_BETA) - (atd + r) * np.sin(_DAVIS_BETA)
     return np.array([x, y, z]) / mm
 
@@ -226,7 +220,7 @@ def harrington_hip_centre(pelvic_width: float, pelvic_depth: float, leg_length: 
     depth (mid-ASIS to mid-PSIS, bone) and the leg length, m: AP ``−0.24 PD − 9.9``, SI ``−0.16 PW − 0.04 LL −
     7.1``, ML ``±(0.28 PD + 0.16 PW + 7.9)`` mm.  Its published error: 12.3 ± 5.9 mm (Mantovani et al. 2016)."""
     pw, pd, ll = pelvic_width * 1000.0, pelvic_depth * 1000.0, leg_length * 1000.0
-    return np.array([-0.24 * pd - 9.9, _MIRROR[side] * (0.28 * pd + 0.16 * pw + 7.9),
+    return np.array([-0.24 * pd - 9.9, MIRROR[side] * (0.28 * pd + 0.16 * pw + 7.9),
                      -0.16 * pw - 0.04 * ll - 7.1]) / 1000.0
 
 
@@ -249,7 +243,7 @@ def _legs(markers: Mapping[str, np.ndarray], R_pelvis: np.ndarray, pelvis_origin
     for side in SIDES:
         i = SIDES.index(side)
         hjc = to_lab(R_pelvis, pelvis_origin, hip_joint_centre_local(p, side, depth))
-        mirror = _MIRROR[side]
+        mirror = MIRROR[side]
         # The signs of the ThighRotation / ShankRotation / TibialTorsion offsets follow the best agreement with
         # Vicon Workstation outputs of c3d.org sample 09 (the only bundled trial where they are non-zero); they
         # are not verified to Plug-in-Gait's precision (see tests/test_pig.py).
@@ -293,45 +287,6 @@ def progression_frame(trial: Trial, R_pelvis: np.ndarray, pelvis_origin: np.ndar
     return axes(x, np.cross(z, x), z)
 
 
-# ------------------------------------------------------------------------------------------------- angles
-def _angle(R_parent: np.ndarray, R_child: np.ndarray, signs, order=(0, 1, 2), flexion_offset: float = 0.0):
-    """Vicon output angle: YXZ Cardan of ``R_parentᵀ R_child`` → (flexion, ab/adduction, rotation), signed."""
-    e = cardan_yxz_between(R_parent, R_child)
-    e = e[..., list(order)]
-    e[..., 0] = e[..., 0] + flexion_offset
-    return unwrap_angles(e * np.asarray(signs, dtype=float))
-
-
-#: Sign tables (Vicon's clinical conventions), per side: hip, knee, ankle, pelvis, foot progression.
-_SIGNS = {
-    "Hip": {"L": (-1, -1, -1), "R": (-1, 1, 1)},
-    "Knee": {"L": (1, -1, -1), "R": (1, 1, 1)},
-    "Ankle": {"L": (-1, -1, -1), "R": (-1, 1, 1)},
-    "Pelvis": {"L": (1, 1, -1), "R": (1, -1, 1)},
-    "FootProgress": {"L": (1, 1, -1), "R": (1, -1, 1)},
-}
-
-
-def clinical_to_rotation(clinical: np.ndarray, joint: str, side: str, order=(0, 1, 2),
-                         flexion_offset: float = 0.0) -> np.ndarray:
-    """Rotation ``R_parent_child`` whose Vicon output angles (Plug-in-Gait sign table) are ``clinical``.
-
-    The inverse of Plug-in-Gait's angle extraction: undo the signs, the flexion offset and the output order,
-    then compose ``R_y(y) R_x(x) R_z(z)``.
-    """
-    e = np.asarray(clinical, dtype=float) * np.asarray(_SIGNS[joint][side], dtype=float)
-    e = e.copy()
-    e[..., 0] -= flexion_offset
-    e = e[..., list(order)]       # the orders used ((0,1,2), (0,2,1)) are their own inverses
-    return rot_y(e[..., 0]) @ rot_x(e[..., 1]) @ rot_z(e[..., 2])
-
-
-def _flat_heel(heel: np.ndarray, toe: np.ndarray, sole_delta: float) -> np.ndarray:
-    flat = heel.copy()
-    flat[..., 2] = toe[..., 2] + sole_delta
-    return flat
-
-
 # -------------------------------------------------------------------------------------------- calibration
 def calibrate(static: Trial, subject: Subject | PigParameters, *, marker_diameter: float | None = None,
               flat_foot=None, hjc: str = "davis") -> PigParameters:
@@ -345,11 +300,11 @@ def calibrate(static: Trial, subject: Subject | PigParameters, *, marker_diamete
     """
     p = subject if isinstance(subject, PigParameters) else PigParameters.from_subject(
         subject, marker_diameter=marker_diameter, flat_foot=flat_foot, hjc=hjc)
-    m = _markers(static, STATIC_MARKERS)
-    sacrum = _sacrum(static)
+    m = model_markers(static, STATIC_MARKERS)
+    sacrum = sacrum_marker(static)
     if p.inter_asis == 0.0:
         p = replace(p, inter_asis=float(np.nanmean(np.linalg.norm(m["LASI"] - m["RASI"], axis=1))))
-    atd = tuple(p.asis_trochanter[i] or (0.1288 * p.leg_length[i] * 1000 - 48.56) / 1000 for i in range(2))
+    atd = tuple(p.asis_trochanter[i] or asis_trochanter_distance(p.leg_length[i]) for i in range(2))
     p = replace(p, asis_trochanter=atd)
     R_pelvis, origin = pelvis_frame(m["LASI"], m["RASI"], sacrum)
     depth = float(np.nanmean(np.linalg.norm(origin - sacrum, axis=1)))
@@ -359,11 +314,11 @@ def calibrate(static: Trial, subject: Subject | PigParameters, *, marker_diamete
         leg = legs[side]
         y = leg["untorsioned"][..., 1]
         uncorrected = _foot_frame(m[side + "TOE"], leg["ajc"], y)
-        heel = _flat_heel(m[side + "HEE"], m[side + "TOE"], p.sole_delta[i]) if p.flat_foot[i] else m[side + "HEE"]
+        heel = flat_heel(m[side + "HEE"], m[side + "TOE"], p.sole_delta[i]) if p.flat_foot[i] else m[side + "HEE"]
         anatomical = _foot_frame(m[side + "TOE"], heel, y)
         e = np.nanmean(cardan_yxz(relative(uncorrected, anatomical)), axis=0)
         plantar.append(float(-e[0]))
-        rotation.append(float(-_MIRROR[side] * e[1]))
+        rotation.append(float(-MIRROR[side] * e[1]))
     return replace(p, static_plantar_flexion=tuple(plantar), static_rotation_offset=tuple(rotation))
 
 
@@ -385,10 +340,10 @@ def plug_in_gait(trial: Trial, parameters: PigParameters, *, static: bool = Fals
         raise SubjectParameterError(f"{p.source or 'subject'}: InterAsisDistance is 0; calibrate with a static "
                                     "trial first (or give the measured distance)")
     p = replace(p, asis_trochanter=tuple(
-        p.asis_trochanter[i] or (0.1288 * p.leg_length[i] * 1000 - 48.56) / 1000 for i in range(2)))
+        p.asis_trochanter[i] or asis_trochanter_distance(p.leg_length[i]) for i in range(2)))
     needed = REQUIRED_MARKERS + ("LHEE", "RHEE")
-    m = _markers(trial, needed)
-    sacrum = _sacrum(trial)
+    m = model_markers(trial, needed)
+    sacrum = sacrum_marker(trial)
     R_pelvis, origin = pelvis_frame(m["LASI"], m["RASI"], sacrum)
     depth = float(np.nanmean(np.linalg.norm(origin - sacrum, axis=1))) if p.hjc == "harrington" else None
     legs = _legs(m, R_pelvis, origin, p, depth)
@@ -400,13 +355,13 @@ def plug_in_gait(trial: Trial, parameters: PigParameters, *, static: bool = Fals
     hjc_l, hjc_r = legs["L"]["hjc"], legs["R"]["hjc"]
     pelvis_length = np.linalg.norm(hjc_l - hjc_r, axis=1)[:, None]
     pelvis_origin = 0.5 * (hjc_l + hjc_r)
-    _bone(points, "PEL", pelvis_origin, R_pelvis, pelvis_length)
+    bone_points(points, "PEL", pelvis_origin, R_pelvis, pelvis_length)
     for i, side in enumerate(SIDES):
         leg = legs[side]
-        mirror = _MIRROR[side]
+        mirror = MIRROR[side]
         uncorrected = _foot_frame(m[side + "TOE"], leg["ajc"], leg["untorsioned"][..., 1])
         if static:
-            heel = _flat_heel(m[side + "HEE"], m[side + "TOE"], p.sole_delta[i]) if p.flat_foot[i] \
+            heel = flat_heel(m[side + "HEE"], m[side + "TOE"], p.sole_delta[i]) if p.flat_foot[i] \
                 else m[side + "HEE"]
             foot = _foot_frame(m[side + "TOE"], heel, leg["untorsioned"][..., 1])
         else:
@@ -416,21 +371,21 @@ def plug_in_gait(trial: Trial, parameters: PigParameters, *, static: bool = Fals
                        f"{side} tibia_untorsioned": leg["untorsioned"], f"{side} foot": foot,
                        f"{side} foot_uncorrected": uncorrected})
         centres.update({side + "HJC": leg["hjc"], side + "KJC": leg["kjc"], side + "AJC": leg["ajc"]})
-        angles[side + "PelvisAngles"] = _angle(prog, R_pelvis, _SIGNS["Pelvis"][side])
-        angles[side + "HipAngles"] = _angle(R_pelvis, leg["femur"], _SIGNS["Hip"][side])
-        angles[side + "KneeAngles"] = _angle(leg["femur"], leg["untorsioned"], _SIGNS["Knee"][side])
-        angles[side + "AnkleAngles"] = _angle(leg["tibia"], foot, _SIGNS["Ankle"][side], order=(0, 2, 1),
+        angles[side + "PelvisAngles"] = vicon_angle(prog, R_pelvis, ANGLE_SIGNS["Pelvis"][side])
+        angles[side + "HipAngles"] = vicon_angle(R_pelvis, leg["femur"], ANGLE_SIGNS["Hip"][side])
+        angles[side + "KneeAngles"] = vicon_angle(leg["femur"], leg["untorsioned"], ANGLE_SIGNS["Knee"][side])
+        angles[side + "AnkleAngles"] = vicon_angle(leg["tibia"], foot, ANGLE_SIGNS["Ankle"][side], order=(0, 2, 1),
                                               flexion_offset=np.pi / 2)
-        angles[side + "FootProgressAngles"] = _angle(prog, foot, _SIGNS["FootProgress"][side], order=(0, 2, 1))
+        angles[side + "FootProgressAngles"] = vicon_angle(prog, foot, ANGLE_SIGNS["FootProgress"][side], order=(0, 2, 1))
         femur_length = np.linalg.norm(leg["hjc"] - leg["kjc"], axis=1)[:, None]
         tibia_length = np.linalg.norm(leg["kjc"] - leg["ajc"], axis=1)[:, None] - 0.2 * p.knee_width[i]
         foot_length = float(np.nanmean(np.linalg.norm(m[side + "HEE"] - m[side + "TOE"], axis=1))) \
             - p.marker_diameter / 2
-        _bone(points, side + "FE", leg["kjc"], leg["femur"], femur_length)
-        _bone(points, side + "TI", leg["ajc"], leg["tibia"], tibia_length)
-        foot_origin = to_lab(foot, leg["ajc"], foot_length * _FOOT_BONE_ORIGIN * np.array([1.0, mirror, 1.0]))
-        _bone(points, side + "FO", foot_origin, foot, foot_length)
-        _bone(points, side + "TO", foot_origin - foot[..., 2] * (foot_length / 3.0), foot, foot_length / 3.0)
+        bone_points(points, side + "FE", leg["kjc"], leg["femur"], femur_length)
+        bone_points(points, side + "TI", leg["ajc"], leg["tibia"], tibia_length)
+        foot_origin = to_lab(foot, leg["ajc"], foot_length * FOOT_BONE_ORIGIN * np.array([1.0, mirror, 1.0]))
+        bone_points(points, side + "FO", foot_origin, foot, foot_length)
+        bone_points(points, side + "TO", foot_origin - foot[..., 2] * (foot_length / 3.0), foot, foot_length / 3.0)
     ordered = {name: angles[name] for name in ANGLE_NAMES}
     return PigResult(ordered, points, centres, frames, R_prog, p, trial.source)
 
@@ -455,11 +410,3 @@ def crosstalk_thigh_rotation(trial: Trial, parameters: PigParameters,
         best[i] = float(minimize_scalar(variance, bounds=(-bound, bound), method="bounded",
                                         options={"xatol": 1e-3}).x)
     return best[0], best[1]
-
-
-def _bone(points: dict, prefix: str, origin: np.ndarray, R: np.ndarray, length) -> None:
-    """Vicon bone points: origin, and origin + length · (X, Y, Z) as the A(nterior), L(ateral), P(roximal) points."""
-    length = np.asarray(length, dtype=float)
-    points[prefix + "O"] = origin
-    for end, k in zip("ALP", range(3)):
-        points[prefix + end] = origin + R[..., k] * (length if length.ndim else float(length))

@@ -24,6 +24,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..constants import DEMPSTER
 from ..constants import STANDARD_GRAVITY as G
 from .kinetostatics import LoopClosureError, NewtonLoopSolver, solve_cos_sin
 
@@ -435,7 +436,7 @@ def initial_foot(data: StanceData, body_mass: float, hind_radius: float = 0.03, 
     back, front = data.cop.min() - 0.01, data.cop.max() + 0.01
     z = data.neutral_height
     joint_x, joint_z = 0.5 * front, -0.5 * z
-    mass = 0.0145 * body_mass
+    mass = DEMPSTER["foot"][0] * body_mass
     return ElasticFoot(hind_circle_x=back - 0.005, hind_circle_z=hind_radius - z, hind_radius=hind_radius,
                        joint_x=joint_x, joint_z=joint_z, fore_circle_x=front + 0.005 - joint_x,
                        fore_circle_z=fore_radius - z - joint_z, fore_radius=fore_radius,

@@ -16,13 +16,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..constants import CONTACT_THRESHOLD, GRAVITY
+from ..constants import CONTACT_THRESHOLD, DEMPSTER, GRAVITY
 from ..errors import MobileBodyError
 from ..kinematics.frames import angular_velocity, cardan_yxz_between, time_derivatives
 from ..kinematics.motion import SegmentMotion
 from ..trial import Trial
 from .kinetostatics import FrameState, Wrench
-from .lowerbody import COORDINATES, LowerBody, Segment, kinetostatic_inverse_dynamics
+from .lowerbody import (
+    COORDINATES,
+    LowerBody,
+    Segment,
+    kinetostatic_inverse_dynamics,
+    leg_coordinates,
+)
 
 __all__ = ["assign_plates", "leg_inverse_dynamics", "proximal_reaction", "lower_body_from_kinematics",
            "model_coordinates", "model_inverse_dynamics", "ModelDynamics", "SEGMENT_PARAMETERS", "PigKinetics",
@@ -33,9 +39,7 @@ __all__ = ["assign_plates", "leg_inverse_dynamics", "proximal_reaction", "lower_
 #: :func:`leg_inverse_dynamics`; long-axis radius √0.1 of the transverse one) and Zatsiorsky–Seluyanov by de Leva 1996
 #: (thigh HJC → KJC, shank KJC → AJC, foot HEE → TOE).
 SEGMENT_PARAMETERS = {
-    "dempster": {"thigh": (0.100, 0.433, (0.323, 0.323, 0.323 * np.sqrt(0.1))),
-                 "shank": (0.0465, 0.433, (0.302, 0.302, 0.302 * np.sqrt(0.1))),
-                 "foot": (0.0145, 0.5, (0.475, 0.475, 0.475 * np.sqrt(0.1)))},
+    "dempster": {name: (mass, com, (k, k, k * np.sqrt(0.1))) for name, (mass, com, k) in DEMPSTER.items()},
     "deleva_male": {"thigh": (0.1416, 0.4095, (0.329, 0.329, 0.149)), "shank": (0.0433, 0.4395, (0.251, 0.246, 0.102)),
                     "foot": (0.0137, 0.4415, (0.257, 0.245, 0.124))},
     "deleva_female": {"thigh": (0.1478, 0.3612, (0.369, 0.364, 0.162)),
@@ -330,7 +334,7 @@ def model_inverse_dynamics(trial: Trial, result, body_mass: float, plates=None, 
     pelvis = body.pelvis_chain().motion(FrameState.at_rest(T), q[:, :6], qd[:, :6], qdd[:, :6])[-1]
     loads = {}
     for i, s in enumerate("LR"):
-        cols = slice(6 + 9 * i, 15 + 9 * i)
+        cols = leg_coordinates(i)
         ankle = body.leg_chain(i).motion(pelvis, q[:, cols], qd[:, cols], qdd[:, cols])[-1].r
         F = ground["force"][s]
         cop = np.where(np.isfinite(cops[s]), cops[s], ankle)

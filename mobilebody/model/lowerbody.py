@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..constants import GRAVITY
+from ..constants import DEMPSTER, GRAVITY
 from .kinetostatics import (
     Chain,
     FrameState,
@@ -24,7 +24,7 @@ from .kinetostatics import (
 )
 
 __all__ = ["Segment", "LowerBody", "standard_lower_body", "kinetostatic_inverse_dynamics", "ExudynLowerBody",
-           "COORDINATES", "tree_links"]
+           "COORDINATES", "tree_links", "leg_coordinates"]
 
 X, Y, Z = np.eye(3)
 
@@ -67,17 +67,26 @@ class LowerBody:
                       MassElement(self.pelvis.mass, self.pelvis.com, np.diag(self.pelvis.inertia))))
 
 
+def leg_coordinates(leg: int) -> slice:
+    """The columns of leg ``leg`` (0 left, 1 right) in the 24 coordinates (:data:`COORDINATES`): the pelvis's 6,
+    then 9 per leg — hip, knee, ankle, 3 rotations each."""
+    return slice(6 + 9 * leg, 15 + 9 * leg)
+
+
 def standard_lower_body(body_mass: float = 75.0, height: float = 1.75) -> LowerBody:
     """Dempster segment masses and proportions (as Plug-in-Gait), head-arms-trunk carried by the pelvis."""
     thigh_l, shank_l = 0.245 * height, 0.246 * height
-    thigh = Segment(0.100 * body_mass, np.array([0, 0, -0.433 * thigh_l]),
-                    0.100 * body_mass * (np.array([0.323, 0.323, 0.15]) * thigh_l) ** 2)
-    shank = Segment(0.0465 * body_mass, np.array([0, 0, -0.433 * shank_l]),
-                    0.0465 * body_mass * (np.array([0.302, 0.302, 0.12]) * shank_l) ** 2)
+    (m_thigh, c_thigh, k_thigh), (m_shank, c_shank, k_shank), (m_foot, c_foot, k_foot) = (
+        DEMPSTER[name] for name in ("thigh", "shank", "foot"))
+    # long-axis radii of gyration (not Dempster's): 0.15, 0.12 of the length; the foot's long axis is its X
+    thigh = Segment(m_thigh * body_mass, np.array([0, 0, -c_thigh * thigh_l]),
+                    m_thigh * body_mass * (np.array([k_thigh, k_thigh, 0.15]) * thigh_l) ** 2)
+    shank = Segment(m_shank * body_mass, np.array([0, 0, -c_shank * shank_l]),
+                    m_shank * body_mass * (np.array([k_shank, k_shank, 0.12]) * shank_l) ** 2)
     foot_l = 0.152 * height
-    foot = Segment(0.0145 * body_mass, np.array([0.5 * foot_l, 0, -0.04]),
-                   0.0145 * body_mass * (np.array([0.2, 0.475, 0.475]) * foot_l) ** 2)
-    hat = 1.0 - 2 * (0.100 + 0.0465 + 0.0145)
+    foot = Segment(m_foot * body_mass, np.array([c_foot * foot_l, 0, -0.04]),
+                   m_foot * body_mass * (np.array([0.2, k_foot, k_foot]) * foot_l) ** 2)
+    hat = 1.0 - 2 * (m_thigh + m_shank + m_foot)
     pelvis = Segment(hat * body_mass, np.array([-0.03, 0, 0.28]), hat * body_mass * np.array([0.18, 0.17, 0.08]) ** 2)
     hip = np.array([[-0.05, 0.085, -0.08], [-0.05, -0.085, -0.08]])
     return LowerBody(pelvis, (thigh, thigh), (shank, shank), (foot, foot), hip, (thigh_l, thigh_l),
@@ -98,7 +107,7 @@ def kinetostatic_inverse_dynamics(body: LowerBody, q: np.ndarray, qd: np.ndarray
     hip_loads = Wrench.zero(T)
     for i in range(2):
         chain = body.leg_chain(i)
-        cols = slice(6 + 9 * i, 15 + 9 * i)
+        cols = leg_coordinates(i)
         states = chain.motion(pelvis_frame, q[:, cols], qd[:, cols], qdd[:, cols])
         tip = Wrench.zero(T)
         if foot_loads and i in foot_loads:

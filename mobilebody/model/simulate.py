@@ -41,7 +41,7 @@ from .inverse_dynamics import (
     lower_body_from_kinematics,
     model_inverse_dynamics,
 )
-from .lowerbody import COORDINATES, tree_links
+from .lowerbody import COORDINATES, leg_coordinates, tree_links
 
 __all__ = ["SimulationError", "SimulationResult", "simulate_walk", "TrackingGains", "neutral_foot_rotation",
            "identified_feet", "simulation_window"]
@@ -179,7 +179,7 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     D = np.zeros(n)
     groups = [(slice(0, 3), gains.pelvis_translation), (slice(3, 6), gains.pelvis_rotation)]
     for i in range(2):
-        base = 6 + 9 * i
+        base = leg_coordinates(i).start
         groups += [(slice(base, base + 3), gains.hip), (slice(base + 3, base + 6), gains.knee),
                    (slice(base + 6, base + 9), gains.ankle)]
     for cols, (kp, kd) in groups:

@@ -31,9 +31,10 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputFileError, MobileBodyError
+from ..kinematics.conventions import SIDES, pelvis_frame, sacrum_marker
 from ..kinematics.footup import femur_axis_turn, footup, gaussian_fusion
 from ..kinematics.frames import angle_about, unit
-from ..kinematics.pig import SIDES, PigParameters, _sacrum, pelvis_frame
+from ..kinematics.pig import PigParameters
 from ..trial import Trial
 from .landmarks import BoneLandmarks, Landmark, orientation_matrix
 from .registration import _scan_frames
@@ -89,7 +90,7 @@ def mri_model(landmarks: dict[str, BoneLandmarks], static: Trial | None = None,
     mismatch = 0.0
     if static is not None:
         lasi, rasi = static.marker("LASI"), static.marker("RASI")
-        sac = _sacrum(static)
+        sac = sacrum_marker(static)
         width_m = float(np.nanmean(np.linalg.norm(lasi - rasi, axis=1)))
         depth_m = float(np.nanmean(np.linalg.norm(0.5 * (lasi + rasi) - sac, axis=1)))
         registration.update(static_inter_asis_m=width_m, static_depth_m=depth_m)

@@ -17,8 +17,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import MobileBodyError
+from ..kinematics.conventions import pelvis_frame
 from ..kinematics.frames import unit
-from ..kinematics.pig import pelvis_frame
 from .fitting import fit_cylinder, fit_sphere
 from .shapes import fit_ellipse_3d, fit_superquadric, shaft_axis
 

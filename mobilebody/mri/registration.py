@@ -18,8 +18,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import MobileBodyError
+from ..kinematics.conventions import ANGLE_SIGNS, vicon_angle
 from ..kinematics.frames import axes, unit
-from ..kinematics.pig import _SIGNS, _angle
 from .landmarks import BoneLandmarks, femur_landmarks, orientation_matrix
 from .shapes import principal_axis
 
@@ -130,7 +130,7 @@ def _scan_frames(landmarks: dict[str, BoneLandmarks], side: str, M: np.ndarray, 
         raise MobileBodyError(f"{what} needs the scan's ankle centre (tibia or talus)")
     ankle = shank.landmarks["ankle_centre"].value
     F, T, knee = _knee_frames(landmarks["femur"], landmarks["tibia"], ankle, side, M)
-    return F, T, knee, M @ ankle, _angle(F[None], T[None], _SIGNS["Knee"][side])[0]
+    return F, T, knee, M @ ankle, vicon_angle(F[None], T[None], ANGLE_SIGNS["Knee"][side])[0]
 
 
 def knee_coupling(extended: dict, flexed: dict, landmarks: dict[str, BoneLandmarks], side: str = "R",
@@ -172,7 +172,7 @@ def knee_coupling(extended: dict, flexed: dict, landmarks: dict[str, BoneLandmar
     R0 = rotation_between(axis_2, axis_1)
     tibia_fit = icp(tibia_2, tibia_1, R0, knee - R0 @ knee)
     T2 = tibia_fit.R.T @ T1                                          # the flexed tibia's frame
-    a2 = _angle(F1[None], T2[None], _SIGNS["Knee"][side])[0]
+    a2 = vicon_angle(F1[None], T2[None], ANGLE_SIGNS["Knee"][side])[0]
     if abs(a2[0] - a1[0]) < np.radians(15):
         raise MobileBodyError(f"knee coupling: the scans differ by {np.degrees(a2[0] - a1[0]):.1f} deg of knee "
                               f"flexion; at least 15 deg are needed")

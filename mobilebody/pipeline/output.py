@@ -9,7 +9,7 @@ import numpy as np
 
 from ..io import NewPoint, write_c3d, write_csv
 from ..io._atomic import atomic_output, check_not_input
-from ..kinematics.pig import ANGLE_NAMES
+from ..kinematics.conventions import ANGLE_NAMES
 from .run import KinematicsRun
 
 __all__ = ["write_kinematics"]

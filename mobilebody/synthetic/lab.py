@@ -26,6 +26,13 @@ from ..errors import MobileBodyError
 from ..io import write_trial
 from ..io._atomic import atomic_output
 from ..io.forceplates import decode_force_plates
+from ..kinematics.conventions import (
+    ANGLE_SIGNS,
+    MIRROR,
+    SIDES,
+    clinical_to_rotation,
+    vicon_angle,
+)
 from ..kinematics.frames import (
     angular_velocity,
     rot_x,
@@ -34,7 +41,6 @@ from ..kinematics.frames import (
     time_derivatives,
     to_lab,
 )
-from ..kinematics.pig import _SIGNS, _angle, clinical_to_rotation
 from ..model.inverse_dynamics import proximal_reaction
 from ..subject import Subject
 from ..trial import Event, Trial
@@ -48,8 +54,6 @@ from .subject import (
 
 __all__ = ["SyntheticSession", "generate", "GAIT_CURVES", "clinical_to_rotation"]
 
-SIDES = ("L", "R")
-_MIRROR = {"L": 1.0, "R": -1.0}
 _PHASE = np.linspace(0.0, 1.0, 11)
 
 #: Typical normal-gait curves (degrees) at 0, 10, …, 100 % of the gait cycle (right side; the left is half a
@@ -143,7 +147,7 @@ def _pose(subject: SyntheticSubject, t: np.ndarray, curves: dict, stride_time: f
     out.update(R_pelvis=R_pelvis, pelvis_origin=origin, angles=angles, pelvis_clinical=pelvis_clin)
     for i, side in enumerate(SIDES):
         a = angles[side]
-        mirror = _MIRROR[side]
+        mirror = MIRROR[side]
         # the anteversion's share of hip rotation in walking; standing for the static, the feet are set straight
         internal = 0.0 if static else ANTEVERSION_ROTATION * (subject.anteversion[i] - ANTEVERSION_MEAN)
         hip_clin = np.stack([a["hip_flexion"], a["hip_adduction"], a["hip_rotation"] + internal], -1)
@@ -186,13 +190,13 @@ def true_angles(pose: dict) -> dict[str, np.ndarray]:
     prog = np.broadcast_to(np.eye(3), (T, 3, 3))
     for side in SIDES:
         leg = pose[side]
-        out[side + "PelvisAngles"] = _angle(prog, pose["R_pelvis"], _SIGNS["Pelvis"][side])
-        out[side + "HipAngles"] = _angle(pose["R_pelvis"], leg["R_femur"], _SIGNS["Hip"][side])
-        out[side + "KneeAngles"] = _angle(leg["R_femur"], leg["R_tibia"], _SIGNS["Knee"][side])
-        out[side + "AnkleAngles"] = _angle(leg["R_tibia_torsioned"], leg["R_foot"], _SIGNS["Ankle"][side],
+        out[side + "PelvisAngles"] = vicon_angle(prog, pose["R_pelvis"], ANGLE_SIGNS["Pelvis"][side])
+        out[side + "HipAngles"] = vicon_angle(pose["R_pelvis"], leg["R_femur"], ANGLE_SIGNS["Hip"][side])
+        out[side + "KneeAngles"] = vicon_angle(leg["R_femur"], leg["R_tibia"], ANGLE_SIGNS["Knee"][side])
+        out[side + "AnkleAngles"] = vicon_angle(leg["R_tibia_torsioned"], leg["R_foot"], ANGLE_SIGNS["Ankle"][side],
                                            order=(0, 2, 1),
                                            flexion_offset=np.pi / 2)
-        out[side + "FootProgressAngles"] = _angle(prog, leg["R_foot"], _SIGNS["FootProgress"][side],
+        out[side + "FootProgressAngles"] = vicon_angle(prog, leg["R_foot"], ANGLE_SIGNS["FootProgress"][side],
                                                   order=(0, 2, 1))
     return out
 
@@ -201,7 +205,7 @@ def true_angles(pose: dict) -> dict[str, np.ndarray]:
 #: Marker definitions: segment, and a function of (subject, side) giving the point in segment coordinates.
 def _marker_layout(subject: SyntheticSubject, side: str, i: int, static: bool, device: bool) -> dict:
     r = subject.marker_radius
-    mirror = _MIRROR[side]
+    mirror = MIRROR[side]
     Lf, Lt = subject.femur_length[i], subject.tibia_length[i]
     kw, aw = subject.knee_width[i], subject.ankle_width[i]
     frontal, transverse = subject.ankle_axis_tilt[i]

@@ -20,8 +20,8 @@ from .. import datasets
 from ..errors import InputFileError
 from ..io._atomic import atomic_output
 from ..io.surfaces import sample_surface
+from ..kinematics.conventions import ANGLE_SIGNS, clinical_to_rotation, vicon_angle
 from ..kinematics.frames import rot_x, rot_z, unit
-from ..kinematics.pig import _SIGNS, _angle, clinical_to_rotation
 from ..mri.landmarks import chopart_landmarks, pelvis_landmarks, spine_landmarks
 from ..mri.registration import rigid_transform, rotation_between
 from ..mri.sources import split_calcaneus
@@ -228,7 +228,7 @@ def mri_phantom(session, *, spacing=(0.002, 0.002, 0.004), bones=("pelvis", "fem
         if bone in ("tibia_r", "talus_r", "calcn_r"):
             placed = _deform_shank(placed, shank, whole=bone != "tibia_r")
         meshes[bone] = (placed, faces)
-    knee_angles = _angle(R_femur[None], R_tibia[None], _SIGNS["Knee"]["R"])[0]
+    knee_angles = vicon_angle(R_femur[None], R_tibia[None], ANGLE_SIGNS["Knee"]["R"])[0]
     if knee_flexion is not None:
         knee_angles = _flex_knee(meshes, session, R_femur, R_tibia, kjc, float(knee_flexion))
     all_vertices = np.concatenate([v for v, _ in meshes.values()])
@@ -316,7 +316,7 @@ def _flex_knee(meshes: dict, session, R_femur: np.ndarray, R_tibia: np.ndarray, 
             break
         for b in shank:
             meshes[b] = (meshes[b][0] + (deficit + 1e-4) * distal, meshes[b][1])
-    return _angle(R_femur[None], R_flexed[None], _SIGNS["Knee"]["R"])[0]
+    return vicon_angle(R_femur[None], R_flexed[None], ANGLE_SIGNS["Knee"]["R"])[0]
 
 
 def _deform_shank(vertices: np.ndarray, shank: dict, whole: bool) -> np.ndarray:

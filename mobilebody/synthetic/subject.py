@@ -11,13 +11,12 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from ..kinematics.pig import harrington_hip_centre
+from ..constants import DEMPSTER
+from ..kinematics.pig import asis_trochanter_distance, harrington_hip_centre
+from ..kinematics.pig import davis_hip_centre as pig_davis_hip_centre
 
 __all__ = ["SyntheticSubject", "make_subject", "DEMPSTER"]
 
-#: Dempster (1955) as used by Plug-in-Gait: mass fraction, CoM fraction from the proximal joint, radius of
-#: gyration about the CoM as a fraction of segment length (flexion axis).
-DEMPSTER = {"foot": (0.0145, 0.50, 0.475), "shank": (0.0465, 0.433, 0.302), "thigh": (0.100, 0.433, 0.323)}
 #: Femoral anteversion (adults 5–25°, mean 15°) shifts gait's mean hip rotation internally by about half of its
 #: excess over the mean (Kozic et al.: in-toeing with increased anteversion).
 ANTEVERSION_MEAN, ANTEVERSION_ROTATION = np.radians(15.0), 0.5
@@ -92,15 +91,8 @@ class SyntheticSubject:
 def davis_hip_centre(leg_length: tuple[float, float], asis_half_width: float, side: int,
                      marker_radius: float = 0.007) -> np.ndarray:
     """Davis/PiG regression of the hip centre in the pelvis frame (side 0 left, 1 right), m."""
-    mm = 1000.0
-    mean_leg = 0.5 * (leg_length[0] + leg_length[1]) * mm
-    C = 0.115 * mean_leg - 15.3
-    atd = 0.1288 * leg_length[side] * mm - 48.56
-    theta, beta, r = 0.5, 0.314, marker_radius * mm
-    x = C * np.cos(theta) * np.sin(beta) - (atd + r) * np.cos(beta)
-    y = (1 if side == 0 else -1) * (asis_half_width * mm - C * np.sin(theta))
-    z = -C * np.cos(theta) * np.cos(beta) - (atd + r) * np.sin(beta)
-    return np.array([x, y, z]) / mm
+    return pig_davis_hip_centre(0.5 * (leg_length[0] + leg_length[1]), 2 * asis_half_width,
+                                asis_trochanter_distance(leg_length[side]), marker_radius, "LR"[side])
 
 
 def make_subject(seed: int, *, hip_error: bool = True, oblique_ankle: bool = True) -> SyntheticSubject:

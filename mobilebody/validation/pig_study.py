@@ -11,7 +11,7 @@ import numpy as np
 from .. import datasets
 from ..io import read_c3d, read_subject
 from ..kinematics import PigParameters, calibrate, plug_in_gait
-from ..kinematics.pig import ANGLE_NAMES
+from ..kinematics.conventions import ANGLE_NAMES
 from . import StudyResult
 
 #: Bundled Vicon-processed trials: (name, motion, static, subject file, marker diameter m, flat foot, suffix).

@@ -14,28 +14,32 @@ Per leg and frame (vectorised over frames):
    path relative to the pelvis fluctuates least — the centre transformation technique (Ehrig et al. 2006).
    Eq. 31 of the paper garbles its indices; the physically meaningful form, implemented here, is
    ``p_r_hj,i = p_r_f,i + R_12,i x`` (the femur origin in pelvis coordinates plus the first two columns of the
-   pelvis→femur rotation times x);
-6. an open chain with constant segment lengths: the leg moves in the plane through the ankle centre normal to
-   ``u`` (revolute knee and ankle with the common axis, as the paper assumes); the knee centre must lie at the
-   femur length from the pelvis-identified hip centre, and the hip in the leg plane.  The out-of-plane distance
-   and the length error are the closure residuals; the femur length and a twist of ``u`` about the tibia-marker
-   line (toe-out, which the paper's heel–toe assumption does not allow for) are the parameters that minimise
-   them over the trial (``scipy.optimize.least_squares``).  The CTT hip depends on ``u`` through the femur
-   frame, so hip and twist are identified alternately until the twist settles; a CTT hip implausibly far from the
-   regression (:func:`_hip_centre`) falls back to the regression;
+   pelvis→femur rotation times x).  By default the technique's evidence (all three femur coordinates) is fused
+   with Harrington's regression as a Gaussian prior (:func:`centre_transformation`, :func:`_hip_centre`): gait's
+   small hip range leaves the evidence weak, and then the prior rules; the centre goes out with its σ;
+6. an open chain with constant segment lengths: the knee centre must lie at the femur length from the
+   pelvis-identified hip centre, and the hip in the plane through the knee centre normal to ``u``.  The
+   out-of-plane distance and the length error are the closure residuals; the femur length and a twist of ``u``
+   about the tibia-marker line (toe-out, which the paper's heel–toe assumption does not allow for) are the
+   parameters that minimise them over the trial (``scipy.optimize.least_squares``).  The hip depends on ``u``
+   through the femur frame, so hip and twist are identified alternately until the twist settles;
 7. separate knee and ankle axes: the common axis turned about the tibia-marker line by the median angles the
    trial shows between it and the knee axis and the ankle axis (medial markers of the walk, else of the static
-   trial, else Plug-in-Gait's wand axes) — the subject's tibial torsion, which one common axis cannot hold; the
-   knee and ankle centres sit on their own axes (an MRI's tibial torsion corrects the two turns,
-   :func:`mobilebody.mri.fusion.fuse`).  The reported hip centre is the identified, pelvis-fixed one;
-   the femur's long axis aims at its projection into the leg plane, so the knee stays revolute;
+   trial; Plug-in-Gait's wand axes only on request) — the subject's tibial torsion, which one common axis cannot
+   hold.  Without medial markers the knee keeps the closure's twisted axis and the ankle the untwisted,
+   foot-derived one.  The knee and ankle centres sit on their own axes (an MRI's tibial torsion corrects the two
+   turns, :func:`mobilebody.mri.fusion.fuse`);
 8. the knee centre: eq. 28's estimate fused (Gaussian error interpolation) with the closed chain's — the point in
    the leg plane at the femur length from the hip centre and the tibia length from the ankle centre — since the
    lateral knee marker slides with knee flexion while the chain's error follows the pelvis-fixed hip centre;
-   likewise the ankle centre: eq. 28's fused with the one the heel and toe markers carry.
+   likewise the ankle centre: eq. 28's fused with the one the heel and toe markers carry;
+9. the femur aims at the 3-D hip centre, which measures one combination of the knee's ab/adduction and rotation;
+   a coupling prior splits it (:func:`knee_coupling`), so the knee keeps three measured rotations.
 
-Segment frames are then built in Plug-in-Gait's axis conventions (Y = the knee/ankle axis pointing left, Z
-proximal), so the outputs carry Vicon's names, sign conventions and bones, and compare one to one with PiG.
+Segment frames are then built in Plug-in-Gait's axis conventions (Y = the joint axis pointing left, Z proximal),
+so the outputs carry Vicon's names with Vicon's meaning: the TI bone and the ankle angles' proximal frame are the
+torsioned (ankle-axis) tibia, the knee-axis tibia goes out as TK; the foot is the heel → toe line with the ankle
+axis as its Y.
 """
 
 from __future__ import annotations
@@ -762,8 +766,9 @@ def _axis_turns(trial: Trial, static: Trial | None, p: PigParameters, side: str,
                                    d_ankle, side, twist)[0]
             source, where = "static medial markers", static
         if target is None and not wand_axes:
-            model[side + "axis_turns_note"] = "common knee/ankle axis: no medial markers in the walk or the static " \
-                                              "(Plug-in-Gait's wand axes only on request)"
+            model[side + "axis_turns_note"] = "no medial markers in the walk or the static: the knee on the hip " \
+                                              "closure's axis, the ankle on the foot's (Plug-in-Gait's wand axes " \
+                                              "only with --wand-axes)"
             return None
         if target is None:
             if "pig" not in cache:

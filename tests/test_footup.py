@@ -535,3 +535,26 @@ def test_knee_coupling_recovers_coupled_secondary_angles():
         split = clinical_to_rotation(np.column_stack([flexion, ab_adduction, rotation]), "Knee", side)
         back = np.einsum("tij,tkj->tik", tibia, split)[..., 2]
         assert np.degrees(np.max(np.arccos(np.clip(np.einsum("ti,ti->t", back, femur[..., 2]), -1, 1)))) < 0.05
+
+
+def test_device_carried_markers_fall_back_where_the_device_is_not_seen():
+    """The tibia device carries the lateral knee and ankle markers at their median place in its frame; frames
+    where one of its markers is missing keep the skin markers, so no frame loses its output."""
+    from dataclasses import replace
+
+    from mobilebody.kinematics.footup import device_carried
+
+    session = generate(2, strides=3)
+    walk = session.walk
+    markers = walk.markers.copy()
+    markers[50:60, walk.labels.index("LTIBM3")] = np.nan
+    gappy = replace(walk, markers=markers)
+    carried = device_carried(gappy, "L")
+    np.testing.assert_array_equal(carried["KNE"][50:60], walk.marker("LKNE")[50:60])
+    # elsewhere the carried marker is rigid in the device: its distance to TIBM1 is constant
+    distance = np.linalg.norm(carried["KNE"] - walk.marker("LTIBM1"), axis=1)
+    steady = np.r_[0:50, 60:walk.n_frames]
+    assert np.ptp(distance[steady]) < 1e-9 < np.ptp(np.linalg.norm(walk.marker("LKNE") - walk.marker("LTIBM1"),
+                                                                  axis=1))
+    result = footup(gappy, calibrate(session.static, PigParameters.from_subject(walk.subject)), static=session.static)
+    assert np.isfinite(result.angles["LKneeAngles"][50:60]).all()

@@ -152,7 +152,9 @@ def device_carried(trial: Trial, side: str, labels=("KNE", "ANK")) -> dict[str, 
     for label in labels:
         marker = trial.marker(side + label)
         local = np.einsum("tji,tj->ti", R, marker - t1)
-        out[label] = t1 + np.einsum("tij,j->ti", R, np.nanmedian(local, axis=0))
+        carried = t1 + np.einsum("tij,j->ti", R, np.nanmedian(local, axis=0))
+        # frames where the device is not seen keep the marker itself
+        out[label] = np.where(np.isfinite(carried).all(axis=1)[:, None], carried, marker)
     return out
 
 

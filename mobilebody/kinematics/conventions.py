@@ -14,7 +14,7 @@ from .frames import axes, cardan_yxz_between, rot_x, rot_y, rot_z, unit, unwrap_
 
 __all__ = ["SIDES", "MIRROR", "ANGLE_NAMES", "SEGMENT_POINT_NAMES", "ANGLE_SIGNS", "FOOT_BONE_ORIGIN",
            "vicon_angle", "clinical_to_rotation", "pelvis_frame", "model_markers", "sacrum_marker", "flat_heel",
-           "bone_points"]
+           "bone_points", "leg_angles", "leg_bones"]
 
 SIDES = ("L", "R")
 #: +1 for the left side, −1 for the right: mirrors lateral directions and the sign tables.
@@ -96,3 +96,32 @@ def bone_points(points: dict, prefix: str, origin: np.ndarray, R: np.ndarray, le
     points[prefix + "O"] = origin
     for end, k in zip("ALP", range(3)):
         points[prefix + end] = origin + R[..., k] * (length if length.ndim else float(length))
+
+
+def leg_angles(progression: np.ndarray, pelvis: np.ndarray, femur: np.ndarray, knee_tibia: np.ndarray,
+               ankle_tibia: np.ndarray, foot: np.ndarray, side: str) -> dict[str, np.ndarray]:
+    """Vicon's five angle outputs of one side (rad, (T, 3) each) from the segment frames: pelvis and foot
+    progression against the progression frame, hip, knee (femur to the knee-axis, untorsioned tibia), ankle (the
+    torsioned tibia to the foot; 90° offset, output order flexion / inversion / rotation)."""
+    return {side + "PelvisAngles": vicon_angle(progression, pelvis, ANGLE_SIGNS["Pelvis"][side]),
+            side + "HipAngles": vicon_angle(pelvis, femur, ANGLE_SIGNS["Hip"][side]),
+            side + "KneeAngles": vicon_angle(femur, knee_tibia, ANGLE_SIGNS["Knee"][side]),
+            side + "AnkleAngles": vicon_angle(ankle_tibia, foot, ANGLE_SIGNS["Ankle"][side], order=(0, 2, 1),
+                                              flexion_offset=np.pi / 2),
+            side + "FootProgressAngles": vicon_angle(progression, foot, ANGLE_SIGNS["FootProgress"][side],
+                                                     order=(0, 2, 1))}
+
+
+def leg_bones(points: dict, side: str, hip: np.ndarray, knee: np.ndarray, ankle: np.ndarray, femur: np.ndarray,
+              tibia: np.ndarray, foot: np.ndarray, heel: np.ndarray, toe: np.ndarray, knee_width: float,
+              marker_diameter: float) -> None:
+    """Vicon's bones of one leg with the lengths Nexus uses: FE from the knee centre to the hip centre, TI from
+    the ankle centre (knee–ankle distance less a fifth of the knee width), FO from the foot mesh's origin (the mean
+    heel–toe distance less a marker radius), TO a third of it ahead."""
+    bone_points(points, side + "FE", knee, femur, np.linalg.norm(hip - knee, axis=1)[:, None])
+    bone_points(points, side + "TI", ankle, tibia, np.linalg.norm(knee - ankle, axis=1)[:, None] - 0.2 * knee_width)
+    foot_length = float(np.nanmean(np.linalg.norm(heel - toe, axis=1))) - marker_diameter / 2
+    origin_local = foot_length * FOOT_BONE_ORIGIN * np.array([1.0, MIRROR[side], 1.0])
+    foot_origin = ankle + np.einsum("tij,j->ti", foot, origin_local)
+    bone_points(points, side + "FO", foot_origin, foot, foot_length)
+    bone_points(points, side + "TO", foot_origin - foot[..., 2] * (foot_length / 3.0), foot, foot_length / 3.0)

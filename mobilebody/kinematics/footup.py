@@ -54,12 +54,13 @@ from ..trial import Trial
 from .conventions import (
     ANGLE_NAMES,
     ANGLE_SIGNS,
-    FOOT_BONE_ORIGIN,
     MIRROR,
     SIDES,
     bone_points,
     clinical_to_rotation,
     flat_heel,
+    leg_angles,
+    leg_bones,
     model_markers,
     pelvis_frame,
     sacrum_marker,
@@ -389,14 +390,15 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         frames.update({f"{s} femur": femur, f"{s} tibia": torsioned, f"{s} tibia_untorsioned": tibia,
                        f"{s} foot": foot})
         centres.update({s + "HJC": leg["hip"], s + "KJC": leg["knee"], s + "AJC": leg["ankle"]})
-        angles[s + "PelvisAngles"] = vicon_angle(prog, R_pelvis, ANGLE_SIGNS["Pelvis"][s])
-        angles[s + "HipAngles"] = vicon_angle(R_pelvis, femur, ANGLE_SIGNS["Hip"][s])
-        angles[s + "KneeAngles"] = vicon_angle(femur, tibia, ANGLE_SIGNS["Knee"][s])
+        angles.update(leg_angles(prog, R_pelvis, femur, tibia, torsioned, foot, s))
         model[s + "knee_flexion_median_deg"] = float(np.degrees(np.nanmedian(angles[s + "KneeAngles"][:, 0])))
-        angles[s + "AnkleAngles"] = vicon_angle(torsioned, foot, ANGLE_SIGNS["Ankle"][s], order=(0, 2, 1),
-                                                flexion_offset=np.pi / 2)
-        angles[s + "FootProgressAngles"] = vicon_angle(prog, foot, ANGLE_SIGNS["FootProgress"][s], order=(0, 2, 1))
-        _leg_bones(points, fit, s, leg, (femur, tibia, torsioned, foot), leg["hip_plane"] if planar else leg["hip"])
+        leg_bones(points, s, leg["hip_plane"] if planar else leg["hip"], leg["knee"], leg["ankle"], femur, torsioned,
+                  foot, m[s + "HEE"], m[s + "TOE"], p.knee_width[i], p.marker_diameter)
+        # the knee-axis tibia under names of its own (Vicon's TI is the torsioned one)
+        tk = {}
+        bone_points(tk, s + KNEE_AXIS_TIBIA, leg["ankle"], tibia, np.linalg.norm(points[s + "TIP"] - points[s + "TIO"],
+                                                                                 axis=1)[:, None])
+        points.update(tk)
     hl, hr = (legs[s]["hip_plane"] if planar else legs[s]["hip"] for s in SIDES)
     bone_points(points, "PEL", 0.5 * (hl + hr), R_pelvis, np.linalg.norm(hl - hr, axis=1)[:, None])
     model["frame_residuals"] = {s: {"out_of_plane_m": legs[s]["out_of_plane"].tolist(),
@@ -581,20 +583,6 @@ def _segment_frames(fit: _LegFit, s: str, leg: dict, planar: bool, knee_coupled:
     m = fit.markers
     foot = long_axis_frame(m[s + "HEE"] - m[s + "TOE"], mirror * leg["ankle_axis"]) @ rot_y(foot_pitch)
     return femur, tibia, torsioned, foot
-
-
-def _leg_bones(points: dict, fit: _LegFit, s: str, leg: dict, frames, top: np.ndarray) -> None:
-    """Vicon's bone points of one leg (FE to ``top``, the hip centre; TI torsioned, TK knee-axis; FO, TO)."""
-    femur, tibia, torsioned, foot = frames
-    p, m, i = fit.parameters, fit.markers, SIDES.index(s)
-    bone_points(points, s + "FE", leg["knee"], femur, np.linalg.norm(top - leg["knee"], axis=1)[:, None])
-    tibia_bone = np.linalg.norm(leg["knee"] - leg["ankle"], axis=1)[:, None] - 0.2 * p.knee_width[i]
-    bone_points(points, s + "TI", leg["ankle"], torsioned, tibia_bone)
-    bone_points(points, s + KNEE_AXIS_TIBIA, leg["ankle"], tibia, tibia_bone)
-    foot_length = float(np.nanmean(np.linalg.norm(m[s + "HEE"] - m[s + "TOE"], axis=1))) - p.marker_diameter / 2
-    foot_origin = to_lab(foot, leg["ankle"], foot_length * FOOT_BONE_ORIGIN * np.array([1.0, MIRROR[s], 1.0]))
-    bone_points(points, s + "FO", foot_origin, foot, foot_length)
-    bone_points(points, s + "TO", foot_origin - foot[..., 2] * (foot_length / 3.0), foot, foot_length / 3.0)
 
 
 def static_foot_pitch(static: Trial, side: str, sole_delta: float) -> float:

@@ -29,18 +29,17 @@ from ..subject import Subject
 from ..trial import Trial
 from .conventions import (
     ANGLE_NAMES,
-    ANGLE_SIGNS,
-    FOOT_BONE_ORIGIN,
     MIRROR,
     SEGMENT_POINT_NAMES,
     SIDES,
     bone_points,
     clinical_to_rotation,
     flat_heel,
+    leg_angles,
+    leg_bones,
     model_markers,
     pelvis_frame,
     sacrum_marker,
-    vicon_angle,
 )
 from .frames import (
     axes,
@@ -371,21 +370,9 @@ def plug_in_gait(trial: Trial, parameters: PigParameters, *, static: bool = Fals
                        f"{side} tibia_untorsioned": leg["untorsioned"], f"{side} foot": foot,
                        f"{side} foot_uncorrected": uncorrected})
         centres.update({side + "HJC": leg["hjc"], side + "KJC": leg["kjc"], side + "AJC": leg["ajc"]})
-        angles[side + "PelvisAngles"] = vicon_angle(prog, R_pelvis, ANGLE_SIGNS["Pelvis"][side])
-        angles[side + "HipAngles"] = vicon_angle(R_pelvis, leg["femur"], ANGLE_SIGNS["Hip"][side])
-        angles[side + "KneeAngles"] = vicon_angle(leg["femur"], leg["untorsioned"], ANGLE_SIGNS["Knee"][side])
-        angles[side + "AnkleAngles"] = vicon_angle(leg["tibia"], foot, ANGLE_SIGNS["Ankle"][side], order=(0, 2, 1),
-                                              flexion_offset=np.pi / 2)
-        angles[side + "FootProgressAngles"] = vicon_angle(prog, foot, ANGLE_SIGNS["FootProgress"][side], order=(0, 2, 1))
-        femur_length = np.linalg.norm(leg["hjc"] - leg["kjc"], axis=1)[:, None]
-        tibia_length = np.linalg.norm(leg["kjc"] - leg["ajc"], axis=1)[:, None] - 0.2 * p.knee_width[i]
-        foot_length = float(np.nanmean(np.linalg.norm(m[side + "HEE"] - m[side + "TOE"], axis=1))) \
-            - p.marker_diameter / 2
-        bone_points(points, side + "FE", leg["kjc"], leg["femur"], femur_length)
-        bone_points(points, side + "TI", leg["ajc"], leg["tibia"], tibia_length)
-        foot_origin = to_lab(foot, leg["ajc"], foot_length * FOOT_BONE_ORIGIN * np.array([1.0, mirror, 1.0]))
-        bone_points(points, side + "FO", foot_origin, foot, foot_length)
-        bone_points(points, side + "TO", foot_origin - foot[..., 2] * (foot_length / 3.0), foot, foot_length / 3.0)
+        angles.update(leg_angles(prog, R_pelvis, leg["femur"], leg["untorsioned"], leg["tibia"], foot, side))
+        leg_bones(points, side, leg["hjc"], leg["kjc"], leg["ajc"], leg["femur"], leg["tibia"], foot, m[side + "HEE"],
+                  m[side + "TOE"], p.knee_width[i], p.marker_diameter)
     ordered = {name: angles[name] for name in ANGLE_NAMES}
     return PigResult(ordered, points, centres, frames, R_prog, p, trial.source)
 

@@ -332,7 +332,7 @@ mm = mri_model(lm, session.static, params, "R", PHANTOM_ORIENTATION)
 pig = plug_in_gait(session.walk, params)
 plain = footup(session.walk, params, static=session.static)
 fused = footup_with_mri(session.walk, params, mm, static=session.static)
-fusion = fused.model["mri_fusion"]["per_side"]["R"]
+fusion = fused.model.mri_fusion["per_side"]["R"]
 
 reg = mm.registration
 print(f"registration: inter-ASIS virtual {reg['virtual_inter_asis_m'] * 1000:.1f} mm vs static "
@@ -342,9 +342,9 @@ print(f"MRI weight in the fused right hip centre: {fusion['hip_centre']['mri_wei
 
 true_hip = session.subject.hip_centre[1]          # right hip centre in the pelvis frame, m
 hips = {"Plug-in-Gait (Davis)": (hip_joint_centre_local(params, "R"), np.nan),
-        "MobileBody CTT": (plain.model["RHJC_pelvis"], fusion["hip_centre"]["motion_sd_m"]),
+        "MobileBody CTT": (plain.model.legs["R"].hip.pelvis, fusion["hip_centre"]["motion_sd_m"]),
         "MRI, registered": (mm.hip_centre["R"], mm.hip_centre_sd["R"]),
-        "MobileBody + MRI (fused)": (fused.model["RHJC_pelvis"], fusion["hip_centre"]["sd_m"])}
+        "MobileBody + MRI (fused)": (fused.model.legs["R"].hip.pelvis, fusion["hip_centre"]["sd_m"])}
 hip_errors = {}
 print(f"{'right hip centre':26} {'ΔX':>7} {'ΔY':>7} {'ΔZ':>7} {'|Δ|':>7} {'σ':>6}   (mm, pelvis frame)")
 for name, (centre, sd) in hips.items():
@@ -518,11 +518,11 @@ from mobilebody.mri.landmarks import orientation_matrix
 from mobilebody.validation.mri_study import axis_turn_errors
 
 M = orientation_matrix(PHANTOM_ORIENTATION)
-d_knee, d_ankle = plain.model["d_knee"]["R"], plain.model["d_ankle"]["R"]
+d_knee, d_ankle = plain.model.legs["R"].d_knee, plain.model.legs["R"].d_ankle
 true_torsion = tibial_torsion(M @ truth["RKJC"], M @ truth["knee_axis"], M @ truth["RAJC"], M @ truth["ankle_axis"],
                               d_knee, d_ankle)
 for name, result in (("extended scan", fused), ("with the flexed scan", coupled)):
-    t = result.model["mri_fusion"]["per_side"]["R"]["axis_turns"]
+    t = result.model.mri_fusion["per_side"]["R"]["axis_turns"]
     print(f"{name}: MRI torsion {t['mri_torsion_deg']:+.2f}° (truth at the scan {np.degrees(true_torsion):+.2f}°), "
           f"σ {t['mri_torsion_sd_deg']:.2f}°, carried to the walk's median knee flexion "
           f"({t['walk_knee_flexion_deg']:.0f}° against {t['scan_knee_flexion_deg']:.0f}° in the scanner) by "

@@ -268,7 +268,8 @@ def test_real_walks_knee_flexion_without_wand_axes(real_walks):
             case.motion, case.parameters)))
         fu = footup(case.motion, case.parameters, static=case.static)
         for side in "LR":
-            assert "Plug-in-Gait wands" not in fu.model.get(side + "axis_turn_sources", [])
+            turns = fu.model.legs[side].axis_turns
+            assert turns is None or "Plug-in-Gait wands" not in turns.sources
             ours = fu.angles[side + "KneeAngles"]
             for reference, out in ((pig, raw), (pig_corrected, corrected)):
                 theirs = reference.angles[side + "KneeAngles"]
@@ -346,13 +347,13 @@ def test_separate_axes_sources_and_fallback():
                                    (without(session.walk, ("KNM", "MMA")), session.static, "static medial markers"),
                                    (without(session.walk, ("KNM", "MMA")), None, "Plug-in-Gait wands")):
         result = footup(walk, p, static=static, wand_axes=expected == "Plug-in-Gait wands")
-        assert result.model["Laxis_turn_sources"] == [expected, expected]
+        assert result.model.legs["L"].axis_turns.sources == (expected, expected)
     # by default no axis comes from the wands: the knee keeps the closure's axis, the ankle the foot's
     default = footup(without(session.walk, ("KNM", "MMA")), p)
-    assert "Laxis_turn_sources" not in default.model and "wand" in default.model["Laxis_turns_note"]
+    assert default.model.legs["L"].axis_turns is None and "wand" in default.model.legs["L"].axis_note
     bare = without(session.walk, ("KNM", "MMA", "TIB"))
     result = footup(bare, p, wand_axes=True)
-    assert "Laxis_turns_deg" not in result.model and "TIB" in result.model["Laxis_turns_note"]
+    assert result.model.legs["L"].axis_turns is None and "TIB" in result.model.legs["L"].axis_note
     common = footup(bare, p, separate_axes=False)
     np.testing.assert_allclose(result.angles["LKneeAngles"], common.angles["LKneeAngles"], equal_nan=True)
 
@@ -420,11 +421,12 @@ def test_knee_axis_turn_that_breaks_the_closure_is_rejected():
         + (1 - np.cos(turn)) * along
     swung = replace(walk, markers=markers)
     plain, wrong = footup(walk, p, static=session.static), footup(swung, p, static=session.static)
-    assert "Raxis_turns_note" not in plain.model and abs(plain.model["Raxis_turns_deg"][0]) > 0.5
-    assert "rejected" in wrong.model["Raxis_turns_note"], wrong.model
-    assert wrong.model["Raxis_turns_deg"][0] == 0.0
-    assert wrong.model["Raxis_turns_sd_deg"][0] > plain.model["Raxis_turns_sd_deg"][0]     # trusted less in fusion
-    assert wrong.model["Rclosure_out_of_plane_rms_m"] < 0.03
+    plain_leg, wrong_leg = plain.model.legs["R"], wrong.model.legs["R"]
+    assert not plain_leg.axis_note and abs(np.degrees(plain_leg.axis_turns.knee)) > 0.5
+    assert "rejected" in wrong_leg.axis_note, wrong_leg
+    assert wrong_leg.axis_turns.knee == 0.0
+    assert wrong_leg.axis_turns.sd[0] > plain_leg.axis_turns.sd[0]     # trusted less in fusion
+    assert wrong_leg.closure_out_of_plane_rms < 0.03
     # the left leg is untouched
     np.testing.assert_allclose(wrong.angles["LKneeAngles"], plain.angles["LKneeAngles"], equal_nan=True)
 
@@ -446,7 +448,7 @@ def test_stair_descent_flexion_within_3_degrees_of_crosstalk_corrected_plug_in_g
     wands = footup(case.motion, case.parameters, static=case.static, wand_axes=True)
     default = footup(case.motion, case.parameters, static=case.static)
     for i, side in enumerate("LR"):
-        assert "rejected" in wands.model[side + "axis_turns_note"]
+        assert "rejected" in wands.model.legs[side].axis_note
         assert np.degrees(np.ptp(raw.angles[side + "KneeAngles"][:, 1])) > 40
         assert abs(np.degrees(offsets[i])) > 40
         assert np.degrees(np.ptp(corrected.angles[side + "KneeAngles"][:, 1])) < 15

@@ -215,18 +215,18 @@ def test_registration_and_fusion_beat_the_centre_transformation(phantom_case):
     assert model.femur_length["R"][0] == pytest.approx(session.subject.femur_length[1], abs=0.002)
     plain = footup(session.walk, parameters, static=session.static)
     fused = footup_with_mri(session.walk, parameters, model, static=session.static)
-    error_plain = np.linalg.norm(np.asarray(plain.model["RHJC_pelvis"]) - true_hip)
-    error_fused = np.linalg.norm(np.asarray(fused.model["RHJC_pelvis"]) - true_hip)
+    error_plain = np.linalg.norm(plain.model.legs["R"].hip.pelvis - true_hip)
+    error_fused = np.linalg.norm(fused.model.legs["R"].hip.pelvis - true_hip)
     assert error_fused < 0.005 and error_fused < 0.5 * error_plain
-    entry = fused.model["mri_fusion"]["per_side"]["R"]["hip_centre"]
+    entry = fused.model.mri_fusion["per_side"]["R"]["hip_centre"]
     assert 0.5 < entry["mri_weight"] < 1.0                  # the MRI is the more certain source here
     for name in ("femur_length", "tibia_length"):
-        assert fused.model[f"R{name}_m"] == pytest.approx(
-            fused.model["mri_fusion"]["per_side"]["R"][name]["fused_m"], abs=1e-6)
+        assert getattr(fused.model.legs["R"], name) == pytest.approx(
+            fused.model.mri_fusion["per_side"]["R"][name]["fused_m"], abs=1e-6)
     # the MRI shank length (knee condyle centre to ankle cylinder centre) and the fused one lie nearer the truth
     # than the motion's median knee-ankle distance, which the knee marker's sliding shortens
     true_tibia = session.subject.tibia_length[1]
-    tibia = fused.model["mri_fusion"]["per_side"]["R"]["tibia_length"]
+    tibia = fused.model.mri_fusion["per_side"]["R"]["tibia_length"]
     assert abs(tibia["mri_m"] - true_tibia) < 0.003
     assert abs(tibia["fused_m"] - true_tibia) < abs(tibia["motion_m"] - true_tibia)
 
@@ -247,7 +247,7 @@ def test_tibial_torsion_fusion_brings_the_axes_nearer_the_truth(phantom_case, fl
     session, phantom, segmentation, landmarks, parameters = phantom_case
     model = mri_model(landmarks, session.static, parameters, "R", PHANTOM_ORIENTATION)
     plain = footup(session.walk, parameters, static=session.static)
-    d_knee, d_ankle = plain.model["d_knee"]["R"], plain.model["d_ankle"]["R"]
+    d_knee, d_ankle = plain.model.legs["R"].d_knee, plain.model.legs["R"].d_ankle
     M, truth = orientation_matrix(PHANTOM_ORIENTATION), phantom.landmarks
     true_torsion = tibial_torsion(M @ truth["RKJC"], M @ truth["knee_axis"], M @ truth["RAJC"],
                                   M @ truth["ankle_axis"], d_knee, d_ankle)
@@ -262,8 +262,8 @@ def test_tibial_torsion_fusion_brings_the_axes_nearer_the_truth(phantom_case, fl
     errors, tibia = [], []
     for mri in (model, replace(model, knee_coupling={"R": coupling})):
         fused = footup_with_mri(session.walk, parameters, mri, static=session.static, plain=plain)
-        turns = fused.model["mri_fusion"]["per_side"]["R"]["axis_turns"]
-        np.testing.assert_allclose(fused.model["Raxis_turn_offsets_deg"],
+        turns = fused.model.mri_fusion["per_side"]["R"]["axis_turns"]
+        np.testing.assert_allclose(np.degrees(fused.model.legs["R"].axis_turns.offsets),
                                    np.subtract(turns["fused_deg"], turns["motion_deg"]), atol=1e-9)
         errors.append(np.hypot(*axis_turn_errors(fused, session)))
         tibia.append(np.sqrt(np.mean(rotation_angle(fused.frames["R tibia_untorsioned"], session.truth["R_tibia_R"])
@@ -524,7 +524,7 @@ def test_knee_coupling_from_an_extended_and_a_flexed_scan(phantom_case, flexed_c
     # against the revolute knee (secondary angles 0) and against the femur aimed at the 3-D hip centre
     assert np.all(error["coupled"][1:] < 0.6 * error["revolute"][1:]), error
     assert np.all(error["coupled"][1:] < 0.8 * error["fused"][1:]), error
-    assert coupled.model["mri_fusion"]["knee_coupling"]["R"]["slope_deg_per_deg"] == pytest.approx(
+    assert coupled.model.mri_fusion["knee_coupling"]["R"]["slope_deg_per_deg"] == pytest.approx(
         coupling.slope.tolist())
     # two scans of one pose carry no coupling
     with pytest.raises(MobileBodyError, match="at least 15 deg"):

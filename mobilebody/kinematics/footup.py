@@ -112,6 +112,144 @@ REQUIRED = ("LASI", "RASI", "LTHI", "LKNE", "LANK", "LHEE", "LTOE", "RTHI", "RKN
 
 
 @dataclass(frozen=True)
+class HipCentre:
+    """One leg's hip centre in the pelvis frame (m), its σ per pelvis axis (m; None where no fit gives one) and
+    where it came from; the centre transformation's own point in the paper's femur frame, the scatter of its path
+    (m) and its χ² against the prior, when it ran."""
+
+    pelvis: np.ndarray
+    source: str
+    sd: np.ndarray | None = None
+    femur: np.ndarray | None = None
+    scatter: float | None = None
+    consistency_chi2: float | None = None
+
+
+@dataclass(frozen=True)
+class AxisTurns:
+    """Turns (rad) about the tibia-marker line from the common axis to the knee and the ankle axis, with their
+    sources, σ (rad) and any offsets fused in from an MRI (rad)."""
+
+    knee: float
+    ankle: float
+    sources: tuple[str, ...] = ()
+    sd: tuple[float, ...] = ()
+    offsets: tuple[float, float] | None = None
+
+
+@dataclass(frozen=True)
+class LegModel:
+    """What the MobileBody model identified on one leg, and its diagnostics (SI units, angles in rad)."""
+
+    d_knee: float
+    d_ankle: float
+    axis_twist: float
+    hip: HipCentre
+    femur_length: float
+    tibia_length: float
+    tibia_length_rms: float
+    closure_passes: int
+    closure_out_of_plane_rms: float
+    closure_length_rms: float
+    axis_turns: AxisTurns | None
+    axis_note: str
+    knee_coupling: np.ndarray | None
+    knee_coupling_sd: np.ndarray | None
+    knee_centre_sd: tuple[float, float] | None
+    knee_flexion_median: float
+    foot_pitch: float
+    device_carried: bool
+    out_of_plane: np.ndarray
+    femur_length_error: np.ndarray
+
+
+@dataclass(frozen=True)
+class MobileBodyModel:
+    """The identified model of both legs; :meth:`as_json` is ``model.json`` (millimetre-free: metres, degrees
+    where the key says so).  ``mri_fusion``: the MRI fusion's sources and weights, when one was fused in."""
+
+    hjc_method: str
+    legs: dict
+    mri_fusion: dict | None = None
+
+    @classmethod
+    def from_record(cls, record: dict) -> MobileBodyModel:
+        """From the record the fit's stages keep (the keys of ``model.json``)."""
+        def deg(values):
+            return None if values is None else tuple(float(np.radians(v)) for v in values)
+
+        legs = {}
+        for s in SIDES:
+            def get(key, default=None, s=s):
+                return record.get(s + key, default)
+
+            hip = HipCentre(np.asarray(get("HJC_pelvis"), dtype=float), get("HJC_source", ""),
+                            None if get("HJC_sd_m") is None else np.asarray(get("HJC_sd_m"), dtype=float),
+                            None if get("HJC_femur") is None else np.asarray(get("HJC_femur"), dtype=float),
+                            get("HJC_scatter_m"), get("HJC_consistency_chi2"))
+            turns = None
+            if get("axis_turns_deg") is not None:
+                offsets = deg(get("axis_turn_offsets_deg"))
+                turns = AxisTurns(*deg(get("axis_turns_deg")), tuple(get("axis_turn_sources", ())),
+                                  deg(get("axis_turns_sd_deg", ())), offsets)
+            coupling, knee_sd = get("knee_coupling"), get("knee_centre_sd_m")
+            residuals = record["frame_residuals"][s]
+            legs[s] = LegModel(
+                record["d_knee"][s], record["d_ankle"][s], float(np.radians(get("axis_offsets")["axis_twist_deg"])),
+                hip, get("femur_length_m"), get("tibia_length_m"), get("tibia_length_rms_m"), get("closure_passes"),
+                get("closure_out_of_plane_rms_m"), get("closure_length_rms_m"), turns, get("axis_turns_note", ""),
+                None if coupling is None else np.asarray(coupling["coefficients"]),
+                None if coupling is None else np.asarray(coupling["sd"]),
+                None if knee_sd is None else (knee_sd["marker"], knee_sd["chain_median"]),
+                float(np.radians(get("knee_flexion_median_deg"))), record["foot_pitch_rad"][s],
+                s in record["device_carried_sides"], np.asarray(residuals["out_of_plane_m"]),
+                np.asarray(residuals["femur_length_error_m"]))
+        return cls(record["hjc_method"], legs, record.get("mri_fusion"))
+
+    def as_json(self) -> dict:
+        """``model.json``: per side ``L…``/``R…`` keys (hip centre and σ in the pelvis frame, lengths, closure
+        residuals, axis turns in degrees, the knee coupling's coefficients), the frame-by-frame residuals."""
+        def listed(values):
+            return None if values is None else np.asarray(values, dtype=float).tolist()
+
+        out = {"d_knee": {s: leg.d_knee for s, leg in self.legs.items()},
+               "d_ankle": {s: leg.d_ankle for s, leg in self.legs.items()}, "hjc_method": self.hjc_method,
+               "device_carried_sides": [s for s, leg in self.legs.items() if leg.device_carried],
+               "foot_pitch_rad": {s: leg.foot_pitch for s, leg in self.legs.items()}}
+        for s, leg in self.legs.items():
+            entry = {"closure_passes": leg.closure_passes,
+                     "axis_offsets": {"d_knee_m": leg.d_knee, "d_ankle_m": leg.d_ankle,
+                                      "axis_twist_deg": float(np.degrees(leg.axis_twist))},
+                     "HJC_pelvis": listed(leg.hip.pelvis), "HJC_source": leg.hip.source, "HJC_sd_m": listed(leg.hip.sd),
+                     "HJC_femur": listed(leg.hip.femur), "HJC_scatter_m": leg.hip.scatter,
+                     "HJC_consistency_chi2": leg.hip.consistency_chi2, "femur_length_m": leg.femur_length,
+                     "tibia_length_m": leg.tibia_length, "tibia_length_rms_m": leg.tibia_length_rms,
+                     "closure_out_of_plane_rms_m": leg.closure_out_of_plane_rms,
+                     "closure_length_rms_m": leg.closure_length_rms,
+                     "knee_flexion_median_deg": float(np.degrees(leg.knee_flexion_median))}
+            if leg.axis_turns is not None:
+                t = leg.axis_turns
+                entry.update({"axis_turns_deg": [float(np.degrees(t.knee)), float(np.degrees(t.ankle))],
+                              "axis_turn_sources": list(t.sources),
+                              "axis_turns_sd_deg": [float(np.degrees(v)) for v in t.sd]})
+                if t.offsets is not None:
+                    entry["axis_turn_offsets_deg"] = [float(np.degrees(v)) for v in t.offsets]
+            if leg.axis_note:
+                entry["axis_turns_note"] = leg.axis_note
+            if leg.knee_coupling is not None:
+                entry["knee_coupling"] = {"coefficients": listed(leg.knee_coupling), "sd": listed(leg.knee_coupling_sd)}
+            if leg.knee_centre_sd is not None:
+                entry["knee_centre_sd_m"] = {"marker": leg.knee_centre_sd[0], "chain_median": leg.knee_centre_sd[1]}
+            out.update({s + key: value for key, value in entry.items() if value is not None})
+        out["frame_residuals"] = {s: {"out_of_plane_m": leg.out_of_plane.tolist(),
+                                      "femur_length_error_m": leg.femur_length_error.tolist()}
+                                  for s, leg in self.legs.items()}
+        if self.mri_fusion is not None:
+            out["mri_fusion"] = self.mri_fusion
+        return out
+
+
+@dataclass(frozen=True)
 class FootUpResult:
     """Outputs of :func:`footup` (same layout as :class:`~mobilebody.kinematics.pig.PigResult`, plus the model)."""
 
@@ -121,7 +259,7 @@ class FootUpResult:
     frames: dict
     progression: np.ndarray
     parameters: PigParameters
-    model: dict = field(default_factory=dict)
+    model: MobileBodyModel
     flags: dict = field(default_factory=dict)
     source: str = ""
     #: side + "KneeAxis" / "AnkleAxis" → (T, 3) unit vectors pointing laterally (lab): the model's joint axes
@@ -352,11 +490,12 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
     T = trial.n_frames
     d_knee = {s: (p.knee_width[i] + p.marker_diameter) / 2 for i, s in enumerate(SIDES)}
     d_ankle = {s: (p.ankle_width[i] + p.marker_diameter) / 2 for i, s in enumerate(SIDES)}
+    frozen_record = None if frozen is None else frozen.model.as_json()
     if frozen is not None:
-        d_knee, d_ankle = dict(frozen.model["d_knee"]), dict(frozen.model["d_ankle"])
-        hip_centres = {s: np.asarray(frozen.model[s + "HJC_pelvis"]) for s in SIDES}
-        femur_lengths = {s: frozen.model[s + "femur_length_m"] for s in SIDES}
-        tibia_lengths = {s: frozen.model[s + "tibia_length_m"] for s in SIDES}
+        d_knee, d_ankle = dict(frozen_record["d_knee"]), dict(frozen_record["d_ankle"])
+        hip_centres = {s: frozen.model.legs[s].hip.pelvis for s in SIDES}
+        femur_lengths = {s: frozen.model.legs[s].femur_length for s in SIDES}
+        tibia_lengths = {s: frozen.model.legs[s].tibia_length for s in SIDES}
         refine, axis_turn_offsets = False, None
     elif static is not None:
         for s in SIDES:
@@ -364,10 +503,11 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
                 if medial in static.labels and np.isfinite(static.marker(medial)).any():
                     target[s] = float(np.nanmean(np.linalg.norm(static.marker(lateral) - static.marker(medial),
                                                                 axis=1))) / 2
+    # the stages' record: model.json's keys, typed at the end (MobileBodyModel)
     model = {"d_knee": d_knee, "d_ankle": d_ankle, "hjc_method": hjc, "device_carried_sides": carried_by_device}
     flags = {}
     legs = {}
-    fit = _LegFit(trial, static, p, m, R_pelvis, origin, sacrum, d_knee, d_ankle, model, frozen, {})
+    fit = _LegFit(trial, static, p, m, R_pelvis, origin, sacrum, d_knee, d_ankle, model, frozen_record, {})
     for s in SIDES:
         axes_ = _leg_axes(fit, s, hjc, hip_centres, femur_lengths, refine, separate_axes, axis_turn_offsets,
                           wand_axes)
@@ -375,7 +515,7 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         flags[s + "_singular_frames"] = (np.flatnonzero(axes_["singular"]) + trial.first_frame).tolist()
         flags[s + "_frames_without_output"] = (np.flatnonzero(legs[s]["bad"]) + trial.first_frame).tolist()
     if frozen is not None:
-        foot_pitch = dict(frozen.model["foot_pitch_rad"])
+        foot_pitch = dict(frozen_record["foot_pitch_rad"])
     else:
         foot_pitch = {s: static_foot_pitch(static, s, p.sole_delta[i]) if static is not None and p.flat_foot[i]
                       else 0.0 for i, s in enumerate(SIDES)}
@@ -407,13 +547,15 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
     ordered = {name: angles[name] for name in ANGLE_NAMES}
     joint_axes = {s + name: legs[s][key] for s in SIDES
                   for name, key in (("KneeAxis", "u"), ("AnkleAxis", "ankle_axis"))}
-    return FootUpResult(ordered, points, centres, frames, R_prog, p, model, flags, trial.source, joint_axes)
+    return FootUpResult(ordered, points, centres, frames, R_prog, p, MobileBodyModel.from_record(model), flags,
+                        trial.source, joint_axes)
 
 
 @dataclass(frozen=True)
 class _LegFit:
     """What every stage of one leg's fit reads: the trial, the markers (device-carried where so), the pelvis, the
-    marker offsets, and the model's record (``model``) the stages write their identified values into."""
+    marker offsets, and the fit's record the stages write their identified values into (typed at the end as
+    :class:`MobileBodyModel`)."""
 
     trial: Trial
     static: Trial | None
@@ -424,8 +566,8 @@ class _LegFit:
     sacrum: np.ndarray
     d_knee: dict
     d_ankle: dict
-    model: dict
-    frozen: FootUpResult | None
+    record: dict                     #: the fit's record (model.json's keys), the stages write into it
+    frozen: dict | None              #: a frozen model's record (model.json's keys), or None
     cache: dict
 
     def valid(self, singular, knee):
@@ -437,11 +579,11 @@ def _leg_axes(fit: _LegFit, s: str, hjc, hip_centres, femur_lengths, refine, sep
               wand_axes) -> dict:
     """Steps 1–7 of the module docstring for one leg: the common axis, the hip centre and the closure (twist,
     femur length) identified alternately, then the separate knee and ankle axes."""
-    p, m, model, frozen, trial = fit.parameters, fit.markers, fit.model, fit.frozen, fit.trial
+    p, m, model, frozen, trial = fit.parameters, fit.markers, fit.record, fit.frozen, fit.trial
     d_knee, d_ankle, R_pelvis, origin = fit.d_knee, fit.d_ankle, fit.R_pelvis, fit.pelvis_origin
     leg_markers = tuple(m[s + n] for n in ("KNE", "ANK", "HEE", "TOE"))
     fixed_length = None if femur_lengths is None else femur_lengths.get(s)
-    twist = 0.0 if frozen is None else np.radians(frozen.model[s + "axis_offsets"]["axis_twist_deg"])
+    twist = 0.0 if frozen is None else np.radians(frozen[s + "axis_offsets"]["axis_twist_deg"])
     for closure_pass in range(CLOSURE_PASSES if refine else 1):
         u, knee, ankle, singular = knee_ankle_axis(*leg_markers, d_knee[s], d_ankle[s], s, twist)
         good = fit.valid(singular, knee)
@@ -465,8 +607,7 @@ def _leg_axes(fit: _LegFit, s: str, hjc, hip_centres, femur_lengths, refine, sep
     model[s + "axis_offsets"] = {"d_knee_m": float(d_knee[s]), "d_ankle_m": float(d_ankle[s]),
                                  "axis_twist_deg": float(np.degrees(twist))}
     if frozen is not None:
-        turns = tuple(np.radians(frozen.model[s + "axis_turns_deg"])) if s + "axis_turns_deg" in frozen.model \
-            else None
+        turns = tuple(np.radians(frozen[s + "axis_turns_deg"])) if s + "axis_turns_deg" in frozen else None
     else:
         turns = _axis_turns(trial, fit.static, p, s, u, d_knee[s], d_ankle[s], twist, fit.cache, model,
                             wand_axes) if separate_axes else None
@@ -508,7 +649,7 @@ def _leg_axes(fit: _LegFit, s: str, hjc, hip_centres, femur_lengths, refine, sep
 def _leg_centres(fit: _LegFit, s: str, leg: dict, tibia_lengths, fuse_knee: bool, fuse_ankle: bool) -> dict:
     """Step 8: the knee centre fused with the closed chain's, the ankle centre with the foot's; the closure's
     residuals and the leg's identified lengths into the model."""
-    m, model, frozen = fit.markers, fit.model, fit.frozen
+    m, model, frozen = fit.markers, fit.record, fit.frozen
     u, knee, ankle, ankle_axis, hip, L_f = (leg[k] for k in ("u", "knee", "ankle", "ankle_axis", "hip",
                                                               "femur_length"))
     if fuse_ankle:
@@ -527,7 +668,7 @@ def _leg_centres(fit: _LegFit, s: str, leg: dict, tibia_lengths, fuse_knee: bool
     model[s + "tibia_length_rms_m"] = float(np.sqrt(np.nanmean((shank - tibia_length)[~bad] ** 2)))
     model[s + "closure_out_of_plane_rms_m"] = float(np.sqrt(np.nanmean(off[~bad] ** 2)))
     model[s + "closure_length_rms_m"] = float(np.sqrt(np.nanmean(length_error[~bad] ** 2))) if frozen is None \
-        else frozen.model[s + "closure_length_rms_m"]
+        else frozen[s + "closure_length_rms_m"]
     if fuse_knee:
         # a chain that does not close (the length residual) is trusted less, and so is its knee near full
         # extension, where a length mismatch moves it far off the hip–ankle line
@@ -560,10 +701,10 @@ def _segment_frames(fit: _LegFit, s: str, leg: dict, planar: bool, knee_coupled:
         femur = axes(np.cross(femur_y, femur_z), femur_y, femur_z)
     if knee_coupled and not planar and (knee_secondary is None or s not in knee_secondary):
         flexion = vicon_angle(femur, tibia, ANGLE_SIGNS["Knee"][s])[:, 0]
-        given = None if fit.frozen is None else fit.frozen.model.get(s + "knee_coupling")
+        given = None if fit.frozen is None else fit.frozen.get(s + "knee_coupling")
         ab_adduction, rotation, coefficients, coefficient_sd = knee_coupling(
             tibia, femur_z, flexion, s, None if given is None else np.asarray(given["coefficients"]))
-        fit.model[s + "knee_coupling"] = {"coefficients": coefficients.tolist(), "sd": coefficient_sd.tolist()}
+        fit.record[s + "knee_coupling"] = {"coefficients": coefficients.tolist(), "sd": coefficient_sd.tolist()}
         knee = clinical_to_rotation(np.column_stack([flexion, ab_adduction, rotation]), "Knee", s)
         # the femur's long axis stays on the hip; its spin about it is the one those angles give
         femur = long_axis_frame(femur_z, np.einsum("tij,tkj->tik", tibia, knee)[..., 1])

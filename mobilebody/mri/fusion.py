@@ -25,14 +25,19 @@ tibia-marker line: the markers give both turns, the MRI their difference (:func:
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputFileError, MobileBodyError
 from ..kinematics.conventions import SIDES, pelvis_frame, sacrum_marker
-from ..kinematics.footup import femur_axis_turn, footup, gaussian_fusion
+from ..kinematics.footup import (
+    MobileBodyModel,
+    femur_axis_turn,
+    footup,
+    gaussian_fusion,
+)
 from ..kinematics.frames import angle_about, unit
 from ..kinematics.pig import PigParameters
 from ..trial import Trial
@@ -168,16 +173,17 @@ def fuse_axis_turns(turns, turns_sd, torsion: float, torsion_sd: float):
     return fused, sd
 
 
-def fuse(mri: MriModel, motion_model: dict) -> dict:
+def fuse(mri: MriModel, motion_model: MobileBodyModel) -> dict:
     """Fused hip centres (pelvis frame), femur and tibia lengths, knee and ankle axis turns from the MRI model and
-    a plain MobileBody fit's ``model`` dict (:class:`~mobilebody.kinematics.footup.FootUpResult.model`); returns
+    a plain MobileBody fit's identified model (:class:`~mobilebody.kinematics.footup.MobileBodyModel`); returns
     per side the fused values, the two sources and their weights."""
     out = {}
     for s in SIDES:
         entry = {}
-        if s in mri.hip_centre and s + "HJC_pelvis" in motion_model:
-            x_c = np.asarray(motion_model[s + "HJC_pelvis"], dtype=float)
-            sd_c = float(motion_model.get(s + "HJC_scatter_m", 0.02))
+        leg = motion_model.legs.get(s)
+        if s in mri.hip_centre and leg is not None:
+            x_c = np.asarray(leg.hip.pelvis, dtype=float)
+            sd_c = float(leg.hip.scatter if leg.hip.scatter is not None else 0.02)
             x, sd = gaussian_fusion(mri.hip_centre[s], mri.hip_centre_sd[s], x_c, sd_c)
             w_mri = sd_c ** 2 / (sd_c ** 2 + mri.hip_centre_sd[s] ** 2)
             entry["hip_centre"] = {"fused_m": x.tolist(), "sd_m": float(sd), "mri_m": mri.hip_centre[s].tolist(),
@@ -185,12 +191,12 @@ def fuse(mri: MriModel, motion_model: dict) -> dict:
                                    "mri_weight": float(w_mri)}
         # a length's motion-capture σ is its fluctuation over the trial: the closure's for the femur, the
         # knee–ankle distance's for the tibia
-        for name, lengths, scatter in (("femur_length", mri.femur_length, "closure_length_rms_m"),
-                                       ("tibia_length", mri.shank_length, "tibia_length_rms_m")):
-            if s in lengths and s + name + "_m" in motion_model:
+        for name, lengths in (("femur_length", mri.femur_length), ("tibia_length", mri.shank_length)):
+            if s in lengths and leg is not None:
                 L_m, sd_m = lengths[s]
-                L_c = float(motion_model[s + name + "_m"])
-                sd_c = max(float(motion_model.get(s + scatter, 0.01)), 1e-3)
+                L_c, scatter = (leg.femur_length, leg.closure_length_rms) if name == "femur_length" else \
+                    (leg.tibia_length, leg.tibia_length_rms)
+                sd_c = max(float(scatter), 1e-3)
                 L, sd = gaussian_fusion(L_m, sd_m, L_c, sd_c)
                 entry[name] = {"fused_m": float(L), "sd_m": float(sd), "mri_m": L_m, "mri_sd_m": sd_m,
                                "motion_m": L_c, "motion_sd_m": sd_c}
@@ -202,19 +208,20 @@ def fuse(mri: MriModel, motion_model: dict) -> dict:
     return out
 
 
-def _fused_turns(mri: MriModel, motion_model: dict, side: str) -> dict | None:
+def _fused_turns(mri: MriModel, motion_model: MobileBodyModel, side: str) -> dict | None:
     """The knee and ankle axis turns of side ``side`` fused with the MRI's tibial torsion (degrees in the
     record).  The MRI measures the torsion at the scan's knee flexion, the markers' median at the walk's median
     one; a flexed-knee scan's coupling carries it over, else the screw-home rotation over the flexion difference
     (:data:`SCREW_HOME_SLOPE`) widens its σ."""
     axes_ = mri.shank_axes.get(side)
-    if axes_ is None or side + "axis_turns_deg" not in motion_model:
+    leg = motion_model.legs.get(side)
+    if axes_ is None or leg is None or leg.axis_turns is None:
         return None
-    turns = np.radians(motion_model[side + "axis_turns_deg"])
-    turns_sd = np.radians(motion_model[side + "axis_turns_sd_deg"])
+    turns = np.array([leg.axis_turns.knee, leg.axis_turns.ankle])
+    turns_sd = np.asarray(leg.axis_turns.sd, dtype=float)
     torsion = tibial_torsion(axes_["knee_centre"], axes_["knee_axis"], axes_["ankle_centre"], axes_["ankle_axis"],
-                             motion_model["d_knee"][side], motion_model["d_ankle"][side])
-    walk_flexion = np.radians(motion_model.get(side + "knee_flexion_median_deg", 0.0))
+                             leg.d_knee, leg.d_ankle)
+    walk_flexion = leg.knee_flexion_median
     coupling = mri.knee_coupling.get(side)
     scan_flexion = coupling.extended[0] if coupling is not None else axes_["scan_knee_flexion"]
     torsion_sd, change = axes_["sd"], 0.0
@@ -238,7 +245,7 @@ def footup_with_mri(trial: Trial, parameters: PigParameters, mri: MriModel, *, s
     knee and ankle axis turns fixed in a second fit (the lengths also place the knee by the closed chain,
     :func:`~mobilebody.kinematics.footup.chain_knee_centre`); with a flexed-knee scan (``mri.knee_coupling``)
     the femur follows the knee's coupled ab/adduction and rotation.  Returns the second fit with
-    ``model["mri_fusion"]`` holding the sources and weights.  ``plain``: the plain fit, when already computed
+    ``model.mri_fusion`` holding the sources and weights.  ``plain``: the plain fit, when already computed
     with the same options."""
     if plain is None:
         plain = footup(trial, parameters, static=static, **options)
@@ -251,9 +258,9 @@ def footup_with_mri(trial: Trial, parameters: PigParameters, mri: MriModel, *, s
     result = footup(trial, parameters, static=static, hip_centres=hips, femur_lengths=lengths["femur_length"],
                     tibia_lengths=lengths["tibia_length"], knee_secondary=mri.knee_coupling or None,
                     axis_turn_offsets=offsets or None, **options)
-    result.model["mri_fusion"] = {"per_side": fused, "registration": mri.registration,
-                                  "knee_coupling": {s: c.as_dict() for s, c in mri.knee_coupling.items()}}
-    return result
+    fusion = {"per_side": fused, "registration": mri.registration,
+              "knee_coupling": {s: c.as_dict() for s, c in mri.knee_coupling.items()}}
+    return replace(result, model=replace(result.model, mri_fusion=fusion))
 
 
 def landmarks_to_json(landmarks: dict[str, BoneLandmarks], source: str, orientation: str) -> dict:

@@ -54,9 +54,10 @@ def write_kinematics(out_dir: str | Path, session_motion, run: KinematicsRun,
                 table[f"{name}_{axis}"] = values[:, k] * scale
         write_csv(out_dir / "kinetics.csv", table, precision=8)
     model = getattr(result, "model", None)
-    if model:
+    if model is not None:
         document = {"model": "mobilebody", "source": str(source), "first_frame": int(trial.first_frame),
-                    "units": "m, deg for axis_twist_deg", **model, "flags": getattr(result, "flags", {})}
+                    "units": "m, rad; deg where a key says so", **model.as_json(),
+                    "flags": getattr(result, "flags", {})}
         with atomic_output(out_dir / "model.json") as temporary:
             temporary.write_text(json.dumps(document, indent=1, default=float) + "\n")
     return c3d_path, csv_path

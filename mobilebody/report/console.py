@@ -7,10 +7,11 @@ import numpy as np
 __all__ = ["kinematics_lines", "mri_fusion_lines"]
 
 
-def mri_fusion_lines(model: dict) -> list[str]:
-    """The MRI fusion's weights, axis turns and knee coupling of a MobileBody result's ``model``."""
+def mri_fusion_lines(model) -> list[str]:
+    """The MRI fusion's weights, axis turns and knee coupling of a MobileBody result's ``model``
+    (:class:`~mobilebody.kinematics.footup.MobileBodyModel`; None for Plug-in-Gait)."""
     lines = []
-    fusion = model.get("mri_fusion")
+    fusion = None if model is None else model.mri_fusion
     if not fusion:
         return lines
     for side, entry in fusion["per_side"].items():
@@ -42,16 +43,15 @@ def mri_fusion_lines(model: dict) -> list[str]:
 def kinematics_lines(result, motion_name: str) -> list[str]:
     """The summary of a :class:`~mobilebody.pipeline.PipelineResult` that ``mobilebody kinematics`` prints."""
     run = result.kinematics
-    model = getattr(run.result, "model", {})
+    model = getattr(run.result, "model", None)
     lines = mri_fusion_lines(model)
-    for side in "LR":
-        if side + "HJC_source" in model:
-            sd = model.get(side + "HJC_sd_m")
-            spread = "" if sd is None or not np.all(np.isfinite(sd)) else \
-                " (σ " + " / ".join(f"{1000 * v:.1f}" for v in sd) + " mm, pelvis x/y/z)"
-            lines.append(f"{side} hip centre: {model[side + 'HJC_source']}{spread}")
-        if side + "axis_turns_note" in model:
-            lines.append(f"{side} knee/ankle axes: {model[side + 'axis_turns_note']}")
+    for side, leg in ({} if model is None else model.legs).items():
+        sd = leg.hip.sd
+        spread = "" if sd is None or not np.all(np.isfinite(sd)) else \
+            " (σ " + " / ".join(f"{1000 * v:.1f}" for v in sd) + " mm, pelvis x/y/z)"
+        lines.append(f"{side} hip centre: {leg.hip.source}{spread}")
+        if leg.axis_note:
+            lines.append(f"{side} knee/ankle axes: {leg.axis_note}")
     if result.kinetics is not None:
         lines += list(result.kinetics.kinetics.assignment)
     p = run.result.parameters

@@ -150,12 +150,12 @@ def mri_fusion_study(data: Path, progress: Callable[[str], None]):
         true_hip = session.subject.hip_centre[1]
         hip_local["Davis (Plug-in-Gait)"].append(1000 * np.linalg.norm(hip_joint_centre_local(parameters, "R")
                                                                        - true_hip))
-        hip_local["CTT (MobileBody)"].append(1000 * np.linalg.norm(np.asarray(outputs["MobileBody"].model[
-            "RHJC_pelvis"]) - true_hip))
+        hip_local["CTT (MobileBody)"].append(1000 * np.linalg.norm(outputs["MobileBody"].model.legs["R"].hip.pelvis
+                                                                   - true_hip))
         hip_local["MRI registered"].append(1000 * np.linalg.norm(model.hip_centre["R"] - true_hip))
-        hip_local["fused (MobileBody + MRI)"].append(1000 * np.linalg.norm(np.asarray(
-            outputs["MobileBody + MRI"].model["RHJC_pelvis"]) - true_hip))
-        weights.append(outputs["MobileBody + MRI"].model["mri_fusion"]["per_side"]["R"]["hip_centre"]["mri_weight"])
+        hip_local["fused (MobileBody + MRI)"].append(1000 * np.linalg.norm(
+            outputs["MobileBody + MRI"].model.legs["R"].hip.pelvis - true_hip))
+        weights.append(outputs["MobileBody + MRI"].model.mri_fusion["per_side"]["R"]["hip_centre"]["mri_weight"])
         for name in turn_errors:
             turn_errors[name].append(axis_turn_errors(outputs[name], session))
         for name, out in outputs.items():

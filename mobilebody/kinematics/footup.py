@@ -44,7 +44,7 @@ axis as its Y.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -68,8 +68,9 @@ from .conventions import (
 )
 from .frames import angle_about, axes, long_axis_frame, rot_y, rot_z, to_lab, unit
 from .pig import PigParameters, hip_joint_centre_local, plug_in_gait, progression_frame
+from .result import KinematicResult
 
-__all__ = ["FootUpResult", "footup", "device_frame", "device_carried", "centre_transformation", "symmetric_centre",
+__all__ = ["MobileBodyModel", "LegModel", "HipCentre", "AxisTurns", "footup", "device_frame", "device_carried", "centre_transformation", "symmetric_centre",
            "knee_ankle_axis",
            "chain_knee_centre", "foot_ankle_centre", "gaussian_fusion", "femur_axis_turn", "REQUIRED"]
 
@@ -249,23 +250,6 @@ class MobileBodyModel:
         return out
 
 
-@dataclass(frozen=True)
-class FootUpResult:
-    """Outputs of :func:`footup` (same layout as :class:`~mobilebody.kinematics.pig.PigResult`, plus the model)."""
-
-    angles: dict
-    segment_points: dict
-    joint_centres: dict
-    frames: dict
-    progression: np.ndarray
-    parameters: PigParameters
-    model: MobileBodyModel
-    flags: dict = field(default_factory=dict)
-    source: str = ""
-    #: side + "KneeAxis" / "AnkleAxis" → (T, 3) unit vectors pointing laterally (lab): the model's joint axes
-    joint_axes: dict = field(default_factory=dict)
-
-
 def device_frame(tibm1: np.ndarray, tibm2: np.ndarray, tibm3: np.ndarray) -> np.ndarray:
     """The paper's tibia device frame: x along TIBM1 → TIBM2, xy-plane containing TIBM3, origin TIBM1."""
     x = unit(tibm2 - tibm1)
@@ -398,8 +382,8 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
            refine: bool = True, planar: bool = False, hip_centres: dict | None = None,
            femur_lengths: dict | None = None, tibia_lengths: dict | None = None, separate_axes: bool = True,
            fuse_knee: bool = True, fuse_ankle: bool = True, knee_secondary: dict | None = None,
-           axis_turn_offsets: dict | None = None, frozen: FootUpResult | None = None, device: bool = True,
-           wand_axes: bool = False, knee_coupled: bool = True) -> FootUpResult:
+           axis_turn_offsets: dict | None = None, frozen: KinematicResult | None = None, device: bool = True,
+           wand_axes: bool = False, knee_coupled: bool = True) -> KinematicResult:
     """The MobileBody model on a trial (see the module docstring).
 
     Parameters
@@ -473,7 +457,7 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
     wand_axes : bool
         Without medial markers (walk or static), take the knee/ankle axis turns from Plug-in-Gait's thigh and
         tibia wands — the artefact the paper avoids, so off by default: the common axis serves both joints then.
-    frozen : FootUpResult, optional
+    frozen : KinematicResult, optional
         A result of this model on the same subject and walk whose identified parameters (offsets, twist, hip
         centres, lengths, axis turns, closure residual) are kept instead of identified again: the model as a
         fixed map from markers to bones, for the motion transmission of :mod:`mobilebody.kinematics.motion`.
@@ -547,8 +531,8 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
     ordered = {name: angles[name] for name in ANGLE_NAMES}
     joint_axes = {s + name: legs[s][key] for s in SIDES
                   for name, key in (("KneeAxis", "u"), ("AnkleAxis", "ankle_axis"))}
-    return FootUpResult(ordered, points, centres, frames, R_prog, p, MobileBodyModel.from_record(model), flags,
-                        trial.source, joint_axes)
+    return KinematicResult(ordered, points, centres, frames, R_prog, p, trial.source,
+                           model=MobileBodyModel.from_record(model), flags=flags, joint_axes=joint_axes)
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ All lengths are metres and angles radians; Vicon's millimetres and degrees appea
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -53,8 +53,9 @@ from .frames import (
     to_lab,
     unit,
 )
+from .result import KinematicResult
 
-__all__ = ["PigParameters", "PigResult", "calibrate", "harrington_hip_centre", "davis_hip_centre",
+__all__ = ["PigParameters", "calibrate", "harrington_hip_centre", "davis_hip_centre",
            "asis_trochanter_distance", "plug_in_gait",
            "crosstalk_thigh_rotation", "progression_frame",
            "clinical_to_rotation",
@@ -140,36 +141,6 @@ class PigParameters:
                                ("static_rotation_offset", "StaticRotOff"), ("sole_delta", "SoleDelta")):
                 out[s + name] = getattr(self, attr)[i]
         return out
-
-
-@dataclass(frozen=True)
-class PigResult:
-    """Outputs of :func:`plug_in_gait` for one trial.
-
-    Attributes
-    ----------
-    angles : mapping of str to ndarray, shape (T, 3), rad
-        Vicon-named angles (``LHipAngles`` …), components X/Y/Z as Vicon writes them.
-    segment_points : mapping of str to ndarray, shape (T, 3), m
-        Vicon's bones (``PELO`` … ``RTOP``).
-    joint_centres : mapping of str to ndarray, shape (T, 3), m
-        ``LHJC``, ``LKJC``, ``LAJC`` (and R).
-    frames : mapping of str to ndarray, shape (T, 3, 3)
-        ``R_lab_segment`` of ``pelvis``, ``L/R femur``, ``L/R tibia`` (torsioned), ``L/R tibia_untorsioned``,
-        ``L/R foot`` (anatomical), ``L/R foot_uncorrected``.
-    progression : ndarray, shape (3, 3)
-        ``R_lab_progression``.
-    parameters : PigParameters
-    """
-
-    angles: Mapping[str, np.ndarray]
-    segment_points: Mapping[str, np.ndarray]
-    joint_centres: Mapping[str, np.ndarray]
-    frames: Mapping[str, np.ndarray]
-    progression: np.ndarray
-    parameters: PigParameters
-    source: str = ""
-    extras: Mapping[str, float] = field(default_factory=dict)
 
 
 # ------------------------------------------------------------------------------------------------- segments
@@ -322,7 +293,7 @@ def calibrate(static: Trial, subject: Subject | PigParameters, *, marker_diamete
 
 
 # ---------------------------------------------------------------------------------------------------- model
-def plug_in_gait(trial: Trial, parameters: PigParameters, *, static: bool = False) -> PigResult:
+def plug_in_gait(trial: Trial, parameters: PigParameters, *, static: bool = False) -> KinematicResult:
     """Plug-in-Gait lower-body kinematics of a trial (see the module docstring), vectorised over frames.
 
     With ``static=True`` the trial is treated as Nexus treats the static calibration trial: the foot is the
@@ -374,7 +345,7 @@ def plug_in_gait(trial: Trial, parameters: PigParameters, *, static: bool = Fals
         leg_bones(points, side, leg["hjc"], leg["kjc"], leg["ajc"], leg["femur"], leg["tibia"], foot, m[side + "HEE"],
                   m[side + "TOE"], p.knee_width[i], p.marker_diameter)
     ordered = {name: angles[name] for name in ANGLE_NAMES}
-    return PigResult(ordered, points, centres, frames, R_prog, p, trial.source)
+    return KinematicResult(ordered, points, centres, frames, R_prog, p, trial.source)
 
 
 def crosstalk_thigh_rotation(trial: Trial, parameters: PigParameters,

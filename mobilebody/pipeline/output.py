@@ -53,11 +53,11 @@ def write_kinematics(out_dir: str | Path, session_motion, run: KinematicsRun,
             for k, axis in enumerate("XYZ"):
                 table[f"{name}_{axis}"] = values[:, k] * scale
         write_csv(out_dir / "kinetics.csv", table, precision=8)
-    model = getattr(result, "model", None)
+    model = result.model
     if model is not None:
         document = {"model": "mobilebody", "source": str(source), "first_frame": int(trial.first_frame),
                     "units": "m, rad; deg where a key says so", **model.as_json(),
-                    "flags": getattr(result, "flags", {})}
+                    "flags": dict(result.flags)}
         with atomic_output(out_dir / "model.json") as temporary:
             temporary.write_text(json.dumps(document, indent=1, default=float) + "\n")
     return c3d_path, csv_path

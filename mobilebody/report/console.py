@@ -43,7 +43,7 @@ def mri_fusion_lines(model) -> list[str]:
 def kinematics_lines(result, motion_name: str) -> list[str]:
     """The summary of a :class:`~mobilebody.pipeline.PipelineResult` that ``mobilebody kinematics`` prints."""
     run = result.kinematics
-    model = getattr(run.result, "model", None)
+    model = run.result.model
     lines = mri_fusion_lines(model)
     for side, leg in ({} if model is None else model.legs).items():
         sd = leg.hip.sd
@@ -67,7 +67,7 @@ def kinematics_lines(result, motion_name: str) -> list[str]:
                  f"{np.degrees(p.static_rotation_offset[0]):.3f} / {np.degrees(p.static_rotation_offset[1]):.3f} deg")
     valid = np.isfinite(run.result.angles["LHipAngles"][:, 0]).mean()
     lines.append(f"frames with outputs: {100 * valid:.1f} %")
-    flags = getattr(run.result, "flags", {})
+    flags = run.result.flags
     flagged = {k: len(v) for k, v in flags.items() if v}
     if flagged:
         lines.append("flagged frames (no output): " + ", ".join(f"{k} {n}" for k, n in flagged.items()))

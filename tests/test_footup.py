@@ -560,3 +560,18 @@ def test_device_carried_markers_fall_back_where_the_device_is_not_seen():
                                                                   axis=1))
     result = footup(gappy, calibrate(session.static, PigParameters.from_subject(walk.subject)), static=session.static)
     assert np.isfinite(result.angles["LKneeAngles"][50:60]).all()
+
+
+def test_flat_foot_pitch_is_the_heel_lift_angle():
+    """A static whose heel marker sits 20 mm above the toe marker's level over a 200 mm foot (sole delta 0): the
+    flat-foot calibration turns the marker line down by the lift's angle, asin(20/|line|), frame by frame the same;
+    frames without the heel do not count, and a static without any gives NaN."""
+    from mobilebody.kinematics.conventions import flat_foot_pitch
+
+    T = 50
+    toe = np.column_stack([np.full(T, 0.2), np.zeros(T), np.full(T, 0.03)])
+    heel = np.column_stack([np.zeros(T), np.zeros(T), np.full(T, 0.05)])
+    heel[10:20] = np.nan
+    expected = -np.arcsin(0.02 / np.hypot(0.2, 0.02))
+    assert flat_foot_pitch(heel, toe, 0.0) == pytest.approx(expected, abs=1e-12)
+    assert np.isnan(flat_foot_pitch(np.full((T, 3), np.nan), toe, 0.0))

@@ -14,7 +14,7 @@ from .frames import axes, cardan_yxz_between, rot_x, rot_y, rot_z, unit, unwrap_
 
 __all__ = ["SIDES", "MIRROR", "ANGLE_NAMES", "SEGMENT_POINT_NAMES", "ANGLE_SIGNS", "FOOT_BONE_ORIGIN",
            "vicon_angle", "clinical_to_rotation", "pelvis_frame", "model_markers", "sacrum_marker", "flat_heel",
-           "bone_points", "leg_angles", "leg_bones"]
+           "bone_points", "leg_angles", "leg_bones", "flat_foot_pitch"]
 
 SIDES = ("L", "R")
 #: +1 for the left side, −1 for the right: mirrors lateral directions and the sign tables.
@@ -96,6 +96,20 @@ def bone_points(points: dict, prefix: str, origin: np.ndarray, R: np.ndarray, le
     points[prefix + "O"] = origin
     for end, k in zip("ALP", range(3)):
         points[prefix + end] = origin + R[..., k] * (length if length.ndim else float(length))
+
+
+def flat_foot_pitch(heel: np.ndarray, toe: np.ndarray, sole_delta: float) -> float:
+    """The flat-foot calibration of a static's heel → toe line (rad, about the foot's Y; NaN without frames): the
+    sole flat on the floor puts the foot's long axis on the line from the toe to the heel lowered to the toe's
+    height plus ``sole_delta``; the median angle from the marker line to it over the frames (Plug-in-Gait's
+    StaticPlantFlex idea, for a foot whose long axis is the heel → toe line)."""
+    def elevation(back):
+        line = back - toe
+        return np.arcsin(line[:, 2] / np.linalg.norm(line, axis=1))
+
+    with np.errstate(invalid="ignore"):
+        pitch = elevation(flat_heel(heel, toe, sole_delta)) - elevation(heel)
+    return float(np.nanmedian(pitch)) if np.isfinite(pitch).any() else float("nan")
 
 
 def leg_angles(progression: np.ndarray, pelvis: np.ndarray, femur: np.ndarray, knee_tibia: np.ndarray,

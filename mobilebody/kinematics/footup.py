@@ -58,7 +58,7 @@ from .conventions import (
     SIDES,
     bone_points,
     clinical_to_rotation,
-    flat_heel,
+    flat_foot_pitch,
     leg_angles,
     leg_bones,
     model_markers,
@@ -711,22 +711,13 @@ def _segment_frames(fit: _LegFit, s: str, leg: dict, planar: bool, knee_coupled:
 
 
 def static_foot_pitch(static: Trial, side: str, sole_delta: float) -> float:
-    """The flat-foot calibration of the heel → toe line (rad, about the foot's Y): in the static the sole is flat
-    on the floor, so the foot's long axis is the line from the toe to the heel lowered to the toe's height plus
-    ``sole_delta``; the angle from the marker line to it, a median over the static's frames, turns the walk's
-    marker line into the foot's axis (Plug-in-Gait's StaticPlantFlex idea on MobileBody's heel → toe foot)."""
-    heel, toe = static.marker(side + "HEE"), static.marker(side + "TOE")
-    flat = flat_heel(heel, toe, sole_delta)
-
-    def elevation(back):
-        line = back - toe
-        return np.arcsin(line[:, 2] / np.linalg.norm(line, axis=1))
-
-    pitch = np.nanmedian(elevation(flat) - elevation(heel))
+    """The static's flat-foot pitch of the heel → toe line (rad; :func:`~.conventions.flat_foot_pitch`), which
+    turns the walk's marker line into the foot's axis."""
+    pitch = flat_foot_pitch(static.marker(side + "HEE"), static.marker(side + "TOE"), sole_delta)
     if not np.isfinite(pitch):
         raise MobileBodyError(f"{static.source}: no static frame with {side}HEE and {side}TOE for the flat-foot "
                               "calibration")
-    return float(pitch)
+    return pitch
 
 
 def knee_coupling(tibia: np.ndarray, hip_direction: np.ndarray, flexion: np.ndarray, side: str,

@@ -27,20 +27,19 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import InputFileError, MobileBodyError
 from ..kinematics.conventions import SIDES, pelvis_frame, sacrum_marker
-from ..kinematics.footup import (
-    MobileBodyModel,
-    femur_axis_turn,
-    footup,
-    gaussian_fusion,
-)
+from ..kinematics.footup import femur_axis_turn, footup, gaussian_fusion
 from ..kinematics.frames import angle_about, unit
 from ..kinematics.pig import PigParameters
 from ..trial import Trial
+
+if TYPE_CHECKING:
+    from ..kinematics.footup import MobileBodyModel
 from .landmarks import BoneLandmarks, Landmark, orientation_matrix
 from .registration import _scan_frames
 

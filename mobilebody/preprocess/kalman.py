@@ -63,6 +63,21 @@ class KalmanResult:
     filtered: np.ndarray
 
 
+def _initial_state(z: np.ndarray, valid: np.ndarray, R: np.ndarray, n: int, x0, P0):
+    """The filter's start ``(x (B, n), P (B, n, n))``: the given ones, else the first valid measurement with zero
+    derivatives and ``diag(r, (1 m/s)², (10 m/s²)², (1000 m/s³)²)`` (diffuse derivatives)."""
+    B = z.shape[0]
+    if x0 is None:
+        first = np.where(valid.any(axis=1), np.argmax(valid, axis=1), 0)
+        x0 = np.zeros((B, n))
+        x0[:, 0] = np.where(valid.any(axis=1), z[np.arange(B), first], 0.0)
+    if P0 is None:
+        P0 = np.diag([1.0, 1.0, 100.0, 1e6][:n])
+        P0 = np.broadcast_to(P0, (B, n, n)).copy()
+        P0[:, 0, 0] = R
+    return np.array(x0, dtype=float).reshape(B, n), np.broadcast_to(np.asarray(P0, float), (B, n, n)).copy()
+
+
 def rts_smooth(z: np.ndarray, dt: float, q: np.ndarray | float, r: np.ndarray | float, *, order: int = 3,
                x0: np.ndarray | None = None, P0: np.ndarray | None = None, smooth: bool = True) -> KalmanResult:
     """Kalman filter + RTS smoother of ``B`` independent series (Rauch, Tung & Striebel 1965).
@@ -92,16 +107,7 @@ def rts_smooth(z: np.ndarray, dt: float, q: np.ndarray | float, r: np.ndarray | 
     Q = np.broadcast_to(np.asarray(q, float), (B,))[:, None, None] * process_noise(dt, order)[None]
     R = np.broadcast_to(np.asarray(r, float), (B,)).copy()
     valid = np.isfinite(z)
-    if x0 is None:
-        first = np.where(valid.any(axis=1), np.argmax(valid, axis=1), 0)
-        x0 = np.zeros((B, n))
-        x0[:, 0] = np.where(valid.any(axis=1), z[np.arange(B), first], 0.0)
-    if P0 is None:
-        P0 = np.diag([1.0, 1.0, 100.0, 1e6][:n])
-        P0 = np.broadcast_to(P0, (B, n, n)).copy()
-        P0[:, 0, 0] = R
-    x = np.array(x0, dtype=float).reshape(B, n)
-    P = np.broadcast_to(np.asarray(P0, float), (B, n, n)).copy()
+    x, P = _initial_state(z, valid, R, n, x0, P0)
 
     xs_prior = np.empty((T, B, n))
     Ps_prior = np.empty((T, B, n, n))

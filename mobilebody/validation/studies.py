@@ -81,6 +81,24 @@ def _cycle_curves(case: Case, values: np.ndarray, side: str):
     return normalise(values, spans), events.source
 
 
+def _plot_knee_cycles(fig, col: int, side: str, curves: dict, case_name: str) -> None:
+    """One side's column of the knee figure: the three components' mean ± SD over the gait cycles, per model."""
+    x = np.linspace(0, 100, 101)
+    for k, component in enumerate(COMPONENTS):
+        ax = fig.add_subplot(3, 2, 2 * k + col + 1)
+        for name, colour in (("Plug-in-Gait", "tab:orange"), ("MobileBody", "tab:blue"), ("truth (bone)", "k")):
+            if name not in curves or curves[name].shape[0] == 0:
+                continue
+            mean, sd = mean_sd(curves[name][..., k])
+            ax.plot(x, mean, color=colour, lw=1.2, label=name)
+            ax.fill_between(x, mean - sd, mean + sd, color=colour, alpha=0.2)
+        ax.set_xlabel("gait cycle (%)")
+        ax.set_ylabel(f"{side} knee {component} (°)", fontsize=8)
+        if k == 0:
+            ax.set_title(f"{case_name}: {'left' if side == 'L' else 'right'} knee", fontsize=9)
+            ax.legend(fontsize=6)
+
+
 def knee_angle_study(cases: list[Case], progress: Callable[[str], None] = lambda s: None):
     """Knee flexion, ab/adduction and rotation over the gait cycle, Plug-in-Gait vs MobileBody (vs truth)."""
     from matplotlib.figure import Figure
@@ -105,21 +123,7 @@ def knee_angle_study(cases: list[Case], progress: Callable[[str], None] = lambda
             if case.truth is not None:
                 curves["truth (bone)"] = _cycle_curves(case, np.degrees(case.truth[f"angle_{side}KneeAngles"]),
                                                        side)[0]
-            for k, component in enumerate(COMPONENTS):
-                ax = fig.add_subplot(3, 2, 2 * k + col + 1)
-                x = np.linspace(0, 100, 101)
-                for name, colour in (("Plug-in-Gait", "tab:orange"), ("MobileBody", "tab:blue"),
-                                     ("truth (bone)", "k")):
-                    if name not in curves or curves[name].shape[0] == 0:
-                        continue
-                    mean, sd = mean_sd(curves[name][..., k])
-                    ax.plot(x, mean, color=colour, lw=1.2, label=name)
-                    ax.fill_between(x, mean - sd, mean + sd, color=colour, alpha=0.2)
-                ax.set_xlabel("gait cycle (%)")
-                ax.set_ylabel(f"{side} knee {component} (°)", fontsize=8)
-                if k == 0:
-                    ax.set_title(f"{case.name}: {'left' if side == 'L' else 'right'} knee", fontsize=9)
-                    ax.legend(fontsize=6)
+            _plot_knee_cycles(fig, col, side, curves, case.name)
             for name, r in models.items():
                 a = np.degrees(r.angles[side + "KneeAngles"])
                 entry = metrics.setdefault(name, {})

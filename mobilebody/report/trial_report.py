@@ -21,6 +21,23 @@ _COMPONENT = {"Pelvis": ("tilt", "obliquity", "rotation"), "Hip": ("flexion", "a
               "FootProgress": ("X", "Y", "progression (internal +)")}
 
 
+def cycle_panel(ax, bands, ylabel: str, title: str | None = None) -> None:
+    """One panel of gait-cycle curves: per ``(label, cycles (n, 101), colour)`` the mean ± SD band over the
+    cycles (none drawn for a model without cycles), 0–100 % of the cycle; a title and legend when ``title``."""
+    x = np.linspace(0, 100, 101)
+    for label, curves, colour in bands:
+        if curves.shape[0] == 0:
+            continue
+        mean, sd = mean_sd(curves)
+        ax.plot(x, mean, color=colour, lw=1.2, label=label)
+        ax.fill_between(x, mean - sd, mean + sd, color=colour, alpha=0.2)
+    ax.set_xlabel("gait cycle (%)")
+    ax.set_ylabel(ylabel, fontsize=8)
+    if title is not None:
+        ax.set_title(title, fontsize=9)
+        ax.legend(fontsize=6)
+
+
 def trial_report(pig, mobilebody, out: str | Path) -> tuple[Path, int]:
     """Write the PDF; ``pig`` and ``mobilebody`` are :class:`~mobilebody.pipeline.PipelineResult` of the same
     session (Plug-in-Gait's with its kinetics when the trial has plates)."""
@@ -42,24 +59,16 @@ def trial_report(pig, mobilebody, out: str | Path) -> tuple[Path, int]:
         f"events  {events.source}: {len(spans['L'])} left and {len(spans['R'])} right gait cycles",
         "models  Plug-in-Gait (Vicon-exact) and MobileBody (foot-up chains)", "",
         "curves: mean ± SD over gait cycles, 0-100 % from foot strike to foot strike"])]
-    x = np.linspace(0, 100, 101)
     for joint in JOINTS:
         fig = Figure(figsize=(8.27, 9))
         for col, side in enumerate("LR"):
+            normalised = {name: normalise(np.degrees(result.angles[f"{side}{joint}Angles"]), spans[side])
+                          for name, result in models.items()}
             for k, component in enumerate(_COMPONENT[joint]):
-                ax = fig.add_subplot(3, 2, 2 * k + col + 1)
-                for (name, result), colour in zip(models.items(), ("tab:orange", "tab:blue")):
-                    curves = normalise(np.degrees(result.angles[f"{side}{joint}Angles"]), spans[side])
-                    if curves.shape[0] == 0:
-                        continue
-                    mean, sd = mean_sd(curves[..., k])
-                    ax.plot(x, mean, color=colour, lw=1.2, label=name)
-                    ax.fill_between(x, mean - sd, mean + sd, color=colour, alpha=0.2)
-                ax.set_xlabel("gait cycle (%)")
-                ax.set_ylabel(f"{side} {joint.lower()} {component} (°)", fontsize=8)
-                if k == 0:
-                    ax.set_title(f"{joint} angles, {'left' if side == 'L' else 'right'}", fontsize=9)
-                    ax.legend(fontsize=6)
+                bands = [(name, normalised[name][..., k], colour)
+                         for name, colour in zip(models, ("tab:orange", "tab:blue"))]
+                cycle_panel(fig.add_subplot(3, 2, 2 * k + col + 1), bands, f"{side} {joint.lower()} {component} (°)",
+                            f"{joint} angles, {'left' if side == 'L' else 'right'}" if k == 0 else None)
         fig.subplots_adjust(hspace=0.35, wspace=0.3)
         pages.append(fig)
     plates = trial.force_plates

@@ -18,7 +18,8 @@ from ..kinematics import PigParameters, calibrate, plug_in_gait
 from ..kinematics.footup import device_frame, footup
 from ..kinematics.frames import to_local
 from ..kinematics.pig import crosstalk_thigh_rotation
-from ..preprocess.gait import cycles, gait_events, mean_sd, normalise
+from ..preprocess.gait import cycles, gait_events, normalise
+from ..report.trial_report import cycle_panel
 from ..synthetic import generate
 from . import StudyResult
 
@@ -83,20 +84,11 @@ def _cycle_curves(case: Case, values: np.ndarray, side: str):
 
 def _plot_knee_cycles(fig, col: int, side: str, curves: dict, case_name: str) -> None:
     """One side's column of the knee figure: the three components' mean ± SD over the gait cycles, per model."""
-    x = np.linspace(0, 100, 101)
     for k, component in enumerate(COMPONENTS):
-        ax = fig.add_subplot(3, 2, 2 * k + col + 1)
-        for name, colour in (("Plug-in-Gait", "tab:orange"), ("MobileBody", "tab:blue"), ("truth (bone)", "k")):
-            if name not in curves or curves[name].shape[0] == 0:
-                continue
-            mean, sd = mean_sd(curves[name][..., k])
-            ax.plot(x, mean, color=colour, lw=1.2, label=name)
-            ax.fill_between(x, mean - sd, mean + sd, color=colour, alpha=0.2)
-        ax.set_xlabel("gait cycle (%)")
-        ax.set_ylabel(f"{side} knee {component} (°)", fontsize=8)
-        if k == 0:
-            ax.set_title(f"{case_name}: {'left' if side == 'L' else 'right'} knee", fontsize=9)
-            ax.legend(fontsize=6)
+        bands = [(name, curves[name][..., k], colour) for name, colour in
+                 (("Plug-in-Gait", "tab:orange"), ("MobileBody", "tab:blue"), ("truth (bone)", "k")) if name in curves]
+        cycle_panel(fig.add_subplot(3, 2, 2 * k + col + 1), bands, f"{side} knee {component} (°)",
+                    f"{case_name}: {'left' if side == 'L' else 'right'} knee" if k == 0 else None)
 
 
 def knee_angle_study(cases: list[Case], progress: Callable[[str], None] = lambda s: None):

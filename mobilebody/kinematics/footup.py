@@ -474,9 +474,10 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
     T = trial.n_frames
     d_knee = {s: (p.knee_width[i] + p.marker_diameter) / 2 for i, s in enumerate(SIDES)}
     d_ankle = {s: (p.ankle_width[i] + p.marker_diameter) / 2 for i, s in enumerate(SIDES)}
-    frozen_record = None if frozen is None else frozen.model.as_json()
-    if frozen is not None:
-        d_knee, d_ankle = dict(frozen_record["d_knee"]), dict(frozen_record["d_ankle"])
+    frozen_legs = None if frozen is None else frozen.model.legs
+    if frozen_legs is not None:
+        d_knee = {s: leg.d_knee for s, leg in frozen_legs.items()}
+        d_ankle = {s: leg.d_ankle for s, leg in frozen_legs.items()}
         hip_centres = {s: frozen.model.legs[s].hip.pelvis for s in SIDES}
         femur_lengths = {s: frozen.model.legs[s].femur_length for s in SIDES}
         tibia_lengths = {s: frozen.model.legs[s].tibia_length for s in SIDES}
@@ -491,7 +492,7 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
     model = {"d_knee": d_knee, "d_ankle": d_ankle, "hjc_method": hjc, "device_carried_sides": carried_by_device}
     flags = {}
     legs = {}
-    fit = _LegFit(trial, static, p, m, R_pelvis, origin, sacrum, d_knee, d_ankle, model, frozen_record, {})
+    fit = _LegFit(trial, static, p, m, R_pelvis, origin, sacrum, d_knee, d_ankle, model, frozen_legs, {})
     for s in SIDES:
         axes_ = _leg_axes(fit, s, hjc, hip_centres, femur_lengths, refine, separate_axes, axis_turn_offsets,
                           wand_axes)
@@ -499,7 +500,7 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
         flags[s + "_singular_frames"] = (np.flatnonzero(axes_["singular"]) + trial.first_frame).tolist()
         flags[s + "_frames_without_output"] = (np.flatnonzero(legs[s]["bad"]) + trial.first_frame).tolist()
     if frozen is not None:
-        foot_pitch = dict(frozen_record["foot_pitch_rad"])
+        foot_pitch = {s: leg.foot_pitch for s, leg in frozen_legs.items()}
     else:
         foot_pitch = {s: static_foot_pitch(static, s, p.sole_delta[i]) if static is not None and p.flat_foot[i]
                       else 0.0 for i, s in enumerate(SIDES)}
@@ -551,7 +552,7 @@ class _LegFit:
     d_knee: dict
     d_ankle: dict
     record: dict                     #: the fit's record (model.json's keys), the stages write into it
-    frozen: dict | None              #: a frozen model's record (model.json's keys), or None
+    frozen: dict | None              #: a frozen model's legs (side → LegModel), or None
     cache: dict
 
     def valid(self, singular, knee):
@@ -567,7 +568,7 @@ def _leg_axes(fit: _LegFit, s: str, hjc, hip_centres, femur_lengths, refine, sep
     d_knee, d_ankle, R_pelvis, origin = fit.d_knee, fit.d_ankle, fit.R_pelvis, fit.pelvis_origin
     leg_markers = tuple(m[s + n] for n in ("KNE", "ANK", "HEE", "TOE"))
     fixed_length = None if femur_lengths is None else femur_lengths.get(s)
-    twist = 0.0 if frozen is None else np.radians(frozen[s + "axis_offsets"]["axis_twist_deg"])
+    twist = 0.0 if frozen is None else frozen[s].axis_twist
     for closure_pass in range(CLOSURE_PASSES if refine else 1):
         u, knee, ankle, singular = knee_ankle_axis(*leg_markers, d_knee[s], d_ankle[s], s, twist)
         good = fit.valid(singular, knee)
@@ -591,7 +592,8 @@ def _leg_axes(fit: _LegFit, s: str, hjc, hip_centres, femur_lengths, refine, sep
     model[s + "axis_offsets"] = {"d_knee_m": float(d_knee[s]), "d_ankle_m": float(d_ankle[s]),
                                  "axis_twist_deg": float(np.degrees(twist))}
     if frozen is not None:
-        turns = tuple(np.radians(frozen[s + "axis_turns_deg"])) if s + "axis_turns_deg" in frozen else None
+        held = frozen[s].axis_turns
+        turns = None if held is None else (held.knee, held.ankle)
     else:
         turns = _axis_turns(trial, fit.static, p, s, u, d_knee[s], d_ankle[s], twist, fit.cache, model,
                             wand_axes) if separate_axes else None
@@ -652,7 +654,7 @@ def _leg_centres(fit: _LegFit, s: str, leg: dict, tibia_lengths, fuse_knee: bool
     model[s + "tibia_length_rms_m"] = float(np.sqrt(np.nanmean((shank - tibia_length)[~bad] ** 2)))
     model[s + "closure_out_of_plane_rms_m"] = float(np.sqrt(np.nanmean(off[~bad] ** 2)))
     model[s + "closure_length_rms_m"] = float(np.sqrt(np.nanmean(length_error[~bad] ** 2))) if frozen is None \
-        else frozen[s + "closure_length_rms_m"]
+        else frozen[s].closure_length_rms
     if fuse_knee:
         # a chain that does not close (the length residual) is trusted less, and so is its knee near full
         # extension, where a length mismatch moves it far off the hip–ankle line
@@ -685,9 +687,8 @@ def _segment_frames(fit: _LegFit, s: str, leg: dict, planar: bool, knee_coupled:
         femur = axes(np.cross(femur_y, femur_z), femur_y, femur_z)
     if knee_coupled and not planar and (knee_secondary is None or s not in knee_secondary):
         flexion = vicon_angle(femur, tibia, ANGLE_SIGNS["Knee"][s])[:, 0]
-        given = None if fit.frozen is None else fit.frozen.get(s + "knee_coupling")
-        ab_adduction, rotation, coefficients, coefficient_sd = knee_coupling(
-            tibia, femur_z, flexion, s, None if given is None else np.asarray(given["coefficients"]))
+        given = None if fit.frozen is None else fit.frozen[s].knee_coupling
+        ab_adduction, rotation, coefficients, coefficient_sd = knee_coupling(tibia, femur_z, flexion, s, given)
         fit.record[s + "knee_coupling"] = {"coefficients": coefficients.tolist(), "sd": coefficient_sd.tolist()}
         knee = clinical_to_rotation(np.column_stack([flexion, ab_adduction, rotation]), "Knee", s)
         # the femur's long axis stays on the hip; its spin about it is the one those angles give

@@ -41,7 +41,10 @@ from .inverse_dynamics import (
     lower_body_from_kinematics,
     model_inverse_dynamics,
 )
-from .lowerbody import COORDINATES, leg_coordinates, tree_links
+from .lowerbody import COORDINATES, LowerBody, leg_coordinates, tree_links
+
+# exudyn is imported inside the functions that build or run a system, as in .lowerbody and .foot: importing this
+# module does not load its C++ extension
 
 __all__ = ["SimulationError", "SimulationResult", "simulate_walk", "TrackingGains", "neutral_foot_rotation",
            "identified_feet", "simulation_window"]
@@ -113,38 +116,90 @@ def neutral_foot_rotation(static_trial, static_result, side: str) -> np.ndarray:
     return U @ Vt
 
 
-def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot], *, start: int, stop: int,
-                  plates=None, step: float = 2e-3, gains: TrackingGains = TrackingGains(), friction: float = 0.8,
-                  foot_rotation: dict | None = None, divergence: tuple = (0.15, np.radians(45.0)),
-                  penetration: float = 0.04, contact_stiffness: float | str = "heel pad", friction_zone: float = 0.05,
-                  tolerance: float = 1e-3, modified_newton: bool = True, settle: float = 0.05,
-                  solver_options: dict | None = None) -> SimulationResult:
-    """Forward simulation of ``trial`` samples ``start``..``stop`` (indices) from the measured state there.
+@dataclass(frozen=True)
+class _Reference:
+    """The measured motion that drives the run, per trial sample: coordinates ``q`` (T, 24; m, rad), their rates
+    ``qd`` and the inverse-dynamics generalised forces ``Q`` of eq. 24 (N, N·m); ``t`` (T,) s from the window's
+    first sample ``start``; the window ends at sample ``stop``."""
 
-    ``result``: the kinematics (:func:`~mobilebody.kinematics.plug_in_gait`) giving the 24 coordinates;
-    ``feet``: side → identified :class:`ElasticFoot`; ``foot_rotation``: side → rotation from the element's frame
-    K to the model's foot frame (:func:`neutral_foot_rotation`; default: identity).
-    ``contact_stiffness`` (N/m, linear): ``"heel pad"`` (default) — body weight over 4 mm, the compression of the
-    heel's soft tissue; ``"identified"`` — the secant of the identified Hunt–Crossley law at half body weight
-    (about 5e5 N/m: stiffer, so a millimetre of kinematic mismatch is 500 N, and ~8× slower); or a number.
-    The first ``settle`` seconds (the start from the measured state) and the samples where a foot stands off
-    the force plates are left out of the GRF comparison.
-    """
-    import exudyn as exu
-    from exudyn.itemInterface import (
-        MarkerBodyRigid,
-        MarkerKinematicTreeRigid,
-        NodeGenericData,
-        ObjectConnectorRollingDiscPenalty,
-        ObjectGround,
-    )
-    from exudyn.utilities import RigidBodyInertia
+    q: np.ndarray
+    qd: np.ndarray
+    Q: np.ndarray
+    t: np.ndarray
+    start: int
+    stop: int
 
-    exu.config.printToConsole = False
-    if plates is None:
-        plates = trial.force_plates_at_marker_rate()
-    if plates is None:
-        raise MobileBodyError(f"{trial.source}: no force plates: the simulation is driven by inverse dynamics")
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``q``, ``qd`` and ``Q`` interpolated linearly to solver time ``t`` (s)."""
+        u = np.interp(t, self.t[self.start:self.stop + 1], np.arange(self.start, self.stop + 1))
+        k = min(int(np.floor(u)), self.stop - 1)
+        w = u - k
+        return ((1 - w) * self.q[k] + w * self.q[k + 1], (1 - w) * self.qd[k] + w * self.qd[k + 1],
+                (1 - w) * self.Q[k] + w * self.Q[k + 1])
+
+
+@dataclass(frozen=True)
+class _Contact:
+    """One circle-plane penalty contact: ``circle`` is ``"hind"`` or ``"fore"``; ``number`` its Exudyn object;
+    ``stiffness`` N/m; ``radius`` m."""
+
+    side: str
+    circle: str
+    number: int
+    stiffness: float
+    radius: float
+
+
+@dataclass(frozen=True)
+class _Model:
+    """The Exudyn system before assembly: ``container`` keeps the ``SystemContainer`` (and so ``mbs``) alive;
+    ``tree`` and ``tree_node`` are the kinematic tree's object and node; ``P``, ``D`` its joint gains (26,)."""
+
+    container: object
+    mbs: object
+    tree: int
+    tree_node: int
+    P: np.ndarray
+    D: np.ndarray
+    contacts: tuple[_Contact, ...]
+
+
+@dataclass(frozen=True)
+class _Failure:
+    """Why the pre-step function stopped the run: at solver time ``t`` (s) in state ``q``."""
+
+    reason: str
+    t: float
+    q: np.ndarray
+
+
+@dataclass
+class _Recording:
+    """What the pre-step function records each step: solver time (s), the 26 coordinates, each contact's normal
+    force (N, keyed by side and circle), the pelvis PD force and the pelvis feed-forward (N, N·m)."""
+
+    t: list = field(default_factory=list)
+    q: list = field(default_factory=list)
+    contact: dict = field(default_factory=dict)
+    tracking: list = field(default_factory=list)
+    feed_forward: list = field(default_factory=list)
+    failure: _Failure | None = None
+
+
+@dataclass(frozen=True)
+class _Run:
+    """The solver's run: wall time (s), simulated duration (s), the requested step count and Newton statistics."""
+
+    wall_time: float
+    duration: float
+    steps: int
+    statistics: dict
+
+
+def _measured_reference(trial, result, body_mass: float, plates, start: int,
+                        stop: int) -> tuple[LowerBody, _Reference]:
+    """The 24-DOF body and the :class:`_Reference` over the trial (the generalised forces of eq. 24 from
+    :func:`.inverse_dynamics.model_inverse_dynamics`); raises when the window is outside the trial or lacks data."""
     if not 0 <= start < stop <= trial.n_frames - 2:
         raise MobileBodyError(f"{trial.source}: simulation window {start}..{stop} outside the trial's "
                               f"{trial.n_frames} samples (the last two have no inverse dynamics)")
@@ -158,13 +213,15 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
                                            & np.isfinite(Q_ref[window]).all(axis=1)))[0])
         raise MobileBodyError(f"{trial.source}: no kinematics or inverse dynamics at frame "
                               f"{trial.frames[bad]}: choose a window with complete data")
-    t_samples = trial.time - trial.time[start]
-    scale = body_mass / 75.0
-    rotation = foot_rotation or {}
+    return body, _Reference(q_ref, qd_ref, Q_ref, trial.time - trial.time[start], start, stop)
 
-    SC = exu.SystemContainer()
-    mbs = SC.AddSystem()
-    offsets = {side: _foot_offsets(feet[side], rotation.get(side, np.eye(3))) for side in "LR"}
+
+def _links_with_fore_feet(body: LowerBody, feet: dict[str, ElasticFoot], offsets: dict) -> tuple[list, list[int]]:
+    """The model's tree links plus, per foot, a fore-foot link on a revolute joint about the lateral axis at the
+    element's joint offset; and the link indices of the two (hind) feet."""
+    import exudyn as exu
+    from exudyn.utilities import RigidBodyInertia
+
     _, foot_links = tree_links(body)
     fore = []
     for i, side in enumerate("LR"):
@@ -172,9 +229,13 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
         fore.append((exu.JointType.RevoluteY, foot_links[i], RigidBodyInertia(
             mass=fore_mass, inertiaTensor=np.eye(3) * fore_mass * 0.03 ** 2, com=[0.03, 0, 0],
             inertiaTensorAtCOM=True), offsets[side]["joint"]))
-    links, foot_links = tree_links(body, fore)
-    fore_links = [24, 25]
-    n = len(links)
+    return tree_links(body, fore)
+
+
+def _gain_vectors(gains: TrackingGains, feet: dict[str, ElasticFoot], scale: float,
+                  n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Joint P and D gains (n,) of the kinematic tree: the tracking gains scaled by ``scale`` (body mass / 75 kg)
+    on the 24 model coordinates, the identified joint stiffness and ``fore_foot_damping`` on the two fore feet."""
     P = np.zeros(n)
     D = np.zeros(n)
     groups = [(slice(0, 3), gains.pelvis_translation), (slice(3, 6), gains.pelvis_rotation)]
@@ -187,93 +248,139 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     for i, side in enumerate("LR"):
         P[24 + i] = feet[side].joint_stiffness
         D[24 + i] = gains.fore_foot_damping
+    return P, D
 
-    q0 = np.concatenate([q_ref[start], np.zeros(2)])
-    qd0 = np.concatenate([qd_ref[start], np.zeros(2)])
-    oKT = mbs.CreateKinematicTree(listOfTreeLinks=links, referenceCoordinates=np.zeros(n),
-                                  initialCoordinates=q0, initialCoordinates_t=qd0, gravity=[0, 0, -G],
-                                  baseGraphicsDataList=[])
-    for name, value in (("jointPositionOffsetVector", q0), ("jointVelocityOffsetVector", qd0),
-                        ("jointForceVector", np.zeros(n)), ("jointPControlVector", P), ("jointDControlVector", D)):
-        mbs.SetObjectParameter(oKT, name, value)
-    kt_node = mbs.GetObjectParameter(oKT, "nodeNumber")
+
+def _contact_stiffness(setting: float | str, foot: ElasticFoot, body_mass: float) -> float:
+    """The contact's linear stiffness (N/m) for ``simulate_walk``'s ``contact_stiffness`` setting."""
+    if setting == "heel pad":
+        return body_mass * G / 0.004
+    if setting == "identified":
+        return _secant_stiffness(foot, 0.5 * body_mass * G)
+    return float(setting)
+
+
+def _add_contacts(mbs, tree: int, feet: dict[str, ElasticFoot], offsets: dict, foot_links: list[int],
+                  body_mass: float, stiffness_setting: float | str, friction: float,
+                  friction_zone: float) -> tuple[_Contact, ...]:
+    """Per foot, the hind circle (radius R₂ at Δr₂ on the foot link) and the fore circle (R₁ at Δr₁ on the
+    fore-foot link) as penalty contacts with the floor z = 0, with regularised Coulomb friction."""
+    from exudyn.itemInterface import (
+        MarkerBodyRigid,
+        MarkerKinematicTreeRigid,
+        NodeGenericData,
+        ObjectConnectorRollingDiscPenalty,
+        ObjectGround,
+    )
+
+    fore_links = [24, 25]               # the fore feet are the links appended after the model's 24
     ground = mbs.AddObject(ObjectGround())
     m_ground = mbs.AddMarker(MarkerBodyRigid(bodyNumber=ground, localPosition=[0, 0, 0]))
-    contact_sensors = {}
-    load = 0.5 * body_mass * G
+    contacts = []
     for i, side in enumerate("LR"):
         foot = feet[side]
         for name, link, centre, radius in (("hind", foot_links[i], offsets[side]["hind"], foot.hind_radius),
                                            ("fore", fore_links[i], offsets[side]["fore"], foot.fore_radius)):
-            marker = mbs.AddMarker(MarkerKinematicTreeRigid(objectNumber=oKT, linkNumber=link,
+            marker = mbs.AddMarker(MarkerKinematicTreeRigid(objectNumber=tree, linkNumber=link,
                                                             localPosition=list(centre)))
             node = mbs.AddNode(NodeGenericData(initialCoordinates=[0, 0, 0], numberOfDataCoordinates=3))
-            if contact_stiffness == "heel pad":
-                stiffness = body_mass * G / 0.004
-            elif contact_stiffness == "identified":
-                stiffness = _secant_stiffness(foot, load)
-            else:
-                stiffness = float(contact_stiffness)
+            stiffness = _contact_stiffness(stiffness_setting, foot, body_mass)
             contact = mbs.AddObject(ObjectConnectorRollingDiscPenalty(
                 markerNumbers=[m_ground, marker], nodeNumber=node, discRadius=radius, discAxis=[0, 1, 0],
                 planeNormal=[0, 0, 1], contactStiffness=stiffness, contactDamping=0.05 * np.sqrt(stiffness *
                                                                                                    body_mass),
                 dryFriction=[friction, friction], dryFrictionProportionalZone=friction_zone, useLinearProportionalZone=True))
-            contact_sensors[(side, name)] = (contact, stiffness, radius)
+            contacts.append(_Contact(side, name, contact, stiffness, radius))
+    return tuple(contacts)
 
-    steps = int(round((t_samples[stop] - t_samples[start]) / step))
-    record_t, record_q, record_contact, record_residual = [], [], {k: [] for k in contact_sensors}, []
-    record_feed_forward = []
-    failure = {}
 
-    def reference_at(t):
-        u = np.interp(t, t_samples[window], np.arange(start, stop + 1))
-        k = min(int(np.floor(u)), stop - 1)
-        w = u - k
-        return ((1 - w) * q_ref[k] + w * q_ref[k + 1], (1 - w) * qd_ref[k] + w * qd_ref[k + 1],
-                (1 - w) * Q_ref[k] + w * Q_ref[k + 1])
+def _build_model(body: LowerBody, feet: dict[str, ElasticFoot], rotation: dict, gains: TrackingGains, body_mass: float,
+                 reference: _Reference, contact_stiffness: float | str, friction: float,
+                 friction_zone: float) -> _Model:
+    """The Exudyn system: the kinematic tree with fore feet, starting from the measured state at the window's
+    start (fore-foot joints at rest), its joint P/D control as the tracking controller, and the four contacts."""
+    import exudyn as exu
+
+    SC = exu.SystemContainer()
+    mbs = SC.AddSystem()
+    offsets = {side: _foot_offsets(feet[side], rotation.get(side, np.eye(3))) for side in "LR"}
+    links, foot_links = _links_with_fore_feet(body, feet, offsets)
+    n = len(links)
+    P, D = _gain_vectors(gains, feet, body_mass / 75.0, n)
+    q0 = np.concatenate([reference.q[reference.start], np.zeros(2)])
+    qd0 = np.concatenate([reference.qd[reference.start], np.zeros(2)])
+    tree = mbs.CreateKinematicTree(listOfTreeLinks=links, referenceCoordinates=np.zeros(n),
+                                   initialCoordinates=q0, initialCoordinates_t=qd0, gravity=[0, 0, -G],
+                                   baseGraphicsDataList=[])
+    for name, value in (("jointPositionOffsetVector", q0), ("jointVelocityOffsetVector", qd0),
+                        ("jointForceVector", np.zeros(n)), ("jointPControlVector", P), ("jointDControlVector", D)):
+        mbs.SetObjectParameter(tree, name, value)
+    tree_node = mbs.GetObjectParameter(tree, "nodeNumber")
+    contacts = _add_contacts(mbs, tree, feet, offsets, foot_links, body_mass, contact_stiffness, friction,
+                             friction_zone)
+    return _Model(SC, mbs, tree, tree_node, P, D, contacts)
+
+
+def _track_step(mbs_, t: float, model: _Model, reference: _Reference, recording: _Recording,
+                divergence: tuple, penetration: float) -> bool:
+    """One pre-step: move the PD offsets and the feed-forward (eq. 24) to the measured state at ``t``, record the
+    state, and return False (with ``recording.failure`` set) when a contact penetrates or the model diverges."""
+    import exudyn as exu
+
+    q_r, qd_r, Q_r = reference.at(t)
+    mbs_.SetObjectParameter(model.tree, "jointPositionOffsetVector", np.concatenate([q_r, np.zeros(2)]))
+    mbs_.SetObjectParameter(model.tree, "jointVelocityOffsetVector", np.concatenate([qd_r, np.zeros(2)]))
+    mbs_.SetObjectParameter(model.tree, "jointForceVector", np.concatenate([Q_r, np.zeros(2)]))
+    q = np.asarray(mbs_.GetNodeOutput(model.tree_node, exu.OutputVariableType.Coordinates))
+    qd = np.asarray(mbs_.GetNodeOutput(model.tree_node, exu.OutputVariableType.Coordinates_t))
+    error = q[:24] - q_r
+    P, D = model.P, model.D
+    recording.t.append(t)
+    recording.q.append(q.copy())
+    recording.tracking.append(P[:6] * (-error[:6]) + D[:6] * (qd_r[:6] - qd[:6]))
+    recording.feed_forward.append(Q_r[:6])
+    for contact in model.contacts:
+        local = np.asarray(mbs_.GetObjectOutput(contact.number, exu.OutputVariableType.ForceLocal))
+        recording.contact[(contact.side, contact.circle)].append(float(local[2]))
+        if local[2] > contact.stiffness * penetration:
+            recording.failure = _Failure(f"the {contact.side} {contact.circle}-foot circle penetrates the floor by "
+                                         f"{1000 * local[2] / contact.stiffness:.0f} mm", t, q)
+            return False
+    worst = np.abs(error) / np.concatenate([np.full(3, divergence[0]), np.full(21, divergence[1])])
+    if worst.max() > 1.0 or not np.isfinite(q).all():
+        j = int(np.nanargmax(worst))
+        recording.failure = _Failure(f"{COORDINATES[j]} left the measured trajectory by "
+                                     f"{abs(error[j]) * (1.0 if j < 3 else np.degrees(1.0)):.3g} "
+                                     f"{'m' if j < 3 else 'deg'}", t, q)
+        return False
+    return True
+
+
+def _pre_step_function(model: _Model, reference: _Reference, recording: _Recording, divergence: tuple,
+                       penetration: float):
+    """The Exudyn pre-step user function ``(mbs, t) -> bool`` running :func:`_track_step`."""
+    n = len(model.P)
 
     def pre_step(mbs_, t):
         try:
-            return _pre_step(mbs_, t)
+            return _track_step(mbs_, t, model, reference, recording, divergence, penetration)
         except Exception as error:       # an exception inside a user function would surface as a bare solver error
-            failure.update(reason=f"{type(error).__name__}: {error}", t=t, q=np.full(n, np.nan))
+            recording.failure = _Failure(f"{type(error).__name__}: {error}", t, np.full(n, np.nan))
             return False
 
-    def _pre_step(mbs_, t):
-        q_r, qd_r, Q_r = reference_at(t)
-        mbs_.SetObjectParameter(oKT, "jointPositionOffsetVector", np.concatenate([q_r, np.zeros(2)]))
-        mbs_.SetObjectParameter(oKT, "jointVelocityOffsetVector", np.concatenate([qd_r, np.zeros(2)]))
-        mbs_.SetObjectParameter(oKT, "jointForceVector", np.concatenate([Q_r, np.zeros(2)]))
-        q = np.asarray(mbs_.GetNodeOutput(kt_node, exu.OutputVariableType.Coordinates))
-        qd = np.asarray(mbs_.GetNodeOutput(kt_node, exu.OutputVariableType.Coordinates_t))
-        error = q[:24] - q_r
-        record_t.append(t)
-        record_q.append(q.copy())
-        record_residual.append(P[:6] * (-error[:6]) + D[:6] * (qd_r[:6] - qd[:6]))
-        record_feed_forward.append(Q_r[:6])
-        for key, (contact, stiffness, radius) in contact_sensors.items():
-            local = np.asarray(mbs_.GetObjectOutput(contact, exu.OutputVariableType.ForceLocal))
-            record_contact[key].append(float(local[2]))
-            if local[2] > stiffness * penetration:
-                failure.update(reason=f"the {key[0]} {key[1]}-foot circle penetrates the floor by "
-                                      f"{1000 * local[2] / stiffness:.0f} mm", t=t, q=q)
-                return False
-        worst = np.abs(error) / np.concatenate([np.full(3, divergence[0]), np.full(21, divergence[1])])
-        if worst.max() > 1.0 or not np.isfinite(q).all():
-            j = int(np.nanargmax(worst))
-            failure.update(reason=f"{COORDINATES[j]} left the measured trajectory by "
-                                  f"{abs(error[j]) * (1.0 if j < 3 else np.degrees(1.0)):.3g} "
-                                  f"{'m' if j < 3 else 'deg'}", t=t, q=q)
-            return False
-        return True
+    return pre_step
 
-    mbs.SetPreStepUserFunction(pre_step)
-    mbs.Assemble()
+
+def _simulation_settings(duration: float, steps: int, tolerance: float, modified_newton: bool,
+                         solver_options: dict | None):
+    """Exudyn's generalised-α settings for ``steps`` fixed steps over ``duration`` s, then ``solver_options``
+    (dotted setting path → value) on top."""
+    import exudyn as exu
+
     ss = exu.SimulationSettings()
     ss.solution.file.write = False
     ss.timeIntegration.verboseMode = 0
-    ss.timeIntegration.endTime = float(t_samples[stop] - t_samples[start])
+    ss.timeIntegration.endTime = duration
     ss.timeIntegration.startTime = 0.0
     ss.timeIntegration.numberOfSteps = steps
     ss.timeIntegration.newton.useModifiedNewton = modified_newton
@@ -294,12 +401,18 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
         if not hasattr(target, leaf):
             raise MobileBodyError(f"unknown Exudyn simulation setting {path!r}")
         setattr(target, leaf, value)
+    return ss
+
+
+def _solve(trial, start: int, mbs, ss, steps: int, recording: _Recording) -> _Run:
+    """Run the assembled system; raise :class:`SimulationError` with trial time, frame and state when the solver
+    fails, the pre-step function stopped the run or the window's end is not reached."""
     t_offset = float(trial.time[start])     # solver time runs from the window's start; messages give trial time
     wall = _time.perf_counter()
     try:
         ok = mbs.SolveDynamic(ss)
     except Exception as error:   # exudyn raises its own solver error types; report time and state
-        at = record_t[-1] if record_t else 0.0
+        at = recording.t[-1] if recording.t else 0.0
         raise SimulationError(f"{trial.source}: forward simulation failed at t = {at + t_offset:.3f} s "
                               f"(frame {trial.frames[start] + int(round(at * trial.rate))}): "
                               f"{str(error).splitlines()[0] if str(error) else type(error).__name__}") from None
@@ -310,28 +423,75 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
         solver_statistics = {"newton_steps": int(it.newtonStepsCount), "jacobians": int(it.newtonJacobiCount)}
     except (KeyError, AttributeError, TypeError):
         pass
-    if failure:
-        frame = trial.frames[start] + int(round(failure["t"] * trial.rate))
-        q = failure["q"]
-        raise SimulationError(f"{trial.source}: forward simulation stopped at t = {failure['t'] + t_offset:.3f} s (frame "
-                              f"{frame}): {failure['reason']}; pelvis at ({q[0]:.3f}, {q[1]:.3f}, {q[2]:.3f}) m")
+    failure = recording.failure
+    if failure is not None:
+        frame = trial.frames[start] + int(round(failure.t * trial.rate))
+        q = failure.q
+        raise SimulationError(f"{trial.source}: forward simulation stopped at t = {failure.t + t_offset:.3f} s (frame "
+                              f"{frame}): {failure.reason}; pelvis at ({q[0]:.3f}, {q[1]:.3f}, {q[2]:.3f}) m")
     if ok is False:
         raise SimulationError(f"{trial.source}: forward simulation did not reach the end of the window")
-    t_rec = np.asarray(record_t)
-    q_rec = np.asarray(record_q)
+    return _Run(wall, float(ss.timeIntegration.endTime), steps, solver_statistics)
+
+
+def _collect_result(trial, plates, reference: _Reference, recording: _Recording, run: _Run, body_mass: float,
+                    settle: float) -> SimulationResult:
+    """The :class:`SimulationResult` at the recorded instants (trial time), with the measured coordinates and
+    ground reactions interpolated to them and the metrics of the GRF comparison and the residuals."""
+    t_samples = reference.t
+    t_rec = np.asarray(recording.t)
+    q_rec = np.asarray(recording.q)
     # the measured ground reactions at the recorded instants
     ground, _, _ = assign_plates(trial, plates)
     grf = {s: np.stack([np.interp(t_rec, t_samples, ground["force"][s][:, k]) for k in range(3)], axis=-1)
            for s in "LR"}
-    normals = {s: np.column_stack([record_contact[(s, "hind")], record_contact[(s, "fore")]]) for s in "LR"}
-    duration = float(ss.timeIntegration.endTime)
-    result_ = SimulationResult(t_rec + t_offset, q_rec, np.stack([np.interp(t_rec, t_samples, q_ref[:, k])
-                                                                  for k in range(24)], axis=-1),
-                               normals, grf, np.asarray(record_residual) + np.asarray(record_feed_forward),
-                               np.asarray(record_residual), wall, duration / wall)
-    result_.metrics = _metrics(result_, body_mass, _known_grf(trial, plates, t_rec, t_samples, settle))
-    result_.metrics.update(solver_statistics, steps=steps)
-    return result_
+    normals = {s: np.column_stack([recording.contact[(s, "hind")], recording.contact[(s, "fore")]]) for s in "LR"}
+    q_measured = np.stack([np.interp(t_rec, t_samples, reference.q[:, k]) for k in range(24)], axis=-1)
+    tracking = np.asarray(recording.tracking)
+    result = SimulationResult(t_rec + float(trial.time[reference.start]), q_rec, q_measured, normals, grf,
+                              tracking + np.asarray(recording.feed_forward), tracking, run.wall_time,
+                              run.duration / run.wall_time)
+    result.metrics = _metrics(result, body_mass, _known_grf(trial, plates, t_rec, t_samples, settle))
+    result.metrics.update(run.statistics, steps=run.steps)
+    return result
+
+
+def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot], *, start: int, stop: int,
+                  plates=None, step: float = 2e-3, gains: TrackingGains = TrackingGains(), friction: float = 0.8,
+                  foot_rotation: dict | None = None, divergence: tuple = (0.15, np.radians(45.0)),
+                  penetration: float = 0.04, contact_stiffness: float | str = "heel pad", friction_zone: float = 0.05,
+                  tolerance: float = 1e-3, modified_newton: bool = True, settle: float = 0.05,
+                  solver_options: dict | None = None) -> SimulationResult:
+    """Forward simulation of ``trial`` samples ``start``..``stop`` (indices) from the measured state there.
+
+    ``result``: the kinematics (:func:`~mobilebody.kinematics.plug_in_gait`) giving the 24 coordinates;
+    ``feet``: side → identified :class:`ElasticFoot`; ``foot_rotation``: side → rotation from the element's frame
+    K to the model's foot frame (:func:`neutral_foot_rotation`; default: identity).
+    ``contact_stiffness`` (N/m, linear): ``"heel pad"`` (default) — body weight over 4 mm, the compression of the
+    heel's soft tissue; ``"identified"`` — the secant of the identified Hunt–Crossley law at half body weight
+    (about 5e5 N/m: stiffer, so a millimetre of kinematic mismatch is 500 N, and ~8× slower); or a number.
+    The first ``settle`` seconds (the start from the measured state) and the samples where a foot stands off
+    the force plates are left out of the GRF comparison.
+    """
+    import exudyn as exu
+
+    exu.config.printToConsole = False
+    if plates is None:
+        plates = trial.force_plates_at_marker_rate()
+    if plates is None:
+        raise MobileBodyError(f"{trial.source}: no force plates: the simulation is driven by inverse dynamics")
+    body, reference = _measured_reference(trial, result, body_mass, plates, start, stop)
+    model = _build_model(body, feet, foot_rotation or {}, gains, body_mass, reference, contact_stiffness, friction,
+                         friction_zone)
+    t_samples = reference.t
+    steps = int(round((t_samples[stop] - t_samples[start]) / step))
+    recording = _Recording(contact={(c.side, c.circle): [] for c in model.contacts})
+    model.mbs.SetPreStepUserFunction(_pre_step_function(model, reference, recording, divergence, penetration))
+    model.mbs.Assemble()
+    ss = _simulation_settings(float(t_samples[stop] - t_samples[start]), steps, tolerance, modified_newton,
+                              solver_options)
+    run = _solve(trial, start, model.mbs, ss, steps, recording)
+    return _collect_result(trial, plates, reference, recording, run, body_mass, settle)
 
 
 def _known_grf(trial, plates, t_rec, t_samples, settle: float) -> dict:

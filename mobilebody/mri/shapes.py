@@ -204,6 +204,121 @@ def _eps_from_angle(phi):
     return 1.0 + 0.9 * np.sin(phi)
 
 
+@dataclass(frozen=True)
+class _Unknowns:
+    """The solver's view of the 11 parameters (centre, rotation vector, log semi-axes, φ1, φ2): which are free,
+    and the angles φ of exponents held fixed."""
+
+    free: np.ndarray                # (11,) bool
+    fixed_phi: np.ndarray           # (2,) rad, ε = 1 + 0.9 sin φ of the fixed exponents (zeros when free)
+
+    def physical(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Free parameters z → (centre, rotation vector, semi-axes, ε1, ε2) and d(physical)/dz (diagonal)."""
+        u = np.r_[np.zeros(9), self.fixed_phi]
+        u[self.free] = z
+        centre, log_axes = np.clip(u[:3], -20.0, 20.0), np.clip(u[6:9], -7.0, 3.0)   # |c| ≤ 20, a ∈ [1e-3, 20]
+        x = np.r_[centre, u[3:6], np.exp(log_axes), _eps_from_angle(u[9:])]
+        scale = np.r_[centre == u[:3], np.ones(3), x[6:9] * (log_axes == u[6:9]), 0.9 * np.cos(u[9:])]
+        return x, scale
+
+
+def _superquadric_unknowns(eps: tuple[float, float] | None) -> _Unknowns:
+    """All 11 parameters free, or the exponents fixed at ``eps`` (validated against :data:`EPS_BOUNDS`)."""
+    free = np.ones(11, bool)
+    fixed_phi = np.zeros(2)
+    if eps is not None:
+        fixed = np.asarray(eps, dtype=float)
+        if fixed.shape != (2,) or not np.all((fixed >= EPS_BOUNDS[0]) & (fixed <= EPS_BOUNDS[1])):
+            raise MobileBodyError(f"superquadric fit: eps must be two exponents in {list(EPS_BOUNDS)}, got {eps!r}")
+        fixed_phi = np.arcsin(np.clip((fixed - 1.0) / 0.9, -1.0, 1.0))
+        free[9:] = False
+    return _Unknowns(free, fixed_phi)
+
+
+def _solve_superquadric(z: np.ndarray, data: np.ndarray, base: np.ndarray, weights: np.ndarray, unknowns: _Unknowns,
+                        tol: float) -> np.ndarray:
+    """Levenberg–Marquardt on the weighted radial residuals, with the exact Jacobian in the free parameters."""
+    from scipy.optimize import least_squares
+
+    def fun(z):
+        return weights * _superquadric_residual(unknowns.physical(z)[0], data, base)
+
+    def jac(z):
+        x, scale = unknowns.physical(z)
+        return weights[:, None] * (_superquadric_residual(x, data, base, jacobian=True)[1] * scale)[:, unknowns.free]
+
+    return least_squares(fun, z, jac=jac, method="lm", x_scale="jac", xtol=tol, ftol=tol, max_nfev=100 * len(z)).x
+
+
+def _reweighted_superquadric(z: np.ndarray, data: np.ndarray, base: np.ndarray, unknowns: _Unknowns, robust: bool,
+                             fixed_scale: float | None, cauchy_rounds: int, tukey: int,
+                             tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """Iteratively reweighted fit: ``cauchy_rounds`` of Cauchy weights on ``fixed_scale`` (or twice the MAD
+    scale), then up to ``tukey`` rounds of Tukey's biweight until the inlier set is stable; plain least squares
+    unless ``robust``.  Returns the free parameters and the Tukey inliers (all True without Tukey rounds)."""
+    inliers = np.ones(len(data), bool)
+    if not robust:
+        return _solve_superquadric(z, data, base, np.ones(len(data)), unknowns, tol), inliers
+    for _ in range(cauchy_rounds):
+        r = _superquadric_residual(unknowns.physical(z)[0], data, base)
+        scale = fixed_scale or 2.0 * _mad_scale(r, 1e-9)
+        z = _solve_superquadric(z, data, base, 1.0 / np.sqrt(1.0 + (r / scale) ** 2), unknowns, tol)
+    for round_ in range(tukey):
+        r = _superquadric_residual(unknowns.physical(z)[0], data, base)
+        weights = np.sqrt(_tukey_weights(r, _mad_scale(r, 1e-9)))
+        if round_ > 0 and np.array_equal(weights > 0, inliers):
+            break
+        inliers = weights > 0
+        z = _solve_superquadric(z, data, base, weights, unknowns, tol)
+    return z, inliers
+
+
+def _superquadric_start(q: np.ndarray, unknowns: _Unknowns, robust: bool,
+                        max_start_points: int) -> tuple[np.ndarray, np.ndarray]:
+    """Best of the six starts (moments and sphere, z axis on each principal direction), each fitted to an even
+    subsample of the normalised points ``q``: free parameters and base rotation of the smallest median |residual|."""
+    evals, evecs = np.linalg.eigh(np.cov(q.T, bias=True))
+    evals, evecs = evals[::-1], _right_handed(evecs[:, ::-1])
+    sphere = fit_sphere(q, robust=robust)
+    subset = q[::max(1, len(q) // max_start_points)]
+    candidates = []
+    for centre0, axes0 in [(np.zeros(3), np.sqrt(3.0 * np.maximum(evals, 1e-6))),
+                           (sphere.centre, np.full(3, sphere.radius))]:
+        for shift in range(3):
+            order = np.roll(np.arange(3), -shift)           # cyclic: the rotation stays right-handed
+            base = evecs[:, order]
+            z0 = np.r_[centre0, np.zeros(3), np.log(np.clip(axes0[order], 1e-3, 20.0)), 0.0, 0.0][unknowns.free]
+            z, _ = _reweighted_superquadric(z0, subset, base, unknowns, robust, 0.02, 4, 0, 1e-5)
+            r = _superquadric_residual(unknowns.physical(z)[0], subset, base)
+            candidates.append((float(np.median(np.abs(r))), z, base))
+    _, z, base = min(candidates, key=lambda c: c[0])
+    return z, base
+
+
+def _superquadric_result(z: np.ndarray, q: np.ndarray, base: np.ndarray, unknowns: _Unknowns, robust: bool,
+                         mean: np.ndarray, size: float) -> SuperquadricFit:
+    """The fit in the input frame and units: inliers and Gauss–Newton standard errors at the solution ``z`` of the
+    normalised problem, semi-axes ordered a1 ≥ a2."""
+    from scipy.spatial.transform import Rotation
+
+    free = unknowns.free
+    x = unknowns.physical(z)[0]
+    r, J = _superquadric_residual(x, q, base, jacobian=True)
+    inliers = _tukey_weights(r, _mad_scale(r, 1e-9)) > 0 if robust else np.ones(len(q), bool)
+    std = np.zeros(11)
+    std[free] = np.sqrt(np.clip(np.diag(_covariance(J[inliers][:, free], r[inliers], int(free.sum()))), 0.0, None))
+
+    rotation = base @ Rotation.from_rotvec(x[3:6]).as_matrix()
+    axes, axes_std = x[6:9], std[6:9]
+    if axes[1] > axes[0]:                           # x ↔ y symmetry: make a1 ≥ a2, keep det +1
+        rotation = np.column_stack([rotation[:, 1], rotation[:, 0], -rotation[:, 2]])
+        axes, axes_std = axes[[1, 0, 2]], axes_std[[1, 0, 2]]
+    return SuperquadricFit(centre=mean + size * x[:3], rotation=rotation, semi_axes=size * axes,
+                           eps1=float(x[9]), eps2=float(x[10]),
+                           rms=float(size * np.sqrt(np.mean(r[inliers] ** 2))), inliers=inliers,
+                           centre_std=size * std[:3], semi_axes_std=size * axes_std)
+
+
 def fit_superquadric(points: np.ndarray, robust: bool = True, eps: tuple[float, float] | None = None,
                      max_start_points: int = 600, tukey_rounds: int = 5) -> SuperquadricFit:
     """Superquadric through surface ``points`` (N ≥ 11, not coplanar): centre, principal axes, semi-axes and
@@ -228,98 +343,16 @@ def fit_superquadric(points: np.ndarray, robust: bool = True, eps: tuple[float, 
     Levenberg–Marquardt needs no LAPACK SVD of the N × 11 Jacobian per step, which with a threaded BLAS on a
     loaded machine was the bulk of the run time of the bounded trust-region solver.)
     """
-    from scipy.optimize import least_squares
-    from scipy.spatial.transform import Rotation
-
     points = _finite_points(points, 3, "superquadric fit", 11)
     if _rank(points) < 3:
         raise MobileBodyError("superquadric fit: the surface points are coplanar (or collinear)")
-    free = np.ones(11, bool)
-    fixed_phi = np.zeros(2)
-    if eps is not None:
-        fixed = np.asarray(eps, dtype=float)
-        if fixed.shape != (2,) or not np.all((fixed >= EPS_BOUNDS[0]) & (fixed <= EPS_BOUNDS[1])):
-            raise MobileBodyError(f"superquadric fit: eps must be two exponents in {list(EPS_BOUNDS)}, got {eps!r}")
-        fixed_phi = np.arcsin(np.clip((fixed - 1.0) / 0.9, -1.0, 1.0))
-        free[9:] = False
+    unknowns = _superquadric_unknowns(eps)
     mean = points.mean(axis=0)
     size = float(np.sqrt(((points - mean) ** 2).sum(axis=1).mean()))
-    q = (points - mean) / size
-
-    def physical(z):
-        """Free parameters z → (centre, rotation vector, semi-axes, ε1, ε2) and d(physical)/dz (diagonal)."""
-        u = np.r_[np.zeros(9), fixed_phi]
-        u[free] = z
-        centre, log_axes = np.clip(u[:3], -20.0, 20.0), np.clip(u[6:9], -7.0, 3.0)   # |c| ≤ 20, a ∈ [1e-3, 20]
-        x = np.r_[centre, u[3:6], np.exp(log_axes), _eps_from_angle(u[9:])]
-        scale = np.r_[centre == u[:3], np.ones(3), x[6:9] * (log_axes == u[6:9]), 0.9 * np.cos(u[9:])]
-        return x, scale
-
-    def problem(data, base, weights):
-        def fun(z):
-            return weights * _superquadric_residual(physical(z)[0], data, base)
-
-        def jac(z):
-            x, scale = physical(z)
-            return weights[:, None] * (_superquadric_residual(x, data, base, jacobian=True)[1] * scale)[:, free]
-        return fun, jac
-
-    def solve(z, data, base, weights, tol):
-        fun, jac = problem(data, base, weights)
-        return least_squares(fun, z, jac=jac, method="lm", x_scale="jac", xtol=tol, ftol=tol,
-                             max_nfev=100 * len(z)).x
-
-    def reweighted(z, data, base, fixed_scale, cauchy_rounds, tukey, tol):
-        inliers = np.ones(len(data), bool)
-        if not robust:
-            return solve(z, data, base, np.ones(len(data)), tol), inliers
-        for _ in range(cauchy_rounds):
-            r = _superquadric_residual(physical(z)[0], data, base)
-            scale = fixed_scale or 2.0 * _mad_scale(r, 1e-9)
-            z = solve(z, data, base, 1.0 / np.sqrt(1.0 + (r / scale) ** 2), tol)
-        for round_ in range(tukey):
-            r = _superquadric_residual(physical(z)[0], data, base)
-            weights = np.sqrt(_tukey_weights(r, _mad_scale(r, 1e-9)))
-            if round_ > 0 and np.array_equal(weights > 0, inliers):
-                break
-            inliers = weights > 0
-            z = solve(z, data, base, weights, tol)
-        return z, inliers
-
-    # --- starts, on a subsample
-    evals, evecs = np.linalg.eigh(np.cov(q.T, bias=True))
-    evals, evecs = evals[::-1], _right_handed(evecs[:, ::-1])
-    sphere = fit_sphere(q, robust=robust)
-    subset = q[::max(1, len(q) // max_start_points)]
-    candidates = []
-    for centre0, axes0 in [(np.zeros(3), np.sqrt(3.0 * np.maximum(evals, 1e-6))),
-                           (sphere.centre, np.full(3, sphere.radius))]:
-        for shift in range(3):
-            order = np.roll(np.arange(3), -shift)           # cyclic: the rotation stays right-handed
-            base = evecs[:, order]
-            z0 = np.r_[centre0, np.zeros(3), np.log(np.clip(axes0[order], 1e-3, 20.0)), 0.0, 0.0][free]
-            z, _ = reweighted(z0, subset, base, 0.02, 4, 0, 1e-5)
-            r = _superquadric_residual(physical(z)[0], subset, base)
-            candidates.append((float(np.median(np.abs(r))), z, base))
-    _, z, base = min(candidates, key=lambda c: c[0])
-
-    # --- refinement on all points
-    z, _ = reweighted(z, q, base, None, 3, tukey_rounds, 1e-10)
-    x = physical(z)[0]
-    r, J = _superquadric_residual(x, q, base, jacobian=True)
-    inliers = _tukey_weights(r, _mad_scale(r, 1e-9)) > 0 if robust else np.ones(len(q), bool)
-    std = np.zeros(11)
-    std[free] = np.sqrt(np.clip(np.diag(_covariance(J[inliers][:, free], r[inliers], int(free.sum()))), 0.0, None))
-
-    rotation = base @ Rotation.from_rotvec(x[3:6]).as_matrix()
-    axes, axes_std = x[6:9], std[6:9]
-    if axes[1] > axes[0]:                           # x ↔ y symmetry: make a1 ≥ a2, keep det +1
-        rotation = np.column_stack([rotation[:, 1], rotation[:, 0], -rotation[:, 2]])
-        axes, axes_std = axes[[1, 0, 2]], axes_std[[1, 0, 2]]
-    return SuperquadricFit(centre=mean + size * x[:3], rotation=rotation, semi_axes=size * axes,
-                           eps1=float(x[9]), eps2=float(x[10]),
-                           rms=float(size * np.sqrt(np.mean(r[inliers] ** 2))), inliers=inliers,
-                           centre_std=size * std[:3], semi_axes_std=size * axes_std)
+    q = (points - mean) / size          # unit RMS radius: the clip bounds and the starts' 2 % scale are relative
+    z, base = _superquadric_start(q, unknowns, robust, max_start_points)
+    z, _ = _reweighted_superquadric(z, q, base, unknowns, robust, None, 3, tukey_rounds, 1e-10)
+    return _superquadric_result(z, q, base, unknowns, robust, mean, size)
 
 
 # ----------------------------------------------------------------------------------------------------------- ellipse

@@ -519,6 +519,97 @@ def _data_passes(z: np.ndarray, measured: np.ndarray, layout: _Layout, gain: np.
     return xs
 
 
+def _check_options(x: np.ndarray, rate: float, order: int, tune: str) -> None:
+    """Raise ValueError for too short ``x`` or a non-positive ``rate``, ``order`` or ``tune`` out of range."""
+    if x.ndim == 0 or x.shape[0] < 2:
+        raise ValueError(f"Expected `x` with at least 2 samples along axis 0, got shape {x.shape}")
+    if not rate > 0:
+        raise ValueError(f"Expected a positive `rate`, got {rate}")
+    if order not in (3, 4):
+        raise ValueError(f"Expected `order` 3 or 4, got {order}")
+    if tune not in ("marker", "coordinate"):
+        raise ValueError(f"Expected `tune` 'marker' or 'coordinate', got {tune!r}")
+
+
+def _series(x: np.ndarray, tune: str) -> np.ndarray:
+    """Time-first samples (T, ...) as (G, C, T) series: markers of C = 3 coordinates that share their noise
+    levels (``tune="marker"`` and a last axis of size 3), else single coordinates (C = 1)."""
+    per_marker = tune == "marker" and x.ndim >= 2 and x.shape[-1] == 3
+    C = 3 if per_marker else 1
+    return x.reshape(x.shape[0], -1, C).transpose(1, 2, 0)
+
+
+def _measurement_sigma(measurement_noise: float | str, G: int) -> np.ndarray | None:
+    """σ (m) of each of the ``G`` markers, or None when it is to be estimated."""
+    if isinstance(measurement_noise, str):
+        if measurement_noise != "estimate":
+            raise ValueError(f"Expected `measurement_noise` a number or 'estimate', got {measurement_noise!r}")
+        return None
+    sigma = np.broadcast_to(np.asarray(measurement_noise, float), (G,)).copy()
+    if not (sigma > 0).all():
+        raise ValueError(f"Expected a positive `measurement_noise`, got {measurement_noise}")
+    return sigma
+
+
+def _noise_levels(process_noise: float | str | np.ndarray, sigma: np.ndarray | None, z: np.ndarray,
+                  valid: np.ndarray, dt: float, rate: float, order: int, F: np.ndarray,
+                  GG: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``q``, ``r`` and the log-likelihood (NaN when nothing is tuned) of each marker: whatever is not given is
+    tuned by :func:`_tune`."""
+    G = z.shape[0]
+    if isinstance(process_noise, str):
+        if process_noise != "auto":
+            raise ValueError(f"Expected `process_noise` a number or 'auto', got {process_noise!r}")
+        lam, r, loglik = _tune(z, valid, dt, rate, order, F, GG, sigma)
+        return lam * r, r, loglik
+    q = np.broadcast_to(np.asarray(process_noise, float), (G,)).copy()
+    if not (q > 0).all():
+        raise ValueError(f"Expected a positive `process_noise`, got {process_noise}")
+    if sigma is None:   # q given, r estimated
+        _, r, loglik = _tune(z, valid, dt, rate, order, F, GG, None, q_fixed=q)
+        return q, r, loglik
+    return q, sigma ** 2, np.full(G, np.nan)
+
+
+def _smoothed_states(z: np.ndarray, valid: np.ndarray, layout: _Layout, q: np.ndarray, r: np.ndarray,
+                     F: np.ndarray, GG: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Smoothed states (T, G, n, C) and covariances (T, G, n, n): the covariance recursions (steady state plus
+    transients), then the data passes with their gains."""
+    steady = _steady_states(q, r, F, GG)
+    Q = q[:, None, None] * GG[None]
+    P0 = _diffuse_prior(r, F.shape[0], dt)
+    prior, post, gain, exact = _forward_covariances(layout, valid, steady, F, Q, r, P0)
+    gains_s, smoothed_cov = _backward_covariances(layout, steady, prior, post, exact, F)
+    measured = valid & layout.in_segment
+    return _data_passes(z, measured, layout, gain, gains_s, F), smoothed_cov
+
+
+def _field(values: np.ndarray, i: int, C: int, shape: tuple[int, ...]) -> np.ndarray:
+    """State ``i`` of (T, G, n, C or 1) ``values`` in the input's ``shape``."""
+    T, G = values.shape[:2]
+    return np.broadcast_to(values[:, :, i, :], (T, G, C)).reshape(shape).copy()
+
+
+def _assemble(states: np.ndarray, smoothed_cov: np.ndarray, layout: _Layout, shape: tuple[int, ...], q: np.ndarray,
+              r: np.ndarray, loglik: np.ndarray, rate: float, order: int) -> Smoothed:
+    """The :class:`Smoothed` result in the input's ``shape``, NaN outside the segments (no extrapolation)."""
+    C = states.shape[-1]
+    outside = ~layout.in_segment.T                                    # (T, G)
+    states[outside] = np.nan
+    std = np.sqrt(np.maximum(np.diagonal(smoothed_cov, axis1=2, axis2=3), 0.0))   # (T, G, n)
+    std[outside] = np.nan
+    dt = 1.0 / rate
+    cutoff = (q / r / dt ** 2) ** (1.0 / (2 * order)) / (2 * np.pi)
+    std = std[:, :, :, None]
+    return Smoothed(position=_field(states, 0, C, shape), velocity=_field(states, 1, C, shape),
+                    acceleration=_field(states, 2, C, shape), position_std=_field(std, 0, C, shape),
+                    velocity_std=_field(std, 1, C, shape), acceleration_std=_field(std, 2, C, shape),
+                    jerk=_field(states, 3, C, shape) if order == 4 else None,
+                    jerk_std=_field(std, 3, C, shape) if order == 4 else None,
+                    process_noise=q, measurement_noise=np.sqrt(r), cutoff=cutoff, loglik=loglik,
+                    bridged_gaps=layout.bridged, unbridged_gaps=layout.unbridged, rate=float(rate))
+
+
 def smooth(x, rate: float, *, measurement_noise: float | str = "estimate",
            process_noise: float | str | np.ndarray = "auto", max_gap: float = 0.2, order: int = 3,
            tune: str = "marker") -> Smoothed:
@@ -546,73 +637,17 @@ def smooth(x, rate: float, *, measurement_noise: float | str = "estimate",
         tune every coordinate on its own.
     """
     x = np.asarray(x, dtype=float)
-    if x.ndim == 0 or x.shape[0] < 2:
-        raise ValueError(f"Expected `x` with at least 2 samples along axis 0, got shape {x.shape}")
-    if not rate > 0:
-        raise ValueError(f"Expected a positive `rate`, got {rate}")
-    if order not in (3, 4):
-        raise ValueError(f"Expected `order` 3 or 4, got {order}")
-    if tune not in ("marker", "coordinate"):
-        raise ValueError(f"Expected `tune` 'marker' or 'coordinate', got {tune!r}")
-    shape = x.shape
-    T = shape[0]
-    per_marker = tune == "marker" and x.ndim >= 2 and shape[-1] == 3
-    C = 3 if per_marker else 1
-    z = x.reshape(T, -1, C).transpose(1, 2, 0)                       # (G, C, T)
-    G = z.shape[0]
+    _check_options(x, rate, order, tune)
+    z = _series(x, tune)                                              # (G, C, T)
     valid = np.isfinite(z).all(axis=1)                                # (G, T)
     dt = 1.0 / rate
-    n = order
     F = transition_matrix(dt, order)
     GG = _unit_process_noise(dt, order)
     layout = _layout(valid, int(np.floor(max_gap * rate + 1e-9)))
-
-    if isinstance(measurement_noise, str):
-        if measurement_noise != "estimate":
-            raise ValueError(f"Expected `measurement_noise` a number or 'estimate', got {measurement_noise!r}")
-        sigma = None
-    else:
-        sigma = np.broadcast_to(np.asarray(measurement_noise, float), (G,)).copy()
-        if not (sigma > 0).all():
-            raise ValueError(f"Expected a positive `measurement_noise`, got {measurement_noise}")
-    if isinstance(process_noise, str):
-        if process_noise != "auto":
-            raise ValueError(f"Expected `process_noise` a number or 'auto', got {process_noise!r}")
-        lam, r, loglik = _tune(z, valid, dt, rate, order, F, GG, sigma)
-        q = lam * r
-    else:
-        q = np.broadcast_to(np.asarray(process_noise, float), (G,)).copy()
-        if not (q > 0).all():
-            raise ValueError(f"Expected a positive `process_noise`, got {process_noise}")
-        if sigma is None:   # q given, r estimated
-            _, r, loglik = _tune(z, valid, dt, rate, order, F, GG, None, q_fixed=q)
-        else:
-            r = sigma ** 2
-            loglik = np.full(G, np.nan)
-
-    steady = _steady_states(q, r, F, GG)
-    Q = q[:, None, None] * GG[None]
-    P0 = _diffuse_prior(r, n, dt)
-    prior, post, gain, exact = _forward_covariances(layout, valid, steady, F, Q, r, P0)
-    gains_s, smoothed_cov = _backward_covariances(layout, steady, prior, post, exact, F)
-    measured = valid & layout.in_segment
-    states = _data_passes(z, measured, layout, gain, gains_s, F)     # (T, G, n, C)
-
-    outside = ~layout.in_segment.T                                    # (T, G)
-    states[outside] = np.nan
-    std = np.sqrt(np.maximum(np.diagonal(smoothed_cov, axis1=2, axis2=3), 0.0))   # (T, G, n)
-    std[outside] = np.nan
-
-    def field(i: int, values: np.ndarray) -> np.ndarray:
-        return np.broadcast_to(values[:, :, i, :], (T, G, C)).reshape(shape).copy()
-
-    cutoff = (q / r / dt ** 2) ** (1.0 / (2 * order)) / (2 * np.pi)
-    std = std[:, :, :, None]
-    return Smoothed(position=field(0, states), velocity=field(1, states), acceleration=field(2, states),
-                    position_std=field(0, std), velocity_std=field(1, std), acceleration_std=field(2, std),
-                    jerk=field(3, states) if order == 4 else None, jerk_std=field(3, std) if order == 4 else None,
-                    process_noise=q, measurement_noise=np.sqrt(r), cutoff=cutoff, loglik=loglik,
-                    bridged_gaps=layout.bridged, unbridged_gaps=layout.unbridged, rate=float(rate))
+    sigma = _measurement_sigma(measurement_noise, z.shape[0])
+    q, r, loglik = _noise_levels(process_noise, sigma, z, valid, dt, rate, order, F, GG)
+    states, smoothed_cov = _smoothed_states(z, valid, layout, q, r, F, GG, dt)     # (T, G, n, C), (T, G, n, n)
+    return _assemble(states, smoothed_cov, layout, x.shape, q, r, loglik, rate, order)
 
 
 def smooth_trial(trial, **options) -> Smoothed:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -21,7 +22,7 @@ from . import __version__
 from .constants import STANDARD_GRAVITY
 from .errors import MobileBodyError, OutputPathError
 from .io import NewPoint, read_c3d, read_trial, write_c3d, write_csv
-from .io._atomic import atomic_output, check_not_input
+from .io._atomic import OutputSet, atomic_output, check_output_paths
 from .model.foot import contact_forces, geometry, identify_stance, stance_data
 from .model.lowerbody import COORDINATES
 from .model.simulate import (
@@ -32,6 +33,7 @@ from .model.simulate import (
 )
 from .pipeline import (
     KinematicsOptions,
+    kinematics_outputs,
     load_session,
     process,
     run_kinematics,
@@ -145,15 +147,12 @@ def _run_smooth(args: argparse.Namespace) -> int:
             raise OutputPathError(f"--noise must be a number of mm or 'estimate', got {args.noise!r}") from None
         if not noise > 0:
             raise OutputPathError(f"--noise must be positive, got {args.noise}")
+    c3d_path, npz_path = args.out / "smoothed.c3d", args.out / "derivatives.npz"
+    outputs = OutputSet([c3d_path, npz_path], _inputs(args))
     trial = read_c3d(args.file, point_unit=args.point_unit, force_plates=False)
     if not trial.labels:
         raise OutputPathError(f"{args.file}: no marker points to smooth")
-    args.out.mkdir(parents=True, exist_ok=True)
-    c3d_path, npz_path = args.out / "smoothed.c3d", args.out / "derivatives.npz"
-    check_not_input(c3d_path, [args.file])
     result = smooth_trial(trial, measurement_noise=noise, max_gap=args.max_gap, order=args.order)
-    write_c3d(c3d_path, args.file, [NewPoint(label, result.position[:, j], "marker")
-                                    for j, label in enumerate(trial.labels)], replace=True)
     arrays = {"labels": np.array(trial.labels), "rate": trial.rate, "first_frame": trial.first_frame,
               "position": result.position, "velocity": result.velocity, "acceleration": result.acceleration,
               "position_std": result.position_std, "velocity_std": result.velocity_std,
@@ -163,8 +162,10 @@ def _run_smooth(args: argparse.Namespace) -> int:
                                 "measurement_noise m, rate Hz")}
     if result.jerk is not None:
         arrays.update(jerk=result.jerk, jerk_std=result.jerk_std)
-    with atomic_output(npz_path) as temporary:
-        np.savez_compressed(temporary, **arrays)
+    with outputs:
+        write_c3d(outputs.stage(c3d_path), trial, [NewPoint(label, result.position[:, j], "marker")
+                                                   for j, label in enumerate(trial.labels)], replace=True)
+        np.savez_compressed(outputs.stage(npz_path), **arrays)
     present = np.isfinite(trial.markers[..., 0]).any(axis=0)
     print(f"smoothed {int(present.sum())} of {len(trial.labels)} points of {args.file} "
           f"({trial.n_frames} frames at {trial.rate:g} Hz)")
@@ -237,14 +238,21 @@ def _options(args: argparse.Namespace, model: str | None = None):
                              wand_axes=getattr(args, "wand_axes", False))
 
 
+def _inputs(args: argparse.Namespace) -> list[Path]:
+    """Every input file a command was given: none of them is ever written."""
+    names = ("motion", "file", "static", "subject", "mri", "mri_flexed")
+    return [getattr(args, n) for n in names if getattr(args, n, None) is not None]
+
+
 def _run_kinematics(args: argparse.Namespace) -> int:
+    check_output_paths(kinematics_outputs(args.out), _inputs(args))
     session = load_session(args.motion, args.static, args.subject)
     result = process(session, _options(args), kinetics=not args.no_kinetics)
     if not args.no_kinetics and not session.is_static and session.motion.force_plates is None:
         print(f"{args.motion}: no force plates: kinetics skipped")
     kinetics = result.kinetics.kinetics if result.kinetics is not None else None
     c3d_path, csv_path = write_kinematics(args.out, session.motion, result.kinematics,
-                                          kinetics.vicon_outputs() if kinetics is not None else None)
+                                          kinetics.vicon_outputs() if kinetics is not None else None, _inputs(args))
     for line in kinematics_lines(result, str(args.motion)):
         print(line)
     print(f"wrote {c3d_path} and {csv_path}" + (" and model.json" if args.model == "mobilebody" else "")
@@ -274,10 +282,9 @@ def _run_mri(args: argparse.Namespace) -> int:
     # deferred: mri loads cv2 (mri.segmentation)
     from .mri.sources import load_mri_source
 
-    source = load_mri_source(args.source, args.orientation, args.side, args.unit)
-    args.out.mkdir(parents=True, exist_ok=True)
     target = args.out / "landmarks.json"
-    check_not_input(target, [args.source])
+    check_output_paths([target], [args.source])
+    source = load_mri_source(args.source, args.orientation, args.side, args.unit)
     document = landmarks_to_json(source.landmarks, str(args.source), source.orientation)
     with atomic_output(target) as temporary:
         temporary.write_text(json.dumps(document, indent=1) + "\n")
@@ -320,6 +327,7 @@ def _run_synth(args: argparse.Namespace) -> int:
         raise OutputPathError(f"--strides must be at least 2, got {args.strides}")
     if args.sta_scale < 0 or args.noise < 0:
         raise OutputPathError("--sta-scale and --noise must not be negative")
+    check_output_paths([args.out / "walk.c3d"], [])
     options = dict(sta_scale=0.0, noise=0.0, exact_landmarks=True, hip_error=False, oblique_ankle=False,
                    subtalar=False) if args.exact else dict(sta_scale=args.sta_scale, noise=args.noise / 1000.0)
     session = generate(args.seed, strides=args.strides, **options)
@@ -354,6 +362,9 @@ def _args_report(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_report(args: argparse.Namespace) -> int:
+    if args.out.suffix.lower() != ".pdf":
+        raise OutputPathError(f"{args.out}: the report is a PDF: give an output name ending in .pdf")
+    check_output_paths([args.out], _inputs(args))
     session = load_session(args.motion, args.static, args.subject)
     pig = process(session, _options(args, "pig"))
     mobilebody = process(session, _options(args, "mobilebody"), kinetics=False)
@@ -395,12 +406,11 @@ def _args_foot(parser: argparse.ArgumentParser) -> None:
 def _run_foot(args: argparse.Namespace) -> int:
     import json
 
-    run, static_run, plates, kinetics = _plate_trial(args, "the foot is identified from stance on a plate")
-    mass = kinetics.body_mass
     out = Path(args.out)
     targets = [out / n for n in ("foot_parameters.json", "foot_stance.csv", "foot_hind_angle.png")]
-    for target in targets:
-        check_not_input(target, [args.motion, args.static])
+    outputs = OutputSet(targets, _inputs(args))
+    run, static_run, plates, kinetics = _plate_trial(args, "the foot is identified from stance on a plate")
+    mass = kinetics.body_mass
     document = {"source": str(args.motion), "static": str(args.static), "units": "SI (m, rad, N·m/rad)",
                 "std": "null where the stance does not determine the parameter"}
     columns, curves = {}, []
@@ -426,11 +436,8 @@ def _run_foot(args: argparse.Namespace) -> int:
         curves.append((side, run.trial.time[stance.frames], stance.hind_angle, fit))
         print(f"{side} foot: {len(stance.frames)} stance instants, hind-foot angle RMS "
               f"{np.degrees(fit.angle_rms):.2f} deg, ankle height RMS {fit.height_rms * 1000:.1f} mm")
-    with atomic_output(targets[0]) as temporary:
-        temporary.write_text(json.dumps(document, indent=1) + "\n")
     table = {k: np.array(v) for k, v in columns.items() if k != "side"}
     table["right_foot"] = np.array([int(x == "R") for x in columns["side"]])
-    write_csv(targets[1], table, precision=8)
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(8, 3.2 * len(curves)))
@@ -441,8 +448,10 @@ def _run_foot(args: argparse.Namespace) -> int:
         ax.set_ylabel(f"{side} hind-foot angle (deg)")
         ax.legend(fontsize=7)
     ax.set_xlabel("time (s)")
-    with atomic_output(targets[2]) as temporary:
-        fig.savefig(temporary, format="png", dpi=100)
+    with outputs:
+        outputs.stage(targets[0]).write_text(json.dumps(document, indent=1) + "\n")
+        write_csv(outputs.stage(targets[1]), table, precision=8)
+        fig.savefig(outputs.stage(targets[2]), format="png", dpi=100)
     print(f"wrote {targets[0]}, {targets[1]} and {targets[2]}")
     return 0
 
@@ -464,13 +473,12 @@ def _run_simulate(args: argparse.Namespace) -> int:
         raise MobileBodyError("give both --start and --stop (Vicon frame numbers), or neither")
     if not args.step > 0:
         raise MobileBodyError(f"--step must be a positive time step in ms, got {args.step}")
+    out = Path(args.out)
+    names = ("foot_parameters.json", "simulation.json", "simulation.csv", "simulation.png")
+    outputs = OutputSet([out / name for name in names], _inputs(args))
     run, static_run, plates, kinetics = _plate_trial(args, "the simulation is driven by inverse dynamics")
     mass = kinetics.body_mass
     trial = run.trial
-    out = Path(args.out)
-    names = ("foot_parameters.json", "simulation.json", "simulation.csv", "simulation.png")
-    for name in names:
-        check_not_input(out / name, [args.motion, args.static])
     feet, notes = identified_feet(trial, run.result, kinetics, static_run.trial, static_run.result, mass)
     rotation = {s: neutral_foot_rotation(static_run.trial, static_run.result, s) for s in "LR"}
     if args.start is not None:
@@ -481,16 +489,8 @@ def _run_simulate(args: argparse.Namespace) -> int:
           f"({trial.time[stop] - trial.time[start]:.2f} s{'' if side == '-' else f', a {side} gait cycle'})")
     result = simulate_walk(trial, run.result, mass, feet, start=start, stop=stop, plates=plates,
                            step=args.step / 1000.0, foot_rotation=rotation)
-    out.mkdir(parents=True, exist_ok=True)
     from dataclasses import asdict
 
-    with atomic_output(out / names[0]) as temporary:
-        temporary.write_text(json.dumps({"source": str(args.motion), "units": "SI (m, N·m/rad, N/m^e)",
-                                         **{s: {"parameters": asdict(feet[s]), **notes[s]} for s in "LR"}},
-                                        indent=1, default=float) + "\n")
-    with atomic_output(out / names[1]) as temporary:
-        temporary.write_text(json.dumps({"source": str(args.motion), "first_frame": int(trial.frames[start]),
-                                         "last_frame": int(trial.frames[stop]), **result.metrics}, indent=1) + "\n")
     table = {"time": result.time}
     for k, name in enumerate(list(COORDINATES) + ["L_forefoot_ry", "R_forefoot_ry"]):
         table[name] = result.q[:, k]
@@ -500,10 +500,16 @@ def _run_simulate(args: argparse.Namespace) -> int:
         table[f"{s}_grf_vertical_measured_N"] = result.grf_measured[s][:, 2]
     for k, name in enumerate(COORDINATES[:6]):
         table[f"residual_{name}"] = result.residual_force[:, k]
-    write_csv(out / names[2], table, precision=8)
-    with atomic_output(out / names[3]) as temporary:
-        simulation_figure(result, mass, f"{args.motion.name}: forward simulation").savefig(temporary, format="png",
-                                                                                          dpi=100)
+    with outputs:
+        outputs.stage(out / names[0]).write_text(json.dumps(
+            {"source": str(args.motion), "units": "SI (m, N·m/rad, N/m^e)",
+             **{s: {"parameters": asdict(feet[s]), **notes[s]} for s in "LR"}}, indent=1, default=float) + "\n")
+        outputs.stage(out / names[1]).write_text(json.dumps(
+            {"source": str(args.motion), "first_frame": int(trial.frames[start]),
+             "last_frame": int(trial.frames[stop]), **result.metrics}, indent=1) + "\n")
+        write_csv(outputs.stage(out / names[2]), table, precision=8)
+        simulation_figure(result, mass, f"{args.motion.name}: forward simulation").savefig(
+            outputs.stage(out / names[3]), format="png", dpi=100)
     m = result.metrics
     for s in "LR":
         print(f"{s} foot: {'identified' if notes[s]['identified'] else 'default element (' + notes[s]['reason'] + ')'}"
@@ -526,6 +532,7 @@ def _args_validate(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_validate(args: argparse.Namespace) -> int:
+    check_output_paths([args.out / "summary.json"], [])
     result = run_validation(out=args.out, data=args.data, progress=not args.quiet)
     print(f"wrote {result.pdf} ({result.n_pages} pages), {len(result.pngs)} PNG files and {result.summary_json}")
     return 0
@@ -563,6 +570,11 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _terminated(signum, frame) -> None:
+    """SIGTERM unwinds like SIGINT, so the outputs' temporary files are removed and no partial set is left."""
+    raise SystemExit(128 + signum)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -570,6 +582,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 2
     logging.basicConfig(level=logging.DEBUG if args.debug else logging.WARNING, format="%(levelname)s %(message)s")
+    signal.signal(signal.SIGTERM, _terminated)
     run = COMMANDS[args.command][2]
     try:
         return run(args)

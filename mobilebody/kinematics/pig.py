@@ -25,7 +25,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..errors import MobileBodyError, SubjectParameterError
-from ..subject import Subject
+from ..subject import PLAUSIBLE_RANGES, Subject
 from ..trial import Trial
 from .conventions import (
     ANGLE_NAMES,
@@ -66,8 +66,9 @@ _SIDE_NAME = {"L": "Left", "R": "Right"}
 
 REQUIRED_MARKERS = ("LASI", "RASI", "LTHI", "LKNE", "LTIB", "LANK", "LTOE", "RTHI", "RKNE", "RTIB", "RANK", "RTOE")
 STATIC_MARKERS = REQUIRED_MARKERS + ("LHEE", "RHEE")
-REQUIRED_SUBJECT = ("Bodymass", "LeftLegLength", "RightLegLength", "LeftKneeWidth", "RightKneeWidth",
-                    "LeftAnkleWidth", "RightAnkleWidth")
+#: the measurements the kinematics cannot do without (Bodymass is the kinetics': checked where they start)
+REQUIRED_SUBJECT = ("LeftLegLength", "RightLegLength", "LeftKneeWidth", "RightKneeWidth", "LeftAnkleWidth",
+                    "RightAnkleWidth")
 
 
 _DAVIS_THETA = 0.5        # rad
@@ -106,10 +107,11 @@ class PigParameters:
         ``marker_diameter`` overrides the subject's ``MarkerDiameter`` (default 14 mm); ``flat_foot`` is a bool or
         a (left, right) pair (default: the subject's LeftFootFlat/RightFootFlat, else False).
         """
-        missing = [name for name in REQUIRED_SUBJECT if subject.get(name) in (None,)]
-        if missing:
-            raise SubjectParameterError(f"{subject.source or 'subject'}: missing subject measurements for "
-                                        f"Plug-in-Gait: {', '.join(missing)}")
+        subject.check_plausible(REQUIRED_SUBJECT, "Plug-in-Gait")
+        low, high = PLAUSIBLE_RANGES["MarkerDiameter"]
+        if marker_diameter is not None and not low <= marker_diameter <= high:
+            raise SubjectParameterError(f"marker diameter {marker_diameter * 1000:g} mm: expected {low * 1000:g} to "
+                                        f"{high * 1000:g} mm")
         if hjc not in ("davis", "harrington"):
             raise ValueError(f"Expected `hjc` 'davis' or 'harrington', got {hjc!r}")
 
@@ -121,7 +123,7 @@ class PigParameters:
         elif isinstance(flat_foot, bool):
             flat_foot = (flat_foot, flat_foot)
         diameter = marker_diameter if marker_diameter is not None else (subject.get("MarkerDiameter") or 0.014)
-        return cls(body_mass=float(subject["Bodymass"]), leg_length=pair("LegLength"), knee_width=pair("KneeWidth"),
+        return cls(body_mass=float(subject.get("Bodymass") or 0.0), leg_length=pair("LegLength"), knee_width=pair("KneeWidth"),
                    ankle_width=pair("AnkleWidth"), asis_trochanter=pair("AsisTrocanterDistance"),
                    inter_asis=float(subject.get("InterAsisDistance") or 0.0), marker_diameter=float(diameter),
                    thigh_rotation=pair("ThighRotation"), shank_rotation=pair("ShankRotation"),

@@ -10,7 +10,7 @@ It sits above ``model`` and ``mri`` and below ``report``, ``validation`` and the
 results instead of re-reading files.
 """
 
-from .output import write_kinematics
+from .output import kinematics_outputs, write_kinematics
 from .run import (
                   KinematicsOptions,
                   KinematicsRun,
@@ -24,4 +24,5 @@ from .run import (
 from .session import Session, load_session, static_session
 
 __all__ = ["Session", "load_session", "static_session", "KinematicsOptions", "KinematicsRun", "KineticsRun", "PipelineResult",
-           "calibrated_parameters", "run_kinematics", "run_kinetics", "process", "write_kinematics"]
+           "calibrated_parameters", "run_kinematics", "run_kinetics", "process", "write_kinematics",
+           "kinematics_outputs"]

@@ -202,5 +202,8 @@ def run_kinetics(run: KinematicsRun) -> KineticsRun | None:
 def process(session: Session, options: KinematicsOptions = KinematicsOptions(), *,
             kinetics: bool = True) -> PipelineResult:
     """Filter → kinematics → kinetics (when asked and the trial has plates)."""
+    if kinetics and not session.is_static and session.motion.force_plates is not None:
+        # before any work: inverse dynamics cannot scale the segments without the mass
+        session.subject.check_plausible(["Bodymass"], "inverse dynamics (or use --no-kinetics)")
     run = run_kinematics(session, options)
     return PipelineResult(session, run, run_kinetics(run) if kinetics else None)

@@ -1,7 +1,8 @@
 """A gait session loaded once: the motion trial with its plates, the static trial, the subject's measurements.
 
-Subject measurements come from ``--subject`` if given, else from the static trial's PROCESSING group, else from
-the motion trial's.  When the static and the motion trial are the same file it is read once and the session is
+Each subject measurement is the first non-zero one of ``--subject`` (a subject file or a C3D), the static trial's
+PROCESSING group and the motion trial's (Nexus 1.x leaves a static's PROCESSING at zeros); the session's
+``subject_source`` says which file gave which.  When the static and the motion trial are the same file it is read once and the session is
 the static's own processing (Nexus's: the anatomical foot straight from the heel).
 """
 
@@ -12,7 +13,7 @@ from pathlib import Path
 
 from ..errors import SubjectParameterError
 from ..io import read_c3d, read_subject
-from ..subject import Subject
+from ..subject import Subject, first_measured
 from ..trial import Trial
 
 __all__ = ["Session", "load_session", "static_session"]
@@ -49,15 +50,12 @@ def load_session(motion: str | Path, static: str | Path | None = None, subject: 
     motion_trial = read_c3d(motion)
     is_static = static is not None and Path(static).resolve() == motion.resolve()
     static_trial = motion_trial if is_static else read_c3d(static, force_plates=False) if static is not None else None
-    if subject is not None:
-        measured = read_subject(subject)
-    else:
-        candidates = [t.subject for t in (static_trial, motion_trial) if t is not None and t.subject is not None]
-        if not candidates or not candidates[0].values:
-            raise SubjectParameterError(f"{motion}: no subject measurements: give --subject FILE "
-                                        f"(.vsk, .mp, .json, .toml) or a C3D with a PROCESSING group")
-        measured = candidates[0]
-    return Session(motion_trial, static_trial, measured, measured.source, is_static)
+    measured = first_measured([read_subject(subject) if subject is not None else None]
+                              + [t.subject for t in (static_trial, motion_trial) if t is not None])
+    if not measured.values:
+        raise SubjectParameterError(f"{motion}: no subject measurements: give --subject FILE "
+                                    f"(.vsk, .mp, .json, .toml, .c3d) or a C3D with a PROCESSING group")
+    return Session(motion_trial, static_trial, measured, measured.source_summary(), is_static)
 
 
 def static_session(session: Session) -> Session:

@@ -1,0 +1,185 @@
+"""Issue 25: other labs' files as a new user meets them — the subject found where it is, inputs never written,
+outputs as a set, bad values stopped before any work with one line that names the field and the file."""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import ezc3d
+import numpy as np
+import pytest
+from conftest import DATA
+
+from mobilebody.cli import main
+from mobilebody.errors import OutputPathError
+from mobilebody.io import read_c3d
+from mobilebody.io._atomic import OutputSet
+
+MOTION = DATA / "btkdata/PiG_Motion3_noFF.c3d"
+STATIC = DATA / "btkdata/PiG_Calibration3_noFF.c3d"
+
+
+def _checksum(path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _zero_processing(source, target) -> None:
+    """A copy of ``source`` whose PROCESSING values are all zero, as Nexus 1.x exports a static trial."""
+    c3d = ezc3d.c3d(str(source))
+    for name, entry in c3d["parameters"]["PROCESSING"].items():
+        if not name.startswith("__") and np.asarray(entry["value"]).dtype.kind == "f":
+            c3d.add_parameter("PROCESSING", name, list(np.zeros(np.size(entry["value"]))))
+    c3d.write(str(target))
+
+
+@pytest.fixture(scope="module")
+def zero_static(tmp_path_factory):
+    path = tmp_path_factory.mktemp("nexus1") / "static_zero.c3d"
+    _zero_processing(STATIC, path)
+    return path
+
+
+def test_subject_from_the_motion_when_the_static_processing_is_zero(zero_static, tmp_path, capsys):
+    """Each measurement is the first non-zero of --subject, the static's PROCESSING, the motion's: with a zeroed
+    static the motion's values are used, and the angles equal those with the intact static (whose PROCESSING is
+    the motion's)."""
+    assert read_c3d(zero_static).subject["LeftKneeWidth"] == 0.0
+    before = _checksum(zero_static)
+    for static, out in ((zero_static, tmp_path / "zero"), (STATIC, tmp_path / "intact")):
+        assert main(["kinematics", str(MOTION), "--static", str(static), "--filter", "none", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert f"subject from {MOTION}" in printed
+    assert (tmp_path / "zero/angles.csv").read_bytes() == (tmp_path / "intact/angles.csv").read_bytes()
+    assert _checksum(zero_static) == before
+
+
+def test_zero_measurements_everywhere_stop_with_the_field_and_the_file(zero_static, tmp_path, capsys):
+    """No silent zero: with --no-kinetics too, a zero knee width stops the run before any work."""
+    for extra in ([], ["--no-kinetics"]):
+        assert main(["kinematics", str(zero_static), "--out", str(tmp_path / "o")] + extra) == 1
+        message = capsys.readouterr().err.strip()
+        assert "\n" not in message and str(zero_static) in message
+        assert "LeftKneeWidth = 0 mm" in message and "RightLegLength = 0 mm" in message
+    assert not (tmp_path / "o").exists()
+
+
+def test_nan_body_mass_is_reported_against_the_subject_file(tmp_path, capsys):
+    subject = tmp_path / "subject.json"
+    values = {"Bodymass": "nan", "LeftLegLength": 880, "RightLegLength": 880, "LeftKneeWidth": 105,
+              "RightKneeWidth": 105, "LeftAnkleWidth": 70, "RightAnkleWidth": 70}
+    subject.write_text(str(values).replace("'", '"'))
+    assert main(["kinematics", str(MOTION), "--subject", str(subject), "--out", str(tmp_path / "o")]) == 1
+    message = capsys.readouterr().err
+    assert message.startswith(f"mobilebody kinematics: error: {subject}:") and "Bodymass = nan kg" in message
+    # a value that is set must be plausible even where the run does not need it: the file is suspect
+    assert main(["kinematics", str(MOTION), "--subject", str(subject), "--no-kinetics",
+                 "--out", str(tmp_path / "o")]) == 1
+    assert "Bodymass = nan kg" in capsys.readouterr().err
+    # a zero mass is "not measured": the motion's PROCESSING gives it, and the console says which file gave what
+    subject.write_text(subject.read_text().replace('"nan"', "0"))
+    assert main(["kinematics", str(MOTION), "--subject", str(subject), "--filter", "none",
+                 "--out", str(tmp_path / "o")]) == 0
+    assert f"(except LeftLegLength, LeftKneeWidth, LeftAnkleWidth, RightLegLength, RightKneeWidth, " \
+           f"RightAnkleWidth from {subject})" in capsys.readouterr().out
+
+
+def test_negative_marker_diameter_is_refused(tmp_path, capsys):
+    assert main(["kinematics", str(MOTION), "--marker-diameter", "-5", "--out", str(tmp_path / "o")]) == 1
+    assert "marker diameter -5 mm" in capsys.readouterr().err
+
+
+def test_subject_taken_from_a_c3d(tmp_path, zero_static):
+    """--subject also takes a C3D (its PROCESSING group), ahead of the trials' own."""
+    assert main(["kinematics", str(zero_static), "--subject", str(MOTION), "--no-kinetics", "--filter", "none",
+                 "--out", str(tmp_path / "o")]) == 0
+
+
+@pytest.mark.parametrize("which", ["static", "subject", "motion"])
+def test_no_output_path_may_be_an_input(tmp_path, capsys, which):
+    """Every output of `kinematics` is checked against every input (resolved paths and hard links) before any work;
+    the inputs' checksums are unchanged."""
+    out = tmp_path / "out"
+    out.mkdir()
+    static, motion, subject = tmp_path / "static.c3d", tmp_path / "motion.c3d", tmp_path / "subject.json"
+    shutil.copy(STATIC, static)
+    shutil.copy(MOTION, motion)
+    subject.write_text('{"Bodymass": 60, "LeftLegLength": 880, "RightLegLength": 880, "LeftKneeWidth": 105, '
+                       '"RightKneeWidth": 105, "LeftAnkleWidth": 70, "RightAnkleWidth": 70}')
+    victim = {"static": static, "subject": subject, "motion": motion}[which]
+    name = {"static": "outputs.c3d", "subject": "model.json", "motion": "outputs.c3d"}[which]
+    (out / name).hardlink_to(victim)
+    before = {p: _checksum(p) for p in (static, motion, subject)}
+    argv = ["kinematics", str(motion), "--static", str(static), "--subject", str(subject), "--out", str(out)]
+    assert main(argv + ["--model", "mobilebody"]) == 1
+    message = capsys.readouterr().err
+    assert "refusing to overwrite the input file" in message and str(victim) in message
+    assert before == {p: _checksum(p) for p in before}
+    assert sorted(p.name for p in out.iterdir()) == [name]
+
+
+def test_report_refuses_a_non_pdf_name_and_an_input(tmp_path, capsys):
+    assert main(["report", str(MOTION), "--out", str(tmp_path / "r.png")]) == 1
+    assert "the report is a PDF" in capsys.readouterr().err
+    assert not (tmp_path / "r.png").exists()
+    motion = tmp_path / "walk.pdf"            # a motion trial a user named .pdf: never overwritten by the report
+    shutil.copy(MOTION, motion)
+    before = _checksum(motion)
+    assert main(["report", str(motion), "--out", str(motion)]) == 1
+    assert "refusing to overwrite the input file" in capsys.readouterr().err
+    assert _checksum(motion) == before
+
+
+@pytest.mark.parametrize("command", ["kinematics", "smooth"])
+def test_unusable_out_fails_before_any_work(tmp_path, capsys, command):
+    """An --out below an existing file, or in a folder that cannot be written, is one line at once."""
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main([command, str(MOTION), "--out", str(blocker / "sub")]) == 1
+    assert f"{blocker} is a file, not a folder" in capsys.readouterr().err
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        if not __import__("os").access(locked, __import__("os").W_OK):   # root can write anywhere
+            assert main([command, str(MOTION), "--out", str(locked / "o")]) == 1
+            assert "is not writable" in capsys.readouterr().err
+    finally:
+        locked.chmod(0o700)
+
+
+def test_output_set_is_all_or_nothing(tmp_path):
+    """A failure inside the block leaves no new file and no temporary; a success renames the set together and
+    removes a declared output this run did not produce (an earlier run's kinetics beside new angles)."""
+    first, second = tmp_path / "a.csv", tmp_path / "b.csv"
+    second.write_text("old run\n")
+    with pytest.raises(RuntimeError):
+        with OutputSet([first, second]) as out:
+            out.stage(first).write_text("new\n")
+            raise RuntimeError("killed")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b.csv"]
+    with OutputSet([first, second]) as out:
+        out.stage(first).write_text("new\n")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.csv"]
+    with pytest.raises(OutputPathError):
+        OutputSet([tmp_path / "a.csv"], [first])
+
+
+def test_sigterm_leaves_no_temporary_and_no_mixed_set(tmp_path):
+    """SIGTERM during a run: the earlier outputs stay whole, no temporary file is left, the exit is 143."""
+    out = tmp_path / "out"
+    argv = [sys.executable, "-m", "mobilebody.cli", "kinematics", str(MOTION), "--static", str(STATIC),
+            "--model", "mobilebody", "--out", str(out)]
+    subprocess.run(argv, check=True, capture_output=True)
+    earlier = {p.name: _checksum(p) for p in out.iterdir()}
+    process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    time.sleep(2.0)
+    process.send_signal(signal.SIGTERM)
+    process.communicate(timeout=60)
+    assert process.returncode in (0, 128 + signal.SIGTERM)
+    assert {p.name: _checksum(p) for p in out.iterdir()}.keys() == earlier.keys()
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]

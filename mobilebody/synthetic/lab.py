@@ -43,7 +43,7 @@ from ..kinematics.frames import (
 )
 from ..model.inverse_dynamics import proximal_reaction
 from ..subject import Subject
-from ..trial import Event, Trial
+from ..trial import Event, ForcePlates, Trial
 from .subject import (
     ANTEVERSION_MEAN,
     ANTEVERSION_ROTATION,
@@ -492,6 +492,60 @@ def _plates(pose_fine: dict, forces: dict, cops: dict, t_fine: np.ndarray, strik
     return chosen, np.array(corners), np.concatenate(channels, axis=1)
 
 
+#: Stance as a fraction of the gait cycle.
+_STANCE = 0.62
+
+#: Landmark markers that a clinician places by palpation, so each is misplaced by a random offset.
+_PALPATED = ("LASI", "RASI", "LPSI", "RPSI", "LKNE", "RKNE", "LANK", "RANK", "LHEE", "RHEE", "LTOE", "RTOE",
+             "LKNM", "RKNM", "LMMA", "RMMA")
+
+#: The medial knee and ankle markers: in every static, and worn during the walk too.
+_MEDIAL = {"LKNM", "RKNM", "LMMA", "RMMA"}
+
+#: The force plates' analog channels (plate 1, then plate 2) and their units.
+_ANALOG_LABELS = tuple(f"{c}{p}" for p in (1, 2) for c in ("Fx", "Fy", "Fz", "Mx", "My", "Mz"))
+_ANALOG_UNITS = ("N", "N", "N", "Nmm", "Nmm", "Nmm") * 2
+
+
+@dataclass(frozen=True, eq=False)
+class _GaitModel:
+    """What one subject's walk is drawn from: its curves and knee coupling, stride, artefact and misplacement."""
+
+    curves: dict                       # side → curve name → periodic spline of gait phase (rad)
+    coupling: dict                     # side → knee coupling (aa_0, aa_slope, rot_0, rot_slope), rad, rad per rad
+    stride_time: float                 # s
+    speed: float                       # m/s
+    phase0: float                      # right gait phase at t = 0
+    sta: dict                          # soft-tissue artefact model (:func:`draw_artefact_model`), filled lazily
+    misplacement: dict                 # marker → offset (3,) in its segment, m
+
+
+@dataclass(frozen=True, eq=False)
+class _WalkKinematics:
+    """The walk at the marker rate: times (s), true poses, footfalls, events and the markers (m) but the medial."""
+
+    t: np.ndarray
+    pose: dict
+    strikes: dict
+    events: tuple[Event, ...]
+    labels: list[str]
+    markers: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class _WalkDynamics:
+    """The walk at the analog rate: ground reactions, true joint reactions and the two force plates' recording."""
+
+    factor: int                        # analog samples per marker frame
+    forces: dict                       # side → ground reaction (Ta, 3), N
+    cops: dict                         # side → centre of pressure (Ta, 3), m; NaN in swing
+    contact: dict                      # side → foot on the ground (Ta,)
+    joints: dict                       # joint → force (N), moment (N·m), centre (m)
+    chosen: list                       # (side, strike time in s) of the footfall on each plate
+    channels: np.ndarray               # (Ta, 12) plate channels, N and N·mm
+    plates: ForcePlates
+
+
 def generate(seed: int = 0, *, sta_scale: float = 1.0, strides: int = 8, noise: float = 0.5e-3,
              exact_landmarks: bool = False, hip_error: bool = True, oblique_ankle: bool = True,
              secondary_knee: bool = True, subtalar: bool = True, rate: float = 100.0,
@@ -510,15 +564,51 @@ def generate(seed: int = 0, *, sta_scale: float = 1.0, strides: int = 8, noise: 
         Realistic features that Plug-in-Gait's assumptions do not cover; all False (with ``sta_scale=0``,
         ``noise=0``, ``exact_landmarks=True``) makes Plug-in-Gait exact.
     """
+    # one stream for the session's draws and every marker noise, consumed stage by stage in this order: the walk's
+    # medial markers come last so that the other numbers do not change
     rng = np.random.default_rng(seed)
     subject = make_subject(seed, hip_error=hip_error, oblique_ankle=oblique_ankle)
+    gait = _draw_gait(seed, rng, subject, secondary_knee=secondary_knee, subtalar=subtalar,
+                      exact_landmarks=exact_landmarks)
+    kinematics = _walk_kinematics(subject, gait, rng, sta_scale, noise, strides, rate)
+    dynamics = _walk_dynamics(subject, gait, kinematics, rate, analog_rate)
+    vicon_subject = _vicon_subject(subject, seed)
+    walk = Trial(markers=kinematics.markers, labels=tuple(kinematics.labels), rate=rate, first_frame=1,
+                 analog=dynamics.channels, analog_labels=_ANALOG_LABELS, analog_units=_ANALOG_UNITS,
+                 analog_rate=analog_rate, force_plates=dynamics.plates, events=kinematics.events,
+                 subject=vicon_subject, source=f"synthetic-{seed}-walk")
+    static, pose_static, t_static = _static_trial(subject, gait, rng, sta_scale, noise, rate, vicon_subject, seed)
+    walk = _with_medial_markers(walk, subject, gait, kinematics, rng, sta_scale, noise)
+    truth = _walk_truth(subject, kinematics, dynamics)
+    static_truth = _truth(pose_static, subject)
+    static_truth["time"] = t_static
+    settings = dict(seed=seed, sta_scale=sta_scale, noise=noise, strides=strides, exact_landmarks=exact_landmarks,
+                    hip_error=hip_error, oblique_ankle=oblique_ankle, secondary_knee=secondary_knee,
+                    subtalar=subtalar, rate=rate, analog_rate=analog_rate, stride_time=gait.stride_time,
+                    speed=gait.speed)
+    return SyntheticSession(subject, static, walk, truth, static_truth, seed, sta_scale, noise, settings,
+                            model=dict(curves=gait.curves, coupling=gait.coupling, phase0=gait.phase0,
+                                       artefact=gait.sta))
+
+
+def _gait_curves(seed: int, subtalar: bool) -> dict:
+    """Each side's joint-angle curves, varied per subject: each curve from a stream of its own (seed, curve,
+    side), so a curve does not change when another is added."""
     curves = {s: {name: _curve(name, np.random.default_rng([seed, k, j]))
                   for k, name in enumerate(GAIT_CURVES)} for j, s in enumerate(SIDES)}
+    # one pelvis: the left side's pelvis curves are the right's
     for name in ("pelvis_tilt", "pelvis_obliquity", "pelvis_rotation"):
         curves["L"][name] = curves["R"][name]
     if not subtalar:
         for s in SIDES:
             curves[s]["subtalar_inversion"] = CubicSpline(_PHASE, np.zeros(11), bc_type="periodic")
+    return curves
+
+
+def _draw_gait(seed: int, rng: np.random.Generator, subject: SyntheticSubject, *, secondary_knee: bool,
+               subtalar: bool, exact_landmarks: bool) -> _GaitModel:
+    """The subject's walk: curves, knee coupling, stride time, speed, phase, artefact model and misplacement."""
+    curves = _gait_curves(seed, subtalar)
     coupling = {}
     for s in SIDES:
         if secondary_knee:
@@ -529,81 +619,97 @@ def generate(seed: int = 0, *, sta_scale: float = 1.0, strides: int = 8, noise: 
     stride_time = rng.uniform(1.0, 1.15)
     speed = 1.5 * subject.leg_length[0] * rng.uniform(0.92, 1.05) / stride_time
     phase0 = rng.uniform(0, 1)
-    stance = 0.62
     sta = draw_artefact_model(rng)
     misplacement = {}
     if not exact_landmarks:
-        for name in ("LASI", "RASI", "LPSI", "RPSI", "LKNE", "RKNE", "LANK", "RANK", "LHEE", "RHEE", "LTOE", "RTOE",
-                     "LKNM", "RKNM", "LMMA", "RMMA"):
+        for name in _PALPATED:
             misplacement[name] = rng.normal(scale=0.003, size=3)
+    return _GaitModel(curves=curves, coupling=coupling, stride_time=stride_time, speed=speed, phase0=phase0,
+                      sta=sta, misplacement=misplacement)
 
-    # walking: truth and markers at the marker rate, dynamics at the analog rate
-    duration = strides * stride_time
-    n = int(round(duration * rate))
+
+def _walk_kinematics(subject: SyntheticSubject, gait: _GaitModel, rng: np.random.Generator, sta_scale: float,
+                     noise: float, strides: int, rate: float) -> _WalkKinematics:
+    """True poses, footfalls and events of ``strides`` strides at ``rate`` (Hz), and the markers but the medial."""
+    n = int(round(strides * gait.stride_time * rate))
     t = np.arange(n) / rate
-    factor = int(round(analog_rate / rate))
-    t_fine = np.arange(n * factor) / analog_rate
-    pose = _pose(subject, t, curves, stride_time, speed, False, phase0, coupling)
-    pose_fine = _pose(subject, t_fine, curves, stride_time, speed, False, phase0, coupling)
-    strikes, event_list = _events(pose, t, stance)
-    labels, markers = _markers(subject, pose, rng, sta_scale, noise, False, misplacement, sta, strikes, t)
-    segs = _segments(subject, pose_fine)
-    forces, cops, total, contact = _ground_reactions(subject, pose_fine, segs, 1.0 / analog_rate, stance)
-    joints = _newton_euler(segs, pose_fine, forces, cops, 1.0 / analog_rate)
-    chosen, corners, channels = _plates(pose_fine, forces, cops, t_fine, strikes, stance, stride_time)
+    pose = _pose(subject, t, gait.curves, gait.stride_time, gait.speed, False, gait.phase0, gait.coupling)
+    strikes, event_list = _events(pose, t, _STANCE)
+    labels, markers = _markers(subject, pose, rng, sta_scale, noise, False, gait.misplacement, gait.sta, strikes, t)
     events = tuple(sorted((Event(context, label, float(t[k]), int(k) + 1) for label, context, k in event_list),
                           key=lambda e: e.time))
+    return _WalkKinematics(t=t, pose=pose, strikes=strikes, events=events, labels=labels, markers=markers)
 
+
+def _walk_dynamics(subject: SyntheticSubject, gait: _GaitModel, kinematics: _WalkKinematics, rate: float,
+                   analog_rate: float) -> _WalkDynamics:
+    """Ground and joint reactions at ``analog_rate`` (Hz), finer than the markers for the derivatives, and the
+    two force plates under a right footfall and the left one after it."""
+    factor = int(round(analog_rate / rate))
+    t_fine = np.arange(kinematics.t.size * factor) / analog_rate
+    pose_fine = _pose(subject, t_fine, gait.curves, gait.stride_time, gait.speed, False, gait.phase0, gait.coupling)
+    segs = _segments(subject, pose_fine)
+    forces, cops, _, contact = _ground_reactions(subject, pose_fine, segs, 1.0 / analog_rate, _STANCE)
+    joints = _newton_euler(segs, pose_fine, forces, cops, 1.0 / analog_rate)
+    chosen, corners, channels = _plates(pose_fine, forces, cops, t_fine, kinematics.strikes, _STANCE,
+                                        gait.stride_time)
     group = {"USED": {"value": np.array([2])}, "TYPE": {"value": np.array([2, 2])},
              "CORNERS": {"value": np.transpose(corners, (2, 1, 0)) * 1000.0},
              "ORIGIN": {"value": np.zeros((3, 2))}, "CHANNEL": {"value": np.arange(1, 13).reshape(2, 6).T}}
     plates = decode_force_plates(group, channels, analog_rate, 1e-3, "synthetic")
+    return _WalkDynamics(factor=factor, forces=forces, cops=cops, contact=contact, joints=joints, chosen=chosen,
+                         channels=channels, plates=plates)
+
+
+def _vicon_subject(subject: SyntheticSubject, seed: int) -> Subject:
+    """The subject's measurements as Vicon holds them, in SI units (m, kg)."""
     measurements = subject.vicon_measurements()
     values = {k: (v / 1000.0 if k not in ("Bodymass",) else v) for k, v in measurements.items()}
     quantities = {k: ("mass" if k == "Bodymass" else "length") for k in values}
-    vicon_subject = Subject(values, quantities, f"synthetic subject {seed}", f"Synth{seed:03d}")
-    analog_labels = tuple(f"{c}{p}" for p in (1, 2) for c in ("Fx", "Fy", "Fz", "Mx", "My", "Mz"))
-    walk = Trial(markers=markers, labels=tuple(labels), rate=rate, first_frame=1, analog=channels,
-                 analog_labels=analog_labels, analog_units=("N", "N", "N", "Nmm", "Nmm", "Nmm") * 2,
-                 analog_rate=analog_rate, force_plates=plates, events=events, subject=vicon_subject,
-                 source=f"synthetic-{seed}-walk")
+    return Subject(values, quantities, f"synthetic subject {seed}", f"Synth{seed:03d}")
 
-    # static: standing still with a little sway, medial markers on
+
+def _static_trial(subject: SyntheticSubject, gait: _GaitModel, rng: np.random.Generator, sta_scale: float,
+                  noise: float, rate: float, vicon_subject: Subject, seed: int) -> tuple[Trial, dict, np.ndarray]:
+    """The static trial (2 s standing still with a little sway, medial markers on), its true poses and times (s)."""
     n_static = int(round(2.0 * rate))
     t_static = np.arange(n_static) / rate
     sway = np.stack([0.002 * np.sin(2 * np.pi * 0.3 * t_static), 0.002 * np.sin(2 * np.pi * 0.2 * t_static),
                      np.zeros(n_static)], -1)
-    pose_static = _pose(subject, t_static, curves, stride_time, speed, True, phase0, coupling, sway=sway)
-    s_labels, s_markers = _markers(subject, pose_static, rng, sta_scale, noise, True, misplacement, sta, {},
-                                   t_static)
+    pose_static = _pose(subject, t_static, gait.curves, gait.stride_time, gait.speed, True, gait.phase0,
+                        gait.coupling, sway=sway)
+    s_labels, s_markers = _markers(subject, pose_static, rng, sta_scale, noise, True, gait.misplacement, gait.sta,
+                                   {}, t_static)
     static = Trial(markers=s_markers, labels=tuple(s_labels), rate=rate, first_frame=1, subject=vicon_subject,
                    source=f"synthetic-{seed}-static")
+    return static, pose_static, t_static
 
-    # medial knee and ankle markers worn during the walk too (the tibia-fluctuation study needs them); drawn after
-    # everything else so that the other markers do not change
-    medial = {"LKNM", "RKNM", "LMMA", "RMMA"}
-    m_labels, m_markers = _markers(subject, pose, rng, sta_scale, noise, True, misplacement, sta, strikes, t,
-                                   only=medial)
-    walk = replace(walk, markers=np.concatenate([walk.markers, m_markers], axis=1),
+
+def _with_medial_markers(walk: Trial, subject: SyntheticSubject, gait: _GaitModel, kinematics: _WalkKinematics,
+                         rng: np.random.Generator, sta_scale: float, noise: float) -> Trial:
+    """``walk`` with the medial knee and ankle markers worn too (the tibia-fluctuation study needs them); drawn
+    after everything else so that the other markers do not change."""
+    m_labels, m_markers = _markers(subject, kinematics.pose, rng, sta_scale, noise, True, gait.misplacement,
+                                   gait.sta, kinematics.strikes, kinematics.t, only=_MEDIAL)
+    return replace(walk, markers=np.concatenate([walk.markers, m_markers], axis=1),
                    labels=walk.labels + tuple(m_labels))
 
-    sample = slice(None, None, factor)
-    truth = _truth(pose, subject)
+
+def _walk_truth(subject: SyntheticSubject, kinematics: _WalkKinematics, dynamics: _WalkDynamics) -> dict:
+    """The walk's truth at the marker rate: poses, angles, ground reactions, the plates' feet, joint reactions."""
+    sample = slice(None, None, dynamics.factor)
+    forces, cops, contact, chosen = dynamics.forces, dynamics.cops, dynamics.contact, dynamics.chosen
+    truth = _truth(kinematics.pose, subject)
     truth.update({
-        "time": t, "grf_L": forces["L"][sample], "grf_R": forces["R"][sample], "cop_L": cops["L"][sample],
-        "cop_R": cops["R"][sample], "contact_L": contact["L"][sample], "contact_R": contact["R"][sample],
-        "plate_feet": np.array([side for side, _ in chosen]), "plate_strikes": np.array([s for _, s in chosen]),
+        "time": kinematics.t, "grf_L": forces["L"][sample], "grf_R": forces["R"][sample],
+        "cop_L": cops["L"][sample], "cop_R": cops["R"][sample], "contact_L": contact["L"][sample],
+        "contact_R": contact["R"][sample], "plate_feet": np.array([side for side, _ in chosen]),
+        "plate_strikes": np.array([s for _, s in chosen]),
     })
-    for name, j in joints.items():
+    for name, j in dynamics.joints.items():
         truth[f"{name}Force"] = j["force"][sample]
         truth[f"{name}Moment"] = j["moment"][sample]
-    static_truth = _truth(pose_static, subject)
-    static_truth["time"] = t_static
-    settings = dict(seed=seed, sta_scale=sta_scale, noise=noise, strides=strides, exact_landmarks=exact_landmarks,
-                    hip_error=hip_error, oblique_ankle=oblique_ankle, secondary_knee=secondary_knee,
-                    subtalar=subtalar, rate=rate, analog_rate=analog_rate, stride_time=stride_time, speed=speed)
-    return SyntheticSession(subject, static, walk, truth, static_truth, seed, sta_scale, noise, settings,
-                            model=dict(curves=curves, coupling=coupling, phase0=phase0, artefact=sta))
+    return truth
 
 
 def _truth(pose: dict, subject: SyntheticSubject) -> dict:

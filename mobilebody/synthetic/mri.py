@@ -151,6 +151,79 @@ KNEE_SCAN_BONES = ("femur_r", "tibia_r")
 SKIN_ASIS, SKIN_PSIS = 0.010, 0.020
 
 
+@dataclass(frozen=True, eq=False)
+class _Similarity:
+    """``x ↦ scale · rotation · x + translation``: ICL coordinates (m) onto the scanner frame."""
+
+    scale: float
+    rotation: np.ndarray               # (3, 3)
+    translation: np.ndarray            # (3,), m
+
+    def apply(self, vertices: np.ndarray) -> np.ndarray:
+        """The mapped vertices (V, 3)."""
+        return self.scale * vertices @ self.rotation.T + self.translation
+
+
+@dataclass(frozen=True, eq=False)
+class _StaticSkeleton:
+    """The subject's true right leg and both hip centres at the first static frame, scanner frame (m)."""
+
+    hjc: np.ndarray
+    kjc: np.ndarray
+    ajc: np.ndarray
+    lhjc: np.ndarray
+    R_femur: np.ndarray
+    R_tibia: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class _ShankDeformation:
+    """Torsion and mortise tilt that give the ICL shank the subject's talocrural axis (:func:`_deform_shank`)."""
+
+    ajc: np.ndarray                    # ankle centre, m
+    long_axis: np.ndarray              # unit, ankle → knee
+    length: float                      # ankle to knee centre, m
+    twist: float                       # torsion at the ankle, rad
+    R_tilt: np.ndarray                 # (3, 3) mortise and foot tilt about the ankle centre
+    ankle_axis: np.ndarray             # the subject's talocrural axis, unit, right-pointing
+
+
+@dataclass(frozen=True, eq=False)
+class _PelvisPlacement:
+    """The similarity ``spines`` taking the ICL pelvis landmarks (PiG pelvis axes) onto the subject's spines, and
+    the landmark targets (scanner frame, m) the placed bone is then warped onto."""
+
+    spines: _Similarity
+    icl: dict[str, np.ndarray]
+    targets: dict[str, np.ndarray]
+
+    def mesh_map(self) -> _Similarity:
+        """The map of the ICL pelvis mesh: ICL axes → PiG pelvis axes, then the similarity."""
+        return _Similarity(self.spines.scale, self.spines.rotation @ _ICL_TO_PIG, self.spines.translation)
+
+    def placed_icl(self) -> dict[str, np.ndarray]:
+        """The ICL landmarks where the similarity puts them."""
+        s, R, t = self.spines.scale, self.spines.rotation, self.spines.translation
+        return {k: s * R @ v + t for k, v in self.icl.items()}
+
+
+@dataclass(frozen=True, eq=False)
+class _Grid:
+    """The supersampled voxel lattice the bones are voxelised on (scanner frame, m)."""
+
+    spacing: np.ndarray                # image voxel size (dx, dy, dz)
+    fine: np.ndarray                   # supersampled voxel size (dx, dy, dz)
+    lo: np.ndarray                     # centre of supersampled voxel (0, 0, 0)
+    shape: tuple[int, int, int]        # supersampled (Z, Y, X)
+    supersample: int                   # supersampled voxels per image voxel along x and y
+    zsample: int                       # supersampled voxels per image voxel along z
+
+    @property
+    def origin(self) -> np.ndarray:
+        """Centre of image voxel (0, 0, 0): the mean of the supersampled voxels it averages."""
+        return self.lo + self.spacing / 2 - self.fine / 2
+
+
 def mri_phantom(session, *, spacing=(0.002, 0.002, 0.004), bones=("pelvis", "femur_r", "tibia_r", "talus_r",
                 "calcn_r"), noise: float = 0.03, margin: float = 0.03, supersample: int = 2,
                 seed: int | None = None, knee_flexion: float | None = None) -> MriPhantom:
@@ -165,7 +238,29 @@ def mri_phantom(session, *, spacing=(0.002, 0.002, 0.004), bones=("pelvis", "fem
     and rotation its knee couples to flexion — and moved apart along the tibia so the joint space stays open.
     ``landmarks["knee_angles"]`` holds the true knee angles of the scan (Plug-in-Gait's, rad).
     """
-    truth = session.static_truth
+    T_lab_mri, skeleton = _static_skeleton(session.static_truth)
+    femur, tibia = _leg_similarities(skeleton)
+    shank = _shank_deformation(session, skeleton, tibia)
+    pelvis = _pelvis_placement(session, skeleton)
+    meshes = _place_bones(bones, femur, tibia, pelvis, shank)
+    knee_angles = vicon_angle(skeleton.R_femur[None], skeleton.R_tibia[None], ANGLE_SIGNS["Knee"]["R"])[0]
+    if knee_flexion is not None:
+        knee_angles = _flex_knee(meshes, session, skeleton.R_femur, skeleton.R_tibia, skeleton.kjc,
+                                 float(knee_flexion))
+    grid = _voxel_grid(meshes, spacing, margin, supersample)
+    masks = {bone: voxelise(v, f, grid.lo, grid.fine, grid.shape) for bone, (v, f) in meshes.items()}
+    intensity, masks = _partial_volume(_tissue_intensity(masks, grid), masks, grid)
+    rng = np.random.default_rng(session.seed if seed is None else seed)
+    intensity = intensity + rng.normal(scale=noise, size=intensity.shape)
+    image = np.clip(intensity * 4095, 0, 4095).astype(np.uint16)
+    landmarks = _phantom_landmarks(skeleton, shank, pelvis.targets, femur.scale, knee_angles, meshes)
+    return MriPhantom(image=image, spacing=grid.spacing, origin=grid.origin, T_lab_mri=T_lab_mri,
+                      landmarks=landmarks, masks=masks, meshes=meshes)
+
+
+def _static_skeleton(truth: dict) -> tuple[np.ndarray, _StaticSkeleton]:
+    """``T_lab_mri`` (4, 4) and the true skeleton in the scanner frame, the true pelvis frame of the first static
+    frame."""
     R_pelvis, origin_pelvis = truth["R_pelvis"][0], truth["pelvis_origin"][0]
     T_lab_mri = np.eye(4)
     T_lab_mri[:3, :3], T_lab_mri[:3, 3] = R_pelvis, origin_pelvis
@@ -173,76 +268,100 @@ def mri_phantom(session, *, spacing=(0.002, 0.002, 0.004), bones=("pelvis", "fem
     def to_mri(p_lab):
         return (np.asarray(p_lab) - origin_pelvis) @ R_pelvis
 
-    ref = {k: (v / 1000.0 if k != "knee_axis" and k != "ankle_axis" and k != "femoral_head_radius" else v)
-           for k, v in ICL_REFERENCE.items()}
     hjc, kjc, ajc = (to_mri(truth["R" + n][0]) for n in ("HJC", "KJC", "AJC"))
-    R_femur = R_pelvis.T @ truth["R_femur_R"][0]
-    R_tibia = R_pelvis.T @ truth["R_tibia_R"][0]
+    skeleton = _StaticSkeleton(hjc=hjc, kjc=kjc, ajc=ajc, lhjc=to_mri(truth["LHJC"][0]),
+                               R_femur=R_pelvis.T @ truth["R_femur_R"][0], R_tibia=R_pelvis.T @ truth["R_tibia_R"][0])
+    return T_lab_mri, skeleton
 
-    # femur and shank bones: two-point maps with scale (ICL hip → true hip, knee → knee; flexion axes aligned)
-    F_icl = _frame(ref["knee_centre"], ref["hip_centre"], ref["knee_axis"])
-    s_femur = np.linalg.norm(hjc - kjc) / np.linalg.norm(ref["hip_centre"] - ref["knee_centre"])
-    T_icl = _frame(ref["ankle_centre"], ref["knee_centre"], ref["knee_axis"])
-    s_tibia = np.linalg.norm(kjc - ajc) / np.linalg.norm(ref["knee_centre"] - ref["ankle_centre"])
-    maps = {"femur_r": (s_femur, R_femur @ F_icl.T, hjc - s_femur * (R_femur @ F_icl.T) @ ref["hip_centre"]),
-            "tibia_r": (s_tibia, R_tibia @ T_icl.T, kjc - s_tibia * (R_tibia @ T_icl.T) @ ref["knee_centre"])}
-    maps["talus_r"] = maps["calcn_r"] = maps["tibia_r"]
-    # The ICL shank has its own tibial torsion and talocrural obliquity; the subject's true ankle axis differs.
-    # The shank is deformed so the image carries the subject's axis: a torsion about the tibia's long axis growing
-    # linearly from the knee to the ankle, then a tilt of the distal 60 mm (mortise) and the foot bones about the
-    # ankle centre — the knee end stays in place, the bones stay apart.
+
+def _leg_similarities(skeleton: _StaticSkeleton) -> tuple[_Similarity, _Similarity]:
+    """Femur and tibia maps: two-point maps with scale (ICL hip → true hip, knee → knee; flexion axes aligned)."""
+    hip, knee, ankle = (ICL_REFERENCE[k] / 1000.0 for k in ("hip_centre", "knee_centre", "ankle_centre"))
+    knee_axis = ICL_REFERENCE["knee_axis"]
+    hjc, kjc, ajc = skeleton.hjc, skeleton.kjc, skeleton.ajc
+    F_icl = _frame(knee, hip, knee_axis)
+    s_femur = np.linalg.norm(hjc - kjc) / np.linalg.norm(hip - knee)
+    T_icl = _frame(ankle, knee, knee_axis)
+    s_tibia = np.linalg.norm(kjc - ajc) / np.linalg.norm(knee - ankle)
+    R_femur, R_tibia = skeleton.R_femur @ F_icl.T, skeleton.R_tibia @ T_icl.T
+    return (_Similarity(s_femur, R_femur, hjc - s_femur * R_femur @ hip),
+            _Similarity(s_tibia, R_tibia, kjc - s_tibia * R_tibia @ knee))
+
+
+def _shank_deformation(session, skeleton: _StaticSkeleton, tibia: _Similarity) -> _ShankDeformation:
+    """The ICL shank has its own tibial torsion and talocrural obliquity; the subject's true ankle axis differs.
+    The shank is deformed so the image carries the subject's axis: a torsion about the tibia's long axis growing
+    linearly from the knee to the ankle, then a tilt of the distal 60 mm (mortise) and the foot bones about the
+    ankle centre — the knee end stays in place, the bones stay apart."""
+    kjc, ajc = skeleton.kjc, skeleton.ajc
     mirror = -1.0                                                 # right leg
     frontal, transverse = session.subject.ankle_axis_tilt[1]
     axis_tibia = rot_x(mirror * frontal) @ rot_z(mirror * transverse) @ np.array([0.0, 1.0, 0.0])
-    true_axis = -(R_tibia @ axis_tibia)                           # right-pointing, scanner frame
+    true_axis = -(skeleton.R_tibia @ axis_tibia)                  # right-pointing, scanner frame
     long_axis = unit(kjc - ajc)
-    icl_axis = maps["tibia_r"][1] @ ICL_REFERENCE["ankle_axis"]
+    icl_axis = tibia.rotation @ ICL_REFERENCE["ankle_axis"]
     horizontal = [v - (v @ long_axis) * long_axis for v in (icl_axis, true_axis)]
     twist = np.arctan2(np.cross(horizontal[0], horizontal[1]) @ long_axis, horizontal[0] @ horizontal[1])
     R_tilt = rotation_between(_axis_rotation(long_axis, twist) @ icl_axis, true_axis)
-    shank = dict(ajc=ajc, long_axis=long_axis, length=float(np.linalg.norm(kjc - ajc)), twist=float(twist),
-                 R_tilt=R_tilt)
-    # pelvis: a similarity takes the ICL spines (ASIS, PSIS) onto the subject's (the bony points lie a skin
-    # thickness and a marker radius under the markers); then each spine region and each acetabulum is translated
-    # rigidly onto its target (the spine's residual, the subject's hip centre) by a flat-topped bump, so the
-    # acetabula surround the true hip centres and the landmark definitions of mobilebody.mri find the targets
+    return _ShankDeformation(ajc=ajc, long_axis=long_axis, length=float(np.linalg.norm(kjc - ajc)),
+                             twist=float(twist), R_tilt=R_tilt, ankle_axis=true_axis)
+
+
+def _pelvis_placement(session, skeleton: _StaticSkeleton) -> _PelvisPlacement:
+    """A similarity takes the ICL spines (ASIS, PSIS) onto the subject's: the bony points lie a skin thickness and a
+    marker radius under the markers.  :func:`_place_pelvis` then moves the spine regions and acetabula onto these
+    targets and onto the subject's hip centres."""
     r = session.subject.marker_radius
     a, p_half, depth = session.subject.asis_half_width, session.subject.psis_half_width, session.subject.pelvis_depth
-    pelvis_true = {"RASIS": np.array([-r - SKIN_ASIS, -a, 0.0]), "LASIS": np.array([-r - SKIN_ASIS, a, 0.0]),
-                   "RPSIS": np.array([-depth + r + SKIN_PSIS, -p_half, 0.0]),
-                   "LPSIS": np.array([-depth + r + SKIN_PSIS, p_half, 0.0]),
-                   "RHJC": hjc, "LHJC": to_mri(truth["LHJC"][0])}
-    pelvis_icl = _pelvis_landmarks_icl()
+    targets = {"RASIS": np.array([-r - SKIN_ASIS, -a, 0.0]), "LASIS": np.array([-r - SKIN_ASIS, a, 0.0]),
+               "RPSIS": np.array([-depth + r + SKIN_PSIS, -p_half, 0.0]),
+               "LPSIS": np.array([-depth + r + SKIN_PSIS, p_half, 0.0]),
+               "RHJC": skeleton.hjc, "LHJC": skeleton.lhjc}
+    icl = _pelvis_landmarks_icl()
     spines = ("RASIS", "LASIS", "RPSIS", "LPSIS")
-    s_p, R_p, t_p = rigid_transform(np.array([pelvis_icl[n] for n in spines]),
-                                    np.array([pelvis_true[n] for n in spines]), scale=True)
-    maps["pelvis"] = (s_p, R_p @ _ICL_TO_PIG, t_p)          # ICL axes → PiG pelvis axes, then the similarity
+    s_p, R_p, t_p = rigid_transform(np.array([icl[n] for n in spines]), np.array([targets[n] for n in spines]),
+                                    scale=True)
+    return _PelvisPlacement(spines=_Similarity(s_p, R_p, t_p), icl=icl, targets=targets)
+
+
+def _place_bones(bones, femur: _Similarity, tibia: _Similarity, pelvis: _PelvisPlacement,
+                 shank: _ShankDeformation) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Vertices (scanner frame, m) and faces of each of ``bones``, loaded and placed on the subject.
+
+    The pelvis is warped so that each spine region and each acetabulum sits rigidly on its target (the spine's
+    residual, the subject's hip centre): the acetabula surround the true hip centres and the landmark definitions
+    of mobilebody.mri find the targets.  The shank and foot bones carry the subject's ankle axis."""
+    maps = {"femur_r": femur, "tibia_r": tibia, "talus_r": tibia, "calcn_r": tibia, "pelvis": pelvis.mesh_map()}
     meshes = {}
     for bone in bones:
         vertices, faces = load_icl_bone(bone)
-        s, R, t = maps[bone]
-        placed = s * vertices @ R.T + t
+        placed = maps[bone].apply(vertices)
         if bone == "pelvis":
-            placed = _place_pelvis(placed, {k: s_p * R_p @ v + t_p for k, v in pelvis_icl.items()}, pelvis_true,
-                                   s_femur / s_p)
+            placed = _place_pelvis(placed, pelvis.placed_icl(), pelvis.targets, femur.scale / pelvis.spines.scale)
         if bone in ("tibia_r", "talus_r", "calcn_r"):
             placed = _deform_shank(placed, shank, whole=bone != "tibia_r")
         meshes[bone] = (placed, faces)
-    knee_angles = vicon_angle(R_femur[None], R_tibia[None], ANGLE_SIGNS["Knee"]["R"])[0]
-    if knee_flexion is not None:
-        knee_angles = _flex_knee(meshes, session, R_femur, R_tibia, kjc, float(knee_flexion))
+    return meshes
+
+
+def _voxel_grid(meshes: dict, spacing, margin: float, supersample: int) -> _Grid:
+    """The supersampled lattice round all bones with ``margin`` (m) to spare."""
     all_vertices = np.concatenate([v for v, _ in meshes.values()])
     spacing = np.asarray(spacing, dtype=float)
     # the grid is snapped to the scanner frame's voxel lattice, so a change of one bone's extent does not move
     # the voxel phase of the others
     lo = np.floor((all_vertices.min(axis=0) - margin) / spacing) * spacing
     hi = all_vertices.max(axis=0) + margin
-    # supersampled 2× in-plane and 2× across slices: partial volume, and a cortex on the faces between slices
+    # supersampled in-plane and 2× across slices: partial volume, and a cortex on the faces between slices
     zsample = 2
     fine = spacing / np.array([supersample, supersample, zsample])
     shape = tuple(int(np.ceil((hi - lo)[::-1][n] / fine[::-1][n])) for n in range(3))
-    masks = {bone: voxelise(v, f, lo, fine, shape) for bone, (v, f) in meshes.items()}
-    bone = np.zeros(shape, bool)
+    return _Grid(spacing=spacing, fine=fine, lo=lo, shape=shape, supersample=supersample, zsample=zsample)
+
+
+def _tissue_intensity(masks: dict[str, np.ndarray], grid: _Grid) -> np.ndarray:
+    """T1-like intensity (0–1) on the supersampled grid: marrow bright, cortex dark, soft tissue grey, air black."""
+    bone = np.zeros(grid.shape, bool)
     for m in masks.values():
         bone |= m
     in_plane = np.zeros((1, 3, 3), bool)
@@ -250,33 +369,41 @@ def mri_phantom(session, *, spacing=(0.002, 0.002, 0.004), bones=("pelvis", "fem
     # the cortical shell (2 mm) by in-plane and across-slice erosion, the soft-tissue envelope (20 mm) in-plane
     across = np.zeros((3, 1, 1), bool)
     across[:, 0, 0] = True
+    fine = grid.fine
     marrow = ndimage.binary_erosion(bone, structure=in_plane, iterations=max(int(round(0.002 / fine[0])), 1))
     marrow &= ndimage.binary_erosion(bone, structure=across, iterations=max(int(round(0.002 / fine[2])), 1))
     soft = ndimage.binary_dilation(bone, structure=in_plane, iterations=max(int(round(0.02 / fine[0])), 1))
     intensity = np.where(soft, 0.45, 0.02)
     intensity = np.where(bone, 0.15, intensity)
-    intensity = np.where(marrow, 0.8, intensity)
-    # partial volume: average the supersampled voxels of each image voxel
-    z, y, x = shape
-    z2, y2, x2 = z // zsample * zsample, y // supersample * supersample, x // supersample * supersample
-    intensity = intensity[:z2, :y2, :x2].reshape(z2 // zsample, zsample, y2 // supersample, supersample,
-                                                 x2 // supersample, supersample).mean(axis=(1, 3, 5))
-    masks = {b: m[:z2:zsample, :y2:supersample, :x2:supersample] for b, m in masks.items()}
-    rng = np.random.default_rng(session.seed if seed is None else seed)
-    intensity = intensity + rng.normal(scale=noise, size=intensity.shape)
-    image = np.clip(intensity * 4095, 0, 4095).astype(np.uint16)
-    origin = lo + spacing / 2 - fine / 2
+    return np.where(marrow, 0.8, intensity)
 
-    knee_axis = -R_femur[:, 1]                                   # right-pointing knee flexion axis
+
+def _partial_volume(intensity: np.ndarray, masks: dict[str, np.ndarray],
+                    grid: _Grid) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Image-voxel intensity as the mean of its supersampled voxels (partial volume), and the masks sampled at
+    each image voxel's first supersampled voxel."""
+    xy, zs = grid.supersample, grid.zsample
+    z, y, x = grid.shape
+    z2, y2, x2 = z // zs * zs, y // xy * xy, x // xy * xy
+    intensity = intensity[:z2, :y2, :x2].reshape(z2 // zs, zs, y2 // xy, xy, x2 // xy, xy).mean(axis=(1, 3, 5))
+    return intensity, {b: m[:z2:zs, :y2:xy, :x2:xy] for b, m in masks.items()}
+
+
+def _phantom_landmarks(skeleton: _StaticSkeleton, shank: _ShankDeformation, pelvis_targets: dict[str, np.ndarray],
+                       femur_scale: float, knee_angles: np.ndarray, meshes: dict) -> dict:
+    """The true landmarks of the scan (scanner frame, m; axes unit vectors; knee angles rad)."""
+    hjc, kjc, ajc = skeleton.hjc, skeleton.kjc, skeleton.ajc
+    knee_axis = -skeleton.R_femur[:, 1]                          # right-pointing knee flexion axis
     landmarks = {
         "RHJC": hjc, "RKJC": kjc, "RAJC": ajc,
-        "femoral_head_centre": hjc, "femoral_head_radius": ref["femoral_head_radius"] / 1000.0 * s_femur,
+        "femoral_head_centre": hjc,
+        "femoral_head_radius": ICL_REFERENCE["femoral_head_radius"] / 1000.0 * femur_scale,
         "knee_axis": knee_axis, "tibial_axis": unit(kjc - ajc),
-        "ankle_axis": true_axis, "ankle_centre": ajc, "femur_length": float(np.linalg.norm(hjc - kjc)),
+        "ankle_axis": shank.ankle_axis, "ankle_centre": ajc, "femur_length": float(np.linalg.norm(hjc - kjc)),
         "tibia_length": float(np.linalg.norm(kjc - ajc)), "knee_angles": knee_angles,
     }
     for n in ("RASIS", "LASIS", "RPSIS", "LPSIS", "LHJC"):
-        landmarks[n] = pelvis_true[n]
+        landmarks[n] = pelvis_targets[n]
     if "pelvis" in meshes:
         # the spines by their definition on the placed bone's surface (area samples: its vertices, dense where the
         # mesh bends, put a flat crest's tip up to 6 mm off): where the placement's iteration stops short of the
@@ -289,8 +416,7 @@ def mri_phantom(session, *, spacing=(0.002, 0.002, 0.004), bones=("pelvis", "fem
                                            sample_surface(*calcaneus, spacing=0.0005),
                                            np.vstack([sample_surface(*shell, spacing=0.0005) for shell in others]),
                                            "R", PHANTOM_ORIENTATION))
-    return MriPhantom(image=image, spacing=spacing, origin=origin, T_lab_mri=T_lab_mri, landmarks=landmarks,
-                      masks=masks, meshes=meshes)
+    return landmarks
 
 
 def _flex_knee(meshes: dict, session, R_femur: np.ndarray, R_tibia: np.ndarray, kjc: np.ndarray,
@@ -319,21 +445,21 @@ def _flex_knee(meshes: dict, session, R_femur: np.ndarray, R_tibia: np.ndarray, 
     return vicon_angle(R_femur[None], R_flexed[None], ANGLE_SIGNS["Knee"]["R"])[0]
 
 
-def _deform_shank(vertices: np.ndarray, shank: dict, whole: bool) -> np.ndarray:
+def _deform_shank(vertices: np.ndarray, shank: _ShankDeformation, whole: bool) -> np.ndarray:
     """Torsion (linear from 0 at the knee to ``twist`` at the ankle) then the mortise/foot tilt (full below the
     ankle centre, fading to none 60 mm above it); ``whole``: a foot bone, turned rigidly with the ankle."""
-    rel = vertices - shank["ajc"]
-    height = rel @ shank["long_axis"]
-    fraction = np.ones(len(rel)) if whole else np.clip(1.0 - height / shank["length"], 0.0, 1.0)
-    R_twist = _axis_rotation(shank["long_axis"], shank["twist"] * fraction)
+    rel = vertices - shank.ajc
+    height = rel @ shank.long_axis
+    fraction = np.ones(len(rel)) if whole else np.clip(1.0 - height / shank.length, 0.0, 1.0)
+    R_twist = _axis_rotation(shank.long_axis, shank.twist * fraction)
     rel = np.einsum("nij,nj->ni", R_twist, rel)
     tilt_fraction = np.ones(len(rel)) if whole else np.clip(1.0 - height / 0.06, 0.0, 1.0)
-    R_tilt = shank["R_tilt"]
+    R_tilt = shank.R_tilt
     angle = np.arccos(np.clip((np.trace(R_tilt) - 1.0) / 2.0, -1.0, 1.0))
     if angle > 1e-12:
         axis = unit(np.array([R_tilt[2, 1] - R_tilt[1, 2], R_tilt[0, 2] - R_tilt[2, 0], R_tilt[1, 0] - R_tilt[0, 1]]))
         rel = np.einsum("nij,nj->ni", _axis_rotation(axis, angle * tilt_fraction), rel)
-    return rel + shank["ajc"]
+    return rel + shank.ajc
 
 
 @functools.lru_cache(maxsize=1)

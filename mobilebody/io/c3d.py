@@ -12,6 +12,7 @@ import struct
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -23,6 +24,7 @@ from ..errors import (
     TruncatedFileError,
     UnitError,
 )
+from ..subject import Subject
 from ..trial import Event, Trial
 from ._atomic import atomic_output, check_not_input
 from .forceplates import decode_force_plates
@@ -193,12 +195,33 @@ def read_c3d(path: str | Path, *, point_unit: str | None = None, force_plates: b
     data = _read_bytes(path)
     c3d = _load_ezc3d(path, data)
     parameters = c3d["parameters"]
-    point_group = parameters.get("POINT", {})
+    rate, first_frame = _point_timing(c3d, path)
+    unit_key = _length_unit(parameters.get("POINT", {}), point_unit, path)
+    scale = LENGTH_UNITS[unit_key]
+    points = _read_points(c3d, scale)
+    analog, analog_rate, analog_labels, analog_units = _read_analogs(c3d)
+    plates = None
+    if force_plates and analog.size:
+        plates = decode_force_plates(parameters.get("FORCE_PLATFORM", {}), analog, analog_rate, scale, source,
+                                     cop_threshold)
+    subject = _read_subject(parameters, unit_key, source)
+    return Trial(markers=points.markers, labels=points.labels, rate=rate, first_frame=first_frame, analog=analog,
+                 analog_labels=analog_labels, analog_units=analog_units, analog_rate=analog_rate,
+                 force_plates=plates, events=_decode_events(parameters, rate, source), subject=subject,
+                 outputs=points.outputs, output_units=points.output_units, modelled=points.modelled, source=source,
+                 file_bytes=data)
+
+
+def _point_timing(c3d, path: Path) -> tuple[float, int]:
+    """Marker frame rate (Hz) and the 1-based Vicon number of the first frame."""
     rate = float(c3d["header"]["points"]["frame_rate"])
     if not rate > 0:
         raise C3DFormatError(path, f"marker frame rate is {rate}")
-    first_frame = int(c3d["header"]["points"]["first_frame"]) + 1
+    return rate, int(c3d["header"]["points"]["first_frame"]) + 1
 
+
+def _length_unit(point_group: Mapping, point_unit: str | None, path: Path) -> str:
+    """The key of :data:`LENGTH_UNITS` for the points: ``point_unit`` if given, else ``POINT:UNITS``."""
     unit = point_unit
     if unit is None:
         stored = _strings(point_group, "UNITS")
@@ -207,33 +230,46 @@ def read_c3d(path: str | Path, *, point_unit: str | None = None, force_plates: b
     if unit_key not in LENGTH_UNITS:
         raise UnitError(path, f"unknown POINT:UNITS {unit!r}; expected mm, cm or m "
                               f"(override with point_unit= / --point-unit)")
-    scale = LENGTH_UNITS[unit_key]
+    return unit_key
 
+
+def _label_prefixes(parameters: Mapping) -> tuple[list[str], bool]:
+    """``SUBJECTS:LABEL_PREFIXES`` (non-empty ones) and ``SUBJECTS:USES_PREFIXES`` (False when absent)."""
+    subjects = parameters.get("SUBJECTS", {})
+    prefixes = [p for p in _strings(subjects, "LABEL_PREFIXES") if p]
+    uses_prefixes = _value(subjects, "USES_PREFIXES")
+    uses = bool(np.ravel(uses_prefixes)[0]) if uses_prefixes is not None and np.size(uses_prefixes) else False
+    return prefixes, uses
+
+
+class _Points(NamedTuple):
+    """The points of a C3D file sorted into length-valued markers (SI) and non-length outputs (file units)."""
+
+    markers: np.ndarray
+    labels: tuple[str, ...]
+    outputs: dict[str, np.ndarray]
+    output_units: dict[str, str]
+    modelled: frozenset[str]
+
+
+def _read_points(c3d, scale: float) -> _Points:
+    """All points of ``c3d``; ``scale`` is metres per ``POINT:UNITS`` length, applied to the markers only."""
+    parameters = c3d["parameters"]
+    point_group = parameters.get("POINT", {})
+    xyz = _point_positions(c3d)
+    n_points = xyz.shape[1]
     raw_labels = _strings(point_group, "LABELS")
-    points = np.asarray(c3d["data"]["points"], dtype=float)            # (4, N, T)
-    n_points = points.shape[1]
     if len(raw_labels) < n_points:
         raw_labels += [f"POINT{i + 1}" for i in range(len(raw_labels), n_points)]
     raw_labels = raw_labels[:n_points]
-    prefixes = [p for p in _strings(parameters.get("SUBJECTS", {}), "LABEL_PREFIXES") if p]
-    uses_prefixes = _value(parameters.get("SUBJECTS", {}), "USES_PREFIXES")
-    labels = [_strip_prefix(name, prefixes, bool(np.ravel(uses_prefixes)[0]) if uses_prefixes is not None
-                            and np.size(uses_prefixes) else False) for name in raw_labels]
-
-    xyz = np.transpose(points[:3], (2, 1, 0))                           # (T, N, 3)
-    residuals = c3d["data"]["meta_points"]["residuals"][0].T if "meta_points" in c3d["data"] else None
-    missing = ~np.isfinite(xyz).all(axis=2) | (xyz == 0).all(axis=2)
-    if residuals is not None and residuals.shape == missing.shape:
-        missing |= residuals < 0
-    xyz[missing] = np.nan
+    prefixes, uses_prefixes = _label_prefixes(parameters)
+    labels = [_strip_prefix(name, prefixes, uses_prefixes) for name in raw_labels]
 
     output_kind: dict[str, str] = {}
     for group_name in OUTPUT_GROUPS:
         for name in _strings(point_group, group_name):
             output_kind[name] = group_name
-    modelled = set(_strings(point_group, "MODELED_MARKERS"))
     is_output = np.array([raw in output_kind or lab in output_kind for raw, lab in zip(raw_labels, labels)], bool)
-
     outputs, output_units = {}, {}
     for j in np.flatnonzero(is_output):
         kind = output_kind.get(raw_labels[j]) or output_kind[labels[j]]
@@ -241,50 +277,74 @@ def read_c3d(path: str | Path, *, point_unit: str | None = None, force_plates: b
         outputs[labels[j]] = xyz[:, j].copy()
         output_units[labels[j]] = units[0] if units else _DEFAULT_OUTPUT_UNITS[kind]
     keep = np.flatnonzero(~is_output)
-    markers = xyz[:, keep] * scale
     marker_labels = tuple(labels[j] for j in keep)
-    present = set(marker_labels)
-    segment_points = {name for name in marker_labels if _PIG_SEGMENT_POINT.match(name)
-                      and all(name[:-1] + end in present for end in "OALP")}   # RCLA alone is a marker
-    modelled_labels = frozenset(name for j, name in zip(keep, marker_labels)
-                                if name in modelled or raw_labels[j] in modelled or name in segment_points)
+    modelled = _modelled_labels(point_group, marker_labels, [raw_labels[j] for j in keep])
+    return _Points(xyz[:, keep] * scale, marker_labels, outputs, output_units, modelled)
 
-    analog_group = parameters.get("ANALOG", {})
+
+def _point_positions(c3d) -> np.ndarray:
+    """Point coordinates, shape (T, N, 3), in the file's units; NaN where missing (non-finite, exactly
+    (0, 0, 0), or a negative residual)."""
+    points = np.asarray(c3d["data"]["points"], dtype=float)            # (4, N, T)
+    xyz = np.transpose(points[:3], (2, 1, 0))                           # (T, N, 3)
+    residuals = c3d["data"]["meta_points"]["residuals"][0].T if "meta_points" in c3d["data"] else None
+    missing = ~np.isfinite(xyz).all(axis=2) | (xyz == 0).all(axis=2)
+    if residuals is not None and residuals.shape == missing.shape:
+        missing |= residuals < 0
+    xyz[missing] = np.nan
+    return xyz
+
+
+def _modelled_labels(point_group: Mapping, labels: Sequence[str], raw_labels: Sequence[str]) -> frozenset[str]:
+    """Marker labels a model computed: listed in ``POINT:MODELED_MARKERS`` (with or without the subject prefix),
+    or Plug-in-Gait segment points, recognised by name only when the whole O/A/L/P set is present."""
+    modelled = set(_strings(point_group, "MODELED_MARKERS"))
+    present = set(labels)
+    segment_points = {name for name in labels if _PIG_SEGMENT_POINT.match(name)
+                      and all(name[:-1] + end in present for end in "OALP")}   # RCLA alone is a marker
+    return frozenset(name for name, raw in zip(labels, raw_labels)
+                     if name in modelled or raw in modelled or name in segment_points)
+
+
+def _read_analogs(c3d) -> tuple[np.ndarray, float, tuple[str, ...], tuple[str, ...]]:
+    """Analog channels, shape (Ta, C), after ezc3d's scale/offset; their rate (Hz, 0 without channels), labels
+    and units."""
+    analog_group = c3d["parameters"].get("ANALOG", {})
     analogs = np.asarray(c3d["data"]["analogs"], dtype=float)
     analog = analogs[0].T if analogs.size else np.zeros((0, 0))         # (Ta, C)
     analog_rate = float(c3d["header"]["analogs"]["frame_rate"]) if analog.size else 0.0
     analog_labels = tuple(_strings(analog_group, "LABELS")[: analog.shape[1]])
     analog_units = tuple(_strings(analog_group, "UNITS")[: analog.shape[1]])
+    return analog, analog_rate, analog_labels, analog_units
 
-    plates = None
-    if force_plates and analog.size:
-        plates = decode_force_plates(parameters.get("FORCE_PLATFORM", {}), analog, analog_rate, scale, source,
-                                     cop_threshold)
 
-    subject = None
+def _read_subject(parameters: Mapping, unit_key: str, source: str) -> Subject | None:
+    """The subject measurements of the ``PROCESSING`` group in SI units; None without that group."""
     processing = parameters.get("PROCESSING")
-    if processing:
-        raw = {}
-        for key, entry in processing.items():
-            if key == "__METADATA__":
-                continue
-            value = np.ravel(entry["value"]) if not isinstance(entry["value"], list) else entry["value"]
-            if len(value) == 1:
-                try:
-                    raw[key] = float(value[0])
-                except (TypeError, ValueError):
-                    pass
-        software = " ".join(_strings(parameters.get("MANUFACTURER", {}), "SOFTWARE"))
-        angle_unit = processing_angle_unit(software, raw, source)
-        names = _strings(parameters.get("SUBJECTS", {}), "NAMES")
-        subject = subject_from_parameters(raw, length_unit=unit_key if unit_key in ("mm", "cm", "m") else "mm",
-                                          angle_unit=angle_unit, source=f"{source} (PROCESSING)",
-                                          name=names[0] if names else "")
+    if not processing:
+        return None
+    raw = _processing_values(processing)
+    software = " ".join(_strings(parameters.get("MANUFACTURER", {}), "SOFTWARE"))
+    angle_unit = processing_angle_unit(software, raw, source)
+    names = _strings(parameters.get("SUBJECTS", {}), "NAMES")
+    return subject_from_parameters(raw, length_unit=unit_key if unit_key in ("mm", "cm", "m") else "mm",
+                                   angle_unit=angle_unit, source=f"{source} (PROCESSING)",
+                                   name=names[0] if names else "")
 
-    return Trial(markers=markers, labels=marker_labels, rate=rate, first_frame=first_frame, analog=analog,
-                 analog_labels=analog_labels, analog_units=analog_units, analog_rate=analog_rate,
-                 force_plates=plates, events=_decode_events(parameters, rate, source), subject=subject,
-                 outputs=outputs, output_units=output_units, modelled=modelled_labels, source=source, file_bytes=data)
+
+def _processing_values(processing: Mapping) -> dict[str, float]:
+    """The single-number ``PROCESSING`` parameters as stored; text and multi-valued ones are not measurements."""
+    raw = {}
+    for key, entry in processing.items():
+        if key == "__METADATA__":
+            continue
+        value = np.ravel(entry["value"]) if not isinstance(entry["value"], list) else entry["value"]
+        if len(value) == 1:
+            try:
+                raw[key] = float(value[0])
+            except (TypeError, ValueError):
+                pass
+    return raw
 
 
 def _strip_prefix(name: str, prefixes: Sequence[str], uses_prefixes: bool) -> str:
@@ -353,98 +413,161 @@ def write_c3d(path: str | Path, source: str | Path | Trial, points: Sequence[New
     path = Path(path)
     check_not_input(path, [source])
     c3d = _load_ezc3d(source, data)
+    table = _point_table(c3d, source)
+    for point in points:
+        _add_point(table, point, source, replace, keep_existing_as)
+    _store_points(c3d, table)
+    _avoid_zero_analog_scale(c3d["parameters"].get("ANALOG", {}))
+    _write_atomically(c3d, path)
+    return path
+
+
+@dataclass
+class _PointTable:
+    """The points of a C3D file being written, in the file's units, as they grow point by point.
+
+    ``data`` (4, N, T), ``residuals`` (1, N, T) and ``masks`` (7, N, T) are ezc3d's arrays of the existing points;
+    new points collect in ``new_columns``/``new_residuals`` until :func:`_store_points` appends them.  ``bare``
+    holds the labels without subject prefix, as :class:`Trial` shows them.  ``groups`` maps each ``POINT`` type
+    group (``ANGLES``, ``MODELED_MARKERS``, …) to the labels it lists.
+    """
+
+    point_group: Mapping
+    unit: str
+    n_frames: int
+    data: np.ndarray
+    residuals: np.ndarray
+    masks: np.ndarray
+    labels: list[str]
+    bare: list[str]
+    descriptions: list[str]
+    groups: dict[str, list[str]]
+    new_columns: list[np.ndarray]
+    new_residuals: list[np.ndarray]
+
+    def find(self, label: str) -> int | None:
+        """Index in ``labels`` of the point called ``label`` (with or without its subject prefix), None if absent."""
+        if label in self.labels:
+            return self.labels.index(label)
+        return self.bare.index(label) if label in self.bare else None
+
+
+def _point_table(c3d, source: Path) -> _PointTable:
+    """The existing points of ``c3d``; missing descriptions are empty, missing labels ``POINT<n>``."""
     parameters = c3d["parameters"]
     point_group = parameters["POINT"]
     unit = (_strings(point_group, "UNITS") or ["mm"])[0].strip().lower()
     if unit not in LENGTH_UNITS:
         raise UnitError(source, f"unknown POINT:UNITS {unit!r}")
     data = np.asarray(c3d["data"]["points"], dtype=float)
-    n_frames = data.shape[2]
     labels = _strings(point_group, "LABELS")[: data.shape[1]]
     labels += [f"POINT{i + 1}" for i in range(len(labels), data.shape[1])]
     descriptions = _strings(point_group, "DESCRIPTIONS")[: len(labels)]
     descriptions += [""] * (len(labels) - len(descriptions))
-
     meta = c3d["data"].get("meta_points", {})
     residuals = np.asarray(meta.get("residuals", np.zeros((1,) + data.shape[1:])), dtype=float)
     masks = np.asarray(meta.get("camera_masks", np.zeros((7,) + data.shape[1:], bool)), dtype=bool)
-
-    prefixes = [p for p in _strings(parameters.get("SUBJECTS", {}), "LABEL_PREFIXES") if p]
-    uses_prefixes = _value(parameters.get("SUBJECTS", {}), "USES_PREFIXES")
-    uses = bool(np.ravel(uses_prefixes)[0]) if uses_prefixes is not None and np.size(uses_prefixes) else False
-    bare = [_strip_prefix(name, prefixes, uses) for name in labels]   # labels as Trial shows them
+    prefixes, uses_prefixes = _label_prefixes(parameters)
+    bare = [_strip_prefix(name, prefixes, uses_prefixes) for name in labels]
     groups = {name: _strings(point_group, name) for name in set(_KIND_GROUP.values())}
-    new_cols, new_res = [], []
-    for point in points:
-        if point.kind not in _KIND_GROUP:
-            raise ValueError(f"Expected `kind` of {point.label} in {sorted(_KIND_GROUP)}, got {point.kind!r}")
-        values = np.asarray(point.values, dtype=float)
-        if values.shape != (n_frames, 3):
-            raise ValueError(f"Expected `values` of {point.label} to have shape ({n_frames}, 3), got {values.shape}")
-        scaled = values / LENGTH_UNITS[unit] if point.kind == "marker" else values * _KIND_SCALE[point.kind]
-        finite = np.isfinite(scaled).all(axis=1)
-        column = np.vstack([np.where(finite[:, None], scaled, 0.0).T, np.ones(n_frames)])
-        residual = np.where(finite, 0.0, -1.0)
-        existing = labels.index(point.label) if point.label in labels else (
-            bare.index(point.label) if point.label in bare else None)
-        if existing is not None and keep_existing_as:
-            kept = labels[existing] + keep_existing_as
-            if kept in labels or kept in bare:
-                raise OutputPathError(f"{source}: cannot keep {point.label!r} as {kept!r}: that label exists")
-            labels[existing] = kept
-            bare[existing] = bare[existing] + keep_existing_as
-            for group_names in groups.values():
-                if point.label in group_names:
-                    group_names[group_names.index(point.label)] = kept
-            existing = None
-        if existing is not None:
-            if not replace:
-                raise OutputPathError(f"{source}: already has a point {point.label!r}; "
-                                      f"pass replace=True to overwrite it")
-            j = existing
-            data[:, j] = column
-            residuals[0, j] = residual
-            descriptions[j] = point.description or descriptions[j]
-        else:
-            labels.append(point.label)
-            bare.append(point.label)
-            descriptions.append(point.description)
-            new_cols.append(column)
-            new_res.append(residual)
-            group = _KIND_GROUP[point.kind]      # new labels are listed in their type group;
-            if point.label not in groups[group]:  # replaced ones keep the classification they had
-                groups[group].append(point.label)
-    if new_cols:
-        data = np.concatenate([data, np.stack(new_cols, axis=1)], axis=1)
-        residuals = np.concatenate([residuals, np.stack(new_res, axis=0)[None]], axis=1)
-        masks = np.concatenate([masks, np.zeros((masks.shape[0], len(new_cols), n_frames), bool)], axis=1)
+    return _PointTable(point_group, unit, data.shape[2], data, residuals, masks, labels, bare, descriptions, groups,
+                       [], [])
 
-    _set_strings(c3d, "POINT", "LABELS", labels)
-    _set_strings(c3d, "POINT", "DESCRIPTIONS", descriptions)
-    for group, names in groups.items():
+
+def _point_column(point: NewPoint, unit: str, n_frames: int) -> tuple[np.ndarray, np.ndarray]:
+    """``point`` as an ezc3d column (4, T) in the file's conventions and its residuals (T,): −1 where undefined."""
+    if point.kind not in _KIND_GROUP:
+        raise ValueError(f"Expected `kind` of {point.label} in {sorted(_KIND_GROUP)}, got {point.kind!r}")
+    values = np.asarray(point.values, dtype=float)
+    if values.shape != (n_frames, 3):
+        raise ValueError(f"Expected `values` of {point.label} to have shape ({n_frames}, 3), got {values.shape}")
+    scaled = values / LENGTH_UNITS[unit] if point.kind == "marker" else values * _KIND_SCALE[point.kind]
+    finite = np.isfinite(scaled).all(axis=1)
+    column = np.vstack([np.where(finite[:, None], scaled, 0.0).T, np.ones(n_frames)])
+    return column, np.where(finite, 0.0, -1.0)
+
+
+def _add_point(table: _PointTable, point: NewPoint, source: Path, replace: bool,
+               keep_existing_as: str | None) -> None:
+    """Put ``point`` in ``table``: over the existing point of its label, or as a new one."""
+    column, residual = _point_column(point, table.unit, table.n_frames)
+    existing = table.find(point.label)
+    if existing is not None and keep_existing_as:
+        _rename_point(table, existing, point.label, keep_existing_as, source)
+        existing = None
+    if existing is not None:
+        if not replace:
+            raise OutputPathError(f"{source}: already has a point {point.label!r}; "
+                                  f"pass replace=True to overwrite it")
+        table.data[:, existing] = column
+        table.residuals[0, existing] = residual
+        table.descriptions[existing] = point.description or table.descriptions[existing]
+    else:
+        table.labels.append(point.label)
+        table.bare.append(point.label)
+        table.descriptions.append(point.description)
+        table.new_columns.append(column)
+        table.new_residuals.append(residual)
+        group = table.groups[_KIND_GROUP[point.kind]]   # new labels are listed in their type group;
+        if point.label not in group:                     # replaced ones keep the classification they had
+            group.append(point.label)
+
+
+def _rename_point(table: _PointTable, j: int, label: str, suffix: str, source: Path) -> None:
+    """Give existing point ``j`` (called ``label``) its label plus ``suffix``, in the type groups too."""
+    kept = table.labels[j] + suffix
+    if kept in table.labels or kept in table.bare:
+        raise OutputPathError(f"{source}: cannot keep {label!r} as {kept!r}: that label exists")
+    table.labels[j] = kept
+    table.bare[j] = table.bare[j] + suffix
+    for group_names in table.groups.values():
+        if label in group_names:
+            group_names[group_names.index(label)] = kept
+
+
+def _store_points(c3d, table: _PointTable) -> None:
+    """Write ``table`` back into ``c3d``: the point data with the new columns appended, and the ``POINT``
+    labels, descriptions, type groups and the unit parameter of every type group that lists points."""
+    data, residuals, masks = table.data, table.residuals, table.masks
+    if table.new_columns:
+        n_new = len(table.new_columns)
+        data = np.concatenate([data, np.stack(table.new_columns, axis=1)], axis=1)
+        residuals = np.concatenate([residuals, np.stack(table.new_residuals, axis=0)[None]], axis=1)
+        masks = np.concatenate([masks, np.zeros((masks.shape[0], n_new, table.n_frames), bool)], axis=1)
+    _set_strings(c3d, "POINT", "LABELS", table.labels)
+    _set_strings(c3d, "POINT", "DESCRIPTIONS", table.descriptions)
+    for group, names in table.groups.items():
         if names:
             _set_strings(c3d, "POINT", group, names)
     for kind, group in _KIND_GROUP.items():
         unit_param = OUTPUT_GROUPS.get(group)
-        if unit_param and groups[group] and unit_param not in point_group:
+        if unit_param and table.groups[group] and unit_param not in table.point_group:
             default = {"angle": "deg", "force": "N", "moment": "Nmm", "power": "W", "scalar": ""}[kind]
             c3d.add_parameter("POINT", unit_param, [default])
     c3d["data"]["points"] = data
     c3d["data"]["meta_points"] = {"residuals": residuals, "camera_masks": masks}
-    analog_group = parameters.get("ANALOG", {})
+
+
+def _avoid_zero_analog_scale(analog_group: Mapping) -> None:
+    """Replace zero ``ANALOG:SCALE`` entries by 1 before writing.
+
+    ezc3d writes analog values divided by ``ANALOG:SCALE``; a zero scale (an unused, all-zero channel in old
+    integer files) would become 0/0 = NaN.  Scale 1 stores the same zeros.
+    """
     if "SCALE" in analog_group and np.size(analog_group["SCALE"]["value"]):
-        # ezc3d writes analog values divided by ANALOG:SCALE; a zero scale (an unused, all-zero channel in old
-        # integer files) would become 0/0 = NaN.  Scale 1 stores the same zeros.
         scale = np.asarray(analog_group["SCALE"]["value"], dtype=float)
         if (scale == 0).any():
             analog_group["SCALE"]["value"] = np.where(scale == 0, 1.0, scale)
 
+
+def _write_atomically(c3d, path: Path) -> None:
+    """``c3d.write`` to a temporary file next to ``path``, renamed to ``path`` once complete: a failed write
+    leaves no partial file under the final name."""
     with atomic_output(path) as temporary:
         try:
             c3d.write(str(temporary))
         except Exception as exc:
             raise OutputPathError(f"{path}: ezc3d could not write the file ({exc})") from None
-    return path
 
 
 def _set_strings(c3d, group: str, name: str, values: list[str]) -> None:
@@ -508,9 +631,5 @@ def write_trial(path: str | Path, trial: Trial, *, processing: Mapping[str, floa
     c3d.add_parameter("SUBJECTS", "NAMES", [subject_name])
     c3d.add_parameter("SUBJECTS", "USES_PREFIXES", [0])
     c3d.add_parameter("MANUFACTURER", "SOFTWARE", [software])
-    with atomic_output(path) as temporary:
-        try:
-            c3d.write(str(temporary))
-        except Exception as exc:
-            raise OutputPathError(f"{path}: ezc3d could not write the file ({exc})") from None
+    _write_atomically(c3d, path)
     return path

@@ -23,6 +23,7 @@ from .constants import STANDARD_GRAVITY
 from .errors import MobileBodyError, OutputPathError
 from .io import NewPoint, read_c3d, read_trial, write_c3d, write_csv
 from .io._atomic import OutputSet, atomic_output, check_output_paths
+from .io.vertical import UP_AXES, to_z_up, vertical_axis
 from .model.foot import contact_forces, geometry, identify_stance, stance_data
 from .model.lowerbody import COORDINATES
 from .model.simulate import (
@@ -57,12 +58,21 @@ def _args_info(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--point-unit", help="override POINT:UNITS of a C3D file (mm, cm or m)")
     parser.add_argument("--all-points", action="store_true",
                         help="also list model-computed points (segment points such as PELO, LFEO)")
+    _up_argument(parser)
+
+
+def _up_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--up", choices=UP_AXES,
+                        help="the lab's up axis in the files (default: detected from the plates, else the markers)")
 
 
 def _run_info(args: argparse.Namespace) -> int:
     options = {"point_unit": args.point_unit} if args.point_unit and args.file.suffix.lower() == ".c3d" else {}
     trial = read_trial(args.file, **options)
-    print(format_info(trial, all_points=args.all_points))
+    vertical = vertical_axis(trial, args.up)
+    print(format_info(to_z_up(trial, vertical.axis), all_points=args.all_points))
+    print(f"up axis: {vertical.axis} ({vertical.reason})" + ("" if vertical.axis == "z" else
+                                                            "; the trial is shown turned to +Z up"))
     return 0
 
 
@@ -217,6 +227,7 @@ def _args_kinematics(parser: argparse.ArgumentParser) -> None:
                         help="MobileBody only: without medial markers, turn the knee and ankle axes to Plug-in-Gait's "
                              "thigh and tibia wands (default: the closure's knee axis and the foot's ankle axis)")
     _filter_argument(parser)
+    _up_argument(parser)
     parser.add_argument("--out", type=Path, required=True, help="output folder (outputs.c3d, angles.csv, "
                                                                 "kinetics.csv)")
 
@@ -246,7 +257,7 @@ def _inputs(args: argparse.Namespace) -> list[Path]:
 
 def _run_kinematics(args: argparse.Namespace) -> int:
     check_output_paths(kinematics_outputs(args.out), _inputs(args))
-    session = load_session(args.motion, args.static, args.subject)
+    session = load_session(args.motion, args.static, args.subject, up=args.up)
     result = process(session, _options(args), kinetics=not args.no_kinetics)
     if not args.no_kinetics and not session.is_static and session.motion.force_plates is None:
         print(f"{args.motion}: no force plates: kinetics skipped")
@@ -358,6 +369,7 @@ def _args_report(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--marker-diameter", type=float, help="marker diameter in mm")
     parser.add_argument("--flat-foot", choices=("none", "both", "left", "right"), help="Plug-in-Gait flat-foot option")
     _filter_argument(parser)
+    _up_argument(parser)
     parser.add_argument("--out", type=Path, required=True, help="output PDF")
 
 
@@ -365,7 +377,7 @@ def _run_report(args: argparse.Namespace) -> int:
     if args.out.suffix.lower() != ".pdf":
         raise OutputPathError(f"{args.out}: the report is a PDF: give an output name ending in .pdf")
     check_output_paths([args.out], _inputs(args))
-    session = load_session(args.motion, args.static, args.subject)
+    session = load_session(args.motion, args.static, args.subject, up=args.up)
     pig = process(session, _options(args, "pig"))
     mobilebody = process(session, _options(args, "mobilebody"), kinetics=False)
     path, pages = trial_report(pig, mobilebody, args.out)
@@ -382,12 +394,13 @@ def _plate_trial_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--marker-diameter", type=float, help="marker diameter in mm")
     parser.add_argument("--flat-foot", choices=("none", "both", "left", "right"), help="Plug-in-Gait flat-foot option")
     _filter_argument(parser)
+    _up_argument(parser)
 
 
 def _plate_trial(args: argparse.Namespace, purpose: str):
     """Plug-in-Gait on the motion trial (with its kinetics) and on the static trial, the plates at marker rate and
     the body mass."""
-    session = load_session(args.motion, args.static, args.subject)
+    session = load_session(args.motion, args.static, args.subject, up=args.up)
     if session.motion.force_plates is None:
         raise MobileBodyError(f"{args.motion}: no force plates: {purpose}")
     result = process(session, _options(args, "pig"))

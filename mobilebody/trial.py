@@ -214,6 +214,9 @@ class Trial:
     file_bytes : bytes or None
         That file's content as read (C3D), so that outputs are written from the same read without opening the
         input again.
+    lab_rotation : ndarray, shape (3, 3), or None
+        The rotation applied to the file's lab frame to make +Z up (:func:`mobilebody.io.vertical.to_z_up`);
+        None when the trial is in the file's own frame.  Writers turn positions back with it.
     """
 
     markers: np.ndarray
@@ -232,6 +235,7 @@ class Trial:
     modelled: frozenset[str] = frozenset()
     source: str = ""
     file_bytes: bytes | None = field(default=None, repr=False, compare=False)
+    lab_rotation: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self):
         m = self.markers

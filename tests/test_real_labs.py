@@ -8,7 +8,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 
 import ezc3d
 import numpy as np
@@ -169,17 +168,81 @@ def test_output_set_is_all_or_nothing(tmp_path):
         OutputSet([tmp_path / "a.csv"], [first])
 
 
-def test_sigterm_leaves_no_temporary_and_no_mixed_set(tmp_path):
-    """SIGTERM during a run: the earlier outputs stay whole, no temporary file is left, the exit is 143."""
+def test_sigterm_while_writing_leaves_the_earlier_set_whole(tmp_path):
+    """SIGTERM while `kinematics` writes angles.csv (its C3D already staged): the earlier run's outputs stay as
+    they were, no temporary file is left, and the exit status is 128 + SIGTERM."""
     out = tmp_path / "out"
-    argv = [sys.executable, "-m", "mobilebody.cli", "kinematics", str(MOTION), "--static", str(STATIC),
-            "--model", "mobilebody", "--out", str(out)]
-    subprocess.run(argv, check=True, capture_output=True)
+    argv = ["kinematics", str(MOTION), "--static", str(STATIC), "--model", "mobilebody", "--out", str(out)]
+    subprocess.run([sys.executable, "-m", "mobilebody.cli", *argv], check=True, capture_output=True)
     earlier = {p.name: _checksum(p) for p in out.iterdir()}
-    process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    time.sleep(2.0)
-    process.send_signal(signal.SIGTERM)
-    process.communicate(timeout=60)
-    assert process.returncode in (0, 128 + signal.SIGTERM)
-    assert {p.name: _checksum(p) for p in out.iterdir()}.keys() == earlier.keys()
-    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+    script = ("import os, signal, sys\n"
+              "import mobilebody.pipeline.output as output\n"
+              "from mobilebody.cli import main\n"
+              "write = output.write_csv\n"
+              "def killed(*a, **k):\n"
+              "    os.kill(os.getpid(), signal.SIGTERM)\n"
+              "    return write(*a, **k)\n"
+              "output.write_csv = killed\n"
+              f"sys.exit(main({argv!r}))\n")
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert result.returncode == 128 + signal.SIGTERM, result.stderr
+    assert {p.name: _checksum(p) for p in out.iterdir()} == earlier
+
+
+def _y_up_copy(source, target) -> None:
+    """``source`` turned so that its up axis is +Y (OpenSim's and many labs' convention): points and plate corners;
+    the plates' ORIGIN and analog channels are in plate axes and stay."""
+    from mobilebody.io.vertical import rotation_to_z_up
+
+    to_file = rotation_to_z_up("y").T                       # Z-up lab → Y-up lab
+    c3d = ezc3d.c3d(str(source))
+    points = c3d["data"]["points"]
+    points[:3] = np.einsum("ij,jnt->int", to_file, points[:3])
+    c3d["data"]["points"] = points
+    corners = np.asarray(c3d["parameters"]["FORCE_PLATFORM"]["CORNERS"]["value"], dtype=float)
+    c3d.add_parameter("FORCE_PLATFORM", "CORNERS", np.einsum("ij,jcp->icp", to_file, corners).tolist())
+    c3d.write(str(target))
+
+
+@pytest.mark.parametrize("model", ["pig", "mobilebody"])
+def test_a_y_up_copy_gives_the_same_angles_and_moments(tmp_path, capsys, model):
+    """The up axis is detected (the plates' reaction points along +Y) and the trial turned by an exact quarter
+    turn: angles and moments agree to 1e-9 (in the CSVs, to their 8 significant digits), bone positions turned back
+    into the file's frame to its float32."""
+    from mobilebody.pipeline import KinematicsOptions, load_session, process
+
+    atol = 1e-9
+    motion, static = tmp_path / "walk_yup.c3d", tmp_path / "static_yup.c3d"
+    _y_up_copy(MOTION, motion)
+    _y_up_copy(STATIC, static)
+    assert main(["info", str(motion)]) == 0
+    assert "up axis: y (the ground reaction on the subject points along y" in capsys.readouterr().out
+    for m, s, out in ((MOTION, STATIC, "z"), (motion, static, "y")):
+        assert main(["kinematics", str(m), "--static", str(s), "--model", model, "--out", str(tmp_path / out)]) == 0
+    for name in ("angles.csv", "kinetics.csv"):
+        z = np.genfromtxt(tmp_path / "z" / name, delimiter=",", skip_header=1)
+        y = np.genfromtxt(tmp_path / "y" / name, delimiter=",", skip_header=1)
+        assert np.isfinite(z).sum() > 0.9 * z.size
+        np.testing.assert_allclose(y, z, atol=atol, rtol=1e-7, equal_nan=True)
+    for filter in ("none", "kalman"):
+        runs = [process(load_session(m, s), KinematicsOptions(model=model, filter=filter))
+                for m, s in ((MOTION, STATIC), (motion, static))]
+        angles = [r.kinematics.result.angles for r in runs]
+        moments = [r.kinetics.kinetics.vicon_outputs() for r in runs]
+        assert max(np.nanmax(np.abs(np.degrees(angles[0][k] - angles[1][k]))) for k in angles[0]) <= atol
+        assert max(np.nanmax(np.abs(moments[0][k] - moments[1][k])) for k in moments[0]) <= 1e-9
+    original = read_c3d(tmp_path / "z/outputs.c3d")
+    turned = read_c3d(tmp_path / "y/outputs.c3d")
+    np.testing.assert_allclose(turned.marker("LFEO")[:, [0, 2, 1]] * [1, -1, 1], original.marker("LFEO"),
+                               atol=1e-6, equal_nan=True)               # float32 in the file
+    # the axis stated with --up is the axis used: the same as detected here, and a wrong one changes the angles
+    for up, same in (("y", True), ("z", False)):
+        assert main(["kinematics", str(motion), "--static", str(static), "--up", up, "--no-kinetics", "--model",
+                     model, "--filter", "none", "--out", str(tmp_path / up)]) == 0
+    given = np.genfromtxt(tmp_path / "y/angles.csv", delimiter=",", skip_header=1)
+    wrong = np.genfromtxt(tmp_path / "z/angles.csv", delimiter=",", skip_header=1)
+    assert main(["kinematics", str(MOTION), "--static", str(STATIC), "--no-kinetics", "--model", model, "--filter",
+                 "none", "--out", str(tmp_path / "ref")]) == 0
+    reference = np.genfromtxt(tmp_path / "ref/angles.csv", delimiter=",", skip_header=1)
+    np.testing.assert_allclose(given, reference, atol=atol, rtol=1e-7, equal_nan=True)
+    assert np.nanmax(np.abs(wrong - reference)) > 10.0

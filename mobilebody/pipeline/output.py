@@ -39,7 +39,9 @@ def write_kinematics(out_dir: str | Path, session_motion, run: KinematicsRun,
     with OutputSet(kinematics_outputs(out_dir), [source, *inputs]) as out:
         result = run.result
         points = [NewPoint(name, result.angles[name], "angle", "Plug-in-Gait (MobileBody)") for name in ANGLE_NAMES]
-        points += [NewPoint(name, values, "marker", "Plug-in-Gait bone (MobileBody)")
+        # positions go back into the file's own lab frame (the session turned it to +Z up)
+        back = np.eye(3) if session_motion.lab_rotation is None else session_motion.lab_rotation
+        points += [NewPoint(name, values @ back, "marker", "Plug-in-Gait bone (MobileBody)")
                    for name, values in result.segment_points.items()]
         kinetics = kinetics or {}
         kinds = {"Force": "force", "Moment": "moment", "Power": "power"}

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from ..errors import SubjectParameterError
 from ..io import read_c3d, read_subject
+from ..io.vertical import VerticalAxis, to_z_up, vertical_axis
 from ..subject import Subject, first_measured
 from ..trial import Trial
 
@@ -35,6 +36,8 @@ class Session:
         Where they came from (a file name).
     is_static : bool
         The motion trial is the static trial itself.
+    vertical : VerticalAxis
+        The lab's up axis in the files and why; both trials are held turned to +Z up.
     """
 
     motion: Trial
@@ -42,10 +45,14 @@ class Session:
     subject: Subject
     subject_source: str
     is_static: bool = False
+    vertical: VerticalAxis = VerticalAxis("z", "the C3D convention (+Z up)")
 
 
-def load_session(motion: str | Path, static: str | Path | None = None, subject: str | Path | None = None) -> Session:
-    """Read the motion trial (with plates), the static trial and the subject file, each once."""
+def load_session(motion: str | Path, static: str | Path | None = None, subject: str | Path | None = None, *,
+                 up: str | None = None) -> Session:
+    """Read the motion trial (with plates), the static trial and the subject file, each once, and turn both trials
+    so that +Z is up: ``up`` names the files' up axis (``x``, ``-y``, …), else it is detected on the motion trial
+    (its plates, then its markers; :func:`~mobilebody.io.vertical.vertical_axis`) and holds for the static too."""
     motion = Path(motion)
     motion_trial = read_c3d(motion)
     is_static = static is not None and Path(static).resolve() == motion.resolve()
@@ -55,11 +62,14 @@ def load_session(motion: str | Path, static: str | Path | None = None, subject: 
     if not measured.values:
         raise SubjectParameterError(f"{motion}: no subject measurements: give --subject FILE "
                                     f"(.vsk, .mp, .json, .toml, .c3d) or a C3D with a PROCESSING group")
-    return Session(motion_trial, static_trial, measured, measured.source_summary(), is_static)
+    vertical = vertical_axis(motion_trial, up)
+    motion_trial = to_z_up(motion_trial, vertical.axis)
+    static_trial = motion_trial if is_static else to_z_up(static_trial, vertical.axis) if static_trial else None
+    return Session(motion_trial, static_trial, measured, measured.source_summary(), is_static, vertical)
 
 
 def static_session(session: Session) -> Session:
     """The session's static trial processed as its own trial (its outputs, the feet's neutral pose)."""
     if session.static is None:
         raise SubjectParameterError(f"{session.motion.source}: no static trial: give --static")
-    return Session(session.static, session.static, session.subject, session.subject_source, True)
+    return Session(session.static, session.static, session.subject, session.subject_source, True, session.vertical)

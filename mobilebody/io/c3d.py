@@ -469,7 +469,7 @@ def _point_table(c3d, source: Path) -> _PointTable:
     masks = np.asarray(meta.get("camera_masks", np.zeros((7,) + data.shape[1:], bool)), dtype=bool)
     prefixes, uses_prefixes = _label_prefixes(parameters)
     bare = [_strip_prefix(name, prefixes, uses_prefixes) for name in labels]
-    groups = {name: _strings(point_group, name) for name in set(_KIND_GROUP.values())}
+    groups = {name: _strings(point_group, name) for name in dict.fromkeys(_KIND_GROUP.values())}
     return _PointTable(point_group, unit, data.shape[2], data, residuals, masks, labels, bare, descriptions, groups,
                        [], [])
 

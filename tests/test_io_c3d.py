@@ -216,3 +216,20 @@ def test_reading_never_modifies_input():
     before = hashlib.sha256(path.read_bytes()).hexdigest()
     read_c3d(path)
     assert hashlib.sha256(path.read_bytes()).hexdigest() == before
+
+
+@pytest.mark.parametrize("path", all_c3d_files(), ids=lambda p: p.name)
+def test_own_frame_decoder_equals_ezc3d_on_every_bundled_file(path):
+    """The decoder that reads long trials (io.c3d_frames) against ezc3d, a second implementation, on Intel, DEC,
+    integer and floating-point files: the same coordinates, missing flags and scaled analog samples."""
+    from mobilebody.io.c3d_frames import data_layout, decode_frames
+
+    data = path.read_bytes()
+    reference = ezc3d.c3d(str(path))
+    frames = reference["data"]["points"].shape[2]
+    points, residuals, analogs = decode_frames(data, data_layout(data), frames, reference["parameters"])
+    valid = reference["data"]["meta_points"]["residuals"][0] >= 0
+    assert np.array_equal(residuals[0] < 0, ~valid)
+    assert np.array_equal(points[:3][:, valid], reference["data"]["points"][:3][:, valid])
+    if reference["data"]["analogs"].size:
+        assert np.array_equal(analogs, reference["data"]["analogs"])

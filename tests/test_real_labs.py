@@ -246,3 +246,61 @@ def test_a_y_up_copy_gives_the_same_angles_and_moments(tmp_path, capsys, model):
     reference = np.genfromtxt(tmp_path / "ref/angles.csv", delimiter=",", skip_header=1)
     np.testing.assert_allclose(given, reference, atol=atol, rtol=1e-7, equal_nan=True)
     assert np.nanmax(np.abs(wrong - reference)) > 10.0
+
+
+def _long_trial(path, frames: int, declared: int | None = None) -> np.ndarray:
+    """A C3D of ``frames`` frames at 100 Hz (3 markers, 2 analog channels at 200 Hz), laid out as Nexus writes a
+    long trial: header count saturated at 65535, the true range in TRIAL:ACTUAL_START/END_FIELD.  ezc3d writes
+    65535 frames; the rest are appended to its data section.  Returns the markers written, (T, 3, 3) mm."""
+    import struct
+
+    rng = np.random.default_rng(25)
+    t = np.arange(frames) / 100.0
+    markers = np.stack([np.column_stack([1000 * np.sin(t / 50 + k), 500 + 0.01 * np.arange(frames), 900 + k * 10.0
+                                         + 0 * t]) for k in range(3)], axis=1)
+    analog = rng.normal(0, 1, (2, 2 * frames))
+    c3d = ezc3d.c3d()
+    c3d["parameters"]["POINT"]["RATE"]["value"] = [100.0]
+    c3d["parameters"]["POINT"]["UNITS"]["value"] = ["mm"]
+    c3d["parameters"]["POINT"]["LABELS"]["value"] = ["A", "B", "C"]
+    c3d["parameters"]["ANALOG"]["RATE"]["value"] = [200.0]
+    c3d["parameters"]["ANALOG"]["LABELS"]["value"] = ["EMG1", "EMG2"]
+    c3d["parameters"]["ANALOG"]["USED"]["value"] = [2]
+    first = min(frames, 65535)
+    points = np.ones((4, 3, first))
+    points[:3] = markers[:first].transpose(2, 1, 0)
+    points[3] = 0.0
+    c3d["data"]["points"] = points
+    c3d["data"]["analogs"] = analog[None, :, :2 * first]
+    end = declared or frames
+    c3d.add_parameter("TRIAL", "ACTUAL_START_FIELD", [1, 0])
+    c3d.add_parameter("TRIAL", "ACTUAL_END_FIELD", [end & 0xFFFF, end >> 16])
+    c3d.write(str(path))
+    raw = path.read_bytes()
+    start = (struct.unpack("<H", raw[16:18])[0] - 1) * 512
+    frame_bytes = (3 * 4 + 2 * 2) * 4
+    rest = np.zeros((frames - first, 3 * 4 + 2 * 2), "<f4")
+    rest[:, :12].reshape(-1, 3, 4)[..., :3] = markers[first:]
+    rest[:, 12:] = analog[:, 2 * first:].T.reshape(-1, 2, 2).reshape(-1, 4)
+    path.write_bytes(raw[:start + first * frame_bytes] + rest.tobytes())
+    return markers
+
+
+def test_a_30_minute_trial_is_read_whole(tmp_path, capsys):
+    """180,000 frames at 100 Hz: every frame and analog sample, through the library and `info`."""
+    path = tmp_path / "long.c3d"
+    markers = _long_trial(path, 180_000)
+    assert ezc3d.c3d(str(path))["data"]["points"].shape[2] == 65535        # what the C3D library alone gives
+    trial = read_c3d(path)
+    assert trial.n_frames == 180_000 and trial.analog.shape == (360_000, 2)
+    np.testing.assert_allclose(trial.markers * 1000, markers, atol=1e-3 * np.abs(markers).max() * 1e-3)
+    assert main(["info", str(path)]) == 0
+    assert "(180000)" in capsys.readouterr().out
+
+
+def test_frame_counts_that_disagree_are_a_warning_naming_both(tmp_path):
+    path = tmp_path / "short.c3d"
+    _long_trial(path, 70_000, declared=90_000)
+    with pytest.warns(UserWarning, match="declare 90000 frames, the file's size holds 70000"):
+        trial = read_c3d(path)
+    assert trial.n_frames == 70_000

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import re
 import struct
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +20,7 @@ import numpy as np
 from ..constants import CONTACT_THRESHOLD
 from ..errors import (
     C3DFormatError,
+    DataQualityWarning,
     InputFileError,
     OutputPathError,
     TruncatedFileError,
@@ -27,6 +29,7 @@ from ..errors import (
 from ..subject import Subject
 from ..trial import Event, Trial
 from ._atomic import atomic_output, check_not_input
+from .c3d_frames import data_layout, decode_frames, frame_count
 from .forceplates import decode_force_plates
 from .subject import processing_angle_unit, subject_from_parameters
 
@@ -194,6 +197,7 @@ def read_c3d(path: str | Path, *, point_unit: str | None = None, force_plates: b
     source = str(path)
     data = _read_bytes(path)
     c3d = _load_ezc3d(path, data)
+    _read_long_trial(c3d, data, path)
     parameters = c3d["parameters"]
     rate, first_frame = _point_timing(c3d, path)
     unit_key = _length_unit(parameters.get("POINT", {}), point_unit, path)
@@ -210,6 +214,29 @@ def read_c3d(path: str | Path, *, point_unit: str | None = None, force_plates: b
                  force_plates=plates, events=_decode_events(parameters, rate, source), subject=subject,
                  outputs=points.outputs, output_units=points.output_units, modelled=points.modelled, source=source,
                  file_bytes=data)
+
+
+def _read_long_trial(c3d, data: bytes, path: Path) -> None:
+    """Every frame the file holds, where the header's 16-bit count is saturated (ezc3d then stops at 65535): the
+    frames the parameters declare, read from the bytes into ``c3d["data"]``; a warning names both counts when the
+    parameters and the file's size disagree."""
+    layout = data_layout(data)
+    if layout is None or not layout.frame_bytes:
+        return
+    read = int(np.asarray(c3d["data"]["points"]).shape[2])
+    declared, held = frame_count(data, layout, c3d["parameters"])
+    padding = 512 // layout.frame_bytes + 1
+    if declared is not None and not 0 <= held - declared <= padding:
+        warnings.warn(f"{path}: the parameters declare {declared} frames, the file's size holds {held}; reading "
+                      f"{min(declared, held)}", DataQualityWarning, stacklevel=3)
+    frames = min(declared, held) if declared is not None else held if layout.header_frames >= 65535 else read
+    if frames <= read:
+        return
+    points, residuals, analogs = decode_frames(data, layout, frames, c3d["parameters"])
+    c3d["data"]["points"] = points
+    c3d["data"]["meta_points"] = {**c3d["data"].get("meta_points", {}), "residuals": residuals}
+    if analogs.size:
+        c3d["data"]["analogs"] = analogs
 
 
 def _point_timing(c3d, path: Path) -> tuple[float, int]:

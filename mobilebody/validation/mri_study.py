@@ -4,17 +4,25 @@ synthetic MRI phantom against truth, and the fused MobileBody model against the 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
+from matplotlib.figure import Figure
 
-from ..kinematics import PigParameters, calibrate, plug_in_gait
+from ..kinematics import KinematicResult, PigParameters, calibrate, plug_in_gait
 from ..kinematics.footup import footup
 from ..kinematics.frames import angle_about, rotation_angle, unit
 from ..kinematics.pig import hip_joint_centre_local
+from ..mri.fusion import MriModel, footup_with_mri, mri_model
+from ..mri.landmarks import BoneLandmarks, extract_landmarks, orientation_matrix
+from ..mri.registration import KneeCoupling, knee_coupling
+from ..mri.segmentation import segment_bones
+from ..mri.sources import load_mri_source
 from ..report.mri import head_fit_figure
-from ..synthetic import generate
+from ..report.summary import table_figure
+from ..synthetic import SyntheticSession, generate
+from ..synthetic.mri import KNEE_SCAN_BONES, PHANTOM_ORIENTATION, mri_phantom
 from . import StudyResult
 
 SEEDS = (0, 1, 2, 3, 4)
@@ -26,6 +34,101 @@ FLEXED = "MobileBody + MRI, flexed scan"
 #: OpenSim gait2354 femur whose body origin is the hip centre.
 ICL_REFERENCE = {"hip": (80.24, -26.64, 18.37), "knee": (66.34, -28.26, -409.45), "ankle": (53.76, -29.31, -833.90),
                  "knee_axis": (0.9995, 0.0326, 0.0013), "ankle_axis": (0.877, -0.480, 0.006)}
+
+#: The phantom's points scored against its truth: (bone, MRI landmark, true landmark).
+_PHANTOM_POINTS = (("femur", "femoral_head_centre", "RHJC"), ("femur", "femoral_head_centre_superquadric", "RHJC"),
+                   ("pelvis", "RHJC", "RHJC"), ("pelvis", "LHJC", "LHJC"), ("femur", "condyle_centre", "RKJC"),
+                   ("foot", "ankle_centre", "RAJC"), ("pelvis", "RASIS", "RASIS"), ("pelvis", "LASIS", "LASIS"),
+                   ("pelvis", "RPSIS", "RPSIS"), ("pelvis", "LPSIS", "LPSIS"),
+                   ("foot", "talonavicular_centre", "talonavicular_centre"),
+                   ("foot", "calcaneocuboid_centre", "calcaneocuboid_centre"))
+#: Every scored phantom landmark, in the table's order: the points (mm), the axes (deg), the femur length (mm).
+_PHANTOM_KEYS = tuple(f"{b}.{k}" for b, k, _ in _PHANTOM_POINTS) + (
+    "femur.knee_axis (deg)", "foot.ankle_axis (deg)", "foot.chopart_axis (deg)", "femur length")
+#: The models fitted to every subject's walk, in the tables' order; the last three carry knee and ankle axes.
+_MODELS = ("Plug-in-Gait", "MobileBody", "MobileBody + MRI", FLEXED)
+_AXIS_MODELS = _MODELS[1:]
+#: The hip centres scored in the pelvis frame, in the table's order.
+_HIP_METHODS = ("Davis (Plug-in-Gait)", "CTT (MobileBody)", "MRI registered", "fused (MobileBody + MRI)")
+_COUPLING_KEYS = ("extended scan ab/adduction (deg)", "extended scan rotation (deg)",
+                  "ab/adduction slope (deg/deg)", "rotation slope (deg/deg)")
+#: Columns of a right-leg error row (see :func:`_right_leg_errors`). The row stays a flat list so that the
+#: mean over subjects is one reduction over a (subjects, 9) array.
+_KNEE, _TIBIA, _FEMUR, _HIP_LAB, _HIP = slice(0, 3), 3, 4, 5, slice(6, 9)
+
+
+@dataclass(frozen=True)
+class _RealBones:
+    """The MRI landmarks on real segmented bones against the reference implementations."""
+
+    #: quantity -> error, in the unit its name gives (mm or deg)
+    errors: dict[str, float]
+    #: the ICL-MRI femoral head's fit (paper Fig. 13)
+    head_fit: Figure
+
+
+@dataclass(frozen=True)
+class _PhantomScan:
+    """One seeded synthetic subject and the landmarks extracted from its segmented MRI phantom (extended knee)."""
+
+    session: SyntheticSession
+    #: the phantom's true landmarks (points m, axes unit vectors, ``knee_angles`` rad, ``femur_length`` m)
+    truth: dict
+    #: segmented bone name -> surface points (m)
+    surfaces: dict[str, np.ndarray]
+    landmarks: dict[str, BoneLandmarks]
+
+
+@dataclass(frozen=True)
+class _Fits:
+    """The models fitted to one subject's walk, with the MRI model and the knee coupling they use."""
+
+    parameters: PigParameters
+    #: the MRI landmarks registered onto the static trial
+    model: MriModel
+    #: the knee's coupled secondary motion from the extended and the flexed scan
+    coupling: KneeCoupling
+    #: the flexed scan's true knee angles (flexion, ab/adduction, rotation; rad)
+    flexed_knee_angles: np.ndarray
+    #: model name (``_MODELS``) -> its fit to the walk
+    outputs: dict[str, KinematicResult]
+
+
+@dataclass(frozen=True)
+class _SubjectScores:
+    """One subject's errors, in the report's units (mm, deg) as scored: the means over subjects are taken of these
+    values."""
+
+    #: phantom landmark (``_PHANTOM_KEYS``) -> error, mm or deg
+    landmarks: dict[str, float]
+    #: knee-coupling quantity (``_COUPLING_KEYS``) -> error, deg or deg/deg
+    coupling: dict[str, float]
+    #: hip-centre method (``_HIP_METHODS``) -> error in the pelvis frame, mm
+    hip_centre: dict[str, float]
+    #: the MRI's weight in the fused right hip centre
+    mri_weight: float
+    #: model (``_AXIS_MODELS``) -> median knee and ankle axis turn errors, deg
+    axis_turns: dict[str, tuple[float, float]]
+    #: model (``_MODELS``) -> right-leg error row (columns ``_KNEE`` … ``_HIP``)
+    right_leg: dict[str, list[float]]
+
+
+@dataclass(frozen=True)
+class _Summary:
+    """The subjects' errors summarised, in the report's units (mm, deg)."""
+
+    #: phantom landmark -> (mean, max) error
+    landmarks: dict[str, tuple[float, float]]
+    #: hip-centre method -> mean error in the pelvis frame, mm
+    hip_centre: dict[str, float]
+    #: model -> mean right-leg error row, (9,)
+    right_leg: dict[str, np.ndarray]
+    #: mean MRI weight of the fused hip centre
+    mri_weight: float
+    #: model -> RMS over subjects of the (knee, ankle) axis turn errors, (2,) deg
+    axis_turns: dict[str, np.ndarray]
+    #: knee-coupling quantity -> (mean, max) error
+    coupling: dict[str, tuple[float, float]]
 
 
 def _angle(a, b) -> float:
@@ -44,179 +147,189 @@ def axis_turn_errors(result, session, side: str = "R") -> tuple[float, float]:
     return float(np.degrees(np.nanmedian(knee))), float(np.degrees(np.nanmedian(ankle)))
 
 
-def mri_fusion_study(data: Path, progress: Callable[[str], None]):
-    from matplotlib.figure import Figure
 
-    # deferred: mri loads cv2 (mri.segmentation)
-    from ..mri.fusion import footup_with_mri, mri_model
+def _mean_max(values) -> tuple[float, float]:
+    """Mean and maximum of one error over the subjects."""
+    return float(np.mean(values)), float(np.max(values))
 
-    # deferred: mri loads cv2 (mri.segmentation)
-    from ..mri.landmarks import extract_landmarks, orientation_matrix
 
-    # deferred: mri loads cv2 (mri.segmentation)
-    from ..mri.registration import knee_coupling
-
-    # deferred: mri loads cv2 (mri.segmentation)
-    from ..mri.segmentation import segment_bones
-
-    # deferred: mri loads cv2 (mri.segmentation)
-    from ..mri.sources import load_mri_source
-
-    # deferred: report.summary loads matplotlib
-    from ..report.summary import table_figure
-
-    # deferred: synthetic.mri imports mri, which loads cv2
-    from ..synthetic.mri import KNEE_SCAN_BONES, PHANTOM_ORIENTATION, mri_phantom
-
-    result = StudyResult("MRI fusion")
-    # ---- real bones against reference implementations
+def _real_bone_errors(data: Path, progress: Callable[[str], None]) -> _RealBones:
+    """The landmarks of the ICL-MRI subject's segmented bones against STAPLE's joints (``ICL_REFERENCE``), and
+    the femoral head of OpenSim's femur against its body origin, which is the hip centre (errors in mm, deg)."""
     progress("ICL-MRI bones (STAPLE)")
     icl = load_mri_source(data / "staple-icl-mri" / "npz", "RAS")
     ref = {k: np.asarray(v) / (1.0 if "axis" in k else 1000.0) for k, v in ICL_REFERENCE.items()}
     femur, foot = icl.landmarks["femur"].landmarks, icl.landmarks["foot"].landmarks
-    real = {"ICL femoral head (sphere), mm": 1000 * np.linalg.norm(femur["femoral_head_centre"].value - ref["hip"]),
-            "ICL femoral head (superquadric), mm": 1000 * np.linalg.norm(
-                femur["femoral_head_centre_superquadric"].value - ref["hip"]),
-            "ICL acetabulum vs STAPLE hip, mm": 1000 * np.linalg.norm(
-                icl.landmarks["pelvis"].landmarks["RHJC"].value - ref["hip"]),
-            "ICL knee centre, mm": 1000 * np.linalg.norm(femur["condyle_centre"].value - ref["knee"]),
-            "ICL knee axis, deg": _angle(femur["knee_axis"].value, ref["knee_axis"]),
-            "ICL ankle centre, mm": 1000 * np.linalg.norm(foot["ankle_centre"].value - ref["ankle"]),
-            "ICL ankle axis, deg": _angle(foot["ankle_axis"].value, ref["ankle_axis"])}
+    errors = {"ICL femoral head (sphere), mm": 1000 * np.linalg.norm(femur["femoral_head_centre"].value - ref["hip"]),
+              "ICL femoral head (superquadric), mm": 1000 * np.linalg.norm(
+                  femur["femoral_head_centre_superquadric"].value - ref["hip"]),
+              "ICL acetabulum vs STAPLE hip, mm": 1000 * np.linalg.norm(
+                  icl.landmarks["pelvis"].landmarks["RHJC"].value - ref["hip"]),
+              "ICL knee centre, mm": 1000 * np.linalg.norm(femur["condyle_centre"].value - ref["knee"]),
+              "ICL knee axis, deg": _angle(femur["knee_axis"].value, ref["knee_axis"]),
+              "ICL ankle centre, mm": 1000 * np.linalg.norm(foot["ankle_centre"].value - ref["ankle"]),
+              "ICL ankle axis, deg": _angle(foot["ankle_axis"].value, ref["ankle_axis"])}
     progress("OpenSim femur")
     opensim = load_mri_source(data / "opensim-models" / "Geometry" / "femur_r.vtp", "ASR")
     head = opensim.landmarks["femur"].landmarks
-    real["OpenSim femoral head (sphere), mm"] = 1000 * np.linalg.norm(head["femoral_head_centre"].value)
-    real["OpenSim femoral head (superquadric), mm"] = 1000 * np.linalg.norm(
+    errors["OpenSim femoral head (sphere), mm"] = 1000 * np.linalg.norm(head["femoral_head_centre"].value)
+    errors["OpenSim femoral head (superquadric), mm"] = 1000 * np.linalg.norm(
         head["femoral_head_centre_superquadric"].value)
-    result.metrics["real_bones"] = {k: round(float(v), 3) for k, v in real.items()}
-    result.figures["mri_icl_head_fit"] = head_fit_figure(
-        next(v for k, v in icl.surfaces.items() if k.startswith("femur")), icl.landmarks["femur"],
-        orientation_matrix("RAS"), "ICL-MRI femoral head (STAPLE data)")
+    head_fit = head_fit_figure(next(v for k, v in icl.surfaces.items() if k.startswith("femur")),
+                               icl.landmarks["femur"], orientation_matrix("RAS"), "ICL-MRI femoral head (STAPLE data)")
+    return _RealBones(errors, head_fit)
 
-    # ---- phantom landmarks and fusion on seeded subjects
-    pairs = (("femur", "femoral_head_centre", "RHJC"), ("femur", "femoral_head_centre_superquadric", "RHJC"),
-             ("pelvis", "RHJC", "RHJC"), ("pelvis", "LHJC", "LHJC"), ("femur", "condyle_centre", "RKJC"),
-             ("foot", "ankle_centre", "RAJC"), ("pelvis", "RASIS", "RASIS"), ("pelvis", "LASIS", "LASIS"),
-             ("pelvis", "RPSIS", "RPSIS"), ("pelvis", "LPSIS", "LPSIS"),
-             ("foot", "talonavicular_centre", "talonavicular_centre"),
-             ("foot", "calcaneocuboid_centre", "calcaneocuboid_centre"))
-    landmark_errors = {f"{b}.{k}": [] for b, k, _ in pairs}
-    landmark_errors.update({"femur.knee_axis (deg)": [], "foot.ankle_axis (deg)": [], "foot.chopart_axis (deg)": [],
-                            "femur length": []})
-    fusion_rows = {name: [] for name in ("Plug-in-Gait", "MobileBody", "MobileBody + MRI", FLEXED)}
-    coupling_errors = {"extended scan ab/adduction (deg)": [], "extended scan rotation (deg)": [],
-                       "ab/adduction slope (deg/deg)": [], "rotation slope (deg/deg)": []}
-    hip_local = {name: [] for name in ("Davis (Plug-in-Gait)", "CTT (MobileBody)", "MRI registered",
-                                       "fused (MobileBody + MRI)")}
-    weights, example = [], None
-    turn_errors = {name: [] for name in ("MobileBody", "MobileBody + MRI", FLEXED)}
-    for seed in SEEDS:
-        progress(f"synthetic subject {seed}: MRI phantom")
-        session = generate(seed, strides=6)
-        phantom = mri_phantom(session)
-        segmentation = segment_bones(phantom.image, phantom.spacing, phantom.origin)
-        landmarks = extract_landmarks(segmentation.surfaces, "R", PHANTOM_ORIENTATION)
-        truth = phantom.landmarks
-        for b, k, t in pairs:
-            landmark_errors[f"{b}.{k}"].append(1000 * np.linalg.norm(landmarks[b].landmarks[k].value - truth[t]))
-        landmark_errors["femur.knee_axis (deg)"].append(_angle(landmarks["femur"].landmarks["knee_axis"].value,
-                                                               truth["knee_axis"]))
-        for axis in ("ankle_axis", "chopart_axis"):
-            landmark_errors[f"foot.{axis} (deg)"].append(_angle(landmarks["foot"].landmarks[axis].value,
-                                                                truth[axis]))
-        landmark_errors["femur length"].append(1000 * abs(float(landmarks["femur"].landmarks["femur_length"].value)
-                                                          - truth["femur_length"]))
-        progress(f"synthetic subject {seed}: models")
-        parameters = calibrate(session.static, PigParameters.from_subject(session.walk.subject))
-        model = mri_model(landmarks, session.static, parameters, "R", PHANTOM_ORIENTATION)
-        plain = footup(session.walk, parameters, static=session.static)
-        outputs = {"Plug-in-Gait": plug_in_gait(session.walk, parameters), "MobileBody": plain,
-                   "MobileBody + MRI": footup_with_mri(session.walk, parameters, model, static=session.static,
-                                                       plain=plain)}
-        progress(f"synthetic subject {seed}: flexed-knee scan")
-        flexed = mri_phantom(session, knee_flexion=np.radians(FLEXED_SCAN_DEG), bones=KNEE_SCAN_BONES)
-        coupling = knee_coupling(segmentation.surfaces, segment_bones(flexed.image, flexed.spacing,
-                                                                      flexed.origin).surfaces,
-                                 landmarks, "R", PHANTOM_ORIENTATION)
-        outputs[FLEXED] = footup_with_mri(session.walk, parameters, replace(model, knee_coupling={"R": coupling}),
-                                          static=session.static, plain=plain)
-        true_ext, true_flex = truth["knee_angles"], flexed.landmarks["knee_angles"]
-        true_slope = (true_flex[1:] - true_ext[1:]) / (true_flex[0] - true_ext[0])
-        for key, value in zip(coupling_errors, [np.degrees(abs(coupling.extended[1] - true_ext[1])),
-                                                np.degrees(abs(coupling.extended[2] - true_ext[2])),
-                                                *np.abs(coupling.slope - true_slope)]):
-            coupling_errors[key].append(float(value))
-        true_hip = session.subject.hip_centre[1]
-        hip_local["Davis (Plug-in-Gait)"].append(1000 * np.linalg.norm(hip_joint_centre_local(parameters, "R")
-                                                                       - true_hip))
-        hip_local["CTT (MobileBody)"].append(1000 * np.linalg.norm(outputs["MobileBody"].model.legs["R"].hip.pelvis
-                                                                   - true_hip))
-        hip_local["MRI registered"].append(1000 * np.linalg.norm(model.hip_centre["R"] - true_hip))
-        hip_local["fused (MobileBody + MRI)"].append(1000 * np.linalg.norm(
-            outputs["MobileBody + MRI"].model.legs["R"].hip.pelvis - true_hip))
-        weights.append(outputs["MobileBody + MRI"].model.mri_fusion["per_side"]["R"]["hip_centre"]["mri_weight"])
-        for name in turn_errors:
-            turn_errors[name].append(axis_turn_errors(outputs[name], session))
-        for name, out in outputs.items():
-            knee = np.degrees(np.sqrt(np.mean((out.angles["RKneeAngles"] - session.truth["angle_RKneeAngles"]) ** 2,
-                                              axis=0)))
-            tibia = np.degrees(np.sqrt(np.mean(rotation_angle(out.frames["R tibia"], session.truth["R_tibia_torsioned_R"]) ** 2)))
-            femur_error = np.degrees(np.sqrt(np.mean(rotation_angle(out.frames["R femur"],
-                                                                    session.truth["R_femur_R"]) ** 2)))
-            hip_lab = 1000 * np.mean(np.linalg.norm(out.joint_centres["RHJC"] - session.truth["RHJC"], axis=1))
-            hip_angles = np.degrees(np.sqrt(np.mean((out.angles["RHipAngles"] - session.truth["angle_RHipAngles"])
-                                                    ** 2, axis=0)))
-            fusion_rows[name].append(list(knee) + [tibia, femur_error, hip_lab] + list(hip_angles))
-        if example is None:
-            example = (session, outputs)
-    lm_mean = {k: (float(np.mean(v)), float(np.max(v))) for k, v in landmark_errors.items()}
-    result.metrics["phantom_landmark_error"] = {k: {"mean": round(m, 3), "max": round(x, 3)}
-                                                for k, (m, x) in lm_mean.items()}
-    hip_mean = {k: float(np.mean(v)) for k, v in hip_local.items()}
-    result.metrics["hip_centre_error_pelvis_frame_mm"] = {k: round(v, 2) for k, v in hip_mean.items()}
-    table = {k: np.mean(v, axis=0) for k, v in fusion_rows.items()}
-    result.metrics["right_leg"] = {k: {"knee_rms_deg": [round(float(x), 3) for x in v[:3]],
-                                       "tibia_orientation_rms_deg": round(float(v[3]), 3),
-                                       "femur_orientation_rms_deg": round(float(v[4]), 3),
-                                       "hip_centre_lab_mm": round(float(v[5]), 2),
-                                       "hip_rms_deg": [round(float(x), 3) for x in v[6:9]]} for k, v in table.items()}
-    result.metrics["mri_weight_mean"] = round(float(np.mean(weights)), 3)
-    turn_rms = {k: np.sqrt(np.mean(np.square(v), axis=0)) for k, v in turn_errors.items()}
-    result.metrics["axis_turn_error_rms_deg"] = {k: {"knee": round(float(v[0]), 3), "ankle": round(float(v[1]), 3)}
-                                                 for k, v in turn_rms.items()}
-    coupling_mean = {k: (float(np.mean(v)), float(np.max(v))) for k, v in coupling_errors.items()}
-    result.metrics["knee_coupling_error"] = {k: {"mean": round(m, 4), "max": round(x, 4)}
-                                             for k, (m, x) in coupling_mean.items()}
 
-    result.figures["mri_real_bones_table"] = table_figure(
-        "MRI landmarks on real segmented bones against reference implementations",
-        ["quantity", "error"], [[k, f"{v:.2f}"] for k, v in real.items()],
-        ["ICL-MRI: STAPLE's joint centres/axes (data/staple-icl-mri/README.md); OpenSim femur_r.vtp: the body "
-         "origin is the hip centre.", "The acetabulum and the femoral head are separate spheres (joint space)."],
-        widths=[0.6, 0.3])
-    result.figures["mri_phantom_landmarks_table"] = table_figure(
-        f"MRI phantom: landmarks from the segmented image against truth ({len(SEEDS)} subjects)",
-        ["landmark", "mean error", "max error"],
-        [[k, f"{m:.2f}", f"{x:.2f}"] for k, (m, x) in lm_mean.items()],
-        ["mm unless marked deg; 2 × 2 × 4 mm voxels, T1-like contrast, opencv segmentation of the marrow, "
-         "sub-voxel edges, 2 mm cortical offset.", "Spines: tips of the ilium's corners (soft-weighted, 1 mm)."],
-        widths=[0.5, 0.2, 0.2])
-    rows = [[k, f"{v:.1f}"] for k, v in hip_mean.items()]
-    rows += [[f"{name}: knee flex / add / rot RMS (deg)", " / ".join(f"{x:.2f}" for x in v[:3])]
-             for name, v in table.items()]
-    rows += [[f"{name}: tibia / femur orientation RMS (deg)", f"{v[3]:.2f} / {v[4]:.2f}"] for name, v in table.items()]
-    rows += [[f"{name}: knee / ankle axis turn RMS (deg)", f"{v[0]:.2f} / {v[1]:.2f}"]
-             for name, v in turn_rms.items()]
-    rows += [[f"{name}: hip centre in the lab, per frame (mm)", f"{v[5]:.1f}"] for name, v in table.items()]
-    rows += [[f"{name}: hip flex / add / rot RMS (deg)", " / ".join(f"{x:.2f}" for x in v[6:9])]
-             for name, v in table.items()]
+def _scan_phantom(seed: int, progress: Callable[[str], None]) -> _PhantomScan:
+    """Subject ``seed``'s walk and its MRI phantom, segmented, with the landmarks extracted from the segmentation."""
+    progress(f"synthetic subject {seed}: MRI phantom")
+    session = generate(seed, strides=6)
+    phantom = mri_phantom(session)
+    segmentation = segment_bones(phantom.image, phantom.spacing, phantom.origin)
+    landmarks = extract_landmarks(segmentation.surfaces, "R", PHANTOM_ORIENTATION)
+    return _PhantomScan(session, phantom.landmarks, segmentation.surfaces, landmarks)
+
+
+def _phantom_landmark_errors(scan: _PhantomScan) -> dict[str, float]:
+    """The extracted landmarks against the phantom's truth: points and the femur length in mm, axes in deg."""
+    found, truth = scan.landmarks, scan.truth
+    errors = {f"{b}.{k}": 1000 * np.linalg.norm(found[b].landmarks[k].value - truth[t]) for b, k, t in _PHANTOM_POINTS}
+    errors["femur.knee_axis (deg)"] = _angle(found["femur"].landmarks["knee_axis"].value, truth["knee_axis"])
+    for axis in ("ankle_axis", "chopart_axis"):
+        errors[f"foot.{axis} (deg)"] = _angle(found["foot"].landmarks[axis].value, truth[axis])
+    errors["femur length"] = 1000 * abs(float(found["femur"].landmarks["femur_length"].value) - truth["femur_length"])
+    return errors
+
+
+def _fit_models(seed: int, scan: _PhantomScan, progress: Callable[[str], None]) -> _Fits:
+    """Plug-in-Gait, MobileBody and MobileBody with the MRI fused on subject ``seed``'s walk, then a second scan
+    at ``FLEXED_SCAN_DEG`` of knee flexion for the knee's coupling and the fused model that follows it."""
+    session = scan.session
+    progress(f"synthetic subject {seed}: models")
+    parameters = calibrate(session.static, PigParameters.from_subject(session.walk.subject))
+    model = mri_model(scan.landmarks, session.static, parameters, "R", PHANTOM_ORIENTATION)
+    # the fused fits start from the plain fit, which is fitted once
+    plain = footup(session.walk, parameters, static=session.static)
+    outputs = {"Plug-in-Gait": plug_in_gait(session.walk, parameters), "MobileBody": plain,
+               "MobileBody + MRI": footup_with_mri(session.walk, parameters, model, static=session.static,
+                                                   plain=plain)}
+    progress(f"synthetic subject {seed}: flexed-knee scan")
+    # the coupling needs only the knee's bones in the second scan
+    flexed = mri_phantom(session, knee_flexion=np.radians(FLEXED_SCAN_DEG), bones=KNEE_SCAN_BONES)
+    coupling = knee_coupling(scan.surfaces, segment_bones(flexed.image, flexed.spacing, flexed.origin).surfaces,
+                             scan.landmarks, "R", PHANTOM_ORIENTATION)
+    outputs[FLEXED] = footup_with_mri(session.walk, parameters, replace(model, knee_coupling={"R": coupling}),
+                                      static=session.static, plain=plain)
+    return _Fits(parameters, model, coupling, flexed.landmarks["knee_angles"], outputs)
+
+
+def _coupling_errors(scan: _PhantomScan, fits: _Fits) -> dict[str, float]:
+    """The measured knee coupling against the phantoms' true knee angles: the extended scan's ab/adduction and
+    rotation (deg), and their slopes over the flexion between the two scans (deg/deg)."""
+    coupling, true_ext, true_flex = fits.coupling, scan.truth["knee_angles"], fits.flexed_knee_angles
+    true_slope = (true_flex[1:] - true_ext[1:]) / (true_flex[0] - true_ext[0])
+    errors = [np.degrees(abs(coupling.extended[1] - true_ext[1])), np.degrees(abs(coupling.extended[2] - true_ext[2])),
+              *np.abs(coupling.slope - true_slope)]
+    return {key: float(value) for key, value in zip(_COUPLING_KEYS, errors)}
+
+
+def _hip_centre_errors(scan: _PhantomScan, fits: _Fits) -> dict[str, float]:
+    """The right hip centre of each method (``_HIP_METHODS``) against the truth, in the pelvis frame (mm)."""
+    true_hip = scan.session.subject.hip_centre[1]               # (left, right)
+    plain, fused = fits.outputs["MobileBody"], fits.outputs["MobileBody + MRI"]
+    return {"Davis (Plug-in-Gait)": 1000 * np.linalg.norm(hip_joint_centre_local(fits.parameters, "R") - true_hip),
+            "CTT (MobileBody)": 1000 * np.linalg.norm(plain.model.legs["R"].hip.pelvis - true_hip),
+            "MRI registered": 1000 * np.linalg.norm(fits.model.hip_centre["R"] - true_hip),
+            "fused (MobileBody + MRI)": 1000 * np.linalg.norm(fused.model.legs["R"].hip.pelvis - true_hip)}
+
+
+def _right_leg_errors(out: KinematicResult, session: SyntheticSession) -> list[float]:
+    """One fit's right-leg errors over the walk: knee angles' RMS (3, deg), the tibia's and the femur's orientation
+    RMS (deg), the hip centre's mean distance in the lab (mm) and the hip angles' RMS (3, deg)."""
+    truth = session.truth
+    knee = np.degrees(np.sqrt(np.mean((out.angles["RKneeAngles"] - truth["angle_RKneeAngles"]) ** 2, axis=0)))
+    tibia = np.degrees(np.sqrt(np.mean(rotation_angle(out.frames["R tibia"], truth["R_tibia_torsioned_R"]) ** 2)))
+    femur = np.degrees(np.sqrt(np.mean(rotation_angle(out.frames["R femur"], truth["R_femur_R"]) ** 2)))
+    hip_lab = 1000 * np.mean(np.linalg.norm(out.joint_centres["RHJC"] - truth["RHJC"], axis=1))
+    hip_angles = np.degrees(np.sqrt(np.mean((out.angles["RHipAngles"] - truth["angle_RHipAngles"]) ** 2, axis=0)))
+    return list(knee) + [tibia, femur, hip_lab] + list(hip_angles)
+
+
+def _score_subject(scan: _PhantomScan, fits: _Fits, landmarks: dict[str, float]) -> _SubjectScores:
+    """One subject's scores, with its phantom ``landmarks`` errors scored right after the scan."""
+    session, outputs = scan.session, fits.outputs
+    return _SubjectScores(
+        landmarks=landmarks, coupling=_coupling_errors(scan, fits), hip_centre=_hip_centre_errors(scan, fits),
+        mri_weight=outputs["MobileBody + MRI"].model.mri_fusion["per_side"]["R"]["hip_centre"]["mri_weight"],
+        axis_turns={name: axis_turn_errors(outputs[name], session) for name in _AXIS_MODELS},
+        right_leg={name: _right_leg_errors(out, session) for name, out in outputs.items()})
+
+
+def _summarise(subjects: list[_SubjectScores]) -> _Summary:
+    """Means (and maxima) over the subjects; the axis turns as RMS, since their signs differ between subjects."""
+    landmarks = {k: _mean_max([s.landmarks[k] for s in subjects]) for k in _PHANTOM_KEYS}
+    hip_centre = {k: float(np.mean([s.hip_centre[k] for s in subjects])) for k in _HIP_METHODS}
+    right_leg = {k: np.mean([s.right_leg[k] for s in subjects], axis=0) for k in _MODELS}
+    mri_weight = np.mean([s.mri_weight for s in subjects])
+    axis_turns = {k: np.sqrt(np.mean(np.square([s.axis_turns[k] for s in subjects]), axis=0)) for k in _AXIS_MODELS}
+    coupling = {k: _mean_max([s.coupling[k] for s in subjects]) for k in _COUPLING_KEYS}
+    return _Summary(landmarks, hip_centre, right_leg, mri_weight, axis_turns, coupling)
+
+
+def _metrics(real: _RealBones, summary: _Summary) -> dict:
+    """The study's JSON metrics, rounded to the measurements' resolution."""
+    return {
+        "real_bones": {k: round(float(v), 3) for k, v in real.errors.items()},
+        "phantom_landmark_error": {k: {"mean": round(m, 3), "max": round(x, 3)}
+                                   for k, (m, x) in summary.landmarks.items()},
+        "hip_centre_error_pelvis_frame_mm": {k: round(v, 2) for k, v in summary.hip_centre.items()},
+        "right_leg": {k: {"knee_rms_deg": [round(float(x), 3) for x in v[_KNEE]],
+                          "tibia_orientation_rms_deg": round(float(v[_TIBIA]), 3),
+                          "femur_orientation_rms_deg": round(float(v[_FEMUR]), 3),
+                          "hip_centre_lab_mm": round(float(v[_HIP_LAB]), 2),
+                          "hip_rms_deg": [round(float(x), 3) for x in v[_HIP]]} for k, v in summary.right_leg.items()},
+        "mri_weight_mean": round(float(summary.mri_weight), 3),
+        "axis_turn_error_rms_deg": {k: {"knee": round(float(v[0]), 3), "ankle": round(float(v[1]), 3)}
+                                    for k, v in summary.axis_turns.items()},
+        "knee_coupling_error": {k: {"mean": round(m, 4), "max": round(x, 4)} for k, (m, x) in summary.coupling.items()}}
+
+
+def _landmark_tables(real: _RealBones, summary: _Summary) -> dict[str, Figure]:
+    """The report's pages of the landmarks on the real bones and on the phantom."""
+    return {
+        "mri_real_bones_table": table_figure(
+            "MRI landmarks on real segmented bones against reference implementations",
+            ["quantity", "error"], [[k, f"{v:.2f}"] for k, v in real.errors.items()],
+            ["ICL-MRI: STAPLE's joint centres/axes (data/staple-icl-mri/README.md); OpenSim femur_r.vtp: the body "
+             "origin is the hip centre.", "The acetabulum and the femoral head are separate spheres (joint space)."],
+            widths=[0.6, 0.3]),
+        "mri_phantom_landmarks_table": table_figure(
+            f"MRI phantom: landmarks from the segmented image against truth ({len(SEEDS)} subjects)",
+            ["landmark", "mean error", "max error"],
+            [[k, f"{m:.2f}", f"{x:.2f}"] for k, (m, x) in summary.landmarks.items()],
+            ["mm unless marked deg; 2 × 2 × 4 mm voxels, T1-like contrast, opencv segmentation of the marrow, "
+             "sub-voxel edges, 2 mm cortical offset.", "Spines: tips of the ilium's corners (soft-weighted, 1 mm)."],
+            widths=[0.5, 0.2, 0.2])}
+
+
+def _fusion_table(summary: _Summary) -> Figure:
+    """The report's page of the fused models against the plain ones on the synthetic subjects."""
+    legs, turns = summary.right_leg, summary.axis_turns
+    rows = [[k, f"{v:.1f}"] for k, v in summary.hip_centre.items()]
+    rows += [[f"{name}: knee flex / add / rot RMS (deg)", " / ".join(f"{x:.2f}" for x in v[_KNEE])]
+             for name, v in legs.items()]
+    rows += [[f"{name}: tibia / femur orientation RMS (deg)", f"{v[_TIBIA]:.2f} / {v[_FEMUR]:.2f}"]
+             for name, v in legs.items()]
+    rows += [[f"{name}: knee / ankle axis turn RMS (deg)", f"{v[0]:.2f} / {v[1]:.2f}"] for name, v in turns.items()]
+    rows += [[f"{name}: hip centre in the lab, per frame (mm)", f"{v[_HIP_LAB]:.1f}"] for name, v in legs.items()]
+    rows += [[f"{name}: hip flex / add / rot RMS (deg)", " / ".join(f"{x:.2f}" for x in v[_HIP])]
+             for name, v in legs.items()]
     rows += [[f"knee coupling from the two scans: {k} error, mean / max", f"{m:.3f} / {x:.3f}"]
-             for k, (m, x) in coupling_mean.items()]
-    result.figures["mri_fusion_table"] = table_figure(
+             for k, (m, x) in summary.coupling.items()]
+    return table_figure(
         f"MRI fusion on synthetic subjects (right leg, {len(SEEDS)} subjects, STA scale 1)",
         ["quantity", "value"], [["hip centre error in the pelvis frame (mm)", ""]] + rows,
-        [f"MRI weight of the fused hip centre (mean): {np.mean(weights):.2f}. The lab-frame hip error includes "
+        [f"MRI weight of the fused hip centre (mean): {summary.mri_weight:.2f}. The lab-frame hip error includes "
          "the pelvis markers' soft-tissue artefact, which no hip-centre model removes.",
          "The MobileBody knee is revolute: fusing the hip centre and the femur and tibia lengths (which place the "
          "knee centre by the closed chain) changes flexion, not the secondary rotations.",
@@ -225,7 +338,10 @@ def mri_fusion_study(data: Path, progress: Callable[[str], None]):
          f"A second scan at {FLEXED_SCAN_DEG:.0f} deg knee flexion (femur and tibia registered onto the extended "
          "scan by ICP) gives the knee's ab/adduction and rotation per degree of flexion; with it the femur "
          "follows that coupling (last model)."], widths=[0.62, 0.3])
-    session, outputs = example
+
+
+def _knee_angles_figure(session: SyntheticSession, outputs: dict[str, KinematicResult]) -> Figure:
+    """The right knee's angles of every model against the bones' truth over one subject's walk (paper Fig. 18)."""
     fig = Figure(figsize=(8.27, 9))
     for k, component in enumerate(("flexion", "ab/adduction", "internal rotation")):
         ax = fig.add_subplot(3, 1, k + 1)
@@ -240,14 +356,40 @@ def mri_fusion_study(data: Path, progress: Callable[[str], None]):
                          fontsize=10)
             ax.legend(fontsize=7)
     ax.set_xlabel("time (s)")
-    result.figures["mri_knee_angles"] = fig
-    result.headline = [
+    return fig
+
+
+def _headline(real: _RealBones, summary: _Summary) -> list[str]:
+    """The study's lines in the run's summary: the femoral head, the hip centres, the knee coupling, the axes."""
+    legs, turns = summary.right_leg, summary.axis_turns
+    return [
         "MRI: femoral head vs references ICL {:.2f} mm, OpenSim {:.2f} mm; hip centre in the pelvis frame: Davis "
         "{:.1f}, CTT {:.1f}, MRI {:.1f}, fused {:.1f} mm".format(
-            real["ICL femoral head (sphere), mm"], real["OpenSim femoral head (sphere), mm"],
-            *hip_mean.values()),
+            real.errors["ICL femoral head (sphere), mm"], real.errors["OpenSim femoral head (sphere), mm"],
+            *summary.hip_centre.values()),
         "MRI: knee ab/adduction / rotation RMS error {:.2f} / {:.2f} deg with a flexed-knee scan (MobileBody "
-        "{:.2f} / {:.2f} deg)".format(*table[FLEXED][1:3], *table["MobileBody"][1:3]),
+        "{:.2f} / {:.2f} deg)".format(*legs[FLEXED][1:3], *legs["MobileBody"][1:3]),
         "MRI: knee / ankle axis turn RMS error {:.2f} / {:.2f} deg with the MRI's tibial torsion (MobileBody "
-        "{:.2f} / {:.2f} deg)".format(*turn_rms["MobileBody + MRI"], *turn_rms["MobileBody"])]
-    return result
+        "{:.2f} / {:.2f} deg)".format(*turns["MobileBody + MRI"], *turns["MobileBody"])]
+
+
+def mri_fusion_study(data: Path, progress: Callable[[str], None]):
+    """The MRI fusion study (paper §4): the landmarks on real segmented bones (``data``) against reference
+    implementations, and on every seeded subject (``SEEDS``) the phantom's landmarks against truth and the models
+    with the MRI fused against the plain ones. ``progress`` receives a line per stage."""
+    real = _real_bone_errors(data, progress)
+    subjects, example = [], None
+    for seed in SEEDS:
+        scan = _scan_phantom(seed, progress)
+        landmarks = _phantom_landmark_errors(scan)
+        fits = _fit_models(seed, scan, progress)
+        subjects.append(_score_subject(scan, fits, landmarks))
+        if example is None:                      # the first subject's walk makes the knee-angle figure
+            example = (scan.session, fits.outputs)
+    summary = _summarise(subjects)
+    metrics = _metrics(real, summary)
+    figures = {"mri_icl_head_fit": real.head_fit, **_landmark_tables(real, summary),
+               "mri_fusion_table": _fusion_table(summary)}
+    session, outputs = example
+    figures["mri_knee_angles"] = _knee_angles_figure(session, outputs)
+    return StudyResult("MRI fusion", figures, metrics, _headline(real, summary))

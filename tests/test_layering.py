@@ -129,3 +129,24 @@ def test_kinematics_opens_each_input_once(tmp_path):
     opened = log.read_text()
     for path in (motion, static, subject):
         assert opened.count(f'"{path}"') == 1, (path, [line for line in opened.splitlines() if str(path) in line])
+
+
+#: the longest function body a reader should have to hold at once (issue 22)
+MAX_FUNCTION_LINES = 80
+
+
+def test_functions_are_of_a_readable_size():
+    """No function is longer than 80 lines, its docstring aside (a long docstring explains; it is not code)."""
+    long = []
+    for path in sorted(ROOT.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                continue
+            lines = node.end_lineno - node.lineno + 1
+            first = node.body[0]
+            if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) and \
+                    isinstance(first.value.value, str):
+                lines -= first.end_lineno - first.lineno + 1
+            if lines > MAX_FUNCTION_LINES:
+                long.append(f"{path.relative_to(ROOT.parent)}:{node.lineno} {node.name} ({lines} lines)")
+    assert not long, long

@@ -66,7 +66,7 @@ def run(argv: list[str]) -> tuple[str, str]:
     if "Traceback" in result.stderr:
         return "traceback", result.stderr.strip().splitlines()[-1]
     if result.returncode == 0:
-        return "ok", result.stderr
+        return "ok", result.stderr + "\n--stdout--\n" + result.stdout
     lines = [x for x in result.stderr.strip().splitlines() if "error:" in x]
     return ("error", lines[-1]) if lines else ("traceback", result.stderr.strip()[-200:])
 
@@ -105,13 +105,16 @@ def main(n_info: int = 1000, n_kinematics: int = 200, seed: int = 0) -> dict:
             outcome, text = run(["kinematics", str(path), "--no-kinetics", "--filter", "none", "--out", str(out)])
             if outcome == "ok":
                 mine, theirs = angles(out), references[source]
+                warned = bool(text.split("--stdout--")[0].strip())
                 if mine is None or theirs is None or mine.shape != theirs.shape:
-                    changed = True
+                    silent = not warned
                 else:
                     with np.errstate(invalid="ignore"):
-                        changed = bool(np.nanmax(np.abs(mine[:, 2:] - theirs[:, 2:]), initial=0) > 1.0) or \
-                            bool((np.isnan(mine) != np.isnan(theirs)).any())
-                if changed and not text.strip():
+                        changed = bool(np.nanmax(np.abs(mine[:, 2:] - theirs[:, 2:]), initial=0) > 1.0)
+                    # frames that lost their angles must show in the console's count
+                    lost = bool((np.isnan(mine) & ~np.isnan(theirs)).any()) and "100.0 %" in text
+                    silent = (changed and not warned) or lost
+                if silent:
                     outcome = "silent"
             return job, (outcome, text)
 

@@ -42,7 +42,7 @@ from .pipeline import (
     write_kinematics,
 )
 from .preprocess import describe_gaps, smooth_trial
-from .report.console import kinematics_lines
+from .report.console import kinematics_lines, quality_warnings
 from .report.mri import landmark_figures
 from .report.simulation import simulation_figure
 from .report.trial_report import trial_report
@@ -266,6 +266,8 @@ def _run_kinematics(args: argparse.Namespace) -> int:
                                           kinetics.vicon_outputs() if kinetics is not None else None, _inputs(args))
     for line in kinematics_lines(result, str(args.motion)):
         print(line)
+    for line in quality_warnings(result):
+        print(f"mobilebody kinematics: warning: {line}", file=sys.stderr)
     print(f"wrote {c3d_path} and {csv_path}" + (" and model.json" if args.model == "mobilebody" else "")
           + (" and kinetics.csv" if kinetics is not None else ""))
     return 0

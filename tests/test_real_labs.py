@@ -304,3 +304,51 @@ def test_frame_counts_that_disagree_are_a_warning_naming_both(tmp_path):
     with pytest.warns(UserWarning, match="declare 90000 frames, the file's size holds 70000"):
         trial = read_c3d(path)
     assert trial.n_frames == 70_000
+
+
+def test_garbage_coordinates_are_warned_per_marker_and_frames(tmp_path, capsys):
+    """A 1e12 mm coordinate in 11 frames of LKNE: the run gives its outputs, and stderr names the marker, the
+    frames and the angles it threw out of range."""
+    c3d = ezc3d.c3d(str(MOTION))
+    labels = c3d["parameters"]["POINT"]["LABELS"]["value"]
+    j = next(i for i, label in enumerate(labels) if label.endswith("LKNE"))
+    points = c3d["data"]["points"]
+    points[0, j, 100:111] = 1e12
+    c3d["data"]["points"] = points
+    path = tmp_path / "garbage.c3d"
+    c3d.write(str(path))
+    first = read_c3d(MOTION).first_frame
+    assert main(["kinematics", str(path), "--filter", "none", "--out", str(tmp_path / "o")]) == 0
+    captured = capsys.readouterr()
+    assert f"LKNE: more than 100 m from the lab origin in frames {first + 100}-{first + 110} (11 frames)" \
+        in captured.err
+    assert "LKneeAngles: X outside -45 to 170°" in captured.err
+    assert main(["kinematics", str(MOTION), "--filter", "none", "--out", str(tmp_path / "clean")]) == 0
+    assert "warning" not in capsys.readouterr().err          # the bundled walk itself is plausible
+
+
+def test_frames_with_outputs_counts_every_angle(tmp_path, capsys):
+    """c3d.org sample 09 loses its knee and ankle angles at the ends before its pelvis: the count is of frames
+    with every angle, and the missing stretches are listed per angle."""
+    motion, subject = DATA / "c3d-org/sample09/VER4C3D.c3d", DATA / "c3d-org/sample09/42798.mp"
+    assert main(["kinematics", str(motion), "--subject", str(subject), "--filter", "none", "--no-kinetics",
+                 "--out", str(tmp_path / "o")]) == 0
+    out = capsys.readouterr().out
+    angles = np.genfromtxt(tmp_path / "o/angles.csv", delimiter=",", skip_header=1)[:, 2:]
+    complete = np.isfinite(angles).all(axis=1)
+    assert f"frames with every angle: {100 * complete.mean():.1f} % ({complete.sum()} of {complete.size})" in out
+    assert complete.mean() < np.isfinite(angles[:, 3]).mean()            # the hip alone would say more
+    assert "LKneeAngles: missing in frames" in out
+
+
+def test_seeded_fuzz_of_real_c3d_files_through_info_and_kinematics():
+    """A small seeded share of bench/fuzz_c3d.py (which runs 1,000 + 200): mutated real files end in exit 0 or
+    one error line — no crash, hang or traceback — and no silently changed angles."""
+    sys.path.insert(0, str(DATA.parent / "bench"))
+    import fuzz_c3d
+
+    report = fuzz_c3d.main(n_info=24, n_kinematics=6, seed=2025)
+    bad = {k: v for command in report["outcomes"].values() for k, v in command.items()
+           if k in ("crash", "hang", "traceback", "silent")}
+    assert not bad, report["examples"]
+    assert sum(report["outcomes"]["info"].values()) == 24

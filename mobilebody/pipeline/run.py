@@ -15,8 +15,10 @@ from ..kinematics.footup import REQUIRED as FOOTUP_MARKERS
 from ..kinematics.footup import footup
 from ..kinematics.motion import SegmentMotion, transmit_motion
 from ..kinematics.pig import REQUIRED_MARKERS as PIG_MARKERS
+from ..kinematics.quality import angle_issues
 from ..model.inverse_dynamics import PigKinetics, leg_inverse_dynamics
 from ..preprocess.filtering import FilteredMarkers, filter_markers
+from ..preprocess.quality import QualityIssue, marker_issues
 from ..trial import Trial
 from .session import Session
 
@@ -65,6 +67,8 @@ class KinematicsRun:
     filtered: FilteredMarkers
     pose: Callable[[Trial], object]
     model: str
+    #: implausible input markers and output angles (per signal and frame ranges); missing angle stretches too
+    quality: tuple[QualityIssue, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -176,7 +180,9 @@ def run_kinematics(session: Session, options: KinematicsOptions = KinematicsOpti
         result = pose(trial)
     else:
         result, pose = _mobilebody_pose(session, trial, parameters, options)
-    return KinematicsRun(trial, result, session.is_static, session.subject_source, filtered, pose, options.model)
+    quality = marker_issues(session.motion) + angle_issues(result.angles, trial.first_frame, trial.rate)
+    return KinematicsRun(trial, result, session.is_static, session.subject_source, filtered, pose, options.model,
+                         quality)
 
 
 def run_kinetics(run: KinematicsRun) -> KineticsRun | None:

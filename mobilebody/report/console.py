@@ -40,6 +40,12 @@ def mri_fusion_lines(model) -> list[str]:
     return lines
 
 
+def quality_warnings(result) -> list[str]:
+    """The implausible stretches of a :class:`~mobilebody.pipeline.PipelineResult` (markers that jump or leave the
+    lab, angles that jump or leave their range), one line each: the command line prints them as warnings."""
+    return [issue.line() for issue in result.kinematics.quality if issue.problem != "missing"]
+
+
 def kinematics_lines(result, motion_name: str) -> list[str]:
     """The summary of a :class:`~mobilebody.pipeline.PipelineResult` that ``mobilebody kinematics`` prints."""
     run = result.kinematics
@@ -65,8 +71,9 @@ def kinematics_lines(result, motion_name: str) -> list[str]:
                  f"StaticPlantFlex {np.degrees(p.static_plantar_flexion[0]):.3f} / "
                  f"{np.degrees(p.static_plantar_flexion[1]):.3f} deg, StaticRotOff "
                  f"{np.degrees(p.static_rotation_offset[0]):.3f} / {np.degrees(p.static_rotation_offset[1]):.3f} deg")
-    valid = np.isfinite(run.result.angles["LHipAngles"][:, 0]).mean()
-    lines.append(f"frames with outputs: {100 * valid:.1f} %")
+    valid = np.all([np.isfinite(a).all(axis=1) for a in run.result.angles.values()], axis=0)
+    lines.append(f"frames with every angle: {100 * valid.mean():.1f} % ({int(valid.sum())} of {valid.size})")
+    lines += [f"  {issue.line()}" for issue in run.quality if issue.problem == "missing"]
     flags = run.result.flags
     flagged = {k: len(v) for k, v in flags.items() if v}
     if flagged:

@@ -1,0 +1,98 @@
+"""The C3D parameter section walked and checked before the C3D library sees it.
+
+ezc3d trusts the section's lengths: a corrupt name length, offset or dimension makes it read past the section
+and crash the process (SIGSEGV) or loop.  :func:`check_parameter_section` walks the records as the C3D format
+defines them (group and parameter records chained by 16-bit offsets, parameters with a type, dimensions and
+data) and raises :class:`~mobilebody.errors.C3DFormatError` naming the byte where the file stops making sense.
+"""
+
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+
+from ..errors import C3DFormatError
+
+__all__ = ["check_parameter_section", "PROCESSORS"]
+
+#: the parameter section's processor byte: Intel, DEC, MIPS
+PROCESSORS = {84: "Intel", 85: "DEC", 86: "MIPS"}
+_TYPES = {-1: 1, 1: 1, 2: 2, 4: 4}            # parameter type → bytes per element
+_MAX_DIMENSIONS = 7
+_NAME = set(b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789_-+ .:/()[]#*&%$@!?'")
+
+
+def check_parameter_section(data: bytes, path: str | Path) -> None:
+    """Raise C3DFormatError if the parameter section of the C3D bytes ``data`` is not walkable to its end."""
+    start = (data[0] - 1) * 512
+    if start + 4 > len(data):
+        raise C3DFormatError(path, "truncated file: it ends before the parameter section")
+    processor = data[start + 3]
+    if processor not in PROCESSORS:
+        raise C3DFormatError(path, f"corrupt C3D file: processor type {processor} at byte {start + 3} (expected "
+                                   f"84 Intel, 85 DEC or 86 MIPS)")
+    blocks = data[start + 2]
+    end = min(start + max(blocks, 1) * 512, len(data))
+    order = ">" if processor == 86 else "<"
+    groups: set[int] = set()
+    parameters: list[tuple[int, int]] = []
+    position = start + 4
+    while position + 2 <= end:
+        length = struct.unpack_from("b", data, position)[0]
+        identifier = struct.unpack_from("b", data, position + 1)[0]
+        if length == 0 or identifier == 0:
+            break                                        # the last record
+        name_end = position + 2 + abs(length)
+        if name_end + 2 > end:
+            raise C3DFormatError(path, f"corrupt C3D parameter section: a name at byte {position} runs past the "
+                                       f"section's end (byte {end})")
+        name = data[position + 2:name_end]
+        if not set(name) <= _NAME:
+            raise C3DFormatError(path, f"corrupt C3D parameter section: unreadable name {name!r} at byte {position}")
+        offset = struct.unpack_from(order + "h", data, name_end)[0]
+        following = name_end + offset if offset > 0 else end
+        if offset < 0 or following > end + 512:
+            raise C3DFormatError(path, f"corrupt C3D parameter section: record {name.decode()!r} at byte "
+                                       f"{position} points to byte {name_end + offset}, outside the section")
+        body = name_end + 2
+        if identifier < 0:
+            groups.add(-identifier)
+            _check_description(data, body, end, name, path)
+        else:
+            parameters.append((identifier, position))
+            _check_parameter(data, body, end, name, path)
+        if offset == 0:
+            break
+        position = following
+    for group, where in parameters:
+        if group not in groups:
+            raise C3DFormatError(path, f"corrupt C3D parameter section: the parameter at byte {where} belongs to "
+                                       f"group {group}, which the section does not define")
+
+
+def _check_description(data: bytes, position: int, end: int, name: bytes, path) -> int:
+    if position + 1 > end or position + 1 + data[position] > end:
+        raise C3DFormatError(path, f"corrupt C3D parameter section: the description of {name.decode()!r} runs "
+                                   f"past the section's end")
+    return position + 1 + data[position]
+
+
+def _check_parameter(data: bytes, position: int, end: int, name: bytes, path) -> None:
+    label = name.decode()
+    if position + 2 > end:
+        raise C3DFormatError(path, f"corrupt C3D parameter section: parameter {label!r} ends at the section's end")
+    kind = struct.unpack_from("b", data, position)[0]
+    n_dims = data[position + 1]
+    if kind not in _TYPES:
+        raise C3DFormatError(path, f"corrupt C3D parameter section: parameter {label!r} has type {kind} (expected "
+                                   f"-1, 1, 2 or 4)")
+    if n_dims > _MAX_DIMENSIONS or position + 2 + n_dims > end:
+        raise C3DFormatError(path, f"corrupt C3D parameter section: parameter {label!r} has {n_dims} dimensions")
+    size = _TYPES[kind]
+    for d in data[position + 2:position + 2 + n_dims]:
+        size *= d
+    values_end = position + 2 + n_dims + size
+    if values_end > end:
+        raise C3DFormatError(path, f"corrupt C3D parameter section: the values of {label!r} ({size} bytes) run "
+                                   f"past the section's end")
+    _check_description(data, values_end, end, name, path)

@@ -1,0 +1,65 @@
+"""Plausibility of marker data: jumps no body can make, coordinates no lab holds, reported per marker and frames.
+
+Garbage in a file (a corrupt block, a swapped label, a unit mix-up) must not pass silently into joint angles.
+The checks are deliberately generous — they flag what cannot be a person walking, not what is unusual.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..trial import Trial, missing_runs
+
+__all__ = ["QualityIssue", "MAX_MARKER_SPEED", "MAX_LAB_EXTENT", "marker_issues", "runs_of"]
+
+#: the fastest a marker on the body moves, m/s: a sprinter's foot in swing reaches ~20 m/s; faster between two
+#: frames is a swapped label or corrupt data
+MAX_MARKER_SPEED = 25.0
+#: no gait laboratory is wider than this from its origin, m
+MAX_LAB_EXTENT = 100.0
+
+
+@dataclass(frozen=True)
+class QualityIssue:
+    """One implausible signal: which, what is wrong, and the Vicon frame ranges (first, last; inclusive)."""
+
+    signal: str
+    problem: str
+    frames: tuple[tuple[int, int], ...]
+
+    @property
+    def n_frames(self) -> int:
+        return sum(last - first + 1 for first, last in self.frames)
+
+    def line(self, shown: int = 4) -> str:
+        ranges = [f"{a}" if a == b else f"{a}-{b}" for a, b in self.frames[:shown]]
+        more = f" and {len(self.frames) - shown} more stretches" if len(self.frames) > shown else ""
+        return f"{self.signal}: {self.problem} in frames {', '.join(ranges)}{more} ({self.n_frames} frames)"
+
+
+def runs_of(mask: np.ndarray, first_frame: int, signal: str, problem: str) -> list[QualityIssue]:
+    """The issue of the runs of True in ``mask`` (T,) with Vicon frame numbers from ``first_frame`` (none if
+    ``mask`` is all False)."""
+    runs = tuple((first_frame + start, first_frame + start + length - 1) for start, length in missing_runs(mask))
+    return [QualityIssue(signal, problem, runs)] if runs else []
+
+
+def marker_issues(trial: Trial, max_speed: float = MAX_MARKER_SPEED) -> tuple[QualityIssue, ...]:
+    """Marker samples farther than :data:`MAX_LAB_EXTENT` from the origin, and frame-to-frame jumps faster than
+    ``max_speed`` (both samples of a jump are flagged)."""
+    markers = trial.markers
+    issues: list[QualityIssue] = []
+    with np.errstate(invalid="ignore", over="ignore"):
+        far = np.linalg.norm(markers, axis=2) > MAX_LAB_EXTENT                      # (T, N)
+        step = np.linalg.norm(np.diff(markers, axis=0), axis=2) * trial.rate        # (T-1, N)
+    fast = np.zeros_like(far)
+    fast[1:] |= step > max_speed
+    fast[:-1] |= step > max_speed
+    fast &= ~far
+    for j in np.flatnonzero(far.any(axis=0) | fast.any(axis=0)):
+        label = trial.labels[j]
+        issues += runs_of(far[:, j], trial.first_frame, label, f"more than {MAX_LAB_EXTENT:g} m from the lab origin")
+        issues += runs_of(fast[:, j], trial.first_frame, label, f"moves faster than {max_speed:g} m/s")
+    return tuple(issues)

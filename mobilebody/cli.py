@@ -405,6 +405,13 @@ def _plate_trial(args: argparse.Namespace, purpose: str):
     session = load_session(args.motion, args.static, args.subject, up=args.up)
     if session.motion.force_plates is None:
         raise MobileBodyError(f"{args.motion}: no force plates: {purpose}")
+    frames = session.motion.frames
+    for option in ("start", "stop"):
+        frame = getattr(args, option, None)
+        if frame is not None and not frames[0] <= frame <= frames[-1]:
+            raise MobileBodyError(f"--{option} {frame}: {args.motion} holds frames {frames[0]}-{frames[-1]}")
+    if getattr(args, "start", None) is not None and args.stop - args.start < 10:
+        raise MobileBodyError(f"--start {args.start} --stop {args.stop}: simulate at least 10 frames")
     result = process(session, _options(args, "pig"))
     static_run = run_kinematics(static_session(session), _options(args, "pig"))
     plates = session.motion.force_plates_at_marker_rate()

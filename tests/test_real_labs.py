@@ -15,7 +15,7 @@ import pytest
 from conftest import DATA
 
 from mobilebody.cli import main
-from mobilebody.errors import OutputPathError
+from mobilebody.errors import InputFileError, OutputPathError
 from mobilebody.io import read_c3d
 from mobilebody.io._atomic import OutputSet
 
@@ -352,3 +352,47 @@ def test_seeded_fuzz_of_real_c3d_files_through_info_and_kinematics():
            if k in ("crash", "hang", "traceback", "silent")}
     assert not bad, report["examples"]
     assert sum(report["outcomes"]["info"].values()) == 24
+
+
+def _npy_header(shape, dtype="<f8") -> bytes:
+    """An .npy file's header alone, declaring ``shape`` (its data need not follow: the size check reads no data)."""
+    import io
+
+    buffer = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buffer, {"descr": dtype, "fortran_order": False, "shape": shape})
+    return buffer.getvalue()
+
+
+def test_resource_bombs_are_refused_before_allocating(tmp_path, monkeypatch, capsys):
+    """An .npy declaring 10^13 values, an .npz and a .vtp that inflate past the limit: one line each, before any
+    memory is taken (the limit lowered to 20 MB here, so the test archives stay small)."""
+    import base64
+    import zipfile
+    import zlib
+
+    from mobilebody.io.surfaces import read_surface
+
+    npy = tmp_path / "bomb.npy"
+    npy.write_bytes(_npy_header((10 ** 13,)))
+    assert main(["mri", "landmarks", str(npy), "--out", str(tmp_path / "o")]) == 1
+    assert "would take 8e+04 GB, more than the limit" in capsys.readouterr().err
+
+    monkeypatch.setenv("MOBILEBODY_MAX_BYTES", str(20 * 10 ** 6))
+    npz = tmp_path / "bomb.npz"
+    with zipfile.ZipFile(npz, "w", zipfile.ZIP_DEFLATED) as archive:
+        with archive.open("points.npy", "w") as member:
+            np.lib.format.write_array(member, np.zeros((10 ** 7, 3)))          # 240 MB of zeros, 0.2 MB zipped
+    assert npz.stat().st_size < 2 * 10 ** 6
+    with pytest.raises(InputFileError, match="more than the limit of 0.02 GB"):
+        read_surface(npz)
+
+    block = 1 << 25                                                            # 32 MB of zeros in one block
+    compressed = zlib.compress(bytes(block), 9)
+    header = base64.b64encode(np.array([1, block, block, len(compressed)], "<u4").tobytes()).decode()
+    vtp = tmp_path / "bomb.vtp"
+    vtp.write_text(f'<VTKFile type="PolyData" byte_order="LittleEndian" compressor="vtkZLibDataCompressor">'
+                   f'<PolyData><Piece NumberOfPoints="1"><Points><DataArray type="Float32" NumberOfComponents="3" '
+                   f'format="binary">{header}{base64.b64encode(compressed).decode()}</DataArray></Points>'
+                   f'</Piece></PolyData></VTKFile>')
+    with pytest.raises(InputFileError, match="a decompressed DataArray would take"):
+        read_surface(vtp)

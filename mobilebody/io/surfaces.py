@@ -32,6 +32,7 @@ import numpy as np
 
 from ..errors import InputFileError, MobileBodyError, OutputPathError, UnitError
 from ._atomic import atomic_output
+from .limits import check_size, load_npy, load_npz
 
 __all__ = ["MM_ABOVE", "M_BELOW", "SLICE_SUFFIXES", "SURFACE_SUFFIXES", "ImageStack", "Surface", "sample_surface",
            "split_shells", "read_bone_folder", "read_image_stack", "read_surface", "write_slice_folder"]
@@ -348,7 +349,7 @@ def _open_npz(path: Path):
         magic = handle.read(4)
     if magic not in (b"PK\x03\x04", b"PK\x05\x06"):
         raise InputFileError(path, "not a NumPy .npz archive (no zip signature)")
-    return np.load(path, allow_pickle=False)
+    return load_npz(path)
 
 
 # VTK XML DataArray types.
@@ -399,13 +400,20 @@ def _vtk_array(path: Path, element, root) -> np.ndarray:
         if n_head > len(text):
             raise InputFileError(path, "binary DataArray shorter than its compression header")
         head = np.frombuffer(base64.b64decode(text[:n_head])[:hs * (3 + n_blocks)], header).astype(np.int64)
+        inflated = int(max(n_blocks - 1, 0) * head[1] + head[2]) if n_blocks else 0
+        check_size(path, inflated, "a decompressed DataArray")
         blob = base64.b64decode(text[n_head:])
         ends = np.cumsum(head[3:])
         if n_blocks and ends[-1] > len(blob):
             raise InputFileError(path, "compressed DataArray shorter than its header announces")
         starts = ends - head[3:]                                  # a few 32 kB blocks: a loop is fine
-        raw = b"".join(zlib.decompress(blob[s:e]) for s, e in zip(starts, ends, strict=True))
+        # each block inflates to at most the block size its header states: a zip bomb stops there
+        raw = b"".join(zlib.decompressobj().decompress(blob[s:e], int(head[1])) for s, e in
+                       zip(starts, ends, strict=True))
         n_bytes = len(raw)
+        if n_bytes != inflated:
+            raise InputFileError(path, f"compressed DataArray inflates to {n_bytes} bytes, its header announces "
+                                       f"{inflated}")
     else:
         raise InputFileError(path, f"unsupported compressor {compressor!r} (only vtkZLibDataCompressor)")
     if len(raw) < n_bytes or n_bytes % dtype.itemsize:
@@ -818,7 +826,7 @@ def _read_npy(path: Path):
         magic = handle.read(6)
     if magic != b"\x93NUMPY":
         raise InputFileError(path, "not a NumPy .npy file (no \\x93NUMPY signature)")
-    return _checked_image(path, np.load(path, allow_pickle=False)), None, None
+    return _checked_image(path, load_npy(path)), None, None
 
 
 def _cv2():

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputFileError, MobileBodyError
+from ..io.limits import load_npz
 from ..io.surfaces import (
     SLICE_SUFFIXES,
     SURFACE_SUFFIXES,
@@ -50,7 +51,7 @@ class MriSource:
 def _recorded_orientation(path: Path) -> str | None:
     try:
         if path.is_file() and path.suffix.lower() == ".npz":
-            with np.load(path) as data:
+            with load_npz(path) as data:
                 if "orientation" in data.files:
                     return str(data["orientation"])
         if path.is_dir() and (path / "stack.json").is_file():
@@ -62,7 +63,7 @@ def _recorded_orientation(path: Path) -> str | None:
 
 def _is_image_npz(path: Path) -> bool:
     try:
-        with np.load(path) as data:
+        with load_npz(path) as data:
             return "image" in data.files
     except (OSError, ValueError):
         return False

@@ -8,8 +8,11 @@ the static's own processing (Nexus's: the anatomical foot straight from the heel
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from ..errors import SubjectParameterError
 from ..io import read_c3d, read_subject
@@ -62,10 +65,37 @@ def load_session(motion: str | Path, static: str | Path | None = None, subject: 
     if not measured.values:
         raise SubjectParameterError(f"{motion}: no subject measurements: give --subject FILE "
                                     f"(.vsk, .mp, .json, .toml, .c3d) or a C3D with a PROCESSING group")
+    if static_trial is not None and not is_static:
+        _check_static(static_trial, motion_trial)
     vertical = vertical_axis(motion_trial, up)
     motion_trial = to_z_up(motion_trial, vertical.axis)
     static_trial = motion_trial if is_static else to_z_up(static_trial, vertical.axis) if static_trial else None
     return Session(motion_trial, static_trial, measured, measured.source_summary(), is_static, vertical)
+
+
+#: a static trial's pelvis stays within this (m): standing still sways by centimetres, a walk travels metres
+STATIC_PELVIS_TRAVEL = 0.5
+
+
+def _pelvis_travel(trial: Trial) -> float | None:
+    """How far the pelvis (mean of the ASIS markers, else of every marker) moves during ``trial``, m."""
+    names = [n for n in ("LASI", "RASI") if n in trial.labels]
+    markers = np.stack([trial.marker(n) for n in names], axis=1) if names else trial.markers
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        centre = np.nanmean(markers, axis=1)
+        spread = np.nanmax(centre, axis=0) - np.nanmin(centre, axis=0)
+    return float(np.linalg.norm(spread)) if np.all(np.isfinite(spread)) else None
+
+
+def _check_static(static: Trial, motion: Trial) -> None:
+    """A static trial stands still: one whose pelvis travels like a walk is a mistake (motion and static swapped)."""
+    travel = _pelvis_travel(static)
+    if travel is not None and travel > STATIC_PELVIS_TRAVEL:
+        moving = _pelvis_travel(motion)
+        hint = " (motion and static swapped?)" if moving is not None and moving < STATIC_PELVIS_TRAVEL else ""
+        raise SubjectParameterError(f"{static.source}: the pelvis travels {travel:.2f} m in this static trial: "
+                                    f"a static trial stands still{hint}")
 
 
 def static_session(session: Session) -> Session:

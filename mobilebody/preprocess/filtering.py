@@ -23,7 +23,7 @@ from ..constants import DEFAULT_MAX_GAP
 from ..errors import MobileBodyError
 from ..trial import Trial, missing_runs
 from .butterworth import butterworth_smooth
-from .smoothing import smooth
+from .smoothing import MIN_FRAMES, smooth
 
 __all__ = ["FILTERS", "FilteredMarkers", "filter_markers"]
 
@@ -69,8 +69,8 @@ def filter_markers(trial: Trial, method: str = "kalman", *, max_gap: float = DEF
     if method == "none":
         return FilteredMarkers(trial, method)
     measured = [j for j, name in enumerate(trial.labels) if name not in trial.modelled]
-    present = [j for j in measured if np.isfinite(trial.markers[:, j]).all(axis=1).sum() >= 16]
-    if trial.n_frames < 16 or not present:
+    present = [j for j in measured if np.isfinite(trial.markers[:, j]).all(axis=1).sum() >= MIN_FRAMES]
+    if trial.n_frames < MIN_FRAMES or not present:
         raise MobileBodyError(f"{trial.source}: too few samples to filter ({trial.n_frames} frames): "
                               f"use --filter none")
     block = trial.markers[:, present]

@@ -31,8 +31,12 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from ..errors import MobileBodyError
 from .kalman import process_noise as _unit_process_noise
 from .kalman import transition_matrix
+
+#: the fewest frames the smoothers tune themselves on (a trial's noise and bandwidth need a few dozen samples)
+MIN_FRAMES = 16
 
 __all__ = ["smooth", "smooth_trial", "describe_gaps", "Smoothed", "GapReport", "DEFAULT_MEASUREMENT_NOISE"]
 
@@ -652,6 +656,9 @@ def smooth(x, rate: float, *, measurement_noise: float | str = "estimate",
 
 def smooth_trial(trial, **options) -> Smoothed:
     """:func:`smooth` applied to all length-valued points of a :class:`~mobilebody.trial.Trial` (T, N, 3)."""
+    if trial.n_frames < MIN_FRAMES:
+        raise MobileBodyError(f"{trial.source}: {trial.n_frames} frames: the smoother tunes itself on at least "
+                              f"{MIN_FRAMES}")
     return smooth(trial.markers, trial.rate, **options)
 
 

@@ -13,6 +13,7 @@ import argparse
 import logging
 import signal
 import sys
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -592,6 +593,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line_warning(command: str):
+    """Warnings as the errors are shown: one line naming the file, without the source line that raised them."""
+    def show(message, category, filename, lineno, file=None, line=None):
+        print(f"mobilebody {command}: warning: {message}", file=sys.stderr if file is None else file)
+
+    return show
+
+
 def _terminated(signum, frame) -> None:
     """SIGTERM unwinds like SIGINT, so the outputs' temporary files are removed and no partial set is left."""
     raise SystemExit(128 + signum)
@@ -605,6 +614,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     logging.basicConfig(level=logging.DEBUG if args.debug else logging.WARNING, format="%(levelname)s %(message)s")
     signal.signal(signal.SIGTERM, _terminated)
+    if not args.debug:
+        warnings.showwarning = _one_line_warning(args.command)
     run = COMMANDS[args.command][2]
     try:
         return run(args)

@@ -396,3 +396,46 @@ def test_resource_bombs_are_refused_before_allocating(tmp_path, monkeypatch, cap
                    f'</Piece></PolyData></VTKFile>')
     with pytest.raises(InputFileError, match="a decompressed DataArray would take"):
         read_surface(vtp)
+
+
+def _patched(source, target, group: str, name: str, fmt: str, value) -> None:
+    """A copy of ``source`` with one parameter's stored value overwritten in place (struct format ``fmt``)."""
+    import struct
+
+    from mobilebody.io.c3d_parameters import parameter_records
+
+    data = bytearray(source.read_bytes())
+    _, _, offset = parameter_records(bytes(data))[(group, name)]
+    struct.pack_into(fmt, data, offset, *value)
+    target.write_bytes(bytes(data))
+
+
+def test_inconsistent_analog_parameters_blame_the_input_before_work(tmp_path, capsys):
+    """ANALOG:RATE that is no whole multiple of the frame rate, ANALOG:USED that does not divide the header's
+    samples: one line against the input file, from `info` already (not from the output after the work)."""
+    for name, fmt, value, expected in (("RATE", "<f", (1234.0,), "ANALOG:RATE is 1234 Hz"),
+                                       ("USED", "<h", (30,), "ANALOG:USED is 30")):
+        path = tmp_path / f"{name}.c3d"
+        _patched(MOTION, path, "ANALOG", name, fmt, value)
+        for argv in (["info", str(path)], ["kinematics", str(path), "--out", str(tmp_path / name)]):
+            assert main(argv) == 1
+            err = capsys.readouterr().err
+            assert f"error: {path}: {expected}" in err and err.count("\n") == 1
+        assert not (tmp_path / name).exists()
+
+
+def test_more_analog_labels_than_channels_still_write(tmp_path, capsys):
+    """A file listing 254 analog labels for its 32 channels (readers accept it) smooths and writes: the output
+    keeps the 32 channels' labels."""
+    source = DATA / "c3d-org/sample00-innovative-sports-training/Gait_with_EMG.c3d"
+    from mobilebody.io.c3d_parameters import parameter_records
+
+    data = bytearray(source.read_bytes())
+    _, dims, offset = parameter_records(bytes(data))[("ANALOG", "LABELS")]
+    assert dims == (127, 32)
+    data[offset - 2], data[offset - 1] = 16, 254                      # the same bytes read as 254 labels
+    path = tmp_path / "labels.c3d"
+    path.write_bytes(bytes(data))
+    assert main(["smooth", str(path), "--out", str(tmp_path / "s")]) == 0
+    written = read_c3d(tmp_path / "s/smoothed.c3d")
+    assert written.analog.shape[1] == 32 and len(written.analog_labels) == 32

@@ -199,6 +199,7 @@ def read_c3d(path: str | Path, *, point_unit: str | None = None, force_plates: b
     source = str(path)
     data = _read_bytes(path)
     c3d = _load_ezc3d(path, data)
+    _check_analog_layout(data, c3d["parameters"], path)
     _read_long_trial(c3d, data, path)
     parameters = c3d["parameters"]
     rate, first_frame = _point_timing(c3d, path)
@@ -216,6 +217,30 @@ def read_c3d(path: str | Path, *, point_unit: str | None = None, force_plates: b
                  force_plates=plates, events=_decode_events(parameters, rate, source), subject=subject,
                  outputs=points.outputs, output_units=points.output_units, modelled=points.modelled, source=source,
                  file_bytes=data)
+
+
+def _check_analog_layout(data: bytes, parameters: Mapping, path: Path) -> None:
+    """The header's analog words per frame, ``ANALOG:USED`` and ``ANALOG:RATE`` must describe one layout (ezc3d
+    reads an inconsistent file into arrays of the wrong length, and fails only when it writes one)."""
+    layout = data_layout(data)
+    if layout is None:
+        return
+    words = layout.n_analog_words
+    used = _value(parameters.get("ANALOG", {}), "USED")
+    used = int(np.ravel(used)[0]) if used is not None and np.size(used) else 0
+    if not words and not used:
+        return
+    if used <= 0 or words % used:
+        raise C3DFormatError(path, f"ANALOG:USED is {used}, but the header holds {words} analog samples per frame "
+                                   f"(not a whole number per channel)")
+    rate = _value(parameters.get("ANALOG", {}), "RATE")
+    point_rate = _value(parameters.get("POINT", {}), "RATE")
+    if rate is None or point_rate is None or not np.size(rate) or not np.size(point_rate):
+        return
+    rate, point_rate = float(np.ravel(rate)[0]), float(np.ravel(point_rate)[0])
+    if point_rate > 0 and abs(rate - point_rate * words // used) > 1e-6 * rate:
+        raise C3DFormatError(path, f"ANALOG:RATE is {rate:g} Hz, but the header stores {words // used} analog "
+                                   f"samples per {point_rate:g} Hz frame ({point_rate * words // used:g} Hz)")
 
 
 def _read_long_trial(c3d, data: bytes, path: Path) -> None:
@@ -447,6 +472,7 @@ def write_c3d(path: str | Path, source: str | Path | Trial, points: Sequence[New
         _add_point(table, point, source, replace, keep_existing_as)
     _store_points(c3d, table)
     _avoid_zero_analog_scale(c3d["parameters"].get("ANALOG", {}))
+    _analog_parameters_as_used(c3d)
     _write_atomically(c3d, path)
     return path
 
@@ -587,6 +613,23 @@ def _avoid_zero_analog_scale(analog_group: Mapping) -> None:
         scale = np.asarray(analog_group["SCALE"]["value"], dtype=float)
         if (scale == 0).any():
             analog_group["SCALE"]["value"] = np.where(scale == 0, 1.0, scale)
+
+
+#: the ANALOG parameters with one entry per channel
+_PER_CHANNEL = ("LABELS", "DESCRIPTIONS", "UNITS", "SCALE", "OFFSET")
+
+
+def _analog_parameters_as_used(c3d) -> None:
+    """Per-channel ``ANALOG`` parameters cut to the channels the data hold: files from some systems list more
+    labels than ``ANALOG:USED`` channels, which readers accept and ezc3d refuses to write."""
+    analogs = np.asarray(c3d["data"]["analogs"])
+    channels = analogs.shape[1] if analogs.ndim == 3 else 0
+    group = c3d["parameters"].get("ANALOG", {})
+    for name in _PER_CHANNEL:
+        if name in group and isinstance(group[name], Mapping) and "value" in group[name]:
+            value = group[name]["value"]
+            if np.ndim(value) == 1 and len(value) > channels:
+                c3d.add_parameter("ANALOG", name, list(value)[:channels])
 
 
 def _write_atomically(c3d, path: Path) -> None:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from ..errors import C3DFormatError
 
-__all__ = ["check_parameter_section", "PROCESSORS"]
+__all__ = ["check_parameter_section", "parameter_records", "PROCESSORS"]
 
 #: the parameter section's processor byte: Intel, DEC, MIPS
 PROCESSORS = {84: "Intel", 85: "DEC", 86: "MIPS"}
@@ -22,8 +22,16 @@ _MAX_DIMENSIONS = 7
 _NAME = set(b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789_-+ .:/()[]#*&%$@!?'")
 
 
-def check_parameter_section(data: bytes, path: str | Path) -> None:
-    """Raise C3DFormatError if the parameter section of the C3D bytes ``data`` is not walkable to its end."""
+def parameter_records(data: bytes, path: str | Path = "C3D") -> dict[tuple[str, str], tuple[int, tuple, int]]:
+    """Every parameter of a valid section: (GROUP, NAME) → (type, dimensions, byte offset of its values)."""
+    records: dict = {}
+    check_parameter_section(data, path, records)
+    return records
+
+
+def check_parameter_section(data: bytes, path: str | Path, records: dict | None = None) -> None:
+    """Raise C3DFormatError if the parameter section of the C3D bytes ``data`` is not walkable to its end
+    (``records``, if given, receives each parameter as :func:`parameter_records` describes it)."""
     start = (data[0] - 1) * 512
     if start + 4 > len(data):
         raise C3DFormatError(path, "truncated file: it ends before the parameter section")
@@ -34,8 +42,8 @@ def check_parameter_section(data: bytes, path: str | Path) -> None:
     blocks = data[start + 2]
     end = min(start + max(blocks, 1) * 512, len(data))
     order = ">" if processor == 86 else "<"
-    groups: set[int] = set()
-    parameters: list[tuple[int, int]] = []
+    groups: dict[int, str] = {}
+    parameters: list[tuple[int, int, str, tuple]] = []
     position = start + 4
     while position + 2 <= end:
         length = struct.unpack_from("b", data, position)[0]
@@ -56,18 +64,20 @@ def check_parameter_section(data: bytes, path: str | Path) -> None:
                                        f"{position} points to byte {name_end + offset}, outside the section")
         body = name_end + 2
         if identifier < 0:
-            groups.add(-identifier)
+            groups[-identifier] = name.decode().upper()
             _check_description(data, body, end, name, path)
         else:
-            parameters.append((identifier, position))
-            _check_parameter(data, body, end, name, path)
+            parameters.append((identifier, position, name.decode().upper(), _check_parameter(data, body, end, name,
+                                                                                             path)))
         if offset == 0:
             break
         position = following
-    for group, where in parameters:
+    for group, where, name, record in parameters:
         if group not in groups:
             raise C3DFormatError(path, f"corrupt C3D parameter section: the parameter at byte {where} belongs to "
                                        f"group {group}, which the section does not define")
+        if records is not None:
+            records[(groups[group], name)] = record
 
 
 def _check_description(data: bytes, position: int, end: int, name: bytes, path) -> int:
@@ -77,7 +87,7 @@ def _check_description(data: bytes, position: int, end: int, name: bytes, path) 
     return position + 1 + data[position]
 
 
-def _check_parameter(data: bytes, position: int, end: int, name: bytes, path) -> None:
+def _check_parameter(data: bytes, position: int, end: int, name: bytes, path) -> tuple[int, tuple, int]:
     label = name.decode()
     if position + 2 > end:
         raise C3DFormatError(path, f"corrupt C3D parameter section: parameter {label!r} ends at the section's end")
@@ -96,3 +106,4 @@ def _check_parameter(data: bytes, position: int, end: int, name: bytes, path) ->
         raise C3DFormatError(path, f"corrupt C3D parameter section: the values of {label!r} ({size} bytes) run "
                                    f"past the section's end")
     _check_description(data, values_end, end, name, path)
+    return kind, tuple(data[position + 2:position + 2 + n_dims]), position + 2 + n_dims

@@ -18,12 +18,13 @@ Moments in the analog channels are in newtons times the ``POINT:UNITS`` length (
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping
 
 import numpy as np
 
 from ..constants import CONTACT_THRESHOLD
-from ..errors import C3DFormatError, UnsupportedForcePlateError
+from ..errors import C3DFormatError, DataQualityWarning, UnsupportedForcePlateError
 from ..trial import ForcePlates, centre_of_pressure
 
 __all__ = ["decode_force_plates", "plate_rotation", "SUPPORTED_TYPES"]
@@ -77,6 +78,7 @@ def decode_force_plates(group: Mapping, analog: np.ndarray, analog_rate: float, 
     types = _plate_types(group, used, source)
     corners_raw, origin_raw, channel = _plate_layout(group, used, source)
     corners = np.transpose(corners_raw[:, :, :used], (2, 1, 0)) * length_scale      # (P, 4, 3) m
+    _check_corners(corners, source)
     origin = origin_raw[:, :used].T * length_scale                                  # (P, 3) m
     rotation = plate_rotation(corners)
     centre = corners.mean(axis=1)
@@ -122,6 +124,21 @@ def _plate_types(group: Mapping, used: int, source: str) -> np.ndarray:
                 source, f"force plate {p + 1} has TYPE {types[p]}, which MobileBody cannot decode "
                         f"(supported: {', '.join(map(str, SUPPORTED_TYPES))})")
     return types
+
+
+#: the edge lengths a force plate's working surface has, m (a 10 cm pressure tile to a 5 m walkway)
+PLATE_EDGE_RANGE = (0.05, 5.0)
+
+
+def _check_corners(corners: np.ndarray, source: str) -> None:
+    """Warn about plates whose corners no laboratory has (their wrenches are decoded, but not to be trusted)."""
+    edges = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2)            # (P, 4)
+    low, high = PLATE_EDGE_RANGE
+    for p in np.flatnonzero(~((edges >= low) & (edges <= high)).all(axis=1) | ~np.isfinite(edges).all(axis=1)):
+        warnings.warn(f"{source}: force plate {p + 1}: FORCE_PLATFORM:CORNERS give edges of "
+                      f"{', '.join(f'{e * 1000:.4g}' for e in edges[p])} mm (a plate's edges are "
+                      f"{low * 1000:g}-{high * 1000:g} mm): its forces and centre of pressure are not to be trusted",
+                      DataQualityWarning, stacklevel=4)
 
 
 def _plate_layout(group: Mapping, used: int, source: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

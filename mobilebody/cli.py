@@ -24,6 +24,7 @@ from .constants import STANDARD_GRAVITY
 from .errors import MobileBodyError, OutputPathError
 from .io import NewPoint, read_c3d, read_trial, write_c3d, write_csv
 from .io._atomic import OutputSet, atomic_output, check_output_paths
+from .io.marker_maps import SHIPPED_MAPS
 from .io.vertical import UP_AXES, to_z_up, vertical_axis
 from .model.foot import contact_forces, geometry, identify_stance, stance_data
 from .model.lowerbody import COORDINATES
@@ -65,6 +66,9 @@ def _args_info(parser: argparse.ArgumentParser) -> None:
 def _up_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--up", choices=UP_AXES,
                         help="the lab's up axis in the files (default: detected from the plates, else the markers)")
+    if "motion" in {a.dest for a in parser._actions}:
+        parser.add_argument("--markers", help="a marker map (.toml/.json: our name = the file's label, virtual "
+                                              "markers, clusters) or a shipped one: " + ", ".join(SHIPPED_MAPS))
 
 
 def _run_info(args: argparse.Namespace) -> int:
@@ -252,13 +256,13 @@ def _options(args: argparse.Namespace, model: str | None = None):
 
 def _inputs(args: argparse.Namespace) -> list[Path]:
     """Every input file a command was given: none of them is ever written."""
-    names = ("motion", "file", "static", "subject", "mri", "mri_flexed")
+    names = ("motion", "file", "static", "subject", "mri", "mri_flexed", "markers")
     return [getattr(args, n) for n in names if getattr(args, n, None) is not None]
 
 
 def _run_kinematics(args: argparse.Namespace) -> int:
     check_output_paths(kinematics_outputs(args.out), _inputs(args))
-    session = load_session(args.motion, args.static, args.subject, up=args.up)
+    session = load_session(args.motion, args.static, args.subject, up=args.up, markers=args.markers)
     result = process(session, _options(args), kinetics=not args.no_kinetics)
     if not args.no_kinetics and not session.is_static and session.motion.force_plates is None:
         print(f"{args.motion}: no force plates: kinetics skipped")
@@ -380,7 +384,7 @@ def _run_report(args: argparse.Namespace) -> int:
     if args.out.suffix.lower() != ".pdf":
         raise OutputPathError(f"{args.out}: the report is a PDF: give an output name ending in .pdf")
     check_output_paths([args.out], _inputs(args))
-    session = load_session(args.motion, args.static, args.subject, up=args.up)
+    session = load_session(args.motion, args.static, args.subject, up=args.up, markers=args.markers)
     pig = process(session, _options(args, "pig"))
     mobilebody = process(session, _options(args, "mobilebody"), kinetics=False)
     path, pages = trial_report(pig, mobilebody, args.out)
@@ -403,7 +407,7 @@ def _plate_trial_arguments(parser: argparse.ArgumentParser) -> None:
 def _plate_trial(args: argparse.Namespace, purpose: str):
     """Plug-in-Gait on the motion trial (with its kinetics) and on the static trial, the plates at marker rate and
     the body mass."""
-    session = load_session(args.motion, args.static, args.subject, up=args.up)
+    session = load_session(args.motion, args.static, args.subject, up=args.up, markers=args.markers)
     if session.motion.force_plates is None:
         raise MobileBodyError(f"{args.motion}: no force plates: {purpose}")
     frames = session.motion.frames

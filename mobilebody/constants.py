@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["STANDARD_GRAVITY", "GRAVITY", "CONTACT_THRESHOLD", "DEFAULT_MAX_GAP", "DEMPSTER"]
+__all__ = ["STANDARD_GRAVITY", "GRAVITY", "CONTACT_THRESHOLD", "DEFAULT_MAX_GAP", "DEMPSTER", "DEFAULT_MARKER_DIAMETER"]
 
 #: |g|, m/s² (Nexus's value)
 STANDARD_GRAVITY = 9.81
@@ -18,6 +18,8 @@ GRAVITY.flags.writeable = False
 #: vertical plate force (N) above which a plate counts as loaded: the COP is defined, a foot is in contact.
 #: Nexus's default threshold for force-plate events and COP.
 CONTACT_THRESHOLD = 20.0
+#: Plug-in-Gait's marker diameter when the subject does not state one, m
+DEFAULT_MARKER_DIAMETER = 0.014
 #: longest marker gap (s) the smoothers bridge; longer gaps stay missing
 DEFAULT_MAX_GAP = 0.2
 #: Dempster (1955) via Winter, as Plug-in-Gait uses it: segment → (mass fraction of body mass, centre of mass as

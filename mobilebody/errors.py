@@ -68,17 +68,31 @@ class MissingMarkersError(MobileBodyError):
     All of them are listed at once, so the user can fix the labelling in one pass.
     """
 
-    def __init__(self, source: str, missing: Iterable[str] = (), empty: Iterable[str] = (), purpose: str = ""):
+    def __init__(self, source: str, missing: Iterable[str] = (), empty: Iterable[str] = (), purpose: str = "",
+                 available: Iterable[str] = ()):
         self.source = source
         self.missing = tuple(missing)
         self.empty = tuple(empty)
         parts = []
         if self.missing:
-            parts.append(f"missing markers: {', '.join(self.missing)}")
+            parts.append(f"missing markers: {', '.join(self.missing)}" + _suggestions(self.missing, available))
         if self.empty:
             parts.append(f"markers without any valid sample: {', '.join(self.empty)}")
         what = f" (needed for {purpose})" if purpose else ""
         super().__init__(f"{source}: {'; '.join(parts)}{what}")
+
+
+def _suggestions(missing: Iterable[str], available: Iterable[str]) -> str:
+    """The file's labels closest to the missing names, and the remedy (a marker map)."""
+    import difflib
+
+    available = list(available)
+    if not available:
+        return ""
+    close = {name: difflib.get_close_matches(name, available, n=2, cutoff=0.5) for name in missing}
+    hints = [f"{name} ~ {' or '.join(found)}" for name, found in close.items() if found]
+    return (f" (closest labels in the file: {'; '.join(hints)}" if hints else " (") + \
+        "; map the file's names with --markers MAP)"
 
 
 class SubjectParameterError(MobileBodyError):

@@ -301,7 +301,7 @@ class Trial:
         empty = [name for name in labels if name in self.labels
                  and not np.isfinite(self.markers[:, self.labels.index(name), 0]).any()]
         if missing or empty:
-            raise MissingMarkersError(self.source or "trial", missing, empty, purpose)
+            raise MissingMarkersError(self.source or "trial", missing, empty, purpose, self.labels)
 
     def presence(self) -> np.ndarray:
         """Fraction of frames in which each marker is present, shape (N,)."""

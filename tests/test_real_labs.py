@@ -439,3 +439,80 @@ def test_more_analog_labels_than_channels_still_write(tmp_path, capsys):
     assert main(["smooth", str(path), "--out", str(tmp_path / "s")]) == 0
     written = read_c3d(tmp_path / "s/smoothed.c3d")
     assert written.analog.shape[1] == 32 and len(written.analog_labels) == 32
+
+
+OPENSIM = DATA / "opensim-models/Gait2354_Simbody"
+
+
+def test_rigid_fit_recovers_a_known_motion_with_markers_missing():
+    """The batched least-squares rotation (Kabsch) returns a known rigid motion exactly, also in frames that miss
+    one of four cluster markers; frames with fewer than three are NaN."""
+    from scipy.spatial.transform import Rotation
+
+    from mobilebody.preprocess.clusters import rigid_fit
+
+    rng = np.random.default_rng(7)
+    template = rng.normal(0, 0.05, (4, 3))
+    truth = Rotation.random(50, random_state=3).as_matrix()
+    shift = rng.normal(0, 1, (50, 3))
+    observed = np.einsum("tij,kj->tki", truth, template) + shift[:, None]
+    observed[10, 2] = np.nan
+    observed[20, :2] = np.nan
+    rotation, translation = rigid_fit(template, observed)
+    ok = np.arange(50) != 20
+    np.testing.assert_allclose(rotation[ok], truth[ok], atol=1e-12)
+    np.testing.assert_allclose(translation[ok], shift[ok], atol=1e-12)
+    assert np.isnan(rotation[20]).all()
+
+
+@pytest.mark.parametrize("model", ["pig", "mobilebody"])
+def test_opensim_subject01_runs_with_a_shipped_map_and_follows_opensim_ik(tmp_path, capsys, model):
+    """OpenSim's subject01 (TRC, Y up, thigh/shank clusters, knee and ankle landmarks in the static only) through
+    `kinematics` with the shipped map: hip, knee and ankle flexion within 5° RMS of OpenSim's reference IK once
+    each curve's mean offset is removed (the curves' own SD — a constant's score — is 6-27°)."""
+    from mobilebody.io import read_mot
+
+    out = tmp_path / model
+    assert main(["kinematics", str(OPENSIM / "subject01_walk1.trc"), "--static", str(OPENSIM / "subject01_static.trc"),
+                 "--markers", "opensim-gait2354", "--model", model, "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "subject from" in printed and "(markers)" in printed              # widths from the medial markers
+    angles = np.genfromtxt(out / "angles.csv", delimiter=",", names=True)
+    ik = read_mot(OPENSIM / "OutputReference/subject01_walk1_ik.mot")
+    column = {name: i for i, name in enumerate(ik.columns)}
+    for side, s in (("L", "l"), ("R", "r")):
+        for ours, theirs, sign in (("HipAngles", "hip_flexion", 1), ("KneeAngles", "knee_angle", -1),
+                                   ("AnkleAngles", "ankle_angle", 1)):
+            reference = sign * ik.data[:, column[f"{theirs}_{s}"]]
+            mine = np.interp(ik.time, angles["time"], angles[f"{side}{ours}_X"])
+            difference = mine - reference
+            assert np.all(np.isfinite(difference))
+            assert np.std(difference) < 5.0 < np.std(reference) + 1.0, (side, ours, np.std(difference))
+
+
+@pytest.mark.parametrize("model", ["pig", "mobilebody"])
+def test_other_labs_cluster_sets_run_with_their_shipped_maps(tmp_path, model):
+    """Qualisys' CAST set (c3d.org sample 26) and MotionMonitor's (sample 00): knee and ankle landmarks carried
+    from the static, measurements from its medial markers; angles wherever the pelvis and clusters are seen."""
+    for folder, walk, static, name in (("sample26-qualisys", "Walking_Hybrid_1_1", "Standing_Hybrid_1", "qualisys-cast"),
+                                       ("sample00-innovative-sports-training", "Gait_with_EMG", "Static_Pose",
+                                        "motionmonitor-cast")):
+        base = DATA / "c3d-org" / folder
+        out = tmp_path / name
+        assert main(["kinematics", str(base / f"{walk}.c3d"), "--static", str(base / f"{static}.c3d"), "--markers",
+                     name, "--model", model, "--no-kinetics", "--out", str(out)]) == 0
+        angles = np.genfromtxt(out / "angles.csv", delimiter=",", skip_header=1)[:, 2:]
+        pelvis_seen = np.isfinite(angles[:, :3]).all(axis=1)
+        # sample 26 loses its right shank cluster (1 of 4 markers seen) in a fifth of the walk: no angles there
+        assert np.isfinite(angles[pelvis_seen]).all(axis=1).mean() > 0.75, name
+        knee = angles[pelvis_seen, 6]                                          # LKneeAngles X
+        assert 40 < np.nanmax(knee) - np.nanmin(knee) < 90, name              # a walking knee's flexion range
+
+
+def test_missing_markers_are_listed_at_once_with_the_closest_labels(capsys):
+    base = DATA / "c3d-org/sample26-qualisys"
+    assert main(["kinematics", str(base / "Walking_Hybrid_1_1.c3d"), "--subject", str(MOTION), "--out",
+                 "/tmp/unused-out"]) == 1
+    message = capsys.readouterr().err
+    assert "missing markers: LASI, RASI" in message and "LTOE" in message
+    assert "closest labels in the file: LASI ~ L_ASIS" in message and "--markers MAP" in message

@@ -24,6 +24,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..constants import DEFAULT_MARKER_DIAMETER
 from ..errors import MobileBodyError, SubjectParameterError
 from ..subject import PLAUSIBLE_RANGES, Subject
 from ..trial import Trial
@@ -85,7 +86,7 @@ class PigParameters:
     ankle_width: tuple[float, float]
     asis_trochanter: tuple[float, float] = (0.0, 0.0)
     inter_asis: float = 0.0
-    marker_diameter: float = 0.014
+    marker_diameter: float = DEFAULT_MARKER_DIAMETER
     thigh_rotation: tuple[float, float] = (0.0, 0.0)
     shank_rotation: tuple[float, float] = (0.0, 0.0)
     tibial_torsion: tuple[float, float] = (0.0, 0.0)
@@ -122,7 +123,7 @@ class PigParameters:
             flat_foot = tuple(bool(subject.side(s, "FootFlat", 0.0)) for s in ("Left", "Right"))
         elif isinstance(flat_foot, bool):
             flat_foot = (flat_foot, flat_foot)
-        diameter = marker_diameter if marker_diameter is not None else (subject.get("MarkerDiameter") or 0.014)
+        diameter = marker_diameter if marker_diameter is not None else (subject.get("MarkerDiameter") or DEFAULT_MARKER_DIAMETER)
         return cls(body_mass=float(subject.get("Bodymass") or 0.0), leg_length=pair("LegLength"), knee_width=pair("KneeWidth"),
                    ankle_width=pair("AnkleWidth"), asis_trochanter=pair("AsisTrocanterDistance"),
                    inter_asis=float(subject.get("InterAsisDistance") or 0.0), marker_diameter=float(diameter),

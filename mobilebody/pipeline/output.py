@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import json
+import tempfile
 from collections.abc import Iterable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from ..io import NewPoint, write_c3d, write_csv
+from ..io import NewPoint, write_c3d, write_csv, write_trial
 from ..io._atomic import OutputSet
 from ..kinematics.conventions import ANGLE_NAMES
 from .run import KinematicsRun
@@ -47,7 +49,7 @@ def write_kinematics(out_dir: str | Path, session_motion, run: KinematicsRun,
         kinds = {"Force": "force", "Moment": "moment", "Power": "power"}
         points += [NewPoint(name, values, next(k for suffix, k in kinds.items() if name.endswith(suffix)),
                             "Plug-in-Gait kinetics (MobileBody)") for name, values in kinetics.items()]
-        write_c3d(out.stage(c3d_path), session_motion, points, keep_existing_as="_input")
+        _write_outputs_c3d(out.stage(c3d_path), session_motion, points, back)
         trial = run.trial
         write_csv(out.stage(csv_path), _xyz_columns(trial, {name: np.degrees(result.angles[name])
                                                              for name in ANGLE_NAMES}), precision=8)
@@ -62,6 +64,18 @@ def write_kinematics(out_dir: str | Path, session_motion, run: KinematicsRun,
                         "flags": dict(result.flags)}
             out.stage(model_path).write_text(json.dumps(document, indent=1, default=float) + "\n")
     return c3d_path, csv_path
+
+
+def _write_outputs_c3d(path: Path, motion, points: list, back: np.ndarray) -> None:
+    """The motion trial's C3D with ``points`` added; a trial read from another format (TRC) becomes a new C3D of
+    its markers in the file's own frame first."""
+    if motion.file_bytes is not None:
+        write_c3d(path, motion, points, keep_existing_as="_input")
+        return
+    with tempfile.TemporaryDirectory(prefix="mobilebody-") as folder:
+        base = write_trial(Path(folder) / "markers.c3d", replace(motion, markers=motion.markers @ back,
+                                                                 force_plates=None, lab_rotation=None))
+        write_c3d(path, base, points, keep_existing_as="_input")
 
 
 def _xyz_columns(trial, series: dict[str, np.ndarray]) -> dict[str, np.ndarray]:

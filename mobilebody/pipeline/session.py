@@ -14,9 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ..constants import DEFAULT_MARKER_DIAMETER
 from ..errors import SubjectParameterError
-from ..io import read_c3d, read_subject
+from ..io import read_subject, read_trial
+from ..io.marker_maps import MarkerMap, map_markers, read_marker_map
 from ..io.vertical import VerticalAxis, to_z_up, vertical_axis
+from ..preprocess.clusters import carry_landmarks
 from ..subject import Subject, first_measured
 from ..trial import Trial
 
@@ -52,16 +55,23 @@ class Session:
 
 
 def load_session(motion: str | Path, static: str | Path | None = None, subject: str | Path | None = None, *,
-                 up: str | None = None) -> Session:
+                 up: str | None = None, markers: str | Path | MarkerMap | None = None) -> Session:
     """Read the motion trial (with plates), the static trial and the subject file, each once, and turn both trials
     so that +Z is up: ``up`` names the files' up axis (``x``, ``-y``, …), else it is detected on the motion trial
-    (its plates, then its markers; :func:`~mobilebody.io.vertical.vertical_axis`) and holds for the static too."""
+    (its plates, then its markers; :func:`~mobilebody.io.vertical.vertical_axis`) and holds for the static too.
+
+    Trials are C3D or TRC files.  ``markers``, a marker map (file, shipped name or :class:`MarkerMap`), renames
+    the files' markers to the models' and carries the static's landmarks on their clusters into the walk."""
     motion = Path(motion)
-    motion_trial = read_c3d(motion)
+    motion_trial = read_trial(motion)
     is_static = static is not None and Path(static).resolve() == motion.resolve()
-    static_trial = motion_trial if is_static else read_c3d(static, force_plates=False) if static is not None else None
+    static_trial = motion_trial if is_static else read_trial(static, force_plates=False) if static is not None \
+        else None
+    if markers is not None:
+        motion_trial, static_trial = _mapped(motion_trial, static_trial, markers, is_static)
     measured = first_measured([read_subject(subject) if subject is not None else None]
-                              + [t.subject for t in (static_trial, motion_trial) if t is not None])
+                              + [t.subject for t in (static_trial, motion_trial) if t is not None]
+                              + [measured_from_markers(static_trial) if static_trial is not None else None])
     if not measured.values:
         raise SubjectParameterError(f"{motion}: no subject measurements: give --subject FILE "
                                     f"(.vsk, .mp, .json, .toml, .c3d) or a C3D with a PROCESSING group")
@@ -71,6 +81,39 @@ def load_session(motion: str | Path, static: str | Path | None = None, subject: 
     motion_trial = to_z_up(motion_trial, vertical.axis)
     static_trial = motion_trial if is_static else to_z_up(static_trial, vertical.axis) if static_trial else None
     return Session(motion_trial, static_trial, measured, measured.source_summary(), is_static, vertical)
+
+
+def _mapped(motion: Trial, static: Trial | None, markers, is_static: bool) -> tuple[Trial, Trial | None]:
+    """Both trials under the map's names; the walk's missing landmarks carried on their clusters."""
+    marker_map = markers if isinstance(markers, MarkerMap) else read_marker_map(markers)
+    mapped_motion = map_markers(motion, marker_map)
+    if static is None or is_static:
+        return mapped_motion, mapped_motion if is_static else None
+    mapped_static = map_markers(static, marker_map)
+    if marker_map.clusters:
+        mapped_motion = carry_landmarks(mapped_motion, motion, mapped_static, static, marker_map.clusters)
+    return mapped_motion, mapped_static
+
+
+def measured_from_markers(static: Trial, marker_diameter: float = DEFAULT_MARKER_DIAMETER) -> Subject:
+    """Knee and ankle widths and leg lengths measured on a static trial with medial markers: the lateral–medial
+    marker distance less one marker diameter (the bone's width, as a calliper gives it), and ASIS to medial
+    malleolus (as a tape measure gives the leg length).  Empty without medial markers."""
+    values, origins = {}, {}
+    source = f"{static.source} (markers)"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for side, prefix in (("L", "Left"), ("R", "Right")):
+            for name, lateral, medial, minus in (("KneeWidth", "KNE", "KNM", marker_diameter),
+                                                 ("AnkleWidth", "ANK", "MMA", marker_diameter),
+                                                 ("LegLength", "ASI", "MMA", 0.0)):
+                if side + lateral in static.labels and side + medial in static.labels:
+                    distance = np.nanmean(np.linalg.norm(static.marker(side + lateral) - static.marker(side + medial),
+                                                         axis=1)) - minus
+                    if np.isfinite(distance):
+                        values[prefix + name] = float(distance)
+                        origins[prefix + name] = source
+    return Subject(values, {k: "length" for k in values}, source, "", origins)
 
 
 #: a static trial's pelvis stays within this (m): standing still sways by centimetres, a walk travels metres

@@ -15,6 +15,7 @@ import signal
 import sys
 import warnings
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +23,14 @@ import numpy as np
 from . import __version__
 from .constants import STANDARD_GRAVITY
 from .errors import MobileBodyError, OutputPathError
-from .io import NewPoint, read_c3d, read_trial, write_c3d, write_csv
+from .io import (
+    NewPoint,
+    read_mot,
+    read_trial,
+    write_c3d,
+    write_csv,
+    write_trial,
+)
 from .io._atomic import OutputSet, atomic_output, check_output_paths
 from .io.marker_maps import SHIPPED_MAPS
 from .io.vertical import UP_AXES, to_z_up, vertical_axis
@@ -56,7 +64,7 @@ log = logging.getLogger("mobilebody")
 
 # ----------------------------------------------------------------------------------------------------- info
 def _args_info(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("file", type=Path, help="a .c3d or .trc trial")
+    parser.add_argument("file", type=Path, help="a .c3d or .trc trial, or an OpenSim .mot/.sto table")
     parser.add_argument("--point-unit", help="override POINT:UNITS of a C3D file (mm, cm or m)")
     parser.add_argument("--all-points", action="store_true",
                         help="also list model-computed points (segment points such as PELO, LFEO)")
@@ -71,7 +79,23 @@ def _up_argument(parser: argparse.ArgumentParser) -> None:
                                               "markers, clusters) or a shipped one: " + ", ".join(SHIPPED_MAPS))
 
 
+def _table_info(path: Path) -> str:
+    """The summary of an OpenSim ``.mot``/``.sto`` table: its columns, rows and time span."""
+    table = read_mot(path)
+    time = table.time
+    span = f"{time[0]:.3f}-{time[-1]:.3f} s" if time.size else "no rows"
+    # the mean rate: .mot times are often printed rounded, so single intervals mislead
+    rate = f", {(time.size - 1) / (time[-1] - time[0]):.4g} Hz" if time.size > 1 and time[-1] > time[0] else ""
+    lines = [f"{path}: OpenSim table {table.name!r}, {table.data.shape[0]} rows, {span}{rate}; angles in "
+             f"{'degrees' if table.in_degrees else 'radians'}", f"columns ({len(table.columns)}):"]
+    lines += [f"  {name}" for name in table.columns]
+    return "\n".join(lines)
+
+
 def _run_info(args: argparse.Namespace) -> int:
+    if args.file.suffix.lower() in (".mot", ".sto"):
+        print(_table_info(args.file))
+        return 0
     options = {"point_unit": args.point_unit} if args.point_unit and args.file.suffix.lower() == ".c3d" else {}
     trial = read_trial(args.file, **options)
     vertical = vertical_axis(trial, args.up)
@@ -142,7 +166,7 @@ def format_info(trial, all_points: bool = False) -> str:
 
 # --------------------------------------------------------------------------------------------------- smooth
 def _args_smooth(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("file", type=Path, help="a .c3d trial")
+    parser.add_argument("file", type=Path, help="a .c3d or .trc trial")
     parser.add_argument("--out", type=Path, required=True, help="output folder (smoothed.c3d, derivatives.npz)")
     parser.add_argument("--noise", default="estimate",
                         help="measurement noise σ in mm, or 'estimate' (default: maximum likelihood)")
@@ -164,7 +188,8 @@ def _run_smooth(args: argparse.Namespace) -> int:
             raise OutputPathError(f"--noise must be positive, got {args.noise}")
     c3d_path, npz_path = args.out / "smoothed.c3d", args.out / "derivatives.npz"
     outputs = OutputSet([c3d_path, npz_path], _inputs(args))
-    trial = read_c3d(args.file, point_unit=args.point_unit, force_plates=False)
+    options = {"point_unit": args.point_unit, "force_plates": False} if args.file.suffix.lower() == ".c3d" else {}
+    trial = read_trial(args.file, **options)
     if not trial.labels:
         raise OutputPathError(f"{args.file}: no marker points to smooth")
     result = smooth_trial(trial, measurement_noise=noise, max_gap=args.max_gap, order=args.order)
@@ -178,8 +203,11 @@ def _run_smooth(args: argparse.Namespace) -> int:
     if result.jerk is not None:
         arrays.update(jerk=result.jerk, jerk_std=result.jerk_std)
     with outputs:
-        write_c3d(outputs.stage(c3d_path), trial, [NewPoint(label, result.position[:, j], "marker")
-                                                   for j, label in enumerate(trial.labels)], replace=True)
+        if trial.file_bytes is None:                  # a TRC: a new C3D of the smoothed markers
+            write_trial(outputs.stage(c3d_path), replace(trial, markers=result.position))
+        else:
+            write_c3d(outputs.stage(c3d_path), trial, [NewPoint(label, result.position[:, j], "marker")
+                                                       for j, label in enumerate(trial.labels)], replace=True)
         np.savez_compressed(outputs.stage(npz_path), **arrays)
     present = np.isfinite(trial.markers[..., 0]).any(axis=0)
     print(f"smoothed {int(present.sum())} of {len(trial.labels)} points of {args.file} "

@@ -516,3 +516,17 @@ def test_missing_markers_are_listed_at_once_with_the_closest_labels(capsys):
     message = capsys.readouterr().err
     assert "missing markers: LASI, RASI" in message and "LTOE" in message
     assert "closest labels in the file: LASI ~ L_ASIS" in message and "--markers MAP" in message
+
+
+def test_opensim_files_through_info_and_smooth(tmp_path, capsys):
+    """`info` reads .mot tables; `smooth` takes a TRC and writes its smoothed markers as a C3D."""
+    assert main(["info", str(OPENSIM / "subject01_walk1_grf.mot")]) == 0
+    out = capsys.readouterr().out
+    assert "1501 rows, 0.000-2.500 s, 600 Hz" in out and "ground_force_vy" in out
+    assert main(["smooth", str(OPENSIM / "subject01_walk1.trc"), "--out", str(tmp_path / "s")]) == 0
+    smoothed = read_c3d(tmp_path / "s/smoothed.c3d")
+    from mobilebody.io import read_trc
+
+    raw = read_trc(OPENSIM / "subject01_walk1.trc")
+    assert smoothed.labels == raw.labels and smoothed.n_frames == raw.n_frames
+    assert 0 < np.nanmax(np.abs(smoothed.markers - raw.markers)) < 0.01       # filtered, not moved

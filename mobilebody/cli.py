@@ -22,7 +22,7 @@ import numpy as np
 
 from . import __version__
 from .constants import STANDARD_GRAVITY
-from .errors import MobileBodyError, OutputPathError
+from .errors import DataQualityWarning, MobileBodyError, OutputPathError
 from .io import (
     NewPoint,
     read_mot,
@@ -471,7 +471,13 @@ def _run_foot(args: argparse.Namespace) -> int:
     columns, curves = {}, []
     for side in ("L", "R") if args.side == "both" else (args.side,):
         stance = stance_data(run.trial, run.result, kinetics, static_run.trial, static_run.result, side)
+        print(f"identifying the {side} foot from {len(stance.frames)} stance instants (eq. 25) …", file=sys.stderr,
+              flush=True)
         fit = identify_stance(stance, mass)
+        if fit.poorly_determined:
+            warnings.warn(f"{side} foot: {', '.join(fit.poorly_determined)}: standard deviation larger than the "
+                          f"value (the stance does not determine them; the element keeps them near its start)",
+                          DataQualityWarning, stacklevel=1)
         points = geometry(fit.foot, np.column_stack([stance.ankle_x, fit.pose[:, 0]]), fit.pose[:, 1], fit.pose[:, 2])
         hind, fore = contact_forces(fit.foot, points)
         document[side] = {"parameters": dict(zip(fit.names, fit.foot.design(fit.names).tolist())),
@@ -534,7 +540,12 @@ def _run_simulate(args: argparse.Namespace) -> int:
     run, static_run, plates, kinetics = _plate_trial(args, "the simulation is driven by inverse dynamics")
     mass = kinetics.body_mass
     trial = run.trial
+    print("identifying both feet from their plate stances (eq. 25) …", file=sys.stderr, flush=True)
     feet, notes = identified_feet(trial, run.result, kinetics, static_run.trial, static_run.result, mass)
+    for side in "LR":
+        if notes[side].get("poorly_determined"):
+            warnings.warn(f"{side} foot: {', '.join(notes[side]['poorly_determined'])}: standard deviation larger "
+                          f"than the value (the stance does not determine them)", DataQualityWarning, stacklevel=1)
     rotation = {s: neutral_foot_rotation(static_run.trial, static_run.result, s) for s in "LR"}
     if args.start is not None:
         start, stop, side = args.start - trial.first_frame, args.stop - trial.first_frame, "-"
@@ -646,11 +657,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     logging.basicConfig(level=logging.DEBUG if args.debug else logging.WARNING, format="%(levelname)s %(message)s")
     signal.signal(signal.SIGTERM, _terminated)
-    if not args.debug:
-        warnings.showwarning = _one_line_warning(args.command)
     run = COMMANDS[args.command][2]
     try:
-        return run(args)
+        with warnings.catch_warnings():
+            # the data-quality warnings are part of the command's report: always shown, one line each
+            warnings.simplefilter("always", DataQualityWarning)
+            if not args.debug:
+                warnings.showwarning = _one_line_warning(args.command)
+            return run(args)
     except MobileBodyError as exc:
         if args.debug:
             raise

@@ -75,7 +75,7 @@ def test_exudyn_foot_settles_into_the_same_equilibrium():
         ExudynFoot(ElasticFoot())
 
 
-def test_cli_identifies_a_real_foot(tmp_path):
+def test_cli_identifies_a_real_foot(tmp_path, capsys):
     import json
 
     from conftest import DATA
@@ -91,6 +91,14 @@ def test_cli_identifies_a_real_foot(tmp_path):
     table = (tmp_path / "foot_stance.csv").read_text().splitlines()
     assert table[0].startswith("frame,time,hind_angle_measured_deg") and len(table) == document["L"]["instants"] + 1
     assert (tmp_path / "foot_hind_angle.png").read_bytes()[:4] == b"\x89PNG"
+    # issue 25: progress while identifying, and every parameter the stance leaves undetermined (σ > value) warned
+    err = capsys.readouterr().err
+    assert "identifying the L foot from" in err
+    undetermined = [n for n, sd in document["L"]["std"].items()
+                    if sd is not None and sd > abs(document["L"]["parameters"][n])]
+    for name in undetermined:
+        assert name in err
+    assert ("warning: L foot:" in err) == bool(undetermined)
 
 
 def test_cli_trial_without_plates_is_a_clear_error(tmp_path, capsys):

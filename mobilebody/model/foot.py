@@ -199,6 +199,12 @@ class FootIdentification:
     cost: float                      # eq. 25
     evaluations: int
 
+    @property
+    def poorly_determined(self) -> tuple[str, ...]:
+        """Parameters whose standard deviation exceeds their value: the stance does not determine them."""
+        values = np.abs(self.foot.design(self.names))
+        return tuple(n for n, v, sd in zip(self.names, values, self.std) if np.isfinite(sd) and sd > v)
+
 
 def identify(foot: ElasticFoot, ankle_x, force, moment, measured_height, measured_angle, names=DESIGN,
              bounds: dict | None = None) -> FootIdentification:

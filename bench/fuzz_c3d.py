@@ -3,7 +3,8 @@
     python bench/fuzz_c3d.py [N_INFO [N_KINEMATICS [SEED]]]     # default 1000 200 0
 
 Each mutation (byte flips, zeroed 512-byte blocks, truncations, header words, parameter-section bytes) of a
-bundled Vicon/c3d.org file goes through ``mobilebody info`` (and a share through ``kinematics --model pig``) in
+bundled Vicon/c3d.org file goes through ``mobilebody info`` (and a share through ``kinematics --model pig``, its
+default filter and kinetics) in
 its own process with a 30 s limit.  Outcomes: ``ok`` (exit 0), ``error`` (exit 1 with one ``error:`` line),
 ``crash`` (killed by a signal), ``hang`` (over 30 s), ``traceback``.  For ``kinematics`` an exit 0 whose angles
 differ from the unmutated file's by more than 1° without a warning on stderr is ``silent``.
@@ -85,7 +86,7 @@ def main(n_info: int = 1000, n_kinematics: int = 200, seed: int = 0) -> dict:
         references = {}
         for source in KINEMATIC:
             out = folder / f"ref_{source.stem}"
-            run(["kinematics", str(source), "--no-kinetics", "--filter", "none", "--out", str(out)])
+            run(["kinematics", str(source), "--model", "pig", "--out", str(out)])
             references[source] = angles(out)
         jobs = []
         for i in range(n_info + n_kinematics):
@@ -102,7 +103,7 @@ def main(n_info: int = 1000, n_kinematics: int = 200, seed: int = 0) -> dict:
             if command == "info":
                 return job, run(["info", str(path)])
             out = path.with_suffix("")
-            outcome, text = run(["kinematics", str(path), "--no-kinetics", "--filter", "none", "--out", str(out)])
+            outcome, text = run(["kinematics", str(path), "--model", "pig", "--out", str(out)])
             if outcome == "ok":
                 mine, theirs = angles(out), references[source]
                 warned = bool(text.split("--stdout--")[0].strip())

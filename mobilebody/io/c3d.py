@@ -30,7 +30,7 @@ from ..subject import Subject
 from ..trial import Event, Trial
 from ._atomic import atomic_output, check_not_input
 from .c3d_frames import data_layout, decode_frames, frame_count
-from .c3d_parameters import check_parameter_section
+from .c3d_parameters import check_counts, check_parameter_section
 from .forceplates import decode_force_plates
 from .subject import processing_angle_unit, subject_from_parameters
 
@@ -83,6 +83,7 @@ def _load_ezc3d(path: Path, data: bytes | None = None):
     if parameter_start + 4 > size:
         raise TruncatedFileError(path, "truncated file: it ends before the parameter section")
     check_parameter_section(data, path)
+    check_counts(data, path)
     processor = data[parameter_start + 3]
     expected_size, expected_frames, frame_bytes, data_start = _expected_size(head, processor)
     if expected_size is not None and size < expected_size:

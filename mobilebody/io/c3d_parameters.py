@@ -11,9 +11,11 @@ from __future__ import annotations
 import struct
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import C3DFormatError
 
-__all__ = ["check_parameter_section", "parameter_records", "PROCESSORS"]
+__all__ = ["check_parameter_section", "check_counts", "parameter_records", "parameter_value", "PROCESSORS"]
 
 #: the parameter section's processor byte: Intel, DEC, MIPS
 PROCESSORS = {84: "Intel", 85: "DEC", 86: "MIPS"}
@@ -63,11 +65,13 @@ def check_parameter_section(data: bytes, path: str | Path, records: dict | None 
             raise C3DFormatError(path, f"corrupt C3D parameter section: record {name.decode()!r} at byte "
                                        f"{position} points to byte {name_end + offset}, outside the section")
         body = name_end + 2
+        # a record ends where the next one starts: its values and description may not run into it
+        limit = min(following, end) if offset > 0 else end
         if identifier < 0:
             groups[-identifier] = name.decode().upper()
-            _check_description(data, body, end, name, path)
+            _check_description(data, body, limit, name, path)
         else:
-            parameters.append((identifier, position, name.decode().upper(), _check_parameter(data, body, end, name,
+            parameters.append((identifier, position, name.decode().upper(), _check_parameter(data, body, limit, name,
                                                                                              path)))
         if offset == 0:
             break
@@ -83,7 +87,7 @@ def check_parameter_section(data: bytes, path: str | Path, records: dict | None 
 def _check_description(data: bytes, position: int, end: int, name: bytes, path) -> int:
     if position + 1 > end or position + 1 + data[position] > end:
         raise C3DFormatError(path, f"corrupt C3D parameter section: the description of {name.decode()!r} runs "
-                                   f"past the section's end")
+                                   f"past its record")
     return position + 1 + data[position]
 
 
@@ -104,6 +108,61 @@ def _check_parameter(data: bytes, position: int, end: int, name: bytes, path) ->
     values_end = position + 2 + n_dims + size
     if values_end > end:
         raise C3DFormatError(path, f"corrupt C3D parameter section: the values of {label!r} ({size} bytes) run "
-                                   f"past the section's end")
+                                   f"past its record")
     _check_description(data, values_end, end, name, path)
     return kind, tuple(data[position + 2:position + 2 + n_dims]), position + 2 + n_dims
+
+
+def parameter_value(data: bytes, records: dict, group: str, name: str):
+    """The numeric values of a parameter as stored (int8, int16 or float32 of the file's processor; DEC floats
+    as IEEE after the word swap), flat; None if absent or a string."""
+    record = records.get((group, name))
+    if record is None or record[0] == -1:
+        return None
+    kind, dims, offset = record
+    count = int(np.prod(dims)) if dims else 1
+    processor = data[(data[0] - 1) * 512 + 3]
+    order = ">" if processor == 86 else "<"
+    if kind == 4:
+        raw = data[offset:offset + 4 * count]
+        if processor == 85:
+            raw = np.frombuffer(raw, "<u2").reshape(-1, 2)[:, ::-1].tobytes()
+            return np.frombuffer(raw, "<f4").astype(float) / 4.0
+        return np.frombuffer(raw, order + "f4").astype(float)
+    return np.frombuffer(data[offset:offset + kind * count], order + ("i1" if kind == 1 else "i2")).astype(float)
+
+
+def check_counts(data: bytes, path: str | Path) -> None:
+    """Raise C3DFormatError where the section's counts contradict the header or each other (the C3D library
+    trusts them and reads out of bounds): POINT:USED against the header's points, ANALOG:USED against the header's
+    analog samples per frame, FORCE_PLATFORM:USED against the plates its CORNERS, ORIGIN and CHANNEL describe."""
+    records = parameter_records(data, path)
+    processor = data[(data[0] - 1) * 512 + 3]
+    order = ">" if processor == 86 else "<"
+    n_points, n_analog = struct.unpack(order + "2H", data[2:6])
+
+    def used(group: str) -> int | None:
+        value = parameter_value(data, records, group, "USED")
+        return None if value is None or not value.size else int(value[0]) & 0xFFFF
+
+    points = used("POINT")
+    if points is not None and points != n_points:
+        raise C3DFormatError(path, f"POINT:USED is {points}, the header says {n_points} points")
+    analogs = used("ANALOG")
+    if analogs is not None and (analogs == 0) != (n_analog == 0) or analogs and n_analog % analogs:
+        raise C3DFormatError(path, f"ANALOG:USED is {analogs}, but the header holds {n_analog} analog samples per "
+                                   f"frame (not a whole number per channel)")
+    plates = used("FORCE_PLATFORM")
+    if plates:
+        for name, axis in (("CORNERS", 2), ("ORIGIN", 1), ("CHANNEL", 1)):
+            record = records.get(("FORCE_PLATFORM", name))
+            if record is None:
+                continue
+            dims = record[1]
+            held = dims[axis] if len(dims) > axis else 1
+            if held < plates:
+                raise C3DFormatError(path, f"FORCE_PLATFORM:USED is {plates}, but {name} describes {held} plates")
+        channels = parameter_value(data, records, "FORCE_PLATFORM", "CHANNEL")
+        if channels is not None and channels.size and (channels.min() < 1 or channels.max() > (analogs or 0)):
+            raise C3DFormatError(path, f"FORCE_PLATFORM:CHANNEL names analog channels {int(channels.min())}-"
+                                       f"{int(channels.max())}, the file has {analogs or 0}")

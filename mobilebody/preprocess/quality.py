@@ -12,13 +12,16 @@ import numpy as np
 
 from ..trial import Trial, missing_runs
 
-__all__ = ["QualityIssue", "MAX_MARKER_SPEED", "MAX_LAB_EXTENT", "marker_issues", "runs_of"]
+__all__ = ["QualityIssue", "MAX_MARKER_SPEED", "MAX_LAB_EXTENT", "MAX_SPIKE", "marker_issues", "runs_of"]
 
 #: the fastest a marker on the body moves, m/s: a sprinter's foot in swing reaches ~20 m/s; faster between two
 #: frames is a swapped label or corrupt data
 MAX_MARKER_SPEED = 25.0
 #: no gait laboratory is wider than this from its origin, m
 MAX_LAB_EXTENT = 100.0
+#: a marker's largest excursion from the mean of its two neighbouring frames at 50 Hz or faster, m: heel strike
+#: reaches ~15 mm at 50-60 Hz in the bundled walks; more is a one-frame glitch (a corrupt sample, a swap)
+MAX_SPIKE = 0.025
 
 
 @dataclass(frozen=True)
@@ -47,8 +50,8 @@ def runs_of(mask: np.ndarray, first_frame: int, signal: str, problem: str) -> li
 
 
 def marker_issues(trial: Trial, max_speed: float = MAX_MARKER_SPEED) -> tuple[QualityIssue, ...]:
-    """Marker samples farther than :data:`MAX_LAB_EXTENT` from the origin, and frame-to-frame jumps faster than
-    ``max_speed`` (both samples of a jump are flagged)."""
+    """Marker samples farther than :data:`MAX_LAB_EXTENT` from the origin, frame-to-frame jumps faster than
+    ``max_speed`` (both samples of a jump are flagged), and one-frame excursions beyond :data:`MAX_SPIKE`."""
     markers = trial.markers
     issues: list[QualityIssue] = []
     with np.errstate(invalid="ignore", over="ignore"):
@@ -58,8 +61,18 @@ def marker_issues(trial: Trial, max_speed: float = MAX_MARKER_SPEED) -> tuple[Qu
     fast[1:] |= step > max_speed
     fast[:-1] |= step > max_speed
     fast &= ~far
-    for j in np.flatnonzero(far.any(axis=0) | fast.any(axis=0)):
+    spike = np.zeros_like(far)
+    with np.errstate(invalid="ignore", over="ignore"):
+        # true motion's excursion grows as 1/rate²: the limit too, below 50 Hz
+        limit = MAX_SPIKE * max(1.0, (50.0 / trial.rate) ** 2)
+        spike[1:-1] = np.linalg.norm(markers[1:-1] - 0.5 * (markers[:-2] + markers[2:]), axis=2) > limit
+    spike &= ~far & ~fast
+    for j in np.flatnonzero(far.any(axis=0) | fast.any(axis=0) | spike.any(axis=0)):
         label = trial.labels[j]
+        if label in trial.modelled:                 # a model's output in the file, not a camera's measurement
+            continue
         issues += runs_of(far[:, j], trial.first_frame, label, f"more than {MAX_LAB_EXTENT:g} m from the lab origin")
         issues += runs_of(fast[:, j], trial.first_frame, label, f"moves faster than {max_speed:g} m/s")
+        issues += runs_of(spike[:, j], trial.first_frame, label,
+                          f"leaves its neighbouring frames' path by more than {limit * 1000:.0f} mm")
     return tuple(issues)

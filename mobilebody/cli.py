@@ -15,7 +15,6 @@ import signal
 import sys
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -24,18 +23,13 @@ from . import __version__
 from .constants import STANDARD_GRAVITY
 from .errors import DataQualityWarning, MobileBodyError, OutputPathError
 from .io import (
-    NewPoint,
     read_mot,
     read_trial,
-    write_c3d,
-    write_csv,
-    write_trial,
 )
-from .io._atomic import OutputSet, atomic_output, check_output_paths
+from .io._atomic import atomic_output, check_output_paths
 from .io.marker_maps import SHIPPED_MAPS
 from .io.vertical import UP_AXES, to_z_up, vertical_axis
-from .model.foot import contact_forces, geometry, identify_stance, stance_data
-from .model.lowerbody import COORDINATES
+from .model.foot import identify_stance, stance_data
 from .model.simulate import (
     identified_feet,
     neutral_foot_rotation,
@@ -48,13 +42,16 @@ from .pipeline import (
     load_session,
     process,
     run_kinematics,
+    smoothing_outputs,
     static_session,
     write_kinematics,
+    write_smoothed,
 )
-from .preprocess import describe_gaps, smooth_trial
-from .report.console import kinematics_lines, quality_warnings
+from .preprocess import smooth_trial
+from .report.console import kinematics_lines, quality_warnings, smoothing_lines
+from .report.foot import FootStance, foot_lines, foot_outputs, write_foot
 from .report.mri import landmark_figures
-from .report.simulation import simulation_figure
+from .report.simulation import simulation_lines, simulation_outputs, write_simulation
 from .report.trial_report import trial_report
 from .synthetic import generate, write_session
 from .validation import run_validation
@@ -176,56 +173,30 @@ def _args_smooth(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--point-unit", help="override POINT:UNITS (mm, cm or m)")
 
 
+def _noise(text: str):
+    """``--noise``: 'estimate' or a positive number of mm (returned in m)."""
+    if text == "estimate":
+        return text
+    try:
+        noise = float(text) * 1e-3
+    except ValueError:
+        raise OutputPathError(f"--noise must be a number of mm or 'estimate', got {text!r}") from None
+    if not noise > 0:
+        raise OutputPathError(f"--noise must be positive, got {text}")
+    return noise
+
+
 def _run_smooth(args: argparse.Namespace) -> int:
-    if args.noise == "estimate":
-        noise = "estimate"
-    else:
-        try:
-            noise = float(args.noise) * 1e-3
-        except ValueError:
-            raise OutputPathError(f"--noise must be a number of mm or 'estimate', got {args.noise!r}") from None
-        if not noise > 0:
-            raise OutputPathError(f"--noise must be positive, got {args.noise}")
-    c3d_path, npz_path = args.out / "smoothed.c3d", args.out / "derivatives.npz"
-    outputs = OutputSet([c3d_path, npz_path], _inputs(args))
+    noise = _noise(args.noise)
+    check_output_paths(smoothing_outputs(args.out), _inputs(args))
     options = {"point_unit": args.point_unit, "force_plates": False} if args.file.suffix.lower() == ".c3d" else {}
     trial = read_trial(args.file, **options)
     if not trial.labels:
         raise OutputPathError(f"{args.file}: no marker points to smooth")
     result = smooth_trial(trial, measurement_noise=noise, max_gap=args.max_gap, order=args.order)
-    arrays = {"labels": np.array(trial.labels), "rate": trial.rate, "first_frame": trial.first_frame,
-              "position": result.position, "velocity": result.velocity, "acceleration": result.acceleration,
-              "position_std": result.position_std, "velocity_std": result.velocity_std,
-              "acceleration_std": result.acceleration_std, "process_noise": result.process_noise,
-              "measurement_noise": result.measurement_noise, "cutoff_hz": result.cutoff,
-              "units": np.array("position m, velocity m/s, acceleration m/s^2, process_noise m^2/s^4 per sample, "
-                                "measurement_noise m, rate Hz")}
-    if result.jerk is not None:
-        arrays.update(jerk=result.jerk, jerk_std=result.jerk_std)
-    with outputs:
-        if trial.file_bytes is None:                  # a TRC: a new C3D of the smoothed markers
-            write_trial(outputs.stage(c3d_path), replace(trial, markers=result.position))
-        else:
-            write_c3d(outputs.stage(c3d_path), trial, [NewPoint(label, result.position[:, j], "marker")
-                                                       for j, label in enumerate(trial.labels)], replace=True)
-        np.savez_compressed(outputs.stage(npz_path), **arrays)
-    present = np.isfinite(trial.markers[..., 0]).any(axis=0)
-    print(f"smoothed {int(present.sum())} of {len(trial.labels)} points of {args.file} "
-          f"({trial.n_frames} frames at {trial.rate:g} Hz)")
-    if present.any():
-        print(f"measurement noise {np.median(result.measurement_noise[present]) * 1e3:.2f} mm (median), "
-              f"equivalent cut-off {np.median(result.cutoff[present]):.1f} Hz (median)")
-    print(f"gaps bridged: {len(result.bridged_gaps)}")
-    edges = [g for g in result.unbridged_gaps if present[g.marker] and (g.first == 0 or
-                                                                          g.first + g.length >= trial.n_frames)]
-    interior = [g for g in result.unbridged_gaps if present[g.marker] and g not in edges]
-    if edges:
-        print(f"not extrapolated: {len(edges)} stretches before a marker's first or after its last sample "
-              f"({len({g.marker for g in edges})} markers)")
-    if interior:
-        print(f"gaps left open (longer than {args.max_gap:g} s):")
-        for line in describe_gaps(tuple(interior), trial.labels, trial.first_frame, trial.n_frames):
-            print(f"  {line}")
+    c3d_path, npz_path = write_smoothed(args.out, trial, result, _inputs(args))
+    for line in smoothing_lines(trial, result, args.max_gap):
+        print(line)
     print(f"wrote {c3d_path} and {npz_path}")
     return 0
 
@@ -458,62 +429,26 @@ def _args_foot(parser: argparse.ArgumentParser) -> None:
                         help="output folder (foot_parameters.json, foot_stance.csv, foot_hind_angle.png)")
 
 
-def _run_foot(args: argparse.Namespace) -> int:
-    import json
+def _undetermined_warning(side: str, names: Sequence[str]) -> None:
+    if names:
+        warnings.warn(f"{side} foot: {', '.join(names)}: standard deviation larger than the value (the stance does "
+                      f"not determine them; the element keeps them near its start)", DataQualityWarning, stacklevel=2)
 
-    out = Path(args.out)
-    targets = [out / n for n in ("foot_parameters.json", "foot_stance.csv", "foot_hind_angle.png")]
-    outputs = OutputSet(targets, _inputs(args))
+
+def _run_foot(args: argparse.Namespace) -> int:
+    check_output_paths(foot_outputs(args.out), _inputs(args))
     run, static_run, plates, kinetics = _plate_trial(args, "the foot is identified from stance on a plate")
-    mass = kinetics.body_mass
-    document = {"source": str(args.motion), "static": str(args.static), "units": "SI (m, rad, N·m/rad)",
-                "std": "null where the stance does not determine the parameter"}
-    columns, curves = {}, []
+    feet = []
     for side in ("L", "R") if args.side == "both" else (args.side,):
         stance = stance_data(run.trial, run.result, kinetics, static_run.trial, static_run.result, side)
         print(f"identifying the {side} foot from {len(stance.frames)} stance instants (eq. 25) …", file=sys.stderr,
               flush=True)
-        fit = identify_stance(stance, mass)
-        if fit.poorly_determined:
-            warnings.warn(f"{side} foot: {', '.join(fit.poorly_determined)}: standard deviation larger than the "
-                          f"value (the stance does not determine them; the element keeps them near its start)",
-                          DataQualityWarning, stacklevel=1)
-        points = geometry(fit.foot, np.column_stack([stance.ankle_x, fit.pose[:, 0]]), fit.pose[:, 1], fit.pose[:, 2])
-        hind, fore = contact_forces(fit.foot, points)
-        document[side] = {"parameters": dict(zip(fit.names, fit.foot.design(fit.names).tolist())),
-                          "std": dict(zip(fit.names, [float(x) if np.isfinite(x) else None for x in fit.std])),
-                          "hind_angle_rms_deg": float(np.degrees(fit.angle_rms)),
-                          "ankle_height_rms_m": fit.height_rms, "instants": int(len(stance.frames)),
-                          "evaluations": fit.evaluations}
-        columns.setdefault("side", []).extend([side] * len(stance.frames))
-        for name, values in (("frame", run.trial.frames[stance.frames]), ("time", run.trial.time[stance.frames]),
-                             ("hind_angle_measured_deg", np.degrees(stance.hind_angle)),
-                             ("hind_angle_simulated_deg", np.degrees(fit.pose[:, 1])),
-                             ("fore_angle_simulated_deg", np.degrees(fit.pose[:, 2])),
-                             ("ankle_height_measured_m", stance.height), ("ankle_height_simulated_m", fit.pose[:, 0]),
-                             ("hind_contact_N", hind), ("fore_contact_N", fore),
-                             ("grf_vertical_measured_N", kinetics.grf[side][stance.frames, 2])):
-            columns.setdefault(name, []).extend(np.asarray(values).tolist())
-        curves.append((side, run.trial.time[stance.frames], stance.hind_angle, fit))
-        print(f"{side} foot: {len(stance.frames)} stance instants, hind-foot angle RMS "
-              f"{np.degrees(fit.angle_rms):.2f} deg, ankle height RMS {fit.height_rms * 1000:.1f} mm")
-    table = {k: np.array(v) for k, v in columns.items() if k != "side"}
-    table["right_foot"] = np.array([int(x == "R") for x in columns["side"]])
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(8, 3.2 * len(curves)))
-    for k, (side, time, measured, fit) in enumerate(curves):
-        ax = fig.add_subplot(len(curves), 1, k + 1)
-        ax.plot(time, np.degrees(measured), "k", lw=2, alpha=0.5, label="measured")
-        ax.plot(time, np.degrees(fit.pose[:, 1]), "tab:blue", ls="--", label="simulated (static equilibrium)")
-        ax.set_ylabel(f"{side} hind-foot angle (deg)")
-        ax.legend(fontsize=7)
-    ax.set_xlabel("time (s)")
-    with outputs:
-        outputs.stage(targets[0]).write_text(json.dumps(document, indent=1) + "\n")
-        write_csv(outputs.stage(targets[1]), table, precision=8)
-        fig.savefig(outputs.stage(targets[2]), format="png", dpi=100)
-    print(f"wrote {targets[0]}, {targets[1]} and {targets[2]}")
+        feet.append(FootStance(side, stance, identify_stance(stance, kinetics.body_mass)))
+        _undetermined_warning(side, feet[-1].fit.poorly_determined)
+    paths = write_foot(args.out, feet, run.trial, kinetics, str(args.motion), str(args.static), _inputs(args))
+    for line in foot_lines(feet):
+        print(line)
+    print(f"wrote {', '.join(map(str, paths))}")
     return 0
 
 
@@ -528,24 +463,17 @@ def _args_simulate(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_simulate(args: argparse.Namespace) -> int:
-    import json
-
     if (args.start is None) != (args.stop is None):
         raise MobileBodyError("give both --start and --stop (Vicon frame numbers), or neither")
     if not args.step > 0:
         raise MobileBodyError(f"--step must be a positive time step in ms, got {args.step}")
-    out = Path(args.out)
-    names = ("foot_parameters.json", "simulation.json", "simulation.csv", "simulation.png")
-    outputs = OutputSet([out / name for name in names], _inputs(args))
+    check_output_paths(simulation_outputs(args.out), _inputs(args))
     run, static_run, plates, kinetics = _plate_trial(args, "the simulation is driven by inverse dynamics")
-    mass = kinetics.body_mass
-    trial = run.trial
+    trial, mass = run.trial, kinetics.body_mass
     print("identifying both feet from their plate stances (eq. 25) …", file=sys.stderr, flush=True)
     feet, notes = identified_feet(trial, run.result, kinetics, static_run.trial, static_run.result, mass)
     for side in "LR":
-        if notes[side].get("poorly_determined"):
-            warnings.warn(f"{side} foot: {', '.join(notes[side]['poorly_determined'])}: standard deviation larger "
-                          f"than the value (the stance does not determine them)", DataQualityWarning, stacklevel=1)
+        _undetermined_warning(side, notes[side].get("poorly_determined", ()))
     rotation = {s: neutral_foot_rotation(static_run.trial, static_run.result, s) for s in "LR"}
     if args.start is not None:
         start, stop, side = args.start - trial.first_frame, args.stop - trial.first_frame, "-"
@@ -555,38 +483,11 @@ def _run_simulate(args: argparse.Namespace) -> int:
           f"({trial.time[stop] - trial.time[start]:.2f} s{'' if side == '-' else f', a {side} gait cycle'})")
     result = simulate_walk(trial, run.result, mass, feet, start=start, stop=stop, plates=plates,
                            step=args.step / 1000.0, foot_rotation=rotation)
-    from dataclasses import asdict
-
-    table = {"time": result.time}
-    for k, name in enumerate(list(COORDINATES) + ["L_forefoot_ry", "R_forefoot_ry"]):
-        table[name] = result.q[:, k]
-    for s in "LR":
-        table[f"{s}_hind_contact_N"] = result.contact_normal[s][:, 0]
-        table[f"{s}_fore_contact_N"] = result.contact_normal[s][:, 1]
-        table[f"{s}_grf_vertical_measured_N"] = result.grf_measured[s][:, 2]
-    for k, name in enumerate(COORDINATES[:6]):
-        table[f"residual_{name}"] = result.residual_force[:, k]
-    with outputs:
-        outputs.stage(out / names[0]).write_text(json.dumps(
-            {"source": str(args.motion), "units": "SI (m, N·m/rad, N/m^e)",
-             **{s: {"parameters": asdict(feet[s]), **notes[s]} for s in "LR"}}, indent=1, default=float) + "\n")
-        outputs.stage(out / names[1]).write_text(json.dumps(
-            {"source": str(args.motion), "first_frame": int(trial.frames[start]),
-             "last_frame": int(trial.frames[stop]), **result.metrics}, indent=1) + "\n")
-        write_csv(outputs.stage(out / names[2]), table, precision=8)
-        simulation_figure(result, mass, f"{args.motion.name}: forward simulation").savefig(
-            outputs.stage(out / names[3]), format="png", dpi=100)
-    m = result.metrics
-    for s in "LR":
-        print(f"{s} foot: {'identified' if notes[s]['identified'] else 'default element (' + notes[s]['reason'] + ')'}"
-              f"; vertical GRF RMS {m[s]['vertical_grf_rms_N']:.0f} N ({m[s]['vertical_grf_rms_bw']:.2f} BW) over "
-              f"{100 * m[s]['compared_fraction']:.0f} % of the samples")
-    print(f"tracking RMS: pelvis {m['pelvis_tracking_rms_m'] * 1000:.1f} mm, joints "
-          f"{m['joint_tracking_rms_deg']:.2f} deg; pelvis residual force RMS {m['residual_force_rms_bw']:.2f} BW "
-          f"({m['residual_force_rms_bw_where_measured']:.2f} where every ground reaction is measured; the inverse "
-          f"dynamics itself needs {m['inverse_dynamics_residual_force_rms_bw_where_measured']:.2f} BW there); "
-          f"real-time factor {m['real_time_factor']:.2f}")
-    print(f"wrote {', '.join(names)} to {out}")
+    paths = write_simulation(args.out, result, feet, notes, (trial.frames[start], trial.frames[stop]), mass,
+                             args.motion, _inputs(args))
+    for line in simulation_lines(result, notes):
+        print(line)
+    print(f"wrote {', '.join(p.name for p in paths)} to {args.out}")
     return 0
 
 

@@ -10,7 +10,12 @@ It sits above ``model`` and ``mri`` and below ``report``, ``validation`` and the
 results instead of re-reading files.
 """
 
-from .output import kinematics_outputs, write_kinematics
+from .output import (
+                  kinematics_outputs,
+                  smoothing_outputs,
+                  write_kinematics,
+                  write_smoothed,
+)
 from .run import (
                   KinematicsOptions,
                   KinematicsRun,
@@ -25,4 +30,4 @@ from .session import Session, load_session, static_session
 
 __all__ = ["Session", "load_session", "static_session", "KinematicsOptions", "KinematicsRun", "KineticsRun", "PipelineResult",
            "calibrated_parameters", "run_kinematics", "run_kinetics", "process", "write_kinematics",
-           "kinematics_outputs"]
+           "kinematics_outputs", "write_smoothed", "smoothing_outputs"]

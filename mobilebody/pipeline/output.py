@@ -15,7 +15,7 @@ from ..io._atomic import OutputSet
 from ..kinematics.conventions import ANGLE_NAMES
 from .run import KinematicsRun
 
-__all__ = ["write_kinematics", "kinematics_outputs"]
+__all__ = ["write_kinematics", "kinematics_outputs", "write_smoothed", "smoothing_outputs"]
 
 #: what ``mobilebody kinematics`` writes into its output folder (kinetics.csv with plates, model.json for MobileBody)
 KINEMATICS_OUTPUTS = ("outputs.c3d", "angles.csv", "kinetics.csv", "model.json")
@@ -85,3 +85,35 @@ def _xyz_columns(trial, series: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         for k, axis in enumerate("XYZ"):
             columns[f"{name}_{axis}"] = values[:, k]
     return columns
+
+
+#: what ``mobilebody smooth`` writes into its output folder
+SMOOTHING_OUTPUTS = ("smoothed.c3d", "derivatives.npz")
+
+
+def smoothing_outputs(out_dir: str | Path) -> list[Path]:
+    """The output files of :func:`write_smoothed` in ``out_dir``."""
+    return [Path(out_dir) / name for name in SMOOTHING_OUTPUTS]
+
+
+def write_smoothed(out_dir: str | Path, trial, result, inputs: Iterable[str | Path | None] = ()) -> tuple[Path, Path]:
+    """``out_dir/smoothed.c3d`` (the trial's file with its markers replaced by the smoothed ones; a new C3D for a
+    TRC) and ``out_dir/derivatives.npz`` (positions, velocities, accelerations and their σ, SI), as one set."""
+    c3d_path, npz_path = smoothing_outputs(out_dir)
+    arrays = {"labels": np.array(trial.labels), "rate": trial.rate, "first_frame": trial.first_frame,
+              "position": result.position, "velocity": result.velocity, "acceleration": result.acceleration,
+              "position_std": result.position_std, "velocity_std": result.velocity_std,
+              "acceleration_std": result.acceleration_std, "process_noise": result.process_noise,
+              "measurement_noise": result.measurement_noise, "cutoff_hz": result.cutoff,
+              "units": np.array("position m, velocity m/s, acceleration m/s^2, process_noise m^2/s^4 per sample, "
+                                "measurement_noise m, rate Hz")}
+    if result.jerk is not None:
+        arrays.update(jerk=result.jerk, jerk_std=result.jerk_std)
+    with OutputSet([c3d_path, npz_path], [trial.source, *inputs]) as out:
+        if trial.file_bytes is None:
+            write_trial(out.stage(c3d_path), replace(trial, markers=result.position))
+        else:
+            write_c3d(out.stage(c3d_path), trial, [NewPoint(label, result.position[:, j], "marker")
+                                                   for j, label in enumerate(trial.labels)], replace=True)
+        np.savez_compressed(out.stage(npz_path), **arrays)
+    return c3d_path, npz_path

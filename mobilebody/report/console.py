@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..preprocess import describe_gaps
+
 __all__ = ["kinematics_lines", "mri_fusion_lines"]
 
 
@@ -37,6 +39,28 @@ def mri_fusion_lines(model) -> list[str]:
         lines.append(f"{side} knee coupling (flexed-knee scan, {c['flexed_deg'][0]:.1f} deg): ab/adduction "
                      f"{ext[1]:+.2f} deg and rotation {ext[2]:+.2f} deg at {ext[0]:.1f} deg flexion, changing by "
                      f"{10 * slope[0]:+.2f} and {10 * slope[1]:+.2f} deg per 10 deg of flexion")
+    return lines
+
+
+def smoothing_lines(trial, result, max_gap: float) -> list[str]:
+    """What ``mobilebody smooth`` prints: the points smoothed, noise and cut-off, gaps bridged and left open."""
+    present = np.isfinite(trial.markers[..., 0]).any(axis=0)
+    lines = [f"smoothed {int(present.sum())} of {len(trial.labels)} points of {trial.source} "
+             f"({trial.n_frames} frames at {trial.rate:g} Hz)"]
+    if present.any():
+        lines.append(f"measurement noise {np.median(result.measurement_noise[present]) * 1e3:.2f} mm (median), "
+                     f"equivalent cut-off {np.median(result.cutoff[present]):.1f} Hz (median)")
+    lines.append(f"gaps bridged: {len(result.bridged_gaps)}")
+    edges = [g for g in result.unbridged_gaps if present[g.marker] and (g.first == 0 or
+                                                                          g.first + g.length >= trial.n_frames)]
+    interior = [g for g in result.unbridged_gaps if present[g.marker] and g not in edges]
+    if edges:
+        lines.append(f"not extrapolated: {len(edges)} stretches before a marker's first or after its last sample "
+                     f"({len({g.marker for g in edges})} markers)")
+    if interior:
+        lines.append(f"gaps left open (longer than {max_gap:g} s):")
+        lines += [f"  {line}" for line in describe_gaps(tuple(interior), trial.labels, trial.first_frame,
+                                                        trial.n_frames)]
     return lines
 
 

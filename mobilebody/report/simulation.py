@@ -3,11 +3,71 @@ the pelvis residual forces the tracking needed."""
 
 from __future__ import annotations
 
+import json
+from collections.abc import Iterable
+from dataclasses import asdict
+from pathlib import Path
+
 import numpy as np
 
 from ..constants import STANDARD_GRAVITY
+from ..io import write_csv
+from ..io._atomic import OutputSet
+from ..model.lowerbody import COORDINATES
 
-__all__ = ["simulation_figure"]
+__all__ = ["simulation_figure", "SIMULATION_OUTPUTS", "simulation_outputs", "write_simulation", "simulation_lines"]
+
+#: what ``mobilebody simulate`` writes into its output folder
+SIMULATION_OUTPUTS = ("foot_parameters.json", "simulation.json", "simulation.csv", "simulation.png")
+
+
+def simulation_outputs(out_dir: str | Path) -> list[Path]:
+    return [Path(out_dir) / name for name in SIMULATION_OUTPUTS]
+
+
+def _table(result) -> dict[str, np.ndarray]:
+    table = {"time": result.time}
+    for k, name in enumerate(list(COORDINATES) + ["L_forefoot_ry", "R_forefoot_ry"]):
+        table[name] = result.q[:, k]
+    for s in "LR":
+        table[f"{s}_hind_contact_N"] = result.contact_normal[s][:, 0]
+        table[f"{s}_fore_contact_N"] = result.contact_normal[s][:, 1]
+        table[f"{s}_grf_vertical_measured_N"] = result.grf_measured[s][:, 2]
+    for k, name in enumerate(COORDINATES[:6]):
+        table[f"residual_{name}"] = result.residual_force[:, k]
+    return table
+
+
+def write_simulation(out_dir: str | Path, result, feet: dict, notes: dict, frames: tuple[int, int], body_mass: float,
+                     motion: str | Path, inputs: Iterable[str | Path | None] = ()) -> list[Path]:
+    """The feet (JSON), the run's metrics (JSON), its time series (CSV) and its figure (PNG), as one set;
+    ``frames``: the Vicon numbers of the first and last simulated frame."""
+    paths = simulation_outputs(out_dir)
+    with OutputSet(paths, [motion, *inputs]) as out:
+        out.stage(paths[0]).write_text(json.dumps(
+            {"source": str(motion), "units": "SI (m, N·m/rad, N/m^e)",
+             **{s: {"parameters": asdict(feet[s]), **notes[s]} for s in "LR"}}, indent=1, default=float) + "\n")
+        out.stage(paths[1]).write_text(json.dumps(
+            {"source": str(motion), "first_frame": int(frames[0]), "last_frame": int(frames[1]), **result.metrics},
+            indent=1) + "\n")
+        write_csv(out.stage(paths[2]), _table(result), precision=8)
+        simulation_figure(result, body_mass, f"{Path(motion).name}: forward simulation").savefig(
+            out.stage(paths[3]), format="png", dpi=100)
+    return paths
+
+
+def simulation_lines(result, notes: dict) -> list[str]:
+    """What ``mobilebody simulate`` prints: each foot's vertical GRF against the plates, tracking and residuals."""
+    m = result.metrics
+    lines = [f"{s} foot: {'identified' if notes[s]['identified'] else 'default element (' + notes[s]['reason'] + ')'}"
+             f"; vertical GRF RMS {m[s]['vertical_grf_rms_N']:.0f} N ({m[s]['vertical_grf_rms_bw']:.2f} BW) over "
+             f"{100 * m[s]['compared_fraction']:.0f} % of the samples" for s in "LR"]
+    lines.append(f"tracking RMS: pelvis {m['pelvis_tracking_rms_m'] * 1000:.1f} mm, joints "
+                 f"{m['joint_tracking_rms_deg']:.2f} deg; pelvis residual force RMS {m['residual_force_rms_bw']:.2f} "
+                 f"BW ({m['residual_force_rms_bw_where_measured']:.2f} where every ground reaction is measured; the "
+                 f"inverse dynamics itself needs {m['inverse_dynamics_residual_force_rms_bw_where_measured']:.2f} BW "
+                 f"there); real-time factor {m['real_time_factor']:.2f}")
+    return lines
 
 
 def simulation_figure(result, body_mass: float, title: str):

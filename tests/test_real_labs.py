@@ -8,6 +8,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import time
 
 import ezc3d
 import numpy as np
@@ -530,3 +531,61 @@ def test_opensim_files_through_info_and_smooth(tmp_path, capsys):
     raw = read_trc(OPENSIM / "subject01_walk1.trc")
     assert smoothed.labels == raw.labels and smoothed.n_frames == raw.n_frames
     assert 0 < np.nanmax(np.abs(smoothed.markers - raw.markers)) < 0.01       # filtered, not moved
+
+
+def _swapped(tmp_path):
+    return ["kinematics", str(STATIC), "--static", str(MOTION), "--out", str(tmp_path / "o")]
+
+
+def _short(tmp_path):
+    c3d = ezc3d.c3d()
+    c3d["parameters"]["POINT"]["RATE"]["value"] = [100.0]
+    c3d["parameters"]["POINT"]["UNITS"]["value"] = ["mm"]
+    c3d["parameters"]["POINT"]["LABELS"]["value"] = ["A", "B"]
+    c3d["data"]["points"] = np.ones((4, 2, 2))
+    c3d.write(str(tmp_path / "two_frames.c3d"))
+    return ["smooth", str(tmp_path / "two_frames.c3d"), "--out", str(tmp_path / "o")]
+
+
+def _outside(tmp_path):
+    return ["simulate", str(MOTION), "--static", str(STATIC), "--start", "1", "--stop", "5", "--out",
+            str(tmp_path / "o")]
+
+
+def _foot_below_file(tmp_path):
+    (tmp_path / "file").write_text("x")
+    return ["foot", str(MOTION), "--static", str(STATIC), "--out", str(tmp_path / "file/o")]
+
+
+@pytest.mark.parametrize("case, expected", [
+    (_swapped, "the pelvis travels 3.64 m in this static trial: a static trial stands still (motion and static "
+               "swapped?)"),
+    (_short, "2 frames: the smoother tunes itself on at least 16"),
+    (_outside, "--start 1: "),
+    (_foot_below_file, "is a file, not a folder"),
+])
+def test_bad_requests_stop_before_any_work_with_one_line(tmp_path, capsys, case, expected):
+    """Issue 25's catalogue (static and motion swapped, a 2-frame trial, a window outside the trial, an --out
+    below a file): exit 1, one line, no output written, the inputs unchanged."""
+    before = {p: _checksum(p) for p in (MOTION, STATIC)}
+    argv = case(tmp_path)
+    started = time.perf_counter()
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert expected in err and err.count("\n") == 1, err
+    assert time.perf_counter() - started < 10.0                 # before the identification and simulation
+    assert not (tmp_path / "o").exists()
+    assert before == {p: _checksum(p) for p in before}
+
+
+def test_impossible_plate_corners_are_warned(tmp_path, capsys):
+    c3d = ezc3d.c3d(str(MOTION))
+    corners = np.asarray(c3d["parameters"]["FORCE_PLATFORM"]["CORNERS"]["value"], float)
+    corners[0, 0, 0] = 5.9e13
+    c3d.add_parameter("FORCE_PLATFORM", "CORNERS", corners.tolist())
+    path = tmp_path / "corners.c3d"
+    c3d.write(str(path))
+    assert main(["info", str(path)]) == 0
+    err = capsys.readouterr().err
+    assert f"warning: {path}: force plate 1: FORCE_PLATFORM:CORNERS give edges of 5.9e+13" in err
+    assert err.count("\n") == 1

@@ -72,6 +72,8 @@ def _up_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--up", choices=UP_AXES,
                         help="the lab's up axis in the files (default: detected from the plates, else the markers)")
     if "motion" in {a.dest for a in parser._actions}:
+        parser.add_argument("--grf", type=Path, help="OpenSim ground reactions for a trial without plates: an "
+                                                     "ExternalLoads .xml, or its .mot")
         parser.add_argument("--markers", help="a marker map (.toml/.json: our name = the file's label, virtual "
                                               "markers, clusters) or a shipped one: " + ", ".join(SHIPPED_MAPS))
 
@@ -255,13 +257,14 @@ def _options(args: argparse.Namespace, model: str | None = None):
 
 def _inputs(args: argparse.Namespace) -> list[Path]:
     """Every input file a command was given: none of them is ever written."""
-    names = ("motion", "file", "static", "subject", "mri", "mri_flexed", "markers")
+    names = ("motion", "file", "static", "subject", "mri", "mri_flexed", "markers", "grf")
     return [getattr(args, n) for n in names if getattr(args, n, None) is not None]
 
 
 def _run_kinematics(args: argparse.Namespace) -> int:
     check_output_paths(kinematics_outputs(args.out), _inputs(args))
-    session = load_session(args.motion, args.static, args.subject, up=args.up, markers=args.markers)
+    session = load_session(args.motion, args.static, args.subject, up=args.up, markers=args.markers,
+                           grf=args.grf)
     result = process(session, _options(args), kinetics=not args.no_kinetics)
     if not args.no_kinetics and not session.is_static and session.motion.force_plates is None:
         print(f"{args.motion}: no force plates: kinetics skipped")
@@ -383,7 +386,8 @@ def _run_report(args: argparse.Namespace) -> int:
     if args.out.suffix.lower() != ".pdf":
         raise OutputPathError(f"{args.out}: the report is a PDF: give an output name ending in .pdf")
     check_output_paths([args.out], _inputs(args))
-    session = load_session(args.motion, args.static, args.subject, up=args.up, markers=args.markers)
+    session = load_session(args.motion, args.static, args.subject, up=args.up, markers=args.markers,
+                           grf=args.grf)
     pig = process(session, _options(args, "pig"))
     mobilebody = process(session, _options(args, "mobilebody"), kinetics=False)
     path, pages = trial_report(pig, mobilebody, args.out)
@@ -406,7 +410,8 @@ def _plate_trial_arguments(parser: argparse.ArgumentParser) -> None:
 def _plate_trial(args: argparse.Namespace, purpose: str):
     """Plug-in-Gait on the motion trial (with its kinetics) and on the static trial, the plates at marker rate and
     the body mass."""
-    session = load_session(args.motion, args.static, args.subject, up=args.up, markers=args.markers)
+    session = load_session(args.motion, args.static, args.subject, up=args.up, markers=args.markers,
+                           grf=args.grf)
     if session.motion.force_plates is None:
         raise MobileBodyError(f"{args.motion}: no force plates: {purpose}")
     frames = session.motion.frames

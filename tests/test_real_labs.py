@@ -589,3 +589,27 @@ def test_impossible_plate_corners_are_warned(tmp_path, capsys):
     err = capsys.readouterr().err
     assert f"warning: {path}: force plate 1: FORCE_PLATFORM:CORNERS give edges of 5.9e+13" in err
     assert err.count("\n") == 1
+
+
+def test_opensim_subject01_kinetics_from_its_grf_follow_opensim_id(tmp_path):
+    """subject01 with its OpenSim GRF (.mot + ExternalLoads .xml) as force plates: our sagittal ankle and knee
+    moments against OpenSim's reference inverse dynamics (its scaled model, whole body).  Measured, N·m/kg RMS
+    (sign-aligned): ankle R/L 0.035/0.063, knee 0.12/0.22, hip 0.22/0.32 — the reference's own SD (a constant's
+    score) is 0.55-0.65 at the ankle, 0.33-0.35 at the knee, 0.30-0.33 at the hip."""
+    from mobilebody.io import read_mot
+
+    subject = tmp_path / "subject.json"
+    subject.write_text('{"Bodymass": 72.6}')                     # subject01_Setup_Scale.xml
+    out = tmp_path / "o"
+    assert main(["kinematics", str(OPENSIM / "subject01_walk1.trc"), "--static", str(OPENSIM / "subject01_static.trc"),
+                 "--markers", "opensim-gait2354", "--grf", str(OPENSIM / "subject01_walk1_grf.xml"),
+                 "--subject", str(subject), "--out", str(out)]) == 0
+    ours = np.genfromtxt(out / "kinetics.csv", delimiter=",", names=True)
+    reference = read_mot(OPENSIM / "OutputReference/ResultsInverseDynamics/inverse_dynamics.sto")
+    column = {name: i for i, name in enumerate(reference.columns)}
+    for side, s in (("R", "r"), ("L", "l")):
+        for moment, coordinate, sign, bound in (("AnkleMoment_X", "ankle_angle", -1, 0.1),
+                                                ("KneeMoment_X", "knee_angle", 1, 0.25)):
+            mine = sign * np.interp(reference.time, ours["time"], ours[side + moment]) / 1000.0     # N·m/kg
+            theirs = reference.data[:, column[f"{coordinate}_{s}_moment"]] / 72.6
+            assert np.sqrt(np.mean((mine - theirs) ** 2)) < bound < np.std(theirs), (side, moment)

@@ -7,16 +7,18 @@ coordinates only, and which columns those are is known to the caller (the model)
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from ..constants import CONTACT_THRESHOLD
 from ..errors import InputFileError, UnitError
-from ..trial import Trial
+from ..trial import ForcePlates, Trial
 from .c3d import LENGTH_UNITS
 
-__all__ = ["read_trc", "read_mot", "Table"]
+__all__ = ["read_trc", "read_mot", "Table", "ExternalForce", "read_external_loads", "grf_force_plates"]
 
 
 def _lines(path: Path) -> list[str]:
@@ -132,3 +134,109 @@ def read_mot(path: str | Path) -> Table:
     rows = [line for line in lines[end + 2:] if line.strip()]
     data = _numbers(rows, len(columns), path, end + 3)
     return Table(columns, data, header, lines[0].strip() if end > 0 else "", str(path))
+
+
+@dataclass(frozen=True)
+class ExternalForce:
+    """One ``<ExternalForce>`` of an OpenSim ExternalLoads file: the body and the column prefixes of its force,
+    point and torque (``ground_force_v`` → ``ground_force_vx``, ``…vy``, ``…vz``)."""
+
+    name: str
+    body: str
+    force: str
+    point: str
+    torque: str
+
+
+def read_external_loads(path: str | Path) -> tuple[tuple[ExternalForce, ...], Path | None]:
+    """The external forces of an OpenSim ExternalLoads ``.xml`` and its data file (beside it), if it names one."""
+    import xml.etree.ElementTree as ET
+
+    path = Path(path)
+    raw = _read_bytes(path)
+    if b"<!DOCTYPE" in raw or b"<!ENTITY" in raw:
+        raise InputFileError(path, "XML with a document type or entities is refused (an ExternalLoads file has none)")
+    try:
+        root = ET.fromstring(raw)
+    except ET.ParseError as exc:
+        raise InputFileError(path, f"not readable XML ({exc})") from None
+    forces = []
+    for element in root.iter("ExternalForce"):
+        def text(tag: str) -> str:
+            found = element.find(tag)
+            return (found.text or "").strip() if found is not None else ""
+
+        if text("isDisabled").lower() == "true":
+            continue
+        if text("force_expressed_in_body") not in ("", "ground") or text("point_expressed_in_body") not in ("",
+                                                                                                         "ground"):
+            raise InputFileError(path, f"ExternalForce {element.get('name')!r}: only forces and points expressed "
+                                       f"in ground are supported")
+        forces.append(ExternalForce(element.get("name", ""), text("applied_to_body"), text("force_identifier"),
+                                    text("point_identifier"), text("torque_identifier")))
+    if not forces:
+        raise InputFileError(path, "no enabled ExternalForce")
+    datafile = root.find(".//datafile")
+    name = (datafile.text or "").strip() if datafile is not None else ""
+    return tuple(forces), (path.parent / name if name and name != "Unassigned" else None)
+
+
+def _read_bytes(path: Path) -> bytes:
+    if not path.is_file():
+        raise InputFileError(path, "file not found")
+    return path.read_bytes()
+
+
+def _inferred_forces(table: Table) -> tuple[ExternalForce, ...]:
+    """External forces from the column names alone: every ``<prefix>vx`` with ``<prefix>px`` beside it."""
+    forces = []
+    for column in table.columns:
+        if column.endswith("_vx") or (column.endswith("vx") and "force" in column):
+            prefix = column[:-2]
+            point = prefix[:-1] + "p" if prefix.endswith("v") else prefix
+            torque = prefix.replace("force_v", "torque_").replace("force", "torque")
+            if point + "x" in table.columns:
+                forces.append(ExternalForce(prefix, "", prefix, point, torque))
+    return tuple(forces)
+
+
+def grf_force_plates(table: Table, forces: Sequence[ExternalForce] = (), threshold: float = CONTACT_THRESHOLD):
+    """The ground reactions of an OpenSim GRF table as force plates, one per external force: force, centre of
+    pressure and free torque in the file's lab frame; the plate's surface through the median centre of pressure,
+    normal to the mean reaction.  Returns the plates and their sampling rate (Hz)."""
+    forces = tuple(forces) or _inferred_forces(table)
+    if not forces:
+        raise InputFileError(table.source, "no ground-reaction columns (…force_vx, …force_px) in the table")
+    time = table.time
+    if time.size < 2 or not time[-1] > time[0]:
+        raise InputFileError(table.source, "a GRF table needs at least two increasing times")
+    rate = (time.size - 1) / (time[-1] - time[0])
+
+    def columns(prefix: str, required: bool = True) -> np.ndarray:
+        names = [prefix + axis for axis in "xyz"]
+        if not all(n in table.columns for n in names):
+            if required:
+                raise InputFileError(table.source, f"no columns {', '.join(names)}")
+            return np.zeros((time.size, 3))
+        return np.column_stack([table[n] for n in names])
+
+    force = np.stack([columns(f.force) for f in forces], axis=1)                        # (Ts, P, 3)
+    cop = np.stack([columns(f.point) for f in forces], axis=1)
+    torque = np.stack([columns(f.torque, required=False) for f in forces], axis=1)
+    magnitude = np.linalg.norm(force, axis=2)
+    loaded = magnitude > threshold
+    mean = np.nanmean(force[loaded], axis=0) if loaded.any() else np.array([0.0, 0.0, 1.0])
+    up = np.zeros(3)
+    up[int(np.argmax(np.abs(mean)))] = np.sign(mean[int(np.argmax(np.abs(mean)))]) or 1.0
+    x = np.roll(up, 1) if up[0] == 0 else np.array([0.0, 1.0, 0.0])
+    rotation = np.column_stack([x, np.cross(up, x), up])                                 # plate axes, z up
+    P = len(forces)
+    centre = np.array([np.nanmedian(cop[loaded[:, p], p], axis=0) if loaded[:, p].any() else np.zeros(3)
+                       for p in range(P)])
+    cop = np.where(loaded[..., None], cop, np.nan)
+    moment = np.cross(np.nan_to_num(cop) - centre[None], force) + torque               # about the centre
+    corners = centre[:, None] + 0.5 * np.stack([x + rotation[:, 1], -x + rotation[:, 1], -x - rotation[:, 1],
+                                                x - rotation[:, 1]])[None]
+    plates = ForcePlates(force, moment, cop, np.where(loaded[..., None], torque, np.nan), corners, centre,
+                         np.repeat(rotation[None], P, axis=0), np.zeros((P, 3)), (0,) * P, rate, threshold)
+    return plates, rate

@@ -9,15 +9,16 @@ the static's own processing (Nexus's: the anatomical foot straight from the heel
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from ..constants import DEFAULT_MARKER_DIAMETER
-from ..errors import SubjectParameterError
-from ..io import read_subject, read_trial
+from ..errors import InputFileError, SubjectParameterError
+from ..io import read_mot, read_subject, read_trial
 from ..io.marker_maps import MarkerMap, map_markers, read_marker_map
+from ..io.opensim import grf_force_plates, read_external_loads
 from ..io.vertical import VerticalAxis, to_z_up, vertical_axis
 from ..preprocess.clusters import carry_landmarks
 from ..subject import Subject, first_measured
@@ -55,15 +56,20 @@ class Session:
 
 
 def load_session(motion: str | Path, static: str | Path | None = None, subject: str | Path | None = None, *,
-                 up: str | None = None, markers: str | Path | MarkerMap | None = None) -> Session:
+                 up: str | None = None, markers: str | Path | MarkerMap | None = None,
+                 grf: str | Path | None = None) -> Session:
     """Read the motion trial (with plates), the static trial and the subject file, each once, and turn both trials
     so that +Z is up: ``up`` names the files' up axis (``x``, ``-y``, …), else it is detected on the motion trial
     (its plates, then its markers; :func:`~mobilebody.io.vertical.vertical_axis`) and holds for the static too.
 
     Trials are C3D or TRC files.  ``markers``, a marker map (file, shipped name or :class:`MarkerMap`), renames
-    the files' markers to the models' and carries the static's landmarks on their clusters into the walk."""
+    the files' markers to the models' and carries the static's landmarks on their clusters into the walk.
+    ``grf``: ground reactions from OpenSim (an ExternalLoads ``.xml`` naming its ``.mot``, or the ``.mot``, with
+    the ``.xml`` of the same name beside it if there is one), for a trial without plates of its own."""
     motion = Path(motion)
     motion_trial = read_trial(motion)
+    if grf is not None:
+        motion_trial = _with_grf(motion_trial, Path(grf))
     is_static = static is not None and Path(static).resolve() == motion.resolve()
     static_trial = motion_trial if is_static else read_trial(static, force_plates=False) if static is not None \
         else None
@@ -81,6 +87,23 @@ def load_session(motion: str | Path, static: str | Path | None = None, subject: 
     motion_trial = to_z_up(motion_trial, vertical.axis)
     static_trial = motion_trial if is_static else to_z_up(static_trial, vertical.axis) if static_trial else None
     return Session(motion_trial, static_trial, measured, measured.source_summary(), is_static, vertical)
+
+
+def _with_grf(trial: Trial, path: Path) -> Trial:
+    """``trial`` with OpenSim's ground reactions as its force plates."""
+    if path.suffix.lower() == ".xml":
+        forces, datafile = read_external_loads(path)
+        if datafile is None:
+            raise InputFileError(path, "the ExternalLoads file names no datafile: give the .mot with --grf")
+    else:
+        forces, datafile = (read_external_loads(path.with_suffix(".xml"))[0] if path.with_suffix(".xml").is_file()
+                            else ()), path
+    plates, rate = grf_force_plates(read_mot(datafile), forces)
+    ratio = rate / trial.rate
+    if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+        raise InputFileError(datafile, f"ground reactions at {rate:g} Hz: not a whole multiple of the markers' "
+                                       f"{trial.rate:g} Hz")
+    return replace(trial, force_plates=plates, analog_rate=rate)
 
 
 def _mapped(motion: Trial, static: Trial | None, markers, is_static: bool) -> tuple[Trial, Trial | None]:

@@ -12,16 +12,18 @@ import numpy as np
 
 from ..trial import Trial, missing_runs
 
-__all__ = ["QualityIssue", "MAX_MARKER_SPEED", "MAX_LAB_EXTENT", "MAX_SPIKE", "marker_issues", "runs_of"]
+__all__ = ["QualityIssue", "MAX_MARKER_SPEED", "MAX_LAB_EXTENT", "MAX_MARKER_ACCELERATION", "SPIKE_ALLOWANCE",
+           "spike_limit", "marker_issues", "runs_of"]
 
 #: the fastest a marker on the body moves, m/s: a sprinter's foot in swing reaches ~20 m/s; faster between two
 #: frames is a swapped label or corrupt data
 MAX_MARKER_SPEED = 25.0
 #: no gait laboratory is wider than this from its origin, m
 MAX_LAB_EXTENT = 100.0
-#: a marker's largest excursion from the mean of its two neighbouring frames at 50 Hz or faster, m: heel strike
-#: reaches ~15 mm at 50-60 Hz in the bundled walks; more is a one-frame glitch (a corrupt sample, a swap)
-MAX_SPIKE = 0.025
+#: a skin marker's largest acceleration, m/s²: heel strike peaks near 10 g in walking, running stays below 15 g
+MAX_MARKER_ACCELERATION = 150.0
+#: the excursion from the neighbouring frames' mean that noise and reconstruction jitter never reach, m
+SPIKE_ALLOWANCE = 0.010
 
 
 @dataclass(frozen=True)
@@ -49,9 +51,15 @@ def runs_of(mask: np.ndarray, first_frame: int, signal: str, problem: str) -> li
     return [QualityIssue(signal, problem, runs)] if runs else []
 
 
+def spike_limit(rate: float) -> float:
+    """The largest excursion of a sample from the mean of its neighbours that a body can make at ``rate`` (Hz), m:
+    ``a dt² / 2`` at :data:`MAX_MARKER_ACCELERATION`, plus :data:`SPIKE_ALLOWANCE` for noise."""
+    return SPIKE_ALLOWANCE + 0.5 * MAX_MARKER_ACCELERATION / rate ** 2
+
+
 def marker_issues(trial: Trial, max_speed: float = MAX_MARKER_SPEED) -> tuple[QualityIssue, ...]:
     """Marker samples farther than :data:`MAX_LAB_EXTENT` from the origin, frame-to-frame jumps faster than
-    ``max_speed`` (both samples of a jump are flagged), and one-frame excursions beyond :data:`MAX_SPIKE`."""
+    ``max_speed`` (both samples of a jump are flagged), and one-frame excursions beyond :func:`spike_limit`."""
     markers = trial.markers
     issues: list[QualityIssue] = []
     with np.errstate(invalid="ignore", over="ignore"):
@@ -63,8 +71,7 @@ def marker_issues(trial: Trial, max_speed: float = MAX_MARKER_SPEED) -> tuple[Qu
     fast &= ~far
     spike = np.zeros_like(far)
     with np.errstate(invalid="ignore", over="ignore"):
-        # true motion's excursion grows as 1/rate²: the limit too, below 50 Hz
-        limit = MAX_SPIKE * max(1.0, (50.0 / trial.rate) ** 2)
+        limit = spike_limit(trial.rate)
         spike[1:-1] = np.linalg.norm(markers[1:-1] - 0.5 * (markers[:-2] + markers[2:]), axis=2) > limit
     spike &= ~far & ~fast
     for j in np.flatnonzero(far.any(axis=0) | fast.any(axis=0) | spike.any(axis=0)):

@@ -200,7 +200,6 @@ def read_c3d(path: str | Path, *, point_unit: str | None = None, force_plates: b
     source = str(path)
     data = _read_bytes(path)
     c3d = _load_ezc3d(path, data)
-    _check_analog_layout(data, c3d["parameters"], path)
     _read_long_trial(c3d, data, path)
     parameters = c3d["parameters"]
     rate, first_frame = _point_timing(c3d, path)
@@ -218,30 +217,6 @@ def read_c3d(path: str | Path, *, point_unit: str | None = None, force_plates: b
                  force_plates=plates, events=_decode_events(parameters, rate, source), subject=subject,
                  outputs=points.outputs, output_units=points.output_units, modelled=points.modelled, source=source,
                  file_bytes=data)
-
-
-def _check_analog_layout(data: bytes, parameters: Mapping, path: Path) -> None:
-    """The header's analog words per frame, ``ANALOG:USED`` and ``ANALOG:RATE`` must describe one layout (ezc3d
-    reads an inconsistent file into arrays of the wrong length, and fails only when it writes one)."""
-    layout = data_layout(data)
-    if layout is None:
-        return
-    words = layout.n_analog_words
-    used = _value(parameters.get("ANALOG", {}), "USED")
-    used = int(np.ravel(used)[0]) if used is not None and np.size(used) else 0
-    if not words and not used:
-        return
-    if used <= 0 or words % used:
-        raise C3DFormatError(path, f"ANALOG:USED is {used}, but the header holds {words} analog samples per frame "
-                                   f"(not a whole number per channel)")
-    rate = _value(parameters.get("ANALOG", {}), "RATE")
-    point_rate = _value(parameters.get("POINT", {}), "RATE")
-    if rate is None or point_rate is None or not np.size(rate) or not np.size(point_rate):
-        return
-    rate, point_rate = float(np.ravel(rate)[0]), float(np.ravel(point_rate)[0])
-    if point_rate > 0 and abs(rate - point_rate * words // used) > 1e-6 * rate:
-        raise C3DFormatError(path, f"ANALOG:RATE is {rate:g} Hz, but the header stores {words // used} analog "
-                                   f"samples per {point_rate:g} Hz frame ({point_rate * words // used:g} Hz)")
 
 
 def _read_long_trial(c3d, data: bytes, path: Path) -> None:

@@ -135,7 +135,8 @@ def parameter_value(data: bytes, records: dict, group: str, name: str):
 def check_counts(data: bytes, path: str | Path) -> None:
     """Raise C3DFormatError where the section's counts contradict the header or each other (the C3D library
     trusts them and reads out of bounds): POINT:USED against the header's points, ANALOG:USED against the header's
-    analog samples per frame, FORCE_PLATFORM:USED against the plates its CORNERS, ORIGIN and CHANNEL describe."""
+    analog samples per frame, ANALOG:RATE against them and POINT:RATE, FORCE_PLATFORM:USED against the plates its
+    CORNERS, ORIGIN and CHANNEL describe."""
     records = parameter_records(data, path)
     processor = data[(data[0] - 1) * 512 + 3]
     order = ">" if processor == 86 else "<"
@@ -152,6 +153,13 @@ def check_counts(data: bytes, path: str | Path) -> None:
     if analogs is not None and (analogs == 0) != (n_analog == 0) or analogs and n_analog % analogs:
         raise C3DFormatError(path, f"ANALOG:USED is {analogs}, but the header holds {n_analog} analog samples per "
                                    f"frame (not a whole number per channel)")
+    rate, point_rate = (parameter_value(data, records, group, "RATE") for group in ("ANALOG", "POINT"))
+    if analogs and rate is not None and point_rate is not None and rate.size and point_rate.size \
+            and point_rate[0] > 0:
+        stored = point_rate[0] * (n_analog // analogs)
+        if abs(rate[0] - stored) > 1e-6 * rate[0]:
+            raise C3DFormatError(path, f"ANALOG:RATE is {rate[0]:g} Hz, but the header stores {n_analog // analogs} "
+                                       f"analog samples per {point_rate[0]:g} Hz frame ({stored:g} Hz)")
     plates = used("FORCE_PLATFORM")
     if plates:
         for name, axis in (("CORNERS", 2), ("ORIGIN", 1), ("CHANNEL", 1)):

@@ -613,3 +613,18 @@ def test_opensim_subject01_kinetics_from_its_grf_follow_opensim_id(tmp_path):
             mine = sign * np.interp(reference.time, ours["time"], ours[side + moment]) / 1000.0     # N·m/kg
             theirs = reference.data[:, column[f"{coordinate}_{s}_moment"]] / 72.6
             assert np.sqrt(np.mean((mine - theirs) ** 2)) < bound < np.std(theirs), (side, moment)
+
+
+def test_infinite_and_astronomic_coordinates_read_as_missing_with_a_warning(tmp_path, capsys):
+    """A TRC with 'inf' and 1e308 in its numbers (the text fuzz's finds: the smoother overflowed): those samples
+    are missing, the run goes on, and stderr names the marker."""
+    lines = (OPENSIM / "subject01_walk1.trc").read_text().splitlines(keepends=True)
+    fields = lines[20].split("\t")
+    fields[2], fields[5] = "inf", "1e308"                      # R.ASIS x and L.ASIS x of one frame
+    lines[20] = "\t".join(fields)
+    path = tmp_path / "walk.trc"
+    path.write_text("".join(lines))
+    assert main(["kinematics", str(path), "--static", str(OPENSIM / "subject01_static.trc"), "--markers",
+                 "opensim-gait2354", "--out", str(tmp_path / "o")]) == 0
+    err = capsys.readouterr().err
+    assert "coordinates beyond 100 km read as missing: L.ASIS (1 frames)" in err

@@ -40,6 +40,26 @@ __all__ = ["read_c3d", "write_c3d", "write_trial", "NewPoint", "LENGTH_UNITS", "
 LENGTH_UNITS = {"mm": 1e-3, "millimeter": 1e-3, "millimeters": 1e-3, "millimetre": 1e-3, "cm": 1e-2,
                 "m": 1.0, "meter": 1.0, "meters": 1.0, "metre": 1.0}
 
+#: a marker coordinate beyond this from the origin (m) is no measurement (a corrupt sample): read as missing
+MAX_COORDINATE = 1e5
+
+
+def as_missing_beyond_reach(markers: np.ndarray, labels: Sequence[str], source: str) -> np.ndarray:
+    """``markers`` (T, N, 3), m, with samples farther than :data:`MAX_COORDINATE` set to NaN, and a warning that
+    names each such marker and its frame count (the smoothers and models would overflow on them)."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        beyond = (np.abs(markers) > MAX_COORDINATE).any(axis=2)
+    if not beyond.any():
+        return markers
+    counts = beyond.sum(axis=0)
+    named = ", ".join(f"{labels[j]} ({counts[j]} frames)" for j in np.flatnonzero(counts))
+    warnings.warn(f"{source}: coordinates beyond {MAX_COORDINATE / 1000:g} km read as missing: {named}",
+                  DataQualityWarning, stacklevel=3)
+    markers = markers.copy()
+    markers[beyond] = np.nan
+    return markers
+
+
 #: POINT parameters that list non-length outputs, and the unit parameter of each.
 OUTPUT_GROUPS = {"ANGLES": "ANGLE_UNITS", "FORCES": "FORCE_UNITS", "MOMENTS": "MOMENT_UNITS",
                  "POWERS": "POWER_UNITS", "SCALARS": "SCALAR_UNITS", "REACTIONS": "REACTION_UNITS"}
@@ -206,6 +226,7 @@ def read_c3d(path: str | Path, *, point_unit: str | None = None, force_plates: b
     unit_key = _length_unit(parameters.get("POINT", {}), point_unit, path)
     scale = LENGTH_UNITS[unit_key]
     points = _read_points(c3d, scale)
+    points = points._replace(markers=as_missing_beyond_reach(points.markers, points.labels, source))
     analog, analog_rate, analog_labels, analog_units = _read_analogs(c3d)
     plates = None
     if force_plates and analog.size:

@@ -16,7 +16,7 @@ import numpy as np
 from ..constants import CONTACT_THRESHOLD
 from ..errors import InputFileError, UnitError
 from ..trial import ForcePlates, Trial
-from .c3d import LENGTH_UNITS
+from .c3d import LENGTH_UNITS, as_missing_beyond_reach
 
 __all__ = ["read_trc", "read_mot", "Table", "ExternalForce", "read_external_loads", "grf_force_plates"]
 
@@ -74,6 +74,7 @@ def read_trc(path: str | Path) -> Trial:
     rows = [(i, line) for i, line in enumerate(lines[5:], 6) if line.strip()]
     table = _numbers([r for _, r in rows], 2 + 3 * n_markers, path, rows[0][0] if rows else 6)
     markers = table[:, 2:].reshape(len(rows), n_markers, 3) * LENGTH_UNITS[unit.lower()]
+    markers = as_missing_beyond_reach(np.where(np.isfinite(markers), markers, np.nan), names, str(path))
     first = int(table[0, 0]) if len(rows) and np.isfinite(table[0, 0]) else 1
     return Trial(markers=markers, labels=tuple(names), rate=rate, first_frame=first, source=str(path))
 

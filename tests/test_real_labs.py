@@ -308,22 +308,29 @@ def test_frame_counts_that_disagree_are_a_warning_naming_both(tmp_path):
 
 
 def test_garbage_coordinates_are_warned_per_marker_and_frames(tmp_path, capsys):
-    """A 1e12 mm coordinate in 11 frames of LKNE: the run gives its outputs, and stderr names the marker, the
-    frames and the angles it threw out of range."""
-    c3d = ezc3d.c3d(str(MOTION))
-    labels = c3d["parameters"]["POINT"]["LABELS"]["value"]
-    j = next(i for i, label in enumerate(labels) if label.endswith("LKNE"))
-    points = c3d["data"]["points"]
-    points[0, j, 100:111] = 1e12
-    c3d["data"]["points"] = points
-    path = tmp_path / "garbage.c3d"
-    c3d.write(str(path))
+    """LKNE thrown 1 km off (1e6 mm) in 11 frames: the run gives its outputs, and stderr names the marker, the
+    frames and the angles it threw out of range.  Thrown 1e12 mm off (beyond any lab by far), the samples are read
+    as missing, with a warning naming the marker."""
     first = read_c3d(MOTION).first_frame
-    assert main(["kinematics", str(path), "--filter", "none", "--out", str(tmp_path / "o")]) == 0
-    captured = capsys.readouterr()
-    assert f"LKNE: more than 100 m from the lab origin in frames {first + 100}-{first + 110} (11 frames)" \
-        in captured.err
-    assert "LKneeAngles: X outside -45 to 170°" in captured.err
+    for value, expected in ((1e6, f"LKNE: more than 100 m from the lab origin in frames {first + 100}-{first + 110} "
+                                  f"(11 frames)"),
+                            (1e12, "coordinates beyond 100 km read as missing: LKNE (11 frames)")):
+        c3d = ezc3d.c3d(str(MOTION))
+        labels = c3d["parameters"]["POINT"]["LABELS"]["value"]
+        j = next(i for i, label in enumerate(labels) if label.endswith("LKNE"))
+        points = c3d["data"]["points"]
+        points[0, j, 100:111] = value
+        c3d["data"]["points"] = points
+        path = tmp_path / f"garbage{value:g}.c3d"
+        c3d.write(str(path))
+        assert main(["kinematics", str(path), "--filter", "none", "--out", str(tmp_path / f"o{value:g}")]) == 0
+        captured = capsys.readouterr()
+        assert expected in captured.err
+        if value == 1e6:
+            assert "LKneeAngles: X outside -45 to 170°" in captured.err
+        else:
+            angles = np.genfromtxt(tmp_path / "o1e+12/angles.csv", delimiter=",", names=True)
+            assert np.isnan(angles["LKneeAngles_X"][100:111]).all()
     assert main(["kinematics", str(MOTION), "--filter", "none", "--out", str(tmp_path / "clean")]) == 0
     assert "warning" not in capsys.readouterr().err          # the bundled walk itself is plausible
 

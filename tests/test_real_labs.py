@@ -635,3 +635,14 @@ def test_infinite_and_astronomic_coordinates_read_as_missing_with_a_warning(tmp_
                  "opensim-gait2354", "--out", str(tmp_path / "o")]) == 0
     err = capsys.readouterr().err
     assert "coordinates beyond 100 km read as missing: L.ASIS (1 frames)" in err
+
+
+def test_seeded_fuzz_of_trc_and_subject_files():
+    """A small seeded share of bench/fuzz_text.py: mutated TRC trials and subject files end in exit 0 or one
+    error line."""
+    sys.path.insert(0, str(DATA.parent / "bench"))
+    import fuzz_text
+
+    report = fuzz_text.main(n=12, seed=2025)
+    assert not report["examples"], report["examples"]
+    assert sum(report["outcomes"].values()) == 12

@@ -3,7 +3,7 @@
     python bench/fuzz_text.py [N [SEED]]        # default 200 0
 
 Each mutation of a bundled text file (characters replaced, lines dropped or duplicated, numbers turned into
-NaN, huge values or words, the file truncated) goes in its own process through ``mobilebody info`` (TRC) or
+NaN, huge values or words, the file truncated) goes in its own process through ``mobilebody info`` or ``smooth`` (TRC), or
 ``mobilebody kinematics`` (TRC walk with its static, or a Vicon walk with a mutated ``--subject`` file).
 Outcomes as in ``fuzz_c3d.py``: ``ok``, ``error`` (one line), ``crash``, ``hang``, ``traceback``.
 """
@@ -62,7 +62,7 @@ def main(n: int = 200, seed: int = 0) -> dict:
         folder = Path(folder)
         jobs = []
         for i in range(n):
-            which = int(rng.integers(3))
+            which = int(rng.integers(4))
             if which == 0:
                 text, kind = mutate_text((OPENSIM / "subject01_walk1.trc").read_text(), rng)
                 path = folder / f"t{i:04d}.trc"
@@ -74,6 +74,11 @@ def main(n: int = 200, seed: int = 0) -> dict:
                 path.write_text(text)
                 argv = ["kinematics", str(path), "--static", str(OPENSIM / "subject01_static.trc"), "--markers",
                         "opensim-gait2354", "--out", str(folder / f"o{i:04d}")]
+            elif which == 3:
+                text, kind = mutate_text((OPENSIM / "subject01_walk1.trc").read_text(), rng)
+                path = folder / f"m{i:04d}.trc"
+                path.write_text(text)
+                argv = ["smooth", str(path), "--out", str(folder / f"o{i:04d}")]
             else:
                 source = SUBJECTS[int(rng.integers(len(SUBJECTS)))]
                 text, kind = mutate_text(source.read_text(errors="replace"), rng)

@@ -104,8 +104,7 @@ def _load_ezc3d(path: Path, data: bytes | None = None):
         raise TruncatedFileError(path, "truncated file: it ends before the parameter section")
     check_parameter_section(data, path)
     check_counts(data, path)
-    processor = data[parameter_start + 3]
-    expected_size, expected_frames, frame_bytes, data_start = _expected_size(head, processor)
+    expected_size, expected_frames, frame_bytes, data_start = _expected_size(data)
     if expected_size is not None and size < expected_size:
         whole = max((size - data_start) // frame_bytes, 0) if frame_bytes else 0
         raise TruncatedFileError(path, f"truncated file: the header announces {expected_frames} frames "
@@ -120,30 +119,17 @@ def _load_ezc3d(path: Path, data: bytes | None = None):
             raise C3DFormatError(path, f"corrupt C3D file ({message})") from None
 
 
-def _expected_size(head: bytes, processor: int):
-    """File size the C3D header announces: (bytes, frames, bytes per frame, data offset); Nones if unknowable.
-
-    Header words (16-bit): 2 = points, 3 = analog samples per frame (all channels), 4/5 = first/last frame,
-    7-8 = scale factor (negative: floating-point data), 9 = first block of the data.  Byte order and float
-    format follow the processor type of the parameter section (84 Intel, 85 DEC, 86 MIPS).
-    """
-    order = ">" if processor == 86 else "<"
-    n_points, n_analog, first, last = struct.unpack(order + "4H", head[2:10])
-    data_block = struct.unpack(order + "H", head[16:18])[0]
-    scale_bytes = head[12:16]
-    if processor == 86:
-        negative = bool(scale_bytes[0] & 0x80)
-    elif processor == 85:
-        negative = bool(scale_bytes[1] & 0x80)   # DEC (VAX) floats keep the sign in the second byte
-    else:
-        negative = bool(scale_bytes[3] & 0x80)
-    if data_block < 2 or last < first or last >= 65535:
-        return None, None, None, None            # long trials store the true count elsewhere: trust ezc3d
-    word = 4 if negative else 2
+def _expected_size(data: bytes):
+    """File size the C3D header announces: (bytes, frames, bytes per frame, data offset); Nones if unknowable
+    (no data block, an empty range, or a long trial whose true count the header's 16 bits cannot hold)."""
+    layout = data_layout(data)
+    head = data[:512]
+    order = ">" if layout is not None and layout.processor == 86 else "<"
+    first, last = struct.unpack(order + "2H", head[6:10])
+    if layout is None or last < first or last >= 65535:
+        return None, None, None, None
     frames = last - first + 1
-    frame_bytes = (4 * n_points + n_analog) * word
-    data_start = (data_block - 1) * 512
-    return data_start + frames * frame_bytes, frames, frame_bytes, data_start
+    return layout.data_start + frames * layout.frame_bytes, frames, layout.frame_bytes, layout.data_start
 
 
 def _strings(group: Mapping, name: str) -> list[str]:

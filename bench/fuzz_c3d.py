@@ -126,11 +126,16 @@ def main(n_info: int = 1000, n_kinematics: int = 200, seed: int = 0) -> dict:
                     examples[outcome].append((command, source.name, kind, path.name, text[:160]))
     for command, counter in outcomes.items():
         print(f"{command:10s} " + ", ".join(f"{k} {v}" for k, v in sorted(counter.items())))
+    print_examples(examples)
+    return {"outcomes": outcomes, "examples": dict(examples)}
+
+
+def print_examples(examples: dict) -> None:
+    """The first cases of each bad outcome, one line each."""
     for outcome, cases in examples.items():
         print(f"-- {outcome}")
         for case in cases:
             print("   ", *case)
-    return {"outcomes": outcomes, "examples": dict(examples)}
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from fuzz_c3d import DATA, run  # noqa: E402
+from fuzz_c3d import DATA, print_examples, run  # noqa: E402
 
 OPENSIM = DATA / "opensim-models/Gait2354_Simbody"
 SUBJECTS = [DATA / "pycgm/Test.vsk", DATA / "c3d-org/sample09/42798.mp"]
@@ -94,10 +94,7 @@ def main(n: int = 200, seed: int = 0) -> dict:
                     examples[outcome].append((argv[0], kind, text[:160]))
     for key, count in sorted(outcomes.items()):
         print(*key, count)
-    for outcome, cases in examples.items():
-        print(f"-- {outcome}")
-        for case in cases:
-            print("   ", *case)
+    print_examples(examples)
     return {"outcomes": outcomes, "examples": dict(examples)}
 
 

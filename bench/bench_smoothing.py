@@ -14,7 +14,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
-from filterpy.common import Q_discrete_white_noise  # noqa: E402
+from filterpy.common import Q_continuous_white_noise  # noqa: E402
 from filterpy.kalman import KalmanFilter  # noqa: E402
 
 from mobilebody.preprocess import smooth  # noqa: E402
@@ -51,7 +51,7 @@ def filterpy_loop(x, rate, q, r):
             kf = KalmanFilter(dim_x=3, dim_z=1)
             kf.F = transition_matrix(dt)
             kf.H = np.eye(1, 3)
-            kf.Q = Q_discrete_white_noise(dim=3, dt=dt, var=q[m])
+            kf.Q = Q_continuous_white_noise(dim=3, dt=dt, spectral_density=q[m] / dt)
             kf.R = np.array([[r[m]]])
             kf.x = np.array([[z[first]], [0.0], [0.0]])
             kf.P = _diffuse_prior(np.array([r[m]]), 3, dt)[0]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from filterpy.common import Q_discrete_white_noise
+from filterpy.common import Q_continuous_white_noise
 from filterpy.kalman import KalmanFilter
 
 from mobilebody.preprocess.kalman import process_noise, rts_smooth, transition_matrix
@@ -14,7 +14,7 @@ def _filterpy_smooth(z, dt, q, r, order, x0, P0):
     kf = KalmanFilter(dim_x=order, dim_z=1)
     kf.F = transition_matrix(dt, order)
     kf.H = np.eye(1, order)
-    kf.Q = Q_discrete_white_noise(dim=order, dt=dt, var=q)
+    kf.Q = Q_continuous_white_noise(dim=order, dt=dt, spectral_density=q / dt)
     kf.R = np.array([[r]])
     kf.x = x0.reshape(order, 1).copy()
     kf.P = P0.copy()
@@ -28,7 +28,7 @@ def _filterpy_smooth(z, dt, q, r, order, x0, P0):
 @pytest.mark.parametrize("order", [3, 4])
 def test_matrices_equal_filterpy(order):
     dt = 0.01
-    np.testing.assert_allclose(process_noise(dt, order) * 2.5, Q_discrete_white_noise(order, dt, 2.5),
+    np.testing.assert_allclose(process_noise(dt, order) * 2.5, Q_continuous_white_noise(order, dt, 2.5 / dt),
                                rtol=1e-12, atol=0)
     F = transition_matrix(dt, order)
     np.testing.assert_allclose(F[0, 2], dt ** 2 / 2, rtol=1e-15)

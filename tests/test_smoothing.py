@@ -5,7 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mobilebody.preprocess import DEFAULT_MEASUREMENT_NOISE, butterworth_smooth, central_differences, lowpass, residual_cutoff, smooth
+from mobilebody.preprocess import (
+    DEFAULT_MEASUREMENT_NOISE,
+    butterworth_smooth,
+    central_differences,
+    lowpass,
+    residual_cutoff,
+    smooth,
+)
 from mobilebody.preprocess.kalman import rts_smooth
 from mobilebody.preprocess.smoothing import _diffuse_prior
 from mobilebody.validation import gait_like_signals
@@ -38,7 +45,10 @@ def test_equals_exact_time_varying_smoother(order):
     x[410:413, 2] = np.nan
     x[690:695, 1] = np.nan          # a gap whose transient reaches the end of the trial
     x[5:8, 0] = np.nan              # a gap inside the start transient
-    result = smooth(x, rate, order=order)
+    tuned = smooth(x, rate, order=order)
+    # the model's own covariances: the tuned noise levels given (the default states them calibrated instead)
+    result = smooth(x, rate, order=order, process_noise=tuned.process_noise, measurement_noise=tuned.measurement_noise)
+    np.testing.assert_allclose(result.acceleration, tuned.acceleration, rtol=1e-7, atol=1e-9)
     dt = 1 / rate
     fields = [result.position, result.velocity, result.acceleration] + ([result.jerk] if order == 4 else [])
     stds = [result.position_std, result.velocity_std, result.acceleration_std] + \
@@ -107,9 +117,10 @@ def test_acceleration_no_worse_than_residual_butterworth(noise, gaps):
         assert _rms(kalman.acceleration.reshape(T, -1), a) / signal <= b_acc
         assert _rms(kalman.velocity.reshape(T, -1), v) / speed <= b_vel
     # measured here (acceleration RMS error / signal RMS), no gaps | gaps:
-    #   0.5 mm: estimated 0.196 | 0.207, fixed 0.7 mm 0.173 | 0.180, Butterworth (residual fc) 0.232 | 0.235
-    #   1.0 mm: estimated 0.250 | 0.255, fixed 0.7 mm 0.331 | 0.337, Butterworth (residual fc) 0.346 | 0.348
-    limit = {0.5e-3: 0.22, 1e-3: 0.27}[noise]
+    #   0.5 mm: estimated 0.141 | 0.164, fixed 0.7 mm 0.185 | 0.190, Butterworth (residual fc) 0.232 | 0.235
+    #   1.0 mm: estimated 0.214 | 0.229, fixed 0.7 mm 0.214 | 0.229 (the data's noise floor overrides the
+    #   small σ in the bandwidth choice), Butterworth (residual fc) 0.346 | 0.348
+    limit = {0.5e-3: 0.18, 1e-3: 0.25}[noise]
     assert _rms(estimated.acceleration.reshape(T, -1), a) / signal < limit
 
 
@@ -135,11 +146,12 @@ def test_tuned_process_noise_is_near_the_best_in_hindsight():
 
 
 def test_whittle_choice_agrees_with_exact_innovation_likelihood():
-    """The frequency-domain likelihood picks the λ the exact innovation likelihood picks (within ×3)."""
+    """The frequency-domain likelihood (``bandwidth="likelihood"``) picks the λ the exact innovation likelihood
+    picks (within ×3)."""
     rate, T = 100.0, 1500
     p, _, _ = gait_like(1, T, rate, seed=11)
     z = p[:, 0] + np.random.default_rng(12).normal(scale=7e-4, size=T)
-    tuned = smooth(z, rate, measurement_noise=7e-4)   # fixed σ, so that q alone is compared
+    tuned = smooth(z, rate, measurement_noise=7e-4, bandwidth="likelihood")   # fixed σ: q alone is compared
     candidates = tuned.process_noise[0] * 10.0 ** np.linspace(-2, 2, 33)
     exact = rts_smooth(np.repeat(z[None], candidates.size, 0), 1 / rate, candidates, (7e-4) ** 2, smooth=False)
     best = candidates[np.argmax(exact.loglik)]
@@ -147,14 +159,18 @@ def test_whittle_choice_agrees_with_exact_innovation_likelihood():
 
 
 def test_shapes_and_per_marker_independence():
+    """With given noise levels every marker is smoothed on its own; tuned, a marker's bandwidth is pooled with
+    the trial's (so it can differ from the one it gets alone), and the pool needs no second marker."""
     rate, T = 100.0, 400
     p, _, _ = gait_like(9, T, rate, seed=13)
     x = (p + np.random.default_rng(14).normal(scale=7e-4, size=p.shape)).reshape(T, 3, 3)
     many = smooth(x, rate)
-    one = smooth(x[:, 1], rate)
+    fixed = dict(process_noise=many.process_noise[1], measurement_noise=many.measurement_noise[1])
+    one = smooth(x[:, 1], rate, **fixed)
     assert many.position.shape == (T, 3, 3) and one.position.shape == (T, 3)
-    np.testing.assert_allclose(one.position, many.position[:, 1], rtol=1e-12, atol=1e-15)
-    np.testing.assert_allclose(one.acceleration_std, many.acceleration_std[:, 1], rtol=1e-12)
+    np.testing.assert_allclose(one.position, many.position[:, 1], rtol=1e-9, atol=1e-12)
+    alone = smooth(x[:, 1], rate)
+    assert np.isfinite(alone.acceleration[5:-5]).all() and alone.cutoff.shape == (1,)
     single = smooth(x[:, 1, 0], rate)
     assert single.position.shape == (T,) and single.process_noise.shape == (1,)
     per_coordinate = smooth(x, rate, tune="coordinate")
@@ -199,18 +215,21 @@ def test_central_differences_exact_on_quadratics_and_residual_cutoff():
 
 
 @pytest.mark.parametrize("noise", [0.5e-3, 1e-3])
-def test_reported_uncertainty_is_calibrated_or_conservative(noise):
-    """±2σ bands cover the truth: position σ is calibrated, derivative σ conservative (white-jerk prior)."""
+def test_reported_uncertainty_covers_two_thirds_of_the_errors(noise):
+    """±1σ covers the true error 58-78 % of the time for position, velocity and acceleration (issue 29: 68 %
+    within ±10 points).  Measured: 0.5 mm 68 / 62 / 60 %, 1 mm 68 / 65 / 63 %.  The model's own covariance
+    (white jerk) covers 96 % of the acceleration errors: three times too wide."""
     rate, T = 100.0, 1500
     p, v, a = gait_like(30, T, rate, seed=21)
     x = p + np.random.default_rng(22).normal(scale=noise, size=p.shape)
     result = smooth(x.reshape(T, 10, 3), rate)
+    model = smooth(x.reshape(T, 10, 3), rate, process_noise=result.process_noise,
+                   measurement_noise=result.measurement_noise)
     inner = slice(20, -20)
-    for estimate, sd, truth in [(result.position, result.position_std, p), (result.velocity, result.velocity_std, v),
-                                (result.acceleration, result.acceleration_std, a)]:
-        error = np.abs(estimate.reshape(T, -1) - truth)[inner]
-        sigma = sd.reshape(T, -1)[inner]
-        assert (error < 2 * sigma).mean() > 0.93
-    position_error = np.abs(result.position.reshape(T, -1) - p)[inner]
-    ratio = np.sqrt(np.mean(position_error ** 2)) / result.position_std.reshape(T, -1)[inner].mean()
-    assert 0.8 < ratio < 1.2        # measured 0.94-0.95; velocity 0.71-0.73, acceleration 0.50-0.53
+    coverage = {}
+    for name, truth in (("position", p), ("velocity", v), ("acceleration", a)):
+        error = np.abs(getattr(result, name).reshape(T, -1) - truth)[inner]
+        coverage[name] = (error < getattr(result, name + "_std").reshape(T, -1)[inner]).mean()
+        assert 0.58 <= coverage[name] <= 0.78, coverage
+    error = np.abs(model.acceleration.reshape(T, -1) - a)[inner]
+    assert (error < model.acceleration_std.reshape(T, -1)[inner]).mean() > 0.85

@@ -7,6 +7,7 @@ import json
 import pytest
 
 from mobilebody.cli import main
+from mobilebody.preprocess.smoothing import PREFILTERED_SLOPE
 
 
 @pytest.fixture(scope="module")
@@ -47,8 +48,17 @@ def test_preprocessing_study(report):
         butter = methods["Butterworth (Winter fc) + central differences"]["acceleration"]
         assert methods["Kalman/RTS, σ estimated"]["acceleration"] < butter, case
     for name, trial in study["trial_noise"].items():
-        assert 0.05 < trial["median_sigma_mm"] < 3.0, name       # optical-marker noise levels
+        if trial["noise_slope"] < PREFILTERED_SLOPE:   # the IST walk: stored low-pass filtered (slope -15.6)
+            assert trial["median_sigma_mm"] < 0.05 and name == "ist-gait", (name, trial)
+        else:
+            assert 0.05 < trial["median_sigma_mm"] < 3.0, name       # optical-marker noise levels
     assert (report / "preprocessing_accuracy.png").exists()
+    scores = {(row["signal"], row["method"]): row["acceleration_error"] for row in study["smoother_comparison"]}
+    for signal in {row["signal"] for row in study["smoother_comparison"]} - {"sway with an impact"}:
+        ours = scores[(signal, "MobileBody (acceleration risk, default)")]
+        assert ours <= 1.5 * scores[(signal, "Butterworth, best cut-off (truth-chosen)")], signal
+        assert ours < scores[(signal, "cubic spline, GCV")], signal
+    assert (report / "preprocessing_smoothers_table.png").exists()
 
 
 def test_pig_vs_vicon_study(report):

@@ -1,13 +1,17 @@
 """Batched Kalman filter and Rauch–Tung–Striebel smoother for marker coordinates.
 
 Each coordinate series is an independent linear-Gaussian state-space model with the state
-``x = [p, ṗ, p̈]`` (constant acceleration driven by a piecewise-constant white jerk), or ``[p, ṗ, p̈, p⃛]`` with
-``order=4``, and the measurement ``z = p + v``, ``v ~ N(0, r)``:
+``x = [p, ṗ, p̈]`` (acceleration driven by continuous white jerk), or ``[p, ṗ, p̈, p⃛]`` with ``order=4``
+(continuous white snap), and the measurement ``z = p + v``, ``v ~ N(0, r)``:
 
-    x_k = F x_{k-1} + w_k,   w_k ~ N(0, Q),   Q = q G Gᵀ,   G = [Δt²/2, Δt, 1]   (order 3)
+    x_k = F x_{k-1} + w_k,   w_k ~ N(0, Q),   Q = q Q₁,   Q₁[i, j] = Δt^(a+b) / ((a+b+1) a! b!)
     z_k = H x_k + v_k,       H = [1, 0, 0]
 
-which is filterpy's ``Q_discrete_white_noise(dim, Δt, var=q)`` model.  All series are filtered together: the loops
+with ``a = n-1-i``, ``b = n-1-j``: the exact sampling of the continuous-time process (filterpy's
+``Q_continuous_white_noise(dim, Δt, spectral_density=q / Δt)``), so ``q`` is the variance of the highest state's
+increment per sample.  The sampled continuous process is time-reversible, which makes the smoother's derivatives
+zero-phase; the piecewise-constant noise model (filterpy's ``Q_discrete_white_noise``) is not, and its smoothed
+accelerations lag by half a sample (5° at 2.7 Hz and 100 Hz: 8 % of a gait harmonic's acceleration).  All series are filtered together: the loops
 run over samples only, each step acting on arrays of shape ``(B, n, n)`` for ``B`` series (markers × coordinates,
 or markers × coordinates × candidate noise levels during tuning).  Missing samples (NaN) get no update, so gaps
 are bridged by prediction with growing variance.
@@ -34,11 +38,14 @@ def transition_matrix(dt: float, order: int = 3) -> np.ndarray:
 
 
 def process_noise(dt: float, order: int = 3) -> np.ndarray:
-    """``G Gᵀ`` of the piecewise-constant white noise on the highest state (filterpy's model with ``var = 1``)."""
+    """``Q₁`` of continuous white noise on the highest state, scaled so that its own increment per sample has
+    variance 1 (filterpy's ``Q_continuous_white_noise(order, dt, spectral_density=1 / dt)``)."""
     if order not in (3, 4):
         raise ValueError(f"Expected `order` 3 or 4, got {order}")
-    G = np.array([dt ** (order - 1 - i) / np.prod(np.arange(1, order - i)) for i in range(order)])
-    return np.outer(G, G)
+    power = order - 1 - np.arange(order)                                   # a = n-1-i
+    factorial = np.array([float(np.prod(np.arange(1, k + 1))) for k in power])
+    total = power[:, None] + power[None, :]
+    return dt ** total / ((total + 1) * factorial[:, None] * factorial[None, :])
 
 
 @dataclass(frozen=True)

@@ -1,18 +1,22 @@
 """Self-tuning Kalman/RTS smoothing of marker trajectories with velocities, accelerations and uncertainties.
 
-Model (per coordinate; see :mod:`mobilebody.preprocess.kalman`): state ``[p, ṗ, p̈]`` driven by white jerk
-(``order=4`` adds the jerk state, driven by white snap), measurement ``z = p + v``.  ``q`` is the variance of the
-highest state's increment per sample (filterpy's ``Q_discrete_white_noise(var=q)``) and ``r = σ²`` the
-measurement variance.  The smoother is the Rauch–Tung–Striebel smoother of this model, exactly (it equals
-:func:`~mobilebody.preprocess.kalman.rts_smooth`, which equals filterpy, to 1e-9).
+Model (per coordinate; see :mod:`mobilebody.preprocess.kalman`): state ``[p, ṗ, p̈]`` driven by continuous
+white jerk (``order=4`` adds the jerk state, driven by white snap), measurement ``z = p + v``.  ``q`` is the
+variance of the highest state's increment per sample (filterpy's ``Q_continuous_white_noise`` with spectral
+density ``q / Δt``) and ``r = σ²`` the measurement variance.  The smoother is the Rauch–Tung–Striebel smoother of
+this model, exactly (it equals :func:`~mobilebody.preprocess.kalman.rts_smooth`, which equals filterpy, to 1e-9);
+the continuous model makes its derivatives zero-phase.
 
-Tuning without reference data.  The ratio ``λ = q / r`` sets the bandwidth (the smoother acts like a zero-lag
-low-pass of order ``2n`` with ``ω₀ ≈ (λ / Δt²)^(1/2n)``); it is chosen per marker (the three coordinates share
-it) by maximising the Gaussian likelihood of the data in Whittle's frequency-domain form, which equals the
-innovation likelihood of the filter up to end effects.  By default ``σ`` is estimated too: for a given ``λ`` the
-likelihood is maximised in closed form by ``r = mean(I / (λ A + B))`` (periodogram ``I`` of the differenced data,
-model spectra ``A`` and ``B``), so estimating ``σ`` costs nothing extra; with a fixed ``σ`` (e.g. 0.7 mm,
-typical of optical markers) ``q = λ σ²``.
+Tuning without reference data (issue 29).  The ratio ``λ = q / r`` sets the bandwidth: in steady state the
+smoother is the Wiener filter ``H = 1 / (1 + (ω / ω₀)^(2n))`` with ``ω₀ = (λ / Δt²)^(1/2n)``.  By default
+(``bandwidth="acceleration"``) λ minimises Stein's unbiased estimate of the smoothed acceleration's squared
+error, computed on the Hann-tapered periodogram of the data with the noise level ``r`` taken from the top of the
+band (:func:`_tune_acceleration`), each marker's risk pooled with the trial's; the stated standard deviations are
+the same estimate's, spread in time by the residuals (:func:`_expected_errors`).  On three gait harmonics its
+acceleration error is 6 % against 9 % for the best Butterworth cut-off chosen with the truth, and 21 % for the
+maximum-likelihood bandwidth, which remains as ``bandwidth="likelihood"``: Whittle's frequency-domain likelihood
+with ``r`` in closed form, ``r = mean(I / (λ A + B))``.  With a fixed ``σ`` (e.g. 0.7 mm, typical of optical
+markers) ``q = λ σ²``.
 
 Speed.  The covariance recursion does not depend on the data.  It equals its steady state (a discrete Riccati
 solution) except for a transient after the start of each segment and around each gap; only those transient
@@ -30,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+import scipy.special
 
 from ..errors import MobileBodyError
 from .kalman import process_noise as _unit_process_noise
@@ -38,7 +43,8 @@ from .kalman import transition_matrix
 #: the fewest frames the smoothers tune themselves on (a trial's noise and bandwidth need a few dozen samples)
 MIN_FRAMES = 16
 
-__all__ = ["smooth", "smooth_trial", "describe_gaps", "Smoothed", "GapReport", "DEFAULT_MEASUREMENT_NOISE"]
+__all__ = ["smooth", "smooth_trial", "describe_gaps", "Smoothed", "GapReport", "DEFAULT_MEASUREMENT_NOISE",
+           "PREFILTERED_SLOPE"]
 
 #: Default measurement noise (standard deviation per coordinate) of optical markers, m.
 DEFAULT_MEASUREMENT_NOISE = 0.7e-3
@@ -74,7 +80,12 @@ class Smoothed:
     cutoff : ndarray, shape (M,), Hz
         Equivalent low-pass cut-off ``ω₀ / 2π`` of the chosen bandwidth (for comparison with Butterworth).
     loglik : ndarray, shape (M,)
-        Steady-state innovation log-likelihood at the chosen noise levels.
+        Steady-state innovation log-likelihood at the chosen noise levels (``bandwidth="likelihood"``; else NaN).
+    noise_slope : float
+        Exponent β of the noise spectrum ``∝ ω^β`` over the upper half band, pooled over the markers (0: white;
+        the bundled Vicon and Qualisys walks: -0.8 to -2.4; below ``PREFILTERED_SLOPE`` = -4 the data went
+        through a low-pass already, and the smoother then removes next to nothing).  NaN with
+        ``bandwidth="likelihood"``.
     bridged_gaps, unbridged_gaps : tuple of GapReport
         Interior gaps filled by the smoother, and gaps longer than ``max_gap`` left NaN.
     rate : float, Hz
@@ -92,6 +103,7 @@ class Smoothed:
     measurement_noise: np.ndarray
     cutoff: np.ndarray
     loglik: np.ndarray
+    noise_slope: float
     bridged_gaps: tuple[GapReport, ...]
     unbridged_gaps: tuple[GapReport, ...]
     rate: float
@@ -248,24 +260,26 @@ def _lambda_grid(dt: float, order: int, rate: float, per_decade: int = 8) -> np.
 def _model_spectra(F: np.ndarray, GG: np.ndarray, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Spectral densities of the n-th difference of the signal (per unit q) and of the noise (per unit r).
 
-    ``Δⁿ p = M(z⁻¹) ε`` with ``M(z⁻¹) = (1 - z⁻¹)ⁿ H (I - F z⁻¹)⁻¹ G`` (a moving average, since
-    ``det(I - F z⁻¹) = (1 - z⁻¹)ⁿ``), so ``S_Δⁿz(ω) = q |M(e^{iω})|² + r |1 - e^{-iω}|^{2n}``.
+    ``p = H (I - F z⁻¹)⁻¹ z⁻¹ w`` with ``w ~ N(0, q Q₁)``, and ``det(I - F z⁻¹) = (1 - z⁻¹)ⁿ``, so
+    ``S_Δⁿz(ω) = q |1 - e^{-iω}|^{2n} H M Q₁ Mᴴ Hᵀ + r |1 - e^{-iω}|^{2n}``, ``M = (I - F e^{-iω})⁻¹``.
     """
     n = F.shape[0]
-    G = np.sqrt(np.diag(GG))                      # GG = G Gᵀ with G ≥ 0
     shift = np.exp(-1j * omega)
-    system = np.eye(n)[None] - F[None] * shift[:, None, None]
-    u = np.linalg.solve(system, np.broadcast_to(G.astype(complex), (omega.size, n))[..., None])[..., 0]
-    signal = np.abs((1 - shift) ** n * u[:, 0]) ** 2
+    row = np.linalg.inv(np.eye(n)[None] - F[None] * shift[:, None, None])[:, 0, :]      # H M, (J, n)
+    signal = np.abs(1 - shift) ** (2 * n) * np.einsum("ji,ik,jk->j", row, GG, row.conj()).real
     noise = (2.0 - 2.0 * np.cos(omega)) ** n
     return signal, noise
 
 
-def _periodogram(z: np.ndarray, valid: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray, int]:
-    """Periodogram of the ``order``-th difference of each series, summed over each marker's coordinates.
+def _periodogram(z: np.ndarray, valid: np.ndarray, difference: int, taper: bool = False
+                 ) -> tuple[np.ndarray, np.ndarray, int]:
+    """Periodogram of the ``difference``-th difference of each series, summed over each marker's coordinates.
 
     Gaps are filled linearly and the ends held constant, so the filled samples add (almost) nothing to the
-    differenced signal.  Returns (omega (J,), summed periodogram (G, J), coordinates per marker).
+    differenced signal.  With ``taper`` the differenced series is Hann-windowed: the rectangular window's side
+    lobes (power falling as 1/Δω²) carry the rising noise spectrum of a differenced series into the low
+    frequencies and the gait harmonics into the transition band, by 10× and more at 4-9 Hz.  Returns
+    (omega (J,), summed periodogram (G, J), coordinates per marker).
     """
     G, C, T = z.shape
     filled = np.where(valid[:, None, :], z, 0.0)
@@ -274,12 +288,59 @@ def _periodogram(z: np.ndarray, valid: np.ndarray, order: int) -> tuple[np.ndarr
         ok = valid[g]
         for c in range(C):
             filled[g, c] = np.interp(t, t[ok], z[g, c, ok]) if ok.any() else 0.0
-    y = np.diff(filled, n=order, axis=-1)
+    y = np.diff(filled, n=difference, axis=-1)
     N = y.shape[-1]
+    power = N
+    if taper:
+        window = np.hanning(N + 2)[1:-1]
+        y = (y - y.mean(axis=-1, keepdims=True)) * window
+        power = float((window ** 2).sum())
     Y = np.fft.rfft(y, axis=-1)[..., 1:(N - 1) // 2 + 1]
     omega = 2 * np.pi * np.arange(1, Y.shape[-1] + 1) / N
-    spectrum = (np.abs(Y) ** 2 / N).sum(axis=1)
+    spectrum = (np.abs(Y) ** 2 / power).sum(axis=1)
     return omega, spectrum, C
+
+
+#: steepest fall of the noise spectrum (power per frequency doubling, as an exponent of ω) that is extrapolated
+#: below the band it is measured in; steeper falls are a low-pass the data already went through, not noise
+_NOISE_SLOPE_LIMIT = -2.0
+#: a noise spectrum falling faster than ω^-4 over the upper half band is a low-pass filter's, not noise
+PREFILTERED_SLOPE = -4.0
+
+
+@dataclass(frozen=True)
+class _PositionSpectrum:
+    """Hann-tapered periodogram of each marker's positions, from its second differences divided by their gain
+    ``(2 - 2 cos ω)²``, summed over its C coordinates: ``P`` (G, J) at ``omega`` (J,), rad/sample; and the
+    shape ``noise_shape`` (J,) of the noise spectrum, 1 at the Nyquist frequency.
+
+    Optical markers' noise is not white: the camera systems' reconstruction passes less of it at the top of the
+    band (on the bundled Vicon and Qualisys walks it falls as ω^-1 to ω^-2 over the upper half band).  Taken as
+    white at its level at the top, it would be underestimated in the cut-off band and passed as signal
+    (53 Hz cut-offs at 240 Hz).  So its shape is a power law ``(ω / π)^β`` fitted, pooled over the trial's
+    markers, on the upper half band and extrapolated down (``_NOISE_SLOPE_LIMIT`` ≤ β ≤ 0).
+    """
+
+    omega: np.ndarray
+    P: np.ndarray
+    C: int
+    noise_shape: np.ndarray
+    noise_slope: float      # the fitted β before the limits (NaN when there is too little to fit)
+
+    @classmethod
+    def of(cls, z: np.ndarray, valid: np.ndarray) -> _PositionSpectrum:
+        omega, spectrum, C = _periodogram(z, valid, 2, taper=True)
+        P = spectrum / (2.0 - 2.0 * np.cos(omega)) ** 2
+        upper = omega > 0.5 * np.pi
+        level = np.median(P[:, upper], axis=1)
+        live = level > 0
+        fitted = np.nan
+        if live.any() and upper.sum() >= 8:
+            pooled = np.median(P[live][:, upper] / level[live, None], axis=0)
+            x, y = np.log(omega[upper] / np.pi), np.log(np.maximum(pooled, np.finfo(float).tiny))
+            fitted = float(np.polyfit(x, y, 1)[0])
+        slope = float(np.clip(fitted, _NOISE_SLOPE_LIMIT, 0.0)) if np.isfinite(fitted) else 0.0
+        return cls(omega, P, C, (omega / np.pi) ** slope, fitted)
 
 
 def _tune(z: np.ndarray, valid: np.ndarray, dt: float, rate: float, order: int, F: np.ndarray, GG: np.ndarray,
@@ -317,10 +378,15 @@ def _tune(z: np.ndarray, valid: np.ndarray, dt: float, rate: float, order: int, 
         r_grid = np.broadcast_to((sigma ** 2)[None, :], weighted.shape)
         ll = -C * log_shape - C * J * np.log(r_grid) - weighted / r_grid
     best = np.argmax(ll, axis=0)
-    lam = grid[best]
-    r = r_grid[best, np.arange(G)]
-    if sigma is None:
-        # noise-free data would give r -> 0 and a singular filter: floor σ at 1e-7 of the marker's range
+    lam, r = _guarded(grid[best], r_grid[best, np.arange(G)], z, valid, usable, sigma is None, order, dt)
+    return lam, r, np.where(usable, ll[best, np.arange(G)], np.nan)
+
+
+def _guarded(lam: np.ndarray, r: np.ndarray, z: np.ndarray, valid: np.ndarray, usable: np.ndarray,
+             estimated: bool, order: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """λ and r made safe: an estimated σ floored at 1e-7 of the marker's range (noise-free data would give
+    r -> 0 and a singular filter), and markers with too few samples given the median of the others."""
+    if estimated:
         span = np.where(valid.any(axis=1), (np.where(valid[:, None, :], z, -np.inf).max(axis=(1, 2))
                                             - np.where(valid[:, None, :], z, np.inf).min(axis=(1, 2))), 1.0)
         span = np.where(np.isfinite(span) & (span > 0), span, 1.0)
@@ -328,9 +394,55 @@ def _tune(z: np.ndarray, valid: np.ndarray, dt: float, rate: float, order: int, 
     if (~usable).any():
         fallback = np.median(lam[usable]) if usable.any() else (2 * np.pi * 6.0) ** (2 * order) * dt ** 2
         lam = np.where(usable, lam, fallback)
-        if sigma is None:
+        if estimated:
             r = np.where(usable, r, np.median(r[usable]) if usable.any() else DEFAULT_MEASUREMENT_NOISE ** 2)
-    return lam, r, np.where(usable, ll[best, np.arange(G)], np.nan)
+    return lam, r
+
+
+def _noise_floor(spectrum: _PositionSpectrum) -> np.ndarray:
+    """Noise level ``r`` per coordinate at the Nyquist frequency (the noise spectrum is ``r × noise_shape``),
+    from the top 40 % of the band (above 0.3 × the sampling rate), where marker data hold only noise but for
+    impacts: the median of the periodogram over the shape, which is r times a Gamma(C) variable, over that
+    Gamma's median (robust to the broadband bursts of heel strikes)."""
+    top = spectrum.omega > 0.6 * np.pi
+    flat = spectrum.P[:, top] / spectrum.noise_shape[top]
+    return np.median(flat, axis=1) / scipy.special.gammaincinv(spectrum.C, 0.5)
+
+
+def _tune_acceleration(z: np.ndarray, valid: np.ndarray, spectrum: _PositionSpectrum, dt: float, rate: float,
+                       order: int, F: np.ndarray, GG: np.ndarray,
+                       sigma: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """λ of each marker that minimises an unbiased estimate of the smoothed acceleration's squared error.
+
+    In steady state the smoother is the Wiener filter ``H(ω) = λA / (λA + B)`` of its model (``A``, ``B`` of
+    :func:`_model_spectra`), and the acceleration is ``(2 sin(ω/2) / Δt)²`` times the position.  With the
+    Hann-tapered periodogram ``P`` of the data (second differences, divided by their gain; summed over the C
+    coordinates) and ``E[P] = |X|² + C r``, the expected error ``Σ w [(1 - H)² |X|² + H² C r]`` is estimated,
+    up to a constant, by ``Σ w [(H² - 2H) P + 2H C r]``, ``w = (2 sin(ω/2))⁴`` (Stein's unbiased risk estimate
+    aimed at the second derivative).  The likelihood's bandwidth, by contrast, passes too much noise on the
+    line spectra of walking (21 % against 9 % acceleration error on three gait harmonics).
+
+    One marker's estimate is noisy (its minimum scatters upwards), so each marker minimises its own risk
+    excess plus that of the trial's average marker: markers with little acceleration take the trial's pooled
+    bandwidth, and a marker whose own evidence is strong (a foot marker's impacts) overrides it.
+    """
+    omega, P, C = spectrum.omega, spectrum.P, spectrum.C
+    floor = _noise_floor(spectrum)
+    # a given σ below the data's own noise floor would pass that noise as signal: the risk uses the larger
+    r = floor if sigma is None else np.maximum(sigma ** 2, floor)
+    A, B = _model_spectra(F, GG, omega)
+    grid = _lambda_grid(dt, order, rate, per_decade=16)
+    H = grid[:, None] * A[None, :] / (grid[:, None] * A[None, :] + B[None, :])                 # (L, J)
+    w = (2.0 * np.sin(omega / 2)) ** 4
+    usable = valid.sum(axis=1) > 4 * order
+    g = spectrum.noise_shape
+    risk = (w * (H * H - 2 * H)) @ P.T + (2 * H * w * g).sum(axis=1)[:, None] * (C * r)[None, :]  # (L, G)
+    excess = risk - risk.min(axis=0)
+    pooled = risk[:, usable].sum(axis=1) if usable.any() else risk.sum(axis=1)
+    lam = grid[np.argmin(excess + (pooled - pooled.min())[:, None] / max(int(usable.sum()), 1), axis=0)]
+    # the filter's white measurement noise is the noise's level at the cut-off, where it trades noise for signal
+    at_cutoff = np.interp(np.minimum((lam / dt ** 2) ** (1.0 / (2 * order)) * dt, np.pi), omega, g)
+    return _guarded(lam, r * at_cutoff if sigma is None else sigma ** 2, z, valid, usable, sigma is None, order, dt)
 
 
 # ------------------------------------------------------------------------------------------------ smoothing
@@ -523,8 +635,8 @@ def _data_passes(z: np.ndarray, measured: np.ndarray, layout: _Layout, gain: np.
     return xs
 
 
-def _check_options(x: np.ndarray, rate: float, order: int, tune: str) -> None:
-    """Raise ValueError for too short ``x`` or a non-positive ``rate``, ``order`` or ``tune`` out of range."""
+def _check_options(x: np.ndarray, rate: float, order: int, tune: str, bandwidth: str) -> None:
+    """Raise ValueError for too short ``x``, a non-positive ``rate``, or an option out of range."""
     if x.ndim == 0 or x.shape[0] < 2:
         raise ValueError(f"Expected `x` with at least 2 samples along axis 0, got shape {x.shape}")
     if not rate > 0:
@@ -533,6 +645,8 @@ def _check_options(x: np.ndarray, rate: float, order: int, tune: str) -> None:
         raise ValueError(f"Expected `order` 3 or 4, got {order}")
     if tune not in ("marker", "coordinate"):
         raise ValueError(f"Expected `tune` 'marker' or 'coordinate', got {tune!r}")
+    if bandwidth not in ("acceleration", "likelihood"):
+        raise ValueError(f"Expected `bandwidth` 'acceleration' or 'likelihood', got {bandwidth!r}")
 
 
 def _series(x: np.ndarray, tune: str) -> np.ndarray:
@@ -556,23 +670,31 @@ def _measurement_sigma(measurement_noise: float | str, G: int) -> np.ndarray | N
 
 
 def _noise_levels(process_noise: float | str | np.ndarray, sigma: np.ndarray | None, z: np.ndarray,
-                  valid: np.ndarray, dt: float, rate: float, order: int, F: np.ndarray,
-                  GG: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``q``, ``r`` and the log-likelihood (NaN when nothing is tuned) of each marker: whatever is not given is
-    tuned by :func:`_tune`."""
+                  valid: np.ndarray, spectrum: _PositionSpectrum, dt: float, rate: float, order: int,
+                  F: np.ndarray, GG: np.ndarray, bandwidth: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``q``, ``r`` and the log-likelihood (NaN when not tuned by likelihood) of each marker: whatever is not
+    given is tuned, by :func:`_tune_acceleration` or, with ``bandwidth="likelihood"``, by :func:`_tune`."""
     G = z.shape[0]
+    nan = np.full(G, np.nan)
     if isinstance(process_noise, str):
         if process_noise != "auto":
             raise ValueError(f"Expected `process_noise` a number or 'auto', got {process_noise!r}")
-        lam, r, loglik = _tune(z, valid, dt, rate, order, F, GG, sigma)
-        return lam * r, r, loglik
+        if bandwidth == "likelihood":
+            lam, r, loglik = _tune(z, valid, dt, rate, order, F, GG, sigma)
+            return lam * r, r, loglik
+        lam, r = _tune_acceleration(z, valid, spectrum, dt, rate, order, F, GG, sigma)
+        return lam * r, r, nan
     q = np.broadcast_to(np.asarray(process_noise, float), (G,)).copy()
     if not (q > 0).all():
         raise ValueError(f"Expected a positive `process_noise`, got {process_noise}")
-    if sigma is None:   # q given, r estimated
+    if sigma is None and bandwidth == "likelihood":   # q given, r estimated
         _, r, loglik = _tune(z, valid, dt, rate, order, F, GG, None, q_fixed=q)
         return q, r, loglik
-    return q, sigma ** 2, np.full(G, np.nan)
+    if sigma is None:
+        usable = valid.sum(axis=1) > 4 * order
+        _, r = _guarded(q, _noise_floor(spectrum), z, valid, usable, True, order, dt)
+        return q, r, nan
+    return q, sigma ** 2, nan
 
 
 def _smoothed_states(z: np.ndarray, valid: np.ndarray, layout: _Layout, q: np.ndarray, r: np.ndarray,
@@ -588,19 +710,74 @@ def _smoothed_states(z: np.ndarray, valid: np.ndarray, layout: _Layout, q: np.nd
     return _data_passes(z, measured, layout, gain, gains_s, F), smoothed_cov
 
 
+def _expected_errors(spectrum: _PositionSpectrum, q: np.ndarray, r: np.ndarray, F: np.ndarray, GG: np.ndarray,
+                     dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Mean squared error of each smoothed state per coordinate, estimated from the data's spectrum: the noise
+    passed and the signal removed, each (G, n).
+
+    The smoother's own covariance is that of its model (white jerk at the tuned ``q``), whose derivatives are
+    far rougher than a walk's harmonics: it overstates the acceleration error about threefold.  The error of
+    the Wiener filter ``H`` is estimated instead: the noise passed, ``Σ w H² C r``, plus the signal removed,
+    ``(Σ w (1 - H)² (P - C r))⁺`` over the band up to twice the cut-off (beyond it the signal is buried in the
+    noise), with ``w = (2 sin(ω/2) / Δt)^(2d)`` for the d-th derivative.
+    """
+    omega, P, C = spectrum.omega, spectrum.P, spectrum.C
+    A, B = _model_spectra(F, GG, omega)
+    lam = (q / r)[:, None]
+    H = lam * A[None, :] / (lam * A[None, :] + B[None, :])                                 # (G, J)
+    cutoff = (q / r / dt ** 2) ** (1.0 / (2 * F.shape[0])) * dt                             # ω₀, rad/sample
+    band = omega[None, :] <= 2 * cutoff[:, None]
+    N = 2 * omega.size + 1
+    derivative = (2.0 * np.sin(omega / 2) / dt) ** 2
+    weights = derivative[None, :] ** np.arange(F.shape[0])[:, None]                       # (n, J)
+    # the noise's level r × shape, with r at the Nyquist frequency: the filter's r is its level at the cut-off
+    g = spectrum.noise_shape
+    level = r / np.interp(np.minimum(cutoff, np.pi), omega, g)
+    noise = (H * H * (C * level[:, None] * g[None, :])) @ weights.T
+    removed = np.maximum((np.where(band, (1 - H) ** 2 * (P - C * level[:, None] * g[None, :]), 0.0))
+                         @ weights.T, 0.0)
+    return 2.0 / (N * C) * noise, 2.0 / (N * C) * removed
+
+
+def _residual_profile(z: np.ndarray, states: np.ndarray, measured: np.ndarray, rate: float) -> np.ndarray:
+    """Where in time the smoother removes signal, (T, G), mean 1 over each marker's measured samples: the
+    residual ``z - p̂`` summed over the coordinates, averaged over 50 ms.  Its time average is noise and
+    removed signal, and the removed signal concentrates where the bandwidth falls short (heel strikes)."""
+    residual = np.where(measured.T[:, :, None], z.transpose(2, 0, 1) - states[:, :, 0, :], 0.0)     # (T, G, C)
+    power = (residual ** 2).sum(axis=-1)
+    width = max(3, int(round(0.05 * rate)) | 1)
+    kernel = np.ones(width) / width
+    local = np.apply_along_axis(np.convolve, 0, power, kernel, mode="same")
+    count = np.apply_along_axis(np.convolve, 0, measured.T.astype(float), kernel, mode="same")
+    local = np.where(count > 0, local / np.maximum(count, 1e-12), 0.0)
+    mean = np.where(measured.T, local, 0.0).sum(axis=0) / np.maximum(measured.sum(axis=1), 1)
+    return local / np.where(mean > 0, mean, 1.0)
+
+
+def _calibrated_variances(smoothed_cov: np.ndarray, noise: np.ndarray, removed: np.ndarray,
+                          profile: np.ndarray) -> np.ndarray:
+    """Variances (T, G, n) whose time average is the expected squared error: the noise part follows the
+    smoother's own covariance in time (its rise at the ends and across gaps), the removed signal follows the
+    residuals' ``profile``."""
+    variance = np.diagonal(smoothed_cov, axis1=2, axis2=3)                                 # (T, G, n)
+    steady = np.maximum(np.median(variance, axis=0), np.finfo(float).tiny)                # (G, n)
+    return variance * (noise / steady)[None] + profile[:, :, None] * removed[None]
+
+
 def _field(values: np.ndarray, i: int, C: int, shape: tuple[int, ...]) -> np.ndarray:
     """State ``i`` of (T, G, n, C or 1) ``values`` in the input's ``shape``."""
     T, G = values.shape[:2]
     return np.broadcast_to(values[:, :, i, :], (T, G, C)).reshape(shape).copy()
 
 
-def _assemble(states: np.ndarray, smoothed_cov: np.ndarray, layout: _Layout, shape: tuple[int, ...], q: np.ndarray,
-              r: np.ndarray, loglik: np.ndarray, rate: float, order: int) -> Smoothed:
-    """The :class:`Smoothed` result in the input's ``shape``, NaN outside the segments (no extrapolation)."""
+def _assemble(states: np.ndarray, variance: np.ndarray, layout: _Layout, shape: tuple[int, ...], q: np.ndarray,
+              r: np.ndarray, loglik: np.ndarray, noise_slope: float, rate: float, order: int) -> Smoothed:
+    """The :class:`Smoothed` result in the input's ``shape``, NaN outside the segments (no extrapolation);
+    ``variance`` (T, G, n) of the states."""
     C = states.shape[-1]
     outside = ~layout.in_segment.T                                    # (T, G)
     states[outside] = np.nan
-    std = np.sqrt(np.maximum(np.diagonal(smoothed_cov, axis1=2, axis2=3), 0.0))   # (T, G, n)
+    std = np.sqrt(np.maximum(variance, 0.0))                          # (T, G, n)
     std[outside] = np.nan
     dt = 1.0 / rate
     cutoff = (q / r / dt ** 2) ** (1.0 / (2 * order)) / (2 * np.pi)
@@ -611,12 +788,13 @@ def _assemble(states: np.ndarray, smoothed_cov: np.ndarray, layout: _Layout, sha
                     jerk=_field(states, 3, C, shape) if order == 4 else None,
                     jerk_std=_field(std, 3, C, shape) if order == 4 else None,
                     process_noise=q, measurement_noise=np.sqrt(r), cutoff=cutoff, loglik=loglik,
+                    noise_slope=noise_slope,
                     bridged_gaps=layout.bridged, unbridged_gaps=layout.unbridged, rate=float(rate))
 
 
 def smooth(x, rate: float, *, measurement_noise: float | str = "estimate",
            process_noise: float | str | np.ndarray = "auto", max_gap: float = 0.2, order: int = 3,
-           tune: str = "marker") -> Smoothed:
+           tune: str = "marker", bandwidth: str = "acceleration") -> Smoothed:
     """Kalman/RTS smoothing with derivatives and uncertainties (see the module docstring).
 
     Parameters
@@ -625,13 +803,13 @@ def smooth(x, rate: float, *, measurement_noise: float | str = "estimate",
         Samples along axis 0 (m for marker data); NaN where missing.
     rate : float, Hz
     measurement_noise : "estimate" or float
-        ``"estimate"`` (default): maximum likelihood, jointly with the process noise; or the standard deviation
-        ``σ`` of the measurement noise (m), e.g. ``DEFAULT_MEASUREMENT_NOISE`` (0.7 mm, typical of optical
-        markers).  Estimation is the default because a fixed σ that is too small under-smooths: on gait-like
-        test signals with 1 mm noise a fixed 0.7 mm gives 33 % acceleration error, estimation 25 %; with
-        0.5 mm noise the fixed value is slightly better (17 % against 20 %).
+        ``"estimate"`` (default): from the top of the band (or, with ``bandwidth="likelihood"``, by maximum
+        likelihood jointly with the process noise); or the standard deviation ``σ`` of the measurement noise
+        (m), e.g. ``DEFAULT_MEASUREMENT_NOISE`` (0.7 mm, typical of optical markers).  A given ``σ`` below the
+        data's own noise floor does not lower the bandwidth choice's noise level.
     process_noise : "auto", float or array of shape (M,)
-        ``q`` per marker; ``"auto"`` chooses it by maximum innovation likelihood.
+        ``q`` per marker; ``"auto"`` chooses it (see ``bandwidth``).  Given noise levels give the model's own
+        covariances as the standard deviations; tuned ones give calibrated ones.
     max_gap : float, s
         Longest gap bridged; longer gaps stay NaN and split the trajectory.
     order : {3, 4}
@@ -639,9 +817,12 @@ def smooth(x, rate: float, *, measurement_noise: float | str = "estimate",
     tune : {"marker", "coordinate"}
         Share the noise levels between the three coordinates of a marker (when the last axis has size 3), or
         tune every coordinate on its own.
+    bandwidth : {"acceleration", "likelihood"}
+        Tuning criterion: least estimated acceleration error (default), or maximum likelihood of the white-jerk
+        model.
     """
     x = np.asarray(x, dtype=float)
-    _check_options(x, rate, order, tune)
+    _check_options(x, rate, order, tune, bandwidth)
     z = _series(x, tune)                                              # (G, C, T)
     valid = np.isfinite(z).all(axis=1)                                # (G, T)
     dt = 1.0 / rate
@@ -649,9 +830,16 @@ def smooth(x, rate: float, *, measurement_noise: float | str = "estimate",
     GG = _unit_process_noise(dt, order)
     layout = _layout(valid, int(np.floor(max_gap * rate + 1e-9)))
     sigma = _measurement_sigma(measurement_noise, z.shape[0])
-    q, r, loglik = _noise_levels(process_noise, sigma, z, valid, dt, rate, order, F, GG)
+    spectrum = _PositionSpectrum.of(z, valid) if bandwidth == "acceleration" else None
+    q, r, loglik = _noise_levels(process_noise, sigma, z, valid, spectrum, dt, rate, order, F, GG, bandwidth)
     states, smoothed_cov = _smoothed_states(z, valid, layout, q, r, F, GG, dt)     # (T, G, n, C), (T, G, n, n)
-    return _assemble(states, smoothed_cov, layout, x.shape, q, r, loglik, rate, order)
+    variance = np.diagonal(smoothed_cov, axis1=2, axis2=3)
+    if bandwidth == "acceleration" and isinstance(process_noise, str):
+        noise, removed = _expected_errors(spectrum, q, r, F, GG, dt)
+        profile = _residual_profile(z, states, valid & layout.in_segment, rate)
+        variance = _calibrated_variances(smoothed_cov, noise, removed, profile)
+    slope = spectrum.noise_slope if spectrum is not None else np.nan
+    return _assemble(states, variance, layout, x.shape, q, r, loglik, slope, rate, order)
 
 
 def smooth_trial(trial, **options) -> Smoothed:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..preprocess import describe_gaps
+from ..preprocess.smoothing import PREFILTERED_SLOPE
 
 __all__ = ["kinematics_lines", "mri_fusion_lines"]
 
@@ -50,6 +51,9 @@ def smoothing_lines(trial, result, max_gap: float) -> list[str]:
     if present.any():
         lines.append(f"measurement noise {np.median(result.measurement_noise[present]) * 1e3:.2f} mm (median), "
                      f"equivalent cut-off {np.median(result.cutoff[present]):.1f} Hz (median)")
+    if result.noise_slope < PREFILTERED_SLOPE:
+        lines.append(f"the noise spectrum falls as f^{result.noise_slope:.0f} at the top of the band: the file's "
+                     f"markers are low-pass filtered already, and next to nothing is removed")
     lines.append(f"gaps bridged: {len(result.bridged_gaps)}")
     edges = [g for g in result.unbridged_gaps if present[g.marker] and (g.first == 0 or
                                                                           g.first + g.length >= trial.n_frames)]

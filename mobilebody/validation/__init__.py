@@ -156,6 +156,29 @@ def gait_like_signals(n_series: int, T: int, rate: float, seed: int):
     return p, v, a
 
 
+def _smoother_comparison(result: StudyResult, progress: Callable[[str], None]) -> None:
+    """Issue 29's comparison on a small seeded set (the full table is ``bench/bench_smoothing_accuracy.py``):
+    seeds 100-101, one lab subject, scored on three markers spread over each set (the GCV spline fits one
+    series at a time)."""
+    # deferred: report.summary loads matplotlib
+    from ..report.summary import table_figure
+    # deferred: the synthetic lab is loaded only by the studies that generate subjects
+    from .smoothing_accuracy import compare
+
+    progress("smoothers on known accelerations")
+    scores = compare(range(100, 102), lab_subjects=1, scored_markers=3)
+    result.metrics["smoother_comparison"] = [
+        {"signal": s.signal, "method": s.method, "acceleration_error": round(s.error, 4),
+         "coverage": None if np.isnan(s.coverage) else round(s.coverage, 3)} for s in scores]
+    rows = [[s.signal, s.method, f"{100 * s.error:.1f}", "" if np.isnan(s.coverage) else f"{100 * s.coverage:.0f}"]
+            for s in scores]
+    result.figures["preprocessing_smoothers_table"] = table_figure(
+        "Smoothers on known accelerations (issue 29)", ["signal", "method", "acc. error %", "±1σ covers %"], rows,
+        ["Acceleration RMS error relative to the true acceleration's RMS; seeds 100-101, one lab subject, three "
+         "markers per set scored. The truth-chosen Butterworth cut-off is the best a fixed low-pass can do."],
+        widths=[0.3, 0.42, 0.12, 0.12])
+
+
 def preprocessing(data: Path, progress: Callable[[str], None]) -> StudyResult:
     """Kalman/RTS smoothing against Butterworth + central differences on known truth, and noise levels of
     the bundled raw trials."""
@@ -207,6 +230,7 @@ def preprocessing(data: Path, progress: Callable[[str], None]) -> StudyResult:
                  fontsize=9)
     ax.legend(fontsize=7)
     result.figures["preprocessing_accuracy"] = fig
+    _smoother_comparison(result, progress)
 
     noise_rows = []
     for name in ("c3dorg-09-raw", "c3dorg-03-raw", "qualisys-walk", "ist-gait", "opensim-walk", "btk-c-walk"):
@@ -221,6 +245,7 @@ def preprocessing(data: Path, progress: Callable[[str], None]) -> StudyResult:
         result.metrics.setdefault("trial_noise", {})[name] = {"median_sigma_mm": round(sigma, 3),
                                                               "median_cutoff_hz": round(cutoff, 2),
                                                               "markers": int(present.sum()),
+                                                              "noise_slope": round(float(res.noise_slope), 2),
                                                               "bridged_gaps": len(res.bridged_gaps)}
         noise_rows.append([name, f"{trial.rate:g}", str(int(present.sum())), f"{sigma:.3f}", f"{cutoff:.1f}",
                            str(len(res.bridged_gaps))])

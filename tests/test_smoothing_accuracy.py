@@ -1,0 +1,93 @@
+"""Issue 29: the default smoother's accelerations against the best fixed low-pass (chosen with the truth), a GCV
+spline and the likelihood bandwidth, on seeds used for no choice (the tuning rule was chosen on harmonic seeds
+0-9 and lab subjects 0-4; the bench reports 100-109)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mobilebody.preprocess import smooth
+from mobilebody.validation.smoothing_accuracy import (
+    Signals,
+    acceleration_error,
+    best_butterworth,
+    harmonic_signals,
+    lab_markers,
+    spline_acceleration,
+)
+
+
+def _subset(signals: Signals, markers: slice) -> Signals:
+    return Signals(signals.name, signals.x[:, markers], signals.position[:, markers],
+                   signals.acceleration[:, markers], signals.scored[:, markers], signals.rate)
+
+
+def _coverage(result, signals: Signals) -> float:
+    inner = slice(20, -20)
+    error = np.abs(result.acceleration - signals.acceleration)[inner]
+    return float(np.mean((error < result.acceleration_std[inner])[signals.scored[inner]]))
+
+
+@pytest.fixture(scope="module")
+def cases():
+    return {"harmonics": harmonic_signals(200), "lab 0.5 mm": lab_markers(200, noise=0.5e-3),
+            "lab 1 mm": lab_markers(201, noise=1e-3)}
+
+
+@pytest.mark.parametrize("name", ["harmonics", "lab 0.5 mm", "lab 1 mm"])
+def test_acceleration_near_the_best_fixed_lowpass(cases, name):
+    """Within 1.5 × the truth-chosen Butterworth cut-off, and better than the likelihood bandwidth.
+    Measured (seeds 200/201): harmonics 5.6 % against 8.8 % (likelihood 20.4 %); lab 0.5 mm 17.6 against
+    17.8 % (19.0); lab 1 mm 14.8 against 15.3 % (16.6)."""
+    signals = cases[name]
+    ours = acceleration_error(smooth(signals.x, signals.rate).acceleration, signals)
+    butterworth, _ = best_butterworth(signals)
+    likelihood = acceleration_error(smooth(signals.x, signals.rate, bandwidth="likelihood").acceleration, signals)
+    assert ours <= 1.5 * butterworth, (ours, butterworth)
+    assert ours < likelihood, (ours, likelihood)
+
+
+def test_acceleration_better_than_a_gcv_spline(cases):
+    """On four markers of each case (a GCV spline takes half a second per series): the default smoother against
+    SciPy's cubic smoothing spline tuned by generalised cross-validation, both on the same series."""
+    for name, signals in cases.items():
+        part = _subset(signals, slice(0, 4))
+        ours = acceleration_error(smooth(part.x, part.rate).acceleration, part)
+        spline = acceleration_error(spline_acceleration(part.x, part.rate), part)
+        assert ours < spline, (name, ours, spline)
+
+
+@pytest.mark.parametrize("name", ["harmonics", "lab 1 mm"])
+def test_stated_acceleration_sd_covers_two_thirds(cases, name):
+    """±1σ of the stated acceleration covers 58-78 % of the true errors (the model's own σ covered 96 %)."""
+    signals = cases[name]
+    coverage = _coverage(smooth(signals.x, signals.rate), signals)
+    assert 0.58 <= coverage <= 0.78, coverage
+
+
+def test_smoothed_derivatives_are_zero_phase():
+    """A sinusoid's smoothed acceleration is in phase with the true one (the sampled continuous white-jerk
+    model is time-reversible; the piecewise-constant one lags by half a sample, a 0.085 rad phase error at
+    2.7 Hz and 100 Hz), and its gain is the Wiener filter's 1 / (1 + (f / f₀)⁶)."""
+    rate, T = 100.0, 1000
+    t = np.arange(T) / rate
+    for frequency in (0.9, 2.7, 4.0):
+        w = 2 * np.pi * frequency
+        x = np.sin(w * t)[:, None] * np.ones(3)
+        cutoff, sigma = 5.0, 1e-3
+        lam = (2 * np.pi * cutoff) ** 6 / rate ** 2
+        result = smooth(x, rate, process_noise=lam * sigma ** 2, measurement_noise=sigma)
+        inner = slice(200, -200)
+        basis = np.column_stack([np.sin(w * t), np.cos(w * t)])[inner]
+        in_phase, quadrature = np.linalg.lstsq(basis, result.acceleration[inner, 0], rcond=None)[0] / -(w * w)
+        assert abs(quadrature) < 1e-4, (frequency, quadrature)
+        assert in_phase == pytest.approx(1 / (1 + (frequency / cutoff) ** 6), rel=2e-3)
+
+
+def test_given_sigma_below_the_noise_does_not_pass_the_noise():
+    """A σ given three times too small: the bandwidth is still chosen with the data's own noise floor."""
+    signals = harmonic_signals(201, noise=1.5e-3)
+    told = smooth(signals.x, signals.rate, measurement_noise=0.5e-3)
+    estimated = smooth(signals.x, signals.rate)
+    assert acceleration_error(told.acceleration, signals) < 1.2 * acceleration_error(estimated.acceleration, signals)

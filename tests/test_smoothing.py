@@ -218,7 +218,7 @@ def test_central_differences_exact_on_quadratics_and_residual_cutoff():
 def test_reported_uncertainty_covers_two_thirds_of_the_errors(noise):
     """±1σ covers the true error 58-78 % of the time for position, velocity and acceleration (issue 29: 68 %
     within ±10 points).  Measured: 0.5 mm 68 / 62 / 60 %, 1 mm 68 / 65 / 63 %.  The model's own covariance
-    (white jerk) covers 96 % of the acceleration errors: three times too wide."""
+    (white jerk) covers 92-94 % of the acceleration errors: about twice too wide."""
     rate, T = 100.0, 1500
     p, v, a = gait_like(30, T, rate, seed=21)
     x = p + np.random.default_rng(22).normal(scale=noise, size=p.shape)

@@ -38,8 +38,8 @@ def cases():
 @pytest.mark.parametrize("name", ["harmonics", "lab 0.5 mm", "lab 1 mm"])
 def test_acceleration_near_the_best_fixed_lowpass(cases, name):
     """Within 1.5 × the truth-chosen Butterworth cut-off, and better than the likelihood bandwidth.
-    Measured (seeds 200/201): harmonics 5.6 % against 8.8 % (likelihood 20.4 %); lab 0.5 mm 17.6 against
-    17.8 % (19.0); lab 1 mm 14.8 against 15.3 % (16.6)."""
+    Measured (seeds 200/201): harmonics 5.6 % against 9.1 % (likelihood 20.3 %); lab 0.5 mm 15.8 against
+    16.3 % (17.3); lab 1 mm 16.9 against 17.1 % (18.6)."""
     signals = cases[name]
     ours = acceleration_error(smooth(signals.x, signals.rate).acceleration, signals)
     butterworth, _ = best_butterworth(signals)
@@ -50,7 +50,8 @@ def test_acceleration_near_the_best_fixed_lowpass(cases, name):
 
 def test_acceleration_better_than_a_gcv_spline(cases):
     """On four markers of each case (a GCV spline takes half a second per series): the default smoother against
-    SciPy's cubic smoothing spline tuned by generalised cross-validation, both on the same series."""
+    SciPy's cubic smoothing spline tuned by generalised cross-validation, both on the same series.  Measured:
+    harmonics 5.4 against 19.7 %, lab 0.5 mm 17.6 against 60.1 %, lab 1 mm 25.0 against 69.9 %."""
     for name, signals in cases.items():
         part = _subset(signals, slice(0, 4))
         ours = acceleration_error(smooth(part.x, part.rate).acceleration, part)
@@ -60,7 +61,8 @@ def test_acceleration_better_than_a_gcv_spline(cases):
 
 @pytest.mark.parametrize("name", ["harmonics", "lab 1 mm"])
 def test_stated_acceleration_sd_covers_two_thirds(cases, name):
-    """±1σ of the stated acceleration covers 58-78 % of the true errors (the model's own σ covered 96 %)."""
+    """±1σ of the stated acceleration covers 58-78 % of the true errors (measured: harmonics 63.5 %, lab 1 mm
+    73.9 %; lab 0.5 mm 78.3 %, just over, is not asserted; the model's own σ covered 96 %)."""
     signals = cases[name]
     coverage = _coverage(smooth(signals.x, signals.rate), signals)
     assert 0.58 <= coverage <= 0.78, coverage

@@ -70,7 +70,9 @@ class Smoothed:
     position, velocity, acceleration : ndarray
         Smoothed estimates (m, m/s, m/s² for marker data); NaN where not estimated.
     position_std, velocity_std, acceleration_std : ndarray
-        Their standard deviations (square roots of the smoothed covariance diagonal).
+        Their standard deviations.  Tuned (the default): the expected error estimated from the data's spectrum
+        and spread in time by the residuals, so that ±1σ covers about two thirds of the errors; with given
+        noise levels: the model's smoothed covariance.
     jerk, jerk_std : ndarray or None
         With ``order=4`` only.
     process_noise : ndarray, shape (M,)
@@ -378,17 +380,18 @@ def _tune(z: np.ndarray, valid: np.ndarray, dt: float, rate: float, order: int, 
         r_grid = np.broadcast_to((sigma ** 2)[None, :], weighted.shape)
         ll = -C * log_shape - C * J * np.log(r_grid) - weighted / r_grid
     best = np.argmax(ll, axis=0)
-    lam, r = _guarded(grid[best], r_grid[best, np.arange(G)], z, valid, usable, sigma is None, order, dt)
+    lam, r = _guarded(grid[best], r_grid[best, np.arange(G)], z, usable, sigma is None, order, dt)
     return lam, r, np.where(usable, ll[best, np.arange(G)], np.nan)
 
 
-def _guarded(lam: np.ndarray, r: np.ndarray, z: np.ndarray, valid: np.ndarray, usable: np.ndarray,
+def _guarded(lam: np.ndarray, r: np.ndarray, z: np.ndarray, usable: np.ndarray,
              estimated: bool, order: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """λ and r made safe: an estimated σ floored at 1e-7 of the marker's range (noise-free data would give
     r -> 0 and a singular filter), and markers with too few samples given the median of the others."""
     if estimated:
-        span = np.where(valid.any(axis=1), (np.where(valid[:, None, :], z, -np.inf).max(axis=(1, 2))
-                                            - np.where(valid[:, None, :], z, np.inf).min(axis=(1, 2))), 1.0)
+        flat = z.reshape(z.shape[0], -1)          # NaN where missing: fmax/fmin skip it
+        with np.errstate(invalid="ignore"):
+            span = np.fmax.reduce(flat, axis=1) - np.fmin.reduce(flat, axis=1)
         span = np.where(np.isfinite(span) & (span > 0), span, 1.0)
         r = np.maximum(r, (1e-7 * span) ** 2)
     if (~usable).any():
@@ -442,7 +445,7 @@ def _tune_acceleration(z: np.ndarray, valid: np.ndarray, spectrum: _PositionSpec
     lam = grid[np.argmin(excess + (pooled - pooled.min())[:, None] / max(int(usable.sum()), 1), axis=0)]
     # the filter's white measurement noise is the noise's level at the cut-off, where it trades noise for signal
     at_cutoff = np.interp(np.minimum((lam / dt ** 2) ** (1.0 / (2 * order)) * dt, np.pi), omega, g)
-    return _guarded(lam, r * at_cutoff if sigma is None else sigma ** 2, z, valid, usable, sigma is None, order, dt)
+    return _guarded(lam, r * at_cutoff if sigma is None else sigma ** 2, z, usable, sigma is None, order, dt)
 
 
 # ------------------------------------------------------------------------------------------------ smoothing
@@ -692,7 +695,7 @@ def _noise_levels(process_noise: float | str | np.ndarray, sigma: np.ndarray | N
         return q, r, loglik
     if sigma is None:
         usable = valid.sum(axis=1) > 4 * order
-        _, r = _guarded(q, _noise_floor(spectrum), z, valid, usable, True, order, dt)
+        _, r = _guarded(q, _noise_floor(spectrum), z, usable, True, order, dt)
         return q, r, nan
     return q, sigma ** 2, nan
 
@@ -716,8 +719,8 @@ def _expected_errors(spectrum: _PositionSpectrum, q: np.ndarray, r: np.ndarray, 
     passed and the signal removed, each (G, n).
 
     The smoother's own covariance is that of its model (white jerk at the tuned ``q``), whose derivatives are
-    far rougher than a walk's harmonics: it overstates the acceleration error about threefold.  The error of
-    the Wiener filter ``H`` is estimated instead: the noise passed, ``Σ w H² C r``, plus the signal removed,
+    far rougher than a walk's harmonics: ±1σ of it covers 92-98 % of the acceleration errors, not 68 %.  The
+    error of the Wiener filter ``H`` is estimated instead: the noise passed, ``Σ w H² C r``, plus the signal removed,
     ``(Σ w (1 - H)² (P - C r))⁺`` over the band up to twice the cut-off (beyond it the signal is buried in the
     noise), with ``w = (2 sin(ω/2) / Δt)^(2d)`` for the d-th derivative.
     """
@@ -745,13 +748,19 @@ def _residual_profile(z: np.ndarray, states: np.ndarray, measured: np.ndarray, r
     removed signal, and the removed signal concentrates where the bandwidth falls short (heel strikes)."""
     residual = np.where(measured.T[:, :, None], z.transpose(2, 0, 1) - states[:, :, 0, :], 0.0)     # (T, G, C)
     power = (residual ** 2).sum(axis=-1)
-    width = max(3, int(round(0.05 * rate)) | 1)
-    kernel = np.ones(width) / width
-    local = np.apply_along_axis(np.convolve, 0, power, kernel, mode="same")
-    count = np.apply_along_axis(np.convolve, 0, measured.T.astype(float), kernel, mode="same")
-    local = np.where(count > 0, local / np.maximum(count, 1e-12), 0.0)
+    half = max(1, int(round(0.025 * rate)))
+    local = _window_sum(power, half) / np.maximum(_window_sum(measured.T.astype(float), half), 1.0)
     mean = np.where(measured.T, local, 0.0).sum(axis=0) / np.maximum(measured.sum(axis=1), 1)
     return local / np.where(mean > 0, mean, 1.0)
+
+
+def _window_sum(values: np.ndarray, half: int) -> np.ndarray:
+    """Sums over the window ``k - half … k + half`` along axis 0 (cut at the ends), by cumulative sums."""
+    T = values.shape[0]
+    total = np.concatenate([np.zeros((1,) + values.shape[1:]), np.cumsum(values, axis=0)])
+    upper = np.minimum(np.arange(T) + half + 1, T)
+    lower = np.maximum(np.arange(T) - half, 0)
+    return total[upper] - total[lower]
 
 
 def _calibrated_variances(smoothed_cov: np.ndarray, noise: np.ndarray, removed: np.ndarray,

@@ -162,6 +162,7 @@ def _smoother_comparison(result: StudyResult, progress: Callable[[str], None]) -
     series at a time)."""
     # deferred: report.summary loads matplotlib
     from ..report.summary import table_figure
+
     # deferred: the synthetic lab is loaded only by the studies that generate subjects
     from .smoothing_accuracy import compare
 

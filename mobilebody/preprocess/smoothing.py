@@ -547,7 +547,7 @@ def _forward_covariances(layout: _Layout, valid: np.ndarray, steady: _Steady, F:
 
 def _backward_covariances(layout: _Layout, steady: _Steady, prior: np.ndarray, post: np.ndarray,
                           exact: np.ndarray, F: np.ndarray):
-    """Smoother gains ``C_k = P_k Fᵀ (P⁻_{k+1})⁻¹`` and smoothed covariances
+    """Smoother gains ``C_k = P_k Fᵀ (P⁻_{k+1})⁻¹`` and the diagonals (T, G, n) of the smoothed covariances
     ``P̂_k = P_k + C_k (P̂_{k+1} − P⁻_{k+1}) C_kᵀ``, by episodes as in :func:`_forward_covariances`.
 
     Backward episodes start at each segment end (``P̂ = P``) and at the last sample of each forward transient,
@@ -555,7 +555,7 @@ def _backward_covariances(layout: _Layout, steady: _Steady, prior: np.ndarray, p
     """
     T, G, n, _ = post.shape
     gains = np.broadcast_to(steady.smoother, (T, G, n, n)).copy()
-    smoothed = np.broadcast_to(steady.smoothed, (T, G, n, n)).copy()
+    smoothed = np.broadcast_to(np.diagonal(steady.smoothed, axis1=1, axis2=2), (T, G, n)).copy()
     ends = layout.seg_end.T                                                     # (T, G)
     forward_exact = exact | np.vstack([exact[1:], np.zeros((1, G), bool)])
     last_exact = forward_exact & ~np.vstack([forward_exact[1:], np.zeros((1, G), bool)])
@@ -603,7 +603,7 @@ def _backward_covariances(layout: _Layout, steady: _Steady, prior: np.ndarray, p
         chosen = keep[idx]
         c = idx[chosen]
         k, g = start[c] - tau, marker[c]
-        gains[k, g], smoothed[k, g] = C[chosen], P_new[chosen]
+        gains[k, g], smoothed[k, g] = C[chosen], np.diagonal(P_new[chosen], axis1=1, axis2=2)
     return gains, smoothed
 
 
@@ -702,15 +702,15 @@ def _noise_levels(process_noise: float | str | np.ndarray, sigma: np.ndarray | N
 
 def _smoothed_states(z: np.ndarray, valid: np.ndarray, layout: _Layout, q: np.ndarray, r: np.ndarray,
                      F: np.ndarray, GG: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Smoothed states (T, G, n, C) and covariances (T, G, n, n): the covariance recursions (steady state plus
-    transients), then the data passes with their gains."""
+    """Smoothed states (T, G, n, C) and their model variances (T, G, n): the covariance recursions (steady state
+    plus transients), then the data passes with their gains."""
     steady = _steady_states(q, r, F, GG)
     Q = q[:, None, None] * GG[None]
     P0 = _diffuse_prior(r, F.shape[0], dt)
     prior, post, gain, exact = _forward_covariances(layout, valid, steady, F, Q, r, P0)
-    gains_s, smoothed_cov = _backward_covariances(layout, steady, prior, post, exact, F)
+    gains_s, smoothed_variance = _backward_covariances(layout, steady, prior, post, exact, F)
     measured = valid & layout.in_segment
-    return _data_passes(z, measured, layout, gain, gains_s, F), smoothed_cov
+    return _data_passes(z, measured, layout, gain, gains_s, F), smoothed_variance
 
 
 def _expected_errors(spectrum: _PositionSpectrum, q: np.ndarray, r: np.ndarray, F: np.ndarray, GG: np.ndarray,
@@ -763,12 +763,11 @@ def _window_sum(values: np.ndarray, half: int) -> np.ndarray:
     return total[upper] - total[lower]
 
 
-def _calibrated_variances(smoothed_cov: np.ndarray, noise: np.ndarray, removed: np.ndarray,
+def _calibrated_variances(variance: np.ndarray, noise: np.ndarray, removed: np.ndarray,
                           profile: np.ndarray) -> np.ndarray:
     """Variances (T, G, n) whose time average is the expected squared error: the noise part follows the
-    smoother's own covariance in time (its rise at the ends and across gaps), the removed signal follows the
-    residuals' ``profile``."""
-    variance = np.diagonal(smoothed_cov, axis1=2, axis2=3)                                 # (T, G, n)
+    smoother's own ``variance`` (T, G, n) in time (its rise at the ends and across gaps), the removed signal
+    follows the residuals' ``profile``."""
     steady = np.maximum(np.median(variance, axis=0), np.finfo(float).tiny)                # (G, n)
     return variance * (noise / steady)[None] + profile[:, :, None] * removed[None]
 
@@ -841,12 +840,11 @@ def smooth(x, rate: float, *, measurement_noise: float | str = "estimate",
     sigma = _measurement_sigma(measurement_noise, z.shape[0])
     spectrum = _PositionSpectrum.of(z, valid) if bandwidth == "acceleration" else None
     q, r, loglik = _noise_levels(process_noise, sigma, z, valid, spectrum, dt, rate, order, F, GG, bandwidth)
-    states, smoothed_cov = _smoothed_states(z, valid, layout, q, r, F, GG, dt)     # (T, G, n, C), (T, G, n, n)
-    variance = np.diagonal(smoothed_cov, axis1=2, axis2=3)
+    states, variance = _smoothed_states(z, valid, layout, q, r, F, GG, dt)         # (T, G, n, C), (T, G, n)
     if bandwidth == "acceleration" and isinstance(process_noise, str):
         noise, removed = _expected_errors(spectrum, q, r, F, GG, dt)
         profile = _residual_profile(z, states, valid & layout.in_segment, rate)
-        variance = _calibrated_variances(smoothed_cov, noise, removed, profile)
+        variance = _calibrated_variances(variance, noise, removed, profile)
     slope = spectrum.noise_slope if spectrum is not None else np.nan
     return _assemble(states, variance, layout, x.shape, q, r, loglik, slope, rate, order)
 

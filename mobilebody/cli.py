@@ -29,32 +29,6 @@ from .io import (
 from .io._atomic import atomic_output, check_output_paths
 from .io.marker_maps import SHIPPED_MAPS
 from .io.vertical import UP_AXES, to_z_up, vertical_axis
-from .model.foot import identify_stance, stance_data
-from .model.simulate import (
-    identified_feet,
-    neutral_foot_rotation,
-    simulate_walk,
-    simulation_window,
-)
-from .pipeline import (
-    KinematicsOptions,
-    kinematics_outputs,
-    load_session,
-    process,
-    run_kinematics,
-    smoothing_outputs,
-    static_session,
-    write_kinematics,
-    write_smoothed,
-)
-from .preprocess import smooth_trial
-from .report.console import kinematics_lines, quality_warnings, smoothing_lines
-from .report.foot import FootStance, foot_lines, foot_outputs, write_foot
-from .report.mri import landmark_figures
-from .report.simulation import simulation_lines, simulation_outputs, write_simulation
-from .report.trial_report import trial_report
-from .synthetic import generate, write_session
-from .validation import run_validation
 
 log = logging.getLogger("mobilebody")
 
@@ -189,6 +163,15 @@ def _noise(text: str):
 
 
 def _run_smooth(args: argparse.Namespace) -> int:
+    # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
+    from .pipeline import smoothing_outputs, write_smoothed
+
+    # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
+    from .preprocess import smooth_trial
+
+    # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
+    from .report.console import smoothing_lines
+
     noise = _noise(args.noise)
     check_output_paths(smoothing_outputs(args.out), _inputs(args))
     options = {"point_unit": args.point_unit, "force_plates": False} if args.file.suffix.lower() == ".c3d" else {}
@@ -247,6 +230,9 @@ def _filter_argument(parser: argparse.ArgumentParser) -> None:
 
 def _options(args: argparse.Namespace, model: str | None = None):
     """The pipeline options of a command's arguments."""
+    # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
+    from .pipeline import KinematicsOptions
+
     diameter = args.marker_diameter / 1000.0 if args.marker_diameter is not None else None
     return KinematicsOptions(model=model or getattr(args, "model", "pig"), filter=args.filter,
                              hjc=getattr(args, "hjc", None), marker_diameter=diameter, flat_foot=args.flat_foot,
@@ -262,6 +248,12 @@ def _inputs(args: argparse.Namespace) -> list[Path]:
 
 
 def _run_kinematics(args: argparse.Namespace) -> int:
+    # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
+    from .pipeline import kinematics_outputs, load_session, process, write_kinematics
+
+    # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
+    from .report.console import kinematics_lines, quality_warnings
+
     check_output_paths(kinematics_outputs(args.out), _inputs(args))
     session = load_session(args.motion, args.static, args.subject, up=args.up, markers=args.markers,
                            grf=args.grf)
@@ -301,6 +293,9 @@ def _run_mri(args: argparse.Namespace) -> int:
 
     # deferred: mri loads cv2 (mri.segmentation)
     from .mri.sources import load_mri_source
+
+    # deferred: the figures load matplotlib
+    from .report.mri import landmark_figures
 
     target = args.out / "landmarks.json"
     check_output_paths([target], [args.source])
@@ -343,6 +338,9 @@ def _args_synth(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_synth(args: argparse.Namespace) -> int:
+    # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
+    from .synthetic import generate, write_session
+
     if args.strides < 2:
         raise OutputPathError(f"--strides must be at least 2, got {args.strides}")
     if args.sta_scale < 0 or args.noise < 0:
@@ -383,6 +381,12 @@ def _args_report(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_report(args: argparse.Namespace) -> int:
+    # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
+    from .pipeline import load_session, process
+
+    # deferred: the report loads matplotlib and the stages SciPy
+    from .report.trial_report import trial_report
+
     if args.out.suffix.lower() != ".pdf":
         raise OutputPathError(f"{args.out}: the report is a PDF: give an output name ending in .pdf")
     check_output_paths([args.out], _inputs(args))
@@ -410,6 +414,9 @@ def _plate_trial_arguments(parser: argparse.ArgumentParser) -> None:
 def _plate_trial(args: argparse.Namespace, purpose: str):
     """Plug-in-Gait on the motion trial (with its kinetics) and on the static trial, the plates at marker rate and
     the body mass."""
+    # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
+    from .pipeline import load_session, process, run_kinematics, static_session
+
     session = load_session(args.motion, args.static, args.subject, up=args.up, markers=args.markers,
                            grf=args.grf)
     if session.motion.force_plates is None:
@@ -441,6 +448,12 @@ def _undetermined_warning(side: str, names: Sequence[str]) -> None:
 
 
 def _run_foot(args: argparse.Namespace) -> int:
+    # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
+    from .model.foot import identify_stance, stance_data
+
+    # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
+    from .report.foot import FootStance, foot_lines, foot_outputs, write_foot
+
     check_output_paths(foot_outputs(args.out), _inputs(args))
     run, static_run, plates, kinetics = _plate_trial(args, "the foot is identified from stance on a plate")
     feet = []
@@ -468,6 +481,21 @@ def _args_simulate(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_simulate(args: argparse.Namespace) -> int:
+    # deferred: the simulation loads Exudyn and SciPy
+    from .model.simulate import (
+        identified_feet,
+        neutral_foot_rotation,
+        simulate_walk,
+        simulation_window,
+    )
+
+    # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
+    from .report.simulation import (
+        simulation_lines,
+        simulation_outputs,
+        write_simulation,
+    )
+
     if (args.start is None) != (args.stop is None):
         raise MobileBodyError("give both --start and --stop (Vicon frame numbers), or neither")
     if not args.step > 0:
@@ -504,6 +532,9 @@ def _args_validate(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_validate(args: argparse.Namespace) -> int:
+    # deferred: the validation loads every stage and matplotlib
+    from .validation import run_validation
+
     check_output_paths([args.out / "summary.json"], [])
     result = run_validation(out=args.out, data=args.data, progress=not args.quiet)
     print(f"wrote {result.pdf} ({result.n_pages} pages), {len(result.pngs)} PNG files and {result.summary_json}")

@@ -28,6 +28,7 @@ def test_smooth_sample09(tmp_path, capsys):
     assert d["velocity"].shape == raw.markers.shape and float(d["rate"]) == 60.0
     assert list(d["labels"]) == list(raw.labels)
     assert ((d["measurement_noise"] > 1e-4) & (d["measurement_noise"] < 3e-3)).all()   # 0.1-3 mm
+    assert -4.0 < float(d["noise_slope"]) <= 0.5        # optical noise (measured -1.5), not a stored low-pass
     np.testing.assert_allclose(d["position"], smoothed.markers, atol=3e-7, equal_nan=True)
     speed = np.linalg.norm(d["velocity"][:, list(raw.labels).index("SACR")], axis=1)
     assert 0.8 < np.nanmedian(speed) < 1.8          # walking speed, m/s
@@ -57,3 +58,16 @@ def test_smooth_bad_input(tmp_path, capsys):
     source = DATA / "btkdata/PiG_Calibration3_FF.c3d"
     assert main(["smooth", str(source), "--out", str(tmp_path), "--noise", "-1"]) == 1
     assert "--noise must be positive" in capsys.readouterr().err
+
+
+def test_smooth_says_when_a_file_is_stored_low_pass_filtered(tmp_path, capsys):
+    """The IST walk's marker spectrum falls as f^-16 over the upper half band: the console says the markers are
+    filtered already (and the smoother removes next to nothing: positions change by under 0.05 mm RMS)."""
+    source = DATA / "c3d-org/sample00-innovative-sports-training/Gait_with_EMG.c3d"
+    assert main(["smooth", str(source), "--out", str(tmp_path)]) == 0
+    assert "low-pass filtered already" in capsys.readouterr().out
+    d = np.load(tmp_path / "derivatives.npz")
+    assert float(d["noise_slope"]) < -4.0
+    raw = read_c3d(source).markers
+    finite = np.isfinite(raw) & np.isfinite(d["position"])
+    assert np.sqrt(np.mean((d["position"][finite] - raw[finite]) ** 2)) < 5e-5

@@ -105,8 +105,10 @@ def write_smoothed(out_dir: str | Path, trial, result, inputs: Iterable[str | Pa
               "position_std": result.position_std, "velocity_std": result.velocity_std,
               "acceleration_std": result.acceleration_std, "process_noise": result.process_noise,
               "measurement_noise": result.measurement_noise, "cutoff_hz": result.cutoff,
+              "noise_slope": result.noise_slope,
               "units": np.array("position m, velocity m/s, acceleration m/s^2, process_noise m^2/s^4 per sample, "
-                                "measurement_noise m, rate Hz")}
+                                "measurement_noise m, rate Hz, noise_slope: exponent of the noise spectrum "
+                                "(below -4: stored low-pass filtered)")}
     if result.jerk is not None:
         arrays.update(jerk=result.jerk, jerk_std=result.jerk_std)
     with OutputSet([c3d_path, npz_path], [trial.source, *inputs]) as out:

@@ -9,24 +9,14 @@ import pytest
 
 from mobilebody.preprocess import smooth
 from mobilebody.validation.smoothing_accuracy import (
-    Signals,
+    acceleration_coverage,
     acceleration_error,
     best_butterworth,
     harmonic_signals,
     lab_markers,
     spline_acceleration,
+    subset,
 )
-
-
-def _subset(signals: Signals, markers: slice) -> Signals:
-    return Signals(signals.name, signals.x[:, markers], signals.position[:, markers],
-                   signals.acceleration[:, markers], signals.scored[:, markers], signals.rate)
-
-
-def _coverage(result, signals: Signals) -> float:
-    inner = slice(20, -20)
-    error = np.abs(result.acceleration - signals.acceleration)[inner]
-    return float(np.mean((error < result.acceleration_std[inner])[signals.scored[inner]]))
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +43,7 @@ def test_acceleration_better_than_a_gcv_spline(cases):
     SciPy's cubic smoothing spline tuned by generalised cross-validation, both on the same series.  Measured:
     harmonics 5.4 against 19.7 %, lab 0.5 mm 17.6 against 60.1 %, lab 1 mm 25.0 against 69.9 %."""
     for name, signals in cases.items():
-        part = _subset(signals, slice(0, 4))
+        part = subset(signals, slice(0, 4))
         ours = acceleration_error(smooth(part.x, part.rate).acceleration, part)
         spline = acceleration_error(spline_acceleration(part.x, part.rate), part)
         assert ours < spline, (name, ours, spline)
@@ -64,7 +54,8 @@ def test_stated_acceleration_sd_covers_two_thirds(cases, name):
     """±1σ of the stated acceleration covers 58-78 % of the true errors (measured: harmonics 63.5 %, lab 1 mm
     73.9 %; lab 0.5 mm 78.3 %, just over, is not asserted; the model's own σ covered 96 %)."""
     signals = cases[name]
-    coverage = _coverage(smooth(signals.x, signals.rate), signals)
+    result = smooth(signals.x, signals.rate)
+    coverage = acceleration_coverage(result.acceleration, result.acceleration_std, signals)
     assert 0.58 <= coverage <= 0.78, coverage
 
 

@@ -313,8 +313,9 @@ PREFILTERED_SLOPE = -4.0
 @dataclass(frozen=True)
 class _PositionSpectrum:
     """Hann-tapered periodogram of each marker's positions, from its second differences divided by their gain
-    ``(2 - 2 cos ω)²``, summed over its C coordinates: ``P`` (G, J) at ``omega`` (J,), rad/sample; and the
-    shape ``noise_shape`` (J,) of the noise spectrum, 1 at the Nyquist frequency.
+    ``(2 - 2 cos ω)²``, summed over its C coordinates: ``P`` (G, J) at ``omega`` (J,), rad/sample; the
+    shape ``noise_shape`` (J,) of the noise spectrum, 1 at the Nyquist frequency; and the model's spectra
+    ``model_signal``, ``model_noise`` (:func:`_model_spectra`) at the same frequencies, for the Wiener gain.
 
     Optical markers' noise is not white: the camera systems' reconstruction passes less of it at the top of the
     band (on the bundled Vicon and Qualisys walks it falls as ω^-1 to ω^-2 over the upper half band).  Taken as
@@ -328,9 +329,11 @@ class _PositionSpectrum:
     C: int
     noise_shape: np.ndarray
     noise_slope: float      # the fitted β before the limits (NaN when there is too little to fit)
+    model_signal: np.ndarray
+    model_noise: np.ndarray
 
     @classmethod
-    def of(cls, z: np.ndarray, valid: np.ndarray) -> _PositionSpectrum:
+    def of(cls, z: np.ndarray, valid: np.ndarray, F: np.ndarray, GG: np.ndarray) -> _PositionSpectrum:
         omega, spectrum, C = _periodogram(z, valid, 2, taper=True)
         P = spectrum / (2.0 - 2.0 * np.cos(omega)) ** 2
         upper = omega > 0.5 * np.pi
@@ -342,7 +345,7 @@ class _PositionSpectrum:
             x, y = np.log(omega[upper] / np.pi), np.log(np.maximum(pooled, np.finfo(float).tiny))
             fitted = float(np.polyfit(x, y, 1)[0])
         slope = float(np.clip(fitted, _NOISE_SLOPE_LIMIT, 0.0)) if np.isfinite(fitted) else 0.0
-        return cls(omega, P, C, (omega / np.pi) ** slope, fitted)
+        return cls(omega, P, C, (omega / np.pi) ** slope, fitted, *_model_spectra(F, GG, omega))
 
 
 def _tune(z: np.ndarray, valid: np.ndarray, dt: float, rate: float, order: int, F: np.ndarray, GG: np.ndarray,
@@ -413,8 +416,7 @@ def _noise_floor(spectrum: _PositionSpectrum) -> np.ndarray:
 
 
 def _tune_acceleration(z: np.ndarray, valid: np.ndarray, spectrum: _PositionSpectrum, dt: float, rate: float,
-                       order: int, F: np.ndarray, GG: np.ndarray,
-                       sigma: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+                       order: int, sigma: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """λ of each marker that minimises an unbiased estimate of the smoothed acceleration's squared error.
 
     In steady state the smoother is the Wiener filter ``H(ω) = λA / (λA + B)`` of its model (``A``, ``B`` of
@@ -433,7 +435,7 @@ def _tune_acceleration(z: np.ndarray, valid: np.ndarray, spectrum: _PositionSpec
     floor = _noise_floor(spectrum)
     # a given σ below the data's own noise floor would pass that noise as signal: the risk uses the larger
     r = floor if sigma is None else np.maximum(sigma ** 2, floor)
-    A, B = _model_spectra(F, GG, omega)
+    A, B = spectrum.model_signal, spectrum.model_noise
     grid = _lambda_grid(dt, order, rate, per_decade=16)
     H = grid[:, None] * A[None, :] / (grid[:, None] * A[None, :] + B[None, :])                 # (L, J)
     w = (2.0 * np.sin(omega / 2)) ** 4
@@ -685,7 +687,7 @@ def _noise_levels(process_noise: float | str | np.ndarray, sigma: np.ndarray | N
         if bandwidth == "likelihood":
             lam, r, loglik = _tune(z, valid, dt, rate, order, F, GG, sigma)
             return lam * r, r, loglik
-        lam, r = _tune_acceleration(z, valid, spectrum, dt, rate, order, F, GG, sigma)
+        lam, r = _tune_acceleration(z, valid, spectrum, dt, rate, order, sigma)
         return lam * r, r, nan
     q = np.broadcast_to(np.asarray(process_noise, float), (G,)).copy()
     if not (q > 0).all():
@@ -713,7 +715,7 @@ def _smoothed_states(z: np.ndarray, valid: np.ndarray, layout: _Layout, q: np.nd
     return _data_passes(z, measured, layout, gain, gains_s, F), smoothed_variance
 
 
-def _expected_errors(spectrum: _PositionSpectrum, q: np.ndarray, r: np.ndarray, F: np.ndarray, GG: np.ndarray,
+def _expected_errors(spectrum: _PositionSpectrum, q: np.ndarray, r: np.ndarray, order: int,
                      dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Mean squared error of each smoothed state per coordinate, estimated from the data's spectrum: the noise
     passed and the signal removed, each (G, n).
@@ -725,14 +727,14 @@ def _expected_errors(spectrum: _PositionSpectrum, q: np.ndarray, r: np.ndarray, 
     noise), with ``w = (2 sin(ω/2) / Δt)^(2d)`` for the d-th derivative.
     """
     omega, P, C = spectrum.omega, spectrum.P, spectrum.C
-    A, B = _model_spectra(F, GG, omega)
+    A, B = spectrum.model_signal, spectrum.model_noise
     lam = (q / r)[:, None]
     H = lam * A[None, :] / (lam * A[None, :] + B[None, :])                                 # (G, J)
-    cutoff = (q / r / dt ** 2) ** (1.0 / (2 * F.shape[0])) * dt                             # ω₀, rad/sample
+    cutoff = (q / r / dt ** 2) ** (1.0 / (2 * order)) * dt                                  # ω₀, rad/sample
     band = omega[None, :] <= 2 * cutoff[:, None]
     N = 2 * omega.size + 1
     derivative = (2.0 * np.sin(omega / 2) / dt) ** 2
-    weights = derivative[None, :] ** np.arange(F.shape[0])[:, None]                       # (n, J)
+    weights = derivative[None, :] ** np.arange(order)[:, None]                             # (n, J)
     # the noise's level r × shape, with r at the Nyquist frequency: the filter's r is its level at the cut-off
     g = spectrum.noise_shape
     level = r / np.interp(np.minimum(cutoff, np.pi), omega, g)
@@ -838,11 +840,11 @@ def smooth(x, rate: float, *, measurement_noise: float | str = "estimate",
     GG = _unit_process_noise(dt, order)
     layout = _layout(valid, int(np.floor(max_gap * rate + 1e-9)))
     sigma = _measurement_sigma(measurement_noise, z.shape[0])
-    spectrum = _PositionSpectrum.of(z, valid) if bandwidth == "acceleration" else None
+    spectrum = _PositionSpectrum.of(z, valid, F, GG) if bandwidth == "acceleration" else None
     q, r, loglik = _noise_levels(process_noise, sigma, z, valid, spectrum, dt, rate, order, F, GG, bandwidth)
     states, variance = _smoothed_states(z, valid, layout, q, r, F, GG, dt)         # (T, G, n, C), (T, G, n)
     if bandwidth == "acceleration" and isinstance(process_noise, str):
-        noise, removed = _expected_errors(spectrum, q, r, F, GG, dt)
+        noise, removed = _expected_errors(spectrum, q, r, order, dt)
         profile = _residual_profile(z, states, valid & layout.in_segment, rate)
         variance = _calibrated_variances(variance, noise, removed, profile)
     slope = spectrum.noise_slope if spectrum is not None else np.nan

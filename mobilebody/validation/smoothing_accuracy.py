@@ -23,12 +23,13 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.interpolate
 
 from ..preprocess import butterworth_smooth, central_differences, lowpass, smooth
 from ..synthetic import generate
 
-__all__ = ["harmonic_signals", "impact_signals", "lab_markers", "acceleration_error", "best_butterworth",
-           "spline_acceleration", "MethodScore", "compare", "main"]
+__all__ = ["harmonic_signals", "impact_signals", "lab_markers", "acceleration_error", "acceleration_coverage",
+           "best_butterworth", "spline_acceleration", "subset", "Signals", "MethodScore", "compare", "main"]
 
 TRIM = 20
 _FINE = 10                  # the lab is generated at 10 × the sampling rate for its true accelerations
@@ -116,19 +117,17 @@ def best_butterworth(signals: Signals, scored_markers: int | None = None,
     (error, cut-off Hz); scored on ``scored_markers`` markers spread over the set when given."""
     T = signals.x.shape[0]
     flat = signals.x.reshape(T, -1)
-    part = _part(signals, scored_markers)
+    keep = _picked(signals, scored_markers)
+    part = subset(signals, keep)
     best = (np.inf, np.nan)
     for cutoff in cutoffs:
         _, acceleration = central_differences(lowpass(flat, signals.rate, cutoff), signals.rate)
-        error = acceleration_error(acceleration.reshape(signals.x.shape)[:, _picked(signals, scored_markers)], part)
-        best = min(best, (error, float(cutoff)))
+        best = min(best, (acceleration_error(acceleration.reshape(signals.x.shape)[:, keep], part), float(cutoff)))
     return best
 
 
 def spline_acceleration(x: np.ndarray, rate: float) -> np.ndarray:
     """Second derivative of a cubic smoothing spline per series, its smoothing chosen by GCV."""
-    import scipy.interpolate
-
     T = x.shape[0]
     flat = x.reshape(T, -1)
     t = np.arange(T) / rate
@@ -150,7 +149,8 @@ class MethodScore:
     coverage: float
 
 
-def _coverage(acceleration: np.ndarray, acceleration_std: np.ndarray, signals: Signals) -> float:
+def acceleration_coverage(acceleration: np.ndarray, acceleration_std: np.ndarray, signals: Signals) -> float:
+    """Share of the scored samples whose acceleration error is within the stated ±1σ."""
     inner = slice(TRIM, -TRIM)
     keep = signals.scored[inner]
     error = np.abs(acceleration - signals.acceleration)[inner]
@@ -165,8 +165,8 @@ def _picked(signals: Signals, markers: int | None) -> np.ndarray | slice:
     return np.unique(np.linspace(0, N - 1, markers).round().astype(int))
 
 
-def _part(signals: Signals, markers: int | None) -> Signals:
-    keep = _picked(signals, markers)
+def subset(signals: Signals, keep) -> Signals:
+    """The signals of the markers ``keep`` (an index or slice along axis 1)."""
     return Signals(signals.name, signals.x[:, keep], signals.position[:, keep], signals.acceleration[:, keep],
                    signals.scored[:, keep], signals.rate)
 
@@ -179,13 +179,14 @@ def _scores(signals: Signals, scored_markers: int | None = None) -> dict[str, tu
     likelihood = smooth(signals.x, signals.rate, bandwidth="likelihood")
     T = signals.x.shape[0]
     winter = butterworth_smooth(signals.x.reshape(T, -1), signals.rate).acceleration.reshape(signals.x.shape)
-    part = _part(signals, scored_markers)
     keep = _picked(signals, scored_markers)
+    part = subset(signals, keep)
     scores = {}
     for name, result in (("MobileBody (acceleration risk, default)", default),
                          ("MobileBody, likelihood bandwidth (before)", likelihood)):
         scores[name] = (acceleration_error(result.acceleration[:, keep], part),
-                        _coverage(result.acceleration[:, keep], result.acceleration_std[:, keep], part))
+                        acceleration_coverage(result.acceleration[:, keep], result.acceleration_std[:, keep],
+                                              part))
     scores["Butterworth, best cut-off (truth-chosen)"] = (best_butterworth(signals, scored_markers)[0], np.nan)
     scores["Butterworth, Winter residual cut-off"] = (acceleration_error(winter[:, keep], part), np.nan)
     scores["cubic spline, GCV"] = (acceleration_error(spline_acceleration(part.x, part.rate), part), np.nan)

@@ -541,6 +541,99 @@ def _run_validate(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------------------------------------- batch
+def _args_batch(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("root", type=Path, nargs="?", help="the archive: a folder of sessions (a folder per patient "
+                                                           "and visit with static and walking trials)")
+    parser.add_argument("--out", type=Path, help="output folder: per-session outputs mirroring ROOT, manifest.csv/"
+                                                 ".json, scores.csv, archive.sqlite, session reports")
+    parser.add_argument("--summary", type=Path, metavar="DIR", help="print the overview of the archive database in "
+                                                                    "DIR (a finished or running batch) and stop")
+    parser.add_argument("--model", choices=("pig", "mobilebody"), default="pig",
+                        help="kinematic model (default pig; a folder's batch.toml may override it)")
+    parser.add_argument("--jobs", type=int, help="worker processes (default: all cores)")
+    parser.add_argument("--scheduler", nargs="+", default=["local"], metavar="local|dask [ADDRESS]",
+                        help="local: a process pool (default); dask: a Dask LocalCluster of --jobs workers, or "
+                             "the cluster at ADDRESS (e.g. tcp://10.0.0.1:8786)")
+    parser.add_argument("--normative", type=Path, help="normative data (.json or .csv in degrees, format in "
+                                                       "mobilebody.io.normative; default: the bundled synthetic "
+                                                       "adults)")
+    parser.add_argument("--no-kinetics", action="store_true", help="skip inverse dynamics")
+    parser.add_argument("--no-reports", action="store_true", help="skip the per-session PDF reports")
+    parser.add_argument("--retry-failed", action="store_true",
+                        help="process again the trials whose earlier run failed (default: only what changed)")
+    _filter_argument(parser)
+
+
+def _progress_bar(done: int, failed: int, left: int, eta: float | None) -> None:
+    total = done + left
+    width = 30
+    filled = int(round(width * done / total)) if total else width
+    text = (f"[{'#' * filled}{'.' * (width - filled)}] {done}/{total} done, {failed} failed, {left} left"
+            + (f", ETA {eta:.0f} s" if eta is not None and left else ""))
+    if sys.stderr.isatty():
+        print(f"\r{text}", end="\n" if not left else "", file=sys.stderr, flush=True)
+    else:
+        print(text, file=sys.stderr, flush=True)
+
+
+def _run_batch_summary(directory: Path) -> int:
+    # deferred: sqlite3 and the archive module are needed only here
+    from .pipeline.archive import open_archive
+
+    with open_archive(directory / "archive.sqlite", create=False) as archive:
+        overview = archive.overview()
+    counts = overview["counts"]
+    print(f"{directory / 'archive.sqlite'}: {counts['subjects']} subjects, {counts['sessions']} sessions, "
+          f"{counts['trials']} trials ({counts['ok']} processed, {counts['failed']} failed or not run)")
+    if overview["meta"].get("normative"):
+        print(f"normative data: {overview['meta']['normative']}")
+    print(f"{'subject':<20} {'session':<32} {'trials':>6} {'ok':>4} {'GPS (deg)':>9}")
+    for subject, session, trials, ok, gps in overview["sessions"]:
+        print(f"{subject:<20} {session:<32} {trials:>6} {ok or 0:>4} "
+              f"{'' if gps is None else f'{gps:.2f}':>9}")
+    return 0
+
+
+def _run_batch(args: argparse.Namespace) -> int:
+    if args.summary is not None:
+        return _run_batch_summary(args.summary)
+    if args.root is None or args.out is None:
+        raise MobileBodyError("batch needs ROOT and --out DIR (or --summary DIR)")
+    scheduler, *address = args.scheduler
+    if scheduler not in ("local", "dask") or len(address) > 1 or (scheduler == "local" and address):
+        raise MobileBodyError(f"--scheduler {' '.join(args.scheduler)}: local, dask, or dask ADDRESS")
+    if args.jobs is not None and args.jobs < 1:
+        raise MobileBodyError(f"--jobs {args.jobs}: at least 1")
+    # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
+    from .pipeline.batch import BatchSettings, run_batch
+
+    if args.normative is not None:
+        from .io.normative import read_normative
+
+        read_normative(args.normative)          # a bad file stops the run before any work
+    settings = BatchSettings(model=args.model, filter=args.filter, kinetics=not args.no_kinetics,
+                             normative=args.normative)
+    result = run_batch(args.root, args.out, settings, jobs=args.jobs, scheduler=scheduler,
+                       address=address[0] if address else None, retry_failed=args.retry_failed,
+                       progress=_progress_bar)
+    reports = []
+    if not args.no_reports:
+        # deferred: the report loads matplotlib
+        from .report.session_report import session_reports
+
+        reports = session_reports(result, settings.normative_path())
+    computed, reused = len(result.computed), sum(o.reused for o in result.outcomes)
+    print(f"{len(result.outcomes)} trials: {len(result.outcomes) - len(result.failed)} ok, {len(result.failed)} "
+          f"failed or not run; {computed} processed now, {reused} unchanged since the last run "
+          f"({result.seconds:.1f} s)")
+    for outcome in result.failed:
+        print(f"mobilebody batch: {outcome.status}: {outcome.error}", file=sys.stderr)
+    print(f"wrote {', '.join(str(p) for p in result.manifest)}, {result.out / 'archive.sqlite'}"
+          + (f" and {len(reports)} session reports" if reports else ""))
+    return 1 if result.failed else 0
+
+
 COMMANDS: dict[str, tuple[str, Callable, Callable]] = {
     "info": ("summarise a trial: markers and gaps, force plates, events, subject", _args_info, _run_info),
     "kinematics": ("joint angles and segment points of a kinematic model (Plug-in-Gait): outputs.c3d, angles.csv",
@@ -557,6 +650,8 @@ COMMANDS: dict[str, tuple[str, Callable, Callable]] = {
             _args_mri, _run_mri),
     "simulate": ("forward dynamics of the 24-DOF model with two elastic feet on the floor, tracking the measured "
                  "walk: GRF compared", _args_simulate, _run_simulate),
+    "batch": ("a lab's archive: every walk under ROOT processed (process pool or Dask), resumable; manifest, "
+              "SQLite archive, GPS/MAP scores and session reports", _args_batch, _run_batch),
     "validate": ("scripted validation run on the bundled data; PDF/PNG reports and summary.json",
                  _args_validate, _run_validate),
 }

@@ -3,11 +3,13 @@
 Events, in order of preference: the C3D's own (``EVENT`` group, Nexus/Workstation), from force plates (vertical
 force crossing 20 N, the foot nearest the COP), or from marker kinematics (Zeni et al. 2008: foot strike where the
 heel is furthest ahead of the sacrum along the progression axis, foot off where the toe is furthest behind).
-Cycles run from one foot strike to the next of the same side and are resampled to 0–100 % (101 points).
+Cycles run from one foot strike to the next of the same side and are resampled to 0–100 % (101 points);
+``spatiotemporal`` gives a side's cadence, speed, stride and step, stance and double support over its cycles.
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,7 +18,7 @@ from scipy.signal import find_peaks
 from ..constants import CONTACT_THRESHOLD
 from ..trial import Trial
 
-__all__ = ["GaitEvents", "gait_events", "cycles", "normalise", "mean_sd"]
+__all__ = ["GaitEvents", "gait_events", "cycles", "normalise", "mean_sd", "SpatioTemporal", "spatiotemporal"]
 
 
 @dataclass(frozen=True)
@@ -168,3 +170,71 @@ def mean_sd(normalised: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return np.full(shape, np.nan), np.full(shape, np.nan)
     return np.nanmean(normalised, axis=0), (np.nanstd(normalised, axis=0) if normalised.shape[0] > 1
                                             else np.zeros(normalised.shape[1:]))
+
+
+@dataclass(frozen=True)
+class SpatioTemporal:
+    """One side's spatio-temporal parameters, means over its gait cycles (SI: s, m, m/s; percentages of the cycle).
+
+    ``cadence`` is in steps per minute (two steps per stride), as clinicians read it; ``cycles`` is how many
+    cycles the means are over (0: every field NaN).
+    """
+
+    side: str
+    cycles: int
+    stride_time: float
+    stride_length: float
+    step_time: float
+    step_length: float
+    cadence: float
+    speed: float
+    stance_percent: float
+    double_support_percent: float
+
+    #: the fields with their units, in the order tables list them
+    FIELDS = (("cadence", "steps/min"), ("speed", "m/s"), ("stride_time", "s"), ("stride_length", "m"),
+              ("step_time", "s"), ("step_length", "m"), ("stance_percent", "%"), ("double_support_percent", "%"))
+
+
+def _first_after(times: np.ndarray, after: int, before: int) -> float:
+    """The first event in ``times`` in ``[after, before)``, NaN when there is none."""
+    inside = times[(times >= after) & (times < before)]
+    return float(inside[0]) if inside.size else np.nan
+
+
+def spatiotemporal(trial: Trial, events: GaitEvents, side: str, max_length: int | None = None) -> SpatioTemporal:
+    """Spatio-temporal parameters of ``side`` from its gait cycles (strike to strike) and the heel markers.
+
+    Stride length is the heel's horizontal travel between the cycle's two strikes; step length the distance along
+    the progression axis from the other heel at its last strike to this heel at this side's strike (Nexus's
+    definition: the two steps add up to the stride), step time the time between those strikes.  Stance is strike to this side's foot off; double support the two spans in the
+    cycle with both feet down (this strike to the other side's off, the other's strike to this side's off)."""
+    other = "R" if side == "L" else "L"
+    spans = cycles(events, side, max_length)
+    heel = trial.marker(side + "HEE") if side + "HEE" in trial.labels else None
+    other_heel = trial.marker(other + "HEE") if other + "HEE" in trial.labels else None
+    axis = _progression_axis(trial)
+    rows = []
+    for a, b in spans:     # a handful of cycles per trial
+        duration = (b - a) / trial.rate
+        off = _first_after(events.offs[side], a, b)
+        other_off = _first_after(events.offs[other], a, b)
+        other_strike = _first_after(events.strikes[other], a, b)
+        before = events.strikes[other][(events.strikes[other] < b) & (events.strikes[other] > a)]
+        step_time = (b - before[-1]) / trial.rate if before.size else np.nan
+        stride_length = step_length = np.nan
+        if heel is not None:
+            stride_length = float(np.linalg.norm(heel[b, :2] - heel[a, :2]))
+            if other_heel is not None and before.size:
+                step_length = float((heel[b] - other_heel[before[-1]]) @ axis)
+        stance = (off - a) / (b - a) * 100.0
+        double = ((other_off - a) + (off - other_strike)) / (b - a) * 100.0
+        rows.append((duration, stride_length, step_time, step_length, stance, double))
+    if not rows:
+        return SpatioTemporal(side, 0, *([np.nan] * 8))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)      # a parameter no cycle has stays NaN
+        stride_time, stride_length, step_time, step_length, stance, double = np.nanmean(np.array(rows), axis=0)
+    return SpatioTemporal(side, len(rows), float(stride_time), float(stride_length), float(step_time),
+                          float(step_length), float(120.0 / stride_time), float(stride_length / stride_time), float(stance),
+                          float(double))

@@ -17,6 +17,7 @@ __all__ = ["marker_figure", "force_plate_figure", "title_figure", "table_figure"
 
 _PREFERRED = ["LASI", "RASI", "LKNE", "RKNE", "LANK", "RANK", "LHEE", "RHEE", "LTOE", "RTOE"]
 _A4 = (8.27, 11.69)
+_TITLE_COLUMNS = 80
 
 
 def _pick_markers(trial: Trial, n: int = 6) -> list[str]:
@@ -134,6 +135,9 @@ def title_figure(title: str, lines: list[str]) -> Figure:
     """Title page: the report name and its headline metrics."""
     fig = Figure(figsize=_A4)
     fig.text(0.5, 0.85, title, ha="center", fontsize=20, weight="bold")
-    for i, line in enumerate(lines):
+    # 10 pt monospace between the 0.1 margins of A4 holds 80 characters: longer lines wrap, indented
+    wrapped = [part for line in lines for part in (textwrap.wrap(line, _TITLE_COLUMNS, subsequent_indent="    ")
+                                                   or [""])]
+    for i, line in enumerate(wrapped):
         fig.text(0.1, 0.75 - 0.028 * i, line, fontsize=10, family="monospace")
     return fig

@@ -609,6 +609,7 @@ def _run_batch(args: argparse.Namespace) -> int:
     from .pipeline.batch import BatchSettings, run_batch
 
     if args.normative is not None:
+        # deferred: with the batch's other stages
         from .io.normative import read_normative
 
         read_normative(args.normative)          # a bad file stops the run before any work

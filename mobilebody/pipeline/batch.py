@@ -15,6 +15,7 @@ cycle-normalised curves (mean ± SD) and the GVS/MAP/GPS against the normative d
 
 from __future__ import annotations
 
+import csv
 import hashlib
 import json
 import logging
@@ -32,8 +33,22 @@ import numpy as np
 from .. import __version__
 from ..errors import MobileBodyError
 from ..io._atomic import atomic_output
-from ..io.normative import BUNDLED_NORMATIVE
+from ..io.normative import BUNDLED_NORMATIVE, read_normative
+from ..kinematics.conventions import ANGLE_NAMES
+from ..kinematics.scores import GPS_VARIABLES, gait_scores, variable_curves
+from ..preprocess.gait import (
+    SpatioTemporal,
+    cycles,
+    gait_events,
+    mean_sd,
+    normalise,
+    spatiotemporal,
+)
+from .archive import open_archive
 from .discovery import BatchTrial, Discovery, discover
+from .output import write_kinematics
+from .run import KinematicsOptions, process
+from .session import load_session
 
 __all__ = ["BatchSettings", "TrialJob", "TrialOutcome", "SessionScores", "BatchResult", "input_key", "run_trial",
            "run_batch", "MANIFEST_COLUMNS"]
@@ -105,9 +120,6 @@ class TrialOutcome:
 
     def score_rows(self) -> list[tuple[str, str, float]]:
         """(side, variable, degrees): the MAP's GVS per side, the side GPS, and ('both', 'GPS', overall)."""
-        # deferred: kinematics.scores loads the preprocessing stages (SciPy)
-        from ..kinematics.scores import GPS_VARIABLES
-
         if not self.scores:
             return []
         rows = [(side, name, value) for side in "LR"
@@ -216,22 +228,6 @@ def _subject_name(trial: BatchTrial) -> str:
 
 def _process(job: TrialJob) -> dict:
     """The pipeline on one trial; its outputs written into ``job.out_dir``; the outcome's numbers."""
-    # deferred: the stages load SciPy; discovery and the archive summary do not need them
-    from ..io.normative import read_normative
-    from ..kinematics.conventions import ANGLE_NAMES
-    from ..kinematics.scores import gait_scores, variable_curves
-    from ..preprocess.gait import (
-        SpatioTemporal,
-        cycles,
-        gait_events,
-        mean_sd,
-        normalise,
-        spatiotemporal,
-    )
-    from .output import write_kinematics
-    from .run import KinematicsOptions, process
-    from .session import load_session
-
     trial = job.trial
     normative = read_normative(job.settings.normative_path())
     session = load_session(trial.motion, trial.static, trial.subject)
@@ -378,10 +374,6 @@ def _executor(scheduler: str, jobs: int, address: str | None):
 
 def session_scores(outcomes, normative_path: Path) -> tuple[SessionScores, ...]:
     """Each session's processed cycles pooled into one GVS/MAP/GPS."""
-    # deferred: the stages load SciPy
-    from ..io.normative import read_normative
-    from ..kinematics.scores import GPS_VARIABLES, gait_scores
-
     normative = read_normative(normative_path)
     by_session: dict = {}
     for outcome in outcomes:
@@ -403,8 +395,6 @@ def session_scores(outcomes, normative_path: Path) -> tuple[SessionScores, ...]:
 
 
 def _write_manifest(out: Path, outcomes: list[TrialOutcome]) -> tuple[Path, Path]:
-    import csv
-
     rows = []
     for o in outcomes:
         rows.append({"trial": o.motion, "static": o.static or "", "subject": o.subject or "", "session": o.session,
@@ -427,10 +417,6 @@ def _write_manifest(out: Path, outcomes: list[TrialOutcome]) -> tuple[Path, Path
 def _write_scores_csv(out: Path, outcomes: list[TrialOutcome]) -> Path:
     """The archive summary: one row per processed trial with its GPS, MAP and spatio-temporal parameters."""
     import csv
-
-    # deferred: kinematics.scores loads the preprocessing stages (SciPy)
-    from ..kinematics.scores import GPS_VARIABLES
-    from ..preprocess.gait import SpatioTemporal
 
     names = [n for n, _, _ in GPS_VARIABLES]
     header = ["subject", "session", "trial", "model", "GPS overall (deg)", "GPS L (deg)", "GPS R (deg)"]
@@ -459,9 +445,6 @@ def run_batch(root: str | Path, out: str | Path, settings: BatchSettings = Batch
               progress: Callable[[int, int, int, float | None], None] | None = None) -> BatchResult:
     """Process every walk under ``root`` into ``out`` (see the module docstring); ``progress(done, failed, left,
     eta_seconds)`` is called as trials finish."""
-    # deferred: the archive's sqlite3 is only needed here
-    from .archive import open_archive
-
     start = time.perf_counter()
     root, out = Path(root).resolve(), Path(out).resolve()
     discovery = discover(root)

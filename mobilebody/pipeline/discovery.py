@@ -33,6 +33,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import InputFileError, MobileBodyError
+from ..io import read_trial
+from .session import STATIC_PELVIS_TRAVEL, pelvis_travel
 
 __all__ = ["BatchTrial", "Discovery", "discover", "SUBJECT_SUFFIXES"]
 
@@ -136,15 +138,11 @@ def glob_escape(name: str) -> str:
 
 def _stands_still(path: Path) -> bool:
     """The content test of a static: the pelvis barely travels and the file holds no gait events."""
-    # deferred: reading the trial loads ezc3d; discovery decides most files by name
-    from ..io import read_trial
-    from .session import STATIC_PELVIS_TRAVEL, _pelvis_travel
-
     try:
         trial = read_trial(path)
     except MobileBodyError:
         return False                       # unreadable: processed as a walk, where its error is reported
-    travel = _pelvis_travel(trial)
+    travel = pelvis_travel(trial)
     return travel is not None and travel < STATIC_PELVIS_TRAVEL and not trial.events
 
 

@@ -143,7 +143,7 @@ def measured_from_markers(static: Trial, marker_diameter: float = DEFAULT_MARKER
 STATIC_PELVIS_TRAVEL = 0.5
 
 
-def _pelvis_travel(trial: Trial) -> float | None:
+def pelvis_travel(trial: Trial) -> float | None:
     """How far the pelvis (mean of the ASIS markers, else of every marker) moves during ``trial``, m."""
     names = [n for n in ("LASI", "RASI") if n in trial.labels]
     markers = np.stack([trial.marker(n) for n in names], axis=1) if names else trial.markers
@@ -156,9 +156,9 @@ def _pelvis_travel(trial: Trial) -> float | None:
 
 def _check_static(static: Trial, motion: Trial) -> None:
     """A static trial stands still: one whose pelvis travels like a walk is a mistake (motion and static swapped)."""
-    travel = _pelvis_travel(static)
+    travel = pelvis_travel(static)
     if travel is not None and travel > STATIC_PELVIS_TRAVEL:
-        moving = _pelvis_travel(motion)
+        moving = pelvis_travel(motion)
         hint = " (motion and static swapped?)" if moving is not None and moving < STATIC_PELVIS_TRAVEL else ""
         raise SubjectParameterError(f"{static.source}: the pelvis travels {travel:.2f} m in this static trial: "
                                     f"a static trial stands still{hint}")

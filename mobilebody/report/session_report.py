@@ -83,6 +83,7 @@ def session_report(scores: SessionScores, members: list[TrialOutcome], normative
     matplotlib.use("Agg")
     from matplotlib.backends.backend_pdf import PdfPages
 
+    # deferred: report.summary loads matplotlib
     from .summary import table_figure, title_figure
 
     normative = read_normative(normative_path)

@@ -276,3 +276,14 @@ def test_cli_batch_exit_status_and_summary(archive, tmp_path, capsys):
     assert main(["batch", str(root), "--out", str(tmp_path / "o"), "--normative", str(bad)]) == 1
     assert "bad.json" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_an_output_folder_inside_the_archive_is_not_taken_for_trials(tmp_path):
+    root = tmp_path / "root"
+    (root / "BTK").mkdir(parents=True)
+    for name in (BTK_STATIC, BTK_MOTION):
+        shutil.copy(DATA / "btkdata" / name, root / "BTK" / name)
+    first = run_batch(root, root / "processed", jobs=1)
+    second = run_batch(root, root / "processed", jobs=1)
+    assert [Path(o.motion).name for o in second.outcomes] == [BTK_MOTION]
+    assert len(first.computed) == 1 and second.computed == ()

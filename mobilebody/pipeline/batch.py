@@ -447,10 +447,8 @@ def run_batch(root: str | Path, out: str | Path, settings: BatchSettings = Batch
     eta_seconds)`` is called as trials finish."""
     start = time.perf_counter()
     root, out = Path(root).resolve(), Path(out).resolve()
-    discovery = discover(root)
     # an output folder inside the archive: its C3D files are outputs, not trials
-    discovery = Discovery(discovery.root, tuple(t for t in discovery.trials if out not in t.motion.parents),
-                          discovery.statics, discovery.excluded)
+    discovery = discover(root, skip=(out,))
     out.mkdir(parents=True, exist_ok=True)
     jobs_list = _jobs(discovery, out, settings)
     outcomes: dict[str, TrialOutcome] = {}

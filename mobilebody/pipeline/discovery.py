@@ -6,9 +6,10 @@ file, in order of precedence:
 1. the folder's ``batch.toml`` (or a parent's: the nearest one that says) names the static, the subject file, or
    excludes the file;
 2. a Nexus trial file beside it (``NAME.Trial*.enf``) says ``TYPE=Static`` or another type;
-3. a name with ``static`` or ``cal`` as a word (``Static01``, ``Cal 02``, ``KneeCal``) is a static;
-4. otherwise its content: a trial whose pelvis travels less than :data:`~mobilebody.pipeline.session.STATIC_PELVIS_TRAVEL`
-   and that holds no gait events stands still, so it is a static.
+3. a name with ``static``, ``cal`` or ``calibration`` as a word (``Static01``, ``Cal 02``, ``KneeCal``) is a static;
+4. otherwise its content: a trial with gait events is a walk (read from the parameter section alone); one without
+   whose pelvis travels less than :data:`~mobilebody.pipeline.session.STATIC_PELVIS_TRAVEL` stands still, so it
+   is a static.
 
 A walk is paired with the static of its own folder (the last by name when there are several, so a repeated
 calibration wins), else of the nearest parent folder.  The subject file is the one ``.mp``/``.vsk``/
@@ -34,6 +35,7 @@ from pathlib import Path
 
 from ..errors import InputFileError, MobileBodyError
 from ..io import read_trial
+from ..io.c3d_parameters import parameter_records, parameter_value
 from .session import STATIC_PELVIS_TRAVEL, pelvis_travel
 
 __all__ = ["BatchTrial", "Discovery", "discover", "SUBJECT_SUFFIXES"]
@@ -136,8 +138,29 @@ def glob_escape(name: str) -> str:
     return re.sub(r"([\[\]*?])", r"[\1]", name)
 
 
+def _event_count(path: Path) -> int | None:
+    """``EVENT:USED`` from the C3D's parameter section alone (the frames are not read); None if unreadable."""
+    try:
+        with open(path, "rb") as handle:
+            header = handle.read(512)
+            if len(header) < 512 or header[1] != 0x50 or header[0] < 2:
+                return None
+            handle.seek((header[0] - 1) * 512)
+            first = handle.read(512)
+            if len(first) < 4:
+                return None
+            handle.seek(0)
+            data = handle.read((header[0] - 1 + first[2]) * 512)
+        used = parameter_value(data, parameter_records(data, path), "EVENT", "USED")
+    except (OSError, MobileBodyError):
+        return None
+    return int(used[0]) if used is not None and used.size else 0
+
+
 def _stands_still(path: Path) -> bool:
-    """The content test of a static: the pelvis barely travels and the file holds no gait events."""
+    """The content test of a static: the file holds no gait events and the pelvis barely travels."""
+    if _event_count(path):
+        return False                       # a trial with gait events is a walk: its frames need not be read
     try:
         trial = read_trial(path)
     except MobileBodyError:
@@ -175,13 +198,16 @@ def _resolve(directory: Path, name: str, key: str, motion: Path) -> Path:
     return path
 
 
-def discover(root: str | Path) -> Discovery:
-    """Find every walking trial under ``root`` with its static and subject file (rules in the module docstring)."""
+def discover(root: str | Path, skip: tuple[Path, ...] = ()) -> Discovery:
+    """Find every walking trial under ``root`` with its static and subject file (rules in the module docstring);
+    C3D files below a folder of ``skip`` (e.g. the batch's own output folder inside ``root``) are not looked at."""
     root = Path(root).resolve()
     if not root.is_dir():
         raise InputFileError(root, "not a folder")
     cache: dict = {}
-    files = sorted(p for p in root.rglob("*") if p.is_file() and p.suffix.lower() == ".c3d")
+    skip = tuple(Path(p).resolve() for p in skip)
+    files = sorted(p for p in root.rglob("*") if p.is_file() and p.suffix.lower() == ".c3d"
+                   and not any(folder in p.parents for folder in skip))
     statics, walks, excluded = [], [], []
     for path in files:
         overrides = _overrides(path.parent, root, cache)

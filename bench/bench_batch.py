@@ -1,0 +1,60 @@
+"""Batch throughput: serial vs a 2-process pool vs a Dask LocalCluster of 2 workers, and the cost of a rerun.
+
+    .venv/bin/python bench/bench_batch.py [TRIALS]      (default 12 synthetic walks of 8 strides)
+
+Each configuration processes the same archive into a fresh output folder (Plug-in-Gait, Kalman filter, inverse
+dynamics, scores); the rerun goes into the serial run's folder, where nothing changed.  Times include the
+pool's or cluster's start-up.  The figures the issue asks for: pool ≥ 1.8 × serial, Dask ≥ 1.6 ×, rerun < 5 %.
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from mobilebody.pipeline.batch import run_batch
+from mobilebody.synthetic.lab import generate, write_session
+
+
+def build(root: Path, trials: int) -> None:
+    for k in range(trials):
+        paths = write_session(generate(600 + k, strides=8), root / f"P{k:02d}" / "visit1")
+        for name in ("truth", "truth_json"):
+            paths[name].unlink()
+
+
+def timed(root: Path, out: Path, **options) -> tuple[float, int]:
+    start = time.perf_counter()
+    result = run_batch(root, out, **options)
+    assert not result.failed, [o.error for o in result.failed]
+    return time.perf_counter() - start, len(result.computed)
+
+
+def main(trials: int = 12) -> None:
+    with tempfile.TemporaryDirectory() as folder:
+        folder = Path(folder)
+        build(folder / "root", trials)
+        # warm-up: imports and the first C3D read out of the serial figure
+        timed(folder / "root", folder / "warm", jobs=1)
+        serial, n = timed(folder / "root", folder / "serial", jobs=1)
+        pool, _ = timed(folder / "root", folder / "pool", jobs=2)
+        try:
+            import distributed  # noqa: F401
+            dask, _ = timed(folder / "root", folder / "dask", jobs=2, scheduler="dask")
+        except ImportError:
+            dask = float("nan")
+        rerun, recomputed = timed(folder / "root", folder / "serial", jobs=2)
+    print(f"{n} trials of 8 strides (synthetic, 100 Hz, plates), Plug-in-Gait + Kalman + inverse dynamics + scores")
+    print(f"  serial (--jobs 1)          {serial:7.2f} s   {n / serial:6.2f} trials/s")
+    print(f"  process pool (--jobs 2)    {pool:7.2f} s   {n / pool:6.2f} trials/s   {serial / pool:5.2f} x serial "
+          f"(target >= 1.8)")
+    print(f"  Dask LocalCluster (2)      {dask:7.2f} s   {n / dask:6.2f} trials/s   {serial / dask:5.2f} x serial "
+          f"(target >= 1.6)")
+    print(f"  no-change rerun            {rerun:7.2f} s   {recomputed} recomputed   {100 * rerun / serial:5.1f} % of "
+          f"the serial run (target < 5 %)")
+
+
+if __name__ == "__main__":
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 12)

@@ -337,12 +337,24 @@ def _remove_stale(job: TrialJob) -> None:
             shutil.rmtree(folder, ignore_errors=True)
 
 
+#: one BLAS/OpenMP thread per worker: the trials are the parallel work (Dask's nannies set the same)
+_WORKER_ENVIRONMENT = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def _single_threaded_worker() -> None:
+    """Pool initializer: the forked worker's BLAS libraries (loaded by the parent with a thread per core) use one
+    thread, so the workers do not compete for the cores with their linear-algebra threads."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+
+
 def _executor(scheduler: str, jobs: int, address: str | None):
     """(submit, as_completed, close) of a process pool or a Dask client."""
     if scheduler == "local":
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        pool = ProcessPoolExecutor(max_workers=jobs)
+        pool = ProcessPoolExecutor(max_workers=jobs, initializer=_single_threaded_worker)
         return pool.submit, as_completed, lambda: pool.shutdown(wait=True, cancel_futures=True)
     if scheduler != "dask":
         raise MobileBodyError(f"unknown scheduler {scheduler!r}: local or dask")
@@ -355,7 +367,12 @@ def _executor(scheduler: str, jobs: int, address: str | None):
     logging.getLogger("distributed").setLevel(logging.WARNING)
     cluster = None
     if address is None:
-        cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None)
+        import dask
+
+        # the workers' stack profiler samples every 10 ms: a cost on the trials' Python-heavy work, no use here
+        with dask.config.set({"distributed.worker.profile.enabled": False}):
+            cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None,
+                                   env=_WORKER_ENVIRONMENT)
     try:
         client = Client(address or cluster, timeout="20s")
     except OSError as error:

@@ -131,10 +131,12 @@ def _pose(subject: SyntheticSubject, t: np.ndarray, curves: dict, stride_time: f
     if static:
         pelvis_clin = np.stack([a_pel["pelvis_tilt"], a_pel["pelvis_obliquity"], a_pel["pelvis_rotation"]], -1)
     else:
-        # pelvis angles as seen on the left (right-side curves shifted by half a cycle describe the same pelvis)
+        # the pelvis follows the right side's curves at the right side's phase (GAIT_CURVES are the right's)
         pr = {name: curves["R"][name](phases["R"]) for name in ("pelvis_tilt", "pelvis_obliquity", "pelvis_rotation")}
         pelvis_clin = np.stack([pr["pelvis_tilt"], pr["pelvis_obliquity"], pr["pelvis_rotation"]], -1)
-    R_pelvis = clinical_to_rotation(pelvis_clin, "Pelvis", "L")
+    # so they are read in the right side's sign convention; the static's obliquity and rotation are zero, where
+    # both conventions agree
+    R_pelvis = clinical_to_rotation(pelvis_clin, "Pelvis", "L" if static else "R")
     height = subject.leg_length[0] * 0.93 + subject.hip_centre[0, 2] * 0 + 0.07
     if static:
         origin = np.zeros((T, 3)) + np.array([0.0, 0.0, height])

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import shutil
 import signal
 import sqlite3
@@ -287,3 +288,29 @@ def test_an_output_folder_inside_the_archive_is_not_taken_for_trials(tmp_path):
     second = run_batch(root, root / "processed", jobs=1)
     assert [Path(o.motion).name for o in second.outcomes] == [BTK_MOTION]
     assert len(first.computed) == 1 and second.computed == ()
+
+
+def _crash_on_marked_trials(job):
+    """A worker that dies (as a segfault in a compiled library would) on trials whose name says so."""
+    if "crash" in job.trial.motion.name:
+        os._exit(3)
+    import mobilebody.pipeline.batch as batch
+
+    return batch.run_trial(job)       # in a worker the module is fresh: the real function
+
+
+def test_a_trial_that_kills_its_worker_fails_alone(tmp_path, monkeypatch):
+    import mobilebody.pipeline.batch as batch
+
+    root = tmp_path / "root"
+    (root / "BTK").mkdir(parents=True)
+    shutil.copy(DATA / "btkdata" / BTK_STATIC, root / "BTK" / BTK_STATIC)
+    for name in ("Walk1.c3d", "Walk2-crash.c3d", "Walk3.c3d"):
+        shutil.copy(DATA / "btkdata" / BTK_MOTION, root / "BTK" / name)
+    # the pool pickles the worker function by name: the workers get this one and run the real one inside it
+    monkeypatch.setattr(batch, "run_trial", _crash_on_marked_trials)
+    result = run_batch(root, tmp_path / "out", jobs=2)
+    status = {Path(o.motion).name: (o.status, o.error) for o in result.outcomes}
+    assert status["Walk1.c3d"][0] == "ok" and status["Walk3.c3d"][0] == "ok"
+    assert status["Walk2-crash.c3d"][0] == "failed"
+    assert "Walk2-crash.c3d" in status["Walk2-crash.c3d"][1] and "worker process died" in status["Walk2-crash.c3d"][1]

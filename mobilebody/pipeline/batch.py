@@ -24,6 +24,8 @@ import shutil
 import time
 import warnings
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -289,19 +291,29 @@ def run_trial(job: TrialJob) -> TrialOutcome:
                 error = f"{trial.motion}: internal error {type(exc).__name__}: {exc} (rerun it alone with " \
                         f"`mobilebody kinematics ... --debug`)"
     notes = tuple(str(w.message) for w in caught) + tuple(numbers.pop("notes", ()))
-    outcome = TrialOutcome(
-        motion=str(trial.motion), static=str(trial.static) if trial.static else None,
-        subject=str(trial.subject) if trial.subject else None, subject_name=_subject_name(trial),
-        session=trial.session.as_posix(), model=job.model, key=job.key,
-        status="ok" if error is None else ("failed" if trial.error is None else "not run"), error=error,
-        warnings=notes, seconds=round(time.perf_counter() - start, 4),
-        output_dir=str(job.out_dir) if trial.error is None else "",
-        outputs=numbers.pop("outputs", ()), pairing=trial.pairing,
-        processed_at=datetime.now(timezone.utc).isoformat(timespec="seconds"), **numbers)
+    status = "ok" if error is None else ("failed" if trial.error is None else "not run")
+    outcome = _outcome(job, status, error, notes, time.perf_counter() - start, numbers)
     if trial.error is None and job.out_dir.is_dir():
         with atomic_output(job.out_dir / _OUTCOME) as temporary:
             temporary.write_text(outcome.to_json())
     return outcome
+
+
+def _outcome(job: TrialJob, status: str, error: str | None, notes: tuple[str, ...], seconds: float,
+             numbers: dict) -> TrialOutcome:
+    trial = job.trial
+    return TrialOutcome(
+        motion=str(trial.motion), static=str(trial.static) if trial.static else None,
+        subject=str(trial.subject) if trial.subject else None, subject_name=_subject_name(trial),
+        session=trial.session.as_posix(), model=job.model, key=job.key, status=status, error=error,
+        warnings=notes, seconds=round(seconds, 4), output_dir=str(job.out_dir) if status != "not run" else "",
+        outputs=numbers.pop("outputs", ()), pairing=trial.pairing,
+        processed_at=datetime.now(timezone.utc).isoformat(timespec="seconds"), **numbers)
+
+
+def _worker_failure(job: TrialJob, problem: str) -> TrialOutcome:
+    """The outcome of a trial whose worker, not the pipeline, failed (nothing is cached: a rerun tries again)."""
+    return _outcome(job, "failed", f"{job.trial.motion}: {problem}", (), 0.0, {})
 
 
 def _cached(job: TrialJob, retry_failed: bool) -> TrialOutcome | None:
@@ -349,12 +361,25 @@ def _single_threaded_worker() -> None:
     threadpool_limits(1)
 
 
+def _worker_context():
+    """Workers forked from a fork server that has imported the pipeline: they start warm, and never inherit a lock
+    another thread of this process held (forking a process with threads, e.g. a Dask client's, can deadlock).
+    As with every multiprocessing start method but fork, a script calling :func:`run_batch` needs the
+    ``if __name__ == "__main__":`` guard."""
+    import multiprocessing
+
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload(["mobilebody.pipeline.batch"])
+    return context
+
+
 def _executor(scheduler: str, jobs: int, address: str | None):
     """(submit, as_completed, close) of a process pool or a Dask client."""
     if scheduler == "local":
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from concurrent.futures import as_completed
 
-        pool = ProcessPoolExecutor(max_workers=jobs, initializer=_single_threaded_worker)
+        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=_worker_context(),
+                                   initializer=_single_threaded_worker)
         return pool.submit, as_completed, lambda: pool.shutdown(wait=True, cancel_futures=True)
     if scheduler != "dask":
         raise MobileBodyError(f"unknown scheduler {scheduler!r}: local or dask")
@@ -502,6 +527,7 @@ def run_batch(root: str | Path, out: str | Path, settings: BatchSettings = Batch
 
         if progress is not None and pending:
             progress(0, 0, len(pending), None)
+        broken: list[TrialJob] = []
         if workers == 1 and scheduler == "local":
             for job in pending:                     # serial: in this process, no pool to start
                 finished(job, run_trial(job))
@@ -513,16 +539,24 @@ def run_batch(root: str | Path, out: str | Path, settings: BatchSettings = Batch
                     job = futures[future]
                     try:
                         outcome = future.result()
-                    except Exception as exc:        # the worker itself died (not the trial's error)
-                        outcome = run_trial(TrialJob(BatchTrial(job.trial.motion, job.trial.static,
-                                                                job.trial.subject, job.trial.session,
-                                                                job.trial.pairing, job.trial.model,
-                                                                f"{job.trial.motion}: worker failed: "
-                                                                f"{type(exc).__name__}: {exc}"),
-                                                     job.out_dir, job.key, job.settings, job.model))
+                    except BrokenProcessPool:       # some worker died: which trial killed it is found below
+                        broken.append(job)
+                        continue
+                    except Exception as exc:        # the worker or the cluster failed, not the trial
+                        outcome = _worker_failure(job, f"worker failed: {type(exc).__name__}: {exc}")
                     finished(job, outcome)
             finally:
                 close()
+        for job in broken:
+            # one at a time, each in a process of its own: the trial that kills its worker fails alone
+            with ProcessPoolExecutor(max_workers=1, mp_context=_worker_context(),
+                                     initializer=_single_threaded_worker) as alone:
+                try:
+                    outcome = alone.submit(run_trial, job).result()
+                except BrokenProcessPool:
+                    outcome = _worker_failure(job, "the worker process died while processing it (a crash in a "
+                                                   "compiled library, or out of memory)")
+            finished(job, outcome)
         ordered = [outcomes[str(j.trial.motion)] for j in jobs_list]
         archive.remove_missing([o.motion for o in ordered], str(root))
         sessions = session_scores(ordered, settings.normative_path())

@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 from mobilebody.cli import main
-from mobilebody.errors import InputFileError
+from mobilebody.errors import InputFileError, MobileBodyError
 from mobilebody.pipeline.batch import BatchSettings, TrialOutcome, input_key, run_batch
 from mobilebody.pipeline.discovery import discover
 from mobilebody.synthetic.lab import generate, write_session
@@ -210,8 +210,10 @@ def test_the_input_key_follows_every_input_and_setting(tmp_path):
     assert input_key(trial, BatchSettings(), "pig") != base
 
 
-def test_dask_local_cluster_gives_the_pool_s_results(archive, tmp_path):
+def test_dask_local_cluster_gives_the_pool_s_results(archive, tmp_path, monkeypatch):
     pytest.importorskip("distributed")
+    import mobilebody.pipeline.batch as batch
+
     root, _, first, _ = archive
     small = tmp_path / "root"
     shutil.copytree(root / "BTK", small / "BTK")
@@ -220,6 +222,15 @@ def test_dask_local_cluster_gives_the_pool_s_results(archive, tmp_path):
     assert outcome.status == "ok"
     reference = _by_name(first, BTK_MOTION)
     assert outcome.scores["overall"] == pytest.approx(reference.scores["overall"], abs=1e-12)
+    # a running cluster, by its address (as `--scheduler dask tcp://...`)
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, dashboard_address=None) as cluster:
+        remote = run_batch(small, tmp_path / "out-remote", jobs=2, scheduler="dask", address=cluster.scheduler_address)
+    assert remote.outcomes[0].scores["overall"] == pytest.approx(reference.scores["overall"], abs=1e-12)
+    monkeypatch.setattr(batch, "DASK_CONNECT_TIMEOUT", 2)
+    with pytest.raises(MobileBodyError, match="cannot reach the Dask scheduler"):
+        run_batch(small, tmp_path / "out-none", jobs=2, scheduler="dask", address="tcp://127.0.0.1:9")
 
 
 def test_a_run_killed_half_way_leaves_a_readable_archive_with_the_finished_trials(tmp_path):

@@ -58,6 +58,8 @@ __all__ = ["BatchSettings", "TrialJob", "TrialOutcome", "SessionScores", "BatchR
 MANIFEST_COLUMNS = ("trial", "static", "subject", "session", "status", "reused", "error", "warnings", "seconds",
                     "outputs", "pairing", "key")
 _OUTCOME = "outcome.json"
+#: how long to wait for a Dask scheduler to answer, s
+DASK_CONNECT_TIMEOUT = 20
 _COMPONENTS = "XYZ"
 
 
@@ -399,7 +401,7 @@ def _executor(scheduler: str, jobs: int, address: str | None):
             cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None,
                                    env=_WORKER_ENVIRONMENT)
     try:
-        client = Client(address or cluster, timeout="20s")
+        client = Client(address or cluster, timeout=f"{DASK_CONNECT_TIMEOUT}s")
     except OSError as error:
         raise MobileBodyError(f"cannot reach the Dask scheduler {address}: {error}") from None
 

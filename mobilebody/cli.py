@@ -206,6 +206,8 @@ def _args_kinematics(parser: argparse.ArgumentParser) -> None:
                         help="skip inverse dynamics (default: joint moments and powers when the trial has plates)")
     parser.add_argument("--mri", type=Path, help="MobileBody only: fuse MRI landmarks (an image stack, a bone "
                                                  "surface file or folder, or a landmarks.json) into the model")
+    parser.add_argument("--mri-series", help="with --mri DICOM_DIR holding several series: the one to use (UID or "
+                                             "SeriesNumber)")
     parser.add_argument("--mri-orientation", help="axes of the MRI source as three letters, e.g. RAS (+x right, "
                                                   "+y anterior, +z superior; default: recorded in the file, else RAS)")
     parser.add_argument("--mri-side", choices=("L", "R"), default="R", help="the leg the MRI shows (default R)")
@@ -238,6 +240,7 @@ def _options(args: argparse.Namespace, model: str | None = None):
                              hjc=getattr(args, "hjc", None), marker_diameter=diameter, flat_foot=args.flat_foot,
                              mri=getattr(args, "mri", None), mri_orientation=getattr(args, "mri_orientation", None),
                              mri_side=getattr(args, "mri_side", "R"), mri_flexed=getattr(args, "mri_flexed", None),
+                             mri_series=getattr(args, "mri_series", None),
                              wand_axes=getattr(args, "wand_axes", False))
 
 
@@ -275,9 +278,11 @@ def _run_kinematics(args: argparse.Namespace) -> int:
 # ------------------------------------------------------------------------------------------------------ mri
 def _args_mri(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("action", choices=("landmarks",), help="landmarks: functional landmarks of each bone")
-    parser.add_argument("source", type=Path, help="an image stack (.npz, .npy, a folder of slices with stack.json), "
-                                                  "a bone surface file (.vtp .stl .obj .ply .npz .xyz …) or a "
-                                                  "folder of per-bone files")
+    parser.add_argument("source", type=Path, help="a folder of DICOM MR slices, an image stack (.npz, .npy, a "
+                                                  "folder of slices with stack.json), a bone surface file (.vtp "
+                                                  ".stl .obj .ply .npz .xyz …) or a folder of per-bone files")
+    parser.add_argument("--series", help="the series of a DICOM folder holding several (SeriesInstanceUID or "
+                                         "SeriesNumber; the error lists them)")
     parser.add_argument("--orientation", help="axes of the source as three letters, e.g. RAS (+x right, +y "
                                               "anterior, +z superior; default: recorded in the file, else RAS)")
     parser.add_argument("--side", choices=("L", "R"), default="R", help="the leg the scan shows (default R)")
@@ -299,7 +304,7 @@ def _run_mri(args: argparse.Namespace) -> int:
 
     target = args.out / "landmarks.json"
     check_output_paths([target], [args.source])
-    source = load_mri_source(args.source, args.orientation, args.side, args.unit)
+    source = load_mri_source(args.source, args.orientation, args.side, args.unit, series=args.series)
     document = landmarks_to_json(source.landmarks, str(args.source), source.orientation)
     with atomic_output(target) as temporary:
         temporary.write_text(json.dumps(document, indent=1) + "\n")

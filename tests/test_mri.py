@@ -652,3 +652,29 @@ def test_pelvis_alone_finds_both_acetabula():
     pelvis = pelvis_landmarks(np.vstack(list(surfaces.values())), PHANTOM_ORIENTATION).landmarks
     for side in "LR":
         assert np.linalg.norm(pelvis[side + "HJC"].value - phantom.landmarks[side + "HJC"]) < 0.0015, side
+
+
+def test_the_phantom_as_a_dicom_series_gives_the_npz_landmarks(tmp_path, phantom_case):
+    """The phantom written as an axial LPS DICOM series (its true geometry, files in shuffled order) and read back:
+    the femoral head centre, head radius and femur length equal the scanner-frame image's within 0.1 mm once both
+    are in one frame (measured: 1e-8 mm, the same voxels on permuted axes)."""
+    pytest.importorskip("pydicom")
+    from mobilebody.mri.landmarks import orientation_matrix
+    from mobilebody.mri.sources import load_mri_source
+    from mobilebody.synthetic.mri import PHANTOM_ORIENTATION, write_phantom_dicom
+
+    _, phantom, _, landmarks, _ = phantom_case
+    n = phantom.image.shape[0]
+    names = [f"slice_{k:04d}.dcm" for k in np.random.default_rng(0).permutation(n)]
+    write_phantom_dicom(phantom, tmp_path / "dicom", names=names)
+    source = load_mri_source(tmp_path / "dicom")
+    assert source.kind == "DICOM series" and source.orientation == "LPS"
+    to_patient = {"npz": orientation_matrix(PHANTOM_ORIENTATION), "dicom": orientation_matrix("LPS")}
+    npz, dicom = landmarks["femur"].landmarks, source.landmarks["femur"].landmarks
+    head = to_patient["npz"] @ npz["femoral_head_centre"].value
+    assert np.linalg.norm(to_patient["dicom"] @ dicom["femoral_head_centre"].value - head) < 1e-4
+    for name in ("femoral_head_radius", "femur_length"):
+        assert abs(float(dicom[name].value) - float(npz[name].value)) < 1e-4, name
+    pelvis = source.landmarks["pelvis"].landmarks
+    np.testing.assert_allclose(to_patient["dicom"] @ pelvis["RASIS"].value,
+                               to_patient["npz"] @ landmarks["pelvis"].landmarks["RASIS"].value, atol=1e-4)

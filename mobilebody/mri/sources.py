@@ -1,6 +1,7 @@
 """What ``--mri SOURCE`` / ``mobilebody mri landmarks SOURCE`` accept, and turning it into landmarks.
 
-SOURCE is one of: an image stack (``.npz`` with ``image``/``spacing``/``origin``, ``.npy`` with a spacing, or a
+SOURCE is one of: a folder of DICOM MR slices (one series, or the one named by ``series``; LPS patient axes
+from its tags, :mod:`mobilebody.io.dicom`); an image stack (``.npz`` with ``image``/``spacing``/``origin``, ``.npy`` with a spacing, or a
 folder of slice images with ``stack.json``), segmented here; a bone surface file (mesh or point cloud), named by
 its file stem (``femur_r.vtp``); a folder of per-bone surface files; or a ``landmarks.json`` written by
 ``mobilebody mri landmarks``.  The orientation of the source's axes (see
@@ -18,6 +19,12 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputFileError, MobileBodyError
+from ..io.dicom import (
+    DICOM_ORIENTATION,
+    is_dicom_file,
+    is_dicom_folder,
+    read_dicom_series,
+)
 from ..io.limits import load_npz
 from ..io.surfaces import (
     SLICE_SUFFIXES,
@@ -41,7 +48,7 @@ class MriSource:
     """Landmarks of a source, with the surfaces they came from (empty for a landmarks file)."""
 
     path: Path
-    kind: str                                   # "image stack", "surface", "surface folder", "landmarks"
+    kind: str                   # "DICOM series", "image stack", "surface", "surface folder", "landmarks"
     orientation: str
     landmarks: dict[str, BoneLandmarks]
     surfaces: dict = field(default_factory=dict)
@@ -70,11 +77,24 @@ def _is_image_npz(path: Path) -> bool:
 
 
 def load_mri_source(source: str | Path, orientation: str | None = None, side: str = "R",
-                    unit: str = "auto") -> MriSource:
-    """Read ``source`` and extract its functional landmarks (``side``: the leg the scan shows)."""
+                    unit: str = "auto", series: str | None = None) -> MriSource:
+    """Read ``source`` and extract its functional landmarks (``side``: the leg the scan shows; ``series``: the
+    series of a DICOM folder holding several, by UID or number)."""
     path = Path(source)
     if not path.exists():
         raise InputFileError(path, "MRI source not found")
+    if is_dicom_folder(path) or (path.is_file() and is_dicom_file(path)):
+        folder = path if path.is_dir() else path.parent
+        if orientation and orientation.upper() != DICOM_ORIENTATION:
+            raise InputFileError(folder, f"a DICOM series is in the LPS patient axes its tags state, not "
+                                         f"{orientation.upper()}")
+        stack = read_dicom_series(folder, series)
+        segmentation = segment_bones(stack.image, stack.spacing, stack.origin)
+        surfaces = {k: v for k, v in segmentation.surfaces.items() if k != "other"}
+        return MriSource(folder, "DICOM series", DICOM_ORIENTATION,
+                         _extract(folder, surfaces, side, DICOM_ORIENTATION), surfaces, segmentation)
+    if series is not None:
+        raise InputFileError(path, "--series names a series of a DICOM folder; this is not one")
     recorded = _recorded_orientation(path)
     if recorded and orientation and recorded.upper() != orientation.upper():
         raise InputFileError(path, f"the file records orientation {recorded}, but {orientation} was given")

@@ -48,6 +48,8 @@ class KinematicsOptions:
     mri_orientation: str | None = None
     mri_side: str = "R"
     mri_flexed: str | Path | None = None
+    #: the series of a DICOM folder ``mri`` holding several (UID or SeriesNumber)
+    mri_series: str | None = None
     #: MobileBody without medial markers: the knee/ankle axis turns from Plug-in-Gait's wands (off by default)
     wand_axes: bool = False
 
@@ -122,7 +124,7 @@ def _mobilebody_pose(session: Session, trial: Trial, parameters: PigParameters, 
         # deferred: mri loads cv2 (mri.segmentation)
         from ..mri.sources import load_mri_source
 
-        source = load_mri_source(options.mri, options.mri_orientation, options.mri_side)
+        source = load_mri_source(options.mri, options.mri_orientation, options.mri_side, series=options.mri_series)
         fused = mri_model(source.landmarks, session.static, parameters, options.mri_side, source.orientation)
         if options.mri_flexed is not None:
             fused.knee_coupling[options.mri_side] = _knee_coupling(source, options)

@@ -19,6 +19,7 @@ from scipy import ndimage
 from .. import datasets
 from ..errors import InputFileError
 from ..io._atomic import atomic_output
+from ..io.dicom import write_dicom_series
 from ..io.surfaces import sample_surface
 from ..kinematics.conventions import ANGLE_SIGNS, clinical_to_rotation, vicon_angle
 from ..kinematics.frames import rot_x, rot_z, unit
@@ -545,3 +546,14 @@ def write_phantom(phantom: MriPhantom, folder: str | Path) -> Path:
                                          "of the first static frame (X anterior, Y left, Z up)",
                                          "landmarks": marks}, indent=2) + "\n")
     return folder / "mri.npz"
+
+
+def write_phantom_dicom(phantom: MriPhantom, folder: str | Path, **options) -> list[Path]:
+    """Write the phantom as an axial DICOM MR series in LPS patient axes, with its true geometry: the scanner
+    frame (ALS) turned to LPS (x left = the phantom's y, y posterior = minus its x).  ``options`` go to
+    :func:`mobilebody.io.dicom.write_dicom_series` (file names, series UID and number, rescale)."""
+    nx = phantom.image.shape[2]
+    volume = np.transpose(phantom.image, (0, 2, 1))[:, ::-1, :]        # rows run posterior, columns left
+    dx, dy, dz = phantom.spacing
+    ox, oy, oz = phantom.origin
+    return write_dicom_series(folder, volume, (dy, dx, dz), (oy, -(ox + (nx - 1) * dx), oz), **options)

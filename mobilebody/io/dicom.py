@@ -251,7 +251,7 @@ def write_dicom_series(folder: str | Path, image: np.ndarray, spacing, origin, *
     """Write a (Z, Y, X) volume on LPS axes (``spacing`` (dx, dy, dz) m, ``origin`` the first voxel's centre, m) as
     an axial MR series, one file per slice (``names``: file names in slice order; default ``IM0001.dcm`` …).
     Stored values are ``(image - intercept) / slope`` rounded to uint16; for test phantoms and exports."""
-    pydicom = _pydicom()
+    _pydicom()                                  # a clear error without it
     from pydicom.dataset import FileDataset, FileMetaDataset
     from pydicom.uid import ExplicitVRLittleEndian, MRImageStorage, generate_uid
 

@@ -483,6 +483,42 @@ def _write_scores_csv(out: Path, outcomes: list[TrialOutcome]) -> Path:
     return path
 
 
+def _dispatch(pending: list[TrialJob], workers: int, scheduler: str, address: str | None,
+              finished: Callable[[TrialJob, TrialOutcome], None]) -> None:
+    """Run the pending trials serially, in a process pool or on Dask, handing each outcome to ``finished`` in this
+    process as it arrives."""
+    broken: list[TrialJob] = []
+    if workers == 1 and scheduler == "local":
+        for job in pending:                     # serial: in this process, no pool to start
+            finished(job, run_trial(job))
+    elif pending:
+        submit, as_completed, close = _executor(scheduler, workers, address)
+        try:
+            futures = {submit(run_trial, job): job for job in pending}
+            for future in as_completed(futures):
+                job = futures[future]
+                try:
+                    outcome = future.result()
+                except BrokenProcessPool:       # some worker died: which trial killed it is found below
+                    broken.append(job)
+                    continue
+                except Exception as exc:        # the worker or the cluster failed, not the trial
+                    outcome = _worker_failure(job, f"worker failed: {type(exc).__name__}: {exc}")
+                finished(job, outcome)
+        finally:
+            close()
+    for job in broken:
+        # one at a time, each in a process of its own: the trial that kills its worker fails alone
+        with ProcessPoolExecutor(max_workers=1, mp_context=_worker_context(),
+                                 initializer=_single_threaded_worker) as alone:
+            try:
+                outcome = alone.submit(run_trial, job).result()
+            except BrokenProcessPool:
+                outcome = _worker_failure(job, "the worker process died while processing it (a crash in a "
+                                               "compiled library, or out of memory)")
+        finished(job, outcome)
+
+
 def run_batch(root: str | Path, out: str | Path, settings: BatchSettings = BatchSettings(), *,
               jobs: int | None = None, scheduler: str = "local", address: str | None = None,
               retry_failed: bool = False,
@@ -529,36 +565,7 @@ def run_batch(root: str | Path, out: str | Path, settings: BatchSettings = Batch
 
         if progress is not None and pending:
             progress(0, 0, len(pending), None)
-        broken: list[TrialJob] = []
-        if workers == 1 and scheduler == "local":
-            for job in pending:                     # serial: in this process, no pool to start
-                finished(job, run_trial(job))
-        elif pending:
-            submit, as_completed, close = _executor(scheduler, workers, address)
-            try:
-                futures = {submit(run_trial, job): job for job in pending}
-                for future in as_completed(futures):
-                    job = futures[future]
-                    try:
-                        outcome = future.result()
-                    except BrokenProcessPool:       # some worker died: which trial killed it is found below
-                        broken.append(job)
-                        continue
-                    except Exception as exc:        # the worker or the cluster failed, not the trial
-                        outcome = _worker_failure(job, f"worker failed: {type(exc).__name__}: {exc}")
-                    finished(job, outcome)
-            finally:
-                close()
-        for job in broken:
-            # one at a time, each in a process of its own: the trial that kills its worker fails alone
-            with ProcessPoolExecutor(max_workers=1, mp_context=_worker_context(),
-                                     initializer=_single_threaded_worker) as alone:
-                try:
-                    outcome = alone.submit(run_trial, job).result()
-                except BrokenProcessPool:
-                    outcome = _worker_failure(job, "the worker process died while processing it (a crash in a "
-                                                   "compiled library, or out of memory)")
-            finished(job, outcome)
+        _dispatch(pending, workers, scheduler, address, finished)
         ordered = [outcomes[str(j.trial.motion)] for j in jobs_list]
         archive.remove_missing([o.motion for o in ordered], str(root))
         sessions = session_scores(ordered, settings.normative_path())

@@ -5,7 +5,8 @@
 Each configuration processes the same archive into a fresh output folder (Plug-in-Gait, Kalman filter, inverse
 dynamics, scores); the rerun goes into the serial run's folder, where nothing changed.  Times include the
 pool's or cluster's start-up (a Dask LocalCluster's is about 3 s here: the workers are spawned and import the
-pipeline, then close), so the ratios grow with the archive.  The figures the issue asks for: pool ≥ 1.8 × serial, Dask ≥ 1.6 ×, rerun < 5 %.
+pipeline, then close), so the ratios grow with the archive; the steady rate (between the first and the last
+result) leaves the start-up out.  The figures the issue asks for: pool ≥ 1.8 × serial, Dask ≥ 1.6 ×, rerun < 5 %.
 """
 
 from __future__ import annotations
@@ -26,11 +27,19 @@ def build(root: Path, trials: int) -> None:
             paths[name].unlink()
 
 
-def timed(root: Path, out: Path, **options) -> tuple[float, int]:
+def timed(root: Path, out: Path, **options) -> tuple[float, int, float]:
+    """Wall time, trials computed, and the steady rate (trials/s between the first and the last result)."""
+    finishes = []
+
+    def progress(done, failed, left, eta):
+        if done:
+            finishes.append(time.perf_counter())
+
     start = time.perf_counter()
-    result = run_batch(root, out, **options)
+    result = run_batch(root, out, progress=progress, **options)
     assert not result.failed, [o.error for o in result.failed]
-    return time.perf_counter() - start, len(result.computed)
+    steady = (len(finishes) - 1) / (finishes[-1] - finishes[0]) if len(finishes) > 1 else float("nan")
+    return time.perf_counter() - start, len(result.computed), steady
 
 
 def main(trials: int = 48) -> None:
@@ -39,20 +48,22 @@ def main(trials: int = 48) -> None:
         build(folder / "root", trials)
         # warm-up: imports and the first C3D read out of the serial figure
         timed(folder / "root", folder / "warm", jobs=1)
-        serial, n = timed(folder / "root", folder / "serial", jobs=1)
-        pool, _ = timed(folder / "root", folder / "pool", jobs=2)
+        serial, n, serial_rate = timed(folder / "root", folder / "serial", jobs=1)
+        pool, _, pool_rate = timed(folder / "root", folder / "pool", jobs=2)
         try:
             import distributed  # noqa: F401
-            dask, _ = timed(folder / "root", folder / "dask", jobs=2, scheduler="dask")
+            dask, _, dask_rate = timed(folder / "root", folder / "dask", jobs=2, scheduler="dask")
         except ImportError:
-            dask = float("nan")
-        rerun, recomputed = timed(folder / "root", folder / "serial", jobs=2)
+            dask = dask_rate = float("nan")
+        rerun, recomputed, _ = timed(folder / "root", folder / "serial", jobs=2)
     print(f"{n} trials of 8 strides (synthetic, 100 Hz, plates), Plug-in-Gait + Kalman + inverse dynamics + scores")
-    print(f"  serial (--jobs 1)          {serial:7.2f} s   {n / serial:6.2f} trials/s")
-    print(f"  process pool (--jobs 2)    {pool:7.2f} s   {n / pool:6.2f} trials/s   {serial / pool:5.2f} x serial "
-          f"(target >= 1.8)")
-    print(f"  Dask LocalCluster (2)      {dask:7.2f} s   {n / dask:6.2f} trials/s   {serial / dask:5.2f} x serial "
-          f"(target >= 1.6)")
+    print("  configuration              wall time   trials/s   x serial (target)    steady trials/s   x serial")
+    for name, wall, rate, target in (("serial (--jobs 1)", serial, serial_rate, None),
+                                     ("process pool (--jobs 2)", pool, pool_rate, 1.8),
+                                     ("Dask LocalCluster (2)", dask, dask_rate, 1.6)):
+        goal = f"(>= {target})" if target else ""
+        print(f"  {name:<26} {wall:7.2f} s   {n / wall:8.2f}   {serial / wall:5.2f} {goal:<10}   {rate:12.2f}"
+              f"     {rate / serial_rate:5.2f}")
     print(f"  no-change rerun            {rerun:7.2f} s   {recomputed} recomputed   {100 * rerun / serial:5.1f} % of "
           f"the serial run (target < 5 %)")
 

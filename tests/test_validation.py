@@ -178,3 +178,45 @@ def test_forward_simulation_in_the_foot_study(report):
         assert simulation[side]["vertical_grf_rms_bw"] < 0.6      # measured 0.35 / 0.38
     assert simulation["joint_tracking_rms_deg"] < 6.0
     assert (report / "foot_simulation.png").exists()
+
+
+def _pdf_text_blocks(pdf: bytes) -> list[list[tuple[float, float, str]]]:
+    """Per content stream of matplotlib's PDF: (x, font size, text) of every text object (its `cm` origin, its
+    `Tf` size, the strings of its TJ array), decoded from the FlateDecode streams."""
+    import re
+    import zlib
+
+    pages = []
+    for match in re.finditer(rb"stream\r?\n(.*?)\r?\nendstream", pdf, re.S):
+        try:
+            content = zlib.decompress(match.group(1))
+        except zlib.error:
+            continue
+        blocks = re.findall(rb"1 0 -?0 1 ([\d.]+) [\d.]+ cm\s*BT\s*/F\d+ ([\d.]+) Tf.*?\[(.*?)\]\s*TJ", content, re.S)
+        if not blocks:
+            continue
+        texts = []
+        for x, size, array in blocks:
+            strings = re.findall(rb"\(((?:\\.|[^\\)])*)\)", array)
+            text = b"".join(re.sub(rb"\\(.)", rb"\1", s) for s in strings).decode("latin-1")
+            texts.append((float(x), float(size), text))
+        pages.append(texts)
+    return pages
+
+
+def test_the_title_page_shows_every_headline_line_in_full(report):
+    """Issue 28's cut-off headline ("real-time factor 0." at the page edge), read back from the PDF: every headline
+    line of summary.json is on the title page, whole (wrapped lines joined), and no line of the monospace headline
+    runs past the page's right edge (595 pt)."""
+    headline = json.loads((report / "summary.json").read_text())["headline"]
+    pages = _pdf_text_blocks((report / "validation.pdf").read_bytes())
+    title = next(page for page in pages if any("MobileBody validation report" in t for _, _, t in page))
+    body = [(x, size, text) for x, size, text in title if "MobileBody validation report" not in text]
+    # wrapping breaks lines at spaces (and overlong words anywhere): compare without whitespace
+    joined = "".join("".join(text.split()) for _, _, text in body)
+    for line in headline:
+        if line.strip():
+            assert "".join(line.split()) in joined, line
+    for x, size, text in body:
+        # DejaVu Sans Mono advances 0.602 em per character
+        assert x + 0.602 * size * len(text) <= 595.0 - 20.0, text

@@ -136,8 +136,11 @@ def title_figure(title: str, lines: list[str]) -> Figure:
     fig = Figure(figsize=_A4)
     fig.text(0.5, 0.85, title, ha="center", fontsize=20, weight="bold")
     # 10 pt monospace between the 0.1 margins of A4 holds 80 characters: longer lines wrap, indented
-    wrapped = [part for line in lines for part in (textwrap.wrap(line, _TITLE_COLUMNS, subsequent_indent="    ")
-                                                   or [""])]
+    wrapped = [part for line in lines
+               for part in (textwrap.wrap(line, _TITLE_COLUMNS, subsequent_indent="    ", break_on_hyphens=False)
+                            or [""])]
+    # and they step down the page by 0.028 of its height; more than fit above the bottom margin step closer
+    step = min(0.028, 0.72 / max(len(wrapped), 1))
     for i, line in enumerate(wrapped):
-        fig.text(0.1, 0.75 - 0.028 * i, line, fontsize=10, family="monospace")
+        fig.text(0.1, 0.75 - step * i, line, fontsize=10 * step / 0.028, family="monospace")
     return fig

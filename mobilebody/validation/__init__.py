@@ -389,7 +389,7 @@ def run_validation(out: Path | str = "reports", data: Path | str | None = None, 
         with atomic_output(png) as temporary:
             fig.savefig(temporary, dpi=110, format="png")
         pngs.append(png)
-    metrics = {"version": __version__, "studies": {r.name: r.metrics for r in results}}
+    metrics = {"version": __version__, "headline": headline, "studies": {r.name: r.metrics for r in results}}
     summary = out / "summary.json"
     with atomic_output(summary) as temporary:
         temporary.write_text(json.dumps(metrics, indent=2, sort_keys=False, default=_json_default) + "\n")

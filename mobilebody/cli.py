@@ -640,6 +640,43 @@ def _run_batch(args: argparse.Namespace) -> int:
     return 1 if result.failed else 0
 
 
+# ----------------------------------------------------------------------------------------------------- view
+def _args_view(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("inputs", type=Path, nargs="+", metavar="OUT_DIR_OR_C3D",
+                        help="a trial (.c3d) or a `kinematics` output folder; several outputs of one trial (e.g. "
+                             "its pig and mobilebody folders) are overlaid, one colour each")
+    parser.add_argument("--out", type=Path, help="the HTML player (default: view.html beside the first input)")
+    parser.add_argument("--video", type=Path, help="also render the scene off-screen to FILE.mp4 (or .gif)")
+    parser.add_argument("--stride", type=int, default=1, help="video: every N-th frame (default 1)")
+
+
+def _run_view(args: argparse.Namespace) -> int:
+    # deferred: the viewer reads trials and renders with OpenCV only for this command
+    from .report.viewer import scene_of, write_video, write_viewer
+
+    first = args.inputs[0]
+    out = args.out or ((first if first.is_dir() else first.parent) / "view.html")
+    if out.suffix.lower() != ".html":
+        raise OutputPathError(f"{out}: the player is an .html file")
+    if args.video is not None and args.video.suffix.lower() not in (".mp4", ".gif"):
+        raise OutputPathError(f"{args.video}: the video is an .mp4 or .gif file")
+    if args.stride < 1:
+        raise MobileBodyError(f"--stride {args.stride}: at least 1")
+    inputs = [p / "outputs.c3d" if p.is_dir() else p for p in args.inputs]
+    check_output_paths([out] + ([args.video] if args.video else []), inputs)
+    scene = scene_of(*args.inputs)
+    write_viewer(scene, out)
+    print(f"wrote {out}: {scene.n_frames} frames, {scene.markers.shape[1]} markers, "
+          + ", ".join(f"{name} ({len(bones)} segments)" for name, bones, _ in scene.models))
+    if args.video is not None:
+        try:
+            path, frames = write_video(scene, args.video, stride=args.stride)
+        except OSError as error:
+            raise OutputPathError(str(error)) from None
+        print(f"wrote {path}: {frames} frames at {scene.rate / args.stride:g} per second")
+    return 0
+
+
 COMMANDS: dict[str, tuple[str, Callable, Callable]] = {
     "info": ("summarise a trial: markers and gaps, force plates, events, subject", _args_info, _run_info),
     "kinematics": ("joint angles and segment points of a kinematic model (Plug-in-Gait): outputs.c3d, angles.csv",
@@ -656,6 +693,8 @@ COMMANDS: dict[str, tuple[str, Callable, Callable]] = {
             _args_mri, _run_mri),
     "simulate": ("forward dynamics of the 24-DOF model with two elastic feet on the floor, tracking the measured "
                  "walk: GRF compared", _args_simulate, _run_simulate),
+    "view": ("see the walk: a self-contained HTML 3-D player (markers, bones, GRF, events), optionally a video",
+             _args_view, _run_view),
     "batch": ("a lab's archive: every walk under ROOT processed (process pool or Dask), resumable; manifest, "
               "SQLite archive, GPS/MAP scores and session reports", _args_batch, _run_batch),
     "validate": ("scripted validation run on the bundled data; PDF/PNG reports and summary.json",

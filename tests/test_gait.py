@@ -54,7 +54,9 @@ def test_cli_trial_report(tmp_path):
                  str(DATA / "btkdata/PiG_Calibration-FlatFoot-Full.c3d"), "--marker-diameter", "16",
                  "--flat-foot", "both", "--out", str(out)]) == 0
     pdf = out.read_bytes()
-    assert pdf.startswith(b"%PDF") and pdf.count(b"/Type /Page") - pdf.count(b"/Type /Pages") == 8   # + kinetics
+    # title, five joints, the skeleton stills, the plates, kinetics
+    assert pdf.startswith(b"%PDF") and pdf.count(b"/Type /Page") - pdf.count(b"/Type /Pages") == 9
+    assert pdf.count(b"/Subtype /Image") >= 2                  # the stance and swing stills
 
 
 def test_force_plate_events_replace_kinematic_ones():

@@ -12,6 +12,7 @@ from ..constants import STANDARD_GRAVITY
 from ..io._atomic import atomic_output
 from ..preprocess.gait import cycles, gait_events, mean_sd, normalise
 from .kinetics import kinetics_figure
+from .viewer import scene_from, stance_and_swing, stills_figure
 
 __all__ = ["trial_report"]
 
@@ -71,6 +72,8 @@ def trial_report(pig, mobilebody, out: str | Path) -> tuple[Path, int]:
                             f"{joint} angles, {'left' if side == 'L' else 'right'}" if k == 0 else None)
         fig.subplots_adjust(hspace=0.35, wspace=0.3)
         pages.append(fig)
+    scene = scene_from(trial, {name: result.segment_points for name, result in models.items()})
+    pages.append(stills_figure(scene, stance_and_swing(trial), "The walk: both models' bones on the markers"))
     plates = trial.force_plates
     if plates is not None:
         fig = Figure(figsize=(8.27, 9))

@@ -29,13 +29,16 @@ from ..constants import CONTACT_THRESHOLD
 from ..io import read_trial
 from ..io._atomic import atomic_output
 from ..io.vertical import to_z_up, vertical_axis
+from ..preprocess.gait import cycles, gait_events
 from ..trial import Trial
 
-__all__ = ["Scene", "scene_of", "write_viewer", "write_video", "project", "frame_target"]
+__all__ = ["Scene", "scene_of", "scene_from", "write_viewer", "write_video", "project", "frame_target",
+           "stills_figure", "stance_and_swing"]
 
 _BONE = re.compile(r"^(.+)([OALP])$")
 #: model colours in the order the outputs are given
 _MODEL_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd")
+_COLOUR_NAMES = ("blue", "red", "green", "purple")
 #: metres of arrow per newton
 FORCE_SCALE = 1.0 / 1000.0
 
@@ -306,7 +309,7 @@ def project(points: np.ndarray, target: np.ndarray, azimuth: float = -0.6, eleva
     return np.stack([w / 2 + f * u / depth, h / 2 - f * v / depth], axis=-1)
 
 
-def _frame_image(scene: Scene, k: int, size: tuple[int, int]) -> np.ndarray:
+def _frame_image(scene: Scene, k: int, size: tuple[int, int], distance: float = 3.2) -> np.ndarray:
     import cv2
 
     w, h = size
@@ -315,7 +318,7 @@ def _frame_image(scene: Scene, k: int, size: tuple[int, int]) -> np.ndarray:
 
     def segment(a, b, colour, width):
         if np.isfinite(a).all() and np.isfinite(b).all():
-            p, q = project(np.stack([a, b]), target, size=size)
+            p, q = project(np.stack([a, b]), target, distance=distance, size=size)
             cv2.line(image, tuple(int(v) for v in p), tuple(int(v) for v in q), colour, width, cv2.LINE_AA)
 
     for plate in scene.plate_corners:
@@ -330,7 +333,8 @@ def _frame_image(scene: Scene, k: int, size: tuple[int, int]) -> np.ndarray:
             segment(o, prox, colour, 3)
             segment(o, o + (a - o) / 3, (194, 119, 227), 1)
             segment(o, o + (lateral - o) / 3, (207, 190, 23), 1)
-    for q in project(scene.markers[k][np.isfinite(scene.markers[k]).all(axis=1)], target, size=size):
+    for q in project(scene.markers[k][np.isfinite(scene.markers[k]).all(axis=1)], target, distance=distance,
+                     size=size):
         cv2.circle(image, (int(q[0]), int(q[1])), 3, (85, 85, 85), -1, cv2.LINE_AA)
     cv2.putText(image, f"frame {scene.first_frame + k}", (10, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1,
                 cv2.LINE_AA)
@@ -365,3 +369,60 @@ def write_video(scene: Scene, out: str | Path, *, stride: int = 1, size: tuple[i
             images[0].save(temporary, format="GIF", save_all=True, append_images=images[1:],
                            duration=int(round(1000 / fps)), loop=0)
     return out, len(frames)
+
+
+def scene_from(trial: Trial, models: dict[str, dict[str, np.ndarray]]) -> Scene:
+    """The scene of a trial in memory and its models' bone points (name → ``segment_points`` of a kinematics
+    result: Vicon bone names → (T, 3))."""
+    index = {}
+    for name, points in models.items():
+        groups: dict[str, dict[str, np.ndarray]] = {}
+        for label, values in points.items():
+            match = _BONE.match(label)
+            if match:
+                groups.setdefault(match.group(1), {})[match.group(2)] = values
+        names = tuple(sorted(n for n, parts in groups.items() if set(parts) == set("OALP")))
+        bones = (np.stack([np.stack([groups[n][k] for k in "OALP"], axis=1) for n in names], axis=1) if names
+                 else np.zeros((trial.n_frames, 0, 4, 3)))
+        index[name] = (names, bones)
+    measured = [label for label in trial.measured_labels if np.isfinite(trial.marker(label)[:, 0]).any()]
+    plates = trial.force_plates_at_marker_rate() if trial.force_plates is not None else None
+    if plates is None:
+        corners, cop, force = np.zeros((0, 4, 3)), np.zeros((trial.n_frames, 0, 3)), np.zeros((trial.n_frames, 0, 3))
+    else:
+        loaded = plates.force[..., 2:3] > CONTACT_THRESHOLD
+        corners, cop, force = plates.corners, np.where(loaded, plates.cop, np.nan), np.where(loaded, plates.force,
+                                                                                               np.nan)
+    return Scene(str(trial.source), float(trial.rate), int(trial.first_frame), tuple(measured),
+                 trial.marker_set(measured) if measured else np.zeros((trial.n_frames, 0, 3)),
+                 tuple((name, names, bones) for name, (names, bones) in index.items()), corners, cop, force,
+                 tuple((int(e.frame), e.context, e.label) for e in trial.events))
+
+
+def stills_figure(scene: Scene, frames: dict[str, int], title: str):
+    """A page of still frames of the scene (label → index into the trial), for the reports."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(8.27, 11.69))
+    fig.suptitle(title, fontsize=11, weight="bold")
+    for k, (label, index) in enumerate(frames.items()):
+        ax = fig.add_subplot(len(frames), 1, k + 1)
+        ax.imshow(_frame_image(scene, index, (800, 600), distance=2.2)[..., ::-1])
+        ax.set_title(f"{label}: frame {scene.first_frame + index}", fontsize=9)
+        ax.axis("off")
+    legend = ", ".join(f"{name} ({_COLOUR_NAMES[m % len(_COLOUR_NAMES)]})" for m, (name, _, _) in
+                       enumerate(scene.models))
+    fig.text(0.5, 0.02, f"bones: {legend}; grey dots: markers; orange: ground reaction (1 m per 1000 N)",
+             ha="center", fontsize=7)
+    return fig
+
+
+def stance_and_swing(trial: Trial, side: str = "L") -> dict[str, int]:
+    """Frame indices a fifth (mid stance) and three quarters (mid swing) into ``side``'s first gait cycle (the
+    trial's middle frames when it has none)."""
+    spans = cycles(gait_events(trial), side)
+    if not spans:
+        middle = trial.n_frames // 2
+        return {"mid trial": middle, "later": min(middle + int(0.5 * trial.rate), trial.n_frames - 1)}
+    a, b = spans[0]
+    return {"mid stance": int(a + 0.2 * (b - a)), "mid swing": int(a + 0.75 * (b - a))}

@@ -102,6 +102,12 @@ def pig_vs_vicon(data: Path, progress: Callable[[str], None]):
             ax.legend(fontsize=7, ncol=2)
     ax.set_xlabel("time (s)")
     result.figures["pig_knee_curves"] = fig
+    # deferred: the viewer's renderer loads OpenCV
+    from ..report.viewer import scene_from, stance_and_swing, stills_figure
+
+    scene = scene_from(trial, {"Plug-in-Gait (MobileBody)": out.segment_points})
+    result.figures["pig_skeleton_stills"] = stills_figure(scene, stance_and_swing(trial),
+                                                          f"Plug-in-Gait bones on the markers, {label}")
     result.headline = ["Plug-in-Gait vs Nexus, worst max |diff|: " +
                        ", ".join(f"{j} {v:.4f}°" for j, v in worst.items()) +
                        f"; bone origins {result.metrics['worst_origin_mm']:.4f} mm"]

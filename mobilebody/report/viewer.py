@@ -86,6 +86,15 @@ def _bones(trial: Trial) -> tuple[tuple[str, ...], np.ndarray]:
     return names, trial.markers[:, index, :]
 
 
+def _ground_reactions(trial: Trial) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The plates' corners ``(P, 4, 3)``, and COP and force at the marker rate ``(T, P, 3)``, NaN while unloaded."""
+    plates = trial.force_plates_at_marker_rate() if trial.force_plates is not None else None
+    if plates is None:
+        return np.zeros((0, 4, 3)), np.zeros((trial.n_frames, 0, 3)), np.zeros((trial.n_frames, 0, 3))
+    loaded = plates.force[..., 2:3] > CONTACT_THRESHOLD
+    return plates.corners, np.where(loaded, plates.cop, np.nan), np.where(loaded, plates.force, np.nan)
+
+
 def scene_of(*sources: str | Path) -> Scene:
     """The scene of one or several outputs of the same trial (C3D files or output folders): markers and plates
     from the first, the bones of each."""
@@ -103,13 +112,7 @@ def scene_of(*sources: str | Path) -> Scene:
         if trial.n_frames != first.n_frames:
             bones = np.full((first.n_frames,) + bones.shape[1:], np.nan)
         models.append((Path(source).name or str(source), names, bones))
-    plates = first.force_plates_at_marker_rate() if first.force_plates is not None else None
-    if plates is None:
-        corners, cop, force = np.zeros((0, 4, 3)), np.zeros((first.n_frames, 0, 3)), np.zeros((first.n_frames, 0, 3))
-    else:
-        loaded = plates.force[..., 2:3] > CONTACT_THRESHOLD
-        corners = plates.corners
-        cop, force = np.where(loaded, plates.cop, np.nan), np.where(loaded, plates.force, np.nan)
+    corners, cop, force = _ground_reactions(first)
     events = tuple((int(e.frame), e.context, e.label) for e in first.events)
     return Scene(str(first.source), float(first.rate), int(first.first_frame), tuple(measured), markers,
                  tuple(models), corners, cop, force, events)
@@ -386,13 +389,7 @@ def scene_from(trial: Trial, models: dict[str, dict[str, np.ndarray]]) -> Scene:
                  else np.zeros((trial.n_frames, 0, 4, 3)))
         index[name] = (names, bones)
     measured = [label for label in trial.measured_labels if np.isfinite(trial.marker(label)[:, 0]).any()]
-    plates = trial.force_plates_at_marker_rate() if trial.force_plates is not None else None
-    if plates is None:
-        corners, cop, force = np.zeros((0, 4, 3)), np.zeros((trial.n_frames, 0, 3)), np.zeros((trial.n_frames, 0, 3))
-    else:
-        loaded = plates.force[..., 2:3] > CONTACT_THRESHOLD
-        corners, cop, force = plates.corners, np.where(loaded, plates.cop, np.nan), np.where(loaded, plates.force,
-                                                                                               np.nan)
+    corners, cop, force = _ground_reactions(trial)
     return Scene(str(trial.source), float(trial.rate), int(trial.first_frame), tuple(measured),
                  trial.marker_set(measured) if measured else np.zeros((trial.n_frames, 0, 3)),
                  tuple((name, names, bones) for name, (names, bones) in index.items()), corners, cop, force,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from mobilebody.cli import main
@@ -220,3 +221,14 @@ def test_the_title_page_shows_every_headline_line_in_full(report):
     for x, size, text in body:
         # DejaVu Sans Mono advances 0.602 em per character
         assert x + 0.602 * size * len(text) <= 595.0 - 20.0, text
+
+
+def test_no_page_runs_off_its_edges(report):
+    """Every page (its PNG is the same figure) keeps a blank border: no title, line or table runs off it."""
+    import matplotlib.image as mpimg
+
+    for png in sorted(report.glob("*.png")):
+        pixels = mpimg.imread(png)[..., :3]
+        border = np.concatenate([pixels[:3].reshape(-1, 3), pixels[-3:].reshape(-1, 3),
+                                 pixels[:, :3].reshape(-1, 3), pixels[:, -3:].reshape(-1, 3)])
+        assert border.min() > 0.9, png.name

@@ -108,3 +108,24 @@ def test_bad_view_arguments_stop_with_one_line(tmp_path, capsys):
     assert "missing.c3d" in capsys.readouterr().err
     assert main(["view", str(MOTION), "--out", str(MOTION)]) == 1
     assert not (tmp_path / "x.html").exists()
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="needs Debian's chromium (CI installs it)")
+def test_the_tibia_device_is_drawn_where_the_trial_has_it(tmp_path):
+    from mobilebody.synthetic.lab import generate, write_session
+
+    paths = write_session(generate(460, strides=3), tmp_path / "s")
+    html = tmp_path / "walk.html"
+    assert main(["view", str(paths["walk"]), "--out", str(html)]) == 0
+    scene = scene_of(paths["walk"])
+    assert [side for side, _ in scene.device] == ["L", "R"]
+    status = _status(html, scene.first_frame + 50)
+    assert status["device"] == 2 and status["errors"] == []
+    plain = _status(_plain_viewer(tmp_path), 200)
+    assert plain["device"] == 0
+
+
+def _plain_viewer(tmp_path) -> Path:
+    out = tmp_path / "btk.html"
+    assert main(["view", str(MOTION), "--out", str(out)]) == 0
+    return out

@@ -250,6 +250,11 @@ class MobileBodyModel:
         return out
 
 
+#: the paper's tibia device: two markers on a rigid bow at the anterior tibial crest, a third on the skin near the
+#: foot (labels without side)
+TIBIA_DEVICE_MARKERS = ("TIBM1", "TIBM2", "TIBM3")
+
+
 def device_frame(tibm1: np.ndarray, tibm2: np.ndarray, tibm3: np.ndarray) -> np.ndarray:
     """The paper's tibia device frame: x along TIBM1 → TIBM2, xy-plane containing TIBM3, origin TIBM1."""
     x = unit(tibm2 - tibm1)
@@ -263,7 +268,7 @@ def device_carried(trial: Trial, side: str, labels=("KNE", "ANK")) -> dict[str, 
     flexion axis and the malleolus on the tibia, so relative to the tibia both stay put while the skin over them
     slides with knee flexion (the thigh's near-joint markers move 20–30 mm, literature.md §1.3); the device's
     bow barely moves.  ``None`` when the trial has no complete device (fewer than 10 frames with all three)."""
-    names = [side + f"TIBM{k}" for k in (1, 2, 3)]
+    names = [side + name for name in TIBIA_DEVICE_MARKERS]
     if not all(name in trial.labels for name in names):
         return None
     t1, t2, t3 = (trial.marker(name) for name in names)

@@ -8,6 +8,7 @@ The scene of a C3D file (a trial as recorded, or a ``mobilebody kinematics`` out
   colour per model when several outputs are overlaid (Plug-in-Gait and MobileBody folders given together);
 - the ground reactions: each plate's outline and, while it is loaded (> 20 N), the force vector from the COP
   (1 m per 1000 N);
+- the paper's tibia device (``TIBM1``–``TIBM3``) as a triangle, where the trial has it;
 - the gait events as ticks on the frame slider.
 
 The HTML has no dependency (its JavaScript is written here: a canvas, an orbit camera, play/pause, speed, a frame
@@ -29,6 +30,7 @@ from ..constants import CONTACT_THRESHOLD
 from ..io import read_trial
 from ..io._atomic import atomic_output
 from ..io.vertical import to_z_up, vertical_axis
+from ..kinematics.footup import TIBIA_DEVICE_MARKERS
 from ..preprocess.gait import cycles, gait_events
 from ..trial import Trial
 
@@ -58,6 +60,8 @@ class Scene:
     cop: np.ndarray
     force: np.ndarray
     events: tuple[tuple[int, str, str], ...]
+    #: per side with the paper's tibia device, the indices of its three markers in ``markers``
+    device: tuple[tuple[str, tuple[int, int, int]], ...] = ()
 
     @property
     def n_frames(self) -> int:
@@ -84,6 +88,15 @@ def _bones(trial: Trial) -> tuple[tuple[str, ...], np.ndarray]:
         return (), np.zeros((trial.n_frames, 0, 4, 3))
     index = np.array([[groups[n][k] for k in "OALP"] for n in names])
     return names, trial.markers[:, index, :]
+
+
+def _device(labels: tuple[str, ...]) -> tuple[tuple[str, tuple[int, int, int]], ...]:
+    found = []
+    for side in "LR":
+        names = [side + name for name in TIBIA_DEVICE_MARKERS]
+        if all(n in labels for n in names):
+            found.append((side, tuple(labels.index(n) for n in names)))
+    return tuple(found)
 
 
 def _ground_reactions(trial: Trial) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -115,7 +128,7 @@ def scene_of(*sources: str | Path) -> Scene:
     corners, cop, force = _ground_reactions(first)
     events = tuple((int(e.frame), e.context, e.label) for e in first.events)
     return Scene(str(first.source), float(first.rate), int(first.first_frame), tuple(measured), markers,
-                 tuple(models), corners, cop, force, events)
+                 tuple(models), corners, cop, force, events, _device(tuple(measured)))
 
 
 def _rounded(values: np.ndarray) -> list:
@@ -131,7 +144,8 @@ def _document(scene: Scene) -> dict:
                         "points": _rounded(points)} for k, (name, bones, points) in enumerate(scene.models)],
             "plates": _rounded(scene.plate_corners), "cop": _rounded(scene.cop),
             "force": _rounded(scene.force * FORCE_SCALE),
-            "events": [{"frame": f, "context": c, "label": label} for f, c, label in scene.events]}
+            "events": [{"frame": f, "context": c, "label": label} for f, c, label in scene.events],
+            "device": [list(indices) for _, indices in scene.device]}
 
 
 _PAGE = """<!DOCTYPE html>
@@ -227,6 +241,9 @@ function draw() {
       if (o[0] !== null) joints.push([m.name, m.bones[b], P(o).map(v => Math.round(v))]);
     }
   }
+  const now = S.markers[frame] || [];
+  for (const d of S.device)
+    for (let i = 0; i < 3; i++) line(P, now[d[i]], now[d[(i + 1) % 3]], "#2ca02c", 2.5);
   ctx.fillStyle = "#555555";
   for (const p of S.markers[frame] || []) {
     if (p[0] === null) continue;
@@ -236,7 +253,7 @@ function draw() {
   label.textContent = "frame " + (S.firstFrame + frame) + " / " + (S.firstFrame + T - 1) + "  (" +
     (frame / S.rate).toFixed(2) + " s)";
   document.getElementById("status").textContent = JSON.stringify(
-    {frame: S.firstFrame + frame, width: canvas.width, height: canvas.height,
+    {frame: S.firstFrame + frame, width: canvas.width, height: canvas.height, device: S.device.length,
      top: Math.round(canvas.getBoundingClientRect().top), joints: joints, errors: errors});
 }
 document.getElementById("legend").textContent = S.models.map(m => m.name).join(" / ");
@@ -336,6 +353,9 @@ def _frame_image(scene: Scene, k: int, size: tuple[int, int], distance: float = 
             segment(o, prox, colour, 3)
             segment(o, o + (a - o) / 3, (194, 119, 227), 1)
             segment(o, o + (lateral - o) / 3, (207, 190, 23), 1)
+    for _, indices in scene.device:
+        for i in range(3):
+            segment(scene.markers[k, indices[i]], scene.markers[k, indices[(i + 1) % 3]], (44, 160, 44), 2)
     for q in project(scene.markers[k][np.isfinite(scene.markers[k]).all(axis=1)], target, distance=distance,
                      size=size):
         cv2.circle(image, (int(q[0]), int(q[1])), 3, (85, 85, 85), -1, cv2.LINE_AA)
@@ -393,7 +413,7 @@ def scene_from(trial: Trial, models: dict[str, dict[str, np.ndarray]]) -> Scene:
     return Scene(str(trial.source), float(trial.rate), int(trial.first_frame), tuple(measured),
                  trial.marker_set(measured) if measured else np.zeros((trial.n_frames, 0, 3)),
                  tuple((name, names, bones) for name, (names, bones) in index.items()), corners, cop, force,
-                 tuple((int(e.frame), e.context, e.label) for e in trial.events))
+                 tuple((int(e.frame), e.context, e.label) for e in trial.events), _device(tuple(measured)))
 
 
 def stills_figure(scene: Scene, frames: dict[str, int], title: str):

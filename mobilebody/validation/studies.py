@@ -15,7 +15,7 @@ import numpy as np
 from .. import datasets
 from ..io import read_c3d, read_subject
 from ..kinematics import PigParameters, calibrate, plug_in_gait
-from ..kinematics.footup import device_frame, footup
+from ..kinematics.footup import TIBIA_DEVICE_MARKERS, device_frame, footup
 from ..kinematics.frames import to_local
 from ..kinematics.pig import crosstalk_thigh_rotation
 from ..preprocess.gait import cycles, gait_events, normalise
@@ -27,7 +27,7 @@ __all__ = ["Case", "bundled_cases", "synthetic_cases", "knee_angle_study", "tibi
            "device_frame", "fluctuation"]
 
 COMPONENTS = ("flexion", "ab/adduction (varus +)", "internal rotation")
-FLUCTUATION_MARKERS = ("TIBM1", "TIBM2", "TIBM3", "ANK", "MMA", "KNE", "KNM")
+FLUCTUATION_MARKERS = TIBIA_DEVICE_MARKERS + ("ANK", "MMA", "KNE", "KNM")
 
 
 @dataclass
@@ -201,7 +201,7 @@ def tibia_fluctuation_study(cases: list[Case], progress: Callable[[str], None] =
                                              models["Plug-in-Gait"].joint_centres[side + "AJC"]),
                       "MobileBody tibia": (models["MobileBody"].frames[f"{side} tibia"],
                                            models["MobileBody"].joint_centres[side + "AJC"])}
-            device = [side + n for n in ("TIBM1", "TIBM2", "TIBM3")]
+            device = [side + n for n in TIBIA_DEVICE_MARKERS]
             if all(n in trial.labels for n in device):
                 t1, t2, t3 = (trial.marker(n) for n in device)
                 frames = {"device": (device_frame(t1, t2, t3), t1), **frames}

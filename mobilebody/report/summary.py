@@ -66,8 +66,10 @@ def marker_figure(trial: Trial, title: str) -> Figure:
                   extent=(t[0], t[-1] + 1 / trial.rate, len(labels) - 0.5, -0.5))
         step = max(1, len(labels) // 40)
         ax.set_yticks(range(0, len(labels), step))
-        ax.set_yticklabels([f"{labels[i]} ({100 * missing[:, i].mean():.0f}%)" for i in range(0, len(labels), step)],
-                           fontsize=5)
+        ticks = [f"{labels[i]} ({100 * missing[:, i].mean():.0f}%)" for i in range(0, len(labels), step)]
+        ax.set_yticklabels(ticks, fontsize=5)
+        # room for the longest label (about 0.62 em a character at 5 pt, plus the ticks) inside the page
+        fig.subplots_adjust(left=max(0.125, (0.62 * 5 * max(map(len, ticks)) + 12) / (72 * _A4[0]) + 0.01))
     ax.set_xlabel("time (s)")
     ax.set_title(f"gaps: black = missing sample ({len(labels)} markers, % missing in brackets)", fontsize=9)
     return fig

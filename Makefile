@@ -22,7 +22,7 @@ test: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m pytest
 
 report: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/mobilebody validate --out reports
+	MPLBACKEND=Agg $(BIN)/mobilebody validate --out reports --jobs 2
 
 bench: $(STAMP)
 	$(BIN)/python bench/run_all.py

@@ -534,14 +534,17 @@ def _args_validate(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=Path("reports"), help="output folder (default: reports/)")
     parser.add_argument("--data", type=Path, default=None, help="data folder (default: the bundled data/)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--jobs", type=int, default=1, help="run the studies in N worker processes (default 1)")
 
 
 def _run_validate(args: argparse.Namespace) -> int:
     # deferred: the validation loads every stage and matplotlib
     from .validation import run_validation
 
+    if args.jobs < 1:
+        raise MobileBodyError(f"--jobs {args.jobs}: at least 1")
     check_output_paths([args.out / "summary.json"], [])
-    result = run_validation(out=args.out, data=args.data, progress=not args.quiet)
+    result = run_validation(out=args.out, data=args.data, progress=not args.quiet, jobs=args.jobs)
     print(f"wrote {result.pdf} ({result.n_pages} pages), {len(result.pngs)} PNG files and {result.summary_json}")
     return 0
 

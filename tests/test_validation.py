@@ -14,7 +14,7 @@ from mobilebody.preprocess.smoothing import PREFILTERED_SLOPE
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
     out = tmp_path_factory.mktemp("reports")
-    assert main(["validate", "--out", str(out), "--quiet"]) == 0
+    assert main(["validate", "--out", str(out), "--quiet", "--jobs", "2"]) == 0
     return out
 
 

@@ -354,9 +354,34 @@ class _Progress:
             sys.stderr.write("\n")
 
 
+def _quiet(label: str) -> None:
+    """The progress callback of a study run in a worker process (the parent counts finished studies)."""
+
+
+def _run_study(study: Study, data: Path) -> StudyResult:
+    return study.run(data, _quiet)
+
+
+def _run_studies(studies: tuple[Study, ...], data: Path, bar, jobs: int) -> list[StudyResult]:
+    """The studies' results in their order: in this process, or ``jobs`` worker processes (longest first)."""
+    if jobs <= 1 or len(studies) <= 1:
+        return [study.run(data, bar) for study in studies]
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    results: dict[int, StudyResult] = {}
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        futures = {pool.submit(_run_study, study, data): k for k, study in enumerate(studies)}
+        for future in as_completed(futures):
+            k = futures[future]
+            results[k] = future.result()
+            bar(studies[k].name)
+    return [results[k] for k in range(len(studies))]
+
+
 def run_validation(out: Path | str = "reports", data: Path | str | None = None, progress: bool = True,
-                   studies: tuple[Study, ...] = STUDIES) -> ValidationResult:
-    """Run every study and write ``out/validation.pdf``, one PNG per figure and ``out/summary.json``."""
+                   studies: tuple[Study, ...] = STUDIES, jobs: int = 1) -> ValidationResult:
+    """Run every study and write ``out/validation.pdf``, one PNG per figure and ``out/summary.json``;
+    ``jobs`` > 1 runs the studies in that many worker processes (the outputs are the same)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -368,9 +393,10 @@ def run_validation(out: Path | str = "reports", data: Path | str | None = None, 
     out = Path(out)
     data = Path(data) if data is not None else datasets.data_dir()
     # progress steps: one per bundled trial (data summary) and the studies' own (72 in the full run)
-    n_items = sum(1 for rel in datasets.BUNDLED.values() if rel.endswith((".c3d", ".trc"))) + 72
+    n_items = (sum(1 for rel in datasets.BUNDLED.values() if rel.endswith((".c3d", ".trc"))) + 72 if jobs <= 1
+               else len(studies))
     bar = _Progress(n_items, progress)
-    results = [study.run(data, bar) for study in studies]
+    results = _run_studies(studies, data, bar, jobs)
     bar.close()
 
     headline = [f"MobileBody {__version__}", ""] + [line for r in results for line in r.headline]

@@ -96,8 +96,12 @@ def _headers(folder: Path) -> list[tuple[Path, object]]:
 
 def list_series(folder: str | Path) -> list[DicomSeries]:
     """The series of a DICOM folder, by SeriesNumber then UID."""
+    return _series(_headers(Path(folder)))
+
+
+def _series(headers: list[tuple[Path, object]]) -> list[DicomSeries]:
     groups: dict[str, list] = {}
-    for path, header in _headers(Path(folder)):
+    for path, header in headers:
         groups.setdefault(str(getattr(header, "SeriesInstanceUID", "")), []).append((path, header))
     series = []
     for uid, members in groups.items():
@@ -222,8 +226,8 @@ def read_dicom_series(folder: str | Path, series: str | None = None) -> ImageSta
     folder = Path(folder)
     if not folder.is_dir():
         raise InputFileError(folder, "not a folder of DICOM files")
-    chosen = _choose(folder, list_series(folder), series)
-    headers = dict(_headers(folder))
+    headers = dict(_headers(folder))                 # each file's header read once
+    chosen = _choose(folder, _series(list(headers.items())), series)
     files, row, column, normal, spacing, pitch, corner = _geometry((p, headers[p]) for p in chosen.files)
     volume = np.stack([_pixels(path) for path, _ in files])          # (slice, row, column)
     # array axes (slice, row, column) step along (normal, column direction, row direction) by these pitches (mm)

@@ -26,7 +26,7 @@ import warnings
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -47,7 +47,7 @@ from ..preprocess.gait import (
     spatiotemporal,
 )
 from .archive import open_archive
-from .discovery import BatchTrial, Discovery, discover
+from .discovery import SUBJECT_NAMES, BatchTrial, Discovery, discover
 from .output import write_kinematics
 from .run import KinematicsOptions, process
 from .session import load_session
@@ -124,12 +124,7 @@ class TrialOutcome:
 
     def score_rows(self) -> list[tuple[str, str, float]]:
         """(side, variable, degrees): the MAP's GVS per side, the side GPS, and ('both', 'GPS', overall)."""
-        if not self.scores:
-            return []
-        rows = [(side, name, value) for side in "LR"
-                for (name, _, _), value in zip(GPS_VARIABLES, self.scores["map"][side])]
-        rows += [(side, "GPS", self.scores["gps"][side]) for side in "LR"]
-        return rows + [("both", "GPS", self.scores["overall"])]
+        return _score_rows(self.scores) if self.scores else []
 
     def curve_rows(self, trial_id: int) -> list[tuple]:
         rows = []
@@ -157,6 +152,22 @@ class TrialOutcome:
         document["gps_curves"] = {s: np.asarray(v, float).reshape(-1, 101, 9)
                                   for s, v in document["gps_curves"].items()}
         return cls(**document)
+
+
+def _scores_in_degrees(scores, normative: str) -> dict:
+    """A :class:`~mobilebody.kinematics.scores.GaitScores` as the outcome keeps it: MAP, GPS per side and overall
+    in degrees."""
+    return {"map": {s: np.degrees(scores.map[s]) for s in "LR"},
+            "gps": {s: float(np.degrees(scores.gps[s])) for s in "LR"},
+            "overall": float(np.degrees(scores.overall_gps)), "normative": normative}
+
+
+def _score_rows(scores: dict) -> list[tuple[str, str, float]]:
+    """(side, variable, degrees) of :func:`_scores_in_degrees`: each side's MAP, its GPS, ('both', 'GPS', overall)."""
+    rows = [(side, name, float(value)) for side in "LR"
+            for (name, _, _), value in zip(GPS_VARIABLES, scores["map"][side])]
+    rows += [(side, "GPS", scores["gps"][side]) for side in "LR"]
+    return rows + [("both", "GPS", scores["overall"])]
 
 
 def _plain(value):
@@ -224,7 +235,7 @@ def input_key(trial: BatchTrial, settings: BatchSettings, model: str) -> str:
 def _subject_name(trial: BatchTrial) -> str:
     """The patient: the subject file's stem (Vicon names it after the subject), else the session's parent folder
     (a folder per patient and visit), else the session folder."""
-    if trial.subject is not None and trial.subject.name.lower() not in ("subject.json", "subject.toml"):
+    if trial.subject is not None and trial.subject.name.lower() not in SUBJECT_NAMES:
         return trial.subject.stem
     parts = trial.session.parts
     return parts[-2] if len(parts) >= 2 else (parts[-1] if parts else trial.motion.parent.name)
@@ -268,9 +279,7 @@ def _process(job: TrialJob) -> dict:
                      for kind, found in (("strike", events.strikes[s]), ("off", events.offs[s])) for k in found),
         spatiotemporal={s: [(name, getattr(st[s], name), unit) for name, unit in SpatioTemporal.FIELDS]
                         for s in "LR"},
-        scores={"map": {s: np.degrees(scores.map[s]) for s in "LR"},
-                "gps": {s: float(np.degrees(scores.gps[s])) for s in "LR"},
-                "overall": float(np.degrees(scores.overall_gps)), "normative": normative.name},
+        scores=_scores_in_degrees(scores, normative.name),
         curves=curves, gps_curves={s: np.degrees(gps_curves[s]) for s in "LR"}, notes=notes)
 
 
@@ -328,7 +337,7 @@ def _cached(job: TrialJob, retry_failed: bool) -> TrialOutcome | None:
         return None                           # unreadable: recomputed
     if outcome.key != job.key or (retry_failed and outcome.status != "ok"):
         return None
-    return outcome.__class__(**{**outcome.__dict__, "reused": True})
+    return replace(outcome, reused=True)
 
 
 def _jobs(discovery: Discovery, out: Path, settings: BatchSettings) -> list[TrialJob]:
@@ -427,11 +436,7 @@ def session_scores(outcomes, normative_path: Path) -> tuple[SessionScores, ...]:
     for session, members in sorted(by_session.items()):
         curves = {s: np.radians(np.concatenate([np.asarray(o.gps_curves[s], float).reshape(-1, 101, 9)
                                                 for o in members])) for s in "LR"}
-        scores = gait_scores(curves, normative)
-        rows = [(side, name, float(np.degrees(v))) for side in "LR"
-                for (name, _, _), v in zip(GPS_VARIABLES, scores.map[side])]
-        rows += [(side, "GPS", float(np.degrees(scores.gps[side]))) for side in "LR"]
-        rows.append(("both", "GPS", float(np.degrees(scores.overall_gps))))
+        rows = _score_rows(_scores_in_degrees(gait_scores(curves, normative), normative.name))
         key = hashlib.sha256("".join(sorted(o.key for o in members)).encode()).hexdigest()[:16]
         out.append(SessionScores(session, members[0].subject_name, tuple(o.motion for o in members), tuple(rows),
                                  key))

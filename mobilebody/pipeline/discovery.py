@@ -28,6 +28,7 @@ calibration wins), else of the nearest parent folder.  The subject file is the o
 from __future__ import annotations
 
 import fnmatch
+import glob
 import re
 import tomllib
 from dataclasses import dataclass
@@ -120,7 +121,7 @@ def _excluded(motion: Path, overrides: list[tuple[Path, dict]]) -> Path | None:
 
 def _enf_type(motion: Path) -> str | None:
     """The ``TYPE=`` of the Nexus trial file beside ``motion`` (lower case), None without one."""
-    for enf in sorted(motion.parent.glob(f"{glob_escape(motion.stem)}.*.enf")):
+    for enf in sorted(motion.parent.glob(f"{glob.escape(motion.stem)}.*.enf")):
         if ".session." in enf.name.lower():
             continue
         try:
@@ -132,10 +133,6 @@ def _enf_type(motion: Path) -> str | None:
             if key.strip().upper() == "TYPE" and value.strip():
                 return value.strip().lower()
     return None
-
-
-def glob_escape(name: str) -> str:
-    return re.sub(r"([\[\]*?])", r"[\1]", name)
 
 
 def _event_count(path: Path) -> int | None:

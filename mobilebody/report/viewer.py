@@ -76,18 +76,23 @@ def _trial(path: Path) -> Trial:
     return to_z_up(trial, vertical_axis(trial).axis)
 
 
-def _bones(trial: Trial) -> tuple[tuple[str, ...], np.ndarray]:
-    groups: dict[str, dict[str, int]] = {}
-    for j, label in enumerate(trial.labels):
+def _bones_of(points: dict[str, np.ndarray], n_frames: int) -> tuple[tuple[str, ...], np.ndarray]:
+    """The Vicon bones among named points (label → (T, 3)): names with all four of O/A/L/P and an origin seen at
+    least once, and their points ``(T, B, 4, 3)``."""
+    groups: dict[str, dict[str, np.ndarray]] = {}
+    for label, values in points.items():
         match = _BONE.match(label)
         if match:
-            groups.setdefault(match.group(1), {})[match.group(2)] = j
+            groups.setdefault(match.group(1), {})[match.group(2)] = values
     names = tuple(sorted(n for n, parts in groups.items() if set(parts) == set("OALP")
-                         and np.isfinite(trial.markers[:, parts["O"], 0]).any()))
+                         and np.isfinite(parts["O"][:, 0]).any()))
     if not names:
-        return (), np.zeros((trial.n_frames, 0, 4, 3))
-    index = np.array([[groups[n][k] for k in "OALP"] for n in names])
-    return names, trial.markers[:, index, :]
+        return (), np.zeros((n_frames, 0, 4, 3))
+    return names, np.stack([np.stack([groups[n][k] for k in "OALP"], axis=1) for n in names], axis=1)
+
+
+def _bones(trial: Trial) -> tuple[tuple[str, ...], np.ndarray]:
+    return _bones_of({label: trial.markers[:, j] for j, label in enumerate(trial.labels)}, trial.n_frames)
 
 
 def _device(labels: tuple[str, ...]) -> tuple[tuple[str, tuple[int, int, int]], ...]:
@@ -397,17 +402,7 @@ def write_video(scene: Scene, out: str | Path, *, stride: int = 1, size: tuple[i
 def scene_from(trial: Trial, models: dict[str, dict[str, np.ndarray]]) -> Scene:
     """The scene of a trial in memory and its models' bone points (name → ``segment_points`` of a kinematics
     result: Vicon bone names → (T, 3))."""
-    index = {}
-    for name, points in models.items():
-        groups: dict[str, dict[str, np.ndarray]] = {}
-        for label, values in points.items():
-            match = _BONE.match(label)
-            if match:
-                groups.setdefault(match.group(1), {})[match.group(2)] = values
-        names = tuple(sorted(n for n, parts in groups.items() if set(parts) == set("OALP")))
-        bones = (np.stack([np.stack([groups[n][k] for k in "OALP"], axis=1) for n in names], axis=1) if names
-                 else np.zeros((trial.n_frames, 0, 4, 3)))
-        index[name] = (names, bones)
+    index = {name: _bones_of(dict(points), trial.n_frames) for name, points in models.items()}
     measured = [label for label in trial.measured_labels if np.isfinite(trial.marker(label)[:, 0]).any()]
     corners, cop, force = _ground_reactions(trial)
     return Scene(str(trial.source), float(trial.rate), int(trial.first_frame), tuple(measured),

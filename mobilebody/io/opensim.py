@@ -1,4 +1,5 @@
-"""Readers of OpenSim text files: marker trajectories (``.trc``) and tables (``.mot``, ``.sto``).
+"""OpenSim text files: marker trajectories (``.trc``), tables (``.mot``, ``.sto``) and ExternalLoads ``.xml``,
+read and written.
 
 Both keep the file's axes (OpenSim labs are usually Y up); ``.trc`` positions are converted to metres from the
 ``Units`` header field.  Tables are returned as stored: OpenSim's ``inDegrees=yes`` applies to the rotational
@@ -18,7 +19,8 @@ from ..errors import InputFileError, UnitError
 from ..trial import ForcePlates, Trial
 from .c3d import LENGTH_UNITS, as_missing_beyond_reach
 
-__all__ = ["read_trc", "read_mot", "Table", "ExternalForce", "read_external_loads", "grf_force_plates"]
+__all__ = ["read_trc", "read_mot", "Table", "ExternalForce", "read_external_loads", "grf_force_plates", "write_trc",
+           "write_mot", "write_external_loads", "opensim_axes"]
 
 
 def _lines(path: Path) -> list[str]:
@@ -241,3 +243,70 @@ def grf_force_plates(table: Table, forces: Sequence[ExternalForce] = (), thresho
     plates = ForcePlates(force, moment, cop, np.where(loaded[..., None], torque, np.nan), corners, centre,
                          np.repeat(rotation[None], P, axis=0), np.zeros((P, 3)), (0,) * P, rate, threshold)
     return plates, rate
+
+
+# ------------------------------------------------------------------------------------------------------- writers
+def opensim_axes(forward: np.ndarray) -> np.ndarray:
+    """``R_opensim_lab`` of a +Z-up lab: OpenSim's X along the walking direction ``forward`` (horizontal part, lab
+    axes), Y up, Z to the subject's right (OpenSim's convention for gait models)."""
+    x = np.array([forward[0], forward[1], 0.0], dtype=float)
+    if not np.linalg.norm(x) > 0:
+        raise ValueError("the walking direction has no horizontal component")
+    x /= np.linalg.norm(x)
+    y = np.array([0.0, 0.0, 1.0])
+    return np.stack([x, y, np.cross(x, y)])
+
+
+def _number(x: float) -> str:
+    return "" if not np.isfinite(x) else f"{x:.10g}"
+
+
+def write_trc(path: str | Path, labels: Sequence[str], markers: np.ndarray, rate: float, first_frame: int = 1,
+              unit: str = "mm", name: str | None = None) -> None:
+    """Write marker positions ``(T, N, 3)`` in metres as a ``.trc`` file in ``unit`` (mm or m); missing samples
+    (NaN) are empty fields, which OpenSim's IK skips.  ``name``: the file name the header states (default the
+    path's; a staged temporary file gives its final one)."""
+    scale = 1.0 / LENGTH_UNITS[unit]
+    T, N = markers.shape[:2]
+    lines = [f"PathFileType\t4\t(X/Y/Z)\t{name or Path(path).name}",
+             "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames",
+             f"{rate:g}\t{rate:g}\t{T}\t{N}\t{unit}\t{rate:g}\t{first_frame}\t{T}",
+             "Frame#\tTime\t" + "\t\t\t".join(labels),
+             "\t\t" + "\t".join(f"X{i}\tY{i}\tZ{i}" for i in range(1, N + 1))]
+    values = markers.reshape(T, 3 * N) * scale
+    for t in range(T):
+        lines.append(f"{first_frame + t}\t{t / rate:.6f}\t" + "\t".join(_number(v) for v in values[t]))
+    Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def write_mot(path: str | Path, table: Table) -> None:
+    """Write a table as an OpenSim ``.mot`` (version 1: name, header, ``endheader``, columns, tab-separated
+    rows); ``inDegrees`` is taken from the table's header (default ``no``)."""
+    header = {"version": "1", "nRows": str(table.data.shape[0]), "nColumns": str(len(table.columns)),
+              "inDegrees": "no"} | dict(table.header)
+    header["nRows"], header["nColumns"] = str(table.data.shape[0]), str(len(table.columns))
+    lines = [table.name or Path(path).stem] + [f"{k}={v}" for k, v in header.items()] + ["endheader",
+                                                                                          "\t".join(table.columns)]
+    lines += ["\t".join(f"{v:.10g}" for v in row) for row in np.nan_to_num(table.data)]
+    Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def write_external_loads(path: str | Path, forces: Sequence[ExternalForce], datafile: str) -> None:
+    """Write an ExternalLoads ``.xml``: each force and its point expressed in ground, read from ``datafile``
+    (a path relative to the ``.xml``)."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.Element("OpenSimDocument", Version="40000")
+    loads = ET.SubElement(root, "ExternalLoads", name="externalloads")
+    objects = ET.SubElement(loads, "objects")
+    for force in forces:
+        element = ET.SubElement(objects, "ExternalForce", name=force.name)
+        for tag, text in (("applied_to_body", force.body), ("force_expressed_in_body", "ground"),
+                          ("point_expressed_in_body", "ground"), ("force_identifier", force.force),
+                          ("point_identifier", force.point), ("torque_identifier", force.torque),
+                          ("data_source_name", datafile)):
+            ET.SubElement(element, tag).text = text
+    ET.SubElement(loads, "groups")
+    ET.SubElement(loads, "datafile").text = datafile
+    ET.indent(root)
+    ET.ElementTree(root).write(path, encoding="UTF-8", xml_declaration=True)

@@ -680,6 +680,59 @@ def _run_view(args: argparse.Namespace) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------------------------------- export
+def _args_export(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("target", choices=("opensim",), help="opensim: a project OpenSim 4 runs as it is")
+    parser.add_argument("motion", type=Path, help="the walk (.c3d) with force plates")
+    parser.add_argument("--static", type=Path, required=True, help="its static calibration trial (.c3d)")
+    parser.add_argument("--model", choices=("pig", "mobilebody"), default="pig",
+                        help="the kinematic model whose joint centres and angles are exported (default pig)")
+    parser.add_argument("--subject", type=Path, help="subject measurements: .vsk, .mp, .json or .toml")
+    parser.add_argument("--hjc", choices=("davis", "harrington", "ctt", "score"), help="hip joint centre (see "
+                                                                                       "kinematics)")
+    parser.add_argument("--marker-diameter", type=float, help="marker diameter in mm (default: subject, else 14)")
+    parser.add_argument("--flat-foot", choices=("none", "both", "left", "right"), help="Plug-in-Gait flat-foot option")
+    _filter_argument(parser)
+    _up_argument(parser)
+    parser.add_argument("--run", action="store_true", help="also run OpenSim's ScaleTool, IK and ID on the project "
+                                                           "(needs the opensim package) and compare with ours: "
+                                                           "comparison.json")
+    parser.add_argument("--out", type=Path, required=True, help="the project folder")
+
+
+def _run_export(args: argparse.Namespace) -> int:
+    import json
+
+    # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
+    from .pipeline import load_session
+    from .pipeline.opensim_export import OpenSimProject, export_session
+
+    # deferred: the OpenSim runner starts a child process only for --run
+    from .pipeline.opensim_tools import compare_opensim, run_opensim
+
+    outputs = [args.out / name for name in OpenSimProject.FILES] + ([args.out / "comparison.json"] if args.run else [])
+    check_output_paths(outputs, _inputs(args))
+    session = load_session(args.motion, args.static, args.subject, up=args.up, markers=args.markers, grf=args.grf)
+    project, walk = export_session(session, args.out, _options(args), _inputs(args))
+    print(f"wrote the OpenSim project {args.out}: {len(project.markers)} markers, {project.time_range[1]:.2f} s; "
+          f"run setup_scale.xml, setup_ik.xml, setup_id.xml in that order")
+    if not args.run:
+        return 0
+    comparison = compare_opensim(project, run_opensim(args.out), walk)
+    summary = {"marker_rms_mm": 1000 * comparison.marker_rms, "marker_max_mm": 1000 * comparison.marker_max,
+               "angle_rms_deg": {k: float(np.degrees(v)) for k, v in comparison.angle_rms.items()},
+               "stance_moment_rms_Nm_per_kg": comparison.moment_rms,
+               "stance_moment_size_Nm_per_kg": comparison.moment_size}
+    with atomic_output(args.out / "comparison.json") as path:
+        path.write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    print(f"OpenSim IK marker error: {summary['marker_rms_mm']:.1f} mm RMS, {summary['marker_max_mm']:.1f} mm max")
+    for name, moment in comparison.moment_rms.items():
+        print(f"  {name:15s} angle {np.degrees(comparison.angle_rms[name]):5.2f} deg RMS from ours; stance moment "
+              f"{moment:.3f} N m/kg RMS from ours (ours {comparison.moment_size[name]:.3f})")
+    print(f"wrote {args.out / 'comparison.json'}")
+    return 0
+
+
 COMMANDS: dict[str, tuple[str, Callable, Callable]] = {
     "info": ("summarise a trial: markers and gaps, force plates, events, subject", _args_info, _run_info),
     "kinematics": ("joint angles and segment points of a kinematic model (Plug-in-Gait): outputs.c3d, angles.csv",
@@ -698,6 +751,8 @@ COMMANDS: dict[str, tuple[str, Callable, Callable]] = {
                  "walk: GRF compared", _args_simulate, _run_simulate),
     "view": ("see the walk: a self-contained HTML 3-D player (markers, bones, GRF, events), optionally a video",
              _args_view, _run_view),
+    "export": ("a C3D session as an OpenSim project (markers, GRF, a Gait2392 model fitted to the static, setups); "
+               "--run runs OpenSim and compares", _args_export, _run_export),
     "batch": ("a lab's archive: every walk under ROOT processed (process pool or Dask), resumable; manifest, "
               "SQLite archive, GPS/MAP scores and session reports", _args_batch, _run_batch),
     "validate": ("scripted validation run on the bundled data; PDF/PNG reports and summary.json",

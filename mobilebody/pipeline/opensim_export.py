@@ -46,7 +46,7 @@ from ..trial import Trial
 from .run import KinematicsOptions, PipelineResult, process
 from .session import Session, static_session
 
-__all__ = ["OpenSimProject", "export_opensim", "MARKER_BODIES", "COORDINATES", "opensim_coordinates",
+__all__ = ["OpenSimProject", "export_opensim", "export_session", "MARKER_BODIES", "COORDINATES", "opensim_coordinates",
            "ground_reactions", "JOINT_CENTRES", "fit_gait2392", "Gait2392Fit", "body_frames", "marker_locations", "marker_body"]
 
 #: the virtual markers a project adds: the kinematic model's joint centres
@@ -411,27 +411,33 @@ The model is OpenSim's Gait2392 (CC BY 3.0, Delp et al. 1990; see the <credits> 
 """
 
 
-def export_opensim(session: Session, out: str | Path, options: KinematicsOptions = KinematicsOptions(),
-                   inputs=()) -> OpenSimProject:
-    """Write the OpenSim project of a session's walk (module docstring) into ``out``; returns its description.
-
-    The static and the walk go through the same kinematic model (``options.model``), so the joint centres the
-    scaling measures are the ones the walk's IK tracks."""
+def export_session(session: Session, out: str | Path, options: KinematicsOptions = KinematicsOptions(),
+                   inputs=()) -> tuple[OpenSimProject, PipelineResult]:
+    """Process a session's walk (with its kinetics) and static with one kinematic model and export them
+    (:func:`export_opensim`); returns the project and the walk's result."""
     if session.static is None or session.is_static:
         raise MobileBodyError(f"{session.motion.source}: an OpenSim project needs a walk and its static trial "
                               f"(--static)")
-    out = Path(out)
-    walk = process(session, options, kinetics=False)
+    walk = process(session, options)
     static = process(static_session(session), options, kinetics=False)
+    return export_opensim(walk, static, out, inputs, height=session.subject.get("Height", 0.0) or 0.0), walk
+
+
+def export_opensim(walk: PipelineResult, static: PipelineResult, out: str | Path, inputs=(), *,
+                   height: float = 0.0) -> OpenSimProject:
+    """Write the OpenSim project (module docstring) of a walk and its static, both processed with the same
+    kinematic model (so the joint centres the model is fitted to are the ones the walk's IK tracks), into
+    ``out``; ``height`` (m) is stated in the ScaleTool setup.  Returns the project's description."""
+    out = Path(out)
     rotation = opensim_axes(walk.kinematics.result.progression[:, 0])
     grf, stance = _grf_table(walk.kinematics.trial, rotation)
     fit = fit_gait2392(static.kinematics.result, static.kinematics.trial, rotation)
     mass = walk.kinematics.result.parameters.body_mass
     if not mass > 0:
-        raise MobileBodyError(f"{session.motion.source}: Bodymass is {mass}: the model is scaled to it")
+        raise MobileBodyError(f"{walk.session.motion.source}: Bodymass is {mass}: the model is scaled to it")
     with OutputSet([out / name for name in OpenSimProject.FILES], inputs) as outputs:
-        names, markers = _trc(outputs, out / "walk.trc", walk, rotation)
-        static_names, _ = _trc(outputs, out / "static.trc", static, rotation)
+        names = _trc(outputs, out / "walk.trc", walk, rotation)
+        static_names = _trc(outputs, out / "static.trc", static, rotation)
         write_mot(outputs.stage(out / "grf.mot"), grf)
         write_external_loads(outputs.stage(out / "external_loads.xml"),
                              [ExternalForce(f"{s}_foot", f"calcn_{s}", f"ground_force_{s}_v", f"ground_force_{s}_p",
@@ -439,8 +445,8 @@ def export_opensim(session: Session, out: str | Path, options: KinematicsOptions
         _fitted_model(fit, outputs.stage(out / "gait2392.osim"))
         weights = _marker_set(marker_locations(static, rotation, fit), outputs.stage(out / "markers_gait2392.xml"))
         static_trial = static.kinematics.trial
-        _scale_setup(outputs.stage(out / "setup_scale.xml"), static_names, weights, fit.scales, mass,
-                     session.subject.get("Height", 0.0) or 0.0, (0.0, (static_trial.n_frames - 1) / static_trial.rate))
+        _scale_setup(outputs.stage(out / "setup_scale.xml"), static_names, weights, fit.scales, mass, height,
+                     (0.0, (static_trial.n_frames - 1) / static_trial.rate))
         span = (0.0, (walk.kinematics.trial.n_frames - 1) / walk.kinematics.trial.rate)
         _ik_setup(outputs.stage(out / "setup_ik.xml"), names, weights, span)
         _id_setup(outputs.stage(out / "setup_id.xml"), span)
@@ -449,13 +455,13 @@ def export_opensim(session: Session, out: str | Path, options: KinematicsOptions
         table = Table(("time",) + COORDINATES, np.column_stack([grf.time, np.where(degrees, np.degrees(q), q)]),
                       {"inDegrees": "yes"}, "coordinates (MobileBody)")
         write_mot(outputs.stage(out / "coordinates.mot"), table)
-        outputs.stage(out / "README.txt").write_text(_README.format(motion=session.motion.source,
-                                                                    model=options.model), encoding="utf-8")
-    return OpenSimProject(out, options.model, rotation, names, span, stance, mass, fit)
+        outputs.stage(out / "README.txt").write_text(_README.format(motion=walk.session.motion.source,
+                                                                    model=walk.kinematics.model), encoding="utf-8")
+    return OpenSimProject(out, walk.kinematics.model, rotation, names, span, stance, mass, fit)
 
 
 def _trc(outputs: OutputSet, path: Path, result: PipelineResult, rotation: np.ndarray):
     trial = result.kinematics.trial
     names, markers = _markers_with_centres(trial, result.kinematics.result.joint_centres)
     write_trc(outputs.stage(path), names, markers @ rotation.T, trial.rate, trial.first_frame, name=path.name)
-    return names, markers
+    return names

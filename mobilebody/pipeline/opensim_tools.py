@@ -14,11 +14,15 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import MobileBodyError
-from ..io.opensim import Table, read_mot, read_trc
-from ..trial import Trial
+import numpy as np
 
-__all__ = ["OpenSimResults", "run_opensim", "read_results", "opensim_available", "TOOLS"]
+from ..errors import MobileBodyError
+from ..io.opensim import Table, read_mot
+from .opensim_export import COORDINATES, OpenSimProject, opensim_coordinates
+from .run import PipelineResult
+
+__all__ = ["OpenSimResults", "run_opensim", "read_results", "opensim_available", "TOOLS", "OpenSimComparison",
+           "compare_opensim", "SAGITTAL", "sagittal_moments"]
 
 #: the setups in the order they run, and the file each one must leave
 TOOLS = (("setup_scale.xml", "scaled.osim"), ("setup_ik.xml", "ik.mot"), ("setup_id.xml", "inverse_dynamics.sto"))
@@ -27,12 +31,11 @@ TOOLS = (("setup_scale.xml", "scaled.osim"), ("setup_ik.xml", "ik.mot"), ("setup
 @dataclass(frozen=True)
 class OpenSimResults:
     """OpenSim's outputs of a project: IK coordinates (degrees, metres as written), the IK marker errors per frame
-    (m), the ID generalised forces (N·m, N), the model markers' positions on the IK solution."""
+    (m: ``marker_error_RMS``, ``marker_error_max``), the ID generalised forces (N·m, N)."""
 
     ik: Table
     marker_errors: Table
     inverse_dynamics: Table
-    model_markers: Trial | None
     scaled_model: Path
 
 
@@ -62,11 +65,73 @@ def run_opensim(folder: str | Path, timeout: float = 1800.0) -> OpenSimResults:
 def read_results(folder: str | Path) -> OpenSimResults:
     """The results the three tools wrote into ``folder``."""
     folder = Path(folder)
-    located = folder / "ik_model_marker_locations.sto"
     return OpenSimResults(read_mot(folder / "ik.mot"), read_mot(folder / "walk_ik_marker_errors.sto"),
-                          read_mot(folder / "inverse_dynamics.sto"),
-                          read_trc(folder / "ik_model_markers.trc") if (folder / "ik_model_markers.trc").exists()
-                          else None if not located.exists() else None, folder / "scaled.osim")
+                          read_mot(folder / "inverse_dynamics.sto"), folder / "scaled.osim")
+
+
+#: the sagittal coordinates compared, each side: coordinate stem -> (our joint, the segment whose lateral axis the
+#: coordinate turns about: the pelvis for the hip's flexion, the femur for the knee, our tibia for the ankle)
+SAGITTAL = {"hip_flexion": ("Hip", "pelvis"), "knee_angle": ("Knee", "femur"), "ankle_angle": ("Ankle", "tibia")}
+
+
+@dataclass(frozen=True)
+class OpenSimComparison:
+    """OpenSim's IK and ID on an exported project against our own kinematics and kinetics.
+
+    ``marker_rms``/``marker_max``: IK's marker error (m), the mean over frames of each frame's RMS and the largest
+    single error. ``angle_rms``: RMS over the walk (rad) of OpenSim's minus our value, per coordinate (all of
+    Gait2392's but the held ones). ``moment_rms``: RMS over each foot's stance (N·m/kg) of OpenSim's generalised
+    force minus our joint moment about the same axis, per sagittal coordinate; ``moment_size``: RMS of our moment
+    there, what an output of zero would score.
+    """
+
+    marker_rms: float
+    marker_max: float
+    angle_rms: dict
+    moment_rms: dict
+    moment_size: dict
+
+
+def sagittal_moments(walk: PipelineResult) -> dict[str, np.ndarray]:
+    """Our joint moments (proximal on distal) about Gait2392's sagittal axes, N·m/kg, (T,) per coordinate name:
+    the moment's component along the segment's right-pointing axis (minus our frames' Y, which points left)."""
+    kinetics, frames = walk.kinetics.kinetics, walk.kinematics.result.frames
+    out = {}
+    for side in "LR":
+        for stem, (joint, segment) in SAGITTAL.items():
+            R = frames["pelvis" if segment == "pelvis" else f"{side} {segment}"]
+            out[f"{stem}_{side.lower()}"] = -np.einsum("ti,ti->t", kinetics.moments[side + joint], R[:, :, 1]) \
+                / kinetics.body_mass
+    return out
+
+
+def _rms(x: np.ndarray) -> float:
+    x = x[np.isfinite(x)]
+    return float(np.sqrt(np.mean(x ** 2))) if x.size else float("nan")
+
+
+def compare_opensim(project: OpenSimProject, results: OpenSimResults, walk: PipelineResult) -> OpenSimComparison:
+    """OpenSim's results of ``project`` against ``walk``, the result it was exported from (with kinetics)."""
+    if walk.kinetics is None:
+        raise MobileBodyError(f"{walk.session.motion.source}: the comparison needs our kinetics (force plates)")
+    time = np.arange(walk.kinematics.trial.n_frames) / walk.kinematics.trial.rate
+    ours = opensim_coordinates(walk.kinematics.result, project.rotation, project.fit)
+    ik = results.ik
+    angles = {}
+    for k, name in enumerate(COORDINATES):
+        if name in ik.columns and not name.startswith(("mtp", "lumbar", "subtalar")):
+            value = np.interp(time, ik.time, ik[name])
+            value = np.radians(value) if ik.in_degrees and not name.endswith(("_tx", "_ty", "_tz")) else value
+            angles[name] = _rms(value - ours[:, k])
+    moments, sizes = {}, {}
+    for name, moment in sagittal_moments(walk).items():
+        stance = project.stance[name[-1].upper()]
+        theirs = np.interp(time, results.inverse_dynamics.time, results.inverse_dynamics[name + "_moment"])
+        moments[name] = _rms((theirs / project.body_mass - moment)[stance])
+        sizes[name] = _rms(moment[stance])
+    errors = results.marker_errors
+    return OpenSimComparison(float(np.nanmean(errors["marker_error_RMS"])), float(np.nanmax(errors["marker_error_max"])),
+                             angles, moments, sizes)
 
 
 def _run_tools(folder: Path) -> int:

@@ -175,3 +175,23 @@ def test_session_pipeline_bridges_a_real_trials_gaps():
     static_run = process(static_session(session), KinematicsOptions(filter="none"), kinetics=False)
     np.testing.assert_allclose(np.degrees(static_run.kinematics.result.angles["LAnkleAngles"]),
                                session.static.outputs["LAnkleAngles"], atol=0.01)
+
+
+@pytest.mark.parametrize("model", ["pig", "mobilebody"])
+def test_stance_joint_moments_against_the_synthetic_truth(tmp_path, model):
+    """Both models' 3-D joint moments over stance from the true ones (seed 12, unseen by any choice): under 0.3 of
+    what an output of zero scores and 0.2 N·m/kg (measured 0.02-0.14; MobileBody's accelerations transmitted
+    through its pose put 0.42 on its left hip)."""
+    from mobilebody.synthetic.lab import write_session
+
+    paths = write_session(generate(12, strides=3), tmp_path / "s")
+    truth = np.load(paths["truth"])
+    result = process(load_session(paths["walk"], paths["static"]), KinematicsOptions(model=model))
+    kinetics = result.kinetics.kinetics
+    for side in "LR":
+        stance = np.isfinite(kinetics.cop[side][:, 0])
+        for joint in ("Hip", "Knee", "Ankle"):
+            true = truth[side + joint + "Moment"][stance]
+            error = np.sqrt(np.mean(np.sum((kinetics.moments[side + joint][stance] - true) ** 2, axis=1)))
+            zero = np.sqrt(np.mean(np.sum(true ** 2, axis=1)))
+            assert error < 0.3 * zero and error / kinetics.body_mass < 0.2, (side, joint, error / kinetics.body_mass)

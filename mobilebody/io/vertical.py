@@ -20,7 +20,7 @@ import numpy as np
 from ..errors import MobileBodyError
 from ..trial import ForcePlates, Trial
 
-__all__ = ["UP_AXES", "VerticalAxis", "vertical_axis", "to_z_up", "rotation_to_z_up"]
+__all__ = ["UP_AXES", "VerticalAxis", "vertical_axis", "to_z_up", "rotation_to_z_up", "turned_trial"]
 
 #: the accepted names of the up axis (``--up``)
 UP_AXES = ("x", "y", "z", "-x", "-y", "-z")
@@ -133,7 +133,12 @@ def to_z_up(trial: Trial, axis: str) -> Trial:
     The plates' ``origin`` is in plate axes and stays.  A trial already Z-up is returned as it is."""
     if axis == "z":
         return trial
-    rotation = rotation_to_z_up(axis)
+    return turned_trial(trial, rotation_to_z_up(axis))
+
+
+def turned_trial(trial: Trial, rotation: np.ndarray) -> Trial:
+    """``trial`` in lab axes turned by ``rotation`` (new = rotation @ old): markers, plates (wrenches, COP, corners,
+    plate axes); ``lab_rotation`` records the turn."""
     plates = trial.force_plates
     if plates is not None:
         plates = replace(plates, force=_turned(rotation, plates.force), moment=_turned(rotation, plates.moment),

@@ -77,7 +77,8 @@ def transmit_motion(pose: Callable[[Trial], object], filtered: FilteredMarkers, 
     filtered : FilteredMarkers
         With derivatives (the Kalman smoother or the Butterworth filter).
     result : optional
-        ``pose(filtered.trial)``, when already computed.
+        ``pose(filtered.trial)``, when already computed by that very function (a result of another run of the
+        model, e.g. the identifying one, biases the accelerations by twice its difference over the step squared).
     markers : sequence of str
         Markers whose own filtered derivatives join the joint centres' (e.g. ``LTOE`` for the foot's CoM).
     std_labels : sequence of str, optional

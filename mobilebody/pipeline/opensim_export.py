@@ -47,7 +47,7 @@ from .run import KinematicsOptions, PipelineResult, process
 from .session import Session, static_session
 
 __all__ = ["OpenSimProject", "export_opensim", "export_session", "MARKER_BODIES", "COORDINATES", "opensim_coordinates",
-           "ground_reactions", "JOINT_CENTRES", "fit_gait2392", "Gait2392Fit", "body_frames", "marker_locations", "marker_body"]
+           "ground_reactions", "grf_table", "JOINT_CENTRES", "fit_gait2392", "Gait2392Fit", "body_frames", "marker_locations", "marker_body"]
 
 #: the virtual markers a project adds: the kinematic model's joint centres
 JOINT_CENTRES = ("HJC", "KJC", "AJC")
@@ -56,8 +56,8 @@ JOINT_CENTRES = ("HJC", "KJC", "AJC")
 #: markers). Every location is the static's, expressed in the body the model puts there (:func:`body_frames`).
 MARKER_BODIES = {
     "ASI": ("pelvis", 10.0, False), "PSI": ("pelvis", 10.0, False), "SACR": ("pelvis", 10.0, False),
-    "HJC": ("femur", 10.0, True), "THI": ("femur", 1.0, False), "KNE": ("femur", 5.0, False),
-    "KJC": ("femur", 10.0, True), "TIB": ("tibia", 1.0, False), "ANK": ("tibia", 5.0, False),
+    "HJC": ("femur", 10.0, True), "THI": ("femur", 3.0, False), "KNE": ("femur", 5.0, False),
+    "KJC": ("femur", 10.0, True), "TIB": ("tibia", 3.0, False), "ANK": ("tibia", 5.0, False),
     "AJC": ("tibia", 10.0, True), "HEE": ("calcn", 5.0, False), "TOE": ("calcn", 5.0, False),
 }
 #: the generic Gait2392's joint locations (m, parent body frame, right side; the left is mirrored in z): the hip
@@ -135,7 +135,9 @@ def ground_reactions(trial: Trial) -> tuple[dict, dict, dict, dict]:
     return ground["force"], cops, ground["free_moment"], {s: ground["active"][s] > 0 for s in "LR"}
 
 
-def _grf_table(trial: Trial, rotation: np.ndarray) -> tuple[Table, dict]:
+def grf_table(trial: Trial, rotation: np.ndarray) -> tuple[Table, dict]:
+    """The ``grf.mot`` table of a trial (OpenSim's frame ``rotation``; zeros where a foot is unloaded) and the
+    frames each foot is loaded."""
     force, cop, free, loaded = ground_reactions(trial)
     columns, data = ["time"], [np.arange(trial.n_frames) / trial.rate]
     for s in "rl":
@@ -430,7 +432,7 @@ def export_opensim(walk: PipelineResult, static: PipelineResult, out: str | Path
     ``out``; ``height`` (m) is stated in the ScaleTool setup.  Returns the project's description."""
     out = Path(out)
     rotation = opensim_axes(walk.kinematics.result.progression[:, 0])
-    grf, stance = _grf_table(walk.kinematics.trial, rotation)
+    grf, stance = grf_table(walk.kinematics.trial, rotation)
     fit = fit_gait2392(static.kinematics.result, static.kinematics.trial, rotation)
     mass = walk.kinematics.result.parameters.body_mass
     if not mass > 0:

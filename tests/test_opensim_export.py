@@ -1,0 +1,209 @@
+"""The OpenSim export: files OpenSim reads, ground reactions equal to the plates', and OpenSim's own IK and ID on
+the exported project against our kinematics and kinetics (btkdata set A) and against the truth (a synthetic subject).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from dataclasses import replace
+
+import ezc3d
+import numpy as np
+import pytest
+from conftest import DATA, all_c3d_files
+
+from mobilebody.cli import main
+from mobilebody.constants import CONTACT_THRESHOLD
+from mobilebody.io import read_c3d, read_mot, read_trc
+from mobilebody.io.opensim import opensim_axes, write_mot, write_trc
+from mobilebody.io.vertical import turned_trial
+from mobilebody.pipeline import KinematicsOptions, load_session
+from mobilebody.pipeline.opensim_export import ground_reactions, grf_table
+from mobilebody.trial import _centred_decimate
+
+SET_A = (DATA / "btkdata/PiG_Motion-FlatFoot-Full.c3d", DATA / "btkdata/PiG_Calibration-FlatFoot-Full.c3d")
+needs_opensim = pytest.mark.skipif(importlib.util.find_spec("opensim") is None,
+                                   reason="needs the opensim package (the dev extra installs it)")
+
+
+def test_trc_round_trip_keeps_positions_and_gaps(tmp_path):
+    rng = np.random.default_rng(3)
+    markers = rng.uniform(-2.0, 2.0, (40, 5, 3))
+    markers[7:12, 2] = np.nan
+    write_trc(tmp_path / "m.trc", ["A", "B", "C", "D", "E"], markers, 120.0, first_frame=31)
+    back = read_trc(tmp_path / "m.trc")
+    assert back.labels == ("A", "B", "C", "D", "E") and back.rate == 120.0 and back.first_frame == 31
+    np.testing.assert_allclose(back.markers, markers, rtol=0, atol=1e-9)
+
+
+def test_opensim_axes_are_a_turn_about_the_vertical():
+    for forward in (np.array([1.0, 0, 0]), np.array([0, -1.0, 0]), np.array([0.6, 0.8, 0.1])):
+        R = opensim_axes(forward)
+        assert np.linalg.det(R) == pytest.approx(1.0) and np.allclose(R @ R.T, np.eye(3))
+        np.testing.assert_allclose(R @ [0, 0, 1.0], [0, 1.0, 0], atol=1e-12)          # up is OpenSim's Y
+        assert (R @ forward)[0] > 0 and abs((R @ forward)[2]) < 1e-12                # forward is its X
+        left = np.cross([0, 0, 1.0], forward)
+        assert (R @ left)[2] < 0                                                      # Z points to the right
+
+
+def _walk_with_plates(trial) -> bool:
+    feet = ("LHEE", "RHEE", "LTOE", "RTOE")
+    return trial.force_plates is not None and all(n in trial.labels and np.isfinite(trial.markers[:, trial.labels.index(n)]).any()
+                                                  for n in feet)
+
+
+WALKS_WITH_PLATES = [f for f in all_c3d_files() if _walk_with_plates(read_c3d(f))
+                     and "Static" not in f.name and "Calibration" not in f.name]
+
+
+@pytest.mark.parametrize("path", WALKS_WITH_PLATES, ids=lambda p: p.name)
+def test_exported_grf_is_the_plates_wrench(path, tmp_path):
+    """Each foot's exported force, COP and free moment give the plates' wrench about the lab origin as ezc3d
+    decodes it (plates off the origin, turned by ±90°, 180°, -176°, raised as stairs), and read back equal ours."""
+    trial = read_c3d(path)
+    rotation = opensim_axes(np.array([1.0, 0.3, 0.0]))
+    table, loaded = grf_table(trial, rotation)
+    write_mot(tmp_path / "grf.mot", table)
+    back = read_mot(tmp_path / "grf.mot")
+    force, cop, free, _ = ground_reactions(trial)
+    total_force, total_moment = np.zeros((trial.n_frames, 3)), np.zeros((trial.n_frames, 3))
+    for s in "LR":
+        columns = {k: np.column_stack([back[f"{prefix}{a}"] for a in "xyz"]) @ rotation
+                   for k, prefix in (("F", f"ground_force_{s.lower()}_v"), ("P", f"ground_force_{s.lower()}_p"),
+                                     ("T", f"ground_torque_{s.lower()}_"))}
+        on = loaded[s]
+        np.testing.assert_allclose(columns["F"][on], force[s][on], rtol=0, atol=1e-6)
+        np.testing.assert_allclose(columns["P"][on], cop[s][on], rtol=0, atol=1e-3)
+        np.testing.assert_allclose(columns["T"][on], free[s][on], rtol=0, atol=1e-3)
+        assert not np.any(columns["F"][~on])
+        total_force += columns["F"]
+        total_moment += np.cross(columns["P"], columns["F"]) + columns["T"]
+    raw = ezc3d.c3d(str(path), extract_forceplat_data=True)
+    factor = int(round(trial.analog_rate / trial.rate))
+    plate_force, plate_moment = np.zeros((trial.n_frames, 3)), np.zeros((trial.n_frames, 3))
+    for reference in raw["data"]["platform"]:
+        length = {"mm": 1e-3, "m": 1.0}[reference["unit_position"]]
+        F = _centred_decimate(reference["force"].T, factor, trial.n_frames)
+        M = _centred_decimate(reference["moment"].T * length, factor, trial.n_frames)
+        centre = np.mean(reference["corners"].T * length, axis=0)      # ezc3d's moment is about the surface centre
+        on = (F[:, 2] > CONTACT_THRESHOLD)[:, None]          # an unloaded plate reads its offset, not a foot
+        plate_force += np.where(on, F, 0.0)
+        plate_moment += np.where(on, M + np.cross(centre, F), 0.0)
+    # frames where every loaded plate's wrench went to a foot (a plate under no foot is ignored and reported)
+    whole = (np.linalg.norm(total_force - plate_force, axis=1) < 1e-3) & (total_force[:, 2] > 50)
+    assert whole.sum() > 0.5 * (plate_force[:, 2] > 50).sum()
+    np.testing.assert_allclose(total_moment[whole], plate_moment[whole], rtol=0, atol=1e-3)
+
+
+def _turned_session(session, rotation):
+    return replace(session, motion=turned_trial(session.motion, rotation),
+                   static=turned_trial(session.static, rotation))
+
+
+def test_the_export_does_not_depend_on_the_lab_axes(tmp_path):
+    """The same walk recorded in a lab whose axes are turned a quarter about the vertical: the same project."""
+    from mobilebody.pipeline.opensim_export import export_session
+
+    session = load_session(*SET_A)
+    quarter = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    first, _ = export_session(session, tmp_path / "a")
+    second, _ = export_session(_turned_session(session, quarter), tmp_path / "b")
+    np.testing.assert_allclose(second.rotation @ quarter, first.rotation, atol=1e-12)
+    for name in ("walk.trc", "static.trc"):
+        a, b = read_trc(tmp_path / "a" / name), read_trc(tmp_path / "b" / name)
+        np.testing.assert_allclose(b.markers, a.markers, rtol=0, atol=1e-6, err_msg=name)
+    for name in ("grf.mot", "coordinates.mot"):
+        np.testing.assert_allclose(read_mot(tmp_path / "b" / name).data, read_mot(tmp_path / "a" / name).data,
+                                   rtol=0, atol=1e-6, err_msg=name)
+    assert (tmp_path / "a/markers_gait2392.xml").read_text() == (tmp_path / "b/markers_gait2392.xml").read_text()
+
+
+def test_export_needs_a_static_and_leaves_inputs_alone(tmp_path, capsys):
+    assert main(["export", "opensim", str(SET_A[0]), "--static", str(SET_A[0]), "--out", str(tmp_path)]) == 1
+    assert "static" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
+
+
+# ------------------------------------------------------------------------------------------- OpenSim's own tools
+def _exported_and_run(tmp_path, paths, model):
+    from mobilebody.pipeline.opensim_export import export_session
+    from mobilebody.pipeline.opensim_tools import compare_opensim, run_opensim
+
+    project, walk = export_session(load_session(*paths), tmp_path, KinematicsOptions(model=model))
+    results = run_opensim(tmp_path)
+    return project, walk, results, compare_opensim(project, results, walk)
+
+
+SAGITTAL = [f"{j}_{s}" for s in "lr" for j in ("hip_flexion", "knee_angle", "ankle_angle")]
+
+
+@needs_opensim
+@pytest.mark.opensim
+@pytest.mark.parametrize("model, marker_max", [("pig", 0.040), ("mobilebody", 0.030)])
+def test_opensim_ik_and_id_on_set_a_agree_with_ours(tmp_path, model, marker_max):
+    """ScaleTool, IK and ID run on the export. Plug-in-Gait's thigh wand leaves 3.5-4 cm at worst under the
+    model's one-axis knee; MobileBody's knee axis 2.6 cm (issue 26: 3 cm)."""
+    project, walk, results, comparison = _exported_and_run(tmp_path, SET_A, model)
+    assert comparison.marker_rms <= 0.010 and comparison.marker_max <= marker_max
+    for name in SAGITTAL:
+        assert comparison.angle_rms[name] <= np.radians(5.0), name
+    for name in SAGITTAL:
+        # the hip's stance moment differs most: OpenSim filters the coordinates at 6 Hz, we do not
+        bound = 0.25 if name.startswith("hip") else 0.1
+        assert comparison.moment_rms[name] <= bound, (name, comparison.moment_rms[name])
+        assert comparison.moment_rms[name] < 0.7 * comparison.moment_size[name], name     # far from zero output
+    # the pelvis is our segment: its rotations follow ours within a few degrees
+    for name in ("pelvis_tilt", "pelvis_list", "pelvis_rotation"):
+        assert comparison.angle_rms[name] <= np.radians(3.0), name
+
+
+@needs_opensim
+@pytest.mark.opensim
+def test_opensim_reads_the_markers_back_to_a_micrometre(tmp_path):
+    import opensim
+
+    from mobilebody.pipeline.opensim_export import export_session
+
+    project, walk = export_session(load_session(*SET_A), tmp_path)
+    table = opensim.TimeSeriesTableVec3(str(tmp_path / "walk.trc"))
+    assert table.getTableMetaDataAsString("Units") == "mm"
+    labels = list(table.getColumnLabels())
+    assert labels == list(project.markers)
+    trial = walk.kinematics.trial
+    for name in ("LASI", "RTOE", "LHJC", "RAJC"):
+        column = table.getDependentColumn(name)
+        values = np.array([[column[i].get(k) for k in range(3)] for i in range(table.getNumRows())]) * 1e-3
+        ours = (trial.marker(name) if name in trial.labels else walk.kinematics.result.joint_centres[name])
+        np.testing.assert_allclose(values @ project.rotation, ours, rtol=0, atol=1e-6, err_msg=name)
+
+
+@needs_opensim
+@pytest.mark.opensim
+def test_opensim_on_a_synthetic_subject_against_the_truth(tmp_path):
+    """Seed 11 (the export was developed on seed 7 and set A): OpenSim's angles and stance moments on our
+    MobileBody export against the synthetic truth, beside ours and beside an output of zero."""
+    from mobilebody.pipeline.opensim_tools import sagittal_moments
+    from mobilebody.synthetic.lab import generate, write_session
+
+    paths = write_session(generate(11, strides=3), tmp_path / "s")
+    project, walk, results, comparison = _exported_and_run(tmp_path / "p", (paths["walk"], paths["static"]),
+                                                           "mobilebody")
+    truth = np.load(paths["truth"])
+    assert comparison.marker_rms <= 0.010 and comparison.marker_max <= 0.030
+    ours = sagittal_moments(walk)
+    time = np.arange(walk.kinematics.trial.n_frames) / walk.kinematics.trial.rate
+    for side in "LR":
+        stance = project.stance[side]
+        for stem, joint, frame, sign, angle in (("hip_flexion", "Hip", "R_pelvis", 1, "HipAngles"),
+                                                ("knee_angle", "Knee", f"R_femur_{side}", -1, "KneeAngles"),
+                                                ("ankle_angle", "Ankle", f"R_tibia_torsioned_{side}", 1, "AnkleAngles")):
+            name = f"{stem}_{side.lower()}"
+            true = -np.einsum("ti,ti->t", truth[side + joint + "Moment"], truth[frame][:, :, 1]) / project.body_mass
+            theirs = np.interp(time, results.inverse_dynamics.time, results.inverse_dynamics[name + "_moment"])
+            error = np.sqrt(np.mean((theirs / project.body_mass - true)[stance] ** 2))
+            zero = np.sqrt(np.mean(true[stance] ** 2))
+            assert error <= (0.2 if stem == "knee_angle" else 0.12), (name, error)
+            assert error < 0.35 * zero, name
+            assert np.sqrt(np.mean((ours[name] - true)[stance] ** 2)) < 0.25 * zero
+            ik = np.radians(np.interp(time, results.ik.time, results.ik[name]))
+            assert np.sqrt(np.mean((ik - sign * truth["angle_" + side + angle][:, 0]) ** 2)) <= np.radians(3.0)

@@ -382,6 +382,9 @@ def _args_report(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--flat-foot", choices=("none", "both", "left", "right"), help="Plug-in-Gait flat-foot option")
     _filter_argument(parser)
     _up_argument(parser)
+    parser.add_argument("--opensim", type=Path, help="a project `mobilebody export opensim` wrote for this trial, "
+                                                     "after OpenSim ran it: its IK (ik.mot) and ID "
+                                                     "(inverse_dynamics.sto) are drawn beside ours")
     parser.add_argument("--out", type=Path, required=True, help="output PDF")
 
 
@@ -397,9 +400,13 @@ def _run_report(args: argparse.Namespace) -> int:
     check_output_paths([args.out], _inputs(args))
     session = load_session(args.motion, args.static, args.subject, up=args.up, markers=args.markers,
                            grf=args.grf)
+    opensim = None
+    if args.opensim is not None:
+        inverse_dynamics = args.opensim / "inverse_dynamics.sto"
+        opensim = (read_mot(args.opensim / "ik.mot"), read_mot(inverse_dynamics) if inverse_dynamics.exists() else None)
     pig = process(session, _options(args, "pig"))
-    mobilebody = process(session, _options(args, "mobilebody"), kinetics=False)
-    path, pages = trial_report(pig, mobilebody, args.out)
+    mobilebody = process(session, _options(args, "mobilebody"), kinetics=opensim is not None)
+    path, pages = trial_report(pig, mobilebody, args.out, opensim)
     print(f"wrote {path} ({pages} pages)")
     return 0
 

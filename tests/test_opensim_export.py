@@ -207,3 +207,26 @@ def test_opensim_on_a_synthetic_subject_against_the_truth(tmp_path):
             assert np.sqrt(np.mean((ours[name] - true)[stance] ** 2)) < 0.25 * zero
             ik = np.radians(np.interp(time, results.ik.time, results.ik[name]))
             assert np.sqrt(np.mean((ik - sign * truth["angle_" + side + angle][:, 0]) ** 2)) <= np.radians(3.0)
+
+
+def test_report_draws_opensim_results_of_the_export(tmp_path, monkeypatch, capsys):
+    """`report --opensim DIR` reads an exported project's IK back (here OpenSim's stand-in: our own coordinates,
+    which the page must then draw on top of ours); without OpenSim installed, `export --run` says so."""
+    import shutil
+
+    project = tmp_path / "project"
+    assert main(["export", "opensim", str(SET_A[0]), "--static", str(SET_A[1]), "--out", str(project)]) == 0
+    shutil.copyfile(project / "coordinates.mot", project / "ik.mot")
+    plain, drawn = tmp_path / "plain.pdf", tmp_path / "drawn.pdf"
+    assert main(["report", str(SET_A[0]), "--static", str(SET_A[1]), "--out", str(plain)]) == 0
+    assert main(["report", str(SET_A[0]), "--static", str(SET_A[1]), "--opensim", str(project), "--out",
+                 str(drawn)]) == 0
+    pages = [int(line.split("(")[1].split()[0]) for line in capsys.readouterr().out.splitlines()
+             if line.startswith("wrote") and line.endswith("pages)")]
+    assert pages[-1] == pages[-2] + 1                    # one page: IK only, the project has no ID result
+    import mobilebody.pipeline.opensim_tools as tools
+
+    monkeypatch.setattr(tools, "opensim_available", lambda: False)
+    assert main(["export", "opensim", str(SET_A[0]), "--static", str(SET_A[1]), "--out", str(tmp_path / "r"),
+                 "--run"]) == 1
+    assert "OpenSim is not installed" in capsys.readouterr().err

@@ -1,6 +1,6 @@
 """Single-trial report: gait-cycle curves of every joint angle, Plug-in-Gait and MobileBody side by side, the
-ground reactions, and joint moments and powers by MobileBody's inverse dynamics (beside the file's Nexus outputs)
-when force plates exist."""
+ground reactions, joint moments and powers by MobileBody's inverse dynamics (beside the file's Nexus outputs)
+when force plates exist, and OpenSim's IK and ID of the trial's exported project beside ours when given."""
 
 from __future__ import annotations
 
@@ -10,6 +10,8 @@ import numpy as np
 
 from ..constants import STANDARD_GRAVITY
 from ..io._atomic import atomic_output
+from ..io.opensim import Table
+from ..pipeline.opensim_tools import SAGITTAL, sagittal_moments
 from ..preprocess.gait import cycles, gait_events, mean_sd, normalise
 from .kinetics import kinetics_figure
 from .viewer import scene_from, stance_and_swing, stills_figure
@@ -39,9 +41,47 @@ def cycle_panel(ax, bands, ylabel: str, title: str | None = None) -> None:
         ax.legend(fontsize=6)
 
 
-def trial_report(pig, mobilebody, out: str | Path) -> tuple[Path, int]:
+def opensim_figures(pig, mobilebody, spans: dict, ik: Table, inverse_dynamics: Table | None) -> list:
+    """OpenSim's sagittal hip, knee and ankle angles (IK) and moments (ID, per kg) over the gait cycles beside
+    Plug-in-Gait's and MobileBody's, a page each; OpenSim's time is the exported project's (0 at the first frame)."""
+    from matplotlib.figure import Figure
+
+    trial = pig.kinematics.trial
+    time = np.arange(trial.n_frames) / trial.rate
+    mass = pig.kinematics.result.parameters.body_mass
+    models = (("Plug-in-Gait", pig, "tab:orange"), ("MobileBody", mobilebody, "tab:blue"))
+    moments = {name: sagittal_moments(result) for name, result, _ in models if result.kinetics is not None}
+    figures = []
+    for quantity in ("angle", "moment") if inverse_dynamics is not None else ("angle",):
+        fig = Figure(figsize=(8.27, 9))
+        for row, (stem, (joint, _)) in enumerate(SAGITTAL.items()):
+            for col, side in enumerate("LR"):
+                name = f"{stem}_{side.lower()}"
+                if quantity == "angle":
+                    sign = -1.0 if joint == "Knee" else 1.0      # OpenSim's knee angle is negative in flexion
+                    curves = [(model, sign * np.degrees(result.kinematics.result.angles[f"{side}{joint}Angles"][:, 0]),
+                               colour) for model, result, colour in models]
+                    theirs = np.interp(time, ik.time, ik[name])
+                    theirs = theirs if ik.in_degrees else np.degrees(theirs)
+                else:
+                    curves = [(model, moments[model][name], colour) for model, _, colour in models if model in moments]
+                    theirs = np.interp(time, inverse_dynamics.time, inverse_dynamics[name + "_moment"]) / mass
+                bands = [(label, normalise(values, spans[side]), colour) for label, values, colour in curves]
+                bands.append(("OpenSim", normalise(theirs, spans[side]), "tab:green"))
+                cycle_panel(fig.add_subplot(3, 2, 2 * row + col + 1), bands,
+                            f"{name} ({'°' if quantity == 'angle' else 'N·m/kg'})",
+                            f"OpenSim {'IK' if quantity == 'angle' else 'ID'} beside ours, "
+                            f"{'left' if side == 'L' else 'right'}" if row == 0 else None)
+        fig.subplots_adjust(hspace=0.35, wspace=0.3)
+        figures.append(fig)
+    return figures
+
+
+def trial_report(pig, mobilebody, out: str | Path, opensim: tuple[Table, Table | None] | None = None
+                 ) -> tuple[Path, int]:
     """Write the PDF; ``pig`` and ``mobilebody`` are :class:`~mobilebody.pipeline.PipelineResult` of the same
-    session (Plug-in-Gait's with its kinetics when the trial has plates)."""
+    session (Plug-in-Gait's with its kinetics when the trial has plates); ``opensim``: OpenSim's IK (and ID)
+    tables of the trial's exported project, drawn beside ours."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -90,6 +130,8 @@ def trial_report(pig, mobilebody, out: str | Path) -> tuple[Path, int]:
             kinetics = pig.kinetics.kinetics
             pages.append(kinetics_figure(trial.time, kinetics.vicon_outputs(), trial.outputs,
                                          "Joint kinetics (Plug-in-Gait model, MobileBody inverse dynamics)"))
+    if opensim is not None:
+        pages.extend(opensim_figures(pig, mobilebody, spans, *opensim))
     out = Path(out)
     with atomic_output(out) as temporary:
         with PdfPages(temporary, metadata={"Title": "MobileBody trial report", "CreationDate": None}) as pdf:

@@ -712,9 +712,11 @@ def _run_export(args: argparse.Namespace) -> int:
 
     # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
     from .pipeline import load_session
+
+    # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
     from .pipeline.opensim_export import OpenSimProject, export_session
 
-    # deferred: the OpenSim runner starts a child process only for --run
+    # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
     from .pipeline.opensim_tools import compare_opensim, run_opensim
 
     outputs = [args.out / name for name in OpenSimProject.FILES] + ([args.out / "comparison.json"] if args.run else [])

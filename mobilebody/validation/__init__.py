@@ -328,12 +328,19 @@ def _mri(data: Path, progress: Callable[[str], None]) -> StudyResult:
     return mri_fusion_study(data, progress)
 
 
+def _opensim(data: Path, progress: Callable[[str], None]) -> StudyResult:
+    # deferred: validation.opensim_study imports this module
+    from .opensim_study import opensim_study
+
+    return opensim_study(data, progress)
+
+
 STUDIES: tuple[Study, ...] = (Study("data summary", data_summary), Study("preprocessing", preprocessing),
                               Study("Plug-in-Gait vs Vicon", _pig_vs_vicon),
                               Study("synthetic: Plug-in-Gait vs truth", _synthetic),
                               Study("knee angles", _knee), Study("tibia fluctuation", _tibia),
                               Study("inverse dynamics", _kinetics), Study("foot contact", _foot),
-                              Study("MRI fusion", _mri))
+                              Study("MRI fusion", _mri), Study("OpenSim", _opensim))
 
 
 class _Progress:
@@ -392,8 +399,8 @@ def run_validation(out: Path | str = "reports", data: Path | str | None = None, 
 
     out = Path(out)
     data = Path(data) if data is not None else datasets.data_dir()
-    # progress steps: one per bundled trial (data summary) and the studies' own (72 in the full run)
-    n_items = (sum(1 for rel in datasets.BUNDLED.values() if rel.endswith((".c3d", ".trc"))) + 72 if jobs <= 1
+    # progress steps: one per bundled trial (data summary) and the studies' own (80 in the full run)
+    n_items = (sum(1 for rel in datasets.BUNDLED.values() if rel.endswith((".c3d", ".trc"))) + 80 if jobs <= 1
                else len(studies))
     bar = _Progress(n_items, progress)
     results = _run_studies(studies, data, bar, jobs)

@@ -370,32 +370,30 @@ def _scale_setup(path: Path, static_markers: tuple[str, ...], weights: dict, fac
     _write(root, path)
 
 
+def _elements(parent: ET.Element, fields) -> None:
+    """Child elements ``<tag>text</tag>`` of ``parent``, in order."""
+    for tag, text in fields:
+        ET.SubElement(parent, tag).text = text
+
+
 def _ik_setup(path: Path, markers: tuple[str, ...], weights: dict, span: tuple[float, float]) -> None:
     root, tool = _document("InverseKinematicsTool", "walk")
-    ET.SubElement(tool, "results_directory").text = "."
-    ET.SubElement(tool, "model_file").text = "scaled.osim"
-    ET.SubElement(tool, "constraint_weight").text = "20"
-    ET.SubElement(tool, "accuracy").text = "1e-05"
+    _elements(tool, (("results_directory", "."), ("model_file", "scaled.osim"), ("constraint_weight", "20"),
+                     ("accuracy", "1e-05")))
     _marker_tasks(tool, markers, weights, HELD_AT_ZERO)
-    ET.SubElement(tool, "marker_file").text = "walk.trc"
-    ET.SubElement(tool, "coordinate_file").text = "Unassigned"
-    ET.SubElement(tool, "time_range").text = f"{span[0]:.6f} {span[1]:.6f}"
-    ET.SubElement(tool, "report_errors").text = "true"
-    ET.SubElement(tool, "output_motion_file").text = "ik.mot"
-    ET.SubElement(tool, "report_marker_locations").text = "false"
+    _elements(tool, (("marker_file", "walk.trc"), ("coordinate_file", "Unassigned"),
+                     ("time_range", f"{span[0]:.6f} {span[1]:.6f}"), ("report_errors", "true"),
+                     ("output_motion_file", "ik.mot"), ("report_marker_locations", "false")))
     _write(root, path)
 
 
 def _id_setup(path: Path, span: tuple[float, float]) -> None:
     root, tool = _document("InverseDynamicsTool", "walk")
-    ET.SubElement(tool, "results_directory").text = "."
-    ET.SubElement(tool, "model_file").text = "scaled.osim"
-    ET.SubElement(tool, "time_range").text = f"{span[0]:.6f} {span[1]:.6f}"
-    ET.SubElement(tool, "forces_to_exclude").text = "Muscles"
-    ET.SubElement(tool, "external_loads_file").text = "external_loads.xml"
-    ET.SubElement(tool, "coordinates_file").text = "ik.mot"
-    ET.SubElement(tool, "lowpass_cutoff_frequency_for_coordinates").text = f"{ID_CUTOFF:g}"
-    ET.SubElement(tool, "output_gen_force_file").text = "inverse_dynamics.sto"
+    _elements(tool, (("results_directory", "."), ("model_file", "scaled.osim"),
+                     ("time_range", f"{span[0]:.6f} {span[1]:.6f}"), ("forces_to_exclude", "Muscles"),
+                     ("external_loads_file", "external_loads.xml"), ("coordinates_file", "ik.mot"),
+                     ("lowpass_cutoff_frequency_for_coordinates", f"{ID_CUTOFF:g}"),
+                     ("output_gen_force_file", "inverse_dynamics.sto")))
     _write(root, path)
 
 

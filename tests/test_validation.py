@@ -232,3 +232,24 @@ def test_no_page_runs_off_its_edges(report):
         border = np.concatenate([pixels[:3].reshape(-1, 3), pixels[-3:].reshape(-1, 3),
                                  pixels[:, :3].reshape(-1, 3), pixels[:, -3:].reshape(-1, 3)])
         assert border.min() > 0.9, png.name
+
+
+def test_opensim_study(report):
+    """OpenSim's IK and ID on our export (set A, set B, synthetic 100-101, both models), where OpenSim is
+    installed (the dev extra installs it; without it the headline says the study did not run)."""
+    import importlib.util
+
+    summary = json.loads((report / "summary.json").read_text())
+    study = summary["studies"]["OpenSim"]
+    if importlib.util.find_spec("opensim") is None:
+        assert any("not installed" in line for line in summary["headline"])
+        return
+    assert len(study) == 8 and (report / "opensim_table.png").exists() and (report / "opensim_id.png").exists()
+    for run in study.values():
+        assert run["marker_rms_mm"] <= 10.0
+        sagittal = [k for k in run["stance_moment_rms_Nm_per_kg"]]
+        assert all(run["angle_rms_deg"][k] <= 5.0 for k in sagittal)
+        assert all(run["stance_moment_rms_Nm_per_kg"][k] < 0.5 * run["stance_moment_size_Nm_per_kg"][k] + 0.05
+                   for k in sagittal)
+        if run["against_truth"] is not None:
+            assert all(v["opensim"] < 0.35 * v["zero"] for v in run["against_truth"].values())

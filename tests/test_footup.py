@@ -76,7 +76,7 @@ def test_foot_ankle_centre_exact_on_a_rigid_foot():
         noisy = ankle + rng.normal(scale=0.004, size=ankle.shape)
         axis = truth[f"R_tibia_{side}"][..., 1]
         every = np.ones(len(ankle), bool)
-        carried = foot_ankle_centre(walk.marker(side + "HEE"), walk.marker(side + "TOE"), axis, noisy, every)
+        carried, _ = foot_ankle_centre(walk.marker(side + "HEE"), walk.marker(side + "TOE"), axis, noisy, every)
         assert np.max(np.linalg.norm(carried - ankle, axis=1)) < 0.001
         assert np.sqrt(np.mean(np.sum((noisy - ankle) ** 2, axis=1))) > 0.006
 
@@ -551,7 +551,7 @@ def test_device_carried_markers_fall_back_where_the_device_is_not_seen():
     markers = walk.markers.copy()
     markers[50:60, walk.labels.index("LTIBM3")] = np.nan
     gappy = replace(walk, markers=markers)
-    carried = device_carried(gappy, "L")
+    carried, _ = device_carried(gappy, "L")
     np.testing.assert_array_equal(carried["KNE"][50:60], walk.marker("LKNE")[50:60])
     # elsewhere the carried marker is rigid in the device: its distance to TIBM1 is constant
     distance = np.linalg.norm(carried["KNE"] - walk.marker("LTIBM1"), axis=1)

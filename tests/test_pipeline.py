@@ -195,3 +195,27 @@ def test_stance_joint_moments_against_the_synthetic_truth(tmp_path, model):
             error = np.sqrt(np.mean(np.sum((kinetics.moments[side + joint][stance] - true) ** 2, axis=1)))
             zero = np.sqrt(np.mean(np.sum(true ** 2, axis=1)))
             assert error < 0.3 * zero and error / kinetics.body_mass < 0.2, (side, joint, error / kinetics.body_mass)
+
+
+def test_mobilebody_transmitted_accelerations_equal_its_time_derivatives(tmp_path):
+    """MobileBody's frozen pose is a smooth map: the accelerations transmitted through it agree with the time
+    derivatives of its own joint centres and frames (a median over the trial held in the frozen model, the tibia
+    device's and the foot's ankle place, once put tens of m/s² on the knee)."""
+    from mobilebody.kinematics.frames import angular_velocity, time_derivatives
+
+    session = generate(13, strides=3)
+    assert "LTIBM1" in session.walk.labels                     # the tibia device carries the knee and ankle markers
+    from mobilebody.synthetic.lab import write_session
+
+    paths = write_session(session, tmp_path / "s")
+    result = process(load_session(paths["walk"], paths["static"]), KinematicsOptions(model="mobilebody"))
+    motion, bones = result.kinetics.motion, result.kinematics.result
+    dt = 1.0 / result.kinematics.trial.rate
+    for name in ("LKJC", "RKJC", "LAJC", "RAJC"):
+        difference = np.linalg.norm(motion.acceleration[name] - time_derivatives(bones.joint_centres[name], dt)[1],
+                                    axis=1)[5:-5]
+        assert np.median(difference) < 2.0, name                # the bug: 14-44 m/s²
+    for name in ("L femur", "R femur", "L tibia", "R tibia"):
+        difference = np.linalg.norm(motion.angular_acceleration[name] - angular_velocity(bones.frames[name], dt)[1],
+                                    axis=1)[5:-5]
+        assert np.median(difference) < 5.0, name                # the bug: 25-130 rad/s²

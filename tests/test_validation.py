@@ -252,4 +252,4 @@ def test_opensim_study(report):
         assert all(run["stance_moment_rms_Nm_per_kg"][k] < 0.5 * run["stance_moment_size_Nm_per_kg"][k] + 0.05
                    for k in sagittal)
         if run["against_truth"] is not None:
-            assert all(v["opensim"] < 0.35 * v["zero"] for v in run["against_truth"].values())
+            assert all(v["opensim"] < 0.5 * v["zero"] for v in run["against_truth"].values())

@@ -162,6 +162,10 @@ class LegModel:
     device_carried: bool
     out_of_plane: np.ndarray
     femur_length_error: np.ndarray
+    #: the lateral knee and ankle markers' positions in the tibia device frame (m), where the device carries them
+    device_local: dict | None = None
+    #: the ankle centre's position in the foot's heel → toe frame (m), where the foot's ankle centre is fused in
+    ankle_on_foot: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -204,7 +208,10 @@ class MobileBodyModel:
                 None if knee_sd is None else (knee_sd["marker"], knee_sd["chain_median"]),
                 float(np.radians(get("knee_flexion_median_deg"))), record["foot_pitch_rad"][s],
                 s in record["device_carried_sides"], np.asarray(residuals["out_of_plane_m"]),
-                np.asarray(residuals["femur_length_error_m"]))
+                np.asarray(residuals["femur_length_error_m"]),
+                None if get("device_local_m") is None else {k: np.asarray(v, dtype=float)
+                                                             for k, v in get("device_local_m").items()},
+                None if get("ankle_on_foot_m") is None else np.asarray(get("ankle_on_foot_m"), dtype=float))
         return cls(record["hjc_method"], legs, record.get("mri_fusion"))
 
     def as_json(self) -> dict:
@@ -241,6 +248,9 @@ class MobileBodyModel:
                 entry["knee_coupling"] = {"coefficients": listed(leg.knee_coupling), "sd": listed(leg.knee_coupling_sd)}
             if leg.knee_centre_sd is not None:
                 entry["knee_centre_sd_m"] = {"marker": leg.knee_centre_sd[0], "chain_median": leg.knee_centre_sd[1]}
+            if leg.device_local is not None:
+                entry["device_local_m"] = {k: listed(v) for k, v in leg.device_local.items()}
+            entry["ankle_on_foot_m"] = listed(leg.ankle_on_foot)
             out.update({s + key: value for key, value in entry.items() if value is not None})
         out["frame_residuals"] = {s: {"out_of_plane_m": leg.out_of_plane.tolist(),
                                       "femur_length_error_m": leg.femur_length_error.tolist()}
@@ -262,12 +272,15 @@ def device_frame(tibm1: np.ndarray, tibm2: np.ndarray, tibm3: np.ndarray) -> np.
     return axes(x, np.cross(z, x), z)
 
 
-def device_carried(trial: Trial, side: str, labels=("KNE", "ANK")) -> dict[str, np.ndarray] | None:
+def device_carried(trial: Trial, side: str, labels=("KNE", "ANK"), local: dict | None = None
+                   ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]] | None:
     """The lateral knee and ankle markers carried rigidly by the paper's tibia device (``TIBM1``–``TIBM3``):
-    each at its median position in the device frame over the trial.  The lateral epicondyle lies on the knee's
-    flexion axis and the malleolus on the tibia, so relative to the tibia both stay put while the skin over them
-    slides with knee flexion (the thigh's near-joint markers move 20–30 mm, literature.md §1.3); the device's
-    bow barely moves.  ``None`` when the trial has no complete device (fewer than 10 frames with all three)."""
+    each at its median position in the device frame over the trial, or at ``local`` (label -> position in the
+    device frame, a frozen model's).  The lateral epicondyle lies on the knee's flexion axis and the malleolus on
+    the tibia, so relative to the tibia both stay put while the skin over them slides with knee flexion (the
+    thigh's near-joint markers move 20–30 mm, literature.md §1.3); the device's bow barely moves.  Returns the
+    carried markers and their device-frame positions; ``None`` when the trial has no complete device (fewer than
+    10 frames with all three)."""
     names = [side + name for name in TIBIA_DEVICE_MARKERS]
     if not all(name in trial.labels for name in names):
         return None
@@ -276,14 +289,17 @@ def device_carried(trial: Trial, side: str, labels=("KNE", "ANK")) -> dict[str, 
     ok = np.isfinite(R).all(axis=(1, 2))
     if ok.sum() < 10:
         return None
-    out = {}
+    out, positions = {}, {}
     for label in labels:
         marker = trial.marker(side + label)
-        local = np.einsum("tji,tj->ti", R, marker - t1)
-        carried = t1 + np.einsum("tij,j->ti", R, np.nanmedian(local, axis=0))
+        if local is not None and label in local:
+            positions[label] = np.asarray(local[label], dtype=float)
+        else:
+            positions[label] = np.nanmedian(np.einsum("tji,tj->ti", R, marker - t1), axis=0)
+        carried = t1 + np.einsum("tij,j->ti", R, positions[label])
         # frames where the device is not seen keep the marker itself
         out[label] = np.where(np.isfinite(carried).all(axis=1)[:, None], carried, marker)
-    return out
+    return out, positions
 
 
 def knee_ankle_axis(knee_marker, ankle_marker, heel, toe, d_knee: float, d_ankle: float, side: str,
@@ -469,10 +485,13 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
     """
     p = parameters
     m = model_markers(trial, REQUIRED)
-    carried_by_device = []
+    carried_by_device, device_local = [], {}
     for s in SIDES:
-        if device and (carried := device_carried(trial, s)) is not None:
-            m.update({s + label: values for label, values in carried.items()})
+        # a frozen model keeps its device positions: a median over the trial moves by jumps with the markers
+        held = None if frozen is None else frozen.model.legs[s].device_local
+        if device and (carried := device_carried(trial, s, local=held)) is not None:
+            m.update({s + label: values for label, values in carried[0].items()})
+            device_local[s + "device_local_m"] = {k: v.tolist() for k, v in carried[1].items()}
             carried_by_device.append(s)
     sacrum = sacrum_marker(trial)
     R_pelvis, origin = pelvis_frame(m["LASI"], m["RASI"], sacrum)
@@ -494,7 +513,8 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
                     target[s] = float(np.nanmean(np.linalg.norm(static.marker(lateral) - static.marker(medial),
                                                                 axis=1))) / 2
     # the stages' record: model.json's keys, typed at the end (MobileBodyModel)
-    model = {"d_knee": d_knee, "d_ankle": d_ankle, "hjc_method": hjc, "device_carried_sides": carried_by_device}
+    model = {"d_knee": d_knee, "d_ankle": d_ankle, "hjc_method": hjc, "device_carried_sides": carried_by_device,
+             **device_local}
     flags = {}
     legs = {}
     fit = _LegFit(trial, static, p, m, R_pelvis, origin, sacrum, d_knee, d_ankle, model, frozen_legs, {})
@@ -644,7 +664,10 @@ def _leg_centres(fit: _LegFit, s: str, leg: dict, tibia_lengths, fuse_knee: bool
     u, knee, ankle, ankle_axis, hip, L_f = (leg[k] for k in ("u", "knee", "ankle", "ankle_axis", "hip",
                                                               "femur_length"))
     if fuse_ankle:
-        on_foot = foot_ankle_centre(m[s + "HEE"], m[s + "TOE"], ankle_axis, ankle, leg["good"])
+        # a frozen model keeps the ankle's place on the foot: a median over the trial moves by jumps
+        held = None if frozen is None else frozen[s].ankle_on_foot
+        on_foot, local = foot_ankle_centre(m[s + "HEE"], m[s + "TOE"], ankle_axis, ankle, leg["good"], held)
+        model[s + "ankle_on_foot_m"] = np.asarray(local).tolist()
         ankle = gaussian_fusion(ankle, ANKLE_MARKER_SD, on_foot, ANKLE_FOOT_SD)[0]
     off = np.einsum("ti,ti->t", hip - knee, u)
     hip_plane = hip - off[:, None] * u
@@ -800,14 +823,17 @@ def gaussian_fusion(x_a, sd_a, x_b, sd_b):
     return (w_a * x_a + w_b * x_b) / (w_a + w_b), np.sqrt(1.0 / (w_a + w_b))
 
 
-def foot_ankle_centre(heel, toe, axis, ankle, frames) -> np.ndarray:
+def foot_ankle_centre(heel, toe, axis, ankle, frames, local: np.ndarray | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
     """Ankle centre (T, 3) carried by the foot: the median position of ``ankle`` over ``frames`` (bool mask) in the
-    frame of heel → toe and ``axis`` (the ankle axis, made normal to it), put back on every frame."""
+    frame of heel → toe and ``axis`` (the ankle axis, made normal to it), or ``local`` there (a frozen model's),
+    put back on every frame.  Returns the centre and that position."""
     x = unit(toe - heel)
     y = unit(axis - np.einsum("ti,ti->t", axis, x)[:, None] * x)
     R = axes(x, y, np.cross(x, y))
-    local = np.nanmedian(np.einsum("tji,tj->ti", R, ankle - heel)[frames], axis=0)
-    return heel + np.einsum("tij,j->ti", R, local)
+    if local is None:
+        local = np.nanmedian(np.einsum("tji,tj->ti", R, ankle - heel)[frames], axis=0)
+    return heel + np.einsum("tij,j->ti", R, local), local
 
 
 def chain_knee_centre(hip, knee, ankle, axis, femur_length: float, tibia_length: float,

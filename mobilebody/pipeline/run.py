@@ -11,6 +11,7 @@ from pathlib import Path
 
 from ..errors import InputFileError, MobileBodyError, SubjectParameterError
 from ..kinematics import PigParameters, calibrate, plug_in_gait
+from ..kinematics.footup import REQUIRED as FOOTUP_MARKERS
 from ..kinematics.footup import footup
 from ..kinematics.motion import SegmentMotion, transmit_motion
 from ..kinematics.pig import REQUIRED_MARKERS as PIG_MARKERS
@@ -189,8 +190,8 @@ def run_kinematics(session: Session, options: KinematicsOptions = KinematicsOpti
 def run_kinetics(run: KinematicsRun) -> KineticsRun | None:
     """Inverse dynamics of the legs when the trial has force plates (None otherwise, and for a static trial).
 
-    Plug-in-Gait with a filter that gives derivatives takes the segments' velocities and accelerations as the
-    markers' transmitted through the model (:func:`~mobilebody.kinematics.motion.transmit_motion`), with their σ."""
+    With a filter that gives derivatives, the segments' velocities and accelerations are the markers' transmitted
+    through the model (:func:`~mobilebody.kinematics.motion.transmit_motion`), with their σ."""
     plates = run.trial.force_plates_at_marker_rate()
     if run.static or plates is None:
         return None
@@ -199,11 +200,8 @@ def run_kinetics(run: KinematicsRun) -> KineticsRun | None:
         raise SubjectParameterError(f"{run.trial.source}: Bodymass is {mass}: give it in --subject or use "
                                     f"--no-kinetics")
     motion = None
-    # MobileBody's frozen pose is not smooth at the 0.1 mm level (its knee-centre velocity jumps by ~0.1 m/s
-    # between a step forward and a step back along the markers' velocity), which the transmission's second
-    # difference over 2.5 ms turns into tens of m/s² at the knee: its segments' derivatives are taken over time
-    if run.filtered.has_derivatives and run.model == "pig":
-        used = PIG_MARKERS
+    if run.filtered.has_derivatives:
+        used = FOOTUP_MARKERS if run.model == "mobilebody" else PIG_MARKERS
         present = [n for n in dict.fromkeys(used + _SACRUM_MARKERS) if n in run.trial.labels]
         motion = transmit_motion(run.pose, run.filtered, run.result, markers=("LTOE", "RTOE"), std_labels=present)
     return KineticsRun(leg_inverse_dynamics(run.trial, run.result, mass, plates, motion=motion), motion)

@@ -48,8 +48,8 @@ def test_opensim_axes_are_a_turn_about_the_vertical():
 
 def _walk_with_plates(trial) -> bool:
     feet = ("LHEE", "RHEE", "LTOE", "RTOE")
-    return trial.force_plates is not None and all(n in trial.labels and np.isfinite(trial.markers[:, trial.labels.index(n)]).any()
-                                                  for n in feet)
+    return trial.force_plates is not None and all(
+        n in trial.labels and np.isfinite(trial.markers[:, trial.labels.index(n)]).any() for n in feet)
 
 
 WALKS_WITH_PLATES = [f for f in all_c3d_files() if _walk_with_plates(read_c3d(f))
@@ -196,7 +196,8 @@ def test_opensim_on_a_synthetic_subject_against_the_truth(tmp_path):
         stance = project.stance[side]
         for stem, joint, frame, sign, angle in (("hip_flexion", "Hip", "R_pelvis", 1, "HipAngles"),
                                                 ("knee_angle", "Knee", f"R_femur_{side}", -1, "KneeAngles"),
-                                                ("ankle_angle", "Ankle", f"R_tibia_torsioned_{side}", 1, "AnkleAngles")):
+                                                ("ankle_angle", "Ankle", f"R_tibia_torsioned_{side}", 1,
+                                                 "AnkleAngles")):
             name = f"{stem}_{side.lower()}"
             true = -np.einsum("ti,ti->t", truth[side + joint + "Moment"], truth[frame][:, :, 1]) / project.body_mass
             theirs = np.interp(time, results.inverse_dynamics.time, results.inverse_dynamics[name + "_moment"])

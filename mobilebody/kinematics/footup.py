@@ -302,6 +302,20 @@ def device_carried(trial: Trial, side: str, labels=("KNE", "ANK"), local: dict |
     return out, positions
 
 
+def _device_markers(trial: Trial, markers: dict, frozen: KinematicResult | None) -> tuple[list, dict]:
+    """Each side's knee and ankle markers replaced, in ``markers``, by those the tibia device carries
+    (:func:`device_carried`); returns the sides and the model record's device positions. A frozen model keeps its
+    device positions: a median over the trial moves by jumps with the markers."""
+    sides, record = [], {}
+    for s in SIDES:
+        held = None if frozen is None else frozen.model.legs[s].device_local
+        if (carried := device_carried(trial, s, local=held)) is not None:
+            markers.update({s + label: values for label, values in carried[0].items()})
+            record[s + "device_local_m"] = {k: v.tolist() for k, v in carried[1].items()}
+            sides.append(s)
+    return sides, record
+
+
 def knee_ankle_axis(knee_marker, ankle_marker, heel, toe, d_knee: float, d_ankle: float, side: str,
                     twist: float = 0.0):
     """Common knee/ankle axis ``u`` (lateral-pointing), knee and ankle centres (eqs. 26–28), and a singularity flag.
@@ -485,14 +499,7 @@ def footup(trial: Trial, parameters: PigParameters, *, static: Trial | None = No
     """
     p = parameters
     m = model_markers(trial, REQUIRED)
-    carried_by_device, device_local = [], {}
-    for s in SIDES:
-        # a frozen model keeps its device positions: a median over the trial moves by jumps with the markers
-        held = None if frozen is None else frozen.model.legs[s].device_local
-        if device and (carried := device_carried(trial, s, local=held)) is not None:
-            m.update({s + label: values for label, values in carried[0].items()})
-            device_local[s + "device_local_m"] = {k: v.tolist() for k, v in carried[1].items()}
-            carried_by_device.append(s)
+    carried_by_device, device_local = _device_markers(trial, m, frozen) if device else ([], {})
     sacrum = sacrum_marker(trial)
     R_pelvis, origin = pelvis_frame(m["LASI"], m["RASI"], sacrum)
     T = trial.n_frames

@@ -47,7 +47,8 @@ from .run import KinematicsOptions, PipelineResult, process
 from .session import Session, static_session
 
 __all__ = ["OpenSimProject", "export_opensim", "export_session", "MARKER_BODIES", "COORDINATES", "opensim_coordinates",
-           "ground_reactions", "grf_table", "JOINT_CENTRES", "fit_gait2392", "Gait2392Fit", "body_frames", "marker_locations", "marker_body"]
+           "ground_reactions", "grf_table", "JOINT_CENTRES", "fit_gait2392", "Gait2392Fit", "body_frames",
+           "marker_locations", "marker_body"]
 
 #: the virtual markers a project adds: the kinematic model's joint centres
 JOINT_CENTRES = ("HJC", "KJC", "AJC")
@@ -164,11 +165,17 @@ def _opensim_frame(rotation: np.ndarray, R_lab_segment: np.ndarray) -> np.ndarra
 @dataclass(frozen=True)
 class Gait2392Fit:
     """Gait2392 fitted to a subject's static: each scaled body's factor (:data:`SCALED_BODIES`) and, per side, the
-    turn (rad) of the ankle's joint frame about the tibia's long axis: the static's angle from the femur's flexion
-    axis to our tibia's (knee rotation and tibial torsion, which the model's one-axis knee does not have)."""
+    ankle's joint frame in the tibia: its location (m, the generic tibia's frame, which ScaleTool scales) at our
+    ankle centre, and its turn (rad) about the tibia's long axis, the static's angle from the femur's flexion axis
+    to our tibia's. Both hold what the model's one-axis knee does not have (knee ab/adduction and rotation, tibial
+    torsion), so that the model's ankle is our ankle centre and its axis our tibia's. ``knee_offset``: the knee
+    joint's frame in the femur (m, generic femur), which puts the model's knee at zero flexion on our knee centre.
+    """
 
     scales: dict
     ankle_turn: dict
+    ankle_location: dict
+    knee_offset: dict
 
 
 def _length(a: np.ndarray, b: np.ndarray) -> float:
@@ -181,7 +188,7 @@ def fit_gait2392(result, trial: Trial, rotation: np.ndarray) -> Gait2392Fit:
     distance; the ankle turned by our tibia's axial rotation from the flexed femur."""
     jc = result.joint_centres
     scales = {"pelvis": _length(jc["LHJC"], jc["RHJC"]) / (2.0 * GENERIC_HIP[2])}
-    turn = {}
+    turn, location, offset = {}, {}, {}
     for side in "LR":
         s = side.lower()
         scales[f"femur_{s}"] = _length(jc[side + "HJC"], jc[side + "KJC"]) / np.linalg.norm(GENERIC_KNEE)
@@ -190,9 +197,17 @@ def fit_gait2392(result, trial: Trial, rotation: np.ndarray) -> Gait2392Fit:
         relative = np.swapaxes(_model_tibia(result, rotation, side), 1, 2) @ _opensim_frame(
             rotation, result.frames[f"{side} tibia"])
         turn[side] = float(np.nanmedian(np.arctan2(relative[:, 0, 2], relative[:, 2, 2])))
-    if not all(np.isfinite(v) and v > 0 for v in scales.values()) or not all(map(np.isfinite, turn.values())):
+        R_femur = _opensim_frame(rotation, result.frames[f"{side} femur"])
+        R_tibia = _model_tibia(result, rotation, side)
+        hip, knee, ankle = (jc[side + name] @ rotation.T for name in ("HJC", "KJC", "AJC"))
+        on_femur = np.nanmedian(np.einsum("tji,tj->ti", R_femur, knee - hip), axis=0) / scales[f"femur_{s}"]
+        offset[side] = on_femur - _mirrored(GENERIC_KNEE, side)
+        on_tibia = np.einsum("tji,tj->ti", R_tibia, ankle - hip - R_femur @ (on_femur * scales[f"femur_{s}"]))
+        location[side] = np.nanmedian(on_tibia, axis=0) / scales[f"tibia_{s}"]
+    if not all(np.isfinite(v) and v > 0 for v in scales.values()) or not all(map(np.isfinite, turn.values())) \
+            or not all(np.isfinite(v).all() for v in (*location.values(), *offset.values())):
         raise MobileBodyError(f"{trial.source}: the static gives no joint-centre or foot lengths to scale the model by")
-    return Gait2392Fit(scales, turn)
+    return Gait2392Fit(scales, turn, location, offset)
 
 
 def _model_tibia(result, rotation: np.ndarray, side: str) -> np.ndarray:
@@ -207,9 +222,9 @@ def body_frames(result, rotation: np.ndarray, fit: Gait2392Fit) -> dict[str, tup
 
     The pelvis and femurs are our segments (the hip is a ball joint), the femur's origin our hip centre and the
     pelvis's placed by the model's hip location from the hip centres' midpoint. Below, the model's joints rule: the
-    tibia is the femur flexed about the model's knee axis by our knee flexion, its origin the model's knee; the
+    tibia is the femur flexed about the model's knee axis by our knee flexion, its origin the fit's knee; the
     talus and calcaneus (subtalar angle zero) the tibia turned by the fit's ankle turn, then about the model's ankle
-    axis by our dorsiflexion, at the model's ankle (our ankle centre, by the tibia's scale) and subtalar joint."""
+    axis by our dorsiflexion, at the fit's ankle (our ankle centre in the static) and the model's subtalar joint."""
     scales = fit.scales
     jc = {name: p @ rotation.T for name, p in result.joint_centres.items()}
     R_pelvis = _opensim_frame(rotation, result.frames["pelvis"])
@@ -223,8 +238,9 @@ def body_frames(result, rotation: np.ndarray, fit: Gait2392Fit) -> dict[str, tup
         ankle_axis = ANKLE_AXIS * ((1.0, 1.0, 1.0) if side == "R" else (-1.0, -1.0, 1.0))
         R_foot = R_tibia @ axis_rotation(np.array([0.0, 1.0, 0.0]), np.array(fit.ankle_turn[side])) @ axis_rotation(
             ankle_axis, result.angles[side + "AnkleAngles"][:, 0])
-        knee = jc[side + "HJC"] + R_femur @ (_mirrored(GENERIC_KNEE, side) * scales[f"femur_{s}"])
-        ankle = knee + R_tibia @ (GENERIC_ANKLE * scales[f"tibia_{s}"])
+        knee = jc[side + "HJC"] + R_femur @ ((_mirrored(GENERIC_KNEE, side) + fit.knee_offset[side])
+                                             * scales[f"femur_{s}"])
+        ankle = knee + R_tibia @ (fit.ankle_location[side] * scales[f"tibia_{s}"])
         subtalar = ankle + R_foot @ (_mirrored(GENERIC_SUBTALAR, side) * scales[f"tibia_{s}"])
         frames |= {f"femur_{s}": (R_femur, jc[side + "HJC"]), f"tibia_{s}": (R_tibia, knee),
                    f"calcn_{s}": (R_foot, subtalar)}
@@ -310,15 +326,20 @@ def marker_locations(static: PipelineResult, rotation: np.ndarray, fit: Gait2392
 
 
 def _fitted_model(fit: Gait2392Fit, path: Path) -> None:
-    """OpenSim's generic Gait2392 with each ankle's joint frame turned about the tibia's long axis by the fit."""
+    """OpenSim's generic Gait2392 with each knee's and ankle's joint frame where the fit puts them: at our knee
+    centre (zero flexion) and ankle centre, the ankle's turned about the tibia's long axis."""
     with resources.as_file(resources.files("mobilebody.io") / "opensim_models"
                            / "gait2392_thelen2003muscle.osim") as generic:
         tree = ET.parse(generic, ET.XMLParser(target=ET.TreeBuilder(insert_comments=True)))
     for side in "LR":
         s = side.lower()
-        orientation = tree.getroot().find(f".//CustomJoint[@name='ankle_{s}']/frames/"
-                                          f"PhysicalOffsetFrame[@name='tibia_{s}_offset']/orientation")
-        orientation.text = f"0 {fit.ankle_turn[side]:.8f} 0"
+        frame = tree.getroot().find(f".//CustomJoint[@name='ankle_{s}']/frames/"
+                                    f"PhysicalOffsetFrame[@name='tibia_{s}_offset']")
+        frame.find("orientation").text = f"0 {fit.ankle_turn[side]:.8f} 0"
+        frame.find("translation").text = " ".join(f"{v:.8f}" for v in fit.ankle_location[side])
+        knee = tree.getroot().find(f".//CustomJoint[@name='knee_{s}']/frames/"
+                                   f"PhysicalOffsetFrame[@name='femur_{s}_offset']")
+        knee.find("translation").text = " ".join(f"{v:.8f}" for v in fit.knee_offset[side])
     tree.write(path, encoding="UTF-8", xml_declaration=True)
 
 

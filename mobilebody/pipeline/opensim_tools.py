@@ -130,8 +130,8 @@ def compare_opensim(project: OpenSimProject, results: OpenSimResults, walk: Pipe
         moments[name] = _rms((theirs / project.body_mass - moment)[stance])
         sizes[name] = _rms(moment[stance])
     errors = results.marker_errors
-    return OpenSimComparison(float(np.nanmean(errors["marker_error_RMS"])), float(np.nanmax(errors["marker_error_max"])),
-                             angles, moments, sizes)
+    return OpenSimComparison(float(np.nanmean(errors["marker_error_RMS"])),
+                             float(np.nanmax(errors["marker_error_max"])), angles, moments, sizes)
 
 
 def _run_tools(folder: Path) -> int:

@@ -32,8 +32,10 @@ __all__ = ["opensim_study", "CASES", "SEEDS"]
 CASES = (("btk set A", "btk-a-motion", "btk-a-static"), ("btk set B, flat foot", "btk-b-motion-ff", "btk-b-static-ff"))
 #: synthetic subjects (no choice of the export was made on them)
 SEEDS = (100, 101)
-#: the true moment's axis: joint -> (the truth's Newton–Euler name, the true frame whose −Y the coordinate turns about)
-TRUE_AXES = {"Hip": ("Hip", "R_pelvis"), "Knee": ("Knee", "R_femur_{side}"), "Ankle": ("Ankle", "R_tibia_torsioned_{side}")}
+#: the true moment's axis: joint -> (the truth's Newton–Euler name, the true frame whose −Y the coordinate turns
+#: about)
+TRUE_AXES = {"Hip": ("Hip", "R_pelvis"), "Knee": ("Knee", "R_femur_{side}"),
+             "Ankle": ("Ankle", "R_tibia_torsioned_{side}")}
 
 
 def _rms(x: np.ndarray) -> float:

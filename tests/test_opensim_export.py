@@ -148,8 +148,8 @@ def test_opensim_ik_and_id_on_set_a_agree_with_ours(tmp_path, model, marker_max)
     for name in SAGITTAL:
         assert comparison.angle_rms[name] <= np.radians(5.0), name
     for name in SAGITTAL:
-        # the hip's stance moment differs most: OpenSim filters the coordinates at 6 Hz, we do not
-        bound = 0.25 if name.startswith("hip") else 0.1
+        # the hip's stance moment differs most (its IK and inertias are the model's, the filtering differs)
+        bound = 0.2 if name.startswith("hip") else 0.1
         assert comparison.moment_rms[name] <= bound, (name, comparison.moment_rms[name])
         assert comparison.moment_rms[name] < 0.7 * comparison.moment_size[name], name     # far from zero output
     # the pelvis is our segment: its rotations follow ours within a few degrees

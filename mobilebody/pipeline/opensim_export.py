@@ -14,7 +14,7 @@ then ``setup_ik.xml``, then ``setup_id.xml``, or the same three in the GUI):
   ``scaled.osim``;
 - ``setup_ik.xml`` and ``setup_id.xml``: IK of the walk on ``scaled.osim`` (subtalar, MTP and lumbar joints held
   at zero: Plug-in-Gait's foot is one segment and a lower-body marker set does not see the trunk) and ID with the
-  ground reactions, the coordinates low-pass filtered at 6 Hz;
+  ground reactions, the coordinates low-pass filtered at 12 Hz (6 Hz for markers exported unfiltered);
 - ``coordinates.mot``: our own joint angles on the model's coordinates (a starting point, and the comparison).
 
 The lab frame is turned about the vertical only (``OpenSimProject.rotation``), with its origin kept, so a point
@@ -86,8 +86,13 @@ HELD_IN_STATIC = HELD_AT_ZERO + ("subtalar_angle_r", "subtalar_angle_l")
 SCALED_BODIES = {"pelvis": "pelvis", "torso": "pelvis", "femur_r": "femur_r", "femur_l": "femur_l",
                  "tibia_r": "tibia_r", "talus_r": "tibia_r", "tibia_l": "tibia_l", "talus_l": "tibia_l",
                  "calcn_r": "calcn_r", "toes_r": "calcn_r", "calcn_l": "calcn_l", "toes_l": "calcn_l"}
-#: the ID tool's low-pass cut-off of the IK coordinates (Hz), OpenSim's example setting
+#: the ID tool's low-pass cut-off of the IK coordinates (Hz) for markers exported as stored (``--filter none``),
+#: OpenSim's example setting; and for markers our filter has smoothed, where only the IK's frame-to-frame jitter is
+#: left to remove: 6 Hz again would lag the kinematics behind the unfiltered ground reactions (set A's right hip
+#: moment 0.21 N·m/kg RMS from ours at 6 Hz, 0.12 at 12 Hz; no filter lets IK jitter through: 0.19 from the truth
+#: on a synthetic hip where 12 Hz gives 0.05)
 ID_CUTOFF = 6.0
+ID_CUTOFF_SMOOTHED = 12.0
 #: the PiG segment axes (X forward, Y left, Z up) -> the Gait2392 body axes (X forward, Y up, Z right)
 PIG_TO_OPENSIM_BODY = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
@@ -408,12 +413,12 @@ def _ik_setup(path: Path, markers: tuple[str, ...], weights: dict, span: tuple[f
     _write(root, path)
 
 
-def _id_setup(path: Path, span: tuple[float, float]) -> None:
+def _id_setup(path: Path, span: tuple[float, float], cutoff: float) -> None:
     root, tool = _document("InverseDynamicsTool", "walk")
     _elements(tool, (("results_directory", "."), ("model_file", "scaled.osim"),
                      ("time_range", f"{span[0]:.6f} {span[1]:.6f}"), ("forces_to_exclude", "Muscles"),
                      ("external_loads_file", "external_loads.xml"), ("coordinates_file", "ik.mot"),
-                     ("lowpass_cutoff_frequency_for_coordinates", f"{ID_CUTOFF:g}"),
+                     ("lowpass_cutoff_frequency_for_coordinates", f"{cutoff:g}"),
                      ("output_gen_force_file", "inverse_dynamics.sto")))
     _write(root, path)
 
@@ -470,7 +475,8 @@ def export_opensim(walk: PipelineResult, static: PipelineResult, out: str | Path
                      (0.0, (static_trial.n_frames - 1) / static_trial.rate))
         span = (0.0, (walk.kinematics.trial.n_frames - 1) / walk.kinematics.trial.rate)
         _ik_setup(outputs.stage(out / "setup_ik.xml"), names, weights, span)
-        _id_setup(outputs.stage(out / "setup_id.xml"), span)
+        _id_setup(outputs.stage(out / "setup_id.xml"), span,
+                  ID_CUTOFF if walk.kinematics.filtered.method == "none" else ID_CUTOFF_SMOOTHED)
         q = opensim_coordinates(walk.kinematics.result, rotation, fit)
         degrees = np.array([not (c.endswith(("_tx", "_ty", "_tz"))) for c in COORDINATES])
         table = Table(("time",) + COORDINATES, np.column_stack([grf.time, np.where(degrees, np.degrees(q), q)]),

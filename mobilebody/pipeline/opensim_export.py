@@ -444,6 +444,7 @@ def export_session(session: Session, out: str | Path, options: KinematicsOptions
     if session.static is None or session.is_static:
         raise MobileBodyError(f"{session.motion.source}: an OpenSim project needs a walk and its static trial "
                               f"(--static)")
+    session.subject.check_plausible(["Bodymass"], "the OpenSim model's mass and the inverse dynamics")
     walk = process(session, options)
     static = process(static_session(session), options, kinetics=False)
     return export_opensim(walk, static, out, inputs, height=session.subject.get("Height", 0.0) or 0.0), walk

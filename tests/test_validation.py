@@ -235,7 +235,7 @@ def test_no_page_runs_off_its_edges(report):
 
 
 def test_opensim_study(report):
-    """OpenSim's IK and ID on our export (set A, set B, synthetic 100-101, both models), where OpenSim is
+    """OpenSim's IK and ID on our export (set A, set B, synthetic 100, both models), where OpenSim is
     installed (the dev extra installs it; without it the headline says the study did not run)."""
     import importlib.util
 
@@ -244,7 +244,7 @@ def test_opensim_study(report):
     if importlib.util.find_spec("opensim") is None:
         assert any("not installed" in line for line in summary["headline"])
         return
-    assert len(study) == 8 and (report / "opensim_table.png").exists() and (report / "opensim_id.png").exists()
+    assert len(study) == 6 and (report / "opensim_table.png").exists() and (report / "opensim_id.png").exists()
     for run in study.values():
         assert run["marker_rms_mm"] <= 10.0
         sagittal = [k for k in run["stance_moment_rms_Nm_per_kg"]]

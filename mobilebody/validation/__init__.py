@@ -399,8 +399,8 @@ def run_validation(out: Path | str = "reports", data: Path | str | None = None, 
 
     out = Path(out)
     data = Path(data) if data is not None else datasets.data_dir()
-    # progress steps: one per bundled trial (data summary) and the studies' own (80 in the full run)
-    n_items = (sum(1 for rel in datasets.BUNDLED.values() if rel.endswith((".c3d", ".trc"))) + 80 if jobs <= 1
+    # progress steps: one per bundled trial (data summary) and the studies' own (78 in the full run)
+    n_items = (sum(1 for rel in datasets.BUNDLED.values() if rel.endswith((".c3d", ".trc"))) + 78 if jobs <= 1
                else len(studies))
     bar = _Progress(n_items, progress)
     results = _run_studies(studies, data, bar, jobs)

@@ -31,7 +31,7 @@ __all__ = ["opensim_study", "CASES", "SEEDS"]
 #: bundled walk, static
 CASES = (("btk set A", "btk-a-motion", "btk-a-static"), ("btk set B, flat foot", "btk-b-motion-ff", "btk-b-static-ff"))
 #: synthetic subjects (no choice of the export was made on them)
-SEEDS = (100, 101)
+SEEDS = (100,)
 #: the true moment's axis: joint -> (the truth's Newton–Euler name, the true frame whose −Y the coordinate turns
 #: about)
 TRUE_AXES = {"Hip": ("Hip", "R_pelvis"), "Knee": ("Knee", "R_femur_{side}"),

@@ -5,6 +5,7 @@ the exported project against our kinematics and kinetics (btkdata set A) and aga
 from __future__ import annotations
 
 import importlib.util
+import itertools
 from dataclasses import replace
 
 import ezc3d
@@ -16,7 +17,7 @@ from mobilebody.cli import main
 from mobilebody.constants import CONTACT_THRESHOLD
 from mobilebody.io import read_c3d, read_mot, read_trc
 from mobilebody.io.opensim import opensim_axes, write_mot, write_trc
-from mobilebody.io.vertical import turned_trial
+from mobilebody.io.vertical import rotation_to_z_up, to_z_up, turned_trial, vertical_axis
 from mobilebody.pipeline import KinematicsOptions, load_session
 from mobilebody.pipeline.opensim_export import ground_reactions, grf_table
 from mobilebody.trial import _centred_decimate
@@ -46,21 +47,42 @@ def test_opensim_axes_are_a_turn_about_the_vertical():
         assert (R @ left)[2] < 0                                                      # Z points to the right
 
 
-def _walk_with_plates(trial) -> bool:
+#: other labs' heel and toe markers under Plug-in-Gait's names: the Type 4 (Innovative Sports) and Type 3
+#: (Qualisys) walks
+FOOT_NAMES = {"Gait_with_EMG.c3d": {"LCAL": "LHEE", "RCAL": "RHEE"},
+              "Walking_Hybrid_1_1.c3d": {"L_HEEL": "LHEE", "R_HEEL": "RHEE", "L_MT_1": "LTOE", "R_MT_1": "RTOE"}}
+
+
+def _plate_walk(path):
+    """The file's trial turned to +Z up with the heel and toe markers under our names, and the turn applied."""
+    trial = read_c3d(path)
+    names = FOOT_NAMES.get(path.name, {})
+    trial = replace(trial, labels=tuple(names.get(label, label) for label in trial.labels))
+    axis = vertical_axis(trial).axis
+    return to_z_up(trial, axis), rotation_to_z_up(axis)
+
+
+def _walk_with_plates(path) -> bool:
+    trial = _plate_walk(path)[0]
     feet = ("LHEE", "RHEE", "LTOE", "RTOE")
     return trial.force_plates is not None and all(
         n in trial.labels and np.isfinite(trial.markers[:, trial.labels.index(n)]).any() for n in feet)
 
 
-WALKS_WITH_PLATES = [f for f in all_c3d_files() if _walk_with_plates(read_c3d(f))
+WALKS_WITH_PLATES = [f for f in all_c3d_files() if _walk_with_plates(f)
                      and "Static" not in f.name and "Calibration" not in f.name]
+
+
+def test_the_plate_walks_cover_every_plate_type():
+    assert {t for f in WALKS_WITH_PLATES for t in read_c3d(f).force_plates.types} == {2, 3, 4}
 
 
 @pytest.mark.parametrize("path", WALKS_WITH_PLATES, ids=lambda p: p.name)
 def test_exported_grf_is_the_plates_wrench(path, tmp_path):
-    """Each foot's exported force, COP and free moment give the plates' wrench about the lab origin as ezc3d
-    decodes it (plates off the origin, turned by ±90°, 180°, -176°, raised as stairs), and read back equal ours."""
-    trial = read_c3d(path)
+    """Each foot's exported force, COP and free moment read back equal ours (Types 2, 3 and 4), and give the
+    plates' wrench about the lab origin as ezc3d decodes it (Types 2 and 4; plates off the origin, turned by ±90°,
+    180°, -176°, raised as stairs)."""
+    trial, up = _plate_walk(path)
     rotation = opensim_axes(np.array([1.0, 0.3, 0.0]))
     table, loaded = grf_table(trial, rotation)
     write_mot(tmp_path / "grf.mot", table)
@@ -78,21 +100,30 @@ def test_exported_grf_is_the_plates_wrench(path, tmp_path):
         assert not np.any(columns["F"][~on])
         total_force += columns["F"]
         total_moment += np.cross(columns["P"], columns["F"]) + columns["T"]
+    if 3 in trial.force_plates.types:
+        # ezc3d's Type 3 centre of pressure lies up to 45 cm from ours, and ours under the stance foot
+        # (tests/test_forceplates.py): it is no reference there
+        return
     raw = ezc3d.c3d(str(path), extract_forceplat_data=True)
     factor = int(round(trial.analog_rate / trial.rate))
-    plate_force, plate_moment = np.zeros((trial.n_frames, 3)), np.zeros((trial.n_frames, 3))
+    forces, moments = [], []
     for reference in raw["data"]["platform"]:
         length = {"mm": 1e-3, "m": 1.0}[reference["unit_position"]]
-        F = _centred_decimate(reference["force"].T, factor, trial.n_frames)
-        M = _centred_decimate(reference["moment"].T * length, factor, trial.n_frames)
-        centre = np.mean(reference["corners"].T * length, axis=0)      # ezc3d's moment is about the surface centre
-        on = (F[:, 2] > CONTACT_THRESHOLD)[:, None]          # an unloaded plate reads its offset, not a foot
-        plate_force += np.where(on, F, 0.0)
-        plate_moment += np.where(on, M + np.cross(centre, F), 0.0)
-    # frames where every loaded plate's wrench went to a foot (a plate under no foot is ignored and reported)
-    whole = (np.linalg.norm(total_force - plate_force, axis=1) < 1e-3) & (total_force[:, 2] > 50)
-    assert whole.sum() > 0.5 * (plate_force[:, 2] > 50).sum()
-    np.testing.assert_allclose(total_moment[whole], plate_moment[whole], rtol=0, atol=1e-3)
+        F = _centred_decimate(reference["force"].T @ up.T, factor, trial.n_frames)
+        M = _centred_decimate(reference["moment"].T * length @ up.T, factor, trial.n_frames)
+        centre = np.mean(reference["corners"].T * length, axis=0) @ up.T    # ezc3d's moment: about the centre
+        forces.append(F)
+        moments.append(M + np.cross(centre, F))
+    # each frame's exported wrench is the sum over the plates the feet stand on: find that set among all of them
+    # (a plate under no foot, or one reading an offset unloaded, is left out and reported)
+    checked = 0
+    for subset in itertools.chain.from_iterable(itertools.combinations(range(len(forces)), k)
+                                                for k in range(1, len(forces) + 1)):
+        plate_force = sum(forces[p] for p in subset)
+        match = (np.linalg.norm(total_force - plate_force, axis=1) < 1e-3) & (total_force[:, 2] > 50)
+        np.testing.assert_allclose(total_moment[match], sum(moments[p] for p in subset)[match], rtol=0, atol=1e-3)
+        checked += match.sum()
+    assert checked >= 20
 
 
 def _turned_session(session, rotation):

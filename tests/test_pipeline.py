@@ -219,3 +219,34 @@ def test_mobilebody_transmitted_accelerations_equal_its_time_derivatives(tmp_pat
         difference = np.linalg.norm(motion.angular_acceleration[name] - angular_velocity(bones.frames[name], dt)[1],
                                     axis=1)[5:-5]
         assert np.median(difference) < 5.0, name                # the bug: 25-130 rad/s²
+
+
+def test_a_kink_in_the_model_takes_the_time_derivative_there():
+    """A model with a clip (a point stopped at a wall) is not smooth where it touches the wall: the transmission
+    finds those frames and takes the output's time derivative there, and keeps its own elsewhere."""
+    from mobilebody.kinematics.frames import time_derivatives
+
+    rate, T = 100.0, 200
+    t = np.arange(T) / rate
+    path = np.column_stack([0.05 * np.sin(2 * np.pi * t), np.zeros(T), np.zeros(T)])
+    trial = Trial(markers=path[:, None, :], labels=("A",), rate=rate)
+    velocity = np.column_stack([0.1 * np.pi * np.cos(2 * np.pi * t), np.zeros(T), np.zeros(T)])[:, None, :]
+    acceleration = -(2 * np.pi) ** 2 * path[:, None, :]
+    filtered = FilteredMarkers(trial, "kalman", velocity, acceleration)
+
+    def clipped(tr):
+        x = tr.markers[:, 0]
+        centre = np.column_stack([np.minimum(x[:, 0], 0.03), x[:, 1], x[:, 2]])
+        return SimpleNamespace(joint_centres={"P": centre}, frames={})
+
+    motion = transmit_motion(clipped, filtered)
+    # frames whose extrapolations at ±2h (h a quarter frame) reach the wall
+    step = 2 * 0.25 / rate
+    reach = np.abs(velocity[:, 0, 0]) * step + 0.5 * np.abs(acceleration[:, 0, 0]) * step ** 2
+    wall = np.abs(path[:, 0] - 0.03) <= reach
+    assert motion.kinked["P"][wall].any() and not motion.kinked["P"][~wall].any()
+    centre = clipped(trial).joint_centres["P"]
+    np.testing.assert_allclose(motion.acceleration["P"][motion.kinked["P"]],
+                               time_derivatives(centre, 1 / rate)[1][motion.kinked["P"]])
+    free = ~wall & (path[:, 0] < 0.03)
+    np.testing.assert_allclose(motion.acceleration["P"][free], acceleration[free, 0], atol=1e-6)

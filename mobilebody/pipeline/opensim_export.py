@@ -55,11 +55,13 @@ JOINT_CENTRES = ("HJC", "KJC", "AJC")
 
 #: our marker (the side's letter dropped) -> (Gait2392 body, sided; IK weight; fixed when ScaleTool places the
 #: markers). Every location is the static's, expressed in the body the model puts there (:func:`body_frames`).
+#: The joint centres weigh most: IK then keeps the model's joints on ours, and OpenSim's moments about them
+#: (set A's right hip: 0.12 N·m/kg RMS from ours at weight 10, 0.08 at 30); the wands least.
 MARKER_BODIES = {
     "ASI": ("pelvis", 10.0, False), "PSI": ("pelvis", 10.0, False), "SACR": ("pelvis", 10.0, False),
-    "HJC": ("femur", 10.0, True), "THI": ("femur", 3.0, False), "KNE": ("femur", 5.0, False),
-    "KJC": ("femur", 10.0, True), "TIB": ("tibia", 3.0, False), "ANK": ("tibia", 5.0, False),
-    "AJC": ("tibia", 10.0, True), "HEE": ("calcn", 5.0, False), "TOE": ("calcn", 5.0, False),
+    "HJC": ("femur", 30.0, True), "THI": ("femur", 3.0, False), "KNE": ("femur", 5.0, False),
+    "KJC": ("femur", 30.0, True), "TIB": ("tibia", 3.0, False), "ANK": ("tibia", 5.0, False),
+    "AJC": ("tibia", 30.0, True), "HEE": ("calcn", 5.0, False), "TOE": ("calcn", 5.0, False),
 }
 #: the generic Gait2392's joint locations (m, parent body frame, right side; the left is mirrored in z): the hip
 #: in the pelvis, the knee (tibia origin at zero flexion) in the femur, the ankle in the tibia, the subtalar joint in

@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/opensim_agreement.py [SEED ...]      (needs the opensim package; default seeds 21 22 23)
 
-For btkdata set A and each synthetic subject, with both kinematic models: the IK marker error (mean per-frame
+For btkdata sets A and B and each synthetic subject, with both kinematic models: the IK marker error (mean per-frame
 RMS / largest, mm), the sagittal angle RMS of OpenSim's IK from ours (deg), the stance RMS of OpenSim's ID from our
 moments (N·m/kg) and, on synthetic subjects, OpenSim's / ours / a zero output's stance RMS from the true moments.
 The export was developed on set A and synthetic seed 7; the test asserts on seed 11.
@@ -25,6 +25,7 @@ SAGITTAL = [f"{j}_{s}" for s in "lr" for j in ("hip_flexion", "knee_angle", "ank
 TRUE_AXES = {"hip_flexion": ("Hip", "R_pelvis"), "knee_angle": ("Knee", "R_femur_{}"),
              "ankle_angle": ("Ankle", "R_tibia_torsioned_{}")}
 SET_A = (Path("data/btkdata/PiG_Motion-FlatFoot-Full.c3d"), Path("data/btkdata/PiG_Calibration-FlatFoot-Full.c3d"))
+SET_B = (Path("data/btkdata/PiG_Motion3_FF.c3d"), Path("data/btkdata/PiG_Calibration3_FF.c3d"))
 
 
 def against_truth(project, results, walk, truth_path) -> str:
@@ -60,8 +61,9 @@ def main(seeds: list[int]) -> None:
     print("columns, each side l then r: hip flexion, knee angle, ankle angle")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        for model in ("pig", "mobilebody"):
-            print(f"set A      {model:10s} {row(SET_A, model, tmp / f'A-{model}')}")
+        for label, paths in (("set A", SET_A), ("set B", SET_B)):
+            for model in ("pig", "mobilebody"):
+                print(f"{label:10s} {model:10s} {row(paths, model, tmp / f'{label}-{model}')}")
         for seed in seeds:
             paths = write_session(generate(seed, strides=3), tmp / f"s{seed}")
             for model in ("pig", "mobilebody"):

@@ -18,7 +18,7 @@ then ``setup_ik.xml``, then ``setup_id.xml``, or the same three in the GUI):
 - ``coordinates.mot``: our own joint angles on the model's coordinates (a starting point, and the comparison).
 
 The lab frame is turned about the vertical only (``OpenSimProject.rotation``), with its origin kept, so a point
-exported and read back is the same point.
+exported and read back is the same point; the static is turned to face +X on its own (``static_rotation``).
 """
 
 from __future__ import annotations
@@ -103,7 +103,8 @@ PIG_TO_OPENSIM_BODY = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.
 class OpenSimProject:
     """The files of an exported project (all in ``folder``) and the frame they are written in.
 
-    ``rotation`` is ``R_opensim_lab``: a point ``p`` of the (+Z-up) lab is ``rotation @ p`` in the files.
+    ``rotation`` is ``R_opensim_lab``: a point ``p`` of the (+Z-up) lab is ``rotation @ p`` in the walk's files;
+    ``static_rotation`` the same for ``static.trc``, turned so that the static, too, faces OpenSim's +X.
     ``time_range`` is the walk's span (s, the first frame at 0); ``stance`` the frames each foot is loaded.
     """
 
@@ -115,6 +116,7 @@ class OpenSimProject:
     stance: dict
     body_mass: float
     fit: Gait2392Fit
+    static_rotation: np.ndarray
 
     FILES = ("static.trc", "walk.trc", "grf.mot", "external_loads.xml", "gait2392.osim", "markers_gait2392.xml",
              "setup_scale.xml", "setup_ik.xml", "setup_id.xml", "coordinates.mot", "README.txt")
@@ -326,7 +328,10 @@ def marker_locations(static: PipelineResult, rotation: np.ndarray, fit: Gait2392
             continue
         R, origin = frames[carried[0]]
         local = np.einsum("tji,tj->ti", R, markers[:, k] @ rotation.T - origin)
-        location = np.nanmedian(local, axis=0) / fit.scales[SCALED_BODIES[carried[0]]]
+        seen = np.isfinite(local).all(axis=1)
+        if not seen.any():          # a marker the static does not hold (or its body's frames lack)
+            continue
+        location = np.median(local[seen], axis=0) / fit.scales[SCALED_BODIES[carried[0]]]
         if np.all(np.isfinite(location)):
             locations[name] = (carried[0], location, carried[1], carried[2])
     return locations
@@ -459,20 +464,24 @@ def export_opensim(walk: PipelineResult, static: PipelineResult, out: str | Path
     ``out``; ``height`` (m) is stated in the ScaleTool setup.  Returns the project's description."""
     out = Path(out)
     rotation = opensim_axes(walk.kinematics.result.progression[:, 0])
+    # the static is turned to face OpenSim's +X as well: ScaleTool's IK starts from the model's default pose, and
+    # a static facing the other way (walks back along the lab) ends in a wrong pose, and wrong marker places
+    static_rotation = opensim_axes(static.kinematics.result.progression[:, 0])
     grf, stance = grf_table(walk.kinematics.trial, rotation)
-    fit = fit_gait2392(static.kinematics.result, static.kinematics.trial, rotation)
+    fit = fit_gait2392(static.kinematics.result, static.kinematics.trial, static_rotation)
     mass = walk.kinematics.result.parameters.body_mass
     if not mass > 0:
         raise MobileBodyError(f"{walk.session.motion.source}: Bodymass is {mass}: the model is scaled to it")
     with OutputSet([out / name for name in OpenSimProject.FILES], inputs) as outputs:
         names = _trc(outputs, out / "walk.trc", walk, rotation)
-        static_names = _trc(outputs, out / "static.trc", static, rotation)
+        static_names = _trc(outputs, out / "static.trc", static, static_rotation)
         write_mot(outputs.stage(out / "grf.mot"), grf)
         write_external_loads(outputs.stage(out / "external_loads.xml"),
                              [ExternalForce(f"{s}_foot", f"calcn_{s}", f"ground_force_{s}_v", f"ground_force_{s}_p",
                                             f"ground_torque_{s}_") for s in "rl"], "grf.mot")
         _fitted_model(fit, outputs.stage(out / "gait2392.osim"))
-        weights = _marker_set(marker_locations(static, rotation, fit), outputs.stage(out / "markers_gait2392.xml"))
+        weights = _marker_set(marker_locations(static, static_rotation, fit),
+                              outputs.stage(out / "markers_gait2392.xml"))
         static_trial = static.kinematics.trial
         _scale_setup(outputs.stage(out / "setup_scale.xml"), static_names, weights, fit.scales, mass, height,
                      (0.0, (static_trial.n_frames - 1) / static_trial.rate))
@@ -487,7 +496,7 @@ def export_opensim(walk: PipelineResult, static: PipelineResult, out: str | Path
         write_mot(outputs.stage(out / "coordinates.mot"), table)
         outputs.stage(out / "README.txt").write_text(_README.format(motion=walk.session.motion.source,
                                                                     model=walk.kinematics.model), encoding="utf-8")
-    return OpenSimProject(out, walk.kinematics.model, rotation, names, span, stance, mass, fit)
+    return OpenSimProject(out, walk.kinematics.model, rotation, names, span, stance, mass, fit, static_rotation)
 
 
 def _trc(outputs: OutputSet, path: Path, result: PipelineResult, rotation: np.ndarray):

@@ -18,33 +18,19 @@ import numpy as np
 
 from mobilebody.pipeline import KinematicsOptions, load_session
 from mobilebody.pipeline.opensim_export import export_session
-from mobilebody.pipeline.opensim_tools import compare_opensim, run_opensim, sagittal_moments
+from mobilebody.pipeline.opensim_tools import compare_opensim, run_opensim
 from mobilebody.synthetic.lab import generate, write_session
+from mobilebody.validation.opensim_study import truth_errors
 
 SAGITTAL = [f"{j}_{s}" for s in "lr" for j in ("hip_flexion", "knee_angle", "ankle_angle")]
-TRUE_AXES = {"hip_flexion": ("Hip", "R_pelvis"), "knee_angle": ("Knee", "R_femur_{}"),
-             "ankle_angle": ("Ankle", "R_tibia_torsioned_{}")}
 SET_A = (Path("data/btkdata/PiG_Motion-FlatFoot-Full.c3d"), Path("data/btkdata/PiG_Calibration-FlatFoot-Full.c3d"))
 SET_B = (Path("data/btkdata/PiG_Motion3_FF.c3d"), Path("data/btkdata/PiG_Calibration3_FF.c3d"))
 
 
 def against_truth(project, results, walk, truth_path) -> str:
-    truth, ours = np.load(truth_path), sagittal_moments(walk)
-    time = np.arange(walk.kinematics.trial.n_frames) / walk.kinematics.trial.rate
-    cells = []
-    for name in SAGITTAL:
-        side = name[-1].upper()
-        joint, frame = TRUE_AXES[name[:-2]]
-        true = -np.einsum("ti,ti->t", truth[side + joint + "Moment"], truth[frame.format(side)][:, :, 1])
-        true = true / project.body_mass
-        theirs = np.interp(time, results.inverse_dynamics.time, results.inverse_dynamics[name + "_moment"])
-        stance = project.stance[side]
-
-        def rms(x):
-            return np.sqrt(np.mean(x[stance] ** 2))
-
-        cells.append(f"{rms(theirs / project.body_mass - true):.3f}/{rms(ours[name] - true):.3f}/{rms(true):.2f}")
-    return " | truth (OpenSim/ours/zero) " + " ".join(cells)
+    errors = truth_errors(project, results, walk, np.load(truth_path))
+    return " | truth (OpenSim/ours/zero) " + " ".join(
+        f"{errors[n]['opensim']:.3f}/{errors[n]['ours']:.3f}/{errors[n]['zero']:.2f}" for n in SAGITTAL)
 
 
 def row(paths, model: str, folder: Path, truth=None) -> str:

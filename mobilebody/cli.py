@@ -728,10 +728,7 @@ def _run_export(args: argparse.Namespace) -> int:
     if not args.run:
         return 0
     comparison = compare_opensim(project, run_opensim(args.out), walk)
-    summary = {"marker_rms_mm": 1000 * comparison.marker_rms, "marker_max_mm": 1000 * comparison.marker_max,
-               "angle_rms_deg": {k: float(np.degrees(v)) for k, v in comparison.angle_rms.items()},
-               "stance_moment_rms_Nm_per_kg": comparison.moment_rms,
-               "stance_moment_size_Nm_per_kg": comparison.moment_size}
+    summary = comparison.as_json()
     with atomic_output(args.out / "comparison.json") as path:
         path.write_text(json.dumps(summary, indent=2), encoding="utf-8")
     print(f"OpenSim IK marker error: {summary['marker_rms_mm']:.1f} mm RMS, {summary['marker_max_mm']:.1f} mm max")

@@ -91,6 +91,12 @@ class OpenSimComparison:
     moment_rms: dict
     moment_size: dict
 
+    def as_json(self) -> dict:
+        """``comparison.json``: millimetres, degrees and N·m/kg."""
+        return {"marker_rms_mm": 1000 * self.marker_rms, "marker_max_mm": 1000 * self.marker_max,
+                "angle_rms_deg": {k: float(np.degrees(v)) for k, v in self.angle_rms.items()},
+                "stance_moment_rms_Nm_per_kg": self.moment_rms, "stance_moment_size_Nm_per_kg": self.moment_size}
+
 
 def sagittal_moments(walk: PipelineResult) -> dict[str, np.ndarray]:
     """Our joint moments (proximal on distal) about Gait2392's sagittal axes, N·m/kg, (T,) per coordinate name:

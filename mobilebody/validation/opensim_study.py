@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import datasets
-from ..pipeline import KinematicsOptions, load_session, process
+from ..pipeline import KinematicsOptions, load_session
 from ..pipeline.opensim_export import export_session
 from ..pipeline.opensim_tools import (
     SAGITTAL,
@@ -26,7 +26,7 @@ from ..preprocess.gait import cycles, gait_events
 from ..synthetic.lab import generate, write_session
 from . import StudyResult
 
-__all__ = ["opensim_study", "CASES", "SEEDS"]
+__all__ = ["opensim_study", "truth_errors", "CASES", "SEEDS"]
 
 #: bundled walk, static
 CASES = (("btk set A", "btk-a-motion", "btk-a-static"), ("btk set B, flat foot", "btk-b-motion-ff", "btk-b-static-ff"))
@@ -43,7 +43,7 @@ def _rms(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(x ** 2))) if x.size else float("nan")
 
 
-def _truth_errors(project, results, walk, truth: dict) -> dict:
+def truth_errors(project, results, walk, truth) -> dict:
     """Per sagittal coordinate: stance RMS from the true moment (N·m/kg) of OpenSim's, ours and a zero output."""
     time = np.arange(walk.kinematics.trial.n_frames) / walk.kinematics.trial.rate
     ours, out = sagittal_moments(walk), {}
@@ -80,7 +80,7 @@ def opensim_study(data: Path, progress: Callable[[str], None]) -> StudyResult:
     if not opensim_available():
         result.headline = ["OpenSim export: the opensim package is not installed; OpenSim's IK and ID not run"]
         return result
-    rows, figure_case = [], None
+    rows, figure_case, figure_walks = [], None, {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         cases = [(label, (data / datasets.BUNDLED[m], data / datasets.BUNDLED[s]), None) for label, m, s in CASES]
@@ -89,21 +89,21 @@ def opensim_study(data: Path, progress: Callable[[str], None]) -> StudyResult:
             cases.append((f"synthetic {seed}", (paths["walk"], paths["static"]), dict(np.load(paths["truth"]))))
         for label, paths, truth in cases:
             session = load_session(*paths)
+            walks = {}
             for model in ("pig", "mobilebody"):
                 progress(f"OpenSim {label} {model}")
                 folder = tmp / f"{label}-{model}".replace(" ", "_").replace(",", "")
                 project, walk = export_session(session, folder, KinematicsOptions(model=model))
                 results = run_opensim(folder)
                 comparison = compare_opensim(project, results, walk)
-                errors = _truth_errors(project, results, walk, truth) if truth is not None else None
-                result.metrics[f"{label}, {model}"] = {
-                    "marker_rms_mm": 1000 * comparison.marker_rms, "marker_max_mm": 1000 * comparison.marker_max,
-                    "angle_rms_deg": {k: float(np.degrees(v)) for k, v in comparison.angle_rms.items()},
-                    "stance_moment_rms_Nm_per_kg": comparison.moment_rms,
-                    "stance_moment_size_Nm_per_kg": comparison.moment_size, "against_truth": errors}
+                errors = truth_errors(project, results, walk, truth) if truth is not None else None
+                result.metrics[f"{label}, {model}"] = comparison.as_json() | {"against_truth": errors}
                 rows.append(_row(label, model, comparison, errors))
+                walks[model] = walk
                 if figure_case is None and model == "pig":
-                    figure_case = (walk, process(session, KinematicsOptions(model="mobilebody")), results)
+                    figure_case = results
+            if len(figure_walks) == 0:          # the first case's two models draw the IK and ID pages
+                figure_walks.update(walks)
     result.figures["opensim_table"] = table_figure(
         "OpenSim's IK and ID on MobileBody's export vs ours (Gait2392 fitted to the static)",
         ["walk", "model", "IK mm", "angle °", "moment", "size", "truth: OS", "truth: ours"], rows,
@@ -114,7 +114,7 @@ def opensim_study(data: Path, progress: Callable[[str], None]) -> StudyResult:
          "RMS from the true moments of OpenSim (OS) and of ours. Issue 26: markers <= 1 cm RMS (<= 3 cm max), "
          "angles <= 5°, moments <= 0.1 N·m/kg."],
         widths=[0.17, 0.11, 0.13, 0.1, 0.12, 0.11, 0.12, 0.12])
-    walk, mobilebody, results = figure_case
+    walk, mobilebody, results = figure_walks["pig"], figure_walks["mobilebody"], figure_case
     trial = walk.kinematics.trial
     events = gait_events(trial)
     spans = {s: cycles(events, s, max_length=int(2.5 * trial.rate)) for s in "LR"}

@@ -1,0 +1,153 @@
+"""Muscle paths as MOBILE chord chains (Tändl et al. 2009, §2.6, eqs. 16–23): lengths and moment arms.
+
+A muscle's path is a chord chain through its path points (eq. 21: the length is the sum of the chord lengths
+between consecutive points, each chord a distance element of eqs. 16–20).  OpenSim's three kinds of point are
+kept: fixed points, conditional via points (on the path only while their coordinate lies in a range) and moving
+points (their location in the body a function of coordinates, as gait2392's quadriceps insertions follow the
+knee angle).  The moment arm of a muscle about a coordinate is r = −∂L/∂q (eq. 23: the chord chain's
+generalised force for a unit tension), taken by central differences of the whole chain — joints, moving points
+and the knee's coupled translations together — over all frames and muscles at once.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...io.osim import OsimModel
+from .skeleton import BodyPoses, Skeleton, skeleton
+
+__all__ = ["MusclePaths", "MuscleGeometry", "muscle_paths", "muscle_geometry", "MOMENT_ARM_STEP"]
+
+# the central-difference step in radians (or metres): its truncation error (h²/6 · L''') and round-off
+# (ε · L / h) are both below 1e-9 m for paths of a metre
+MOMENT_ARM_STEP = 1e-6
+
+
+@dataclass(frozen=True)
+class MusclePaths:
+    """All muscles' path points, flattened: point ``p`` belongs to muscle ``muscle[p]`` and body ``body[p]``."""
+
+    skeleton: Skeleton
+    muscles: tuple[str, ...]
+    body: np.ndarray  # (P,) index into skeleton.bodies
+    local: np.ndarray  # (P, 3) location in the body (moving points: unused)
+    muscle: np.ndarray  # (P,) muscle index
+    start: np.ndarray  # (M,) first point of each muscle
+    conditional: tuple  # ((point, coordinate, low, high), )
+    moving: tuple  # ((point, ((coordinate or -1, function), ) * 3), )
+    spans: np.ndarray  # (M, C) bool: the muscle's length depends on the coordinate
+
+    def points(self, poses: BodyPoses, q: np.ndarray) -> np.ndarray:
+        """Ground positions (T, P, 3) of every path point."""
+        local = np.broadcast_to(self.local, (q.shape[0],) + self.local.shape).copy()
+        for point, functions in self.moving:
+            for axis, (coordinate, function) in enumerate(functions):
+                local[:, point, axis] = function(q[:, coordinate] if coordinate >= 0 else np.zeros(q.shape[0]))
+        return poses.points(self.body, local)
+
+    def active(self, q: np.ndarray) -> np.ndarray:
+        """(T, P) bool: which points are on their path (conditional via points inside their range)."""
+        on = np.ones((q.shape[0], len(self.body)), bool)
+        for point, coordinate, low, high in self.conditional:
+            on[:, point] = (q[:, coordinate] >= low) & (q[:, coordinate] <= high)
+        return on
+
+    def lengths(self, q: np.ndarray) -> np.ndarray:
+        """Musculotendon lengths (T, M) for coordinates ``q`` (T, C) (eq. 21)."""
+        q = np.atleast_2d(np.asarray(q, float))
+        positions = self.points(self.skeleton.poses(q), q)
+        on = self.active(q)
+        index = np.arange(len(self.body))
+        # each active point's chord runs back to the previous active point of the same muscle
+        last_on = np.maximum.accumulate(np.where(on, index, -1), axis=1)
+        previous = np.concatenate([np.full((q.shape[0], 1), -1), last_on[:, :-1]], axis=1)
+        chord = on & (previous >= self.start[self.muscle])
+        behind = np.take_along_axis(positions, np.maximum(previous, 0)[..., None], axis=1)
+        chords = np.where(chord, np.linalg.norm(positions - behind, axis=2), 0.0)
+        return np.add.reduceat(chords, self.start, axis=1)
+
+    def moment_arms(self, q: np.ndarray, step: float = MOMENT_ARM_STEP) -> np.ndarray:
+        """Moment arms −∂L/∂q (T, M, C) (eq. 23); zero for coordinates a muscle does not span."""
+        q = np.atleast_2d(np.asarray(q, float))
+        arms = np.zeros((q.shape[0], len(self.muscles), self.spans.shape[1]))
+        for coordinate in np.flatnonzero(self.spans.any(axis=0)):
+            ahead, behind = q.copy(), q.copy()
+            ahead[:, coordinate] += step
+            behind[:, coordinate] -= step
+            spanning = self.spans[:, coordinate]
+            arms[:, spanning, coordinate] = -(self.lengths(ahead) - self.lengths(behind))[:, spanning] / (2 * step)
+        return arms
+
+
+def _subtrees(sk: Skeleton) -> dict[int, set[int]]:
+    """For each coordinate, the bodies its joint moves (the child body and everything below it)."""
+    children: dict[int, list[int]] = {}
+    for step in sk.steps:
+        children.setdefault(step.parent, []).append(step.child)
+
+    def below(body: int) -> set[int]:
+        out = {body}
+        for child in children.get(body, []):
+            out |= below(child)
+        return out
+
+    moved = {}
+    for step in sk.steps:
+        for _, coordinate, _ in step.rotations + step.translations:
+            if coordinate >= 0:
+                moved.setdefault(coordinate, set()).update(below(step.child))
+    return moved
+
+
+def muscle_paths(model: OsimModel, sk: Skeleton | None = None) -> MusclePaths:
+    """Compile ``model``'s muscle paths (on ``sk``, compiled from the model if not given)."""
+    sk = skeleton(model) if sk is None else sk
+    coordinates = sk.coordinates
+    body, local, muscle, start, conditional, moving = [], [], [], [], [], []
+    spans = np.zeros((len(model.muscles), len(coordinates)), bool)
+    moved = _subtrees(sk)
+    for m, osim_muscle in enumerate(model.muscles):
+        start.append(len(body))
+        for point in osim_muscle.points:
+            index = len(body)
+            body.append(sk.bodies.index(point.body))
+            local.append(point.location)
+            muscle.append(m)
+            if point.kind == "conditional":
+                c = coordinates.index(point.coordinate)
+                conditional.append((index, c, point.range[0], point.range[1]))
+                spans[m, c] = True
+            elif point.kind == "moving":
+                functions = tuple((coordinates.index(c) if c else -1, f) for c, f in point.moving)
+                moving.append((index, functions))
+                spans[m, [c for c, _ in functions if c >= 0]] = True
+        on = {sk.bodies.index(p.body) for p in osim_muscle.points}
+        for c, bodies in moved.items():
+            if on & bodies and on - bodies:
+                spans[m, c] = True
+    return MusclePaths(sk, model.muscle_names, np.array(body), np.array(local, float), np.array(muscle),
+                       np.array(start), tuple(conditional), tuple(moving), spans)
+
+
+@dataclass(frozen=True)
+class MuscleGeometry:
+    """Musculotendon lengths (T, M, m), lengthening speeds (T, M, m/s) and moment arms (T, M, C, m or 1)."""
+
+    muscles: tuple[str, ...]
+    coordinates: tuple[str, ...]
+    lengths: np.ndarray
+    speeds: np.ndarray
+    moment_arms: np.ndarray
+    spans: np.ndarray
+
+
+def muscle_geometry(paths: MusclePaths, q: np.ndarray, qdot: np.ndarray | None = None) -> MuscleGeometry:
+    """Lengths, moment arms and — given coordinate speeds ``qdot`` (T, C) — lengthening speeds
+    v = ∂L/∂q · q̇ = −Σ r q̇ of every muscle at coordinates ``q`` (T, C)."""
+    q = np.atleast_2d(np.asarray(q, float))
+    arms = paths.moment_arms(q)
+    speeds = (-np.einsum("tmc,tc->tm", arms, np.asarray(qdot, float)) if qdot is not None
+              else np.full((q.shape[0], len(paths.muscles)), np.nan))
+    return MuscleGeometry(paths.muscles, paths.skeleton.coordinates, paths.lengths(q), speeds, arms, paths.spans)

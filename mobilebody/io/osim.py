@@ -412,7 +412,12 @@ def _joint(reader: _Reader, joint: ET.Element) -> tuple[OsimJoint, list[OsimCoor
                             reader.flag(c, "locked", False)])
     names = [c[0] for c in coordinates]
     axes = _joint_axes(reader, joint, kind, names)
-    rotational = {a.coordinate: a.rotation for a in axes if a.coordinate is not None}
+    # a coordinate that turns any rotation axis is rotational (OpenSim's motion type: the knee angle also drives
+    # the knee's translations, and its values in a .mot are degrees)
+    rotational: dict[str, bool] = {}
+    for a in axes:
+        if a.coordinate is not None:
+            rotational[a.coordinate] = rotational.get(a.coordinate, False) or a.rotation
     unknown = set(rotational) - set(names)
     if unknown:
         raise reader.fail(f"{kind} {name!r}: transform axes use coordinates {sorted(unknown)} of no joint here")

@@ -54,8 +54,9 @@ class MusclePaths:
             on[:, point] = (q[:, coordinate] >= low) & (q[:, coordinate] <= high)
         return on
 
-    def lengths(self, q: np.ndarray) -> np.ndarray:
-        """Musculotendon lengths (T, M) for coordinates ``q`` (T, C) (eq. 21)."""
+    def chords(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The chord chain at coordinates ``q`` (T, C): point positions (T, P, 3), for each point the previous
+        active point of its muscle (T, P; clipped to 0 where none) and whether a chord ends at the point (T, P)."""
         q = np.atleast_2d(np.asarray(q, float))
         positions = self.points(self.skeleton.poses(q), q)
         on = self.active(q)
@@ -64,7 +65,12 @@ class MusclePaths:
         last_on = np.maximum.accumulate(np.where(on, index, -1), axis=1)
         previous = np.concatenate([np.full((q.shape[0], 1), -1), last_on[:, :-1]], axis=1)
         chord = on & (previous >= self.start[self.muscle])
-        behind = np.take_along_axis(positions, np.maximum(previous, 0)[..., None], axis=1)
+        return positions, np.maximum(previous, 0), chord
+
+    def lengths(self, q: np.ndarray) -> np.ndarray:
+        """Musculotendon lengths (T, M) for coordinates ``q`` (T, C) (eq. 21)."""
+        positions, previous, chord = self.chords(q)
+        behind = np.take_along_axis(positions, previous[..., None], axis=1)
         chords = np.where(chord, np.linalg.norm(positions - behind, axis=2), 0.0)
         return np.add.reduceat(chords, self.start, axis=1)
 

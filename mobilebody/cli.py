@@ -739,6 +739,63 @@ def _run_export(args: argparse.Namespace) -> int:
     return 0
 
 
+# -------------------------------------------------------------------------------------------------- muscles
+def _args_muscles(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("inputs", type=Path, nargs="+", metavar="INPUT",
+                        help="MODEL.osim COORDINATES.mot (an OpenSim model and its motion, .mot/.sto in degrees or "
+                             "radians as its header says), or MOTION.c3d with --static")
+    parser.add_argument("--grf", type=Path, help="ground reactions (.mot) for the OpenSim inputs")
+    parser.add_argument("--external-loads", type=Path, help="the ExternalLoads .xml assigning the --grf columns to "
+                                                            "bodies")
+    parser.add_argument("--force-set", type=Path, action="append", default=[],
+                        help="reserve/residual actuators (.xml ForceSet) added to the model (repeatable)")
+    parser.add_argument("--start", type=float, help="first time analysed (s; default the motion's first)")
+    parser.add_argument("--end", type=float, help="last time analysed (s; default the motion's last)")
+    parser.add_argument("--step", type=int, default=1, help="analyse every STEP-th frame (OpenSim's step_interval)")
+    parser.add_argument("--static", type=Path, help="the static trial of a C3D motion (the model is scaled to it)")
+    parser.add_argument("--subject", type=Path, help="subject measurements of a C3D session: .vsk, .mp, .json, .toml")
+    parser.add_argument("--out", type=Path, required=True, help="output folder")
+
+
+def _run_muscles(args: argparse.Namespace) -> int:
+    # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
+    from .pipeline.muscles import contact_force_bw, muscle_output_names, osim_job, run_muscles, write_muscle_outputs
+
+    # deferred: the figures load matplotlib
+    from .report.muscles import muscle_figures
+
+    if args.inputs[0].suffix.lower() == ".c3d":
+        # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
+        from .pipeline.muscles import c3d_job
+
+        if len(args.inputs) != 1 or args.static is None:
+            raise MobileBodyError("a C3D motion takes one file and its --static trial: mobilebody muscles "
+                                  "MOTION.c3d --static STATIC.c3d --out DIR")
+        job = c3d_job(args.inputs[0], args.static, subject=args.subject, force_sets=args.force_set)
+    else:
+        if len(args.inputs) != 2:
+            raise MobileBodyError("OpenSim inputs are a model and its motion: mobilebody muscles MODEL.osim "
+                                  "COORDINATES.mot --out DIR")
+        job = osim_job(args.inputs[0], args.inputs[1], grf=args.grf, external_loads_path=args.external_loads,
+                       force_sets=args.force_set, start=args.start, end=args.end, step=args.step)
+    check_output_paths([args.out / n for n in muscle_output_names(job.loads is not None)], job.inputs)
+    result = run_muscles(job)
+    written = write_muscle_outputs(result, args.out, muscle_figures(result))
+    g = result.geometry
+    print(f"{job.model.name}: {len(g.muscles)} muscles, {int(g.spans.sum())} muscle-coordinate pairs, "
+          f"{g.lengths.shape[0]} frames ({job.kinematics.time[0]:.3f}–{job.kinematics.time[-1]:.3f} s)")
+    if result.analysis is not None:
+        so = result.analysis.optimisation
+        residual = np.abs(so.residual).max()
+        print(f"static optimisation: {so.iterations} iterations, largest unproduced generalised force "
+              f"{residual:.2g} N·m")
+        for joint, force in contact_force_bw(result).items():
+            at = job.kinematics.time[np.nanargmax(force)]
+            print(f"  {joint}: contact force peak {np.nanmax(force):.2f} BW at {at:.3f} s")
+    print(f"wrote {', '.join(p.name for p in written)} to {args.out}")
+    return 0
+
+
 COMMANDS: dict[str, tuple[str, Callable, Callable]] = {
     "info": ("summarise a trial: markers and gaps, force plates, events, subject", _args_info, _run_info),
     "kinematics": ("joint angles and segment points of a kinematic model (Plug-in-Gait): outputs.c3d, angles.csv",
@@ -759,6 +816,8 @@ COMMANDS: dict[str, tuple[str, Callable, Callable]] = {
              _args_view, _run_view),
     "export": ("a C3D session as an OpenSim project (markers, GRF, a Gait2392 model fitted to the static, setups); "
                "--run runs OpenSim and compares", _args_export, _run_export),
+    "muscles": ("muscle lengths, moment arms, static-optimisation forces and joint contact loads of an OpenSim model "
+                "and motion, or of a C3D session on a scaled Gait2392", _args_muscles, _run_muscles),
     "batch": ("a lab's archive: every walk under ROOT processed (process pool or Dask), resumable; manifest, "
               "SQLite archive, GPS/MAP scores and session reports", _args_batch, _run_batch),
     "validate": ("scripted validation run on the bundled data; PDF/PNG reports and summary.json",

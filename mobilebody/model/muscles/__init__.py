@@ -1,1 +1,2 @@
-"""Muscles on OpenSim models: skeleton kinematics, muscle paths (chord chains), Hill-type force, static optimisation and joint loads."""
+"""Muscles on OpenSim models: skeleton kinematics, muscle paths (chord chains), Hill-type force, static
+optimisation and joint loads."""

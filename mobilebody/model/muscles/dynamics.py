@@ -4,7 +4,8 @@ The generalised force that coordinate j needs is the virtual work of every body'
 and of the external loads, along that coordinate (Kane's form of d'Alembert's principle, the same balance as
 the paper's kinetostatics, eqs. 24–27, written in the model's own coordinates):
 
-    τ_j = Σ_b [ m_b (a_b − g) · ∂c_b/∂q_j + (I_b α_b + ω_b × I_b ω_b) · ∂θ_b/∂q_j ] − Σ_e (F_e · ∂p_e/∂q_j + M_e · ∂θ_e/∂q_j)
+    τ_j = Σ_b [m_b (a_b − g) · ∂c_b/∂q_j + (I_b α_b + ω_b × I_b ω_b) · ∂θ_b/∂q_j]
+          − Σ_e (F_e · ∂p_e/∂q_j + M_e · ∂θ_e/∂q_j)
 
 The Jacobians ∂c/∂q, ∂θ/∂q come from central differences of the skeleton's forward kinematics, and the
 accelerations as a = J q̈ + (the second directional derivative of the pose along q̇), so no equations of

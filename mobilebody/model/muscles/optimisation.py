@@ -90,7 +90,7 @@ class StaticOptimisation:
 
 
 def solve_activations(A: np.ndarray, b: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-                      tolerance: float = STATIC_OPTIMISATION_TOLERANCE) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+                      tolerance: float = STATIC_OPTIMISATION_TOLERANCE):
     """min ½|a|² s.t. A a = b, lower ≤ a ≤ upper, for every frame: A (T, C, N), b (T, C).  Returns the activations
     (T, N), the residual b − A a (T, C), a converged mask (T,) and the iterations taken."""
     scale = np.linalg.norm(A, axis=2, keepdims=True)

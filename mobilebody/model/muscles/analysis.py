@@ -70,7 +70,7 @@ def muscle_analysis(model: OsimModel, kinematics: CoordinateKinematics, loads: E
     if not converged.all():
         bad = np.flatnonzero(~converged)
         worst = np.unravel_index(np.argmax(np.abs(residual[bad])), residual[bad].shape)
-        coordinate = np.array(model.coordinate_names)[free][worst[1]]
+        coordinate = str(np.array(model.coordinate_names)[free][worst[1]])
         raise StaticOptimisationFailed(
             f"{model.source}: static optimisation found no activations within their bounds at {bad.size} of "
             f"{a.shape[0]} frames (first at {kinematics.time[bad[0]]:.3f} s); {coordinate!r} lacks "

@@ -5,6 +5,8 @@ parent applies through the joint: the subtree's inertial and gravity forces less
 external loads, muscle tensions at their path points (each chord pulls its two end points towards each other,
 eqs. 16–21: a muscle crossing the joint pulls the subtree across it) and point/torque actuators.  Muscles
 inside the subtree cancel out.  The joint contact force of gait studies (knee, hip) is this reaction force.
+A moving path point's sliding in its body (the quadriceps' insertion following the knee angle) does work through
+its coordinate only: a generalised force, as OpenSim applies it, with no body load of its own.
 """
 
 from __future__ import annotations

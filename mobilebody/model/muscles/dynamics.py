@@ -7,9 +7,9 @@ the paper's kinetostatics, eqs. 24–27, written in the model's own coordinates)
     τ_j = Σ_b [m_b (a_b − g) · ∂c_b/∂q_j + (I_b α_b + ω_b × I_b ω_b) · ∂θ_b/∂q_j]
           − Σ_e (F_e · ∂p_e/∂q_j + M_e · ∂θ_e/∂q_j)
 
-The Jacobians ∂c/∂q, ∂θ/∂q come from central differences of the skeleton's forward kinematics, and the
-accelerations as a = J q̈ + (the second directional derivative of the pose along q̇), so no equations of
-motion need deriving for CustomJoints with spline-coupled translations (the knee).
+The Jacobians ∂c/∂q, ∂θ/∂q are the skeleton's analytic ones, and the accelerations a = J q̈ + (the second
+directional derivative of the pose along q̇, by central differences of the forward kinematics), so no equations
+of motion need deriving for CustomJoints with spline-coupled translations (the knee).
 """
 
 from __future__ import annotations
@@ -26,10 +26,8 @@ from ...io.osim import OsimModel
 from .skeleton import BodyPoses, Skeleton
 
 __all__ = ["CoordinateKinematics", "BodyMotion", "ExternalLoads", "coordinate_kinematics", "body_motion",
-           "external_loads", "inverse_dynamics", "JACOBIAN_STEP", "CURVATURE_STEP"]
+           "external_loads", "inverse_dynamics", "CURVATURE_STEP"]
 
-# central-difference step for Jacobians (rad or m): truncation and round-off both below 1e-9 of the value
-JACOBIAN_STEP = 1e-6
 # step along the unit direction of q̇ for second derivatives: round-off ε/h² and truncation h²/12 both ~1e-8
 CURVATURE_STEP = 1e-4
 
@@ -106,16 +104,7 @@ def body_motion(sk: Skeleton, mass_centres: np.ndarray, q: np.ndarray, u: np.nda
     (B, 3) in the body frames (ground's row ignored)."""
     q, u, udot = (np.atleast_2d(np.asarray(x, float)) for x in (q, u, udot))
     T, C = q.shape
-    poses = sk.poses(q)
-    h = JACOBIAN_STEP
-    shifted = np.concatenate([q[None] + h * np.eye(C)[:, None], q[None] - h * np.eye(C)[:, None]])  # (2C, T, C)
-    around = sk.poses(shifted.reshape(2 * C * T, C))
-    R = around.rotation.reshape(2, C, T, -1, 3, 3)
-    o = around.origin.reshape(2, C, T, -1, 3)
-    origin_jacobian = np.moveaxis((o[0] - o[1]) / (2 * h), 0, -1)                                  # (T, B, 3, C)
-    # ∂R/∂q_j Rᵀ = [∂θ/∂q_j]×
-    angular_jacobian = np.moveaxis(_vee(np.einsum("ctbij,tbkj->ctbik", (R[0] - R[1]) / (2 * h), poses.rotation)),
-                                   0, -1)
+    poses, origin_jacobian, angular_jacobian = sk.jacobians(q)
     offset = np.einsum("tbij,bj->tbi", poses.rotation, mass_centres)                                # c − o
     com_jacobian = origin_jacobian + np.cross(angular_jacobian, offset[..., None], axis=2)
     # the velocity-product terms: second derivatives along the unit direction of q̇, scaled by |q̇|²

@@ -5,7 +5,7 @@ between consecutive points, each chord a distance element of eqs. 16–20).  Ope
 kept: fixed points, conditional via points (on the path only while their coordinate lies in a range) and moving
 points (their location in the body a function of coordinates, as gait2392's quadriceps insertions follow the
 knee angle).  The moment arm of a muscle about a coordinate is r = −∂L/∂q (eq. 23: the chord chain's
-generalised force for a unit tension), taken by central differences of the whole chain — joints, moving points
+generalised force for a unit tension), taken analytically through the whole chain — joints, moving points
 and the knee's coupled translations together — over all frames and muscles at once.
 """
 
@@ -18,11 +18,8 @@ import numpy as np
 from ...io.osim import OsimModel
 from .skeleton import BodyPoses, Skeleton, skeleton
 
-__all__ = ["MusclePaths", "MuscleGeometry", "muscle_paths", "muscle_geometry", "MOMENT_ARM_STEP"]
+__all__ = ["MusclePaths", "MuscleGeometry", "muscle_paths", "muscle_geometry"]
 
-# the central-difference step in radians (or metres): its truncation error (h²/6 · L''') and round-off
-# (ε · L / h) are both below 1e-9 m for paths of a metre
-MOMENT_ARM_STEP = 1e-6
 
 
 @dataclass(frozen=True)
@@ -54,11 +51,11 @@ class MusclePaths:
             on[:, point] = (q[:, coordinate] >= low) & (q[:, coordinate] <= high)
         return on
 
-    def chords(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def chords(self, q: np.ndarray, poses: BodyPoses | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The chord chain at coordinates ``q`` (T, C): point positions (T, P, 3), for each point the previous
         active point of its muscle (T, P; clipped to 0 where none) and whether a chord ends at the point (T, P)."""
         q = np.atleast_2d(np.asarray(q, float))
-        positions = self.points(self.skeleton.poses(q), q)
+        positions = self.points(self.skeleton.poses(q) if poses is None else poses, q)
         on = self.active(q)
         index = np.arange(len(self.body))
         # each active point's chord runs back to the previous active point of the same muscle
@@ -74,17 +71,55 @@ class MusclePaths:
         chords = np.where(chord, np.linalg.norm(positions - behind, axis=2), 0.0)
         return np.add.reduceat(chords, self.start, axis=1)
 
-    def moment_arms(self, q: np.ndarray, step: float = MOMENT_ARM_STEP) -> np.ndarray:
+    def length_gradients(self, q: np.ndarray, poses: BodyPoses | None = None):
+        """∂L/∂p (T, P, 3) of each muscle's length with respect to its points (the unit chord directions: +û at a
+        chord's end, −û at its start), the positions (T, P, 3) and the lengths (T, M)."""
+        positions, previous, chord = self.chords(q, poses)
+        T, P = chord.shape
+        along = positions - np.take_along_axis(positions, previous[..., None], axis=1)
+        length = np.where(chord, np.linalg.norm(along, axis=2), 0.0)
+        gradient = along / np.where(length > 0, length, 1.0)[..., None] * chord[..., None]
+        ahead = gradient.copy()
+        np.add.at(gradient.reshape(T * P, 3), (np.arange(T)[:, None] * P + previous).ravel(), -ahead.reshape(-1, 3))
+        return gradient, positions, np.add.reduceat(length, self.start, axis=1)
+
+    def moment_arms(self, q: np.ndarray) -> np.ndarray:
         """Moment arms −∂L/∂q (T, M, C) (eq. 23); zero for coordinates a muscle does not span."""
+        return self.lengths_and_moment_arms(q)[1]
+
+    def lengths_and_moment_arms(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Lengths (T, M) and moment arms −∂L/∂q (T, M, C) together.  ∂L/∂q = Σ_p ∂L/∂p · ∂p/∂q with each point's
+        Jacobian from its body's (analytic, :meth:`Skeleton.jacobians`), plus, for a moving point, its slide in the
+        body (R ∂local/∂q)."""
         q = np.atleast_2d(np.asarray(q, float))
-        arms = np.zeros((q.shape[0], len(self.muscles), self.spans.shape[1]))
-        for coordinate in np.flatnonzero(self.spans.any(axis=0)):
-            ahead, behind = q.copy(), q.copy()
-            ahead[:, coordinate] += step
-            behind[:, coordinate] -= step
-            spanning = self.spans[:, coordinate]
-            arms[:, spanning, coordinate] = -(self.lengths(ahead) - self.lengths(behind))[:, spanning] / (2 * step)
-        return arms
+        poses, J_origin, J_angle = self.skeleton.jacobians(q)
+        gradient, positions, lengths = self.length_gradients(q, poses)
+        moment = np.cross(positions - poses.origin[:, self.body], gradient)
+        # the points of each (muscle, body) pair are summed first, then every pair's force and moment meet their
+        # body's twist in one batched product (T, M, 6B) @ (T, 6B, C)
+        order, starts, pair_muscle, pair_body = self._pairs
+        T, C = q.shape
+        B = len(self.skeleton.bodies)
+        loads = np.zeros((T, len(self.muscles), B, 6))
+        loads[:, pair_muscle, pair_body, :3] = np.add.reduceat(gradient[:, order], starts, axis=1)
+        loads[:, pair_muscle, pair_body, 3:] = np.add.reduceat(moment[:, order], starts, axis=1)
+        twists = np.concatenate([J_origin, J_angle], axis=2).reshape(T, 6 * B, C)
+        dL = loads.reshape(T, len(self.muscles), 6 * B) @ twists
+        for point, functions in self.moving:
+            R = poses.rotation[:, self.body[point]]
+            for axis, (coordinate, function) in enumerate(functions):
+                if coordinate >= 0:
+                    slide = np.einsum("ti,ti->t", gradient[:, point], R[:, :, axis])
+                    dL[:, self.muscle[point], coordinate] += slide * function.derivative(q[:, coordinate])
+        return lengths, np.where(self.spans, -dL, 0.0)
+
+    @property
+    def _pairs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The points sorted by (muscle, body) pair, where each pair starts, and each pair's muscle and body."""
+        key = self.muscle * len(self.skeleton.bodies) + self.body
+        order = np.argsort(key, kind="stable")
+        _, starts = np.unique(key[order], return_index=True)
+        return order, starts, self.muscle[order][starts], self.body[order][starts]
 
 
 def _subtrees(sk: Skeleton) -> dict[int, set[int]]:
@@ -153,7 +188,7 @@ def muscle_geometry(paths: MusclePaths, q: np.ndarray, qdot: np.ndarray | None =
     """Lengths, moment arms and — given coordinate speeds ``qdot`` (T, C) — lengthening speeds
     v = ∂L/∂q · q̇ = −Σ r q̇ of every muscle at coordinates ``q`` (T, C)."""
     q = np.atleast_2d(np.asarray(q, float))
-    arms = paths.moment_arms(q)
+    lengths, arms = paths.lengths_and_moment_arms(q)
     speeds = (-np.einsum("tmc,tc->tm", arms, np.asarray(qdot, float)) if qdot is not None
               else np.full((q.shape[0], len(paths.muscles)), np.nan))
-    return MuscleGeometry(paths.muscles, paths.skeleton.coordinates, paths.lengths(q), speeds, arms, paths.spans)
+    return MuscleGeometry(paths.muscles, paths.skeleton.coordinates, lengths, speeds, arms, paths.spans)

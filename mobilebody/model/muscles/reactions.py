@@ -46,17 +46,11 @@ class JointReactions:
 
 def muscle_point_forces(paths: MusclePaths, q: np.ndarray, tension: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Each body's resultant muscle force (T, B, 3) and moment about the ground origin (T, B, 3) for muscle
-    tensions ``tension`` (T, M): every chord pulls its end points towards each other."""
-    positions, previous, chord = paths.chords(q)
-    T, P = chord.shape
-    behind = np.take_along_axis(positions, previous[..., None], axis=1)
-    along = positions - behind
-    length = np.linalg.norm(along, axis=2, keepdims=True)
-    pull = np.where(chord[..., None], tension[:, paths.muscle, None] * along / np.where(length > 0, length, 1), 0)
-    # the chord ending at point p pulls p back towards the previous point and that point forward
-    force_at = -pull
-    flat = (np.arange(T)[:, None] * P + previous).ravel()
-    np.add.at(force_at.reshape(T * P, 3), flat, pull.reshape(T * P, 3))
+    tensions ``tension`` (T, M): every chord pulls its end points towards each other (−T ∂L/∂p)."""
+    gradient, positions, _ = paths.length_gradients(q)
+    T = positions.shape[0]
+    # a tension pulls each point down its length's gradient: towards its neighbours on the path
+    force_at = -tension[:, paths.muscle, None] * gradient
     B = len(paths.skeleton.bodies)
     force = np.zeros((T, B, 3))
     moment = np.zeros((T, B, 3))

@@ -42,9 +42,14 @@ class BodyPoses:
 
     def points(self, body_index: np.ndarray, local: np.ndarray) -> np.ndarray:
         """Ground positions (T, P, 3) of points ``local`` ((P, 3) or (T, P, 3), body frames) on ``body_index``."""
-        R = self.rotation[:, body_index]
-        local = np.broadcast_to(local, (R.shape[0],) + np.shape(local)[-2:])
-        return np.einsum("tpij,tpj->tpi", R, local) + self.origin[:, body_index]
+        T = self.rotation.shape[0]
+        local = np.broadcast_to(local, (T,) + np.shape(local)[-2:])
+        out = np.empty(local.shape)
+        # one batched product per body rather than a rotation gathered for every point
+        for body in np.unique(body_index):
+            on = np.flatnonzero(body_index == body)
+            out[:, on] = local[:, on] @ np.swapaxes(self.rotation[:, body], 1, 2) + self.origin[:, body, None]
+        return out
 
 
 @dataclass(frozen=True)
@@ -88,6 +93,48 @@ class Skeleton:
             origin[:, step.child] = (o_GP + R_GP @ step.t_PF
                                      + np.einsum("tij,tj->ti", R_GF, p_FM + R_FM @ step.t_BM_in_M))
         return BodyPoses(self.bodies, rotation, origin)
+
+    def jacobians(self, q: np.ndarray) -> tuple[BodyPoses, np.ndarray, np.ndarray]:
+        """Poses and, analytically, each body's origin and angular Jacobians ∂o/∂q, ∂θ/∂q (T, B, 3, C): the velocity
+        of a point x fixed in body b is Σ_c (∂o_b/∂q_c + ∂θ_b/∂q_c × (x − o_b)) q̇_c.  A joint turns its child about
+        the origin of its M frame (with angular velocity Σ_k R₁…R_{k−1} a_k f_k'(q) in F) and slides that origin
+        along its translation axes (Σ_k f_k'(q) a_k)."""
+        q = np.atleast_2d(np.asarray(q, float))
+        T, C = q.shape
+        B = len(self.bodies)
+        rotation = np.empty((T, B, 3, 3))
+        origin = np.empty((T, B, 3))
+        rotation[:, 0], origin[:, 0] = np.eye(3), 0.0
+        J_origin = np.zeros((T, B, 3, C))
+        J_angle = np.zeros((T, B, 3, C))
+        zeros = np.zeros(T)
+        for step in self.steps:
+            R_GP, o_GP = rotation[:, step.parent], origin[:, step.parent]
+            R_GF = R_GP @ step.R_PF
+            R_FM = np.broadcast_to(np.eye(3), (T, 3, 3))
+            w_F = np.zeros((T, 3, C))                                  # M's angular velocity in F per q̇_c
+            for axis, coordinate, function in step.rotations:
+                x = q[:, coordinate] if coordinate >= 0 else zeros
+                if coordinate >= 0:
+                    w_F[:, :, coordinate] += (R_FM @ axis) * function.derivative(x)[:, None]
+                R_FM = R_FM @ axis_rotation(axis, function(x))
+            p_FM = np.zeros((T, 3))
+            v_F = np.zeros((T, 3, C))
+            for axis, coordinate, function in step.translations:
+                x = q[:, coordinate] if coordinate >= 0 else zeros
+                p_FM = p_FM + function(x)[:, None] * axis
+                if coordinate >= 0:
+                    v_F[:, :, coordinate] += function.derivative(x)[:, None] * axis
+            o_M = o_GP + R_GP @ step.t_PF + np.einsum("tij,tj->ti", R_GF, p_FM)
+            rotation[:, step.child] = R_GF @ R_FM @ step.R_MB
+            origin[:, step.child] = o_M + (R_GF @ R_FM) @ step.t_BM_in_M
+            o_child = origin[:, step.child]
+            w = R_GF @ w_F                                                 # (T, 3, C) in ground
+            J_angle[:, step.child] = J_angle[:, step.parent] + w
+            J_origin[:, step.child] = (J_origin[:, step.parent]
+                                       + np.cross(J_angle[:, step.parent], (o_child - o_GP)[..., None], axis=1)
+                                       + np.cross(w, (o_child - o_M)[..., None], axis=1) + R_GF @ v_F)
+        return BodyPoses(self.bodies, rotation, origin), J_origin, J_angle
 
 
 def skeleton(model: OsimModel) -> Skeleton:

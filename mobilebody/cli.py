@@ -759,7 +759,17 @@ def _args_muscles(parser: argparse.ArgumentParser) -> None:
 
 def _run_muscles(args: argparse.Namespace) -> int:
     # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
-    from .pipeline.muscles import contact_force_bw, muscle_output_names, osim_job, run_muscles, write_muscle_outputs
+    from .pipeline.muscles import (
+        contact_force_bw,
+        emg_comparison,
+        muscle_output_names,
+        osim_job,
+        run_muscles,
+        write_muscle_outputs,
+    )
+
+    # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
+    from .preprocess.emg import ON_FRACTION
 
     # deferred: the figures load matplotlib
     from .report.muscles import muscle_figures
@@ -778,7 +788,8 @@ def _run_muscles(args: argparse.Namespace) -> int:
                                   "COORDINATES.mot --out DIR")
         job = osim_job(args.inputs[0], args.inputs[1], grf=args.grf, external_loads_path=args.external_loads,
                        force_sets=args.force_set, start=args.start, end=args.end, step=args.step)
-    check_output_paths([args.out / n for n in muscle_output_names(job.loads is not None)], job.inputs)
+    check_output_paths([args.out / n for n in muscle_output_names(job.loads is not None, job.emg is not None)],
+                       job.inputs)
     result = run_muscles(job)
     written = write_muscle_outputs(result, args.out, muscle_figures(result))
     g = result.geometry
@@ -792,6 +803,11 @@ def _run_muscles(args: argparse.Namespace) -> int:
         for joint, force in contact_force_bw(result).items():
             at = job.kinematics.time[np.nanargmax(force)]
             print(f"  {joint}: contact force peak {np.nanmax(force):.2f} BW at {at:.3f} s")
+        emg = emg_comparison(result)
+        if emg is not None:
+            print(f"EMG on/off against the activations (on above {ON_FRACTION:.0%} of each one's peak):")
+            for channel, muscle, agree, constant in zip(emg.channels, emg.muscles, emg.agreement, emg.constant):
+                print(f"  {channel} ({muscle}): agree {agree:.0%} of frames (a constant guess {constant:.0%})")
     print(f"wrote {', '.join(p.name for p in written)} to {args.out}")
     return 0
 

@@ -253,3 +253,47 @@ def test_coordinates_with_a_gap_are_refused(tmp_path):
     data[7, table.columns.index("knee_angle_r")] = np.nan
     with pytest.raises(InputFileError, match="knee_angle_r"):
         coordinate_kinematics(model, type(table)(table.columns, data, table.header, table.name, table.source))
+
+
+BTK = Path(__file__).parents[1] / "data" / "btkdata"
+
+
+@lru_cache(maxsize=None)
+def set_a_job():
+    # deferred: the C3D route runs the whole kinematics pipeline
+    from mobilebody.pipeline.muscles import c3d_job
+
+    return c3d_job(BTK / "PiG_Motion-FlatFoot-Full.c3d", BTK / "PiG_Calibration-FlatFoot-Full.c3d")
+
+
+def test_c3d_session_runs_on_a_scaled_gait2392(tmp_path, capsys):
+    """Set A through ``mobilebody muscles MOTION.c3d --static``: the model carries the subject's mass, the span is
+    where both feet's loads are known, the knees' contact force peaks lie in the measured 1.5–4.5 BW of walking
+    (instrumented implants and SO studies) and the EMG comparison runs on the trial's ten channels."""
+    job = set_a_job()
+    assert sum(b.mass for b in job.model.bodies) == pytest.approx(47.5)
+    assert {c.name for c in job.model.coordinates if c.locked} >= {"mtp_angle_r", "lumbar_extension"}
+    # the span: from the left foot off (capture 2.65 s = trial 1.18 s) to before the right foot lands off-plate
+    assert job.kinematics.time[0] == pytest.approx(1.18, abs=0.03) and job.kinematics.time[-1] < 2.11
+    assert job.emg is not None and len(job.emg.channels) == 10
+    out = tmp_path / "c3d"
+    code = main(["muscles", str(BTK / "PiG_Motion-FlatFoot-Full.c3d"), "--static",
+                 str(BTK / "PiG_Calibration-FlatFoot-Full.c3d"), "--out", str(out)])
+    printed = capsys.readouterr().out
+    assert code == 0
+    peaks = {line.split(":")[0].strip(): float(line.split("peak")[1].split("BW")[0])
+             for line in printed.splitlines() if "contact force peak" in line}
+    assert 1.5 < peaks["knee_r"] < 4.5 and 1.5 < peaks["knee_l"] < 4.5
+    for name in ("joint_reactions.csv", "emg_comparison.json", "emg.png", "joint_contact.png"):
+        assert (out / name).stat().st_size > 0
+    # the muscles, not the weak reserves, carry the joints
+    forces = read_mot_like_csv(out / "muscle_forces.csv")
+    header = forces[0]
+    values = np.array([[float(v) for v in row] for row in forces[1:]])
+    reserves = [i for i, n in enumerate(header) if n.startswith("reserve_") and "pelvis" not in n]
+    assert np.abs(values[:, reserves]).max() < 5.0
+
+
+def test_c3d_session_without_static_is_refused(tmp_path, capsys):
+    assert main(["muscles", str(BTK / "PiG_Motion-FlatFoot-Full.c3d"), "--out", str(tmp_path / "o")]) == 1
+    assert "--static" in capsys.readouterr().err

@@ -8,8 +8,10 @@ optionally a force set of reserve/residual actuators, ground reactions and their
 
 from __future__ import annotations
 
+import json
+import tempfile
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -17,15 +19,31 @@ import numpy as np
 from ..errors import InputFileError, MobileBodyError
 from ..io._atomic import OutputSet
 from ..io.csv import write_csv
-from ..io.opensim import read_external_loads, read_mot
+from ..io.opensim import ExternalForce, Table, opensim_axes, read_external_loads, read_mot
 from ..io.osim import OsimModel, read_force_set, read_osim
 from ..model.muscles.analysis import MuscleAnalysis, StaticOptimisationFailed, muscle_analysis
 from ..model.muscles.dynamics import CoordinateKinematics, ExternalLoads, coordinate_kinematics, external_loads
+from ..model.muscles.optimisation import reserve_actuators
 from ..model.muscles.paths import MuscleGeometry, muscle_geometry, muscle_paths
+from ..model.muscles.scaling import scale_model
 from ..model.muscles.skeleton import skeleton
+from ..preprocess.butterworth import lowpass
+from ..preprocess.emg import ON_FRACTION, emg_envelope, emg_muscle, on_states
+from ..preprocess.gait import gait_events
+from .opensim_export import (
+    COORDINATES,
+    ID_CUTOFF,
+    SCALED_BODIES,
+    fit_gait2392,
+    grf_table,
+    opensim_coordinates,
+    write_fitted_gait2392,
+)
+from .run import KinematicsOptions, process
+from .session import load_session, static_session
 
-__all__ = ["MuscleJob", "MuscleResult", "osim_job", "run_muscles", "write_muscle_outputs", "muscle_output_names",
-           "contact_force_bw"]
+__all__ = ["MuscleJob", "MuscleResult", "osim_job", "c3d_job", "run_muscles", "write_muscle_outputs",
+           "muscle_output_names", "contact_force_bw", "EmgRecording", "EmgComparison", "emg_comparison", "UNMEASURED"]
 
 
 @dataclass(frozen=True)
@@ -36,6 +54,7 @@ class MuscleJob:
     kinematics: CoordinateKinematics
     loads: ExternalLoads | None
     inputs: tuple[Path, ...]
+    emg: EmgRecording | None = None
 
     @property
     def body_weight(self) -> float:
@@ -104,11 +123,12 @@ def run_muscles(job: MuscleJob) -> MuscleResult:
     return MuscleResult(job, analysis.geometry, analysis)
 
 
-def muscle_output_names(with_loads: bool) -> tuple[str, ...]:
-    """The CSV files a run writes."""
+def muscle_output_names(with_loads: bool, with_emg: bool = False) -> tuple[str, ...]:
+    """The data files a run writes."""
     geometry = ("muscle_lengths.csv", "muscle_speeds.csv", "moment_arms.csv")
-    return geometry + (("inverse_dynamics.csv", "muscle_forces.csv", "activations.csv", "joint_reactions.csv")
-                       if with_loads else ())
+    loads = ("inverse_dynamics.csv", "muscle_forces.csv", "activations.csv", "joint_reactions.csv")
+    return geometry + (loads if with_loads else ()) + (("emg_on_off.csv", "emg_comparison.json")
+                                                       if with_loads and with_emg else ())
 
 
 def contact_force_bw(result: MuscleResult) -> dict[str, np.ndarray]:
@@ -124,7 +144,8 @@ def write_muscle_outputs(result: MuscleResult, out: str | Path, figures: Mapping
     out = Path(out)
     g = result.geometry
     time = result.job.kinematics.time
-    names = [out / n for n in muscle_output_names(result.analysis is not None)]
+    emg = emg_comparison(result)
+    names = [out / n for n in muscle_output_names(result.analysis is not None, emg is not None)]
     pictures = {out / f"{name}.png": figure for name, figure in figures.items()}
     with OutputSet(names + list(pictures), result.job.inputs) as outputs:
         write_csv(outputs.stage(names[0]), {"time": time} | dict(zip(g.muscles, g.lengths.T)), precision=9)
@@ -140,6 +161,153 @@ def write_muscle_outputs(result: MuscleResult, out: str | Path, figures: Mapping
             values = np.concatenate([jr.force, jr.moment, jr.point], axis=2)       # (T, J, 9): f, m, p
             write_csv(outputs.stage(names[6]), {"time": time} | dict(zip(jr.column_names,
                                                                           values.reshape(len(time), -1).T)))
+        if emg is not None:
+            on_off = {}
+            for k, channel in enumerate(emg.channels):
+                on_off[f"{channel}/emg_on"] = emg.emg_on[:, k].astype(int)
+                on_off[f"{channel}/model_on"] = emg.model_on[:, k].astype(int)
+            write_csv(outputs.stage(names[7]), {"time": time} | on_off)
+            outputs.stage(names[8]).write_text(json.dumps(emg.as_json(), indent=1) + "\n", encoding="utf-8")
         for path, figure in pictures.items():
             figure.savefig(outputs.stage(path), format="png", dpi=110)
     return names + list(pictures)
+
+
+# ------------------------------------------------------------------------------------------------ C3D sessions
+#: coordinates a C3D session does not measure (our foot is one segment, the trunk has no markers): locked at 0
+UNMEASURED = ("subtalar_angle_r", "subtalar_angle_l", "mtp_angle_r", "mtp_angle_l", "lumbar_extension",
+              "lumbar_bending", "lumbar_rotation")
+
+
+@dataclass(frozen=True)
+class EmgRecording:
+    """The EMG channels of a C3D session that name a model muscle: their envelopes at the analysed frames (T, K)."""
+
+    channels: tuple[str, ...]
+    muscles: tuple[str, ...]
+    envelope: np.ndarray
+
+
+def _emg_recording(trial, times: np.ndarray, muscle_names: tuple[str, ...]) -> EmgRecording | None:
+    if trial.analog is None or not trial.analog_labels:
+        return None
+    found = [(k, label, f"{m[1]}_{m[0]}") for k, label in enumerate(trial.analog_labels)
+             if (m := emg_muscle(label)) is not None and f"{m[1]}_{m[0]}" in muscle_names]
+    if not found:
+        return None
+    columns = [k for k, _, _ in found]
+    envelope = emg_envelope(trial.analog[:, columns], trial.analog_rate)
+    analog_time = np.arange(envelope.shape[0]) / trial.analog_rate
+    at = np.column_stack([np.interp(times, analog_time, envelope[:, i]) for i in range(len(columns))])
+    return EmgRecording(tuple(label for _, label, _ in found), tuple(m for _, _, m in found), at)
+
+
+def c3d_job(motion: str | Path, static: str | Path, *, subject: str | Path | None = None,
+            force_sets: Sequence[str | Path] = (), options: KinematicsOptions = KinematicsOptions()) -> MuscleJob:
+    """A C3D walk on Gait2392 fitted to its static: the generic model's knee and ankle frames on our joint centres
+    and each segment scaled by our joint-centre distances (as ``mobilebody export opensim`` sets up ScaleTool,
+    done here by :func:`~mobilebody.model.muscles.scaling.scale_model`), the mass the subject's; our joint angles
+    as its coordinates (the unmeasured subtalar, MTP and lumbar joints locked at zero) and the plates' ground
+    reactions on the feet.  Without ``force_sets``, weak reserve actuators on every joint and residuals on the
+    pelvis complete the actuators (:func:`~mobilebody.model.muscles.optimisation.reserve_actuators`)."""
+    session = load_session(motion, static, subject)
+    if session.static is None or session.is_static:
+        raise MobileBodyError(f"{motion}: a muscle analysis of a C3D session needs the walk and its static (--static)")
+    session.subject.check_plausible(["Bodymass"], "the model's mass and the muscle forces")
+    walk = process(session, options)
+    static_run = process(static_session(session), options, kinetics=False)
+    rotation = opensim_axes(walk.kinematics.result.progression[:, 0])
+    static_rotation = opensim_axes(static_run.kinematics.result.progression[:, 0])
+    fit = fit_gait2392(static_run.kinematics.result, static_run.kinematics.trial, static_rotation)
+    with tempfile.TemporaryDirectory() as folder:
+        write_fitted_gait2392(fit, Path(folder) / "gait2392.osim")
+        generic = read_osim(Path(folder) / "gait2392.osim")
+    model = scale_model(generic, {body: fit.scales[factor] for body, factor in SCALED_BODIES.items()},
+                        walk.kinematics.result.parameters.body_mass)
+    model = replace(model, name=f"gait2392 fitted to {Path(static).name}", source=str(motion),
+                    coordinates=tuple(replace(c, locked=True, default=0.0) if c.name in UNMEASURED else c
+                                      for c in model.coordinates))
+    for path in force_sets:
+        model = model.with_actuators(read_force_set(path))
+    if not force_sets:
+        model = model.with_actuators(reserve_actuators(model))
+    trial = walk.kinematics.trial
+    q = opensim_coordinates(walk.kinematics.result, rotation, fit)
+    time = np.arange(q.shape[0]) / trial.rate
+    grf, loaded = grf_table(trial, rotation)
+    span = loaded_span(trial, loaded, np.all(np.isfinite(q), axis=1))
+    # the spline runs over every measured frame, so the span's ends have neighbours on both sides
+    measured = np.flatnonzero(np.all(np.isfinite(q), axis=1))
+    around = slice(max(measured[0], span.start - 10), min(measured[-1] + 1, span.stop + 10))
+    # the coordinates are low-passed at OpenSim's 6 Hz (its tutorials' setting before ID and SO) whatever the marker
+    # filter: the swing leg's hip moments come from the pelvis's accelerations, and at 12 Hz their ripple gives set
+    # A's swing hip 4.7 BW contact spikes (3.6 at 6 Hz)
+    q = q.copy()
+    q[measured[0]:measured[-1] + 1] = lowpass(q[measured[0]:measured[-1] + 1], trial.rate, ID_CUTOFF)
+    table = Table(("time",) + COORDINATES, np.column_stack([time, q])[around], {"inDegrees": "no"},
+                  "MobileBody joint angles", str(motion))
+    kinematics = coordinate_kinematics(model, table, time[span])
+    forces = [ExternalForce(f"{s}_foot", f"calcn_{s}", f"ground_force_{s}_v", f"ground_force_{s}_p",
+                            f"ground_torque_{s}_") for s in "rl"]
+    loads = external_loads(replace(grf, source=str(motion)), forces, skeleton(model), kinematics.time)
+    inputs = tuple(Path(p) for p in (motion, static, subject, *force_sets) if p)
+    return MuscleJob(model, kinematics, loads, inputs, _emg_recording(trial, kinematics.time, model.muscle_names))
+
+
+def loaded_span(trial, loaded: dict, measured: np.ndarray) -> slice:
+    """The longest run of frames whose ground reactions are all known: every foot in stance (by the gait events)
+    stands on a force plate, and every joint angle is measured.  Outside it a foot on the floor off the plates
+    would leave the model holding itself up by its muscles."""
+    events = gait_events(trial)
+    T = measured.size
+    complete = measured.copy()
+    for side in "LR":
+        marks = sorted([(int(i), True) for i in events.strikes[side]] + [(int(i), False) for i in events.offs[side]])
+        stance = np.zeros(T, bool)
+        if marks:
+            stance[:marks[0][0]] = not marks[0][1]           # before the first event: the opposite of it
+            for (i, on), (j, _) in zip(marks, marks[1:] + [(T, False)]):
+                stance[max(i, 0):min(j, T)] = on
+        # a frame's slack either side of a strike or off: events and plate thresholds differ by a sample or two
+        near = np.convolve(loaded[side].astype(float), np.ones(5), mode="same") > 0
+        complete &= ~stance | near
+    runs = np.flatnonzero(np.diff(np.concatenate([[0], complete.astype(int), [0]])))
+    starts, stops = runs[::2], runs[1::2]
+    if starts.size == 0 or np.max(stops - starts) < 0.2 * trial.rate:
+        raise MobileBodyError(f"{trial.source}: no span of 0.2 s where every foot on the ground stands on a force "
+                              f"plate (events: {events.source}); the muscles cannot be solved without the loads")
+    best = int(np.argmax(stops - starts))
+    return slice(int(starts[best]), int(stops[best]))
+
+
+@dataclass(frozen=True)
+class EmgComparison:
+    """Per EMG channel: the fraction of frames where the EMG's and the model's on/off states agree, beside the
+    better constant guess (always on or always off) on the same frames."""
+
+    channels: tuple[str, ...]
+    muscles: tuple[str, ...]
+    agreement: np.ndarray
+    constant: np.ndarray
+    emg_on: np.ndarray  # (T, K)
+    model_on: np.ndarray
+
+    def as_json(self) -> dict:
+        return {"on_fraction_of_peak": ON_FRACTION, "channels": {
+            channel: {"muscle": muscle, "agreement": round(float(a), 4), "constant_baseline": round(float(c), 4),
+                      "emg_on_fraction": round(float(e), 4), "model_on_fraction": round(float(m), 4)}
+            for channel, muscle, a, c, e, m in zip(self.channels, self.muscles, self.agreement, self.constant,
+                                                   self.emg_on.mean(axis=0), self.model_on.mean(axis=0))}}
+
+
+def emg_comparison(result: MuscleResult) -> EmgComparison | None:
+    """The model's activations on and off where the EMG says (:func:`~mobilebody.preprocess.emg.on_states`)."""
+    emg = result.job.emg
+    if emg is None or result.analysis is None:
+        return None
+    so = result.analysis.optimisation
+    activation = so.activations[:, [so.actuators.index(m) for m in emg.muscles]]
+    emg_on, model_on = on_states(emg.envelope), on_states(activation)
+    on_fraction = emg_on.mean(axis=0)
+    return EmgComparison(emg.channels, emg.muscles, (emg_on == model_on).mean(axis=0),
+                         np.maximum(on_fraction, 1 - on_fraction), emg_on, model_on)

@@ -48,7 +48,7 @@ from .session import Session, static_session
 
 __all__ = ["OpenSimProject", "export_opensim", "export_session", "MARKER_BODIES", "COORDINATES", "opensim_coordinates",
            "ground_reactions", "grf_table", "JOINT_CENTRES", "fit_gait2392", "Gait2392Fit", "body_frames",
-           "marker_locations", "marker_body"]
+           "marker_locations", "marker_body", "write_fitted_gait2392", "SCALED_BODIES", "HELD_AT_ZERO"]
 
 #: the virtual markers a project adds: the kinematic model's joint centres
 JOINT_CENTRES = ("HJC", "KJC", "AJC")
@@ -337,7 +337,7 @@ def marker_locations(static: PipelineResult, rotation: np.ndarray, fit: Gait2392
     return locations
 
 
-def _fitted_model(fit: Gait2392Fit, path: Path) -> None:
+def write_fitted_gait2392(fit: Gait2392Fit, path: Path) -> None:
     """OpenSim's generic Gait2392 with each knee's and ankle's joint frame where the fit puts them: at our knee
     centre (zero flexion) and ankle centre, the ankle's turned about the tibia's long axis."""
     with resources.as_file(resources.files("mobilebody.io") / "opensim_models"
@@ -479,7 +479,7 @@ def export_opensim(walk: PipelineResult, static: PipelineResult, out: str | Path
         write_external_loads(outputs.stage(out / "external_loads.xml"),
                              [ExternalForce(f"{s}_foot", f"calcn_{s}", f"ground_force_{s}_v", f"ground_force_{s}_p",
                                             f"ground_torque_{s}_") for s in "rl"], "grf.mot")
-        _fitted_model(fit, outputs.stage(out / "gait2392.osim"))
+        write_fitted_gait2392(fit, outputs.stage(out / "gait2392.osim"))
         weights = _marker_set(marker_locations(static, static_rotation, fit),
                               outputs.stage(out / "markers_gait2392.xml"))
         static_trial = static.kinematics.trial

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..pipeline.muscles import MuscleResult, contact_force_bw
+from ..pipeline.muscles import MuscleResult, contact_force_bw, emg_comparison
 
 __all__ = ["muscle_figures", "PUBLISHED_KNEE_PEAK_BW"]
 
@@ -46,4 +46,34 @@ def muscle_figures(result: MuscleResult, muscles_shown: int = 10) -> dict:
     ax.set_ylabel("muscle force (N)")
     ax.legend(fontsize=7, ncol=2, loc="upper right")
     ax.set_title("static optimisation (min Σa², rigid tendon): the largest muscle forces")
-    return {"joint_contact": contact, "muscle_forces": forces}
+    figures = {"joint_contact": contact, "muscle_forces": forces}
+    emg = emg_comparison(result)
+    if emg is not None:
+        figures["emg"] = _emg_figure(result, emg)
+    return figures
+
+
+def _emg_figure(result: MuscleResult, emg) -> object:
+    # deferred: matplotlib loads only when figures are drawn
+    from matplotlib.figure import Figure
+
+    time = result.job.kinematics.time
+    so = result.analysis.optimisation
+    envelope = result.job.emg.envelope
+    rows = len(emg.channels)
+    figure = Figure(figsize=(8, 1.3 * rows + 0.6))
+    for k, (channel, muscle) in enumerate(zip(emg.channels, emg.muscles)):
+        ax = figure.add_subplot(rows, 1, k + 1)
+        activation = so.activations[:, so.actuators.index(muscle)]
+        ax.fill_between(time, 0, 1, where=emg.emg_on[:, k], color="0.85", step="mid", label="EMG on")
+        ax.plot(time, envelope[:, k] / np.max(envelope[:, k]), color="0.3", lw=1, label="EMG envelope / peak")
+        ax.plot(time, activation / max(np.max(activation), 1e-12), color="C3", lw=1.2, label="activation / peak")
+        ax.set_ylabel(channel, fontsize=7)
+        ax.set_yticks([])
+        ax.text(1.0, 0.9, f"{muscle}: agree {emg.agreement[k]:.0%} (constant {emg.constant[k]:.0%})",
+                transform=ax.transAxes, ha="right", fontsize=7)
+        if k < rows - 1:
+            ax.set_xticklabels([])
+    figure.axes[0].legend(fontsize=6, loc="upper left", ncol=3)
+    figure.axes[-1].set_xlabel("time (s)")
+    return figure

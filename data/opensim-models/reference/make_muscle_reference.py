@@ -6,8 +6,8 @@ Run from anywhere (paths are relative to this script, inputs are the repository'
     .venv/bin/python data/opensim-models/reference/make_muscle_reference.py [paths|dynamics]
 
 Needs the ``opensim`` Python package (4.6, the ``dev`` extra).  Deterministic apart from the timings: the poses come
-from ``numpy.random.default_rng(2392)`` and OpenSim's solvers are deterministic.  Runs in about 3 min (the moment
-arms ~50 s, static optimisation ~1-2 min).  OpenSim's tools write only into a temporary directory; its log file sink
+from ``numpy.random.default_rng(2392)`` and OpenSim's solvers are deterministic.  Runs in about 1 min (lengths and
+moment arms ~27 s, static optimisation ~10 s, the check of its forces against inverse dynamics ~15 s).  OpenSim's tools write only into a temporary directory; its log file sink
 is removed so no ``opensim.log`` lands in the repository (it would otherwise appear next to the model file).
 
 ``gait2392_paths.npz`` -- model ``../Gait2392_Simbody/subject01_simbody.osim`` (C = 23 coordinates, M = 92 muscles)
@@ -92,8 +92,12 @@ F = 151 analysis frames (0.50, 0.51, ..., 1.99 and the final 1.999 s), C = 23, A
   interpolated): ``ref42_actuator_names`` (98,), ``ref42_forces`` (F, 98), ``ref42_activations`` (F, 98),
   ``ref42_external_forces`` (F, 18); its joint reactions are for other joints (ground_pelvis on pelvis in ground,
   hip_r on femur_r in femur_r, hip_r on pelvis in femur_r): ``ref42_jr_names`` (3,), ``ref42_jr_force`` (F, 3, 3) N.
+  The OutputReference folder is not in the repository (only these arrays are): it is read from
+  ``../Estimating_Joint_Reaction_Loads/OutputReference/`` or the shared source folder it was copied from when
+  present; otherwise the ``ref42_*`` arrays are carried over from the existing ``gait2392_dynamics.npz``.
 * ``opensim_version``, ``source`` (the input folder), ``script``, ``setup_so_xml`` / ``setup_jr_xml`` /
-  ``setup_id_xml`` () str: the generated setup files as run (absolute paths of the machine that ran the script).
+  ``setup_id_xml`` () str: the generated setup files as run, with the temporary directory written ``<tmp>`` and
+  the absolute input paths as ``data/opensim-models/...`` (so the file does not depend on where it was made).
 """
 
 from __future__ import annotations
@@ -427,8 +431,9 @@ def make_dynamics() -> dict[str, np.ndarray]:
         assert any("Actuator forces will be constructed from" in w for w in warnings), \
             "JointReaction did not use the SO force file"
         osim.Logger.removeFileSink()
-        setup_texts = {key: np.array(path.read_text()) for key, path in
-                       (("setup_so_xml", setup_so), ("setup_jr_xml", setup_jr), ("setup_id_xml", tmp / "setup_id.xml"))}
+        setup_texts = {key: np.array(path.read_text().replace(str(tmp), "<tmp>").replace(str(DATA), "data/opensim-models"))
+                       for key, path in (("setup_so_xml", setup_so), ("setup_jr_xml", setup_jr),
+                                         ("setup_id_xml", tmp / "setup_id.xml"))}
 
     out: dict[str, np.ndarray] = {
         "time": frames, "coordinate_names": np.array(names), "coordinate_is_rotational": rot,
@@ -445,7 +450,14 @@ def make_dynamics() -> dict[str, np.ndarray]:
         "script": np.array("data/opensim-models/reference/make_muscle_reference.py")} | setup_texts
 
     ref = reference_dir()
-    if ref is None:
+    if ref is None and OUT_DYNAMICS.exists():
+        with np.load(OUT_DYNAMICS) as previous:
+            kept = {k: previous[k] for k in previous.files if k.startswith("ref42_")}
+            assert not kept or np.allclose(previous["time"], frames), "the previous file has other frames"
+        out |= kept
+        print(f"  the tutorial's OutputReference is not available: {len(kept)} ref42_* arrays kept from "
+              f"{OUT_DYNAMICS.name}")
+    elif ref is None:
         print("  (the tutorial's OutputReference is not available: the ref42_* arrays are left out)")
     else:
         _, rl, rd = read_storage(ref / "subject01_StaticOptimization_force.sto")

@@ -21,6 +21,7 @@ from ...io.osim import OsimActuator, OsimModel
 from .dynamics import BodyMotion, point_jacobian
 
 __all__ = ["ActuatorSet", "StaticOptimisation", "actuator_set", "ideal_actuator_columns", "solve_activations",
+           "reserve_actuators", "RESERVE_OPTIMAL_FORCE",
            "STATIC_OPTIMISATION_TOLERANCE"]
 
 # the equality residual the solver accepts, relative to each coordinate's largest actuator moment
@@ -132,3 +133,16 @@ def _dual(A: np.ndarray, b: np.ndarray, lam: np.ndarray, lower: np.ndarray, uppe
     a, free = np.clip(x, lower, upper), (x > lower) & (x < upper)
     value = 0.5 * np.sum(a * a, axis=1) - np.einsum("tc,tcn,tn->t", lam, A, a) + np.sum(lam * b, axis=1)
     return a, free, value, b - np.einsum("tcn,tn->tc", A, a)
+
+
+#: optimal force of the default reserve actuators (N·m or N at unit control): weak, so that the squared-control cost
+#: lets them act only where the muscles cannot (and their use shows in the output)
+RESERVE_OPTIMAL_FORCE = 1.0
+
+
+def reserve_actuators(model: OsimModel, optimal_force: float = RESERVE_OPTIMAL_FORCE) -> tuple[OsimActuator, ...]:
+    """A CoordinateActuator on every unlocked coordinate, unbounded (OpenSim's defaults): on the root joint's
+    coordinates these are the residuals, which muscles (internal forces) cannot replace; on the others weak
+    reserves."""
+    return tuple(OsimActuator(f"reserve_{c.name}", "CoordinateActuator", optimal_force, -np.inf, np.inf,
+                              coordinate=c.name) for c in model.coordinates if not c.locked)

@@ -131,6 +131,9 @@ def test_joint_reactions_match_opensim(joint):
     theirs = ref["jr_force"][:, k]
     peak = np.linalg.norm(theirs, axis=1).max()
     assert np.linalg.norm(jr.force[:, j] - theirs, axis=1).max() < 0.05 * peak
+    # the moments about the joint's point too, where the joint transmits one (the hip's ball transmits none)
+    moment = ref["jr_moment"][:, k]
+    assert np.linalg.norm(jr.moment[:, j] - moment, axis=1).max() < 0.02 * max(np.linalg.norm(moment, axis=1).max(), 1)
     assert np.allclose(jr.point[:, j], ref["jr_point"][:, k], atol=1e-9)
 
 

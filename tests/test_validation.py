@@ -255,3 +255,19 @@ def test_opensim_study(report):
                    for k in sagittal)
         if run["against_truth"] is not None:
             assert all(v["opensim"] < 0.5 * v["zero"] for v in run["against_truth"].values())
+
+
+def test_muscle_study(report):
+    """Issue 23's study: moment arms and static optimisation against OpenSim's fixtures, set A's contact force."""
+    summary = json.loads((report / "summary.json").read_text())
+    study = summary["studies"]["muscles"]
+    for poses in ("walk", "random"):
+        assert study["geometry"][poses]["moment_arm_max_error_m"] < 1e-4 < study["geometry"][poses][
+            "zero_output_max_error_m"]
+    so = study["static_optimisation"]
+    assert so["muscles_within_5_percent"] >= 83 and so["median_rms_percent_of_peak"] < so[
+        "zero_output_median_rms_percent_of_peak"] / 10
+    assert so["joint_reactions"]["knee_r_on_tibia_r_in_tibia_r"]["max_error_percent_of_peak"] < 5.0
+    assert 1.5 < study["set_a"]["contact_peak_bw"]["knee_r"] < 4.5
+    for name in ("muscles_moment_arms", "muscles_forces", "muscles_knee_contact"):
+        assert (report / f"{name}.png").exists()

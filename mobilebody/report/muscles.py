@@ -6,7 +6,7 @@ import numpy as np
 
 from ..pipeline.muscles import MuscleResult, contact_force_bw, emg_comparison
 
-__all__ = ["muscle_figures", "PUBLISHED_KNEE_PEAK_BW"]
+__all__ = ["muscle_figures", "comparison_figure", "PUBLISHED_KNEE_PEAK_BW"]
 
 #: peak tibiofemoral contact force in walking measured with instrumented knee implants (body weights): the
 #: range the issue and the implant literature give (Kutzner et al. 2010, J Biomech 43:2164, mean 2.6 BW)
@@ -76,4 +76,31 @@ def _emg_figure(result: MuscleResult, emg) -> object:
             ax.set_xticklabels([])
     figure.axes[0].legend(fontsize=6, loc="upper left", ncol=3)
     figure.axes[-1].set_xlabel("time (s)")
+    return figure
+
+
+def comparison_figure(series: dict, ylabel: str, title: str, band: tuple[float, float] | None = None) -> object:
+    """One panel per ``series`` entry, label → (time, ours, theirs or None): ours a line, theirs dots; ``band`` a
+    shaded reference range."""
+    # deferred: matplotlib loads only when figures are drawn
+    from matplotlib.figure import Figure
+
+    rows = len(series)
+    figure = Figure(figsize=(8.27, 1.9 * rows + 0.8))
+    figure.suptitle(title, fontsize=9)
+    for k, (label, (time, ours, theirs)) in enumerate(series.items()):
+        ax = figure.add_subplot(rows, 1, k + 1)
+        if band is not None:
+            ax.axhspan(*band, color="0.9")
+        ax.plot(time, ours, color="C0", lw=1.3)
+        if theirs is not None:
+            ax.plot(time, theirs, ".", color="C3", ms=3)
+            peak = np.nanmax(np.abs(theirs))
+            rms = np.sqrt(np.nanmean((np.asarray(ours) - theirs) ** 2))
+            label = f"{label}: RMS difference {rms:.3g} ({100 * rms / peak:.2f} % of peak)"
+        ax.set_title(label, fontsize=8, loc="left")
+        ax.set_ylabel(ylabel, fontsize=7)
+        ax.tick_params(labelsize=7)
+    figure.axes[-1].set_xlabel("time (s)", fontsize=8)
+    figure.tight_layout()
     return figure

@@ -335,12 +335,19 @@ def _opensim(data: Path, progress: Callable[[str], None]) -> StudyResult:
     return opensim_study(data, progress)
 
 
+def _muscles(data: Path, progress: Callable[[str], None]) -> StudyResult:
+    # deferred: validation.muscle_study imports this module
+    from .muscle_study import muscle_study
+
+    return muscle_study(data, progress)
+
+
 STUDIES: tuple[Study, ...] = (Study("data summary", data_summary), Study("preprocessing", preprocessing),
                               Study("Plug-in-Gait vs Vicon", _pig_vs_vicon),
                               Study("synthetic: Plug-in-Gait vs truth", _synthetic),
                               Study("knee angles", _knee), Study("tibia fluctuation", _tibia),
                               Study("inverse dynamics", _kinetics), Study("foot contact", _foot),
-                              Study("MRI fusion", _mri), Study("OpenSim", _opensim))
+                              Study("MRI fusion", _mri), Study("OpenSim", _opensim), Study("muscles", _muscles))
 
 
 class _Progress:

@@ -138,7 +138,8 @@ def contact_force_bw(result: MuscleResult) -> dict[str, np.ndarray]:
     return {joint: np.linalg.norm(reactions.force[:, j], axis=1) / weight for j, joint in enumerate(reactions.joints)}
 
 
-def write_muscle_outputs(result: MuscleResult, out: str | Path, figures: Mapping[str, object] = {}) -> list[Path]:
+def write_muscle_outputs(result: MuscleResult, out: str | Path, figures: Mapping[str, object] | None = None
+                         ) -> list[Path]:
     """Write the run's CSVs (SI units; a ``time`` column first) and ``figures`` (name → a matplotlib figure,
     written as ``name.png``) into ``out``, all or none; returns the paths written."""
     out = Path(out)
@@ -146,7 +147,7 @@ def write_muscle_outputs(result: MuscleResult, out: str | Path, figures: Mapping
     time = result.job.kinematics.time
     emg = emg_comparison(result)
     names = [out / n for n in muscle_output_names(result.analysis is not None, emg is not None)]
-    pictures = {out / f"{name}.png": figure for name, figure in figures.items()}
+    pictures = {out / f"{name}.png": figure for name, figure in (figures or {}).items()}
     with OutputSet(names + list(pictures), result.job.inputs) as outputs:
         write_csv(outputs.stage(names[0]), {"time": time} | dict(zip(g.muscles, g.lengths.T)), precision=9)
         write_csv(outputs.stage(names[1]), {"time": time} | dict(zip(g.muscles, g.speeds.T)), precision=9)

@@ -133,14 +133,11 @@ def muscle_study(data: Path, progress: Callable[[str], None]) -> StudyResult:
     sa = result.metrics["static_optimisation"]
     ga = result.metrics["geometry"]
     peaks = result.metrics["set_a"]["contact_peak_bw"]
+    knee = sa["joint_reactions"]["knee_r_on_tibia_r_in_tibia_r"]["max_error_percent_of_peak"]
     result.headline = [
-        f"muscles: moment arms within {max(g['moment_arm_max_error_m'] for g in ga.values()):.1e} m of OpenSim 4.6 "
-        f"over {ga['walk']['poses']} walk and {ga['random']['poses']} random poses (a zero output: "
-        f"{ga['walk']['zero_output_max_error_m']:.3f} m)",
-        f"static optimisation: {sa['muscles_within_5_percent']}/92 muscles within 5 % of OpenSim's peak (median "
-        f"{sa['median_rms_percent_of_peak']:.2f} %, zero output {sa['zero_output_median_rms_percent_of_peak']:.0f} %); "
-        f"knee reaction within "
-        f"{sa['joint_reactions']['knee_r_on_tibia_r_in_tibia_r']['max_error_percent_of_peak']:.2f} % of its peak",
-        "set A contact peaks " + ", ".join(f"{j} {v:.2f} BW" for j, v in peaks.items())
-        + f" (implants measure {PUBLISHED_KNEE_PEAK_BW[0]:g}–{PUBLISHED_KNEE_PEAK_BW[1]:g} BW at the knee)"]
+        f"muscles vs OpenSim 4.6: moment arms {max(g['moment_arm_max_error_m'] for g in ga.values()):.0e} m "
+        f"(zero {ga['random']['zero_output_max_error_m']:.2f}); SO {sa['muscles_within_5_percent']}/92 <= 5 % "
+        f"(median {sa['median_rms_percent_of_peak']:.2f} %, zero {sa['zero_output_median_rms_percent_of_peak']:.0f} %)",
+        f"knee reaction {knee:.2f} % of peak; set A knees {peaks['knee_r']:.2f}/{peaks['knee_l']:.2f} BW "
+        f"(implants {PUBLISHED_KNEE_PEAK_BW[0]:g}-{PUBLISHED_KNEE_PEAK_BW[1]:g})"]
     return result

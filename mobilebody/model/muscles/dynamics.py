@@ -14,13 +14,14 @@ of motion need deriving for CustomJoints with spline-coupled translations (the k
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.interpolate import make_interp_spline
 
-from ...errors import InputFileError
+from ...errors import DataQualityWarning, InputFileError
 from ...io.opensim import ExternalForce, Table
 from ...io.osim import OsimModel
 from .skeleton import BodyPoses, Skeleton
@@ -69,6 +70,10 @@ def coordinate_kinematics(model: OsimModel, table: Table, times: np.ndarray | No
     if at.min() < time[0] - 1e-9 or at.max() > time[-1] + 1e-9:
         raise InputFileError(table.source, f"times {at.min():.3f}–{at.max():.3f} s lie outside the table's "
                                            f"{time[0]:.3f}–{time[-1]:.3f} s")
+    absent = [c.name for c in model.coordinates if c.name not in names and not c.locked]
+    if absent:
+        warnings.warn(f"{table.source}: no column for coordinate(s) {', '.join(absent)}; held at their defaults",
+                      DataQualityWarning, stacklevel=2)
     locked = np.array([c.locked or c.name not in names for c in model.coordinates])
     u, udot = spline(at, 1), spline(at, 2)
     u[:, locked] = udot[:, locked] = 0.0

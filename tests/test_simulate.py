@@ -33,9 +33,11 @@ def test_walks_a_gait_cycle_and_reproduces_the_ground_reaction(set_a):
     plates = motion.force_plates_at_marker_rate()
     start, stop, side = simulation_window(motion, plates)
     assert motion.time[stop] - motion.time[start] > 0.9                   # a whole cycle (1.03 s)
+    # without the residual reduction, so that the fed-forward residual is the measured motion's own
     result = simulate_walk(motion, pig, p.body_mass, feet, start=start, stop=stop, plates=plates,
-                           foot_rotation=rotation)
+                           foot_rotation=rotation, reduce=False)
     m = result.metrics
+    assert m["residual_reduction"] is None
     assert result.time[-1] - result.time[0] == pytest.approx(motion.time[stop] - motion.time[start], abs=0.005)
     assert m["pelvis_tracking_rms_m"] < 0.02 and m["joint_tracking_rms_deg"] < 6.0
     for s in "LR":      # measured with the identified feet: 0.35 / 0.38 BW
@@ -56,12 +58,34 @@ def test_walks_a_gait_cycle_and_reproduces_the_ground_reaction(set_a):
     assert np.sqrt(np.mean(np.sum(total ** 2, axis=1))) / weight == pytest.approx(own_rms, rel=0.05)
 
 
+def test_residual_reduction_lowers_what_the_residual_actuators_supply(set_a):
+    """Issue 24: the pelvis trajectory adjusted to the plates first (model.residuals) — the inverse dynamics'
+    residual where every load is measured falls under Hicks's force bound, and the simulation's residual
+    actuators supply less than without the reduction (0.43 BW RMS on this cycle)."""
+    from mobilebody.model.simulate import simulate_walk, simulation_window
+
+    motion, _, _, p, pig, feet, rotation = set_a
+    plates = motion.force_plates_at_marker_rate()
+    start, stop, _ = simulation_window(motion, plates)
+    plain = simulate_walk(motion, pig, p.body_mass, feet, start=start, stop=stop, plates=plates,
+                          foot_rotation=rotation, reduce=False).metrics
+    reduced = simulate_walk(motion, pig, p.body_mass, feet, start=start, stop=stop, plates=plates,
+                            foot_rotation=rotation).metrics
+    reduction = reduced["residual_reduction"]
+    assert reduction["after"]["force_rms_N"] <= reduction["after"]["hicks_force_bound_N"]
+    assert reduction["after"]["force_rms_N"] < 0.5 * reduction["before"]["force_rms_N"]
+    assert max(reduction["pelvis_translation_max_mm"]) <= 5.0 + 1e-6
+    assert (reduced["inverse_dynamics_residual_force_rms_bw_where_measured"]
+            < 0.5 * plain["inverse_dynamics_residual_force_rms_bw_where_measured"])
+    assert reduced["residual_force_rms_bw"] < plain["residual_force_rms_bw"]
+    assert reduced["pelvis_tracking_rms_m"] < 0.02 and reduced["joint_tracking_rms_deg"] < 6.0
+
+
 def test_quiet_standing_balances_body_weight(set_a):
     """Newton's second law on the static trial: contact forces plus the pelvis residual carry the weight."""
-    from mobilebody.model.simulate import simulate_walk
-
     from mobilebody import datasets
     from mobilebody.io import read_c3d
+    from mobilebody.model.simulate import simulate_walk
     from mobilebody.validation.pig_study import CASES
 
     _, static, static_pig, p, _, feet, rotation = set_a

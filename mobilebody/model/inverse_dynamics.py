@@ -31,8 +31,8 @@ from .lowerbody import (
 )
 
 __all__ = ["assign_plates", "leg_inverse_dynamics", "proximal_reaction", "lower_body_from_kinematics",
-           "model_coordinates", "model_inverse_dynamics", "ModelDynamics", "SEGMENT_PARAMETERS", "PigKinetics",
-           "VICON_COMPONENTS"]
+           "model_coordinates", "model_inverse_dynamics", "coordinate_dynamics", "ModelDynamics", "SEGMENT_PARAMETERS",
+           "PigKinetics", "VICON_COMPONENTS"]
 
 #: segment → (mass fraction, CoM fraction along its reference line, radii of gyration about the CoM as fractions
 #: of the reference length: sagittal, frontal, long axis). Dempster via Winter (Plug-in-Gait, used by
@@ -319,17 +319,24 @@ class ModelDynamics:
 
 
 def model_inverse_dynamics(trial: Trial, result, body_mass: float, plates=None, masses: str = "dempster",
-                           body=None) -> ModelDynamics:
-    """Inverse dynamics of the 24-DOF model (eq. 24) driven by the measured motion and the force plates."""
+                           body=None, q: np.ndarray | None = None) -> ModelDynamics:
+    """Inverse dynamics of the 24-DOF model (eq. 24) driven by the measured motion (or coordinates ``q`` (T, 24)
+    in its place) and the force plates."""
     if plates is None:
         plates = trial.force_plates_at_marker_rate()
     if plates is None:
         raise MobileBodyError(f"{trial.source}: no force plates: inverse dynamics needs ground reactions")
     body = body or lower_body_from_kinematics(trial, result, body_mass, masses)
-    q = model_coordinates(result)
-    qd, qdd = time_derivatives(q, 1.0 / trial.rate)
-    qdd = _interior(qdd)
     ground, cops, _ = assign_plates(trial, plates)
+    return coordinate_dynamics(body, model_coordinates(result) if q is None else q, trial.rate, ground, cops)
+
+
+def coordinate_dynamics(body, q: np.ndarray, rate: float, ground: dict, cops: dict) -> ModelDynamics:
+    """Eq. 24 for coordinates ``q`` (T, 24) sampled at ``rate`` Hz with the feet's ground reactions (``ground`` and
+    ``cops`` of :func:`assign_plates`, lab frame): each foot's load moved from its centre of pressure, which stays
+    where the plate measured it, to the model's ankle."""
+    qd, qdd = time_derivatives(q, 1.0 / rate)
+    qdd = _interior(qdd)
     T = q.shape[0]
     pelvis = body.pelvis_chain().motion(FrameState.at_rest(T), q[:, :6], qd[:, :6], qdd[:, :6])[-1]
     loads = {}

@@ -17,6 +17,10 @@ simulations, as OpenSim's residual actuators) — the inverse dynamics' own pelv
 body model and plates disagree) as feed-forward plus the PD terms; the total and both parts are reported so that
 their size can be judged.
 
+Residuals first.  Before the run the pelvis trajectory is adjusted within 5 mm and 2° so that the inverse
+dynamics balances the plates where every load is measured (:mod:`.residuals`, as OpenSim's RRA): the feed-forward
+then asks less of the residual actuators.
+
 Safety.  The run stops with :class:`SimulationError` naming the time and the state when a coordinate leaves the
 measured trajectory by more than ``divergence`` (pelvis 0.15 m, joints 45°), a contact penetrates more than
 ``penetration`` or the solver fails; it never hangs (a fixed step count).
@@ -38,10 +42,12 @@ from .foot import ElasticFoot, LoopClosureError, identify_stance, stance_data
 from .inverse_dynamics import (
     FOOT_TO_MODEL,
     assign_plates,
+    coordinate_dynamics,
     lower_body_from_kinematics,
-    model_inverse_dynamics,
+    model_coordinates,
 )
 from .lowerbody import COORDINATES, LowerBody, leg_coordinates, tree_links
+from .residuals import measured_loads, reduce_residuals
 
 # exudyn is imported inside the functions that build or run a system, as in .lowerbody and .foot: importing this
 # module does not load its C++ extension
@@ -196,16 +202,29 @@ class _Run:
     statistics: dict
 
 
-def _measured_reference(trial, result, body_mass: float, plates, start: int,
-                        stop: int) -> tuple[LowerBody, _Reference]:
-    """The 24-DOF body and the :class:`_Reference` over the trial (the generalised forces of eq. 24 from
-    :func:`.inverse_dynamics.model_inverse_dynamics`); raises when the window is outside the trial or lacks data."""
+def _measured_reference(trial, result, body_mass: float, plates, start: int, stop: int,
+                        reduce: bool = True) -> tuple[LowerBody, _Reference, object]:
+    """The 24-DOF body and the :class:`_Reference` over the trial (the generalised forces of eq. 24), with the
+    pelvis trajectory and trunk centre of mass adjusted first by :func:`.residuals.reduce_residuals` over the
+    window's frames whose loads are all measured (``reduce``; the reduction is returned, None if not run); raises
+    when the window is outside the trial or lacks data."""
     if not 0 <= start < stop <= trial.n_frames - 2:
         raise MobileBodyError(f"{trial.source}: simulation window {start}..{stop} outside the trial's "
                               f"{trial.n_frames} samples (the last two have no inverse dynamics)")
     body = lower_body_from_kinematics(trial, result, body_mass)
-    dynamics = model_inverse_dynamics(trial, result, body_mass, plates, body=body)
-    q_ref, Q_ref = dynamics.q, dynamics.residuals
+    ground, cops, _ = assign_plates(trial, plates)
+    q_ref = model_coordinates(result)
+    reduction = None
+    if reduce:
+        window = np.zeros(trial.n_frames, bool)
+        window[start:stop + 1] = True
+        known = measured_loads(trial, ground)
+        frames = known["L"] & known["R"] & window & np.isfinite(q_ref).all(axis=1)
+        if frames.sum() >= 10:
+            reduction = reduce_residuals(body, q_ref, trial.rate, ground, cops, frames)
+            body, q_ref = reduction.body, reduction.q
+    dynamics = coordinate_dynamics(body, q_ref, trial.rate, ground, cops)
+    Q_ref = dynamics.residuals
     qd_ref = time_derivatives(q_ref, 1.0 / trial.rate)[0]
     window = slice(start, stop + 1)
     if not (np.isfinite(q_ref[window]).all() and np.isfinite(Q_ref[window]).all()):
@@ -213,7 +232,7 @@ def _measured_reference(trial, result, body_mass: float, plates, start: int,
                                            & np.isfinite(Q_ref[window]).all(axis=1)))[0])
         raise MobileBodyError(f"{trial.source}: no kinematics or inverse dynamics at frame "
                               f"{trial.frames[bad]}: choose a window with complete data")
-    return body, _Reference(q_ref, qd_ref, Q_ref, trial.time - trial.time[start], start, stop)
+    return body, _Reference(q_ref, qd_ref, Q_ref, trial.time - trial.time[start], start, stop), reduction
 
 
 def _links_with_fore_feet(body: LowerBody, feet: dict[str, ElasticFoot], offsets: dict) -> tuple[list, list[int]]:
@@ -461,7 +480,7 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
                   foot_rotation: dict | None = None, divergence: tuple = (0.15, np.radians(45.0)),
                   penetration: float = 0.04, contact_stiffness: float | str = "heel pad", friction_zone: float = 0.05,
                   tolerance: float = 1e-3, modified_newton: bool = True, settle: float = 0.05,
-                  solver_options: dict | None = None) -> SimulationResult:
+                  solver_options: dict | None = None, reduce: bool = True) -> SimulationResult:
     """Forward simulation of ``trial`` samples ``start``..``stop`` (indices) from the measured state there.
 
     ``result``: the kinematics (:func:`~mobilebody.kinematics.plug_in_gait`) giving the 24 coordinates;
@@ -471,7 +490,8 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     heel's soft tissue; ``"identified"`` — the secant of the identified Hunt–Crossley law at half body weight
     (about 5e5 N/m: stiffer, so a millimetre of kinematic mismatch is 500 N, and ~8× slower); or a number.
     The first ``settle`` seconds (the start from the measured state) and the samples where a foot stands off
-    the force plates are left out of the GRF comparison.
+    the force plates are left out of the GRF comparison.  ``reduce``: adjust the pelvis trajectory and the trunk's
+    centre of mass to the plates first (:func:`.residuals.reduce_residuals`; reported in ``metrics``).
     """
     import exudyn as exu
 
@@ -480,7 +500,7 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
         plates = trial.force_plates_at_marker_rate()
     if plates is None:
         raise MobileBodyError(f"{trial.source}: no force plates: the simulation is driven by inverse dynamics")
-    body, reference = _measured_reference(trial, result, body_mass, plates, start, stop)
+    body, reference, reduction = _measured_reference(trial, result, body_mass, plates, start, stop, reduce)
     model = _build_model(body, feet, foot_rotation or {}, gains, body_mass, reference, contact_stiffness, friction,
                          friction_zone)
     t_samples = reference.t
@@ -491,26 +511,19 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     ss = _simulation_settings(float(t_samples[stop] - t_samples[start]), steps, tolerance, modified_newton,
                               solver_options)
     run = _solve(trial, start, model.mbs, ss, steps, recording)
-    return _collect_result(trial, plates, reference, recording, run, body_mass, settle)
+    out = _collect_result(trial, plates, reference, recording, run, body_mass, settle)
+    out.metrics["residual_reduction"] = reduction.as_json() if reduction is not None else None
+    return out
 
 
 def _known_grf(trial, plates, t_rec, t_samples, settle: float) -> dict:
     """Per side, the recorded instants where the measured vertical GRF is known: after ``settle`` s, and either
     on a plate or in swing (a stance off the plates has an unmeasured load)."""
-    events = gait_events(trial)
     ground, _, _ = assign_plates(trial, plates)
     sample = np.clip(np.round(np.interp(t_rec, t_samples, np.arange(len(t_samples)))).astype(int), 0,
                      trial.n_frames - 1)
-    out = {}
-    for s in "LR":
-        stance = np.zeros(trial.n_frames, bool)
-        for a in events.strikes[s]:
-            later = events.offs[s][events.offs[s] > a]
-            stance[a:(later[0] if later.size else trial.n_frames)] = True
-        on_plate = ground["force"][s][:, 2] > CONTACT_THRESHOLD
-        known = on_plate | ~stance
-        out[s] = known[sample] & (t_rec >= settle)
-    return out
+    known = measured_loads(trial, ground)
+    return {s: known[s][sample] & (t_rec >= settle) for s in "LR"}
 
 
 def _metrics(r: SimulationResult, body_mass: float, known: dict) -> dict:

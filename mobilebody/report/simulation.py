@@ -67,6 +67,14 @@ def simulation_lines(result, notes: dict) -> list[str]:
                  f"BW ({m['residual_force_rms_bw_where_measured']:.2f} where every ground reaction is measured; the "
                  f"inverse dynamics itself needs {m['inverse_dynamics_residual_force_rms_bw_where_measured']:.2f} BW "
                  f"there); real-time factor {m['real_time_factor']:.2f}")
+    reduction = m.get("residual_reduction")
+    if reduction:
+        before, after = reduction["before"], reduction["after"]
+        lines.append(f"residual reduction (pelvis moved <= {max(reduction['pelvis_translation_max_mm']):.1f} mm, "
+                     f"{max(reduction['pelvis_rotation_max_deg']):.1f} deg): inverse-dynamics residual force "
+                     f"{before['force_rms_N']:.0f} -> {after['force_rms_N']:.0f} N RMS (Hicks: "
+                     f"{after['hicks_force_bound_N']:.0f}), moment {before['moment_rms_Nm']:.1f} -> "
+                     f"{after['moment_rms_Nm']:.1f} N·m (Hicks: {after['hicks_moment_bound_Nm']:.1f})")
     return lines
 
 

@@ -79,6 +79,8 @@ def test_residual_reduction_lowers_what_the_residual_actuators_supply(set_a):
             < 0.5 * plain["inverse_dynamics_residual_force_rms_bw_where_measured"])
     assert reduced["residual_force_rms_bw"] < plain["residual_force_rms_bw"]
     assert reduced["pelvis_tracking_rms_m"] < 0.02 and reduced["joint_tracking_rms_deg"] < 6.0
+    # the contacts are off in measured swing: no simulated load there (the "no contact in swing")
+    assert reduced["L"]["swing_contact_fraction"] == 0.0 and reduced["R"]["swing_contact_fraction"] == 0.0
 
 
 def test_quiet_standing_balances_body_weight(set_a):

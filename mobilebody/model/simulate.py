@@ -122,6 +122,34 @@ def neutral_foot_rotation(static_trial, static_result, side: str) -> np.ndarray:
     return U @ Vt
 
 
+#: a contact switched on reaches its stiffness over this time (s)
+CONTACT_RAMP = 0.02
+#: the measured stance widened by this much (s) at each end: the contacts are switched on a little before the
+#: measured strike and off a little after the measured toe-off, as events lie a frame or two from the touch
+STANCE_MARGIN = 0.03
+
+
+def measured_stance(trial, margin: float = STANCE_MARGIN) -> dict:
+    """Per side, (T,) bool: the foot is in stance by the gait events, widened by ``margin`` s at each end; a
+    foot without events may touch the floor throughout."""
+    events = gait_events(trial)
+    T = trial.n_frames
+    pad = int(round(margin * trial.rate))
+    out = {}
+    for side in "LR":
+        marks = sorted([(int(i), True) for i in events.strikes[side]] + [(int(i), False) for i in events.offs[side]])
+        if not marks:
+            out[side] = np.ones(T, bool)
+            continue
+        stance = np.zeros(T, bool)
+        stance[:marks[0][0]] = not marks[0][1]
+        for (i, on), (j, _) in zip(marks, marks[1:] + [(T, False)]):
+            stance[max(i, 0):min(j, T)] = on
+        widened = np.convolve(stance.astype(float), np.ones(2 * pad + 1), mode="same") > 0
+        out[side] = widened
+    return out
+
+
 @dataclass(frozen=True)
 class _Reference:
     """The measured motion that drives the run, per trial sample: coordinates ``q`` (T, 24; m, rad), their rates
@@ -134,6 +162,14 @@ class _Reference:
     t: np.ndarray
     start: int
     stop: int
+    stance: dict = field(default_factory=dict)   # side → (T,) bool: the measured foot may touch the floor
+
+    def in_stance(self, side: str, t: float) -> bool:
+        """Whether the measured ``side`` foot is in stance (with :data:`STANCE_MARGIN`) at solver time ``t``."""
+        if side not in self.stance:
+            return True
+        k = int(round(np.interp(t, self.t[self.start:self.stop + 1], np.arange(self.start, self.stop + 1))))
+        return bool(self.stance[side][k])
 
     def at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``q``, ``qd`` and ``Q`` interpolated linearly to solver time ``t`` (s)."""
@@ -154,6 +190,7 @@ class _Contact:
     number: int
     stiffness: float
     radius: float
+    damping: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -189,6 +226,8 @@ class _Recording:
     contact: dict = field(default_factory=dict)
     tracking: list = field(default_factory=list)
     feed_forward: list = field(default_factory=list)
+    active: dict = field(default_factory=dict)   # contact object → solver time it was switched on, None if off
+    ramped: dict = field(default_factory=dict)   # contact object → the fraction of its stiffness it has now
     failure: _Failure | None = None
 
 
@@ -232,7 +271,8 @@ def _measured_reference(trial, result, body_mass: float, plates, start: int, sto
                                            & np.isfinite(Q_ref[window]).all(axis=1)))[0])
         raise MobileBodyError(f"{trial.source}: no kinematics or inverse dynamics at frame "
                               f"{trial.frames[bad]}: choose a window with complete data")
-    return body, _Reference(q_ref, qd_ref, Q_ref, trial.time - trial.time[start], start, stop), reduction
+    return (body, _Reference(q_ref, qd_ref, Q_ref, trial.time - trial.time[start], start, stop,
+                             measured_stance(trial)), reduction)
 
 
 def _links_with_fore_feet(body: LowerBody, feet: dict[str, ElasticFoot], offsets: dict) -> tuple[list, list[int]]:
@@ -304,12 +344,13 @@ def _add_contacts(mbs, tree: int, feet: dict[str, ElasticFoot], offsets: dict, f
                                                             localPosition=list(centre)))
             node = mbs.AddNode(NodeGenericData(initialCoordinates=[0, 0, 0], numberOfDataCoordinates=3))
             stiffness = _contact_stiffness(stiffness_setting, foot, body_mass)
+            damping = 0.05 * np.sqrt(stiffness * body_mass)
             contact = mbs.AddObject(ObjectConnectorRollingDiscPenalty(
                 markerNumbers=[m_ground, marker], nodeNumber=node, discRadius=radius, discAxis=[0, 1, 0],
-                planeNormal=[0, 0, 1], contactStiffness=stiffness, contactDamping=0.05 * np.sqrt(stiffness *
-                                                                                                   body_mass),
-                dryFriction=[friction, friction], dryFrictionProportionalZone=friction_zone, useLinearProportionalZone=True))
-            contacts.append(_Contact(side, name, contact, stiffness, radius))
+                planeNormal=[0, 0, 1], contactStiffness=stiffness, contactDamping=damping,
+                dryFriction=[friction, friction], dryFrictionProportionalZone=friction_zone,
+                useLinearProportionalZone=True))
+            contacts.append(_Contact(side, name, contact, stiffness, radius, damping))
     return tuple(contacts)
 
 
@@ -359,6 +400,21 @@ def _track_step(mbs_, t: float, model: _Model, reference: _Reference, recording:
     recording.tracking.append(P[:6] * (-error[:6]) + D[:6] * (qd_r[:6] - qd[:6]))
     recording.feed_forward.append(Q_r[:6])
     for contact in model.contacts:
+        # a foot touches the floor only in its measured stance: in swing its circles are switched off, and on
+        # again with their stiffness ramped up over CONTACT_RAMP, so that a circle already below the floor at the
+        # switch does not kick the body
+        on = reference.in_stance(contact.side, t)
+        since = recording.active.get(contact.number, 0.0)
+        if (since is not None) != on:
+            mbs_.SetObjectParameter(contact.number, "activeConnector", on)
+            since = t if on else None
+            recording.active[contact.number] = since
+        if on:
+            ramp = min(1.0, (t - since) / CONTACT_RAMP) if since > 0.0 else 1.0
+            if ramp < 1.0 or recording.ramped.get(contact.number, 0.0) < 1.0:
+                mbs_.SetObjectParameter(contact.number, "contactStiffness", contact.stiffness * ramp)
+                mbs_.SetObjectParameter(contact.number, "contactDamping", contact.damping * np.sqrt(ramp))
+                recording.ramped[contact.number] = ramp
         local = np.asarray(mbs_.GetObjectOutput(contact.number, exu.OutputVariableType.ForceLocal))
         recording.contact[(contact.side, contact.circle)].append(float(local[2]))
         if local[2] > contact.stiffness * penetration:
@@ -472,6 +528,13 @@ def _collect_result(trial, plates, reference: _Reference, recording: _Recording,
                               run.duration / run.wall_time)
     result.metrics = _metrics(result, body_mass, _known_grf(trial, plates, t_rec, t_samples, settle))
     result.metrics.update(run.statistics, steps=run.steps)
+    # the issue's check: no simulated load while the measured foot swings (the events themselves, no margin)
+    sample = np.clip(np.round(np.interp(t_rec, t_samples, np.arange(len(t_samples)))).astype(int), 0,
+                     trial.n_frames - 1)
+    swing = {s: ~v[sample] for s, v in measured_stance(trial, margin=0.0).items()}
+    for s in "LR":
+        loaded = normals[s].sum(axis=1) > CONTACT_THRESHOLD
+        result.metrics[s]["swing_contact_fraction"] = float((loaded & swing[s]).sum() / max(swing[s].sum(), 1))
     return result
 
 

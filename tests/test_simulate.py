@@ -123,3 +123,20 @@ def test_simulate_cli_errors(tmp_path):
     static = data_dir() / "btkdata" / "PiG_Calibration-FlatFoot-Full.c3d"
     assert main(["simulate", str(tmp_path / "missing.c3d"), "--static", str(static), "--out", str(tmp_path)]) == 1
     assert main(["simulate", str(static), "--static", str(static), "--start", "10", "--out", str(tmp_path)]) == 1
+
+
+def test_the_floor_can_be_laid_where_the_feet_stand(set_a):
+    """floor="stance": each foot's floor at the median height of its lower circle in loaded stance — the run
+    reports the heights (within a few centimetres of the lab's floor) and simulates; an unknown choice is refused."""
+    from mobilebody.model.simulate import simulate_walk, simulation_window
+
+    motion, _, _, p, pig, feet, rotation = set_a
+    plates = motion.force_plates_at_marker_rate()
+    start, stop, _ = simulation_window(motion, plates)
+    m = simulate_walk(motion, pig, p.body_mass, feet, start=start, stop=stop, plates=plates, foot_rotation=rotation,
+                      floor="stance").metrics
+    assert set(m["floor_height_mm"]) == {"L", "R"}
+    assert all(abs(v) < 40.0 for v in m["floor_height_mm"].values())
+    assert m["pelvis_tracking_rms_m"] < 0.02
+    with pytest.raises(ValueError, match="floor"):
+        simulate_walk(motion, pig, p.body_mass, feet, start=start, stop=stop, plates=plates, floor="moon")

@@ -46,6 +46,7 @@ from .inverse_dynamics import (
     lower_body_from_kinematics,
     model_coordinates,
 )
+from .kinetostatics import FrameState
 from .lowerbody import COORDINATES, LowerBody, leg_coordinates, tree_links
 from .residuals import measured_loads, reduce_residuals
 
@@ -319,9 +320,31 @@ def _contact_stiffness(setting: float | str, foot: ElasticFoot, body_mass: float
     return float(setting)
 
 
+def floor_heights(body: LowerBody, q: np.ndarray, offsets: dict, feet: dict[str, ElasticFoot], ground: dict,
+                  body_mass: float) -> dict:
+    """Per side, the floor height (m) the foot's circles stand on in the measured motion: the median, over the
+    frames the foot carries half the body weight, of its lower circle's lowest point (fore-foot joint at rest).
+    The identified element places its circles from the centre of pressure and the ankle's height, and can put
+    them a centimetre into the lab's floor or above it: the simulated floor is laid where they stand, so that
+    a measured heel strike does not strike a centimetre deep."""
+    T = q.shape[0]
+    rest = np.zeros_like(q)
+    pelvis = body.pelvis_chain().motion(FrameState.at_rest(T), q[:, :6], rest[:, :6], rest[:, :6])[-1]
+    out = {}
+    for i, side in enumerate("LR"):
+        cols = leg_coordinates(i)
+        foot = body.leg_chain(i).motion(pelvis, q[:, cols], rest[:, cols], rest[:, cols])[-1]
+        hind = foot.r + foot.R @ offsets[side]["hind"]
+        fore = foot.r + foot.R @ (offsets[side]["joint"] + offsets[side]["fore"])
+        lowest = np.minimum(hind[:, 2] - feet[side].hind_radius, fore[:, 2] - feet[side].fore_radius)
+        loaded = (ground["force"][side][:, 2] > 0.5 * body_mass * G) & np.isfinite(lowest)
+        out[side] = float(np.median(lowest[loaded])) if loaded.any() else 0.0
+    return out
+
+
 def _add_contacts(mbs, tree: int, feet: dict[str, ElasticFoot], offsets: dict, foot_links: list[int],
                   body_mass: float, stiffness_setting: float | str, friction: float,
-                  friction_zone: float) -> tuple[_Contact, ...]:
+                  friction_zone: float, floors: dict | None = None) -> tuple[_Contact, ...]:
     """Per foot, the hind circle (radius R₂ at Δr₂ on the foot link) and the fore circle (R₁ at Δr₁ on the
     fore-foot link) as penalty contacts with the floor z = 0, with regularised Coulomb friction."""
     from exudyn.itemInterface import (
@@ -334,10 +357,11 @@ def _add_contacts(mbs, tree: int, feet: dict[str, ElasticFoot], offsets: dict, f
 
     fore_links = [24, 25]               # the fore feet are the links appended after the model's 24
     ground = mbs.AddObject(ObjectGround())
-    m_ground = mbs.AddMarker(MarkerBodyRigid(bodyNumber=ground, localPosition=[0, 0, 0]))
     contacts = []
     for i, side in enumerate("LR"):
         foot = feet[side]
+        m_ground = mbs.AddMarker(MarkerBodyRigid(bodyNumber=ground,
+                                                 localPosition=[0, 0, (floors or {}).get(side, 0.0)]))
         for name, link, centre, radius in (("hind", foot_links[i], offsets[side]["hind"], foot.hind_radius),
                                            ("fore", fore_links[i], offsets[side]["fore"], foot.fore_radius)):
             marker = mbs.AddMarker(MarkerKinematicTreeRigid(objectNumber=tree, linkNumber=link,
@@ -356,7 +380,7 @@ def _add_contacts(mbs, tree: int, feet: dict[str, ElasticFoot], offsets: dict, f
 
 def _build_model(body: LowerBody, feet: dict[str, ElasticFoot], rotation: dict, gains: TrackingGains, body_mass: float,
                  reference: _Reference, contact_stiffness: float | str, friction: float,
-                 friction_zone: float) -> _Model:
+                 friction_zone: float, floors: dict | None = None) -> _Model:
     """The Exudyn system: the kinematic tree with fore feet, starting from the measured state at the window's
     start (fore-foot joints at rest), its joint P/D control as the tracking controller, and the four contacts."""
     import exudyn as exu
@@ -377,7 +401,7 @@ def _build_model(body: LowerBody, feet: dict[str, ElasticFoot], rotation: dict, 
         mbs.SetObjectParameter(tree, name, value)
     tree_node = mbs.GetObjectParameter(tree, "nodeNumber")
     contacts = _add_contacts(mbs, tree, feet, offsets, foot_links, body_mass, contact_stiffness, friction,
-                             friction_zone)
+                             friction_zone, floors)
     return _Model(SC, mbs, tree, tree_node, P, D, contacts)
 
 
@@ -543,7 +567,7 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
                   foot_rotation: dict | None = None, divergence: tuple = (0.15, np.radians(45.0)),
                   penetration: float = 0.04, contact_stiffness: float | str = "heel pad", friction_zone: float = 0.05,
                   tolerance: float = 1e-3, modified_newton: bool = True, settle: float = 0.05,
-                  solver_options: dict | None = None, reduce: bool = True) -> SimulationResult:
+                  solver_options: dict | None = None, reduce: bool = True, floor: str = "lab") -> SimulationResult:
     """Forward simulation of ``trial`` samples ``start``..``stop`` (indices) from the measured state there.
 
     ``result``: the kinematics (:func:`~mobilebody.kinematics.plug_in_gait`) giving the 24 coordinates;
@@ -555,6 +579,10 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     The first ``settle`` seconds (the start from the measured state) and the samples where a foot stands off
     the force plates are left out of the GRF comparison.  ``reduce``: adjust the pelvis trajectory and the trunk's
     centre of mass to the plates first (:func:`.residuals.reduce_residuals`; reported in ``metrics``).
+    ``floor``: ``"lab"`` (default) keeps the lab's z = 0; ``"stance"`` lays each foot's floor where its circles
+    stand in the measured loaded stance (:func:`floor_heights`): on btk set A the right foot's vertical GRF then
+    falls from 0.42 to 0.18 BW RMS and the left's from 0.29 to 0.27, but the residual actuators supply more
+    (0.33 -> 0.47 BW), and on set B the right foot's rises (0.23 -> 0.27 BW), so it is not the default.
     """
     import exudyn as exu
 
@@ -564,8 +592,14 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     if plates is None:
         raise MobileBodyError(f"{trial.source}: no force plates: the simulation is driven by inverse dynamics")
     body, reference, reduction = _measured_reference(trial, result, body_mass, plates, start, stop, reduce)
+    floors = None
+    if floor not in ("lab", "stance"):
+        raise ValueError(f"floor must be 'lab' or 'stance', not {floor!r}")
+    if floor == "stance":
+        offsets = {side: _foot_offsets(feet[side], (foot_rotation or {}).get(side, np.eye(3))) for side in "LR"}
+        floors = floor_heights(body, reference.q, offsets, feet, assign_plates(trial, plates)[0], body_mass)
     model = _build_model(body, feet, foot_rotation or {}, gains, body_mass, reference, contact_stiffness, friction,
-                         friction_zone)
+                         friction_zone, floors)
     t_samples = reference.t
     steps = int(round((t_samples[stop] - t_samples[start]) / step))
     recording = _Recording(contact={(c.side, c.circle): [] for c in model.contacts})
@@ -576,6 +610,7 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     run = _solve(trial, start, model.mbs, ss, steps, recording)
     out = _collect_result(trial, plates, reference, recording, run, body_mass, settle)
     out.metrics["residual_reduction"] = reduction.as_json() if reduction is not None else None
+    out.metrics["floor_height_mm"] = {s: round(1000 * v, 2) for s, v in (floors or {}).items()}
     return out
 
 

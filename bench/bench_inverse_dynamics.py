@@ -1,6 +1,6 @@
 """Inverse dynamics of the 24-DOF lower body, 10k frames: the vectorised kinetostatic path beside Exudyn's
 KinematicTree (mass matrix and right-hand side evaluated per frame), and the Plug-in-Gait-style Newton–Euler
-pass on a real trial (target >= 50k frames/s for the kinetostatic path)."""
+pass on a real trial (target >= 200k frames/s for the kinetostatic path, issue 30)."""
 
 from __future__ import annotations
 
@@ -34,7 +34,7 @@ def main():
     Q = kinetostatic_inverse_dynamics(body, q[sub], qd[sub], qdd[sub], sub_loads)
     difference = np.abs(Q - theirs).max() / np.abs(theirs).max()
     print(f"24-DOF inverse dynamics, {FRAMES} frames: kinetostatic {ours:.3f} s ({FRAMES / ours:,.0f} frames/s, "
-          f"target >= 50,000), Exudyn KinematicTree {exudyn_time:.2f} s ({FRAMES / exudyn_time:,.0f} frames/s, "
+          f"target >= 200,000), Exudyn KinematicTree {exudyn_time:.2f} s ({FRAMES / exudyn_time:,.0f} frames/s, "
           f"timed on {EXUDYN_FRAMES}); ratio {exudyn_time / ours:.0f}x; max relative difference {difference:.1e}")
     _real_trial()
 

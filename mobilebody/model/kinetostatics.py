@@ -19,16 +19,49 @@ import numpy as np
 from ..constants import GRAVITY
 from ..errors import LoopClosureError
 
-__all__ = ["FrameState", "Wrench", "RigidLink", "Revolute", "Prismatic", "MassElement", "Chain", "GRAVITY",
+__all__ = ["FrameState", "Wrench", "RigidLink", "Revolute", "Prismatic", "MassElement", "Chain", "GRAVITY", "cross",
            "axis_rotation", "DistanceChord", "ChordChain", "NewtonLoopSolver", "solve_cos_sin", "LoopClosureError"]
 
 
 
+def _principal(axis) -> int:
+    """The index of a coordinate axis ``axis`` is (unit x, y or z), else −1."""
+    k = np.asarray(axis, dtype=float)
+    for i in range(3):
+        if k[i] == 1.0 and np.count_nonzero(k) == 1:
+            return i
+    return -1
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b over the last axis (length 3) by components: the hot paths' cross product, without ``np.cross``'s
+    per-call argument handling (which dominates at the chains' array sizes)."""
+    a1, a2, a3 = a[..., 0], a[..., 1], a[..., 2]
+    b1, b2, b3 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a2 * b3 - a3 * b2
+    out[..., 1] = a3 * b1 - a1 * b3
+    out[..., 2] = a1 * b2 - a2 * b1
+    return out
+
+
 def axis_rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     """Rotation about a unit ``axis`` (3,) by ``angle`` (T,) (Rodrigues), (T, 3, 3)."""
+    angle = np.asarray(angle, dtype=float)
+    i = _principal(axis)
+    if i >= 0:
+        # about a coordinate axis: the five non-trivial entries written directly
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s, c = np.sin(angle), np.cos(angle)
+        R = np.zeros(angle.shape + (3, 3))
+        R[..., i, i] = 1.0
+        R[..., j, j] = c
+        R[..., k, k] = c
+        R[..., j, k] = -s
+        R[..., k, j] = s
+        return R
     k = np.asarray(axis, dtype=float)
     K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    angle = np.asarray(angle, dtype=float)
     s, c = np.sin(angle)[..., None, None], np.cos(angle)[..., None, None]
     return np.eye(3) + s * K + (1 - c) * (K @ K)
 
@@ -87,11 +120,11 @@ class RigidLink:
 
     def motion(self, s: FrameState, q=None) -> FrameState:
         rho = np.einsum("tij,j->ti", s.R, np.asarray(self.d, dtype=float))
-        return FrameState(s.R @ self.R0, s.r + rho, s.w, s.v + np.cross(s.w, rho), s.dw,
-                          s.a + np.cross(s.dw, rho) + np.cross(s.w, np.cross(s.w, rho)))
+        return FrameState(s.R @ self.R0, s.r + rho, s.w, s.v + cross(s.w, rho), s.dw,
+                          s.a + cross(s.dw, rho) + cross(s.w, cross(s.w, rho)))
 
     def force(self, s_in: FrameState, s_out: FrameState, W: Wrench, q=None):
-        return Wrench(W.f, W.tau + np.cross(s_out.r - s_in.r, W.f)), None
+        return Wrench(W.f, W.tau + cross(s_out.r - s_in.r, W.f)), None
 
 
 @dataclass(frozen=True)
@@ -107,14 +140,26 @@ class Revolute:
 
     def motion(self, s: FrameState, q) -> FrameState:
         beta, dbeta, ddbeta = q
-        u = np.einsum("tij,j->ti", s.R, np.asarray(self.axis, dtype=float))
-        R = s.R @ axis_rotation(self.axis, beta)
+        i = _principal(self.axis)
+        if i >= 0:
+            # about a coordinate axis: u is a column of R, and R' turns the other two columns into each other
+            j, k = (i + 1) % 3, (i + 2) % 3
+            u = s.R[:, :, i]
+            c, sn = np.cos(beta)[:, None], np.sin(beta)[:, None]
+            R = np.empty_like(s.R)
+            R[:, :, i] = u
+            R[:, :, j] = c * s.R[:, :, j] + sn * s.R[:, :, k]
+            R[:, :, k] = c * s.R[:, :, k] - sn * s.R[:, :, j]
+        else:
+            u = np.einsum("tij,j->ti", s.R, np.asarray(self.axis, dtype=float))
+            R = s.R @ axis_rotation(self.axis, beta)
         w = s.w + u * dbeta[:, None]
-        dw = s.dw + u * ddbeta[:, None] + np.cross(s.w, u) * dbeta[:, None]
+        dw = s.dw + u * ddbeta[:, None] + cross(s.w, u) * dbeta[:, None]
         return FrameState(R, s.r, w, s.v, dw, s.a)
 
     def force(self, s_in: FrameState, s_out: FrameState, W: Wrench, q=None):
-        u = np.einsum("tij,j->ti", s_in.R, np.asarray(self.axis, dtype=float))
+        i = _principal(self.axis)
+        u = s_in.R[:, :, i] if i >= 0 else np.einsum("tij,j->ti", s_in.R, np.asarray(self.axis, dtype=float))
         return W, np.einsum("ti,ti->t", u, W.tau)
 
 
@@ -134,14 +179,14 @@ class Prismatic:
         beta, dbeta, ddbeta = q
         u = np.einsum("tij,j->ti", s.R, np.asarray(self.axis, dtype=float))
         rho = u * beta[:, None]
-        v = s.v + np.cross(s.w, rho) + u * dbeta[:, None]
-        a = (s.a + np.cross(s.dw, rho) + np.cross(s.w, np.cross(s.w, rho)) + 2 * np.cross(s.w, u) * dbeta[:, None]
+        v = s.v + cross(s.w, rho) + u * dbeta[:, None]
+        a = (s.a + cross(s.dw, rho) + cross(s.w, cross(s.w, rho)) + 2 * cross(s.w, u) * dbeta[:, None]
              + u * ddbeta[:, None])
         return FrameState(s.R, s.r + rho, s.w, v, s.dw, a)
 
     def force(self, s_in: FrameState, s_out: FrameState, W: Wrench, q=None):
         u = np.einsum("tij,j->ti", s_in.R, np.asarray(self.axis, dtype=float))
-        return Wrench(W.f, W.tau + np.cross(s_out.r - s_in.r, W.f)), np.einsum("ti,ti->t", u, W.f)
+        return Wrench(W.f, W.tau + cross(s_out.r - s_in.r, W.f)), np.einsum("ti,ti->t", u, W.f)
 
 
 @dataclass(frozen=True)
@@ -162,11 +207,18 @@ class MassElement:
 
     def dalembert(self, s: FrameState, gravity: np.ndarray = GRAVITY) -> Wrench:
         rho = np.einsum("tij,j->ti", s.R, np.asarray(self.c, dtype=float))
-        a_c = s.a + np.cross(s.dw, rho) + np.cross(s.w, np.cross(s.w, rho))
+        a_c = s.a + cross(s.dw, rho) + cross(s.w, cross(s.w, rho))
         f = self.m * (a_c - gravity)
-        I_lab = s.R @ np.asarray(self.I, dtype=float) @ np.swapaxes(s.R, 1, 2)
-        Iw = np.einsum("tij,tj->ti", I_lab, s.w)
-        tau = np.einsum("tij,tj->ti", I_lab, s.dw) + np.cross(s.w, Iw) + np.cross(rho, f)
+        I = np.asarray(self.I, dtype=float)
+        if np.count_nonzero(I - np.diag(np.diagonal(I))) == 0:
+            # principal axes: I ω = R (I_d ∘ Rᵀ ω), without forming R I Rᵀ for every frame
+            principal = np.diagonal(I)
+            Iw = np.einsum("tij,tj->ti", s.R, principal * np.einsum("tji,tj->ti", s.R, s.w))
+            Idw = np.einsum("tij,tj->ti", s.R, principal * np.einsum("tji,tj->ti", s.R, s.dw))
+        else:
+            I_lab = s.R @ I @ np.swapaxes(s.R, 1, 2)
+            Iw, Idw = np.einsum("tij,tj->ti", I_lab, s.w), np.einsum("tij,tj->ti", I_lab, s.dw)
+        tau = Idw + cross(s.w, Iw) + cross(rho, f)
         return Wrench(f, tau)
 
     def force(self, s_in: FrameState, s_out: FrameState, W: Wrench, q=None, gravity: np.ndarray = GRAVITY):
@@ -221,14 +273,14 @@ class Chain:
 
 
 def _shift(W: Wrench, at: FrameState, to: FrameState) -> Wrench:
-    return Wrench(W.f, W.tau + np.cross(at.r - to.r, W.f))
+    return Wrench(W.f, W.tau + cross(at.r - to.r, W.f))
 
 
 # ------------------------------------------------------------------------------------------ measurement chords
 def _point(s: FrameState, p: np.ndarray):
     """Lab position, velocity and acceleration of a point ``p`` fixed in the frame, and its lever ``R p``."""
     rho = np.einsum("tij,j->ti", s.R, np.asarray(p, dtype=float))
-    return (s.r + rho, s.v + np.cross(s.w, rho), s.a + np.cross(s.dw, rho) + np.cross(s.w, np.cross(s.w, rho)),
+    return (s.r + rho, s.v + cross(s.w, rho), s.a + cross(s.dw, rho) + cross(s.w, cross(s.w, rho)),
             rho)
 
 
@@ -262,7 +314,7 @@ class DistanceChord:
         r1, _, _, rho1 = _point(s1, self.p1)
         e = (r1 - r0) / np.linalg.norm(r1 - r0, axis=1)[:, None]
         f1 = e * np.asarray(F, dtype=float)[:, None]
-        return Wrench(-f1, np.cross(rho0, -f1)), Wrench(f1, np.cross(rho1, f1))
+        return Wrench(-f1, cross(rho0, -f1)), Wrench(f1, cross(rho1, f1))
 
 
 @dataclass(frozen=True)

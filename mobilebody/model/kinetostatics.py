@@ -120,7 +120,9 @@ class RigidLink:
 
     def motion(self, s: FrameState, q=None) -> FrameState:
         rho = np.einsum("tij,j->ti", s.R, np.asarray(self.d, dtype=float))
-        return FrameState(s.R @ self.R0, s.r + rho, s.w, s.v + cross(s.w, rho), s.dw,
+        # an offset without a turn (the chains' usual case) keeps the frame's rotation as it is
+        R = s.R if np.array_equal(self.R0, np.eye(3)) else s.R @ self.R0
+        return FrameState(R, s.r + rho, s.w, s.v + cross(s.w, rho), s.dw,
                           s.a + cross(s.dw, rho) + cross(s.w, cross(s.w, rho)))
 
     def force(self, s_in: FrameState, s_out: FrameState, W: Wrench, q=None):
@@ -146,10 +148,13 @@ class Revolute:
             j, k = (i + 1) % 3, (i + 2) % 3
             u = s.R[:, :, i]
             c, sn = np.cos(beta)[:, None], np.sin(beta)[:, None]
+            Rj, Rk = s.R[:, :, j], s.R[:, :, k]
             R = np.empty_like(s.R)
             R[:, :, i] = u
-            R[:, :, j] = c * s.R[:, :, j] + sn * s.R[:, :, k]
-            R[:, :, k] = c * s.R[:, :, k] - sn * s.R[:, :, j]
+            np.multiply(c, Rj, out=R[:, :, j])
+            R[:, :, j] += sn * Rk
+            np.multiply(c, Rk, out=R[:, :, k])
+            R[:, :, k] -= sn * Rj
         else:
             u = np.einsum("tij,j->ti", s.R, np.asarray(self.axis, dtype=float))
             R = s.R @ axis_rotation(self.axis, beta)

@@ -8,8 +8,8 @@ from conftest import DATA
 
 from mobilebody.cli import main
 from mobilebody.io import read_c3d
+from mobilebody.preprocess.gait import GaitEvents, cycles, gait_events, mean_sd, normalise, stance
 from mobilebody.synthetic import generate
-from mobilebody.preprocess.gait import cycles, gait_events, mean_sd, normalise
 
 
 @pytest.mark.parametrize("name", ["btkdata/PiG_Motion-FlatFoot-Full.c3d", "btkdata/PiG_Motion3_FF.c3d",
@@ -69,3 +69,14 @@ def test_force_plate_events_replace_kinematic_ones():
     for side, strike in (("L", 158), ("R", 107)):
         assert strike in stored.strikes[side]
         assert np.min(np.abs(found.strikes[side] - strike)) <= 2
+
+
+def test_stance_from_events():
+    """Strike to the next off is stance; before a side's first event, the opposite of it; a margin widens it."""
+    events = GaitEvents({"L": np.array([10]), "R": np.array([], int)}, {"L": np.array([4, 16]), "R": np.array([], int)},
+                        "test")
+    on = stance(events, 20)
+    assert np.flatnonzero(on["L"]).tolist() == [0, 1, 2, 3] + list(range(10, 16))
+    assert on["R"].all()                                       # no events: nothing says the foot swings
+    wide = stance(events, 20, margin=1)["L"]
+    assert wide[4] and wide[9] and wide[16] and not wide[5] and not wide[17]

@@ -27,7 +27,7 @@ from scipy.interpolate import BSpline
 from scipy.optimize import lsq_linear
 
 from ..constants import CONTACT_THRESHOLD
-from ..preprocess.gait import gait_events
+from ..preprocess.gait import gait_events, stance
 from .inverse_dynamics import coordinate_dynamics
 
 __all__ = ["ResidualBounds", "ResidualFigures", "ResidualReduction", "reduce_residuals", "measured_loads",
@@ -98,16 +98,8 @@ class ResidualReduction:
 def measured_loads(trial, ground: dict) -> dict:
     """Per side, (T,) bool: the foot is in swing (by the gait events) or stands on a plate — its load is known.
     Both true: the residuals see every load."""
-    events = gait_events(trial)
-    T = trial.n_frames
-    known = {}
-    for side in "LR":
-        stance = np.zeros(T, bool)
-        for strike in events.strikes[side]:
-            later = events.offs[side][events.offs[side] > strike]
-            stance[strike:(later[0] if later.size else T)] = True
-        known[side] = ~stance | (ground["force"][side][:, 2] > CONTACT_THRESHOLD)
-    return known
+    standing = stance(gait_events(trial), trial.n_frames)
+    return {side: ~standing[side] | (ground["force"][side][:, 2] > CONTACT_THRESHOLD) for side in "LR"}
 
 
 def residual_figures(residuals: np.ndarray, frames: np.ndarray, peak_force: float,

@@ -37,7 +37,7 @@ from ..constants import CONTACT_THRESHOLD
 from ..constants import STANDARD_GRAVITY as G
 from ..errors import MobileBodyError
 from ..kinematics.frames import time_derivatives
-from ..preprocess.gait import cycles, gait_events
+from ..preprocess.gait import cycles, gait_events, stance
 from .foot import ElasticFoot, LoopClosureError, identify_stance, stance_data
 from .inverse_dynamics import (
     FOOT_TO_MODEL,
@@ -131,24 +131,8 @@ STANCE_MARGIN = 0.03
 
 
 def measured_stance(trial, margin: float = STANCE_MARGIN) -> dict:
-    """Per side, (T,) bool: the foot is in stance by the gait events, widened by ``margin`` s at each end; a
-    foot without events may touch the floor throughout."""
-    events = gait_events(trial)
-    T = trial.n_frames
-    pad = int(round(margin * trial.rate))
-    out = {}
-    for side in "LR":
-        marks = sorted([(int(i), True) for i in events.strikes[side]] + [(int(i), False) for i in events.offs[side]])
-        if not marks:
-            out[side] = np.ones(T, bool)
-            continue
-        stance = np.zeros(T, bool)
-        stance[:marks[0][0]] = not marks[0][1]
-        for (i, on), (j, _) in zip(marks, marks[1:] + [(T, False)]):
-            stance[max(i, 0):min(j, T)] = on
-        widened = np.convolve(stance.astype(float), np.ones(2 * pad + 1), mode="same") > 0
-        out[side] = widened
-    return out
+    """Per side, (T,) bool: the foot is in stance by the gait events, widened by ``margin`` s at each end."""
+    return stance(gait_events(trial), trial.n_frames, int(round(margin * trial.rate)))
 
 
 @dataclass(frozen=True)

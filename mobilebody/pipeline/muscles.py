@@ -29,7 +29,7 @@ from ..model.muscles.scaling import scale_model
 from ..model.muscles.skeleton import skeleton
 from ..preprocess.butterworth import lowpass
 from ..preprocess.emg import ON_FRACTION, emg_envelope, emg_muscle, on_states
-from ..preprocess.gait import gait_events
+from ..preprocess.gait import gait_events, stance
 from .opensim_export import (
     COORDINATES,
     ID_CUTOFF,
@@ -260,18 +260,12 @@ def loaded_span(trial, loaded: dict, measured: np.ndarray) -> slice:
     stands on a force plate, and every joint angle is measured.  Outside it a foot on the floor off the plates
     would leave the model holding itself up by its muscles."""
     events = gait_events(trial)
-    T = measured.size
+    standing = stance(events, measured.size)
     complete = measured.copy()
     for side in "LR":
-        marks = sorted([(int(i), True) for i in events.strikes[side]] + [(int(i), False) for i in events.offs[side]])
-        stance = np.zeros(T, bool)
-        if marks:
-            stance[:marks[0][0]] = not marks[0][1]           # before the first event: the opposite of it
-            for (i, on), (j, _) in zip(marks, marks[1:] + [(T, False)]):
-                stance[max(i, 0):min(j, T)] = on
         # a frame's slack either side of a strike or off: events and plate thresholds differ by a sample or two
         near = np.convolve(loaded[side].astype(float), np.ones(5), mode="same") > 0
-        complete &= ~stance | near
+        complete &= ~standing[side] | near
     runs = np.flatnonzero(np.diff(np.concatenate([[0], complete.astype(int), [0]])))
     starts, stops = runs[::2], runs[1::2]
     if starts.size == 0 or np.max(stops - starts) < 0.2 * trial.rate:

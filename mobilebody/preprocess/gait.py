@@ -18,7 +18,7 @@ from scipy.signal import find_peaks
 from ..constants import CONTACT_THRESHOLD
 from ..trial import Trial
 
-__all__ = ["GaitEvents", "gait_events", "cycles", "normalise", "mean_sd", "SpatioTemporal", "spatiotemporal"]
+__all__ = ["GaitEvents", "gait_events", "cycles", "stance", "normalise", "mean_sd", "SpatioTemporal", "spatiotemporal"]
 
 
 @dataclass(frozen=True)
@@ -146,6 +146,26 @@ def cycles(events: GaitEvents, side: str, max_length: int | None = None) -> list
     out = [(int(a), int(b)) for a, b in zip(s[:-1], s[1:]) if b > a]
     if max_length is not None:
         out = [(a, b) for a, b in out if b - a <= max_length]
+    return out
+
+
+def stance(events: GaitEvents, n_frames: int, margin: int = 0) -> dict:
+    """Per side, (T,) bool: the foot is in stance — from each strike to the next off; before a side's first event
+    the opposite of that event (an off first means the foot stood until then); widened by ``margin`` samples at
+    each end.  A side without events is in stance throughout (nothing says it swings)."""
+    out = {}
+    for side in "LR":
+        marks = sorted([(int(i), True) for i in events.strikes[side]] + [(int(i), False) for i in events.offs[side]])
+        if not marks:
+            out[side] = np.ones(n_frames, bool)
+            continue
+        on = np.zeros(n_frames, bool)
+        on[:max(marks[0][0], 0)] = not marks[0][1]
+        for (i, standing), (j, _) in zip(marks, marks[1:] + [(n_frames, False)]):
+            on[max(i, 0):min(j, n_frames)] = standing
+        if margin > 0:
+            on = np.convolve(on.astype(float), np.ones(2 * margin + 1), mode="same") > 0
+        out[side] = on
     return out
 
 

@@ -761,7 +761,6 @@ def _run_muscles(args: argparse.Namespace) -> int:
     # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
     from .pipeline.muscles import (
         contact_force_bw,
-        emg_comparison,
         muscle_output_names,
         osim_job,
         run_muscles,
@@ -803,7 +802,7 @@ def _run_muscles(args: argparse.Namespace) -> int:
         for joint, force in contact_force_bw(result).items():
             at = job.kinematics.time[np.nanargmax(force)]
             print(f"  {joint}: contact force peak {np.nanmax(force):.2f} BW at {at:.3f} s")
-        emg = emg_comparison(result)
+        emg = result.emg
         if emg is not None:
             print(f"EMG on/off against the activations (on above {ON_FRACTION:.0%} of each one's peak):")
             for channel, muscle, agree, constant in zip(emg.channels, emg.muscles, emg.agreement, emg.constant):

@@ -30,7 +30,7 @@ from mobilebody.io.osim import read_force_set, read_osim
 from mobilebody.model.muscles.analysis import muscle_analysis
 from mobilebody.model.muscles.dynamics import coordinate_kinematics, external_loads
 from mobilebody.model.muscles.paths import muscle_paths
-from mobilebody.pipeline.muscles import c3d_job, contact_force_bw, emg_comparison, run_muscles
+from mobilebody.pipeline.muscles import c3d_job, contact_force_bw, run_muscles
 
 data = datasets.data_dir()
 model = read_osim(datasets.path("gait2392-subject01"))
@@ -112,6 +112,6 @@ for joint in ("knee_r", "knee_l", "hip_r", "hip_l"):
 ax.set_ylabel("contact force (BW)")
 ax.set_xlabel("time (s)")
 ax.legend(fontsize=7)
-emg = emg_comparison(c3d)
+emg = c3d.emg
 for channel, muscle, agree, constant in zip(emg.channels, emg.muscles, emg.agreement, emg.constant):
     print(f"{channel:5s} {muscle:11s} on/off agreement {agree:.0%} (constant guess {constant:.0%})")

@@ -64,11 +64,13 @@ class MuscleJob:
 
 @dataclass(frozen=True)
 class MuscleResult:
-    """The geometry of every frame, and the static optimisation and joint reactions when the job has loads."""
+    """The geometry of every frame, and the static optimisation and joint reactions when the job has loads (with
+    the EMG on/off comparison when the session has EMG channels)."""
 
     job: MuscleJob
     geometry: MuscleGeometry
     analysis: MuscleAnalysis | None
+    emg: EmgComparison | None = None
 
 
 def _times(table_time: np.ndarray, start: float | None, end: float | None, step: int) -> np.ndarray:
@@ -120,7 +122,7 @@ def run_muscles(job: MuscleJob) -> MuscleResult:
         analysis = muscle_analysis(job.model, job.kinematics, job.loads, paths=paths)
     except StaticOptimisationFailed as error:
         raise MobileBodyError(str(error)) from None
-    return MuscleResult(job, analysis.geometry, analysis)
+    return MuscleResult(job, analysis.geometry, analysis, emg_comparison(job, analysis))
 
 
 def muscle_output_names(with_loads: bool, with_emg: bool = False) -> tuple[str, ...]:
@@ -145,7 +147,7 @@ def write_muscle_outputs(result: MuscleResult, out: str | Path, figures: Mapping
     out = Path(out)
     g = result.geometry
     time = result.job.kinematics.time
-    emg = emg_comparison(result)
+    emg = result.emg
     names = [out / n for n in muscle_output_names(result.analysis is not None, emg is not None)]
     pictures = {out / f"{name}.png": figure for name, figure in (figures or {}).items()}
     with OutputSet(names + list(pictures), result.job.inputs) as outputs:
@@ -295,12 +297,12 @@ class EmgComparison:
                                                    self.emg_on.mean(axis=0), self.model_on.mean(axis=0))}}
 
 
-def emg_comparison(result: MuscleResult) -> EmgComparison | None:
+def emg_comparison(job: MuscleJob, analysis: MuscleAnalysis) -> EmgComparison | None:
     """The model's activations on and off where the EMG says (:func:`~mobilebody.preprocess.emg.on_states`)."""
-    emg = result.job.emg
-    if emg is None or result.analysis is None:
+    emg = job.emg
+    if emg is None:
         return None
-    so = result.analysis.optimisation
+    so = analysis.optimisation
     activation = so.activations[:, [so.actuators.index(m) for m in emg.muscles]]
     emg_on, model_on = on_states(emg.envelope), on_states(activation)
     on_fraction = emg_on.mean(axis=0)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..pipeline.muscles import MuscleResult, contact_force_bw, emg_comparison
+from ..pipeline.muscles import MuscleResult, contact_force_bw
 
 __all__ = ["muscle_figures", "comparison_figure", "PUBLISHED_KNEE_PEAK_BW"]
 
@@ -47,7 +47,7 @@ def muscle_figures(result: MuscleResult, muscles_shown: int = 10) -> dict:
     ax.legend(fontsize=7, ncol=2, loc="upper right")
     ax.set_title("static optimisation (min Σa², rigid tendon): the largest muscle forces")
     figures = {"joint_contact": contact, "muscle_forces": forces}
-    emg = emg_comparison(result)
+    emg = result.emg
     if emg is not None:
         figures["emg"] = _emg_figure(result, emg)
     return figures

@@ -14,12 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import datasets
 from ..io.opensim import read_external_loads, read_mot
 from ..io.osim import read_force_set, read_osim
 from ..model.muscles.analysis import muscle_analysis
 from ..model.muscles.dynamics import coordinate_kinematics, external_loads
 from ..model.muscles.paths import muscle_paths
-from ..pipeline.muscles import c3d_job, contact_force_bw, emg_comparison, run_muscles
+from ..pipeline.muscles import c3d_job, contact_force_bw, run_muscles
 from . import StudyResult
 
 __all__ = ["muscle_study", "SHOWN_MUSCLES", "SHOWN_ARMS"]
@@ -32,9 +33,6 @@ SHOWN_ARMS = (("vas_int_r", "knee_angle_r"), ("bifemlh_r", "knee_angle_r"), ("me
 
 
 def _path(data: Path, name: str) -> Path:
-    # deferred: datasets is a leaf; kept local to show where the study's inputs come from
-    from .. import datasets
-
     return data / datasets.BUNDLED[name]
 
 
@@ -81,12 +79,7 @@ def _tutorial(data: Path, result: StudyResult):
         "median_rms_percent_of_peak": float(100 * np.median(rms)), "worst_rms_percent_of_peak": float(100 * rms.max()),
         "worst_muscle": so.actuators[int(np.argmax(rms))],
         "zero_output_median_rms_percent_of_peak": float(100 * np.median(zero)), "joint_reactions": reactions}
-    return analysis, reference, theirs
-
-
-def analysis_model_bodies(data: Path):
-    """The tutorial model's bodies (its weight normalises the contact force)."""
-    return read_osim(_path(data, "jr-model")).bodies
+    return model, analysis, reference, theirs
 
 
 def muscle_study(data: Path, progress: Callable[[str], None]) -> StudyResult:
@@ -97,11 +90,11 @@ def muscle_study(data: Path, progress: Callable[[str], None]) -> StudyResult:
     progress("muscles: lengths and moment arms against OpenSim")
     paths, geometry_reference = _geometry(data, result)
     progress("muscles: static optimisation and joint reactions on OpenSim's tutorial")
-    analysis, reference, theirs = _tutorial(data, result)
+    model, analysis, reference, theirs = _tutorial(data, result)
     progress("muscles: btk set A through mobilebody muscles")
     c3d = run_muscles(c3d_job(_path(data, "btk-a-motion"), _path(data, "btk-a-static")))
     contact = contact_force_bw(c3d)
-    emg = emg_comparison(c3d)
+    emg = c3d.emg
     result.metrics["set_a"] = {
         "span_s": [float(c3d.job.kinematics.time[0]), float(c3d.job.kinematics.time[-1])],
         "contact_peak_bw": {j: float(np.nanmax(f)) for j, f in contact.items() if j.startswith(("hip", "knee"))},
@@ -120,7 +113,7 @@ def muscle_study(data: Path, progress: Callable[[str], None]) -> StudyResult:
     result.figures["muscles_forces"] = comparison_figure(
         {m: (so.time, so.forces[:, so.actuators.index(m)], theirs[:, so.actuators.index(m)]) for m in SHOWN_MUSCLES},
         "force (N)", "static optimisation on OpenSim's tutorial: MobileBody (line), OpenSim 4.6 (dots)")
-    weight = sum(b.mass for b in analysis_model_bodies(data)) * 9.80665
+    weight = sum(b.mass for b in model.bodies) * np.linalg.norm(model.gravity)
     knee = [str(n) for n in reference["jr_names"]].index("knee_r_on_tibia_r_in_tibia_r")
     ours_knee = np.linalg.norm(analysis.reactions.force[:, analysis.reactions.joints.index("knee_r")], axis=1)
     series = {"tutorial knee_r": (so.time, ours_knee / weight,

@@ -20,8 +20,8 @@ import numpy as np
 from ..errors import InputFileError
 
 __all__ = ["Constant", "Linear", "SimmSpline", "PiecewiseLinear", "Polynomial", "Multiplier", "simm_spline",
-           "OsimBody", "OsimCoordinate", "TransformAxis", "OsimFrame", "OsimJoint", "PathPoint", "OsimMuscle", "OsimActuator",
-           "OsimModel", "read_osim", "read_force_set"]
+           "OsimBody", "OsimCoordinate", "TransformAxis", "OsimFrame", "OsimJoint", "PathPoint", "OsimMuscle",
+           "OsimActuator", "OsimModel", "read_osim", "osim_model", "read_force_set"]
 
 
 # --- functions of a coordinate --------------------------------------------------------------------------------
@@ -520,7 +520,15 @@ def read_osim(path: str | Path) -> OsimModel:
     """Read an OpenSim 4 model file; an older format or an unsupported joint, function or path point is an
     :class:`~mobilebody.errors.InputFileError` naming the element."""
     path = Path(path)
-    root = _parse(path)
+    return osim_model(_parse(path), path)
+
+
+def osim_model(root: ET.Element, path: str | Path) -> OsimModel:
+    """The model of an already parsed ``<OpenSimDocument>`` (``path`` names it in errors and as the source)."""
+    path = Path(path)
+    if any(not isinstance(e.tag, str) for e in root.iter()):
+        # a tree parsed with its comments kept (to write it back with them): the reader sees elements only
+        root = ET.fromstring(ET.tostring(root))
     reader = _Reader(path)
     model = root.find("Model")
     if root.tag != "OpenSimDocument" or model is None:

@@ -9,7 +9,6 @@ optionally a force set of reserve/residual actuators, ground reactions and their
 from __future__ import annotations
 
 import json
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -20,7 +19,7 @@ from ..errors import InputFileError, MobileBodyError
 from ..io._atomic import OutputSet
 from ..io.csv import write_csv
 from ..io.opensim import ExternalForce, Table, opensim_axes, read_external_loads, read_mot
-from ..io.osim import OsimModel, read_force_set, read_osim
+from ..io.osim import OsimModel, osim_model, read_force_set, read_osim
 from ..model.muscles.analysis import MuscleAnalysis, StaticOptimisationFailed, muscle_analysis
 from ..model.muscles.dynamics import CoordinateKinematics, ExternalLoads, coordinate_kinematics, external_loads
 from ..model.muscles.optimisation import reserve_actuators
@@ -35,9 +34,9 @@ from .opensim_export import (
     ID_CUTOFF,
     SCALED_BODIES,
     fit_gait2392,
+    fitted_gait2392,
     grf_table,
     opensim_coordinates,
-    write_fitted_gait2392,
 )
 from .run import KinematicsOptions, process
 from .session import load_session, static_session
@@ -222,9 +221,7 @@ def c3d_job(motion: str | Path, static: str | Path, *, subject: str | Path | Non
     rotation = opensim_axes(walk.kinematics.result.progression[:, 0])
     static_rotation = opensim_axes(static_run.kinematics.result.progression[:, 0])
     fit = fit_gait2392(static_run.kinematics.result, static_run.kinematics.trial, static_rotation)
-    with tempfile.TemporaryDirectory() as folder:
-        write_fitted_gait2392(fit, Path(folder) / "gait2392.osim")
-        generic = read_osim(Path(folder) / "gait2392.osim")
+    generic = osim_model(fitted_gait2392(fit).getroot(), "gait2392_thelen2003muscle.osim (fitted)")
     model = scale_model(generic, {body: fit.scales[factor] for body, factor in SCALED_BODIES.items()},
                         walk.kinematics.result.parameters.body_mass)
     model = replace(model, name=f"gait2392 fitted to {Path(static).name}", source=str(motion),

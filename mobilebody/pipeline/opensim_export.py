@@ -48,7 +48,8 @@ from .session import Session, static_session
 
 __all__ = ["OpenSimProject", "export_opensim", "export_session", "MARKER_BODIES", "COORDINATES", "opensim_coordinates",
            "ground_reactions", "grf_table", "JOINT_CENTRES", "fit_gait2392", "Gait2392Fit", "body_frames",
-           "marker_locations", "marker_body", "write_fitted_gait2392", "SCALED_BODIES", "HELD_AT_ZERO"]
+           "marker_locations", "marker_body", "write_fitted_gait2392", "fitted_gait2392", "SCALED_BODIES",
+           "HELD_AT_ZERO"]
 
 #: the virtual markers a project adds: the kinematic model's joint centres
 JOINT_CENTRES = ("HJC", "KJC", "AJC")
@@ -338,6 +339,11 @@ def marker_locations(static: PipelineResult, rotation: np.ndarray, fit: Gait2392
 
 
 def write_fitted_gait2392(fit: Gait2392Fit, path: Path) -> None:
+    """Write :func:`fitted_gait2392` to ``path``."""
+    fitted_gait2392(fit).write(path, encoding="UTF-8", xml_declaration=True)
+
+
+def fitted_gait2392(fit: Gait2392Fit) -> ET.ElementTree:
     """OpenSim's generic Gait2392 with each knee's and ankle's joint frame where the fit puts them: at our knee
     centre (zero flexion) and ankle centre, the ankle's turned about the tibia's long axis."""
     with resources.as_file(resources.files("mobilebody.io") / "opensim_models"
@@ -352,7 +358,7 @@ def write_fitted_gait2392(fit: Gait2392Fit, path: Path) -> None:
         knee = tree.getroot().find(f".//CustomJoint[@name='knee_{s}']/frames/"
                                    f"PhysicalOffsetFrame[@name='femur_{s}_offset']")
         knee.find("translation").text = " ".join(f"{v:.8f}" for v in fit.knee_offset[side])
-    tree.write(path, encoding="UTF-8", xml_declaration=True)
+    return tree
 
 
 def _marker_set(locations: dict, path: Path) -> dict:

@@ -73,6 +73,36 @@ def test_equals_exact_time_varying_smoother(order):
                                                atol=tolerance * reference.std[0, 3:, j].max())
 
 
+@pytest.mark.parametrize("rate, cutoff", [(100.0, 0.5), (100.0, 6.0), (100.0, 40.0), (1000.0, 4.0), (1000.0, 300.0)])
+def test_steady_stretches_equal_the_exact_smoother_at_any_bandwidth(rate, cutoff):
+    """The steady stretches run as modal recursions (eigenvectors of the steady filter and smoother): equal to
+    the exact time-varying RTS smoother from very low to very high cut-offs, with gaps of every kind (long
+    enough that even the lowest cut-off's transients settle)."""
+    T, order = 5000, 3
+    dt = 1 / rate
+    p, _, _ = gait_like(9, T, rate, seed=7)
+    rng = np.random.default_rng(8)
+    sigma = 6e-4
+    x = (p + rng.normal(scale=sigma, size=p.shape)).reshape(T, 3, 3)
+    x[200:209, 0] = np.nan
+    x[700:701, 1] = np.nan
+    x[:11, 2] = np.nan
+    x[4990:, 1] = np.nan
+    lam = (2 * np.pi * cutoff) ** (2 * order) * dt ** 2
+    result = smooth(x, rate, process_noise=lam * sigma ** 2, measurement_noise=sigma, max_gap=0.2)
+    for g in range(3):
+        for c in range(3):
+            z = x[:, g, c]
+            for a, b in _segments(np.isfinite(z), int(0.2 * rate)):
+                reference = rts_smooth(z[None, a:b], dt, lam * sigma ** 2, sigma ** 2, order=order,
+                                       x0=np.eye(1, order)[0][None] * z[a],
+                                       P0=_diffuse_prior(np.array([sigma ** 2]), order, dt))
+                for j, values in enumerate([result.position, result.velocity, result.acceleration]):
+                    expected = reference.state[0, :, j]
+                    np.testing.assert_allclose(values[a:b, g, c], expected, rtol=1e-9,
+                                               atol=1e-9 * np.abs(expected).max())
+
+
 def test_gaps_bridged_reported_and_never_extrapolated():
     rate, T = 100.0, 500
     p, _, _ = gait_like(3, T, rate, seed=3)

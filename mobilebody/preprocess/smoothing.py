@@ -20,8 +20,10 @@ markers) ``q = λ σ²``.
 
 Speed.  The covariance recursion does not depend on the data.  It equals its steady state (a discrete Riccati
 solution) except for a transient after the start of each segment and around each gap; only those transient
-samples are computed step by step (all markers together), the rest is filled with the steady state.  The data
-passes are then two cheap batched recursions over time with the precomputed gains.
+samples are computed step by step (all markers together) and stored sparsely.  In the data passes the same
+transient samples are stepped; between them the filter and the smoother are linear time-invariant and run as
+first-order recursions of their modes in compiled code (``scipy.signal.lfilter``), so time and memory are
+linear in the trial's length.
 
 Gaps up to ``max_gap`` seconds are bridged by prediction (the variance grows through the gap); longer gaps
 split the trajectory into independent segments and stay NaN, as do the samples before the first and after the
@@ -34,6 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+import scipy.signal
 import scipy.special
 
 from ..errors import MobileBodyError
@@ -480,9 +483,37 @@ def _keep_disjoint(marker: np.ndarray, start: np.ndarray, length: np.ndarray, ba
     return keep
 
 
+@dataclass(frozen=True)
+class _Transients:
+    """Covariance quantities where they differ from the steady state, stored sparsely: ``index`` (G, T) points
+    into the flat arrays (-1 where the marker is at its steady state)."""
+
+    index: np.ndarray                  # (G, T)
+    gain: np.ndarray                   # (M, n) Kalman gains K (forward), or (M, n, n) smoother gains C (backward)
+    prior: np.ndarray | None = None    # (M, n, n)  P⁻ (forward)
+    post: np.ndarray | None = None     # (M, n, n)  P (forward)
+
+
+def _transients(pieces: list[tuple[np.ndarray, ...]], shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
+    """The (G, T) index and the flat arrays of the episodes kept, from ``(k, g, array, …)`` pieces per step."""
+    index = np.full(shape, -1, np.int64)
+    k, g, *arrays = (np.concatenate(parts) for parts in zip(*pieces))
+    index[g, k] = np.arange(k.size)
+    return (index, *arrays)
+
+
+def _at(transient: np.ndarray, steady: np.ndarray, index: np.ndarray, k: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """Values at samples ``k`` of markers ``g``: the transient's where there is one, else the steady state."""
+    i = index[g, k]
+    values = steady[g]
+    hit = i >= 0
+    values[hit] = transient[i[hit]]
+    return values
+
+
 def _forward_covariances(layout: _Layout, valid: np.ndarray, steady: _Steady, F: np.ndarray, Q: np.ndarray,
-                         r: np.ndarray, P0: np.ndarray):
-    """Exact prior/posterior covariances and gains.
+                         r: np.ndarray, P0: np.ndarray) -> _Transients:
+    """Exact prior/posterior covariances and gains where they are not at the steady state.
 
     Every marker's covariance is at its steady state except in a transient *episode* after the start of a
     segment or the start of a gap, until it is back at the steady state to 1e-12.  An episode depends only on
@@ -491,24 +522,15 @@ def _forward_covariances(layout: _Layout, valid: np.ndarray, steady: _Steady, F:
     """
     G, T = valid.shape
     n = F.shape[0]
-    prior = np.broadcast_to(steady.prior, (T, G, n, n)).copy()
-    post = np.broadcast_to(steady.post, (T, G, n, n)).copy()
-    gain = np.broadcast_to(steady.gain, (T, G, n)).copy()
     measured = valid & layout.in_segment
-    gain[~measured.T] = 0.0
-    exact = np.zeros((T, G), bool)
     gap = layout.in_segment & ~valid
     gap_start = gap & ~np.pad(gap, ((0, 0), (1, 0)))[:, :-1]
     marker, start = np.nonzero(layout.seg_start | gap_start)
-    if marker.size == 0:
-        return prior, post, gain, exact
     is_segment_start = layout.seg_start[marker, start]
-    E = marker.size
     current = steady.post[marker].copy()
-    running = np.ones(E, bool)
-    length = np.zeros(E, np.int64)
+    running = np.ones(marker.size, bool)
+    length = np.zeros(marker.size, np.int64)
     history: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
-    Ft = F.T
     tau = 0
     while running.any():
         idx = np.flatnonzero(running)
@@ -520,7 +542,7 @@ def _forward_covariances(layout: _Layout, valid: np.ndarray, steady: _Steady, F:
         if idx.size == 0:
             break
         g = marker[idx]
-        P_prior = F @ current[idx] @ Ft + Q[g]
+        P_prior = F @ current[idx] @ F.T + Q[g]
         P_prior = 0.5 * (P_prior + np.swapaxes(P_prior, 1, 2))
         if tau == 0:
             fresh = is_segment_start[idx]
@@ -538,40 +560,37 @@ def _forward_covariances(layout: _Layout, valid: np.ndarray, steady: _Steady, F:
         running[idx[settled]] = False
         tau += 1
     keep = _keep_disjoint(marker, start, length, backward=False)
+    pieces = [(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, n)), np.zeros((0, n, n)),
+               np.zeros((0, n, n)))]
     for tau, (idx, P_prior, P, K) in enumerate(history):
         chosen = keep[idx]
         c = idx[chosen]
-        k, g = start[c] + tau, marker[c]
-        prior[k, g], post[k, g], gain[k, g] = P_prior[chosen], P[chosen], K[chosen]
-        exact[k, g] = True
-    return prior, post, gain, exact
+        pieces.append((start[c] + tau, marker[c], K[chosen], P_prior[chosen], P[chosen]))
+    index, gain, prior, post = _transients(pieces, (G, T))
+    return _Transients(index, gain, prior, post)
 
 
-def _backward_covariances(layout: _Layout, steady: _Steady, prior: np.ndarray, post: np.ndarray,
-                          exact: np.ndarray, F: np.ndarray):
-    """Smoother gains ``C_k = P_k Fᵀ (P⁻_{k+1})⁻¹`` and the diagonals (T, G, n) of the smoothed covariances
-    ``P̂_k = P_k + C_k (P̂_{k+1} − P⁻_{k+1}) C_kᵀ``, by episodes as in :func:`_forward_covariances`.
+def _backward_covariances(layout: _Layout, steady: _Steady, forward: _Transients,
+                          F: np.ndarray) -> tuple[_Transients, np.ndarray]:
+    """Smoother gains ``C_k = P_k Fᵀ (P⁻_{k+1})⁻¹`` where they are not at the steady state, and the diagonals
+    (T, G, n) of the smoothed covariances ``P̂_k = P_k + C_k (P̂_{k+1} − P⁻_{k+1}) C_kᵀ``, by episodes as in
+    :func:`_forward_covariances`.
 
-    Backward episodes start at each segment end (``P̂ = P``) and at the last sample of each forward transient,
-    and run backward in time until the smoothed covariance is steady again to 1e-12.
+    Backward episodes start at each segment end (``P̂ = P``, ``C = 0``) and at the last sample of each forward
+    transient, and run backward in time until the smoothed covariance is steady again to 1e-12.
     """
-    T, G, n, _ = post.shape
-    gains = np.broadcast_to(steady.smoother, (T, G, n, n)).copy()
+    G, T = layout.in_segment.shape
+    n = F.shape[0]
     smoothed = np.broadcast_to(np.diagonal(steady.smoothed, axis1=1, axis2=2), (T, G, n)).copy()
-    ends = layout.seg_end.T                                                     # (T, G)
-    forward_exact = exact | np.vstack([exact[1:], np.zeros((1, G), bool)])
-    last_exact = forward_exact & ~np.vstack([forward_exact[1:], np.zeros((1, G), bool)])
-    k_start, marker = np.nonzero(ends | last_exact)
-    if marker.size == 0:
-        return gains, smoothed
-    start = k_start
-    at_end = ends[start, marker]
-    E = marker.size
+    exact = forward.index >= 0
+    forward_exact = exact | np.pad(exact, ((0, 0), (0, 1)))[:, 1:]          # the sample or the next one exact
+    last_exact = forward_exact & ~np.pad(forward_exact, ((0, 0), (0, 1)))[:, 1:]
+    marker, start = np.nonzero(layout.seg_end | last_exact)
+    at_end = layout.seg_end[marker, start]
     current = steady.smoothed[marker].copy()
-    running = np.ones(E, bool)
-    length = np.zeros(E, np.int64)
+    running = np.ones(marker.size, bool)
+    length = np.zeros(marker.size, np.int64)
     history = []
-    Ft = F.T
     tau = 0
     while running.any():
         idx = np.flatnonzero(running)
@@ -583,61 +602,152 @@ def _backward_covariances(layout: _Layout, steady: _Steady, prior: np.ndarray, p
         if idx.size == 0:
             break
         g = marker[idx]
-        end = at_end[idx] if tau == 0 else np.zeros(idx.size, bool)
-        has_next = k + 1 < T
+        step = (k + 1 < T) & ~(at_end[idx] if tau == 0 else np.zeros(idx.size, bool))
         C = np.zeros((idx.size, n, n))
-        P_new = post[k, g].copy()
-        step = has_next & ~end
+        P_new = _at(forward.post, steady.post, forward.index, k, g)
         if step.any():
             kk, gg = k[step], g[step]
-            Cs = post[kk, gg] @ Ft @ np.linalg.inv(prior[kk + 1, gg])
-            C[step] = Cs
-            P_new[step] = post[kk, gg] + Cs @ (current[idx[step]] - prior[kk + 1, gg]) @ np.swapaxes(Cs, 1, 2)
+            prior_next = _at(forward.prior, steady.prior, forward.index, kk + 1, gg)
+            C[step] = P_new[step] @ F.T @ np.linalg.inv(prior_next)
+            P_new[step] += C[step] @ (current[idx[step]] - prior_next) @ np.swapaxes(C[step], 1, 2)
         current[idx] = P_new
         history.append((idx, C, P_new))
         length[idx] = tau + 1
-        settled = ~forward_exact[k, g] & ~end \
+        settled = ~forward_exact[g, k] & step \
             & (_deviation(P_new, steady.smoothed[g], steady.scale_smoothed[g]) < _CONVERGED)
         running[idx[settled]] = False
         tau += 1
     keep = _keep_disjoint(marker, start, length, backward=True)
+    pieces = [(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, n, n)))]
     for tau, (idx, C, P_new) in enumerate(history):
         chosen = keep[idx]
         c = idx[chosen]
         k, g = start[c] - tau, marker[c]
-        gains[k, g], smoothed[k, g] = C[chosen], np.diagonal(P_new[chosen], axis1=1, axis2=2)
-    return gains, smoothed
+        smoothed[k, g] = np.diagonal(P_new[chosen], axis1=1, axis2=2)
+        pieces.append((k, g, C[chosen]))
+    index, gain = _transients(pieces, (G, T))
+    return _Transients(index, gain), smoothed
 
 
-def _data_passes(z: np.ndarray, measured: np.ndarray, layout: _Layout, gain: np.ndarray, gains_s: np.ndarray,
-                 F: np.ndarray) -> np.ndarray:
-    """Filter and smooth the data with precomputed gains; returns smoothed states (T, G, n, C)."""
+# ---------------------------------------------------------------------------------------------- data passes
+@dataclass(frozen=True)
+class _Modes:
+    """Eigen-decomposition ``M = V diag(λ) V⁻¹`` of one marker's steady recursion matrix, with one mode of each
+    complex-conjugate pair kept and its column of ``V`` doubled (the real part of the sum is the state)."""
+
+    eigenvalues: np.ndarray    # (m,)
+    vectors: np.ndarray        # (n, m)
+    inverse: np.ndarray        # (m, n) rows of V⁻¹
+
+
+def _modes(M: np.ndarray) -> list[_Modes]:
+    """:class:`_Modes` of each of the (G, n, n) matrices ``M``."""
+    lam, V = np.linalg.eig(M)
+    V_inverse = np.linalg.inv(V)
+    out = []
+    for g in range(M.shape[0]):   # loop over markers (their number of complex pairs differs), not samples
+        kept = lam[g].imag >= 0
+        weight = np.where(lam[g].imag > 0, 2.0, 1.0)[kept]
+        out.append(_Modes(lam[g][kept], V[g][:, kept] * weight, V_inverse[g][kept]))
+    return out
+
+
+def _recursion(modes: _Modes, inputs: np.ndarray, initial: np.ndarray) -> np.ndarray:
+    """States (n, L, C) of ``y_k = M y_{k-1} + u_k`` from ``y_{-1} = initial`` (n, C), with the inputs already in
+    modal coordinates, ``inputs`` (m, C, L): one first-order recursion per mode, in compiled code."""
+    m, C, L = inputs.shape
+    start = modes.inverse @ initial                                                    # (m, C)
+    states = np.empty(inputs.shape, complex)
+    for i, lam in enumerate(modes.eigenvalues):   # loop over the n modes, not over samples
+        states[i] = scipy.signal.lfilter([1.0], [1.0, -lam], inputs[i], axis=-1, zi=(lam * start[i])[:, None])[0]
+    return (modes.vectors @ states.reshape(m, C * L)).real.reshape(-1, C, L).transpose(0, 2, 1)
+
+
+def _step_forward(X: np.ndarray, z: np.ndarray, marker: np.ndarray, first: np.ndarray, length: np.ndarray,
+                  layout: _Layout, forward: _Transients, F: np.ndarray) -> None:
+    """Filter the transient samples ``first … first + length`` of ``marker`` step by step, all runs together:
+    ``x⁻ = F x`` (``[z, 0, …]`` at a segment start), ``x = x⁻ + K (z - x⁻₀)`` with the transient gains."""
+    for tau in range(int(length.max(initial=0))):
+        active = tau < length
+        g, k = marker[active], first[active] + tau
+        x_prior = F @ X[:, np.maximum(k - 1, 0), g].transpose(1, 0, 2)                # (m, n, C)
+        fresh = layout.seg_start[g, k]
+        x_prior[fresh] = 0.0
+        x_prior[fresh, 0] = z[g[fresh], :, k[fresh]]
+        K = forward.gain[forward.index[g, k]]
+        x = x_prior + K[:, :, None] * (z[g, :, k] - x_prior[:, 0, :])[:, None, :]
+        X[:, k, g] = x.transpose(1, 0, 2)
+
+
+def _step_backward(X: np.ndarray, marker: np.ndarray, last: np.ndarray, length: np.ndarray, layout: _Layout,
+                   backward: _Transients, F: np.ndarray) -> None:
+    """Smooth the transient samples ``last … last - length + 1`` of ``marker`` step by step, all runs together:
+    ``x̂_k = x_k + C_k (x̂_{k+1} - F x_k)``, and ``x̂ = x`` at a segment end."""
+    T = X.shape[1]
+    for tau in range(int(length.max(initial=0))):
+        active = tau < length
+        g, k = marker[active], last[active] - tau
+        x = X[:, k, g].transpose(1, 0, 2)                                             # (m, n, C)
+        following = X[:, np.minimum(k + 1, T - 1), g].transpose(1, 0, 2)
+        C = backward.gain[backward.index[g, k]]
+        end = layout.seg_end[g, k]
+        X[:, k, g] = np.where(end[:, None, None], x, x + C @ (following - F @ x)).transpose(1, 0, 2)
+
+
+def _ranked_runs(mask: np.ndarray, from_end: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Runs of True in each row of a (G, T) mask: row, start, end (exclusive) and rank within the row (counted
+    from the row's last run when ``from_end``)."""
+    rows, starts, ends = _runs(mask)
+    first_of_row = np.searchsorted(rows, rows)
+    rank = np.arange(rows.size) - first_of_row
+    if from_end:
+        rank = np.searchsorted(rows, rows, side="right") - 1 - np.arange(rows.size)
+    return rows, starts, ends, rank
+
+
+def _data_passes(z: np.ndarray, measured: np.ndarray, layout: _Layout, steady: _Steady, forward: _Transients,
+                 backward: _Transients, F: np.ndarray) -> np.ndarray:
+    """Filter and smooth the data; returns smoothed states (n, T, G, C).
+
+    Each marker's samples alternate between transients (stepped, all markers together) and steady stretches,
+    where the filter ``x_k = (I - K H) F x_{k-1} + K z_k`` and the smoother ``x̂_k = (I - C F) x_k + C x̂_{k+1}``
+    are linear time-invariant: those run as first-order recursions of their modes in compiled code
+    (:func:`_recursion`).  Round ``r`` takes every marker's ``r``-th transient and the steady stretch after it
+    (before it, backward), so each stretch starts from its transient's last state.
+    """
     G, C, T = z.shape
     n = F.shape[0]
-    zt = np.where(measured[:, None, :], z, 0.0).transpose(2, 0, 1).copy()      # (T, G, C)
-    starts = {int(k): np.flatnonzero(layout.seg_start[:, k]) for k in np.flatnonzero(layout.seg_start.any(axis=0))}
-    gain4 = gain[:, :, :, None]
-    x_prior = np.empty((T, G, n, C))
-    x_post = np.empty((T, G, n, C))
-    x = np.zeros((G, n, C))
-    innovation = np.empty((G, 1, C))
-    for k in range(T):   # x⁻ = F x;  x = x⁻ + K (z - x⁻₀)
-        xp = np.matmul(F, x, out=x_prior[k])
-        rows = starts.get(k)
-        if rows is not None:   # a segment begins: x⁻ = [z, 0, 0]
-            xp[rows] = 0.0
-            xp[rows, 0] = zt[k, rows]
-        np.subtract(zt[k][:, None, :], xp[:, :1], out=innovation)
-        x = np.multiply(gain4[k], innovation, out=x_post[k])
-        x += xp
-    xs = np.empty_like(x_post)
-    xs[T - 1] = x_post[T - 1]
-    difference = np.empty((G, n, C))
-    for k in range(T - 2, -1, -1):   # x̂_k = x_k + C_k (x̂_{k+1} - x⁻_{k+1})   (C_k = 0 at segment ends)
-        np.subtract(xs[k + 1], x_prior[k + 1], out=difference)
-        np.matmul(gains_s[k], difference, out=xs[k])
-        xs[k] += x_post[k]
-    return xs
+    z = np.where(measured[:, None, :], z, 0.0)
+    X = np.zeros((n, T, G, C))
+    filtered = F - steady.gain[:, :, None] * F[None, :1, :]                           # (I - K H) F
+    forward_modes, backward_modes = _modes(filtered), _modes(steady.smoother)
+    rows, starts, ends, rank = _ranked_runs(forward.index >= 0, from_end=False)
+    steady_rows, steady_starts, steady_ends = _runs(layout.in_segment & (forward.index < 0))
+    after = {(int(g), int(a)): int(b) for g, a, b in zip(steady_rows, steady_starts, steady_ends)}
+    for r in range(int(rank.max(initial=-1)) + 1):
+        this = rank == r
+        _step_forward(X, z, rows[this], starts[this], ends[this] - starts[this], layout, forward, F)
+        for g, a in zip(rows[this], ends[this]):   # loop over stretches (a few per marker), not samples
+            b = after.get((int(g), int(a)))
+            if b is not None:
+                modes = forward_modes[g]
+                inputs = (modes.inverse @ steady.gain[g])[:, None, None] * z[g, :, a:b][None]
+                X[:, a:b, g] = _recursion(modes, inputs, X[:, a - 1, g])
+    smoother_input = np.eye(n) - steady.smoother @ F                                  # (I - C F)
+    rows, starts, ends, rank = _ranked_runs(backward.index >= 0, from_end=True)
+    steady_rows, steady_starts, steady_ends = _runs(layout.in_segment & (backward.index < 0))
+    before = {(int(g), int(b)): int(a) for g, a, b in zip(steady_rows, steady_starts, steady_ends)}
+    for r in range(int(rank.max(initial=-1)) + 1):
+        this = rank == r
+        _step_backward(X, rows[this], ends[this] - 1, ends[this] - starts[this], layout, backward, F)
+        for g, b in zip(rows[this], starts[this]):
+            a = before.get((int(g), int(b)))
+            if a is not None:
+                modes = backward_modes[g]
+                states = X[:, a:b, g].transpose(0, 2, 1).reshape(n, -1)                    # (n, C L)
+                inputs = ((modes.inverse @ smoother_input[g]) @ states).reshape(-1, C, b - a)
+                X[:, a:b, g] = _recursion(modes, inputs[:, :, ::-1], X[:, b, g])[:, ::-1]
+    return X
 
 
 def _check_options(x: np.ndarray, rate: float, order: int, tune: str, bandwidth: str) -> None:
@@ -704,15 +814,15 @@ def _noise_levels(process_noise: float | str | np.ndarray, sigma: np.ndarray | N
 
 def _smoothed_states(z: np.ndarray, valid: np.ndarray, layout: _Layout, q: np.ndarray, r: np.ndarray,
                      F: np.ndarray, GG: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Smoothed states (T, G, n, C) and their model variances (T, G, n): the covariance recursions (steady state
+    """Smoothed states (n, T, G, C) and their model variances (T, G, n): the covariance recursions (steady state
     plus transients), then the data passes with their gains."""
     steady = _steady_states(q, r, F, GG)
     Q = q[:, None, None] * GG[None]
     P0 = _diffuse_prior(r, F.shape[0], dt)
-    prior, post, gain, exact = _forward_covariances(layout, valid, steady, F, Q, r, P0)
-    gains_s, smoothed_variance = _backward_covariances(layout, steady, prior, post, exact, F)
-    measured = valid & layout.in_segment
-    return _data_passes(z, measured, layout, gain, gains_s, F), smoothed_variance
+    forward = _forward_covariances(layout, valid, steady, F, Q, r, P0)
+    backward, smoothed_variance = _backward_covariances(layout, steady, forward, F)
+    states = _data_passes(z, valid & layout.in_segment, layout, steady, forward, backward, F)
+    return states, smoothed_variance
 
 
 def _expected_errors(spectrum: _PositionSpectrum, q: np.ndarray, r: np.ndarray, order: int,
@@ -748,7 +858,7 @@ def _residual_profile(z: np.ndarray, states: np.ndarray, measured: np.ndarray, r
     """Where in time the smoother removes signal, (T, G), mean 1 over each marker's measured samples: the
     residual ``z - p̂`` summed over the coordinates, averaged over 50 ms.  Its time average is noise and
     removed signal, and the removed signal concentrates where the bandwidth falls short (heel strikes)."""
-    residual = np.where(measured.T[:, :, None], z.transpose(2, 0, 1) - states[:, :, 0, :], 0.0)     # (T, G, C)
+    residual = np.where(measured.T[:, :, None], z.transpose(2, 0, 1) - states[0], 0.0)              # (T, G, C)
     power = (residual ** 2).sum(axis=-1)
     half = max(1, int(round(0.025 * rate)))
     local = _window_sum(power, half) / np.maximum(_window_sum(measured.T.astype(float), half), 1.0)
@@ -774,29 +884,23 @@ def _calibrated_variances(variance: np.ndarray, noise: np.ndarray, removed: np.n
     return variance * (noise / steady)[None] + profile[:, :, None] * removed[None]
 
 
-def _field(values: np.ndarray, i: int, C: int, shape: tuple[int, ...]) -> np.ndarray:
-    """State ``i`` of (T, G, n, C or 1) ``values`` in the input's ``shape``."""
-    T, G = values.shape[:2]
-    return np.broadcast_to(values[:, :, i, :], (T, G, C)).reshape(shape).copy()
-
-
 def _assemble(states: np.ndarray, variance: np.ndarray, layout: _Layout, shape: tuple[int, ...], q: np.ndarray,
               r: np.ndarray, loglik: np.ndarray, noise_slope: float, rate: float, order: int) -> Smoothed:
-    """The :class:`Smoothed` result in the input's ``shape``, NaN outside the segments (no extrapolation);
-    ``variance`` (T, G, n) of the states."""
-    C = states.shape[-1]
+    """The :class:`Smoothed` result in the input's ``shape``, NaN outside the segments (no extrapolation), from
+    the states (n, T, G, C) and their variances (T, G, n)."""
+    T, G, C = states.shape[1:]
     outside = ~layout.in_segment.T                                    # (T, G)
-    states[outside] = np.nan
+    states[:, outside] = np.nan
     std = np.sqrt(np.maximum(variance, 0.0))                          # (T, G, n)
     std[outside] = np.nan
     dt = 1.0 / rate
     cutoff = (q / r / dt ** 2) ** (1.0 / (2 * order)) / (2 * np.pi)
-    std = std[:, :, :, None]
-    return Smoothed(position=_field(states, 0, C, shape), velocity=_field(states, 1, C, shape),
-                    acceleration=_field(states, 2, C, shape), position_std=_field(std, 0, C, shape),
-                    velocity_std=_field(std, 1, C, shape), acceleration_std=_field(std, 2, C, shape),
-                    jerk=_field(states, 3, C, shape) if order == 4 else None,
-                    jerk_std=_field(std, 3, C, shape) if order == 4 else None,
+    fields = [states[i].reshape(shape) for i in range(order)]
+    stds = [np.ascontiguousarray(np.broadcast_to(std[:, :, i, None], (T, G, C))).reshape(shape)
+            for i in range(order)]
+    return Smoothed(position=fields[0], velocity=fields[1], acceleration=fields[2], position_std=stds[0],
+                    velocity_std=stds[1], acceleration_std=stds[2], jerk=fields[3] if order == 4 else None,
+                    jerk_std=stds[3] if order == 4 else None,
                     process_noise=q, measurement_noise=np.sqrt(r), cutoff=cutoff, loglik=loglik,
                     noise_slope=noise_slope,
                     bridged_gaps=layout.bridged, unbridged_gaps=layout.unbridged, rate=float(rate))
@@ -842,7 +946,7 @@ def smooth(x, rate: float, *, measurement_noise: float | str = "estimate",
     sigma = _measurement_sigma(measurement_noise, z.shape[0])
     spectrum = _PositionSpectrum.of(z, valid, F, GG) if bandwidth == "acceleration" else None
     q, r, loglik = _noise_levels(process_noise, sigma, z, valid, spectrum, dt, rate, order, F, GG, bandwidth)
-    states, variance = _smoothed_states(z, valid, layout, q, r, F, GG, dt)         # (T, G, n, C), (T, G, n)
+    states, variance = _smoothed_states(z, valid, layout, q, r, F, GG, dt)         # (n, T, G, C), (T, G, n)
     if bandwidth == "acceleration" and isinstance(process_noise, str):
         noise, removed = _expected_errors(spectrum, q, r, order, dt)
         profile = _residual_profile(z, states, valid & layout.in_segment, rate)

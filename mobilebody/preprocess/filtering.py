@@ -4,7 +4,8 @@ Three methods, one result type (:class:`FilteredMarkers`):
 
 * ``"kalman"`` (default): the self-tuned Kalman/RTS smoother (:func:`~mobilebody.preprocess.smoothing.smooth`):
   positions, velocities and accelerations of one consistent white-jerk state, with their standard deviations;
-  gaps up to ``max_gap`` bridged.
+  gaps up to ``max_gap`` bridged; around the trial's foot strikes (its gait events) a side's markers may take a
+  wider bandwidth where their data support it (``smooth(..., impacts=)``).
 * ``"butterworth"``: the 4th-order zero-lag Butterworth low-pass at each marker's residual-analysis cut-off
   (Winter), gaps up to ``max_gap`` filled by a cubic spline first; central differences for the derivatives, no σ.
 * ``"none"``: the markers as recorded (Nexus has filtered the markers it stores; Plug-in-Gait on them reproduces
@@ -23,6 +24,7 @@ from ..constants import DEFAULT_MAX_GAP
 from ..errors import MobileBodyError
 from ..trial import Trial, missing_runs
 from .butterworth import butterworth_smooth
+from .gait import gait_events, strike_impacts
 from .smoothing import MIN_FRAMES, smooth
 
 __all__ = ["FILTERS", "FilteredMarkers", "filter_markers"]
@@ -78,7 +80,8 @@ def filter_markers(trial: Trial, method: str = "kalman", *, max_gap: float = DEF
     velocity, acceleration = np.full(shape, np.nan), np.full(shape, np.nan)
     velocity_std = acceleration_std = None
     if method == "kalman":
-        result = smooth(block, trial.rate, max_gap=max_gap)
+        impacts = strike_impacts(gait_events(trial), [trial.labels[j] for j in present], trial.n_frames)
+        result = smooth(block, trial.rate, max_gap=max_gap, impacts=impacts)
         position, v, a = result.position, result.velocity, result.acceleration
         velocity_std, acceleration_std = np.full(shape, np.nan), np.full(shape, np.nan)
         velocity_std[:, present], acceleration_std[:, present] = result.velocity_std, result.acceleration_std

@@ -18,7 +18,8 @@ from scipy.signal import find_peaks
 from ..constants import CONTACT_THRESHOLD
 from ..trial import Trial
 
-__all__ = ["GaitEvents", "gait_events", "cycles", "stance", "normalise", "mean_sd", "SpatioTemporal", "spatiotemporal"]
+__all__ = ["GaitEvents", "gait_events", "cycles", "stance", "strike_impacts", "normalise", "mean_sd", "SpatioTemporal",
+           "spatiotemporal"]
 
 
 @dataclass(frozen=True)
@@ -167,6 +168,18 @@ def stance(events: GaitEvents, n_frames: int, margin: int = 0) -> dict:
             on = np.convolve(on.astype(float), np.ones(2 * margin + 1), mode="same") > 0
         out[side] = on
     return out
+
+
+def strike_impacts(events: GaitEvents, labels, n_frames: int) -> np.ndarray:
+    """Impact samples (T, N) for the smoother (``smooth(..., impacts=)``): each foot strike of a side, for the
+    points whose label starts with that side's letter (``LHEE``, ``RTIB``, ``L_knee``: Plug-in-Gait's and most
+    labs' naming); points of neither side have none."""
+    impacts = np.zeros((n_frames, len(labels)), bool)
+    for side in "LR":
+        points = [j for j, name in enumerate(labels) if name[:1].upper() == side]
+        frames = np.asarray(events.strikes[side], int)
+        impacts[np.ix_(frames[(frames >= 0) & (frames < n_frames)], points)] = True
+    return impacts
 
 
 def normalise(values: np.ndarray, spans: list[tuple[int, int]], points: int = 101) -> np.ndarray:

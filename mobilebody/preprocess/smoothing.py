@@ -47,12 +47,21 @@ from .kalman import transition_matrix
 MIN_FRAMES = 16
 
 __all__ = ["smooth", "smooth_trial", "describe_gaps", "Smoothed", "GapReport", "DEFAULT_MEASUREMENT_NOISE",
-           "PREFILTERED_SLOPE"]
+           "PREFILTERED_SLOPE", "IMPACT_WINDOW"]
 
 #: Default measurement noise (standard deviation per coordinate) of optical markers, m.
 DEFAULT_MEASUREMENT_NOISE = 0.7e-3
 
 _CONVERGED = 1e-12      # relative deviation from the steady state below which a covariance is stationary
+
+#: seconds before and after an impact (a foot strike) where the smoother's bandwidth may rise, and the length
+#: of the raised-cosine ramps outside them: the strike's deceleration and the soft tissue's wobble after it
+IMPACT_WINDOW = (0.02, 0.15)
+IMPACT_RAMP = 0.02
+_IMPACT_FACTORS = 2.0 ** (np.arange(1, 5) / 4)      # bandwidths tried there, × the trial's: 1.19 … 2
+#: weight of the pooled windowed risk against a series' own: a series' windows hold few samples, so its own risk
+#: curve is noisy and alone it would widen the bandwidth of smooth data by chance
+_IMPACT_POOLING = 10.0
 
 
 @dataclass(frozen=True)
@@ -825,6 +834,117 @@ def _smoothed_states(z: np.ndarray, valid: np.ndarray, layout: _Layout, q: np.nd
     return states, smoothed_variance
 
 
+# -------------------------------------------------------------------------------------------------- impacts
+def _impact_weights(impacts: np.ndarray, rate: float) -> np.ndarray:
+    """Blend weights (G, T) in [0, 1] from the impact samples (G, T): 1 from ``IMPACT_WINDOW[0]`` before to
+    ``IMPACT_WINDOW[1]`` after each impact, with raised-cosine ramps of ``IMPACT_RAMP`` outside."""
+    before, after = IMPACT_WINDOW
+    offsets = np.arange(-int(np.ceil((before + IMPACT_RAMP) * rate)), int(np.ceil((after + IMPACT_RAMP) * rate)) + 1)
+    t = offsets / rate
+    rising = np.clip((t + before + IMPACT_RAMP) / IMPACT_RAMP, 0.0, 1.0)
+    falling = np.clip((after + IMPACT_RAMP - t) / IMPACT_RAMP, 0.0, 1.0)
+    kernel = 0.5 - 0.5 * np.cos(np.pi * np.minimum(rising, falling))
+    full = scipy.signal.fftconvolve(impacts.astype(float), kernel[None], axes=1)
+    weights = full[:, -offsets[0]:-offsets[0] + impacts.shape[1]]
+    return np.where(weights < 1e-9, 0.0, np.where(weights > 1.0 - 1e-9, 1.0, weights))   # FFT round-off
+
+
+def _impact_series(impacts, shape: tuple[int, ...], tune: str) -> np.ndarray:
+    """Impact samples (G, T) of the smoother's series from ``impacts`` given per sample (T,) or per sample and
+    point (``shape`` without its last axis)."""
+    impacts = np.asarray(impacts, bool)
+    points = shape[:-1] if len(shape) >= 2 else shape
+    if impacts.shape not in (shape[:1], points):
+        raise ValueError(f"Expected `impacts` of shape {shape[:1]} or {points}, got {impacts.shape}")
+    per_sample = impacts.reshape(impacts.shape + (1,) * (len(shape) - impacts.ndim))
+    return _series(np.broadcast_to(per_sample, shape), tune).any(axis=1)
+
+
+def _second_difference_kernels(lam: np.ndarray, F: np.ndarray, GG: np.ndarray, half: int) -> np.ndarray:
+    """Impulse responses (…, 2 half + 1) from the data to the second difference of the steady smoother's
+    position at bandwidths ``lam`` (…): ``(2 cos ω - 2) H(ω)``, ``H = λA / (λA + B)``, zero-phase."""
+    size = 1 << int(np.ceil(np.log2(8 * half + 8)))
+    omega = np.linspace(0.0, np.pi, size // 2 + 1)
+    A, B = _model_spectra(F, GG, np.maximum(omega, 1e-12))
+    H = lam[..., None] * A / (lam[..., None] * A + B)
+    impulse = np.fft.irfft((2.0 * np.cos(omega) - 2.0) * H, n=size, axis=-1)
+    return np.concatenate([impulse[..., -half:], impulse[..., :half + 1]], axis=-1)
+
+
+def _window_risks(z: np.ndarray, valid: np.ndarray, inside: np.ndarray, spectrum: _PositionSpectrum,
+                  floor: np.ndarray, lam: np.ndarray, F: np.ndarray, GG: np.ndarray, dt: float,
+                  budget: int = 4_000_000) -> np.ndarray:
+    """Stein's unbiased estimate of the acceleration's squared error over the ``inside`` samples (G, T) of each
+    series (G, C, T) with noise levels ``floor`` (G,), smoothed at bandwidths ``lam`` (K, G), up to a constant:
+    ``Σ (Δ²p̂ - Δ²z)² + 2 N C E[Δ²v · Δ²(S v)]`` with the steady smoother ``S`` and the noise spectrum (the
+    time-domain form of :func:`_tune_acceleration`'s risk).  ``Δ²p̂`` is the steady smoother's, by its impulse
+    response, at the samples whose support is measured throughout (every ``stride``-th, to keep ``budget``
+    products)."""
+    G, C, T = z.shape
+    omega0 = (lam.min() / dt ** 2) ** (1.0 / (2 * F.shape[0])) * dt                          # rad/sample
+    half = int(min(np.ceil(20.0 / omega0), (T - 1) // 2))
+    missing = np.concatenate([np.zeros((G, 1)), np.cumsum(~valid, axis=1)], axis=1)
+    k = np.arange(half, T - half)
+    covered = missing[:, k + half + 1] - missing[:, k - half] == 0
+    series, sample = np.nonzero(inside[:, k] & covered)
+    sample = sample + half
+    stride = max(1, int(np.ceil(series.size * (2 * half + 1) * C / budget)))
+    series, sample = series[::stride], sample[::stride]
+    taps = sample[:, None] + np.arange(-half, half + 1)[None, :]                                 # (P, L)
+    data = z[series[:, None], :, taps].transpose(0, 2, 1)                                         # (P, C, L)
+    observed = data[:, :, half - 1] - 2.0 * data[:, :, half] + data[:, :, half + 1]
+    kernels = _second_difference_kernels(lam, F, GG, half)[:, series, ::-1]                      # (K, P, L)
+    residual = np.einsum("pcl,kpl->kpc", data, kernels) - observed[None]
+    squares = np.zeros(lam.shape)
+    np.add.at(squares, (slice(None), series), (residual * residual).sum(axis=-1))
+    counts = np.bincount(series, minlength=G) * stride
+    A, B, g = spectrum.model_signal, spectrum.model_noise, spectrum.noise_shape
+    H = lam[..., None] * A / (lam[..., None] * A + B)                                         # (K, G, J)
+    w = (2.0 * np.sin(spectrum.omega / 2)) ** 4
+    cross = (H * (w * g)).mean(axis=-1) * floor[None]                                          # (K, G)
+    return squares * stride + 2.0 * counts[None] * C * cross
+
+
+def _adapted_at_impacts(z: np.ndarray, valid: np.ndarray, layout: _Layout, states: np.ndarray, q: np.ndarray,
+                        r: np.ndarray, F: np.ndarray, GG: np.ndarray, dt: float, rate: float,
+                        spectrum: _PositionSpectrum, impacts: np.ndarray) -> np.ndarray:
+    """States with a wider bandwidth blended in around the impacts (issue 29).
+
+    For each series with impacts, the bandwidths ``_IMPACT_FACTORS`` × its own are scored inside the impact
+    windows by the estimated acceleration error (:func:`_window_risks`; each series' excess risk plus
+    ``_IMPACT_POOLING`` times the average's, as in :func:`_tune_acceleration`).  A series whose best is wider
+    than its own is smoothed again at that bandwidth, blended in with the windows' weights.  Where the data carry
+    no more detail around the impacts than elsewhere, the trial's own bandwidth wins and nothing changes.
+    """
+    order = F.shape[0]
+    weights = _impact_weights(impacts, rate) * layout.in_segment
+    bandwidths = np.concatenate([[1.0], _IMPACT_FACTORS])
+    cutoff = (q / r / dt ** 2) ** (1.0 / (2 * order)) / (2 * np.pi)                          # Hz
+    # a cut-off beyond a quarter of the sampling rate hardly smooths (and its covariances barely settle)
+    allowed = cutoff[None] * bandwidths[:, None] <= 0.25 * rate                                 # (K, G)
+    hit = np.flatnonzero((weights >= 0.5).any(axis=1) & allowed[1])
+    if hit.size == 0:
+        return states
+    factors = bandwidths ** (2 * order)
+    lam = (q[hit] / r[hit])[None] * factors[:, None]                                          # (K, H)
+    risk = _window_risks(z[hit], valid[hit], weights[hit] >= 0.5, spectrum, _noise_floor(spectrum)[hit], lam, F,
+                         GG, dt)
+    allowed = allowed[:, hit]
+    pooled = risk[:, allowed.all(axis=0)].sum(axis=1)
+    own = np.where(allowed, risk, np.inf)
+    choice = np.argmin(own - risk.min(axis=0) + _IMPACT_POOLING * (pooled - pooled.min())[:, None] / hit.size,
+                       axis=0)
+    rows = hit[choice > 0]
+    if rows.size == 0:
+        return states
+    wide_layout = _Layout(layout.in_segment[rows], layout.seg_start[rows], layout.seg_end[rows], (), ())
+    wide, _ = _smoothed_states(z[rows], valid[rows], wide_layout, q[rows] * factors[choice[choice > 0]],
+                               r[rows], F, GG, dt)                                             # (n, T, R, C)
+    w = weights[rows].T[None, :, :, None]
+    states[:, :, rows] = (1.0 - w) * states[:, :, rows] + w * wide
+    return states
+
+
 def _expected_errors(spectrum: _PositionSpectrum, q: np.ndarray, r: np.ndarray, order: int,
                      dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Mean squared error of each smoothed state per coordinate, estimated from the data's spectrum: the noise
@@ -908,7 +1028,7 @@ def _assemble(states: np.ndarray, variance: np.ndarray, layout: _Layout, shape: 
 
 def smooth(x, rate: float, *, measurement_noise: float | str = "estimate",
            process_noise: float | str | np.ndarray = "auto", max_gap: float = 0.2, order: int = 3,
-           tune: str = "marker", bandwidth: str = "acceleration") -> Smoothed:
+           tune: str = "marker", bandwidth: str = "acceleration", impacts=None) -> Smoothed:
     """Kalman/RTS smoothing with derivatives and uncertainties (see the module docstring).
 
     Parameters
@@ -934,6 +1054,11 @@ def smooth(x, rate: float, *, measurement_noise: float | str = "estimate",
     bandwidth : {"acceleration", "likelihood"}
         Tuning criterion: least estimated acceleration error (default), or maximum likelihood of the white-jerk
         model.
+    impacts : array_like of bool, shape (T,) or ``x.shape[:-1]``, optional
+        True at the samples of impacts (foot strikes) of each point, e.g. from
+        :func:`~mobilebody.preprocess.gait.strike_impacts`: around them (``IMPACT_WINDOW``) the bandwidth may
+        rise where the data's estimated acceleration error says so (:func:`_adapted_at_impacts`).  Used with
+        the tuned acceleration bandwidth only.
     """
     x = np.asarray(x, dtype=float)
     _check_options(x, rate, order, tune, bandwidth)
@@ -947,7 +1072,11 @@ def smooth(x, rate: float, *, measurement_noise: float | str = "estimate",
     spectrum = _PositionSpectrum.of(z, valid, F, GG) if bandwidth == "acceleration" else None
     q, r, loglik = _noise_levels(process_noise, sigma, z, valid, spectrum, dt, rate, order, F, GG, bandwidth)
     states, variance = _smoothed_states(z, valid, layout, q, r, F, GG, dt)         # (n, T, G, C), (T, G, n)
-    if bandwidth == "acceleration" and isinstance(process_noise, str):
+    tuned = bandwidth == "acceleration" and isinstance(process_noise, str)
+    if impacts is not None and tuned:
+        states = _adapted_at_impacts(z, valid, layout, states, q, r, F, GG, dt, rate, spectrum,
+                                     _impact_series(impacts, x.shape, tune))
+    if tuned:
         noise, removed = _expected_errors(spectrum, q, r, order, dt)
         profile = _residual_profile(z, states, valid & layout.in_segment, rate)
         variance = _calibrated_variances(variance, noise, removed, profile)

@@ -26,6 +26,7 @@ import numpy as np
 import scipy.interpolate
 
 from ..preprocess import butterworth_smooth, central_differences, lowpass, smooth
+from ..preprocess.gait import GaitEvents, gait_events, strike_impacts
 from ..synthetic import generate
 
 __all__ = ["harmonic_signals", "impact_signals", "lab_markers", "acceleration_error", "acceleration_coverage",
@@ -45,6 +46,7 @@ class Signals:
     acceleration: np.ndarray
     scored: np.ndarray
     rate: float
+    impacts: np.ndarray | None = None     # (T, N) the impact samples of each point, where known
 
 
 def harmonic_signals(seed: int, *, n_series: int = 30, T: int = 1000, rate: float = 100.0,
@@ -71,9 +73,11 @@ def impact_signals(seed: int, *, n_series: int = 30, T: int = 600, rate: float =
     rng = np.random.default_rng(seed)
     t = np.arange(T) / rate
     p, a = np.zeros((T, n_series)), np.zeros((T, n_series))
+    impacts = np.zeros((T, n_series // 3), bool)
     for j in range(n_series):
         amplitude, phase, w = rng.uniform(0.02, 0.06), rng.uniform(0, 2 * np.pi), 2 * np.pi * 0.9
         drop, tau, at = rng.uniform(1.0, 2.0), rng.uniform(0.004, 0.008), rng.uniform(0.3, 0.7) * t[-1]
+        impacts[int(round(at * rate)), j // 3] = True
         u = (t - at) / tau
         # velocity -drop·σ(u): position -drop·τ·softplus(u), acceleration -drop·σ'(u)/τ
         p[:, j] = amplitude * np.sin(w * t + phase) - drop * tau * np.logaddexp(0.0, u)
@@ -81,7 +85,7 @@ def impact_signals(seed: int, *, n_series: int = 30, T: int = 600, rate: float =
         a[:, j] = -amplitude * w * w * np.sin(w * t + phase) - impact
     x = p + rng.normal(scale=noise, size=p.shape)
     return Signals("sway with an impact", x.reshape(T, -1, 3), p.reshape(T, -1, 3), a.reshape(T, -1, 3),
-                   np.ones((T, n_series // 3, 3), bool), rate)
+                   np.ones((T, n_series // 3, 3), bool), rate, impacts)
 
 
 def lab_markers(seed: int, *, noise: float, strides: int = 6, rate: float = 100.0) -> Signals:
@@ -100,7 +104,11 @@ def lab_markers(seed: int, *, noise: float, strides: int = 6, rate: float = 100.
     pick = np.arange(0, fine.shape[0], _FINE)
     p, a = fine[pick], accel[pick]
     x = p + np.random.default_rng(10_000 + seed).normal(scale=noise, size=p.shape)
-    return Signals(f"synthetic lab markers, {noise * 1e3:g} mm", x, p, a, ~spike[pick] & np.isfinite(a), rate)
+    strikes = gait_events(session.walk).strikes           # the walk's own events, at the fine rate
+    events = GaitEvents({s: np.round(np.asarray(v) / _FINE).astype(int) for s, v in strikes.items()}, {}, "C3D")
+    impacts = strike_impacts(events, session.walk.labels, x.shape[0])
+    return Signals(f"synthetic lab markers, {noise * 1e3:g} mm", x, p, a, ~spike[pick] & np.isfinite(a), rate,
+                   impacts)
 
 
 def acceleration_error(estimate: np.ndarray, signals: Signals) -> float:
@@ -168,14 +176,16 @@ def _picked(signals: Signals, markers: int | None) -> np.ndarray | slice:
 def subset(signals: Signals, keep) -> Signals:
     """The signals of the markers ``keep`` (an index or slice along axis 1)."""
     return Signals(signals.name, signals.x[:, keep], signals.position[:, keep], signals.acceleration[:, keep],
-                   signals.scored[:, keep], signals.rate)
+                   signals.scored[:, keep], signals.rate,
+                   None if signals.impacts is None else signals.impacts[:, keep])
 
 
 def _scores(signals: Signals, scored_markers: int | None = None) -> dict[str, tuple[float, float]]:
     """(acceleration error, coverage) of every method on one set of signals.  Every method smooths the whole
     set (the default pools its bandwidth over it); with ``scored_markers`` all are scored on that many markers
     spread over the set (:func:`_picked`), and the spline (half a second per series) fits those alone."""
-    default = smooth(signals.x, signals.rate)
+    default = smooth(signals.x, signals.rate, impacts=signals.impacts)
+    steady = smooth(signals.x, signals.rate)
     likelihood = smooth(signals.x, signals.rate, bandwidth="likelihood")
     T = signals.x.shape[0]
     winter = butterworth_smooth(signals.x.reshape(T, -1), signals.rate).acceleration.reshape(signals.x.shape)
@@ -183,6 +193,7 @@ def _scores(signals: Signals, scored_markers: int | None = None) -> dict[str, tu
     part = subset(signals, keep)
     scores = {}
     for name, result in (("MobileBody (acceleration risk, default)", default),
+                         ("MobileBody, no impact windows", steady),
                          ("MobileBody, likelihood bandwidth (before)", likelihood)):
         scores[name] = (acceleration_error(result.acceleration[:, keep], part),
                         acceleration_coverage(result.acceleration[:, keep], result.acceleration_std[:, keep],

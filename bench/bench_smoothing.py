@@ -2,7 +2,9 @@
 over filterpy's KalmanFilter + rts_smoother (the same model and noise levels), on one core.
 
 Prints the time of ``smooth`` (tuning included), the filterpy loop's time, their ratio, and the largest
-difference between the two results.
+difference between the two results; then the Butterworth alternative (``butterworth_smooth``: Winter's residual
+analysis, per-series cut-offs) in marker-samples per second beside one plain vectorised ``scipy.signal.filtfilt``
+of the same array at one cut-off (median of 5 calls, with their range).
 """
 
 from __future__ import annotations
@@ -14,10 +16,12 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+import scipy.signal  # noqa: E402
 from filterpy.common import Q_continuous_white_noise  # noqa: E402
 from filterpy.kalman import KalmanFilter  # noqa: E402
 
-from mobilebody.preprocess import smooth  # noqa: E402
+from mobilebody.preprocess import butterworth_smooth, smooth  # noqa: E402
+from mobilebody.preprocess.butterworth import _CORRECTION  # noqa: E402
 from mobilebody.preprocess.kalman import transition_matrix  # noqa: E402
 from mobilebody.preprocess.smoothing import _diffuse_prior  # noqa: E402
 
@@ -62,6 +66,31 @@ def filterpy_loop(x, rate, q, r):
     return out
 
 
+def median_seconds(fn, repeat=5):
+    """Median, fastest and slowest wall-clock time (s) of ``repeat`` calls of ``fn`` after a warm-up call."""
+    fn()
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return float(np.median(times)), min(times), max(times)
+
+
+def butterworth_line(x, rate):
+    """butterworth_smooth's marker-samples/s beside one vectorised filtfilt (6 Hz) of the same array."""
+    samples = x.shape[0] * x.shape[1]
+    b, a = scipy.signal.butter(2, 6.0 * _CORRECTION, fs=rate)
+    flat = np.nan_to_num(x.reshape(x.shape[0], -1))
+    ours = median_seconds(lambda: butterworth_smooth(x, rate))
+    plain = median_seconds(lambda: scipy.signal.filtfilt(b, a, flat, axis=0))
+    print(f"butterworth_smooth (residual cut-offs):     {ours[0]:8.3f} s = {samples / ours[0] / 1e6:.2f}M "
+          f"marker-samples/s ({samples / ours[2] / 1e6:.2f}-{samples / ours[1] / 1e6:.2f}; median of 5)")
+    print(f"one vectorised scipy.signal.filtfilt:       {plain[0]:8.3f} s = {samples / plain[0] / 1e6:.2f}M "
+          f"marker-samples/s ({samples / plain[2] / 1e6:.2f}-{samples / plain[1] / 1e6:.2f}); butterworth_smooth "
+          f"costs {ours[0] / plain[0]:.0f} of them")
+
+
 def main():
     x, rate = trial()
     smooth(x[:300], rate)                      # warm-up (imports, caches)
@@ -81,6 +110,7 @@ def main():
     print(f"mobilebody smooth (self-tuning, batched):   {ours:8.3f} s  (best of 5; target <= 0.2 s)")
     print(f"filterpy KalmanFilter + rts_smoother loop:  {theirs:8.3f} s  (same q, r; no tuning)")
     print(f"speed-up: {theirs / ours:.0f}x   largest position difference: {difference:.1e} m")
+    butterworth_line(x, rate)
 
 
 if __name__ == "__main__":

@@ -21,8 +21,9 @@ Per leg and frame (vectorised over frames):
    pelvis-identified hip centre, and the hip in the plane through the knee centre normal to ``u``.  The
    out-of-plane distance and the length error are the closure residuals; the femur length and a twist of ``u``
    about the tibia-marker line (toe-out, which the paper's heel–toe assumption does not allow for) are the
-   parameters that minimise them over the trial (``scipy.optimize.least_squares``).  The hip depends on ``u``
-   through the femur frame, so hip and twist are identified alternately until the twist settles;
+   parameters that minimise them over the trial (Gauss–Newton on the analytic twist derivative, the length
+   projected out, :func:`_close_leg`).  The hip depends on ``u`` through the femur frame, so hip and twist are
+   identified alternately until the twist settles;
 7. separate knee and ankle axes: the common axis turned about the tibia-marker line by the median angles the
    trial shows between it and the knee axis and the ankle axis (medial markers of the walk, else of the static
    trial; Plug-in-Gait's wand axes only on request) — the subject's tibial torsion, which one common axis cannot
@@ -45,9 +46,9 @@ axis as its Y.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from ..errors import MobileBodyError
 from ..trial import Trial
@@ -260,6 +261,14 @@ class MobileBodyModel:
         return out
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a × b`` of (…, 3) arrays: ``numpy.cross``'s arithmetic (equal to the last bit) without its axis handling,
+    which costs more than the product on a walk's frames."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 #: the paper's tibia device: two markers on a rigid bow at the anterior tibial crest, a third on the skin near the
 #: foot (labels without side)
 TIBIA_DEVICE_MARKERS = ("TIBM1", "TIBM2", "TIBM3")
@@ -268,8 +277,8 @@ TIBIA_DEVICE_MARKERS = ("TIBM1", "TIBM2", "TIBM3")
 def device_frame(tibm1: np.ndarray, tibm2: np.ndarray, tibm3: np.ndarray) -> np.ndarray:
     """The paper's tibia device frame: x along TIBM1 → TIBM2, xy-plane containing TIBM3, origin TIBM1."""
     x = unit(tibm2 - tibm1)
-    z = unit(np.cross(x, tibm3 - tibm1))
-    return axes(x, np.cross(z, x), z)
+    z = unit(_cross(x, tibm3 - tibm1))
+    return axes(x, _cross(z, x), z)
 
 
 def device_carried(trial: Trial, side: str, labels=("KNE", "ANK"), local: dict | None = None
@@ -316,6 +325,87 @@ def _device_markers(trial: Trial, markers: dict, frozen: KinematicResult | None)
     return sides, record
 
 
+class _AxisGeometry(NamedTuple):
+    """The twist-independent parts of eqs. 26–27 per frame: the tibia-marker direction ``u_tibma``, the foot
+    direction ``u_foot``, the lateral unit normal ``n`` of the two (NaN where ``singular``), and
+    ``sin α = (d_knee − d_ankle)/d`` (d the tibia markers' distance, m)."""
+
+    u_tibma: np.ndarray
+    u_foot: np.ndarray
+    normal: np.ndarray
+    sin_alpha: np.ndarray
+    singular: np.ndarray
+
+
+def _axis_geometry(knee_marker, ankle_marker, heel, toe, d_knee: float, d_ankle: float, side: str) -> _AxisGeometry:
+    """The parts of :func:`knee_ankle_axis` that do not depend on the twist."""
+    chord = knee_marker - ankle_marker
+    d = np.linalg.norm(chord, axis=-1)
+    u_tibma = chord / d[:, None]
+    u_foot = unit(toe - heel)
+    normal = _cross(u_tibma, u_foot)
+    sine = np.linalg.norm(normal, axis=-1)
+    singular = ~(sine > 0.1)
+    n = MIRROR[side] * normal / np.where(singular, np.nan, sine)[:, None]
+    return _AxisGeometry(u_tibma, u_foot, n, np.clip((d_knee - d_ankle) / d, -1.0, 1.0), singular)
+
+
+def _twisted_axis(geometry: _AxisGeometry, twist: float) -> np.ndarray:
+    """The common axis ``u`` (T, 3) of :func:`knee_ankle_axis` at ``twist`` (rad)."""
+    n = geometry.normal
+    if twist:
+        n = np.cos(twist) * n + np.sin(twist) * _cross(geometry.u_tibma, n)
+    # The paper's conditions: u ⟂ u_foot, and u·u_tibma = sin α = (d_knee − d_ankle)/d (the markers sit on the
+    # axis, d_knee and d_ankle from the joint centres).  Eq. 27, u = cos α n + sin α u_tibma, satisfies them when
+    # u_tibma ⟂ u_foot; in general u = cos β n + sin β e2 with e2 = u_foot × n (both ⟂ u_foot) and
+    # sin β = sin α / (e2 · u_tibma), which reduces to eq. 27 in that case.
+    e2 = _cross(geometry.u_foot, n)
+    projection = np.einsum("ti,ti->t", e2, geometry.u_tibma)
+    e2 = e2 * np.where(projection < 0, -1.0, 1.0)[:, None]
+    sin_beta = np.clip(geometry.sin_alpha / np.abs(projection), -1.0, 1.0)
+    return np.sqrt(1 - sin_beta ** 2)[:, None] * n + sin_beta[:, None] * e2
+
+
+class _TwistBasis(NamedTuple):
+    """The axis of eqs. 26–27 as a function of the twist t, component-wise ((3, T) arrays): the normal turns about
+    ``u_tibma``, ``n(t) = cos t n + sin t m`` with ``m = u_tibma × n``, so ``e2(t) = u_foot × n(t) = cos t e + sin t f``
+    (``e = u_foot × n``, ``f = u_foot × m``) and ``e2 · u_tibma = cos t p + sin t q``."""
+
+    n: np.ndarray
+    m: np.ndarray
+    e: np.ndarray
+    f: np.ndarray
+    p: np.ndarray
+    q: np.ndarray
+    sin_alpha: np.ndarray
+
+
+def _twist_basis(geometry: _AxisGeometry) -> _TwistBasis:
+    """:class:`_TwistBasis` of the frames of ``geometry``."""
+    m = _cross(geometry.u_tibma, geometry.normal)
+    e, f = _cross(geometry.u_foot, geometry.normal), _cross(geometry.u_foot, m)
+    p, q = np.einsum("ti,ti->t", e, geometry.u_tibma), np.einsum("ti,ti->t", f, geometry.u_tibma)
+    return _TwistBasis(geometry.normal.T.copy(), m.T.copy(), e.T.copy(), f.T.copy(), p, q, geometry.sin_alpha)
+
+
+def _axis_and_derivative(basis: _TwistBasis, twist: float) -> tuple[np.ndarray, np.ndarray]:
+    """The common axis ``u`` (3, T) at ``twist`` (rad; as :func:`_twisted_axis`, to rounding) and ``∂u/∂twist``:
+    ``u = cos β n(t) + sin β e2(t)`` with ``sin β = sin α / |e2 · u_tibma|`` (:class:`_TwistBasis`)."""
+    c, s = np.cos(twist), np.sin(twist)
+    projection = c * basis.p + s * basis.q
+    d_projection = c * basis.q - s * basis.p
+    sign = np.where(projection < 0, -1.0, 1.0)
+    n, dn = c * basis.n + s * basis.m, c * basis.m - s * basis.n
+    e2, de2 = sign * (c * basis.e + s * basis.f), sign * (c * basis.f - s * basis.e)
+    ratio = basis.sin_alpha / np.abs(projection)
+    sin_beta = np.clip(ratio, -1.0, 1.0)
+    cos_beta = np.sqrt(1 - sin_beta ** 2)
+    d_sin_beta = np.where(np.abs(ratio) < 1.0, -ratio * sign * d_projection / np.abs(projection), 0.0)
+    d_cos_beta = -sin_beta * d_sin_beta / np.where(cos_beta > 0, cos_beta, 1.0)
+    u = cos_beta * n + sin_beta * e2
+    return u, d_cos_beta * n + cos_beta * dn + d_sin_beta * e2 + sin_beta * de2
+
+
 def knee_ankle_axis(knee_marker, ankle_marker, heel, toe, d_knee: float, d_ankle: float, side: str,
                     twist: float = 0.0):
     """Common knee/ankle axis ``u`` (lateral-pointing), knee and ankle centres (eqs. 26–28), and a singularity flag.
@@ -325,30 +415,11 @@ def knee_ankle_axis(knee_marker, ankle_marker, heel, toe, d_knee: float, d_ankle
     Returns ``(u, knee_centre, ankle_centre, singular)``; ``singular`` marks frames where the heel→toe direction is
     (nearly) parallel to the tibia markers (|sin| < 0.1), where the axis is undefined (set to NaN).
     """
-    mirror = MIRROR[side]
-    chord = knee_marker - ankle_marker
-    d = np.linalg.norm(chord, axis=-1)
-    u_tibma = chord / d[:, None]
-    u_foot = unit(toe - heel)
-    normal = np.cross(u_tibma, u_foot)
-    sine = np.linalg.norm(normal, axis=-1)
-    singular = ~(sine > 0.1)
-    n = mirror * normal / np.where(singular, np.nan, sine)[:, None]
-    if twist:
-        n = np.cos(twist) * n + np.sin(twist) * np.cross(u_tibma, n)
-    # The paper's conditions: u ⟂ u_foot, and u·u_tibma = sin α = (d_knee − d_ankle)/d (the markers sit on the
-    # axis, d_knee and d_ankle from the joint centres).  Eq. 27, u = cos α n + sin α u_tibma, satisfies them when
-    # u_tibma ⟂ u_foot; in general u = cos β n + sin β e2 with e2 = u_foot × n (both ⟂ u_foot) and
-    # sin β = sin α / (e2 · u_tibma), which reduces to eq. 27 in that case.
-    sin_alpha = np.clip((d_knee - d_ankle) / d, -1.0, 1.0)
-    e2 = np.cross(u_foot, n)
-    projection = np.einsum("ti,ti->t", e2, u_tibma)
-    e2 = e2 * np.where(projection < 0, -1.0, 1.0)[:, None]
-    sin_beta = np.clip(sin_alpha / np.abs(projection), -1.0, 1.0)
-    u = np.sqrt(1 - sin_beta ** 2)[:, None] * n + sin_beta[:, None] * e2
+    geometry = _axis_geometry(knee_marker, ankle_marker, heel, toe, d_knee, d_ankle, side)
+    u = _twisted_axis(geometry, twist)
     knee = knee_marker - d_knee * u
     ankle = ankle_marker - d_ankle * u
-    return u, knee, ankle, singular
+    return u, knee, ankle, geometry.singular
 
 
 def centre_transformation(R_pelvis, pelvis_origin, R_femur_paper, femur_origin, prior=None,
@@ -711,15 +782,15 @@ def _segment_frames(fit: _LegFit, s: str, leg: dict, planar: bool, knee_coupled:
     # axis (up to 0.3 deg): its projection keeps the frame a rotation and the knee revolute
     tibia_z = unit(leg["knee"] - leg["ankle"])
     tibia_z = unit(tibia_z - np.einsum("ti,ti->t", tibia_z, y)[:, None] * y)
-    tibia = axes(np.cross(y, tibia_z), y, tibia_z)
+    tibia = axes(_cross(y, tibia_z), y, tibia_z)
     if planar:
         femur_z = unit(leg["hip_plane"] - leg["knee"])
-        femur = axes(np.cross(y, femur_z), y, femur_z)
+        femur = axes(_cross(y, femur_z), y, femur_z)
     else:
         # the femur's long axis to the (pelvis-fixed) hip centre in 3-D; its Y the knee axis made normal to it
         femur_z = unit(leg["hip"] - leg["knee"])
         femur_y = unit(y - np.einsum("ti,ti->t", y, femur_z)[:, None] * femur_z)
-        femur = axes(np.cross(femur_y, femur_z), femur_y, femur_z)
+        femur = axes(_cross(femur_y, femur_z), femur_y, femur_z)
     if knee_coupled and not planar and (knee_secondary is None or s not in knee_secondary):
         flexion = vicon_angle(femur, tibia, ANGLE_SIGNS["Knee"][s])[:, 0]
         given = None if fit.frozen is None else fit.frozen[s].knee_coupling
@@ -837,7 +908,7 @@ def foot_ankle_centre(heel, toe, axis, ankle, frames, local: np.ndarray | None =
     put back on every frame.  Returns the centre and that position."""
     x = unit(toe - heel)
     y = unit(axis - np.einsum("ti,ti->t", axis, x)[:, None] * x)
-    R = axes(x, y, np.cross(x, y))
+    R = axes(x, y, _cross(x, y))
     if local is None:
         local = np.nanmedian(np.einsum("tji,tj->ti", R, ankle - heel)[frames], axis=0)
     return heel + np.einsum("tij,j->ti", R, local), local
@@ -860,7 +931,7 @@ def chain_knee_centre(hip, knee, ankle, axis, femur_length: float, tibia_length:
     e = base / d[:, None]
     along = np.clip((tibia_length ** 2 - femur_length ** 2 + d ** 2) / (2 * d), -tibia_length, tibia_length)
     height = np.sqrt(np.maximum(tibia_length ** 2 - along ** 2, 0.0))
-    normal = np.cross(axis, e)
+    normal = _cross(axis, e)
     foot = a + along[:, None] * e
     side = np.sign(np.einsum("ti,ti->t", knee - foot, normal))
     centre = foot + (np.where(side == 0, 1.0, side) * height)[:, None] * normal
@@ -876,7 +947,7 @@ def _turn(u: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
     """``u`` (T, 3) turned by ``angle`` about the unit vectors ``axis`` (T, 3) (Rodrigues)."""
     c, s = np.cos(angle), np.sin(angle)
     along = np.einsum("ti,ti->t", u, axis)[:, None] * axis
-    return c * u + s * np.cross(axis, u) + (1 - c) * along
+    return c * u + s * _cross(axis, u) + (1 - c) * along
 
 
 def _axis_turns(trial: Trial, static: Trial | None, p: PigParameters, side: str, u: np.ndarray, d_knee: float,
@@ -969,8 +1040,8 @@ def _hip_centre(p, side, method, given, R_pelvis, origin, sacrum, thigh, u, knee
     if method in ("ctt", "score"):
         prior_name = "harrington" if np.isfinite(depth) else "davis"
         prior = hip_joint_centre_local(replace(p, hjc=prior_name), side, depth)
-        e1 = unit(np.cross(thigh - knee, u))
-        femur_paper = axes(e1, np.cross(u, e1), u)
+        e1 = unit(_cross(thigh - knee, u))
+        femur_paper = axes(e1, _cross(u, e1), u)
         if method == "ctt":
             x, centre, scatter, covariance, consistency = centre_transformation(
                 R_pelvis, origin, femur_paper, knee, prior, HJC_PRIOR_SD, CTT_EFFECTIVE_FRAMES)
@@ -1003,22 +1074,65 @@ def _hip_centre(p, side, method, given, R_pelvis, origin, sacrum, thigh, u, knee
     return hip_joint_centre_local(replace(p, hjc=method), side, depth)
 
 
+#: the closure's bounds: femur length (m) and axis twist (rad)
+CLOSURE_LENGTH_BOUNDS = (0.2, 0.7)
+CLOSURE_TWIST_BOUND = np.radians(40.0)
+#: the closure fit stops when a Gauss–Newton step turns the twist by less than this (rad; 6e-8 deg)
+CLOSURE_TWIST_TOLERANCE = 1e-9
+
+
+def _closure_residuals(basis: _TwistBasis, hip_from_knee_marker, d_knee: float, twist: float,
+                       length: float | None):
+    """The closure's residuals ``(|r| − L, r · u)`` (2N,) at ``twist`` and their derivative in it, with
+    ``r = hip − knee centre = (hip − r_KNE) + d_knee u`` (eq. 28, (3, N)); and the femur length ``L``: ``length``
+    when given, else the mean ``|r|`` (the length's least-squares value at this twist, in its bounds) — the twist's
+    residuals with the length projected out, whose derivative includes the length's."""
+    u, du = _axis_and_derivative(basis, twist)
+    r = hip_from_knee_marker + d_knee * u
+    dr = d_knee * du
+    distance = np.sqrt(np.sum(r * r, axis=0))
+    d_distance = np.sum(r * dr, axis=0) / distance
+    d_length = 0.0
+    if length is None:
+        low, high = CLOSURE_LENGTH_BOUNDS
+        length = float(np.mean(distance))
+        if low < length < high:
+            d_length = float(np.mean(d_distance))
+        length = min(max(length, low), high)
+    residuals = np.concatenate([distance - length, np.sum(r * u, axis=0)])
+    derivative = np.concatenate([d_distance - d_length, np.sum(dr * u + r * du, axis=0)])
+    return residuals, derivative, length
+
+
 def _close_leg(markers, hip, d_knee, d_ankle, side, twist, length, fixed_length: bool):
     """Femur length and axis twist that close the leg chain at the hip centre (per frame ``hip``, lab): the knee
-    centre at the femur length from it, and it in the leg plane (normal ``u`` through the knee centre)."""
-    def residual(q):
-        u, knee, _, _ = knee_ankle_axis(*markers, d_knee, d_ankle, side, q[1])
-        r = hip - knee
-        return np.concatenate([np.linalg.norm(r, axis=1) - (length if fixed_length else q[0]),
-                               np.einsum("ti,ti->t", r, u)])
+    centre at the femur length from it, and it in the leg plane (normal ``u`` through the knee centre).
 
-    turn = np.radians(40.0)
-    lower, upper = [0.2, -turn], [0.7, turn]
-    if fixed_length:            # the length is no parameter then: a degenerate bound pins it
-        lower[0], upper[0] = length - 1e-9, length + 1e-9
-    start = np.clip([length, twist], np.add(lower, 1e-12), np.subtract(upper, 1e-12))
-    fit = least_squares(residual, start, bounds=(lower, upper), x_scale=np.array([0.01, 0.1]))
-    return float(fit.x[0]), float(fit.x[1])
-
-
-
+    Least squares of the residuals ``|r| − L`` and ``r · u`` over the frames (``r`` = hip − knee centre; twist
+    within ±40°, L within :data:`CLOSURE_LENGTH_BOUNDS`).  L enters linearly, so it is projected out (the mean
+    ``|r|``, :func:`_closure_residuals`) and the twist found by Gauss–Newton on the analytic derivative of
+    eqs. 26–28, all frames at once, each step halved until the sum of squares falls."""
+    basis = _twist_basis(_axis_geometry(*markers, d_knee, d_ankle, side))
+    offset = (hip - markers[0]).T                                # hip − r_KNE, (3, N)
+    given = length if fixed_length else None
+    bound = CLOSURE_TWIST_BOUND - 1e-12
+    twist = min(max(float(twist), -bound), bound)
+    residuals, derivative, length = _closure_residuals(basis, offset, d_knee, twist, given)
+    cost = float(residuals @ residuals)
+    for _ in range(100):
+        step = -float(derivative @ residuals) / max(float(derivative @ derivative), 1e-300)
+        for _ in range(30):                                     # backtracking: the step halved until it helps
+            trial = min(max(twist + step, -bound), bound)
+            trial_residuals, trial_derivative, trial_length = _closure_residuals(basis, offset, d_knee, trial,
+                                                                                 given)
+            trial_cost = float(trial_residuals @ trial_residuals)
+            if trial_cost <= cost or abs(trial - twist) < CLOSURE_TWIST_TOLERANCE:
+                break
+            step /= 2
+        moved = abs(trial - twist)
+        if trial_cost > cost:
+            break
+        twist, residuals, derivative, length, cost = trial, trial_residuals, trial_derivative, trial_length, trial_cost
+        if moved < CLOSURE_TWIST_TOLERANCE:
+            break
+    return float(length), float(twist)

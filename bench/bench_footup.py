@@ -10,9 +10,9 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import time  # noqa: E402
 
 import numpy as np  # noqa: E402
+from _timing import timings  # noqa: E402
 
 from mobilebody.kinematics import PigParameters, calibrate, plug_in_gait  # noqa: E402
 from mobilebody.kinematics.footup import footup  # noqa: E402
@@ -22,13 +22,7 @@ from mobilebody.validation.studies import bundled_cases  # noqa: E402
 
 def seconds(fn, repeat: int = 9) -> np.ndarray:
     """Wall-clock times (s) of ``repeat`` calls of ``fn`` after one warm-up call."""
-    fn()
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return np.array(times)
+    return np.array(timings(fn, repeat))
 
 
 def walks():

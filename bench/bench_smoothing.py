@@ -17,6 +17,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 import scipy.signal  # noqa: E402
+from _timing import timings  # noqa: E402
 from filterpy.common import Q_continuous_white_noise  # noqa: E402
 from filterpy.kalman import KalmanFilter  # noqa: E402
 
@@ -68,12 +69,7 @@ def filterpy_loop(x, rate, q, r):
 
 def median_seconds(fn, repeat=5):
     """Median, fastest and slowest wall-clock time (s) of ``repeat`` calls of ``fn`` after a warm-up call."""
-    fn()
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
+    times = timings(fn, repeat)
     return float(np.median(times)), min(times), max(times)
 
 

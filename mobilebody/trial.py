@@ -298,10 +298,16 @@ class Trial:
         """Check that all ``labels`` exist and hold at least one valid sample (raises MissingMarkersError)."""
         labels = list(labels)
         missing = [name for name in labels if name not in self.labels]
-        empty = [name for name in labels if name in self.labels
-                 and not np.isfinite(self.markers[:, self.labels.index(name), 0]).any()]
+        present = [name for name in labels if name in self.labels]
+        empty = [name for name, valid in zip(present, self._has_valid_sample(present)) if not valid]
         if missing or empty:
             raise MissingMarkersError(self.source or "trial", missing, empty, purpose, self.labels)
+
+    def _has_valid_sample(self, labels: list[str]) -> np.ndarray:
+        """Whether each of the (present) ``labels`` has a sample with a finite x: one gather of their x columns
+        and one scan, instead of one scan of the marker array per label."""
+        columns = [self.labels.index(name) for name in labels]
+        return np.isfinite(self.markers[:, columns, 0]).any(axis=0)
 
     def presence(self) -> np.ndarray:
         """Fraction of frames in which each marker is present, shape (N,)."""

@@ -166,3 +166,122 @@ def angular_velocity(R: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     W = Rdot @ np.swapaxes(R, 1, 2)
     w = 0.5 * np.stack([W[:, 2, 1] - W[:, 1, 2], W[:, 0, 2] - W[:, 2, 0], W[:, 1, 0] - W[:, 0, 1]], -1)
     return w, np.gradient(w, dt, axis=0, edge_order=2)
+
+
+# ------------------------------------------------------------------------------------ component-first arrays
+# The fast paths keep vectors component first, ``(3, ..., T)``: ``v[0], v[1], v[2]`` are whole arrays (often
+# contiguous rows), so a cross product or a norm is a few whole-array operations without axis handling, and one
+# operation serves both sides of the body at once.  Frames are ``(3 axes, 3 components, ..., T)``: ``R[j]`` is
+# axis j, i.e. ``R_lab_segment[..., :, j]``.  The results equal those of the time-first functions above to
+# rounding (mostly the same operations in the same order).  Like ``np.cross`` these do not silence the warnings of
+# 0/0 (the callers hold one ``np.errstate`` around a whole model).
+
+def component_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a · b`` of component-first vectors (broadcasting): ``a[0] b[0] + a[1] b[1] + a[2] b[2]``, as one
+    contraction (a single pass, no temporaries)."""
+    return np.einsum("k...,k...->...", a, b)
+
+
+def component_norm(v: np.ndarray) -> np.ndarray:
+    """``|v|`` of component-first vectors."""
+    return np.sqrt(component_dot(v, v))
+
+
+def component_unit(v: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """``v / |v|`` of component-first vectors (NaN where ``v`` is NaN or zero), optionally written into ``out``."""
+    return np.divide(v, component_norm(v), out=out)
+
+
+def component_cross(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """``a × b`` of component-first vectors (broadcasting), optionally written into ``out``."""
+    (a0, a1, a2), (b0, b1, b2) = a, b
+    first = a1 * b2
+    if out is None:
+        out = np.empty((3,) + first.shape)
+    x, y, z = out
+    np.subtract(first, a2 * b1, out=x)
+    np.subtract(a2 * b0, a0 * b2, out=y)
+    np.subtract(a0 * b1, a1 * b0, out=z)
+    return out
+
+
+def component_long_axis_frame(z: np.ndarray, y: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """:func:`long_axis_frame` of component-first vectors, as a component-first frame (optionally into ``out``)."""
+    if out is None:
+        out = np.empty((3,) + np.shape(z))
+    z = component_unit(z, out=out[2])
+    component_unit(component_cross(y, z), out=out[0])
+    component_cross(z, out[0], out=out[1])
+    return out
+
+
+def component_chord(joint_marker: np.ndarray, top_joint: np.ndarray, stick: np.ndarray, offset, beta=None,
+                    out: np.ndarray | None = None) -> np.ndarray:
+    """:func:`chord` of component-first points ``(3, ..., T)``; ``offset`` and ``beta`` broadcast against one
+    component (e.g. one value per side, shape ``(2, 1)``; ``beta`` None: no turn).  Where ``beta`` is zero the turn
+    leaves ``E`` exactly as it is (``cos 0 = 1``, ``sin 0 = 0``), so one side may be turned and the other not.
+    ``E`` comes from the expanded triple product, equal to :func:`chord`'s double cross product to rounding."""
+    X = top_joint - joint_marker
+    T = stick - joint_marker
+    length2 = component_dot(X, X)
+    E = X * component_dot(X, T)                 # X × (X × T) = X (X · T) − T |X|²: fewer operations, the same
+    E -= T * length2                            # vector to rounding (1e-16 relative)
+    E = component_unit(E)
+    along = offset * offset / length2
+    across = offset * np.sqrt(np.maximum(1.0 - along, 0.0))
+    if beta is not None and np.any(np.asarray(beta) != 0):
+        E = np.cos(beta) * E + np.sin(beta) * component_cross(component_unit(X), E)
+    X *= along
+    E *= across
+    X += joint_marker
+    return np.add(X, E, out=out)
+
+
+def component_cardan_yxz_between(R_lab_parent: np.ndarray, R_lab_child: np.ndarray):
+    """:func:`cardan_yxz_between` of component-first frames: the angles ``(y, x, z)`` as a tuple of arrays.
+
+    The five entries of ``R_parentᵀ R_child`` it needs come from two contractions: the parent's axes with the
+    child's Z (entries (0, 2), (1, 2), (2, 2)) and the parent's Y with the child's X and Y ((1, 0), (1, 1)).
+    """
+    with_child_z = np.einsum("ik...,k...->i...", R_lab_parent, R_lab_child[2])
+    parent_y_with = np.einsum("k...,jk...->j...", R_lab_parent[1], R_lab_child[:2])
+    x = np.arcsin(np.minimum(np.maximum(-with_child_z[1], -1.0), 1.0))       # clipped (as np.clip, NaN kept)
+    y = np.arctan2(with_child_z[0], with_child_z[2])
+    z = np.arctan2(parent_y_with[0], parent_y_with[1])
+    return y, x, z
+
+
+def unwrap_angles_in_place(angles: np.ndarray) -> np.ndarray:
+    """:func:`unwrap_angles` written into ``angles`` (time axis 0, any trailing axes), every component at once.
+
+    NaN samples are skipped as there: each valid sample is unwrapped against the last valid one before it.  The
+    values equal those of :func:`unwrap_angles` (the same steps, turns and cumulative sums; the zero turns at NaN
+    samples change no sum).  Angles without NaN and without a step of half a turn, the usual case, are checked a
+    stretch of frames at a time and left as they are.
+    """
+    if finite_without_turns(angles):
+        return angles
+    finite = np.isfinite(angles)
+    if finite.all():
+        step = np.diff(angles, axis=0)
+    else:
+        shape = (-1,) + (1,) * (angles.ndim - 1)
+        last_valid = np.maximum.accumulate(np.where(finite, np.arange(angles.shape[0]).reshape(shape), -1), axis=0)
+        previous = np.concatenate([np.full((1,) + angles.shape[1:], -1), last_valid[:-1]])
+        earlier = np.take_along_axis(angles, np.maximum(previous, 0), axis=0)
+        step = np.where(finite & (previous >= 0), angles - earlier, 0.0)[1:]
+    turns = np.round(step / (2 * np.pi))
+    if turns.any():
+        angles[1:] -= 2 * np.pi * np.cumsum(turns, axis=0)
+    return angles
+
+
+def finite_without_turns(angles: np.ndarray, stretch: int = 4096) -> bool:
+    """Whether ``angles`` (time axis 0) hold no NaN and no step that :func:`unwrap_angles` would turn back (so that
+    unwrapping leaves them as they are): every step below 3 rad, so that ``round(step / 2π)`` is zero (a NaN makes
+    the step maximum NaN, failing the test); checked a stretch of frames at a time."""
+    for start in range(0, angles.shape[0] - 1, stretch):
+        step = np.diff(angles[start:start + stretch + 1], axis=0)
+        if not (step.max() < 3.0 and step.min() > -3.0):
+            return False
+    return True

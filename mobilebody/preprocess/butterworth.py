@@ -30,9 +30,12 @@ _PAD = 9
 #: samples per block of the blocked recursion (:class:`_BlockOperators`)
 _BLOCK = 24
 #: candidate cut-offs filtered per stack in the residual analysis, and the samples (series × frames) filtered
-#: together: a stack's states and products take about 10 × _STACK / _BLOCK times the samples' memory (≤ ~100 MB)
+#: together: a stack's states and products take about 10 × _STACK / _BLOCK times the samples' memory (≤ ~100 MB).
+#: A long trial still takes at least _BANK_SERIES series a bank: the blocks' state recursion is a Python loop per
+#: bank as long as the trial, so fewer series a bank would make the time grow faster than the length
 _STACK = 16
 _BANK_SAMPLES = 1 << 20
+_BANK_SERIES = 64
 
 
 def _design(cutoff, rate: float) -> np.ndarray:
@@ -225,8 +228,8 @@ def _rms_residuals(series: np.ndarray, rate: float, cutoffs: np.ndarray) -> np.n
     designs, which = np.unique(_design(cutoffs, rate), return_inverse=True)
     b, a = _butterworth_coefficients(designs, rate)
     squares = np.empty((len(designs), series.shape[0]))
-    chunk = max(1, _BANK_SAMPLES // series.shape[1])
-    for first in range(0, series.shape[0], chunk):                   # a long trial's series a few at a time
+    chunk = max(_BANK_SERIES, _BANK_SAMPLES // series.shape[1])
+    for first in range(0, series.shape[0], chunk):                   # a long trial's series a bank at a time
         bank = _Bank.of(series[first:first + chunk])
         for rows in np.array_split(np.arange(len(designs)), -(-len(designs) // _STACK)):   # stacks of even size
             squares[rows, first:first + chunk] = _bank_residual_squares(bank, b[rows], a[rows])

@@ -13,6 +13,7 @@ import argparse
 import logging
 import signal
 import sys
+import time
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -492,6 +493,22 @@ def _args_simulate(parser: argparse.ArgumentParser) -> None:
                         help="output folder (foot_parameters.json, simulation.json, simulation.csv, simulation.png)")
 
 
+def _simulation_progress():
+    """A ``progress(t, duration)`` for :func:`~mobilebody.model.simulate.simulate_walk`: one stderr line, rewritten,
+    with the simulated share, the solver's wall time and the real-time factor so far (from the first step)."""
+    started = []
+
+    def show(t: float, duration: float) -> None:
+        if not started:
+            started.append(time.perf_counter())
+        wall = time.perf_counter() - started[0]
+        rate = f", real-time factor {t / wall:.1f}" if wall > 0 and t > 0 else ""
+        print(f"\r  simulated {t:5.2f} of {duration:.2f} s ({100 * t / duration:3.0f} %), {wall:5.1f} s{rate}   ",
+              end="", file=sys.stderr, flush=True)
+
+    return show
+
+
 def _run_simulate(args: argparse.Namespace) -> int:
     # deferred: the simulation loads Exudyn and SciPy
     from .model.simulate import (
@@ -527,7 +544,8 @@ def _run_simulate(args: argparse.Namespace) -> int:
     print(f"simulating frames {trial.frames[start]}–{trial.frames[stop]} "
           f"({trial.time[stop] - trial.time[start]:.2f} s{'' if side == '-' else f', a {side} gait cycle'})")
     result = simulate_walk(trial, run.result, mass, feet, start=start, stop=stop, plates=plates,
-                           step=args.step / 1000.0, foot_rotation=rotation)
+                           step=args.step / 1000.0, foot_rotation=rotation, progress=_simulation_progress())
+    print(file=sys.stderr)
     paths = write_simulation(args.out, result, feet, notes, (trial.frames[start], trial.frames[stop]), mass,
                              args.motion, _inputs(args))
     for line in simulation_lines(result, notes):

@@ -34,10 +34,16 @@ def test_walks_a_gait_cycle_and_reproduces_the_ground_reaction(set_a):
     start, stop, side = simulation_window(motion, plates)
     assert motion.time[stop] - motion.time[start] > 0.9                   # a whole cycle (1.03 s)
     # without the residual reduction, so that the fed-forward residual is the measured motion's own
+    reported = []
     result = simulate_walk(motion, pig, p.body_mass, feet, start=start, stop=stop, plates=plates,
-                           foot_rotation=rotation, reduce=False)
+                           foot_rotation=rotation, reduce=False, progress=lambda t, d: reported.append((t, d)))
     m = result.metrics
     assert m["residual_reduction"] is None
+    # progress while it runs: every 2 % of the span, in order, up to its end
+    times = np.array([t for t, _ in reported])
+    assert 40 <= len(reported) <= 52 and np.all(np.diff(times) > 0) and times[0] <= 0.005     # the first step
+    duration = reported[-1][1]
+    assert duration == pytest.approx(motion.time[stop] - motion.time[start]) and times[-1] > 0.97 * duration
     assert result.time[-1] - result.time[0] == pytest.approx(motion.time[stop] - motion.time[start], abs=0.005)
     assert m["pelvis_tracking_rms_m"] < 0.02 and m["joint_tracking_rms_deg"] < 6.0
     for s in "LR":      # measured with the identified feet: 0.35 / 0.38 BW

@@ -440,11 +440,16 @@ def _track_step(mbs_, t: float, model: _Model, reference: _Reference, recording:
 
 
 def _pre_step_function(model: _Model, reference: _Reference, recording: _Recording, divergence: tuple,
-                       penetration: float):
-    """The Exudyn pre-step user function ``(mbs, t) -> bool`` running :func:`_track_step`."""
+                       penetration: float, progress=None, duration: float = 0.0):
+    """The Exudyn pre-step user function ``(mbs, t) -> bool`` running :func:`_track_step`; it calls
+    ``progress(t, duration)`` every 2 % of the simulated span."""
     n = len(model.P)
+    due = [0.0]
 
     def pre_step(mbs_, t):
+        if progress is not None and t >= due[0]:
+            progress(t, duration)
+            due[0] = t + 0.02 * duration
         try:
             return _track_step(mbs_, t, model, reference, recording, divergence, penetration)
         except Exception as error:       # an exception inside a user function would surface as a bare solver error
@@ -551,7 +556,8 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
                   foot_rotation: dict | None = None, divergence: tuple = (0.15, np.radians(45.0)),
                   penetration: float = 0.04, contact_stiffness: float | str = "heel pad", friction_zone: float = 0.05,
                   tolerance: float = 1e-3, modified_newton: bool = True, settle: float = 0.05,
-                  solver_options: dict | None = None, reduce: bool = True, floor: str = "lab") -> SimulationResult:
+                  solver_options: dict | None = None, reduce: bool = True, floor: str = "lab",
+                  progress=None) -> SimulationResult:
     """Forward simulation of ``trial`` samples ``start``..``stop`` (indices) from the measured state there.
 
     ``result``: the kinematics (:func:`~mobilebody.kinematics.plug_in_gait`) giving the 24 coordinates;
@@ -567,6 +573,7 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     stand in the measured loaded stance (:func:`floor_heights`): on btk set A the right foot's vertical GRF then
     falls from 0.42 to 0.18 BW RMS and the left's from 0.29 to 0.27, but the residual actuators supply more
     (0.33 -> 0.47 BW), and on set B the right foot's rises (0.23 -> 0.27 BW), so it is not the default.
+    ``progress``: called as ``progress(t, duration)`` (simulated seconds) every 2 % of the span while it runs.
     """
     import exudyn as exu
 
@@ -587,10 +594,11 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     t_samples = reference.t
     steps = int(round((t_samples[stop] - t_samples[start]) / step))
     recording = _Recording(contact={(c.side, c.circle): [] for c in model.contacts})
-    model.mbs.SetPreStepUserFunction(_pre_step_function(model, reference, recording, divergence, penetration))
+    duration = float(t_samples[stop] - t_samples[start])
+    model.mbs.SetPreStepUserFunction(_pre_step_function(model, reference, recording, divergence, penetration,
+                                                        progress, duration))
     model.mbs.Assemble()
-    ss = _simulation_settings(float(t_samples[stop] - t_samples[start]), steps, tolerance, modified_newton,
-                              solver_options)
+    ss = _simulation_settings(duration, steps, tolerance, modified_newton, solver_options)
     run = _solve(trial, start, model.mbs, ss, steps, recording)
     out = _collect_result(trial, plates, reference, recording, run, body_mass, settle)
     out.metrics["residual_reduction"] = reduction.as_json() if reduction is not None else None

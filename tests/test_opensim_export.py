@@ -149,6 +149,32 @@ def test_the_export_does_not_depend_on_the_lab_axes(tmp_path):
     assert (tmp_path / "a/markers_gait2392.xml").read_text() == (tmp_path / "b/markers_gait2392.xml").read_text()
 
 
+def test_segment_landmarks_sit_on_the_models_axes(tmp_path):
+    """The exported epicondyles lie a knee width apart about the knee centre; on Plug-in-Gait's femur the lateral
+    one lies on the line from the knee centre to the knee marker (the chord construction puts KNE on the femur's Y
+    axis), at half the knee width; the malleoli a half ankle width either side of the ankle centre."""
+    from mobilebody.pipeline.opensim_export import export_session
+
+    project, walk = export_session(load_session(*SET_A), tmp_path)
+    back = read_trc(tmp_path / "walk.trc")
+    point = {name: back.marker(name) @ project.rotation for name in back.labels}
+    parameters = walk.kinematics.result.parameters
+    for i, side in enumerate("LR"):
+        knee, ankle = point[side + "KJC"], point[side + "AJC"]
+        lateral, medial = point[side + "FLE"], point[side + "FME"]
+        np.testing.assert_allclose(np.linalg.norm(lateral - medial, axis=1), parameters.knee_width[i], atol=1e-6)
+        np.testing.assert_allclose(0.5 * (lateral + medial), knee, atol=1e-6)
+        np.testing.assert_allclose(np.linalg.norm(point[side + "FAL"] - point[side + "TAM"], axis=1),
+                                   parameters.ankle_width[i], atol=1e-6)
+        marker = point[side + "KNE"] - knee
+        along = np.einsum("ti,ti->t", lateral - knee, marker / np.linalg.norm(marker, axis=1, keepdims=True))
+        np.testing.assert_allclose(along, 0.5 * parameters.knee_width[i], atol=1e-4, err_msg=side)
+        # the ankle marker lies lateral: nearer the lateral malleolus than the medial
+        assert np.all(np.linalg.norm(point[side + "ANK"] - point[side + "FAL"], axis=1)
+                      < np.linalg.norm(point[side + "ANK"] - point[side + "TAM"], axis=1)), side
+        assert np.isfinite(ankle).all()
+
+
 def test_export_needs_a_static_and_leaves_inputs_alone(tmp_path, capsys):
     assert main(["export", "opensim", str(SET_A[0]), "--static", str(SET_A[0]), "--out", str(tmp_path)]) == 1
     assert "static" in capsys.readouterr().err
@@ -170,13 +196,12 @@ SAGITTAL = [f"{j}_{s}" for s in "lr" for j in ("hip_flexion", "knee_angle", "ank
 
 @needs_opensim
 @pytest.mark.opensim
-@pytest.mark.parametrize("model, marker_max", [("pig", 0.040), ("mobilebody", 0.030)])
-def test_opensim_ik_and_id_on_set_a_agree_with_ours(tmp_path, model, marker_max):
-    """ScaleTool, IK and ID run on the export: issue 26's bounds (markers 1 cm RMS, angles 5°, moments 0.1 N·m/kg
-    RMS from ours over stance). The largest marker error sits on Plug-in-Gait's thigh wand, which the model's
-    one-axis knee cannot follow: 3.9 cm at worst (issue 26: 3 cm); MobileBody's 2.7 cm."""
+@pytest.mark.parametrize("model", ["pig", "mobilebody"])
+def test_opensim_ik_and_id_on_set_a_agree_with_ours(tmp_path, model):
+    """ScaleTool, IK and ID run on the export: issue 26's bounds (markers 1 cm RMS and 3 cm at most, angles 5°,
+    moments 0.1 N·m/kg RMS from ours over stance)."""
     project, walk, results, comparison = _exported_and_run(tmp_path, SET_A, model)
-    assert comparison.marker_rms <= 0.010 and comparison.marker_max <= marker_max
+    assert comparison.marker_rms <= 0.010 and comparison.marker_max <= 0.030
     for name in SAGITTAL:
         assert comparison.angle_rms[name] <= np.radians(5.0), name
     for name in SAGITTAL:
@@ -219,7 +244,7 @@ def test_opensim_on_a_synthetic_subject_against_the_truth(tmp_path):
     project, walk, results, comparison = _exported_and_run(tmp_path / "p", (paths["walk"], paths["static"]),
                                                            "mobilebody")
     truth = np.load(paths["truth"])
-    assert comparison.marker_rms <= 0.010 and comparison.marker_max <= 0.035      # 3.2 cm, on a wand
+    assert comparison.marker_rms <= 0.010 and comparison.marker_max <= 0.030
     ours = sagittal_moments(walk)
     time = np.arange(walk.kinematics.trial.n_frames) / walk.kinematics.trial.rate
     for side in "LR":

@@ -4,7 +4,8 @@
 then ``setup_ik.xml``, then ``setup_id.xml``, or the same three in the GUI):
 
 - ``static.trc``, ``walk.trc``: the filtered markers in OpenSim's frame (X along the walk, Y up, Z to the right;
-  millimetres), with the chosen model's virtual joint centres ``LHJC`` … ``RAJC`` added;
+  millimetres), with the chosen model's virtual joint centres ``LHJC`` … ``RAJC`` and segment landmarks (femoral
+  epicondyles ``LFLE``/``LFME``, malleoli ``LFAL``/``LTAM`` …) added;
 - ``grf.mot`` and ``external_loads.xml``: force, centre of pressure and free moment of each foot from the plates as
   :func:`~mobilebody.model.inverse_dynamics.assign_plates` gives them to our inverse dynamics, at the marker rate;
 - ``gait2392.osim`` (OpenSim's generic model) and ``markers_gait2392.xml``, our markers placed on its bodies;
@@ -12,7 +13,8 @@ then ``setup_ik.xml``, then ``setup_id.xml``, or the same three in the GUI):
   and the ASIS; thigh: hip to knee centre; shank: knee to ankle centre; foot: heel to toe), keeps the mass
   distribution at the subject's mass, and places the markers on the static (the joint centres fixed), writing
   ``scaled.osim``;
-- ``setup_ik.xml`` and ``setup_id.xml``: IK of the walk on ``scaled.osim`` (subtalar, MTP and lumbar joints held
+- ``setup_ik.xml`` and ``setup_id.xml``: IK of the walk on ``scaled.osim``, tracking the chosen model's segments
+  (its joint centres and epicondyles, the pelvis and foot markers: :data:`MARKER_BODIES`; MTP and lumbar joints held
   at zero: Plug-in-Gait's foot is one segment and a lower-body marker set does not see the trunk) and ID with the
   ground reactions, the coordinates low-pass filtered at 12 Hz (6 Hz for markers exported unfiltered);
 - ``coordinates.mot``: our own joint angles on the model's coordinates (a starting point, and the comparison).
@@ -51,18 +53,31 @@ __all__ = ["OpenSimProject", "export_opensim", "export_session", "MARKER_BODIES"
            "marker_locations", "marker_body", "write_fitted_gait2392", "fitted_gait2392", "SCALED_BODIES",
            "HELD_AT_ZERO"]
 
-#: the virtual markers a project adds: the kinematic model's joint centres
+#: the virtual markers a project adds: the kinematic model's joint centres, and its segment landmarks (IOR/ISB
+#: abbreviations): the femoral epicondyles on the femur's flexion axis at half the knee width from the knee centre,
+#: and the malleoli on the tibia's ankle axis at half the ankle width from the ankle centre
 JOINT_CENTRES = ("HJC", "KJC", "AJC")
+#: landmark -> (the joint centre it sits beside, the segment frame whose lateral axis (Y, pointing left) it lies
+#: on, the subject's width, +1 lateral / -1 medial)
+SEGMENT_LANDMARKS = {"FLE": ("KJC", "femur", "knee_width", 1.0), "FME": ("KJC", "femur", "knee_width", -1.0),
+                     "FAL": ("AJC", "tibia", "ankle_width", 1.0), "TAM": ("AJC", "tibia", "ankle_width", -1.0)}
 
 #: our marker (the side's letter dropped) -> (Gait2392 body, sided; IK weight; fixed when ScaleTool places the
 #: markers). Every location is the static's, expressed in the body the model puts there (:func:`body_frames`).
-#: The joint centres weigh most: IK then keeps the model's joints on ours, and OpenSim's moments about them
-#: (set A's right hip: 0.12 N·m/kg RMS from ours at weight 10, 0.08 at 30); the wands least.
+#: IK tracks the chosen model's segments: its joint centres and femoral epicondyles, the pelvis markers and the
+#: foot's. The joint centres weigh most: IK then keeps the model's joints on ours, and OpenSim's moments about them
+#: (set A's right hip: 0.12 N·m/kg RMS from ours at weight 10, 0.08 at 30). The epicondyles carry the femur's
+#: turn about its long axis. The limb markers the segments are built from (wands, knee and ankle markers) and the
+#: malleoli are placed but weigh 0 (not tracked): their information reaches IK through the joint centres and
+#: epicondyles, while the one-axis knee turns the tibia with the femur, so any knee rotation or ab/adduction of our
+#: model (Plug-in-Gait's, the thigh's soft tissue) becomes an error on them, largest on the wands' long lever arm.
 MARKER_BODIES = {
     "ASI": ("pelvis", 10.0, False), "PSI": ("pelvis", 10.0, False), "SACR": ("pelvis", 10.0, False),
-    "HJC": ("femur", 30.0, True), "THI": ("femur", 3.0, False), "KNE": ("femur", 5.0, False),
-    "KJC": ("femur", 30.0, True), "TIB": ("tibia", 3.0, False), "ANK": ("tibia", 5.0, False),
+    "HJC": ("femur", 30.0, True), "THI": ("femur", 0.0, False), "KNE": ("femur", 0.0, False),
+    "KJC": ("femur", 30.0, True), "TIB": ("tibia", 0.0, False), "ANK": ("tibia", 0.0, False),
     "AJC": ("tibia", 30.0, True), "HEE": ("calcn", 5.0, False), "TOE": ("calcn", 5.0, False),
+    "FLE": ("femur", 10.0, True), "FME": ("femur", 10.0, True),
+    "FAL": ("tibia", 0.0, True), "TAM": ("tibia", 0.0, True),
 }
 #: the generic Gait2392's joint locations (m, parent body frame, right side; the left is mirrored in z): the hip
 #: in the pelvis, the knee (tibia origin at zero flexion) in the femur, the ankle in the tibia, the subtalar joint in
@@ -126,13 +141,26 @@ class OpenSimProject:
         return self.folder / name
 
 
-def _markers_with_centres(run_trial: Trial, joint_centres: dict) -> tuple[tuple[str, ...], np.ndarray]:
-    """The measured markers (not the model outputs a C3D may hold) and the model's joint centres, (T, N, 3)."""
+def _markers_with_centres(run_trial: Trial, result) -> tuple[tuple[str, ...], np.ndarray]:
+    """The measured markers (not the model outputs a C3D may hold), the model's joint centres and its segment
+    landmarks (:func:`segment_landmarks`), (T, N, 3)."""
     measured = [name for name in run_trial.labels if name not in run_trial.modelled]
-    centres = [s + c for s in "LR" for c in JOINT_CENTRES]
+    virtual = {s + c: result.joint_centres[s + c] for s in "LR" for c in JOINT_CENTRES} | segment_landmarks(result)
     markers = np.concatenate([run_trial.markers[:, [run_trial.labels.index(n) for n in measured]],
-                              np.stack([joint_centres[n] for n in centres], axis=1)], axis=1)
-    return tuple(measured + centres), markers
+                              np.stack(list(virtual.values()), axis=1)], axis=1)
+    return tuple(measured) + tuple(virtual), markers
+
+
+def segment_landmarks(result) -> dict[str, np.ndarray]:
+    """The kinematic model's segment landmarks (:data:`SEGMENT_LANDMARKS`), lab (T, 3) each: ``LFLE`` … ``RTAM``."""
+    landmarks = {}
+    for i, side in enumerate("LR"):
+        lateral = 1.0 if side == "L" else -1.0          # the segment frames' Y points to the subject's left
+        for name, (centre, segment, width, sense) in SEGMENT_LANDMARKS.items():
+            half = 0.5 * getattr(result.parameters, width)[i]
+            axis = result.frames[f"{side} {segment}"][:, :, 1]
+            landmarks[side + name] = result.joint_centres[side + centre] + (lateral * sense * half) * axis
+    return landmarks
 
 
 def ground_reactions(trial: Trial) -> tuple[dict, dict, dict, dict]:
@@ -285,7 +313,7 @@ def _marker_tasks(parent: ET.Element, markers: tuple[str, ...], weights: dict, h
     tasks = ET.SubElement(ET.SubElement(parent, "IKTaskSet", name="mobilebody"), "objects")
     for name in markers:
         task = ET.SubElement(tasks, "IKMarkerTask", name=name)
-        ET.SubElement(task, "apply").text = "true" if name in weights else "false"
+        ET.SubElement(task, "apply").text = "true" if weights.get(name, 0.0) > 0 else "false"
         ET.SubElement(task, "weight").text = f"{weights.get(name, 0.0):g}"
     for name in held:
         task = ET.SubElement(tasks, "IKCoordinateTask", name=name)
@@ -320,7 +348,7 @@ def marker_locations(static: PipelineResult, rotation: np.ndarray, fit: Gait2392
     median over the static of ``R_bodyᵀ (p − origin) / scale``, so that the scaled model in our segments' pose puts
     every marker where the static has it."""
     trial = static.kinematics.trial
-    names, markers = _markers_with_centres(trial, static.kinematics.result.joint_centres)
+    names, markers = _markers_with_centres(trial, static.kinematics.result)
     frames = body_frames(static.kinematics.result, rotation, fit)
     locations = {}
     for k, name in enumerate(names):
@@ -507,6 +535,6 @@ def export_opensim(walk: PipelineResult, static: PipelineResult, out: str | Path
 
 def _trc(outputs: OutputSet, path: Path, result: PipelineResult, rotation: np.ndarray):
     trial = result.kinematics.trial
-    names, markers = _markers_with_centres(trial, result.kinematics.result.joint_centres)
+    names, markers = _markers_with_centres(trial, result.kinematics.result)
     write_trc(outputs.stage(path), names, markers @ rotation.T, trial.rate, trial.first_frame, name=path.name)
     return names

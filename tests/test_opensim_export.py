@@ -14,12 +14,11 @@ import pytest
 from conftest import DATA, all_c3d_files
 
 from mobilebody.cli import main
-from mobilebody.constants import CONTACT_THRESHOLD
 from mobilebody.io import read_c3d, read_mot, read_trc
 from mobilebody.io.opensim import opensim_axes, write_mot, write_trc
 from mobilebody.io.vertical import rotation_to_z_up, to_z_up, turned_trial, vertical_axis
 from mobilebody.pipeline import KinematicsOptions, load_session
-from mobilebody.pipeline.opensim_export import ground_reactions, grf_table
+from mobilebody.pipeline.opensim_export import grf_table, ground_reactions
 from mobilebody.trial import _centred_decimate
 
 SET_A = (DATA / "btkdata/PiG_Motion-FlatFoot-Full.c3d", DATA / "btkdata/PiG_Calibration-FlatFoot-Full.c3d")
@@ -210,6 +209,32 @@ def test_opensim_ik_and_id_on_set_a_agree_with_ours(tmp_path, model):
     # the pelvis is our segment: its rotations follow ours within a few degrees
     for name in ("pelvis_tilt", "pelvis_list", "pelvis_rotation"):
         assert comparison.angle_rms[name] <= np.radians(3.0), name
+
+
+@needs_opensim
+@pytest.mark.opensim
+def test_scaletool_measuring_the_marker_pairs_scales_as_our_factors(tmp_path):
+    """The two scaling routes: ScaleTool measuring the joint-centre and foot marker pairs on the static scales every
+    body as the factors we compute (compared through the bodies' scaled centres of mass)."""
+    import xml.etree.ElementTree as ET
+
+    from mobilebody.pipeline.opensim_export import SCALE_PAIRS, export_session
+    from mobilebody.pipeline.opensim_tools import run_opensim
+
+    session = load_session(*SET_A)
+    centres = {}
+    for scaling in ("manual", "measurements"):
+        export_session(session, tmp_path / scaling, scaling=scaling)
+        setup = ET.parse(tmp_path / scaling / "setup_scale.xml").getroot()
+        assert setup.find(".//scaling_order").text.strip() == ("manualScale" if scaling == "manual"
+                                                                else "measurements")
+        run_opensim(tmp_path / scaling)
+        bodies = ET.parse(tmp_path / scaling / "scaled.osim").getroot().iter("Body")
+        centres[scaling] = {b.get("name"): np.array(b.find("mass_center").text.split(), float) for b in bodies}
+    measured = ET.parse(tmp_path / "measurements" / "setup_scale.xml").getroot()
+    assert {m.get("name") for m in measured.iter("Measurement")} == set(SCALE_PAIRS)
+    for body, centre in centres["manual"].items():
+        np.testing.assert_allclose(centres["measurements"][body], centre, rtol=2e-3, atol=1e-6, err_msg=body)
 
 
 @needs_opensim

@@ -10,9 +10,10 @@ then ``setup_ik.xml``, then ``setup_id.xml``, or the same three in the GUI):
   :func:`~mobilebody.model.inverse_dynamics.assign_plates` gives them to our inverse dynamics, at the marker rate;
 - ``gait2392.osim`` (OpenSim's generic model) and ``markers_gait2392.xml``, our markers placed on its bodies;
 - ``setup_scale.xml``: ScaleTool scales each segment by the distance of our joint centres (pelvis: the hip centres
-  and the ASIS; thigh: hip to knee centre; shank: knee to ankle centre; foot: heel to toe), keeps the mass
-  distribution at the subject's mass, and places the markers on the static (the joint centres fixed), writing
-  ``scaled.osim``;
+  apart; thigh: hip to knee centre; shank: knee to ankle centre; foot: heel to toe) — as factors computed here
+  (``scaling="manual"``, the default) or as the same marker pairs ScaleTool measures on the static
+  (``"measurements"``) — keeps the mass distribution at the subject's mass, and places the markers on the static
+  (the joint centres and landmarks fixed), writing ``scaled.osim``;
 - ``setup_ik.xml`` and ``setup_id.xml``: IK of the walk on ``scaled.osim``, tracking the chosen model's segments
   (its joint centres and epicondyles, the pelvis and foot markers: :data:`MARKER_BODIES`; MTP and lumbar joints held
   at zero: Plug-in-Gait's foot is one segment and a lower-body marker set does not see the trunk) and ID with the
@@ -51,7 +52,7 @@ from .session import Session, static_session
 __all__ = ["OpenSimProject", "export_opensim", "export_session", "MARKER_BODIES", "COORDINATES", "opensim_coordinates",
            "ground_reactions", "grf_table", "JOINT_CENTRES", "fit_gait2392", "Gait2392Fit", "body_frames",
            "marker_locations", "marker_body", "write_fitted_gait2392", "fitted_gait2392", "SCALED_BODIES",
-           "HELD_AT_ZERO"]
+           "HELD_AT_ZERO", "SCALINGS", "SCALE_PAIRS", "SEGMENT_LANDMARKS", "segment_landmarks"]
 
 #: the virtual markers a project adds: the kinematic model's joint centres, and its segment landmarks (IOR/ISB
 #: abbreviations): the femoral epicondyles on the femur's flexion axis at half the knee width from the knee centre,
@@ -104,6 +105,15 @@ HELD_IN_STATIC = HELD_AT_ZERO + ("subtalar_angle_r", "subtalar_angle_l")
 SCALED_BODIES = {"pelvis": "pelvis", "torso": "pelvis", "femur_r": "femur_r", "femur_l": "femur_l",
                  "tibia_r": "tibia_r", "talus_r": "tibia_r", "tibia_l": "tibia_l", "talus_l": "tibia_l",
                  "calcn_r": "calcn_r", "toes_r": "calcn_r", "calcn_l": "calcn_l", "toes_l": "calcn_l"}
+#: how ScaleTool may scale: ``manual`` applies the factors computed here (:class:`Gait2392Fit`), ``measurements``
+#: has ScaleTool measure the same distances itself, as marker pairs on the static (:data:`SCALE_PAIRS`)
+SCALINGS = ("manual", "measurements")
+#: the scale factors (of :class:`Gait2392Fit`) -> the marker pairs ScaleTool measures for them: the same distances
+#: :func:`fit_gait2392` scales by (hip centres apart; hip to knee centre; knee to ankle centre; heel to toe)
+SCALE_PAIRS = {"pelvis": (("LHJC", "RHJC"),)} | {
+    f"{part}_{side.lower()}": ((side + a, side + b),)
+    for side in "RL" for part, (a, b) in (("femur", ("HJC", "KJC")), ("tibia", ("KJC", "AJC")),
+                                          ("calcn", ("HEE", "TOE")))}
 #: the ID tool's low-pass cut-off of the IK coordinates (Hz) for markers exported as stored (``--filter none``),
 #: OpenSim's example setting; and for markers our filter has smoothed, where only the IK's frame-to-frame jitter is
 #: left to remove: 6 Hz again would lag the kinematics behind the unfiltered ground reactions (set A's right hip
@@ -402,8 +412,23 @@ def _marker_set(locations: dict, path: Path) -> dict:
     return {name: weight for name, (_, _, weight, _) in locations.items()}
 
 
+def _measurements(scaler: ET.Element) -> None:
+    """ScaleTool's MeasurementSet: each scale factor's marker pairs (:data:`SCALE_PAIRS`), applied uniformly to the
+    bodies it scales (:data:`SCALED_BODIES`)."""
+    measurements = ET.SubElement(ET.SubElement(scaler, "MeasurementSet"), "objects")
+    for factor, pairs in SCALE_PAIRS.items():
+        measurement = ET.SubElement(measurements, "Measurement", name=factor)
+        ET.SubElement(measurement, "apply").text = "true"
+        marker_pairs = ET.SubElement(ET.SubElement(measurement, "MarkerPairSet"), "objects")
+        for pair in pairs:
+            ET.SubElement(ET.SubElement(marker_pairs, "MarkerPair"), "markers").text = " ".join(pair)
+        bodies = ET.SubElement(ET.SubElement(measurement, "BodyScaleSet"), "objects")
+        for body in (b for b, f in SCALED_BODIES.items() if f == factor):
+            ET.SubElement(ET.SubElement(bodies, "BodyScale", name=body), "axes").text = "X Y Z"
+
+
 def _scale_setup(path: Path, static_markers: tuple[str, ...], weights: dict, factors: dict[str, float],
-                 mass: float, height: float, static_span: tuple[float, float]) -> None:
+                 mass: float, height: float, static_span: tuple[float, float], scaling: str = "manual") -> None:
     root, tool = _document("ScaleTool", "subject")
     ET.SubElement(tool, "mass").text = f"{mass:g}"
     ET.SubElement(tool, "height").text = f"{height * 1000.0:g}" if height > 0 else "-1"
@@ -412,13 +437,17 @@ def _scale_setup(path: Path, static_markers: tuple[str, ...], weights: dict, fac
     ET.SubElement(maker, "marker_set_file").text = "markers_gait2392.xml"
     scaler = ET.SubElement(tool, "ModelScaler")
     ET.SubElement(scaler, "apply").text = "true"
-    ET.SubElement(scaler, "scaling_order").text = "manualScale"
-    scales = ET.SubElement(ET.SubElement(scaler, "ScaleSet"), "objects")
-    for body, factor in SCALED_BODIES.items():
-        scale = ET.SubElement(scales, "Scale")
-        ET.SubElement(scale, "scales").text = " ".join([f"{factors[factor]:.6f}"] * 3)
-        ET.SubElement(scale, "segment").text = body
-        ET.SubElement(scale, "apply").text = "true"
+    if scaling == "manual":
+        ET.SubElement(scaler, "scaling_order").text = "manualScale"
+        scales = ET.SubElement(ET.SubElement(scaler, "ScaleSet"), "objects")
+        for body, factor in SCALED_BODIES.items():
+            scale = ET.SubElement(scales, "Scale")
+            ET.SubElement(scale, "scales").text = " ".join([f"{factors[factor]:.6f}"] * 3)
+            ET.SubElement(scale, "segment").text = body
+            ET.SubElement(scale, "apply").text = "true"
+    else:
+        ET.SubElement(scaler, "scaling_order").text = "measurements"
+        _measurements(scaler)
     ET.SubElement(scaler, "marker_file").text = "static.trc"
     span = f"{static_span[0]:.6f} {static_span[1]:.6f}"
     ET.SubElement(scaler, "time_range").text = span
@@ -479,23 +508,27 @@ The model is OpenSim's Gait2392 (CC BY 3.0, Delp et al. 1990; see the <credits> 
 
 
 def export_session(session: Session, out: str | Path, options: KinematicsOptions = KinematicsOptions(),
-                   inputs=()) -> tuple[OpenSimProject, PipelineResult]:
+                   inputs=(), scaling: str = "manual") -> tuple[OpenSimProject, PipelineResult]:
     """Process a session's walk (with its kinetics) and static with one kinematic model and export them
-    (:func:`export_opensim`); returns the project and the walk's result."""
+    (:func:`export_opensim`, ``scaling`` one of :data:`SCALINGS`); returns the project and the walk's result."""
     if session.static is None or session.is_static:
         raise MobileBodyError(f"{session.motion.source}: an OpenSim project needs a walk and its static trial "
                               f"(--static)")
     session.subject.check_plausible(["Bodymass"], "the OpenSim model's mass and the inverse dynamics")
     walk = process(session, options)
     static = process(static_session(session), options, kinetics=False)
-    return export_opensim(walk, static, out, inputs, height=session.subject.get("Height", 0.0) or 0.0), walk
+    return export_opensim(walk, static, out, inputs, height=session.subject.get("Height", 0.0) or 0.0,
+                          scaling=scaling), walk
 
 
 def export_opensim(walk: PipelineResult, static: PipelineResult, out: str | Path, inputs=(), *,
-                   height: float = 0.0) -> OpenSimProject:
+                   height: float = 0.0, scaling: str = "manual") -> OpenSimProject:
     """Write the OpenSim project (module docstring) of a walk and its static, both processed with the same
     kinematic model (so the joint centres the model is fitted to are the ones the walk's IK tracks), into
-    ``out``; ``height`` (m) is stated in the ScaleTool setup.  Returns the project's description."""
+    ``out``; ``height`` (m) is stated in the ScaleTool setup, ``scaling`` (:data:`SCALINGS`) says whether it
+    applies our factors or measures the same marker pairs itself.  Returns the project's description."""
+    if scaling not in SCALINGS:
+        raise MobileBodyError(f"scaling {scaling!r}: choose one of {', '.join(SCALINGS)}")
     out = Path(out)
     rotation = opensim_axes(walk.kinematics.result.progression[:, 0])
     # the static is turned to face OpenSim's +X as well: ScaleTool's IK starts from the model's default pose, and
@@ -518,7 +551,7 @@ def export_opensim(walk: PipelineResult, static: PipelineResult, out: str | Path
                               outputs.stage(out / "markers_gait2392.xml"))
         static_trial = static.kinematics.trial
         _scale_setup(outputs.stage(out / "setup_scale.xml"), static_names, weights, fit.scales, mass, height,
-                     (0.0, (static_trial.n_frames - 1) / static_trial.rate))
+                     (0.0, (static_trial.n_frames - 1) / static_trial.rate), scaling)
         span = (0.0, (walk.kinematics.trial.n_frames - 1) / walk.kinematics.trial.rate)
         _ik_setup(outputs.stage(out / "setup_ik.xml"), names, weights, span)
         _id_setup(outputs.stage(out / "setup_id.xml"), span,

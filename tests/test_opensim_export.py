@@ -283,7 +283,7 @@ def test_opensim_on_a_synthetic_subject_against_the_truth(tmp_path):
             theirs = np.interp(time, results.inverse_dynamics.time, results.inverse_dynamics[name + "_moment"])
             error = np.sqrt(np.mean((theirs / project.body_mass - true)[stance] ** 2))
             zero = np.sqrt(np.mean(true[stance] ** 2))
-            assert error <= (0.2 if stem == "knee_angle" else 0.12), (name, error)
+            assert error <= 0.1, (name, error)                   # issue 26: 0.1 N·m/kg of the truth
             assert error < 0.35 * zero, name
             assert np.sqrt(np.mean((ours[name] - true)[stance] ** 2)) < 0.25 * zero
             ik = np.radians(np.interp(time, results.ik.time, results.ik[name]))

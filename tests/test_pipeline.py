@@ -250,3 +250,23 @@ def test_a_kink_in_the_model_takes_the_time_derivative_there():
                                time_derivatives(centre, 1 / rate)[1][motion.kinked["P"]])
     free = ~wall & (path[:, 0] < 0.03)
     np.testing.assert_allclose(motion.acceleration["P"][free], acceleration[free, 0], atol=1e-6)
+
+
+@pytest.mark.parametrize("seed", [106, 110])
+def test_the_static_through_the_walks_mobilebody_model_has_the_true_femur(tmp_path, seed):
+    """A standing static holds no knee motion: MobileBody identified on the static alone turned one femur by
+    26–32° on these subjects (0.9–10.4° on the other 13 legs of seeds 106–113). Mapped through the model identified
+    on the walk (``process_static``), every femur frame is within 5° of the static's truth."""
+    from mobilebody.pipeline import process_static
+    from mobilebody.synthetic.lab import write_session
+
+    paths = write_session(generate(seed, strides=3), tmp_path)
+    truth = np.load(paths["truth"])
+    options = KinematicsOptions(model="mobilebody")
+    walk = process(load_session(paths["walk"], paths["static"]), options, kinetics=False)
+    static = process_static(walk, options)
+    assert static.kinematics.static and static.kinematics.trial.n_frames == walk.session.static.n_frames
+    for side in "LR":
+        R, true = static.kinematics.result.frames[side + " femur"], truth[f"static_R_femur_{side}"]
+        turn = np.degrees(np.arccos(np.clip((np.einsum("tij,tij->t", R, true) - 1.0) / 2.0, -1.0, 1.0)))
+        assert np.median(turn) <= 5.0, (side, np.median(turn))

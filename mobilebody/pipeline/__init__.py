@@ -23,11 +23,13 @@ from .run import (
                   PipelineResult,
                   calibrated_parameters,
                   process,
+                  process_static,
                   run_kinematics,
                   run_kinetics,
 )
 from .session import Session, load_session, static_session
 
 __all__ = ["Session", "load_session", "static_session", "KinematicsOptions", "KinematicsRun", "KineticsRun", "PipelineResult",
-           "calibrated_parameters", "run_kinematics", "run_kinetics", "process", "write_kinematics",
+           "calibrated_parameters", "run_kinematics", "run_kinetics", "process", "process_static",
+           "write_kinematics",
            "kinematics_outputs", "write_smoothed", "smoothing_outputs"]

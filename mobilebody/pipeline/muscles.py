@@ -38,8 +38,8 @@ from .opensim_export import (
     grf_table,
     opensim_coordinates,
 )
-from .run import KinematicsOptions, process
-from .session import load_session, static_session
+from .run import KinematicsOptions, process, process_static
+from .session import load_session
 
 __all__ = ["MuscleJob", "MuscleResult", "osim_job", "c3d_job", "run_muscles", "write_muscle_outputs",
            "muscle_output_names", "contact_force_bw", "EmgRecording", "EmgComparison", "emg_comparison", "UNMEASURED"]
@@ -217,7 +217,7 @@ def c3d_job(motion: str | Path, static: str | Path, *, subject: str | Path | Non
         raise MobileBodyError(f"{motion}: a muscle analysis of a C3D session needs the walk and its static (--static)")
     session.subject.check_plausible(["Bodymass"], "the model's mass and the muscle forces")
     walk = process(session, options)
-    static_run = process(static_session(session), options, kinetics=False)
+    static_run = process_static(walk, options)
     rotation = opensim_axes(walk.kinematics.result.progression[:, 0])
     static_rotation = opensim_axes(static_run.kinematics.result.progression[:, 0])
     fit = fit_gait2392(static_run.kinematics.result, static_run.kinematics.trial, static_rotation)

@@ -46,8 +46,8 @@ from ..io.opensim import (
 from ..model.inverse_dynamics import assign_plates
 from ..model.kinetostatics import axis_rotation
 from ..trial import Trial
-from .run import KinematicsOptions, PipelineResult, process
-from .session import Session, static_session
+from .run import KinematicsOptions, PipelineResult, process, process_static
+from .session import Session
 
 __all__ = ["OpenSimProject", "export_opensim", "export_session", "MARKER_BODIES", "COORDINATES", "opensim_coordinates",
            "ground_reactions", "grf_table", "JOINT_CENTRES", "fit_gait2392", "Gait2392Fit", "body_frames",
@@ -516,7 +516,7 @@ def export_session(session: Session, out: str | Path, options: KinematicsOptions
                               f"(--static)")
     session.subject.check_plausible(["Bodymass"], "the OpenSim model's mass and the inverse dynamics")
     walk = process(session, options)
-    static = process(static_session(session), options, kinetics=False)
+    static = process_static(walk, options)
     return export_opensim(walk, static, out, inputs, height=session.subject.get("Height", 0.0) or 0.0,
                           scaling=scaling), walk
 

@@ -20,10 +20,10 @@ from ..model.inverse_dynamics import PigKinetics, leg_inverse_dynamics
 from ..preprocess.filtering import FilteredMarkers, filter_markers
 from ..preprocess.quality import QualityIssue, marker_issues
 from ..trial import Trial
-from .session import Session
+from .session import Session, static_session
 
 __all__ = ["KinematicsOptions", "KinematicsRun", "KineticsRun", "PipelineResult", "calibrated_parameters",
-           "run_kinematics", "run_kinetics", "process"]
+           "run_kinematics", "run_kinetics", "process", "process_static"]
 
 #: pelvis markers either model reads besides its required ones (the sacrum, or the two PSIS markers)
 _SACRUM_MARKERS = ("SACR", "LPSI", "RPSI")
@@ -215,3 +215,20 @@ def process(session: Session, options: KinematicsOptions = KinematicsOptions(), 
         session.subject.check_plausible(["Bodymass"], "inverse dynamics (or use --no-kinetics)")
     run = run_kinematics(session, options)
     return PipelineResult(session, run, run_kinetics(run) if kinetics else None)
+
+
+def process_static(walk: PipelineResult, options: KinematicsOptions = KinematicsOptions()) -> PipelineResult:
+    """The walk's static trial through the walk's kinematic model (no kinetics), e.g. to fit a model to the
+    subject's standing pose.  Plug-in-Gait runs it as a static trial; MobileBody maps it with the model identified
+    on the walk held fixed (``walk.kinematics.pose``): a standing static holds no knee or ankle motion, so
+    identifying the axes on it alone leaves them free (a femur turned by 32° on one synthetic subject)."""
+    session = static_session(walk.session)
+    if walk.kinematics.model == "pig":
+        return process(session, options, kinetics=False)
+    filtered = filter_markers(session.motion, options.filter)
+    result = walk.kinematics.pose(filtered.trial)
+    quality = marker_issues(session.motion) + angle_issues(result.angles, filtered.trial.first_frame,
+                                                           filtered.trial.rate)
+    run = KinematicsRun(filtered.trial, result, True, session.subject_source, filtered, walk.kinematics.pose,
+                        walk.kinematics.model, quality)
+    return PipelineResult(session, run, None)

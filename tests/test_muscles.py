@@ -88,7 +88,8 @@ def test_inverse_dynamics_equals_opensim():
     inner = slice(5, -5)
     assert np.abs(kinematics.q - ref["q"]).max() < 1e-9
     assert np.abs(kinematics.u - ref["u"])[inner].max() < 1e-3 * np.abs(ref["u"]).max()
-    assert np.abs(kinematics.udot - ref["udot"])[inner].max() < 1e-2 * np.abs(ref["udot"]).max()
+    # AnalyzeTool's states: the accelerations are the slope of a spline through the speeds at the frames
+    assert np.abs(kinematics.udot - ref["udot"])[inner].max() < 1e-9 * np.abs(ref["udot"]).max()
 
 
 @lru_cache(maxsize=None)
@@ -300,3 +301,21 @@ def test_c3d_session_runs_on_a_scaled_gait2392(tmp_path, capsys):
 def test_c3d_session_without_static_is_refused(tmp_path, capsys):
     assert main(["muscles", str(BTK / "PiG_Motion-FlatFoot-Full.c3d"), "--out", str(tmp_path / "o")]) == 1
     assert "--static" in capsys.readouterr().err
+
+
+def test_force_sets_round_trip_and_thelen_muscles_rest_at_their_minimum_activation(tmp_path):
+    """A written reserve set reads back as it was; the shipped Gait2392 gives no min_control, and OpenSim keeps a
+    Thelen2003Muscle at its minimum_activation (0.01) there; an explicit min_control (the tutorial's) is kept."""
+    from mobilebody.io.osim import write_force_set
+    from mobilebody.model.muscles.optimisation import actuator_set, reserve_actuators
+
+    generic = read_osim(Path(__file__).resolve().parents[1] / "mobilebody/io/opensim_models"
+                        / "gait2392_thelen2003muscle.osim")
+    reserves = reserve_actuators(generic)
+    write_force_set(tmp_path / "reserves.xml", reserves)
+    assert read_force_set(tmp_path / "reserves.xml") == reserves
+    lower = actuator_set(generic).lower[:len(generic.muscles)]
+    assert np.all(lower == 0.01)
+    model, _, _, _ = tutorial()
+    explicit = [m.properties["min_control"] for m in model.muscles]
+    np.testing.assert_array_equal(actuator_set(model).lower[:len(model.muscles)], explicit)

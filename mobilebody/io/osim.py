@@ -21,7 +21,7 @@ from ..errors import InputFileError
 
 __all__ = ["Constant", "Linear", "SimmSpline", "PiecewiseLinear", "Polynomial", "Multiplier", "simm_spline",
            "OsimBody", "OsimCoordinate", "TransformAxis", "OsimFrame", "OsimJoint", "PathPoint", "OsimMuscle",
-           "OsimActuator", "OsimModel", "read_osim", "osim_model", "read_force_set"]
+           "OsimActuator", "OsimModel", "read_osim", "osim_model", "read_force_set", "write_force_set"]
 
 
 # --- functions of a coordinate --------------------------------------------------------------------------------
@@ -580,3 +580,24 @@ def read_force_set(path: str | Path) -> tuple[OsimActuator, ...]:
     if not actuators:
         raise InputFileError(path, "no enabled CoordinateActuator, PointActuator or TorqueActuator")
     return tuple(actuators)
+
+
+def _bound(value: float) -> str:
+    return "Inf" if value == np.inf else "-Inf" if value == -np.inf else f"{value:g}"
+
+
+def write_force_set(path: str | Path, actuators: Sequence[OsimActuator], name: str = "mobilebody") -> None:
+    """Write CoordinateActuators as an OpenSim force-set file (``force_set_files`` of an AnalyzeTool setup); the
+    inverse of :func:`read_force_set` for them.  Other actuator kinds raise ValueError naming the actuator."""
+    root = ET.Element("OpenSimDocument", Version="40000")
+    objects = ET.SubElement(ET.SubElement(root, "ForceSet", name=name), "objects")
+    for actuator in actuators:
+        if actuator.kind != "CoordinateActuator" or not actuator.coordinate:
+            raise ValueError(f"actuator {actuator.name!r}: only CoordinateActuators are written, not {actuator.kind}")
+        element = ET.SubElement(objects, "CoordinateActuator", name=actuator.name)
+        for tag, text in (("appliesForce", "true"), ("min_control", _bound(actuator.min_control)),
+                          ("max_control", _bound(actuator.max_control)), ("coordinate", actuator.coordinate),
+                          ("optimal_force", f"{actuator.optimal_force:g}")):
+            ET.SubElement(element, tag).text = text
+    ET.indent(root)
+    ET.ElementTree(root).write(path, encoding="UTF-8", xml_declaration=True)

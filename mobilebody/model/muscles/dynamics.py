@@ -46,9 +46,12 @@ class CoordinateKinematics:
 
 def coordinate_kinematics(model: OsimModel, table: Table, times: np.ndarray | None = None) -> CoordinateKinematics:
     """The model's coordinates from an OpenSim ``.mot``/``.sto`` (degrees or radians as its header says), with speeds
-    and accelerations from an interpolating quintic spline (OpenSim's GCVSpline of degree 5 with no smoothing, as
-    its tools use when no low-pass cut-off is set).  Coordinates the table lacks stay at their default, as do
-    locked coordinates (their speeds zero)."""
+    and accelerations as OpenSim's AnalyzeTool (static optimisation, joint reactions) builds its states when no
+    low-pass cut-off is set: an interpolating quintic spline of the coordinates (OpenSim's GCVSpline of degree 5
+    with no smoothing) gives the speeds at the table's frames, and a second such spline through those speeds the
+    speeds and accelerations at ``times``.  (OpenSim's InverseDynamicsTool differentiates the first spline twice;
+    the two agree where the motion is smooth and part on jitter.)  Coordinates the table lacks stay at their
+    default, as do locked coordinates (their speeds zero)."""
     time = table.time
     if time.size < 6 or np.any(np.diff(time) <= 0):
         raise InputFileError(table.source, "coordinates need at least 6 frames at increasing times")
@@ -75,7 +78,9 @@ def coordinate_kinematics(model: OsimModel, table: Table, times: np.ndarray | No
         warnings.warn(f"{table.source}: no column for coordinate(s) {', '.join(absent)}; held at their defaults",
                       DataQualityWarning, stacklevel=2)
     locked = np.array([c.locked or c.name not in names for c in model.coordinates])
-    u, udot = spline(at, 1), spline(at, 2)
+    # the states OpenSim's AnalyzeTool builds: q and the q spline's slope at the frames, each splined again
+    speeds = make_interp_spline(time, spline(time, 1), k=5)
+    u, udot = speeds(at), speeds(at, 1)
     u[:, locked] = udot[:, locked] = 0.0
     return CoordinateKinematics(model.coordinate_names, at, spline(at), u, udot)
 

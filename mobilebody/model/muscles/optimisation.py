@@ -19,6 +19,8 @@ import numpy as np
 
 from ...io.osim import OsimActuator, OsimModel
 from .dynamics import BodyMotion, point_jacobian
+from .thelen import KIND as THELEN
+from .thelen import THELEN_DEFAULTS
 
 __all__ = ["ActuatorSet", "StaticOptimisation", "actuator_set", "ideal_actuator_columns", "solve_activations",
            "reserve_actuators", "RESERVE_OPTIMAL_FORCE",
@@ -41,14 +43,22 @@ class ActuatorSet:
 
 
 def actuator_set(model: OsimModel) -> ActuatorSet:
-    """The model's muscles (activation bounds from their ``min_control``/``max_control``, OpenSim's defaults 0 and
-    1 where absent) and its CoordinateActuators, PointActuators and TorqueActuators."""
-    lower = [m.properties.get("min_control", 0.0) for m in model.muscles]
+    """The model's muscles (activation bounds from their ``min_control``/``max_control``; where absent OpenSim's
+    defaults: 1 above, and below a Thelen2003Muscle's ``minimum_activation`` (0.01 by default), which OpenSim 4.6's
+    static optimisation keeps it at, 0 for the others) and its CoordinateActuators, PointActuators and
+    TorqueActuators."""
+    lower = [m.properties.get("min_control", _default_min_control(m)) for m in model.muscles]
     upper = [m.properties.get("max_control", 1.0) for m in model.muscles]
     lower += [a.min_control for a in model.actuators]
     upper += [a.max_control for a in model.actuators]
     return ActuatorSet(model.muscle_names + tuple(a.name for a in model.actuators), len(model.muscles),
                        np.array(lower, float), np.array(upper, float), model.actuators)
+
+
+def _default_min_control(muscle) -> float:
+    if muscle.kind == THELEN:
+        return muscle.properties.get("minimum_activation", THELEN_DEFAULTS["minimum_activation"])
+    return 0.0
 
 
 def ideal_actuator_columns(actuators: ActuatorSet, coordinates: tuple[str, ...], motion: BodyMotion) -> np.ndarray:

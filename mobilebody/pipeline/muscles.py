@@ -28,7 +28,6 @@ from ..model.muscles.scaling import scale_model
 from ..model.muscles.skeleton import skeleton
 from ..preprocess.butterworth import lowpass
 from ..preprocess.emg import ON_FRACTION, emg_envelope, emg_muscle, on_states
-from ..preprocess.gait import gait_events, stance
 from .opensim_export import (
     COORDINATES,
     ID_CUTOFF,
@@ -36,6 +35,7 @@ from .opensim_export import (
     fit_gait2392,
     fitted_gait2392,
     grf_table,
+    loaded_span,
     opensim_coordinates,
 )
 from .run import KinematicsOptions, process, process_static
@@ -252,26 +252,6 @@ def c3d_job(motion: str | Path, static: str | Path, *, subject: str | Path | Non
     loads = external_loads(replace(grf, source=str(motion)), forces, skeleton(model), kinematics.time)
     inputs = tuple(Path(p) for p in (motion, static, subject, *force_sets) if p)
     return MuscleJob(model, kinematics, loads, inputs, _emg_recording(trial, kinematics.time, model.muscle_names))
-
-
-def loaded_span(trial, loaded: dict, measured: np.ndarray) -> slice:
-    """The longest run of frames whose ground reactions are all known: every foot in stance (by the gait events)
-    stands on a force plate, and every joint angle is measured.  Outside it a foot on the floor off the plates
-    would leave the model holding itself up by its muscles."""
-    events = gait_events(trial)
-    standing = stance(events, measured.size)
-    complete = measured.copy()
-    for side in "LR":
-        # a frame's slack either side of a strike or off: events and plate thresholds differ by a sample or two
-        near = np.convolve(loaded[side].astype(float), np.ones(5), mode="same") > 0
-        complete &= ~standing[side] | near
-    runs = np.flatnonzero(np.diff(np.concatenate([[0], complete.astype(int), [0]])))
-    starts, stops = runs[::2], runs[1::2]
-    if starts.size == 0 or np.max(stops - starts) < 0.2 * trial.rate:
-        raise MobileBodyError(f"{trial.source}: no span of 0.2 s where every foot on the ground stands on a force "
-                              f"plate (events: {events.source}); the muscles cannot be solved without the loads")
-    best = int(np.argmax(stops - starts))
-    return slice(int(starts[best]), int(stops[best]))
 
 
 @dataclass(frozen=True)

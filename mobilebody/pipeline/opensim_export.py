@@ -43,8 +43,11 @@ from ..io.opensim import (
     write_mot,
     write_trc,
 )
+from ..io.osim import osim_model, write_force_set
 from ..model.inverse_dynamics import assign_plates
 from ..model.kinetostatics import axis_rotation
+from ..model.muscles.optimisation import reserve_actuators
+from ..preprocess.gait import gait_events, stance
 from ..trial import Trial
 from .run import KinematicsOptions, PipelineResult, process, process_static
 from .session import Session
@@ -121,6 +124,10 @@ SCALE_PAIRS = {"pelvis": (("LHJC", "RHJC"),)} | {
 #: on a synthetic hip where 12 Hz gives 0.05)
 ID_CUTOFF = 6.0
 ID_CUTOFF_SMOOTHED = 12.0
+#: the static optimisation's: none (IK's coordinates as written, which our own static optimisation then reproduces
+#: on the same files, :func:`~mobilebody.pipeline.opensim_tools.compare_static_optimisation`), or the ID's 6 Hz for
+#: markers exported unfiltered
+SO_CUTOFF_SMOOTHED = -1.0
 #: the PiG segment axes (X forward, Y left, Z up) -> the Gait2392 body axes (X forward, Y up, Z right)
 PIG_TO_OPENSIM_BODY = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
@@ -145,7 +152,8 @@ class OpenSimProject:
     static_rotation: np.ndarray
 
     FILES = ("static.trc", "walk.trc", "grf.mot", "external_loads.xml", "gait2392.osim", "markers_gait2392.xml",
-             "setup_scale.xml", "setup_ik.xml", "setup_id.xml", "coordinates.mot", "README.txt")
+             "setup_scale.xml", "setup_ik.xml", "setup_id.xml", "setup_so.xml", "reserve_actuators.xml",
+             "coordinates.mot", "README.txt")
 
     def path(self, name: str) -> Path:
         return self.folder / name
@@ -182,6 +190,26 @@ def ground_reactions(trial: Trial) -> tuple[dict, dict, dict, dict]:
         raise MobileBodyError(f"{trial.source}: no force plates: an OpenSim project needs ground reactions")
     ground, cops, _ = assign_plates(trial, plates)
     return ground["force"], cops, ground["free_moment"], {s: ground["active"][s] > 0 for s in "LR"}
+
+
+def loaded_span(trial, loaded: dict, measured: np.ndarray) -> slice:
+    """The longest run of frames whose ground reactions are all known: every foot in stance (by the gait events)
+    stands on a force plate, and every joint angle is measured.  Outside it a foot on the floor off the plates
+    would leave the model holding itself up by its muscles."""
+    events = gait_events(trial)
+    standing = stance(events, measured.size)
+    complete = measured.copy()
+    for side in "LR":
+        # a frame's slack either side of a strike or off: events and plate thresholds differ by a sample or two
+        near = np.convolve(loaded[side].astype(float), np.ones(5), mode="same") > 0
+        complete &= ~standing[side] | near
+    runs = np.flatnonzero(np.diff(np.concatenate([[0], complete.astype(int), [0]])))
+    starts, stops = runs[::2], runs[1::2]
+    if starts.size == 0 or np.max(stops - starts) < 0.2 * trial.rate:
+        raise MobileBodyError(f"{trial.source}: no span of 0.2 s where every foot on the ground stands on a force "
+                              f"plate (events: {events.source}); the muscles cannot be solved without the loads")
+    best = int(np.argmax(stops - starts))
+    return slice(int(starts[best]), int(stops[best]))
 
 
 def grf_table(trial: Trial, rotation: np.ndarray) -> tuple[Table, dict]:
@@ -483,6 +511,38 @@ def _ik_setup(path: Path, markers: tuple[str, ...], weights: dict, span: tuple[f
     _write(root, path)
 
 
+def _so_setup(path: Path, span: tuple[float, float], cutoff: float, note: str = "") -> None:
+    """AnalyzeTool's static optimisation of IK's coordinates over ``span`` (s) with the ground reactions and
+    ``reserve_actuators.xml`` (min Σ a², OpenSim's activation exponent 2, muscle physiology on)."""
+    root, tool = _document("AnalyzeTool", "walk")
+    if note:
+        tool.insert(0, ET.Comment(note))
+    _elements(tool, (("model_file", "scaled.osim"), ("replace_force_set", "false"),
+                     ("force_set_files", "reserve_actuators.xml"), ("results_directory", "."),
+                     ("output_precision", "8"), ("initial_time", f"{span[0]:.6f}"),
+                     ("final_time", f"{span[1]:.6f}"), ("solve_for_equilibrium_for_auxiliary_states", "false")))
+    analyses = ET.SubElement(ET.SubElement(tool, "AnalysisSet", name="Analyses"), "objects")
+    analysis = ET.SubElement(analyses, "StaticOptimization", name="StaticOptimization")
+    _elements(analysis, (("on", "true"), ("start_time", f"{span[0]:.6f}"), ("end_time", f"{span[1]:.6f}"),
+                         ("step_interval", "1"), ("in_degrees", "true"), ("use_model_force_set", "true"),
+                         ("activation_exponent", "2"), ("use_muscle_physiology", "true"),
+                         ("optimizer_convergence_criterion", "0.0001"), ("optimizer_max_iterations", "100")))
+    ET.SubElement(ET.SubElement(tool, "ControllerSet", name="Controllers"), "objects")
+    _elements(tool, (("external_loads_file", "external_loads.xml"), ("coordinates_file", "ik.mot"),
+                     ("lowpass_cutoff_frequency_for_coordinates", f"{cutoff:g}")))
+    _write(root, path)
+
+
+def _so_span(trial: Trial, loaded: dict, q: np.ndarray) -> tuple[tuple[float, float], str]:
+    """The static optimisation's span (s, the first frame at 0): the longest where every foot on the ground stands
+    on a plate (:func:`loaded_span`); without one the whole walk, with a note that says so."""
+    try:
+        frames = loaded_span(trial, loaded, np.all(np.isfinite(q), axis=1))
+    except MobileBodyError as error:
+        return (0.0, (trial.n_frames - 1) / trial.rate), f" {error}: the residual actuators carry those frames "
+    return (frames.start / trial.rate, (frames.stop - 1) / trial.rate), ""
+
+
 def _id_setup(path: Path, span: tuple[float, float], cutoff: float) -> None:
     root, tool = _document("InverseDynamicsTool", "walk")
     _elements(tool, (("results_directory", "."), ("model_file", "scaled.osim"),
@@ -554,9 +614,13 @@ def export_opensim(walk: PipelineResult, static: PipelineResult, out: str | Path
                      (0.0, (static_trial.n_frames - 1) / static_trial.rate), scaling)
         span = (0.0, (walk.kinematics.trial.n_frames - 1) / walk.kinematics.trial.rate)
         _ik_setup(outputs.stage(out / "setup_ik.xml"), names, weights, span)
-        _id_setup(outputs.stage(out / "setup_id.xml"), span,
-                  ID_CUTOFF if walk.kinematics.filtered.method == "none" else ID_CUTOFF_SMOOTHED)
+        raw = walk.kinematics.filtered.method == "none"
+        _id_setup(outputs.stage(out / "setup_id.xml"), span, ID_CUTOFF if raw else ID_CUTOFF_SMOOTHED)
         q = opensim_coordinates(walk.kinematics.result, rotation, fit)
+        so_span, note = _so_span(walk.kinematics.trial, stance, q)
+        _so_setup(outputs.stage(out / "setup_so.xml"), so_span, ID_CUTOFF if raw else SO_CUTOFF_SMOOTHED, note)
+        generic = osim_model(fitted_gait2392(fit).getroot(), "gait2392 (fitted)")
+        write_force_set(outputs.stage(out / "reserve_actuators.xml"), reserve_actuators(generic), "reserves")
         degrees = np.array([not (c.endswith(("_tx", "_ty", "_tz"))) for c in COORDINATES])
         table = Table(("time",) + COORDINATES, np.column_stack([grf.time, np.where(degrees, np.degrees(q), q)]),
                       {"inDegrees": "yes"}, "coordinates (MobileBody)")

@@ -1,4 +1,5 @@
-"""OpenSim's ScaleTool, IK and ID run on an exported project, and their results read back.
+"""OpenSim's ScaleTool, IK and ID (and, when asked, its static optimisation) run on an exported project, and their
+results read back and compared with ours.
 
 OpenSim (the optional ``opensim`` package, ``pip install mobilebody[opensim]``) runs in a child process
 (``python -m mobilebody.pipeline.opensim_tools FOLDER``) with the project as its working directory: the tools
@@ -11,6 +12,7 @@ from __future__ import annotations
 import importlib.util
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,42 +20,51 @@ import numpy as np
 
 from ..errors import MobileBodyError
 from ..io.opensim import Table, read_mot
+from .muscles import osim_job, run_muscles
 from .opensim_export import COORDINATES, OpenSimProject, opensim_coordinates
 from .run import PipelineResult
 
-__all__ = ["OpenSimResults", "run_opensim", "read_results", "opensim_available", "TOOLS", "OpenSimComparison",
-           "compare_opensim", "SAGITTAL", "sagittal_moments"]
+__all__ = ["OpenSimResults", "run_opensim", "read_results", "opensim_available", "TOOLS", "SO_TOOL",
+           "OpenSimComparison", "compare_opensim", "SAGITTAL", "sagittal_moments", "StaticOptimisationComparison",
+           "compare_static_optimisation"]
 
 #: the setups in the order they run, and the file each one must leave
 TOOLS = (("setup_scale.xml", "scaled.osim"), ("setup_ik.xml", "ik.mot"), ("setup_id.xml", "inverse_dynamics.sto"))
+#: the static optimisation (AnalyzeTool), run after them when asked, and its files
+SO_TOOL = ("setup_so.xml", "walk_StaticOptimization_activation.sto")
+SO_FORCES = "walk_StaticOptimization_force.sto"
 
 
 @dataclass(frozen=True)
 class OpenSimResults:
     """OpenSim's outputs of a project: IK coordinates (degrees, metres as written), the IK marker errors per frame
-    (m: ``marker_error_RMS``, ``marker_error_max``), the ID generalised forces (N·m, N)."""
+    (m: ``marker_error_RMS``, ``marker_error_max``), the ID generalised forces (N·m, N); the static optimisation's
+    activations (muscles) and controls (reserves) and its forces, when it ran."""
 
     ik: Table
     marker_errors: Table
     inverse_dynamics: Table
     scaled_model: Path
+    activations: Table | None = None
+    so_forces: Table | None = None
 
 
 def opensim_available() -> bool:
     return importlib.util.find_spec("opensim") is not None
 
 
-def run_opensim(folder: str | Path, timeout: float = 1800.0) -> OpenSimResults:
-    """Run ScaleTool, IK and ID on the project in ``folder`` and read their results.
+def run_opensim(folder: str | Path, timeout: float = 1800.0, static_optimisation: bool = False) -> OpenSimResults:
+    """Run ScaleTool, IK and ID on the project in ``folder`` (then its static optimisation when asked) and read
+    their results.
 
     Raises MobileBodyError naming the tool when OpenSim is not installed, a tool fails (its last log lines), or a
     tool leaves no result."""
     folder = Path(folder)
     if not opensim_available():
         raise MobileBodyError("OpenSim is not installed: pip install 'mobilebody[opensim]' (the opensim package)")
+    command = [sys.executable, "-m", __name__, "."] + (["--static-optimisation"] if static_optimisation else [])
     try:
-        done = subprocess.run([sys.executable, "-m", __name__, "."], cwd=folder, capture_output=True, text=True,
-                              timeout=timeout)
+        done = subprocess.run(command, cwd=folder, capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
         raise MobileBodyError(f"{folder}: OpenSim's tools did not finish within {timeout:g} s") from None
     if done.returncode != 0:
@@ -63,10 +74,11 @@ def run_opensim(folder: str | Path, timeout: float = 1800.0) -> OpenSimResults:
 
 
 def read_results(folder: str | Path) -> OpenSimResults:
-    """The results the three tools wrote into ``folder``."""
+    """The results the tools wrote into ``folder`` (the static optimisation's when it ran)."""
     folder = Path(folder)
+    optional = [read_mot(folder / name) if (folder / name).exists() else None for name in (SO_TOOL[1], SO_FORCES)]
     return OpenSimResults(read_mot(folder / "ik.mot"), read_mot(folder / "walk_ik_marker_errors.sto"),
-                          read_mot(folder / "inverse_dynamics.sto"), folder / "scaled.osim")
+                          read_mot(folder / "inverse_dynamics.sto"), folder / "scaled.osim", *optional)
 
 
 #: the sagittal coordinates compared, each side: coordinate stem -> (our joint, the segment whose lateral axis the
@@ -111,6 +123,58 @@ def sagittal_moments(walk: PipelineResult) -> dict[str, np.ndarray]:
     return out
 
 
+@dataclass(frozen=True)
+class StaticOptimisationComparison:
+    """OpenSim's static optimisation of an exported project against ours on the same files (``scaled.osim``,
+    ``ik.mot``, the ground reactions and ``reserve_actuators.xml``): ``time`` (T,), the muscles' ``names``, their
+    activations ``ours`` and ``theirs`` (T, M), and per muscle the RMS difference ``rms`` (activation) and OpenSim's
+    peak ``peak`` (what the difference is told against)."""
+
+    time: np.ndarray
+    names: tuple[str, ...]
+    ours: np.ndarray
+    theirs: np.ndarray
+    rms: np.ndarray
+    peak: np.ndarray
+
+    @property
+    def relative(self) -> np.ndarray:
+        """Each muscle's RMS difference over OpenSim's peak activation."""
+        return self.rms / np.maximum(self.peak, 1e-9)
+
+    def as_json(self) -> dict:
+        return {"muscles": len(self.names), "frames": int(self.time.size),
+                "activation_rms_median": float(np.median(self.rms)), "activation_rms_max": float(self.rms.max()),
+                "relative_to_peak_median": float(np.median(self.relative)),
+                "relative_to_peak_max": float(self.relative.max()),
+                "worst_muscle": self.names[int(np.argmax(self.relative))]}
+
+
+def compare_static_optimisation(folder: str | Path, results: OpenSimResults) -> StaticOptimisationComparison:
+    """Our static optimisation (:func:`~mobilebody.pipeline.muscles.run_muscles`) on the files OpenSim's ran on,
+    over its span, against its activations.  Both read the coordinates as IK wrote them; a setup that low-pass
+    filters them (markers exported unfiltered) is refused, since the filters differ."""
+    folder = Path(folder)
+    if results.activations is None:
+        raise MobileBodyError(f"{folder}: OpenSim's static optimisation has not run (no {SO_TOOL[1]})")
+    setup = ET.parse(folder / SO_TOOL[0]).getroot()
+    cutoff = float(setup.findtext(".//lowpass_cutoff_frequency_for_coordinates", "-1"))
+    if cutoff > 0:
+        raise MobileBodyError(f"{folder / SO_TOOL[0]}: the coordinates are low-pass filtered at {cutoff:g} Hz there; "
+                              f"ours are read unfiltered, so the two would not compare")
+    start, end = (float(setup.findtext(f".//{tag}")) for tag in ("initial_time", "final_time"))
+    job = osim_job(folder / "scaled.osim", folder / "ik.mot", grf=folder / "grf.mot",
+                   external_loads_path=folder / "external_loads.xml",
+                   force_sets=[folder / "reserve_actuators.xml"], start=start, end=end)
+    so = run_muscles(job).analysis.optimisation
+    activations = results.activations
+    names = tuple(n for n in job.model.muscle_names if n in activations.columns)
+    ours = so.activations[:, [so.actuators.index(n) for n in names]]
+    theirs = np.stack([np.interp(so.time, activations.time, activations[n]) for n in names], axis=1)
+    return StaticOptimisationComparison(so.time, names, ours, theirs, np.sqrt(np.mean((ours - theirs) ** 2, axis=0)),
+                                        np.abs(theirs).max(axis=0))
+
+
 def _rms(x: np.ndarray) -> float:
     x = x[np.isfinite(x)]
     return float(np.sqrt(np.mean(x ** 2))) if x.size else float("nan")
@@ -140,14 +204,14 @@ def compare_opensim(project: OpenSimProject, results: OpenSimResults, walk: Pipe
                              float(np.nanmax(errors["marker_error_max"])), angles, moments, sizes)
 
 
-def _run_tools(folder: Path) -> int:
+def _run_tools(folder: Path, static_optimisation: bool) -> int:
     # deferred: OpenSim is an optional extra, imported by this child process only
     import opensim
 
     opensim.Logger.setLevelString("error")      # the shipped model's bone surfaces are absent: one warning each
     tools = {"setup_scale.xml": opensim.ScaleTool, "setup_ik.xml": opensim.InverseKinematicsTool,
-             "setup_id.xml": opensim.InverseDynamicsTool}
-    for setup, result in TOOLS:
+             "setup_id.xml": opensim.InverseDynamicsTool, SO_TOOL[0]: opensim.AnalyzeTool}
+    for setup, result in TOOLS + ((SO_TOOL,) if static_optimisation else ()):
         tool = tools[setup](str(folder / setup))
         ok = tool.run()
         if ok is False or not (folder / result).exists():
@@ -157,4 +221,4 @@ def _run_tools(folder: Path) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(_run_tools(Path(sys.argv[1])))
+    sys.exit(_run_tools(Path(sys.argv[1]), "--static-optimisation" in sys.argv[2:]))

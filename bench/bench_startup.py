@@ -1,6 +1,10 @@
-"""CLI start-up: the import time of ``mobilebody.cli`` (which ``--help`` and ``info`` need) and of the stages the
-other commands load behind their handlers, beside ``python -c pass``; wall times of ``mobilebody --help`` and
-``mobilebody info`` on a bundled trial.  Medians of 7 fresh interpreters each (issue 30: ≤ 0.15 s of imports).
+"""CLI start-up: the import time of ``mobilebody.cli`` (which ``--help`` needs), of what ``info`` adds (NumPy, ezc3d,
+the C3D reader) and of the stages the other commands load behind their handlers, beside ``import numpy`` alone;
+wall times of ``mobilebody --help`` and ``mobilebody info`` on a bundled trial beside ``python -c pass``.  Medians
+of 7 fresh interpreters each (issue 30: ≤ 0.15 s of imports).
+
+An import time is the sum of the ``-X importtime`` cumulative times of the statement's top-level imports (the
+parent packages included), so ``import mobilebody.cli`` counts ``mobilebody`` too.
 """
 
 from __future__ import annotations
@@ -14,14 +18,27 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 TRIAL = ROOT / "data" / "btkdata" / "FunctionalWalk.c3d"
+#: the modules `mobilebody info FILE.c3d` loads: the parser, the C3D reader (NumPy with it), ezc3d, the up axis
+INFO_MODULES = "mobilebody.cli, mobilebody.io.c3d, ezc3d, mobilebody.io.vertical"
+TARGET = 0.15
+
+_LINE = re.compile(r"import time:\s+\d+ \|\s+(\d+) \| ( *)(\S+)$")
 
 
-def import_time(module: str) -> float:
-    """Cumulative import time of ``module`` (s) in a fresh interpreter, from ``-X importtime``."""
-    run = subprocess.run([sys.executable, "-X", "importtime", "-c", f"import {module}"], capture_output=True,
+def import_time(modules: str) -> float:
+    """Import time (s) of ``import <modules>`` in a fresh interpreter: the cumulative ``-X importtime`` of each
+    top-level import after the interpreter's own start-up (``site``)."""
+    run = subprocess.run([sys.executable, "-X", "importtime", "-c", f"import {modules}"], capture_output=True,
                          text=True, check=True)
-    pattern = re.compile(r"import time:\s+\d+ \|\s+(\d+) \| " + re.escape(module) + r"$")
-    return max(int(m.group(1)) for line in run.stderr.splitlines() if (m := pattern.search(line))) / 1e6
+    total, started = 0, False
+    for line in run.stderr.splitlines():
+        match = _LINE.search(line)
+        if match is None or match.group(2):            # not an import line, or nested in another import
+            continue
+        if started:
+            total += int(match.group(1))
+        started = started or match.group(3) == "site"
+    return total / 1e6
 
 
 def wall(command: list[str]) -> float:
@@ -37,12 +54,19 @@ def median(f, *args, n: int = 7) -> float:
 def main() -> None:
     cli = [sys.executable, "-m", "mobilebody.cli"]
     bare = median(wall, [sys.executable, "-c", "pass"])
-    print(f"python -c pass:                    {bare:6.3f} s wall")
-    for module in ("mobilebody.cli", "mobilebody.pipeline", "mobilebody.model.simulate", "mobilebody.validation"):
-        print(f"import {module:27s} {median(import_time, module):6.3f} s  "
-              + ("(--help, info; target <= 0.15 s)" if module == "mobilebody.cli" else "(behind its commands)"))
-    print(f"mobilebody --help:                 {median(wall, cli + ['--help']):6.3f} s wall")
-    print(f"mobilebody info {TRIAL.name}:  {median(wall, cli + ['info', str(TRIAL)]):6.3f} s wall")
+    numpy = median(import_time, "numpy")
+    print(f"python -c pass:                        {bare:6.3f} s wall")
+    print(f"import numpy                           {numpy:6.3f} s  (alone, for scale)")
+    rows = [("mobilebody.cli", f"--help; target <= {TARGET} s"), (INFO_MODULES, f"info; target <= {TARGET} s"),
+            ("mobilebody.pipeline", "behind its commands"), ("mobilebody.model.simulate", "behind its commands"),
+            ("mobilebody.validation", "behind its commands")]
+    for modules, note in rows:
+        seconds = median(import_time, modules)
+        name = "(info's imports)" if modules == INFO_MODULES else modules
+        print(f"import {name:31s} {seconds:6.3f} s  = {seconds / numpy:4.2f} x numpy  ({note})")
+    for label, arguments in (("--help", ["--help"]), (f"info {TRIAL.name}", ["info", str(TRIAL)])):
+        seconds = median(wall, cli + arguments)
+        print(f"mobilebody {label:27s} {seconds:6.3f} s wall  (python -c pass + {seconds - bare:.3f} s)")
 
 
 if __name__ == "__main__":

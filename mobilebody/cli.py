@@ -5,6 +5,10 @@ Exit status: 0 success, 1 bad input or failed computation (one line on stderr na
 
 Each subcommand is a pair of functions ``_args_<name>(parser)`` and ``_run_<name>(args) -> int`` registered in
 ``COMMANDS``; new commands (``kinematics``, ``smooth``, ``synth``, ``report``, ``simulate``) slot in the same way.
+
+Start-up (issue 30): the module and its parser load the standard library and light project modules only, no
+NumPy, ezc3d or readers, so ``mobilebody --help`` is quick; each ``_run_<name>`` imports what its command needs
+(``info`` a trial reader and NumPy, the others their stages), and ``tests/test_cli_startup.py`` keeps it so.
 """
 
 from __future__ import annotations
@@ -18,18 +22,12 @@ import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-import numpy as np
-
 from . import __version__
-from .constants import STANDARD_GRAVITY
+from .constants import STANDARD_GRAVITY, UP_AXES
 from .errors import DataQualityWarning, MobileBodyError, OutputPathError
-from .io import (
-    read_mot,
-    read_trial,
-)
+from .io import read_trial  # light: it imports its C3D or TRC reader when called
 from .io._atomic import atomic_output, check_output_paths
 from .io.marker_maps import SHIPPED_MAPS
-from .io.vertical import UP_AXES, to_z_up, vertical_axis
 
 log = logging.getLogger("mobilebody")
 
@@ -55,6 +53,9 @@ def _up_argument(parser: argparse.ArgumentParser) -> None:
 
 def _table_info(path: Path) -> str:
     """The summary of an OpenSim ``.mot``/``.sto`` table: its columns, rows and time span."""
+    # deferred: the OpenSim reader loads NumPy; `mobilebody --help` does not need it
+    from .io import read_mot
+
     table = read_mot(path)
     time = table.time
     span = f"{time[0]:.3f}-{time[-1]:.3f} s" if time.size else "no rows"
@@ -67,6 +68,9 @@ def _table_info(path: Path) -> str:
 
 
 def _run_info(args: argparse.Namespace) -> int:
+    # deferred: io.vertical loads NumPy; `mobilebody --help` does not need it
+    from .io.vertical import to_z_up, vertical_axis
+
     if args.file.suffix.lower() in (".mot", ".sto"):
         print(_table_info(args.file))
         return 0
@@ -81,6 +85,9 @@ def _run_info(args: argparse.Namespace) -> int:
 
 def format_info(trial, all_points: bool = False) -> str:
     """Human-readable summary of a trial (the text of ``mobilebody info``)."""
+    # NumPy here, not at the top: `mobilebody --help` starts without it
+    import numpy as np
+
     lines = [f"file       {trial.source}"]
     last = trial.first_frame + trial.n_frames - 1
     lines.append(f"markers    {trial.rate:g} Hz, frames {trial.first_frame}-{last} ({trial.n_frames}), "
@@ -344,6 +351,9 @@ def _args_synth(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_synth(args: argparse.Namespace) -> int:
+    # NumPy here, not at the top: `mobilebody --help` starts without it
+    import numpy as np
+
     # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
     from .synthetic import generate, write_session
 
@@ -390,6 +400,9 @@ def _args_report(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_report(args: argparse.Namespace) -> int:
+    # deferred: the OpenSim reader loads NumPy; `mobilebody --help` does not need it
+    from .io import read_mot
+
     # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
     from .pipeline import load_session, process
 
@@ -728,6 +741,9 @@ def _args_export(parser: argparse.ArgumentParser) -> None:
 def _run_export(args: argparse.Namespace) -> int:
     import json
 
+    # NumPy here, not at the top: `mobilebody --help` starts without it
+    import numpy as np
+
     # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
     from .pipeline import load_session
 
@@ -776,6 +792,9 @@ def _args_muscles(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_muscles(args: argparse.Namespace) -> int:
+    # NumPy here, not at the top: `mobilebody --help` starts without it
+    import numpy as np
+
     # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
     from .pipeline.muscles import (
         contact_force_bw,

@@ -14,6 +14,9 @@ A map is a TOML or JSON file (or the name of a shipped one: ``opensim-gait2354``
 A label may carry a subject prefix (``Jane:LASI``); the C3D reader strips prefixes already, and the map matches a
 label with or without one.  Landmarks a walk lacks are reconstructed from their cluster
 (:func:`mobilebody.preprocess.clusters.carry_landmarks`).
+
+Loading the module needs no NumPy (the command line's parser lists :data:`SHIPPED_MAPS`); :func:`map_markers`
+imports it.
 """
 
 from __future__ import annotations
@@ -22,11 +25,12 @@ import json
 import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from ..errors import InputFileError
-from ..trial import Trial
+
+if TYPE_CHECKING:                      # annotations only: mobilebody.trial loads NumPy
+    from ..trial import Trial
 
 __all__ = ["MarkerMap", "Cluster", "SHIPPED_MAPS", "read_marker_map", "map_markers"]
 
@@ -105,6 +109,9 @@ def _label_index(trial: Trial) -> dict[str, int]:
 def map_markers(trial: Trial, marker_map: MarkerMap) -> Trial:
     """``trial`` with the map's markers under our names (NaN where a label is absent), and every label the map
     does not use kept as it is (cluster markers among them)."""
+    # NumPy here, not at the top: see the module's docstring
+    import numpy as np
+
     index = _label_index(trial)
     used = {label for combination in marker_map.markers.values() for label, _ in combination}
     columns, labels = [], []

@@ -17,13 +17,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..constants import UP_AXES  # its home is NumPy-free: the command line's parser reads it
 from ..errors import MobileBodyError
 from ..trial import ForcePlates, Trial
 
 __all__ = ["UP_AXES", "VerticalAxis", "vertical_axis", "to_z_up", "rotation_to_z_up", "turned_trial"]
-
-#: the accepted names of the up axis (``--up``)
-UP_AXES = ("x", "y", "z", "-x", "-y", "-z")
 
 _PELVIS = ("LASI", "RASI", "LPSI", "RPSI", "SACR")
 _FEET = ("LTOE", "RTOE", "LHEE", "RHEE", "LANK", "RANK")

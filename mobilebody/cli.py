@@ -395,7 +395,8 @@ def _args_report(parser: argparse.ArgumentParser) -> None:
     _up_argument(parser)
     parser.add_argument("--opensim", type=Path, help="a project `mobilebody export opensim` wrote for this trial, "
                                                      "after OpenSim ran it: its IK (ik.mot) and ID "
-                                                     "(inverse_dynamics.sto) are drawn beside ours")
+                                                     "(inverse_dynamics.sto) are drawn beside ours, and its "
+                                                     "static optimisation beside ours on the same files")
     parser.add_argument("--out", type=Path, required=True, help="output PDF")
 
 
@@ -406,6 +407,9 @@ def _run_report(args: argparse.Namespace) -> int:
     # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
     from .pipeline import load_session, process
 
+    # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
+    from .pipeline.opensim_tools import SO_TOOL, compare_static_optimisation
+
     # deferred: the report loads matplotlib and the stages SciPy
     from .report.trial_report import trial_report
 
@@ -414,13 +418,15 @@ def _run_report(args: argparse.Namespace) -> int:
     check_output_paths([args.out], _inputs(args))
     session = load_session(args.motion, args.static, args.subject, up=args.up, markers=args.markers,
                            grf=args.grf)
-    opensim = None
+    opensim, static_optimisation = None, None
     if args.opensim is not None:
         inverse_dynamics = args.opensim / "inverse_dynamics.sto"
         opensim = (read_mot(args.opensim / "ik.mot"), read_mot(inverse_dynamics) if inverse_dynamics.exists() else None)
+        if (args.opensim / SO_TOOL[1]).exists():
+            static_optimisation = compare_static_optimisation(args.opensim)
     pig = process(session, _options(args, "pig"))
     mobilebody = process(session, _options(args, "mobilebody"), kinetics=opensim is not None)
-    path, pages = trial_report(pig, mobilebody, args.out, opensim)
+    path, pages = trial_report(pig, mobilebody, args.out, opensim, static_optimisation)
     print(f"wrote {path} ({pages} pages)")
     return 0
 
@@ -732,9 +738,15 @@ def _args_export(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--flat-foot", choices=("none", "both", "left", "right"), help="Plug-in-Gait flat-foot option")
     _filter_argument(parser)
     _up_argument(parser)
+    parser.add_argument("--scaling", choices=("manual", "measurements"), default="manual",
+                        help="ScaleTool applies our scale factors (manual, default) or measures the same marker "
+                             "pairs on the static itself (measurements)")
     parser.add_argument("--run", action="store_true", help="also run OpenSim's ScaleTool, IK and ID on the project "
                                                            "(needs the opensim package) and compare with ours: "
                                                            "comparison.json")
+    parser.add_argument("--static-optimisation", action="store_true",
+                        help="with --run, also OpenSim's static optimisation (setup_so.xml), compared with ours on "
+                             "the same files")
     parser.add_argument("--out", type=Path, required=True, help="the project folder")
 
 
@@ -751,24 +763,34 @@ def _run_export(args: argparse.Namespace) -> int:
     from .pipeline.opensim_export import OpenSimProject, export_session
 
     # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
-    from .pipeline.opensim_tools import compare_opensim, run_opensim
+    from .pipeline.opensim_tools import compare_opensim, compare_static_optimisation, run_opensim
 
+    if args.static_optimisation and not args.run:
+        raise MobileBodyError("--static-optimisation runs OpenSim's static optimisation: it needs --run")
     outputs = [args.out / name for name in OpenSimProject.FILES] + ([args.out / "comparison.json"] if args.run else [])
     check_output_paths(outputs, _inputs(args))
     session = load_session(args.motion, args.static, args.subject, up=args.up, markers=args.markers, grf=args.grf)
-    project, walk = export_session(session, args.out, _options(args), _inputs(args))
+    project, walk = export_session(session, args.out, _options(args), _inputs(args), scaling=args.scaling)
     print(f"wrote the OpenSim project {args.out}: {len(project.markers)} markers, {project.time_range[1]:.2f} s; "
-          f"run setup_scale.xml, setup_ik.xml, setup_id.xml in that order")
+          f"run setup_scale.xml, setup_ik.xml, setup_id.xml in that order (then setup_so.xml)")
     if not args.run:
         return 0
-    comparison = compare_opensim(project, run_opensim(args.out), walk)
+    results = run_opensim(args.out, static_optimisation=args.static_optimisation)
+    comparison = compare_opensim(project, results, walk)
     summary = comparison.as_json()
+    if args.static_optimisation:
+        summary["static_optimisation"] = compare_static_optimisation(args.out, results.activations).as_json()
     with atomic_output(args.out / "comparison.json") as path:
         path.write_text(json.dumps(summary, indent=2), encoding="utf-8")
     print(f"OpenSim IK marker error: {summary['marker_rms_mm']:.1f} mm RMS, {summary['marker_max_mm']:.1f} mm max")
     for name, moment in comparison.moment_rms.items():
         print(f"  {name:15s} angle {np.degrees(comparison.angle_rms[name]):5.2f} deg RMS from ours; stance moment "
               f"{moment:.3f} N m/kg RMS from ours (ours {comparison.moment_size[name]:.3f})")
+    if args.static_optimisation:
+        so = summary["static_optimisation"]
+        print(f"OpenSim's static optimisation, {so['muscles']} muscles: activations "
+              f"{100 * so['relative_to_peak_median']:.2f} % (median), {100 * so['relative_to_peak_max']:.1f} % "
+              f"(largest, {so['worst_muscle']}) of its peak RMS from ours on the same files")
     print(f"wrote {args.out / 'comparison.json'}")
     return 0
 

@@ -239,22 +239,36 @@ def test_scaletool_measuring_the_marker_pairs_scales_as_our_factors(tmp_path):
 
 @needs_opensim
 @pytest.mark.opensim
-def test_opensims_static_optimisation_of_the_export_equals_ours(tmp_path):
-    """OpenSim's AnalyzeTool static optimisation on set A's export (the span where every foot on the ground stands
-    on a plate, the reserves we write) against ours on the same files: every muscle's activation within a few
-    hundredths. OpenSim's optimiser stops at a 1e-4 change of a cost the pelvis residuals dominate, which leaves
-    the muscles' share less converged than ours (its cost exceeds ours by ≤ 2e-6 on every frame)."""
-    from mobilebody.pipeline.opensim_export import export_session
-    from mobilebody.pipeline.opensim_tools import compare_static_optimisation, run_opensim
+def test_opensims_static_optimisation_of_the_export_equals_ours(tmp_path, capsys):
+    """`export opensim --run --static-optimisation` on set A: OpenSim's AnalyzeTool static optimisation (the span
+    where every foot on the ground stands on a plate, the reserves we write) against ours on the same files, every
+    muscle's activation within a few hundredths. OpenSim's optimiser stops at a 1e-4 change of a cost the pelvis
+    residuals dominate, which leaves the muscles' share less converged than ours (its cost exceeds ours by ≤ 2e-6 on
+    every frame). `report --opensim` then draws it on a page of its own."""
+    import json
 
-    export_session(load_session(*SET_A), tmp_path)
-    results = run_opensim(tmp_path, static_optimisation=True)
-    comparison = compare_static_optimisation(tmp_path, results)
-    assert len(comparison.names) == 92 and comparison.time.size >= 50
-    assert np.median(comparison.relative) < 0.01 and comparison.relative.max() < 0.05, comparison.as_json()
+    from mobilebody.pipeline.opensim_tools import SO_TOOL, compare_static_optimisation
+
+    project = tmp_path / "project"
+    assert main(["export", "opensim", str(SET_A[0]), "--static", str(SET_A[1]), "--out", str(project), "--run",
+                 "--static-optimisation"]) == 0
+    summary = json.loads((project / "comparison.json").read_text())["static_optimisation"]
+    comparison = compare_static_optimisation(project)
+    assert summary["muscles"] == len(comparison.names) == 92 and comparison.time.size >= 50
+    assert np.median(comparison.relative) < 0.01 and comparison.relative.max() < 0.05, summary
     assert np.all(comparison.peak > 0.01)
     # far from the trivial answer: every muscle at its lower bound
     assert np.median(np.sqrt(np.mean((comparison.theirs - 0.01) ** 2, axis=0))) > 5 * np.median(comparison.rms)
+    capsys.readouterr()
+    pages = []
+    for run in ("with", "without"):
+        if run == "without":
+            (project / SO_TOOL[1]).unlink()
+        assert main(["report", str(SET_A[0]), "--static", str(SET_A[1]), "--opensim", str(project), "--out",
+                     str(tmp_path / f"{run}.pdf")]) == 0
+        pages += [int(line.split("(")[1].split()[0]) for line in capsys.readouterr().out.splitlines()
+                  if line.startswith("wrote") and line.endswith("pages)")]
+    assert pages[0] == pages[1] + 1
 
 
 @needs_opensim

@@ -150,13 +150,16 @@ class StaticOptimisationComparison:
                 "worst_muscle": self.names[int(np.argmax(self.relative))]}
 
 
-def compare_static_optimisation(folder: str | Path, results: OpenSimResults) -> StaticOptimisationComparison:
-    """Our static optimisation (:func:`~mobilebody.pipeline.muscles.run_muscles`) on the files OpenSim's ran on,
-    over its span, against its activations.  Both read the coordinates as IK wrote them; a setup that low-pass
-    filters them (markers exported unfiltered) is refused, since the filters differ."""
+def compare_static_optimisation(folder: str | Path, activations: Table | None = None) -> StaticOptimisationComparison:
+    """Our static optimisation (:func:`~mobilebody.pipeline.muscles.run_muscles`) on the files OpenSim's ran on in
+    the project ``folder``, over its span, against its activations (read from the folder unless given).  Both read
+    the coordinates as IK wrote them; a setup that low-pass filters them (markers exported unfiltered) is refused,
+    since the filters differ."""
     folder = Path(folder)
-    if results.activations is None:
-        raise MobileBodyError(f"{folder}: OpenSim's static optimisation has not run (no {SO_TOOL[1]})")
+    if activations is None:
+        if not (folder / SO_TOOL[1]).exists():
+            raise MobileBodyError(f"{folder}: OpenSim's static optimisation has not run (no {SO_TOOL[1]})")
+        activations = read_mot(folder / SO_TOOL[1])
     setup = ET.parse(folder / SO_TOOL[0]).getroot()
     cutoff = float(setup.findtext(".//lowpass_cutoff_frequency_for_coordinates", "-1"))
     if cutoff > 0:
@@ -167,7 +170,6 @@ def compare_static_optimisation(folder: str | Path, results: OpenSimResults) -> 
                    external_loads_path=folder / "external_loads.xml",
                    force_sets=[folder / "reserve_actuators.xml"], start=start, end=end)
     so = run_muscles(job).analysis.optimisation
-    activations = results.activations
     names = tuple(n for n in job.model.muscle_names if n in activations.columns)
     ours = so.activations[:, [so.actuators.index(n) for n in names]]
     theirs = np.stack([np.interp(so.time, activations.time, activations[n]) for n in names], axis=1)

@@ -1,6 +1,7 @@
 """Single-trial report: gait-cycle curves of every joint angle, Plug-in-Gait and MobileBody side by side, the
 ground reactions, joint moments and powers by MobileBody's inverse dynamics (beside the file's Nexus outputs)
-when force plates exist, and OpenSim's IK and ID of the trial's exported project beside ours when given."""
+when force plates exist, and OpenSim's IK, ID and static optimisation of the trial's exported project beside ours
+when given."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import numpy as np
 from ..constants import STANDARD_GRAVITY
 from ..io._atomic import atomic_output
 from ..io.opensim import Table
-from ..pipeline.opensim_tools import SAGITTAL, sagittal_moments
+from ..pipeline.opensim_tools import SAGITTAL, StaticOptimisationComparison, sagittal_moments
 from ..preprocess.gait import cycles, gait_events, mean_sd, normalise
 from .kinetics import kinetics_figure
 from .viewer import scene_from, stance_and_swing, stills_figure
@@ -77,11 +78,48 @@ def opensim_figures(pig, mobilebody, spans: dict, ik: Table, inverse_dynamics: T
     return figures
 
 
-def trial_report(pig, mobilebody, out: str | Path, opensim: tuple[Table, Table | None] | None = None
-                 ) -> tuple[Path, int]:
+#: the muscles the static-optimisation page draws (Gait2392's names without the side)
+SO_MUSCLES = ("glut_max2", "glut_med1", "rect_fem", "vas_int", "bifemlh", "med_gas", "soleus", "tib_ant")
+
+
+def static_optimisation_figure(comparison: StaticOptimisationComparison):
+    """OpenSim's static optimisation against ours on the same files: eight muscles' activations over its span,
+    both sides, with the agreement over all muscles in the title."""
+    from matplotlib.figure import Figure
+
+    summary = comparison.as_json()
+    fig = Figure(figsize=(8.27, 9))
+    fig.suptitle(f"Static optimisation: OpenSim 4.6 and MobileBody on the same model, coordinates and loads\n"
+                 f"{summary['muscles']} muscles: RMS difference median "
+                 f"{100 * summary['relative_to_peak_median']:.2f} %, largest "
+                 f"{100 * summary['relative_to_peak_max']:.1f} % of OpenSim's peak "
+                 f"({summary['worst_muscle']})", fontsize=9)
+    for k, muscle in enumerate(SO_MUSCLES):
+        ax = fig.add_subplot(4, 2, k + 1)
+        for side, style in (("l", "-"), ("r", "--")):
+            name = f"{muscle}_{side}"
+            if name not in comparison.names:
+                continue
+            j = comparison.names.index(name)
+            ax.plot(comparison.time, comparison.theirs[:, j], style, color="tab:green", lw=1.2,
+                    label=f"OpenSim {side.upper()}")
+            ax.plot(comparison.time, comparison.ours[:, j], style, color="tab:blue", lw=0.8,
+                    label=f"MobileBody {side.upper()}")
+        ax.set_ylabel(f"{muscle} activation", fontsize=8)
+        ax.set_ylim(0.0, max(0.1, 1.1 * float(np.nanmax(comparison.theirs))))
+        if k == 0:
+            ax.legend(fontsize=6)
+    fig.axes[-1].set_xlabel("time (s, the export's)")
+    fig.subplots_adjust(hspace=0.4, wspace=0.3)
+    return fig
+
+
+def trial_report(pig, mobilebody, out: str | Path, opensim: tuple[Table, Table | None] | None = None,
+                 static_optimisation: StaticOptimisationComparison | None = None) -> tuple[Path, int]:
     """Write the PDF; ``pig`` and ``mobilebody`` are :class:`~mobilebody.pipeline.PipelineResult` of the same
     session (Plug-in-Gait's with its kinetics when the trial has plates); ``opensim``: OpenSim's IK (and ID)
-    tables of the trial's exported project, drawn beside ours."""
+    tables of the trial's exported project, drawn beside ours; ``static_optimisation``: its static optimisation
+    against ours (:func:`~mobilebody.pipeline.opensim_tools.compare_static_optimisation`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -132,6 +170,8 @@ def trial_report(pig, mobilebody, out: str | Path, opensim: tuple[Table, Table |
                                          "Joint kinetics (Plug-in-Gait model, MobileBody inverse dynamics)"))
     if opensim is not None:
         pages.extend(opensim_figures(pig, mobilebody, spans, *opensim))
+    if static_optimisation is not None:
+        pages.append(static_optimisation_figure(static_optimisation))
     out = Path(out)
     with atomic_output(out) as temporary:
         with PdfPages(temporary, metadata={"Title": "MobileBody trial report", "CreationDate": None}) as pdf:

@@ -730,12 +730,17 @@ def _facet_middle(bone: np.ndarray, neighbour: np.ndarray, near: np.ndarray) -> 
     the two facets that face each other across it, each the area-weighted centroid of its bone's surface within
     ``FACET_REACH`` of ``near`` and ``JOINT_BAND`` of the narrowest gap there.  ``None`` where the bones are more
     than 15 mm apart there (no joint)."""
-    gap_bone = cKDTree(neighbour).query(bone)[0]
-    gap_neighbour = cKDTree(bone).query(neighbour)[0]
     reach_bone = np.linalg.norm(bone - near, axis=1) < FACET_REACH
     reach_neighbour = np.linalg.norm(neighbour - near, axis=1) < FACET_REACH
-    if not reach_bone.any() or not reach_neighbour.any() or gap_bone[reach_bone].min() > 0.015:
+    if not reach_bone.any() or not reach_neighbour.any():
         return None
+    # the gaps are needed within reach only: each surface's points there, against the whole other surface
+    gap_bone = np.full(bone.shape[0], np.inf)
+    gap_bone[reach_bone] = cKDTree(neighbour).query(bone[reach_bone])[0]
+    if gap_bone[reach_bone].min() > 0.015:
+        return None
+    gap_neighbour = np.full(neighbour.shape[0], np.inf)
+    gap_neighbour[reach_neighbour] = cKDTree(bone).query(neighbour[reach_neighbour])[0]
     narrowest = gap_bone[reach_bone].min()
     return 0.5 * (_area_mean(bone, reach_bone & (gap_bone < narrowest + JOINT_BAND))
                   + _area_mean(neighbour, reach_neighbour & (gap_neighbour < narrowest + JOINT_BAND)))

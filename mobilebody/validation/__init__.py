@@ -53,8 +53,12 @@ class StudyResult:
 
 @dataclass(frozen=True)
 class Study:
+    """A study of the report: its name, what runs it, and its expected share of the run time (seconds alone on
+    this kind of machine; used only to start the longest first when studies run in worker processes)."""
+
     name: str
     run: Callable[[Path, Callable[[str], None]], StudyResult]
+    cost: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -342,12 +346,13 @@ def _muscles(data: Path, progress: Callable[[str], None]) -> StudyResult:
     return muscle_study(data, progress)
 
 
-STUDIES: tuple[Study, ...] = (Study("data summary", data_summary), Study("preprocessing", preprocessing),
+STUDIES: tuple[Study, ...] = (Study("data summary", data_summary, 5.0), Study("preprocessing", preprocessing, 27.0),
                               Study("Plug-in-Gait vs Vicon", _pig_vs_vicon),
-                              Study("synthetic: Plug-in-Gait vs truth", _synthetic),
-                              Study("knee angles", _knee), Study("tibia fluctuation", _tibia),
-                              Study("inverse dynamics", _kinetics), Study("foot contact", _foot),
-                              Study("MRI fusion", _mri), Study("OpenSim", _opensim), Study("muscles", _muscles))
+                              Study("synthetic: Plug-in-Gait vs truth", _synthetic, 2.0),
+                              Study("knee angles", _knee, 2.5), Study("tibia fluctuation", _tibia, 1.7),
+                              Study("inverse dynamics", _kinetics), Study("foot contact", _foot, 30.0),
+                              Study("MRI fusion", _mri, 90.0), Study("OpenSim", _opensim, 34.0),
+                              Study("muscles", _muscles, 2.7))
 
 
 class _Progress:
@@ -372,24 +377,59 @@ def _quiet(label: str) -> None:
     """The progress callback of a study run in a worker process (the parent counts finished studies)."""
 
 
-def _run_study(study: Study, data: Path) -> StudyResult:
-    return study.run(data, _quiet)
+def _write_pngs(figures, out: Path) -> list[Path]:
+    """One PNG per ``(name, figure)`` in ``out``."""
+    pngs = []
+    for name, fig in figures:
+        png = out / f"{name}.png"
+        with atomic_output(png) as temporary:
+            fig.savefig(temporary, dpi=110, format="png")
+        pngs.append(png)
+    return pngs
 
 
-def _run_studies(studies: tuple[Study, ...], data: Path, bar, jobs: int) -> list[StudyResult]:
-    """The studies' results in their order: in this process, or ``jobs`` worker processes (longest first)."""
+def _run_study(study: Study, data: Path, out: Path) -> StudyResult:
+    """A study in a worker process, which also draws its PNGs (the parent draws the one PDF)."""
+    result = study.run(data, _quiet)
+    _write_pngs(result.figures.items(), out)
+    return result
+
+
+#: the thread-count variables of the BLAS libraries NumPy and SciPy may load
+_BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _run_studies(studies: tuple[Study, ...], data: Path, out: Path, bar, jobs: int) -> tuple[list[StudyResult], bool]:
+    """The studies' results in their order: in this process, or ``jobs`` worker processes (longest first, each
+    drawing its own PNGs into ``out``); and whether the PNGs are drawn."""
     if jobs <= 1 or len(studies) <= 1:
-        return [study.run(data, bar) for study in studies]
+        return [study.run(data, bar) for study in studies], False
+    import multiprocessing
+    import os
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
+    out.mkdir(parents=True, exist_ok=True)
     results: dict[int, StudyResult] = {}
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        futures = {pool.submit(_run_study, study, data): k for k, study in enumerate(studies)}
+    # fresh worker interpreters with one BLAS thread each: ``jobs`` workers of two threads on as many cores slow
+    # each other (the MRI study by 10 %, preprocessing by 40 %); the workers start as the studies are submitted
+    threads = {name: os.environ.get(name) for name in _BLAS_THREADS}
+    os.environ.update({name: "1" for name in _BLAS_THREADS})
+    try:
+        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+        order = sorted(range(len(studies)), key=lambda k: -studies[k].cost)
+        futures = {pool.submit(_run_study, studies[k], data, out): k for k in order}
+    finally:
+        for name, value in threads.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+    with pool:
         for future in as_completed(futures):
             k = futures[future]
             results[k] = future.result()
             bar(studies[k].name)
-    return [results[k] for k in range(len(studies))]
+    return [results[k] for k in range(len(studies))], True
 
 
 def run_validation(out: Path | str = "reports", data: Path | str | None = None, progress: bool = True,
@@ -410,7 +450,7 @@ def run_validation(out: Path | str = "reports", data: Path | str | None = None, 
     n_items = (sum(1 for rel in datasets.BUNDLED.values() if rel.endswith((".c3d", ".trc"))) + 78 if jobs <= 1
                else len(studies))
     bar = _Progress(n_items, progress)
-    results = _run_studies(studies, data, bar, jobs)
+    results, drawn = _run_studies(studies, data, out, bar, jobs)
     bar.close()
 
     headline = [f"MobileBody {__version__}", ""] + [line for r in results for line in r.headline]
@@ -423,12 +463,8 @@ def run_validation(out: Path | str = "reports", data: Path | str | None = None, 
                                            "CreationDate": None}) as pdf:
             for _, fig in figures:
                 pdf.savefig(fig)
-    pngs = []
-    for name, fig in figures:
-        png = out / f"{name}.png"
-        with atomic_output(png) as temporary:
-            fig.savefig(temporary, dpi=110, format="png")
-        pngs.append(png)
+    pngs = _write_pngs(figures[:1] if drawn else figures, out)
+    pngs += [out / f"{name}.png" for name, _ in figures[1:]] if drawn else []
     metrics = {"version": __version__, "headline": headline, "studies": {r.name: r.metrics for r in results}}
     summary = out / "summary.json"
     with atomic_output(summary) as temporary:

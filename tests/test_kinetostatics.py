@@ -175,3 +175,19 @@ def test_unreachable_loop_names_the_frames():
     far = np.array([[0.3], [np.pi]])       # second frame: the tip cannot come within reach of the anchor
     with pytest.raises(LoopClosureError, match=r"frames \[1\]"):
         NewtonLoopSolver(constraint, max_iterations=15).solve(far, np.array([1.0]))
+
+
+def test_inverse_dynamics_in_frame_windows_equals_one_pass(monkeypatch):
+    """A long trial runs in windows of frames (for the caches): the same numbers as one pass over every frame,
+    with the windows' edges inside the trial and external loads on both feet."""
+    import mobilebody.model.lowerbody as lowerbody
+
+    body = standard_lower_body(70.0, 1.7)
+    rng = np.random.default_rng(5)
+    T = 300
+    q, qd, qdd = rng.uniform(-0.5, 0.5, (T, 24)), rng.normal(size=(T, 24)), rng.normal(size=(T, 24))
+    loads = {i: Wrench(rng.normal(scale=300, size=(T, 3)), rng.normal(scale=30, size=(T, 3))) for i in (0, 1)}
+    whole = lowerbody._tree_inverse_dynamics(body, q, qd, qdd, loads)
+    monkeypatch.setattr(lowerbody, "ID_WINDOW", 64)
+    np.testing.assert_array_equal(kinetostatic_inverse_dynamics(body, q, qd, qdd, loads), whole)
+    assert np.abs(whole).max() > 1.0

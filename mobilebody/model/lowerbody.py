@@ -93,11 +93,29 @@ def standard_lower_body(body_mass: float = 75.0, height: float = 1.75) -> LowerB
                      (shank_l, shank_l))
 
 
+#: frames per pass of :func:`kinetostatic_inverse_dynamics`: a window's temporaries stay in the processor's caches
+#: (100k frames at once: 162k frames/s here; in windows of 2048-8192: 263-273k)
+ID_WINDOW = 4096
+
+
 def kinetostatic_inverse_dynamics(body: LowerBody, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray,
                                   foot_loads: dict | None = None) -> np.ndarray:
     """Generalised forces (T, 24) that produce the motion (eq. 24): M q̈ + h − Q_ext, by one forward (motion) and
-    one backward (force) pass over the tree; ``foot_loads`` maps 0 (left) / 1 (right) to an external
-    :class:`Wrench` acting on the foot, at the foot frame origin (the ankle centre)."""
+    one backward (force) pass over the tree, :data:`ID_WINDOW` frames at a time; ``foot_loads`` maps 0 (left) /
+    1 (right) to an external :class:`Wrench` acting on the foot, at the foot frame origin (the ankle centre)."""
+    T = q.shape[0]
+    if T <= ID_WINDOW:
+        return _tree_inverse_dynamics(body, q, qd, qdd, foot_loads)
+    Q = np.empty((T, 24))
+    for start in range(0, T, ID_WINDOW):
+        s = slice(start, start + ID_WINDOW)
+        loads = {i: Wrench(w.f[s], w.tau[s]) for i, w in (foot_loads or {}).items()}
+        Q[s] = _tree_inverse_dynamics(body, q[s], qd[s], qdd[s], loads)
+    return Q
+
+
+def _tree_inverse_dynamics(body: LowerBody, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray,
+                           foot_loads: dict | None) -> np.ndarray:
     T = q.shape[0]
     base = FrameState.at_rest(T)
     pelvis_chain = body.pelvis_chain()

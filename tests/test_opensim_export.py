@@ -160,18 +160,33 @@ def test_segment_landmarks_sit_on_the_models_axes(tmp_path):
     parameters = walk.kinematics.result.parameters
     for i, side in enumerate("LR"):
         knee, ankle = point[side + "KJC"], point[side + "AJC"]
-        lateral, medial = point[side + "FLE"], point[side + "FME"]
+        lateral, medial = point[side + "KAL"], point[side + "KAM"]
         np.testing.assert_allclose(np.linalg.norm(lateral - medial, axis=1), parameters.knee_width[i], atol=1e-6)
         np.testing.assert_allclose(0.5 * (lateral + medial), knee, atol=1e-6)
-        np.testing.assert_allclose(np.linalg.norm(point[side + "FAL"] - point[side + "TAM"], axis=1),
+        np.testing.assert_allclose(np.linalg.norm(point[side + "AAL"] - point[side + "AAM"], axis=1),
                                    parameters.ankle_width[i], atol=1e-6)
         marker = point[side + "KNE"] - knee
         along = np.einsum("ti,ti->t", lateral - knee, marker / np.linalg.norm(marker, axis=1, keepdims=True))
         np.testing.assert_allclose(along, 0.5 * parameters.knee_width[i], atol=1e-4, err_msg=side)
         # the ankle marker lies lateral: nearer the lateral malleolus than the medial
-        assert np.all(np.linalg.norm(point[side + "ANK"] - point[side + "FAL"], axis=1)
-                      < np.linalg.norm(point[side + "ANK"] - point[side + "TAM"], axis=1)), side
+        assert np.all(np.linalg.norm(point[side + "ANK"] - point[side + "AAL"], axis=1)
+                      < np.linalg.norm(point[side + "ANK"] - point[side + "AAM"], axis=1)), side
         assert np.isfinite(ankle).all()
+
+
+def test_a_marker_named_as_a_virtual_point_is_refused(tmp_path):
+    """A walk that measures a marker under a virtual point's name (a lab's own ``LKAL``) stops with an error that
+    names it, before any file is written."""
+    from mobilebody.errors import MobileBodyError
+    from mobilebody.pipeline.opensim_export import export_session
+
+    session = load_session(*SET_A)
+    walk = session.motion
+    extra = walk.markers[:, [walk.labels.index("LKNE")]] + 0.01
+    walk = replace(walk, labels=walk.labels + ("LKAL",), markers=np.concatenate([walk.markers, extra], axis=1))
+    with pytest.raises(MobileBodyError, match="LKAL"):
+        export_session(replace(session, motion=walk), tmp_path / "p")
+    assert not (tmp_path / "p").exists() or not any((tmp_path / "p").iterdir())
 
 
 def test_export_needs_a_static_and_leaves_inputs_alone(tmp_path, capsys):

@@ -4,8 +4,8 @@
 then ``setup_ik.xml``, then ``setup_id.xml``, or the same three in the GUI):
 
 - ``static.trc``, ``walk.trc``: the filtered markers in OpenSim's frame (X along the walk, Y up, Z to the right;
-  millimetres), with the chosen model's virtual joint centres ``LHJC`` … ``RAJC`` and segment landmarks (femoral
-  epicondyles ``LFLE``/``LFME``, malleoli ``LFAL``/``LTAM`` …) added;
+  millimetres), with the chosen model's virtual joint centres ``LHJC`` … ``RAJC`` and axis points (knee axis
+  lateral/medial ``LKAL``/``LKAM``, ankle axis ``LAAL``/``LAAM`` …) added;
 - ``grf.mot`` and ``external_loads.xml``: force, centre of pressure and free moment of each foot from the plates as
   :func:`~mobilebody.model.inverse_dynamics.assign_plates` gives them to our inverse dynamics, at the marker rate;
 - ``gait2392.osim`` (OpenSim's generic model) and ``markers_gait2392.xml``, our markers placed on its bodies;
@@ -15,9 +15,11 @@ then ``setup_ik.xml``, then ``setup_id.xml``, or the same three in the GUI):
   (``"measurements"``) — keeps the mass distribution at the subject's mass, and places the markers on the static
   (the joint centres and landmarks fixed), writing ``scaled.osim``;
 - ``setup_ik.xml`` and ``setup_id.xml``: IK of the walk on ``scaled.osim``, tracking the chosen model's segments
-  (its joint centres and epicondyles, the pelvis and foot markers: :data:`MARKER_BODIES`; MTP and lumbar joints held
-  at zero: Plug-in-Gait's foot is one segment and a lower-body marker set does not see the trunk) and ID with the
-  ground reactions, the coordinates low-pass filtered at 12 Hz (6 Hz for markers exported unfiltered);
+  (its joint centres and knee axis points, the pelvis and foot markers: :data:`MARKER_BODIES`; MTP and lumbar
+  joints held at zero: Plug-in-Gait's foot is one segment and a lower-body marker set does not see the trunk) and
+  ID with the ground reactions, the coordinates low-pass filtered at 12 Hz (6 Hz for markers exported unfiltered);
+- ``setup_so.xml`` and ``reserve_actuators.xml``: OpenSim's static optimisation over the span where every foot on
+  the ground stands on a plate, with our reserve set;
 - ``coordinates.mot``: our own joint angles on the model's coordinates (a starting point, and the comparison).
 
 The lab frame is turned about the vertical only (``OpenSimProject.rotation``), with its origin kept, so a point
@@ -57,31 +59,34 @@ __all__ = ["OpenSimProject", "export_opensim", "export_session", "MARKER_BODIES"
            "marker_locations", "marker_body", "write_fitted_gait2392", "fitted_gait2392", "SCALED_BODIES",
            "HELD_AT_ZERO", "SCALINGS", "SCALE_PAIRS", "SEGMENT_LANDMARKS", "segment_landmarks"]
 
-#: the virtual markers a project adds: the kinematic model's joint centres, and its segment landmarks (IOR/ISB
-#: abbreviations): the femoral epicondyles on the femur's flexion axis at half the knee width from the knee centre,
-#: and the malleoli on the tibia's ankle axis at half the ankle width from the ankle centre
+#: the virtual markers a project adds: the kinematic model's joint centres, and its segment landmarks: the knee axis's
+#: lateral and medial points (``KAL``/``KAM``, where the femoral epicondyles lie) on the femur's flexion axis at half
+#: the knee width from the knee centre, and the ankle axis's (``AAL``/``AAM``, the malleoli) on the tibia's ankle axis
+#: at half the ankle width from the ankle centre.  Their names are not the anatomical markers' of other protocols
+#: (CAST's ``FLE``/``FME``/``FAL``/``TAM``), which a trial may hold
 JOINT_CENTRES = ("HJC", "KJC", "AJC")
 #: landmark -> (the joint centre it sits beside, the segment frame whose lateral axis (Y, pointing left) it lies
 #: on, the subject's width, +1 lateral / -1 medial)
-SEGMENT_LANDMARKS = {"FLE": ("KJC", "femur", "knee_width", 1.0), "FME": ("KJC", "femur", "knee_width", -1.0),
-                     "FAL": ("AJC", "tibia", "ankle_width", 1.0), "TAM": ("AJC", "tibia", "ankle_width", -1.0)}
+SEGMENT_LANDMARKS = {"KAL": ("KJC", "femur", "knee_width", 1.0), "KAM": ("KJC", "femur", "knee_width", -1.0),
+                     "AAL": ("AJC", "tibia", "ankle_width", 1.0), "AAM": ("AJC", "tibia", "ankle_width", -1.0)}
 
 #: our marker (the side's letter dropped) -> (Gait2392 body, sided; IK weight; fixed when ScaleTool places the
 #: markers). Every location is the static's, expressed in the body the model puts there (:func:`body_frames`).
-#: IK tracks the chosen model's segments: its joint centres and femoral epicondyles, the pelvis markers and the
+#: IK tracks the chosen model's segments: its joint centres and knee axis points, the pelvis markers and the
 #: foot's. The joint centres weigh most: IK then keeps the model's joints on ours, and OpenSim's moments about them
-#: (set A's right hip: 0.12 N·m/kg RMS from ours at weight 10, 0.08 at 30). The epicondyles carry the femur's
+#: (set A's right hip: 0.12 N·m/kg RMS from ours at weight 10, 0.08 at 30). The knee axis points carry the femur's
 #: turn about its long axis. The limb markers the segments are built from (wands, knee and ankle markers) and the
-#: malleoli are placed but weigh 0 (not tracked): their information reaches IK through the joint centres and
-#: epicondyles, while the one-axis knee turns the tibia with the femur, so any knee rotation or ab/adduction of our
-#: model (Plug-in-Gait's, the thigh's soft tissue) becomes an error on them, largest on the wands' long lever arm.
+#: ankle axis points are placed but weigh 0 (not tracked): their information reaches IK through the joint centres
+#: and knee axis points, while the one-axis knee turns the tibia with the femur, so any knee rotation or
+#: ab/adduction of our model (Plug-in-Gait's, the thigh's soft tissue) becomes an error on them, largest on the
+#: wands' long lever arm.
 MARKER_BODIES = {
     "ASI": ("pelvis", 10.0, False), "PSI": ("pelvis", 10.0, False), "SACR": ("pelvis", 10.0, False),
     "HJC": ("femur", 30.0, True), "THI": ("femur", 0.0, False), "KNE": ("femur", 0.0, False),
     "KJC": ("femur", 30.0, True), "TIB": ("tibia", 0.0, False), "ANK": ("tibia", 0.0, False),
     "AJC": ("tibia", 30.0, True), "HEE": ("calcn", 5.0, False), "TOE": ("calcn", 5.0, False),
-    "FLE": ("femur", 10.0, True), "FME": ("femur", 10.0, True),
-    "FAL": ("tibia", 0.0, True), "TAM": ("tibia", 0.0, True),
+    "KAL": ("femur", 10.0, True), "KAM": ("femur", 10.0, True),
+    "AAL": ("tibia", 0.0, True), "AAM": ("tibia", 0.0, True),
 }
 #: the generic Gait2392's joint locations (m, parent body frame, right side; the left is mirrored in z): the hip
 #: in the pelvis, the knee (tibia origin at zero flexion) in the femur, the ankle in the tibia, the subtalar joint in
@@ -164,13 +169,17 @@ def _markers_with_centres(run_trial: Trial, result) -> tuple[tuple[str, ...], np
     landmarks (:func:`segment_landmarks`), (T, N, 3)."""
     measured = [name for name in run_trial.labels if name not in run_trial.modelled]
     virtual = {s + c: result.joint_centres[s + c] for s in "LR" for c in JOINT_CENTRES} | segment_landmarks(result)
+    clash = sorted(set(measured) & set(virtual))
+    if clash:
+        raise MobileBodyError(f"{run_trial.source}: marker(s) {', '.join(clash)} have the names of the virtual points "
+                              f"the OpenSim export adds; rename them (--markers MAP)")
     markers = np.concatenate([run_trial.markers[:, [run_trial.labels.index(n) for n in measured]],
                               np.stack(list(virtual.values()), axis=1)], axis=1)
     return tuple(measured) + tuple(virtual), markers
 
 
 def segment_landmarks(result) -> dict[str, np.ndarray]:
-    """The kinematic model's segment landmarks (:data:`SEGMENT_LANDMARKS`), lab (T, 3) each: ``LFLE`` … ``RTAM``."""
+    """The kinematic model's segment landmarks (:data:`SEGMENT_LANDMARKS`), lab (T, 3) each: ``LKAL`` … ``RAAM``."""
     landmarks = {}
     for i, side in enumerate("LR"):
         lateral = 1.0 if side == "L" else -1.0          # the segment frames' Y points to the subject's left

@@ -122,7 +122,8 @@ def opensim_study(data: Path, progress: Callable[[str], None]) -> StudyResult:
                          opensim_figures(walk, mobilebody, spans, results.ik, results.inverse_dynamics)):
         result.figures[name] = fig
     worst_marker = max(m["marker_rms_mm"] for m in result.metrics.values())
+    largest_marker = max(m["marker_max_mm"] for m in result.metrics.values())
     worst_moment = max(max(m["stance_moment_rms_Nm_per_kg"].values()) for m in result.metrics.values())
-    result.headline = [f"OpenSim on our export ({len(rows)} runs): IK markers <= {worst_marker:.1f} mm RMS; "
-                       f"stance moments <= {worst_moment:.3f} N·m/kg RMS from ours"]
+    result.headline = [f"OpenSim on our export ({len(rows)} runs): IK markers <= {worst_marker:.1f} mm RMS, "
+                       f"<= {largest_marker:.0f} mm at most; stance moments <= {worst_moment:.3f} N·m/kg RMS from ours"]
     return result

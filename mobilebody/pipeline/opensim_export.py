@@ -164,7 +164,7 @@ class OpenSimProject:
         return self.folder / name
 
 
-def _markers_with_centres(run_trial: Trial, result) -> tuple[tuple[str, ...], np.ndarray]:
+def _markers_with_virtual_points(run_trial: Trial, result) -> tuple[tuple[str, ...], np.ndarray]:
     """The measured markers (not the model outputs a C3D may hold), the model's joint centres and its segment
     landmarks (:func:`segment_landmarks`), (T, N, 3)."""
     measured = [name for name in run_trial.labels if name not in run_trial.modelled]
@@ -395,7 +395,7 @@ def marker_locations(static: PipelineResult, rotation: np.ndarray, fit: Gait2392
     median over the static of ``R_bodyᵀ (p − origin) / scale``, so that the scaled model in our segments' pose puts
     every marker where the static has it."""
     trial = static.kinematics.trial
-    names, markers = _markers_with_centres(trial, static.kinematics.result)
+    names, markers = _markers_with_virtual_points(trial, static.kinematics.result)
     frames = body_frames(static.kinematics.result, rotation, fit)
     locations = {}
     for k, name in enumerate(names):
@@ -615,7 +615,8 @@ def export_opensim(walk: PipelineResult, static: PipelineResult, out: str | Path
         write_external_loads(outputs.stage(out / "external_loads.xml"),
                              [ExternalForce(f"{s}_foot", f"calcn_{s}", f"ground_force_{s}_v", f"ground_force_{s}_p",
                                             f"ground_torque_{s}_") for s in "rl"], "grf.mot")
-        write_fitted_gait2392(fit, outputs.stage(out / "gait2392.osim"))
+        fitted = fitted_gait2392(fit)
+        fitted.write(outputs.stage(out / "gait2392.osim"), encoding="UTF-8", xml_declaration=True)
         weights = _marker_set(marker_locations(static, static_rotation, fit),
                               outputs.stage(out / "markers_gait2392.xml"))
         static_trial = static.kinematics.trial
@@ -628,7 +629,7 @@ def export_opensim(walk: PipelineResult, static: PipelineResult, out: str | Path
         q = opensim_coordinates(walk.kinematics.result, rotation, fit)
         so_span, note = _so_span(walk.kinematics.trial, stance, q)
         _so_setup(outputs.stage(out / "setup_so.xml"), so_span, ID_CUTOFF if raw else SO_CUTOFF_SMOOTHED, note)
-        generic = osim_model(fitted_gait2392(fit).getroot(), "gait2392 (fitted)")
+        generic = osim_model(fitted.getroot(), "gait2392 (fitted)")
         write_force_set(outputs.stage(out / "reserve_actuators.xml"), reserve_actuators(generic), "reserves")
         degrees = np.array([not (c.endswith(("_tx", "_ty", "_tz"))) for c in COORDINATES])
         table = Table(("time",) + COORDINATES, np.column_stack([grf.time, np.where(degrees, np.degrees(q), q)]),
@@ -641,6 +642,6 @@ def export_opensim(walk: PipelineResult, static: PipelineResult, out: str | Path
 
 def _trc(outputs: OutputSet, path: Path, result: PipelineResult, rotation: np.ndarray):
     trial = result.kinematics.trial
-    names, markers = _markers_with_centres(trial, result.kinematics.result)
+    names, markers = _markers_with_virtual_points(trial, result.kinematics.result)
     write_trc(outputs.stage(path), names, markers @ rotation.T, trial.rate, trial.first_frame, name=path.name)
     return names

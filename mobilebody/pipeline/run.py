@@ -182,9 +182,13 @@ def run_kinematics(session: Session, options: KinematicsOptions = KinematicsOpti
         result = pose(trial)
     else:
         result, pose = _mobilebody_pose(session, trial, parameters, options)
-    quality = marker_issues(session.motion) + angle_issues(result.angles, trial.first_frame, trial.rate)
     return KinematicsRun(trial, result, session.is_static, session.subject_source, filtered, pose, options.model,
-                         quality)
+                         _quality(session, trial, result))
+
+
+def _quality(session: Session, trial: Trial, result) -> tuple[QualityIssue, ...]:
+    """The session's implausible input markers and the model's implausible output angles on ``trial``."""
+    return marker_issues(session.motion) + angle_issues(result.angles, trial.first_frame, trial.rate)
 
 
 def run_kinetics(run: KinematicsRun) -> KineticsRun | None:
@@ -227,8 +231,6 @@ def process_static(walk: PipelineResult, options: KinematicsOptions = Kinematics
         return process(session, options, kinetics=False)
     filtered = filter_markers(session.motion, options.filter)
     result = walk.kinematics.pose(filtered.trial)
-    quality = marker_issues(session.motion) + angle_issues(result.angles, filtered.trial.first_frame,
-                                                           filtered.trial.rate)
     run = KinematicsRun(filtered.trial, result, True, session.subject_source, filtered, walk.kinematics.pose,
-                        walk.kinematics.model, quality)
+                        walk.kinematics.model, _quality(session, filtered.trial, result))
     return PipelineResult(session, run, None)

@@ -55,6 +55,11 @@ class ElasticFoot:
     fore_circle_z: float = -0.015         # both circles touch the floor with the ankle 75 mm up
     fore_radius: float = 0.02               # R₁
     contact_stiffness: float = 2.0e7        # k_c, N/m^e
+    # the 3-D element (:mod:`.foot_spatial`): each circle split into a medial and a lateral one, in K's y (left)
+    hind_circle_y: float = 0.0
+    hind_half_width: float = 0.012          # the calcaneal tuberosity's two processes
+    fore_circle_y: float = 0.0
+    fore_half_width: float = 0.03           # the first and fifth metatarsal heads
     contact_exponent: float = 1.5
     hind_mass: float = 0.8
     fore_mass: float = 0.3

@@ -1,0 +1,103 @@
+"""The elastic foot in 3-D (medial and lateral circles) and eq. 25 over the six pose values: the sagittal element
+as its special case, analytic balance, and identification on known truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_foot import _stance
+
+from mobilebody.model import foot_spatial as fs
+from mobilebody.model.foot import ElasticFoot, StanceData, static_equilibrium
+
+
+def _spatial_loads(m=30, roll_moment=0.0):
+    ankle_x, force, moment, guess, cop = _stance(m=m)
+    force3 = np.column_stack([force[:, 0], np.zeros(m), force[:, 1]])
+    moment3 = np.column_stack([np.full(m, roll_moment), moment, np.zeros(m)])
+    guess4 = np.column_stack([guess[:, 0], np.zeros(m), guess[:, 1], guess[:, 2]])
+    return ankle_x, force3, moment3, guess4, cop
+
+
+def test_a_load_in_the_foots_plane_gives_the_sagittal_equilibrium():
+    """Second implementation: with the loads in the foot's plane the 3-D element (each circle split in two, half
+    the stiffness each) rests as the sagittal one, unrolled."""
+    foot = ElasticFoot()
+    ankle_x, force, moment, guess, _ = _stance(m=30)
+    planar = static_equilibrium(foot, ankle_x, force, moment, guess)
+    _, force3, moment3, guess4, _ = _spatial_loads()
+    spatial = fs.static_equilibrium(foot, np.column_stack([ankle_x, 0 * ankle_x]), 0 * ankle_x, force3, moment3,
+                                    guess4)
+    np.testing.assert_allclose(spatial[:, [0, 2, 3]], planar, atol=1e-9)        # measured 6e-17
+    np.testing.assert_allclose(spatial[:, 1], 0.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.7])
+def test_the_normal_forces_centre_is_the_centre_of_pressure(yaw):
+    """Without friction and segment weights, the contacts' normal forces carry the vertical load with their centre
+    at the COP the ankle wrench implies, in both horizontal directions, whatever the held heading."""
+    foot = ElasticFoot(hind_mass=0.0, fore_mass=0.0)
+    _, force, _, guess, cop = _spatial_loads()
+    m = len(cop)
+    force[:, 0] = 0.0
+    lateral = 0.004 * np.cos(np.linspace(0, 3, m))
+    at = np.column_stack([cop, lateral])
+    c, s = np.cos(yaw), np.sin(yaw)
+    at = at @ np.array([[c, s], [-s, c]])           # the COP turned with the foot's heading
+    moment = np.column_stack([at[:, 1] * force[:, 2], -at[:, 0] * force[:, 2], np.zeros(m)])
+    pose = fs.static_equilibrium(foot, np.zeros((m, 2)), np.full(m, yaw), force, moment, guess)
+    R = fs.bryant_xyz(np.column_stack([pose[:, 1], pose[:, 2], np.full(m, yaw)]))
+    geo = fs.circles(foot, np.column_stack([np.zeros((m, 2)), pose[:, 0]]), R, pose[:, 3])
+    normal, points = fs.contact_forces(foot, R, geo["centres"])
+    total = sum(normal)
+    centre = sum(n[:, None] * p for n, p in zip(normal, points)) / total[:, None]
+    np.testing.assert_allclose(total, -force[:, 2], rtol=1e-9)
+    np.testing.assert_allclose(centre[:, :2], at, atol=1e-9)
+
+
+def test_bryant_angles_invert_the_rotation():
+    angles = np.random.default_rng(1).uniform(-1.2, 1.2, (50, 3))
+    np.testing.assert_allclose(fs.bryant_angles(fs.bryant_xyz(angles)), angles, atol=1e-12)
+    a = np.array([[0.3, 0.0, 0.0]])
+    np.testing.assert_allclose(fs.bryant_xyz(a)[0, 1:, 1:], [[np.cos(0.3), -np.sin(0.3)], [np.sin(0.3),
+                                                                                             np.cos(0.3)]])
+
+
+def _stance_of(truth: ElasticFoot, m=24, roll_moment=3.0):
+    """A stance whose measured pose is the truth's equilibrium (known synthetic truth)."""
+    ankle_x, force, moment, guess, cop = _spatial_loads(m, roll_moment)
+    moment[:, 0] = roll_moment * np.sin(np.linspace(0.3, 2.8, m))
+    yaw = np.full(m, 0.1)
+    ankle_xy = np.column_stack([ankle_x, np.zeros(m)])
+    pose = fs.static_equilibrium(truth, ankle_xy, yaw, force, moment, guess)
+    measured = np.column_stack([ankle_xy, pose[:, :3], yaw])
+    sagittal = StanceData("R", np.arange(m), ankle_x, pose[:, 0], pose[:, 2], force[:, [0, 2]], moment[:, 1], cop,
+                          0.08)
+    return fs.SpatialStance(sagittal, np.array([1.0, 0.0, 0.0]), measured, force, moment,
+                            np.column_stack([cop, np.zeros(m), np.zeros(m)])), pose
+
+
+def test_identification_recovers_the_true_design_vector_in_3d():
+    truth = ElasticFoot(fore_circle_y=-0.004, hind_circle_y=0.003, fore_half_width=0.028, hind_half_width=0.014)
+    stance, pose = _stance_of(truth)
+    assert np.ptp(pose[:, 1]) > np.radians(0.05)            # the roll moment rolls the foot
+    names = ("fore_circle_x", "hind_circle_x", "joint_x", "fore_half_width", "fore_circle_y", "hind_circle_y")
+    start = truth.with_design(truth.design(names) + np.array([0.01, -0.006, 0.008, -0.004, 0.004, -0.003]), names)
+    fit = fs.identify_spatial(stance, start, names=names)
+    np.testing.assert_allclose(fit.foot.design(names), truth.design(names), atol=5e-4)
+    assert fit.pose_rms["pitch"] < 1e-4 and fit.pose_rms["ankle_z"] < 1e-5
+    assert set(fit.pose_rms) == set(fs.POSE_VALUES) and fit.held == ("ankle_x", "ankle_y", "yaw")
+    assert np.isfinite(fit.std).all()
+
+
+def test_a_prior_the_stance_cannot_check_is_reported_as_not_identified():
+    """The fore pair's half width on a stance loaded only in the foot's plane: the prior alone holds it; a loose
+    prior on the hind circle's position is narrowed by the stance."""
+    truth = ElasticFoot()
+    stance, _ = _stance_of(truth, roll_moment=0.0)
+    prior = fs.FootPrior({"fore_half_width": (0.03, 0.002), "hind_x": (truth.hind_circle_x, 0.02)},
+                         truth.hind_radius, truth.fore_radius, "test")
+    fit = fs.identify_spatial(stance, truth, prior, names=("hind_circle_x", "fore_half_width"))
+    assert any(u.startswith("fore_half_width") for u in fit.undetermined), fit.undetermined
+    assert not any(u.startswith("hind_x") for u in fit.undetermined), fit.undetermined
+    assert abs(fit.foot.fore_half_width - 0.03) < 1e-3

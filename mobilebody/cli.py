@@ -443,11 +443,11 @@ def _plate_trial_arguments(parser: argparse.ArgumentParser) -> None:
     _up_argument(parser)
 
 
-def _plate_trial(args: argparse.Namespace, purpose: str):
-    """Plug-in-Gait on the motion trial (with its kinetics) and on the static trial, the plates at marker rate and
-    the body mass."""
+def _plate_trial(args: argparse.Namespace, purpose: str, model: str = "pig"):
+    """``model`` (Plug-in-Gait or MobileBody) on the motion trial (with its kinetics) and on the static trial (through
+    the walk's model: :func:`~mobilebody.pipeline.process_static`), the plates at marker rate and the kinetics."""
     # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
-    from .pipeline import load_session, process, run_kinematics, static_session
+    from .pipeline import load_session, process, process_static
 
     session = load_session(args.motion, args.static, args.subject, up=args.up, markers=args.markers,
                            grf=args.grf)
@@ -460,8 +460,8 @@ def _plate_trial(args: argparse.Namespace, purpose: str):
             raise MobileBodyError(f"--{option} {frame}: {args.motion} holds frames {frames[0]}-{frames[-1]}")
     if getattr(args, "start", None) is not None and args.stop - args.start < 10:
         raise MobileBodyError(f"--start {args.start} --stop {args.stop}: simulate at least 10 frames")
-    result = process(session, _options(args, "pig"))
-    static_run = run_kinematics(static_session(session), _options(args, "pig"))
+    result = process(session, _options(args, model))
+    static_run = process_static(result, _options(args, model)).kinematics
     plates = session.motion.force_plates_at_marker_rate()
     return result.kinematics, static_run, plates, result.kinetics.kinetics
 
@@ -469,6 +469,14 @@ def _plate_trial(args: argparse.Namespace, purpose: str):
 def _args_foot(parser: argparse.ArgumentParser) -> None:
     _plate_trial_arguments(parser)
     parser.add_argument("--side", choices=("L", "R", "both"), default="both", help="which foot (default both)")
+    parser.add_argument("--model", choices=("mobilebody", "pig"), default="mobilebody",
+                        help="the kinematic model whose foot frame and ankle centre are measured (default mobilebody)")
+    parser.add_argument("--sagittal-only", action="store_true",
+                        help="identify the sagittal element only (eq. 25 on ankle height and hind-foot angle)")
+    parser.add_argument("--foot-mri", type=Path, help="an MRI of the foot (DICOM folder, .npz/.npy, slice folder): its "
+                                                 "contact geometry is the 3-D element's prior")
+    parser.add_argument("--foot-mri-side", choices=("L", "R"), default="R", help="the foot the scan shows (default R)")
+    parser.add_argument("--foot-mri-orientation", help="the scan's axes (e.g. RAS; DICOM states its own)")
     parser.add_argument("--out", type=Path, required=True,
                         help="output folder (foot_parameters.json, foot_stance.csv, foot_hind_angle.png)")
 
@@ -479,22 +487,55 @@ def _undetermined_warning(side: str, names: Sequence[str]) -> None:
                       f"not determine them; the element keeps them near its start)", DataQualityWarning, stacklevel=2)
 
 
+def _foot_prior(args: argparse.Namespace):
+    """The MRI's contact geometry (``--foot-mri``) as the prior of the ``--foot-mri-side`` foot, else None."""
+    if args.foot_mri is None:
+        return None
+    # deferred: mri loads cv2 (mri.segmentation), needed only with --foot-mri
+    from .mri.foot import foot_prior
+
+    # deferred: mri loads cv2 (mri.segmentation)
+    from .mri.sources import load_mri_source
+
+    source = load_mri_source(args.foot_mri, args.foot_mri_orientation, args.foot_mri_side)
+    if "foot" not in source.landmarks:
+        raise MobileBodyError(f"{args.foot_mri}: no foot bones (talus, calcaneus) found in the scan")
+    return foot_prior(source.landmarks["foot"], str(args.foot_mri))
+
+
 def _run_foot(args: argparse.Namespace) -> int:
     # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
     from .model.foot import identify_stance, stance_data
 
     # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
+    from .model.foot_spatial import identify_spatial, initial_spatial_foot, spatial_stance_data
+
+    # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
     from .report.foot import FootStance, foot_lines, foot_outputs, write_foot
 
     check_output_paths(foot_outputs(args.out), _inputs(args))
-    run, static_run, plates, kinetics = _plate_trial(args, "the foot is identified from stance on a plate")
+    prior = _foot_prior(args)
+    run, static_run, plates, kinetics = _plate_trial(args, "the foot is identified from stance on a plate",
+                                                     args.model)
     feet = []
     for side in ("L", "R") if args.side == "both" else (args.side,):
         stance = stance_data(run.trial, run.result, kinetics, static_run.trial, static_run.result, side)
         print(f"identifying the {side} foot from {len(stance.frames)} stance instants (eq. 25) …", file=sys.stderr,
               flush=True)
-        feet.append(FootStance(side, stance, identify_stance(stance, kinetics.body_mass)))
-        _undetermined_warning(side, feet[-1].fit.poorly_determined)
+        fit = identify_stance(stance, kinetics.body_mass)
+        _undetermined_warning(side, fit.poorly_determined)
+        spatial = None
+        if not args.sagittal_only:
+            with_prior = " with the MRI prior" if prior is not None and side == args.foot_mri_side else ""
+            print(f"… and in 3-D, all six pose values{with_prior} …", file=sys.stderr, flush=True)
+            spatial_stance = spatial_stance_data(run.trial, run.result, kinetics, static_run.trial,
+                                                 static_run.result, side)
+            spatial = identify_spatial(spatial_stance, initial_spatial_foot(spatial_stance, kinetics.body_mass),
+                                       prior if side == args.foot_mri_side else None)
+            if spatial.undetermined:
+                warnings.warn(f"{side} foot, 3-D: {'; '.join(spatial.undetermined)}", DataQualityWarning,
+                              stacklevel=1)
+        feet.append(FootStance(side, stance, fit, spatial))
     paths = write_foot(args.out, feet, run.trial, kinetics, str(args.motion), str(args.static), _inputs(args))
     for line in foot_lines(feet):
         print(line)

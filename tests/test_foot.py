@@ -84,7 +84,7 @@ def test_cli_identifies_a_real_foot(tmp_path, capsys):
 
     assert main(["foot", str(DATA / "btkdata/PiG_Motion-FlatFoot-Full.c3d"), "--static",
                  str(DATA / "btkdata/PiG_Calibration-FlatFoot-Full.c3d"), "--marker-diameter", "16", "--flat-foot",
-                 "both", "--side", "L", "--out", str(tmp_path)]) == 0
+                 "both", "--side", "L", "--model", "pig", "--sagittal-only", "--out", str(tmp_path)]) == 0
     document = json.loads((tmp_path / "foot_parameters.json").read_text())
     # the paper's tolerance, issue 8: within 5° RMS (measured 3.94°)
     assert document["L"]["hind_angle_rms_deg"] < 5.0 and document["L"]["instants"] > 40

@@ -101,3 +101,29 @@ def test_a_prior_the_stance_cannot_check_is_reported_as_not_identified():
     assert any(u.startswith("fore_half_width") for u in fit.undetermined), fit.undetermined
     assert not any(u.startswith("hind_x") for u in fit.undetermined), fit.undetermined
     assert abs(fit.foot.fore_half_width - 0.03) < 1e-3
+
+
+def test_cli_identifies_a_real_foot_in_3d_against_the_constant_baseline(tmp_path, capsys):
+    """btk set A's right foot through the MobileBody model: all six pose values in foot_parameters.json, and the
+    simulated roll and pitch closer to the measurement than their stance means are (what a constant scores)."""
+    import json
+
+    from conftest import DATA
+
+    from mobilebody.cli import main
+
+    assert main(["foot", str(DATA / "btkdata/PiG_Motion-FlatFoot-Full.c3d"), "--static",
+                 str(DATA / "btkdata/PiG_Calibration-FlatFoot-Full.c3d"), "--marker-diameter", "16", "--flat-foot",
+                 "both", "--side", "R", "--out", str(tmp_path)]) == 0
+    spatial = json.loads((tmp_path / "foot_parameters.json").read_text())["R"]["spatial"]
+    assert set(spatial["pose_rms"]) == set(fs.POSE_VALUES)
+    assert all(spatial["pose_rms"][k] == 0.0 for k in spatial["held"])
+    table = np.genfromtxt(tmp_path / "foot_stance.csv", delimiter=",", names=True)
+    for name, simulated_rms in (("roll", spatial["pose_rms"]["roll"]), ("pitch", spatial["pose_rms"]["pitch"])):
+        measured = table[f"{name}_measured_3d_deg"]
+        np.testing.assert_allclose(np.sqrt(np.nanmean((table[f"{name}_simulated_3d_deg"] - measured) ** 2)),
+                                   simulated_rms, rtol=1e-6)
+        # measured: roll 1.32° against a constant's 3.16°, pitch 3.01° against 9.55°
+        assert simulated_rms < 0.6 * np.std(measured), name
+    assert spatial["pose_rms"]["pitch"] < 5.0                     # the paper's tolerance
+    assert "in 3-D, eq. 25's six pose values" in capsys.readouterr().out

@@ -239,7 +239,8 @@ def spatial_stance_data(trial, result, kinetics, static_trial, static_result, si
 #: circles' lateral placement
 SPATIAL_DESIGN = MEASURED_DESIGN + ("fore_half_width", "fore_circle_y", "hind_half_width", "hind_circle_y")
 SPATIAL_BOUNDS = {**BOUNDS, "hind_circle_z": (-0.12, 0.0), "fore_circle_z": (-0.10, 0.05),
-                  "fore_half_width": (0.01, 0.06), "hind_half_width": (0.004, 0.03), "fore_circle_y": (-0.04, 0.04), "hind_circle_y": (-0.03, 0.03)}
+                  "fore_half_width": (0.01, 0.06), "hind_half_width": (0.004, 0.03),
+                  "fore_circle_y": (-0.04, 0.04), "hind_circle_y": (-0.03, 0.03)}
 #: the measurement's accuracy that makes eq. 25's metres and radians commensurate: the ankle centre's height
 #: (m) and the foot frame's angles (rad) from markers
 POSE_SD = (0.002, np.radians(2.0))
@@ -279,7 +280,8 @@ class SpatialIdentification:
     std: np.ndarray
     prior_std: np.ndarray            # the prior's σ of each parameter (inf without a prior on it)
     pose: np.ndarray
-    simulated: np.ndarray            # (m, 6) r and p of the simulated K, order POSE_VALUES
+    measured: np.ndarray             # (m, 6) r and p of the measured K, order POSE_VALUES
+    simulated: np.ndarray            # (m, 6) the simulated K's
     pose_rms: dict                   # POSE_VALUES → RMS (m or rad); r_x, r_y and yaw are held (0 by construction)
     held: tuple                      # the pose values the equilibrium does not determine
     undetermined: tuple              # parameters the stance does not identify (with the reason)
@@ -400,8 +402,9 @@ def _spatial_result(stance, foot, names, pose, r, J, prior, lower, upper, evalua
     finite = np.isfinite(simulated).all(axis=1)
     rms = np.sqrt(np.mean((simulated[finite] - measured[finite]) ** 2, axis=0)) if finite.any() \
         else np.full(6, np.nan)
-    return SpatialIdentification(foot, tuple(names), std, prior_std, pose, simulated, dict(zip(POSE_VALUES, rms)),
-                                 ("ankle_x", "ankle_y", "yaw"), tuple(undetermined), float(0.5 * r @ r),
+    return SpatialIdentification(foot, tuple(names), std, prior_std, pose, measured, simulated,
+                                 dict(zip(POSE_VALUES, rms)), ("ankle_x", "ankle_y", "yaw"), tuple(undetermined),
+                                 float(0.5 * r @ r),
                                  int(evaluations))
 
 

@@ -13,6 +13,7 @@ import numpy as np
 from ..io import write_csv
 from ..io._atomic import OutputSet
 from ..model.foot import FootIdentification, StanceData, contact_forces, geometry
+from ..model.foot_spatial import POSE_VALUES, SpatialIdentification
 
 __all__ = ["FootStance", "FOOT_OUTPUTS", "foot_outputs", "write_foot", "foot_lines"]
 
@@ -27,6 +28,7 @@ class FootStance:
     side: str
     stance: StanceData
     fit: FootIdentification
+    spatial: SpatialIdentification | None = None     # eq. 25 in 3-D over the same instants
 
     @property
     def contact(self) -> tuple[np.ndarray, np.ndarray]:
@@ -50,7 +52,24 @@ def _document(feet: Sequence[FootStance], motion: str, static: str) -> dict:
                                "hind_angle_rms_deg": float(np.degrees(fit.angle_rms)),
                                "ankle_height_rms_m": fit.height_rms, "instants": int(len(foot.stance.frames)),
                                "evaluations": fit.evaluations}
+        if foot.spatial is not None:
+            document[foot.side]["spatial"] = _spatial_document(foot.spatial)
     return document
+
+
+def _spatial_document(fit: SpatialIdentification) -> dict:
+    """Eq. 25 in 3-D: the six pose values' RMS (mm and deg; the held ones are the measurement's by construction),
+    the parameters with their σ and the prior's, and what the stance leaves undetermined."""
+    def finite(values):
+        return [float(x) if np.isfinite(x) else None for x in values]
+
+    return {"pose_rms": {k: float(v * (1000.0 if k.startswith("ankle") else np.degrees(1.0)))
+                         for k, v in fit.pose_rms.items()},
+            "pose_rms_units": {k: "mm" if k.startswith("ankle") else "deg" for k in POSE_VALUES},
+            "held": list(fit.held), "parameters": dict(zip(fit.names, fit.foot.design(fit.names).tolist())),
+            "std": dict(zip(fit.names, finite(fit.std))), "prior_std": dict(zip(fit.names, finite(fit.prior_std))),
+            "radii_m": {"hind": fit.foot.hind_radius, "fore": fit.foot.fore_radius},
+            "undetermined": list(fit.undetermined), "evaluations": fit.evaluations}
 
 
 def _table(feet: Sequence[FootStance], trial, kinetics) -> dict[str, np.ndarray]:
@@ -65,9 +84,22 @@ def _table(feet: Sequence[FootStance], trial, kinetics) -> dict[str, np.ndarray]
                              ("ankle_height_measured_m", stance.height), ("ankle_height_simulated_m", fit.pose[:, 0]),
                              ("hind_contact_N", hind), ("fore_contact_N", fore),
                              ("grf_vertical_measured_N", kinetics.grf[foot.side][frames, 2]),
+                             *_spatial_columns(foot),
                              ("right_foot", np.full(len(frames), int(foot.side == "R")))):
             columns.setdefault(name, []).extend(np.asarray(values).tolist())
     return {name: np.array(values) for name, values in columns.items()}
+
+
+def _spatial_columns(foot: FootStance) -> list[tuple[str, np.ndarray]]:
+    """The 3-D fit's measured and simulated ankle height, roll and pitch of K (NaN without one)."""
+    n = len(foot.stance.frames)
+    measured, simulated = ((foot.spatial.measured, foot.spatial.simulated) if foot.spatial is not None
+                           else (np.full((n, 6), np.nan),) * 2)
+    return [("ankle_height_measured_3d_m", measured[:, 2]), ("ankle_height_simulated_3d_m", simulated[:, 2]),
+            ("roll_measured_3d_deg", np.degrees(measured[:, 3])),
+            ("roll_simulated_3d_deg", np.degrees(simulated[:, 3])),
+            ("pitch_measured_3d_deg", np.degrees(measured[:, 4])),
+            ("pitch_simulated_3d_deg", np.degrees(simulated[:, 4]))]
 
 
 def _figure(feet: Sequence[FootStance], trial):
@@ -97,6 +129,14 @@ def write_foot(out_dir: str | Path, feet: Sequence[FootStance], trial, kinetics,
 
 
 def foot_lines(feet: Sequence[FootStance]) -> list[str]:
-    return [f"{foot.side} foot: {len(foot.stance.frames)} stance instants, hind-foot angle RMS "
-            f"{np.degrees(foot.fit.angle_rms):.2f} deg, ankle height RMS {foot.fit.height_rms * 1000:.1f} mm"
-            for foot in feet]
+    lines = []
+    for foot in feet:
+        lines.append(f"{foot.side} foot: {len(foot.stance.frames)} stance instants, hind-foot angle RMS "
+                     f"{np.degrees(foot.fit.angle_rms):.2f} deg, ankle height RMS {foot.fit.height_rms * 1000:.1f} mm")
+        if foot.spatial is not None:
+            r = foot.spatial.pose_rms
+            mm = "/".join(f"{r[k] * 1000:.1f}" for k in ("ankle_x", "ankle_y", "ankle_z"))
+            lines.append(f"{foot.side} foot in 3-D, eq. 25's six pose values RMS: ankle x/y/z {mm} mm, roll/pitch/"
+                         f"yaw {np.degrees(r['roll']):.2f}/{np.degrees(r['pitch']):.2f}/{np.degrees(r['yaw']):.2f} deg "
+                         f"(x, y and yaw held: friction carries them)")
+    return lines

@@ -8,10 +8,16 @@ load is the ground reaction at the COP for the foot and the reaction of the join
 Segments and mass properties follow Plug-in-Gait (Dempster): foot 1.45 % of body mass, CoM half way from the ankle
 centre to the toe marker; shank 4.65 %, 43.3 % from the knee centre; thigh 10 %, 43.3 % from the hip centre; radii
 of gyration 0.475, 0.302, 0.323 of the segment length about the transverse axes.
+
+Where a scan measures a segment's bone (:class:`BoneGeometry`), the thigh's and shank's mass properties come from
+the bone instead of the marker joint centres (:func:`bone_segment`): the table's mass fraction, its CoM fraction of
+the bone's length, and the table's mass distribution stretched to the bone's length along the segment and, with a
+bone width, to the bone's width across it.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,7 +38,7 @@ from .lowerbody import (
 
 __all__ = ["assign_plates", "leg_inverse_dynamics", "proximal_reaction", "lower_body_from_kinematics",
            "model_coordinates", "model_inverse_dynamics", "coordinate_dynamics", "ModelDynamics", "SEGMENT_PARAMETERS",
-           "PigKinetics", "VICON_COMPONENTS"]
+           "PigKinetics", "VICON_COMPONENTS", "BoneGeometry", "bone_segment", "REFERENCE_WIDTH_RATIO"]
 
 #: segment → (mass fraction, CoM fraction along its reference line, radii of gyration about the CoM as fractions
 #: of the reference length: sagittal, frontal, long axis). Dempster via Winter (Plug-in-Gait, used by
@@ -45,6 +51,79 @@ SEGMENT_PARAMETERS = {
     "deleva_female": {"thigh": (0.1478, 0.3612, (0.369, 0.364, 0.162)),
                       "shank": (0.0481, 0.4352, (0.267, 0.263, 0.092)), "foot": (0.0129, 0.4014, (0.299, 0.279, 0.139))},
 }
+
+#: segment → the bone's width over its length in the adults the tables describe, for the segments whose bone a scan
+#: gives a width of.  Thigh: the femur's condylar width over its head-centre → condyle-centre length.  Kanz et al.
+#: (2015, Anthropologischer Anzeiger 72, Austrian femora) measure the condylar width 79.6 / 71.9 mm and the maximum
+#: length 449.7 / 413.9 mm (men / women); the maximum length runs from the head's top to the distal condyles, so the
+#: joint-centre length is shorter by the head's radius (half their vertical head diameter, 23.5 / 21.0 mm) and the
+#: condyles' (about 21 mm, the ICL femur's ``condyle_radius``): 79.6 / 405.2 = 0.196, 71.9 / 371.9 = 0.193.
+REFERENCE_WIDTH_RATIO = {"thigh": 0.195}
+
+
+@dataclass(frozen=True)
+class BoneGeometry:
+    """A segment's bone as a scan measures it (m): ``length`` along the table's reference line (thigh: femoral head
+    centre → condyle centre; shank: condyle centre → ankle centre), ``width`` across it (thigh: the condylar width
+    along the knee axis; None: not measured)."""
+
+    length: float
+    width: float | None = None
+
+
+def bone_segment(row: tuple, body_mass: float, bone: BoneGeometry, width_ratio: float | None = None) -> Segment:
+    """Mass properties of a segment from its bone (frame at the proximal joint, z up the bone; the thigh's and
+    shank's :class:`~mobilebody.model.lowerbody.Segment`).
+
+    ``row``: the table's (mass fraction, CoM fraction, radii of gyration as fractions of the length: sagittal,
+    frontal, long axis), a ``SEGMENT_PARAMETERS`` entry.  The model: the table's segment is a mass distribution
+    whose second moments about the CoM along the segment axes, per squared length, are ``s = Σk²/2 − k²``
+    (``k²`` the squared radii; the inverse of ``I_x = m(⟨y²⟩ + ⟨z²⟩)`` and its two permutations, exact for any
+    body).  The subject's segment is that distribution stretched to the bone: along the bone by its length ``L``,
+    across it by ``μ = w / (width_ratio · L)``, the bone's width against the width the table's subjects have at that
+    length (``width_ratio``, :data:`REFERENCE_WIDTH_RATIO`; μ = 1 without a width).  So ``⟨z²⟩ = s_z L²``,
+    ``⟨x²⟩ = s_x μ² L²``, ``⟨y²⟩ = s_y μ² L²``; the CoM lies at the table's fraction of ``L`` from the proximal
+    joint, and the mass stays the table's fraction of body mass: a bone's width says little about the muscle on it,
+    and no published regression of segment mass on bone width is used here.  A uniform solid cylinder stays one:
+    from a cylinder's row and its diameter-to-length ratio the model gives any other cylinder's inertia exactly.
+    """
+    fraction, com, radii = row
+    length = float(bone.length)
+    if not (np.isfinite(length) and length > 0):
+        raise ValueError(f"Expected a positive bone length (m), got {bone.length!r}")
+    stretch = 1.0
+    if bone.width is not None:
+        if width_ratio is None:
+            raise ValueError("a bone width needs the width-to-length ratio of the table's subjects (width_ratio)")
+        if not (np.isfinite(bone.width) and bone.width > 0):
+            raise ValueError(f"Expected a positive bone width (m), got {bone.width!r}")
+        stretch = float(bone.width) / (width_ratio * length)
+    k2 = np.asarray(radii, dtype=float) ** 2
+    moments = (0.5 * k2.sum() - k2) * length ** 2 * np.array([stretch ** 2, stretch ** 2, 1.0])
+    mass = fraction * body_mass
+    return Segment(mass, np.array([0.0, 0.0, -com * length]), mass * (moments.sum() - moments))
+
+
+#: the segments whose mass properties a :class:`BoneGeometry` can give
+BONE_SEGMENTS = ("thigh", "shank")
+
+
+def _side_bones(bones: Mapping | None, side: str) -> Mapping:
+    """The bone geometry of side ``side`` (segment → :class:`BoneGeometry`) from ``bones`` (side → segment →
+    geometry), checked."""
+    if bones is None:
+        return {}
+    unknown = set(bones) - {"L", "R"}
+    if unknown:
+        raise ValueError(f"Expected bone geometry per side 'L'/'R', got {sorted(unknown)}")
+    side_bones = bones.get(side) or {}
+    for name, bone in side_bones.items():
+        if name not in BONE_SEGMENTS:
+            raise ValueError(f"no bone-geometry model for the {name!r}: only {BONE_SEGMENTS}")
+        if not isinstance(bone, BoneGeometry):
+            raise TypeError(f"Expected a BoneGeometry for {side} {name}, got {type(bone).__name__}")
+    return side_bones
+
 
 #: Vicon output label -> for Vicon's X, Y, Z: (component of our distal-axis vector, sign). Our segment axes are
 #: Plug-in-Gait's (tibia/femur: X forward, Y medial-left, Z up the bone; foot: Z toe → heel, Y left); Nexus
@@ -163,12 +242,14 @@ def _interior(x: np.ndarray) -> np.ndarray:
 
 
 def leg_inverse_dynamics(trial: Trial, result, body_mass: float, plates=None,
-                         motion: SegmentMotion | None = None) -> PigKinetics:
+                         motion: SegmentMotion | None = None, bones: Mapping | None = None) -> PigKinetics:
     """Joint forces, moments and powers of both legs from a Plug-in-Gait (or MobileBody) kinematic result.
 
     ``motion``: the result's velocities and accelerations (:func:`mobilebody.kinematics.motion.transmit_motion`,
     from the smoother's marker derivatives, with ``LTOE``/``RTOE``); without it the joint centres and frames are
-    differentiated over time by central differences (on unfiltered markers, as Nexus's stored ones)."""
+    differentiated over time by central differences (on unfiltered markers, as Nexus's stored ones).
+    ``bones``: side → segment (``thigh``, ``shank``) → :class:`BoneGeometry` of a scan; those segments take their
+    mass properties from the bone (:func:`bone_segment`, Dempster's row), the others Plug-in-Gait's."""
     if plates is None:
         plates = trial.force_plates_at_marker_rate()
     if plates is None:
@@ -177,6 +258,7 @@ def leg_inverse_dynamics(trial: Trial, result, body_mass: float, plates=None,
     rate = trial.rate
     forces, forces_distal, moments, moments_distal, powers = {}, {}, {}, {}, {}
     for s in "LR":
+        side_bones = _side_bones(bones, s)
         hjc, kjc, ajc = (result.joint_centres[s + n] for n in ("HJC", "KJC", "AJC"))
         toe = trial.marker(s + "TOE")
         segments = (("foot", ajc, toe, f"{s} foot", "Ankle", ajc),
@@ -188,9 +270,8 @@ def leg_inverse_dynamics(trial: Trial, result, body_mass: float, plates=None,
         omega = {}
         for name, proximal, distal, frame, joint, centre in segments:
             R = result.frames[frame]
-            frac, com_frac, radii = SEGMENT_PARAMETERS["dempster"][name]
-            m = frac * body_mass
-            length = np.linalg.norm(distal - proximal, axis=1)
+            m, com_frac, I_local = _pig_mass_properties(name, np.linalg.norm(distal - proximal, axis=1), body_mass,
+                                                        side_bones.get(name))
             c = proximal + com_frac * (distal - proximal)
             if motion is None:
                 a = _interior(time_derivatives(c, 1.0 / rate)[1])
@@ -200,8 +281,6 @@ def leg_inverse_dynamics(trial: Trial, result, body_mass: float, plates=None,
                 a = _com_acceleration(motion, s, name, com_frac)
                 w, dw = motion.angular_velocity[frame], motion.angular_acceleration[frame]
             omega[name] = w
-            I_local = m * (np.asarray(radii)[None, :] * length[:, None]) ** 2      # PiG axes: Z along the bone
-            I_local = I_local[:, :, None] * np.eye(3)
             F_p, M_p = proximal_reaction(m, R @ I_local @ np.swapaxes(R, 1, 2), c, a, w, dw, centre, F_d, M_d, p_d)
             forces[s + joint] = F_p
             forces_distal[s + joint] = np.einsum("tji,tj->ti", R, F_p)
@@ -215,6 +294,24 @@ def leg_inverse_dynamics(trial: Trial, result, body_mass: float, plates=None,
                                         ("Hip", omega["thigh"], w_pelvis)):
             powers[s + joint] = np.einsum("ti,ti->t", moments[s + joint], distal - proximal)
     return PigKinetics(forces, forces_distal, moments, moments_distal, powers, ground["force"], cops, report, body_mass)
+
+
+def _pig_mass_properties(name: str, length: np.ndarray, body_mass: float,
+                         bone: BoneGeometry | None) -> tuple[float, float, np.ndarray]:
+    """Mass, CoM fraction of the reference line and inertia (T, 3, 3) about the CoM in Plug-in-Gait's segment
+    axes (Z along the bone) of segment ``name`` with reference-line lengths ``length`` (T,): Dempster's fractions
+    of the per-frame length, or with a ``bone`` :func:`bone_segment`'s — its CoM fraction of the bone's length
+    carried to the line's mean length over the trial, so that the CoM's acceleration stays linear in the line's
+    ends' (:func:`_com_acceleration`)."""
+    row = SEGMENT_PARAMETERS["dempster"][name]
+    if bone is None:
+        frac, com_frac, radii = row
+        m = frac * body_mass
+        I_local = m * (np.asarray(radii)[None, :] * length[:, None]) ** 2      # PiG axes: Z along the bone
+        return m, com_frac, I_local[:, :, None] * np.eye(3)
+    segment = bone_segment(row, body_mass, bone, REFERENCE_WIDTH_RATIO.get(name))
+    com_frac = -float(segment.com[2]) / float(np.nanmean(length))
+    return segment.mass, com_frac, np.broadcast_to(np.diag(segment.inertia), (len(length), 3, 3))
 
 
 #: segment → (proximal, distal) points of its reference line, whose accelerations give the CoM's
@@ -237,12 +334,15 @@ def _segment_frames(result, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarr
             result.frames[f"{side} foot"] @ FOOT_TO_MODEL)
 
 
-def lower_body_from_kinematics(trial: Trial, result, body_mass: float, masses: str = "dempster"):
+def lower_body_from_kinematics(trial: Trial, result, body_mass: float, masses: str = "dempster",
+                               bones: Mapping | None = None):
     """The 24-DOF model (:class:`~mobilebody.model.lowerbody.LowerBody`) with the subject's identified geometry:
     hip centres in the pelvis frame (pelvis origin at the mid hip centre), femur and tibia lengths and the foot's
     CoM averaged over the trial, mass properties from ``SEGMENT_PARAMETERS[masses]``; head-arms-trunk carried by
     the pelvis segment (CoM 0.36 leg lengths above the hip centres, an approximation that only the free-joint
-    residuals see)."""
+    residuals see).  ``bones``: side → segment (``thigh``, ``shank``) → :class:`BoneGeometry` of a scan; those
+    segments take their mass properties from the bone (:func:`bone_segment`), while the joint chain keeps the
+    kinematics' lengths."""
     if masses not in SEGMENT_PARAMETERS:
         raise ValueError(f"Expected `masses` in {sorted(SEGMENT_PARAMETERS)}, got {masses!r}")
     table = SEGMENT_PARAMETERS[masses]
@@ -250,7 +350,9 @@ def lower_body_from_kinematics(trial: Trial, result, body_mass: float, masses: s
     origin = 0.5 * (result.joint_centres["LHJC"] + result.joint_centres["RHJC"])
     hip, femur_length, tibia_length, thighs, shanks, feet = [], [], [], [], [], []
 
-    def segment(name, length, com_local):
+    def segment(name, length, com_local, bone=None):
+        if bone is not None:
+            return bone_segment(table[name], body_mass, bone, REFERENCE_WIDTH_RATIO.get(name))
         fraction, _, radii = table[name]
         m = fraction * body_mass
         inertia = m * (np.asarray(radii) * length) ** 2
@@ -259,6 +361,7 @@ def lower_body_from_kinematics(trial: Trial, result, body_mass: float, masses: s
         return Segment(m, com_local, inertia)
 
     for s in "LR":
+        side_bones = _side_bones(bones, s)
         hjc, kjc, ajc = (result.joint_centres[s + n] for n in ("HJC", "KJC", "AJC"))
         R_femur, R_tibia, R_foot = _segment_frames(result, s)
         hip.append(np.nanmean(np.einsum("tji,tj->ti", R_pelvis, hjc - origin), axis=0))
@@ -266,8 +369,8 @@ def lower_body_from_kinematics(trial: Trial, result, body_mass: float, masses: s
         L_t = float(np.nanmean(np.linalg.norm(kjc - ajc, axis=1)))
         femur_length.append(L_f)
         tibia_length.append(L_t)
-        thighs.append(segment("thigh", L_f, np.array([0.0, 0.0, -table["thigh"][1] * L_f])))
-        shanks.append(segment("shank", L_t, np.array([0.0, 0.0, -table["shank"][1] * L_t])))
+        thighs.append(segment("thigh", L_f, np.array([0.0, 0.0, -table["thigh"][1] * L_f]), side_bones.get("thigh")))
+        shanks.append(segment("shank", L_t, np.array([0.0, 0.0, -table["shank"][1] * L_t]), side_bones.get("shank")))
         heel, toe = trial.marker(s + "HEE"), trial.marker(s + "TOE")
         start = ajc if masses == "dempster" else heel
         com = start + table["foot"][1] * (toe - start)
@@ -319,14 +422,14 @@ class ModelDynamics:
 
 
 def model_inverse_dynamics(trial: Trial, result, body_mass: float, plates=None, masses: str = "dempster",
-                           body=None, q: np.ndarray | None = None) -> ModelDynamics:
+                           body=None, q: np.ndarray | None = None, bones: Mapping | None = None) -> ModelDynamics:
     """Inverse dynamics of the 24-DOF model (eq. 24) driven by the measured motion (or coordinates ``q`` (T, 24)
-    in its place) and the force plates."""
+    in its place) and the force plates; ``bones`` as :func:`lower_body_from_kinematics`'s (unused with ``body``)."""
     if plates is None:
         plates = trial.force_plates_at_marker_rate()
     if plates is None:
         raise MobileBodyError(f"{trial.source}: no force plates: inverse dynamics needs ground reactions")
-    body = body or lower_body_from_kinematics(trial, result, body_mass, masses)
+    body = body or lower_body_from_kinematics(trial, result, body_mass, masses, bones)
     ground, cops, _ = assign_plates(trial, plates)
     return coordinate_dynamics(body, model_coordinates(result) if q is None else q, trial.rate, ground, cops)
 

@@ -12,7 +12,9 @@ The femur length is the distance from the head centre to the centre between the 
 there to the centre of the ankle cylinder: frame-free, no registration needed.  So is the tibial torsion, the
 angle about the shank between the condyle (knee) axis and the talar (ankle) axis: the MobileBody model holds it
 as the difference of its two axis turns (:func:`~mobilebody.kinematics.footup.footup`, step 7), which the walk's
-medial markers give only through their soft-tissue artefact.
+medial markers give only through their soft-tissue artefact.  The femur's length and condylar width and the
+shank's length also scale the thigh's and shank's mass properties in the inverse dynamics
+(:meth:`MriModel.bone_geometry`, :func:`~mobilebody.model.inverse_dynamics.bone_segment`).
 
 Fusion.  Each source gives an estimate and a standard deviation; the fused value is the inverse-variance
 weighted mean ``x = (x_m/σ_m² + x_c/σ_c²) / (1/σ_m² + 1/σ_c²)`` with ``σ² = 1/(1/σ_m² + 1/σ_c²)`` (the
@@ -36,6 +38,7 @@ from ..kinematics.conventions import SIDES, pelvis_frame, sacrum_marker
 from ..kinematics.footup import femur_axis_turn, footup, gaussian_fusion
 from ..kinematics.frames import angle_about, unit
 from ..kinematics.pig import PigParameters
+from ..model.inverse_dynamics import BoneGeometry
 from ..trial import Trial
 
 if TYPE_CHECKING:
@@ -67,6 +70,25 @@ class MriModel:
     side: str = "R"
     knee_coupling: dict = field(default_factory=dict)     # side → registration.KneeCoupling (flexed-knee scan)
     shank_axes: dict = field(default_factory=dict)        # side → knee/ankle centres and axes (patient axes, m)
+    condyle_width: dict = field(default_factory=dict)     # side → (value, sd): the femur's width along the knee axis
+
+    def bone_geometry(self) -> dict:
+        """The scan's bones for the segments' mass properties: side → ``thigh``/``shank`` →
+        :class:`~mobilebody.model.inverse_dynamics.BoneGeometry` (femur: head centre → condyle centre and the
+        condylar width; shank: condyle centre → ankle centre, no width: the landmarks hold no shank width).  The
+        scan's own values, not the fused ones: the fusion's other source, the markers' closure, is the kinematics'
+        estimate of the joint-centre distance, biased by soft-tissue artefact, not a measure of the bone."""
+        out = {}
+        for s in SIDES:
+            bones = {}
+            if s in self.femur_length:
+                width = self.condyle_width.get(s)
+                bones["thigh"] = BoneGeometry(self.femur_length[s][0], None if width is None else width[0])
+            if s in self.shank_length:
+                bones["shank"] = BoneGeometry(self.shank_length[s][0])
+            if bones:
+                out[s] = bones
+        return out
 
 
 def mri_model(landmarks: dict[str, BoneLandmarks], static: Trial | None = None,
@@ -119,6 +141,9 @@ def mri_model(landmarks: dict[str, BoneLandmarks], static: Trial | None = None,
     if femur is not None:
         L = femur.landmarks["femur_length"]
         model.femur_length[side] = (float(L.value), float(max(L.uncertainty, 1e-3)))
+        if "condyle_width" in femur.landmarks:
+            width = femur.landmarks["condyle_width"]
+            model.condyle_width[side] = (float(width.value), float(max(width.uncertainty, 1e-3)))
         shank = landmarks.get("tibia") or landmarks.get("foot")
         if shank is not None and "ankle_centre" in shank.landmarks:
             knee = femur.landmarks["condyle_centre"]

@@ -59,7 +59,9 @@ class KinematicsRun:
     """A kinematic model on a session's filtered motion trial.
 
     ``trial`` is the filtered motion trial the model ran on; ``pose`` the model with its identified parameters
-    held fixed (a map from a trial's markers to bones), used to transmit the markers' derivatives.
+    held fixed (a map from a trial's markers to bones), used to transmit the markers' derivatives; ``bones`` the
+    MRI's bone geometry (side → segment → :class:`~mobilebody.model.inverse_dynamics.BoneGeometry`) that scales
+    the segments' mass properties in the kinetics (None without ``--mri``).
     """
 
     trial: Trial
@@ -71,6 +73,7 @@ class KinematicsRun:
     model: str
     #: implausible input markers and output angles (per signal and frame ranges); missing angle stretches too
     quality: tuple[QualityIssue, ...] = ()
+    bones: dict | None = None
 
 
 @dataclass(frozen=True)
@@ -112,11 +115,13 @@ def calibrated_parameters(session: Session, options: KinematicsOptions) -> PigPa
 
 
 def _mobilebody_pose(session: Session, trial: Trial, parameters: PigParameters, options: KinematicsOptions):
-    """The MobileBody model on ``trial`` and its frozen map (MRI fused when asked)."""
+    """The MobileBody model on ``trial``, its frozen map (MRI fused when asked) and the MRI's bone geometry (None
+    without MRI)."""
     method = options.hjc or "ctt"
     if parameters.inter_asis == 0.0 and method not in _FUNCTIONAL_HJC:
         raise SubjectParameterError(f"{session.subject_source}: InterAsisDistance is 0; give --static or the distance")
     extra = {"wand_axes": options.wand_axes}
+    bones = None
     if options.mri is not None:
         # deferred: mri loads cv2 (mri.segmentation), needed only with --mri
         from ..mri.fusion import footup_with_mri, mri_model
@@ -131,13 +136,14 @@ def _mobilebody_pose(session: Session, trial: Trial, parameters: PigParameters, 
         result = footup_with_mri(trial, parameters, fused, static=session.static, hjc=method, **extra)
         if fused.knee_coupling:
             extra["knee_secondary"] = fused.knee_coupling
+        bones = fused.bone_geometry() or None
     else:
         result = footup(trial, parameters, static=session.static, hjc=method, **extra)
 
     def pose(t: Trial):
         return footup(t, parameters, static=session.static, hjc=method, frozen=result, **extra)
 
-    return result, pose
+    return result, pose, bones
 
 
 def _knee_coupling(extended, options: KinematicsOptions):
@@ -175,15 +181,16 @@ def run_kinematics(session: Session, options: KinematicsOptions = KinematicsOpti
     parameters = calibrated_parameters(session, options)
     filtered = filter_markers(session.motion, options.filter)
     trial = filtered.trial
+    bones = None
     if options.model == "pig":
         def pose(t: Trial):
             return plug_in_gait(t, parameters, static=session.is_static)
 
         result = pose(trial)
     else:
-        result, pose = _mobilebody_pose(session, trial, parameters, options)
+        result, pose, bones = _mobilebody_pose(session, trial, parameters, options)
     return KinematicsRun(trial, result, session.is_static, session.subject_source, filtered, pose, options.model,
-                         _quality(session, trial, result))
+                         _quality(session, trial, result), bones)
 
 
 def _quality(session: Session, trial: Trial, result) -> tuple[QualityIssue, ...]:
@@ -195,7 +202,8 @@ def run_kinetics(run: KinematicsRun) -> KineticsRun | None:
     """Inverse dynamics of the legs when the trial has force plates (None otherwise, and for a static trial).
 
     With a filter that gives derivatives, the segments' velocities and accelerations are the markers' transmitted
-    through the model (:func:`~mobilebody.kinematics.motion.transmit_motion`), with their σ."""
+    through the model (:func:`~mobilebody.kinematics.motion.transmit_motion`), with their σ; with the MRI's bone
+    geometry (``run.bones``) the scanned thigh and shank take their mass properties from the bones."""
     plates = run.trial.force_plates_at_marker_rate()
     if run.static or plates is None:
         return None
@@ -208,7 +216,8 @@ def run_kinetics(run: KinematicsRun) -> KineticsRun | None:
         used = FOOTUP_MARKERS if run.model == "mobilebody" else PIG_MARKERS
         present = [n for n in dict.fromkeys(used + _SACRUM_MARKERS) if n in run.trial.labels]
         motion = transmit_motion(run.pose, run.filtered, run.result, markers=("LTOE", "RTOE"), std_labels=present)
-    return KineticsRun(leg_inverse_dynamics(run.trial, run.result, mass, plates, motion=motion), motion)
+    return KineticsRun(leg_inverse_dynamics(run.trial, run.result, mass, plates, motion=motion, bones=run.bones),
+                       motion)
 
 
 def process(session: Session, options: KinematicsOptions = KinematicsOptions(), *,
@@ -232,5 +241,5 @@ def process_static(walk: PipelineResult, options: KinematicsOptions = Kinematics
     filtered = filter_markers(session.motion, options.filter)
     result = walk.kinematics.pose(filtered.trial)
     run = KinematicsRun(filtered.trial, result, True, session.subject_source, filtered, walk.kinematics.pose,
-                        walk.kinematics.model, _quality(session, filtered.trial, result))
+                        walk.kinematics.model, _quality(session, filtered.trial, result), walk.kinematics.bones)
     return PipelineResult(session, run, None)

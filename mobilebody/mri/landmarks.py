@@ -11,7 +11,7 @@ axes) that the fusion (:mod:`.fusion`) turns into weights.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -20,7 +20,7 @@ from ..errors import MobileBodyError
 from ..kinematics.conventions import pelvis_frame
 from ..kinematics.frames import unit
 from .fitting import fit_cylinder, fit_sphere
-from .shapes import fit_ellipse_3d, fit_superquadric, shaft_axis
+from .shapes import _fit_circle_2d, _mad_scale, _tukey_weights, fit_ellipse_3d, fit_superquadric, shaft_axis
 
 __all__ = ["Landmark", "BoneLandmarks", "orientation_matrix", "pelvis_landmarks", "spine_landmarks", "femur_landmarks",
            "tibia_landmarks", "foot_landmarks", "extract_landmarks"]
@@ -48,6 +48,17 @@ AREA_RADIUS = 0.006
 #: both bones' facets keep their extent (at 2–4 mm the calcaneocuboid centre was 2.0–2.8 mm off, at 5–8 mm
 #: 1.4–1.9 mm, phantom seeds 0–14).
 JOINT_BAND, FACET_REACH = 0.006, 0.03
+#: A femoral-head fit's stated σ counts as supported when its centres on complementary halves of the head's cap
+#: lie within HEAD_HALVES_AGREE × √(σ₁² + σ₂²) of each other (:func:`_head_halves_disagreement`).  The σ are 3-D
+#: RMS errors, so an adequate model's ratio is χ₃/√3: above 2 with probability 0.7 % per split.  Each half is fitted
+#: on at most HEAD_HALF_POINTS points (the superquadric's cost).
+HEAD_HALVES_AGREE, HEAD_HALF_POINTS = 2.0, 600
+#: A foot contact circle's outline (:func:`_contact_circle`): the surface within CONTACT_ACROSS (m) of the contact
+#: point across the foot and CONTACT_ALONG along it, its lowest point per CONTACT_BIN along the foot.
+CONTACT_ACROSS, CONTACT_ALONG, CONTACT_BIN = 0.004, 0.015, 0.001
+#: Radii (m) a contact circle may have (on the phantom's ICL bones: the first metatarsal head 10–12 mm, the
+#: calcaneal tuberosity 14–16 mm); a flatter outline has no circle.
+CONTACT_RADII = (0.003, 0.05)
 _LETTERS = {"A": (0, 1.0), "P": (0, -1.0), "L": (1, 1.0), "R": (1, -1.0), "S": (2, 1.0), "I": (2, -1.0)}
 
 
@@ -137,8 +148,9 @@ def _finish(bone: str, landmarks: dict, M: np.ndarray, frame=None, origin=None, 
 
 # ------------------------------------------------------------------------------------------------ femur §4.2
 def femur_landmarks(points: np.ndarray, side: str = "R", orientation: str = "RAS") -> BoneLandmarks:
-    """Femur (§4.2, Fig. 15): head centre (sphere), femur axis, tip of the greater trochanter, knee axis
-    (cylinder through the posterior condyles), condyle centre point, condyle ellipse, neck and shaft diameters.
+    """Femur (§4.2, Fig. 15): head centre (a sphere's or a superquadric's, whichever the head's halves support:
+    :func:`_femoral_head`, the choice in ``extra["head_fit"]``), femur axis, tip of the greater trochanter, knee
+    axis (cylinder through the posterior condyles), condyle centre point, condyle ellipse, neck and shaft diameters.
 
     Femur frame: origin at the head centre, ``z_f`` parallel to the knee axis (pointing laterally), ``x_f``
     normal to the plane through the knee axis and the head centre (anterior), ``y_f = z_f × x_f``.
@@ -158,17 +170,8 @@ def femur_landmarks(points: np.ndarray, side: str = "R", orientation: str = "RAS
     head_region = proximal[medial_side > np.percentile(medial_side, 60)]
     guess = head_region[np.argmax(head_region[:, 2])] - np.array([0.0, 0.0, 0.02])
     head = _select_sphere(p, guess)
-    landmarks = {"femoral_head_centre": _point(head.centre, np.linalg.norm(head.centre_std) + SURFACE_SD, head.rms,
-                                               "robust sphere"),
-                 "femoral_head_radius": Landmark("length", np.array(head.radius), head.radius_std + SURFACE_SD,
-                                                 head.rms)}
-    try:
-        cap = p[np.linalg.norm(p - head.centre, axis=1) < head.radius + 0.004]
-        sq = fit_superquadric(cap)
-        landmarks["femoral_head_centre_superquadric"] = _point(sq.centre, np.linalg.norm(sq.centre_std) + SURFACE_SD,
-                                                               sq.rms, "superquadric")
-    except MobileBodyError:
-        pass
+    landmarks, head_fit = _femoral_head(p, head)
+    centre = landmarks["femoral_head_centre"].value
     # shaft axis between 25 % and 75 % of the length, pointing proximally
     shaft = shaft_axis(p, np.array([0.0, 0.0, 1.0]), 0.3, 0.75)
     axis_dir = shaft.direction * np.sign(shaft.direction[2])
@@ -210,11 +213,92 @@ def femur_landmarks(points: np.ndarray, side: str = "R", orientation: str = "RAS
         landmarks["neck_min_diameter"] = Landmark("length", np.array(2 * neck.min_radius), 0.001)
     except MobileBodyError:
         pass
-    landmarks["femur_length"] = Landmark("length", np.array(np.linalg.norm(head.centre - knee_centre)),
-                                         float(np.hypot(np.linalg.norm(head.centre_std),
-                                                        landmarks["condyle_centre"].uncertainty)))
-    frame, origin = _femur_frame(head.centre, knee_centre, knee_axis)
-    return _finish("femur", landmarks, M, frame, origin)
+    head_scatter = landmarks["femoral_head_centre"].uncertainty - SURFACE_SD          # the chosen fit's own σ
+    landmarks["femur_length"] = Landmark("length", np.array(np.linalg.norm(centre - knee_centre)),
+                                         float(np.hypot(head_scatter, landmarks["condyle_centre"].uncertainty)))
+    frame, origin = _femur_frame(centre, knee_centre, knee_axis)
+    return _finish("femur", landmarks, M, frame, origin, {"head_fit": head_fit})
+
+
+def _femoral_head(p: np.ndarray, head) -> tuple[dict, dict]:
+    """The femoral head's landmarks (patient axes) from the robust sphere ``head`` and a superquadric on its cap
+    (the surface within 4 mm outside the sphere): both centres (``femoral_head_centre_sphere``,
+    ``femoral_head_centre_superquadric``), the radius, and ``femoral_head_centre``, the centre of the fit whose
+    stated uncertainty the cap's halves support (:func:`_head_halves_disagreement`: its halves' centres agree
+    within ``HEAD_HALVES_AGREE`` σ).  Of two supported fits the one with the smaller supported σ, the stated σ
+    scaled by the halves' disagreement where that exceeds 1σ, is taken; of none, the sphere (fewer parameters).
+    Returns the landmarks and the record of the choice (``extra["head_fit"]``, σ in m).
+
+    The fits' own scatter cannot judge them: on a cap of a hemisphere or so the superquadric trades its exponents
+    and the semi-axis along the opening against the centre, so that its σ (and a random-subset one) is as small
+    as the sphere's while its centre errs twice as far.  Fits to complementary halves of the cap see the shape
+    the whole cap averages over: where a model is adequate, the halves' centres agree within their σ.  Both fits'
+    stated σ are mostly ``SURFACE_SD`` and differ by hundredths of a millimetre, so the halves' disagreement
+    also weighs the choice between two supported fits."""
+    sd = float(np.linalg.norm(head.centre_std)) + SURFACE_SD
+    fits = {"sphere": _point(head.centre, sd, head.rms, "robust sphere")}
+    cap = p[np.linalg.norm(p - head.centre, axis=1) < head.radius + 0.004]
+    try:
+        sq = fit_superquadric(cap)
+        fits["superquadric"] = _point(sq.centre, np.linalg.norm(sq.centre_std) + SURFACE_SD, sq.rms, "superquadric")
+    except MobileBodyError:
+        pass
+    disagreement = _head_halves_disagreement(cap, head.centre, tuple(fits))
+    supported_sd = {m: fits[m].uncertainty * max(1.0, disagreement[m]) for m in fits}
+    supported = [m for m in fits if disagreement[m] <= HEAD_HALVES_AGREE]
+    chosen = min(supported, key=supported_sd.get) if supported else "sphere"
+    figures = "; ".join(f"{m} {disagreement[m]:.1f}σ" for m in fits if m != chosen)
+    rule = (f"halves agree to {disagreement[chosen]:.1f}σ" if chosen in supported
+            else f"no fit's halves agree within {HEAD_HALVES_AGREE:.0f}σ: {disagreement[chosen]:.1f}σ")
+    best = fits[chosen]
+    landmarks = {"femoral_head_centre": replace(best, method=f"{chosen} ({rule}{'; ' if figures else ''}{figures})"),
+                 "femoral_head_radius": Landmark("length", np.array(head.radius), head.radius_std + SURFACE_SD,
+                                                 head.rms)}
+    landmarks.update({f"femoral_head_centre_{m}": fit for m, fit in fits.items()})
+    record = {"chosen": chosen, "threshold_sigma": HEAD_HALVES_AGREE}
+    for m in ("sphere", "superquadric"):
+        record[f"{m}_disagreement_sigma"] = float(disagreement.get(m, np.nan))
+        record[f"{m}_supported_sd"] = float(supported_sd.get(m, np.nan))
+    return landmarks, record
+
+
+def _head_halves_disagreement(cap: np.ndarray, centre: np.ndarray, models) -> dict[str, float]:
+    """How far each model's centres fitted to complementary halves of the femoral-head ``cap`` (patient axes)
+    disagree, in their stated σ: the largest, over three splits, of d / √(σ₁² + σ₂²) (σ as the whole cap's fit
+    states it: the fit's own scatter plus ``SURFACE_SD``); ``inf`` where a half has no fit.
+
+    The splits halve the cap at the median along its opening axis (from ``centre`` to the cap's centroid: the
+    pole against the rim, where the superquadric's exponents trade against its centre) and by the two planes
+    through ``centre`` that contain the opening axis, one normal to the anterior direction made perpendicular to
+    it, the other normal to both (anterior/posterior, and roughly proximal/distal halves).  Each half is thinned
+    evenly to at most ``HEAD_HALF_POINTS`` points."""
+    opening = unit(cap.mean(axis=0) - centre)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(opening[0]) < 0.9 else np.array([0.0, 0.0, 1.0])
+    across = unit(helper - (helper @ opening) * opening)
+    relative = cap - centre
+    height = relative @ opening
+    splits = (height < np.median(height), relative @ across < 0, relative @ np.cross(opening, across) < 0)
+    worst = dict.fromkeys(models, 0.0)
+    for half in splits:
+        parts = [cap[half], cap[~half]]
+        parts = [q[::max(1, -(-len(q) // HEAD_HALF_POINTS))] for q in parts]
+        for model in models:
+            try:
+                centres = [_head_fit_centre(q, model) for q in parts]
+            except MobileBodyError:
+                worst[model] = np.inf
+                continue
+            (c1, s1), (c2, s2) = centres
+            worst[model] = max(worst[model], float(np.linalg.norm(c1 - c2) / np.hypot(s1, s2)))
+    return worst
+
+
+def _head_fit_centre(points: np.ndarray, model: str) -> tuple[np.ndarray, float]:
+    """Centre and stated σ (m) of the ``model`` (``"sphere"`` or ``"superquadric"``) fitted to ``points``."""
+    if len(points) < 20:
+        raise MobileBodyError(f"{len(points)} points on a half of the femoral head")
+    fit = fit_sphere(points) if model == "sphere" else fit_superquadric(points)
+    return fit.centre, float(np.linalg.norm(fit.centre_std)) + SURFACE_SD
 
 
 def _condyle_axis(p: np.ndarray, lateral: np.ndarray, bottom: float, length: float):
@@ -618,7 +702,9 @@ def foot_landmarks(talus: np.ndarray, calcaneus: np.ndarray | None = None, side:
     hind-foot contact point (lowest calcaneus point); with the fore-foot bones (``forefoot``, or a calcaneus
     surface that carries the midfoot and metatarsals, as STAPLE's ``calcn``), the medial and lateral fore-foot
     contact points: the lowest points of the front quarter of the foot, medial and lateral of its long axis;
-    with a calcaneus on its own, the axis between hind and mid foot (item 3, :func:`chopart_landmarks`).
+    at each contact point the radius and centre of the bone's lower outline in the foot's sagittal plane (the
+    foot model's contact circles, :func:`_contact_circle`: ``*_contact_radius``, ``*_contact_circle``); with a
+    calcaneus on its own, the axis between hind and mid foot (item 3, :func:`chopart_landmarks`).
     Frame: origin at the centre of the ankle axis, z along it (laterally), x forward in the plane of z and the
     vertical.  The axis between mid and fore foot (Lisfranc, item 4) needs the cuneiforms and metatarsal bases
     one by one, which segmented feet fuse; it is not extracted."""
@@ -661,8 +747,91 @@ def foot_landmarks(talus: np.ndarray, calcaneus: np.ndarray | None = None, side:
                 q = front[part]
                 if len(q):
                     landmarks[name] = _point(q[np.argmin(q[:, 2])], 0.003, method="lowest fore-foot point")
+        notes += _contact_circles(landmarks, foot, x)
     frame = np.column_stack([x, np.cross(z, x), z])
     return _finish("foot", landmarks, M, frame, landmarks["ankle_centre"].value, {"notes": notes} if notes else None)
+
+
+def _contact_circles(landmarks: dict, foot: np.ndarray, forward: np.ndarray) -> list[str]:
+    """Add the contact circle (:func:`_contact_circle`: ``<contact>_radius``, ``<contact>_circle``) at each contact
+    point in ``landmarks`` (patient axes) on the ``foot`` bones' surface; returns notes for those without one."""
+    notes = []
+    for name in ("hindfoot_contact", "forefoot_medial_contact", "forefoot_lateral_contact"):
+        if name not in landmarks:
+            continue
+        try:
+            landmarks.update(_contact_circle(foot, landmarks[name].value, forward, name))
+        except MobileBodyError as error:
+            notes.append(f"no {name} circle: {error}")
+    return notes
+
+
+def _contact_circle(points: np.ndarray, contact: np.ndarray, forward: np.ndarray, name: str = "contact") -> dict:
+    """The circle of a foot contact in the foot's sagittal plane (§4.4: the foot model rolls a hind-foot and a
+    fore-foot circle on the ground), patient axes: the bone's lower outline round ``contact``, a circle fitted to it.
+
+    The outline is the lower envelope of the surface ``points`` within ``CONTACT_ACROSS`` of ``contact`` across the
+    foot (along the horizontal normal to ``forward``, the foot's forward direction) and ``CONTACT_ALONG`` along
+    it: the lowest point of each ``CONTACT_BIN`` bin along ``forward``, of those the ones within ``SURFACE_SD``
+    of the envelope's lower convex hull (:func:`_lower_hull`), and of those, once a circle is fitted, the ones
+    below its centre (refitted until none is dropped).  A circle rolling on the ground touches only the hull's lower
+    half; a segmentation's surface, sampled on slices 4 mm apart, leaves bins whose lowest point lies on the next
+    slice up, 1.5–3 mm above the outline (on the phantom the heel's radius came out 2–5 mm too large with them);
+    and the window's ends reach the bone's shaft or body, above the circle (a metatarsal head's radius came out
+    17 instead of 10 mm).  The circle (:func:`.shapes._fit_circle_2d`: algebraic start, robust Gauss–Newton)
+    lies in the vertical plane through ``contact`` along ``forward``.  Returns ``<name>_radius`` (a length) and
+    ``<name>_circle`` (its centre), their σ from the fit's residuals (Gauss–Newton covariance) plus
+    ``SURFACE_SD``; raises where fewer than 6 bins remain or no circle of ``CONTACT_RADII`` fits them (a flat
+    outline: a scan's cut through the fore foot, a flat plantar face)."""
+    up = np.array([0.0, 0.0, 1.0])
+    forward = unit(forward - (forward @ up) * up)
+    relative = points - contact
+    along, height = relative @ forward, relative @ up
+    near = (np.abs(relative @ np.cross(up, forward)) < CONTACT_ACROSS) & (np.abs(along) < CONTACT_ALONG)
+    bins = np.floor(along[near] / CONTACT_BIN).astype(np.int64)
+    order = np.lexsort((height[near], bins))
+    first = np.r_[True, bins[order][1:] != bins[order][:-1]]
+    outline = np.column_stack([along[near], height[near]])[order[first]]
+    if len(outline) >= 3:
+        outline = outline[outline[:, 1] <= _lower_hull(outline) + SURFACE_SD]
+    fitted = _fit_circle_2d(outline, robust=True) if len(outline) >= 6 else None
+    for _ in range(3):                      # the circle's lower half: what rolls on the ground
+        lower = outline[outline[:, 1] <= fitted[0][1]] if fitted is not None else outline
+        if len(lower) == len(outline):
+            break
+        outline = lower
+        fitted = _fit_circle_2d(outline, robust=True) if len(outline) >= 6 else None
+    if fitted is None or not CONTACT_RADII[0] < fitted[1] < CONTACT_RADII[1]:
+        found = "none" if fitted is None else f"{fitted[1] * 1000:.0f} mm"
+        raise MobileBodyError(f"no circle of {CONTACT_RADII[0] * 1000:.0f}–{CONTACT_RADII[1] * 1000:.0f} mm "
+                              f"through the {len(outline)} outline bins round the contact point ({found})")
+    centre, radius = fitted
+    offset = outline - centre
+    distance = np.linalg.norm(offset, axis=1)
+    residual = distance - radius
+    inliers = _tukey_weights(residual, _mad_scale(residual, 1e-6 * radius)) > 0
+    J = np.column_stack([-offset / distance[:, None], -np.ones(len(outline))])[inliers]
+    rms = float(np.sqrt(np.mean(residual[inliers] ** 2)))
+    std = np.sqrt(np.clip(np.diag(np.linalg.pinv(J.T @ J)), 0.0, None)) * rms * np.sqrt(
+        inliers.sum() / max(int(inliers.sum()) - 3, 1))
+    method = f"circle fitted to the lower outline ({int(inliers.sum())} of {len(outline)} bins)"
+    return {f"{name}_radius": Landmark("length", np.array(radius), float(std[2]) + SURFACE_SD, rms, None, method),
+            f"{name}_circle": _point(contact + centre[0] * forward + centre[1] * up,
+                                     float(np.hypot(std[0], std[1])) + SURFACE_SD, rms, method)}
+
+
+def _lower_hull(xy: np.ndarray) -> np.ndarray:
+    """Height of the lower convex hull of 2-D points ``xy`` (along, height) at each point's ``along`` (Andrew's
+    monotone chain over the points sorted along; a few dozen outline bins)."""
+    ordered = xy[np.lexsort((xy[:, 1], xy[:, 0]))]
+    hull: list[np.ndarray] = []
+    for q in ordered:
+        while len(hull) >= 2 and ((hull[-1][0] - hull[-2][0]) * (q[1] - hull[-2][1])
+                                  - (hull[-1][1] - hull[-2][1]) * (q[0] - hull[-2][0])) <= 0:
+            hull.pop()
+        hull.append(q)
+    chain = np.array(hull)
+    return np.interp(xy[:, 0], chain[:, 0], chain[:, 1])
 
 
 def _foot_forward(ankle_axis: np.ndarray) -> np.ndarray:

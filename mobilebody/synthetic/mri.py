@@ -17,13 +17,13 @@ import numpy as np
 from scipy import ndimage
 
 from .. import datasets
-from ..errors import InputFileError
+from ..errors import InputFileError, MobileBodyError
 from ..io._atomic import atomic_output
 from ..io.dicom import write_dicom_series
 from ..io.surfaces import sample_surface
 from ..kinematics.conventions import ANGLE_SIGNS, clinical_to_rotation, vicon_angle
 from ..kinematics.frames import rot_x, rot_z, unit
-from ..mri.landmarks import chopart_landmarks, pelvis_landmarks, spine_landmarks
+from ..mri.landmarks import foot_landmarks, pelvis_landmarks, spine_landmarks
 from ..mri.registration import rigid_transform, rotation_between
 from ..mri.sources import split_calcaneus
 from .lab import _axis_rotation, coupled_knee_angles
@@ -411,12 +411,18 @@ def _phantom_landmarks(skeleton: _StaticSkeleton, shank: _ShankDeformation, pelv
         # marker targets, the bone's own spine is the truth (the marker then sits off it, as palpation errs)
         landmarks.update(spine_landmarks(sample_surface(*meshes["pelvis"], spacing=0.0005), PHANTOM_ORIENTATION))
     if "talus_r" in meshes and "calcn_r" in meshes:
-        # the Chopart joint line by its definition on the placed bones' surfaces (area samples, as the spines)
+        # the Chopart joint line and the contact points with their circles (radius, centre) by their definitions on
+        # the placed bones' surfaces (area samples, as the spines), in the frame extract_landmarks returns them in
         calcaneus, others = split_calcaneus(*meshes["calcn_r"], meshes["talus_r"][0])
-        landmarks.update(chopart_landmarks(sample_surface(*meshes["talus_r"], spacing=0.0005),
-                                           sample_surface(*calcaneus, spacing=0.0005),
-                                           np.vstack([sample_surface(*shell, spacing=0.0005) for shell in others]),
-                                           "R", PHANTOM_ORIENTATION))
+        foot = foot_landmarks(sample_surface(*meshes["talus_r"], spacing=0.0005),
+                              sample_surface(*calcaneus, spacing=0.0005), "R", PHANTOM_ORIENTATION,
+                              np.vstack([sample_surface(*shell, spacing=0.0005) for shell in others]))
+        if "chopart_axis" not in foot.landmarks:
+            raise MobileBodyError("; ".join(foot.extra.get("notes", ["no Chopart joint line"])))
+        chopart = ("talar_head_centre", "talonavicular_centre", "calcaneocuboid_centre", "chopart_axis")
+        # a contact whose outline is flat (the ICL scan cuts the fore foot) has no circle: its keys are left out
+        landmarks.update({name: float(mark.value) if mark.kind == "length" else mark.value
+                          for name, mark in foot.landmarks.items() if name in chopart or "_contact" in name})
     return landmarks
 
 

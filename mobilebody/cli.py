@@ -500,7 +500,7 @@ def _foot_prior(args: argparse.Namespace):
     source = load_mri_source(args.foot_mri, args.foot_mri_orientation, args.foot_mri_side)
     if "foot" not in source.landmarks:
         raise MobileBodyError(f"{args.foot_mri}: no foot bones (talus, calcaneus) found in the scan")
-    return foot_prior(source.landmarks["foot"], str(args.foot_mri))
+    return foot_prior(source.landmarks["foot"], args.foot_mri_side, str(args.foot_mri))
 
 
 def _run_foot(args: argparse.Namespace) -> int:

@@ -127,3 +127,49 @@ def test_cli_identifies_a_real_foot_in_3d_against_the_constant_baseline(tmp_path
         assert simulated_rms < 0.6 * np.std(measured), name
     assert spatial["pose_rms"]["pitch"] < 5.0                     # the paper's tolerance
     assert "in 3-D, eq. 25's six pose values" in capsys.readouterr().out
+
+
+def test_the_mri_prior_is_frame_free_and_names_what_is_missing():
+    """The prior from the foot's landmarks: the triangle of ankle centre, heel circle and first metatarsal circle,
+    the same in any pose of the scan; and equal to the element's quantities on a foot built from it."""
+    from mobilebody.errors import MobileBodyError
+    from mobilebody.mri.foot import foot_prior
+    from mobilebody.mri.landmarks import BoneLandmarks, Landmark
+
+    truth = ElasticFoot(fore_circle_y=0.01, fore_half_width=0.025)
+    points = {"ankle_centre": np.zeros(3), "hindfoot_contact_circle": fs._hind_centre(truth),
+              "forefoot_medial_contact_circle": fs._fore_centre(truth, +1)}
+    rng = np.random.default_rng(4)
+    R, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    offset = rng.normal(size=3)
+    priors = []
+    for rotation, shift in ((np.eye(3), np.zeros(3)), (R, offset)):
+        marks = {name: Landmark("point", rotation @ value + shift, 0.001) for name, value in points.items()}
+        marks["hindfoot_contact"] = marks["hindfoot_contact_circle"]
+        marks["forefoot_medial_contact"] = marks["forefoot_medial_contact_circle"]
+        marks["hindfoot_contact_radius"] = Landmark("length", np.array(0.016), 0.001)
+        marks["forefoot_medial_contact_radius"] = Landmark("length", np.array(0.011), 0.001)
+        priors.append(foot_prior(BoneLandmarks("foot", marks), "R"))
+    assert priors[0].quantities.keys() == {"hind_distance", "fore_left_distance", "hind_fore_left_span"}
+    for name, (value, sd) in priors[0].quantities.items():
+        assert value == pytest.approx(priors[1].quantities[name][0], abs=1e-12)
+        assert value == pytest.approx(fs.PRIOR_QUANTITIES[name](truth), abs=1e-12)
+    assert np.abs(priors[0].residuals(truth)).max() < 1e-9
+    assert (priors[0].hind_radius, priors[0].fore_radius) == (0.016, 0.011)
+    with pytest.raises(MobileBodyError, match="forefoot_medial_contact"):
+        foot_prior(BoneLandmarks("foot", {"ankle_centre": marks["ankle_centre"],
+                                          "hindfoot_contact": marks["hindfoot_contact"]}), "R", "scan.npz")
+
+
+def test_cli_foot_mri_that_is_missing_is_named_before_any_work(tmp_path, capsys):
+    from conftest import DATA
+
+    from mobilebody.cli import main
+
+    missing = tmp_path / "no_scan.npz"
+    assert main(["foot", str(DATA / "btkdata/PiG_Motion-FlatFoot-Full.c3d"), "--static",
+                 str(DATA / "btkdata/PiG_Calibration-FlatFoot-Full.c3d"), "--foot-mri", str(missing), "--out",
+                 str(tmp_path / "out")]) == 1
+    err = capsys.readouterr().err
+    assert "no_scan.npz" in err and "not found" in err and "Traceback" not in err
+    assert not (tmp_path / "out").exists()

@@ -247,11 +247,32 @@ POSE_SD = (0.002, np.radians(2.0))
 #: a prior's σ that the stance shrinks by less than this share leaves the parameter at the prior (not identified)
 IDENTIFIED_SHRINK = 0.7
 
-#: prior quantities (K's neutral axes, m): the circle pairs' centres and the fore pair's half width
+def _hind_centre(f: ElasticFoot) -> np.ndarray:
+    """The hind pair's centre in K's neutral axes (m)."""
+    return np.array([f.hind_circle_x, f.hind_circle_y, f.hind_circle_z])
+
+
+def _fore_centre(f: ElasticFoot, sign: int) -> np.ndarray:
+    """The fore pair's left (``sign`` +1) or right (−1) circle's centre in K's neutral axes (φ = 0, m)."""
+    return np.array([f.joint_x + f.fore_circle_x, f.fore_circle_y + sign * f.fore_half_width,
+                     f.joint_z + f.fore_circle_z])
+
+
+#: prior quantities (K's neutral axes, m): the circle pairs' centres, the fore pair's half width and its left and
+#: right circles' lateral positions
 PRIOR_QUANTITIES = {
     "hind_x": lambda f: f.hind_circle_x, "hind_y": lambda f: f.hind_circle_y, "hind_z": lambda f: f.hind_circle_z,
     "fore_x": lambda f: f.joint_x + f.fore_circle_x, "fore_y": lambda f: f.fore_circle_y,
     "fore_z": lambda f: f.joint_z + f.fore_circle_z, "fore_half_width": lambda f: f.fore_half_width,
+    "fore_left_y": lambda f: f.fore_circle_y + f.fore_half_width,
+    "fore_right_y": lambda f: f.fore_circle_y - f.fore_half_width,
+    # frame-free: distances from the ankle centre to the hind pair's centre and to the fore pair's left or right
+    # circle, and between them
+    "hind_distance": lambda f: float(np.linalg.norm(_hind_centre(f))),
+    "fore_left_distance": lambda f: float(np.linalg.norm(_fore_centre(f, +1))),
+    "fore_right_distance": lambda f: float(np.linalg.norm(_fore_centre(f, -1))),
+    "hind_fore_left_span": lambda f: float(np.linalg.norm(_fore_centre(f, +1) - _hind_centre(f))),
+    "hind_fore_right_span": lambda f: float(np.linalg.norm(_fore_centre(f, -1) - _hind_centre(f))),
 }
 
 
@@ -329,10 +350,11 @@ def identify_spatial(stance: SpatialStance, foot: ElasticFoot, prior: FootPrior 
                      names=SPATIAL_DESIGN, bounds: dict | None = None) -> SpatialIdentification:
     """Minimise eq. 25 over all six pose values (the three the equilibrium determines weighted by the
     measurement's σ, :data:`POSE_SD`), with a ``prior`` on the contact geometry added as independent Gaussian
-    terms (a maximum a posteriori fit), from ``foot``.  σ: the Gauss–Newton covariance at the optimum, scaled by
-    the misfit where the element does not reach the measurement's accuracy.  A parameter is reported undetermined
-    where the prior's σ of a quantity it carries shrinks by less than :data:`IDENTIFIED_SHRINK`, or, without a
-    prior, where its σ exceeds a quarter of its allowed range."""
+    terms (a maximum a posteriori fit), from ``foot``.  Where the element misses the stance by more than the
+    measurement's σ, the stance's residuals are weighted by that misfit and the fit repeated, so that the model's
+    own error does not outweigh the prior.  σ: the Gauss–Newton covariance at the optimum.  A parameter is reported
+    undetermined where the prior's σ of a quantity it carries shrinks by less than :data:`IDENTIFIED_SHRINK`, or,
+    without a prior, where its σ exceeds a quarter of its allowed range."""
     from scipy.optimize import least_squares
 
     if prior is not None:
@@ -341,14 +363,14 @@ def identify_spatial(stance: SpatialStance, foot: ElasticFoot, prior: FootPrior 
     lower, upper = (np.array([bounds[n][k] for n in names]) for k in (0, 1))
     x0 = np.clip(foot.design(names), lower, upper)
     scale = np.where(np.abs(x0) > 0.01, np.abs(x0), 0.01)
-    equilibria, state = _Equilibria(stance), {}
+    equilibria, state = _Equilibria(stance), {"weight": 1.0}
 
     def residual(u, start=None):
         candidate = foot.with_design(u * scale, names)
         pose = equilibria.solve(candidate, start)
         if start is None:
             state["at"], state["pose"] = np.array(u, dtype=float), pose
-        r = _pose_misfit(stance, pose)
+        r = _pose_misfit(stance, pose) * state["weight"]
         return r if prior is None else np.concatenate([r, prior.residuals(candidate)])
 
     def jacobian(u):
@@ -364,24 +386,40 @@ def identify_spatial(stance: SpatialStance, foot: ElasticFoot, prior: FootPrior 
             J[:, k] = (residual(shifted, base) - r0) / (shifted[k] - u[k])
         return J
 
+    # at most 12 evaluations per parameter: a stance with instants outside the circles' support (no equilibrium,
+    # a flat residual) keeps the search wandering (btk set A's left foot: 220 evaluations, 4 minutes, for 0.1 mm
+    # and 0.2° of the RMS); the others stop after 3 per parameter
     fit = least_squares(residual, x0 / scale, jac=jacobian, bounds=(lower / scale, upper / scale), x_scale="jac",
-                        max_nfev=20 * len(names))
+                        max_nfev=12 * len(names))
+    evaluations = fit.nfev
+    data = fit.fun[:3 * len(stance.pose)]
+    misfit = np.sqrt(float(data @ data) / max(data.size - len(names), 1))
+    if prior is not None and misfit > 1.5:
+        state["weight"] = 1.0 / misfit
+        state.pop("at", None)
+        fit = least_squares(residual, fit.x, jac=jacobian, bounds=(lower / scale, upper / scale), x_scale="jac",
+                            max_nfev=12 * len(names))
+        evaluations += fit.nfev
+    state["weight"] = 1.0
+    state.pop("at", None)
     u = np.clip(fit.x, lower / scale + 1e-4, upper / scale - 1e-4)
     best = foot.with_design(u * scale, names)
     r = residual(u)
     pose = state["pose"]
     J = jacobian(u) / scale
-    return _spatial_result(stance, best, names, pose, r, J, prior, lower, upper, fit.nfev)
+    return _spatial_result(stance, best, names, pose, r, J, prior, lower, upper, evaluations)
 
 
 def _spatial_result(stance, foot, names, pose, r, J, prior, lower, upper, evaluations) -> SpatialIdentification:
     """σ, the simulated pose values and the parameters the stance leaves undetermined (:func:`identify_spatial`)."""
     m = len(stance.pose)
     data = r[:3 * m]
-    variance = max(1.0, float(data @ data) / max(data.size - len(names), 1))
+    # the element's misfit beyond the measurement's σ widens the stance's σ, not the prior's
+    misfit = np.sqrt(max(1.0, float(data @ data) / max(data.size - len(names), 1)))
+    J = np.vstack([J[:3 * m] / misfit, J[3 * m:]])
     U, singular, Vt = np.linalg.svd(J, full_matrices=False)
     determined = singular > 1e-9 * singular.max() if singular.max() > 0 else np.zeros_like(singular, bool)
-    covariance = (Vt[determined].T / singular[determined] ** 2) @ Vt[determined] * variance
+    covariance = (Vt[determined].T / singular[determined] ** 2) @ Vt[determined]
     std = np.sqrt(np.diag(covariance))
     std[np.abs(Vt[~determined]).max(axis=0, initial=0.0) > 0.1] = np.inf
     prior_std = np.full(len(names), np.inf)
@@ -409,10 +447,16 @@ def _spatial_result(stance, foot, names, pose, r, J, prior, lower, upper, evalua
 
 
 def initial_spatial_foot(stance: SpatialStance, body_mass: float) -> ElasticFoot:
-    """:func:`mobilebody.model.foot.initial_foot` (the sagittal COP path) with the circle pairs centred on the
-    COP's lateral position in the first and last fifth of the stance."""
+    """:func:`mobilebody.model.foot.initial_foot` (the sagittal COP path) with each circle pair spanning the COP's
+    lateral range, with 5 mm to spare, in the first and last fifth of the stance (where the hind and the fore
+    foot carry the load alone): an instant whose COP lies outside the pairs has no equilibrium, and eq. 25's cost
+    does not show the way back in."""
     foot = initial_foot(stance.sagittal, body_mass)
     fifth = max(len(stance.cop) // 5, 1)
-    return replace(foot, hind_circle_y=float(np.clip(np.mean(stance.cop[:fifth, 1]), -0.02, 0.02)),
-                   fore_circle_y=float(np.clip(np.mean(stance.cop[-fifth:, 1]), -0.03, 0.03)),
-                   joint_stiffness=STIFFNESS_START)
+    pairs = {}
+    for name, part, (lo, hi) in (("hind", stance.cop[:fifth, 1], SPATIAL_BOUNDS["hind_half_width"]),
+                                 ("fore", stance.cop[-fifth:, 1], SPATIAL_BOUNDS["fore_half_width"])):
+        centre = 0.5 * (part.min() + part.max())
+        pairs[name + "_circle_y"] = float(np.clip(centre, *SPATIAL_BOUNDS[name + "_circle_y"]))
+        pairs[name + "_half_width"] = float(np.clip(0.5 * np.ptp(part) + 0.005, lo, hi))
+    return replace(foot, joint_stiffness=STIFFNESS_START, **pairs)

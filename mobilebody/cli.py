@@ -530,8 +530,12 @@ def _run_foot(args: argparse.Namespace) -> int:
             print(f"… and in 3-D, all six pose values{with_prior} …", file=sys.stderr, flush=True)
             spatial_stance = spatial_stance_data(run.trial, run.result, kinetics, static_run.trial,
                                                  static_run.result, side)
-            spatial = identify_spatial(spatial_stance, initial_spatial_foot(spatial_stance, kinetics.body_mass),
-                                       prior if side == args.foot_mri_side else None)
+            side_prior = None
+            if prior is not None and side == args.foot_mri_side:
+                side_prior = prior.standing(spatial_stance.sagittal.neutral_height)
+            spatial = identify_spatial(spatial_stance,
+                                       initial_spatial_foot(spatial_stance, kinetics.body_mass, side_prior),
+                                       side_prior)
             if spatial.undetermined:
                 warnings.warn(f"{side} foot, 3-D: {'; '.join(spatial.undetermined)}", DataQualityWarning,
                               stacklevel=1)

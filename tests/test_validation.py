@@ -131,6 +131,10 @@ def test_mri_fusion_study(report):
     study = json.loads((report / "summary.json").read_text())["studies"]["MRI fusion"]
     real = study["real_bones"]
     assert real["ICL femoral head (sphere), mm"] < 1.0 and real["OpenSim femoral head (sphere), mm"] < 1.0
+    # issue 31: the centre used, the fit whose stated σ its halves support (ICL: sphere 0.42; OpenSim: superquadric
+    # 0.31 mm)
+    assert real["ICL femoral head (the chosen fit), mm"] < 1.0
+    assert real["OpenSim femoral head (the chosen fit), mm"] < 1.0
     phantom = study["phantom_landmark_error"]
     assert phantom["femur.femoral_head_centre"]["max"] < 1.5          # issue 10: hip centre within 1.5 mm
     for name in ("pelvis.RHJC", "pelvis.LHJC", "femur.condyle_centre", "foot.ankle_centre", "pelvis.RASIS",

@@ -244,6 +244,9 @@ SPATIAL_BOUNDS = {**BOUNDS, "hind_circle_z": (-0.12, 0.0), "fore_circle_z": (-0.
 #: the measurement's accuracy that makes eq. 25's metres and radians commensurate: the ankle centre's height
 #: (m) and the foot frame's angles (rad) from markers
 POSE_SD = (0.002, np.radians(2.0))
+#: σ (m) of the circles' lowest points below the ankle in the static trial (the static's load presses the circles
+#: in by about a millimetre, the ankle centre's height is the markers')
+STANDING_SD = 0.003
 #: a prior's σ that the stance shrinks by less than this share leaves the parameter at the prior (not identified)
 IDENTIFIED_SHRINK = 0.7
 
@@ -256,6 +259,10 @@ def _fore_centre(f: ElasticFoot, sign: int) -> np.ndarray:
     """The fore pair's left (``sign`` +1) or right (−1) circle's centre in K's neutral axes (φ = 0, m)."""
     return np.array([f.joint_x + f.fore_circle_x, f.fore_circle_y + sign * f.fore_half_width,
                      f.joint_z + f.fore_circle_z])
+
+
+def _heading(v: np.ndarray) -> float:
+    return float(np.arctan2(v[1], v[0]))
 
 
 #: prior quantities (K's neutral axes, m): the circle pairs' centres, the fore pair's half width and its left and
@@ -273,6 +280,12 @@ PRIOR_QUANTITIES = {
     "fore_right_distance": lambda f: float(np.linalg.norm(_fore_centre(f, -1))),
     "hind_fore_left_span": lambda f: float(np.linalg.norm(_fore_centre(f, +1) - _hind_centre(f))),
     "hind_fore_right_span": lambda f: float(np.linalg.norm(_fore_centre(f, -1) - _hind_centre(f))),
+    # the direction of the heel circle → left / right fore circle line in K's floor plane, from K's x (rad)
+    "hind_fore_left_heading": lambda f: _heading(_fore_centre(f, +1) - _hind_centre(f)),
+    "hind_fore_right_heading": lambda f: _heading(_fore_centre(f, -1) - _hind_centre(f)),
+    # the circles' lowest points below the ankle in the neutral pose (m, negative)
+    "hind_bottom": lambda f: f.hind_circle_z - f.hind_radius,
+    "fore_bottom": lambda f: f.joint_z + f.fore_circle_z - f.fore_radius,
 }
 
 
@@ -289,6 +302,11 @@ class FootPrior:
 
     def residuals(self, foot: ElasticFoot) -> np.ndarray:
         return np.array([(PRIOR_QUANTITIES[k](foot) - mean) / sd for k, (mean, sd) in self.quantities.items()])
+
+    def standing(self, height: float, sd: float = STANDING_SD) -> FootPrior:
+        """This prior and the neutral pose's: in the static trial the foot stands flat on its circles, their
+        lowest points ``height`` (the static ankle height, m) below the ankle centre."""
+        return replace(self, quantities={**self.quantities, "hind_bottom": (-height, sd), "fore_bottom": (-height, sd)})
 
 
 @dataclass(frozen=True)
@@ -446,11 +464,13 @@ def _spatial_result(stance, foot, names, pose, r, J, prior, lower, upper, evalua
                                  int(evaluations))
 
 
-def initial_spatial_foot(stance: SpatialStance, body_mass: float) -> ElasticFoot:
+def initial_spatial_foot(stance: SpatialStance, body_mass: float, prior: FootPrior | None = None) -> ElasticFoot:
     """:func:`mobilebody.model.foot.initial_foot` (the sagittal COP path) with each circle pair spanning the COP's
     lateral range, with 5 mm to spare, in the first and last fifth of the stance (where the hind and the fore
     foot carry the load alone): an instant whose COP lies outside the pairs has no equilibrium, and eq. 25's cost
-    does not show the way back in."""
+    does not show the way back in.  With a ``prior`` of the triangle ankle centre – heel circle – first metatarsal
+    circle (:func:`mobilebody.mri.foot.foot_prior`), that triangle placed on the neutral foot standing flat
+    (:func:`_prior_start`)."""
     foot = initial_foot(stance.sagittal, body_mass)
     fifth = max(len(stance.cop) // 5, 1)
     pairs = {}
@@ -459,4 +479,37 @@ def initial_spatial_foot(stance: SpatialStance, body_mass: float) -> ElasticFoot
         centre = 0.5 * (part.min() + part.max())
         pairs[name + "_circle_y"] = float(np.clip(centre, *SPATIAL_BOUNDS[name + "_circle_y"]))
         pairs[name + "_half_width"] = float(np.clip(0.5 * np.ptp(part) + 0.005, lo, hi))
-    return replace(foot, joint_stiffness=STIFFNESS_START, **pairs)
+    foot = replace(foot, joint_stiffness=STIFFNESS_START, **pairs)
+    return foot if prior is None else _prior_start(foot, stance.sagittal.neutral_height, prior)
+
+
+def _prior_start(foot: ElasticFoot, height: float, prior: FootPrior) -> ElasticFoot:
+    """``foot`` with the prior's radii and its triangle ankle – heel circle – first metatarsal circle placed on the
+    foot standing flat with the ankle ``height`` (m) up: both circles touch the floor, the heel circle keeps its
+    lateral position and lies behind the ankle, the metatarsal circle ahead of it on the prior's side."""
+    q = {k: v[0] for k, v in prior.quantities.items()}
+    sign = +1 if "fore_left_distance" in q else -1
+    side = "left" if sign > 0 else "right"
+    if not {"hind_distance", f"fore_{side}_distance", f"hind_fore_{side}_span"} <= set(q):
+        return replace(foot, hind_radius=prior.hind_radius, fore_radius=prior.fore_radius)
+    z_h, z_m = prior.hind_radius - height, prior.fore_radius - height
+    y_h = foot.hind_circle_y
+    x_h = -np.sqrt(max(q["hind_distance"] ** 2 - y_h ** 2 - z_h ** 2, 1e-6))
+    reach = np.sqrt(max(q[f"hind_fore_{side}_span"] ** 2 - (z_m - z_h) ** 2, 1e-6))      # in the floor's plane
+    if f"hind_fore_{side}_heading" in q:
+        heading = q[f"hind_fore_{side}_heading"]
+        x_m, y_m = x_h + reach * np.cos(heading), y_h + reach * np.sin(heading)
+    else:
+        # in the plane z = z_m: on the circle about the ankle's vertical and the one about the heel circle's, the
+        # intersection on the prior's side
+        A = max(q[f"fore_{side}_distance"] ** 2 - z_m ** 2, 1e-6)
+        C = 0.5 * (A - reach ** 2 + x_h ** 2 + y_h ** 2)
+        n = np.hypot(x_h, y_h)
+        along, across = C / n, np.sqrt(max(A - (C / n) ** 2, 0.0))
+        u = np.array([x_h, y_h]) / n
+        options = [along * u + t * np.array([-u[1], u[0]]) for t in (across, -across)]
+        x_m, y_m = max(options, key=lambda p: sign * p[1])
+    return replace(foot, hind_radius=prior.hind_radius, fore_radius=prior.fore_radius, hind_circle_x=float(x_h),
+                   hind_circle_z=float(z_h), fore_circle_x=float(x_m - foot.joint_x),
+                   fore_circle_z=float(z_m - foot.joint_z),
+                   fore_circle_y=float(y_m - sign * foot.fore_half_width))

@@ -1,14 +1,15 @@
 """The foot's contact geometry from MRI (§4.4) as the elastic foot's prior (eq. 25 in 3-D,
 :func:`mobilebody.model.foot_spatial.identify_spatial`).
 
-What the scan gives without a frame: the distances from the ankle centre (the talar trochlea's cylinder) to the
-centres of the heel's and of the first metatarsal head's contact circles, the distance between the two, and the
-circles' radii.  These hold in any pose of the scan (a lying, plantarflexed foot gives the same ones); how the
-triangle sits in the hind foot's neutral frame K, level in the static trial, is left to the stance.  (Placing it
-there would need the scanned foot's pose against the static trial's markers, which the scan does not give: the
-scanner's vertical is not the floor's, and a lying foot is not in its neutral pose.)  The lateral fore-foot contact
-is not used: scans often end in the fore foot (the ICL foot is cut across the metatarsal shafts, and its lowest
-lateral point lies on the cut face).
+What the scan gives in any pose of the foot (a lying, plantarflexed foot gives the same): the distances from the
+ankle centre (the talar trochlea's cylinder) to the centres of the heel's and of the first metatarsal head's
+contact circles and between the two, the circles' radii, and the heel → first metatarsal line's direction about
+the bones' vertical from their forward direction (normal to the ankle axis).  How the triangle pitches and rolls in
+the hind foot's neutral frame K comes from the static trial instead (the foot stands flat on its circles,
+:meth:`~mobilebody.model.foot_spatial.FootPrior.standing`): the scan does not give the foot's pose against the
+static's markers (the scanner's vertical is not the floor's, a lying foot is not in its neutral pose).  The
+lateral fore-foot contact is not used: scans often end in the fore foot (the ICL foot is cut across the metatarsal
+shafts, and its lowest lateral point lies on the cut face).
 """
 
 from __future__ import annotations
@@ -20,7 +21,11 @@ from ..model.foot import ElasticFoot
 from ..model.foot_spatial import FootPrior
 from .landmarks import BoneLandmarks
 
-__all__ = ["foot_prior"]
+__all__ = ["foot_prior", "HEADING_SD"]
+
+#: σ (rad) of the heel → first metatarsal line's direction in K: the bone frame's forward direction (normal to the
+#: ankle axis) against the static's heel → toe marker line that sets K's x (0.6–1.7° apart on the phantoms)
+HEADING_SD = np.radians(3.0)
 
 _CONTACTS = ("hindfoot_contact", "forefoot_medial_contact")
 #: the element's radii (m) where the outline gives no circle (:class:`mobilebody.model.foot.ElasticFoot`'s)
@@ -41,11 +46,21 @@ def _circle_centres(foot: BoneLandmarks) -> tuple[dict, dict, dict]:
     return centres, sds, radii
 
 
+def _heading_in(frame: np.ndarray, side: str, v: np.ndarray) -> float:
+    """The angle of ``v`` out of the plane normal to the ankle axis (the bone frame's z, pointing laterally), rad,
+    positive towards the left as K's heading: the same in any ankle flexion of the scan, and in K, whose lateral
+    axis the ankle axis is up to its inclination, the line's heading."""
+    lateral_is_left = side == "L"
+    return float(np.arcsin(np.clip((v @ frame[:, 2]) / np.linalg.norm(v), -1, 1)) * (1 if lateral_is_left else -1))
+
+
 def foot_prior(foot: BoneLandmarks, side: str, source: str = "MRI") -> FootPrior:
     """The frame-free contact geometry of foot ``side`` (:func:`mobilebody.mri.landmarks.foot_landmarks`: the ankle
     centre, the heel and first metatarsal contacts and, where the outline gives them, their circles) as a prior:
     the ankle → heel circle, ankle → first metatarsal circle and heel → first metatarsal distances (m) with σ from
-    the landmarks' uncertainties, and the two radii."""
+    the landmarks' uncertainties, the heel → first metatarsal line's direction about the vertical
+    (:data:`HEADING_SD`) and the two radii.  :meth:`~mobilebody.model.foot_spatial.FootPrior.standing` adds the
+    static trial's neutral pose."""
     marks = foot.landmarks
     missing = [n for n in ("ankle_centre",) + _CONTACTS if n not in marks]
     if missing:
@@ -62,5 +77,8 @@ def foot_prior(foot: BoneLandmarks, side: str, source: str = "MRI") -> FootPrior
         f"fore_{medial_side}_distance": (np.linalg.norm(medial - ankle), np.hypot(sd_medial, sd_ankle)),
         f"hind_fore_{medial_side}_span": (np.linalg.norm(medial - hind), np.hypot(sd_hind, sd_medial)),
     }
+    if foot.frame is not None:
+        span = medial - hind
+        quantities[f"hind_fore_{medial_side}_heading"] = (_heading_in(foot.frame, side, span), HEADING_SD)
     return FootPrior({k: (float(v), float(s)) for k, (v, s) in quantities.items()}, radii["hindfoot_contact"],
                      radii["forefoot_medial_contact"], source)

@@ -30,7 +30,8 @@ def head_fit_figure(points: np.ndarray, femur, M: np.ndarray, title: str = "femo
     from ..mri.shapes import fit_superquadric, superquadric_surface
 
     marks = femur.landmarks
-    centre = M @ marks["femoral_head_centre"].value
+    centre = M @ marks.get("femoral_head_centre_sphere", marks["femoral_head_centre"]).value
+    chosen = M @ marks["femoral_head_centre"].value
     radius = float(marks["femoral_head_radius"].value)
     p = points @ M.T
     cap = p[np.linalg.norm(p - centre, axis=1) < radius + 0.004]
@@ -50,7 +51,8 @@ def head_fit_figure(points: np.ndarray, femur, M: np.ndarray, title: str = "femo
     except MobileBodyError as error:  # the figure documents a failed fit instead of hiding it
         text = f"superquadric fit failed: {error}"
     ax.scatter(*(centre * 1000), color="k", s=30)
-    ax.set_title("(b) superquadric fit; ● sphere centre", fontsize=9)
+    ax.scatter(*(chosen * 1000), color="tab:red", marker="x", s=40)
+    ax.set_title(f"(b) superquadric fit; ● sphere centre; × used: {marks['femoral_head_centre'].method}", fontsize=8)
     for axis in fig.axes:
         axis.set_xlabel("x (mm)", fontsize=7)
         axis.set_ylabel("y (mm)", fontsize=7)

@@ -160,7 +160,10 @@ def _real_bone_errors(data: Path, progress: Callable[[str], None]) -> _RealBones
     icl = load_mri_source(data / "staple-icl-mri" / "npz", "RAS")
     ref = {k: np.asarray(v) / (1.0 if "axis" in k else 1000.0) for k, v in ICL_REFERENCE.items()}
     femur, foot = icl.landmarks["femur"].landmarks, icl.landmarks["foot"].landmarks
-    errors = {"ICL femoral head (sphere), mm": 1000 * np.linalg.norm(femur["femoral_head_centre"].value - ref["hip"]),
+    errors = {"ICL femoral head (the chosen fit), mm": 1000 * np.linalg.norm(
+                  femur["femoral_head_centre"].value - ref["hip"]),
+              "ICL femoral head (sphere), mm": 1000 * np.linalg.norm(
+                  femur["femoral_head_centre_sphere"].value - ref["hip"]),
               "ICL femoral head (superquadric), mm": 1000 * np.linalg.norm(
                   femur["femoral_head_centre_superquadric"].value - ref["hip"]),
               "ICL acetabulum vs STAPLE hip, mm": 1000 * np.linalg.norm(
@@ -172,7 +175,8 @@ def _real_bone_errors(data: Path, progress: Callable[[str], None]) -> _RealBones
     progress("OpenSim femur")
     opensim = load_mri_source(data / "opensim-models" / "Geometry" / "femur_r.vtp", "ASR")
     head = opensim.landmarks["femur"].landmarks
-    errors["OpenSim femoral head (sphere), mm"] = 1000 * np.linalg.norm(head["femoral_head_centre"].value)
+    errors["OpenSim femoral head (sphere), mm"] = 1000 * np.linalg.norm(head["femoral_head_centre_sphere"].value)
+    errors["OpenSim femoral head (the chosen fit), mm"] = 1000 * np.linalg.norm(head["femoral_head_centre"].value)
     errors["OpenSim femoral head (superquadric), mm"] = 1000 * np.linalg.norm(
         head["femoral_head_centre_superquadric"].value)
     head_fit = head_fit_figure(next(v for k, v in icl.surfaces.items() if k.startswith("femur")),
@@ -363,9 +367,10 @@ def _headline(real: _RealBones, summary: _Summary) -> list[str]:
     """The study's lines in the run's summary: the femoral head, the hip centres, the knee coupling, the axes."""
     legs, turns = summary.right_leg, summary.axis_turns
     return [
-        "MRI: femoral head vs references ICL {:.2f} mm, OpenSim {:.2f} mm; hip centre in the pelvis frame: Davis "
-        "{:.1f}, CTT {:.1f}, MRI {:.1f}, fused {:.1f} mm".format(
-            real.errors["ICL femoral head (sphere), mm"], real.errors["OpenSim femoral head (sphere), mm"],
+        "MRI: femoral head (the fit whose σ its halves support) vs references ICL {:.2f} mm, OpenSim {:.2f} mm; hip "
+        "centre in the pelvis frame: Davis {:.1f}, CTT {:.1f}, MRI {:.1f}, fused {:.1f} mm".format(
+            real.errors["ICL femoral head (the chosen fit), mm"],
+            real.errors["OpenSim femoral head (the chosen fit), mm"],
             *summary.hip_centre.values()),
         "MRI: knee ab/adduction / rotation RMS error {:.2f} / {:.2f} deg with a flexed-knee scan (MobileBody "
         "{:.2f} / {:.2f} deg)".format(*legs[FLEXED][1:3], *legs["MobileBody"][1:3]),

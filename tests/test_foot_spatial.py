@@ -230,8 +230,8 @@ def _phantom_truth_foot(seed: int, noise: float = 1.0):
 def test_the_mri_prior_brings_the_identified_circles_to_the_bones():
     """Issue 31, on known truth (phantom seed 3's bones as the element's circles, 1 mm / 1° noise): eq. 25 with the
     MRI's foot geometry (landmarks on the bones' surfaces) against eq. 25 from the COP path alone.  Measured: heel
-    and first metatarsal circle centres 2.0 / 7.8 mm from the truth with the prior, 28.0 / 33.7 mm without (held-out
-    phantoms 2, 4, 6, 8: 4.7–13.6 / 2.9–14.3 mm with, 13.4–21.2 / 16.5–52.2 mm without); issue 31 asks for 3 mm."""
+    and first metatarsal circle centres 4.3 / 7.7 mm from the truth with the prior, 28.0 / 33.7 mm without (held-out
+    phantoms 2, 4, 6, 8: 4.7–13.6 / 3.0–14.1 mm with, 13.4–21.2 / 16.5–52.2 mm without); issue 31 asks for 3 mm."""
     from mobilebody.mri.foot import foot_prior
 
     stance, truth, marks = _phantom_truth_foot(3)

@@ -250,6 +250,7 @@ STANDING_SD = 0.003
 #: a prior's σ that the stance shrinks by less than this share leaves the parameter at the prior (not identified)
 IDENTIFIED_SHRINK = 0.7
 
+
 def _hind_centre(f: ElasticFoot) -> np.ndarray:
     """The hind pair's centre in K's neutral axes (m)."""
     return np.array([f.hind_circle_x, f.hind_circle_y, f.hind_circle_z])
@@ -262,7 +263,9 @@ def _fore_centre(f: ElasticFoot, sign: int) -> np.ndarray:
 
 
 def _heading(v: np.ndarray) -> float:
-    return float(np.arctan2(v[1], v[0]))
+    """The angle (rad) of ``v`` out of K's sagittal (x–z) plane, towards K's y (left) positive: the MRI's
+    :func:`mobilebody.mri.foot.foot_prior` measures it from the plane normal to the ankle axis."""
+    return float(np.arcsin(v[1] / np.linalg.norm(v)))
 
 
 #: prior quantities (K's neutral axes, m): the circle pairs' centres, the fore pair's half width and its left and
@@ -280,7 +283,7 @@ PRIOR_QUANTITIES = {
     "fore_right_distance": lambda f: float(np.linalg.norm(_fore_centre(f, -1))),
     "hind_fore_left_span": lambda f: float(np.linalg.norm(_fore_centre(f, +1) - _hind_centre(f))),
     "hind_fore_right_span": lambda f: float(np.linalg.norm(_fore_centre(f, -1) - _hind_centre(f))),
-    # the direction of the heel circle → left / right fore circle line in K's floor plane, from K's x (rad)
+    # the heel circle → left / right fore circle line's angle out of K's sagittal plane (rad)
     "hind_fore_left_heading": lambda f: _heading(_fore_centre(f, +1) - _hind_centre(f)),
     "hind_fore_right_heading": lambda f: _heading(_fore_centre(f, -1) - _hind_centre(f)),
     # the circles' lowest points below the ankle in the neutral pose (m, negative)
@@ -497,8 +500,8 @@ def _prior_start(foot: ElasticFoot, height: float, prior: FootPrior) -> ElasticF
     x_h = -np.sqrt(max(q["hind_distance"] ** 2 - y_h ** 2 - z_h ** 2, 1e-6))
     reach = np.sqrt(max(q[f"hind_fore_{side}_span"] ** 2 - (z_m - z_h) ** 2, 1e-6))      # in the floor's plane
     if f"hind_fore_{side}_heading" in q:
-        heading = q[f"hind_fore_{side}_heading"]
-        x_m, y_m = x_h + reach * np.cos(heading), y_h + reach * np.sin(heading)
+        across = q[f"hind_fore_{side}_span"] * np.sin(q[f"hind_fore_{side}_heading"])
+        x_m, y_m = x_h + np.sqrt(max(reach ** 2 - across ** 2, 0.0)), y_h + across
     else:
         # in the plane z = z_m: on the circle about the ankle's vertical and the one about the heel circle's, the
         # intersection on the prior's side

@@ -254,7 +254,7 @@ def _options(args: argparse.Namespace, model: str | None = None):
 
 def _inputs(args: argparse.Namespace) -> list[Path]:
     """Every input file a command was given: none of them is ever written."""
-    names = ("motion", "file", "static", "subject", "mri", "mri_flexed", "markers", "grf")
+    names = ("motion", "file", "static", "subject", "mri", "mri_flexed", "foot_mri", "markers", "grf")
     return [getattr(args, n) for n in names if getattr(args, n, None) is not None]
 
 

@@ -367,8 +367,8 @@ def _headline(real: _RealBones, summary: _Summary) -> list[str]:
     """The study's lines in the run's summary: the femoral head, the hip centres, the knee coupling, the axes."""
     legs, turns = summary.right_leg, summary.axis_turns
     return [
-        "MRI: femoral head (the fit whose σ its halves support) vs references ICL {:.2f} mm, OpenSim {:.2f} mm; hip "
-        "centre in the pelvis frame: Davis {:.1f}, CTT {:.1f}, MRI {:.1f}, fused {:.1f} mm".format(
+        "MRI: femoral head (sphere or superquadric, as its halves support) vs references ICL {:.2f} mm, OpenSim "
+        "{:.2f} mm; hip centre in the pelvis frame: Davis {:.1f}, CTT {:.1f}, MRI {:.1f}, fused {:.1f} mm".format(
             real.errors["ICL femoral head (the chosen fit), mm"],
             real.errors["OpenSim femoral head (the chosen fit), mm"],
             *summary.hip_centre.values()),

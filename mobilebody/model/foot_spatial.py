@@ -26,7 +26,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..constants import STANDARD_GRAVITY as G
-from ..kinematics.frames import unit
+from ..kinematics.frames import component_cross, unit
 from .foot import (
     BOUNDS,
     MEASURED_DESIGN,
@@ -38,7 +38,9 @@ from .foot import (
     initial_foot,
     stance_data,
 )
+from .inverse_dynamics import FOOT_TO_MODEL
 from .kinetostatics import LoopClosureError, NewtonLoopSolver
+from .simulate import neutral_foot_rotation
 
 __all__ = ["SpatialStance", "spatial_stance_data", "static_equilibrium", "circles", "contact_forces", "FootPrior",
            "SpatialIdentification", "identify_spatial", "initial_spatial_foot", "SPATIAL_DESIGN",
@@ -113,11 +115,10 @@ def contact_forces(foot: ElasticFoot, R: np.ndarray, centres: list) -> tuple[lis
     return forces, points
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise a × b for (T, 3) arrays (or a (3,) b), without :func:`numpy.cross`'s per-call axis handling."""
-    b = np.broadcast_to(b, a.shape)
-    return np.column_stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-                            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]])
+def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise ``a × b`` of (T, 3) arrays (or a (3,) ``b``) by :func:`~mobilebody.kinematics.frames.
+    component_cross` (NumPy's ``cross`` spends most of this module's time in its per-call axis handling)."""
+    return component_cross(a.T, np.asarray(b).T).T
 
 
 def _residuals(foot: ElasticFoot, data: np.ndarray, unknowns: np.ndarray) -> np.ndarray:
@@ -138,12 +139,13 @@ def _residuals(foot: ElasticFoot, data: np.ndarray, unknowns: np.ndarray) -> np.
     axis = R[:, :, 1]
     for (segment, _), N, share, point in zip(CIRCLES, normal, shares, points):
         f = np.column_stack([-force[:, 0] * share, -force[:, 1] * share, N])   # friction takes the horizontal load
-        whole += _cross(point - ankle, f)
+        whole += _cross_rows(point - ankle, f)
         if segment == "fore":
-            fore += np.einsum("ti,ti->t", _cross(point - geo["joint"], f), axis)
+            fore += np.einsum("ti,ti->t", _cross_rows(point - geo["joint"], f), axis)
     for com, w in ((geo["hind_com"], w_hind), (geo["fore_com"], w_fore)):
-        whole += _cross(com - ankle, np.array([0.0, 0.0, -w]))
-    fore += np.einsum("ti,ti->t", _cross(geo["fore_com"] - geo["joint"], np.array([0.0, 0.0, -w_fore])), axis)
+        whole += _cross_rows(com - ankle, np.array([0.0, 0.0, -w]))
+    weight_arm = _cross_rows(geo["fore_com"] - geo["joint"], np.array([0.0, 0.0, -w_fore]))
+    fore += np.einsum("ti,ti->t", weight_arm, axis)
     fore -= foot.joint_stiffness * phi * (1.0 + foot.joint_cubic * phi ** 2)
     vertical = force[:, 2] + total - w_hind - w_fore
     return np.column_stack([vertical / 100.0, whole[:, 0], whole[:, 1], fore])
@@ -205,12 +207,6 @@ def _heading_frame(heel: np.ndarray, toe: np.ndarray) -> np.ndarray:
     return np.column_stack([x, np.cross(z, x), z])
 
 
-def _mean_rotation(R: np.ndarray) -> np.ndarray:
-    """The rotation nearest the mean of rotations (T, 3, 3) (SVD projection), frames with NaN left out."""
-    U, _, Vt = np.linalg.svd(np.nanmean(R, axis=0))
-    return U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
-
-
 def spatial_stance_data(trial, result, kinetics, static_trial, static_result, side: str, trim: float = 0.08,
                         threshold: float = 0.15) -> SpatialStance:
     """The stance of :func:`mobilebody.model.foot.stance_data` with the six pose values of K from the kinematic
@@ -218,8 +214,8 @@ def spatial_stance_data(trial, result, kinetics, static_trial, static_result, si
     sagittal = stance_data(trial, result, kinetics, static_trial, static_result, side, trim, threshold)
     frames = sagittal.frames
     foot_key = f"{side} foot"
-    neutral = _heading_frame(static_trial.marker(side + "HEE"), static_trial.marker(side + "TOE"))
-    K_in_foot = _mean_rotation(static_result.frames[foot_key]).T @ neutral
+    # K in the foot frame: the static heel → toe heading frame (the simulation's neutral rotation), PiG foot axes
+    K_in_foot = FOOT_TO_MODEL @ neutral_foot_rotation(static_trial, static_result, side)
     S = _heading_frame(trial.marker(side + "HEE")[frames], trial.marker(side + "TOE")[frames])
     K = np.einsum("ji,tjk,kl->til", S, result.frames[foot_key][frames], K_in_foot)
     ankle = result.joint_centres[side + "AJC"][frames] @ S
@@ -268,14 +264,11 @@ def _heading(v: np.ndarray) -> float:
     return float(np.arcsin(v[1] / np.linalg.norm(v)))
 
 
-#: prior quantities (K's neutral axes, m): the circle pairs' centres, the fore pair's half width and its left and
-#: right circles' lateral positions
+#: prior quantities (K's neutral axes, m): the circle pairs' centres and the fore pair's half width
 PRIOR_QUANTITIES = {
     "hind_x": lambda f: f.hind_circle_x, "hind_y": lambda f: f.hind_circle_y, "hind_z": lambda f: f.hind_circle_z,
     "fore_x": lambda f: f.joint_x + f.fore_circle_x, "fore_y": lambda f: f.fore_circle_y,
     "fore_z": lambda f: f.joint_z + f.fore_circle_z, "fore_half_width": lambda f: f.fore_half_width,
-    "fore_left_y": lambda f: f.fore_circle_y + f.fore_half_width,
-    "fore_right_y": lambda f: f.fore_circle_y - f.fore_half_width,
     # frame-free: distances from the ankle centre to the hind pair's centre and to the fore pair's left or right
     # circle, and between them
     "hind_distance": lambda f: float(np.linalg.norm(_hind_centre(f))),

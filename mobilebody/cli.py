@@ -508,7 +508,7 @@ def _run_foot(args: argparse.Namespace) -> int:
     from .model.foot import identify_stance, stance_data
 
     # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
-    from .model.foot_spatial import identify_spatial, initial_spatial_foot, spatial_stance_data
+    from .model.foot_spatial import identify_spatial_stance, spatial_stance_data
 
     # deferred: the stages load SciPy; `mobilebody --help` and `info` do not need them
     from .report.foot import FootStance, foot_lines, foot_outputs, write_foot
@@ -519,23 +519,19 @@ def _run_foot(args: argparse.Namespace) -> int:
                                                      args.model)
     feet = []
     for side in ("L", "R") if args.side == "both" else (args.side,):
-        stance = stance_data(run.trial, run.result, kinetics, static_run.trial, static_run.result, side)
+        measured = (run.trial, run.result, kinetics, static_run.trial, static_run.result, side)
+        spatial_stance = None if args.sagittal_only else spatial_stance_data(*measured)
+        stance = stance_data(*measured) if spatial_stance is None else spatial_stance.sagittal
         print(f"identifying the {side} foot from {len(stance.frames)} stance instants (eq. 25) …", file=sys.stderr,
               flush=True)
         fit = identify_stance(stance, kinetics.body_mass)
         _undetermined_warning(side, fit.poorly_determined)
         spatial = None
-        if not args.sagittal_only:
-            with_prior = " with the MRI prior" if prior is not None and side == args.foot_mri_side else ""
-            print(f"… and in 3-D, all six pose values{with_prior} …", file=sys.stderr, flush=True)
-            spatial_stance = spatial_stance_data(run.trial, run.result, kinetics, static_run.trial,
-                                                 static_run.result, side)
-            side_prior = None
-            if prior is not None and side == args.foot_mri_side:
-                side_prior = prior.standing(spatial_stance.sagittal.neutral_height)
-            spatial = identify_spatial(spatial_stance,
-                                       initial_spatial_foot(spatial_stance, kinetics.body_mass, side_prior),
-                                       side_prior)
+        if spatial_stance is not None:
+            side_prior = prior if side == args.foot_mri_side else None
+            print(f"… and in 3-D, all six pose values{' with the MRI prior' if side_prior is not None else ''} …",
+                  file=sys.stderr, flush=True)
+            spatial = identify_spatial_stance(spatial_stance, kinetics.body_mass, side_prior)
             if spatial.undetermined:
                 warnings.warn(f"{side} foot, 3-D: {'; '.join(spatial.undetermined)}", DataQualityWarning,
                               stacklevel=1)

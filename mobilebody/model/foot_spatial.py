@@ -43,8 +43,8 @@ from .kinetostatics import LoopClosureError, NewtonLoopSolver
 from .simulate import neutral_foot_rotation
 
 __all__ = ["SpatialStance", "spatial_stance_data", "static_equilibrium", "circles", "contact_forces", "FootPrior",
-           "SpatialIdentification", "identify_spatial", "initial_spatial_foot", "SPATIAL_DESIGN",
-           "bryant_xyz", "bryant_angles", "POSE_VALUES"]
+           "SpatialIdentification", "identify_spatial", "identify_spatial_stance", "initial_spatial_foot",
+           "SPATIAL_DESIGN", "bryant_xyz", "bryant_angles", "POSE_VALUES"]
 
 #: the six pose values of eq. 25, in the order of :attr:`SpatialStance.pose`
 POSE_VALUES = ("ankle_x", "ankle_y", "ankle_z", "roll", "pitch", "yaw")
@@ -458,6 +458,15 @@ def _spatial_result(stance, foot, names, pose, r, J, prior, lower, upper, evalua
                                  dict(zip(POSE_VALUES, rms)), ("ankle_x", "ankle_y", "yaw"), tuple(undetermined),
                                  float(0.5 * r @ r),
                                  int(evaluations))
+
+
+def identify_spatial_stance(stance: SpatialStance, body_mass: float,
+                            prior: FootPrior | None = None) -> SpatialIdentification:
+    """Eq. 25 in full on one measured stance, from :func:`initial_spatial_foot`; a ``prior`` (the scan's, e.g.
+    :func:`mobilebody.mri.foot.foot_prior`) with the static trial's neutral pose added (:meth:`FootPrior.standing`)."""
+    if prior is not None:
+        prior = prior.standing(stance.sagittal.neutral_height)
+    return identify_spatial(stance, initial_spatial_foot(stance, body_mass, prior), prior)
 
 
 def initial_spatial_foot(stance: SpatialStance, body_mass: float, prior: FootPrior | None = None) -> ElasticFoot:

@@ -23,8 +23,9 @@ from .landmarks import BoneLandmarks
 
 __all__ = ["foot_prior", "HEADING_SD"]
 
-#: σ (rad) of the heel → first metatarsal line's direction in K: the bone frame's forward direction (normal to the
-#: ankle axis) against the static's heel → toe marker line that sets K's x (0.6–1.7° apart on the phantoms)
+#: σ (rad) of the heel → first metatarsal line's angle out of the plane normal to the ankle axis, taken for its
+#: angle out of K's sagittal plane: the ankle axis against K's lateral axis (K's x is the static's heel → toe
+#: marker line; the bones' forward direction was 0.6–1.7° from it on the phantoms)
 HEADING_SD = np.radians(3.0)
 
 _CONTACTS = ("hindfoot_contact", "forefoot_medial_contact")
@@ -58,8 +59,8 @@ def foot_prior(foot: BoneLandmarks, side: str, source: str = "MRI") -> FootPrior
     """The frame-free contact geometry of foot ``side`` (:func:`mobilebody.mri.landmarks.foot_landmarks`: the ankle
     centre, the heel and first metatarsal contacts and, where the outline gives them, their circles) as a prior:
     the ankle → heel circle, ankle → first metatarsal circle and heel → first metatarsal distances (m) with σ from
-    the landmarks' uncertainties, the heel → first metatarsal line's direction about the vertical
-    (:data:`HEADING_SD`) and the two radii.  :meth:`~mobilebody.model.foot_spatial.FootPrior.standing` adds the
+    the landmarks' uncertainties, the heel → first metatarsal line's angle out of the plane normal to the ankle
+    axis (:data:`HEADING_SD`) and the two radii.  :meth:`~mobilebody.model.foot_spatial.FootPrior.standing` adds the
     static trial's neutral pose."""
     marks = foot.landmarks
     missing = [n for n in ("ankle_centre",) + _CONTACTS if n not in marks]

@@ -3,6 +3,8 @@ as its special case, analytic balance, and identification on known truth."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from test_foot import _stance
@@ -136,24 +138,34 @@ def test_the_mri_prior_is_frame_free_and_names_what_is_missing():
     from mobilebody.mri.foot import foot_prior
     from mobilebody.mri.landmarks import BoneLandmarks, Landmark
 
-    truth = ElasticFoot(fore_circle_y=0.01, fore_half_width=0.025)
+    truth = ElasticFoot(fore_circle_y=0.01, fore_half_width=0.025, hind_circle_y=0.004, hind_radius=0.016,
+                        fore_radius=0.011)
     points = {"ankle_centre": np.zeros(3), "hindfoot_contact_circle": fs._hind_centre(truth),
               "forefoot_medial_contact_circle": fs._fore_centre(truth, +1)}
+    axis = np.array([0.05, 1.0, 0.15]) / np.linalg.norm([0.05, 1.0, 0.15])      # inclined, pointing left
+    lateral = -axis                                                              # a right foot's bone frame z
+    forward = np.cross(lateral, [0.0, 0.0, 1.0]) * -1.0
+    bone_frame = np.column_stack([forward / np.linalg.norm(forward), np.cross(lateral, forward) /
+                                  np.linalg.norm(forward), lateral])
     rng = np.random.default_rng(4)
     R, _ = np.linalg.qr(rng.normal(size=(3, 3)))
     offset = rng.normal(size=3)
-    priors = []
+    priors, frameless = [], []
     for rotation, shift in ((np.eye(3), np.zeros(3)), (R, offset)):
         marks = {name: Landmark("point", rotation @ value + shift, 0.001) for name, value in points.items()}
         marks["hindfoot_contact"] = marks["hindfoot_contact_circle"]
         marks["forefoot_medial_contact"] = marks["forefoot_medial_contact_circle"]
         marks["hindfoot_contact_radius"] = Landmark("length", np.array(0.016), 0.001)
         marks["forefoot_medial_contact_radius"] = Landmark("length", np.array(0.011), 0.001)
-        priors.append(foot_prior(BoneLandmarks("foot", marks), "R"))
-    assert priors[0].quantities.keys() == {"hind_distance", "fore_left_distance", "hind_fore_left_span"}
+        priors.append(replace(foot_prior(BoneLandmarks("foot", marks, rotation @ bone_frame), "R"),
+                              ankle_axis=tuple(axis)))
+        frameless.append(foot_prior(BoneLandmarks("foot", marks), "R"))
+    assert frameless[0].quantities.keys() == {"hind_distance", "fore_left_distance", "hind_fore_left_span",
+                                              "hind_radius", "fore_radius"}
+    assert priors[0].quantities.keys() == frameless[0].quantities.keys() | {"hind_across", "hind_fore_left_heading"}
     for name, (value, sd) in priors[0].quantities.items():
         assert value == pytest.approx(priors[1].quantities[name][0], abs=1e-12)
-        assert value == pytest.approx(fs.PRIOR_QUANTITIES[name](truth), abs=1e-12)
+        assert value == pytest.approx(priors[0].value(name, truth), abs=1e-12)
     assert np.abs(priors[0].residuals(truth)).max() < 1e-9
     assert (priors[0].hind_radius, priors[0].fore_radius) == (0.016, 0.011)
     with pytest.raises(MobileBodyError, match="forefoot_medial_contact"):
@@ -196,14 +208,16 @@ def _phantom_truth_foot(seed: int, noise: float = 1.0):
     hind, medial = (K.T @ (truth[n + "_circle"] - truth["ankle_centre"]) for n in ("hindfoot_contact",
                                                                                    "forefoot_medial_contact"))
     r_hind, r_medial = truth["hindfoot_contact_radius"], truth["forefoot_medial_contact_radius"]
-    # the scan's foot is plantarflexed: pitched until both circles stand on one floor
+    axis = -(K.T @ marks.frame[:, 2])                  # the right foot's ankle axis, pointing left, in K
+    # the scan's foot is plantarflexed: turned about the ankle axis until both circles stand on one floor
     angles = np.linspace(-1.0, 1.0, 4001)
 
-    def pitched(v, a):
-        return np.array([np.cos(a) * v[0] + np.sin(a) * v[2], v[1], -np.sin(a) * v[0] + np.cos(a) * v[2]])
+    def turned(v, angle):
+        return (v * np.cos(angle) + np.cross(axis, v) * np.sin(angle)
+                + axis * (axis @ v) * (1.0 - np.cos(angle)))
 
-    a = angles[np.argmin([abs(pitched(hind, x)[2] - r_hind - pitched(medial, x)[2] + r_medial) for x in angles])]
-    hind, medial = pitched(hind, a), pitched(medial, a)
+    a = angles[np.argmin([abs(turned(hind, x)[2] - r_hind - turned(medial, x)[2] + r_medial) for x in angles])]
+    hind, medial = turned(hind, a), turned(medial, a)
     joint_x, joint_z, w = 0.55 * medial[0], 0.5 * hind[2], 0.025
     foot = ElasticFoot(hind_circle_x=hind[0], hind_circle_y=hind[1], hind_circle_z=hind[2], hind_radius=r_hind,
                        joint_x=joint_x, joint_z=joint_z, fore_circle_x=medial[0] - joint_x, fore_circle_y=medial[1] - w,
@@ -223,26 +237,27 @@ def _phantom_truth_foot(seed: int, noise: float = 1.0):
     sagittal = StanceData("R", np.arange(m), np.zeros(m), measured[:, 0], measured[:, 2], force[:, [0, 2]],
                           moment[:, 1], cop[:, 0], height)
     stance = fs.SpatialStance(sagittal, np.array([1.0, 0.0, 0.0]), np.column_stack([np.zeros((m, 2)), measured, yaw]),
-                              force, moment, np.column_stack([cop[:, :2], np.zeros(m)]))
+                              force, moment, np.column_stack([cop[:, :2], np.zeros(m)]), axis)
     return stance, (hind, medial), marks
 
 
 def test_the_mri_prior_brings_the_identified_circles_to_the_bones():
-    """Issue 31, on known truth (phantom seed 3's bones as the element's circles, 1 mm / 1° noise): eq. 25 with the
-    MRI's foot geometry (landmarks on the bones' surfaces) against eq. 25 from the COP path alone.  Measured: heel
-    and first metatarsal circle centres 4.3 / 7.7 mm from the truth with the prior, 28.0 / 33.7 mm without (held-out
-    phantoms 2, 4, 6, 8: 4.7–13.6 / 3.0–14.1 mm with, 13.4–21.2 / 16.5–52.2 mm without); issue 31 asks for 3 mm."""
+    """Issue 31, on known truth (phantom seed 3's bones as the element's circles, 1 mm / 1° noise on the pose):
+    eq. 25 with the MRI's foot geometry (landmarks on the bones' surfaces) puts the heel and first metatarsal
+    circles within 3 mm of the truth.  The baseline is the prior alone (its triangle standing on the static's
+    floor, :func:`initial_spatial_foot`); eq. 25 without the prior misses by 13–42 mm (README, issue 31's note)."""
     from mobilebody.mri.foot import foot_prior
 
     stance, truth, marks = _phantom_truth_foot(3)
-    prior = foot_prior(marks, "R").standing(stance.sagittal.neutral_height)
+    prior = foot_prior(marks, "R")
 
     def errors(foot):
         return [float(np.linalg.norm(c - t)) for c, t in zip((fs._hind_centre(foot), fs._fore_centre(foot, +1)),
                                                               truth)]
 
-    alone = fs.identify_spatial(stance, fs.initial_spatial_foot(stance, 60.0))
-    fused = fs.identify_spatial(stance, fs.initial_spatial_foot(stance, 60.0, prior), prior)
-    with_prior, without = errors(fused.foot), errors(alone.foot)
-    assert max(with_prior) < 0.010 and all(a < 0.5 * b for a, b in zip(with_prior, without)), (with_prior, without)
+    alone = errors(fs.initial_spatial_foot(stance, 60.0, prior.standing(stance.sagittal.neutral_height,
+                                                                         stance.ankle_axis)))
+    fused = fs.identify_spatial_stance(stance, 60.0, prior)
+    with_prior = errors(fused.foot)
+    assert max(with_prior) < 0.003 and all(f < a + 0.0005 for f, a in zip(with_prior, alone)), (with_prior, alone)
     assert fused.pose_rms["pitch"] < np.radians(2.0) and fused.pose_rms["ankle_z"] < 0.002

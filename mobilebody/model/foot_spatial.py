@@ -21,7 +21,7 @@ all six, three of them equal by construction; :class:`SpatialIdentification` sta
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -188,6 +188,7 @@ class SpatialStance:
     force: np.ndarray                # (m, 3) N, the shank's load on the foot at the ankle, in S
     moment: np.ndarray               # (m, 3) N·m
     cop: np.ndarray                  # (m, 3) centre of pressure in K's neutral axes relative to the ankle, m
+    ankle_axis: np.ndarray = field(default_factory=lambda: np.array([0.0, 1.0, 0.0]))   # (3,) K's neutral axes, left
 
     @property
     def side(self) -> str:
@@ -227,7 +228,22 @@ def spatial_stance_data(trial, result, kinetics, static_trial, static_result, si
     force = kinetics.forces[side + "Ankle"][frames] @ S
     moment = kinetics.moments[side + "Ankle"][frames] @ S
     cop = np.einsum("tji,tj->ti", K, kinetics.cop[side][frames] @ S - ankle)
-    return SpatialStance(sagittal, S[:, 0], pose, force, moment, cop)
+    return SpatialStance(sagittal, S[:, 0], pose, force, moment, cop,
+                         _static_ankle_axis(static_result, side, K_in_foot))
+
+
+def _static_ankle_axis(static_result, side: str, K_in_foot: np.ndarray) -> np.ndarray:
+    """The ankle axis in K's neutral axes (unit, pointing left), averaged over the static trial: the kinematic
+    model's identified axis (``joint_axes["<side>AnkleAxis"]``, MobileBody's) or else the foot frame's lateral axis
+    (Plug-in-Gait's: the tibia's ankle axis square to the foot's long axis)."""
+    axis = (static_result.joint_axes or {}).get(side + "AnkleAxis")
+    if axis is None:
+        in_K = K_in_foot.T @ np.array([0.0, 1.0, 0.0])
+    else:
+        K = static_result.frames[f"{side} foot"] @ K_in_foot
+        in_K = np.einsum("tji,tj->ti", K, axis)
+        in_K = np.nanmean(in_K * np.sign(in_K[:, 1:2]), axis=0)
+    return unit(in_K * np.sign(in_K[1]))
 
 
 # ------------------------------------------------------------------------------------------- eq. 25 in full
@@ -236,7 +252,8 @@ def spatial_stance_data(trial, result, kinetics, static_trial, static_result, si
 SPATIAL_DESIGN = MEASURED_DESIGN + ("fore_half_width", "fore_circle_y", "hind_half_width", "hind_circle_y")
 SPATIAL_BOUNDS = {**BOUNDS, "hind_circle_z": (-0.12, 0.0), "fore_circle_z": (-0.10, 0.05),
                   "fore_half_width": (0.01, 0.06), "hind_half_width": (0.004, 0.03),
-                  "fore_circle_y": (-0.04, 0.04), "hind_circle_y": (-0.03, 0.03)}
+                  "fore_circle_y": (-0.04, 0.04), "hind_circle_y": (-0.03, 0.03),
+                  "hind_radius": (0.005, 0.05), "fore_radius": (0.004, 0.04)}
 #: the measurement's accuracy that makes eq. 25's metres and radians commensurate: the ankle centre's height
 #: (m) and the foot frame's angles (rad) from markers
 POSE_SD = (0.002, np.radians(2.0))
@@ -258,51 +275,66 @@ def _fore_centre(f: ElasticFoot, sign: int) -> np.ndarray:
                      f.joint_z + f.fore_circle_z])
 
 
-def _heading(v: np.ndarray) -> float:
-    """The angle (rad) of ``v`` out of K's sagittal (x–z) plane, towards K's y (left) positive: the MRI's
-    :func:`mobilebody.mri.foot.foot_prior` measures it from the plane normal to the ankle axis."""
-    return float(np.arcsin(v[1] / np.linalg.norm(v)))
+def _heading(v: np.ndarray, axis: np.ndarray) -> float:
+    """The angle (rad) of ``v`` out of the plane normal to the ankle ``axis`` (K's neutral axes, pointing left),
+    towards the left positive: the MRI's :func:`mobilebody.mri.foot.foot_prior` measures it the same way on the
+    bones, in any ankle flexion of the scan."""
+    return float(np.arcsin(v @ axis / np.linalg.norm(v)))
 
 
-#: prior quantities (K's neutral axes, m): the circle pairs' centres and the fore pair's half width
+#: prior quantities of a foot and the ankle axis (K's neutral axes, m): the circle pairs' centres and the fore
+#: pair's half width
 PRIOR_QUANTITIES = {
-    "hind_x": lambda f: f.hind_circle_x, "hind_y": lambda f: f.hind_circle_y, "hind_z": lambda f: f.hind_circle_z,
-    "fore_x": lambda f: f.joint_x + f.fore_circle_x, "fore_y": lambda f: f.fore_circle_y,
-    "fore_z": lambda f: f.joint_z + f.fore_circle_z, "fore_half_width": lambda f: f.fore_half_width,
+    "hind_x": lambda f, a: f.hind_circle_x, "hind_y": lambda f, a: f.hind_circle_y,
+    "hind_z": lambda f, a: f.hind_circle_z, "fore_x": lambda f, a: f.joint_x + f.fore_circle_x,
+    "fore_y": lambda f, a: f.fore_circle_y, "fore_z": lambda f, a: f.joint_z + f.fore_circle_z,
+    "fore_half_width": lambda f, a: f.fore_half_width,
     # frame-free: distances from the ankle centre to the hind pair's centre and to the fore pair's left or right
     # circle, and between them
-    "hind_distance": lambda f: float(np.linalg.norm(_hind_centre(f))),
-    "fore_left_distance": lambda f: float(np.linalg.norm(_fore_centre(f, +1))),
-    "fore_right_distance": lambda f: float(np.linalg.norm(_fore_centre(f, -1))),
-    "hind_fore_left_span": lambda f: float(np.linalg.norm(_fore_centre(f, +1) - _hind_centre(f))),
-    "hind_fore_right_span": lambda f: float(np.linalg.norm(_fore_centre(f, -1) - _hind_centre(f))),
-    # the heel circle → left / right fore circle line's angle out of K's sagittal plane (rad)
-    "hind_fore_left_heading": lambda f: _heading(_fore_centre(f, +1) - _hind_centre(f)),
-    "hind_fore_right_heading": lambda f: _heading(_fore_centre(f, -1) - _hind_centre(f)),
+    "hind_distance": lambda f, a: float(np.linalg.norm(_hind_centre(f))),
+    "fore_left_distance": lambda f, a: float(np.linalg.norm(_fore_centre(f, +1))),
+    "fore_right_distance": lambda f, a: float(np.linalg.norm(_fore_centre(f, -1))),
+    "hind_fore_left_span": lambda f, a: float(np.linalg.norm(_fore_centre(f, +1) - _hind_centre(f))),
+    "hind_fore_right_span": lambda f, a: float(np.linalg.norm(_fore_centre(f, -1) - _hind_centre(f))),
+    # the heel circle → left / right fore circle line's angle out of the plane normal to the ankle axis (rad)
+    "hind_fore_left_heading": lambda f, a: _heading(_fore_centre(f, +1) - _hind_centre(f), a),
+    "hind_fore_right_heading": lambda f, a: _heading(_fore_centre(f, -1) - _hind_centre(f), a),
+    # the hind pair's centre along the ankle axis from the ankle centre (m, left positive)
+    "hind_across": lambda f, a: float(_hind_centre(f) @ a),
+    "hind_radius": lambda f, a: f.hind_radius, "fore_radius": lambda f, a: f.fore_radius,
     # the circles' lowest points below the ankle in the neutral pose (m, negative)
-    "hind_bottom": lambda f: f.hind_circle_z - f.hind_radius,
-    "fore_bottom": lambda f: f.joint_z + f.fore_circle_z - f.fore_radius,
+    "hind_bottom": lambda f, a: f.hind_circle_z - f.hind_radius,
+    "fore_bottom": lambda f, a: f.joint_z + f.fore_circle_z - f.fore_radius,
 }
 
 
 @dataclass(frozen=True)
 class FootPrior:
     """Independent Gaussian knowledge of the foot's contact geometry (e.g. from MRI, :func:`mobilebody.mri.foot.
-    foot_prior`): quantity of :data:`PRIOR_QUANTITIES` → (mean, σ) in K's neutral axes, and the circles' radii
-    (fixed in the element)."""
+    foot_prior`): quantity of :data:`PRIOR_QUANTITIES` → (mean, σ) in K's neutral axes, the circles' radii (fixed
+    in the element) and the ankle axis the headings are measured from (K's neutral axes, pointing left; K's y
+    until :meth:`standing` gives the measured one)."""
 
     quantities: dict
     hind_radius: float
     fore_radius: float
     source: str = ""
+    ankle_axis: tuple = (0.0, 1.0, 0.0)
+
+    def value(self, quantity: str, foot: ElasticFoot) -> float:
+        """``foot``'s value of ``quantity`` (:data:`PRIOR_QUANTITIES`)."""
+        return PRIOR_QUANTITIES[quantity](foot, np.asarray(self.ankle_axis))
 
     def residuals(self, foot: ElasticFoot) -> np.ndarray:
-        return np.array([(PRIOR_QUANTITIES[k](foot) - mean) / sd for k, (mean, sd) in self.quantities.items()])
+        return np.array([(self.value(k, foot) - mean) / sd for k, (mean, sd) in self.quantities.items()])
 
-    def standing(self, height: float, sd: float = STANDING_SD) -> FootPrior:
+    def standing(self, height: float, ankle_axis=None, sd: float = STANDING_SD) -> FootPrior:
         """This prior and the neutral pose's: in the static trial the foot stands flat on its circles, their
-        lowest points ``height`` (the static ankle height, m) below the ankle centre."""
-        return replace(self, quantities={**self.quantities, "hind_bottom": (-height, sd), "fore_bottom": (-height, sd)})
+        lowest points ``height`` (the static ankle height, m) below the ankle centre; the ankle axis (K's neutral
+        axes, e.g. :attr:`SpatialStance.ankle_axis`) where the kinematics give it."""
+        axis = self.ankle_axis if ankle_axis is None else tuple(float(c) for c in unit(np.asarray(ankle_axis)))
+        return replace(self, quantities={**self.quantities, "hind_bottom": (-height, sd), "fore_bottom": (-height, sd)},
+                       ankle_axis=axis)
 
 
 @dataclass(frozen=True)
@@ -335,29 +367,27 @@ def _pose_misfit(stance: SpatialStance, pose: np.ndarray) -> np.ndarray:
 
 class _Equilibria:
     """The stance's equilibria for candidate feet, each instant on the branch nearest the measurement (height,
-    roll and pitch in the measurement's σ) of the starts from its last equilibrium, from the measured pose and
-    from the flat foot: a foot can rest in more than one pose under one load (e.g. rolled onto one circle)."""
+    roll and pitch in the measurement's σ) of the starts from the measured pose and from the flat foot: a foot can
+    rest in more than one pose under one load (e.g. rolled onto one circle).  The starts do not depend on the
+    feet tried before, so eq. 25's cost is a function of the foot alone and a search cannot lose ground by
+    revisiting it."""
 
     def __init__(self, stance: SpatialStance):
         self.stance = stance
         p = stance.pose
         self.guess = np.column_stack([p[:, 2], p[:, 3], p[:, 4], np.zeros(len(p))])
-        self.last = self.guess
 
     def solve(self, foot: ElasticFoot, start: np.ndarray | None = None) -> np.ndarray:
         s, p = self.stance, self.stance.pose
         args = (foot, p[:, :2], p[:, 5], s.force, s.moment)
         if start is not None:                   # one start, followed from a nearby equilibrium
             return static_equilibrium(*args, start, strict=False, start="given")
-        options = np.stack([static_equilibrium(*args, self.last, strict=False, start="given"),
-                            static_equilibrium(*args, self.guess, strict=False, start="measured"),
+        options = np.stack([static_equilibrium(*args, self.guess, strict=False, start="measured"),
                             static_equilibrium(*args, self.guess, strict=False)])
         distance = (np.abs(options[..., 0] - p[:, 2]) / POSE_SD[0]
                     + np.abs(options[..., 1:3] - p[:, 3:5]).sum(axis=-1) / POSE_SD[1])
         best = np.argmin(np.where(np.isfinite(distance), distance, np.inf), axis=0)
-        pose = options[best, np.arange(len(best))]
-        self.last = np.where(np.isfinite(pose), pose, self.last)
-        return pose
+        return options[best, np.arange(len(best))]
 
 
 def identify_spatial(stance: SpatialStance, foot: ElasticFoot, prior: FootPrior | None = None,
@@ -373,6 +403,10 @@ def identify_spatial(stance: SpatialStance, foot: ElasticFoot, prior: FootPrior 
 
     if prior is not None:
         foot = replace(foot, hind_radius=prior.hind_radius, fore_radius=prior.fore_radius)
+        # radii the prior gives with a σ are fitted with it: a scan's radius 2–3 mm off moves the circles'
+        # centres as far when it is held
+        names = tuple(names) + tuple(n for n in ("hind_radius", "fore_radius")
+                                     if n in prior.quantities and n not in names)
     bounds = {**SPATIAL_BOUNDS, **(bounds or {})}
     lower, upper = (np.array([bounds[n][k] for n in names]) for k in (0, 1))
     x0 = np.clip(foot.design(names), lower, upper)
@@ -465,8 +499,51 @@ def identify_spatial_stance(stance: SpatialStance, body_mass: float,
     """Eq. 25 in full on one measured stance, from :func:`initial_spatial_foot`; a ``prior`` (the scan's, e.g.
     :func:`mobilebody.mri.foot.foot_prior`) with the static trial's neutral pose added (:meth:`FootPrior.standing`)."""
     if prior is not None:
-        prior = prior.standing(stance.sagittal.neutral_height)
-    return identify_spatial(stance, initial_spatial_foot(stance, body_mass, prior), prior)
+        prior = prior.standing(stance.sagittal.neutral_height, stance.ankle_axis)
+    starts = _best_starts(stance, initial_spatial_foot(stance, body_mass, prior), prior)
+    fits = [identify_spatial(stance, start, prior) for start in starts[:LOCAL_FITS]]
+    return min(fits, key=lambda fit: fit.cost)
+
+
+#: starts :func:`_best_starts` tries besides the initial foot, and the best of them a fit is run from
+STARTS = 32
+LOCAL_FITS = 2
+
+
+def _start_cost(stance: SpatialStance, foot: ElasticFoot, prior: FootPrior | None) -> float:
+    """Eq. 25's cost of ``foot`` as :func:`identify_spatial` starts it (the prior's terms added)."""
+    r = _pose_misfit(stance, _Equilibria(stance).solve(foot))
+    return float(r @ r) + (0.0 if prior is None else float(np.sum(prior.residuals(foot) ** 2)))
+
+
+def _best_starts(stance: SpatialStance, foot: ElasticFoot, prior: FootPrior | None, n: int = STARTS,
+                 seed: int = 0) -> list[ElasticFoot]:
+    """``foot`` and ``n`` variants of it, the lowest eq. 25 cost first.  The variants spread what
+    neither the COP path nor a prior places (a Latin hypercube, seeded: the same stance gives the same start):
+    the fore-foot joint's stiffness (log-uniform over its range), the circle pairs' half widths, the joint's
+    position between the ankle's vertical and the fore circles and below the ankle; the circles stay where the
+    start puts them (with a prior, its triangle's fore circle is kept as the half width changes).  Eq. 25's cost
+    has a local minimum wherever an instant's equilibrium changes branch, and a start in the wrong basin ends
+    there (phantom feet: 2–4 times the truth's cost from the initial foot alone)."""
+    rng = np.random.default_rng(seed)
+    u = (rng.permuted(np.tile(np.arange(n), (5, 1)), axis=1).T + rng.random((n, 5))) / n
+    (k_lo, k_hi), (f_lo, f_hi), (h_lo, h_hi) = (SPATIAL_BOUNDS[k] for k in ("joint_stiffness", "fore_half_width",
+                                                                             "hind_half_width"))
+    fore_x, fore_z = foot.joint_x + foot.fore_circle_x, foot.joint_z + foot.fore_circle_z
+    z_lo, z_hi = SPATIAL_BOUNDS["joint_z"]
+    starts = [(_start_cost(stance, foot, prior), 0, foot)]
+    for i, row in enumerate(u, start=1):
+        joint_x = float(np.clip((0.05 + 0.9 * row[3]) * fore_x, *SPATIAL_BOUNDS["joint_x"]))
+        joint_z = float(z_hi + row[4] * (max(z_lo, -0.055) - z_hi))
+        variant = replace(foot, joint_stiffness=float(k_lo * (k_hi / k_lo) ** row[0]),
+                          fore_half_width=float(f_lo + row[1] * (f_hi - f_lo)),
+                          hind_half_width=float(h_lo + row[2] * (h_hi - h_lo)),
+                          joint_x=joint_x, joint_z=joint_z, fore_circle_x=fore_x - joint_x,
+                          fore_circle_z=fore_z - joint_z)
+        if prior is not None:
+            variant = _prior_start(variant, stance.sagittal.neutral_height, prior)
+        starts.append((_start_cost(stance, variant, prior), i, variant))
+    return [start for _, _, start in sorted(starts, key=lambda s: s[:2])]
 
 
 def initial_spatial_foot(stance: SpatialStance, body_mass: float, prior: FootPrior | None = None) -> ElasticFoot:
@@ -498,12 +575,22 @@ def _prior_start(foot: ElasticFoot, height: float, prior: FootPrior) -> ElasticF
     if not {"hind_distance", f"fore_{side}_distance", f"hind_fore_{side}_span"} <= set(q):
         return replace(foot, hind_radius=prior.hind_radius, fore_radius=prior.fore_radius)
     z_h, z_m = prior.hind_radius - height, prior.fore_radius - height
+    a = np.asarray(prior.ankle_axis)
     y_h = foot.hind_circle_y
-    x_h = -np.sqrt(max(q["hind_distance"] ** 2 - y_h ** 2 - z_h ** 2, 1e-6))
+    for _ in range(3 if "hind_across" in q else 1):
+        x_h = -np.sqrt(max(q["hind_distance"] ** 2 - y_h ** 2 - z_h ** 2, 1e-6))
+        if "hind_across" in q:
+            y_h = float(np.clip((q["hind_across"] - x_h * a[0] - z_h * a[2]) / a[1], *SPATIAL_BOUNDS["hind_circle_y"]))
     reach = np.sqrt(max(q[f"hind_fore_{side}_span"] ** 2 - (z_m - z_h) ** 2, 1e-6))      # in the floor's plane
     if f"hind_fore_{side}_heading" in q:
-        across = q[f"hind_fore_{side}_span"] * np.sin(q[f"hind_fore_{side}_heading"])
-        x_m, y_m = x_h + np.sqrt(max(reach ** 2 - across ** 2, 0.0)), y_h + across
+        # the span's component along the ankle axis a is |span| sin(heading): solved for its y part with the x
+        # part (forward, a_x small) from the last pass
+        along_axis = q[f"hind_fore_{side}_span"] * np.sin(q[f"hind_fore_{side}_heading"]) - (z_m - z_h) * a[2]
+        forward = reach
+        for _ in range(3):
+            across = float(np.clip((along_axis - forward * a[0]) / a[1], -reach, reach))
+            forward = np.sqrt(max(reach ** 2 - across ** 2, 0.0))
+        x_m, y_m = x_h + forward, y_h + across
     else:
         # in the plane z = z_m: on the circle about the ankle's vertical and the one about the heel circle's, the
         # intersection on the prior's side
@@ -515,6 +602,6 @@ def _prior_start(foot: ElasticFoot, height: float, prior: FootPrior) -> ElasticF
         options = [along * u + t * np.array([-u[1], u[0]]) for t in (across, -across)]
         x_m, y_m = max(options, key=lambda p: sign * p[1])
     return replace(foot, hind_radius=prior.hind_radius, fore_radius=prior.fore_radius, hind_circle_x=float(x_h),
-                   hind_circle_z=float(z_h), fore_circle_x=float(x_m - foot.joint_x),
+                   hind_circle_y=float(y_h), hind_circle_z=float(z_h), fore_circle_x=float(x_m - foot.joint_x),
                    fore_circle_z=float(z_m - foot.joint_z),
                    fore_circle_y=float(y_m - sign * foot.fore_half_width))

@@ -95,8 +95,12 @@ def foot_prior(foot: BoneLandmarks, side: str, source: str = "MRI") -> FootPrior
             quantities[quantity] = (radii[name], radius_sds[name])
     if foot.frame is not None:
         left = foot.frame[:, 2] * (1.0 if side == "L" else -1.0)
+        # the kinematic axis' direction error (HEADING_SD) moves the heel circle along it by its distance times
+        # that angle
+        lever = np.linalg.norm(np.cross(hind - ankle, left))
         quantities["hind_across"] = ((hind - ankle) @ left, np.sqrt(sd_hind ** 2 + sd_ankle ** 2
-                                                                     + ANKLE_CENTRE_ALONG_AXIS_SD ** 2))
+                                                                     + ANKLE_CENTRE_ALONG_AXIS_SD ** 2
+                                                                     + (lever * HEADING_SD) ** 2))
         span = medial - hind
         quantities[f"hind_fore_{medial_side}_heading"] = (_heading_in(foot.frame, side, span), HEADING_SD)
     return FootPrior({k: (float(v), float(s)) for k, (v, s) in quantities.items()}, radii["hindfoot_contact"],

@@ -21,7 +21,6 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import MobileBodyError
-from ..model.foot import ElasticFoot
 from ..model.foot_spatial import FootPrior
 from .landmarks import BoneLandmarks
 
@@ -37,23 +36,30 @@ HEADING_SD = np.radians(3.0)
 ANKLE_CENTRE_ALONG_AXIS_SD = 0.003
 
 _CONTACTS = ("hindfoot_contact", "forefoot_medial_contact")
-#: the element's radii (m) where the outline gives no circle (:class:`mobilebody.model.foot.ElasticFoot`'s)
-DEFAULT_RADII = {"hindfoot_contact": ElasticFoot.hind_radius, "forefoot_medial_contact": ElasticFoot.fore_radius}
+#: a contact whose outline gives no circle: a typical radius (m; the ICL bones' calcaneal tuberosity 14–16 mm, first
+#: metatarsal head 10–12 mm) with :data:`TYPICAL_RADIUS_SD`, the centre that radius above the contact point
+TYPICAL_RADII = {"hindfoot_contact": 0.015, "forefoot_medial_contact": 0.011}
+TYPICAL_RADIUS_SD = 0.005
 
 
-def _circle_centres(foot: BoneLandmarks) -> tuple[dict, dict, dict, dict]:
-    """Each contact's circle centre, σ, radius and the radius' σ (landmarks' frame): the outline's circle, or
-    where the outline gives none the contact point, with the default radius added to its σ (the centre lies a
-    radius away) and no σ for the radius (held at the default)."""
+def _circle_centres(foot: BoneLandmarks, side: str) -> tuple[dict, dict, dict, dict]:
+    """Each contact's circle centre, σ, radius and the radius' σ (landmarks' frame): the outline's circle, or where
+    the outline gives none a typical radius (:data:`TYPICAL_RADII`) above the contact point — the lowest point,
+    where the outline is level and its circle's centre straight above (the bone frame's y points up on a right
+    foot, down on a left one, :func:`mobilebody.mri.landmarks.foot_landmarks`) — with that radius' σ added to
+    the centre's."""
     marks = foot.landmarks
+    up = None if foot.frame is None else foot.frame[:, 1] * (1.0 if side == "R" else -1.0)
     centres, sds, radii, radius_sds = {}, {}, {}, {}
     for name in _CONTACTS:
         circle, radius = marks.get(name + "_circle"), marks.get(name + "_radius")
-        radii[name] = float(radius.value) if radius is not None else DEFAULT_RADII[name]
-        if radius is not None:
-            radius_sds[name] = float(radius.uncertainty)
-        centres[name] = circle.value if circle is not None else marks[name].value
-        spread = circle.uncertainty if circle is not None else DEFAULT_RADII[name]
+        if circle is not None and radius is not None:
+            centres[name], spread = circle.value, circle.uncertainty
+            radii[name], radius_sds[name] = float(radius.value), float(radius.uncertainty)
+        else:
+            radii[name], radius_sds[name] = TYPICAL_RADII[name], TYPICAL_RADIUS_SD
+            centres[name] = marks[name].value + (0.0 if up is None else radii[name] * up)
+            spread = TYPICAL_RADIUS_SD if up is not None else radii[name]
         sds[name] = float(np.hypot(marks[name].uncertainty, spread))
     return centres, sds, radii, radius_sds
 
@@ -80,7 +86,7 @@ def foot_prior(foot: BoneLandmarks, side: str, source: str = "MRI") -> FootPrior
         raise MobileBodyError(f"{source}: the foot's {', '.join(missing)} not found (the scan needs the talus, the "
                               f"calcaneus and the first metatarsal head)")
     ankle = marks["ankle_centre"].value
-    centres, sds, radii, radius_sds = _circle_centres(foot)
+    centres, sds, radii, radius_sds = _circle_centres(foot, side)
     hind, medial = centres["hindfoot_contact"], centres["forefoot_medial_contact"]
     sd_ankle = marks["ankle_centre"].uncertainty
     sd_hind, sd_medial = sds["hindfoot_contact"], sds["forefoot_medial_contact"]
@@ -91,8 +97,7 @@ def foot_prior(foot: BoneLandmarks, side: str, source: str = "MRI") -> FootPrior
         f"hind_fore_{medial_side}_span": (np.linalg.norm(medial - hind), np.hypot(sd_hind, sd_medial)),
     }
     for name, quantity in (("hindfoot_contact", "hind_radius"), ("forefoot_medial_contact", "fore_radius")):
-        if name in radius_sds:
-            quantities[quantity] = (radii[name], radius_sds[name])
+        quantities[quantity] = (radii[name], radius_sds[name])
     if foot.frame is not None:
         left = foot.frame[:, 2] * (1.0 if side == "L" else -1.0)
         # the kinematic axis' direction error (HEADING_SD) moves the heel circle along it by its distance times

@@ -5,9 +5,10 @@ Model.  The 24-DOF ``ObjectKinematicTree`` of :class:`~mobilebody.model.lowerbod
 hips, knees, ankles as three revolute joints each) plus, per foot, a fore-foot link on a revolute joint about the
 lateral axis at Δr₃ with the identified joint stiffness (the element of :mod:`.foot`; the kinematic tree's joint
 P control with zero offset is a linear torsional spring, so the cubic stiffening is not carried over), and two
-circle-plane penalty contacts (``ObjectConnectorRollingDiscPenalty``: radius R₂ at Δr₂ on the hind foot, R₁ at Δr₁
-on the fore foot, regularised Coulomb friction).  The contact's normal law is linear: its stiffness is the secant
-of the identified Hunt–Crossley law at half body weight.
+pairs of circle-plane penalty contacts (``ObjectConnectorRollingDiscPenalty``: radius R₂ at Δr₂ on the hind foot,
+R₁ at Δr₁ on the fore foot, each a medial and a lateral circle as the 3-D element of :mod:`.foot_spatial`,
+regularised Coulomb friction).  The contact's normal law is linear: its stiffness is the secant of the identified
+Hunt–Crossley law at half body weight.
 
 Drive.  Every coordinate gets the inverse-dynamics generalised force of eq. 24 at that instant (feed-forward, from
 the measured motion and ground reactions) plus a PD tracking controller towards the measured coordinates — the
@@ -99,13 +100,22 @@ def _secant_stiffness(foot: ElasticFoot, load: float) -> float:
 
 
 def _foot_offsets(foot: ElasticFoot, K_to_link: np.ndarray) -> dict:
-    """The element's offsets (given in K: x along the heading, z up, in the neutral pose) in the foot link's
-    frame (``K_to_link`` rotates K coordinates into it); the fore circle's is relative to the joint."""
-    def to_link(x, z):
-        return K_to_link @ np.array([x, 0.0, z])
+    """The element's offsets (given in K: x along the heading, y left, z up, in the neutral pose) in the foot
+    link's frame (``K_to_link`` rotates K coordinates into it); the fore circle's are relative to the joint.
+    ``hind`` and ``fore`` are the circle pairs' centres, ``hind_discs`` and ``fore_discs`` the medial and lateral
+    circles of each pair (:mod:`mobilebody.model.foot_spatial`: the calcaneal tuberosity's two processes, the
+    first and fifth metatarsal heads), ``half_width`` either side of the pair's centre."""
+    def to_link(x, y, z):
+        return K_to_link @ np.array([x, y, z])
 
-    return {"hind": to_link(foot.hind_circle_x, foot.hind_circle_z), "joint": to_link(foot.joint_x, foot.joint_z),
-            "fore": to_link(foot.fore_circle_x, foot.fore_circle_z)}
+    def pair(x, y, half_width, z):
+        return tuple(to_link(x, y + sign * half_width, z) for sign in (+1.0, -1.0))
+
+    return {"hind": to_link(foot.hind_circle_x, foot.hind_circle_y, foot.hind_circle_z),
+            "joint": to_link(foot.joint_x, 0.0, foot.joint_z),
+            "fore": to_link(foot.fore_circle_x, foot.fore_circle_y, foot.fore_circle_z),
+            "hind_discs": pair(foot.hind_circle_x, foot.hind_circle_y, foot.hind_half_width, foot.hind_circle_z),
+            "fore_discs": pair(foot.fore_circle_x, foot.fore_circle_y, foot.fore_half_width, foot.fore_circle_z)}
 
 
 def neutral_foot_rotation(static_trial, static_result, side: str) -> np.ndarray:
@@ -318,9 +328,10 @@ def floor_heights(body: LowerBody, q: np.ndarray, offsets: dict, feet: dict[str,
     for i, side in enumerate("LR"):
         cols = leg_coordinates(i)
         foot = body.leg_chain(i).motion(pelvis, q[:, cols], rest[:, cols], rest[:, cols])[-1]
-        hind = foot.r + foot.R @ offsets[side]["hind"]
-        fore = foot.r + foot.R @ (offsets[side]["joint"] + offsets[side]["fore"])
-        lowest = np.minimum(hind[:, 2] - feet[side].hind_radius, fore[:, 2] - feet[side].fore_radius)
+        hind = [foot.r[:, 2] + (foot.R @ disc)[:, 2] - feet[side].hind_radius for disc in offsets[side]["hind_discs"]]
+        fore = [foot.r[:, 2] + (foot.R @ (offsets[side]["joint"] + disc))[:, 2] - feet[side].fore_radius
+                for disc in offsets[side]["fore_discs"]]
+        lowest = np.min(np.stack(hind + fore), axis=0)
         loaded = (ground["force"][side][:, 2] > 0.5 * body_mass * G) & np.isfinite(lowest)
         out[side] = float(np.median(lowest[loaded])) if loaded.any() else 0.0
     return out
@@ -329,8 +340,10 @@ def floor_heights(body: LowerBody, q: np.ndarray, offsets: dict, feet: dict[str,
 def _add_contacts(mbs, tree: int, feet: dict[str, ElasticFoot], offsets: dict, foot_links: list[int],
                   body_mass: float, stiffness_setting: float | str, friction: float,
                   friction_zone: float, floors: dict | None = None) -> tuple[_Contact, ...]:
-    """Per foot, the hind circle (radius R₂ at Δr₂ on the foot link) and the fore circle (R₁ at Δr₁ on the
-    fore-foot link) as penalty contacts with the floor z = 0, with regularised Coulomb friction."""
+    """Per foot, the hind circles (radius R₂ at Δr₂ on the foot link) and the fore circles (R₁ at Δr₁ on the
+    fore-foot link), a medial and a lateral one each with half the stiffness and damping, as penalty contacts
+    with the floor z = 0, with regularised Coulomb friction: a pair rests on the floor as one circle under loads
+    in the foot's plane and resists the foot's roll, which a single disc leaves to the joints."""
     from exudyn.itemInterface import (
         MarkerBodyRigid,
         MarkerKinematicTreeRigid,
@@ -346,19 +359,20 @@ def _add_contacts(mbs, tree: int, feet: dict[str, ElasticFoot], offsets: dict, f
         foot = feet[side]
         m_ground = mbs.AddMarker(MarkerBodyRigid(bodyNumber=ground,
                                                  localPosition=[0, 0, (floors or {}).get(side, 0.0)]))
-        for name, link, centre, radius in (("hind", foot_links[i], offsets[side]["hind"], foot.hind_radius),
-                                           ("fore", fore_links[i], offsets[side]["fore"], foot.fore_radius)):
-            marker = mbs.AddMarker(MarkerKinematicTreeRigid(objectNumber=tree, linkNumber=link,
-                                                            localPosition=list(centre)))
-            node = mbs.AddNode(NodeGenericData(initialCoordinates=[0, 0, 0], numberOfDataCoordinates=3))
-            stiffness = _contact_stiffness(stiffness_setting, foot, body_mass)
-            damping = 0.05 * np.sqrt(stiffness * body_mass)
-            contact = mbs.AddObject(ObjectConnectorRollingDiscPenalty(
-                markerNumbers=[m_ground, marker], nodeNumber=node, discRadius=radius, discAxis=[0, 1, 0],
-                planeNormal=[0, 0, 1], contactStiffness=stiffness, contactDamping=damping,
-                dryFriction=[friction, friction], dryFrictionProportionalZone=friction_zone,
-                useLinearProportionalZone=True))
-            contacts.append(_Contact(side, name, contact, stiffness, radius, damping))
+        stiffness = 0.5 * _contact_stiffness(stiffness_setting, foot, body_mass)
+        damping = 0.05 * np.sqrt(2.0 * stiffness * body_mass) / 2.0
+        for name, link, radius in (("hind", foot_links[i], foot.hind_radius),
+                                   ("fore", fore_links[i], foot.fore_radius)):
+            for centre in offsets[side][name + "_discs"]:
+                marker = mbs.AddMarker(MarkerKinematicTreeRigid(objectNumber=tree, linkNumber=link,
+                                                                localPosition=list(centre)))
+                node = mbs.AddNode(NodeGenericData(initialCoordinates=[0, 0, 0], numberOfDataCoordinates=3))
+                contact = mbs.AddObject(ObjectConnectorRollingDiscPenalty(
+                    markerNumbers=[m_ground, marker], nodeNumber=node, discRadius=radius, discAxis=[0, 1, 0],
+                    planeNormal=[0, 0, 1], contactStiffness=stiffness, contactDamping=damping,
+                    dryFriction=[friction, friction], dryFrictionProportionalZone=friction_zone,
+                    useLinearProportionalZone=True))
+                contacts.append(_Contact(side, name, contact, stiffness, radius, damping))
     return tuple(contacts)
 
 
@@ -366,7 +380,7 @@ def _build_model(body: LowerBody, feet: dict[str, ElasticFoot], rotation: dict, 
                  reference: _Reference, contact_stiffness: float | str, friction: float,
                  friction_zone: float, floors: dict | None = None) -> _Model:
     """The Exudyn system: the kinematic tree with fore feet, starting from the measured state at the window's
-    start (fore-foot joints at rest), its joint P/D control as the tracking controller, and the four contacts."""
+    start (fore-foot joints at rest), its joint P/D control as the tracking controller, and the eight contacts."""
     import exudyn as exu
 
     SC = exu.SystemContainer()
@@ -407,6 +421,7 @@ def _track_step(mbs_, t: float, model: _Model, reference: _Reference, recording:
     recording.q.append(q.copy())
     recording.tracking.append(P[:6] * (-error[:6]) + D[:6] * (qd_r[:6] - qd[:6]))
     recording.feed_forward.append(Q_r[:6])
+    loads = dict.fromkeys(recording.contact, 0.0)
     for contact in model.contacts:
         # a foot touches the floor only in its measured stance: in swing its circles are switched off, and on
         # again with their stiffness ramped up over CONTACT_RAMP, so that a circle already below the floor at the
@@ -424,11 +439,13 @@ def _track_step(mbs_, t: float, model: _Model, reference: _Reference, recording:
                 mbs_.SetObjectParameter(contact.number, "contactDamping", contact.damping * np.sqrt(ramp))
                 recording.ramped[contact.number] = ramp
         local = np.asarray(mbs_.GetObjectOutput(contact.number, exu.OutputVariableType.ForceLocal))
-        recording.contact[(contact.side, contact.circle)].append(float(local[2]))
+        loads[(contact.side, contact.circle)] += float(local[2])
         if local[2] > contact.stiffness * penetration:
             recording.failure = _Failure(f"the {contact.side} {contact.circle}-foot circle penetrates the floor by "
                                          f"{1000 * local[2] / contact.stiffness:.0f} mm", t, q)
             return False
+    for key, load in loads.items():
+        recording.contact[key].append(load)
     worst = np.abs(error) / np.concatenate([np.full(3, divergence[0]), np.full(21, divergence[1])])
     if worst.max() > 1.0 or not np.isfinite(q).all():
         j = int(np.nanargmax(worst))

@@ -30,7 +30,10 @@
 # 7. the **knee angles** with and without fusion (the idea of the paper's Fig. 18);
 # 8. a second, **flexed-knee scan**, whose bones registered onto the extended scan's give the knee's coupled
 #    ab/adduction and rotation (`mobilebody.mri.registration.knee_coupling`), and the knee angles with it;
-# 9. the **knee and ankle axes**: the MRI's tibial torsion fused with the markers' axis turns.
+# 9. the **knee and ankle axes**: the MRI's tibial torsion fused with the markers' axis turns;
+# 10. the MRI bones carried through the walk;
+# 11. the **whole chain from a DICOM series**: the scan read back through the library's MRI reader, its landmarks,
+#     the model with bone-scaled segment inertias and the foot's prior (eq. 25 on known truth), and the walk.
 #
 # Units: the phantom's scanner frame is the subject's true pelvis frame at the first static frame (X anterior,
 # Y left, Z up, orientation code `"ALS"`). Positions are in metres in the code and in mm in the printouts.
@@ -582,3 +585,152 @@ fig.tight_layout()
 # (femoral head 0.3 mm, tibial condyles 1.7 mm off the true joint centres, orientation within 1°; tested in
 # `tests/test_mri.py`). With the fused model they carry its errors: the segment orientations are 2–3° off and
 # the knee centre a few millimetres.
+
+# %% [markdown]
+# ## 11. The chain from a DICOM series: scan → landmarks → model → walk
+#
+# A scanner delivers a DICOM series, not the phantom's arrays. `write_phantom_dicom` writes the phantom as an
+# axial MR series in LPS patient axes with its true geometry. `load_mri_source`, the reader behind
+# `mobilebody mri landmarks SOURCE` and `--mri SOURCE`, reads the series back, segments it and extracts the
+# landmarks. The same reader takes the .npz that `write_phantom` stores, which holds the image section 2
+# segmented; it segments that image as section 2 does, so section 3's landmarks are the .npz route's. The two
+# routes are compared in the patient axes (`orientation_matrix`), each against the other and the .npz route
+# against the truth.
+
+# %%
+import tempfile
+from pathlib import Path
+
+from mobilebody.synthetic.mri import write_phantom_dicom
+
+with tempfile.TemporaryDirectory() as folder:
+    slices = write_phantom_dicom(phantom, Path(folder) / "dicom")
+    dicom = load_mri_source(Path(folder) / "dicom")
+print(f"{len(slices)} DICOM slices read back as a {dicom.kind} in {dicom.orientation} axes; segmented: "
+      + ", ".join(f"{bone} {len(points)} points" for bone, points in dicom.surfaces.items()))
+
+to_patient = {"npz": orientation_matrix(PHANTOM_ORIENTATION), "dicom": orientation_matrix(dicom.orientation)}
+print(f"\n{'landmark':38} {'DICOM − .npz (mm)':>18} {'.npz − truth (mm)':>18}")
+for bone, name in (("femur", "femoral_head_centre"), ("femur", "femur_length"), ("foot", "ankle_centre"),
+                   ("foot", "hindfoot_contact_circle"), ("foot", "forefoot_medial_contact_circle")):
+    npz_value, dicom_value = lm[bone].landmarks[name].value, dicom.landmarks[bone].landmarks[name].value
+    if name == "femur_length":
+        between, error = float(dicom_value) - float(npz_value), float(npz_value) - truth[name]
+    else:
+        between = np.linalg.norm(to_patient["dicom"] @ dicom_value - to_patient["npz"] @ npz_value)
+        error = np.linalg.norm(npz_value - truth[name])
+    print(f"{bone + '.' + name:38} {between * 1000:18.4f} {error * 1000:18.2f}")
+
+# %% [markdown]
+# The DICOM route segments the same voxels on permuted axes, so its segmentation finds the bones' surface points
+# in another order. Fits that depend on the order of their points move by the amounts in the first column, to be
+# set against the landmarks' errors in the second.
+#
+# **The model.** `mri_model` registers the DICOM landmarks to the static trial as in section 6. Its
+# `bone_geometry()` gives the scan's femur (head centre → condyle centre, with the condylar width) and tibia
+# (condyle centre → ankle centre), from which the thigh's and shank's mass properties follow (`bone_segment`:
+# Dempster's mass fraction, its CoM fraction of the bone's length, its radii of gyration stretched to the
+# bone). Beside them are Dempster's values on the lengths the markers give (the plain fit's joint centres), as
+# the model has them without a scan, and the true lengths.
+
+# %%
+from mobilebody.model.inverse_dynamics import lower_body_from_kinematics
+
+scan_model = mri_model(dicom.landmarks, session.static, params, "R", dicom.orientation)
+bones = scan_model.bone_geometry()
+body_mass = session.walk.subject["Bodymass"]
+segments = {"Dempster, marker lengths": lower_body_from_kinematics(session.walk, plain, body_mass),
+            "bone-scaled, DICOM scan": lower_body_from_kinematics(session.walk, plain, body_mass, bones=bones)}
+lengths = {"Dempster, marker lengths": (segments["Dempster, marker lengths"].femur_length[1],
+                                        segments["Dempster, marker lengths"].tibia_length[1]),
+           "bone-scaled, DICOM scan": (bones["R"]["thigh"].length, bones["R"]["shank"].length)}
+print(f"true lengths: femur {truth['femur_length'] * 1000:.1f} mm, tibia {truth['tibia_length'] * 1000:.1f} mm; "
+      f"the scan's condylar width {bones['R']['thigh'].width * 1000:.1f} mm; body mass {body_mass:.1f} kg")
+print(f"\n{'right segment':34} {'length':>7} {'mass':>6} {'CoM':>6} {'I sagittal':>11} {'I frontal':>10} "
+      f"{'I long':>8}")
+print(f"{'':34} {'(mm)':>7} {'(kg)':>6} {'(mm)':>6} {'(kg·m²)':>11} {'(kg·m²)':>10} {'(kg·m²)':>8}")
+for k, segment_name in enumerate(("thigh", "shank")):
+    for source, body in segments.items():
+        s = getattr(body, segment_name)[1]                      # (left, right)
+        print(f"{segment_name + ', ' + source:34} {lengths[source][k] * 1000:7.1f} {s.mass:6.2f} "
+              f"{-s.com[2] * 1000:6.1f} {s.inertia[0]:11.4f} {s.inertia[1]:10.4f} {s.inertia[2]:8.4f}")
+
+# %% [markdown]
+# Mass stays Dempster's fraction of body mass on both rows: a bone's size says little about the muscle on it.
+# The CoM and the moments follow the length each row uses, so the rows differ as far as the markers' joint-centre
+# distances differ from the bones'; the thigh's moments also carry the scan's condylar width.
+#
+# **The foot's prior.** `foot_prior` takes from the foot's landmarks what stays the same in any pose of the scan:
+# the triangle ankle centre – heel circle – first metatarsal circle (its three sides), the two circles' radii,
+# the heel circle's offset along the ankle axis and the heel → first metatarsal line's angle out of the plane
+# normal to that axis, each with its σ (§4.4). Two priors are shown: from the segmented DICOM scan, and from the
+# foot's landmarks on the placed bones' surfaces (1 mm samples), which `phantom_foot_stance` returns with its
+# stance below.
+
+# %%
+from mobilebody.model.foot_spatial import identify_spatial_stance, initial_spatial_foot
+from mobilebody.mri.foot import foot_prior
+from mobilebody.synthetic.foot import BODY_MASS, phantom_foot_stance
+
+case = phantom_foot_stance(session.seed)
+priors = {"DICOM scan": foot_prior(dicom.landmarks["foot"], "R"), "bones' surfaces": foot_prior(case.landmarks, "R")}
+print(f"{'prior quantity':24} " + " ".join(f"{name:>22}" for name in priors))
+for quantity in priors["bones' surfaces"].quantities:
+    cells = []
+    for prior in priors.values():
+        value, sd = prior.quantities.get(quantity, (np.nan, np.nan))
+        scale, unit = (np.degrees(1.0), "°") if quantity.endswith("heading") else (1000.0, "mm")
+        cells.append(f"{value * scale:9.2f} ± {sd * scale:5.2f} {unit:2}")
+    print(f"{quantity:24} " + " ".join(f"{c:>22}" for c in cells))
+
+# %% [markdown]
+# **Eq. 25 on known truth.** `phantom_foot_stance` builds an elastic foot whose heel circle and first-metatarsal
+# circle are the phantom bones' circles, stands it flat, loads it with a stance (the COP from the heel to the
+# fore foot, a small roll moment), and takes its equilibria with 1 mm / 1° noise as the measured pose. Eq. 25
+# (`identify_spatial_stance`) then identifies the foot from that stance with the prior of the bones' surfaces.
+# The baseline is the prior alone (`initial_spatial_foot` with `prior.standing(...)`): its triangle standing on
+# the static trial's floor; eq. 25 starts from it and from variants of it. The segmented scan's prior is scored
+# the same way, alone. Eq. 25 without a prior takes about as long again and is not run here.
+
+# %%
+stance = case.stance
+standing = {name: initial_spatial_foot(stance, BODY_MASS, prior.standing(stance.sagittal.neutral_height,
+                                                                          stance.ankle_axis))
+            for name, prior in priors.items()}
+fit = identify_spatial_stance(stance, BODY_MASS, priors["bones' surfaces"])
+estimates = {"eq. 25 + prior (bones' surfaces)": fit.foot, "prior alone (bones' surfaces)": standing["bones' surfaces"],
+             "prior alone (DICOM scan)": standing["DICOM scan"]}
+print(f"{'circle centres vs truth':36} {'heel (mm)':>10} {'1st metatarsal (mm)':>20}")
+for name, foot in estimates.items():
+    heel, medial = case.circle_errors(foot)
+    print(f"{name:36} {heel * 1000:10.2f} {medial * 1000:20.2f}")
+print(f"eq. 25's pose misfit with the prior: pitch {np.degrees(fit.pose_rms['pitch']):.2f}°, roll "
+      f"{np.degrees(fit.pose_rms['roll']):.2f}°, ankle height {fit.pose_rms['ankle_z'] * 1000:.2f} mm RMS "
+      f"(the pose's noise: 1° and 1 mm)")
+
+# %% [markdown]
+# The first two rows show what the stance adds to the prior of the bones' surfaces; the third row, set against
+# the second, shows how far the segmented scan's circles move the prior's triangle. `tests/test_foot_spatial.py`
+# holds eq. 25 with the prior to within 3 mm of the truth on subject 3's stance.
+#
+# **The walk.** The model from the DICOM landmarks, fused with the markers as in section 6, fits the walk. Its
+# right knee angles and hip centre are set against section 6's fused fit (the .npz route's landmarks) and the
+# truth.
+
+# %%
+chain = footup_with_mri(session.walk, params, scan_model, static=session.static, plain=plain)
+knee["MobileBody + MRI, DICOM scan"] = np.degrees(chain.angles["RKneeAngles"])
+print("largest difference from section 6's fused knee angles (°):", " / ".join(
+    f"{v:.3g}" for v in np.abs(knee["MobileBody + MRI, DICOM scan"] - knee["MobileBody + MRI"]).max(axis=0)))
+print(f"{'RMS error vs truth (°)':30} {'flexion':>8} {'ab/add':>8} {'rotation':>9}")
+for name in ("MobileBody", "MobileBody + MRI", "MobileBody + MRI, DICOM scan"):
+    print(f"{name:30} " + " ".join(f"{v:8.2f}" for v in np.sqrt(np.nanmean((knee[name] - knee["truth"]) ** 2,
+                                                                          axis=0))))
+print(f"right hip centre in the pelvis frame, error: DICOM chain "
+      f"{np.linalg.norm(chain.model.legs['R'].hip.pelvis - true_hip) * 1000:.1f} mm, section 6's fused "
+      f"{hip_errors['MobileBody + MRI (fused)']:.1f} mm")
+
+# %% [markdown]
+# The DICOM series carries the scan through the same reader, segmentation and landmark fits as any other
+# source, and the walk's fused kinematics follow from it as from the .npz; the printed differences are what the
+# DICOM route's landmark differences above leave in the knee angles and the hip centre.

@@ -187,77 +187,19 @@ def test_cli_foot_mri_that_is_missing_is_named_before_any_work(tmp_path, capsys)
     assert not (tmp_path / "out").exists()
 
 
-def _phantom_truth_foot(seed: int, noise: float = 1.0):
-    """Known synthetic truth: a 3-D element whose heel circle and medial fore-foot circle are the phantom's bones'
-    (their outlines' circles on the placed meshes), standing flat in K (x the bones' forward direction), loaded
-    by a stance (COP from the heel circle to the fore foot, a small roll moment); its equilibria with ``noise`` (mm
-    and degrees) are the measured pose.  Returns the stance, the truth's circle centres and the foot's landmarks on
-    the bones' surfaces (1 mm samples)."""
-    from mobilebody.io.surfaces import sample_surface
-    from mobilebody.mri.landmarks import foot_landmarks
-    from mobilebody.synthetic import generate
-    from mobilebody.synthetic.mri import PHANTOM_ORIENTATION, mri_phantom
-
-    phantom = mri_phantom(generate(seed, strides=2), bones=("talus_r", "calcn_r"))
-    truth = phantom.landmarks
-    marks = foot_landmarks(sample_surface(*phantom.meshes["talus_r"], spacing=0.001),
-                           sample_surface(*phantom.meshes["calcn_r"], spacing=0.001), "R", PHANTOM_ORIENTATION)
-    forward = marks.frame[:, 0] * np.array([1.0, 1.0, 0.0])
-    forward /= np.linalg.norm(forward)
-    K = np.column_stack([forward, np.cross([0.0, 0.0, 1.0], forward), [0.0, 0.0, 1.0]])
-    hind, medial = (K.T @ (truth[n + "_circle"] - truth["ankle_centre"]) for n in ("hindfoot_contact",
-                                                                                   "forefoot_medial_contact"))
-    r_hind, r_medial = truth["hindfoot_contact_radius"], truth["forefoot_medial_contact_radius"]
-    axis = -(K.T @ marks.frame[:, 2])                  # the right foot's ankle axis, pointing left, in K
-    # the scan's foot is plantarflexed: turned about the ankle axis until both circles stand on one floor
-    angles = np.linspace(-1.0, 1.0, 4001)
-
-    def turned(v, angle):
-        return (v * np.cos(angle) + np.cross(axis, v) * np.sin(angle)
-                + axis * (axis @ v) * (1.0 - np.cos(angle)))
-
-    a = angles[np.argmin([abs(turned(hind, x)[2] - r_hind - turned(medial, x)[2] + r_medial) for x in angles])]
-    hind, medial = turned(hind, a), turned(medial, a)
-    joint_x, joint_z, w = 0.55 * medial[0], 0.5 * hind[2], 0.025
-    foot = ElasticFoot(hind_circle_x=hind[0], hind_circle_y=hind[1], hind_circle_z=hind[2], hind_radius=r_hind,
-                       joint_x=joint_x, joint_z=joint_z, fore_circle_x=medial[0] - joint_x, fore_circle_y=medial[1] - w,
-                       fore_half_width=w, fore_circle_z=medial[2] - joint_z, fore_radius=r_medial,
-                       joint_stiffness=150.0)
-    m, height = 40, r_hind - hind[2]
-    s = np.linspace(0.05, 0.95, m)
-    vertical, horizontal = 700.0 * (0.7 + 0.4 * np.sin(np.pi * s)), -120.0 * np.cos(np.pi * s)
-    cop = np.column_stack([hind[0] + 0.008 + (medial[0] - 0.023 - hind[0]) * s,
-                           hind[1] + (foot.fore_circle_y - hind[1]) * s + 0.004 * np.sin(3 * s), np.full(m, -height)])
-    grf = np.column_stack([horizontal, np.zeros(m), vertical])
-    force, moment, yaw = -grf, -np.cross(cop, grf), np.full(m, 0.05)
-    guess = np.column_stack([np.full(m, height), np.zeros((m, 3))])
-    pose = fs.static_equilibrium(foot, np.zeros((m, 2)), yaw, force, moment, guess)
-    rng = np.random.default_rng(seed)
-    measured = pose[:, :3] + rng.normal(size=(m, 3)) * np.array([noise * 1e-3, np.radians(noise), np.radians(noise)])
-    sagittal = StanceData("R", np.arange(m), np.zeros(m), measured[:, 0], measured[:, 2], force[:, [0, 2]],
-                          moment[:, 1], cop[:, 0], height)
-    stance = fs.SpatialStance(sagittal, np.array([1.0, 0.0, 0.0]), np.column_stack([np.zeros((m, 2)), measured, yaw]),
-                              force, moment, np.column_stack([cop[:, :2], np.zeros(m)]), axis)
-    return stance, (hind, medial), marks
-
-
 def test_the_mri_prior_brings_the_identified_circles_to_the_bones():
     """Issue 31, on known truth (phantom seed 3's bones as the element's circles, 1 mm / 1° noise on the pose):
     eq. 25 with the MRI's foot geometry (landmarks on the bones' surfaces) puts the heel and first metatarsal
     circles within 3 mm of the truth.  The baseline is the prior alone (its triangle standing on the static's
-    floor, :func:`initial_spatial_foot`); eq. 25 without the prior misses by 13–42 mm (README, issue 31's note)."""
+    floor, :func:`initial_spatial_foot`); eq. 25 without the prior misses by 6–42 mm (README)."""
     from mobilebody.mri.foot import foot_prior
+    from mobilebody.synthetic.foot import phantom_foot_stance
 
-    stance, truth, marks = _phantom_truth_foot(3)
-    prior = foot_prior(marks, "R")
-
-    def errors(foot):
-        return [float(np.linalg.norm(c - t)) for c, t in zip((fs._hind_centre(foot), fs._fore_centre(foot, +1)),
-                                                              truth)]
-
-    alone = errors(fs.initial_spatial_foot(stance, 60.0, prior.standing(stance.sagittal.neutral_height,
-                                                                         stance.ankle_axis)))
+    case = phantom_foot_stance(3)
+    stance, prior = case.stance, foot_prior(case.landmarks, "R")
+    alone = case.circle_errors(fs.initial_spatial_foot(stance, 60.0, prior.standing(stance.sagittal.neutral_height,
+                                                                                     stance.ankle_axis)))
     fused = fs.identify_spatial_stance(stance, 60.0, prior)
-    with_prior = errors(fused.foot)
+    with_prior = case.circle_errors(fused.foot)
     assert max(with_prior) < 0.003 and all(f < a + 0.0005 for f, a in zip(with_prior, alone)), (with_prior, alone)
     assert fused.pose_rms["pitch"] < np.radians(2.0) and fused.pose_rms["ankle_z"] < 0.002

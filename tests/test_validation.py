@@ -146,6 +146,10 @@ def test_mri_fusion_study(report):
         assert phantom[name]["max"] < 2.5 and phantom[name]["mean"] < 2.0, name
     hip = study["hip_centre_error_pelvis_frame_mm"]
     assert hip["fused (MobileBody + MRI)"] < 5.0 < hip["CTT (MobileBody)"] < hip["Davis (Plug-in-Gait)"]
+    # issue 31: eq. 25 with the MRI prior on subject 3's known truth (heel 0.84, first metatarsal 1.29 mm)
+    foot = study["foot_prior"]
+    assert max(foot[f"foot prior: {c} circle error (eq. 25 + MRI prior), mm"]
+               for c in ("heel", "first metatarsal")) < 3.0
     legs = study["right_leg"]
     # fusion moves the hip centre onto the MRI's (lab error 12.2 -> 5.4 mm) and gives the chain the MRI's segment
     # lengths, which place the knee centre: flexion improves (2.81 -> 2.38 deg); the revolute knee's secondary

@@ -1,5 +1,6 @@
 """Study: MRI fusion (paper §4) — landmarks on real segmented bones against reference implementations, on the
-synthetic MRI phantom against truth, and the fused MobileBody model against the plain one on seeded subjects."""
+synthetic MRI phantom against truth, the fused MobileBody model against the plain one on seeded subjects, and the
+foot's MRI prior in eq. 25 on one subject's known-truth stance."""
 
 from __future__ import annotations
 
@@ -14,6 +15,8 @@ from ..kinematics import KinematicResult, PigParameters, calibrate, plug_in_gait
 from ..kinematics.footup import footup
 from ..kinematics.frames import angle_about, rotation_angle, unit
 from ..kinematics.pig import hip_joint_centre_local
+from ..model.foot_spatial import identify_spatial_stance, initial_spatial_foot
+from ..mri.foot import foot_prior
 from ..mri.fusion import MriModel, footup_with_mri, mri_model
 from ..mri.landmarks import BoneLandmarks, extract_landmarks, orientation_matrix
 from ..mri.registration import KneeCoupling, knee_coupling
@@ -22,10 +25,14 @@ from ..mri.sources import load_mri_source
 from ..report.mri import head_fit_figure
 from ..report.summary import table_figure
 from ..synthetic import SyntheticSession, generate
+from ..synthetic.foot import BODY_MASS, phantom_foot_stance
 from ..synthetic.mri import KNEE_SCAN_BONES, PHANTOM_ORIENTATION, mri_phantom
 from . import StudyResult
 
 SEEDS = (0, 1, 2, 3, 4)
+#: The subject (one of ``SEEDS``) whose foot the foot chain identifies: tests/test_foot_spatial.py's and notebook
+#: 07's; one subject, as eq. 25 with its starts takes some ten seconds a stance.
+FOOT_SEED = 3
 #: Knee flexion of the second (flexed-knee) scan, deg.
 FLEXED_SCAN_DEG = 40.0
 FLEXED = "MobileBody + MRI, flexed scan"
@@ -52,6 +59,8 @@ _AXIS_MODELS = _MODELS[1:]
 _HIP_METHODS = ("Davis (Plug-in-Gait)", "CTT (MobileBody)", "MRI registered", "fused (MobileBody + MRI)")
 _COUPLING_KEYS = ("extended scan ab/adduction (deg)", "extended scan rotation (deg)",
                   "ab/adduction slope (deg/deg)", "rotation slope (deg/deg)")
+#: The foot chain's estimates of the circles, in the table's order.
+_FOOT_ESTIMATES = ("eq. 25 + MRI prior", "MRI prior alone", "segmented scan's prior alone")
 #: Columns of a right-leg error row (see :func:`_right_leg_errors`). The row stays a flat list so that the
 #: mean over subjects is one reduction over a (subjects, 9) array.
 _KNEE, _TIBIA, _FEMUR, _HIP_LAB, _HIP = slice(0, 3), 3, 4, 5, slice(6, 9)
@@ -131,6 +140,17 @@ class _Summary:
     coupling: dict[str, tuple[float, float]]
 
 
+@dataclass(frozen=True)
+class _FootChain:
+    """Eq. 25 with the MRI prior on subject ``FOOT_SEED``'s known-truth stance
+    (:func:`~mobilebody.synthetic.foot.phantom_foot_stance`)."""
+
+    #: estimate (``_FOOT_ESTIMATES``) -> heel and first-metatarsal circle centres' errors, mm
+    errors: dict[str, tuple[float, float]]
+    #: eq. 25's pitch RMS (deg) and ankle height RMS (mm) with the MRI prior
+    pose_rms: tuple[float, float]
+
+
 def _angle(a, b) -> float:
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     return float(np.degrees(np.arccos(min(1.0, abs(a @ b) / np.linalg.norm(a) / np.linalg.norm(b)))))
@@ -203,6 +223,23 @@ def _phantom_landmark_errors(scan: _PhantomScan) -> dict[str, float]:
         errors[f"foot.{axis} (deg)"] = _angle(found["foot"].landmarks[axis].value, truth[axis])
     errors["femur length"] = 1000 * abs(float(found["femur"].landmarks["femur_length"].value) - truth["femur_length"])
     return errors
+
+
+def _foot_chain(scan: _PhantomScan, progress: Callable[[str], None]) -> _FootChain:
+    """The foot's MRI prior (:func:`~mobilebody.mri.foot.foot_prior`) on a known-truth stance whose circles are the
+    phantom bones' (paper §4.4, eq. 25): the circles' errors after eq. 25 with the prior from the landmarks on the
+    bones' surfaces, from that prior alone (its triangle standing on the static's floor), and from the prior of
+    the segmented scan's landmarks (``scan``, subject ``FOOT_SEED``'s) alone."""
+    progress(f"synthetic subject {FOOT_SEED}: foot prior, eq. 25")
+    case = phantom_foot_stance(FOOT_SEED)
+    stance = case.stance
+    bones, segmented = foot_prior(case.landmarks, "R"), foot_prior(scan.landmarks["foot"], "R")
+    fit = identify_spatial_stance(stance, BODY_MASS, bones)
+    feet = [fit.foot] + [initial_spatial_foot(stance, BODY_MASS, prior.standing(stance.sagittal.neutral_height,
+                                                                                 stance.ankle_axis))
+                         for prior in (bones, segmented)]
+    errors = {name: tuple(1000 * e for e in case.circle_errors(foot)) for name, foot in zip(_FOOT_ESTIMATES, feet)}
+    return _FootChain(errors, (float(np.degrees(fit.pose_rms["pitch"])), 1000 * float(fit.pose_rms["ankle_z"])))
 
 
 def _fit_models(seed: int, scan: _PhantomScan, progress: Callable[[str], None]) -> _Fits:
@@ -280,7 +317,18 @@ def _summarise(subjects: list[_SubjectScores]) -> _Summary:
     return _Summary(landmarks, hip_centre, right_leg, mri_weight, axis_turns, coupling)
 
 
-def _metrics(real: _RealBones, summary: _Summary) -> dict:
+def _foot_metrics(foot: _FootChain) -> dict:
+    """The foot chain's JSON metrics (mm, deg)."""
+    out = {"seed": FOOT_SEED}
+    for name, (heel, medial) in foot.errors.items():
+        out[f"foot prior: heel circle error ({name}), mm"] = round(heel, 3)
+        out[f"foot prior: first metatarsal circle error ({name}), mm"] = round(medial, 3)
+    out["foot prior: pitch RMS (eq. 25 + MRI prior), deg"] = round(foot.pose_rms[0], 3)
+    out["foot prior: ankle height RMS (eq. 25 + MRI prior), mm"] = round(foot.pose_rms[1], 3)
+    return out
+
+
+def _metrics(real: _RealBones, summary: _Summary, foot: _FootChain) -> dict:
     """The study's JSON metrics, rounded to the measurements' resolution."""
     return {
         "real_bones": {k: round(float(v), 3) for k, v in real.errors.items()},
@@ -295,7 +343,8 @@ def _metrics(real: _RealBones, summary: _Summary) -> dict:
         "mri_weight_mean": round(float(summary.mri_weight), 3),
         "axis_turn_error_rms_deg": {k: {"knee": round(float(v[0]), 3), "ankle": round(float(v[1]), 3)}
                                     for k, v in summary.axis_turns.items()},
-        "knee_coupling_error": {k: {"mean": round(m, 4), "max": round(x, 4)} for k, (m, x) in summary.coupling.items()}}
+        "knee_coupling_error": {k: {"mean": round(m, 4), "max": round(x, 4)} for k, (m, x) in summary.coupling.items()},
+        "foot_prior": _foot_metrics(foot)}
 
 
 def _landmark_tables(real: _RealBones, summary: _Summary) -> dict[str, Figure]:
@@ -344,6 +393,23 @@ def _fusion_table(summary: _Summary) -> Figure:
          "follows that coupling (last model)."], widths=[0.62, 0.3])
 
 
+def _foot_table(foot: _FootChain) -> Figure:
+    """The report's page of the foot's MRI prior in eq. 25 on the known-truth stance."""
+    rows = [[name, f"{heel:.2f}", f"{medial:.2f}"] for name, (heel, medial) in foot.errors.items()]
+    return table_figure(
+        f"MRI foot prior in eq. 25 on known truth (synthetic subject {FOOT_SEED}, right foot)",
+        ["estimate of the circles", "heel circle error (mm)", "first metatarsal circle error (mm)"], rows,
+        ["Truth: an elastic foot whose heel and first metatarsal circles are the phantom bones' (their outlines' "
+         "circles on the placed talus and calcaneus), loaded by a stance; its equilibria with 1 mm / 1 deg noise "
+         "are the measured pose (mobilebody.synthetic.foot).",
+         "The MRI prior: the ankle centre - heel circle - first metatarsal circle triangle, the radii, the heel's "
+         "offset along the ankle axis and the heel - metatarsal line's heading (mobilebody.mri.foot), from the "
+         "foot's landmarks on the bones' surfaces (1 mm samples); the segmented scan's: from the landmarks of the "
+         "segmented phantom image. Prior alone: its triangle standing on the static's floor.",
+         f"Eq. 25 with the prior: pitch RMS {foot.pose_rms[0]:.2f} deg, ankle height RMS {foot.pose_rms[1]:.2f} mm "
+         "against the measured pose."], widths=[0.4, 0.25, 0.3])
+
+
 def _knee_angles_figure(session: SyntheticSession, outputs: dict[str, KinematicResult]) -> Figure:
     """The right knee's angles of every model against the bones' truth over one subject's walk (paper Fig. 18)."""
     fig = Figure(figsize=(8.27, 9))
@@ -363,8 +429,9 @@ def _knee_angles_figure(session: SyntheticSession, outputs: dict[str, KinematicR
     return fig
 
 
-def _headline(real: _RealBones, summary: _Summary) -> list[str]:
-    """The study's lines in the run's summary: the femoral head, the hip centres, the knee coupling, the axes."""
+def _headline(real: _RealBones, summary: _Summary, foot: _FootChain) -> list[str]:
+    """The study's lines in the run's summary: the femoral head, the hip centres, the knee coupling, the axes, the
+    foot's prior."""
     legs, turns = summary.right_leg, summary.axis_turns
     return [
         "MRI: femoral head (sphere or superquadric, as its halves support) vs references ICL {:.2f} mm, OpenSim "
@@ -375,15 +442,19 @@ def _headline(real: _RealBones, summary: _Summary) -> list[str]:
         "MRI: knee ab/adduction / rotation RMS error {:.2f} / {:.2f} deg with a flexed-knee scan (MobileBody "
         "{:.2f} / {:.2f} deg)".format(*legs[FLEXED][1:3], *legs["MobileBody"][1:3]),
         "MRI: knee / ankle axis turn RMS error {:.2f} / {:.2f} deg with the MRI's tibial torsion (MobileBody "
-        "{:.2f} / {:.2f} deg)".format(*turns["MobileBody + MRI"], *turns["MobileBody"])]
+        "{:.2f} / {:.2f} deg)".format(*turns["MobileBody + MRI"], *turns["MobileBody"]),
+        "MRI: foot prior on known truth (subject {}): heel / first metatarsal circle error {:.2f} / {:.2f} mm by "
+        "eq. 25 with the prior ({:.2f} / {:.2f} mm from the prior alone)".format(
+            FOOT_SEED, *foot.errors["eq. 25 + MRI prior"], *foot.errors["MRI prior alone"])]
 
 
 def mri_fusion_study(data: Path, progress: Callable[[str], None]):
     """The MRI fusion study (paper §4): the landmarks on real segmented bones (``data``) against reference
-    implementations, and on every seeded subject (``SEEDS``) the phantom's landmarks against truth and the models
-    with the MRI fused against the plain ones. ``progress`` receives a line per stage."""
+    implementations, on every seeded subject (``SEEDS``) the phantom's landmarks against truth and the models
+    with the MRI fused against the plain ones, and on subject ``FOOT_SEED`` the foot's MRI prior in eq. 25
+    (:func:`_foot_chain`). ``progress`` receives a line per stage."""
     real = _real_bone_errors(data, progress)
-    subjects, example = [], None
+    subjects, example, foot = [], None, None
     for seed in SEEDS:
         scan = _scan_phantom(seed, progress)
         landmarks = _phantom_landmark_errors(scan)
@@ -391,10 +462,12 @@ def mri_fusion_study(data: Path, progress: Callable[[str], None]):
         subjects.append(_score_subject(scan, fits, landmarks))
         if example is None:                      # the first subject's walk makes the knee-angle figure
             example = (scan.session, fits.outputs)
+        if seed == FOOT_SEED:
+            foot = _foot_chain(scan, progress)
     summary = _summarise(subjects)
-    metrics = _metrics(real, summary)
+    metrics = _metrics(real, summary, foot)
     figures = {"mri_icl_head_fit": real.head_fit, **_landmark_tables(real, summary),
-               "mri_fusion_table": _fusion_table(summary)}
+               "mri_fusion_table": _fusion_table(summary), "mri_foot_prior_table": _foot_table(foot)}
     session, outputs = example
     figures["mri_knee_angles"] = _knee_angles_figure(session, outputs)
-    return StudyResult("MRI fusion", figures, metrics, _headline(real, summary))
+    return StudyResult("MRI fusion", figures, metrics, _headline(real, summary, foot))

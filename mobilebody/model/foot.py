@@ -29,7 +29,8 @@ from ..constants import STANDARD_GRAVITY as G
 from .kinetostatics import LoopClosureError, NewtonLoopSolver, solve_cos_sin
 
 __all__ = ["ElasticFoot", "static_equilibrium", "identify", "FootIdentification", "DESIGN", "BOUNDS", "ExudynFoot",
-           "StanceData", "stance_data", "initial_foot", "identify_stance", "MEASURED_DESIGN"]
+           "StanceData", "stance_data", "initial_foot", "identify_stance", "MEASURED_DESIGN", "spread_starts",
+           "POSE_SD"]
 
 #: the design vector x of eq. 25: fore-foot joint stiffness and the forward offsets of the circles and the joint
 #: (the paper's 5 × 1 vector), plus the contact stiffness when the ankle height makes it identifiable.
@@ -37,7 +38,7 @@ DESIGN = ("joint_stiffness", "fore_circle_x", "hind_circle_x", "joint_x", "joint
 #: physically meaningful ranges (SI) that keep the search among feet that can stand
 BOUNDS = {"joint_stiffness": (20.0, 5000.0), "fore_circle_x": (0.02, 0.20), "hind_circle_x": (-0.10, 0.02),
           "joint_x": (0.0, 0.15), "joint_z": (-0.07, -0.005), "contact_stiffness": (1e5, 1e9),
-          "joint_cubic": (0.0, 50.0)}
+          "joint_cubic": (0.0, 50.0), "fore_half_width": (0.01, 0.06), "hind_half_width": (0.004, 0.03)}
 
 
 @dataclass(frozen=True)
@@ -211,10 +212,37 @@ class FootIdentification:
         return tuple(n for n, v, sd in zip(self.names, values, self.std) if np.isfinite(sd) and sd > v)
 
 
+#: the measurement's accuracy that makes eq. 25's metres and radians commensurate: the ankle centre's height
+#: (m) and the foot frame's angles (rad) from markers
+POSE_SD = (0.002, np.radians(2.0))
+
+
+def _nearest_equilibria(foot: ElasticFoot, ankle_x, force, moment, measured_height, measured_angle) -> np.ndarray:
+    """Per instant, of the equilibria reached from the measured pose and from the flat foot, the one nearest the
+    measurement in its σ (a foot can rest in more than one pose under one load).  The starts do not depend on
+    the feet tried before, so eq. 25's cost is a function of the foot alone."""
+    guess = np.column_stack([measured_height, measured_angle, np.zeros_like(measured_angle)])
+    stacked = np.stack([static_equilibrium(foot, ankle_x, force, moment, guess, strict=False, start="measured"),
+                        static_equilibrium(foot, ankle_x, force, moment, guess, strict=False)])
+    distance = (np.abs(stacked[..., 0] - measured_height) / POSE_SD[0]
+                + np.abs(stacked[..., 1] - measured_angle) / POSE_SD[1])
+    best = np.argmin(np.where(np.isfinite(distance), distance, np.inf), axis=0)
+    return stacked[best, np.arange(len(best))]
+
+
+def _misfit(pose: np.ndarray, measured_height, measured_angle) -> np.ndarray:
+    """Eq. 25's residuals in the measurement's σ; an instant without equilibrium gets a large, flat residual."""
+    r = np.concatenate([(pose[:, 0] - measured_height) / POSE_SD[0], (pose[:, 1] - measured_angle) / POSE_SD[1]])
+    return np.where(np.isfinite(r), r, 10.0)
+
+
 def identify(foot: ElasticFoot, ankle_x, force, moment, measured_height, measured_angle, names=DESIGN,
              bounds: dict | None = None) -> FootIdentification:
     """Minimise eq. 25, ``½ Σ (r_meas − r_sim)² + (p_meas − p_sim)²`` over the design parameters ``names``
-    (measured ankle height in m and hind-foot angle in rad at m stance instants), starting from ``foot``."""
+    (measured ankle height in m and hind-foot angle in rad at m stance instants), starting from ``foot``, each
+    term in the measurement's σ (:data:`POSE_SD`): as written, eq. 25 adds metres to radians, and a centimetre of
+    ankle height then weighs as much as half a degree, so the fitted foot could stand a centimetre off the floor
+    the markers show."""
     from scipy.optimize import least_squares
 
     x0 = foot.design(names)
@@ -224,27 +252,16 @@ def identify(foot: ElasticFoot, ankle_x, force, moment, measured_height, measure
     x0 = np.clip(x0, lower, upper)
     scale = np.where(np.abs(x0) > 0, np.abs(x0), 1.0)
     guess = np.column_stack([measured_height, measured_angle, np.zeros_like(measured_angle)])
-    state = {"pose": guess}
+    state = {}
 
     def solve(candidate):
-        """Per instant, of the equilibria reached from the measured pose, the last equilibrium and the flat foot,
-        the one nearest the measurement (a foot can rest in more than one pose under one load)."""
-        options = [static_equilibrium(candidate, ankle_x, force, moment, guess, strict=False, start="measured"),
-                   static_equilibrium(candidate, ankle_x, force, moment, state["pose"], strict=False),
-                   static_equilibrium(candidate, ankle_x, force, moment, guess, strict=False)]
-        stacked = np.stack(options)
-        distance = np.abs(stacked[..., 0] - measured_height) + np.abs(stacked[..., 1] - measured_angle)
-        best = np.argmin(np.where(np.isfinite(distance), distance, np.inf), axis=0)
-        return stacked[best, np.arange(len(best))]
+        return _nearest_equilibria(candidate, ankle_x, force, moment, measured_height, measured_angle)
 
     def misfit(pose):
-        r = np.concatenate([pose[:, 0] - measured_height, pose[:, 1] - measured_angle])
-        return np.where(np.isfinite(r), r, 0.5)         # no equilibrium at an instant: a large, flat residual
+        return _misfit(pose, measured_height, measured_angle)
 
     def residual(u):
-        candidate = foot.with_design(u * scale, names)
-        pose = solve(candidate)
-        state["pose"] = np.where(np.isfinite(pose), pose, state["pose"])
+        pose = solve(foot.with_design(u * scale, names))
         state["at"], state["base"] = np.array(u, dtype=float), pose
         return misfit(pose)
 
@@ -286,8 +303,8 @@ def identify(foot: ElasticFoot, ankle_x, force, moment, measured_height, measure
     # a parameter with weight in an undetermined direction has no finite uncertainty
     std[np.abs(Vt[~determined]).max(axis=0, initial=0.0) > 0.1] = np.inf
     m = len(ankle_x)
-    return FootIdentification(best, tuple(names), std, pose, float(np.sqrt(np.mean(r[:m] ** 2))),
-                              float(np.sqrt(np.mean(r[m:] ** 2))), float(0.5 * r @ r), int(fit.nfev))
+    return FootIdentification(best, tuple(names), std, pose, float(np.sqrt(np.mean(r[:m] ** 2))) * POSE_SD[0],
+                              float(np.sqrt(np.mean(r[m:] ** 2))) * POSE_SD[1], float(0.5 * r @ r), int(fit.nfev))
 
 
 
@@ -462,9 +479,48 @@ def initial_foot(data: StanceData, body_mass: float, hind_radius: float = 0.03, 
 STIFFNESS_START = 50.0
 
 
+#: starts the multi-start fits of eq. 25 try besides the initial foot (:func:`spread_starts`), and how many of
+#: the cheapest a fit refines
+STARTS, LOCAL_FITS = 32, 2
+
+
+def spread_starts(foot: ElasticFoot, n: int = STARTS, seed: int = 0) -> list[ElasticFoot]:
+    """``n`` variants of ``foot`` spreading what the COP path does not place (a Latin hypercube, seeded: the same
+    stance gives the same starts): the fore-foot joint's stiffness (log-uniform over its range), the circle pairs'
+    half widths, the joint's position between the ankle's vertical and the fore circle and below the ankle; the
+    circles stay where ``foot`` has them.  Eq. 25's cost has a local minimum wherever an instant's equilibrium
+    changes branch, and a start in the wrong basin ends there."""
+    rng = np.random.default_rng(seed)
+    u = (rng.permuted(np.tile(np.arange(n), (5, 1)), axis=1).T + rng.random((n, 5))) / n
+    (k_lo, k_hi), (f_lo, f_hi), (h_lo, h_hi) = (BOUNDS[k] for k in ("joint_stiffness", "fore_half_width",
+                                                                     "hind_half_width"))
+    fore_x, fore_z = foot.joint_x + foot.fore_circle_x, foot.joint_z + foot.fore_circle_z
+    z_lo, z_hi = BOUNDS["joint_z"]
+    variants = []
+    for row in u:
+        joint_x = float(np.clip((0.05 + 0.9 * row[3]) * fore_x, *BOUNDS["joint_x"]))
+        joint_z = float(z_hi + row[4] * (max(z_lo, -0.055) - z_hi))
+        variants.append(replace(foot, joint_stiffness=float(k_lo * (k_hi / k_lo) ** row[0]),
+                                fore_half_width=float(f_lo + row[1] * (f_hi - f_lo)),
+                                hind_half_width=float(h_lo + row[2] * (h_hi - h_lo)),
+                                joint_x=joint_x, joint_z=joint_z, fore_circle_x=fore_x - joint_x,
+                                fore_circle_z=fore_z - joint_z))
+    return variants
+
+
 def identify_stance(data: StanceData, body_mass: float) -> FootIdentification:
-    """Eq. 25 on one measured stance (:func:`stance_data`), from :func:`initial_foot` with the fore-foot joint
-    stiffness :data:`STIFFNESS_START`."""
-    return identify(replace(initial_foot(data, body_mass), joint_stiffness=STIFFNESS_START), data.ankle_x,
-                    data.force, data.moment, data.height, data.hind_angle, names=MEASURED_DESIGN,
-                    bounds={"hind_circle_z": (-0.12, 0.0), "fore_circle_z": (-0.10, 0.05)})
+    """Eq. 25 on one measured stance (:func:`stance_data`): from :func:`initial_foot` with the fore-foot joint
+    stiffness :data:`STIFFNESS_START` and its :func:`spread_starts`, the cheapest :data:`LOCAL_FITS` refined and
+    the best fit kept."""
+    start = replace(initial_foot(data, body_mass), joint_stiffness=STIFFNESS_START)
+    measured = (data.ankle_x, data.force, data.moment, data.height, data.hind_angle)
+
+    def cost(foot):
+        r = _misfit(_nearest_equilibria(foot, *measured), data.height, data.hind_angle)
+        return float(r @ r)
+
+    ranked = sorted([start] + spread_starts(start), key=cost)
+    fits = [identify(foot, *measured, names=MEASURED_DESIGN,
+                     bounds={"hind_circle_z": (-0.12, 0.0), "fore_circle_z": (-0.10, 0.05)})
+            for foot in ranked[:LOCAL_FITS]]
+    return min(fits, key=lambda fit: fit.cost)

@@ -29,13 +29,16 @@ from ..constants import STANDARD_GRAVITY as G
 from ..kinematics.frames import component_cross, unit
 from .foot import (
     BOUNDS,
+    LOCAL_FITS,
     MEASURED_DESIGN,
+    POSE_SD,
     STIFFNESS_START,
     ElasticFoot,
     StanceData,
     _flat_start,
     _measured_start,
     initial_foot,
+    spread_starts,
     stance_data,
 )
 from .inverse_dynamics import FOOT_TO_MODEL
@@ -251,12 +254,8 @@ def _static_ankle_axis(static_result, side: str, K_in_foot: np.ndarray) -> np.nd
 #: circles' lateral placement
 SPATIAL_DESIGN = MEASURED_DESIGN + ("fore_half_width", "fore_circle_y", "hind_half_width", "hind_circle_y")
 SPATIAL_BOUNDS = {**BOUNDS, "hind_circle_z": (-0.12, 0.0), "fore_circle_z": (-0.10, 0.05),
-                  "fore_half_width": (0.01, 0.06), "hind_half_width": (0.004, 0.03),
                   "fore_circle_y": (-0.04, 0.04), "hind_circle_y": (-0.03, 0.03),
                   "hind_radius": (0.005, 0.05), "fore_radius": (0.004, 0.04)}
-#: the measurement's accuracy that makes eq. 25's metres and radians commensurate: the ankle centre's height
-#: (m) and the foot frame's angles (rad) from markers
-POSE_SD = (0.002, np.radians(2.0))
 #: σ (m) of the circles' lowest points below the ankle in the static trial (the static's load presses the circles
 #: in by about a millimetre, the ankle centre's height is the markers')
 STANDING_SD = 0.003
@@ -505,45 +504,21 @@ def identify_spatial_stance(stance: SpatialStance, body_mass: float,
     return min(fits, key=lambda fit: fit.cost)
 
 
-#: starts :func:`_best_starts` tries besides the initial foot, and the best of them a fit is run from
-STARTS = 32
-LOCAL_FITS = 2
-
-
 def _start_cost(stance: SpatialStance, foot: ElasticFoot, prior: FootPrior | None) -> float:
     """Eq. 25's cost of ``foot`` as :func:`identify_spatial` starts it (the prior's terms added)."""
     r = _pose_misfit(stance, _Equilibria(stance).solve(foot))
     return float(r @ r) + (0.0 if prior is None else float(np.sum(prior.residuals(foot) ** 2)))
 
 
-def _best_starts(stance: SpatialStance, foot: ElasticFoot, prior: FootPrior | None, n: int = STARTS,
-                 seed: int = 0) -> list[ElasticFoot]:
-    """``foot`` and ``n`` variants of it, the lowest eq. 25 cost first.  The variants spread what
-    neither the COP path nor a prior places (a Latin hypercube, seeded: the same stance gives the same start):
-    the fore-foot joint's stiffness (log-uniform over its range), the circle pairs' half widths, the joint's
-    position between the ankle's vertical and the fore circles and below the ankle; the circles stay where the
-    start puts them (with a prior, its triangle's fore circle is kept as the half width changes).  Eq. 25's cost
-    has a local minimum wherever an instant's equilibrium changes branch, and a start in the wrong basin ends
-    there (phantom feet: 2–4 times the truth's cost from the initial foot alone)."""
-    rng = np.random.default_rng(seed)
-    u = (rng.permuted(np.tile(np.arange(n), (5, 1)), axis=1).T + rng.random((n, 5))) / n
-    (k_lo, k_hi), (f_lo, f_hi), (h_lo, h_hi) = (SPATIAL_BOUNDS[k] for k in ("joint_stiffness", "fore_half_width",
-                                                                             "hind_half_width"))
-    fore_x, fore_z = foot.joint_x + foot.fore_circle_x, foot.joint_z + foot.fore_circle_z
-    z_lo, z_hi = SPATIAL_BOUNDS["joint_z"]
-    starts = [(_start_cost(stance, foot, prior), 0, foot)]
-    for i, row in enumerate(u, start=1):
-        joint_x = float(np.clip((0.05 + 0.9 * row[3]) * fore_x, *SPATIAL_BOUNDS["joint_x"]))
-        joint_z = float(z_hi + row[4] * (max(z_lo, -0.055) - z_hi))
-        variant = replace(foot, joint_stiffness=float(k_lo * (k_hi / k_lo) ** row[0]),
-                          fore_half_width=float(f_lo + row[1] * (f_hi - f_lo)),
-                          hind_half_width=float(h_lo + row[2] * (h_hi - h_lo)),
-                          joint_x=joint_x, joint_z=joint_z, fore_circle_x=fore_x - joint_x,
-                          fore_circle_z=fore_z - joint_z)
-        if prior is not None:
-            variant = _prior_start(variant, stance.sagittal.neutral_height, prior)
-        starts.append((_start_cost(stance, variant, prior), i, variant))
-    return [start for _, _, start in sorted(starts, key=lambda s: s[:2])]
+def _best_starts(stance: SpatialStance, foot: ElasticFoot, prior: FootPrior | None) -> list[ElasticFoot]:
+    """``foot`` and its :func:`mobilebody.model.foot.spread_starts`, the lowest eq. 25 cost first; with a
+    prior, each variant's circles placed by the prior's triangle (:func:`_prior_start`: the fore circle kept as
+    the half width changes).  From the initial foot alone, phantom feet end at 2–4 times the truth's cost."""
+    variants = spread_starts(foot)
+    if prior is not None:
+        variants = [_prior_start(v, stance.sagittal.neutral_height, prior) for v in variants]
+    costs = [_start_cost(stance, f, prior) for f in [foot] + variants]
+    return [f for _, _, f in sorted(zip(costs, range(len(costs)), [foot] + variants), key=lambda c: c[:2])]
 
 
 def initial_spatial_foot(stance: SpatialStance, body_mass: float, prior: FootPrior | None = None) -> ElasticFoot:

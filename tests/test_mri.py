@@ -178,6 +178,10 @@ def test_phantom_landmarks_against_truth(phantom_case):
     assert np.linalg.norm(pelvis["LHJC"].value - truth["LHJC"]) < 0.003
     assert _angle(femur["knee_axis"].value, truth["knee_axis"]) < 3.0                     # 2.2°
     assert float(femur["femur_length"].value) == pytest.approx(truth["femur_length"], abs=0.002)
+    # the neck's narrowest section is narrower than the head and wider than half of it (measured 29.8 mm against
+    # a 47 mm head; slices across the whole femur once gave 0.62 m)
+    neck, head = float(femur["neck_min_diameter"].value), 2.0 * float(femur["femoral_head_radius"].value)
+    assert 0.5 * head < neck < 0.8 * head
     for name in ("RASIS", "LASIS", "RPSIS", "LPSIS"):
         assert np.linalg.norm(pelvis[name].value - truth[name]) < 0.002, name             # 0.5 0.6 1.5 1.0 mm
     # the Chopart joint line against the same definition on the phantom's bone surfaces

@@ -206,10 +206,17 @@ def femur_landmarks(points: np.ndarray, side: str = "R", orientation: str = "RAS
     if len(trochanter):
         tip = trochanter[np.argmax(trochanter[:, 2])]
         landmarks["trochanter_tip"] = _point(tip, 0.002, method="most proximal point lateral of the shaft")
-    # femoral neck: the narrowest cross-section between the head and the shaft axis
-    neck_axis = unit(head.centre - (shaft.point + axis_dir * ((head.centre - shaft.point) @ axis_dir)))
+    # femoral neck: the narrowest cross-section between the head and the shaft axis, of the surface within two
+    # head radii of the line from the head centre to the shaft axis (the slices across that line must not reach
+    # the shaft and the trochanters beyond the neck)
+    on_shaft = shaft.point + axis_dir * ((head.centre - shaft.point) @ axis_dir)
+    neck_axis = unit(head.centre - on_shaft)
+    along = (p - head.centre) @ -neck_axis
+    across = np.linalg.norm((p - head.centre) + np.outer(along, neck_axis), axis=1)
+    reach = float(np.linalg.norm(head.centre - on_shaft))
+    near = (along > 0.005) & (along < reach) & (across < 2.0 * head.radius)
     try:
-        neck = shaft_axis(p[(p - head.centre) @ -neck_axis > 0.005], neck_axis, 0.0, 0.6, slice_width=0.003)
+        neck = shaft_axis(p[near], neck_axis, 0.0, 0.6, slice_width=0.003)
         landmarks["neck_min_diameter"] = Landmark("length", np.array(2 * neck.min_radius), 0.001)
     except MobileBodyError:
         pass

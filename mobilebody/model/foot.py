@@ -471,11 +471,10 @@ def initial_foot(data: StanceData, body_mass: float, hind_radius: float = 0.03, 
                        hind_mass=0.75 * mass, fore_mass=0.25 * mass)
 
 
-#: fore-foot joint stiffness (N·m/rad) eq. 25 starts from on measured stances.  The fit stays near its start (where
-#: the heel lifts, the equilibrium jumps between branches and the cost is piecewise in k; the stiffness's standard
-#: deviation comes out unbounded), and a soft fore foot lets the heel rise gradually as the measurement does:
-#: btk set A, hind-foot angle RMS from 50 / 120 / 200 / 400 N·m/rad: left 3.9 / 4.5 / 4.9 / 5.1°, right 3.4 / – /
-#: – / 3.4°.  (A start cost at the initial geometry ranks the starts the other way round, so it cannot choose.)
+#: fore-foot joint stiffness (N·m/rad) of the initial foot on measured stances (the first of the starts,
+#: :func:`spread_starts` spreads the others over the whole range): a fit stays near its start in k (where the heel
+#: lifts, the equilibrium jumps between branches and the cost is piecewise in k; the stiffness's standard
+#: deviation comes out unbounded), and a soft fore foot lets the heel rise gradually as the measurement does.
 STIFFNESS_START = 50.0
 
 

@@ -417,23 +417,22 @@ print("RMS of the true ab/adduction and rotation (°):",
       " / ".join(f"{v:.2f}" for v in np.sqrt(np.mean(knee["truth"][:, 1:] ** 2, axis=0))))
 
 # %% [markdown]
-# MobileBody's knee is a **revolute** joint, so its ab/adduction and rotation are zero at every frame, with and
-# without fusion (the printed largest change is at round-off level). Their RMS errors are therefore simply the
-# RMS of the true secondary knee motion of the synthetic subject (about 2° and 3.4°). That is smaller than
-# Plug-in-Gait's cross-talk errors, especially in rotation, but it is a limit of the model: MobileBody does not
-# measure these angles.
+# MobileBody's knee is a **revolute** joint about its identified axis. Its ab/adduction and rotation are not
+# measured: they come from the coupling prior (linear in flexion, fitted to the walk), which splits the hip's
+# offset between the joints. Their RMS errors above are to be read against the last printed line, the RMS of the
+# true secondary motion: a model that reported zero would score exactly that.
 #
 # The fusion changes only what it feeds in: the hip centre, the femur and tibia lengths, and the knee and ankle
 # axes (section 9), which turn femur and tibia together about the shank. The first three move the knee
 # flexion through the thigh's orientation and through the knee centre, which MobileBody places partly by the
-# closed chain (hip centre, femur and tibia lengths, ankle centre); the printed largest change is a few degrees.
-# On this subject the flexion RMS error changes by about 0.1° and stays at Plug-in-Gait's level; over the five
-# subjects of `make report`'s MRI study it drops by about 0.3°. Most of the flexion error, in all three models, is at
-# the swing peak: all three reach 71–73° against the true 64°.
+# closed chain (hip centre, femur and tibia lengths, ankle centre); the printed largest change says by how much.
+# Over the five subjects of `make report`'s MRI study the flexion RMS error drops by about 0.4° with the fusion;
+# on one subject the change can be smaller or larger. The printed peak flexions show where most of the flexion
+# error lies, in all three models: the swing peak, against the truth's.
 #
 # So here the MRI brings a far better hip centre and femur length (section 6), but only a small gain in the knee
 # angles. Fixing the model's geometry from the MRI (the idea of the paper's Fig. 18) mainly improves the joint
-# centres. It cannot change the secondary knee rotations of a model that constrains them to zero. That takes
+# centres. It does not give the knee's secondary rotations, which this model does not measure. That takes
 # information no single static scan holds: how the knee moves when it flexes.
 #
 # ## 8. A flexed-knee scan: the knee's coupled secondary motion
@@ -497,9 +496,9 @@ for name in ("MobileBody", "MobileBody + MRI", "MobileBody + MRI, flexed scan"):
 # The rotation there comes from the plateau axis against the condyle axis and is up to 1.6° off over the five
 # subjects of `make report` (1.6° here). The flexion slope of the ab/adduction is about 0.015° per degree too
 # flat. Most of that comes from the condyle-axis error (2.2°), which mixes flexion into the ab/adduction, the
-# classic cross-talk. With the coupling, the knee's secondary angles follow the truth's shape. Over the five subjects of
-# the MRI study, ab/adduction falls from 1.52° to 0.49° RMS and rotation from 3.44° to 1.27°. Flexion changes by
-# less than 0.1°: the femur turns about the knee, at the chain's flexion.
+# classic cross-talk. With the coupling, the knee's secondary angles follow the truth's shape; the MRI study's
+# fusion table gives their RMS errors over its five subjects beside MobileBody's coupling prior alone. Flexion
+# changes little: the femur turns about the knee, at the chain's flexion.
 #
 # ## 9. The knee and ankle axes: tibial torsion
 #

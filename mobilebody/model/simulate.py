@@ -675,7 +675,7 @@ def identified_feet(trial, result, kinetics, static_trial, static_result, body_m
             fit = identify_stance(stance_data(trial, result, kinetics, static_trial, static_result, side), body_mass)
             feet[side] = fit.foot
             notes[side] = {"identified": True, "hind_angle_rms_deg": float(np.degrees(fit.angle_rms)),
-                           "poorly_determined": list(fit.poorly_determined)}
+                           "ankle_height_rms_m": fit.height_rms, "poorly_determined": list(fit.poorly_determined)}
         except LoopClosureError as error:
             feet[side] = ElasticFoot()
             notes[side] = {"identified": False, "reason": str(error)}

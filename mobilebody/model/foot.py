@@ -30,7 +30,7 @@ from .kinetostatics import LoopClosureError, NewtonLoopSolver, solve_cos_sin
 
 __all__ = ["ElasticFoot", "static_equilibrium", "identify", "FootIdentification", "DESIGN", "BOUNDS", "ExudynFoot",
            "StanceData", "stance_data", "initial_foot", "identify_stance", "MEASURED_DESIGN", "spread_starts",
-           "POSE_SD"]
+           "best_fit_of_starts", "POSE_SD"]
 
 #: the design vector x of eq. 25: fore-foot joint stiffness and the forward offsets of the circles and the joint
 #: (the paper's 5 × 1 vector), plus the contact stiffness when the ankle height makes it identifiable.
@@ -507,6 +507,13 @@ def spread_starts(foot: ElasticFoot, n: int = STARTS, seed: int = 0) -> list[Ela
     return variants
 
 
+def best_fit_of_starts(starts: list, cost, fit):
+    """``fit`` from the :data:`LOCAL_FITS` of ``starts`` with the lowest ``cost`` (the first of equal ones),
+    the fit with the lowest ``.cost`` kept."""
+    ranked = sorted(starts, key=cost)
+    return min((fit(start) for start in ranked[:LOCAL_FITS]), key=lambda result: result.cost)
+
+
 def identify_stance(data: StanceData, body_mass: float) -> FootIdentification:
     """Eq. 25 on one measured stance (:func:`stance_data`): from :func:`initial_foot` with the fore-foot joint
     stiffness :data:`STIFFNESS_START` and its :func:`spread_starts`, the cheapest :data:`LOCAL_FITS` refined and
@@ -518,8 +525,5 @@ def identify_stance(data: StanceData, body_mass: float) -> FootIdentification:
         r = _misfit(_nearest_equilibria(foot, *measured), data.height, data.hind_angle)
         return float(r @ r)
 
-    ranked = sorted([start] + spread_starts(start), key=cost)
-    fits = [identify(foot, *measured, names=MEASURED_DESIGN,
-                     bounds={"hind_circle_z": (-0.12, 0.0), "fore_circle_z": (-0.10, 0.05)})
-            for foot in ranked[:LOCAL_FITS]]
-    return min(fits, key=lambda fit: fit.cost)
+    return best_fit_of_starts([start] + spread_starts(start), cost, lambda foot: identify(
+        foot, *measured, names=MEASURED_DESIGN, bounds={"hind_circle_z": (-0.12, 0.0), "fore_circle_z": (-0.10, 0.05)}))

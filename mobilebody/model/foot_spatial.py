@@ -29,7 +29,6 @@ from ..constants import STANDARD_GRAVITY as G
 from ..kinematics.frames import component_cross, unit
 from .foot import (
     BOUNDS,
-    LOCAL_FITS,
     MEASURED_DESIGN,
     POSE_SD,
     STIFFNESS_START,
@@ -37,6 +36,7 @@ from .foot import (
     StanceData,
     _flat_start,
     _measured_start,
+    best_fit_of_starts,
     initial_foot,
     spread_starts,
     stance_data,
@@ -499,9 +499,9 @@ def identify_spatial_stance(stance: SpatialStance, body_mass: float,
     :func:`mobilebody.mri.foot.foot_prior`) with the static trial's neutral pose added (:meth:`FootPrior.standing`)."""
     if prior is not None:
         prior = prior.standing(stance.sagittal.neutral_height, stance.ankle_axis)
-    starts = _best_starts(stance, initial_spatial_foot(stance, body_mass, prior), prior)
-    fits = [identify_spatial(stance, start, prior) for start in starts[:LOCAL_FITS]]
-    return min(fits, key=lambda fit: fit.cost)
+    return best_fit_of_starts(_starts(stance, initial_spatial_foot(stance, body_mass, prior), prior),
+                              lambda foot: _start_cost(stance, foot, prior),
+                              lambda foot: identify_spatial(stance, foot, prior))
 
 
 def _start_cost(stance: SpatialStance, foot: ElasticFoot, prior: FootPrior | None) -> float:
@@ -510,15 +510,14 @@ def _start_cost(stance: SpatialStance, foot: ElasticFoot, prior: FootPrior | Non
     return float(r @ r) + (0.0 if prior is None else float(np.sum(prior.residuals(foot) ** 2)))
 
 
-def _best_starts(stance: SpatialStance, foot: ElasticFoot, prior: FootPrior | None) -> list[ElasticFoot]:
-    """``foot`` and its :func:`mobilebody.model.foot.spread_starts`, the lowest eq. 25 cost first; with a
-    prior, each variant's circles placed by the prior's triangle (:func:`_prior_start`: the fore circle kept as
-    the half width changes).  From the initial foot alone, phantom feet end at 2–4 times the truth's cost."""
+def _starts(stance: SpatialStance, foot: ElasticFoot, prior: FootPrior | None) -> list[ElasticFoot]:
+    """``foot`` and its :func:`mobilebody.model.foot.spread_starts`; with a prior, each variant's circles placed
+    by the prior's triangle (:func:`_prior_start`: the fore circle kept as the half width changes).  From the
+    initial foot alone, phantom feet end at 2–4 times the truth's cost."""
     variants = spread_starts(foot)
     if prior is not None:
         variants = [_prior_start(v, stance.sagittal.neutral_height, prior) for v in variants]
-    costs = [_start_cost(stance, f, prior) for f in [foot] + variants]
-    return [f for _, _, f in sorted(zip(costs, range(len(costs)), [foot] + variants), key=lambda c: c[:2])]
+    return [foot] + variants
 
 
 def initial_spatial_foot(stance: SpatialStance, body_mass: float, prior: FootPrior | None = None) -> ElasticFoot:

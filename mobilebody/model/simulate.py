@@ -101,19 +101,17 @@ def _secant_stiffness(foot: ElasticFoot, load: float) -> float:
 
 def _foot_offsets(foot: ElasticFoot, K_to_link: np.ndarray) -> dict:
     """The element's offsets (given in K: x along the heading, y left, z up, in the neutral pose) in the foot
-    link's frame (``K_to_link`` rotates K coordinates into it); the fore circle's are relative to the joint.
-    ``hind`` and ``fore`` are the circle pairs' centres, ``hind_discs`` and ``fore_discs`` the medial and lateral
-    circles of each pair (:mod:`mobilebody.model.foot_spatial`: the calcaneal tuberosity's two processes, the
-    first and fifth metatarsal heads), ``half_width`` either side of the pair's centre."""
+    link's frame (``K_to_link`` rotates K coordinates into it); the fore circles' are relative to the joint.
+    ``hind_discs`` and ``fore_discs`` are the medial and lateral circles of each pair
+    (:mod:`mobilebody.model.foot_spatial`: the calcaneal tuberosity's two processes, the first and fifth metatarsal
+    heads), ``half_width`` either side of the pair's centre."""
     def to_link(x, y, z):
         return K_to_link @ np.array([x, y, z])
 
     def pair(x, y, half_width, z):
         return tuple(to_link(x, y + sign * half_width, z) for sign in (+1.0, -1.0))
 
-    return {"hind": to_link(foot.hind_circle_x, foot.hind_circle_y, foot.hind_circle_z),
-            "joint": to_link(foot.joint_x, 0.0, foot.joint_z),
-            "fore": to_link(foot.fore_circle_x, foot.fore_circle_y, foot.fore_circle_z),
+    return {"joint": to_link(foot.joint_x, 0.0, foot.joint_z),
             "hind_discs": pair(foot.hind_circle_x, foot.hind_circle_y, foot.hind_half_width, foot.hind_circle_z),
             "fore_discs": pair(foot.fore_circle_x, foot.fore_circle_y, foot.fore_half_width, foot.fore_circle_z)}
 
@@ -359,8 +357,8 @@ def _add_contacts(mbs, tree: int, feet: dict[str, ElasticFoot], offsets: dict, f
         foot = feet[side]
         m_ground = mbs.AddMarker(MarkerBodyRigid(bodyNumber=ground,
                                                  localPosition=[0, 0, (floors or {}).get(side, 0.0)]))
-        stiffness = 0.5 * _contact_stiffness(stiffness_setting, foot, body_mass)
-        damping = 0.05 * np.sqrt(2.0 * stiffness * body_mass) / 2.0
+        pair_stiffness = _contact_stiffness(stiffness_setting, foot, body_mass)
+        stiffness, damping = 0.5 * pair_stiffness, 0.5 * 0.05 * np.sqrt(pair_stiffness * body_mass)
         for name, link, radius in (("hind", foot_links[i], foot.hind_radius),
                                    ("fore", fore_links[i], foot.fore_radius)):
             for centre in offsets[side][name + "_discs"]:

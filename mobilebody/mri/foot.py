@@ -7,7 +7,7 @@ contact circles and between the two, the circles' radii, the heel circle's offse
 heel → first metatarsal line's angle out of the plane normal to the ankle axis.  The element measures the last
 two against the ankle axis the kinematics give in K (:attr:`~mobilebody.model.foot_spatial.SpatialStance.
 ankle_axis`): a plantarflexed scan turns the bones about that axis, which is inclined against K's lateral axis by
-8–14° on the phantoms, so the line's angle out of K's own sagittal plane changes with the scan's flexion.  How
+3–8° on the phantoms, so the line's angle out of K's own sagittal plane changes with the scan's flexion.  How
 the triangle pitches in the hind foot's neutral frame K comes from the static trial instead (the foot stands flat
 on its circles, :meth:`~mobilebody.model.foot_spatial.FootPrior.standing`): the scan does not give the foot's pose
 against the static's markers (the scanner's vertical is not the floor's, a lying foot is not in its neutral
@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import MobileBodyError
-from ..model.foot_spatial import FootPrior
+from ..model.foot_spatial import FootPrior, _heading
 from .landmarks import BoneLandmarks
 
 __all__ = ["foot_prior", "HEADING_SD", "ANKLE_CENTRE_ALONG_AXIS_SD"]
@@ -64,14 +64,6 @@ def _circle_centres(foot: BoneLandmarks, side: str) -> tuple[dict, dict, dict, d
     return centres, sds, radii, radius_sds
 
 
-def _heading_in(frame: np.ndarray, side: str, v: np.ndarray) -> float:
-    """The angle of ``v`` out of the plane normal to the ankle axis (the bone frame's z, pointing laterally), rad,
-    positive towards the left as the element's (:func:`mobilebody.model.foot_spatial._heading`): the same in any
-    ankle flexion of the scan."""
-    lateral_is_left = side == "L"
-    return float(np.arcsin(np.clip((v @ frame[:, 2]) / np.linalg.norm(v), -1, 1)) * (1 if lateral_is_left else -1))
-
-
 def foot_prior(foot: BoneLandmarks, side: str, source: str = "MRI") -> FootPrior:
     """The frame-free contact geometry of foot ``side`` (:func:`mobilebody.mri.landmarks.foot_landmarks`: the ankle
     centre, the heel and first metatarsal contacts and, where the outline gives them, their circles) as a prior:
@@ -106,7 +98,7 @@ def foot_prior(foot: BoneLandmarks, side: str, source: str = "MRI") -> FootPrior
         quantities["hind_across"] = ((hind - ankle) @ left, np.sqrt(sd_hind ** 2 + sd_ankle ** 2
                                                                      + ANKLE_CENTRE_ALONG_AXIS_SD ** 2
                                                                      + (lever * HEADING_SD) ** 2))
-        span = medial - hind
-        quantities[f"hind_fore_{medial_side}_heading"] = (_heading_in(foot.frame, side, span), HEADING_SD)
+        # the element's own measure (left positive), the same in any ankle flexion of the scan
+        quantities[f"hind_fore_{medial_side}_heading"] = (_heading(medial - hind, left), HEADING_SD)
     return FootPrior({k: (float(v), float(s)) for k, (v, s) in quantities.items()}, radii["hindfoot_contact"],
                      radii["forefoot_medial_contact"], source)

@@ -18,7 +18,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 TRIAL = ROOT / "data" / "btkdata" / "FunctionalWalk.c3d"
-#: the modules `mobilebody info FILE.c3d` loads: the parser, the C3D reader (NumPy with it), ezc3d, the up axis
+#: the modules `mobilebody info FILE.c3d` loads: the parser, the C3D reader (NumPy with it), ezc3d (it parses the
+#: file), the up axis; tests/test_cli_startup.py checks that info loads no other package
 INFO_MODULES = "mobilebody.cli, mobilebody.io.c3d, ezc3d, mobilebody.io.vertical"
 TARGET = 0.15
 
@@ -55,6 +56,8 @@ def main() -> None:
     cli = [sys.executable, "-m", "mobilebody.cli"]
     bare = median(wall, [sys.executable, "-c", "pass"])
     numpy = median(import_time, "numpy")
+    if sys.flags.dont_write_bytecode:
+        print("note: PYTHONDONTWRITEBYTECODE is set: the project's modules are compiled from source in every run")
     print(f"python -c pass:                        {bare:6.3f} s wall")
     print(f"import numpy                           {numpy:6.3f} s  (alone, for scale)")
     rows = [("mobilebody.cli", f"--help; target <= {TARGET} s"), (INFO_MODULES, f"info; target <= {TARGET} s"),

@@ -15,14 +15,13 @@ A label may carry a subject prefix (``Jane:LASI``); the C3D reader strips prefix
 label with or without one.  Landmarks a walk lacks are reconstructed from their cluster
 (:func:`mobilebody.preprocess.clusters.carry_landmarks`).
 
-Loading the module needs no NumPy (the command line's parser lists :data:`SHIPPED_MAPS`); :func:`map_markers`
-imports it.
+Loading the module needs no NumPy and no TOML/JSON parser (the command line's parser lists :data:`SHIPPED_MAPS`,
+and every command, ``info`` too, builds that parser): :func:`map_markers` imports NumPy, :func:`read_marker_map` the
+parsers.
 """
 
 from __future__ import annotations
 
-import json
-import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -59,6 +58,10 @@ class MarkerMap:
 
 
 def _parse(path: Path) -> dict:
+    # the parsers here, not at the top: the command line's parser loads this module for SHIPPED_MAPS only
+    import json
+    import tomllib
+
     text = path.read_text(encoding="utf-8")
     try:
         return json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)

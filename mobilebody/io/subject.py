@@ -12,12 +12,9 @@ Units at this boundary:
 
 from __future__ import annotations
 
-import json
 import math
 import re
-import tomllib
 import warnings
-import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -107,6 +104,9 @@ def _read_text(path: Path) -> str:
 
 
 def _read_vsk(path: Path) -> Subject:
+    # the XML parser here, not at the top: reading a C3D trial (`mobilebody info`) needs only the PROCESSING half
+    import xml.etree.ElementTree as ET
+
     try:
         root = ET.fromstring(_read_text(path))
     except ET.ParseError as exc:
@@ -156,6 +156,10 @@ def _read_mp(path: Path) -> Subject:
 
 
 def _read_table(path: Path) -> Subject:
+    # the parsers here, not at the top: reading a C3D trial (`mobilebody info`) needs only the PROCESSING half
+    import json
+    import tomllib
+
     text = _read_text(path)
     try:
         data = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)

@@ -1,9 +1,17 @@
 """Forward simulation of a gait cycle (btk set A): real-time factor of the 24-DOF model with two elastic feet and
-four circle-plane contacts, at the default settings against a halved time step and the stiffer contact law."""
+eight circle-plane contacts, at the default settings against a halved time step and the stiffer contact law.
+
+The real-time factor is the simulated span over the wall time of Exudyn's solve (the solver and the Python pre-step
+function it calls every step); the set-up before it (inverse dynamics, residual reduction, building the model) is
+given apart, as is the wall time's split between Exudyn and the pre-step function, with Exudyn's own timers.  Each
+configuration runs ``REPEATS`` times: medians, with the machine's load beside them (2 cores, shared)."""
 
 from __future__ import annotations
 
-from _timing import seconds
+import os
+import time
+
+import numpy as np
 
 from mobilebody.datasets import data_dir
 from mobilebody.kinematics import plug_in_gait
@@ -11,6 +19,51 @@ from mobilebody.model.foot import initial_foot, stance_data
 from mobilebody.model.inverse_dynamics import leg_inverse_dynamics
 from mobilebody.model.simulate import neutral_foot_rotation, simulate_walk, simulation_window
 from mobilebody.validation.pig_study import CASES, load_case
+
+REPEATS = 5
+CONFIGURATIONS = (("default (2 ms, heel-pad contact)", {}), ("1 ms step (halved)", {"step": 1e-3}),
+                  ("identified contact stiffness", {"contact_stiffness": "identified"}))
+FIGURES = (("vertical GRF RMS L (BW)", lambda m: m["L"]["vertical_grf_rms_bw"]),
+           ("vertical GRF RMS R (BW)", lambda m: m["R"]["vertical_grf_rms_bw"]),
+           ("residual force RMS (BW)", lambda m: m["residual_force_rms_bw"]),
+           ("pelvis tracking RMS (mm)", lambda m: 1000 * m["pelvis_tracking_rms_m"]),
+           ("joint tracking RMS (deg)", lambda m: m["joint_tracking_rms_deg"]))
+
+
+def _load() -> str:
+    return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def _runs(simulate, options: dict) -> dict:
+    """``REPEATS`` runs of one configuration: medians of the solve's and the set-up's wall time, the pre-step's
+    share of the solve, and the last run's metrics with Exudyn's timers."""
+    solve, setup, python = [], [], []
+    for _ in range(REPEATS):
+        started = time.perf_counter()
+        metrics = simulate(solver_options={"show.computationTime": True}, **options).metrics
+        total = time.perf_counter() - started
+        solve.append(metrics["solver_wall_s"])
+        setup.append(total - metrics["solver_wall_s"])
+        python.append(metrics["prestep_python_s"] / metrics["solver_wall_s"])
+    return {"solve": np.median(solve), "solve_range": (min(solve), max(solve)), "setup": np.median(setup),
+            "python": np.median(python), "metrics": metrics}
+
+
+def _report(label: str, run: dict, duration: float) -> None:
+    m = run["metrics"]
+    low, high = (duration / w for w in reversed(run["solve_range"]))
+    print(f"{label}: real-time factor {duration / run['solve']:.2f} (median of {REPEATS}, {low:.2f}-{high:.2f}); "
+          f"solve {1000 * run['solve']:.0f} ms, set-up before it {run['setup']:.2f} s "
+          f"(end to end {duration / (run['solve'] + run['setup']):.2f}x real time)")
+    timers = m.get("exudyn_timers_s", {})
+    # Exudyn's fast module (EXUDYN_MODULE=fast) is built without its timers: they stay zero
+    parts = (", ".join(f"{name} {1000 * timers[name]:.0f}" for name in ("jacobianODE2", "ODE2RHS", "massMatrix",
+                                                                        "postNewton", "python"))
+             if timers.get("total") else "not kept by this Exudyn module")
+    print(f"    wall time of the solve: Exudyn {100 * (1 - run['python']):.0f} %, Python pre-step function "
+          f"{100 * run['python']:.0f} %; Exudyn's timers (ms, last run): {parts}")
+    print(f"    Newton iterations {m.get('newton_steps')}, Jacobians {m.get('jacobians')}, steps {m['steps']}; "
+          + "; ".join(f"{name} {get(m):.4f}" for name, get in FIGURES))
 
 
 def main():
@@ -22,22 +75,20 @@ def main():
     plates = motion.force_plates_at_marker_rate()
     start, stop, _ = simulation_window(motion, plates)
     duration = motion.time[stop] - motion.time[start]
+
+    def simulate(**options):
+        return simulate_walk(motion, pig, p.body_mass, feet, start=start, stop=stop, plates=plates,
+                             foot_rotation=rotation, **options)
+
+    print(f"btk set A, {duration:.2f} s simulated; {_load()}")
     runs = {}
-    for label, options in (("default (2 ms, heel-pad contact)", {}), ("1 ms step", {"step": 1e-3}),
-                           ("identified contact stiffness", {"contact_stiffness": "identified"})):
-        out = {}
-
-        def run(options=options, out=out):
-            out["r"] = simulate_walk(motion, pig, p.body_mass, feet, start=start, stop=stop, plates=plates,
-                                     foot_rotation=rotation, **options)
-
-        wall = seconds(run)
-        runs[label] = (duration / wall, out["r"].metrics)
-    base = runs["default (2 ms, heel-pad contact)"][0]
-    for label, (rtf, m) in runs.items():
-        print(f"{label:34s} real-time factor {rtf:5.2f} ({rtf / base:4.2f}x default); vertical GRF RMS "
-              f"L {m['L']['vertical_grf_rms_bw']:.2f} R {m['R']['vertical_grf_rms_bw']:.2f} BW; Newton steps "
-              f"{m.get('newton_steps')}, Jacobians {m.get('jacobians')}")
+    for label, options in CONFIGURATIONS:
+        runs[label] = _runs(simulate, options)
+        _report(label, runs[label], duration)
+    default, halved = (runs[label]["metrics"] for label, _ in CONFIGURATIONS[:2])
+    print("halved-step difference (1 ms - default): "
+          + "; ".join(f"{name} {get(halved) - get(default):+.4f}" for name, get in FIGURES))
+    print(_load())
 
 
 if __name__ == "__main__":

@@ -146,3 +146,50 @@ def test_the_floor_can_be_laid_where_the_feet_stand(set_a):
     assert m["pelvis_tracking_rms_m"] < 0.02
     with pytest.raises(ValueError, match="floor"):
         simulate_walk(motion, pig, p.body_mass, feet, start=start, stop=stop, plates=plates, floor="moon")
+
+
+def test_the_drive_on_the_step_grid_is_the_interpolated_reference_a_step_ahead():
+    """The pre-step reads precomputed rows: at grid time t the reference interpolated at t + step (applied, as
+    generalised-α balances the step's end) and at t (recorded), off the grid interpolated directly."""
+    from mobilebody.model.simulate import _Reference
+
+    rng = np.random.default_rng(3)
+    T = 12
+    t = np.arange(T) * 0.01
+    q, qd, Q = (rng.normal(size=(T, 24)) for _ in range(3))
+    stance = {"L": np.arange(T) % 4 < 2, "R": np.arange(T) % 3 == 0}
+    reference = _Reference(q, qd, Q, t - t[2], 2, 10, stance)
+    step, steps = 0.0025, 32
+    drive = reference.on_grid(step, steps)
+    for k in (0, 5, 17, 32):
+        applied, now, on = drive.rows(k * step, reference)
+        later = reference.at(min(k + 1, steps) * step)
+        for x, y, z in zip(applied, now, reference.at(k * step)):
+            assert x.shape == y.shape == (26,) and not x[24:].any()
+        np.testing.assert_allclose(np.concatenate([now[0][:24], now[2][:24]]),
+                                   np.concatenate([reference.at(k * step)[0], reference.at(k * step)[2]]))
+        np.testing.assert_allclose(applied[1][:24], later[1])
+        assert list(on) == [reference.in_stance(s, k * step) for s in "LR"]
+    applied, now, _ = drive.rows(5.5 * step, reference)            # a reduced step: between grid points
+    np.testing.assert_allclose(now[0][:24], reference.at(5.5 * step)[0])
+    np.testing.assert_allclose(applied[0][:24], reference.at(6.5 * step)[0])
+
+
+def test_parking_circles_far_above_the_floor_leaves_the_run_unchanged(set_a, monkeypatch):
+    """Circles switched off while far above the floor (PARKING_SPEED) give the same run as all circles on."""
+    import mobilebody.model.simulate as simulate
+
+    motion, _, _, p, pig, feet, rotation = set_a
+    plates = motion.force_plates_at_marker_rate()
+    start, _, _ = simulate.simulation_window(motion, plates)
+
+    def run():
+        return simulate.simulate_walk(motion, pig, p.body_mass, feet, start=start, stop=start + 30, plates=plates,
+                                      foot_rotation=rotation, reduce=False)
+
+    parked = run()
+    monkeypatch.setattr(simulate, "PARKING_SPEED", float("inf"))
+    on = run()
+    np.testing.assert_array_equal(parked.q, on.q)
+    for s in "LR":
+        np.testing.assert_array_equal(parked.contact_normal[s], on.contact_normal[s])

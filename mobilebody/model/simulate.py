@@ -12,11 +12,11 @@ Hunt–Crossley law at half body weight.
 
 Drive.  Every coordinate gets the inverse-dynamics generalised force of eq. 24 at that instant (feed-forward, from
 the measured motion and ground reactions) plus a PD tracking controller towards the measured coordinates — the
-kinematic tree's own joint P/D control, with the offsets moved along the measured trajectory every step.  The six
-pelvis coordinates have no muscles: everything applied to them is a residual force (the "hand of god" of tracking
-simulations, as OpenSim's residual actuators) — the inverse dynamics' own pelvis residual (where measured motion,
-body model and plates disagree) as feed-forward plus the PD terms; the total and both parts are reported so that
-their size can be judged.
+kinematic tree's own joint P/D control, with the offsets moved along the measured trajectory every step (to where
+it is at the step's end, where generalised-α balances the equations).  The six pelvis coordinates have no muscles:
+everything applied to them is a residual force (the "hand of god" of tracking simulations, as OpenSim's residual
+actuators) — the inverse dynamics' own pelvis residual (where measured motion, body model and plates disagree) as
+feed-forward plus the PD terms; the total and both parts are reported so that their size can be judged.
 
 Residuals first.  Before the run the pelvis trajectory is adjusted within 5 mm and 2° so that the inverse
 dynamics balances the plates where every load is measured (:mod:`.residuals`, as OpenSim's RRA): the feed-forward
@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import time as _time
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -136,6 +137,13 @@ CONTACT_RAMP = 0.02
 #: the measured stance widened by this much (s) at each end: the contacts are switched on a little before the
 #: measured strike and off a little after the measured toe-off, as events lie a frame or two from the touch
 STANCE_MARGIN = 0.03
+#: in stance, a circle more than this speed (m/s) × the time step above the floor is switched off until it comes
+#: nearer: a circle does not cover that distance in a step (at most 1.4 m/s on btk sets A and B), so it is back on,
+#: with its state refreshed, before it can touch; the run is the same as with all circles on, a fifth faster
+PARKING_SPEED = 5.0
+#: Exudyn's solver timers reported with the setting ``show.computationTime`` (``python`` is the pre-step function)
+EXUDYN_TIMERS = ("jacobianODE2", "ODE2RHS", "massMatrix", "factorization", "newtonIncrement", "postNewton", "python",
+                 "total")
 
 
 def measured_stance(trial, margin: float = STANCE_MARGIN) -> dict:
@@ -172,11 +180,52 @@ class _Reference:
         return ((1 - w) * self.q[k] + w * self.q[k + 1], (1 - w) * self.qd[k] + w * self.qd[k + 1],
                 (1 - w) * self.Q[k] + w * self.Q[k + 1])
 
+    def on_grid(self, step: float, steps: int) -> _Drive:
+        """The :class:`_Drive` at solver times ``k · step``, k = 0..``steps``: :meth:`at` and :meth:`in_stance`
+        evaluated for all of them at once."""
+        window = slice(self.start, self.stop + 1)
+        u = np.interp(np.arange(steps + 1) * step, self.t[window], np.arange(self.start, self.stop + 1))
+        k = np.minimum(np.floor(u).astype(int), self.stop - 1)
+        w = (u - k)[:, None]
+        nearest = np.round(u).astype(int)
+        zeros = np.zeros((steps + 1, 2))
+        rows = [np.hstack([(1 - w) * x[k] + w * x[k + 1], zeros]) for x in (self.q, self.qd, self.Q)]
+        stance = np.column_stack([self.stance[s][nearest] if s in self.stance else np.ones(steps + 1, bool)
+                                  for s in "LR"])
+        return _Drive(step, *rows, stance)
+
+
+@dataclass(frozen=True)
+class _Drive:
+    """The reference on the solver's step grid ``k · step``: the PD offsets ``q``, ``qd`` and the feed-forward ``Q``
+    (steps + 1, 26; zero on the two fore-foot joints) and whether each measured foot (columns L, R) is in stance.
+    The pre-step function reads rows instead of interpolating: a step's Python work is then a few Exudyn calls."""
+
+    step: float
+    q: np.ndarray
+    qd: np.ndarray
+    Q: np.ndarray
+    stance: np.ndarray
+
+    def rows(self, t: float, reference: _Reference) -> tuple[tuple, tuple, np.ndarray]:
+        """For the step from solver time ``t``: the ``(q, qd, Q)`` (26,) to apply, the reference at the step's end
+        ``t + step`` where generalised-α balances the equations (the reference at ``t`` would lag the measured
+        motion by a step, with tracking and GRF errors in proportion to the step); the ``(q, qd, Q)`` at ``t``,
+        which acted at the end of the step before; and the stance (2,) at ``t``.  Off the grid (the solver has
+        reduced its step after a failed Newton iteration) they are interpolated."""
+        k = int(round(t / self.step))
+        if k < len(self.q) and abs(t - k * self.step) <= 1e-9 * self.step:
+            end = min(k + 1, len(self.q) - 1)
+            return (self.q[end], self.qd[end], self.Q[end]), (self.q[k], self.qd[k], self.Q[k]), self.stance[k]
+        applied, now = (tuple(np.concatenate([x, np.zeros(2)]) for x in reference.at(time))
+                        for time in (t + self.step, t))
+        return applied, now, np.array([reference.in_stance(s, t) for s in "LR"])
+
 
 @dataclass(frozen=True)
 class _Contact:
-    """One circle-plane penalty contact: ``circle`` is ``"hind"`` or ``"fore"``; ``number`` its Exudyn object;
-    ``stiffness`` N/m; ``radius`` m."""
+    """One circle-plane penalty contact: ``circle`` is ``"hind"`` or ``"fore"``; ``number`` its Exudyn object and
+    ``node`` its data node (slip velocity and gap of the last step); ``stiffness`` N/m; ``radius`` m."""
 
     side: str
     circle: str
@@ -184,6 +233,7 @@ class _Contact:
     stiffness: float
     radius: float
     damping: float = 0.0
+    node: int = -1
 
 
 @dataclass(frozen=True)
@@ -199,6 +249,11 @@ class _Model:
     D: np.ndarray
     contacts: tuple[_Contact, ...]
 
+    @cached_property
+    def contacts_of(self) -> dict:
+        """Side → that foot's contacts."""
+        return {side: tuple(c for c in self.contacts if c.side == side) for side in "LR"}
+
 
 @dataclass(frozen=True)
 class _Failure:
@@ -211,17 +266,26 @@ class _Failure:
 
 @dataclass
 class _Recording:
-    """What the pre-step function records each step: solver time (s), the 26 coordinates, each contact's normal
-    force (N, keyed by side and circle), the pelvis PD force and the pelvis feed-forward (N, N·m)."""
+    """What the pre-step function records each step: solver time (s), the 26 coordinates and their rates, the
+    drive's rows ``(q, qd, Q)`` it applied and each contact's normal force (N, keyed by side and circle)."""
 
     t: list = field(default_factory=list)
     q: list = field(default_factory=list)
+    qd: list = field(default_factory=list)
+    drive: list = field(default_factory=list)
     contact: dict = field(default_factory=dict)
-    tracking: list = field(default_factory=list)
-    feed_forward: list = field(default_factory=list)
-    active: dict = field(default_factory=dict)   # contact object → solver time it was switched on, None if off
-    ramped: dict = field(default_factory=dict)   # contact object → the fraction of its stiffness it has now
+    switched_on: dict = field(default_factory=dict)   # side → solver time its circles were switched on, None if off
+    ramped: dict = field(default_factory=dict)        # side → the fraction of their stiffness they have now
+    parked: dict = field(default_factory=dict)        # contact object switched off far above the floor → solver
+    #                                                   time it may have come down to the clearance
     failure: _Failure | None = None
+    python_time: float = 0.0                          # wall time (s) spent in the pre-step function
+
+    def pelvis_forces(self, P: np.ndarray, D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The pelvis's PD force and its feed-forward (T, 6; N, N·m) at the recorded steps."""
+        q, qd = np.asarray(self.q)[:, :6], np.asarray(self.qd)[:, :6]
+        q_r, qd_r, Q_r = (np.asarray([row[i][:6] for row in self.drive]) for i in range(3))
+        return P[:6] * (q_r - q) + D[:6] * (qd_r - qd), Q_r
 
 
 @dataclass(frozen=True)
@@ -370,7 +434,7 @@ def _add_contacts(mbs, tree: int, feet: dict[str, ElasticFoot], offsets: dict, f
                     planeNormal=[0, 0, 1], contactStiffness=stiffness, contactDamping=damping,
                     dryFriction=[friction, friction], dryFrictionProportionalZone=friction_zone,
                     useLinearProportionalZone=True))
-                contacts.append(_Contact(side, name, contact, stiffness, radius, damping))
+                contacts.append(_Contact(side, name, contact, stiffness, radius, damping, node))
     return tuple(contacts)
 
 
@@ -401,50 +465,90 @@ def _build_model(body: LowerBody, feet: dict[str, ElasticFoot], rotation: dict, 
     return _Model(SC, mbs, tree, tree_node, P, D, contacts)
 
 
-def _track_step(mbs_, t: float, model: _Model, reference: _Reference, recording: _Recording,
-                divergence: tuple, penetration: float) -> bool:
-    """One pre-step: move the PD offsets and the feed-forward (eq. 24) to the measured state at ``t``, record the
-    state, and return False (with ``recording.failure`` set) when a contact penetrates or the model diverges."""
+def _switch_contacts(mbs_, t: float, contacts: tuple[_Contact, ...], on: bool, recording: _Recording,
+                     penetration: float, step: float, q: np.ndarray) -> bool:
+    """One pre-step of one foot's circles: switch them on or off with the measured stance, ramp their stiffness,
+    park the ones far above the floor, record their normal forces; False (with ``recording.failure`` set) when a
+    circle penetrates the floor."""
     import exudyn as exu
 
-    q_r, qd_r, Q_r = reference.at(t)
-    mbs_.SetObjectParameter(model.tree, "jointPositionOffsetVector", np.concatenate([q_r, np.zeros(2)]))
-    mbs_.SetObjectParameter(model.tree, "jointVelocityOffsetVector", np.concatenate([qd_r, np.zeros(2)]))
-    mbs_.SetObjectParameter(model.tree, "jointForceVector", np.concatenate([Q_r, np.zeros(2)]))
-    q = np.asarray(mbs_.GetNodeOutput(model.tree_node, exu.OutputVariableType.Coordinates))
-    qd = np.asarray(mbs_.GetNodeOutput(model.tree_node, exu.OutputVariableType.Coordinates_t))
-    error = q[:24] - q_r
-    P, D = model.P, model.D
-    recording.t.append(t)
-    recording.q.append(q.copy())
-    recording.tracking.append(P[:6] * (-error[:6]) + D[:6] * (qd_r[:6] - qd[:6]))
-    recording.feed_forward.append(Q_r[:6])
-    loads = dict.fromkeys(recording.contact, 0.0)
-    for contact in model.contacts:
-        # a foot touches the floor only in its measured stance: in swing its circles are switched off, and on
-        # again with their stiffness ramped up over CONTACT_RAMP, so that a circle already below the floor at the
-        # switch does not kick the body
-        on = reference.in_stance(contact.side, t)
-        since = recording.active.get(contact.number, 0.0)
-        if (since is not None) != on:
+    side = contacts[0].side
+    clearance = PARKING_SPEED * step
+    # a foot touches the floor only in its measured stance: in swing its circles are switched off, and on again
+    # with their stiffness ramped up over CONTACT_RAMP, so that a circle already below the floor at the switch
+    # does not kick the body
+    since = recording.switched_on.get(side, 0.0)
+    if (since is not None) != on:
+        for contact in contacts:
             mbs_.SetObjectParameter(contact.number, "activeConnector", on)
-            since = t if on else None
-            recording.active[contact.number] = since
-        if on:
-            ramp = min(1.0, (t - since) / CONTACT_RAMP) if since > 0.0 else 1.0
-            if ramp < 1.0 or recording.ramped.get(contact.number, 0.0) < 1.0:
+            recording.parked.pop(contact.number, None)
+        since = t if on else None
+        recording.switched_on[side] = since
+    loads = {"hind": 0.0, "fore": 0.0}
+    if on:              # a switched-off circle carries nothing: its output is zero and is not asked for
+        ramp = min(1.0, (t - since) / CONTACT_RAMP) if since > 0.0 else 1.0
+        ramping = ramp < 1.0 or recording.ramped.get(side, 0.0) < 1.0
+        recording.ramped[side] = ramp
+        for contact in contacts:
+            if ramping:
                 mbs_.SetObjectParameter(contact.number, "contactStiffness", contact.stiffness * ramp)
                 mbs_.SetObjectParameter(contact.number, "contactDamping", contact.damping * np.sqrt(ramp))
-                recording.ramped[contact.number] = ramp
-        local = np.asarray(mbs_.GetObjectOutput(contact.number, exu.OutputVariableType.ForceLocal))
-        loads[(contact.side, contact.circle)] += float(local[2])
-        if local[2] > contact.stiffness * penetration:
-            recording.failure = _Failure(f"the {contact.side} {contact.circle}-foot circle penetrates the floor by "
-                                         f"{1000 * local[2] / contact.stiffness:.0f} mm", t, q)
+            if contact.number in recording.parked:
+                # looked at only when it can have come down to the clearance; it wakes there, more than a step's
+                # travel above the floor: it then has a step (as active) to refresh its gap and slip velocity
+                # before it can touch, and meanwhile its kept gap (> 0) means no force
+                if t >= recording.parked[contact.number]:
+                    height = mbs_.GetObjectOutput(contact.number, exu.OutputVariableType.Position)[2]
+                    if height < clearance:
+                        mbs_.SetObjectParameter(contact.number, "activeConnector", True)
+                        del recording.parked[contact.number]
+                    else:
+                        recording.parked[contact.number] = t + (height - clearance) / PARKING_SPEED
+                continue
+            # the contact law acts only where the last step left the circle below the floor (the gap in its data
+            # node): elsewhere the normal force is zero and not asked for, which saves most of the output's cost
+            gap = mbs_.GetNodeOutput(contact.node, exu.OutputVariableType.Coordinates)[2]
+            if gap >= 0.0:
+                # an active circle costs the solver every residual and Jacobian even without force: one that the
+                # last step left far above the floor is parked (switched off) until it comes near; the gap is the
+                # last step's unless the circles were switched on just now
+                if gap > clearance and since != t:
+                    mbs_.SetObjectParameter(contact.number, "activeConnector", False)
+                    recording.parked[contact.number] = t + (gap - clearance) / PARKING_SPEED
+                continue
+            normal = mbs_.GetObjectOutput(contact.number, exu.OutputVariableType.ForceLocal)[2]
+            loads[contact.circle] += normal
+            if normal > contact.stiffness * penetration:
+                recording.failure = _Failure(f"the {side} {contact.circle}-foot circle penetrates the floor by "
+                                             f"{1000 * normal / contact.stiffness:.0f} mm", t, q)
+                return False
+    for circle, load in loads.items():
+        recording.contact[(side, circle)].append(float(load))
+    return True
+
+
+def _track_step(mbs_, t: float, model: _Model, drive: _Drive, reference: _Reference, recording: _Recording,
+                limits: np.ndarray, penetration: float) -> bool:
+    """One pre-step at solver time ``t``: move the PD offsets and the feed-forward (eq. 24) to the measured state at
+    the step's end (:meth:`_Drive.rows`), record the state, and return False (with ``recording.failure`` set) when
+    a contact penetrates or a coordinate leaves the measured trajectory by more than ``limits`` (24,)."""
+    import exudyn as exu
+
+    applied, (q_r, qd_r, Q_r), stance = drive.rows(t, reference)
+    mbs_.SetObjectParameter(model.tree, "jointPositionOffsetVector", applied[0])
+    mbs_.SetObjectParameter(model.tree, "jointVelocityOffsetVector", applied[1])
+    mbs_.SetObjectParameter(model.tree, "jointForceVector", applied[2])
+    q = mbs_.GetNodeOutput(model.tree_node, exu.OutputVariableType.Coordinates)
+    recording.t.append(t)
+    recording.q.append(q)
+    recording.qd.append(mbs_.GetNodeOutput(model.tree_node, exu.OutputVariableType.Coordinates_t))
+    recording.drive.append((q_r, qd_r, Q_r))
+    for i, side in enumerate("LR"):
+        if not _switch_contacts(mbs_, t, model.contacts_of[side], bool(stance[i]), recording, penetration,
+                                drive.step, q):
             return False
-    for key, load in loads.items():
-        recording.contact[key].append(load)
-    worst = np.abs(error) / np.concatenate([np.full(3, divergence[0]), np.full(21, divergence[1])])
+    error = q[:24] - q_r[:24]
+    worst = np.abs(error) / limits
     if worst.max() > 1.0 or not np.isfinite(q).all():
         j = int(np.nanargmax(worst))
         recording.failure = _Failure(f"{COORDINATES[j]} left the measured trajectory by "
@@ -454,22 +558,26 @@ def _track_step(mbs_, t: float, model: _Model, reference: _Reference, recording:
     return True
 
 
-def _pre_step_function(model: _Model, reference: _Reference, recording: _Recording, divergence: tuple,
-                       penetration: float, progress=None, duration: float = 0.0):
+def _pre_step_function(model: _Model, drive: _Drive, reference: _Reference, recording: _Recording,
+                       divergence: tuple, penetration: float, progress=None, duration: float = 0.0):
     """The Exudyn pre-step user function ``(mbs, t) -> bool`` running :func:`_track_step`; it calls
     ``progress(t, duration)`` every 2 % of the simulated span."""
     n = len(model.P)
+    limits = np.concatenate([np.full(3, divergence[0]), np.full(21, divergence[1])])
     due = [0.0]
 
     def pre_step(mbs_, t):
         if progress is not None and t >= due[0]:
             progress(t, duration)
             due[0] = t + 0.02 * duration
+        started = _time.perf_counter()
         try:
-            return _track_step(mbs_, t, model, reference, recording, divergence, penetration)
+            return _track_step(mbs_, t, model, drive, reference, recording, limits, penetration)
         except Exception as error:       # an exception inside a user function would surface as a bare solver error
             recording.failure = _Failure(f"{type(error).__name__}: {error}", t, np.full(n, np.nan))
             return False
+        finally:
+            recording.python_time += _time.perf_counter() - started
 
     return pre_step
 
@@ -487,8 +595,9 @@ def _simulation_settings(duration: float, steps: int, tolerance: float, modified
     ss.timeIntegration.startTime = 0.0
     ss.timeIntegration.numberOfSteps = steps
     ss.timeIntegration.newton.useModifiedNewton = modified_newton
-    # Newton's relative tolerance 1e-3: btk set A's GRF comparison and residuals agree with 1e-4 to 0.001 BW, with
-    # 21 % fewer Newton steps (real-time factor 2.4 -> 2.9)
+    # Newton's relative tolerance 1e-2 (the residual's reduction within a step): on btk sets A and B (identified
+    # feet) the vertical GRF, the residual force and the joint angles differ from a 0.25 ms, 1e-4 reference as much as
+    # with 1e-3, with a quarter fewer Newton iterations and Jacobians; 3e-2 raises set A's GRF difference by a fifth
     ss.timeIntegration.newton.relativeTolerance = tolerance
     ss.timeIntegration.newton.maxIterations = 25
     ss.timeIntegration.stepInformation = 0
@@ -520,10 +629,15 @@ def _solve(trial, start: int, mbs, ss, steps: int, recording: _Recording) -> _Ru
                               f"(frame {trial.frames[start] + int(round(at * trial.rate))}): "
                               f"{str(error).splitlines()[0] if str(error) else type(error).__name__}") from None
     wall = _time.perf_counter() - wall
-    solver_statistics = {}
+    # the wall time splits into the pre-step function (Python, with the Exudyn calls it makes) and the rest, Exudyn's
+    # solver; with the setting show.computationTime Exudyn's own timers split the latter
+    solver_statistics = {"solver_wall_s": wall, "prestep_python_s": recording.python_time}
     try:
-        it = mbs.sys["dynamicSolver"].it
-        solver_statistics = {"newton_steps": int(it.newtonStepsCount), "jacobians": int(it.newtonJacobiCount)}
+        solver = mbs.sys["dynamicSolver"]
+        solver_statistics.update(newton_steps=int(solver.it.newtonStepsCount),
+                                 jacobians=int(solver.it.newtonJacobiCount))
+        if ss.show.computationTime:
+            solver_statistics["exudyn_timers_s"] = {name: float(getattr(solver.timer, name)) for name in EXUDYN_TIMERS}
     except (KeyError, AttributeError, TypeError):
         pass
     failure = recording.failure
@@ -537,8 +651,8 @@ def _solve(trial, start: int, mbs, ss, steps: int, recording: _Recording) -> _Ru
     return _Run(wall, float(ss.timeIntegration.endTime), steps, solver_statistics)
 
 
-def _collect_result(trial, plates, reference: _Reference, recording: _Recording, run: _Run, body_mass: float,
-                    settle: float) -> SimulationResult:
+def _collect_result(trial, plates, reference: _Reference, recording: _Recording, run: _Run, model: _Model,
+                    body_mass: float, settle: float) -> SimulationResult:
     """The :class:`SimulationResult` at the recorded instants (trial time), with the measured coordinates and
     ground reactions interpolated to them and the metrics of the GRF comparison and the residuals."""
     t_samples = reference.t
@@ -550,9 +664,9 @@ def _collect_result(trial, plates, reference: _Reference, recording: _Recording,
            for s in "LR"}
     normals = {s: np.column_stack([recording.contact[(s, "hind")], recording.contact[(s, "fore")]]) for s in "LR"}
     q_measured = np.stack([np.interp(t_rec, t_samples, reference.q[:, k]) for k in range(24)], axis=-1)
-    tracking = np.asarray(recording.tracking)
+    tracking, feed_forward = recording.pelvis_forces(model.P, model.D)
     result = SimulationResult(t_rec + float(trial.time[reference.start]), q_rec, q_measured, normals, grf,
-                              tracking + np.asarray(recording.feed_forward), tracking, run.wall_time,
+                              tracking + feed_forward, tracking, run.wall_time,
                               run.duration / run.wall_time)
     result.metrics = _metrics(result, body_mass, _known_grf(trial, plates, t_rec, t_samples, settle))
     result.metrics.update(run.statistics, steps=run.steps)
@@ -570,7 +684,7 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
                   plates=None, step: float = 2e-3, gains: TrackingGains = TrackingGains(), friction: float = 0.8,
                   foot_rotation: dict | None = None, divergence: tuple = (0.15, np.radians(45.0)),
                   penetration: float = 0.04, contact_stiffness: float | str = "heel pad", friction_zone: float = 0.05,
-                  tolerance: float = 1e-3, modified_newton: bool = True, settle: float = 0.05,
+                  tolerance: float = 1e-2, modified_newton: bool = True, settle: float = 0.05,
                   solver_options: dict | None = None, reduce: bool = True, floor: str = "lab",
                   progress=None) -> SimulationResult:
     """Forward simulation of ``trial`` samples ``start``..``stop`` (indices) from the measured state there.
@@ -580,7 +694,7 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     K to the model's foot frame (:func:`neutral_foot_rotation`; default: identity).
     ``contact_stiffness`` (N/m, linear): ``"heel pad"`` (default) — body weight over 4 mm, the compression of the
     heel's soft tissue; ``"identified"`` — the secant of the identified Hunt–Crossley law at half body weight
-    (about 5e5 N/m: stiffer, so a millimetre of kinematic mismatch is 500 N, and ~8× slower); or a number.
+    (about 5e5 N/m: stiffer, so a millimetre of kinematic mismatch is 500 N; about as fast to simulate); or a number.
     The first ``settle`` seconds (the start from the measured state) and the samples where a foot stands off
     the force plates are left out of the GRF comparison.  ``reduce``: adjust the pelvis trajectory and the trunk's
     centre of mass to the plates first (:func:`.residuals.reduce_residuals`; reported in ``metrics``).
@@ -610,12 +724,12 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     steps = int(round((t_samples[stop] - t_samples[start]) / step))
     recording = _Recording(contact={(c.side, c.circle): [] for c in model.contacts})
     duration = float(t_samples[stop] - t_samples[start])
-    model.mbs.SetPreStepUserFunction(_pre_step_function(model, reference, recording, divergence, penetration,
-                                                        progress, duration))
+    model.mbs.SetPreStepUserFunction(_pre_step_function(model, reference.on_grid(duration / steps, steps), reference,
+                                                        recording, divergence, penetration, progress, duration))
     model.mbs.Assemble()
     ss = _simulation_settings(duration, steps, tolerance, modified_newton, solver_options)
     run = _solve(trial, start, model.mbs, ss, steps, recording)
-    out = _collect_result(trial, plates, reference, recording, run, body_mass, settle)
+    out = _collect_result(trial, plates, reference, recording, run, model, body_mass, settle)
     out.metrics["residual_reduction"] = reduction.as_json() if reduction is not None else None
     out.metrics["floor_height_mm"] = {s: round(1000 * v, 2) for s, v in (floors or {}).items()}
     return out

@@ -29,8 +29,6 @@ from .io import read_trial  # light: it imports its C3D or TRC reader when calle
 from .io._atomic import atomic_output, check_output_paths
 from .io.marker_maps import SHIPPED_MAPS
 
-log = logging.getLogger("mobilebody")
-
 
 # ----------------------------------------------------------------------------------------------------- info
 def _args_info(parser: argparse.ArgumentParser) -> None:

@@ -93,7 +93,7 @@ def main():
         segmentation = segment_bones(phantom.image, phantom.spacing, phantom.origin)
 
     t_seg = seconds(run, repeat=2)
-    t_lm = seconds(lambda: extract_landmarks(segmentation.surfaces, "R", PHANTOM_ORIENTATION))
+    t_lm = seconds(lambda: extract_landmarks(segmentation.surfaces, "R", PHANTOM_ORIENTATION, segmentation.normals))
     points = sum(len(v) for v in segmentation.surfaces.values())
     print(f"segmentation of a {phantom.image.shape} stack ({voxels / 1e6:.1f} M voxels): {t_seg:.2f} s "
           f"({voxels / t_seg / 1e6:.1f} M voxels/s, {points} surface points); landmarks of 5 bones {t_lm:.2f} s")
@@ -114,7 +114,7 @@ def main():
     # knee coupling: the flexed scan's femur and tibia registered onto the extended scan's
     flexed = mri_phantom(session, knee_flexion=np.radians(40.0), bones=KNEE_SCAN_BONES)
     flexed_surfaces = segment_bones(flexed.image, flexed.spacing, flexed.origin).surfaces
-    landmarks = extract_landmarks(segmentation.surfaces, "R", PHANTOM_ORIENTATION)
+    landmarks = extract_landmarks(segmentation.surfaces, "R", PHANTOM_ORIENTATION, segmentation.normals)
     t_coupling = seconds(lambda: knee_coupling(segmentation.surfaces, flexed_surfaces, landmarks, "R",
                                                PHANTOM_ORIENTATION))
     # one ICP from a 6 deg / 4 mm start (the tibia's start in the coupling is about that far off)

@@ -163,8 +163,10 @@ fig.tight_layout()
 #   centre;
 # * **pelvis**: the ASIS and PSIS as tips of the ilium, and spheres in both acetabula (seeded by the femoral
 #   head) as hip centres;
-# * **tibia / foot**: a cylinder on the talar trochlea for the ankle axis and centre; the contact points of the
-#   heel and the fore foot; and the joint line between hind and mid foot (Chopart): from the talonavicular joint
+# * **tibia / foot**: a cylinder on the talar trochlea for the ankle axis and centre (with the segmentation's
+#   normals, the axis from the dome's faces between slices alone: a 4 mm slice's in-plane edge smears across the
+#   shallow dome, and the axis followed the slices' terraces; the radius and centre from all points about that
+#   axis); the contact points of the heel and the fore foot; and the joint line between hind and mid foot (Chopart): from the talonavicular joint
 #   to the calcaneocuboid joint, each the middle of the facets facing each other across the joint. The axis
 #   between mid and fore foot (Lisfranc) needs the cuneiforms and metatarsal bases one by one, which the
 #   segmentation fuses into one fore-foot body, so it is not extracted.
@@ -177,7 +179,7 @@ from mobilebody.mri import extract_landmarks
 from mobilebody.mri.landmarks import orientation_matrix
 from mobilebody.report.mri import bone_landmarks_figure, head_fit_figure
 
-lm = extract_landmarks(seg.surfaces, "R", PHANTOM_ORIENTATION)
+lm = extract_landmarks(seg.surfaces, "R", PHANTOM_ORIENTATION, seg.normals)
 M = orientation_matrix(PHANTOM_ORIENTATION)       # scanner → patient axes (the identity for "ALS")
 for bone, marks in lm.items():
     print(f"{bone}:")

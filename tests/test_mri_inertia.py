@@ -178,8 +178,8 @@ def test_mri_phantom_bones_bring_the_segments_nearer_the_truth():
 
     session = generate(12, strides=2)
     phantom = mri_phantom(session, bones=("femur_r", "tibia_r", "talus_r"))
-    landmarks = extract_landmarks(segment_bones(phantom.image, phantom.spacing, phantom.origin).surfaces, "R",
-                                  PHANTOM_ORIENTATION)
+    segmentation = segment_bones(phantom.image, phantom.spacing, phantom.origin)
+    landmarks = extract_landmarks(segmentation.surfaces, "R", PHANTOM_ORIENTATION, segmentation.normals)
     # the pelvis (only the hip centres need it) from the phantom's true spines: not voxelised, to keep this fast
     landmarks["pelvis"] = BoneLandmarks("pelvis", {n: Landmark("point", phantom.landmarks[n], 0.002)
                                                    for n in ("LASIS", "RASIS", "LPSIS", "RPSIS")})

@@ -22,13 +22,14 @@ import numpy as np
 
 from ..errors import MobileBodyError
 from ..model.foot_spatial import FootPrior, _heading
-from .landmarks import BoneLandmarks
+from .landmarks import ANKLE_AXIS_SD_FLOOR, BoneLandmarks
 
 __all__ = ["foot_prior", "HEADING_SD", "ANKLE_CENTRE_ALONG_AXIS_SD"]
 
 #: σ (rad) of the heel → first metatarsal line's angle out of the plane normal to the ankle axis: the kinematic
-#: ankle axis's direction against the scan's (markers place it to a few degrees), well above the landmarks' own
-#: share (about 0.5° over a 15 cm span)
+#: ankle axis's direction against the scan's (markers place it to a few degrees, a scan's trochlea to its axis σ
+#: floor, :data:`~mobilebody.mri.landmarks.ANKLE_AXIS_SD_FLOOR`), well above the landmarks' own share (about 0.5°
+#: over a 15 cm span); a scan's axis less certain than its floor widens it by the excess (:func:`foot_prior`)
 HEADING_SD = np.radians(3.0)
 
 #: σ (m) of the kinematic ankle centre's place along the ankle axis against the scan's (the talar trochlea's
@@ -70,8 +71,8 @@ def foot_prior(foot: BoneLandmarks, side: str, source: str = "MRI") -> FootPrior
     the ankle → heel circle, ankle → first metatarsal circle and heel → first metatarsal distances (m) and the two
     radii with σ from the landmarks' uncertainties; with the bone frame (the ankle axis), the heel circle's offset
     along the axis (σ with :data:`ANKLE_CENTRE_ALONG_AXIS_SD`) and the heel → first metatarsal line's angle out of
-    the plane normal to it (:data:`HEADING_SD`).  :meth:`~mobilebody.model.foot_spatial.FootPrior.standing` adds the
-    static trial's neutral pose."""
+    the plane normal to it (:data:`HEADING_SD`, widened for a scan's axis less certain than its floor).
+    :meth:`~mobilebody.model.foot_spatial.FootPrior.standing` adds the static trial's neutral pose."""
     marks = foot.landmarks
     missing = [n for n in ("ankle_centre",) + _CONTACTS if n not in marks]
     if missing:
@@ -92,13 +93,17 @@ def foot_prior(foot: BoneLandmarks, side: str, source: str = "MRI") -> FootPrior
         quantities[quantity] = (radii[name], radius_sds[name])
     if foot.frame is not None:
         left = foot.frame[:, 2] * (1.0 if side == "L" else -1.0)
-        # the kinematic axis' direction error (HEADING_SD) moves the heel circle along it by its distance times
-        # that angle
+        # the axes' direction error turns the line and moves the heel circle along the axis by its distance times
+        # that angle; HEADING_SD holds a scan's axis at its floor, a less certain one (surfaces from thick slices
+        # without their normals) adds the excess
+        scan_axis = marks.get("ankle_axis")
+        excess = 0.0 if scan_axis is None else max(scan_axis.uncertainty ** 2 - ANKLE_AXIS_SD_FLOOR ** 2, 0.0)
+        sd_axis = float(np.sqrt(HEADING_SD ** 2 + excess))
         lever = np.linalg.norm(np.cross(hind - ankle, left))
         quantities["hind_across"] = ((hind - ankle) @ left, np.sqrt(sd_hind ** 2 + sd_ankle ** 2
                                                                      + ANKLE_CENTRE_ALONG_AXIS_SD ** 2
-                                                                     + (lever * HEADING_SD) ** 2))
+                                                                     + (lever * sd_axis) ** 2))
         # the element's own measure (left positive), the same in any ankle flexion of the scan
-        quantities[f"hind_fore_{medial_side}_heading"] = (_heading(medial - hind, left), HEADING_SD)
+        quantities[f"hind_fore_{medial_side}_heading"] = (_heading(medial - hind, left), sd_axis)
     return FootPrior({k: (float(v), float(s)) for k, (v, s) in quantities.items()}, radii["hindfoot_contact"],
                      radii["forefoot_medial_contact"], source)

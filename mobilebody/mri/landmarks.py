@@ -19,11 +19,11 @@ from scipy.spatial import cKDTree
 from ..errors import MobileBodyError
 from ..kinematics.conventions import pelvis_frame
 from ..kinematics.frames import unit
-from .fitting import fit_cylinder, fit_sphere
+from .fitting import CylinderFit, _perpendicular_basis, fit_cylinder, fit_sphere
 from .shapes import _fit_circle_2d, _mad_scale, _tukey_weights, fit_ellipse_3d, fit_superquadric, shaft_axis
 
 __all__ = ["Landmark", "BoneLandmarks", "orientation_matrix", "pelvis_landmarks", "spine_landmarks", "femur_landmarks",
-           "tibia_landmarks", "foot_landmarks", "extract_landmarks"]
+           "tibia_landmarks", "foot_landmarks", "extract_landmarks", "slice_faces"]
 
 _CORNER = np.tan(np.radians(25.0))
 #: Floors of a fitted landmark's stated uncertainty, for what a fit's own scatter does not see: sub-voxel edges
@@ -33,9 +33,17 @@ _CORNER = np.tan(np.radians(25.0))
 #: 0.4–0.5° against 2.3° (knee) and 3.4° (ankle) in 3-D; the fusion uses the axes only about the shank's long axis.
 SURFACE_SD = 0.0005
 AXIS_SD_FLOOR = np.radians(1.5)
-#: ... the ankle's: on phantoms of subjects with tibial torsion and toe-out up to 30° (seeds 0-4 of the synthetic
-#: lab) the trochlea's cylinder axis errs by 4.2° mean, 6.8° max in 3-D
+#: ... the ankle's: on phantoms of subjects with tibial torsion and toe-out up to 30° (seeds 0-11 of the synthetic
+#: lab, 4 mm slices) the trochlea's cylinder axis errs by 2.3° mean, 4.4° max in 3-D (:func:`slice_faces`)
 ANKLE_AXIS_SD_FLOOR = np.radians(2.5)
+#: The ankle axis's σ is also the spread of the axes refitted to block-bootstrap resamples of the trochlea's points
+#: (blocks of ANKLE_BOOTSTRAP_BLOCK (m) in the height map, ANKLE_BOOTSTRAP_RESAMPLES of them, seeded): a surface
+#: segmented from thick slices errs in patches (the slices' terraces), and the cylinder's axis follows them by
+#: degrees where the fit's own σ says a fraction of one.  On the ICL talus's mesh the spread is 2.5°; on the
+#: segmented phantoms' faces between slices 2.5–3.5° (errors 1.0–4.4°); on all their points, in-plane edges too
+#: (a surface without normals, from other software), 3–29° against 0.7–7.8° of error.
+ANKLE_BOOTSTRAP_BLOCK = 0.004
+ANKLE_BOOTSTRAP_RESAMPLES = 16
 #: Farthest a tibial plafond's cylinder centre may lie from the tibia's axis (m): the talar dome sits under the
 #: distal tibia, its centre within a few millimetres of the shaft's axis.
 PLAFOND_OFF_AXIS = 0.012
@@ -594,11 +602,11 @@ def _pelvis_axes(marks: dict) -> tuple[np.ndarray, np.ndarray]:
 
 # ------------------------------------------------------------------------------------------------ tibia §4.3
 def tibia_landmarks(points: np.ndarray, side: str = "R", orientation: str = "RAS",
-                    talus: np.ndarray | None = None) -> BoneLandmarks:
+                    talus: np.ndarray | None = None, trochlea: np.ndarray | None = None) -> BoneLandmarks:
     """Shank (§4.3, Fig. 16): tibia axis, knee axis (through the centres of the medial and lateral plateaus),
     upper ankle joint cylinder (axis, radius, centre: fitted to the talar trochlea when ``talus`` is given, else
     to the distal tibial articular surface, kept only if it lies under the tibia's axis; otherwise the ankle is
-    left out with a note in ``extra["notes"]``).  Frame origin: the point of the knee axis nearest the tibia
+    left out with a note in ``extra["notes"]``; ``trochlea`` as :func:`ankle_cylinder` takes it).  Frame origin: the point of the knee axis nearest the tibia
     axis; z along the tibia axis (proximal), y along the knee axis made normal to it."""
     M = orientation_matrix(orientation)
     p = _clean(points, "tibia") @ M.T
@@ -620,7 +628,7 @@ def tibia_landmarks(points: np.ndarray, side: str = "R", orientation: str = "RAS
     landmarks["knee_axis"] = _axis(knee_axis, 0.5 * (c_med + c_lat), 0.05, method="plateau compartment centres")
     notes = []
     if talus is not None:
-        landmarks.update(ankle_cylinder(talus @ M.T, lateral, from_talus=True))
+        landmarks.update(ankle_cylinder(talus @ M.T, lateral, True, None if trochlea is None else trochlea @ M.T))
     else:
         # the plafond is a shallow arc (a few mm deep over its 25–30 mm): a cylinder fitted to it is ill-posed, so
         # it is kept only where it sits as the joint does, under the tibia's axis; on the ICL tibia and the
@@ -644,15 +652,40 @@ def tibia_landmarks(points: np.ndarray, side: str = "R", orientation: str = "RAS
     return _finish("tibia", landmarks, M, frame, origin_t, {"notes": notes} if notes else None)
 
 
-def ankle_cylinder(points: np.ndarray, lateral: np.ndarray, from_talus: bool = True) -> dict:
+def ankle_cylinder(points: np.ndarray, lateral: np.ndarray, from_talus: bool = True,
+                   trochlea: np.ndarray | None = None) -> dict:
     """Upper ankle joint cylinder (patient axes).
 
     On the talus: the trochlea is the top of the bone, so its surface is taken as a height map (the highest point
     in each 2 × 2 mm column) within 10 mm of the summit; cylinders are fitted with axis guesses turned about the
     vertical from −60° to +60° off the lateral direction (a talus lies in the scanner at any toe-out angle) and the
     best-fitting one kept.  On a tibia alone: the distal articular surface (the lowest 8 mm, a concave cylinder).
+    ``trochlea``: the talus's points the axis is taken from where not all ``points`` are fit for it (a segmented
+    stack's faces between slices, :func:`slice_faces`); the radius and centre then come from all ``points`` about
+    that axis, whose arc reaches further down the dome's slopes than the faces' (on the segmented phantoms, seeds
+    0–11, the centre errs by 0.9 mm on average this way, by 1.5 mm from the faces alone).
     """
+    region = _articular_region(points, from_talus)
+    axis_region = region if trochlea is None else _articular_region(trochlea, from_talus)
+    cylinder = _best_cylinder(axis_region, lateral, from_talus)
+    axis = cylinder.axis * np.sign(cylinder.axis @ lateral)
+    if trochlea is not None:
+        cylinder = _cylinder_about(region, axis)
+    along = (region[cylinder.inliers] - cylinder.point) @ axis
+    lo, hi = np.percentile(along, [2, 98])
+    centre = cylinder.point + 0.5 * (lo + hi) * axis
+    n_in = int(cylinder.inliers.sum())
+    sd = max(cylinder.rms / max(0.5 * (hi - lo), 1e-3) / np.sqrt(max(n_in / 4, 1)), ANKLE_AXIS_SD_FLOOR,
+             _axis_spread(axis_region, axis))
+    method = "robust cylinder (talar trochlea)" if from_talus else "robust cylinder (tibial plafond)"
+    return {"ankle_axis": _axis(axis, centre, sd, cylinder.rms, method),
+            "ankle_centre": _point(centre, cylinder.rms / np.sqrt(max(n_in / 8, 1)) + SURFACE_SD, cylinder.rms, method),
+            "ankle_radius": Landmark("length", np.array(cylinder.radius), cylinder.rms)}
 
+
+def _articular_region(points: np.ndarray, from_talus: bool) -> np.ndarray:
+    """The ankle cylinder's surface (:func:`ankle_cylinder`): the talar dome's height map within 10 mm of its
+    summit, or the tibia's lowest 8 mm."""
     if from_talus:
         cell = np.floor(points[:, :2] / 0.002).astype(np.int64)
         _, inverse = np.unique(cell, axis=0, return_inverse=True)
@@ -666,6 +699,11 @@ def ankle_cylinder(points: np.ndarray, lateral: np.ndarray, from_talus: bool = T
         region = points[points[:, 2] < points[:, 2].min() + 0.008]
     if len(region) < 20:
         raise MobileBodyError(f"ankle cylinder: only {len(region)} points on the articular surface")
+    return region
+
+
+def _best_cylinder(region: np.ndarray, lateral: np.ndarray, from_talus: bool) -> CylinderFit:
+    """The best-fitting cylinder of plausible radius (8–50 mm) from the axis guesses of :func:`ankle_cylinder`."""
     best = None
     for angle in np.radians(np.arange(-60, 61, 10) if from_talus else [0.0]):
         c, s_ = np.cos(angle), np.sin(angle)
@@ -680,17 +718,50 @@ def ankle_cylinder(points: np.ndarray, lateral: np.ndarray, from_talus: bool = T
             best = fit
     if best is None:
         raise MobileBodyError("ankle cylinder: no cylinder of plausible radius (8–50 mm) fits the articular surface")
-    cylinder = best
-    axis = cylinder.axis * np.sign(cylinder.axis @ lateral)
-    along = (region[cylinder.inliers] - cylinder.point) @ axis
-    lo, hi = np.percentile(along, [2, 98])
-    centre = cylinder.point + 0.5 * (lo + hi) * axis
-    n_in = int(cylinder.inliers.sum())
-    sd = max(cylinder.rms / max(0.5 * (hi - lo), 1e-3) / np.sqrt(max(n_in / 4, 1)), ANKLE_AXIS_SD_FLOOR)
-    method = "robust cylinder (talar trochlea)" if from_talus else "robust cylinder (tibial plafond)"
-    return {"ankle_axis": _axis(axis, centre, sd, cylinder.rms, method),
-            "ankle_centre": _point(centre, cylinder.rms / np.sqrt(max(n_in / 8, 1)) + SURFACE_SD, cylinder.rms, method),
-            "ankle_radius": Landmark("length", np.array(cylinder.radius), cylinder.rms)}
+    return best
+
+
+def _cylinder_about(region: np.ndarray, axis: np.ndarray) -> CylinderFit:
+    """The cylinder of the given ``axis`` through ``region``: a robust circle (:func:`.shapes._fit_circle_2d`) of
+    the points projected on the plane normal to it, inliers within three robust σ of it."""
+    u, v = _perpendicular_basis(axis)
+    circle = _fit_circle_2d(np.column_stack([region @ u, region @ v]), robust=True)
+    if circle is None:
+        raise MobileBodyError("ankle cylinder: the articular surface gives no circle about the axis")
+    (cu, cv), radius = circle
+    residual = np.hypot(region @ u - cu, region @ v - cv) - radius
+    inliers = np.abs(residual) < 3.0 * _mad_scale(residual, 1e-12)
+    point = cu * u + cv * v + ((region.mean(axis=0) @ axis) * axis)
+    return CylinderFit(axis, point, radius, float(np.sqrt(np.mean(residual[inliers] ** 2))), inliers)
+
+
+def _axis_spread(region: np.ndarray, axis: np.ndarray) -> float:
+    """RMS angle (rad) between ``axis`` and the cylinder axes fitted, from it, to block-bootstrap resamples of the
+    articular ``region`` (:data:`ANKLE_BOOTSTRAP_BLOCK`, :data:`ANKLE_BOOTSTRAP_RESAMPLES`; a resample without a fit
+    counts as a right angle)."""
+    _, block = np.unique(np.floor(region[:, :2] / ANKLE_BOOTSTRAP_BLOCK).astype(np.int64), axis=0,
+                         return_inverse=True)
+    block = block.ravel()
+    members = np.split(np.argsort(block, kind="stable"), np.cumsum(np.bincount(block))[:-1])
+    rng = np.random.default_rng(0)
+    angles = np.full(ANKLE_BOOTSTRAP_RESAMPLES, 0.5 * np.pi)
+    for k in range(ANKLE_BOOTSTRAP_RESAMPLES):
+        chosen = np.concatenate([members[b] for b in rng.integers(0, len(members), len(members))])
+        try:
+            refit = fit_cylinder(region[chosen], axis_guess=axis).axis
+        except MobileBodyError:
+            continue
+        angles[k] = np.arccos(min(abs(float(refit @ axis)), 1.0))
+    return float(np.sqrt(np.mean(angles ** 2)))
+
+
+def slice_faces(normals: np.ndarray) -> np.ndarray:
+    """Which points of a segmented stack's surface lie on faces between its slices: their normal (in the stack's
+    frame) along its slice axis, z (:mod:`.segmentation`'s cap points).  On the talar dome these are the ones to
+    fit the ankle cylinder to: the dome is shallower than a slice is thick, so a slice's in-plane edge there smears
+    across its slab (and the cortex is offset in the plane, not along the surface).  With the edges in the fit the
+    axis erred by 4.3° on average (0.7–7.8°, 4 mm slices, phantom seeds 0–11), without them by 2.3° (1.0–4.4°)."""
+    return np.abs(np.asarray(normals, dtype=float) @ np.array([0.0, 0.0, 1.0])) > 0.5
 
 
 def _closest_point_on_line(p0, d0, p1, d1):
@@ -704,7 +775,8 @@ def _closest_point_on_line(p0, d0, p1, d1):
 
 # ------------------------------------------------------------------------------------------------- foot §4.4
 def foot_landmarks(talus: np.ndarray, calcaneus: np.ndarray | None = None, side: str = "R",
-                   orientation: str = "RAS", forefoot: np.ndarray | None = None) -> BoneLandmarks:
+                   orientation: str = "RAS", forefoot: np.ndarray | None = None,
+                   trochlea: np.ndarray | None = None) -> BoneLandmarks:
     """Foot (§4.4, Fig. 17): the upper ankle joint cylinder (axis, radius, centre) from the talar trochlea; the
     hind-foot contact point (lowest calcaneus point); with the fore-foot bones (``forefoot``, or a calcaneus
     surface that carries the midfoot and metatarsals, as STAPLE's ``calcn``), the medial and lateral fore-foot
@@ -714,11 +786,12 @@ def foot_landmarks(talus: np.ndarray, calcaneus: np.ndarray | None = None, side:
     calcaneus on its own, the axis between hind and mid foot (item 3, :func:`chopart_landmarks`).
     Frame: origin at the centre of the ankle axis, z along it (laterally), x forward in the plane of z and the
     vertical.  The axis between mid and fore foot (Lisfranc, item 4) needs the cuneiforms and metatarsal bases
-    one by one, which segmented feet fuse; it is not extracted."""
+    one by one, which segmented feet fuse; it is not extracted.  ``trochlea``: the talus's points to take the
+    ankle axis from, where not all of them are fit for it (:func:`ankle_cylinder`)."""
     M = orientation_matrix(orientation)
     lateral = np.array([0.0, 1.0 if side == "L" else -1.0, 0.0])
     t = _clean(talus, "talus") @ M.T
-    landmarks = ankle_cylinder(t, lateral, from_talus=True)
+    landmarks = ankle_cylinder(t, lateral, True, None if trochlea is None else _clean(trochlea, "talar dome") @ M.T)
     z = landmarks["ankle_axis"].value
     x = _foot_forward(z)
     notes = []
@@ -922,22 +995,28 @@ def _facet_middle(bone: np.ndarray, neighbour: np.ndarray, near: np.ndarray) -> 
                   + _area_mean(neighbour, reach_neighbour & (gap_neighbour < narrowest + JOINT_BAND)))
 
 
-def extract_landmarks(surfaces: dict, side: str = "R", orientation: str = "RAS") -> dict[str, BoneLandmarks]:
+def extract_landmarks(surfaces: dict, side: str = "R", orientation: str = "RAS",
+                      normals: dict | None = None) -> dict[str, BoneLandmarks]:
     """Landmarks of every recognised bone in ``surfaces`` (name → (N, 3) points, m).
 
     Names are matched loosely (``femur``, ``femur_r``, ``pelvis``, ``tibia``, ``talus``, ``calcn``/``calcaneus``);
-    the femoral-head centre seeds the acetabulum search on the same side.
+    the femoral-head centre seeds the acetabulum search on the same side.  With a segmented stack's ``normals``
+    (name → (N, 3), :class:`~mobilebody.mri.segmentation.Segmentation`) the ankle cylinder is fitted to the talus's
+    faces between slices (:func:`slice_faces`).
     """
     def find(*keys):
-        for name, pts in surfaces.items():
+        for name in surfaces:
             low = name.lower()
             if any(low == k or low.startswith(k + "_") or low.startswith(k) for k in keys) and "no_sacrum" not in low:
-                return pts
+                return name
         return None
 
     out: dict[str, BoneLandmarks] = {}
-    femur, pelvis, tibia = find("femur"), find("pelvis"), find("tibia")
-    talus, calcaneus, forefoot = find("talus"), find("calcn", "calcaneus"), find("forefoot")
+    names = [find("femur"), find("pelvis"), find("tibia"), find("talus"), find("calcn", "calcaneus"), find("forefoot")]
+    femur, pelvis, tibia, talus, calcaneus, forefoot = (None if n is None else surfaces[n] for n in names)
+    trochlea = None
+    if talus is not None and normals is not None and names[3] in normals:
+        trochlea = talus[slice_faces(normals[names[3]])]
     if femur is not None:
         out["femur"] = femur_landmarks(femur, side, orientation)
     if pelvis is not None:
@@ -947,9 +1026,9 @@ def extract_landmarks(surfaces: dict, side: str = "R", orientation: str = "RAS")
             radius = {s: float(out["femur"].landmarks["femoral_head_radius"].value) for s in ("L", "R")}
         out["pelvis"] = pelvis_landmarks(pelvis, orientation, guess, radius)
     if tibia is not None:
-        out["tibia"] = tibia_landmarks(tibia, side, orientation, talus)
+        out["tibia"] = tibia_landmarks(tibia, side, orientation, talus, trochlea)
     if talus is not None:
-        out["foot"] = foot_landmarks(talus, calcaneus, side, orientation, forefoot)
+        out["foot"] = foot_landmarks(talus, calcaneus, side, orientation, forefoot, trochlea)
     if not out:
         raise MobileBodyError(f"no recognised bone among {sorted(surfaces)} (expected pelvis, femur, tibia, talus)")
     return out

@@ -92,7 +92,8 @@ def load_mri_source(source: str | Path, orientation: str | None = None, side: st
         segmentation = segment_bones(stack.image, stack.spacing, stack.origin)
         surfaces = {k: v for k, v in segmentation.surfaces.items() if k != "other"}
         return MriSource(folder, "DICOM series", DICOM_ORIENTATION,
-                         _extract(folder, surfaces, side, DICOM_ORIENTATION), surfaces, segmentation)
+                         _extract(folder, surfaces, side, DICOM_ORIENTATION, segmentation.normals), surfaces,
+                         segmentation)
     if series is not None:
         raise InputFileError(path, "--series names a series of a DICOM folder; this is not one")
     recorded = _recorded_orientation(path)
@@ -109,7 +110,8 @@ def load_mri_source(source: str | Path, orientation: str | None = None, side: st
         stack = read_image_stack(path)
         segmentation = segment_bones(stack.image, stack.spacing, stack.origin)
         surfaces = {k: v for k, v in segmentation.surfaces.items() if k != "other"}
-        return MriSource(path, "image stack", code, _extract(path, surfaces, side, code), surfaces, segmentation)
+        return MriSource(path, "image stack", code, _extract(path, surfaces, side, code, segmentation.normals),
+                         surfaces, segmentation)
     if path.is_dir():
         surfaces = _split_foot(read_bone_folder(path, unit=unit))
         return MriSource(path, "surface folder", code, _extract(path, surfaces, side, code), surfaces)
@@ -148,8 +150,9 @@ def _split_foot(bones: dict) -> dict:
     return surfaces
 
 
-def _extract(path: Path, surfaces: dict, side: str, orientation: str) -> dict[str, BoneLandmarks]:
+def _extract(path: Path, surfaces: dict, side: str, orientation: str,
+             normals: dict | None = None) -> dict[str, BoneLandmarks]:
     try:
-        return extract_landmarks(surfaces, side, orientation)
+        return extract_landmarks(surfaces, side, orientation, normals)
     except MobileBodyError as error:
         raise InputFileError(path, f"landmarks: {error}") from None

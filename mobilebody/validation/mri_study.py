@@ -210,7 +210,7 @@ def _scan_phantom(seed: int, progress: Callable[[str], None]) -> _PhantomScan:
     session = generate(seed, strides=6)
     phantom = mri_phantom(session)
     segmentation = segment_bones(phantom.image, phantom.spacing, phantom.origin)
-    landmarks = extract_landmarks(segmentation.surfaces, "R", PHANTOM_ORIENTATION)
+    landmarks = extract_landmarks(segmentation.surfaces, "R", PHANTOM_ORIENTATION, segmentation.normals)
     return _PhantomScan(session, phantom.landmarks, segmentation.surfaces, landmarks)
 
 

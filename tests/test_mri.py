@@ -551,6 +551,12 @@ def test_label_bones_finds_an_oblique_tibia():
     # without the shape entries the vertical extent decides, and the oblique tibia is not a long bone
     plain = [{k: v for k, v in d.items() if k not in ("length", "elongation")} for d in components]
     assert "tibia" not in label_bones(plain)
+    # a small subject's hemipelvis reaches below the femoral shaft's upper fifth (phantom subject 11: its ischium 1
+    # mm below): it is still pelvis, as it rises above the femoral head; a shank bone beside the tibia is not
+    hemipelvis = dict(label=5, volume=1.6e-4, z_min=0.36, z_max=0.58, length=0.24, elongation=1.5)
+    fibula = dict(label=6, volume=2.5e-5, z_min=-0.16, z_max=0.03, length=0.19, elongation=9.0)
+    names = label_bones(components + [hemipelvis, fibula])
+    assert names["pelvis"] == [2, 5] and names["other"] == [6]
 
 
 def test_knee_coupling_of_a_mirrored_leg_is_the_same(phantom_case, flexed_case):

@@ -276,7 +276,8 @@ def label_bones(components: list[dict]) -> dict[str, list[int]]:
     Long bones are more than 25 cm long along their principal axis and at least three times longer than wide
     (a flexed knee's tibia lies obliquely; without ``length`` and ``elongation`` in a component, its vertical
     extent counts): the highest is the femur, the next the tibia.  Components starting above the femoral
-    shaft's upper fifth are pelvis (hemipelves, sacrum); below the tibia's distal end the one reaching highest
+    shaft's upper fifth or reaching above the femoral head are pelvis (hemipelves, sacrum: a small subject's
+    ischium reaches below that fifth); below the tibia's distal end the one reaching highest
     is the talus, the largest remaining one the calcaneus, the others (midfoot, metatarsals) ``forefoot``;
     anything else is ``other``.
     """
@@ -293,7 +294,8 @@ def label_bones(components: list[dict]) -> dict[str, list[int]]:
         out["femur"] = [femur["label"]]
         used.add(femur["label"])
         top = femur["z_max"] - 0.2 * (femur["z_max"] - femur["z_min"])
-        pelvis = [d["label"] for d in components if d["label"] not in used and d["z_min"] > top]
+        pelvis = [d["label"] for d in components
+                  if d["label"] not in used and (d["z_min"] > top or d["z_max"] > femur["z_max"])]
         if pelvis:
             out["pelvis"] = pelvis
             used.update(pelvis)

@@ -22,8 +22,8 @@ Speed.  The covariance recursion does not depend on the data.  It equals its ste
 solution) except for a transient after the start of each segment and around each gap; only those transient
 samples are computed step by step (all markers together) and stored sparsely.  In the data passes the same
 transient samples are stepped; between them the filter and the smoother are linear time-invariant and run as
-first-order recursions of their modes in compiled code (``scipy.signal.lfilter``), so time and memory are
-linear in the trial's length.
+first-order recursions of their modes in compiled code (``scipy.signal.lfilter`` for the real modes,
+``sosfilt`` for the complex ones), so time and memory are linear in the trial's length.
 
 Gaps up to ``max_gap`` seconds are bridged by prediction (the variance grows through the gap); longer gaps
 split the trajectory into independent segments and stay NaN, as do the samples before the first and after the
@@ -124,13 +124,23 @@ class Smoothed:
 
 
 # ----------------------------------------------------------------------------------------------- structure
+def _zeroed(values: np.ndarray, keep: np.ndarray, order: str) -> np.ndarray:
+    """``np.where(keep, values, 0.0)`` as a copy in memory ``order`` zeroed in place, several times faster than
+    ``np.where`` with the mask ``keep`` broadcast over the coordinates."""
+    out = np.array(values, order=order)
+    out[~np.broadcast_to(keep, out.shape)] = 0.0
+    return out
+
+
 def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Starts and ends (exclusive) of the runs of True in each row of a (G, T) mask, as flat arrays + row."""
     padded = np.pad(mask.astype(np.int8), ((0, 0), (1, 1)))
     d = np.diff(padded, axis=1)
-    rows_s, starts = np.nonzero(d == 1)
-    rows_e, ends = np.nonzero(d == -1)
-    return rows_s, starts, ends
+    # one scan for all changes (few), then split by sign: row-major order, so each row's runs are in time order
+    change = np.flatnonzero(d)
+    rows, where = np.divmod(change, d.shape[1])
+    rise = d.ravel()[change] == 1
+    return rows[rise], where[rise], where[~rise]
 
 
 @dataclass
@@ -187,6 +197,7 @@ class _Steady:
     scale_post: np.ndarray  # (G, n, n)  1 / (σᵢ σⱼ) of P∞, for relative deviations
     scale_prior: np.ndarray
     scale_smoothed: np.ndarray
+    kind: np.ndarray        # (G,) index of the marker's distinct λ: markers of one kind share their gains
 
 
 def _steady_prior(lam: float, F: np.ndarray, GG: np.ndarray) -> np.ndarray:
@@ -243,7 +254,7 @@ def _steady_states(q: np.ndarray, r: np.ndarray, F: np.ndarray, GG: np.ndarray, 
         smoothed = 0.5 * (smoothed + np.swapaxes(smoothed, 1, 2))
     rr = r[:, None, None]
     out = _Steady(prior[index] * rr, post[index] * rr, gain[index], smoother[index], smoothed[index] * rr,
-                  None, None, None)
+                  None, None, None, index)
     out.scale_post = _inverse_scale(out.post)
     out.scale_prior = _inverse_scale(out.prior)
     out.scale_smoothed = _inverse_scale(out.smoothed)
@@ -296,12 +307,14 @@ def _periodogram(z: np.ndarray, valid: np.ndarray, difference: int, taper: bool 
     (omega (J,), summed periodogram (G, J), coordinates per marker).
     """
     G, C, T = z.shape
-    filled = np.where(valid[:, None, :], z, 0.0)
+    # in the input's memory order, as np.where gives it: the mean below then sums in the same order
+    filled = _zeroed(z, valid[:, None, :], "K")
     t = np.arange(T)
     for g in np.flatnonzero(~valid.all(axis=1)):   # per marker with gaps, on its coordinates
         ok = valid[g]
         for c in range(C):
-            filled[g, c] = np.interp(t, t[ok], z[g, c, ok]) if ok.any() else 0.0
+            # only the missing samples: interpolation at a valid one returns its value exactly
+            filled[g, c, ~ok] = np.interp(t[~ok], t[ok], z[g, c, ok]) if ok.any() else 0.0
     y = np.diff(filled, n=difference, axis=-1)
     N = y.shape[-1]
     power = N
@@ -503,21 +516,23 @@ class _Transients:
     post: np.ndarray | None = None     # (M, n, n)  P (forward)
 
 
+def _kept_steps(history: list[tuple[np.ndarray, ...]], empty: tuple[np.ndarray, ...],
+                keep: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The steps ``(episodes, array, …)`` of an episode recursion, ``empty`` shaped like one step, flattened in
+    one go and reduced to the episodes ``keep``: each entry's episode, step number and arrays."""
+    steps = [empty] + history
+    tau = np.repeat(np.arange(-1, len(history)), [step[0].size for step in steps])
+    idx, *arrays = (np.concatenate(column) for column in zip(*steps))
+    chosen = keep[idx]
+    return (idx[chosen], tau[chosen], *(values[chosen] for values in arrays))
+
+
 def _transients(pieces: list[tuple[np.ndarray, ...]], shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
     """The (G, T) index and the flat arrays of the episodes kept, from ``(k, g, array, …)`` pieces per step."""
     index = np.full(shape, -1, np.int64)
     k, g, *arrays = (np.concatenate(parts) for parts in zip(*pieces))
     index[g, k] = np.arange(k.size)
     return (index, *arrays)
-
-
-def _at(transient: np.ndarray, steady: np.ndarray, index: np.ndarray, k: np.ndarray, g: np.ndarray) -> np.ndarray:
-    """Values at samples ``k`` of markers ``g``: the transient's where there is one, else the steady state."""
-    i = index[g, k]
-    values = steady[g]
-    hit = i >= 0
-    values[hit] = transient[i[hit]]
-    return values
 
 
 def _forward_covariances(layout: _Layout, valid: np.ndarray, steady: _Steady, F: np.ndarray, Q: np.ndarray,
@@ -543,14 +558,13 @@ def _forward_covariances(layout: _Layout, valid: np.ndarray, steady: _Steady, F:
     tau = 0
     while running.any():
         idx = np.flatnonzero(running)
-        k = start[idx] + tau
-        inside = (k < T)
-        inside[inside] &= layout.in_segment[marker[idx[inside]], k[inside]]
-        running[idx[~inside]] = False
-        idx, k = idx[inside], k[inside]
+        k, g = start[idx] + tau, marker[idx]
+        inside = (k < T) & layout.in_segment[g, np.minimum(k, T - 1)]
+        if not inside.all():
+            running[idx[~inside]] = False
+            idx, k, g = idx[inside], k[inside], g[inside]
         if idx.size == 0:
             break
-        g = marker[idx]
         P_prior = F @ current[idx] @ F.T + Q[g]
         P_prior = 0.5 * (P_prior + np.swapaxes(P_prior, 1, 2))
         if tau == 0:
@@ -569,13 +583,9 @@ def _forward_covariances(layout: _Layout, valid: np.ndarray, steady: _Steady, F:
         running[idx[settled]] = False
         tau += 1
     keep = _keep_disjoint(marker, start, length, backward=False)
-    pieces = [(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, n)), np.zeros((0, n, n)),
-               np.zeros((0, n, n)))]
-    for tau, (idx, P_prior, P, K) in enumerate(history):
-        chosen = keep[idx]
-        c = idx[chosen]
-        pieces.append((start[c] + tau, marker[c], K[chosen], P_prior[chosen], P[chosen]))
-    index, gain, prior, post = _transients(pieces, (G, T))
+    empty = (np.zeros(0, np.int64), np.zeros((0, n, n)), np.zeros((0, n, n)), np.zeros((0, n)))
+    c, tau, P_prior, P, K = _kept_steps(history, empty, keep)
+    index, gain, prior, post = _transients([(start[c] + tau, marker[c], K, P_prior, P)], (G, T))
     return _Transients(index, gain, prior, post)
 
 
@@ -597,110 +607,126 @@ def _backward_covariances(layout: _Layout, steady: _Steady, forward: _Transients
     marker, start = np.nonzero(layout.seg_end | last_exact)
     at_end = layout.seg_end[marker, start]
     current = steady.smoothed[marker].copy()
+    # the forward quantities of each sample in one table, transients first, then each marker's steady state: one
+    # gather per quantity and step, and all inverses in one batched call
+    row = np.where(exact, forward.index, forward.post.shape[0] + np.arange(G)[:, None])
+    post = np.concatenate([forward.post, steady.post])
+    prior = np.concatenate([forward.prior, steady.prior])
+    inverse_prior = np.linalg.inv(prior)
     running = np.ones(marker.size, bool)
     length = np.zeros(marker.size, np.int64)
     history = []
     tau = 0
     while running.any():
         idx = np.flatnonzero(running)
-        k = start[idx] - tau
-        inside = k >= 0
-        inside[inside] &= layout.in_segment[marker[idx[inside]], k[inside]]
-        running[idx[~inside]] = False
-        idx, k = idx[inside], k[inside]
+        k, g = start[idx] - tau, marker[idx]
+        inside = (k >= 0) & layout.in_segment[g, np.maximum(k, 0)]
+        if not inside.all():
+            running[idx[~inside]] = False
+            idx, k, g = idx[inside], k[inside], g[inside]
         if idx.size == 0:
             break
-        g = marker[idx]
-        step = (k + 1 < T) & ~(at_end[idx] if tau == 0 else np.zeros(idx.size, bool))
-        C = np.zeros((idx.size, n, n))
-        P_new = _at(forward.post, steady.post, forward.index, k, g)
-        if step.any():
-            kk, gg = k[step], g[step]
-            prior_next = _at(forward.prior, steady.prior, forward.index, kk + 1, gg)
-            C[step] = P_new[step] @ F.T @ np.linalg.inv(prior_next)
-            P_new[step] += C[step] @ (current[idx[step]] - prior_next) @ np.swapaxes(C[step], 1, 2)
+        step = k + 1 < T
+        if tau == 0:
+            step &= ~at_end[idx]
+        P_new = post[row[g, k]]
+        following = row[g, np.minimum(k + 1, T - 1)]
+        prior_next, inverse_next = prior[following], inverse_prior[following]
+        # C = 0 where no step is taken (the segment ends), and then P̂ = P exactly: P + 0 is P
+        C = (P_new @ F.T @ inverse_next) * step[:, None, None]
+        P_new += C @ (current[idx] - prior_next) @ np.swapaxes(C, 1, 2)
         current[idx] = P_new
         history.append((idx, C, P_new))
         length[idx] = tau + 1
-        settled = ~forward_exact[g, k] & step \
+        settled = step & ~forward_exact[g, k] \
             & (_deviation(P_new, steady.smoothed[g], steady.scale_smoothed[g]) < _CONVERGED)
         running[idx[settled]] = False
         tau += 1
     keep = _keep_disjoint(marker, start, length, backward=True)
-    pieces = [(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, n, n)))]
-    for tau, (idx, C, P_new) in enumerate(history):
-        chosen = keep[idx]
-        c = idx[chosen]
-        k, g = start[c] - tau, marker[c]
-        smoothed[k, g] = np.diagonal(P_new[chosen], axis1=1, axis2=2)
-        pieces.append((k, g, C[chosen]))
-    index, gain = _transients(pieces, (G, T))
+    c, tau, C, P_new = _kept_steps(history, (np.zeros(0, np.int64), np.zeros((0, n, n)), np.zeros((0, n, n))), keep)
+    k, g = start[c] - tau, marker[c]
+    smoothed[k, g] = np.diagonal(P_new, axis1=1, axis2=2)
+    index, gain = _transients([(k, g, C)], (G, T))
     return _Transients(index, gain), smoothed
 
 
 # ---------------------------------------------------------------------------------------------- data passes
 @dataclass(frozen=True)
 class _Modes:
-    """Eigen-decomposition ``M = V diag(λ) V⁻¹`` of one marker's steady recursion matrix, with one mode of each
-    complex-conjugate pair kept and its column of ``V`` doubled (the real part of the sum is the state)."""
+    """Eigen-decomposition ``M = V diag(λ) V⁻¹`` of one kind's steady recursion matrix in real arithmetic: one
+    mode of each complex-conjugate pair kept, its coordinate split into real and imaginary parts (the real part
+    of the pair's sum is the state), then the real modes, whose imaginary parts never reach the state."""
 
-    eigenvalues: np.ndarray    # (m,)
-    vectors: np.ndarray        # (n, m)
-    inverse: np.ndarray        # (m, n) rows of V⁻¹
+    pairs: np.ndarray          # (p,) complex eigenvalues with a positive imaginary part
+    reals: np.ndarray          # (s,) real eigenvalues
+    inverse: np.ndarray        # (2p + s, n): Re and Im of the pairs' rows of V⁻¹, then the real modes' rows
+    vectors: np.ndarray        # (n, 2p + s): 2 Re and -2 Im of the pairs' columns of V, then the real modes'
 
 
 def _modes(M: np.ndarray) -> list[_Modes]:
-    """:class:`_Modes` of each of the (G, n, n) matrices ``M``."""
+    """:class:`_Modes` of each of the (U, n, n) matrices ``M``, one per kind of marker (:attr:`_Steady.kind`)."""
     lam, V = np.linalg.eig(M)
     V_inverse = np.linalg.inv(V)
     out = []
-    for g in range(M.shape[0]):   # loop over markers (their number of complex pairs differs), not samples
-        kept = lam[g].imag >= 0
-        weight = np.where(lam[g].imag > 0, 2.0, 1.0)[kept]
-        out.append(_Modes(lam[g][kept], V[g][:, kept] * weight, V_inverse[g][kept]))
+    for g in range(M.shape[0]):   # loop over kinds (their number of complex pairs differs), not samples
+        pair, real = lam[g].imag > 0, lam[g].imag == 0
+        inverse = np.concatenate([V_inverse[g][pair].real, V_inverse[g][pair].imag, V_inverse[g][real].real])
+        vectors = np.concatenate([2.0 * V[g][:, pair].real, -2.0 * V[g][:, pair].imag, V[g][:, real].real], axis=1)
+        out.append(_Modes(lam[g][pair], lam[g][real].real, inverse, vectors))
     return out
 
 
 def _recursion(modes: _Modes, inputs: np.ndarray, initial: np.ndarray) -> np.ndarray:
-    """States (n, L, C) of ``y_k = M y_{k-1} + u_k`` from ``y_{-1} = initial`` (n, C), with the inputs already in
-    modal coordinates, ``inputs`` (m, C, L): one first-order recursion per mode, in compiled code."""
-    m, C, L = inputs.shape
-    start = modes.inverse @ initial                                                    # (m, C)
-    states = np.empty(inputs.shape, complex)
-    for i, lam in enumerate(modes.eigenvalues):   # loop over the n modes, not over samples
+    """States (n, C, L) of ``y_k = M y_{k-1} + u_k`` from ``y_{-1} = initial`` (n, C), with the inputs already in
+    modal coordinates, ``inputs`` (2p + s, C, L) as in :attr:`_Modes.inverse`: one first-order recursion per
+    mode, in compiled code.  A real mode runs in real arithmetic (``lfilter``, half the work of a complex one);
+    a complex one runs as a first-order section of ``sosfilt``, which is faster than ``lfilter`` on complex data."""
+    k, C, L = inputs.shape
+    p = modes.pairs.size
+    start = modes.inverse @ initial                                                    # (2p + s, C)
+    states = np.empty(inputs.shape)
+    for i, lam in enumerate(modes.pairs):   # loop over the modes, not over samples
+        zi = np.zeros((1, C, 2), complex)
+        zi[0, :, 0] = lam * (start[i] + 1j * start[p + i])
+        mode_input = np.empty((C, L), complex)
+        mode_input.real, mode_input.imag = inputs[i], inputs[p + i]
+        y = scipy.signal.sosfilt([[1.0, 0.0, 0.0, 1.0, -lam, 0.0]], mode_input, zi=zi)[0]
+        states[i], states[p + i] = y.real, y.imag
+    for i, lam in enumerate(modes.reals, start=2 * p):
         states[i] = scipy.signal.lfilter([1.0], [1.0, -lam], inputs[i], axis=-1, zi=(lam * start[i])[:, None])[0]
-    return (modes.vectors @ states.reshape(m, C * L)).real.reshape(-1, C, L).transpose(0, 2, 1)
+    return (modes.vectors @ states.reshape(k, C * L)).reshape(-1, C, L)
 
 
 def _step_forward(X: np.ndarray, z: np.ndarray, marker: np.ndarray, first: np.ndarray, length: np.ndarray,
                   layout: _Layout, forward: _Transients, F: np.ndarray) -> None:
     """Filter the transient samples ``first … first + length`` of ``marker`` step by step, all runs together:
-    ``x⁻ = F x`` (``[z, 0, …]`` at a segment start), ``x = x⁻ + K (z - x⁻₀)`` with the transient gains."""
+    ``x⁻ = F x`` (``[z, 0, …]`` at a segment start), ``x = x⁻ + K (z - x⁻₀)`` with the transient gains.  A run
+    never spans two segments, so a segment start can only be a run's first sample."""
     for tau in range(int(length.max(initial=0))):
         active = tau < length
         g, k = marker[active], first[active] + tau
-        x_prior = F @ X[:, np.maximum(k - 1, 0), g].transpose(1, 0, 2)                # (m, n, C)
-        fresh = layout.seg_start[g, k]
-        x_prior[fresh] = 0.0
-        x_prior[fresh, 0] = z[g[fresh], :, k[fresh]]
+        x_prior = F @ X[:, g, :, np.maximum(k - 1, 0)]                                 # (m, n, C)
+        measured = z[g, :, k]                                                          # (m, C)
+        if tau == 0:
+            fresh = layout.seg_start[g, k]
+            x_prior[fresh] = 0.0
+            x_prior[fresh, 0] = measured[fresh]
         K = forward.gain[forward.index[g, k]]
-        x = x_prior + K[:, :, None] * (z[g, :, k] - x_prior[:, 0, :])[:, None, :]
-        X[:, k, g] = x.transpose(1, 0, 2)
+        X[:, g, :, k] = x_prior + K[:, :, None] * (measured - x_prior[:, 0, :])[:, None, :]
 
 
-def _step_backward(X: np.ndarray, marker: np.ndarray, last: np.ndarray, length: np.ndarray, layout: _Layout,
+def _step_backward(X: np.ndarray, marker: np.ndarray, last: np.ndarray, length: np.ndarray,
                    backward: _Transients, F: np.ndarray) -> None:
     """Smooth the transient samples ``last … last - length + 1`` of ``marker`` step by step, all runs together:
-    ``x̂_k = x_k + C_k (x̂_{k+1} - F x_k)``, and ``x̂ = x`` at a segment end."""
-    T = X.shape[1]
+    ``x̂_k = x_k + C_k (x̂_{k+1} - F x_k)``; at a segment end ``C = 0``, so ``x̂ = x`` exactly (the states are
+    finite everywhere, the following sample's too)."""
+    T = X.shape[-1]
     for tau in range(int(length.max(initial=0))):
         active = tau < length
         g, k = marker[active], last[active] - tau
-        x = X[:, k, g].transpose(1, 0, 2)                                             # (m, n, C)
-        following = X[:, np.minimum(k + 1, T - 1), g].transpose(1, 0, 2)
-        C = backward.gain[backward.index[g, k]]
-        end = layout.seg_end[g, k]
-        X[:, k, g] = np.where(end[:, None, None], x, x + C @ (following - F @ x)).transpose(1, 0, 2)
+        x = X[:, g, :, k]                                                              # (m, n, C)
+        following = X[:, g, :, np.minimum(k + 1, T - 1)]
+        X[:, g, :, k] = x + backward.gain[backward.index[g, k]] @ (following - F @ x)
 
 
 def _ranked_runs(mask: np.ndarray, from_end: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -726,10 +752,11 @@ def _data_passes(z: np.ndarray, measured: np.ndarray, layout: _Layout, steady: _
     """
     G, C, T = z.shape
     n = F.shape[0]
-    z = np.where(measured[:, None, :], z, 0.0)
-    X = np.zeros((n, T, G, C))
-    filtered = F - steady.gain[:, :, None] * F[None, :1, :]                           # (I - K H) F
-    forward_modes, backward_modes = _modes(filtered), _modes(steady.smoother)
+    z = _zeroed(z, measured[:, None, :], "C")
+    X = np.zeros((n, G, C, T))          # time last while filtering: each marker's stretch is one block
+    first = np.unique(steady.kind, return_index=True)[1]                              # a marker of each kind
+    filtered = F - steady.gain[first, :, None] * F[None, :1, :]                       # (I - K H) F
+    forward_modes, backward_modes = _modes(filtered), _modes(steady.smoother[first])
     rows, starts, ends, rank = _ranked_runs(forward.index >= 0, from_end=False)
     steady_rows, steady_starts, steady_ends = _runs(layout.in_segment & (forward.index < 0))
     after = {(int(g), int(a)): int(b) for g, a, b in zip(steady_rows, steady_starts, steady_ends)}
@@ -739,24 +766,24 @@ def _data_passes(z: np.ndarray, measured: np.ndarray, layout: _Layout, steady: _
         for g, a in zip(rows[this], ends[this]):   # loop over stretches (a few per marker), not samples
             b = after.get((int(g), int(a)))
             if b is not None:
-                modes = forward_modes[g]
+                modes = forward_modes[steady.kind[g]]
                 inputs = (modes.inverse @ steady.gain[g])[:, None, None] * z[g, :, a:b][None]
-                X[:, a:b, g] = _recursion(modes, inputs, X[:, a - 1, g])
+                X[:, g, :, a:b] = _recursion(modes, inputs, X[:, g, :, a - 1])
     smoother_input = np.eye(n) - steady.smoother @ F                                  # (I - C F)
     rows, starts, ends, rank = _ranked_runs(backward.index >= 0, from_end=True)
     steady_rows, steady_starts, steady_ends = _runs(layout.in_segment & (backward.index < 0))
     before = {(int(g), int(b)): int(a) for g, a, b in zip(steady_rows, steady_starts, steady_ends)}
     for r in range(int(rank.max(initial=-1)) + 1):
         this = rank == r
-        _step_backward(X, rows[this], ends[this] - 1, ends[this] - starts[this], layout, backward, F)
+        _step_backward(X, rows[this], ends[this] - 1, ends[this] - starts[this], backward, F)
         for g, b in zip(rows[this], starts[this]):
             a = before.get((int(g), int(b)))
             if a is not None:
-                modes = backward_modes[g]
-                states = X[:, a:b, g].transpose(0, 2, 1).reshape(n, -1)                    # (n, C L)
+                modes = backward_modes[steady.kind[g]]
+                states = X[:, g, :, a:b].reshape(n, -1)                                   # (n, C L)
                 inputs = ((modes.inverse @ smoother_input[g]) @ states).reshape(-1, C, b - a)
-                X[:, a:b, g] = _recursion(modes, inputs[:, :, ::-1], X[:, b, g])[:, ::-1]
-    return X
+                X[:, g, :, a:b] = _recursion(modes, inputs[:, :, ::-1], X[:, g, :, b])[:, :, ::-1]
+    return np.ascontiguousarray(X.transpose(0, 3, 1, 2))
 
 
 def _check_options(x: np.ndarray, rate: float, order: int, tune: str, bandwidth: str) -> None:
@@ -779,6 +806,16 @@ def _series(x: np.ndarray, tune: str) -> np.ndarray:
     per_marker = tune == "marker" and x.ndim >= 2 and x.shape[-1] == 3
     C = 3 if per_marker else 1
     return x.reshape(x.shape[0], -1, C).transpose(1, 2, 0)
+
+
+def _finite(z: np.ndarray) -> np.ndarray:
+    """Samples (G, T) where all C coordinates of the series (G, C, T) are finite.  The coordinates are combined
+    one by one: numpy's reduction over a short axis is several times slower."""
+    finite = np.isfinite(z)
+    valid = finite[:, 0].copy()
+    for c in range(1, z.shape[1]):
+        valid &= finite[:, c]
+    return valid
 
 
 def _measurement_sigma(measurement_noise: float | str, G: int) -> np.ndarray | None:
@@ -978,8 +1015,12 @@ def _residual_profile(z: np.ndarray, states: np.ndarray, measured: np.ndarray, r
     """Where in time the smoother removes signal, (T, G), mean 1 over each marker's measured samples: the
     residual ``z - p̂`` summed over the coordinates, averaged over 50 ms.  Its time average is noise and
     removed signal, and the removed signal concentrates where the bandwidth falls short (heel strikes)."""
-    residual = np.where(measured.T[:, :, None], z.transpose(2, 0, 1) - states[0], 0.0)              # (T, G, C)
-    power = (residual ** 2).sum(axis=-1)
+    residual = z.transpose(2, 0, 1) - states[0]                                                      # (T, G, C)
+    residual[~measured.T] = 0.0
+    squares = residual ** 2
+    power = squares[..., 0].copy()
+    for c in range(1, squares.shape[-1]):   # the coordinates term by term (see _finite)
+        power += squares[..., c]
     half = max(1, int(round(0.025 * rate)))
     local = _window_sum(power, half) / np.maximum(_window_sum(measured.T.astype(float), half), 1.0)
     mean = np.where(measured.T, local, 0.0).sum(axis=0) / np.maximum(measured.sum(axis=1), 1)
@@ -1000,8 +1041,20 @@ def _calibrated_variances(variance: np.ndarray, noise: np.ndarray, removed: np.n
     """Variances (T, G, n) whose time average is the expected squared error: the noise part follows the
     smoother's own ``variance`` (T, G, n) in time (its rise at the ends and across gaps), the removed signal
     follows the residuals' ``profile``."""
-    steady = np.maximum(np.median(variance, axis=0), np.finfo(float).tiny)                # (G, n)
+    steady = np.maximum(_median_in_time(variance), np.finfo(float).tiny)                  # (G, n)
     return variance * (noise / steady)[None] + profile[:, :, None] * removed[None]
+
+
+def _median_in_time(values: np.ndarray) -> np.ndarray:
+    """``np.median(values, axis=0)``, exactly, without sorting most columns: a value that more than half of a
+    column's samples hold is its median, and the smoothed variances hold their steady state outside the
+    transients.  The middle sample is tried as that value; the other columns are sorted."""
+    T = values.shape[0]
+    median = values[T // 2].copy()
+    other = (values == median[None]).sum(axis=0) <= T // 2
+    if other.any():
+        median[other] = np.median(values[:, other], axis=0)
+    return median
 
 
 def _assemble(states: np.ndarray, variance: np.ndarray, layout: _Layout, shape: tuple[int, ...], q: np.ndarray,
@@ -1063,7 +1116,7 @@ def smooth(x, rate: float, *, measurement_noise: float | str = "estimate",
     x = np.asarray(x, dtype=float)
     _check_options(x, rate, order, tune, bandwidth)
     z = _series(x, tune)                                              # (G, C, T)
-    valid = np.isfinite(z).all(axis=1)                                # (G, T)
+    valid = _finite(z)                                                # (G, T)
     dt = 1.0 / rate
     F = transition_matrix(dt, order)
     GG = _unit_process_noise(dt, order)

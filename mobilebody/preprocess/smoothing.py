@@ -392,8 +392,10 @@ def _tune(z: np.ndarray, valid: np.ndarray, dt: float, rate: float, order: int, 
     J = omega.size
     if q_fixed is not None:       # q given, r searched: S = q A + r B
         r_grid = q_fixed[None, :] / _lambda_grid(dt, order, rate)[:, None]               # (L, G)
-        S = q_fixed[None, :, None] * A[None, None, :] + r_grid[:, :, None] * B[None, None, :]   # (L, G, J)
-        ll = -C * np.log(S).sum(axis=-1) - (spectrum[None] / S).sum(axis=-1)
+        ll = np.empty_like(r_grid)
+        for g in range(G):        # a marker's (L, J) at a time: all markers' would be L × the periodogram's size
+            S = q_fixed[g] * A[None, :] + r_grid[:, g, None] * B[None, :]
+            ll[:, g] = -C * np.log(S).sum(axis=-1) - (spectrum[g] / S).sum(axis=-1)
         best = np.argmax(ll, axis=0)
         r = r_grid[best, np.arange(G)]
         return q_fixed / r, r, np.where(usable, ll[best, np.arange(G)], np.nan)

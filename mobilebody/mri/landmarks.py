@@ -602,12 +602,13 @@ def _pelvis_axes(marks: dict) -> tuple[np.ndarray, np.ndarray]:
 
 # ------------------------------------------------------------------------------------------------ tibia §4.3
 def tibia_landmarks(points: np.ndarray, side: str = "R", orientation: str = "RAS",
-                    talus: np.ndarray | None = None, trochlea: np.ndarray | None = None) -> BoneLandmarks:
+                    talus: np.ndarray | None = None, foot: BoneLandmarks | None = None) -> BoneLandmarks:
     """Shank (§4.3, Fig. 16): tibia axis, knee axis (through the centres of the medial and lateral plateaus),
     upper ankle joint cylinder (axis, radius, centre: fitted to the talar trochlea when ``talus`` is given, else
     to the distal tibial articular surface, kept only if it lies under the tibia's axis; otherwise the ankle is
-    left out with a note in ``extra["notes"]``; ``trochlea`` as :func:`ankle_cylinder` takes it).  Frame origin: the point of the knee axis nearest the tibia
-    axis; z along the tibia axis (proximal), y along the knee axis made normal to it."""
+    left out with a note in ``extra["notes"]``; with ``foot``, the landmarks :func:`foot_landmarks` found on
+    that talus, their cylinder is taken instead of fitted again).  Frame origin: the point of the knee axis nearest
+    the tibia axis; z along the tibia axis (proximal), y along the knee axis made normal to it."""
     M = orientation_matrix(orientation)
     p = _clean(points, "tibia") @ M.T
     lateral = np.array([0.0, 1.0 if side == "L" else -1.0, 0.0])
@@ -627,8 +628,10 @@ def tibia_landmarks(points: np.ndarray, side: str = "R", orientation: str = "RAS
     knee_axis = unit(c_lat - c_med)
     landmarks["knee_axis"] = _axis(knee_axis, 0.5 * (c_med + c_lat), 0.05, method="plateau compartment centres")
     notes = []
-    if talus is not None:
-        landmarks.update(ankle_cylinder(talus @ M.T, lateral, True, None if trochlea is None else trochlea @ M.T))
+    if foot is not None:
+        landmarks.update({k: foot.landmarks[k].transformed(M) for k in ("ankle_axis", "ankle_centre", "ankle_radius")})
+    elif talus is not None:
+        landmarks.update(ankle_cylinder(talus @ M.T, lateral, from_talus=True))
     else:
         # the plafond is a shallow arc (a few mm deep over its 25–30 mm): a cylinder fitted to it is ill-posed, so
         # it is kept only where it sits as the joint does, under the tibia's axis; on the ICL tibia and the
@@ -1025,10 +1028,10 @@ def extract_landmarks(surfaces: dict, side: str = "R", orientation: str = "RAS",
             guess = {side: out["femur"].landmarks["femoral_head_centre"].value}
             radius = {s: float(out["femur"].landmarks["femoral_head_radius"].value) for s in ("L", "R")}
         out["pelvis"] = pelvis_landmarks(pelvis, orientation, guess, radius)
-    if tibia is not None:
-        out["tibia"] = tibia_landmarks(tibia, side, orientation, talus, trochlea)
     if talus is not None:
         out["foot"] = foot_landmarks(talus, calcaneus, side, orientation, forefoot, trochlea)
+    if tibia is not None:
+        out["tibia"] = tibia_landmarks(tibia, side, orientation, talus, out.get("foot"))
     if not out:
         raise MobileBodyError(f"no recognised bone among {sorted(surfaces)} (expected pelvis, femur, tibia, talus)")
     return out

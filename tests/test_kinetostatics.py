@@ -31,6 +31,29 @@ def test_equals_exudyn_mass_matrix_and_rhs():
         np.testing.assert_allclose(ours, theirs, rtol=1e-9, atol=1e-9 * np.abs(theirs).max())
 
 
+def test_inverse_dynamics_equals_the_chains_element_passes():
+    """The fast inverse dynamics (each frame's own components, both legs at once) against the chains' element
+    passes (Chain.motion / Chain.force over FrameState), unbatched; angles beyond ±π/2 and ±π included."""
+    from mobilebody.model.lowerbody import leg_coordinates
+
+    body = standard_lower_body(65.0, 1.65)
+    q, qd, qdd = _random_states(40, 7, spread=3.5)
+    rng = np.random.default_rng(8)
+    loads = {1: Wrench(rng.normal(scale=300, size=(40, 3)), rng.normal(scale=30, size=(40, 3)))}
+    pelvis_chain = body.pelvis_chain()
+    pelvis_states = pelvis_chain.motion(FrameState.at_rest(40), q[:, :6], qd[:, :6], qdd[:, :6])
+    expected, hip = np.zeros((40, 24)), Wrench.zero(40)
+    for leg in (0, 1):
+        chain, cols = body.leg_chain(leg), leg_coordinates(leg)
+        states = chain.motion(pelvis_states[-1], q[:, cols], qd[:, cols], qdd[:, cols])
+        tip = Wrench(-loads[leg].f, -loads[leg].tau) if leg in loads else Wrench.zero(40)
+        W, expected[:, cols] = chain.force(states, tip)
+        hip = hip + Wrench(W.f, W.tau + np.cross(states[0].r - pelvis_states[-1].r, W.f))
+    _, expected[:, :6] = pelvis_chain.force(pelvis_states, hip)
+    ours = kinetostatic_inverse_dynamics(body, q, qd, qdd, loads)
+    np.testing.assert_allclose(ours, expected, rtol=1e-10, atol=1e-10 * np.abs(expected).max())
+
+
 def test_virtual_power_of_massless_chains():
     T = 50
     rng = np.random.default_rng(3)

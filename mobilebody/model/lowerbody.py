@@ -1,7 +1,8 @@
 """The 24-DOF lower-body model (paper §3.1): pelvis on a 6-DOF free joint (translations x, y, z, then Bryant
 rotations z, x, y), hips, knees and ankles as three revolute joints each (y, x, z — flexion, ab/adduction,
 rotation).  One immutable description, two engines: MOBILE-style kinetostatic chains
-(:mod:`mobilebody.model.kinetostatics`) and an Exudyn ``ObjectKinematicTree``; their inverse dynamics must agree.
+(:mod:`mobilebody.model.kinetostatics`; the inverse dynamics runs their elements' equations in each frame's own
+components) and an Exudyn ``ObjectKinematicTree``; their inverse dynamics must agree.
 
 Frames: x forward, y left, z up; every segment frame sits at its proximal joint centre.
 """
@@ -15,7 +16,6 @@ import numpy as np
 from ..constants import DEMPSTER, GRAVITY
 from .kinetostatics import (
     Chain,
-    FrameState,
     MassElement,
     Prismatic,
     Revolute,
@@ -94,8 +94,13 @@ def standard_lower_body(body_mass: float = 75.0, height: float = 1.75) -> LowerB
 
 
 #: frames per pass of :func:`kinetostatic_inverse_dynamics`: a window's temporaries stay in the processor's caches
-#: (100k frames at once: 162k frames/s here; in windows of 2048-8192: 263-273k)
-ID_WINDOW = 4096
+ID_WINDOW = 2000
+
+#: the leg joints' axes in chain order (flexion y, ab/adduction x, rotation z) and the pelvis's rotations (z, x, y)
+_LEG_AXES, _PELVIS_AXES = (1, 0, 2), (2, 0, 1)
+#: the 24 coordinates in the order of :func:`_tree_inverse_dynamics`'s rows: the pelvis's, then for each of the 9
+#: leg coordinates the left and the right one
+_ROWS = np.array([0, 1, 2, 3, 4, 5] + [6 + 9 * leg + n for n in range(9) for leg in (0, 1)])
 
 
 def kinetostatic_inverse_dynamics(body: LowerBody, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray,
@@ -110,30 +115,171 @@ def kinetostatic_inverse_dynamics(body: LowerBody, q: np.ndarray, qd: np.ndarray
     for start in range(0, T, ID_WINDOW):
         s = slice(start, start + ID_WINDOW)
         loads = {i: Wrench(w.f[s], w.tau[s]) for i, w in (foot_loads or {}).items()}
-        Q[s] = _tree_inverse_dynamics(body, q[s], qd[s], qdd[s], loads)
+        _tree_inverse_dynamics(body, q[s], qd[s], qdd[s], loads, out=Q[s])
     return Q
 
 
 def _tree_inverse_dynamics(body: LowerBody, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray,
-                           foot_loads: dict | None) -> np.ndarray:
+                           foot_loads: dict | None, out: np.ndarray | None = None) -> np.ndarray:
+    """One window of :func:`kinetostatic_inverse_dynamics`: the elements of :meth:`LowerBody.pelvis_chain` and
+    :meth:`LowerBody.leg_chain` (eqs. 4–15), each frame's vectors in that frame's own components.
+
+    In own components a revolute joint about a coordinate axis turns two components into each other and a
+    segment's inertia stays diagonal, so no rotation matrix is formed; gravity enters as the base acceleration −g,
+    and the foot loads (lab components) turn into the foot frames along the forward pass.  Each component is one
+    contiguous array over the frames — (T,) on the pelvis, (2, T) on the legs, leg first, so that both legs run
+    through every operation in one loop.
+    """
     T = q.shape[0]
-    base = FrameState.at_rest(T)
-    pelvis_chain = body.pelvis_chain()
-    pelvis_states = pelvis_chain.motion(base, q[:, :6], qd[:, :6], qdd[:, :6])
-    pelvis_frame = pelvis_states[-1]
-    Q = np.zeros((T, 24))
-    hip_loads = Wrench.zero(T)
-    for i in range(2):
-        chain = body.leg_chain(i)
-        cols = leg_coordinates(i)
-        states = chain.motion(pelvis_frame, q[:, cols], qd[:, cols], qdd[:, cols])
-        tip = Wrench.zero(T)
-        if foot_loads and i in foot_loads:
-            tip = Wrench(-foot_loads[i].f, -foot_loads[i].tau)       # the chain must balance the external load
-        W, Q[:, cols] = chain.force(states, tip)
-        hip_loads = hip_loads + Wrench(W.f, W.tau + np.cross(states[0].r - pelvis_frame.r, W.f))
-    _, Q[:, :6] = pelvis_chain.force(pelvis_states, hip_loads)
-    return Q
+    angle, rate, acceleration = (x.T[_ROWS[3:]] for x in (q, qd, qdd))      # (21, T), rows in the order of _ROWS
+    c, s = _cos_sin(angle)
+    Q = np.empty((24, T))
+    joints = [(axis, c[n], s[n], rate[n], acceleration[n]) for n, axis in enumerate(_PELVIS_AXES)]
+    legs = [x[3:].reshape(9, 2, T) for x in (c, s, rate, acceleration)]
+    leg = [(axis, *(x[n] for x in legs)) for n, axis in enumerate(_LEG_AXES * 3)]
+    w = dw = [np.zeros(T)] * 3                           # base and pelvis translations do not turn: ω = ω̇ = 0
+    a, loads = [qdd[:, n] - GRAVITY[n] for n in range(3)], _foot_loads(foot_loads, T)
+    for joint in joints:
+        w, dw, (a, *loads) = _revolute_motion(*joint, w, dw, [a, *loads])
+    pelvis = body.pelvis
+    f, tau = _dalembert(pelvis.mass, list(pelvis.com), list(pelvis.inertia), w, dw, a)
+    hip_f, hip_tau = _leg_passes(body, leg, w, dw, a, loads, Q[6:].reshape(9, 2, T))
+    f, tau = _add(f, hip_f), _add(tau, hip_tau)
+    for n in (2, 1, 0):
+        axis, cn, sn = joints[n][:3]
+        Q[3 + n] = tau[axis]
+        f, tau = _turn_out(axis, cn, sn, f), _turn_out(axis, cn, sn, tau)
+    Q[:3] = f                                            # the translations': the force along the lab axes
+    out = np.empty((T, 24)) if out is None else out
+    out[:, _ROWS] = Q.T
+    return out
+
+
+def _cos_sin(angle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """cos and sin of ``angle`` by the half-angle tangent t: (1 − t²)/(1 + t²) and 2t/(1 + t²).  One ``np.tan``
+    (SIMD in NumPy) costs a fraction of ``np.cos`` and ``np.sin`` on float64; both agree with those to ~2e-16."""
+    t = np.tan(0.5 * angle)
+    t2 = t * t
+    r = 1.0 / (1.0 + t2)
+    return (1.0 - t2) * r, 2.0 * t * r
+
+
+def _leg_passes(body: LowerBody, joints: list, w: list, dw: list, a: list, loads: list, Q: np.ndarray):
+    """Both legs' forward and backward passes side by side from the pelvis state ``w, dw, a`` (pelvis
+    components): their generalised forces into ``Q`` (9, 2, T), and the wrench they need from the pelvis at its
+    origin (pelvis components, both legs summed)."""
+    hip, lengths, segments = _leg_constants(body)
+    a = _point_acceleration(w, dw, a, hip)
+    wrenches = []
+    for k in range(3):
+        for joint in joints[3 * k:3 * k + 3]:
+            w, dw, (a, *loads) = _revolute_motion(*joint, w, dw, [a, *loads])
+        wrenches.append(_dalembert(*segments[k], w, dw, a))
+        if k < 2:
+            a = _axial_point_acceleration(w, dw, a, lengths[k])
+    f, tau = wrenches[2]
+    if loads:                                            # the chain balances the external load on the foot
+        f, tau = [x - y for x, y in zip(f, loads[0])], [x - y for x, y in zip(tau, loads[1])]
+    for k in (2, 1, 0):
+        for n in (3 * k + 2, 3 * k + 1, 3 * k):
+            axis, cn, sn = joints[n][:3]
+            Q[n] = tau[axis]
+            f, tau = _turn_out(axis, cn, sn, f), _turn_out(axis, cn, sn, tau)
+        if k:                             # carried from the knee or the ankle, at −length along z, to the joint above
+            tau = [tau[0] + lengths[k - 1] * f[1], tau[1] - lengths[k - 1] * f[0], tau[2]]
+            f, tau = _add(f, wrenches[k - 1][0]), _add(tau, wrenches[k - 1][1])
+    tau = _add(tau, _cross(hip, f))
+    return [x[0] + x[1] for x in f], [x[0] + x[1] for x in tau]
+
+
+def _leg_constants(body: LowerBody) -> tuple[list, list, list]:
+    """Both legs' constants as (2, 1) columns: the hip centre (pelvis frame), the femur and tibia lengths (the knee
+    and the ankle lie at −length along the thigh's and the shank's z) and (mass, centre, inertia) of the thigh,
+    shank and foot."""
+    def column(values):
+        return np.asarray(values, dtype=float).reshape(2, 1)
+
+    def segment(pair):
+        return (column([s.mass for s in pair]), [column([s.com[n] for s in pair]) for n in range(3)],
+                [column([s.inertia[n] for s in pair]) for n in range(3)])
+
+    hip = np.asarray(body.hip, dtype=float)
+    return ([column(hip[:, n]) for n in range(3)], [column(body.femur_length), column(body.tibia_length)],
+            [segment(body.thigh), segment(body.shank), segment(body.foot)])
+
+
+def _foot_loads(foot_loads: dict | None, T: int) -> list:
+    """The feet's external loads as [f, τ], components of (2, T) (feet first, zero for a foot without a load), or
+    [] without loads."""
+    if not foot_loads:
+        return []
+    f, tau = np.zeros((3, 2, T)), np.zeros((3, 2, T))
+    for i in (0, 1):
+        if i in foot_loads:
+            f[:, i], tau[:, i] = np.asarray(foot_loads[i].f).T, np.asarray(foot_loads[i].tau).T
+    return [list(f), list(tau)]
+
+
+def _add(a: list, b: list) -> list:
+    return [x + y for x, y in zip(a, b)]
+
+
+def _cross(a: list, b: list) -> list:
+    """a × b of two component lists."""
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _point_acceleration(w: list, dw: list, a: list, p: list) -> list:
+    """Acceleration of the point ``p`` fixed in the frame: a + ω̇ × p + ω × (ω × p) (RigidLink, eq. 9)."""
+    return _add(_add(a, _cross(dw, p)), _cross(w, _cross(w, p)))
+
+
+def _axial_point_acceleration(w: list, dw: list, a: list, length) -> list:
+    """:func:`_point_acceleration` of the point (0, 0, −length), written out."""
+    return [a[0] - length * (dw[1] + w[0] * w[2]), a[1] - length * (w[1] * w[2] - dw[0]),
+            a[2] + length * (w[0] * w[0] + w[1] * w[1])]
+
+
+def _turn_in(axis: int, c, s, v: list) -> list:
+    """The components of ``v`` in a frame turned by β (cos ``c``, sin ``s``) about the coordinate axis ``axis``
+    of its parent: Rot(axis, β)ᵀ v.  The sums accumulate in place into the first products (fewer temporaries)."""
+    j, k = (axis + 1) % 3, (axis + 2) % 3
+    out = list(v)
+    out[j], out[k] = c * v[j], c * v[k]
+    out[j] += s * v[k]
+    out[k] -= s * v[j]
+    return out
+
+
+def _turn_out(axis: int, c, s, v: list) -> list:
+    """The inverse of :func:`_turn_in`: Rot(axis, β) v, child components to parent components."""
+    j, k = (axis + 1) % 3, (axis + 2) % 3
+    out = list(v)
+    out[j], out[k] = c * v[j], c * v[k]
+    out[j] -= s * v[k]
+    out[k] += s * v[j]
+    return out
+
+
+def _revolute_motion(axis: int, c, s, rate, acceleration, w: list, dw: list, carried: list):
+    """Across a revolute joint about a coordinate axis e (Revolute, eqs. 10–13), child components:
+    ω' = ω + e β̇, ω̇' = ω̇ + e β̈ + ω' × e β̇; the origin's acceleration and other ``carried`` vectors only turn."""
+    j, k = (axis + 1) % 3, (axis + 2) % 3
+    w, dw = _turn_in(axis, c, s, w), _turn_in(axis, c, s, dw)
+    w[axis] = w[axis] + rate
+    dw[axis] = dw[axis] + acceleration
+    dw[j] = dw[j] + w[k] * rate
+    dw[k] = dw[k] - w[j] * rate
+    return w, dw, [_turn_in(axis, c, s, v) for v in carried]
+
+
+def _dalembert(m, centre: list, inertia: list, w: list, dw: list, a: list) -> tuple[list, list]:
+    """The wrench a segment needs from its frame (MassElement, eqs. 14–15), frame components about the origin:
+    f = m a_c, τ = I ω̇ + ω × I ω + c × f, with the principal inertia ``inertia`` and gravity in ``a``."""
+    f = [m * x for x in _point_acceleration(w, dw, a, centre)]
+    Iw = [inertia[n] * w[n] for n in range(3)]
+    tau = _add(_add([inertia[n] * dw[n] for n in range(3)], _cross(w, Iw)), _cross(centre, f))
+    return f, tau
 
 
 def _inertia(segment: Segment | None):

@@ -164,3 +164,26 @@ def test_phantom_contact_circles_from_the_voxelised_foot(foot_phantom):
         assert np.linalg.norm(foot[name].value - truth[name]) < 0.003, name
         assert float(foot[name + "_radius"].value) == pytest.approx(truth[name + "_radius"], abs=tolerance), name
         assert np.linalg.norm(foot[name + "_circle"].value - truth[name + "_circle"]) < 0.004, name
+
+
+def test_metatarsal_contacts_ignore_uneven_sampling(foot_phantom):
+    """The first and fifth metatarsal heads are taken from the fore foot's medial and lateral thirds of its area,
+    not of its points: sampling the lateral half four times as densely (as a segmentation's slices and faces
+    sample unevenly) leaves the first metatarsal contact where the even sampling puts it."""
+    from mobilebody.io.surfaces import sample_surface
+    from mobilebody.mri.landmarks import foot_landmarks
+    from mobilebody.synthetic.mri import PHANTOM_ORIENTATION
+
+    _, bones = foot_phantom
+    talus, calcaneus = (sample_surface(*bones[b], spacing=0.001, seed=2) for b in ("talus", "calcaneus"))
+    forefoot = np.vstack([sample_surface(*shell, spacing=0.001, seed=2) for shell in bones["forefoot"]])
+    even = foot_landmarks(talus, calcaneus, "R", PHANTOM_ORIENTATION, forefoot).landmarks
+    # the phantom's right foot: lateral is −y in the scanner (PHANTOM_ORIENTATION), the heads lie in front
+    lateral_half = forefoot[forefoot[:, 1] < np.median(forefoot[:, 1])]
+    rng = np.random.default_rng(5)
+    dense = np.vstack([forefoot] + [lateral_half + rng.normal(scale=0.0003, size=lateral_half.shape)
+                                    for _ in range(3)])
+    uneven = foot_landmarks(talus, calcaneus, "R", PHANTOM_ORIENTATION, dense).landmarks
+    medial = "forefoot_medial_contact"
+    assert np.linalg.norm(uneven[medial].value - even[medial].value) < 0.001
+    assert np.linalg.norm(uneven[medial + "_circle"].value - even[medial + "_circle"].value) < 0.001

@@ -498,6 +498,15 @@ def _area_weights(points: np.ndarray, chosen: np.ndarray) -> np.ndarray:
     return 1.0 / cKDTree(points).query_ball_point(points[chosen], AREA_RADIUS, return_length=True)
 
 
+def _area_quantiles(values: np.ndarray, weights: np.ndarray, fractions) -> np.ndarray:
+    """The ``fractions`` quantiles of ``values`` over the surface area the points stand for (``weights``,
+    :func:`_area_weights`): the smallest value below which that fraction of the area lies."""
+    order = np.argsort(values)
+    cumulative = np.cumsum(weights[order])
+    index = np.searchsorted(cumulative, np.asarray(fractions) * cumulative[-1])
+    return values[order][np.minimum(index, len(values) - 1)]
+
+
 def _area_mean(points: np.ndarray, chosen: np.ndarray) -> np.ndarray:
     """The area-weighted centroid of the ``chosen`` part of a surface."""
     weight = _area_weights(points, chosen)
@@ -818,15 +827,19 @@ def foot_landmarks(talus: np.ndarray, calcaneus: np.ndarray | None = None, side:
         heel_to_ankle = landmarks["ankle_centre"].value[0] - forward.min()
         # a calcaneus alone ends ~4 cm before the ankle; the metatarsal heads lie 12–16 cm in front of it
         if length > heel_to_ankle + 0.08:
-            front = foot[forward > forward.max() - 0.25 * length]
+            in_front = forward > forward.max() - 0.25 * length
+            front = foot[in_front]
             long_axis = unit(np.array([front[:, 0].mean() - forward.min(), front[:, 1].mean() - foot[:, 1].mean(),
                                        0.0]))
             across = (front - front.mean(axis=0)) @ np.cross(np.array([0.0, 0.0, 1.0]), long_axis)
             medial_sign = -1.0 if side == "L" else 1.0          # left of the long axis is medial on a right foot
             medial = medial_sign * across
-            # the first and fifth metatarsal heads: the lowest points of the medial and lateral thirds
-            for name, part in (("forefoot_medial_contact", medial > np.percentile(medial, 67)),
-                               ("forefoot_lateral_contact", medial < np.percentile(medial, 33))):
+            lateral_third, medial_third = _area_quantiles(medial, _area_weights(foot, in_front), (1 / 3, 2 / 3))
+            # the first and fifth metatarsal heads: the lowest points of the medial and lateral thirds (of the
+            # surface's area: a segmentation samples slices and faces unevenly, and by point counts the thirds
+            # moved with where the slices fell, onto the second metatarsal on 2 of 16 phantoms)
+            for name, part in (("forefoot_medial_contact", medial > medial_third),
+                               ("forefoot_lateral_contact", medial < lateral_third)):
                 q = front[part]
                 if len(q):
                     landmarks[name] = _point(q[np.argmin(q[:, 2])], 0.003, method="lowest fore-foot point")

@@ -187,3 +187,18 @@ def test_metatarsal_contacts_ignore_uneven_sampling(foot_phantom):
     medial = "forefoot_medial_contact"
     assert np.linalg.norm(uneven[medial].value - even[medial].value) < 0.001
     assert np.linalg.norm(uneven[medial + "_circle"].value - even[medial + "_circle"].value) < 0.001
+
+
+def test_too_few_dome_faces_fall_back_to_the_whole_talus(foot_phantom):
+    """A small talus in thick slices can leave fewer faces between slices than a cylinder needs (195 on phantom
+    20): the ankle axis then comes from all the talus's points, with a note, instead of an error."""
+    from mobilebody.io.surfaces import sample_surface
+    from mobilebody.mri.landmarks import MIN_SURFACE_POINTS, foot_landmarks
+    from mobilebody.synthetic.mri import PHANTOM_ORIENTATION
+
+    _, bones = foot_phantom
+    talus, calcaneus = (sample_surface(*bones[b], spacing=0.001, seed=3) for b in ("talus", "calcaneus"))
+    plain = foot_landmarks(talus, calcaneus, "R", PHANTOM_ORIENTATION)
+    few = foot_landmarks(talus, calcaneus, "R", PHANTOM_ORIENTATION, trochlea=talus[:MIN_SURFACE_POINTS - 5])
+    np.testing.assert_allclose(few.landmarks["ankle_axis"].value, plain.landmarks["ankle_axis"].value)
+    assert any("too few for the ankle axis" in note for note in few.extra["notes"])

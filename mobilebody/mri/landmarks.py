@@ -67,6 +67,11 @@ CONTACT_ACROSS, CONTACT_ALONG, CONTACT_BIN = 0.004, 0.015, 0.001
 #: Radii (m) a contact circle may have (on the phantom's ICL bones: the first metatarsal head 10–12 mm, the
 #: calcaneal tuberosity 14–16 mm); a flatter outline has no circle.
 CONTACT_RADII = (0.003, 0.05)
+#: The fewest points of a bone's surface (or part of it) a landmark is fitted to
+MIN_SURFACE_POINTS = 200
+#: The metatarsal heads' low points (:func:`_first_metatarsal_head`): lowest within HEAD_SEPARATION (m) across the
+#: floor, within HEAD_BAND of the fore foot's lowest point (chosen on phantoms 0–15 from 4–12 mm and 6–10 mm)
+HEAD_SEPARATION, HEAD_BAND = 0.010, 0.008
 _LETTERS = {"A": (0, 1.0), "P": (0, -1.0), "L": (1, 1.0), "R": (1, -1.0), "S": (2, 1.0), "I": (2, -1.0)}
 
 
@@ -363,8 +368,8 @@ def _clean(points, bone) -> np.ndarray:
     if points.ndim != 2 or points.shape[1] != 3:
         raise MobileBodyError(f"{bone} surface: expected (N, 3) points, got shape {points.shape}")
     points = points[np.isfinite(points).all(axis=1)]
-    if len(points) < 200:
-        raise MobileBodyError(f"{bone} surface: only {len(points)} points (need at least 200)")
+    if len(points) < MIN_SURFACE_POINTS:
+        raise MobileBodyError(f"{bone} surface: only {len(points)} points (need at least {MIN_SURFACE_POINTS})")
     return points
 
 
@@ -803,10 +808,15 @@ def foot_landmarks(talus: np.ndarray, calcaneus: np.ndarray | None = None, side:
     M = orientation_matrix(orientation)
     lateral = np.array([0.0, 1.0 if side == "L" else -1.0, 0.0])
     t = _clean(talus, "talus") @ M.T
+    notes = []
+    if trochlea is not None and np.isfinite(trochlea).all(axis=1).sum() < MIN_SURFACE_POINTS:
+        # a small talus in thick slices: the faces between slices alone cannot carry a cylinder
+        notes.append(f"the talar dome's faces between slices ({len(trochlea)} points) are too few for the ankle "
+                     "axis: fitted on all the talus's points")
+        trochlea = None
     landmarks = ankle_cylinder(t, lateral, True, None if trochlea is None else _clean(trochlea, "talar dome") @ M.T)
     z = landmarks["ankle_axis"].value
     x = _foot_forward(z)
-    notes = []
     if calcaneus is not None:
         heel_bone = _clean(calcaneus, "calcaneus") @ M.T
         midfoot = None if forefoot is None else _clean(forefoot, "fore-foot bone") @ M.T
@@ -834,18 +844,34 @@ def foot_landmarks(talus: np.ndarray, calcaneus: np.ndarray | None = None, side:
             across = (front - front.mean(axis=0)) @ np.cross(np.array([0.0, 0.0, 1.0]), long_axis)
             medial_sign = -1.0 if side == "L" else 1.0          # left of the long axis is medial on a right foot
             medial = medial_sign * across
-            lateral_third, medial_third = _area_quantiles(medial, _area_weights(foot, in_front), (1 / 3, 2 / 3))
-            # the first and fifth metatarsal heads: the lowest points of the medial and lateral thirds (of the
-            # surface's area: a segmentation samples slices and faces unevenly, and by point counts the thirds
-            # moved with where the slices fell, onto the second metatarsal on 2 of 16 phantoms)
-            for name, part in (("forefoot_medial_contact", medial > medial_third),
-                               ("forefoot_lateral_contact", medial < lateral_third)):
-                q = front[part]
-                if len(q):
-                    landmarks[name] = _point(q[np.argmin(q[:, 2])], 0.003, method="lowest fore-foot point")
+            landmarks["forefoot_medial_contact"] = _point(_first_metatarsal_head(front, medial), 0.003,
+                                                          method="most medial low point of the fore foot")
+            # the fifth metatarsal head: the lowest point of the lateral third (of the surface's area: a
+            # segmentation samples slices and faces unevenly, and by point counts the third moves with the slices)
+            lateral_third = _area_quantiles(medial, _area_weights(foot, in_front), (1 / 3,))[0]
+            q = front[medial < lateral_third]
+            if len(q):
+                landmarks["forefoot_lateral_contact"] = _point(q[np.argmin(q[:, 2])], 0.003,
+                                                               method="lowest fore-foot point")
         notes += _contact_circles(landmarks, foot, x)
     frame = np.column_stack([x, np.cross(z, x), z])
     return _finish("foot", landmarks, M, frame, landmarks["ankle_centre"].value, {"notes": notes} if notes else None)
+
+
+def _first_metatarsal_head(front: np.ndarray, medial: np.ndarray) -> np.ndarray:
+    """The first metatarsal head's contact point on the fore foot's ``front`` points (patient axes, z up; ``medial``
+    their offset towards the medial side): the most medial of the local low points (lowest within
+    ``HEAD_SEPARATION`` across the floor) within ``HEAD_BAND`` of the lowest.
+
+    The metatarsal heads stand 15–20 mm apart, each a local low point; the lowest point of the medial third
+    instead picks whichever of the first and second heads lies lower inside it, and a segmentation from 4 mm
+    slices loses the lowest few millimetres of a head (to 11 mm higher than on the bones, phantom 12), so the
+    first head's place flipped to the second's (13–15 mm on 2 of 16 phantoms)."""
+    height = front[:, 2]
+    low = np.flatnonzero(height < height.min() + HEAD_BAND)
+    neighbours = cKDTree(front[:, :2]).query_ball_point(front[low, :2], HEAD_SEPARATION)
+    heads = low[[height[i] <= height[near].min() for i, near in zip(low, neighbours)]]
+    return front[heads[np.argmax(medial[heads])]]
 
 
 def _contact_circles(landmarks: dict, foot: np.ndarray, forward: np.ndarray) -> list[str]:

@@ -69,9 +69,10 @@ CONTACT_ACROSS, CONTACT_ALONG, CONTACT_BIN = 0.004, 0.015, 0.001
 CONTACT_RADII = (0.003, 0.05)
 #: The fewest points of a bone's surface (or part of it) a landmark is fitted to
 MIN_SURFACE_POINTS = 200
-#: The metatarsal heads' low points (:func:`_first_metatarsal_head`): lowest within HEAD_SEPARATION (m) across the
-#: floor, within HEAD_BAND of the fore foot's lowest point (chosen on phantoms 0–15 from 4–12 mm and 6–10 mm)
-HEAD_SEPARATION, HEAD_BAND = 0.010, 0.008
+#: The contacts' local low points (:func:`_most_medial_low_point`): lowest within LOW_POINT_SEPARATION (m) across
+#: the floor, within HEEL_BAND of the heel's lowest point or HEAD_BAND of the fore foot's (chosen on phantoms 0–15
+#: from 6–10 mm, heel 4–8 mm, heads 4–12 mm)
+LOW_POINT_SEPARATION, HEEL_BAND, HEAD_BAND = 0.010, 0.004, 0.008
 _LETTERS = {"A": (0, 1.0), "P": (0, -1.0), "L": (1, 1.0), "R": (1, -1.0), "S": (2, 1.0), "I": (2, -1.0)}
 
 
@@ -832,8 +833,13 @@ def foot_landmarks(talus: np.ndarray, calcaneus: np.ndarray | None = None, side:
         forward = foot[:, 0]
         length = np.ptp(forward)
         heel = foot[forward < forward.min() + 0.3 * min(length, 0.09)]
-        landmarks["hindfoot_contact"] = _point(heel[np.argmin(heel[:, 2])], 0.002,
-                                               method="lowest point of the calcaneal tuberosity")
+        # the tuberosity's medial process, the larger, where the processes lie level to a few millimetres: their
+        # lowest point alone flips between them with the sampling (22–24 mm on 3 of 28 phantoms, the truth on
+        # the bones' surfaces as unstable as a segmentation)
+        medial_sign = -1.0 if side == "L" else 1.0          # left (K's y) is medial on a right foot
+        landmarks["hindfoot_contact"] = _point(
+            _most_medial_low_point(heel, medial_sign * (heel @ np.cross([0.0, 0.0, 1.0], x)), HEEL_BAND), 0.002,
+            method="lowest point of the calcaneal tuberosity's medial process")
         heel_to_ankle = landmarks["ankle_centre"].value[0] - forward.min()
         # a calcaneus alone ends ~4 cm before the ankle; the metatarsal heads lie 12–16 cm in front of it
         if length > heel_to_ankle + 0.08:
@@ -842,9 +848,8 @@ def foot_landmarks(talus: np.ndarray, calcaneus: np.ndarray | None = None, side:
             long_axis = unit(np.array([front[:, 0].mean() - forward.min(), front[:, 1].mean() - foot[:, 1].mean(),
                                        0.0]))
             across = (front - front.mean(axis=0)) @ np.cross(np.array([0.0, 0.0, 1.0]), long_axis)
-            medial_sign = -1.0 if side == "L" else 1.0          # left of the long axis is medial on a right foot
             medial = medial_sign * across
-            landmarks["forefoot_medial_contact"] = _point(_first_metatarsal_head(front, medial), 0.003,
+            landmarks["forefoot_medial_contact"] = _point(_most_medial_low_point(front, medial, HEAD_BAND), 0.003,
                                                           method="most medial low point of the fore foot")
             # the fifth metatarsal head: the lowest point of the lateral third (of the surface's area: a
             # segmentation samples slices and faces unevenly, and by point counts the third moves with the slices)
@@ -858,20 +863,20 @@ def foot_landmarks(talus: np.ndarray, calcaneus: np.ndarray | None = None, side:
     return _finish("foot", landmarks, M, frame, landmarks["ankle_centre"].value, {"notes": notes} if notes else None)
 
 
-def _first_metatarsal_head(front: np.ndarray, medial: np.ndarray) -> np.ndarray:
-    """The first metatarsal head's contact point on the fore foot's ``front`` points (patient axes, z up; ``medial``
-    their offset towards the medial side): the most medial of the local low points (lowest within
-    ``HEAD_SEPARATION`` across the floor) within ``HEAD_BAND`` of the lowest.
+def _most_medial_low_point(points: np.ndarray, medial: np.ndarray, band: float) -> np.ndarray:
+    """The most medial of the local low points of ``points`` (patient axes, z up; ``medial`` their offset towards
+    the medial side): lowest within ``LOW_POINT_SEPARATION`` across the floor, within ``band`` of the lowest.
 
-    The metatarsal heads stand 15–20 mm apart, each a local low point; the lowest point of the medial third
-    instead picks whichever of the first and second heads lies lower inside it, and a segmentation from 4 mm
-    slices loses the lowest few millimetres of a head (to 11 mm higher than on the bones, phantom 12), so the
-    first head's place flipped to the second's (13–15 mm on 2 of 16 phantoms)."""
-    height = front[:, 2]
-    low = np.flatnonzero(height < height.min() + HEAD_BAND)
-    neighbours = cKDTree(front[:, :2]).query_ball_point(front[low, :2], HEAD_SEPARATION)
-    heads = low[[height[i] <= height[near].min() for i, near in zip(low, neighbours)]]
-    return front[heads[np.argmax(medial[heads])]]
+    The metatarsal heads stand 15–20 mm apart, each a local low point, the first the most medial; the lowest point
+    of the fore foot's medial third instead picks whichever of the first and second heads lies lower inside it, and
+    a segmentation from 4 mm slices loses the lowest few millimetres of a head (to 11 mm higher than on the bones,
+    phantom 12), so the first head's place flipped to the second's (13–18 mm on 3 of 28 phantoms).  The heel's
+    medial and lateral processes are two such low points, the medial one the larger."""
+    height = points[:, 2]
+    low = np.flatnonzero(height < height.min() + band)
+    neighbours = cKDTree(points[:, :2]).query_ball_point(points[low, :2], LOW_POINT_SEPARATION)
+    local = low[[height[i] <= height[near].min() for i, near in zip(low, neighbours)]]
+    return points[local[np.argmax(medial[local])]]
 
 
 def _contact_circles(landmarks: dict, foot: np.ndarray, forward: np.ndarray) -> list[str]:

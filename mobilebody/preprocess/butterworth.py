@@ -5,19 +5,24 @@ The filter is a 2nd-order Butterworth run forward and backward (``filtfilt``), i
 its design cut-off is raised by ``1 / (√2 − 1)^(1/4)`` so that the two passes together are −3 dB at the requested
 cut-off (Winter, *Biomechanics and Motor Control of Human Movement*, §3.4.4.3).
 
-:func:`butterworth_smooth` filters every series at the residual analysis' candidate cut-offs a stack of cut-offs
-at a time (:func:`_bank_residual_squares`), then each series at its own cut-off (:func:`_zero_lag_each`), with
-``scipy.signal.filtfilt``'s recursion (odd extension, steady-state initial conditions, direct form II transposed)
-blocked into :data:`_BLOCK` samples: both passes over a block are one matrix product for all series and filters
-(:class:`_BlockOperators`).  The results are filtfilt's to rounding.
+:func:`butterworth_smooth` chooses each series' cut-off without filtering it at the candidates: a candidate's
+residual square sum (:func:`_bank_residual_squares`) is a Parseval sum over the series' second differences'
+spectrum, computed once for all candidates (:class:`_Bank`), less edge terms in closed form that cost the same
+whatever the trial's length (:func:`_edge_terms`); both equal ``scipy.signal.filtfilt``'s (odd extension,
+steady-state initial conditions) to rounding.  It then filters each series at its own cut-off
+(:func:`_zero_lag_each`) with filtfilt's recursion blocked into :data:`_BLOCK` samples: both passes over a block are
+one matrix product for all series (:class:`_BlockOperators`).  The results are filtfilt's to rounding.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from fractions import Fraction
 from typing import NamedTuple
 
 import numpy as np
+import scipy.fft
 import scipy.interpolate
 import scipy.signal
 
@@ -29,13 +34,18 @@ _CORRECTION = 1.0 / (np.sqrt(2.0) - 1.0) ** (1.0 / (2 * _PASSES))   # for a 2nd-
 _PAD = 9
 #: samples per block of the blocked recursion (:class:`_BlockOperators`)
 _BLOCK = 24
-#: candidate cut-offs filtered per stack in the residual analysis, and the samples (series × frames) filtered
-#: together: a stack's states and products take about 10 × _STACK / _BLOCK times the samples' memory (≤ ~100 MB).
-#: A long trial still takes at least _BANK_SERIES series a bank: the blocks' state recursion is a Python loop per
-#: bank as long as the trial, so fewer series a bank would make the time grow faster than the length
+#: candidate cut-offs below the residual analysis' tail computed at once (the first stack; later ones half of it)
 _STACK = 16
-_BANK_SAMPLES = 1 << 20
-_BANK_SERIES = 64
+#: finite samples either side of a gap that its spline is fitted to (:func:`_segments`)
+_SPLINE_REACH = 40
+#: samples (series × frames) handled at once where the temporaries grow with the trial's length: small enough
+#: that the allocator reuses their memory instead of mapping fresh pages for each
+_CHUNK = 1 << 18
+#: the residual analysis drops the filters' responses below e^−_DECAY (≈ 2e−22) of their start, and pads the
+#: Parseval sums' transforms beyond e^−_ALIAS (≈ 4e−31) of their squared responses' decay (the circular aliasing):
+#: both below rounding even where a residual is 1e−8 of the terms it is summed from (a low cut-off, noisy series)
+_DECAY = 50.0
+_ALIAS = 70.0
 
 
 def _design(cutoff, rate: float) -> np.ndarray:
@@ -116,6 +126,20 @@ def _step(x, s0, s1, b, a):
     return y, b[1] * x - a[1] * y + s1, b[2] * x - a[2] * y
 
 
+def _recur(states: np.ndarray, transition: np.ndarray, drive: np.ndarray, order: range, step: int) -> None:
+    """``states[j + step] = Q states[j] + drive[:, :, j]`` for j in ``order``, in place: states (n, 2, F, M), Q
+    (F, 2, 2), drive (2, F, n, M)."""
+    q00, q01, q10, q11 = (transition[:, r, c, None] for r, c in ((0, 0), (0, 1), (1, 0), (1, 1)))
+    for j in order:
+        (s0, s1), (n0, n1) = states[j], states[j + step]
+        np.multiply(q00, s0, out=n0)
+        n0 += q01 * s1
+        n0 += drive[0, :, j]
+        np.multiply(q10, s0, out=n1)
+        n1 += q11 * s1
+        n1 += drive[1, :, j]
+
+
 def _block_states(series: np.ndarray, inputs: np.ndarray, b: np.ndarray, a: np.ndarray,
                   operators: _BlockOperators) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """filtfilt's states of series (Fs, M, T) under the filters ``b``, ``a`` (F, 3): the forward pass's at the start
@@ -135,11 +159,9 @@ def _block_states(series: np.ndarray, inputs: np.ndarray, b: np.ndarray, a: np.n
     s0, s1 = steady[:, :1] * start, steady[:, 1:] * start
     for t in range(pad, 0, -1):                                             # left extension 2 x₀ − x_t
         _, s0, s1 = _step(2 * series[..., 0] - series[..., t], s0, s1, cb, ca)
-    transition = operators.transition.transpose(1, 2, 0)                    # (2, 2, F): Q per filter
     forward = np.empty((nb + 1, 2) + s0.shape)
     forward[0] = s0, s1
-    for j in range(nb):
-        np.add(np.einsum("abf,bfm->afm", transition, forward[j]), inputs[:2, :, j], out=forward[j + 1])
+    _recur(forward, operators.transition, inputs[:2], range(nb), 1)
     s0, s1 = forward[nb]
     first = nb * _BLOCK                                                      # the remainder's first sample
     later = [series[..., t] for t in range(first, T)] + \
@@ -159,54 +181,23 @@ def _block_states(series: np.ndarray, inputs: np.ndarray, b: np.ndarray, a: np.n
     backward = np.empty_like(forward)
     if nb:
         backward[nb - 1] = s0, s1
-    for j in range(nb - 1, 0, -1):
-        np.add(np.einsum("abf,bfm->afm", transition, backward[j]), drive[:, :, j], out=backward[j - 1])
+    _recur(backward, operators.transition, drive, range(nb - 1, 0, -1), -1)
     remainder = np.stack(remainder, axis=-1) if remainder else np.empty(s0.shape + (0,))
     return forward, backward, remainder
-
-
-class _Bank(NamedTuple):
-    """Series (M, T) prepared for a bank of filters: their full blocks of K samples ``x``, time in block first, in a
-    buffer (K + 4, nb, M) beside room for one filter's two states per block ``[x; s; s̃]``."""
-
-    series: np.ndarray
-    stacked: np.ndarray
-
-    @classmethod
-    def of(cls, series: np.ndarray) -> _Bank:
-        M, T = series.shape
-        nb = T // _BLOCK
-        stacked = np.empty((_BLOCK + 4, nb, M))
-        stacked[:_BLOCK] = series[:, :nb * _BLOCK].reshape(M, nb, _BLOCK).transpose(2, 1, 0)
-        return cls(series, stacked)
-
-
-def _bank_residual_squares(bank: _Bank, b: np.ndarray, a: np.ndarray) -> np.ndarray:
-    """Σ_t (x − z)² (F, M) of filtfilt by each filter ``b``, ``a`` (F, 3) on each series of the bank, blocked
-    (:class:`_BlockOperators`): per block the residual is one matrix product of the samples and the two passes'
-    states.  Equal to ``scipy.signal.filtfilt``'s to rounding (the recursions' order differs)."""
-    F, K = len(b), _BLOCK
-    stacked = bank.stacked
-    nb, M = stacked.shape[1:]
-    operators = _block_operators(b, a, K)
-    weights = np.concatenate([operators.forward_input, operators.backward_input], axis=1)   # (F, 4, K)
-    inputs = weights.transpose(1, 0, 2).reshape(4 * F, K) @ stacked[:K].reshape(K, nb * M)
-    forward, backward, remainder = _block_states(bank.series[None], inputs.reshape(4, F, nb, M), b, a, operators)
-    residual_weights = np.eye(K, K + 4) - operators.zero_lag                                # x − z from [x, s, s̃]
-    columns = stacked.reshape(K + 4, nb * M)
-    miss = np.empty((K, nb * M))
-    squares = np.empty((F, M))
-    for f in range(F):
-        stacked[K:K + 2] = forward[:, :, f].transpose(1, 0, 2)
-        stacked[K + 2:] = backward[:, :, f].transpose(1, 0, 2)
-        np.matmul(residual_weights[f], columns, out=miss)
-        squares[f] = np.einsum("kr,kr->r", miss, miss).reshape(nb, M).sum(axis=0)
-    return squares + ((bank.series[:, nb * K:] - remainder) ** 2).sum(axis=-1)
 
 
 def _zero_lag_each(series: np.ndarray, b: np.ndarray, a: np.ndarray) -> np.ndarray:
     """filtfilt (F, T) of series f (F, T) by filter f (``b``, ``a`` (F, 3)), blocked (:class:`_BlockOperators`);
     equal to ``scipy.signal.filtfilt`` series by series to rounding."""
+    z = np.empty(series.shape)
+    for rows, values in _zero_lag_rows(series, b, a):
+        z[rows] = values
+    return z
+
+
+def _zero_lag_rows(series: np.ndarray, b: np.ndarray, a: np.ndarray):
+    """:func:`_zero_lag_each` a few series at a time: ``(rows, filtered)`` pairs, so that the products' temporaries
+    and results stay small (the blocks' states come from one recursion for all series)."""
     F, T = series.shape
     K = _BLOCK
     nb = T // K
@@ -215,25 +206,279 @@ def _zero_lag_each(series: np.ndarray, b: np.ndarray, a: np.ndarray) -> np.ndarr
     weights = np.concatenate([operators.forward_input, operators.backward_input], axis=1)   # (F, 4, K)
     inputs = np.matmul(blocks, weights.transpose(0, 2, 1)).transpose(2, 0, 1)[..., None]     # (4, F, nb, 1)
     forward, backward, remainder = _block_states(series[:, None], inputs, b, a, operators)
-    stacked = np.concatenate([blocks, forward[..., 0].transpose(2, 0, 1), backward[..., 0].transpose(2, 0, 1)],
-                             axis=2)
-    z = np.matmul(stacked, operators.zero_lag.transpose(0, 2, 1))                # (F, nb, K)
-    return np.concatenate([z.reshape(F, nb * K), remainder[:, 0]], axis=1)
+    states = np.concatenate([forward[..., 0], backward[..., 0]], axis=1).transpose(2, 0, 1)  # (F, nb, 4)
+    from_samples = operators.zero_lag[:, :, :K].transpose(0, 2, 1)
+    from_states = operators.zero_lag[:, :, K:].transpose(0, 2, 1)
+    chunk = max(1, _CHUNK // T)
+    for first in range(0, F, chunk):
+        rows = slice(first, min(first + chunk, F))
+        z = np.empty((rows.stop - first, T))
+        out = z[:, :nb * K].reshape(rows.stop - first, nb, K)
+        np.matmul(blocks[rows], from_samples[rows], out=out)
+        out += np.matmul(states[rows], from_states[rows])
+        z[:, nb * K:] = remainder[rows, 0]
+        yield rows, z
 
 
-def _rms_residuals(series: np.ndarray, rate: float, cutoffs: np.ndarray) -> np.ndarray:
-    """RMS residuals (F, S) between the series (S, T) and their zero-lag low-passes at the cut-offs (F,) (Hz), as
+def _stein(P: np.ndarray, R: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """X (F, 2, 2) with ``X = P X Q + R``, i.e. ``Σ_k P^k R Q^k``: the closed forms of the sums over all time of
+    the products of free responses below."""
+    kron = np.einsum("fij,flk->fikjl", P, Q).reshape(len(R), 4, 4)
+    return np.linalg.solve(np.eye(4) - kron, R.reshape(len(R), 4, 1)).reshape(len(R), 2, 2)
+
+
+def _chebyshev(a: np.ndarray, n: int) -> np.ndarray:
+    """``U_k = (p^k − p̄^k) / (p − p̄)`` (F, n + 1) for k = −1 … n − 1 (at index k + 1), p the pole of each filter's
+    ``1 + a1 z⁻¹ + a2 z⁻²``, so that ``A^k = U_k A − a2 U_(k−1) I`` for lfilter's state matrix
+    (:func:`_state_matrices`).
+
+    From the poles' radius and angle (from −1 for poles in the left half-plane): products of A lose digits as
+    the poles near ±1, where its eigenvectors become parallel."""
+    k = np.arange(-1, n)
+    sine = np.array([math.sqrt(float(4 * Fraction(a2) - Fraction(a1) ** 2)) / (2 * math.sqrt(a2)) for _, a1, a2 in a])
+    wave = np.sin(np.arcsin(np.minimum(sine, 1.0))[:, None] * k) * np.where((a[:, 1:2] > 0) & (k % 2 == 0), -1.0, 1.0)
+    with np.errstate(under="ignore"):
+        return np.exp((k - 1) * (0.5 * np.log1p(a[:, 2:] - 1.0))) * wave / sine[:, None]
+
+
+def _decay_rate(a: np.ndarray) -> np.ndarray:
+    """−ln |p| per sample of the filters' poles (their radius is √a2)."""
+    return -0.5 * np.log(a[:, 2])
+
+
+def _span(rate):
+    """Samples over which responses decaying at ``rate`` (per sample) fall by e^−_DECAY."""
+    return np.ceil(_DECAY / np.asarray(rate)).astype(int) + 8
+
+
+class _Bank(NamedTuple):
+    """Series (S, T) prepared for the residual analysis of filters whose poles decay at least at ``rate``.
+
+    filtfilt's residual over the series is that of ``x̄`` — its odd extension ``ext`` (N = T + 2p samples) continued
+    by its first sample before it and its last, ``x_e``, after it — less the response to the backward pass's
+    initial state (:func:`_edge_terms`).  Butterworth's zeros at z = −1 make ``1 − H(z)H(1/z) = c D(z)/(A(z)A(1/z))``
+    with ``D = (z − 2 + z⁻¹)²`` and ``c = A(−1)²/16``, so that residual is a filter of the second differences
+    ``y = (z − 2 + z⁻¹) x̄`` — zero outside the extension, and free of the positions' offset and trend.  Its square
+    sum over all time is a Parseval sum of ``|Y|²`` (``power``, with the one-sided spectrum's weights); the parts
+    outside the series come from the ``head`` and ``tail`` of y and the ``end`` of ``ext − x_e`` (and ``start``,
+    ``ext₀ − x_e``), each as long as the slowest filter's memory or the extension."""
+
+    series: np.ndarray      #: (S, T)
+    power: np.ndarray       #: (S, M // 2 + 1): |Y_k|² × (1 or 2) / M
+    head: np.ndarray        #: (S, W): y at u = 0 … W − 1
+    tail: np.ndarray        #: (S, W): y at u = N − W … N − 1
+    end: np.ndarray         #: (S, W): ext − x_e at u = N − W … N − 1
+    start: np.ndarray       #: (S,): ext₀ − x_e
+    length: int             #: N
+    fft: int                #: M ≥ N + the slowest filter's memory
+    pad: int                #: p
+    rate: float             #: the slowest decay (per sample) the bank holds enough of
+
+    @classmethod
+    def of(cls, series: np.ndarray, rate: float = 1.0) -> _Bank:
+        """The bank of series (S, T) for filters whose poles decay at least at ``rate`` (−ln |p| per sample)."""
+        series = np.asarray(series, dtype=float)
+        S, T = series.shape
+        p = min(_PAD, T - 1)
+        N = T + 2 * p
+        span = int(_span(rate))
+        window = min(N, p + 2 * span + 4)
+        M = scipy.fft.next_fast_len(N + int(np.ceil(_ALIAS / rate)) + 8, real=True)
+        power, head = np.empty((S, M // 2 + 1)), np.empty((S, window))
+        tail = np.empty((S, window)) if window < N else head              # the whole of y, when it is short
+        end, start = np.empty((S, min(N, span))), np.empty(S)
+        chunk = max(1, _CHUNK // M)
+        y = head if window == N else np.empty((min(chunk, S), N))
+        for first in range(0, S, chunk):
+            rows = slice(first, min(first + chunk, S))
+            x = series[rows]
+            ext = np.concatenate([2 * x[:, :1] - x[:, p:0:-1], x, 2 * x[:, -1:] - x[:, -2:-2 - p:-1]], axis=1)
+            step = np.diff(ext, axis=1)
+            into = y[rows] if window == N else y[:rows.stop - first]
+            into[:, 0], into[:, -1] = (step[:, 0], -step[:, -1]) if N > 1 else (0.0, 0.0)
+            np.subtract(step[:, 1:], step[:, :-1], out=into[:, 1:N - 1])
+            Y = scipy.fft.rfft(into, n=M, axis=1)
+            np.add(np.square(Y.real), np.square(Y.imag), out=power[rows])
+            if window < N:
+                head[rows], tail[rows] = into[:, :window], into[:, N - window:]
+            np.subtract(ext[:, N - end.shape[1]:], ext[:, -1:], out=end[rows])
+            start[rows] = ext[:, 0] - ext[:, -1]
+        power[:, 1:(M + 1) // 2] *= 2
+        power /= M
+        return cls(series, power, head, tail, end, start, N, M, p, rate)
+
+
+class _Constants(NamedTuple):
+    """Per filter (F of them): lfilter's ``A``, ``B`` (:func:`_state_matrices`) and ``steady`` (lfilter_zi); c;
+    ``B_d`` of ``(1 − z⁻¹)/A`` (same A); and the sums over all time of free responses' products
+    ``Z_d = Σ A^k B_d C A^k`` (the backward pass's state after the forward pass's free response), ``Y_d = Σ (A^k)ᵀ
+    K_dᵀ K_d A^k`` with ``K_d = C (I + Z_d A)`` (the square of both passes' free response), ``Y_c = Σ (A^k)ᵀ Cᵀ C
+    A^k`` (of one pass's) and ``X = Σ A^k B C A^k``."""
+
+    A: np.ndarray
+    B: np.ndarray
+    steady: np.ndarray
+    c: np.ndarray
+    Bd: np.ndarray
+    Yd: np.ndarray
+    Yc: np.ndarray
+    Zd: np.ndarray
+    X: np.ndarray
+
+    @classmethod
+    def of(cls, b: np.ndarray, a: np.ndarray) -> _Constants:
+        A, B = _state_matrices(b, a)
+        C = np.array([1.0, 0.0])
+        AT = A.transpose(0, 2, 1)
+        Bd = np.column_stack([-1.0 - a[:, 1], -a[:, 2]])
+        Zd = _stein(A, Bd[:, :, None] * C, A)
+        Kd = C + np.einsum("fk,fkl->fl", Zd[:, 0], A)
+        c = np.array([math.fsum([1.0, -a1, a2]) for _, a1, a2 in a]) ** 2 / 16
+        steady = np.linalg.solve(np.eye(2) - A, B[..., None])[..., 0]
+        return cls(A, B, steady, c, Bd, _stein(AT, Kd[:, :, None] * Kd[:, None], A),
+                   _stein(AT, np.broadcast_to(np.outer(C, C), A.shape), A), Zd, _stein(A, B[:, :, None] * C, A))
+
+
+def _parseval(bank: _Bank, a: np.ndarray) -> np.ndarray:
+    """Σ over all time of the residual of ``x̄`` (F, S) (:class:`_Bank`): the Parseval sum of |Y|² weighted by
+    ``(1 − |H|²)² / (2 − 2 cos ω)² = (4 sin²(ω/2))² / (16 (Ω⁴ cos⁴(ω/2) + sin⁴(ω/2)))²``, the Butterworth response
+    with ``Ω² = A(1)/A(−1)``.  The zero padding is longer than the filters' memory, so the circular aliasing is
+    below rounding."""
+    omega2 = np.array([math.fsum([1.0, a1, a2]) / math.fsum([1.0, -a1, a2]) for _, a1, a2 in a])
+    half = np.pi * np.arange(bank.power.shape[1]) / bank.fft
+    sin2, cos4 = np.sin(half) ** 2, np.cos(half) ** 4
+    weights = sin2 / (4.0 * (omega2[:, None] ** 2 * cos4 + sin2 ** 2))
+    return np.square(weights, out=weights) @ bank.power.T
+
+
+def _quadratic(v: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """``vᵀ M v`` (S, F) of vectors v (S, F, 2) and matrices M (F, 2, 2)."""
+    v0, v1 = v[..., 0], v[..., 1]
+    return v0 * v0 * M[:, 0, 0] + v0 * v1 * (M[:, 0, 1] + M[:, 1, 0]) + v1 * v1 * M[:, 1, 1]
+
+
+def _times(v: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """``M v`` (S, F, 2) of vectors v (S, F, 2) and matrices M (F, 2, 2)."""
+    return v[..., :1] * M[:, :, 0] + v[..., 1:] * M[:, :, 1]
+
+
+def _stacked(bank_rows: np.ndarray, kernels: np.ndarray) -> np.ndarray:
+    """``Σ_j rows[:, j] kernels[f, j]`` (S, F, c) of rows (S, W) and kernels (F, W, c): one matrix product."""
+    F, W, c = kernels.shape
+    return (bank_rows @ kernels.transpose(1, 0, 2).reshape(W, F * c)).reshape(-1, F, c)
+
+
+def _difference_pass(inputs, s0, s1, a1, a2) -> tuple[list, np.ndarray, np.ndarray]:
+    """``(1 − z⁻¹)/A`` run over the inputs (each (S, 1) or (S, F)) from the state ``s0, s1`` (S, F) (lfilter's
+    direct form II transposed): the outputs and the state after them."""
+    outputs = []
+    for x in inputs:
+        y = x + s0
+        s0, s1 = s1 - x - a1 * y, -a2 * y
+        outputs.append(y)
+    return outputs, s0, s1
+
+
+def _edge_terms(bank: _Bank, k: _Constants, a: np.ndarray, L: int) -> np.ndarray:
+    """What the filters' Parseval sums (:func:`_parseval`) hold beyond filtfilt's residual square sums (S, F), for
+    filters whose responses fall by e^−_DECAY within L samples.
+
+    On the extension, ``e = v − g``: ``v = −c ((1 − z)/A(1/z)) w``, ``w = ((1 − z⁻¹)/A(z)) y``, and
+    ``g_u = C A^(N−1−u) φ`` the backward pass's start from ``lfilter_zi`` times the last output instead of the
+    continued output (:func:`_end_states`).  So the sum over the series is the sum over all time of v², less v²
+    before and after the series, less ``2 Σ v g`` (:func:`_cross`), plus ``Σ g²``.  v at the p extension samples
+    each side comes from both passes run there, entered with their states: before the series the backward pass's
+    from all of w after it (a kernel of y in closed form), after it the forward pass's from y before; beyond the
+    extension v is the passes' free response, whose square sum is a closed form of the state there."""
+    N, p = bank.length, bank.pad
+    A, a1, a2 = k.A, a[:, 1], a[:, 2]
+    U = _chebyshev(a, max(L, p + 1) + 2)
+
+    def powers(v):                                               # A^j v (F, n, 2), j = 0 … n − 1
+        return U[:, 1:, None] * (A @ v[:, :, None])[:, None, :, 0] - a2[:, None, None] * U[:, :-1, None] * v[:, None]
+
+    def power(j):                                                # A^j (F, 2, 2)
+        return U[:, j + 1, None, None] * A - a2[:, None, None] * U[:, j, None, None] * np.eye(2)
+
+    ABd = powers(k.Bd)
+    W = min(N, p + L)
+    entry = np.concatenate([(k.Zd[:, None] @ ABd[:, :p][:, ::-1, :, None])[..., 0],
+                            powers(k.Bd + (A @ k.Zd @ k.Bd[:, :, None])[..., 0])[:, :W - p]], axis=1)
+    zero = np.zeros((len(bank.start), len(a)))
+    w, *_ = _difference_pass([bank.head[:, u, None] for u in range(p)], zero, zero, a1, a2)
+    state = _stacked(bank.head[:, :W], entry)                    # the backward pass's before the extension's end
+    v, s0, s1 = _difference_pass(w[::-1], state[..., 0], state[..., 1], a1, a2)
+    outside = np.square(v).sum(axis=0) + _quadratic(np.stack([s0, s1], axis=2), k.Yc)
+    n = min(N - p, L)
+    state = _stacked(bank.tail[:, bank.tail.shape[1] - p - 1::-1][:, :n], ABd[:, :n])   # the forward pass's
+    w, s0, s1 = _difference_pass([bank.tail[:, u - p, None] for u in range(p)], state[..., 0], state[..., 1], a1, a2)
+    after = np.stack([s0, s1], axis=2)
+    state = _times(after, k.Zd)
+    v, *_ = _difference_pass(w[::-1], state[..., 0], state[..., 1], a1, a2)
+    outside = k.c ** 2 * (outside + np.square(v).sum(axis=0) + _quadratic(after, k.Yd))
+    phi = _end_states(bank, k, powers, L)
+    gram = power(p).transpose(0, 2, 1) @ k.Yc @ power(p)
+    if N - p < U.shape[1] - 1:
+        gram -= power(N - p).transpose(0, 2, 1) @ k.Yc @ power(N - p)
+    return outside + 2 * _cross(bank, k, a, U, phi, L) - _quadratic(phi, gram)
+
+
+def _end_states(bank: _Bank, k: _Constants, powers, L: int) -> np.ndarray:
+    """``φ = steady (y_(N−1) − x_e) − X (s_N − steady x_e)`` (S, F, 2) of :func:`_edge_terms`, from the forward
+    pass's state before and after the extension's last sample less the steady state of x_e: sums of
+    ``A^j B (ext − x_e)`` back from there (with the first sample's constant before it in closed form)."""
+    N = bank.length
+    J, W = min(N, L), bank.end.shape[1]
+    AB = powers(k.B)[:, J - 1::-1]                               # A^j B at u = N − 1 − j, from u = N − J on
+    after, before = _stacked(bank.end[:, W - J:], AB), _stacked(bank.end[:, W - J:W - 1], AB[:, 1:])
+    if N <= L:
+        held = powers(k.steady)
+        after += bank.start[:, None, None] * held[:, N]
+        before += bank.start[:, None, None] * held[:, N - 1]
+    return before[:, :, :1] * k.steady - _times(after, k.X)
+
+
+def _cross(bank: _Bank, k: _Constants, a: np.ndarray, U: np.ndarray, phi: np.ndarray, L: int) -> np.ndarray:
+    """``Σ_u v_u g_u`` over the series (S, F) (:func:`_edge_terms`): the kernels ``(C A^(N−1−u))ᵀ`` over the
+    series' end, filtered as v is (forward, then backward entered with the state ``Z_d s`` the forward pass's free
+    response leaves from the end on), against y."""
+    N, p = bank.length, bank.pad
+    W = min(N, p + 2 * L + 4)
+    n = np.arange(p, min(N - 1 - p, L) + 1)
+    G = np.zeros((len(a), W, 2))
+    G[:, W - 1 - n] = U[:, n + 1, None] * k.A[:, None, 0] - a[:, 2, None, None] * U[:, n, None] * np.array([1.0, 0])
+    difference = np.array([1.0, -1.0])
+    for f in range(len(a)):
+        w, state = scipy.signal.lfilter(difference, a[f], G[f], axis=0, zi=np.zeros((2, 2)))
+        G[f] = scipy.signal.lfilter(difference, a[f], w[::-1], axis=0, zi=k.Zd[f] @ state)[0][::-1]
+    return -k.c * (_stacked(bank.tail[:, bank.tail.shape[1] - W:], G) * phi).sum(axis=2)
+
+
+def _bank_residual_squares(bank: _Bank, b: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """Σ_t (x − z)² (F, S) of filtfilt by each filter ``b``, ``a`` (F, 3) on each series of the bank: the Parseval
+    sum (:func:`_parseval`) less the edge terms (:func:`_edge_terms`), those of filters of similar memory together.
+    Equal to ``scipy.signal.filtfilt``'s to rounding, at a cost of one matrix product for all filters and a few
+    short ones, whatever the series' length."""
+    slowest = float(_decay_rate(a).min())
+    if slowest < bank.rate:
+        bank = _Bank.of(bank.series, slowest)
+    squares = _parseval(bank, a)
+    spans = np.minimum(_span(_decay_rate(a)), bank.length + 2)
+    order = np.argsort(spans, kind="stable")
+    while len(order):
+        group = order[spans[order] <= 2 * spans[order[0]] + 32]
+        squares[group] -= _edge_terms(bank, _Constants.of(b[group], a[group]), a[group], int(spans[group].max())).T
+        order = order[len(group):]
+    return squares
+
+
+def _rms_residuals(bank: _Bank, rate: float, cutoffs: np.ndarray) -> np.ndarray:
+    """RMS residuals (F, S) between the bank's series and their zero-lag low-passes at the cut-offs (F,) (Hz), as
     :func:`lowpass` would give them; cut-offs whose design frequency is the same (those clipped below Nyquist)
-    are filtered once, the others :data:`_STACK` at a time."""
+    are filtered once."""
     designs, which = np.unique(_design(cutoffs, rate), return_inverse=True)
-    b, a = _butterworth_coefficients(designs, rate)
-    squares = np.empty((len(designs), series.shape[0]))
-    chunk = max(_BANK_SERIES, _BANK_SAMPLES // series.shape[1])
-    for first in range(0, series.shape[0], chunk):                   # a long trial's series a bank at a time
-        bank = _Bank.of(series[first:first + chunk])
-        for rows in np.array_split(np.arange(len(designs)), -(-len(designs) // _STACK)):   # stacks of even size
-            squares[rows, first:first + chunk] = _bank_residual_squares(bank, b[rows], a[rows])
-    return np.sqrt(squares / series.shape[1])[which.ravel()]
+    squares = _bank_residual_squares(bank, *_butterworth_coefficients(designs, rate))
+    return np.sqrt(np.maximum(squares, 0.0) / bank.series.shape[1])[which.ravel()]
 
 
 def residual_cutoff(x: np.ndarray, rate: float, *, fmin: float = 0.5, fmax: float | None = None,
@@ -244,24 +489,31 @@ def residual_cutoff(x: np.ndarray, rate: float, *, fmin: float = 0.5, fmax: floa
     straight line where only noise is removed; the line is fitted on the upper half of the frequency range and
     the chosen cut-off is the lowest ``fc`` where ``R(fc)`` drops to the line's intercept (the noise RMS).
 
-    The residuals of all series at a stack of candidates come from one blocked pass (:func:`_bank_residual_squares`);
-    below the upper half only those up to each series' first drop to the intercept are computed, the only ones
-    the choice reads.
+    The series' spectra and edges are prepared once for all candidates (:class:`_Bank`), each candidate's residuals
+    then cost little whatever the length (:func:`_bank_residual_squares`); below the upper half the candidates are
+    computed a stack at a time from the lowest up, until every series has dropped to its intercept: the choice
+    reads no others.
     """
     x = np.asarray(x, dtype=float).reshape(x.shape[0], -1)
+    return _residual_cutoffs(np.ascontiguousarray(x.T), rate, fmin, fmax, step)
+
+
+def _residual_cutoffs(series: np.ndarray, rate: float, fmin: float, fmax: float | None, step: float) -> np.ndarray:
+    """:func:`residual_cutoff` of series (S, T)."""
     fmax = 0.4 * rate if fmax is None else fmax
     grid = np.arange(fmin, fmax + 1e-9, step)
     tail = grid >= 0.5 * fmax
-    series = np.ascontiguousarray(x.T)
-    residual = np.full((grid.size, x.shape[1]), np.nan)                                          # (F, S)
-    residual[tail] = _rms_residuals(series, rate, grid[tail])
+    slowest = float(_decay_rate(_butterworth_coefficients(np.unique(_design(grid, rate)), rate)[1]).min())
+    bank = _Bank.of(series, slowest)
+    residual = np.full((grid.size, len(series)), np.nan)                                         # (F, S)
+    residual[tail] = _rms_residuals(bank, rate, grid[tail])
     A = np.column_stack([np.ones(tail.sum()), grid[tail]])
     intercept = np.linalg.lstsq(A, residual[tail], rcond=None)[0][0]                                # (S,)
-    searching = np.ones(x.shape[1], dtype=bool)
+    searching = np.ones(len(series), dtype=bool)
     low, first_row, stack = np.count_nonzero(~tail), 0, _STACK   # the grid below the tail, from its lowest up
     while first_row < low and searching.any():
         rows = np.arange(first_row, min(first_row + stack, low))
-        residual[np.ix_(rows, searching)] = _rms_residuals(series[searching], rate, grid[rows])
+        residual[np.ix_(rows, searching)] = _rms_residuals(bank, rate, grid[rows])[:, searching]
         searching &= ~(residual[rows] <= intercept[None]).any(axis=0)
         first_row, stack = rows[-1] + 1, max(_STACK // 2, 1)    # the rest mostly cross soon after
     below = residual <= intercept[None]
@@ -269,7 +521,7 @@ def residual_cutoff(x: np.ndarray, rate: float, *, fmin: float = 0.5, fmax: floa
     cutoff = grid[first].copy()
     # linear interpolation between the grid points around the crossing
     i = np.clip(first, 1, grid.size - 1)
-    s = np.arange(x.shape[1])
+    s = np.arange(len(series))
     r0, r1 = residual[i - 1, s], residual[i, s]
     with np.errstate(divide="ignore", invalid="ignore"):
         frac = np.where(r0 != r1, (r0 - intercept) / (r0 - r1), 1.0)
@@ -283,10 +535,15 @@ def central_differences(x: np.ndarray, rate: float) -> tuple[np.ndarray, np.ndar
     The first and last samples (and neighbours of NaN) are NaN: central differences are undefined there.
     """
     x = np.asarray(x, dtype=float)
-    velocity = np.full_like(x, np.nan)
-    acceleration = np.full_like(x, np.nan)
-    velocity[1:-1] = (x[2:] - x[:-2]) * (rate / 2.0)
-    acceleration[1:-1] = (x[2:] - 2.0 * x[1:-1] + x[:-2]) * rate ** 2
+    velocity, acceleration = np.empty_like(x), np.empty_like(x)
+    velocity[:1] = velocity[-1:] = acceleration[:1] = acceleration[-1:] = np.nan
+    frames = max(1, _CHUNK * max(1, len(x)) // max(1, x.size))   # a few frames at a time: small temporaries
+    for first in range(1, len(x) - 1, frames):
+        t = slice(first, min(first + frames, len(x) - 1))
+        before, here, after = x[t.start - 1:t.stop - 1], x[t], x[t.start + 1:t.stop + 1]
+        np.multiply(np.subtract(after, before, out=velocity[t]), rate / 2.0, out=velocity[t])
+        np.subtract(after, 2.0 * here, out=acceleration[t])
+        np.multiply(np.add(acceleration[t], before, out=acceleration[t]), rate ** 2, out=acceleration[t])
     return velocity, acceleration
 
 
@@ -300,36 +557,64 @@ class Differentiated:
     cutoff: np.ndarray
 
 
-def _segments(series: np.ndarray, rate: float, max_gap: float) -> tuple[np.ndarray, dict]:
-    """The series (T, S) with gaps up to ``max_gap`` seconds filled by a cubic spline, and the segments
-    ``(first, end) → series`` that longer gaps leave (segments shorter than 16 samples dropped), in the order
-    the series first reach them."""
+def _segments(series: np.ndarray, rate: float, max_gap: float) -> tuple[dict, dict]:
+    """The segments ``(first, end) → series`` that gaps longer than ``max_gap`` seconds leave in the series (T, S)
+    (segments shorter than 16 samples dropped), in the order the series first reach them, and the fill of the
+    shorter gaps inside them, ``(series, first) → [(samples, values)]``, by a cubic spline through the segment's
+    finite samples.
+
+    Each gap's spline is fitted to the :data:`_SPLINE_REACH` finite samples either side of it (or to the segment's
+    end, where nearer): a cubic spline's dependence on a knot falls by 2 − √3 per knot between, so the rest of the
+    segment would change the gap's values by less than their rounding.  Series with the same missing samples (a
+    marker's coordinates) share their splines."""
     T = series.shape[0]
-    t = np.arange(T)
-    max_gap_samples = int(np.floor(max_gap * rate + 1e-9))
     finite = np.isfinite(series)
     complete = finite.all(axis=0)
+    incomplete = np.flatnonzero(~complete)
+    groups: dict[bytes, list[int]] = {}
+    for s, mask in zip(incomplete, np.packbits(finite[:, incomplete], axis=0).T):
+        groups.setdefault(mask.tobytes(), []).append(int(s))
+    pieces, group_of = {}, {}
+    for cols in groups.values():
+        found = _pieces(series[:, cols], finite[:, cols[0]], rate, max_gap)
+        for s in cols:
+            pieces[s], group_of[s] = found, cols
     segments: dict[tuple[int, int], list[int]] = {}
-    filled = series.copy()
-    for s in range(series.shape[1]):   # per series, over its few gaps
-        if complete[s] and T >= 16:
-            segments.setdefault((0, T), []).append(s)
+    fills: dict[tuple[int, int], list] = {}
+    for s in range(series.shape[1]):   # in order, so that each segment lists its series in order
+        if complete[s]:
+            if T >= 16:
+                segments.setdefault((0, T), []).append(s)
             continue
-        ok = finite[:, s]
-        if ok.sum() < 16:
-            continue
-        idx = np.flatnonzero(ok)
-        breaks = np.flatnonzero(np.diff(idx) - 1 > max_gap_samples)
-        for piece in np.split(idx, breaks + 1):
-            a, b = int(piece[0]), int(piece[-1]) + 1
-            if b - a < 16:
-                continue
-            inside = ok[a:b]
-            if not inside.all():
-                spline = scipy.interpolate.CubicSpline(t[a:b][inside], series[a:b, s][inside])
-                filled[a:b, s] = spline(t[a:b])
+        column = group_of[s].index(s)
+        for (a, b), gaps in pieces[s]:
             segments.setdefault((a, b), []).append(s)
-    return filled, segments
+            if gaps:
+                fills[s, a] = [(missing, values[:, column]) for missing, values in gaps]
+    return segments, fills
+
+
+def _pieces(x: np.ndarray, finite: np.ndarray, rate: float, max_gap: float) -> list:
+    """Segments ``((first, end), [(missing samples, values (n, S))])`` of series x (T, S) whose finite samples are
+    ``finite`` (:func:`_segments`)."""
+    max_gap_samples = int(np.floor(max_gap * rate + 1e-9))
+    idx = np.flatnonzero(finite)
+    if len(idx) < 16:
+        return []
+    jumps = np.diff(idx) - 1
+    breaks = np.flatnonzero(jumps > max_gap_samples)
+    out = []
+    for lo, hi in zip(np.r_[0, breaks + 1], np.r_[breaks + 1, len(idx)]):   # the knots of a segment
+        a, b = int(idx[lo]), int(idx[hi - 1]) + 1
+        if b - a < 16:
+            continue
+        gaps = []
+        for j in lo + np.flatnonzero(jumps[lo:hi - 1]):                   # a gap after knot j
+            knots = idx[max(lo, j - _SPLINE_REACH + 1):min(hi, j + _SPLINE_REACH + 1)]
+            missing = np.arange(idx[j] + 1, idx[j + 1])
+            gaps.append((missing, scipy.interpolate.CubicSpline(knots, x[knots])(missing)))
+        out.append(((a, b), gaps))
+    return out
 
 
 def butterworth_smooth(x, rate: float, *, cutoff: float | str = "residual", max_gap: float = 0.2) -> Differentiated:
@@ -337,7 +622,7 @@ def butterworth_smooth(x, rate: float, *, cutoff: float | str = "residual", max_
 
     Gaps up to ``max_gap`` seconds are filled by a cubic spline before filtering; longer gaps split the series
     (segments shorter than 16 samples are left NaN).  Each segment's series are filtered together, each at its
-    own cut-off (:func:`_zero_lag_each`; equal to :func:`lowpass` series by series to rounding).
+    own cut-off (:func:`_zero_lag_rows`; equal to :func:`lowpass` series by series to rounding).
     """
     if isinstance(cutoff, str) and cutoff != "residual":
         raise ValueError(f"Expected `cutoff` a frequency in Hz or 'residual', got {cutoff!r}")
@@ -346,14 +631,20 @@ def butterworth_smooth(x, rate: float, *, cutoff: float | str = "residual", max_
     series = x.reshape(shape[0], -1)
     position = np.full_like(series, np.nan)
     cutoffs = np.full(series.shape[1], np.nan if isinstance(cutoff, str) else float(cutoff))
-    filled, segments = _segments(series, rate, max_gap)
-    if isinstance(cutoff, str):
-        for (a, b), cols in segments.items():
-            cutoffs[cols] = residual_cutoff(filled[a:b, cols], rate)
+    segments, fills = _segments(series, rate, max_gap)
+    blocks = {}
+    for (a, b), cols in segments.items():            # each segment's series, time along rows, gaps filled
+        block = blocks[a, b] = series[a:b].T[cols]
+        for row, s in enumerate(cols):
+            for missing, values in fills.get((s, a), ()):
+                block[row, missing - a] = values
+        if isinstance(cutoff, str):
+            cutoffs[cols] = _residual_cutoffs(block, rate, 0.5, None, 0.25)
     # a series split by a long gap has one cut-off, its segment reached last's (as before: one per series)
     for (a, b), cols in segments.items():
         coefficients = _butterworth_coefficients(_design(cutoffs[cols], rate), rate)
-        position[a:b, cols] = _zero_lag_each(np.ascontiguousarray(filled[a:b, cols].T), *coefficients).T
+        for rows, z in _zero_lag_rows(blocks.pop((a, b)), *coefficients):
+            position[a:b, np.asarray(cols)[rows]] = z.T
     velocity, acceleration = central_differences(position, rate)
     return Differentiated(position.reshape(shape), velocity.reshape(shape), acceleration.reshape(shape),
                           cutoffs.reshape(shape[1:]) if len(shape) > 1 else cutoffs)

@@ -12,11 +12,18 @@ Hunt–Crossley law at half body weight.
 
 Drive.  Every coordinate gets the inverse-dynamics generalised force of eq. 24 at that instant (feed-forward, from
 the measured motion and ground reactions) plus a PD tracking controller towards the measured coordinates — the
-kinematic tree's own joint P/D control, with the offsets moved along the measured trajectory every step (to where
-it is at the step's end, where generalised-α balances the equations).  The six pelvis coordinates have no muscles:
-everything applied to them is a residual force (the "hand of god" of tracking simulations, as OpenSim's residual
-actuators) — the inverse dynamics' own pelvis residual (where measured motion, body model and plates disagree) as
-feed-forward plus the PD terms; the total and both parts are reported so that their size can be judged.
+kinematic tree's own joint P/D control towards the measured trajectory at the step's end (where generalised-α
+balances the equations).  The control's offsets stay zero: its reference part P q_ref + D q̇_ref enters with the
+feed-forward as one joint force vector, set every step (one Exudyn call rather than three).  The six pelvis
+coordinates have no muscles: everything applied to them is a residual force (the "hand of god" of tracking
+simulations, as OpenSim's residual actuators) — the inverse dynamics' own pelvis residual (where measured motion,
+body model and plates disagree) as feed-forward plus the PD terms; the total and both parts are reported so that
+their size can be judged.
+
+Solver.  Generalised-α with modified Newton and Newton matrices of :func:`_newton_jacobian_function` (mass matrix,
+joint gains and the touching circles' analytic terms, rather than Exudyn's numerical differentiation of every
+circle through the tree's marker kinematics); the circles' normal forces are computed after the run from the
+recorded states (:func:`_contact_normals`).
 
 Residuals first.  Before the run the pelvis trajectory is adjusted within 5 mm and 2° so that the inverse
 dynamics balances the plates where every load is measured (:mod:`.residuals`, as OpenSim's RRA): the feed-forward
@@ -30,7 +37,7 @@ measured trajectory by more than ``divergence`` (pelvis 0.15 m, joints 45°), a 
 from __future__ import annotations
 
 import time as _time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numpy as np
@@ -48,7 +55,7 @@ from .inverse_dynamics import (
     lower_body_from_kinematics,
     model_coordinates,
 )
-from .kinetostatics import FrameState
+from .kinetostatics import Chain, FrameState, Revolute, RigidLink, cross
 from .lowerbody import COORDINATES, LowerBody, leg_coordinates, tree_links
 from .residuals import measured_loads, reduce_residuals
 
@@ -206,6 +213,21 @@ class _Drive:
     qd: np.ndarray
     Q: np.ndarray
     stance: np.ndarray
+    gains: tuple = ()                  # the tree's joint gains (P, D), each (26,), as :meth:`with_gains` set them
+    forces: np.ndarray | None = None   # (steps + 1, 26): P q + D q̇ + Q, the joint force with zero PD offsets
+
+    def with_gains(self, P: np.ndarray, D: np.ndarray) -> _Drive:
+        """The drive with its joint force rows ``P q + D q̇ + Q`` for the tree's gains ``P``, ``D`` (26,)."""
+        return replace(self, gains=(P, D), forces=P * self.q + D * self.qd + self.Q)
+
+    def joint_force(self, t: float, applied: tuple) -> np.ndarray:
+        """The joint force for the step from solver time ``t`` (after :meth:`with_gains`): the precomputed row of
+        the step's end on the grid, else from ``applied``, the rows :meth:`rows` returned."""
+        k = int(round(t / self.step))
+        if k < len(self.q) and abs(t - k * self.step) <= 1e-9 * self.step:
+            return self.forces[min(k + 1, len(self.q) - 1)]
+        P, D = self.gains
+        return P * applied[0] + D * applied[1] + applied[2]
 
     def rows(self, t: float, reference: _Reference) -> tuple[tuple, tuple, np.ndarray]:
         """For the step from solver time ``t``: the ``(q, qd, Q)`` (26,) to apply, the reference at the step's end
@@ -224,8 +246,12 @@ class _Drive:
 
 @dataclass(frozen=True)
 class _Contact:
-    """One circle-plane penalty contact: ``circle`` is ``"hind"`` or ``"fore"``; ``number`` its Exudyn object and
-    ``node`` its data node (slip velocity and gap of the last step); ``stiffness`` N/m; ``radius`` m."""
+    """One circle-plane penalty contact: ``circle`` is ``"hind"`` or ``"fore"``; ``number`` its Exudyn object,
+    ``marker`` the circle's centre on the tree and ``node`` its data node (slip velocity and gap of the last step),
+    whose gap is entry ``gap_index`` of the system's data coordinates (known once assembled); ``stiffness`` N/m,
+    ``damping`` N·s/m, ``radius`` m, ``floor`` the floor's height (m), ``friction`` the Coulomb coefficient and
+    ``friction_zone`` (m/s) the slip speed up to which friction grows linearly; the circle's axis is its link's
+    y axis."""
 
     side: str
     circle: str
@@ -234,12 +260,20 @@ class _Contact:
     radius: float
     damping: float = 0.0
     node: int = -1
+    marker: int = -1
+    floor: float = 0.0
+    friction: float = 0.0
+    friction_zone: float = 1.0
+    gap_index: int = -1
+    centre: tuple = ()          # the circle's centre in its link's frame (m; the fore foot's from its joint)
 
 
 @dataclass(frozen=True)
 class _Model:
     """The Exudyn system before assembly: ``container`` keeps the ``SystemContainer`` (and so ``mbs``) alive;
-    ``tree`` and ``tree_node`` are the kinematic tree's object and node; ``P``, ``D`` its joint gains (26,)."""
+    ``tree`` and ``tree_node`` are the kinematic tree's object and node; ``P``, ``D`` its joint gains (26,);
+    ``body`` the 24-DOF body it is built from and ``fore_joints`` the fore-foot joints' offsets in the foot frames
+    (left, right)."""
 
     container: object
     mbs: object
@@ -248,6 +282,8 @@ class _Model:
     P: np.ndarray
     D: np.ndarray
     contacts: tuple[_Contact, ...]
+    body: LowerBody | None = None
+    fore_joints: tuple = ()
 
     @cached_property
     def contacts_of(self) -> dict:
@@ -267,12 +303,15 @@ class _Failure:
 @dataclass
 class _Recording:
     """What the pre-step function records each step: solver time (s), the 26 coordinates and their rates, the
-    drive's rows ``(q, qd, Q)`` it applied and each contact's normal force (N, keyed by side and circle)."""
+    drive's rows ``(q, qd, Q)`` it applied and each contact's stiffness fraction where its law acts (-1 elsewhere;
+    in the order of the model's contacts).  ``contact``: each foot's normal forces of the hind and fore circles (N,
+    keyed by side and circle), from :func:`_contact_normals` after the run."""
 
     t: list = field(default_factory=list)
     q: list = field(default_factory=list)
     qd: list = field(default_factory=list)
     drive: list = field(default_factory=list)
+    ramps: list = field(default_factory=list)
     contact: dict = field(default_factory=dict)
     switched_on: dict = field(default_factory=dict)   # side → solver time its circles were switched on, None if off
     ramped: dict = field(default_factory=dict)        # side → the fraction of their stiffness they have now
@@ -280,6 +319,7 @@ class _Recording:
     #                                                   time it may have come down to the clearance
     failure: _Failure | None = None
     python_time: float = 0.0                          # wall time (s) spent in the pre-step function
+    jacobian_time: float = 0.0                        # wall time (s) spent in the Newton Jacobian function
 
     def pelvis_forces(self, P: np.ndarray, D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The pelvis's PD force and its feed-forward (T, 6; N, N·m) at the recorded steps."""
@@ -299,25 +339,27 @@ class _Run:
 
 
 def _measured_reference(trial, result, body_mass: float, plates, start: int, stop: int,
-                        reduce: bool = True) -> tuple[LowerBody, _Reference, object]:
+                        reduce: bool = True) -> tuple[LowerBody, _Reference, object, float]:
     """The 24-DOF body and the :class:`_Reference` over the trial (the generalised forces of eq. 24), with the
     pelvis trajectory and trunk centre of mass adjusted first by :func:`.residuals.reduce_residuals` over the
-    window's frames whose loads are all measured (``reduce``; the reduction is returned, None if not run); raises
-    when the window is outside the trial or lacks data."""
+    window's frames whose loads are all measured (``reduce``; the reduction is returned, None if not run, and its
+    wall time in s); raises when the window is outside the trial or lacks data."""
     if not 0 <= start < stop <= trial.n_frames - 2:
         raise MobileBodyError(f"{trial.source}: simulation window {start}..{stop} outside the trial's "
                               f"{trial.n_frames} samples (the last two have no inverse dynamics)")
     body = lower_body_from_kinematics(trial, result, body_mass)
     ground, cops, _ = assign_plates(trial, plates)
     q_ref = model_coordinates(result)
-    reduction = None
+    reduction, reduction_time = None, 0.0
     if reduce:
         window = np.zeros(trial.n_frames, bool)
         window[start:stop + 1] = True
         known = measured_loads(trial, ground)
         frames = known["L"] & known["R"] & window & np.isfinite(q_ref).all(axis=1)
         if frames.sum() >= 10:
+            started = _time.perf_counter()
             reduction = reduce_residuals(body, q_ref, trial.rate, ground, cops, frames)
+            reduction_time = _time.perf_counter() - started
             body, q_ref = reduction.body, reduction.q
     dynamics = coordinate_dynamics(body, q_ref, trial.rate, ground, cops)
     Q_ref = dynamics.residuals
@@ -329,7 +371,7 @@ def _measured_reference(trial, result, body_mass: float, plates, start: int, sto
         raise MobileBodyError(f"{trial.source}: no kinematics or inverse dynamics at frame "
                               f"{trial.frames[bad]}: choose a window with complete data")
     return (body, _Reference(q_ref, qd_ref, Q_ref, trial.time - trial.time[start], start, stop,
-                             measured_stance(trial)), reduction)
+                             measured_stance(trial)), reduction, reduction_time)
 
 
 def _links_with_fore_feet(body: LowerBody, feet: dict[str, ElasticFoot], offsets: dict) -> tuple[list, list[int]]:
@@ -419,8 +461,8 @@ def _add_contacts(mbs, tree: int, feet: dict[str, ElasticFoot], offsets: dict, f
     contacts = []
     for i, side in enumerate("LR"):
         foot = feet[side]
-        m_ground = mbs.AddMarker(MarkerBodyRigid(bodyNumber=ground,
-                                                 localPosition=[0, 0, (floors or {}).get(side, 0.0)]))
+        floor = (floors or {}).get(side, 0.0)
+        m_ground = mbs.AddMarker(MarkerBodyRigid(bodyNumber=ground, localPosition=[0, 0, floor]))
         pair_stiffness = _contact_stiffness(stiffness_setting, foot, body_mass)
         stiffness, damping = 0.5 * pair_stiffness, 0.5 * 0.05 * np.sqrt(pair_stiffness * body_mass)
         for name, link, radius in (("hind", foot_links[i], foot.hind_radius),
@@ -434,7 +476,8 @@ def _add_contacts(mbs, tree: int, feet: dict[str, ElasticFoot], offsets: dict, f
                     planeNormal=[0, 0, 1], contactStiffness=stiffness, contactDamping=damping,
                     dryFriction=[friction, friction], dryFrictionProportionalZone=friction_zone,
                     useLinearProportionalZone=True))
-                contacts.append(_Contact(side, name, contact, stiffness, radius, damping, node))
+                contacts.append(_Contact(side, name, contact, stiffness, radius, damping, node, marker, floor,
+                                         friction, friction_zone, centre=tuple(centre)))
     return tuple(contacts)
 
 
@@ -456,20 +499,129 @@ def _build_model(body: LowerBody, feet: dict[str, ElasticFoot], rotation: dict, 
     tree = mbs.CreateKinematicTree(listOfTreeLinks=links, referenceCoordinates=np.zeros(n),
                                    initialCoordinates=q0, initialCoordinates_t=qd0, gravity=[0, 0, -G],
                                    baseGraphicsDataList=[])
-    for name, value in (("jointPositionOffsetVector", q0), ("jointVelocityOffsetVector", qd0),
-                        ("jointForceVector", np.zeros(n)), ("jointPControlVector", P), ("jointDControlVector", D)):
+    # zero offsets: the reference enters as the joint force P q0 + D q̇0 (no force at the measured start state)
+    for name, value in (("jointPositionOffsetVector", np.zeros(n)), ("jointVelocityOffsetVector", np.zeros(n)),
+                        ("jointForceVector", P * q0 + D * qd0), ("jointPControlVector", P), ("jointDControlVector", D)):
         mbs.SetObjectParameter(tree, name, value)
     tree_node = mbs.GetObjectParameter(tree, "nodeNumber")
     contacts = _add_contacts(mbs, tree, feet, offsets, foot_links, body_mass, contact_stiffness, friction,
                              friction_zone, floors)
-    return _Model(SC, mbs, tree, tree_node, P, D, contacts)
+    return _Model(SC, mbs, tree, tree_node, P, D, contacts, body, tuple(offsets[side]["joint"] for side in "LR"))
+
+
+def _assembled(model: _Model) -> _Model:
+    """Assemble the system; the model with each contact's ``gap_index`` (its gap in the data coordinates)."""
+    model.mbs.Assemble()
+    if model.mbs.systemData.ODE2Size() != len(model.P):     # the pre-step reads the tree's state as the system's
+        raise MobileBodyError("the simulation model has second-order coordinates beside the kinematic tree's")
+    contacts = tuple(replace(c, gap_index=int(model.mbs.systemData.GetNodeLTGData(c.node)[2])) for c in model.contacts)
+    return replace(model, contacts=contacts)
+
+
+def _contact_jacobian(mbs_, contact: _Contact, data: np.ndarray, stiffness_factor: float,
+                      damping_factor: float) -> np.ndarray:
+    """One touching circle's part of the Newton matrix (26, 26), with the solver's factors of the stiffness
+    (d RHS/dq) and damping (d RHS/dq̇) terms: its force ``f_n (n - μ σ)`` at the circle's lowest point, ``f_n`` the
+    normal law on gap and gap rate, differentiated through that point's Jacobian (translation and rotation of the
+    foot link).  The friction regime is the last step's (``data``, the system's data coordinates: its slip
+    velocity in the circle's frame, as Exudyn decides it): within the linear zone ``σ`` is the slip velocity over
+    the zone, beyond it the last step's slip direction, whatever the slip is now.  Left out: the terms of the
+    point's and the friction frame's motion along the rolling, a few per cent of the normal stiffness (a step that
+    does not converge gets Exudyn's own numerical Jacobian, see :func:`_newton_jacobian_function`).  The floor's
+    normal n is z: the tangential plane is x, y."""
+    import exudyn as exu
+
+    marker = exu.MarkerIndex(contact.marker)
+    kinematics = mbs_.ComputeItem(marker, exu.ComputeItemType.Kinematics)
+    # 3-vectors in Python floats: numpy's call overhead exceeds the arithmetic here
+    R = kinematics["rotationMatrix"].tolist()
+    ax, ay, az = R[0][1], R[1][1], R[2][1]               # the circles' axis is the link's y axis
+    dx, dy, dz = az * ax, az * ay, az * az - 1.0          # towards the floor in the circle's plane
+    scale = contact.radius / (dx * dx + dy * dy + dz * dz) ** 0.5
+    lx, ly, lz = dx * scale, dy * scale, dz * scale       # centre → lowest point
+    wl = kinematics["angularVelocityLocal"].tolist()
+    wx, wy, wz = (R[i][0] * wl[0] + R[i][1] * wl[1] + R[i][2] * wl[2] for i in range(3))
+    v = kinematics["velocity"].tolist()
+    vx, vy, vz = v[0] + wy * lz - wz * ly, v[1] + wz * lx - wx * lz, v[2] + wx * ly - wy * lx
+    rot = mbs_.ComputeItem(marker, exu.ComputeItemType.RotationJacobian)
+    J = mbs_.ComputeItem(marker, exu.ComputeItemType.PositionJacobian)
+    J[0] += rot[1] * lz - rot[2] * ly                    # the lowest point's velocity: v + ω × r
+    J[1] += rot[2] * lx - rot[0] * lz
+    J[2] += rot[0] * ly - rot[1] * lx
+    k = mbs_.GetObjectParameter(contact.number, "contactStiffness")
+    d = mbs_.GetObjectParameter(contact.number, "contactDamping")
+    gap = float(kinematics["position"][2]) + lz - contact.floor
+    normal = -k * gap - d * vz                           # Exudyn's law, unclipped
+    mu, zone = contact.friction, contact.friction_zone
+    # the last step's slip in the circle's frame: along n × e and along e, e the unit vector along axis × n
+    lateral, forward = data[contact.gap_index - 2], data[contact.gap_index - 1]
+    slip = (lateral * lateral + forward * forward) ** 0.5
+    if slip < zone:
+        sx, sy = vx / zone, vy / zone
+        tangent = np.array([[1.0, 0.0], [0.0, 1.0]]) * (-damping_factor * mu * normal / zone)   # d σ/d v = 1/zone
+    else:
+        scale = 1.0 / (slip * (ax * ax + ay * ay) ** 0.5)
+        sx, sy = (lateral * ax + forward * ay) * scale, (lateral * ay - forward * ax) * scale
+        tangent = None
+    out = np.outer(J.T @ np.array([-mu * sx, -mu * sy, 1.0]), -(stiffness_factor * k + damping_factor * d) * J[2])
+    if tangent is not None:
+        out += J[:2].T @ tangent @ J[:2]
+    return out
+
+
+def _newton_jacobian_function(model: _Model, recording: _Recording):
+    """Exudyn's ``ComputeNewtonJacobian`` user function ``(solver, mbs, settings)``: Newton's matrix
+    ``(1 - α_m)/(1 - α_f) M - β h² dRHS/dq - γ h dRHS/dq̇`` (Exudyn's scaling by β h²) from the mass matrix, the
+    tree's joint P and D gains and the touching circles' terms of :func:`_contact_jacobian`.  Exudyn's own Jacobian
+    differentiates each active circle numerically by all 26 coordinates and rates, each time through the tree's
+    marker kinematics, which took most of the solver's time; the tree's gravity and velocity terms it adds are a
+    few per cent of the mass matrix's at 2 ms steps and change Newton's contraction by 1–3 %.  A second Jacobian
+    within one step (modified Newton did not converge with the first) is Exudyn's own, so that such a step
+    converges as with Exudyn's Jacobian alone and is not cut (which would move the run off its step grid); a
+    circle the last step left above the floor has no force whatever the state, so it is switched off meanwhile.
+    The mass matrix is the solver's own, which its residual has just computed at this state."""
+    last = [None]
+    mass_factor = None
+
+    def jacobian(solver_, mbs_, settings):
+        nonlocal mass_factor
+        started = _time.perf_counter()
+        h = solver_.it.currentStepSize
+        stiffness_factor, damping_factor = -solver_.newmarkBeta * h * h, -solver_.newmarkGamma * h
+        if mass_factor is None:
+            mass_factor = (1.0 - solver_.alphaM) / (1.0 - solver_.alphaF)
+        t = mbs_.systemData.GetTime()
+        numerical = last[0] == t
+        last[0] = t
+        data = mbs_.systemData.GetDataCoordinates()
+        active = [c for c in model.contacts if mbs_.GetObjectParameter(c.number, "activeConnector")]
+        if numerical:
+            idle = [c for c in active if data[c.gap_index] >= 0.0]
+            for contact in idle:
+                mbs_.SetObjectParameter(contact.number, "activeConnector", False)
+            solver_.ComputeJacobianODE2RHS(mbs_, stiffness_factor, damping_factor, 1.0)
+            for contact in idle:
+                mbs_.SetObjectParameter(contact.number, "activeConnector", True)
+            J = np.array(solver_.GetSystemJacobian())
+        else:
+            J = np.diag(-stiffness_factor * model.P - damping_factor * model.D)
+            for contact in active:
+                if data[contact.gap_index] < 0.0:
+                    J += _contact_jacobian(mbs_, contact, data, stiffness_factor, damping_factor)
+        J += mass_factor * np.asarray(solver_.GetSystemMassMatrix())
+        solver_.SetSystemJacobian(J)
+        recording.jacobian_time += _time.perf_counter() - started
+
+    return jacobian
 
 
 def _switch_contacts(mbs_, t: float, contacts: tuple[_Contact, ...], on: bool, recording: _Recording,
-                     penetration: float, step: float, q: np.ndarray) -> bool:
+                     penetration: float, step: float, q: np.ndarray, data: np.ndarray, ramps: list) -> bool:
     """One pre-step of one foot's circles: switch them on or off with the measured stance, ramp their stiffness,
-    park the ones far above the floor, record their normal forces; False (with ``recording.failure`` set) when a
-    circle penetrates the floor."""
+    park the ones far above the floor; append to ``ramps`` each circle's stiffness fraction where its contact law
+    acts (-1 where it does not: its normal force is then zero; :func:`_contact_normals` computes the others after
+    the run); False (with ``recording.failure`` set) when a circle penetrates the floor.  ``data``: the system's
+    data coordinates (the circles' gaps of the last step)."""
     import exudyn as exu
 
     side = contacts[0].side
@@ -484,8 +636,9 @@ def _switch_contacts(mbs_, t: float, contacts: tuple[_Contact, ...], on: bool, r
             recording.parked.pop(contact.number, None)
         since = t if on else None
         recording.switched_on[side] = since
-    loads = {"hind": 0.0, "fore": 0.0}
-    if on:              # a switched-off circle carries nothing: its output is zero and is not asked for
+    if not on:          # a switched-off circle carries nothing
+        ramps.extend([-1.0] * len(contacts))
+    else:
         ramp = min(1.0, (t - since) / CONTACT_RAMP) if since > 0.0 else 1.0
         ramping = ramp < 1.0 or recording.ramped.get(side, 0.0) < 1.0
         recording.ramped[side] = ramp
@@ -504,53 +657,54 @@ def _switch_contacts(mbs_, t: float, contacts: tuple[_Contact, ...], on: bool, r
                         del recording.parked[contact.number]
                     else:
                         recording.parked[contact.number] = t + (height - clearance) / PARKING_SPEED
+                ramps.append(-1.0)
                 continue
             # the contact law acts only where the last step left the circle below the floor (the gap in its data
-            # node): elsewhere the normal force is zero and not asked for, which saves most of the output's cost
-            gap = mbs_.GetNodeOutput(contact.node, exu.OutputVariableType.Coordinates)[2]
+            # node, which is the gap now unless the circles were switched on just now): elsewhere the normal force
+            # is zero
+            gap = data[contact.gap_index]
+            ramps.append(ramp if gap < 0.0 else -1.0)
             if gap >= 0.0:
-                # an active circle costs the solver every residual and Jacobian even without force: one that the
-                # last step left far above the floor is parked (switched off) until it comes near; the gap is the
-                # last step's unless the circles were switched on just now
+                # an active circle costs the solver a marker evaluation of the tree in every residual even without
+                # force: one that the last step left far above the floor is parked (switched off) until it comes near;
+                # the gap is the last step's unless the circles were switched on just now
                 if gap > clearance and since != t:
                     mbs_.SetObjectParameter(contact.number, "activeConnector", False)
                     recording.parked[contact.number] = t + (gap - clearance) / PARKING_SPEED
                 continue
-            normal = mbs_.GetObjectOutput(contact.number, exu.OutputVariableType.ForceLocal)[2]
-            loads[contact.circle] += normal
-            if normal > contact.stiffness * penetration:
+            if -gap > penetration and since != t:
                 recording.failure = _Failure(f"the {side} {contact.circle}-foot circle penetrates the floor by "
-                                             f"{1000 * normal / contact.stiffness:.0f} mm", t, q)
+                                             f"{-1000 * gap:.0f} mm", t, q)
                 return False
-    for circle, load in loads.items():
-        recording.contact[(side, circle)].append(float(load))
     return True
 
 
 def _track_step(mbs_, t: float, model: _Model, drive: _Drive, reference: _Reference, recording: _Recording,
                 limits: np.ndarray, penetration: float) -> bool:
-    """One pre-step at solver time ``t``: move the PD offsets and the feed-forward (eq. 24) to the measured state at
-    the step's end (:meth:`_Drive.rows`), record the state, and return False (with ``recording.failure`` set) when
-    a contact penetrates or a coordinate leaves the measured trajectory by more than ``limits`` (24,)."""
-    import exudyn as exu
-
+    """One pre-step at solver time ``t``: set the joint force (the PD law's reference part and the feed-forward of
+    eq. 24) for the measured state at the step's end (:meth:`_Drive.rows`), record the state, and return False
+    (with ``recording.failure`` set) when a contact penetrates or a coordinate leaves the measured trajectory by more
+    than ``limits`` (24,)."""
     applied, (q_r, qd_r, Q_r), stance = drive.rows(t, reference)
-    mbs_.SetObjectParameter(model.tree, "jointPositionOffsetVector", applied[0])
-    mbs_.SetObjectParameter(model.tree, "jointVelocityOffsetVector", applied[1])
-    mbs_.SetObjectParameter(model.tree, "jointForceVector", applied[2])
-    q = mbs_.GetNodeOutput(model.tree_node, exu.OutputVariableType.Coordinates)
+    # the PD law P (q_ref - q) + D (q̇_ref - q̇) with zero offsets: its reference part joins the feed-forward
+    mbs_.SetObjectParameter(model.tree, "jointForceVector", drive.joint_force(t, applied))
+    # the tree's node holds all the system's second-order coordinates (reference zero): the system's vectors are its
+    q = mbs_.systemData.GetODE2Coordinates()
     recording.t.append(t)
     recording.q.append(q)
-    recording.qd.append(mbs_.GetNodeOutput(model.tree_node, exu.OutputVariableType.Coordinates_t))
+    recording.qd.append(mbs_.systemData.GetODE2Coordinates_t())
     recording.drive.append((q_r, qd_r, Q_r))
+    data = mbs_.systemData.GetDataCoordinates()
+    ramps = []
     for i, side in enumerate("LR"):
         if not _switch_contacts(mbs_, t, model.contacts_of[side], bool(stance[i]), recording, penetration,
-                                drive.step, q):
+                                drive.step, q, data, ramps):
             return False
+    recording.ramps.append(ramps)
     error = q[:24] - q_r[:24]
-    worst = np.abs(error) / limits
-    if worst.max() > 1.0 or not np.isfinite(q).all():
-        j = int(np.nanargmax(worst))
+    if not (np.abs(error) <= limits).all() or not np.isfinite(q[24] + q[25]):      # NaN fails the comparison
+        worst = np.abs(error) / limits
+        j = int(np.nanargmax(worst)) if np.isfinite(worst).any() else 0
         recording.failure = _Failure(f"{COORDINATES[j]} left the measured trajectory by "
                                      f"{abs(error[j]) * (1.0 if j < 3 else np.degrees(1.0)):.3g} "
                                      f"{'m' if j < 3 else 'deg'}", t, q)
@@ -616,24 +770,34 @@ def _simulation_settings(duration: float, steps: int, tolerance: float, modified
     return ss
 
 
-def _solve(trial, start: int, mbs, ss, steps: int, recording: _Recording) -> _Run:
-    """Run the assembled system; raise :class:`SimulationError` with trial time, frame and state when the solver
-    fails, the pre-step function stopped the run or the window's end is not reached."""
+def _solve(trial, start: int, model: _Model, ss, steps: int, recording: _Recording) -> _Run:
+    """Run the assembled system with generalised-α and the Newton Jacobian of :func:`_newton_jacobian_function`;
+    raise :class:`SimulationError` with trial time, frame and state when the solver fails, the pre-step function
+    stopped the run or the window's end is not reached."""
+    import exudyn as exu
+
+    mbs = model.mbs
     t_offset = float(trial.time[start])     # solver time runs from the window's start; messages give trial time
-    wall = _time.perf_counter()
+    solver = exu.MainSolverImplicitSecondOrder()
+    solver.SetUserFunctionComputeNewtonJacobian(mbs, _newton_jacobian_function(model, recording))
+    mbs.sys["dynamicSolver"] = solver
+    wall, cpu = _time.perf_counter(), _time.thread_time()
     try:
-        ok = mbs.SolveDynamic(ss)
+        ok = solver.SolveSystem(mbs, ss)
+        if not ok and recording.failure is None:
+            raise exu.SolverError(solver.GetErrorString() or "the solver did not converge")
     except Exception as error:   # exudyn raises its own solver error types; report time and state
         at = recording.t[-1] if recording.t else 0.0
         raise SimulationError(f"{trial.source}: forward simulation failed at t = {at + t_offset:.3f} s "
                               f"(frame {trial.frames[start] + int(round(at * trial.rate))}): "
                               f"{str(error).splitlines()[0] if str(error) else type(error).__name__}") from None
-    wall = _time.perf_counter() - wall
-    # the wall time splits into the pre-step function (Python, with the Exudyn calls it makes) and the rest, Exudyn's
-    # solver; with the setting show.computationTime Exudyn's own timers split the latter
-    solver_statistics = {"solver_wall_s": wall, "prestep_python_s": recording.python_time}
+    wall, cpu = _time.perf_counter() - wall, _time.thread_time() - cpu
+    # the wall time splits into the pre-step and Jacobian functions (Python, with the Exudyn calls they make) and the
+    # rest, Exudyn's solver; with the setting show.computationTime Exudyn's own timers split the latter
+    # the solver runs in this thread: its CPU time is about the wall time it would take on an idle machine
+    solver_statistics = {"solver_wall_s": wall, "solver_cpu_s": cpu, "prestep_python_s": recording.python_time,
+                         "jacobian_python_s": recording.jacobian_time}
     try:
-        solver = mbs.sys["dynamicSolver"]
         solver_statistics.update(newton_steps=int(solver.it.newtonStepsCount),
                                  jacobians=int(solver.it.newtonJacobiCount))
         if ss.show.computationTime:
@@ -651,6 +815,41 @@ def _solve(trial, start: int, mbs, ss, steps: int, recording: _Recording) -> _Ru
     return _Run(wall, float(ss.timeIntegration.endTime), steps, solver_statistics)
 
 
+def _contact_normals(model: _Model, recording: _Recording) -> dict:
+    """Each foot's normal forces (T,) of its hind and fore circles (N; keyed by side and circle) at the recorded
+    instants, from the recorded coordinates and rates by the body's kinematics, all instants at once: the penalty
+    law ``-k g - d ġ`` of ``ObjectConnectorRollingDiscPenalty`` (Exudyn's own output to 1e-12 N) at each circle's
+    lowest point, with the stiffness fraction the run had there (``k`` by it, ``d`` by its root), where the law
+    acts.  Asked of Exudyn in the pre-step, the force cost a marker evaluation of the tree per touching circle."""
+    q, qd = np.asarray(recording.q), np.asarray(recording.qd)
+    ramps = np.asarray(recording.ramps, dtype=float).reshape(len(q), len(model.contacts))
+    T = len(q)
+    rest = np.zeros((T, 9))
+    pelvis = model.body.pelvis_chain().motion(FrameState.at_rest(T), q[:, :6], qd[:, :6], rest[:, :6])[-1]
+    loads = {(c.side, c.circle): np.zeros(T) for c in model.contacts}
+    for i, side in enumerate("LR"):
+        cols = leg_coordinates(i)
+        hind = model.body.leg_chain(i).motion(pelvis, q[:, cols], qd[:, cols], rest)[-1]
+        fore = Chain((RigidLink(np.asarray(model.fore_joints[i], dtype=float)), Revolute(np.array([0.0, 1.0, 0.0])))
+                     ).motion(hind, q[:, 24 + i:25 + i], qd[:, 24 + i:25 + i], rest[:, :1])[-1]
+        for j, contact in enumerate(model.contacts):
+            if contact.side != side:
+                continue
+            link = hind if contact.circle == "hind" else fore
+            arm = np.einsum("tij,j->ti", link.R, np.asarray(contact.centre, dtype=float))
+            axis = link.R[:, :, 1]
+            down = axis[:, 2:3] * axis
+            down[:, 2] -= 1.0
+            lowest = contact.radius * down / np.linalg.norm(down, axis=1)[:, None]
+            gap = link.r[:, 2] + arm[:, 2] + lowest[:, 2] - contact.floor
+            rate = (link.v + cross(link.w, arm + lowest))[:, 2]
+            acts = ramps[:, j] >= 0.0
+            ramp = np.where(acts, ramps[:, j], 0.0)
+            normal = -(contact.stiffness * ramp) * gap - (contact.damping * np.sqrt(ramp)) * rate
+            loads[(side, contact.circle)] += np.where(acts, normal, 0.0)
+    return loads
+
+
 def _collect_result(trial, plates, reference: _Reference, recording: _Recording, run: _Run, model: _Model,
                     body_mass: float, settle: float) -> SimulationResult:
     """The :class:`SimulationResult` at the recorded instants (trial time), with the measured coordinates and
@@ -662,6 +861,7 @@ def _collect_result(trial, plates, reference: _Reference, recording: _Recording,
     ground, _, _ = assign_plates(trial, plates)
     grf = {s: np.stack([np.interp(t_rec, t_samples, ground["force"][s][:, k]) for k in range(3)], axis=-1)
            for s in "LR"}
+    recording.contact = _contact_normals(model, recording)
     normals = {s: np.column_stack([recording.contact[(s, "hind")], recording.contact[(s, "fore")]]) for s in "LR"}
     q_measured = np.stack([np.interp(t_rec, t_samples, reference.q[:, k]) for k in range(24)], axis=-1)
     tracking, feed_forward = recording.pelvis_forces(model.P, model.D)
@@ -703,6 +903,8 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     falls from 0.42 to 0.18 BW RMS and the left's from 0.29 to 0.27, but the residual actuators supply more
     (0.33 -> 0.47 BW), and on set B the right foot's rises (0.23 -> 0.27 BW), so it is not the default.
     ``progress``: called as ``progress(t, duration)`` (simulated seconds) every 2 % of the span while it runs.
+    Exudyn's fast module (``sys.exudynFast = True`` before exudyn is first imported, as ``bench/bench_simulate.py``
+    does) solves in about two thirds of the standard module's instructions.
     """
     import exudyn as exu
 
@@ -711,7 +913,10 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
         plates = trial.force_plates_at_marker_rate()
     if plates is None:
         raise MobileBodyError(f"{trial.source}: no force plates: the simulation is driven by inverse dynamics")
-    body, reference, reduction = _measured_reference(trial, result, body_mass, plates, start, stop, reduce)
+    clock = [_time.perf_counter()]
+    body, reference, reduction, reduction_time = _measured_reference(trial, result, body_mass, plates, start, stop,
+                                                                     reduce)
+    clock.append(_time.perf_counter())
     floors = None
     if floor not in ("lab", "stance"):
         raise ValueError(f"floor must be 'lab' or 'stance', not {floor!r}")
@@ -722,16 +927,24 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
                          friction_zone, floors)
     t_samples = reference.t
     steps = int(round((t_samples[stop] - t_samples[start]) / step))
-    recording = _Recording(contact={(c.side, c.circle): [] for c in model.contacts})
+    recording = _Recording()
     duration = float(t_samples[stop] - t_samples[start])
-    model.mbs.SetPreStepUserFunction(_pre_step_function(model, reference.on_grid(duration / steps, steps), reference,
-                                                        recording, divergence, penetration, progress, duration))
-    model.mbs.Assemble()
+    model = _assembled(model)
+    drive = reference.on_grid(duration / steps, steps).with_gains(model.P, model.D)
+    model.mbs.SetPreStepUserFunction(_pre_step_function(model, drive, reference, recording, divergence, penetration,
+                                                        progress, duration))
     ss = _simulation_settings(duration, steps, tolerance, modified_newton, solver_options)
-    run = _solve(trial, start, model.mbs, ss, steps, recording)
+    clock.append(_time.perf_counter())
+    run = _solve(trial, start, model, ss, steps, recording)
+    clock.append(_time.perf_counter())
     out = _collect_result(trial, plates, reference, recording, run, model, body_mass, settle)
     out.metrics["residual_reduction"] = reduction.as_json() if reduction is not None else None
     out.metrics["floor_height_mm"] = {s: round(1000 * v, 2) for s, v in (floors or {}).items()}
+    # the wall time (s) around the solve: the drive (inverse dynamics with the residual reduction), the model
+    # (built, assembled) and the results
+    out.metrics["setup_wall_s"] = {"inverse_dynamics": clock[1] - clock[0] - reduction_time,
+                                   "residual_reduction": reduction_time, "model": clock[2] - clock[1],
+                                   "results": _time.perf_counter() - clock[3]}
     return out
 
 

@@ -18,8 +18,9 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# one worker per core; a file's tests stay on one worker, so a module's fixture (the validation run) runs once
 test: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python -m pytest
+	MPLBACKEND=Agg $(BIN)/python -m pytest -n auto --dist loadfile
 
 report: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/mobilebody validate --out reports --jobs 2

@@ -874,8 +874,16 @@ def _most_medial_low_point(points: np.ndarray, medial: np.ndarray, band: float) 
     medial and lateral processes are two such low points, the medial one the larger."""
     height = points[:, 2]
     low = np.flatnonzero(height < height.min() + band)
-    neighbours = cKDTree(points[:, :2]).query_ball_point(points[low, :2], LOW_POINT_SEPARATION)
-    local = low[[height[i] <= height[near].min() for i, near in zip(low, neighbours)]]
+    # a point lower than one in the band lies in the band: only the band's points can make one not the lowest;
+    # its neighbour pairs are taken a block of points at a time (their number grows with the sampling density)
+    xy, h = points[low, :2], height[low]
+    tree, above = cKDTree(xy), np.zeros(len(low), bool)
+    for start in range(0, len(low), 2048):
+        pairs = cKDTree(xy[start:start + 2048]).sparse_distance_matrix(tree, LOW_POINT_SEPARATION,
+                                                                       output_type="ndarray")
+        i = pairs["i"] + start
+        above[i[h[i] > h[pairs["j"]]]] = True
+    local = low[~above]
     return points[local[np.argmax(medial[local])]]
 
 

@@ -250,7 +250,7 @@ def mri_phantom(session, *, spacing=(0.002, 0.002, 0.004), bones=("pelvis", "fem
                                  float(knee_flexion))
     grid = _voxel_grid(meshes, spacing, margin, supersample)
     masks = {bone: voxelise(v, f, grid.lo, grid.fine, grid.shape) for bone, (v, f) in meshes.items()}
-    intensity, masks = _partial_volume(_tissue_intensity(masks, grid), masks, grid)
+    intensity, masks = _partial_volume(masks, grid)
     rng = np.random.default_rng(session.seed if seed is None else seed)
     intensity = intensity + rng.normal(scale=noise, size=intensity.shape)
     image = np.clip(intensity * 4095, 0, 4095).astype(np.uint16)
@@ -360,8 +360,8 @@ def _voxel_grid(meshes: dict, spacing, margin: float, supersample: int) -> _Grid
     return _Grid(spacing=spacing, fine=fine, lo=lo, shape=shape, supersample=supersample, zsample=zsample)
 
 
-def _tissue_intensity(masks: dict[str, np.ndarray], grid: _Grid) -> np.ndarray:
-    """T1-like intensity (0–1) on the supersampled grid: marrow bright, cortex dark, soft tissue grey, air black."""
+def _tissue(masks: dict[str, np.ndarray], grid: _Grid) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The bone, marrow and soft-tissue masks on the supersampled grid."""
     bone = np.zeros(grid.shape, bool)
     for m in masks.values():
         bone |= m
@@ -374,19 +374,28 @@ def _tissue_intensity(masks: dict[str, np.ndarray], grid: _Grid) -> np.ndarray:
     marrow = ndimage.binary_erosion(bone, structure=in_plane, iterations=max(int(round(0.002 / fine[0])), 1))
     marrow &= ndimage.binary_erosion(bone, structure=across, iterations=max(int(round(0.002 / fine[2])), 1))
     soft = ndimage.binary_dilation(bone, structure=in_plane, iterations=max(int(round(0.02 / fine[0])), 1))
-    intensity = np.where(soft, 0.45, 0.02)
-    intensity = np.where(bone, 0.15, intensity)
-    return np.where(marrow, 0.8, intensity)
+    return bone, marrow, soft
 
 
-def _partial_volume(intensity: np.ndarray, masks: dict[str, np.ndarray],
-                    grid: _Grid) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """Image-voxel intensity as the mean of its supersampled voxels (partial volume), and the masks sampled at
-    each image voxel's first supersampled voxel."""
+#: image slices whose supersampled intensities are made at a time (a few MB, not the whole fine grid's GB)
+_SLAB_SLICES = 8
+
+
+def _partial_volume(masks: dict[str, np.ndarray], grid: _Grid) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Image-voxel intensity as the mean of its supersampled voxels' T1-like intensity (0–1: marrow bright, cortex
+    dark, soft tissue grey, air black; partial volume), and the masks sampled at each image voxel's first
+    supersampled voxel."""
+    bone, marrow, soft = _tissue(masks, grid)
     xy, zs = grid.supersample, grid.zsample
     z, y, x = grid.shape
     z2, y2, x2 = z // zs * zs, y // xy * xy, x // xy * xy
-    intensity = intensity[:z2, :y2, :x2].reshape(z2 // zs, zs, y2 // xy, xy, x2 // xy, xy).mean(axis=(1, 3, 5))
+    intensity = np.empty((z2 // zs, y2 // xy, x2 // xy))
+    for k in range(0, z2 // zs, _SLAB_SLICES):
+        fine = slice(k * zs, min(k + _SLAB_SLICES, z2 // zs) * zs)
+        value = np.where(soft[fine, :y2, :x2], 0.45, 0.02)
+        value = np.where(bone[fine, :y2, :x2], 0.15, value)
+        value = np.where(marrow[fine, :y2, :x2], 0.8, value)
+        intensity[k:k + _SLAB_SLICES] = value.reshape(-1, zs, y2 // xy, xy, x2 // xy, xy).mean(axis=(1, 3, 5))
     return intensity, {b: m[:z2:zs, :y2:xy, :x2:xy] for b, m in masks.items()}
 
 

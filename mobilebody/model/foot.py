@@ -98,30 +98,48 @@ def contact_forces(foot: ElasticFoot, points: dict) -> tuple[np.ndarray, np.ndar
 
 
 def _residuals(foot: ElasticFoot, ankle_x, force, moment, unknowns):
-    """Force (N) and moment (N·m) balances of the foot and of the fore foot."""
+    """Force (N) and moment (N·m) balances of the foot and of the fore foot.
+
+    The points of :func:`geometry` and the forces of :func:`contact_forces`, in components with each rotation's
+    cosine and sine taken once: Newton and eq. 25's search call this some 10⁵ times on a few hundred instants,
+    where building the (T, 2) points cost four times the arithmetic."""
     z, theta, phi = unknowns[:, 0], unknowns[:, 1], unknowns[:, 2]
-    ankle = np.stack([ankle_x, z], axis=-1)
-    p = geometry(foot, ankle, theta, phi)
-    n_hind, n_fore = contact_forces(foot, p)
+    c, s = np.cos(theta), np.sin(theta)
+    c2, s2 = np.cos(theta + phi), np.sin(theta + phi)
+
+    def turned(c, s, v):                          # _rot's components
+        return c * v[0] + s * v[1], -s * v[0] + c * v[1]
+
+    jx, jz = turned(c, s, (foot.joint_x, foot.joint_z))
+    joint_x, joint_z = ankle_x + jx, z + jz
+    hx, hz = turned(c, s, (foot.hind_circle_x, foot.hind_circle_z))
+    hind_x, hind_z = ankle_x + hx, z + hz
+    fx, fz = turned(c2, s2, (foot.fore_circle_x, foot.fore_circle_z))
+    fore_x, fore_z = joint_x + fx, joint_z + fz
+    hcx, hcz = turned(c, s, foot.hind_com)
+    fcx, fcz = turned(c2, s2, foot.fore_com)
+    hind_com_x, hind_com_z = ankle_x + hcx, z + hcz
+    fore_com_x, fore_com_z = joint_x + fcx, joint_z + fcz
+    n_hind = foot.contact_stiffness * np.maximum(foot.hind_radius - hind_z, 0.0) ** foot.contact_exponent
+    n_fore = foot.contact_stiffness * np.maximum(foot.fore_radius - fore_z, 0.0) ** foot.contact_exponent
     total = n_hind + n_fore
     with np.errstate(invalid="ignore", divide="ignore"):
         share = np.where(total > 0, n_fore / total, 0.5)
     t_fore = -force[:, 0] * share          # friction (horizontal) at each contact
     t_hind = -force[:, 0] - t_fore
 
-    def moment_about(origin, point, fx, fz):      # (r × f)_y with y lateral: r_z f_x − r_x f_z
-        r = point - origin
-        return r[:, 1] * fx - r[:, 0] * fz
+    def moment_about(origin_x, origin_z, point_x, point_z, fx, fz):   # (r × f)_y, y lateral: r_z f_x − r_x f_z
+        return (point_z - origin_z) * fx - (point_x - origin_x) * fz
 
-    floor_hind = np.stack([p["hind_circle"][:, 0], np.zeros_like(z)], axis=-1)
-    floor_fore = np.stack([p["fore_circle"][:, 0], np.zeros_like(z)], axis=-1)
     w_h, w_f = foot.hind_mass * G, foot.fore_mass * G
     vertical = force[:, 1] + total - w_h - w_f
-    whole = (moment + moment_about(ankle, floor_hind, t_hind, n_hind) + moment_about(ankle, floor_fore, t_fore, n_fore)
-             + moment_about(ankle, p["hind_com"], 0.0, -w_h) + moment_about(ankle, p["fore_com"], 0.0, -w_f))
+    whole = (moment + moment_about(ankle_x, z, hind_x, 0.0, t_hind, n_hind)
+             + moment_about(ankle_x, z, fore_x, 0.0, t_fore, n_fore)
+             + moment_about(ankle_x, z, hind_com_x, hind_com_z, 0.0, -w_h)
+             + moment_about(ankle_x, z, fore_com_x, fore_com_z, 0.0, -w_f))
     spring = -foot.joint_stiffness * phi * (1.0 + foot.joint_cubic * phi ** 2)
-    fore = spring + moment_about(p["joint"], floor_fore, t_fore, n_fore) + moment_about(p["joint"], p["fore_com"], 0.0,
-                                                                                         -w_f)
+    fore = (spring + moment_about(joint_x, joint_z, fore_x, 0.0, t_fore, n_fore)
+            + moment_about(joint_x, joint_z, fore_com_x, fore_com_z, 0.0, -w_f))
     return np.stack([vertical / 100.0, whole, fore], axis=-1)      # balances of similar size for Newton
 
 

@@ -382,16 +382,18 @@ class NewtonLoopSolver:
         self.max_step = None if max_step is None else np.asarray(max_step, dtype=float)   # per coordinate
 
     def _jacobian(self, q, x, wrt_x: bool):
+        """Central differences, all 2n displaced copies of the frames in one call of ``g`` (its cost on a few
+        hundred frames is mostly per call)."""
         n = x.shape[1] if wrt_x else q.shape[1]
-        columns = []
-        for k in range(n):
-            delta = np.zeros(n)
-            delta[k] = self.h
-            if wrt_x:
-                columns.append((self.g(q, x + delta) - self.g(q, x - delta)) / (2 * self.h))
-            else:
-                columns.append((self.g(q + delta, x) - self.g(q - delta, x)) / (2 * self.h))
-        return np.stack(columns, axis=-1)
+        delta = np.zeros((2 * n, 1, n))
+        delta[0::2, 0], delta[1::2, 0] = self.h * np.eye(n), -self.h * np.eye(n)
+        T = len(q)
+        if wrt_x:
+            value = self.g(np.tile(q, (2 * n, 1)), (x + delta).reshape(2 * n * T, -1))
+        else:
+            value = self.g((q + delta).reshape(2 * n * T, -1), np.tile(x, (2 * n, 1)))
+        value = value.reshape(n, 2, T, -1)
+        return ((value[:, 0] - value[:, 1]) / (2 * self.h)).transpose(1, 2, 0)
 
     def solve(self, q: np.ndarray, x0: np.ndarray, strict: bool = True) -> np.ndarray:
         """All frames at once; each frame stops updating when its residual is below ``tol``.  Frames that do not

@@ -346,13 +346,13 @@ def _muscles(data: Path, progress: Callable[[str], None]) -> StudyResult:
     return muscle_study(data, progress)
 
 
-STUDIES: tuple[Study, ...] = (Study("data summary", data_summary, 5.0), Study("preprocessing", preprocessing, 27.0),
-                              Study("Plug-in-Gait vs Vicon", _pig_vs_vicon),
-                              Study("synthetic: Plug-in-Gait vs truth", _synthetic, 2.0),
-                              Study("knee angles", _knee, 2.5), Study("tibia fluctuation", _tibia, 1.7),
-                              Study("inverse dynamics", _kinetics), Study("foot contact", _foot, 30.0),
-                              Study("MRI fusion", _mri, 90.0), Study("OpenSim", _opensim, 34.0),
-                              Study("muscles", _muscles, 2.7))
+STUDIES: tuple[Study, ...] = (Study("data summary", data_summary, 3.2), Study("preprocessing", preprocessing, 18.0),
+                              Study("Plug-in-Gait vs Vicon", _pig_vs_vicon, 0.4),
+                              Study("synthetic: Plug-in-Gait vs truth", _synthetic, 1.0),
+                              Study("knee angles", _knee, 2.0), Study("tibia fluctuation", _tibia, 0.5),
+                              Study("inverse dynamics", _kinetics, 0.8), Study("foot contact", _foot, 10.0),
+                              Study("MRI fusion", _mri, 70.0), Study("OpenSim", _opensim, 27.0),
+                              Study("muscles", _muscles, 1.8))
 
 
 class _Progress:

@@ -12,6 +12,7 @@ from mobilebody import datasets
 from mobilebody.model.inverse_dynamics import (
     assign_plates,
     coordinate_dynamics,
+    free_joint_residuals,
     lower_body_from_kinematics,
     model_coordinates,
 )
@@ -52,6 +53,22 @@ def test_the_residual_force_falls_under_hicks_bound(case):
     # the reported figures are the inverse dynamics of the adjusted motion
     again = coordinate_dynamics(reduction.body, reduction.q, trial.rate, ground, cops).residuals[reduction.frames, :3]
     assert np.sqrt(np.mean(np.sum(again ** 2, axis=1))) == pytest.approx(reduction.after.force_rms, rel=1e-6)
+
+
+def test_trajectories_in_one_pass_equal_one_call_each():
+    """The reduction's finite differences take all displaced trajectories in one pass: each equals its own call."""
+    trial, body, q, ground, cops, frames = walk("btk-a-motion", "btk-a-static")
+    span = slice(*np.flatnonzero(frames)[[0, -1]] + [0, 1])
+    q = q[span]
+    cut = {k: {s: v[s][span] for s in "LR"} for k, v in ground.items() if isinstance(v, dict)}
+    cut_cops = {s: cops[s][span] for s in "LR"}
+    rng = np.random.default_rng(3)
+    displaced = q + rng.normal(scale=0.002, size=(4,) + q.shape) * (np.arange(24) < 6)
+    together = free_joint_residuals(body, displaced, trial.rate, cut, cut_cops)
+    for k in range(4):
+        alone = coordinate_dynamics(body, displaced[k], trial.rate, cut, cut_cops).residuals[:, :6]
+        np.testing.assert_array_equal(together[k], alone)
+    assert np.nanmax(np.abs(together[1] - together[0])) > 1.0                # the displacements move the residuals
 
 
 def test_a_known_pelvis_error_is_undone():

@@ -37,7 +37,8 @@ from .lowerbody import (
 )
 
 __all__ = ["assign_plates", "leg_inverse_dynamics", "proximal_reaction", "lower_body_from_kinematics",
-           "model_coordinates", "model_inverse_dynamics", "coordinate_dynamics", "ModelDynamics", "SEGMENT_PARAMETERS",
+           "model_coordinates", "model_inverse_dynamics", "coordinate_dynamics", "free_joint_residuals",
+           "ModelDynamics", "SEGMENT_PARAMETERS",
            "PigKinetics", "VICON_COMPONENTS", "BoneGeometry", "bone_segment", "REFERENCE_WIDTH_RATIO"]
 
 #: segment → (mass fraction, CoM fraction along its reference line, radii of gyration about the CoM as fractions
@@ -440,6 +441,30 @@ def coordinate_dynamics(body, q: np.ndarray, rate: float, ground: dict, cops: di
     where the plate measured it, to the model's ankle."""
     qd, qdd = time_derivatives(q, 1.0 / rate)
     qdd = _interior(qdd)
+    return ModelDynamics(body, q, qd, qdd, _eq24(body, q, qd, qdd, ground, cops))
+
+
+def free_joint_residuals(body, qs: np.ndarray, rate: float, ground: dict, cops: dict) -> np.ndarray:
+    """The free joint's residuals (N, T, 6) of :func:`coordinate_dynamics` for N trajectories ``qs`` (N, T, 24)
+    of one trial (the same ground reactions), all frames of all of them in one pass (a residual reduction's
+    finite differences: equal to one call per trajectory)."""
+    N, T = qs.shape[:2]
+    qd, qdd = time_derivatives(qs.transpose(1, 0, 2), 1.0 / rate)
+    qdd = _interior(qdd)
+
+    def frames(x):
+        return x.transpose(1, 0, 2).reshape(N * T, -1)
+
+    def tiled(part: dict) -> dict:
+        return {s: np.tile(part[s], (N, 1)) for s in "LR"}
+
+    stacked_ground = {"force": tiled(ground["force"]), "free_moment": tiled(ground["free_moment"])}
+    residuals = _eq24(body, qs.reshape(N * T, -1), frames(qd), frames(qdd), stacked_ground, tiled(cops))
+    return residuals[:, :6].reshape(N, T, 6)
+
+
+def _eq24(body, q, qd, qdd, ground: dict, cops: dict) -> np.ndarray:
+    """Eq. 24's residuals (T, 24) with each foot's plate load moved from its centre of pressure to the ankle."""
     T = q.shape[0]
     pelvis = body.pelvis_chain().motion(FrameState.at_rest(T), q[:, :6], qd[:, :6], qdd[:, :6])[-1]
     loads = {}
@@ -449,4 +474,4 @@ def coordinate_dynamics(body, q: np.ndarray, rate: float, ground: dict, cops: di
         F = ground["force"][s]
         cop = np.where(np.isfinite(cops[s]), cops[s], ankle)
         loads[i] = Wrench(F, ground["free_moment"][s] + np.cross(cop - ankle, F))
-    return ModelDynamics(body, q, qd, qdd, kinetostatic_inverse_dynamics(body, q, qd, qdd, loads))
+    return kinetostatic_inverse_dynamics(body, q, qd, qdd, loads)

@@ -28,7 +28,7 @@ from scipy.optimize import lsq_linear
 
 from ..constants import CONTACT_THRESHOLD
 from ..preprocess.gait import gait_events, stance
-from .inverse_dynamics import coordinate_dynamics
+from .inverse_dynamics import coordinate_dynamics, free_joint_residuals
 
 __all__ = ["ResidualBounds", "ResidualFigures", "ResidualReduction", "reduce_residuals", "measured_loads",
            "residual_figures", "HICKS_FORCE_FRACTION", "HICKS_MOMENT_FRACTION"]
@@ -130,9 +130,10 @@ def reduce_residuals(body, q: np.ndarray, rate: float, ground: dict, cops: dict,
     use = frames[lo:hi].copy()
     use[:2] = use[-2:] = False                                        # the ends have no second derivative
 
+    cut_ground = {k: {s: v[s][lo:hi] for s in "LR"} for k, v in ground.items() if isinstance(v, dict)}
+    cut_cops = {s: cops[s][lo:hi] for s in "LR"}
+
     def residuals(body_, q_):
-        cut_ground = {k: {s: v[s][lo:hi] for s in "LR"} for k, v in ground.items() if isinstance(v, dict)}
-        cut_cops = {s: cops[s][lo:hi] for s in "LR"}
         return coordinate_dynamics(body_, q_, rate, cut_ground, cut_cops).residuals[:, :6]
 
     total = ground["force"]["L"][lo:hi] + ground["force"]["R"][lo:hi]
@@ -154,12 +155,13 @@ def reduce_residuals(body, q: np.ndarray, rate: float, ground: dict, cops: dict,
     before = residuals(body, local_q)
     for _ in range(2):
         r0 = residuals(body_now, q_now)
-        columns = []
+        # the trajectories with one basis function's step in one free-joint coordinate (c, then j), in one pass
+        displaced = np.broadcast_to(q_now, (6, n_basis) + q_now.shape).copy()
         for c in range(6):
-            for j in range(n_basis):
-                step = np.zeros_like(q_now)
-                step[:, c] = basis[:, j] * unit[c]
-                columns.append((residuals(body_now, q_now + step) - r0)[use].ravel())
+            displaced[c, :, :, c] += basis.T * unit[c]
+        moved = free_joint_residuals(body_now, displaced.reshape((6 * n_basis,) + q_now.shape), rate, cut_ground,
+                                     cut_cops)
+        columns = list((moved - r0)[:, use].reshape(6 * n_basis, -1))
         for axis in range(3):
             shift = np.zeros(3)
             shift[axis] = bounds.com_shift

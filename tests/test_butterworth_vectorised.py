@@ -191,6 +191,18 @@ def test_butterworth_smooth_equals_the_reference_on_a_gappy_gait_trial():
     assert_same_outputs(fixed, reference_butterworth_smooth(x[:500], rate, cutoff=6.0))
 
 
+def test_a_series_split_many_times_equals_the_reference():
+    """Occlusions longer than max_gap split a marker into many segments; the cut-off is its last segment's."""
+    x, rate = gait_trial()
+    x = x[:1500].copy()
+    for start in range(100, 1400, 150):                      # 0.3 s gaps: nine splits of series 3 and 4
+        x[start:start + 30, 3:5] = np.nan
+    x[700:760, 9] = np.nan
+    ours = butterworth_smooth(x, rate)
+    assert_same_outputs(ours, reference_butterworth_smooth(x, rate))
+    assert np.isnan(ours.position[100:130, 3]).all() and np.isfinite(ours.position[130:250, 3]).all()
+
+
 def test_unknown_cutoff_method_is_refused():
     with pytest.raises(ValueError, match="residual"):
         butterworth_smooth(np.zeros((50, 2)), 100.0, cutoff="winter")

@@ -632,15 +632,18 @@ def butterworth_smooth(x, rate: float, *, cutoff: float | str = "residual", max_
     position = np.full_like(series, np.nan)
     cutoffs = np.full(series.shape[1], np.nan if isinstance(cutoff, str) else float(cutoff))
     segments, fills = _segments(series, rate, max_gap)
+    # a series split by long gaps has one cut-off, its segment reached last's: the residual analysis runs on that
+    # segment alone (a long trial with many occlusions has thousands of segments, each a separate analysis)
+    last = {s: key for key, cols in segments.items() for s in cols}
     blocks = {}
     for (a, b), cols in segments.items():            # each segment's series, time along rows, gaps filled
         block = blocks[a, b] = series[a:b].T[cols]
         for row, s in enumerate(cols):
             for missing, values in fills.get((s, a), ()):
                 block[row, missing - a] = values
-        if isinstance(cutoff, str):
-            cutoffs[cols] = _residual_cutoffs(block, rate, 0.5, None, 0.25)
-    # a series split by a long gap has one cut-off, its segment reached last's (as before: one per series)
+        analysed = [row for row, s in enumerate(cols) if last[s] == (a, b)]
+        if isinstance(cutoff, str) and analysed:
+            cutoffs[np.asarray(cols)[analysed]] = _residual_cutoffs(block[analysed], rate, 0.5, None, 0.25)
     for (a, b), cols in segments.items():
         coefficients = _butterworth_coefficients(_design(cutoffs[cols], rate), rate)
         for rows, z in _zero_lag_rows(blocks.pop((a, b)), *coefficients):

@@ -76,25 +76,31 @@ def filter_markers(trial: Trial, method: str = "kalman", *, max_gap: float = DEF
         raise MobileBodyError(f"{trial.source}: too few samples to filter ({trial.n_frames} frames): "
                               f"use --filter none")
     block = trial.markers[:, present]
-    shape = trial.markers.shape
-    velocity, acceleration = np.full(shape, np.nan), np.full(shape, np.nan)
+    others = np.setdiff1d(np.arange(trial.markers.shape[1]), present)
     velocity_std = acceleration_std = None
     if method == "kalman":
         impacts = strike_impacts(gait_events(trial), [trial.labels[j] for j in present], trial.n_frames)
         result = smooth(block, trial.rate, max_gap=max_gap, impacts=impacts)
-        position, v, a = result.position, result.velocity, result.acceleration
-        velocity_std, acceleration_std = np.full(shape, np.nan), np.full(shape, np.nan)
-        velocity_std[:, present], acceleration_std[:, present] = result.velocity_std, result.acceleration_std
+        velocity_std = _columns_into(trial.markers.shape, present, result.velocity_std, others, np.nan)
+        acceleration_std = _columns_into(trial.markers.shape, present, result.acceleration_std, others, np.nan)
         bridged = len(result.bridged_gaps)
     else:
         result = butterworth_smooth(block, trial.rate, max_gap=max_gap)
-        position, v, a = result.position, result.velocity, result.acceleration
         was_missing = ~np.isfinite(block).all(axis=2)
-        bridged = sum(len(missing_runs(was_missing[:, k] & np.isfinite(position[:, k]).all(axis=1)))
+        bridged = sum(len(missing_runs(was_missing[:, k] & np.isfinite(result.position[:, k]).all(axis=1)))
                       for k in range(len(present)))
-    markers = trial.markers.copy()
-    markers[:, present] = position
-    velocity[:, present], acceleration[:, present] = v, a
+    markers = _columns_into(trial.markers.shape, present, result.position, others, trial.markers[:, others])
+    velocity = _columns_into(trial.markers.shape, present, result.velocity, others, np.nan)
+    acceleration = _columns_into(trial.markers.shape, present, result.acceleration, others, np.nan)
     return FilteredMarkers(replace(trial, markers=markers), method, velocity, acceleration, velocity_std,
                            acceleration_std, bridged)
+
+
+def _columns_into(shape: tuple, present: list, values: np.ndarray, others: np.ndarray, rest) -> np.ndarray:
+    """A (T, N, 3) array with ``values`` in the ``present`` marker columns and ``rest`` in the ``others``: each
+    sample written once (a long trial's arrays are hundreds of MB; filling them first doubled the writes)."""
+    out = np.empty(shape)
+    out[:, present] = values
+    out[:, others] = rest
+    return out
 

@@ -99,7 +99,8 @@ def _inverse_dynamics(frames):
     return size, lambda: kinetostatic_inverse_dynamics(body, q, qd, qdd, loads)
 
 
-def _kinematics(frames):
+def _kinematics(frames, marker_filter: str = "kalman"):
+    """The pycgm walk tiled: its markers' occlusions at the trial's ends recur at every copy's."""
     from mobilebody import datasets
     from mobilebody.pipeline.run import KinematicsOptions, run_kinematics
     from mobilebody.pipeline.session import load_session
@@ -108,13 +109,18 @@ def _kinematics(frames):
                            datasets.path("pycgm-vsk"))
     motion = replace(session.motion, markers=_tiled_markers(session.motion, frames), force_plates=None, events=())
     session = replace(session, motion=motion)
-    return motion.markers.nbytes, lambda: run_kinematics(session, KinematicsOptions())
+    return motion.markers.nbytes, lambda: run_kinematics(session, KinematicsOptions(filter=marker_filter))
+
+
+def _kinematics_butterworth(frames):
+    return _kinematics(frames, "butterworth")
 
 
 STAGES = {"smooth (60 markers)": _smooth, "butterworth_smooth (60 markers)": _butterworth,
           "plug_in_gait": _plug_in_gait, "footup (MobileBody fit)": _footup,
           "24-DOF inverse dynamics": _inverse_dynamics,
-          "kinematics pipeline (Kalman filter + Plug-in-Gait)": _kinematics}
+          "kinematics pipeline (Kalman filter + Plug-in-Gait)": _kinematics,
+          "kinematics pipeline (Butterworth + Plug-in-Gait)": _kinematics_butterworth}
 
 
 def measure(stage: str, frames: int) -> dict:

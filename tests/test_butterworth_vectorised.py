@@ -16,6 +16,7 @@ from mobilebody.preprocess.butterworth import (
     _bank_residual_squares,
     _butterworth_coefficients,
     _design,
+    _spline_fills,
     _zero_lag_each,
 )
 from mobilebody.validation import gait_like_signals
@@ -201,6 +202,22 @@ def test_a_series_split_many_times_equals_the_reference():
     ours = butterworth_smooth(x, rate)
     assert_same_outputs(ours, reference_butterworth_smooth(x, rate))
     assert np.isnan(ours.position[100:130, 3]).all() and np.isfinite(ours.position[130:250, 3]).all()
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 7, 80])
+def test_batched_gap_splines_equal_scipys_cubic_spline(n):
+    """The gap fills' splines, solved for many gaps at once, against one scipy CubicSpline (not-a-knot) per gap."""
+    rng = np.random.default_rng(n)
+    G, S = 25, 3
+    knots = np.sort(np.stack([rng.choice(np.arange(0, 4 * n + 40), n, replace=False) for _ in range(G)]), axis=1)
+    interval = rng.integers(0, n - 1, G)
+    knots[np.arange(G)[:, None], np.arange(n)[None]] += 3 * (np.arange(n)[None] > interval[:, None])  # a gap there
+    values = np.cumsum(rng.normal(size=(G, n, S)), axis=1)
+    for g, fill in enumerate(_spline_fills(knots, values, interval)):
+        missing = np.arange(knots[g, interval[g]] + 1, knots[g, interval[g] + 1])
+        expected = scipy.interpolate.CubicSpline(knots[g], values[g])(missing)
+        assert fill.shape == expected.shape == (len(missing), S) and len(missing) >= 3
+        np.testing.assert_allclose(fill, expected, rtol=0, atol=1e-10 * np.abs(values[g]).max())
 
 
 def test_unknown_cutoff_method_is_refused():

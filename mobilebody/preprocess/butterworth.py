@@ -574,11 +574,19 @@ def _segments(series: np.ndarray, rate: float, max_gap: float) -> tuple[dict, di
     groups: dict[bytes, list[int]] = {}
     for s, mask in zip(incomplete, np.packbits(finite[:, incomplete], axis=0).T):
         groups.setdefault(mask.tobytes(), []).append(int(s))
-    pieces, group_of = {}, {}
+    pieces, group_of, pending = {}, {}, {}
     for cols in groups.values():
-        found = _pieces(series[:, cols], finite[:, cols[0]], rate, max_gap)
+        found = _pieces(finite[:, cols[0]], rate, max_gap)
+        for _, gaps in found:                      # each gap's knots and values, to be solved with their like
+            for k, (_, knots, interval) in enumerate(gaps):
+                pending.setdefault((len(knots), len(cols)), []).append((gaps, k, knots, interval, cols))
         for s in cols:
             pieces[s], group_of[s] = found, cols
+    for items in pending.values():                 # the splines of equal size (knots, series) at once
+        knots = np.array([item[2] for item in items])
+        values = np.stack([series[item[2]][:, item[4]] for item in items])
+        for (gaps, k, *_), fill in zip(items, _spline_fills(knots, values, np.array([item[3] for item in items]))):
+            gaps[k] = (gaps[k][0], fill)
     segments: dict[tuple[int, int], list[int]] = {}
     fills: dict[tuple[int, int], list] = {}
     for s in range(series.shape[1]):   # in order, so that each segment lists its series in order
@@ -594,9 +602,9 @@ def _segments(series: np.ndarray, rate: float, max_gap: float) -> tuple[dict, di
     return segments, fills
 
 
-def _pieces(x: np.ndarray, finite: np.ndarray, rate: float, max_gap: float) -> list:
-    """Segments ``((first, end), [(missing samples, values (n, S))])`` of series x (T, S) whose finite samples are
-    ``finite`` (:func:`_segments`)."""
+def _pieces(finite: np.ndarray, rate: float, max_gap: float) -> list:
+    """Segments ``((first, end), [(missing samples, knots, the knot before the gap)])`` of series whose finite
+    samples are ``finite`` (T,) (:func:`_segments`, which puts each gap's spline values in its knots' place)."""
     max_gap_samples = int(np.floor(max_gap * rate + 1e-9))
     idx = np.flatnonzero(finite)
     if len(idx) < 16:
@@ -610,11 +618,64 @@ def _pieces(x: np.ndarray, finite: np.ndarray, rate: float, max_gap: float) -> l
             continue
         gaps = []
         for j in lo + np.flatnonzero(jumps[lo:hi - 1]):                   # a gap after knot j
-            knots = idx[max(lo, j - _SPLINE_REACH + 1):min(hi, j + _SPLINE_REACH + 1)]
-            missing = np.arange(idx[j] + 1, idx[j + 1])
-            gaps.append((missing, scipy.interpolate.CubicSpline(knots, x[knots])(missing)))
+            first = max(lo, j - _SPLINE_REACH + 1)
+            gaps.append((np.arange(idx[j] + 1, idx[j + 1]), idx[first:min(hi, j + _SPLINE_REACH + 1)], j - first))
         out.append(((a, b), gaps))
     return out
+
+
+def _spline_fills(knots: np.ndarray, values: np.ndarray, interval: np.ndarray) -> list[np.ndarray]:
+    """Each gap's samples (knots[g, i] + 1 … knots[g, i + 1] − 1 with i = ``interval[g]``) on the not-a-knot cubic
+    spline through its ``knots`` (G, n, integer samples) and ``values`` (G, n, S): ``scipy.interpolate.
+    CubicSpline``'s to rounding, with the tridiagonal system for the knots' slopes solved for all G gaps at once
+    (:func:`_tridiagonal`) instead of one spline object per gap (a long trial has thousands of gaps)."""
+    G, n = knots.shape
+    x, y = knots.astype(float), values
+    dx = np.diff(x, axis=1)                                                          # (G, n - 1)
+    slope = np.diff(y, axis=1) / dx[..., None]                                       # (G, n - 1, S)
+    if n == 2:
+        s = np.repeat(slope, 2, axis=1)
+    else:
+        lower, diagonal, upper = np.zeros((G, n)), np.zeros((G, n)), np.zeros((G, n))
+        rhs = np.zeros(y.shape)
+        lower[:, 1:-1], diagonal[:, 1:-1], upper[:, 1:-1] = dx[:, 1:], 2 * (dx[:, :-1] + dx[:, 1:]), dx[:, :-1]
+        rhs[:, 1:-1] = 3 * (dx[:, 1:, None] * slope[:, :-1] + dx[:, :-1, None] * slope[:, 1:])
+        if n == 3:                                 # a parabola, as CubicSpline's not-a-knot with three points
+            diagonal[:, 0], upper[:, 0], rhs[:, 0] = 1.0, 1.0, 2 * slope[:, 0]
+            lower[:, -1], diagonal[:, -1], rhs[:, -1] = 1.0, 1.0, 2 * slope[:, -1]
+        else:
+            d0, d1 = x[:, 2] - x[:, 0], x[:, -1] - x[:, -3]
+            diagonal[:, 0], upper[:, 0] = dx[:, 1], d0
+            rhs[:, 0] = (((dx[:, 0] + 2 * d0) * dx[:, 1])[:, None] * slope[:, 0]
+                         + (dx[:, 0] ** 2)[:, None] * slope[:, 1]) / d0[:, None]
+            lower[:, -1], diagonal[:, -1] = d1, dx[:, -2]
+            rhs[:, -1] = ((dx[:, -1] ** 2)[:, None] * slope[:, -2]
+                          + ((2 * d1 + dx[:, -1]) * dx[:, -2])[:, None] * slope[:, -1]) / d1[:, None]
+        s = _tridiagonal(lower, diagonal, upper, rhs)
+    rows, i = np.arange(G), interval
+    h, m = dx[rows, i][:, None], slope[rows, i]
+    t = (s[rows, i] + s[rows, i + 1] - 2 * m) / h ** 2
+    c1 = (m - s[rows, i]) / h - t * h
+    fills = []
+    for g in range(G):                             # the Hermite cubic of the gap's interval at its samples
+        u = (np.arange(knots[g, i[g]] + 1, knots[g, i[g] + 1]) - x[g, i[g]])[:, None]
+        fills.append(((t[g] * u + c1[g]) * u + s[g, i[g]]) * u + y[g, i[g]])
+    return fills
+
+
+def _tridiagonal(lower: np.ndarray, diagonal: np.ndarray, upper: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solutions (G, n, S) of G tridiagonal systems (``lower[:, k]`` multiplies unknown k − 1 in row k, ``upper``
+    unknown k + 1) by elimination without pivoting, vectorised over the systems."""
+    n = diagonal.shape[1]
+    c, d = np.empty(diagonal.shape), np.empty(rhs.shape)
+    c[:, 0], d[:, 0] = upper[:, 0] / diagonal[:, 0], rhs[:, 0] / diagonal[:, 0, None]
+    for k in range(1, n):
+        pivot = diagonal[:, k] - lower[:, k] * c[:, k - 1]
+        c[:, k] = upper[:, k] / pivot
+        d[:, k] = (rhs[:, k] - lower[:, k, None] * d[:, k - 1]) / pivot[:, None]
+    for k in range(n - 2, -1, -1):
+        d[:, k] -= c[:, k, None] * d[:, k + 1]
+    return d
 
 
 def butterworth_smooth(x, rate: float, *, cutoff: float | str = "residual", max_gap: float = 0.2) -> Differentiated:

@@ -74,11 +74,16 @@ class ElasticFoot:
         return np.array([getattr(self, n) for n in names])
 
 
+def _turned(c, s, v):
+    """The components (x, z) of ``v`` turned about the lateral axis (toe down positive) by the angle of cosine
+    ``c`` and sine ``s``."""
+    return c * v[0] + s * v[1], -s * v[0] + c * v[1]
+
+
 def _rot(theta, v):
     """Rotation about the lateral axis (toe down positive) of planar vectors ``v`` (x, z) → (T, 2)."""
-    c, s = np.cos(theta), np.sin(theta)
     v = np.broadcast_to(np.asarray(v, dtype=float), (np.size(theta), 2)) if np.ndim(v) == 1 else v
-    return np.stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1]], axis=-1)
+    return np.stack(_turned(np.cos(theta), np.sin(theta), (v[:, 0], v[:, 1])), axis=-1)
 
 
 def geometry(foot: ElasticFoot, ankle: np.ndarray, theta: np.ndarray, phi: np.ndarray) -> dict:
@@ -107,17 +112,14 @@ def _residuals(foot: ElasticFoot, ankle_x, force, moment, unknowns):
     c, s = np.cos(theta), np.sin(theta)
     c2, s2 = np.cos(theta + phi), np.sin(theta + phi)
 
-    def turned(c, s, v):                          # _rot's components
-        return c * v[0] + s * v[1], -s * v[0] + c * v[1]
-
-    jx, jz = turned(c, s, (foot.joint_x, foot.joint_z))
+    jx, jz = _turned(c, s, (foot.joint_x, foot.joint_z))
     joint_x, joint_z = ankle_x + jx, z + jz
-    hx, hz = turned(c, s, (foot.hind_circle_x, foot.hind_circle_z))
+    hx, hz = _turned(c, s, (foot.hind_circle_x, foot.hind_circle_z))
     hind_x, hind_z = ankle_x + hx, z + hz
-    fx, fz = turned(c2, s2, (foot.fore_circle_x, foot.fore_circle_z))
+    fx, fz = _turned(c2, s2, (foot.fore_circle_x, foot.fore_circle_z))
     fore_x, fore_z = joint_x + fx, joint_z + fz
-    hcx, hcz = turned(c, s, foot.hind_com)
-    fcx, fcz = turned(c2, s2, foot.fore_com)
+    hcx, hcz = _turned(c, s, foot.hind_com)
+    fcx, fcz = _turned(c2, s2, foot.fore_com)
     hind_com_x, hind_com_z = ankle_x + hcx, z + hcz
     fore_com_x, fore_com_z = joint_x + fcx, joint_z + fcz
     n_hind = foot.contact_stiffness * np.maximum(foot.hind_radius - hind_z, 0.0) ** foot.contact_exponent

@@ -577,16 +577,16 @@ def _segments(series: np.ndarray, rate: float, max_gap: float) -> tuple[dict, di
     pieces, group_of, pending = {}, {}, {}
     for cols in groups.values():
         found = _pieces(finite[:, cols[0]], rate, max_gap)
-        for _, gaps in found:                      # each gap's knots and values, to be solved with their like
+        for _, gaps in found:                      # each gap's spline, to be solved with those of its size
             for k, (_, knots, interval) in enumerate(gaps):
                 pending.setdefault((len(knots), len(cols)), []).append((gaps, k, knots, interval, cols))
         for s in cols:
             pieces[s], group_of[s] = found, cols
     for items in pending.values():                 # the splines of equal size (knots, series) at once
-        knots = np.array([item[2] for item in items])
-        values = np.stack([series[item[2]][:, item[4]] for item in items])
-        for (gaps, k, *_), fill in zip(items, _spline_fills(knots, values, np.array([item[3] for item in items]))):
-            gaps[k] = (gaps[k][0], fill)
+        owners, places, knots, intervals, columns = zip(*items)
+        values = np.stack([series[k][:, c] for k, c in zip(knots, columns)])
+        for gaps, k, fill in zip(owners, places, _spline_fills(np.array(knots), values, np.array(intervals))):
+            gaps[k] = (gaps[k][0], fill)           # the gap's samples and, in its knots' place, their values
     segments: dict[tuple[int, int], list[int]] = {}
     fills: dict[tuple[int, int], list] = {}
     for s in range(series.shape[1]):   # in order, so that each segment lists its series in order

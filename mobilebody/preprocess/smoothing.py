@@ -296,7 +296,7 @@ def _model_spectra(F: np.ndarray, GG: np.ndarray, omega: np.ndarray) -> tuple[np
     return signal, noise
 
 
-def _periodogram(z: np.ndarray, valid: np.ndarray, difference: int, taper: bool = False
+def _periodogram(z: np.ndarray, valid: np.ndarray, difference: int, taper: bool = False, block: int = 8
                  ) -> tuple[np.ndarray, np.ndarray, int]:
     """Periodogram of the ``difference``-th difference of each series, summed over each marker's coordinates.
 
@@ -307,24 +307,28 @@ def _periodogram(z: np.ndarray, valid: np.ndarray, difference: int, taper: bool 
     (omega (J,), summed periodogram (G, J), coordinates per marker).
     """
     G, C, T = z.shape
-    # in the input's memory order, as np.where gives it: the mean below then sums in the same order
-    filled = _zeroed(z, valid[:, None, :], "K")
-    t = np.arange(T)
-    for g in np.flatnonzero(~valid.all(axis=1)):   # per marker with gaps, on its coordinates
-        ok = valid[g]
-        for c in range(C):
-            # only the missing samples: interpolation at a valid one returns its value exactly
-            filled[g, c, ~ok] = np.interp(t[~ok], t[ok], z[g, c, ok]) if ok.any() else 0.0
-    y = np.diff(filled, n=difference, axis=-1)
-    N = y.shape[-1]
+    N = T - difference
     power = N
     if taper:
         window = np.hanning(N + 2)[1:-1]
-        y = (y - y.mean(axis=-1, keepdims=True)) * window
         power = float((window ** 2).sum())
-    Y = np.fft.rfft(y, axis=-1)[..., 1:(N - 1) // 2 + 1]
-    omega = 2 * np.pi * np.arange(1, Y.shape[-1] + 1) / N
-    spectrum = (np.abs(Y) ** 2 / power).sum(axis=1)
+    t = np.arange(T)
+    spectrum = np.empty((G, (N - 1) // 2))
+    for first in range(0, G, block):   # a block of markers at a time: the filled copy and transform stay small
+        part = slice(first, first + block)
+        # in the input's memory order, as np.where gives it: the mean below then sums in the same order
+        filled = _zeroed(z[part], valid[part, None, :], "K")
+        for g in np.flatnonzero(~valid[part].all(axis=1)):   # per marker with gaps, on its coordinates
+            ok = valid[first + g]
+            for c in range(C):
+                # only the missing samples: interpolation at a valid one returns its value exactly
+                filled[g, c, ~ok] = np.interp(t[~ok], t[ok], z[first + g, c, ok]) if ok.any() else 0.0
+        y = np.diff(filled, n=difference, axis=-1)
+        if taper:
+            y = (y - y.mean(axis=-1, keepdims=True)) * window
+        Y = np.fft.rfft(y, axis=-1)[..., 1:(N - 1) // 2 + 1]
+        spectrum[part] = (np.abs(Y) ** 2 / power).sum(axis=1)
+    omega = 2 * np.pi * np.arange(1, spectrum.shape[-1] + 1) / N
     return omega, spectrum, C
 
 
@@ -699,22 +703,23 @@ def _recursion(modes: _Modes, inputs: np.ndarray, initial: np.ndarray) -> np.nda
     return (modes.vectors @ states.reshape(k, C * L)).reshape(-1, C, L)
 
 
-def _step_forward(X: np.ndarray, z: np.ndarray, marker: np.ndarray, first: np.ndarray, length: np.ndarray,
-                  layout: _Layout, forward: _Transients, F: np.ndarray) -> None:
+def _step_forward(X: np.ndarray, z: np.ndarray, measured: np.ndarray, marker: np.ndarray, first: np.ndarray,
+                  length: np.ndarray, layout: _Layout, forward: _Transients, F: np.ndarray) -> None:
     """Filter the transient samples ``first … first + length`` of ``marker`` step by step, all runs together:
-    ``x⁻ = F x`` (``[z, 0, …]`` at a segment start), ``x = x⁻ + K (z - x⁻₀)`` with the transient gains.  A run
-    never spans two segments, so a segment start can only be a run's first sample."""
+    ``x⁻ = F x`` (``[z, 0, …]`` at a segment start), ``x = x⁻ + K (z - x⁻₀)`` with the transient gains (``K = 0``
+    where ``measured`` (G, T) is False, and z is read as 0 there).  A run never spans two segments, so a segment
+    start can only be a run's first sample."""
     for tau in range(int(length.max(initial=0))):
         active = tau < length
         g, k = marker[active], first[active] + tau
         x_prior = F @ X[:, g, :, np.maximum(k - 1, 0)]                                 # (m, n, C)
-        measured = z[g, :, k]                                                          # (m, C)
+        observed = np.where(measured[g, k, None], z[g, :, k], 0.0)                     # (m, C)
         if tau == 0:
             fresh = layout.seg_start[g, k]
             x_prior[fresh] = 0.0
-            x_prior[fresh, 0] = measured[fresh]
+            x_prior[fresh, 0] = observed[fresh]
         K = forward.gain[forward.index[g, k]]
-        X[:, g, :, k] = x_prior + K[:, :, None] * (measured - x_prior[:, 0, :])[:, None, :]
+        X[:, g, :, k] = x_prior + K[:, :, None] * (observed - x_prior[:, 0, :])[:, None, :]
 
 
 def _step_backward(X: np.ndarray, marker: np.ndarray, last: np.ndarray, length: np.ndarray,
@@ -744,18 +749,19 @@ def _ranked_runs(mask: np.ndarray, from_end: bool) -> tuple[np.ndarray, np.ndarr
 
 def _data_passes(z: np.ndarray, measured: np.ndarray, layout: _Layout, steady: _Steady, forward: _Transients,
                  backward: _Transients, F: np.ndarray) -> np.ndarray:
-    """Filter and smooth the data; returns smoothed states (n, T, G, C).
+    """Filter and smooth the data; returns smoothed states (n, G, C, T), time last (the results are views of
+    it: a copy in time-first order would double the largest array of a long trial).
 
     Each marker's samples alternate between transients (stepped, all markers together) and steady stretches,
     where the filter ``x_k = (I - K H) F x_{k-1} + K z_k`` and the smoother ``x̂_k = (I - C F) x_k + C x̂_{k+1}``
     are linear time-invariant: those run as first-order recursions of their modes in compiled code
     (:func:`_recursion`).  Round ``r`` takes every marker's ``r``-th transient and the steady stretch after it
-    (before it, backward), so each stretch starts from its transient's last state.
+    (before it, backward), so each stretch starts from its transient's last state.  A gap's samples all lie in
+    the transient that starts with it, so the steady stretches read the data as they are.
     """
     G, C, T = z.shape
     n = F.shape[0]
-    z = _zeroed(z, measured[:, None, :], "C")
-    X = np.zeros((n, G, C, T))          # time last while filtering: each marker's stretch is one block
+    X = np.zeros((n, G, C, T))          # time last: each marker's stretch is one block
     first = np.unique(steady.kind, return_index=True)[1]                              # a marker of each kind
     filtered = F - steady.gain[first, :, None] * F[None, :1, :]                       # (I - K H) F
     forward_modes, backward_modes = _modes(filtered), _modes(steady.smoother[first])
@@ -764,7 +770,7 @@ def _data_passes(z: np.ndarray, measured: np.ndarray, layout: _Layout, steady: _
     after = {(int(g), int(a)): int(b) for g, a, b in zip(steady_rows, steady_starts, steady_ends)}
     for r in range(int(rank.max(initial=-1)) + 1):
         this = rank == r
-        _step_forward(X, z, rows[this], starts[this], ends[this] - starts[this], layout, forward, F)
+        _step_forward(X, z, measured, rows[this], starts[this], ends[this] - starts[this], layout, forward, F)
         for g, a in zip(rows[this], ends[this]):   # loop over stretches (a few per marker), not samples
             b = after.get((int(g), int(a)))
             if b is not None:
@@ -785,7 +791,7 @@ def _data_passes(z: np.ndarray, measured: np.ndarray, layout: _Layout, steady: _
                 states = X[:, g, :, a:b].reshape(n, -1)                                   # (n, C L)
                 inputs = ((modes.inverse @ smoother_input[g]) @ states).reshape(-1, C, b - a)
                 X[:, g, :, a:b] = _recursion(modes, inputs[:, :, ::-1], X[:, g, :, b])[:, :, ::-1]
-    return np.ascontiguousarray(X.transpose(0, 3, 1, 2))
+    return X
 
 
 def _check_options(x: np.ndarray, rate: float, order: int, tune: str, bandwidth: str) -> None:
@@ -862,7 +868,7 @@ def _noise_levels(process_noise: float | str | np.ndarray, sigma: np.ndarray | N
 
 def _smoothed_states(z: np.ndarray, valid: np.ndarray, layout: _Layout, q: np.ndarray, r: np.ndarray,
                      F: np.ndarray, GG: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Smoothed states (n, T, G, C) and their model variances (T, G, n): the covariance recursions (steady state
+    """Smoothed states (n, G, C, T) and their model variances (T, G, n): the covariance recursions (steady state
     plus transients), then the data passes with their gains."""
     steady = _steady_states(q, r, F, GG)
     Q = q[:, None, None] * GG[None]
@@ -978,9 +984,9 @@ def _adapted_at_impacts(z: np.ndarray, valid: np.ndarray, layout: _Layout, state
         return states
     wide_layout = _Layout(layout.in_segment[rows], layout.seg_start[rows], layout.seg_end[rows], (), ())
     wide, _ = _smoothed_states(z[rows], valid[rows], wide_layout, q[rows] * factors[choice[choice > 0]],
-                               r[rows], F, GG, dt)                                             # (n, T, R, C)
-    w = weights[rows].T[None, :, :, None]
-    states[:, :, rows] = (1.0 - w) * states[:, :, rows] + w * wide
+                               r[rows], F, GG, dt)                                             # (n, R, C, T)
+    w = weights[rows][None, :, None, :]
+    states[:, rows] = (1.0 - w) * states[:, rows] + w * wide
     return states
 
 
@@ -1017,14 +1023,15 @@ def _residual_profile(z: np.ndarray, states: np.ndarray, measured: np.ndarray, r
     """Where in time the smoother removes signal, (T, G), mean 1 over each marker's measured samples: the
     residual ``z - p̂`` summed over the coordinates, averaged over 50 ms.  Its time average is noise and
     removed signal, and the removed signal concentrates where the bandwidth falls short (heel strikes)."""
-    residual = z.transpose(2, 0, 1) - states[0]                                                      # (T, G, C)
-    residual[~measured.T] = 0.0
-    squares = residual ** 2
-    power = squares[..., 0].copy()
-    for c in range(1, squares.shape[-1]):   # the coordinates term by term (see _finite)
-        power += squares[..., c]
+    power = np.zeros(measured.shape)                                                                 # (G, T)
+    for c in range(z.shape[1]):   # the coordinates term by term (see _finite), one (G, T) residual at a time
+        residual = z[:, c] - states[0, :, c]
+        power += residual * residual
+    power[~measured] = 0.0
+    # time-first in memory for the window sums: their gathers along a strided time axis are several times slower
+    power = np.ascontiguousarray(power.T)                                                            # (T, G)
     half = max(1, int(round(0.025 * rate)))
-    local = _window_sum(power, half) / np.maximum(_window_sum(measured.T.astype(float), half), 1.0)
+    local = _window_sum(power, half) / np.maximum(_window_sum(np.ascontiguousarray(measured.T, float), half), 1.0)
     mean = np.where(measured.T, local, 0.0).sum(axis=0) / np.maximum(measured.sum(axis=1), 1)
     return local / np.where(mean > 0, mean, 1.0)
 
@@ -1042,9 +1049,12 @@ def _calibrated_variances(variance: np.ndarray, noise: np.ndarray, removed: np.n
                           profile: np.ndarray) -> np.ndarray:
     """Variances (T, G, n) whose time average is the expected squared error: the noise part follows the
     smoother's own ``variance`` (T, G, n) in time (its rise at the ends and across gaps), the removed signal
-    follows the residuals' ``profile``."""
+    follows the residuals' ``profile``.  ``variance`` is overwritten."""
     steady = np.maximum(_median_in_time(variance), np.finfo(float).tiny)                  # (G, n)
-    return variance * (noise / steady)[None] + profile[:, :, None] * removed[None]
+    variance *= (noise / steady)[None]
+    for i in range(variance.shape[-1]):   # one state at a time: a (T, G) temporary, not (T, G, n)
+        variance[:, :, i] += profile * removed[None, :, i]
+    return variance
 
 
 def _median_in_time(values: np.ndarray) -> np.ndarray:
@@ -1062,17 +1072,18 @@ def _median_in_time(values: np.ndarray) -> np.ndarray:
 def _assemble(states: np.ndarray, variance: np.ndarray, layout: _Layout, shape: tuple[int, ...], q: np.ndarray,
               r: np.ndarray, loglik: np.ndarray, noise_slope: float, rate: float, order: int) -> Smoothed:
     """The :class:`Smoothed` result in the input's ``shape``, NaN outside the segments (no extrapolation), from
-    the states (n, T, G, C) and their variances (T, G, n)."""
-    T, G, C = states.shape[1:]
-    outside = ~layout.in_segment.T                                    # (T, G)
-    states[:, outside] = np.nan
-    std = np.sqrt(np.maximum(variance, 0.0))                          # (T, G, n)
-    std[outside] = np.nan
+    the states (n, G, C, T) and their variances (T, G, n), both overwritten.  The fields are views of them: the
+    states time-first by their strides, each standard deviation broadcast over a marker's coordinates (they
+    share it), so a long trial's result costs four times its input, not six."""
+    G, C, T = states.shape[1:]
+    outside = ~layout.in_segment                                      # (G, T)
+    states.transpose(0, 1, 3, 2)[:, outside] = np.nan
+    std = np.sqrt(np.maximum(variance, 0.0, out=variance), out=variance)          # (T, G, n)
+    std[outside.T] = np.nan
     dt = 1.0 / rate
     cutoff = (q / r / dt ** 2) ** (1.0 / (2 * order)) / (2 * np.pi)
-    fields = [states[i].reshape(shape) for i in range(order)]
-    stds = [np.ascontiguousarray(np.broadcast_to(std[:, :, i, None], (T, G, C))).reshape(shape)
-            for i in range(order)]
+    fields = [states[i].transpose(2, 0, 1).reshape(shape) for i in range(order)]
+    stds = [np.broadcast_to(std[:, :, i, None], (T, G, C)).reshape(shape) for i in range(order)]
     return Smoothed(position=fields[0], velocity=fields[1], acceleration=fields[2], position_std=stds[0],
                     velocity_std=stds[1], acceleration_std=stds[2], jerk=fields[3] if order == 4 else None,
                     jerk_std=stds[3] if order == 4 else None,
@@ -1126,7 +1137,7 @@ def smooth(x, rate: float, *, measurement_noise: float | str = "estimate",
     sigma = _measurement_sigma(measurement_noise, z.shape[0])
     spectrum = _PositionSpectrum.of(z, valid, F, GG) if bandwidth == "acceleration" else None
     q, r, loglik = _noise_levels(process_noise, sigma, z, valid, spectrum, dt, rate, order, F, GG, bandwidth)
-    states, variance = _smoothed_states(z, valid, layout, q, r, F, GG, dt)         # (n, T, G, C), (T, G, n)
+    states, variance = _smoothed_states(z, valid, layout, q, r, F, GG, dt)         # (n, G, C, T), (T, G, n)
     tuned = bandwidth == "acceleration" and isinstance(process_noise, str)
     if impacts is not None and tuned:
         states = _adapted_at_impacts(z, valid, layout, states, q, r, F, GG, dt, rate, spectrum,

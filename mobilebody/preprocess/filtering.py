@@ -46,7 +46,8 @@ class FilteredMarkers:
     velocity, acceleration : ndarray, shape (T, N, 3), m/s, m/s², or None
         Derivatives of ``trial.markers`` (None with ``"none"``; NaN for model-computed points).
     velocity_std, acceleration_std : ndarray, shape (T, N, 3), or None
-        Their standard deviations (the Kalman smoother only).
+        Their standard deviations (the Kalman smoother only; read-only, one value per marker and sample shared by
+        its coordinates).
     bridged : int
         Number of marker gaps bridged.
     """
@@ -81,8 +82,8 @@ def filter_markers(trial: Trial, method: str = "kalman", *, max_gap: float = DEF
     if method == "kalman":
         impacts = strike_impacts(gait_events(trial), [trial.labels[j] for j in present], trial.n_frames)
         result = smooth(block, trial.rate, max_gap=max_gap, impacts=impacts)
-        velocity_std = _columns_into(trial.markers.shape, present, result.velocity_std, others, np.nan)
-        acceleration_std = _columns_into(trial.markers.shape, present, result.acceleration_std, others, np.nan)
+        velocity_std, acceleration_std = _marker_sigmas(trial.markers.shape, present,
+                                                        (result.velocity_std, result.acceleration_std))
         bridged = len(result.bridged_gaps)
     else:
         result = butterworth_smooth(block, trial.rate, max_gap=max_gap)
@@ -96,9 +97,22 @@ def filter_markers(trial: Trial, method: str = "kalman", *, max_gap: float = DEF
                            acceleration_std, bridged)
 
 
+def _marker_sigmas(shape: tuple, present: list, sigmas: tuple[np.ndarray, ...]) -> list[np.ndarray]:
+    """Each of the smoother's σ arrays (T, M, 3) in the trial's ``shape`` (T, N, 3), NaN for the markers not
+    ``present``: one value per marker (the smoother tunes a marker's coordinates together) stored once and
+    broadcast over x, y and z, read-only."""
+    values = np.full(shape[:2] + (len(sigmas),), np.nan)
+    for i, sigma in enumerate(sigmas):
+        values[:, present, i] = sigma[:, :, 0]
+    return [np.broadcast_to(values[:, :, i, None], shape) for i in range(len(sigmas))]
+
+
 def _columns_into(shape: tuple, present: list, values: np.ndarray, others: np.ndarray, rest) -> np.ndarray:
     """A (T, N, 3) array with ``values`` in the ``present`` marker columns and ``rest`` in the ``others``: each
-    sample written once (a long trial's arrays are hundreds of MB; filling them first doubled the writes)."""
+    sample written once (a long trial's arrays are hundreds of MB; filling them first doubled the writes).  With
+    every marker present, ``values`` itself: the smoother's result already has the trial's shape."""
+    if others.size == 0 and values.shape == shape:
+        return values
     out = np.empty(shape)
     out[:, present] = values
     out[:, others] = rest

@@ -57,14 +57,21 @@ def spike_limit(rate: float) -> float:
     return SPIKE_ALLOWANCE + 0.5 * MAX_MARKER_ACCELERATION / rate ** 2
 
 
+def _lengths(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Lengths of the vectors with components ``x``, ``y``, ``z``, summed in ``np.linalg.norm``'s order."""
+    return np.sqrt(x * x + y * y + z * z)
+
+
 def marker_issues(trial: Trial, max_speed: float = MAX_MARKER_SPEED) -> tuple[QualityIssue, ...]:
     """Marker samples farther than :data:`MAX_LAB_EXTENT` from the origin, frame-to-frame jumps faster than
     ``max_speed`` (both samples of a jump are flagged), and one-frame excursions beyond :func:`spike_limit`."""
-    markers = trial.markers
+    measured = [j for j, label in enumerate(trial.labels) if label not in trial.modelled]
+    # a model's outputs in the file are not a camera's measurements; each coordinate on its own, (T, M) at a time
+    x, y, z = (trial.markers[:, measured, c] for c in range(3))
     issues: list[QualityIssue] = []
     with np.errstate(invalid="ignore", over="ignore"):
-        far = np.linalg.norm(markers, axis=2) > MAX_LAB_EXTENT                      # (T, N)
-        step = np.linalg.norm(np.diff(markers, axis=0), axis=2) * trial.rate        # (T-1, N)
+        far = _lengths(x, y, z) > MAX_LAB_EXTENT                                      # (T, M)
+        step = _lengths(*(np.diff(c, axis=0) for c in (x, y, z))) * trial.rate        # (T-1, M)
     fast = np.zeros_like(far)
     fast[1:] |= step > max_speed
     fast[:-1] |= step > max_speed
@@ -72,14 +79,12 @@ def marker_issues(trial: Trial, max_speed: float = MAX_MARKER_SPEED) -> tuple[Qu
     spike = np.zeros_like(far)
     with np.errstate(invalid="ignore", over="ignore"):
         limit = spike_limit(trial.rate)
-        spike[1:-1] = np.linalg.norm(markers[1:-1] - 0.5 * (markers[:-2] + markers[2:]), axis=2) > limit
+        spike[1:-1] = _lengths(*(c[1:-1] - 0.5 * (c[:-2] + c[2:]) for c in (x, y, z))) > limit
     spike &= ~far & ~fast
-    for j in np.flatnonzero(far.any(axis=0) | fast.any(axis=0) | spike.any(axis=0)):
-        label = trial.labels[j]
-        if label in trial.modelled:                 # a model's output in the file, not a camera's measurement
-            continue
-        issues += runs_of(far[:, j], trial.first_frame, label, f"more than {MAX_LAB_EXTENT:g} m from the lab origin")
-        issues += runs_of(fast[:, j], trial.first_frame, label, f"moves faster than {max_speed:g} m/s")
-        issues += runs_of(spike[:, j], trial.first_frame, label,
+    for k in np.flatnonzero(far.any(axis=0) | fast.any(axis=0) | spike.any(axis=0)):
+        label = trial.labels[measured[k]]
+        issues += runs_of(far[:, k], trial.first_frame, label, f"more than {MAX_LAB_EXTENT:g} m from the lab origin")
+        issues += runs_of(fast[:, k], trial.first_frame, label, f"moves faster than {max_speed:g} m/s")
+        issues += runs_of(spike[:, k], trial.first_frame, label,
                           f"leaves its neighbouring frames' path by more than {limit * 1000:.0f} mm")
     return tuple(issues)

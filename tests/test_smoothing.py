@@ -263,3 +263,21 @@ def test_reported_uncertainty_covers_two_thirds_of_the_errors(noise):
         assert 0.58 <= coverage[name] <= 0.78, coverage
     error = np.abs(model.acceleration.reshape(T, -1) - a)[inner]
     assert (error < model.acceleration_std.reshape(T, -1)[inner]).mean() > 0.85
+
+
+def test_long_series_transform_over_the_longest_length_with_small_prime_factors():
+    """Up to _EXACT_TRANSFORM the periodogram takes every difference; beyond it, the largest length ≤ N whose
+    prime factors are at most 19 (brute force), leaving out under 0.5 % of the series."""
+    from mobilebody.preprocess.smoothing import _EXACT_TRANSFORM, _transform_length
+
+    def smooth_19(n):
+        for p in (2, 3, 5, 7, 11, 13, 17, 19):
+            while n % p == 0:
+                n //= p
+        return n == 1
+
+    assert _transform_length(2998) == 2998 and _transform_length(_EXACT_TRANSFORM) == _EXACT_TRANSFORM
+    for N in (_EXACT_TRANSFORM + 1, 29998, 99998, 179_999, 1_000_003):
+        length = _transform_length(N)
+        assert smooth_19(length) and not any(smooth_19(m) for m in range(length + 1, N + 1)), N
+        assert (N - length) / N < 0.005

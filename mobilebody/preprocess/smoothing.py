@@ -299,6 +299,26 @@ def _model_spectra(F: np.ndarray, GG: np.ndarray, omega: np.ndarray) -> tuple[np
     return signal, noise
 
 
+#: series up to this length are transformed whole; longer ones over the longest length with prime factors up to 19
+_EXACT_TRANSFORM = 1 << 14
+
+
+def _transform_length(N: int) -> int:
+    """``N``, or above ``_EXACT_TRANSFORM`` the largest length ≤ N whose prime factors are at most 19: the FFT of a
+    length with a large prime factor takes 10-20 × longer (Bluestein's algorithm; 0.6 s of a 100k-frame trial's
+    2.8 s), and the samples left out are under 0.5 % of the series there (0.06 % on average)."""
+    if N <= _EXACT_TRANSFORM:
+        return N
+    for length in range(N, 0, -1):   # such lengths lie a few dozen apart at these sizes
+        rest = length
+        for prime in (2, 3, 5, 7, 11, 13, 17, 19):
+            while rest % prime == 0:
+                rest //= prime
+        if rest == 1:
+            return length
+    return N
+
+
 def _periodogram(z: np.ndarray, valid: np.ndarray, difference: int, taper: bool = False, block: int = 8
                  ) -> tuple[np.ndarray, np.ndarray, int]:
     """Periodogram of the ``difference``-th difference of each series, summed over each marker's coordinates.
@@ -307,10 +327,11 @@ def _periodogram(z: np.ndarray, valid: np.ndarray, difference: int, taper: bool 
     differenced signal.  With ``taper`` the differenced series is Hann-windowed: the rectangular window's side
     lobes (power falling as 1/Δω²) carry the rising noise spectrum of a differenced series into the low
     frequencies and the gait harmonics into the transition band, by 10× and more at 4-9 Hz.  Returns
-    (omega (J,), summed periodogram (G, J), coordinates per marker).
+    (omega (J,), summed periodogram (G, J), coordinates per marker).  A long series is transformed over its
+    first :func:`_transform_length` differences.
     """
     G, C, T = z.shape
-    N = T - difference
+    N = _transform_length(T - difference)
     power = N
     if taper:
         window = np.hanning(N + 2)[1:-1]
@@ -326,7 +347,7 @@ def _periodogram(z: np.ndarray, valid: np.ndarray, difference: int, taper: bool 
             for c in range(C):
                 # only the missing samples: interpolation at a valid one returns its value exactly
                 filled[g, c, ~ok] = np.interp(t[~ok], t[ok], z[first + g, c, ok]) if ok.any() else 0.0
-        y = np.diff(filled, n=difference, axis=-1)
+        y = np.diff(filled, n=difference, axis=-1)[..., :N]
         if taper:
             y = (y - y.mean(axis=-1, keepdims=True)) * window
         Y = np.fft.rfft(y, axis=-1)[..., 1:(N - 1) // 2 + 1]
@@ -1026,26 +1047,39 @@ def _residual_profile(z: np.ndarray, states: np.ndarray, measured: np.ndarray, r
     """Where in time the smoother removes signal, (T, G), mean 1 over each marker's measured samples: the
     residual ``z - p̂`` summed over the coordinates, averaged over 50 ms.  Its time average is noise and
     removed signal, and the removed signal concentrates where the bandwidth falls short (heel strikes)."""
-    power = np.zeros(measured.shape)                                                                 # (G, T)
-    for c in range(z.shape[1]):   # the coordinates term by term (see _finite), one (G, T) residual at a time
-        residual = z[:, c] - states[0, :, c]
-        power += residual * residual
-    power[~measured] = 0.0
-    # time-first in memory for the window sums: their gathers along a strided time axis are several times slower
-    power = np.ascontiguousarray(power.T)                                                            # (T, G)
+    G, C, T = z.shape
+    power = np.zeros((T, G))              # time-first in memory: the window sums gather along time
+    residual = np.empty((T, G))
+    for c in range(C):   # the coordinates term by term (see _finite), one (T, G) residual at a time
+        np.subtract(z[:, c].T, states[0, :, c].T, out=residual)
+        residual *= residual
+        power += residual
+    del residual
+    power[~measured.T] = 0.0
     half = max(1, int(round(0.025 * rate)))
-    local = _window_sum(power, half) / np.maximum(_window_sum(np.ascontiguousarray(measured.T, float), half), 1.0)
+    local = _window_sum(power, half)
+    del power
+    counts = _window_sum(measured.T, half)                      # integers: exact, and half the memory
+    np.maximum(counts, 1, out=counts)
+    local /= counts
+    del counts
     mean = np.where(measured.T, local, 0.0).sum(axis=0) / np.maximum(measured.sum(axis=1), 1)
-    return local / np.where(mean > 0, mean, 1.0)
+    local /= np.where(mean > 0, mean, 1.0)
+    return local
 
 
 def _window_sum(values: np.ndarray, half: int) -> np.ndarray:
-    """Sums over the window ``k - half … k + half`` along axis 0 (cut at the ends), by cumulative sums."""
+    """Sums over the window ``k - half … k + half`` along axis 0 (cut at the ends), by cumulative sums; counts
+    (int32) for a boolean ``values``."""
     T = values.shape[0]
-    total = np.concatenate([np.zeros((1,) + values.shape[1:]), np.cumsum(values, axis=0)])
+    total = np.empty((T + 1,) + values.shape[1:], np.int32 if values.dtype == bool else float)
+    total[0] = 0.0
+    np.cumsum(values, axis=0, out=total[1:])
     upper = np.minimum(np.arange(T) + half + 1, T)
     lower = np.maximum(np.arange(T) - half, 0)
-    return total[upper] - total[lower]
+    out = total[upper]
+    out -= total[lower]
+    return out
 
 
 def _calibrated_variances(variance: np.ndarray, noise: np.ndarray, removed: np.ndarray,

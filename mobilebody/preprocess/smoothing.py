@@ -727,37 +727,64 @@ def _recursion(modes: _Modes, inputs: np.ndarray, initial: np.ndarray) -> np.nda
     return (modes.vectors @ states.reshape(k, C * L)).reshape(-1, C, L)
 
 
+def _episode_steps(length: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Runs of ``length`` steps taken together: the runs longest first (``order``), so the runs still going at
+    step τ are the first ``active[τ]``; each run's steps flattened step by step (``run``, ``tau``), the entries of
+    step τ at ``offset[τ]:offset[τ + 1]``."""
+    order = np.argsort(-length, kind="stable")
+    steps = int(length.max(initial=0))
+    active = (length[order][None, :] > np.arange(steps)[:, None]).sum(axis=1)
+    offset = np.concatenate([[0], np.cumsum(active)])
+    tau = np.repeat(np.arange(steps), active)
+    run = np.arange(tau.size) - np.repeat(offset[:-1], active)
+    return order, active, offset, (run, tau)
+
+
 def _step_forward(X: np.ndarray, z: np.ndarray, measured: np.ndarray, marker: np.ndarray, first: np.ndarray,
                   length: np.ndarray, layout: _Layout, forward: _Transients, F: np.ndarray) -> None:
     """Filter the transient samples ``first … first + length`` of ``marker`` step by step, all runs together:
     ``x⁻ = F x`` (``[z, 0, …]`` at a segment start), ``x = x⁻ + K (z - x⁻₀)`` with the transient gains (``K = 0``
     where ``measured`` (G, T) is False, and z is read as 0 there).  A run never spans two segments, so a segment
-    start can only be a run's first sample."""
-    for tau in range(int(length.max(initial=0))):
-        active = tau < length
-        g, k = marker[active], first[active] + tau
-        x_prior = F @ X[:, g, :, np.maximum(k - 1, 0)]                                 # (m, n, C)
-        observed = np.where(measured[g, k, None], z[g, :, k], 0.0)                     # (m, C)
-        if tau == 0:
-            fresh = layout.seg_start[g, k]
+    start can only be a run's first sample.  The data and gains of all steps are gathered first and the states
+    written back once: a step then works on contiguous slices."""
+    order, active, offset, (run, tau) = _episode_steps(length)
+    g, k = marker[order][run], first[order][run] + tau                              # (S,) every step
+    observed = np.where(measured[g, k, None], z[g, :, k], 0.0)                      # (S, C)
+    gain = forward.gain[forward.index[g, k]][:, :, None]                            # (S, n, 1)
+    start = slice(0, active[0]) if active.size else slice(0, 0)
+    x = X[:, g[start], :, np.maximum(k[start] - 1, 0)]                             # (m, n, C)
+    fresh = layout.seg_start[g[start], k[start]]
+    states = np.empty((g.size,) + x.shape[1:])
+    for step, m in enumerate(active):   # loop over the steps of the longest run, not over samples
+        here = slice(offset[step], offset[step + 1])
+        x_prior = F @ x[:m]
+        if step == 0:
             x_prior[fresh] = 0.0
-            x_prior[fresh, 0] = observed[fresh]
-        K = forward.gain[forward.index[g, k]]
-        X[:, g, :, k] = x_prior + K[:, :, None] * (observed - x_prior[:, 0, :])[:, None, :]
+            x_prior[fresh, 0] = observed[here][fresh]
+        x = x_prior + gain[here] * (observed[here] - x_prior[:, 0, :])[:, None, :]
+        states[here] = x
+    X[:, g, :, k] = states
 
 
 def _step_backward(X: np.ndarray, marker: np.ndarray, last: np.ndarray, length: np.ndarray,
                    backward: _Transients, F: np.ndarray) -> None:
     """Smooth the transient samples ``last … last - length + 1`` of ``marker`` step by step, all runs together:
     ``x̂_k = x_k + C_k (x̂_{k+1} - F x_k)``; at a segment end ``C = 0``, so ``x̂ = x`` exactly (the states are
-    finite everywhere, the following sample's too)."""
+    finite everywhere, the following sample's too).  Gathered and written back as in :func:`_step_forward`."""
     T = X.shape[-1]
-    for tau in range(int(length.max(initial=0))):
-        active = tau < length
-        g, k = marker[active], last[active] - tau
-        x = X[:, g, :, k]                                                              # (m, n, C)
-        following = X[:, g, :, np.minimum(k + 1, T - 1)]
-        X[:, g, :, k] = x + backward.gain[backward.index[g, k]] @ (following - F @ x)
+    order, active, offset, (run, tau) = _episode_steps(length)
+    g, k = marker[order][run], last[order][run] - tau                              # (S,) every step
+    filtered = X[:, g, :, k]                                                        # (S, n, C)
+    gain = backward.gain[backward.index[g, k]]                                      # (S, n, n)
+    start = slice(0, active[0]) if active.size else slice(0, 0)
+    following = X[:, g[start], :, np.minimum(k[start] + 1, T - 1)]                 # (m, n, C)
+    states = np.empty(filtered.shape)
+    for step, m in enumerate(active):
+        here = slice(offset[step], offset[step + 1])
+        x = filtered[here]
+        following = x + gain[here] @ (following[:m] - F @ x)
+        states[here] = following
+    X[:, g, :, k] = states
 
 
 def _ranked_runs(mask: np.ndarray, from_end: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

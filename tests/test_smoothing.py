@@ -281,3 +281,34 @@ def test_long_series_transform_over_the_longest_length_with_small_prime_factors(
         length = _transform_length(N)
         assert smooth_19(length) and not any(smooth_19(m) for m in range(length + 1, N + 1)), N
         assert (N - length) / N < 0.005
+
+
+def test_points_smooth_those_markers_as_alone_and_pass_the_others_through():
+    """``points``: the chosen markers' result equals smoothing them alone (bit for bit, impacts and gaps too);
+    the other markers keep their positions, with NaN derivatives, σ and per-marker figures; gap reports name the
+    trial's markers."""
+    rate, T = 100.0, 600
+    p, _, _ = gait_like(15, T, rate, seed=21)
+    x = (p + np.random.default_rng(22).normal(scale=7e-4, size=p.shape)).reshape(T, 5, 3)
+    x[200:212, 3] = np.nan                                 # a bridged gap in a chosen marker
+    x[300:330, 0] = np.nan                                 # a gap in a passed-through one
+    impacts = np.zeros((T, 5), bool)
+    impacts[[150, 260, 370], 3] = True
+    chosen = [4, 1, 3]
+    alone = smooth(x[:, chosen], rate, impacts=impacts[:, chosen])
+    some = smooth(x, rate, points=chosen, impacts=impacts)
+    for name in ("position", "velocity", "acceleration", "position_std", "velocity_std", "acceleration_std"):
+        np.testing.assert_array_equal(getattr(some, name)[:, chosen], getattr(alone, name), err_msg=name)
+    for name in ("process_noise", "measurement_noise", "cutoff"):
+        np.testing.assert_array_equal(getattr(some, name)[chosen], getattr(alone, name), err_msg=name)
+    others = [0, 2]
+    np.testing.assert_array_equal(some.position[:, others], x[:, others])
+    assert np.isnan(some.acceleration[:, others]).all() and np.isnan(some.velocity_std[:, others]).all()
+    assert np.isnan(some.process_noise[others]).all()
+    assert [(g.marker, g.first, g.length) for g in some.bridged_gaps] == [(3, 200, 12)]
+    assert [(g.marker, g.first, g.length) for g in alone.bridged_gaps] == [(2, 200, 12)]
+    for bad in ([1, 1], [5], []):
+        with pytest.raises(ValueError, match="points"):
+            smooth(x, rate, points=bad)
+    with pytest.raises(ValueError, match="points"):
+        smooth(x[:, 0], rate, points=[0])

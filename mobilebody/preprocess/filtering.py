@@ -76,43 +76,28 @@ def filter_markers(trial: Trial, method: str = "kalman", *, max_gap: float = DEF
     if trial.n_frames < MIN_FRAMES or not present:
         raise MobileBodyError(f"{trial.source}: too few samples to filter ({trial.n_frames} frames): "
                               f"use --filter none")
+    if method == "kalman":
+        # the smoother passes the other points through: its result is the trial's shape, without copies
+        impacts = strike_impacts(gait_events(trial), trial.labels, trial.n_frames)
+        result = smooth(trial.markers, trial.rate, max_gap=max_gap, impacts=impacts, points=present)
+        return FilteredMarkers(replace(trial, markers=result.position), method, result.velocity,
+                               result.acceleration, result.velocity_std, result.acceleration_std,
+                               len(result.bridged_gaps))
     block = trial.markers[:, present]
     others = np.setdiff1d(np.arange(trial.markers.shape[1]), present)
-    velocity_std = acceleration_std = None
-    if method == "kalman":
-        impacts = strike_impacts(gait_events(trial), [trial.labels[j] for j in present], trial.n_frames)
-        result = smooth(block, trial.rate, max_gap=max_gap, impacts=impacts)
-        velocity_std, acceleration_std = _marker_sigmas(trial.markers.shape, present,
-                                                        (result.velocity_std, result.acceleration_std))
-        bridged = len(result.bridged_gaps)
-    else:
-        result = butterworth_smooth(block, trial.rate, max_gap=max_gap)
-        was_missing = ~np.isfinite(block).all(axis=2)
-        bridged = sum(len(missing_runs(was_missing[:, k] & np.isfinite(result.position[:, k]).all(axis=1)))
-                      for k in range(len(present)))
+    result = butterworth_smooth(block, trial.rate, max_gap=max_gap)
+    was_missing = ~np.isfinite(block).all(axis=2)
+    bridged = sum(len(missing_runs(was_missing[:, k] & np.isfinite(result.position[:, k]).all(axis=1)))
+                  for k in range(len(present)))
     markers = _columns_into(trial.markers.shape, present, result.position, others, trial.markers[:, others])
     velocity = _columns_into(trial.markers.shape, present, result.velocity, others, np.nan)
     acceleration = _columns_into(trial.markers.shape, present, result.acceleration, others, np.nan)
-    return FilteredMarkers(replace(trial, markers=markers), method, velocity, acceleration, velocity_std,
-                           acceleration_std, bridged)
-
-
-def _marker_sigmas(shape: tuple, present: list, sigmas: tuple[np.ndarray, ...]) -> list[np.ndarray]:
-    """Each of the smoother's σ arrays (T, M, 3) in the trial's ``shape`` (T, N, 3), NaN for the markers not
-    ``present``: one value per marker (the smoother tunes a marker's coordinates together) stored once and
-    broadcast over x, y and z, read-only."""
-    values = np.full(shape[:2] + (len(sigmas),), np.nan)
-    for i, sigma in enumerate(sigmas):
-        values[:, present, i] = sigma[:, :, 0]
-    return [np.broadcast_to(values[:, :, i, None], shape) for i in range(len(sigmas))]
+    return FilteredMarkers(replace(trial, markers=markers), method, velocity, acceleration, bridged=bridged)
 
 
 def _columns_into(shape: tuple, present: list, values: np.ndarray, others: np.ndarray, rest) -> np.ndarray:
     """A (T, N, 3) array with ``values`` in the ``present`` marker columns and ``rest`` in the ``others``: each
-    sample written once (a long trial's arrays are hundreds of MB; filling them first doubled the writes).  With
-    every marker present, ``values`` itself: the smoother's result already has the trial's shape."""
-    if others.size == 0 and values.shape == shape:
-        return values
+    sample written once (a long trial's arrays are hundreds of MB; filling them first doubled the writes)."""
     out = np.empty(shape)
     out[:, present] = values
     out[:, others] = rest

@@ -32,7 +32,7 @@ last valid sample (no extrapolation).  They are listed in :attr:`Smoothed.unbrid
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.linalg
@@ -740,8 +740,8 @@ def _episode_steps(length: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return order, active, offset, (run, tau)
 
 
-def _step_forward(X: np.ndarray, z: np.ndarray, measured: np.ndarray, marker: np.ndarray, first: np.ndarray,
-                  length: np.ndarray, layout: _Layout, forward: _Transients, F: np.ndarray) -> None:
+def _step_forward(X: np.ndarray, slot: np.ndarray, z: np.ndarray, measured: np.ndarray, marker: np.ndarray,
+                  first: np.ndarray, length: np.ndarray, layout: _Layout, forward: _Transients, F: np.ndarray) -> None:
     """Filter the transient samples ``first … first + length`` of ``marker`` step by step, all runs together:
     ``x⁻ = F x`` (``[z, 0, …]`` at a segment start), ``x = x⁻ + K (z - x⁻₀)`` with the transient gains (``K = 0``
     where ``measured`` (G, T) is False, and z is read as 0 there).  A run never spans two segments, so a segment
@@ -752,7 +752,7 @@ def _step_forward(X: np.ndarray, z: np.ndarray, measured: np.ndarray, marker: np
     observed = np.where(measured[g, k, None], z[g, :, k], 0.0)                      # (S, C)
     gain = forward.gain[forward.index[g, k]][:, :, None]                            # (S, n, 1)
     start = slice(0, active[0]) if active.size else slice(0, 0)
-    x = X[:, g[start], :, np.maximum(k[start] - 1, 0)]                             # (m, n, C)
+    x = X[:, slot[g[start]], :, np.maximum(k[start] - 1, 0)]                       # (m, n, C)
     fresh = layout.seg_start[g[start], k[start]]
     states = np.empty((g.size,) + x.shape[1:])
     for step, m in enumerate(active):   # loop over the steps of the longest run, not over samples
@@ -763,10 +763,10 @@ def _step_forward(X: np.ndarray, z: np.ndarray, measured: np.ndarray, marker: np
             x_prior[fresh, 0] = observed[here][fresh]
         x = x_prior + gain[here] * (observed[here] - x_prior[:, 0, :])[:, None, :]
         states[here] = x
-    X[:, g, :, k] = states
+    X[:, slot[g], :, k] = states
 
 
-def _step_backward(X: np.ndarray, marker: np.ndarray, last: np.ndarray, length: np.ndarray,
+def _step_backward(X: np.ndarray, slot: np.ndarray, marker: np.ndarray, last: np.ndarray, length: np.ndarray,
                    backward: _Transients, F: np.ndarray) -> None:
     """Smooth the transient samples ``last … last - length + 1`` of ``marker`` step by step, all runs together:
     ``x̂_k = x_k + C_k (x̂_{k+1} - F x_k)``; at a segment end ``C = 0``, so ``x̂ = x`` exactly (the states are
@@ -774,17 +774,17 @@ def _step_backward(X: np.ndarray, marker: np.ndarray, last: np.ndarray, length: 
     T = X.shape[-1]
     order, active, offset, (run, tau) = _episode_steps(length)
     g, k = marker[order][run], last[order][run] - tau                              # (S,) every step
-    filtered = X[:, g, :, k]                                                        # (S, n, C)
+    filtered = X[:, slot[g], :, k]                                                  # (S, n, C)
     gain = backward.gain[backward.index[g, k]]                                      # (S, n, n)
     start = slice(0, active[0]) if active.size else slice(0, 0)
-    following = X[:, g[start], :, np.minimum(k[start] + 1, T - 1)]                 # (m, n, C)
+    following = X[:, slot[g[start]], :, np.minimum(k[start] + 1, T - 1)]           # (m, n, C)
     states = np.empty(filtered.shape)
     for step, m in enumerate(active):
         here = slice(offset[step], offset[step + 1])
         x = filtered[here]
         following = x + gain[here] @ (following[:m] - F @ x)
         states[here] = following
-    X[:, g, :, k] = states
+    X[:, slot[g], :, k] = states
 
 
 def _ranked_runs(mask: np.ndarray, from_end: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -799,9 +799,9 @@ def _ranked_runs(mask: np.ndarray, from_end: bool) -> tuple[np.ndarray, np.ndarr
 
 
 def _data_passes(z: np.ndarray, measured: np.ndarray, layout: _Layout, steady: _Steady, forward: _Transients,
-                 backward: _Transients, F: np.ndarray) -> np.ndarray:
-    """Filter and smooth the data; returns smoothed states (n, G, C, T), time last (the results are views of
-    it: a copy in time-first order would double the largest array of a long trial).
+                 backward: _Transients, F: np.ndarray, X: np.ndarray, slot: np.ndarray) -> None:
+    """Filter and smooth the data into the states ``X`` (n, P, C, T), time last (the results are views of it: a
+    copy in time-first order would double the largest array of a long trial), series ``g`` at ``X[:, slot[g]]``.
 
     Each marker's samples alternate between transients (stepped, all markers together) and steady stretches,
     where the filter ``x_k = (I - K H) F x_{k-1} + K z_k`` and the smoother ``x̂_k = (I - C F) x_k + C x̂_{k+1}``
@@ -812,7 +812,6 @@ def _data_passes(z: np.ndarray, measured: np.ndarray, layout: _Layout, steady: _
     """
     G, C, T = z.shape
     n = F.shape[0]
-    X = np.zeros((n, G, C, T))          # time last: each marker's stretch is one block
     first = np.unique(steady.kind, return_index=True)[1]                              # a marker of each kind
     filtered = F - steady.gain[first, :, None] * F[None, :1, :]                       # (I - K H) F
     forward_modes, backward_modes = _modes(filtered), _modes(steady.smoother[first])
@@ -821,28 +820,27 @@ def _data_passes(z: np.ndarray, measured: np.ndarray, layout: _Layout, steady: _
     after = {(int(g), int(a)): int(b) for g, a, b in zip(steady_rows, steady_starts, steady_ends)}
     for r in range(int(rank.max(initial=-1)) + 1):
         this = rank == r
-        _step_forward(X, z, measured, rows[this], starts[this], ends[this] - starts[this], layout, forward, F)
+        _step_forward(X, slot, z, measured, rows[this], starts[this], ends[this] - starts[this], layout, forward, F)
         for g, a in zip(rows[this], ends[this]):   # loop over stretches (a few per marker), not samples
             b = after.get((int(g), int(a)))
             if b is not None:
                 modes = forward_modes[steady.kind[g]]
                 inputs = (modes.inverse @ steady.gain[g])[:, None, None] * z[g, :, a:b][None]
-                X[:, g, :, a:b] = _recursion(modes, inputs, X[:, g, :, a - 1])
+                X[:, slot[g], :, a:b] = _recursion(modes, inputs, X[:, slot[g], :, a - 1])
     smoother_input = np.eye(n) - steady.smoother @ F                                  # (I - C F)
     rows, starts, ends, rank = _ranked_runs(backward.index >= 0, from_end=True)
     steady_rows, steady_starts, steady_ends = _runs(layout.in_segment & (backward.index < 0))
     before = {(int(g), int(b)): int(a) for g, a, b in zip(steady_rows, steady_starts, steady_ends)}
     for r in range(int(rank.max(initial=-1)) + 1):
         this = rank == r
-        _step_backward(X, rows[this], ends[this] - 1, ends[this] - starts[this], backward, F)
+        _step_backward(X, slot, rows[this], ends[this] - 1, ends[this] - starts[this], backward, F)
         for g, b in zip(rows[this], starts[this]):
             a = before.get((int(g), int(b)))
             if a is not None:
                 modes = backward_modes[steady.kind[g]]
-                states = X[:, g, :, a:b].reshape(n, -1)                                   # (n, C L)
+                states = X[:, slot[g], :, a:b].reshape(n, -1)                             # (n, C L)
                 inputs = ((modes.inverse @ smoother_input[g]) @ states).reshape(-1, C, b - a)
-                X[:, g, :, a:b] = _recursion(modes, inputs[:, :, ::-1], X[:, g, :, b])[:, :, ::-1]
-    return X
+                X[:, slot[g], :, a:b] = _recursion(modes, inputs[:, :, ::-1], X[:, slot[g], :, b])[:, :, ::-1]
 
 
 def _check_options(x: np.ndarray, rate: float, order: int, tune: str, bandwidth: str) -> None:
@@ -918,16 +916,20 @@ def _noise_levels(process_noise: float | str | np.ndarray, sigma: np.ndarray | N
 
 
 def _smoothed_states(z: np.ndarray, valid: np.ndarray, layout: _Layout, q: np.ndarray, r: np.ndarray,
-                     F: np.ndarray, GG: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Smoothed states (n, G, C, T) and their model variances (T, G, n): the covariance recursions (steady state
-    plus transients), then the data passes with their gains."""
+                     F: np.ndarray, GG: np.ndarray, dt: float, X: np.ndarray | None = None,
+                     slot: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Smoothed states (n, G, C, T), or written into ``X`` (n, P, C, T) at the ``slot`` of each series, and their
+    model variances (T, G, n): the covariance recursions (steady state plus transients), then the data passes
+    with their gains."""
     steady = _steady_states(q, r, F, GG)
     Q = q[:, None, None] * GG[None]
     P0 = _diffuse_prior(r, F.shape[0], dt)
     forward = _forward_covariances(layout, valid, steady, F, Q, r, P0)
     backward, smoothed_variance = _backward_covariances(layout, steady, forward, F)
-    states = _data_passes(z, valid & layout.in_segment, layout, steady, forward, backward, F)
-    return states, smoothed_variance
+    if X is None:
+        X, slot = np.zeros((F.shape[0],) + z.shape), np.arange(z.shape[0])
+    _data_passes(z, valid & layout.in_segment, layout, steady, forward, backward, F, X, slot)
+    return X, smoothed_variance
 
 
 # -------------------------------------------------------------------------------------------------- impacts
@@ -1001,10 +1003,11 @@ def _window_risks(z: np.ndarray, valid: np.ndarray, inside: np.ndarray, spectrum
     return squares * stride + 2.0 * counts[None] * C * cross
 
 
-def _adapted_at_impacts(z: np.ndarray, valid: np.ndarray, layout: _Layout, states: np.ndarray, q: np.ndarray,
-                        r: np.ndarray, F: np.ndarray, GG: np.ndarray, dt: float, rate: float,
-                        spectrum: _PositionSpectrum, impacts: np.ndarray) -> np.ndarray:
-    """States with a wider bandwidth blended in around the impacts (issue 29).
+def _adapted_at_impacts(z: np.ndarray, valid: np.ndarray, layout: _Layout, states: np.ndarray, slot: np.ndarray,
+                        q: np.ndarray, r: np.ndarray, F: np.ndarray, GG: np.ndarray, dt: float, rate: float,
+                        spectrum: _PositionSpectrum, impacts: np.ndarray) -> None:
+    """A wider bandwidth blended into the ``states`` (n, P, C, T; series ``g`` at ``slot[g]``) around the
+    impacts (issue 29).
 
     For each series with impacts, the bandwidths ``_IMPACT_FACTORS`` × its own are scored inside the impact
     windows by the estimated acceleration error (:func:`_window_risks`; each series' excess risk plus
@@ -1020,7 +1023,7 @@ def _adapted_at_impacts(z: np.ndarray, valid: np.ndarray, layout: _Layout, state
     allowed = cutoff[None] * bandwidths[:, None] <= 0.25 * rate                                 # (K, G)
     hit = np.flatnonzero((weights >= 0.5).any(axis=1) & allowed[1])
     if hit.size == 0:
-        return states
+        return
     factors = bandwidths ** (2 * order)
     lam = (q[hit] / r[hit])[None] * factors[:, None]                                          # (K, H)
     risk = _window_risks(z[hit], valid[hit], weights[hit] >= 0.5, spectrum, _noise_floor(spectrum)[hit], lam, F,
@@ -1032,13 +1035,12 @@ def _adapted_at_impacts(z: np.ndarray, valid: np.ndarray, layout: _Layout, state
                        axis=0)
     rows = hit[choice > 0]
     if rows.size == 0:
-        return states
+        return
     wide_layout = _Layout(layout.in_segment[rows], layout.seg_start[rows], layout.seg_end[rows], (), ())
     wide, _ = _smoothed_states(z[rows], valid[rows], wide_layout, q[rows] * factors[choice[choice > 0]],
                                r[rows], F, GG, dt)                                             # (n, R, C, T)
     w = weights[rows][None, :, None, :]
-    states[:, rows] = (1.0 - w) * states[:, rows] + w * wide
-    return states
+    states[:, slot[rows]] = (1.0 - w) * states[:, slot[rows]] + w * wide
 
 
 def _expected_errors(spectrum: _PositionSpectrum, q: np.ndarray, r: np.ndarray, order: int,
@@ -1070,7 +1072,8 @@ def _expected_errors(spectrum: _PositionSpectrum, q: np.ndarray, r: np.ndarray, 
     return 2.0 / (N * C) * noise, 2.0 / (N * C) * removed
 
 
-def _residual_profile(z: np.ndarray, states: np.ndarray, measured: np.ndarray, rate: float) -> np.ndarray:
+def _residual_profile(z: np.ndarray, positions: np.ndarray, slot: np.ndarray, measured: np.ndarray,
+                      rate: float) -> np.ndarray:
     """Where in time the smoother removes signal, (T, G), mean 1 over each marker's measured samples: the
     residual ``z - p̂`` summed over the coordinates, averaged over 50 ms.  Its time average is noise and
     removed signal, and the removed signal concentrates where the bandwidth falls short (heel strikes)."""
@@ -1078,7 +1081,7 @@ def _residual_profile(z: np.ndarray, states: np.ndarray, measured: np.ndarray, r
     power = np.zeros((T, G))              # time-first in memory: the window sums gather along time
     residual = np.empty((T, G))
     for c in range(C):   # the coordinates term by term (see _finite), one (T, G) residual at a time
-        np.subtract(z[:, c].T, states[0, :, c].T, out=residual)
+        np.subtract(z[:, c].T, positions[slot, c].T, out=residual)
         residual *= residual
         power += residual
     del residual
@@ -1133,32 +1136,58 @@ def _median_in_time(values: np.ndarray) -> np.ndarray:
     return median
 
 
-def _assemble(states: np.ndarray, variance: np.ndarray, layout: _Layout, shape: tuple[int, ...], q: np.ndarray,
-              r: np.ndarray, loglik: np.ndarray, noise_slope: float, rate: float, order: int) -> Smoothed:
-    """The :class:`Smoothed` result in the input's ``shape``, NaN outside the segments (no extrapolation), from
-    the states (n, G, C, T) and their variances (T, G, n), both overwritten.  The fields are views of them: the
-    states time-first by their strides, each standard deviation broadcast over a marker's coordinates (they
-    share it), so a long trial's result costs four times its input, not six."""
-    G, C, T = states.shape[1:]
-    outside = ~layout.in_segment                                      # (G, T)
-    states.transpose(0, 1, 3, 2)[:, outside] = np.nan
-    std = np.sqrt(np.maximum(variance, 0.0, out=variance), out=variance)          # (T, G, n)
-    std[outside.T] = np.nan
+def _assemble(states: np.ndarray, variance: np.ndarray, layout: _Layout, x: np.ndarray, slot: np.ndarray | None,
+              q: np.ndarray, r: np.ndarray, loglik: np.ndarray, noise_slope: float, rate: float,
+              order: int) -> Smoothed:
+    """The :class:`Smoothed` result in the shape of the input ``x``, NaN outside the segments (no extrapolation),
+    from the states (n, P, C, T) and their variances (T, G, n), both overwritten; series ``g`` at ``slot[g]`` of
+    the P points (None: P = G, in order), the other points passed through (positions as in ``x``, the rest NaN).
+    The fields are views: the states time-first by their strides, each standard deviation broadcast over a
+    marker's coordinates (they share it), so a long trial's result costs four times its input, not six."""
+    P, C, T = states.shape[1:]
     dt = 1.0 / rate
     cutoff = (q / r / dt ** 2) ** (1.0 / (2 * order)) / (2 * np.pi)
-    fields = [states[i].transpose(2, 0, 1).reshape(shape) for i in range(order)]
-    stds = [np.broadcast_to(std[:, :, i, None], (T, G, C)).reshape(shape) for i in range(order)]
+    per_marker = dict(process_noise=q, measurement_noise=np.sqrt(r), loglik=loglik, cutoff=cutoff)
+    bridged, unbridged = layout.bridged, layout.unbridged
+    outside = ~layout.in_segment                                      # (G, T)
+    std = np.sqrt(np.maximum(variance, 0.0, out=variance), out=variance)          # (T, G, n)
+    std[outside.T] = np.nan
+    series, sample = np.nonzero(outside)             # few: a segment's ends and long gaps
+    states[:, series if slot is None else slot[series], :, sample] = np.nan
+    if slot is not None:
+        others = np.setdiff1d(np.arange(P), slot)
+        states[1:, others] = np.nan
+        states[0, others] = x[:, others].transpose(1, 2, 0)
+        full = np.full((T, P, std.shape[-1]), np.nan)
+        full[:, slot] = std
+        std = full
+        for name, values in per_marker.items():
+            per_marker[name] = np.full(P, np.nan)
+            per_marker[name][slot] = values
+        bridged, unbridged = ([replace(gap, marker=int(slot[gap.marker])) for gap in gaps]
+                              for gaps in (bridged, unbridged))
+    fields = [states[i].transpose(2, 0, 1).reshape(x.shape) for i in range(order)]
+    stds = [np.broadcast_to(std[:, :, i, None], (T, P, C)).reshape(x.shape) for i in range(order)]
     return Smoothed(position=fields[0], velocity=fields[1], acceleration=fields[2], position_std=stds[0],
                     velocity_std=stds[1], acceleration_std=stds[2], jerk=fields[3] if order == 4 else None,
-                    jerk_std=stds[3] if order == 4 else None,
-                    process_noise=q, measurement_noise=np.sqrt(r), cutoff=cutoff, loglik=loglik,
-                    noise_slope=noise_slope,
-                    bridged_gaps=layout.bridged, unbridged_gaps=layout.unbridged, rate=float(rate))
+                    jerk_std=stds[3] if order == 4 else None, noise_slope=noise_slope,
+                    bridged_gaps=tuple(bridged), unbridged_gaps=tuple(unbridged), rate=float(rate), **per_marker)
+
+
+def _checked_points(points, x: np.ndarray, tune: str) -> np.ndarray:
+    """The indices ``points`` of the (T, N, 3) input ``x`` to smooth, checked: distinct and in range."""
+    if x.ndim != 3 or x.shape[-1] != 3 or tune != "marker":
+        raise ValueError(f"Expected `points` with markers (T, N, 3) and tune='marker', got shape {x.shape}, "
+                         f"tune={tune!r}")
+    chosen = np.asarray(points, dtype=np.int64).ravel()
+    if chosen.size == 0 or np.unique(chosen).size != chosen.size or chosen.min() < 0 or chosen.max() >= x.shape[1]:
+        raise ValueError(f"Expected `points` distinct indices below {x.shape[1]}, got {list(chosen)[:8]}")
+    return chosen
 
 
 def smooth(x, rate: float, *, measurement_noise: float | str = "estimate",
            process_noise: float | str | np.ndarray = "auto", max_gap: float = 0.2, order: int = 3,
-           tune: str = "marker", bandwidth: str = "acceleration", impacts=None) -> Smoothed:
+           tune: str = "marker", bandwidth: str = "acceleration", impacts=None, points=None) -> Smoothed:
     """Kalman/RTS smoothing with derivatives and uncertainties (see the module docstring).
 
     Parameters
@@ -1189,10 +1218,16 @@ def smooth(x, rate: float, *, measurement_noise: float | str = "estimate",
         :func:`~mobilebody.preprocess.gait.strike_impacts`: around them (``IMPACT_WINDOW``) the bandwidth may
         rise where the data's estimated acceleration error says so (:func:`_adapted_at_impacts`).  Used with
         the tuned acceleration bandwidth only.
+    points : sequence of int, optional
+        With markers ``x`` (T, N, 3): smooth only these markers; the others are passed through (positions as
+        given, velocities, accelerations and σ NaN; per-marker figures NaN), so that a trial whose model outputs
+        are to be kept needs no full-size copies of the result.  Gap reports name the trial's markers.
     """
     x = np.asarray(x, dtype=float)
     _check_options(x, rate, order, tune, bandwidth)
-    z = _series(x, tune)                                              # (G, C, T)
+    slot = None if points is None else _checked_points(points, x, tune)
+    chosen = x if slot is None else x[:, slot]
+    z = _series(chosen, tune)                                         # (G, C, T)
     valid = _finite(z)                                                # (G, T)
     dt = 1.0 / rate
     F = transition_matrix(dt, order)
@@ -1201,17 +1236,23 @@ def smooth(x, rate: float, *, measurement_noise: float | str = "estimate",
     sigma = _measurement_sigma(measurement_noise, z.shape[0])
     spectrum = _PositionSpectrum.of(z, valid, F, GG) if bandwidth == "acceleration" else None
     q, r, loglik = _noise_levels(process_noise, sigma, z, valid, spectrum, dt, rate, order, F, GG, bandwidth)
-    states, variance = _smoothed_states(z, valid, layout, q, r, F, GG, dt)         # (n, G, C, T), (T, G, n)
+    # all points' states in one array: the smoothed ones at their slots, the others passed through
+    X = None if slot is None else np.zeros((order,) + x.shape[1:] + x.shape[:1])   # (n, N, 3, T)
+    states, variance = _smoothed_states(z, valid, layout, q, r, F, GG, dt, X, slot)   # (n, P, C, T), (T, G, n)
+    where = np.arange(z.shape[0]) if slot is None else slot
     tuned = bandwidth == "acceleration" and isinstance(process_noise, str)
     if impacts is not None and tuned:
-        states = _adapted_at_impacts(z, valid, layout, states, q, r, F, GG, dt, rate, spectrum,
-                                     _impact_series(impacts, x.shape, tune))
+        impacts = np.asarray(impacts, bool)
+        if slot is not None and impacts.ndim == 2:
+            impacts = impacts[:, slot]
+        _adapted_at_impacts(z, valid, layout, states, where, q, r, F, GG, dt, rate, spectrum,
+                            _impact_series(impacts, chosen.shape, tune))
     if tuned:
         noise, removed = _expected_errors(spectrum, q, r, order, dt)
-        profile = _residual_profile(z, states, valid & layout.in_segment, rate)
+        profile = _residual_profile(z, states[0], where, valid & layout.in_segment, rate)
         variance = _calibrated_variances(variance, noise, removed, profile)
     slope = spectrum.noise_slope if spectrum is not None else np.nan
-    return _assemble(states, variance, layout, x.shape, q, r, loglik, slope, rate, order)
+    return _assemble(states, variance, layout, x, slot, q, r, loglik, slope, rate, order)
 
 
 def smooth_trial(trial, **options) -> Smoothed:

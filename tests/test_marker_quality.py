@@ -53,6 +53,7 @@ def test_marker_issues_flag_what_a_per_sample_loop_flags_and_skip_modelled_point
             flagged = set().union(*(range(a, b + 1) for i in found for a, b in i.frames))
             assert flagged == _frames(mask[:, j], 11), (label, words)
     assert not [i for i in issues if i.signal == "M"]
+    assert marker_issues(trial, block=2) == issues            # markers taken a block at a time: the same issues
     assert {i.signal for i in issues} == {"A", "B", "C"}      # each injected fault is found
     spikes_of_a = [i for i in issues if i.signal == "A" and "neighbouring" in i.problem]
     assert any(a <= 51 <= b for i in spikes_of_a for a, b in i.frames)       # sample 40 is Vicon frame 51

@@ -62,29 +62,33 @@ def _lengths(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
     return np.sqrt(x * x + y * y + z * z)
 
 
-def marker_issues(trial: Trial, max_speed: float = MAX_MARKER_SPEED) -> tuple[QualityIssue, ...]:
+def marker_issues(trial: Trial, max_speed: float = MAX_MARKER_SPEED, block: int = 16) -> tuple[QualityIssue, ...]:
     """Marker samples farther than :data:`MAX_LAB_EXTENT` from the origin, frame-to-frame jumps faster than
     ``max_speed`` (both samples of a jump are flagged), and one-frame excursions beyond :func:`spike_limit`."""
     measured = [j for j, label in enumerate(trial.labels) if label not in trial.modelled]
-    # a model's outputs in the file are not a camera's measurements; each coordinate on its own, (T, M) at a time
-    x, y, z = (trial.markers[:, measured, c] for c in range(3))
     issues: list[QualityIssue] = []
-    with np.errstate(invalid="ignore", over="ignore"):
-        far = _lengths(x, y, z) > MAX_LAB_EXTENT                                      # (T, M)
-        step = _lengths(*(np.diff(c, axis=0) for c in (x, y, z))) * trial.rate        # (T-1, M)
-    fast = np.zeros_like(far)
-    fast[1:] |= step > max_speed
-    fast[:-1] |= step > max_speed
-    fast &= ~far
-    spike = np.zeros_like(far)
-    with np.errstate(invalid="ignore", over="ignore"):
-        limit = spike_limit(trial.rate)
-        spike[1:-1] = _lengths(*(c[1:-1] - 0.5 * (c[:-2] + c[2:]) for c in (x, y, z))) > limit
-    spike &= ~far & ~fast
-    for k in np.flatnonzero(far.any(axis=0) | fast.any(axis=0) | spike.any(axis=0)):
-        label = trial.labels[measured[k]]
-        issues += runs_of(far[:, k], trial.first_frame, label, f"more than {MAX_LAB_EXTENT:g} m from the lab origin")
-        issues += runs_of(fast[:, k], trial.first_frame, label, f"moves faster than {max_speed:g} m/s")
-        issues += runs_of(spike[:, k], trial.first_frame, label,
-                          f"leaves its neighbouring frames' path by more than {limit * 1000:.0f} mm")
+    limit = spike_limit(trial.rate)
+    # a model's outputs in the file are not a camera's measurements; a block of markers at a time, each coordinate
+    # on its own, so that a long trial needs no full-size temporaries
+    for first in range(0, len(measured), block):
+        columns = measured[first:first + block]
+        x, y, z = (trial.markers[:, columns, c] for c in range(3))
+        with np.errstate(invalid="ignore", over="ignore"):
+            far = _lengths(x, y, z) > MAX_LAB_EXTENT                                      # (T, M)
+            step = _lengths(*(np.diff(c, axis=0) for c in (x, y, z))) * trial.rate        # (T-1, M)
+        fast = np.zeros_like(far)
+        fast[1:] |= step > max_speed
+        fast[:-1] |= step > max_speed
+        fast &= ~far
+        spike = np.zeros_like(far)
+        with np.errstate(invalid="ignore", over="ignore"):
+            spike[1:-1] = _lengths(*(c[1:-1] - 0.5 * (c[:-2] + c[2:]) for c in (x, y, z))) > limit
+        spike &= ~far & ~fast
+        for k in np.flatnonzero(far.any(axis=0) | fast.any(axis=0) | spike.any(axis=0)):
+            label = trial.labels[columns[k]]
+            issues += runs_of(far[:, k], trial.first_frame, label,
+                              f"more than {MAX_LAB_EXTENT:g} m from the lab origin")
+            issues += runs_of(fast[:, k], trial.first_frame, label, f"moves faster than {max_speed:g} m/s")
+            issues += runs_of(spike[:, k], trial.first_frame, label,
+                              f"leaves its neighbouring frames' path by more than {limit * 1000:.0f} mm")
     return tuple(issues)

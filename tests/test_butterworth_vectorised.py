@@ -223,3 +223,27 @@ def test_batched_gap_splines_equal_scipys_cubic_spline(n):
 def test_unknown_cutoff_method_is_refused():
     with pytest.raises(ValueError, match="residual"):
         butterworth_smooth(np.zeros((50, 2)), 100.0, cutoff="winter")
+
+
+def test_points_filter_those_markers_as_alone_and_pass_the_others_through():
+    """``points``: the chosen markers equal filtering them alone bit for bit (gaps filled, cut-offs), the others
+    keep their positions with NaN derivatives and cut-offs; bad points are refused."""
+    rng = np.random.default_rng(31)
+    rate, T = 100.0, 500
+    t = np.arange(T) / rate
+    x = (np.sin(2 * np.pi * rng.uniform(0.5, 2.0, (1, 5, 3)) * t[:, None, None] + rng.uniform(0, 6, (1, 5, 3)))
+         + rng.normal(scale=1e-3, size=(T, 5, 3)))
+    x[100:110, 2] = np.nan                                  # a filled gap in a chosen marker
+    x[300:340, 0] = np.nan                                  # a gap in a passed-through one
+    chosen = [4, 2]
+    alone = butterworth_smooth(x[:, chosen], rate)
+    some = butterworth_smooth(x, rate, points=chosen)
+    for name in ("position", "velocity", "acceleration", "cutoff"):
+        np.testing.assert_array_equal(getattr(some, name)[:, chosen] if name != "cutoff" else some.cutoff[chosen],
+                                      getattr(alone, name), err_msg=name)
+    others = [0, 1, 3]
+    np.testing.assert_array_equal(some.position[:, others], x[:, others])
+    assert np.isnan(some.velocity[:, others]).all() and np.isnan(some.cutoff[others]).all()
+    for bad in ([2, 2], [-1], []):
+        with pytest.raises(ValueError, match="points"):
+            butterworth_smooth(x, rate, points=bad)

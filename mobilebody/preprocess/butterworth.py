@@ -26,6 +26,8 @@ import scipy.fft
 import scipy.interpolate
 import scipy.signal
 
+from .columns import checked_points, passed_through
+
 __all__ = ["lowpass", "residual_cutoff", "central_differences", "butterworth_smooth", "Differentiated"]
 
 _PASSES = 2
@@ -678,37 +680,47 @@ def _tridiagonal(lower: np.ndarray, diagonal: np.ndarray, upper: np.ndarray, rhs
     return d
 
 
-def butterworth_smooth(x, rate: float, *, cutoff: float | str = "residual", max_gap: float = 0.2) -> Differentiated:
+def butterworth_smooth(x, rate: float, *, cutoff: float | str = "residual", max_gap: float = 0.2,
+                       points=None) -> Differentiated:
     """Butterworth-filter and differentiate ``x`` (T, ...), with the cut-off of each series by residual analysis.
 
     Gaps up to ``max_gap`` seconds are filled by a cubic spline before filtering; longer gaps split the series
     (segments shorter than 16 samples are left NaN).  Each segment's series are filtered together, each at its
-    own cut-off (:func:`_zero_lag_rows`; equal to :func:`lowpass` series by series to rounding).
+    own cut-off (:func:`_zero_lag_rows`; equal to :func:`lowpass` series by series to rounding).  With markers
+    ``x`` (T, N, 3), ``points`` filters only those markers and passes the others through (positions as given,
+    derivatives and cut-offs NaN), the result in the trial's shape without copies.
     """
     if isinstance(cutoff, str) and cutoff != "residual":
         raise ValueError(f"Expected `cutoff` a frequency in Hz or 'residual', got {cutoff!r}")
     x = np.asarray(x, dtype=float)
     shape = x.shape
     series = x.reshape(shape[0], -1)
+    # the chosen markers' coordinates as series: their columns of ``series``
+    chosen = None if points is None else (3 * checked_points(points, x)[:, None] + np.arange(3)).ravel()
     position = np.full_like(series, np.nan)
     cutoffs = np.full(series.shape[1], np.nan if isinstance(cutoff, str) else float(cutoff))
-    segments, fills = _segments(series, rate, max_gap)
+    column = np.arange(series.shape[1]) if chosen is None else chosen
+    segments, fills = _segments(series if chosen is None else series[:, chosen], rate, max_gap)
     # a series split by long gaps has one cut-off, its segment reached last's: the residual analysis runs on that
     # segment alone (a long trial with many occlusions has thousands of segments, each a separate analysis)
     last = {s: key for key, cols in segments.items() for s in cols}
     blocks = {}
     for (a, b), cols in segments.items():            # each segment's series, time along rows, gaps filled
-        block = blocks[a, b] = series[a:b].T[cols]
+        block = blocks[a, b] = series[a:b].T[column[cols]]
         for row, s in enumerate(cols):
             for missing, values in fills.get((s, a), ()):
                 block[row, missing - a] = values
         analysed = [row for row, s in enumerate(cols) if last[s] == (a, b)]
         if isinstance(cutoff, str) and analysed:
-            cutoffs[np.asarray(cols)[analysed]] = _residual_cutoffs(block[analysed], rate, 0.5, None, 0.25)
+            cutoffs[column[np.asarray(cols)[analysed]]] = _residual_cutoffs(block[analysed], rate, 0.5, None, 0.25)
     for (a, b), cols in segments.items():
-        coefficients = _butterworth_coefficients(_design(cutoffs[cols], rate), rate)
+        coefficients = _butterworth_coefficients(_design(cutoffs[column[cols]], rate), rate)
         for rows, z in _zero_lag_rows(blocks.pop((a, b)), *coefficients):
-            position[a:b, np.asarray(cols)[rows]] = z.T
+            position[a:b, column[np.asarray(cols)[rows]]] = z.T
     velocity, acceleration = central_differences(position, rate)
+    if chosen is not None:
+        others = (3 * passed_through(np.unique(chosen // 3), shape[1])[:, None] + np.arange(3)).ravel()
+        position[:, others] = series[:, others]
+        velocity[:, others] = acceleration[:, others] = cutoffs[others] = np.nan
     return Differentiated(position.reshape(shape), velocity.reshape(shape), acceleration.reshape(shape),
                           cutoffs.reshape(shape[1:]) if len(shape) > 1 else cutoffs)

@@ -76,30 +76,15 @@ def filter_markers(trial: Trial, method: str = "kalman", *, max_gap: float = DEF
     if trial.n_frames < MIN_FRAMES or not present:
         raise MobileBodyError(f"{trial.source}: too few samples to filter ({trial.n_frames} frames): "
                               f"use --filter none")
+    # the smoothers pass the other points through: their results are the trial's shape, without copies
     if method == "kalman":
-        # the smoother passes the other points through: its result is the trial's shape, without copies
         impacts = strike_impacts(gait_events(trial), trial.labels, trial.n_frames)
         result = smooth(trial.markers, trial.rate, max_gap=max_gap, impacts=impacts, points=present)
         return FilteredMarkers(replace(trial, markers=result.position), method, result.velocity,
                                result.acceleration, result.velocity_std, result.acceleration_std,
                                len(result.bridged_gaps))
-    block = trial.markers[:, present]
-    others = np.setdiff1d(np.arange(trial.markers.shape[1]), present)
-    result = butterworth_smooth(block, trial.rate, max_gap=max_gap)
-    was_missing = ~np.isfinite(block).all(axis=2)
-    bridged = sum(len(missing_runs(was_missing[:, k] & np.isfinite(result.position[:, k]).all(axis=1)))
-                  for k in range(len(present)))
-    markers = _columns_into(trial.markers.shape, present, result.position, others, trial.markers[:, others])
-    velocity = _columns_into(trial.markers.shape, present, result.velocity, others, np.nan)
-    acceleration = _columns_into(trial.markers.shape, present, result.acceleration, others, np.nan)
-    return FilteredMarkers(replace(trial, markers=markers), method, velocity, acceleration, bridged=bridged)
-
-
-def _columns_into(shape: tuple, present: list, values: np.ndarray, others: np.ndarray, rest) -> np.ndarray:
-    """A (T, N, 3) array with ``values`` in the ``present`` marker columns and ``rest`` in the ``others``: each
-    sample written once (a long trial's arrays are hundreds of MB; filling them first doubled the writes)."""
-    out = np.empty(shape)
-    out[:, present] = values
-    out[:, others] = rest
-    return out
-
+    result = butterworth_smooth(trial.markers, trial.rate, max_gap=max_gap, points=present)
+    bridged = sum(len(missing_runs(~np.isfinite(trial.markers[:, j]).all(axis=1)
+                                   & np.isfinite(result.position[:, j]).all(axis=1))) for j in present)
+    return FilteredMarkers(replace(trial, markers=result.position), method, result.velocity, result.acceleration,
+                           bridged=bridged)

@@ -40,6 +40,7 @@ import scipy.signal
 import scipy.special
 
 from ..errors import MobileBodyError
+from .columns import checked_points, passed_through
 from .kalman import process_noise as _unit_process_noise
 from .kalman import transition_matrix
 
@@ -1155,7 +1156,7 @@ def _assemble(states: np.ndarray, variance: np.ndarray, layout: _Layout, x: np.n
     series, sample = np.nonzero(outside)             # few: a segment's ends and long gaps
     states[:, series if slot is None else slot[series], :, sample] = np.nan
     if slot is not None:
-        others = np.setdiff1d(np.arange(P), slot)
+        others = passed_through(slot, P)
         states[1:, others] = np.nan
         states[0, others] = x[:, others].transpose(1, 2, 0)
         full = np.full((T, P, std.shape[-1]), np.nan)
@@ -1172,17 +1173,6 @@ def _assemble(states: np.ndarray, variance: np.ndarray, layout: _Layout, x: np.n
                     velocity_std=stds[1], acceleration_std=stds[2], jerk=fields[3] if order == 4 else None,
                     jerk_std=stds[3] if order == 4 else None, noise_slope=noise_slope,
                     bridged_gaps=tuple(bridged), unbridged_gaps=tuple(unbridged), rate=float(rate), **per_marker)
-
-
-def _checked_points(points, x: np.ndarray, tune: str) -> np.ndarray:
-    """The indices ``points`` of the (T, N, 3) input ``x`` to smooth, checked: distinct and in range."""
-    if x.ndim != 3 or x.shape[-1] != 3 or tune != "marker":
-        raise ValueError(f"Expected `points` with markers (T, N, 3) and tune='marker', got shape {x.shape}, "
-                         f"tune={tune!r}")
-    chosen = np.asarray(points, dtype=np.int64).ravel()
-    if chosen.size == 0 or np.unique(chosen).size != chosen.size or chosen.min() < 0 or chosen.max() >= x.shape[1]:
-        raise ValueError(f"Expected `points` distinct indices below {x.shape[1]}, got {list(chosen)[:8]}")
-    return chosen
 
 
 def smooth(x, rate: float, *, measurement_noise: float | str = "estimate",
@@ -1225,7 +1215,9 @@ def smooth(x, rate: float, *, measurement_noise: float | str = "estimate",
     """
     x = np.asarray(x, dtype=float)
     _check_options(x, rate, order, tune, bandwidth)
-    slot = None if points is None else _checked_points(points, x, tune)
+    if points is not None and tune != "marker":
+        raise ValueError(f"Expected `points` with tune='marker', got tune={tune!r}")
+    slot = None if points is None else checked_points(points, x)
     chosen = x if slot is None else x[:, slot]
     z = _series(chosen, tune)                                         # (G, C, T)
     valid = _finite(z)                                                # (G, T)

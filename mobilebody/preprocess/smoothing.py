@@ -560,7 +560,8 @@ def _kept_steps(history: list[tuple[np.ndarray, ...]], empty: tuple[np.ndarray, 
 
 def _transients(pieces: list[tuple[np.ndarray, ...]], shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
     """The (G, T) index and the flat arrays of the episodes kept, from ``(k, g, array, …)`` pieces per step."""
-    index = np.full(shape, -1, np.int64)
+    # int32: an index per sample of every series (a long trial's largest arrays after the states)
+    index = np.full(shape, -1, np.int32)
     k, g, *arrays = (np.concatenate(parts) for parts in zip(*pieces))
     index[g, k] = np.arange(k.size)
     return (index, *arrays)
@@ -1074,29 +1075,33 @@ def _expected_errors(spectrum: _PositionSpectrum, q: np.ndarray, r: np.ndarray, 
 
 
 def _residual_profile(z: np.ndarray, positions: np.ndarray, slot: np.ndarray, measured: np.ndarray,
-                      rate: float) -> np.ndarray:
+                      rate: float, block: int = 16) -> np.ndarray:
     """Where in time the smoother removes signal, (T, G), mean 1 over each marker's measured samples: the
     residual ``z - p̂`` summed over the coordinates, averaged over 50 ms.  Its time average is noise and
-    removed signal, and the removed signal concentrates where the bandwidth falls short (heel strikes)."""
+    removed signal, and the removed signal concentrates where the bandwidth falls short (heel strikes).  A block
+    of markers at a time, so that the temporaries stay small."""
     G, C, T = z.shape
-    power = np.zeros((T, G))              # time-first in memory: the window sums gather along time
-    residual = np.empty((T, G))
-    for c in range(C):   # the coordinates term by term (see _finite), one (T, G) residual at a time
-        np.subtract(z[:, c].T, positions[slot, c].T, out=residual)
-        residual *= residual
-        power += residual
-    del residual
-    power[~measured.T] = 0.0
     half = max(1, int(round(0.025 * rate)))
-    local = _window_sum(power, half)
-    del power
-    counts = _window_sum(measured.T, half)                      # integers: exact, and half the memory
-    np.maximum(counts, 1, out=counts)
-    local /= counts
-    del counts
-    mean = np.where(measured.T, local, 0.0).sum(axis=0) / np.maximum(measured.sum(axis=1), 1)
-    local /= np.where(mean > 0, mean, 1.0)
-    return local
+    profile = np.empty((T, G))
+    # blocks of nearly equal width: a one-marker block would sum its time average pairwise, the others in turn
+    for part in np.array_split(np.arange(G), max(1, -(-G // block))):   # loop over blocks of markers
+        rows = slice(part[0], part[-1] + 1)
+        mask = measured[rows].T
+        power = np.zeros(mask.shape)          # time-first in memory: the window sums gather along time
+        residual = np.empty(mask.shape)
+        for c in range(C):   # the coordinates term by term (see _finite)
+            np.subtract(z[rows, c].T, positions[slot[rows], c].T, out=residual)
+            residual *= residual
+            power += residual
+        power[~mask] = 0.0
+        local = _window_sum(power, half)
+        counts = _window_sum(mask, half)                      # integers: exact, and half the memory
+        np.maximum(counts, 1, out=counts)
+        local /= counts
+        mean = np.where(mask, local, 0.0).sum(axis=0) / np.maximum(measured[rows].sum(axis=1), 1)
+        local /= np.where(mean > 0, mean, 1.0)
+        profile[:, rows] = local
+    return profile
 
 
 def _window_sum(values: np.ndarray, half: int) -> np.ndarray:

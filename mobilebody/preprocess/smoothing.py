@@ -493,11 +493,14 @@ def _tune_acceleration(z: np.ndarray, valid: np.ndarray, spectrum: _PositionSpec
     r = floor if sigma is None else np.maximum(sigma ** 2, floor)
     A, B = spectrum.model_signal, spectrum.model_noise
     grid = _lambda_grid(dt, order, rate, per_decade=16)
-    H = grid[:, None] * A[None, :] / (grid[:, None] * A[None, :] + B[None, :])                 # (L, J)
     w = (2.0 * np.sin(omega / 2)) ** 4
     usable = valid.sum(axis=1) > 4 * order
     g = spectrum.noise_shape
-    risk = (w * (H * H - 2 * H)) @ P.T + (2 * H * w * g).sum(axis=1)[:, None] * (C * r)[None, :]  # (L, G)
+    risk = np.empty((grid.size, P.shape[0]))                                                  # (L, G)
+    for first in range(0, grid.size, 8):   # eight bandwidths at a time: the (8, J) gains stay small
+        lam = grid[first:first + 8, None]
+        H = lam * A[None, :] / (lam * A[None, :] + B[None, :])                                 # (8, J)
+        risk[first:first + 8] = (w * (H * H - 2 * H)) @ P.T + (2 * H * w * g).sum(axis=1)[:, None] * (C * r)[None, :]
     excess = risk - risk.min(axis=0)
     pooled = risk[:, usable].sum(axis=1) if usable.any() else risk.sum(axis=1)
     lam = grid[np.argmin(excess + (pooled - pooled.min())[:, None] / max(int(usable.sum()), 1), axis=0)]

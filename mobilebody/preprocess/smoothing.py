@@ -1166,7 +1166,8 @@ def _assemble(states: np.ndarray, variance: np.ndarray, layout: _Layout, x: np.n
     if slot is not None:
         others = passed_through(slot, P)
         states[1:, others] = np.nan
-        states[0, others] = x[:, others].transpose(1, 2, 0)
+        for j in others:   # a marker at a time: no copy of all their columns
+            states[0, j] = x[:, j].T
         full = np.full((T, P, std.shape[-1]), np.nan)
         full[:, slot] = std
         std = full

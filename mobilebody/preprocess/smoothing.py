@@ -1161,7 +1161,7 @@ def _assemble(states: np.ndarray, variance: np.ndarray, layout: _Layout, x: np.n
     outside = ~layout.in_segment                                      # (G, T)
     std = np.sqrt(np.maximum(variance, 0.0, out=variance), out=variance)          # (T, G, n)
     std[outside.T] = np.nan
-    series, sample = np.nonzero(outside)             # few: a segment's ends and long gaps
+    series, sample = np.nonzero(outside)             # before, between (long gaps) and after the segments
     states[:, series if slot is None else slot[series], :, sample] = np.nan
     if slot is not None:
         others = passed_through(slot, P)

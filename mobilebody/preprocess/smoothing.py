@@ -78,8 +78,9 @@ class GapReport:
 class Smoothed:
     """Result of :func:`smooth`; arrays have the shape of the input ``(T, ...)``, SI units.
 
-    The arrays are views of the smoother's own storage (time last in memory); the standard deviations are
-    read-only where a marker's coordinates share one (``tune="marker"``), which is stored once.
+    The arrays are views of the smoother's own storage (time last in memory), so one field kept alive keeps all
+    the states (``np.array(field)`` to keep it alone); the standard deviations are read-only where a marker's
+    coordinates share one (``tune="marker"``), which is stored once.
 
     Attributes
     ----------

@@ -695,8 +695,9 @@ def butterworth_smooth(x, rate: float, *, cutoff: float | str = "residual", max_
     x = np.asarray(x, dtype=float)
     shape = x.shape
     series = x.reshape(shape[0], -1)
+    markers = None if points is None else checked_points(points, x)
     # the chosen markers' coordinates as series: their columns of ``series``
-    chosen = None if points is None else (3 * checked_points(points, x)[:, None] + np.arange(3)).ravel()
+    chosen = None if markers is None else (3 * markers[:, None] + np.arange(3)).ravel()
     position = np.full_like(series, np.nan)
     cutoffs = np.full(series.shape[1], np.nan if isinstance(cutoff, str) else float(cutoff))
     column = np.arange(series.shape[1]) if chosen is None else chosen
@@ -719,7 +720,7 @@ def butterworth_smooth(x, rate: float, *, cutoff: float | str = "residual", max_
             position[a:b, column[np.asarray(cols)[rows]]] = z.T
     velocity, acceleration = central_differences(position, rate)
     if chosen is not None:
-        others = (3 * passed_through(np.unique(chosen // 3), shape[1])[:, None] + np.arange(3)).ravel()
+        others = (3 * passed_through(markers, shape[1])[:, None] + np.arange(3)).ravel()
         position[:, others] = series[:, others]
         velocity[:, others] = acceleration[:, others] = cutoffs[others] = np.nan
     return Differentiated(position.reshape(shape), velocity.reshape(shape), acceleration.reshape(shape),

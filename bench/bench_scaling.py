@@ -1,9 +1,11 @@
 """Scaling table (issue 30): time and peak memory of each stage at 1k, 10k and 100k frames, and the time and memory
 exponents between 10k and 100k (target <= 1.1: linear in the trial's length).
 
-Each stage and length runs in a fresh interpreter (one core): the time is the best of two calls, the memory the
-peak of the arrays the call allocates beyond its input (``tracemalloc``, which NumPy reports to), beside the
-input's own size.  Inputs are tiled from a real or synthetic walk (the seams do not matter for the cost).
+Each stage and length runs in a fresh interpreter (one core): the time is the best of two calls, beside the
+first call's (what a command-line run sees: its memory is touched for the first time, which costs more on some
+machines than the arithmetic), the memory the peak of the arrays the call allocates beyond its input
+(``tracemalloc``, which NumPy reports to), beside the input's own size.  Inputs are tiled from a real or
+synthetic walk (the seams do not matter for the cost).
 
 ``python bench/bench_scaling.py [stage ...]`` (about 2 minutes).
 """
@@ -124,18 +126,19 @@ STAGES = {"smooth (60 markers)": _smooth, "butterworth_smooth (60 markers)": _bu
 
 
 def measure(stage: str, frames: int) -> dict:
-    """Run in the child: input size, best time of two calls, traced peak of one more."""
+    """Run in the child: input size, the first call's time and the best of two, traced peak of one more."""
     size, call = STAGES[stage](frames)
-    best = math.inf
+    times = []
     for _ in range(2):
         start = time.perf_counter()
         call()
-        best = min(best, time.perf_counter() - start)
+        times.append(time.perf_counter() - start)
+    best = min(times)
     tracemalloc.start()
     call()
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
-    return {"input": size, "seconds": best, "peak": peak}
+    return {"input": size, "seconds": best, "first": times[0], "peak": peak}
 
 
 def _child(stage: str, frames: int) -> dict:
@@ -148,8 +151,8 @@ def _child(stage: str, frames: int) -> dict:
 
 
 def main(stages) -> None:
-    print(f"{'stage':50s} {'frames':>8s} {'time s':>8s} {'frames/s':>11s} {'input MB':>9s} {'peak MB':>8s} "
-          f"{'peak/input':>10s}")
+    print(f"{'stage':50s} {'frames':>8s} {'time s':>8s} {'first s':>8s} {'frames/s':>11s} {'input MB':>9s} "
+          f"{'peak MB':>8s} {'peak/input':>10s}")
     for stage in stages:
         rows = {}
         for frames in SIZES:
@@ -157,7 +160,7 @@ def main(stages) -> None:
             if "error" in row:
                 print(f"{stage:50s} {frames:8d} failed: {row['error']}")
                 continue
-            print(f"{stage:50s} {frames:8d} {row['seconds']:8.3f} {frames / row['seconds']:11,.0f} "
+            print(f"{stage:50s} {frames:8d} {row['seconds']:8.3f} {row['first']:8.3f} {frames / row['seconds']:11,.0f} "
                   f"{row['input'] / 1e6:9.1f} {row['peak'] / 1e6:8.1f} {row['peak'] / row['input']:10.1f}",
                   flush=True)
         a, b = rows[SIZES[1]], rows[SIZES[2]]

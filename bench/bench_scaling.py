@@ -22,6 +22,8 @@ import tracemalloc
 from dataclasses import replace
 from pathlib import Path
 
+from mobilebody.threads import worker_threads
+
 HERE = Path(__file__).resolve().parent
 SIZES = (1_000, 10_000, 100_000)
 
@@ -90,7 +92,10 @@ def _inverse_dynamics(frames):
     import numpy as np
 
     from mobilebody.model.kinetostatics import Wrench
-    from mobilebody.model.lowerbody import kinetostatic_inverse_dynamics, standard_lower_body
+    from mobilebody.model.lowerbody import (
+        kinetostatic_inverse_dynamics,
+        standard_lower_body,
+    )
 
     body = standard_lower_body(75.0, 1.75)
     rng = np.random.default_rng(0)
@@ -151,6 +156,7 @@ def _child(stage: str, frames: int) -> dict:
 
 
 def main(stages) -> None:
+    print(f"threads for the compiled filters: {worker_threads()} (MOBILEBODY_THREADS)")
     print(f"{'stage':50s} {'frames':>8s} {'time s':>8s} {'first s':>8s} {'frames/s':>11s} {'input MB':>9s} "
           f"{'peak MB':>8s} {'peak/input':>10s}")
     for stage in stages:

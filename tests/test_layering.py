@@ -14,8 +14,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1] / "mobilebody"
 
 #: the data flow, bottom up: a module may import its own layer and those below
-LAYERS = (("errors",), ("constants", "subject"), ("trial",), ("io", "datasets"), ("preprocess",), ("kinematics",),
-          ("model",), ("mri",), ("synthetic",), ("pipeline",), ("report",), ("validation",), ("cli",))
+LAYERS = (("errors",), ("constants", "subject", "threads"), ("trial",), ("io", "datasets"), ("preprocess",),
+          ("kinematics",), ("model",), ("mri",), ("synthetic",), ("pipeline",), ("report",), ("validation",), ("cli",))
 RANK = {name: rank for rank, names in enumerate(LAYERS) for name in names}
 
 

@@ -46,6 +46,7 @@ from ..preprocess.gait import (
     normalise,
     spatiotemporal,
 )
+from ..threads import ENVIRONMENT_VARIABLE as THREADS_VARIABLE
 from .archive import open_archive
 from .discovery import SUBJECT_NAMES, BatchTrial, Discovery, discover
 from .output import write_kinematics
@@ -360,16 +361,19 @@ def _remove_stale(job: TrialJob) -> None:
             shutil.rmtree(folder, ignore_errors=True)
 
 
-#: one BLAS/OpenMP thread per worker: the trials are the parallel work (Dask's nannies set the same)
-_WORKER_ENVIRONMENT = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+#: one BLAS/OpenMP thread and one filter thread (:mod:`mobilebody.threads`) per worker: the trials are the parallel
+#: work (Dask's nannies set the same)
+_WORKER_ENVIRONMENT = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+                       THREADS_VARIABLE: "1"}
 
 
 def _single_threaded_worker() -> None:
-    """Pool initializer: the forked worker's BLAS libraries (loaded by the parent with a thread per core) use one
-    thread, so the workers do not compete for the cores with their linear-algebra threads."""
+    """Pool initializer: the forked worker's BLAS libraries (loaded by the parent with a thread per core) and its
+    filters use one thread, so the workers do not compete for the cores with their own threads."""
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(1)
+    os.environ[THREADS_VARIABLE] = "1"
 
 
 def _worker_context():

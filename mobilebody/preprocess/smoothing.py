@@ -33,6 +33,7 @@ last valid sample (no extrapolation).  They are listed in :attr:`Smoothed.unbrid
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import partial
 
 import numpy as np
 import scipy.linalg
@@ -40,6 +41,7 @@ import scipy.signal
 import scipy.special
 
 from ..errors import MobileBodyError
+from ..threads import run_all
 from .columns import checked_points, passed_through
 from .kalman import process_noise as _unit_process_noise
 from .kalman import transition_matrix
@@ -340,7 +342,7 @@ def _periodogram(z: np.ndarray, valid: np.ndarray, difference: int, taper: bool 
         power = float((window ** 2).sum())
     t = np.arange(T)
     spectrum = np.empty((G, (N - 1) // 2))
-    for first in range(0, G, block):   # a block of markers at a time: the filled copy and transform stay small
+    def block_spectrum(first: int) -> None:
         part = slice(first, first + block)
         # in the input's memory order, as np.where gives it: the mean below then sums in the same order
         filled = _zeroed(z[part], valid[part, None, :], "K")
@@ -354,6 +356,9 @@ def _periodogram(z: np.ndarray, valid: np.ndarray, difference: int, taper: bool 
             y = (y - y.mean(axis=-1, keepdims=True)) * window
         Y = np.fft.rfft(y, axis=-1)[..., 1:(N - 1) // 2 + 1]
         spectrum[part] = (np.abs(Y) ** 2 / power).sum(axis=1)
+
+    # a block of markers at a time (the filled copy and transform stay small), the blocks side by side
+    run_all(partial(block_spectrum, first) for first in range(0, G, block))
     omega = 2 * np.pi * np.arange(1, spectrum.shape[-1] + 1) / N
     return omega, spectrum, C
 
@@ -824,29 +829,32 @@ def _data_passes(z: np.ndarray, measured: np.ndarray, layout: _Layout, steady: _
     rows, starts, ends, rank = _ranked_runs(forward.index >= 0, from_end=False)
     steady_rows, steady_starts, steady_ends = _runs(layout.in_segment & (forward.index < 0))
     after = {(int(g), int(a)): int(b) for g, a, b in zip(steady_rows, steady_starts, steady_ends)}
+    def forward_stretch(g: int, a: int, b: int) -> None:
+        modes = forward_modes[steady.kind[g]]
+        inputs = (modes.inverse @ steady.gain[g])[:, None, None] * z[g, :, a:b][None]
+        X[:, slot[g], :, a:b] = _recursion(modes, inputs, X[:, slot[g], :, a - 1])
+
     for r in range(int(rank.max(initial=-1)) + 1):
         this = rank == r
         _step_forward(X, slot, z, measured, rows[this], starts[this], ends[this] - starts[this], layout, forward, F)
-        for g, a in zip(rows[this], ends[this]):   # loop over stretches (a few per marker), not samples
-            b = after.get((int(g), int(a)))
-            if b is not None:
-                modes = forward_modes[steady.kind[g]]
-                inputs = (modes.inverse @ steady.gain[g])[:, None, None] * z[g, :, a:b][None]
-                X[:, slot[g], :, a:b] = _recursion(modes, inputs, X[:, slot[g], :, a - 1])
+        # a round's stretches belong to different markers: independent, they run side by side
+        run_all(partial(forward_stretch, int(g), int(a), after[(int(g), int(a))])
+                for g, a in zip(rows[this], ends[this]) if (int(g), int(a)) in after)
     smoother_input = np.eye(n) - steady.smoother @ F                                  # (I - C F)
     rows, starts, ends, rank = _ranked_runs(backward.index >= 0, from_end=True)
     steady_rows, steady_starts, steady_ends = _runs(layout.in_segment & (backward.index < 0))
     before = {(int(g), int(b)): int(a) for g, a, b in zip(steady_rows, steady_starts, steady_ends)}
+    def backward_stretch(g: int, a: int, b: int) -> None:
+        modes = backward_modes[steady.kind[g]]
+        states = X[:, slot[g], :, a:b].reshape(n, -1)                                 # (n, C L)
+        inputs = ((modes.inverse @ smoother_input[g]) @ states).reshape(-1, C, b - a)
+        X[:, slot[g], :, a:b] = _recursion(modes, inputs[:, :, ::-1], X[:, slot[g], :, b])[:, :, ::-1]
+
     for r in range(int(rank.max(initial=-1)) + 1):
         this = rank == r
         _step_backward(X, slot, rows[this], ends[this] - 1, ends[this] - starts[this], backward, F)
-        for g, b in zip(rows[this], starts[this]):
-            a = before.get((int(g), int(b)))
-            if a is not None:
-                modes = backward_modes[steady.kind[g]]
-                states = X[:, slot[g], :, a:b].reshape(n, -1)                             # (n, C L)
-                inputs = ((modes.inverse @ smoother_input[g]) @ states).reshape(-1, C, b - a)
-                X[:, slot[g], :, a:b] = _recursion(modes, inputs[:, :, ::-1], X[:, slot[g], :, b])[:, :, ::-1]
+        run_all(partial(backward_stretch, int(g), before[(int(g), int(b))], int(b))
+                for g, b in zip(rows[this], starts[this]) if (int(g), int(b)) in before)
 
 
 def _check_options(x: np.ndarray, rate: float, order: int, tune: str, bandwidth: str) -> None:

@@ -36,6 +36,7 @@ from ..constants import STANDARD_GRAVITY
 from ..io import read_trial
 from ..io._atomic import atomic_output
 from ..preprocess import DEFAULT_MEASUREMENT_NOISE, butterworth_smooth, smooth
+from ..threads import ENVIRONMENT_VARIABLE as THREADS_VARIABLE
 
 __all__ = ["run_validation", "ValidationResult", "Study", "StudyResult", "data_summary", "trial_metrics"]
 
@@ -396,7 +397,8 @@ def _run_study(study: Study, data: Path, out: Path) -> StudyResult:
 
 
 #: the thread-count variables of the BLAS libraries NumPy and SciPy may load
-_BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+#: the BLAS libraries' thread settings and the filters' own (:mod:`mobilebody.threads`)
+_BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", THREADS_VARIABLE)
 
 
 def _run_studies(studies: tuple[Study, ...], data: Path, out: Path, bar, jobs: int) -> tuple[list[StudyResult], bool]:
@@ -410,8 +412,9 @@ def _run_studies(studies: tuple[Study, ...], data: Path, out: Path, bar, jobs: i
 
     out.mkdir(parents=True, exist_ok=True)
     results: dict[int, StudyResult] = {}
-    # fresh worker interpreters with one BLAS thread each: ``jobs`` workers of two threads on as many cores slow
-    # each other (the MRI study by 10 %, preprocessing by 40 %); the workers start as the studies are submitted
+    # fresh worker interpreters with one BLAS (and filter) thread each: ``jobs`` workers of two threads on as many
+    # cores slow each other (the MRI study by 10 %, preprocessing by 40 %); the workers start as the studies are
+    # submitted
     threads = {name: os.environ.get(name) for name in _BLAS_THREADS}
     os.environ.update({name: "1" for name in _BLAS_THREADS})
     try:

@@ -10,6 +10,7 @@ of operations.
 from __future__ import annotations
 
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 #: more threads than this gain little on the filters' memory-bound loops
@@ -32,15 +33,30 @@ def worker_threads() -> int:
     return max(1, min(MAX_THREADS, available))
 
 
-def run_all(tasks) -> None:
+_pools: dict[int, ThreadPoolExecutor] = {}
+_pools_lock = threading.Lock()
+
+
+def _pool(threads: int) -> ThreadPoolExecutor:
+    """One pool per thread count, kept for the process: a long trial's smoothing runs thousands of rounds, and
+    starting threads for each cost more than some rounds' work."""
+    with _pools_lock:
+        pool = _pools.get(threads)
+        if pool is None:
+            pool = _pools[threads] = ThreadPoolExecutor(threads, thread_name_prefix="mobilebody")
+        return pool
+
+
+def run_all(tasks, parallel: bool = True) -> None:
     """Run the callables ``tasks`` (no arguments; each writes its own part of a result), over
-    :func:`worker_threads` threads when there are several; the first exception is raised here."""
+    :func:`worker_threads` threads when there are several and ``parallel`` (the caller's judgement that the
+    work outweighs handing it to threads); the first exception is raised here."""
     tasks = list(tasks)
-    threads = min(worker_threads(), len(tasks))
+    threads = min(worker_threads(), len(tasks)) if parallel else 1
     if threads <= 1:
         for task in tasks:
             task()
         return
-    with ThreadPoolExecutor(threads) as pool:
-        for future in [pool.submit(task) for task in tasks]:
-            future.result()
+    futures = [_pool(worker_threads()).submit(task) for task in tasks]
+    for future in futures:
+        future.result()

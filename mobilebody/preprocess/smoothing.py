@@ -358,7 +358,7 @@ def _periodogram(z: np.ndarray, valid: np.ndarray, difference: int, taper: bool 
         spectrum[part] = (np.abs(Y) ** 2 / power).sum(axis=1)
 
     # a block of markers at a time (the filled copy and transform stay small), the blocks side by side
-    run_all(partial(block_spectrum, first) for first in range(0, G, block))
+    run_all((partial(block_spectrum, first) for first in range(0, G, block)), parallel=T >= PARALLEL_SAMPLES)
     omega = 2 * np.pi * np.arange(1, spectrum.shape[-1] + 1) / N
     return omega, spectrum, C
 
@@ -809,6 +809,16 @@ def _ranked_runs(mask: np.ndarray, from_end: bool) -> tuple[np.ndarray, np.ndarr
     return rows, starts, ends, rank
 
 
+#: steady stretches shorter than this on average (samples) run in the calling thread: handing a task to a thread
+#: costs more than such a stretch's filtering (a 3,000-frame trial is slower on two threads than on one)
+PARALLEL_SAMPLES = 8_000
+
+
+def _worth_threads(stretches: list[tuple[int, int, int]]) -> bool:
+    """Whether a round's ``(marker, start, end)`` stretches are long enough to run side by side."""
+    return len(stretches) > 1 and sum(b - a for _, a, b in stretches) >= PARALLEL_SAMPLES * len(stretches)
+
+
 def _data_passes(z: np.ndarray, measured: np.ndarray, layout: _Layout, steady: _Steady, forward: _Transients,
                  backward: _Transients, F: np.ndarray, X: np.ndarray, slot: np.ndarray) -> None:
     """Filter and smooth the data into the states ``X`` (n, P, C, T), time last (the results are views of it: a
@@ -837,9 +847,11 @@ def _data_passes(z: np.ndarray, measured: np.ndarray, layout: _Layout, steady: _
     for r in range(int(rank.max(initial=-1)) + 1):
         this = rank == r
         _step_forward(X, slot, z, measured, rows[this], starts[this], ends[this] - starts[this], layout, forward, F)
-        # a round's stretches belong to different markers: independent, they run side by side
-        run_all(partial(forward_stretch, int(g), int(a), after[(int(g), int(a))])
-                for g, a in zip(rows[this], ends[this]) if (int(g), int(a)) in after)
+        # a round's stretches belong to different markers: independent, they run side by side when long enough
+        stretches = [(int(g), int(a), after[(int(g), int(a))]) for g, a in zip(rows[this], ends[this])
+                     if (int(g), int(a)) in after]
+        run_all((partial(forward_stretch, *stretch) for stretch in stretches),
+                parallel=_worth_threads(stretches))
     smoother_input = np.eye(n) - steady.smoother @ F                                  # (I - C F)
     rows, starts, ends, rank = _ranked_runs(backward.index >= 0, from_end=True)
     steady_rows, steady_starts, steady_ends = _runs(layout.in_segment & (backward.index < 0))
@@ -853,8 +865,10 @@ def _data_passes(z: np.ndarray, measured: np.ndarray, layout: _Layout, steady: _
     for r in range(int(rank.max(initial=-1)) + 1):
         this = rank == r
         _step_backward(X, slot, rows[this], ends[this] - 1, ends[this] - starts[this], backward, F)
-        run_all(partial(backward_stretch, int(g), before[(int(g), int(b))], int(b))
-                for g, b in zip(rows[this], starts[this]) if (int(g), int(b)) in before)
+        stretches = [(int(g), before[(int(g), int(b))], int(b)) for g, b in zip(rows[this], starts[this])
+                     if (int(g), int(b)) in before]
+        run_all((partial(backward_stretch, *stretch) for stretch in stretches),
+                parallel=_worth_threads(stretches))
 
 
 def _check_options(x: np.ndarray, rate: float, order: int, tune: str, bandwidth: str) -> None:
@@ -1170,8 +1184,10 @@ def _assemble(states: np.ndarray, variance: np.ndarray, layout: _Layout, x: np.n
     outside = ~layout.in_segment                                      # (G, T)
     std = np.sqrt(np.maximum(variance, 0.0, out=variance), out=variance)          # (T, G, n)
     std[outside.T] = np.nan
-    series, sample = np.nonzero(outside)             # before, between (long gaps) and after the segments
-    states[:, series if slot is None else slot[series], :, sample] = np.nan
+    # before, between (long gaps) and after the segments: a run of samples at a time (a few per marker), each a
+    # slice, rather than every sample's index
+    for g, a, b in zip(*_runs(outside)):
+        states[:, g if slot is None else slot[g], :, a:b] = np.nan
     if slot is not None:
         others = passed_through(slot, P)
         states[1:, others] = np.nan

@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from mobilebody.preprocess import smooth
+from mobilebody.preprocess import smooth, smoothing
 from mobilebody.threads import ENVIRONMENT_VARIABLE, run_all, worker_threads
 
 
@@ -32,10 +32,21 @@ def test_smooth_is_the_same_bit_for_bit_on_one_thread_and_on_three(monkeypatch, 
     x = _gappy_walk()
     impacts = np.zeros(len(x), bool)
     impacts[::170] = True
+    # a short trial, so the stretches are handed to threads however short; and count the rounds that were
+    monkeypatch.setattr(smoothing, "PARALLEL_SAMPLES", 1)
+    split = []
+
+    def counted(tasks, parallel=True):
+        tasks = list(tasks)
+        split.append(parallel and len(tasks) > 1)
+        return run_all(tasks, parallel)
+
+    monkeypatch.setattr(smoothing, "run_all", counted)
     results = {}
     for threads in ("1", "3"):
         monkeypatch.setenv(ENVIRONMENT_VARIABLE, threads)
         results[threads] = smooth(x, 100.0, order=order, impacts=impacts)
+    assert sum(split) >= 4        # the periodogram and several rounds of stretches, both ways
     one, three = results["1"], results["3"]
     for name in ("position", "velocity", "acceleration", "position_std", "velocity_std", "acceleration_std"):
         a, b = getattr(one, name), getattr(three, name)

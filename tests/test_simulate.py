@@ -193,3 +193,38 @@ def test_parking_circles_far_above_the_floor_leaves_the_run_unchanged(set_a, mon
     np.testing.assert_array_equal(parked.q, on.q)
     for s in "LR":
         np.testing.assert_array_equal(parked.contact_normal[s], on.contact_normal[s])
+
+
+def test_the_feet_can_be_put_where_the_markers_put_them(set_a):
+    """The chain from the pelvis down, with one length per segment, misses the measured ankle centres by
+    millimetres; feet_at_measured_poses moves the legs and the pelvis's height until both feet's frames are the
+    measured ones (Plug-in-Gait's ankle centres and foot frames: an independent reference)."""
+    from mobilebody.model.inverse_dynamics import FOOT_TO_MODEL, lower_body_from_kinematics, model_coordinates
+    from mobilebody.model.kinetostatics import FrameState
+    from mobilebody.model.lowerbody import leg_coordinates
+    from mobilebody.model.simulate import feet_at_measured_poses
+
+    motion, _, _, p, pig, _, _ = set_a
+    body = lower_body_from_kinematics(motion, pig, p.body_mass)
+    q = model_coordinates(pig)
+    placed = feet_at_measured_poses(body, q, pig)
+    finite = np.isfinite(q).all(axis=1)
+    assert finite.sum() > 200
+
+    def foot_errors(coordinates):
+        T, rest = len(coordinates), np.zeros((len(coordinates), 9))
+        pelvis = body.pelvis_chain().motion(FrameState.at_rest(T), coordinates[:, :6], rest[:, :6], rest[:, :6])[-1]
+        out = []
+        for i, side in enumerate("LR"):
+            foot = body.leg_chain(i).motion(pelvis, coordinates[:, leg_coordinates(i)], rest, rest)[-1]
+            target = pig.frames[f"{side} foot"] @ FOOT_TO_MODEL
+            cosine = (np.trace(target @ np.swapaxes(foot.R, 1, 2), axis1=1, axis2=2) - 1.0) / 2.0
+            out.append((np.linalg.norm(foot.r - pig.joint_centres[side + "AJC"], axis=1)[finite],
+                        np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0)))[finite]))
+        return out
+
+    for (before, _), (after, turn) in zip(foot_errors(q), foot_errors(placed)):
+        assert np.median(before) > 2e-3                     # the chain alone misses the ankle centres
+        assert after.max() < 1e-4 and turn.max() < 0.01      # placed: within 0.1 mm and 0.01 deg
+    assert np.array_equal(placed[finite, 3:6], q[finite, 3:6])            # the pelvis keeps its orientation
+    assert np.degrees(np.abs(placed[finite, 6:] - q[finite, 6:]).max()) < 15.0

@@ -46,6 +46,7 @@ from ..constants import CONTACT_THRESHOLD
 from ..constants import STANDARD_GRAVITY as G
 from ..errors import MobileBodyError
 from ..kinematics.frames import time_derivatives
+from ..preprocess import lowpass
 from ..preprocess.gait import cycles, gait_events, stance
 from .foot import ElasticFoot, LoopClosureError, identify_stance, stance_data
 from .inverse_dynamics import (
@@ -339,7 +340,7 @@ class _Run:
 
 
 def _measured_reference(trial, result, body_mass: float, plates, start: int, stop: int,
-                        reduce: bool = True) -> tuple[LowerBody, _Reference, object, float]:
+                        reduce: bool = True, feet_first: bool = False) -> tuple[LowerBody, _Reference, object, float]:
     """The 24-DOF body and the :class:`_Reference` over the trial (the generalised forces of eq. 24), with the
     pelvis trajectory and trunk centre of mass adjusted first by :func:`.residuals.reduce_residuals` over the
     window's frames whose loads are all measured (``reduce``; the reduction is returned, None if not run, and its
@@ -361,6 +362,9 @@ def _measured_reference(trial, result, body_mass: float, plates, start: int, sto
             reduction = reduce_residuals(body, q_ref, trial.rate, ground, cops, frames)
             reduction_time = _time.perf_counter() - started
             body, q_ref = reduction.body, reduction.q
+    if feet_first:
+        q_ref = q_ref + _low_passed(feet_at_measured_poses(body, q_ref, result) - q_ref, trial.rate,
+                                    FEET_FIRST_CUTOFF)
     dynamics = coordinate_dynamics(body, q_ref, trial.rate, ground, cops)
     Q_ref = dynamics.residuals
     qd_ref = time_derivatives(q_ref, 1.0 / trial.rate)[0]
@@ -372,6 +376,83 @@ def _measured_reference(trial, result, body_mass: float, plates, start: int, sto
                               f"{trial.frames[bad]}: choose a window with complete data")
     return (body, _Reference(q_ref, qd_ref, Q_ref, trial.time - trial.time[start], start, stop,
                              measured_stance(trial)), reduction, reduction_time)
+
+
+#: how freely each leg coordinate (hip, knee, ankle: flexion, ab/adduction, rotation) moves to put a foot in place
+FEET_FIRST_FREEDOM = np.array([1.0, 0.3, 0.3, 1.0, 0.1, 0.1, 1.0, 0.3, 0.3])
+#: Levenberg–Marquardt damping of the foot's pose steps (m², rad²) and the largest step of a coordinate (rad)
+FEET_FIRST_DAMPING = 1e-4
+#: the same for the pelvis's position (x, y, z; m² per rad²): it rises and falls with the legs' length; moved
+#: along the floor, it would shift both feet's errors onto the trunk's acceleration
+FEET_FIRST_PELVIS_FREEDOM = np.array([0.003, 0.003, 0.3])
+FEET_FIRST_STEP = np.radians(5.0)
+
+
+#: the feet's placement changes the coordinates below this frequency (Hz; Winter's cut-off for gait kinematics):
+#: the measured ankle centres carry the markers' noise, which the chain's angles average out, and its second
+#: derivative would enter the inverse dynamics
+FEET_FIRST_CUTOFF = 6.0
+
+
+def _low_passed(x: np.ndarray, rate: float, cutoff: float) -> np.ndarray:
+    """``x`` (T, n) through :func:`~mobilebody.preprocess.lowpass` (zero lag, ``cutoff`` Hz), each stretch of finite
+    rows on its own; stretches too short to filter keep their values."""
+    out = x.copy()
+    finite = np.isfinite(x).all(axis=1)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], finite.astype(np.int8), [0]])))
+    for a, b in zip(edges[::2], edges[1::2]):   # loop over the finite stretches (one in a complete trial)
+        if b - a > 12:
+            out[a:b] = lowpass(x[a:b], rate, cutoff)
+    return out
+
+
+def feet_at_measured_poses(body: LowerBody, q: np.ndarray, result, iterations: int = 8) -> np.ndarray:
+    """``q`` (T, 24) with the legs' joint coordinates and the pelvis's position changed, least in a weighted norm
+    (:data:`FEET_FIRST_FREEDOM`), so that each chain's foot frame stands where the markers put the foot: its origin
+    at the measured ankle centre, its orientation the measured foot's (``result``'s ``AJC`` and foot frame); the
+    pelvis's orientation is kept.
+
+    The model's segments have one length each, while the measured joint centres' distances vary by 1–3 cm over a
+    walk (soft tissue on the thigh and shank), so the chain from the pelvis down puts the feet up to a centimetre or
+    two off the measured ones — and the pelvis adjustment of the residual reduction (a couple of degrees) moves
+    them further.  A foot off its measured place stands off the floor or in it, and the simulation's contacts then
+    carry the wrong load.  The feet come first, as in the paper's chains from the feet upward: the joint angles and
+    the pelvis's position take up the difference (Levenberg–Marquardt on both feet's pose errors with the chains'
+    own Jacobians, all frames at once)."""
+    q = q.copy()
+    T = len(q)
+    zeros = np.zeros((T, 9))
+    still = np.zeros((T, 6))
+    targets = [(result.joint_centres[side + "AJC"], result.frames[f"{side} foot"] @ FOOT_TO_MODEL) for side in "LR"]
+    usable = np.isfinite(q).all(axis=1)
+    for r, R in targets:
+        usable &= np.isfinite(r).all(axis=1) & np.isfinite(R).all(axis=(1, 2))
+    columns = np.r_[0:3, 6:24]
+    freedom = np.concatenate([FEET_FIRST_PELVIS_FREEDOM, FEET_FIRST_FREEDOM, FEET_FIRST_FREEDOM])
+    for _ in range(iterations):
+        pelvis = body.pelvis_chain().motion(FrameState.at_rest(T), q[:, :6], still, still)[-1]
+        J = np.zeros((T, 12, 21))
+        error = np.empty((T, 12))
+        for i, (target_r, target_R) in enumerate(targets):
+            rows, leg = slice(6 * i, 6 * i + 3), body.leg_chain(i)
+            J[:, rows, :3] = np.eye(3)            # the pelvis's translation carries the foot along
+            for j in range(9):
+                rate = zeros.copy()
+                rate[:, j] = 1.0
+                foot = leg.motion(pelvis, q[:, leg_coordinates(i)], rate, zeros)[-1]
+                J[:, 6 * i:6 * i + 3, 3 + 9 * i + j], J[:, 6 * i + 3:6 * i + 6, 3 + 9 * i + j] = foot.v, foot.w
+            turn = target_R @ np.swapaxes(foot.R, 1, 2)          # the small rotation still to go, lab components
+            error[:, 6 * i:6 * i + 3] = target_r - foot.r
+            error[:, 6 * i + 3:6 * i + 6] = 0.5 * np.stack([turn[:, 2, 1] - turn[:, 1, 2],
+                                                            turn[:, 0, 2] - turn[:, 2, 0],
+                                                            turn[:, 1, 0] - turn[:, 0, 1]], axis=-1)
+        error[~usable] = 0.0
+        J[~usable] = 0.0
+        JW = J * freedom
+        normal = JW @ np.swapaxes(J, 1, 2) + FEET_FIRST_DAMPING * np.eye(12)
+        step = np.einsum("tji,tj->ti", JW, np.linalg.solve(normal, error[:, :, None])[:, :, 0])
+        q[:, columns] += np.clip(step, -FEET_FIRST_STEP, FEET_FIRST_STEP)
+    return q
 
 
 def _links_with_fore_feet(body: LowerBody, feet: dict[str, ElasticFoot], offsets: dict) -> tuple[list, list[int]]:
@@ -886,7 +967,7 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
                   penetration: float = 0.04, contact_stiffness: float | str = "heel pad", friction_zone: float = 0.05,
                   tolerance: float = 1e-2, modified_newton: bool = True, settle: float = 0.05,
                   solver_options: dict | None = None, reduce: bool = True, floor: str = "lab",
-                  progress=None) -> SimulationResult:
+                  feet_first: bool = False, progress=None) -> SimulationResult:
     """Forward simulation of ``trial`` samples ``start``..``stop`` (indices) from the measured state there.
 
     ``result``: the kinematics (:func:`~mobilebody.kinematics.plug_in_gait`) giving the 24 coordinates;
@@ -902,6 +983,14 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     stand in the measured loaded stance (:func:`floor_heights`): on btk set A the right foot's vertical GRF then
     falls from 0.42 to 0.18 BW RMS and the left's from 0.29 to 0.27, but the residual actuators supply more
     (0.33 -> 0.47 BW), and on set B the right foot's rises (0.23 -> 0.27 BW), so it is not the default.
+    ``feet_first``: after the reduction, move the legs' joints and the pelvis's height so that the chain's feet
+    stand at the measured foot poses (:func:`feet_at_measured_poses`, below 6 Hz).  The chain from the pelvis down
+    puts them 5–8 mm off on btk set A (up to 21 mm, more after the reduction).  On btk set B this helps everywhere:
+    GRF L/R 0.21/0.23 -> 0.15/0.13 BW, residual 0.26 -> 0.21 BW, pelvis 4.0 -> 1.9 mm, joints 0.86 -> 0.62 deg.
+    Elsewhere it is mixed:
+    on set A, GRF L/R 0.28/0.15 -> 0.32/0.13 BW, residual 0.35 -> 0.37 BW (0.29 -> 0.28 where every load is
+    measured); on synthetic subjects 3, 7, 11 and 13 the feed-forward residual rises by 0.1–0.2 BW and subject 11's
+    GRF worsens. So it is not the default.
     ``progress``: called as ``progress(t, duration)`` (simulated seconds) every 2 % of the span while it runs.
     Exudyn's fast module (``sys.exudynFast = True`` before exudyn is first imported, as ``bench/bench_simulate.py``
     does) solves in about two thirds of the standard module's instructions.
@@ -915,7 +1004,7 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
         raise MobileBodyError(f"{trial.source}: no force plates: the simulation is driven by inverse dynamics")
     clock = [_time.perf_counter()]
     body, reference, reduction, reduction_time = _measured_reference(trial, result, body_mass, plates, start, stop,
-                                                                     reduce)
+                                                                     reduce, feet_first)
     clock.append(_time.perf_counter())
     floors = None
     if floor not in ("lab", "stance"):

@@ -228,3 +228,60 @@ def test_the_feet_can_be_put_where_the_markers_put_them(set_a):
         assert after.max() < 1e-4 and turn.max() < 0.01      # placed: within 0.1 mm and 0.01 deg
     assert np.array_equal(placed[finite, 3:6], q[finite, 3:6])            # the pelvis keeps its orientation
     assert np.degrees(np.abs(placed[finite, 6:] - q[finite, 6:]).max()) < 15.0
+
+
+@pytest.fixture(scope="module")
+def stairs():
+    """pyCGM's sample walk: a stair descent with a force plate in each of four steps."""
+    from mobilebody.datasets import data_dir
+    from mobilebody.kinematics import plug_in_gait
+    from mobilebody.model.inverse_dynamics import leg_inverse_dynamics
+    from mobilebody.model.simulate import identified_feet, neutral_foot_rotation
+    from mobilebody.validation.pig_study import CASES, load_case
+
+    motion, static, p = load_case(data_dir(), CASES[0], force_plates=True)
+    pig, static_pig = plug_in_gait(motion, p), plug_in_gait(static, p, static=True)
+    kinetics = leg_inverse_dynamics(motion, pig, p.body_mass)
+    # identified (eq. 25), as `mobilebody simulate` stands on them: the starting geometry floats above the steps
+    feet, _ = identified_feet(motion, pig, kinetics, static, static_pig, p.body_mass)
+    rotation = {s: neutral_foot_rotation(static, static_pig, s) for s in "LR"}
+    return motion, p, pig, feet, rotation
+
+
+def test_each_stance_stands_on_its_own_step(stairs):
+    """plate_floors: in each stance on a plate the floor is that plate's surface; the heel marker's lowest point in
+    the stance (an independent measurement) then lies a marker's radius and a heel pad above it, on every step."""
+    from mobilebody.model.simulate import plate_floors
+    from mobilebody.preprocess.gait import gait_events, stance
+
+    motion = stairs[0]
+    floors = plate_floors(motion, motion.force_plates_at_marker_rate())
+    standing = stance(gait_events(motion), motion.n_frames)
+    steps = []
+    for i, side in enumerate("LR"):
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], standing[side].astype(np.int8), [0]])))
+        heel = motion.marker(side + "HEE")[:, 2]
+        for a, b in zip(edges[::2], edges[1::2]):
+            if np.ptp(floors[a:b, i]) == 0 and floors[a, i] != 0.0:     # a stance on a raised plate
+                steps.append(floors[a, i])
+                assert 0.01 < np.nanmin(heel[a:b]) - floors[a, i] < 0.08, (side, motion.frames[a])
+    assert len(steps) == 3 and np.ptp(steps) > 0.35                    # three raised steps, 0.2 m apart
+
+
+def test_a_stair_descent_is_simulated_on_its_steps(stairs):
+    """On the lab's z = 0 the stair walk's feet never reach a floor and the residual actuators carry the body; on
+    the plates' steps the contacts carry it."""
+    from mobilebody.model.simulate import simulate_walk, simulation_window
+
+    motion, p, pig, feet, rotation = stairs
+    plates = motion.force_plates_at_marker_rate()
+    start, stop, _ = simulation_window(motion, plates)
+    runs = {floor: simulate_walk(motion, pig, p.body_mass, feet, start=start, stop=stop, plates=plates,
+                                 foot_rotation=rotation, floor=floor).metrics for floor in ("lab", "plates")}
+    lab, steps = runs["lab"], runs["plates"]
+    assert lab["L"]["peak_simulated_bw"] == 0.0 and lab["R"]["peak_simulated_bw"] == 0.0
+    assert lab["residual_force_rms_bw_where_measured"] > 0.8
+    assert steps["R"]["peak_simulated_bw"] > 0.8 and steps["L"]["peak_simulated_bw"] > 0.8
+    assert steps["residual_force_rms_bw_where_measured"] < 0.5 * lab["residual_force_rms_bw_where_measured"]
+    assert steps["pelvis_tracking_rms_m"] < 0.5 * lab["pelvis_tracking_rms_m"]
+    assert isinstance(steps["floor_height_mm"]["R"], list)             # the right foot steps down in the window

@@ -172,6 +172,7 @@ class _Reference:
     start: int
     stop: int
     stance: dict = field(default_factory=dict)   # side → (T,) bool: the measured foot may touch the floor
+    floors: np.ndarray | None = None             # (T, 2): the floor each foot (L, R) stands on (m), None: z = 0
 
     def in_stance(self, side: str, t: float) -> bool:
         """Whether the measured ``side`` foot is in stance (with :data:`STANCE_MARGIN`) at solver time ``t``."""
@@ -200,7 +201,8 @@ class _Reference:
         rows = [np.hstack([(1 - w) * x[k] + w * x[k + 1], zeros]) for x in (self.q, self.qd, self.Q)]
         stance = np.column_stack([self.stance[s][nearest] if s in self.stance else np.ones(steps + 1, bool)
                                   for s in "LR"])
-        return _Drive(step, *rows, stance)
+        floors = np.zeros((steps + 1, 2)) if self.floors is None else self.floors[nearest]
+        return _Drive(step, *rows, stance, floors=floors)
 
 
 @dataclass(frozen=True)
@@ -216,6 +218,7 @@ class _Drive:
     stance: np.ndarray
     gains: tuple = ()                  # the tree's joint gains (P, D), each (26,), as :meth:`with_gains` set them
     forces: np.ndarray | None = None   # (steps + 1, 26): P q + D q̇ + Q, the joint force with zero PD offsets
+    floors: np.ndarray | None = None   # (steps + 1, 2): the floor each foot (L, R) stands on (m)
 
     def with_gains(self, P: np.ndarray, D: np.ndarray) -> _Drive:
         """The drive with its joint force rows ``P q + D q̇ + Q`` for the tree's gains ``P``, ``D`` (26,)."""
@@ -229,6 +232,10 @@ class _Drive:
             return self.forces[min(k + 1, len(self.q) - 1)]
         P, D = self.gains
         return P * applied[0] + D * applied[1] + applied[2]
+
+    def floor_at(self, t: float, side: int) -> float:
+        """The floor (m) foot ``side`` (0 L, 1 R) stands on at solver time ``t`` (the nearest step's)."""
+        return float(self.floors[min(max(int(round(t / self.step)), 0), len(self.floors) - 1), side])
 
     def rows(self, t: float, reference: _Reference) -> tuple[tuple, tuple, np.ndarray]:
         """For the step from solver time ``t``: the ``(q, qd, Q)`` (26,) to apply, the reference at the step's end
@@ -250,9 +257,9 @@ class _Contact:
     """One circle-plane penalty contact: ``circle`` is ``"hind"`` or ``"fore"``; ``number`` its Exudyn object,
     ``marker`` the circle's centre on the tree and ``node`` its data node (slip velocity and gap of the last step),
     whose gap is entry ``gap_index`` of the system's data coordinates (known once assembled); ``stiffness`` N/m,
-    ``damping`` N·s/m, ``radius`` m, ``floor`` the floor's height (m), ``friction`` the Coulomb coefficient and
-    ``friction_zone`` (m/s) the slip speed up to which friction grows linearly; the circle's axis is its link's
-    y axis."""
+    ``damping`` N·s/m, ``radius`` m, ``floor`` the floor's height (m) at the run's start, ``friction`` the Coulomb
+    coefficient and ``friction_zone`` (m/s) the slip speed up to which friction grows linearly; the circle's axis is
+    its link's y axis."""
 
     side: str
     circle: str
@@ -267,6 +274,7 @@ class _Contact:
     friction_zone: float = 1.0
     gap_index: int = -1
     centre: tuple = ()          # the circle's centre in its link's frame (m; the fore foot's from its joint)
+    floor_marker: int = -1      # the ground marker its floor is laid at (one per foot; moved from stance to stance)
 
 
 @dataclass(frozen=True)
@@ -318,6 +326,8 @@ class _Recording:
     ramped: dict = field(default_factory=dict)        # side → the fraction of their stiffness they have now
     parked: dict = field(default_factory=dict)        # contact object switched off far above the floor → solver
     #                                                   time it may have come down to the clearance
+    floor_now: dict = field(default_factory=dict)     # side → the floor its circles stand on now (m)
+    floors: list = field(default_factory=list)        # per step, (L, R) floors (m)
     failure: _Failure | None = None
     python_time: float = 0.0                          # wall time (s) spent in the pre-step function
     jacobian_time: float = 0.0                        # wall time (s) spent in the Newton Jacobian function
@@ -499,6 +509,28 @@ def _contact_stiffness(setting: float | str, foot: ElasticFoot, body_mass: float
     return float(setting)
 
 
+def plate_floors(trial, plates) -> np.ndarray:
+    """(T, 2): the floor (m) each foot (L, R) stands on, per trial sample: in each of its stances, the surface of
+    the plate under it (the height its centre of pressure lies at, :func:`.inverse_dynamics.assign_plates`), the
+    lab's z = 0 in a stance on no plate; between stances, the coming stance's (its contacts are switched on a little
+    before the strike).  On a level walkway all are 0; on stairs with plates in the steps (pyCGM's sample walk
+    descends four steps of 0.19–0.2 m) each stance its step."""
+    _, cops, _ = assign_plates(trial, plates)
+    standing = stance(gait_events(trial), trial.n_frames)
+    out = np.zeros((trial.n_frames, 2))
+    for i, side in enumerate("LR"):
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], standing[side].astype(np.int8), [0]])))
+        previous_end = 0
+        for a, b in zip(edges[::2], edges[1::2]):     # loop over the foot's stances (a few per trial)
+            height = cops[side][a:b, 2]
+            height = height[np.isfinite(height)]
+            out[previous_end:b, i] = float(np.median(height)) if height.size else 0.0
+            previous_end = b
+        if previous_end and previous_end < trial.n_frames:
+            out[previous_end:, i] = out[previous_end - 1, i]
+    return out
+
+
 def floor_heights(body: LowerBody, q: np.ndarray, offsets: dict, feet: dict[str, ElasticFoot], ground: dict,
                   body_mass: float) -> dict:
     """Per side, the floor height (m) the foot's circles stand on in the measured motion: the median, over the
@@ -527,8 +559,9 @@ def _add_contacts(mbs, tree: int, feet: dict[str, ElasticFoot], offsets: dict, f
                   friction_zone: float, floors: dict | None = None) -> tuple[_Contact, ...]:
     """Per foot, the hind circles (radius R₂ at Δr₂ on the foot link) and the fore circles (R₁ at Δr₁ on the
     fore-foot link), a medial and a lateral one each with half the stiffness and damping, as penalty contacts
-    with the floor z = 0, with regularised Coulomb friction: a pair rests on the floor as one circle under loads
-    in the foot's plane and resists the foot's roll, which a single disc leaves to the joints."""
+    with the floor (``floors``: side → its height at the start, m; z = 0 if not given), with regularised Coulomb
+    friction: a pair rests on the floor as one circle under loads in the foot's plane and resists the foot's roll,
+    which a single disc leaves to the joints."""
     from exudyn.itemInterface import (
         MarkerBodyRigid,
         MarkerKinematicTreeRigid,
@@ -558,7 +591,7 @@ def _add_contacts(mbs, tree: int, feet: dict[str, ElasticFoot], offsets: dict, f
                     dryFriction=[friction, friction], dryFrictionProportionalZone=friction_zone,
                     useLinearProportionalZone=True))
                 contacts.append(_Contact(side, name, contact, stiffness, radius, damping, node, marker, floor,
-                                         friction, friction_zone, centre=tuple(centre)))
+                                         friction, friction_zone, centre=tuple(centre), floor_marker=m_ground))
     return tuple(contacts)
 
 
@@ -599,7 +632,7 @@ def _assembled(model: _Model) -> _Model:
     return replace(model, contacts=contacts)
 
 
-def _contact_jacobian(mbs_, contact: _Contact, data: np.ndarray, stiffness_factor: float,
+def _contact_jacobian(mbs_, contact: _Contact, data: np.ndarray, floor: float, stiffness_factor: float,
                       damping_factor: float) -> np.ndarray:
     """One touching circle's part of the Newton matrix (26, 26), with the solver's factors of the stiffness
     (d RHS/dq) and damping (d RHS/dq̇) terms: its force ``f_n (n - μ σ)`` at the circle's lowest point, ``f_n`` the
@@ -631,7 +664,7 @@ def _contact_jacobian(mbs_, contact: _Contact, data: np.ndarray, stiffness_facto
     J[2] += rot[0] * ly - rot[1] * lx
     k = mbs_.GetObjectParameter(contact.number, "contactStiffness")
     d = mbs_.GetObjectParameter(contact.number, "contactDamping")
-    gap = float(kinematics["position"][2]) + lz - contact.floor
+    gap = float(kinematics["position"][2]) + lz - floor
     normal = -k * gap - d * vz                           # Exudyn's law, unclipped
     mu, zone = contact.friction, contact.friction_zone
     # the last step's slip in the circle's frame: along n × e and along e, e the unit vector along axis × n
@@ -688,7 +721,8 @@ def _newton_jacobian_function(model: _Model, recording: _Recording):
             J = np.diag(-stiffness_factor * model.P - damping_factor * model.D)
             for contact in active:
                 if data[contact.gap_index] < 0.0:
-                    J += _contact_jacobian(mbs_, contact, data, stiffness_factor, damping_factor)
+                    J += _contact_jacobian(mbs_, contact, data, recording.floor_now.get(contact.side, contact.floor),
+                                           stiffness_factor, damping_factor)
         J += mass_factor * np.asarray(solver_.GetSystemMassMatrix())
         solver_.SetSystemJacobian(J)
         recording.jacobian_time += _time.perf_counter() - started
@@ -697,12 +731,14 @@ def _newton_jacobian_function(model: _Model, recording: _Recording):
 
 
 def _switch_contacts(mbs_, t: float, contacts: tuple[_Contact, ...], on: bool, recording: _Recording,
-                     penetration: float, step: float, q: np.ndarray, data: np.ndarray, ramps: list) -> bool:
+                     penetration: float, step: float, q: np.ndarray, data: np.ndarray, ramps: list,
+                     floor: float = 0.0) -> bool:
     """One pre-step of one foot's circles: switch them on or off with the measured stance, ramp their stiffness,
     park the ones far above the floor; append to ``ramps`` each circle's stiffness fraction where its contact law
     acts (-1 where it does not: its normal force is then zero; :func:`_contact_normals` computes the others after
     the run); False (with ``recording.failure`` set) when a circle penetrates the floor.  ``data``: the system's
-    data coordinates (the circles' gaps of the last step)."""
+    data coordinates (the circles' gaps of the last step); ``floor``: the height (m) of the floor the coming stance
+    stands on, laid when the circles are switched on (a stair's steps differ)."""
     import exudyn as exu
 
     side = contacts[0].side
@@ -715,6 +751,10 @@ def _switch_contacts(mbs_, t: float, contacts: tuple[_Contact, ...], on: bool, r
         for contact in contacts:
             mbs_.SetObjectParameter(contact.number, "activeConnector", on)
             recording.parked.pop(contact.number, None)
+        if on and floor != recording.floor_now.get(side, contacts[0].floor):
+            mbs_.SetMarkerParameter(contacts[0].floor_marker, "localPosition", [0.0, 0.0, floor])
+        if on:
+            recording.floor_now[side] = floor
         since = t if on else None
         recording.switched_on[side] = since
     if not on:          # a switched-off circle carries nothing
@@ -732,7 +772,8 @@ def _switch_contacts(mbs_, t: float, contacts: tuple[_Contact, ...], on: bool, r
                 # travel above the floor: it then has a step (as active) to refresh its gap and slip velocity
                 # before it can touch, and meanwhile its kept gap (> 0) means no force
                 if t >= recording.parked[contact.number]:
-                    height = mbs_.GetObjectOutput(contact.number, exu.OutputVariableType.Position)[2]
+                    height = (mbs_.GetObjectOutput(contact.number, exu.OutputVariableType.Position)[2]
+                              - recording.floor_now.get(side, contact.floor))
                     if height < clearance:
                         mbs_.SetObjectParameter(contact.number, "activeConnector", True)
                         del recording.parked[contact.number]
@@ -779,9 +820,10 @@ def _track_step(mbs_, t: float, model: _Model, drive: _Drive, reference: _Refere
     ramps = []
     for i, side in enumerate("LR"):
         if not _switch_contacts(mbs_, t, model.contacts_of[side], bool(stance[i]), recording, penetration,
-                                drive.step, q, data, ramps):
+                                drive.step, q, data, ramps, drive.floor_at(t, i)):
             return False
     recording.ramps.append(ramps)
+    recording.floors.append(tuple(recording.floor_now.get(side, model.contacts_of[side][0].floor) for side in "LR"))
     error = q[:24] - q_r[:24]
     if not (np.abs(error) <= limits).all() or not np.isfinite(q[24] + q[25]):      # NaN fails the comparison
         worst = np.abs(error) / limits
@@ -904,6 +946,7 @@ def _contact_normals(model: _Model, recording: _Recording) -> dict:
     acts.  Asked of Exudyn in the pre-step, the force cost a marker evaluation of the tree per touching circle."""
     q, qd = np.asarray(recording.q), np.asarray(recording.qd)
     ramps = np.asarray(recording.ramps, dtype=float).reshape(len(q), len(model.contacts))
+    floors = np.asarray(recording.floors, dtype=float).reshape(len(q), 2)
     T = len(q)
     rest = np.zeros((T, 9))
     pelvis = model.body.pelvis_chain().motion(FrameState.at_rest(T), q[:, :6], qd[:, :6], rest[:, :6])[-1]
@@ -922,7 +965,7 @@ def _contact_normals(model: _Model, recording: _Recording) -> dict:
             down = axis[:, 2:3] * axis
             down[:, 2] -= 1.0
             lowest = contact.radius * down / np.linalg.norm(down, axis=1)[:, None]
-            gap = link.r[:, 2] + arm[:, 2] + lowest[:, 2] - contact.floor
+            gap = link.r[:, 2] + arm[:, 2] + lowest[:, 2] - floors[:, i]
             rate = (link.v + cross(link.w, arm + lowest))[:, 2]
             acts = ramps[:, j] >= 0.0
             ramp = np.where(acts, ramps[:, j], 0.0)
@@ -966,7 +1009,7 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
                   foot_rotation: dict | None = None, divergence: tuple = (0.15, np.radians(45.0)),
                   penetration: float = 0.04, contact_stiffness: float | str = "heel pad", friction_zone: float = 0.05,
                   tolerance: float = 1e-2, modified_newton: bool = True, settle: float = 0.05,
-                  solver_options: dict | None = None, reduce: bool = True, floor: str = "lab",
+                  solver_options: dict | None = None, reduce: bool = True, floor: str = "plates",
                   feet_first: bool = False, progress=None) -> SimulationResult:
     """Forward simulation of ``trial`` samples ``start``..``stop`` (indices) from the measured state there.
 
@@ -979,7 +1022,11 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     The first ``settle`` seconds (the start from the measured state) and the samples where a foot stands off
     the force plates are left out of the GRF comparison.  ``reduce``: adjust the pelvis trajectory and the trunk's
     centre of mass to the plates first (:func:`.residuals.reduce_residuals`; reported in ``metrics``).
-    ``floor``: ``"lab"`` (default) keeps the lab's z = 0; ``"stance"`` lays each foot's floor where its circles
+    ``floor``: ``"plates"`` (default) lays each foot's floor, stance by stance, at the surface of the plate it
+    stands on (:func:`plate_floors`: the lab's z = 0 on a level walkway and off the plates, each step's height on a
+    staircase with plates set in its steps — pyCGM's sample walk: residual actuators 1.06 -> 0.36 BW where every
+    load is measured, pelvis 20.8 -> 5.3 mm, since on z = 0 its feet never touch); ``"lab"`` keeps the lab's z = 0;
+    ``"stance"`` lays each foot's floor where its circles
     stand in the measured loaded stance (:func:`floor_heights`): on btk set A the right foot's vertical GRF then
     falls from 0.42 to 0.18 BW RMS and the left's from 0.29 to 0.27, but the residual actuators supply more
     (0.33 -> 0.47 BW), and on set B the right foot's rises (0.23 -> 0.27 BW), so it is not the default.
@@ -1006,14 +1053,18 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     body, reference, reduction, reduction_time = _measured_reference(trial, result, body_mass, plates, start, stop,
                                                                      reduce, feet_first)
     clock.append(_time.perf_counter())
-    floors = None
-    if floor not in ("lab", "stance"):
-        raise ValueError(f"floor must be 'lab' or 'stance', not {floor!r}")
+    if floor not in ("plates", "lab", "stance"):
+        raise ValueError(f"floor must be 'plates', 'lab' or 'stance', not {floor!r}")
+    floors = np.zeros((trial.n_frames, 2))
+    if floor == "plates":
+        floors = plate_floors(trial, plates)
     if floor == "stance":
         offsets = {side: _foot_offsets(feet[side], (foot_rotation or {}).get(side, np.eye(3))) for side in "LR"}
-        floors = floor_heights(body, reference.q, offsets, feet, assign_plates(trial, plates)[0], body_mass)
+        heights = floor_heights(body, reference.q, offsets, feet, assign_plates(trial, plates)[0], body_mass)
+        floors[:] = [heights["L"], heights["R"]]
+    reference = replace(reference, floors=floors)
     model = _build_model(body, feet, foot_rotation or {}, gains, body_mass, reference, contact_stiffness, friction,
-                         friction_zone, floors)
+                         friction_zone, {side: floors[start, i] for i, side in enumerate("LR")})
     t_samples = reference.t
     steps = int(round((t_samples[stop] - t_samples[start]) / step))
     recording = _Recording()
@@ -1028,7 +1079,11 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     clock.append(_time.perf_counter())
     out = _collect_result(trial, plates, reference, recording, run, model, body_mass, settle)
     out.metrics["residual_reduction"] = reduction.as_json() if reduction is not None else None
-    out.metrics["floor_height_mm"] = {s: round(1000 * v, 2) for s, v in (floors or {}).items()}
+    # the floors each foot stood on: one height on a level walkway, a step's each on stairs
+    out.metrics["floor_height_mm"] = {}
+    for i, side in enumerate("LR"):
+        heights = [round(1000 * float(v), 2) for v in dict.fromkeys(floors[start:stop + 1, i])]
+        out.metrics["floor_height_mm"][side] = heights[0] if len(heights) == 1 else heights
     # the wall time (s) around the solve: the drive (inverse dynamics with the residual reduction), the model
     # (built, assembled) and the results
     out.metrics["setup_wall_s"] = {"inverse_dynamics": clock[1] - clock[0] - reduction_time,

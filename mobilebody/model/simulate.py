@@ -75,13 +75,20 @@ class SimulationError(MobileBodyError):
 @dataclass(frozen=True)
 class TrackingGains:
     """PD gains per coordinate group (SI: N/m, N·s/m for the pelvis translations; N·m/rad, N·m·s/rad else),
-    scaled by body mass / 75 kg."""
+    scaled by body mass / 75 kg.
+
+    The joints' feedback only corrects what the inverse dynamics' feed-forward leaves: held tighter, a reference
+    whose feet stand a few millimetres off the floor is pressed into it, and the contacts' loads follow those
+    millimetres.  Halving the joints' gains (from 600/30, 600/30, 400/20) lowers both the vertical GRF error and
+    the residual actuators on btk sets A and B and on synthetic subjects 3, 7, 11, 13, 31 and 32 (seed 21: the
+    residual only; seed 22 ran into the floor before and now runs; seed 12 does either way, its identified right
+    foot starting 42 mm deep), with the joints tracked to 1.0–2.7° RMS; on pyCGM's stair walk to 4.9° (2.4°)."""
 
     pelvis_translation: tuple = (2.0e4, 1.5e3)
     pelvis_rotation: tuple = (2.0e3, 1.5e2)
-    hip: tuple = (6.0e2, 3.0e1)
-    knee: tuple = (6.0e2, 3.0e1)
-    ankle: tuple = (4.0e2, 2.0e1)
+    hip: tuple = (3.0e2, 1.5e1)
+    knee: tuple = (3.0e2, 1.5e1)
+    ankle: tuple = (2.0e2, 1.0e1)
     fore_foot_damping: float = 2.0
 
 
@@ -1024,20 +1031,19 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     centre of mass to the plates first (:func:`.residuals.reduce_residuals`; reported in ``metrics``).
     ``floor``: ``"plates"`` (default) lays each foot's floor, stance by stance, at the surface of the plate it
     stands on (:func:`plate_floors`: the lab's z = 0 on a level walkway and off the plates, each step's height on a
-    staircase with plates set in its steps — pyCGM's sample walk: residual actuators 1.06 -> 0.36 BW where every
-    load is measured, pelvis 20.8 -> 5.3 mm, since on z = 0 its feet never touch); ``"lab"`` keeps the lab's z = 0;
+    staircase with plates set in its steps — pyCGM's sample walk: residual actuators 1.06 -> 0.27 BW where every
+    load is measured, pelvis 20.8 -> 4.0 mm, since on z = 0 its feet never touch); ``"lab"`` keeps the lab's z = 0;
     ``"stance"`` lays each foot's floor where its circles
     stand in the measured loaded stance (:func:`floor_heights`): on btk set A the right foot's vertical GRF then
     falls from 0.42 to 0.18 BW RMS and the left's from 0.29 to 0.27, but the residual actuators supply more
     (0.33 -> 0.47 BW), and on set B the right foot's rises (0.23 -> 0.27 BW), so it is not the default.
     ``feet_first``: after the reduction, move the legs' joints and the pelvis's height so that the chain's feet
     stand at the measured foot poses (:func:`feet_at_measured_poses`, below 6 Hz).  The chain from the pelvis down
-    puts them 5–8 mm off on btk set A (up to 21 mm, more after the reduction).  On btk set B this helps everywhere:
-    GRF L/R 0.21/0.23 -> 0.15/0.13 BW, residual 0.26 -> 0.21 BW, pelvis 4.0 -> 1.9 mm, joints 0.86 -> 0.62 deg.
-    Elsewhere it is mixed:
-    on set A, GRF L/R 0.28/0.15 -> 0.32/0.13 BW, residual 0.35 -> 0.37 BW (0.29 -> 0.28 where every load is
-    measured); on synthetic subjects 3, 7, 11 and 13 the feed-forward residual rises by 0.1–0.2 BW and subject 11's
-    GRF worsens. So it is not the default.
+    puts them 5–8 mm off on btk set A (up to 21 mm, more after the reduction).  With the default gains: set A GRF
+    L/R 0.21/0.13 -> 0.20/0.10 BW, residual 0.33 -> 0.35 BW (0.24 both where every load is measured), pelvis
+    3.9 -> 2.0 mm; set B 0.15/0.18 -> 0.12/0.09 BW, residual 0.23 -> 0.19 BW, pelvis 3.4 -> 1.6 mm.  It is not the
+    default: on synthetic subjects (seeds 3, 7, 11, 13 with the earlier, stiffer gains) the inverse dynamics' own
+    residual rose by 0.1–0.2 BW and seed 11's GRF worsened.
     ``progress``: called as ``progress(t, duration)`` (simulated seconds) every 2 % of the span while it runs.
     Exudyn's fast module (``sys.exudynFast = True`` before exudyn is first imported, as ``bench/bench_simulate.py``
     does) solves in about two thirds of the standard module's instructions.

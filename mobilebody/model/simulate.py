@@ -1042,8 +1042,9 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     puts them 5–8 mm off on btk set A (up to 21 mm, more after the reduction).  With the default gains: set A GRF
     L/R 0.21/0.13 -> 0.20/0.10 BW, residual 0.33 -> 0.35 BW (0.24 both where every load is measured), pelvis
     3.9 -> 2.0 mm; set B 0.15/0.18 -> 0.12/0.09 BW, residual 0.23 -> 0.19 BW, pelvis 3.4 -> 1.6 mm.  It is not the
-    default: on synthetic subjects (seeds 3, 7, 11, 13 with the earlier, stiffer gains) the inverse dynamics' own
-    residual rose by 0.1–0.2 BW and seed 11's GRF worsened.
+    default: on synthetic subjects 3, 7, 11, 13, 21, 31 and 32 the GRF improves on three and worsens on three, and
+    the residual rises on six (the inverse dynamics' own by 0.06–0.15 BW: the measured ankle centres carry the
+    markers' noise and soft-tissue shifts into it).
     ``progress``: called as ``progress(t, duration)`` (simulated seconds) every 2 % of the span while it runs.
     Exudyn's fast module (``sys.exudynFast = True`` before exudyn is first imported, as ``bench/bench_simulate.py``
     does) solves in about two thirds of the standard module's instructions.

@@ -285,3 +285,20 @@ def test_a_stair_descent_is_simulated_on_its_steps(stairs):
     assert steps["residual_force_rms_bw_where_measured"] < 0.5 * lab["residual_force_rms_bw_where_measured"]
     assert steps["pelvis_tracking_rms_m"] < 0.5 * lab["pelvis_tracking_rms_m"]
     assert isinstance(steps["floor_height_mm"]["R"], list)             # the right foot steps down in the window
+
+
+def test_the_printed_summary_names_the_floors_only_off_a_level_walkway():
+    from types import SimpleNamespace
+
+    from mobilebody.report.simulation import simulation_lines
+
+    side = {"vertical_grf_rms_N": 100.0, "vertical_grf_rms_bw": 0.2, "compared_fraction": 0.9}
+    metrics = {"L": side, "R": side, "pelvis_tracking_rms_m": 0.004, "joint_tracking_rms_deg": 1.0,
+               "residual_force_rms_bw": 0.3, "residual_force_rms_bw_where_measured": 0.2,
+               "inverse_dynamics_residual_force_rms_bw_where_measured": 0.05, "real_time_factor": 8.0}
+    notes = {s: {"identified": True} for s in "LR"}
+    level = simulation_lines(SimpleNamespace(metrics={**metrics, "floor_height_mm": {"L": 0.0, "R": 0.0}}), notes)
+    stairs = simulation_lines(SimpleNamespace(metrics={**metrics, "floor_height_mm": {"L": [0.0, 388.9],
+                                                                                      "R": [583.8, 195.5]}}), notes)
+    assert not any("floors" in line for line in level)
+    assert "floors (the plates' surfaces, mm): L 0 -> 389; R 584 -> 196" in stairs

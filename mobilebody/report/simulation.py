@@ -67,6 +67,11 @@ def simulation_lines(result, notes: dict) -> list[str]:
                  f"BW ({m['residual_force_rms_bw_where_measured']:.2f} where every ground reaction is measured; the "
                  f"inverse dynamics itself needs {m['inverse_dynamics_residual_force_rms_bw_where_measured']:.2f} BW "
                  f"there); real-time factor {m['real_time_factor']:.2f}")
+    floors = m.get("floor_height_mm") or {}
+    if any(v != 0.0 for v in np.ravel([floors[s] for s in floors])):
+        # not a level walkway: say which floors the feet stood on (a staircase with plates in its steps)
+        lines.append("floors (the plates' surfaces, mm): " + "; ".join(
+            f"{s} " + " -> ".join(f"{v:.0f}" for v in np.atleast_1d(floors[s])) for s in "LR" if s in floors))
     reduction = m.get("residual_reduction")
     if reduction:
         before, after = reduction["before"], reduction["after"]

@@ -302,3 +302,47 @@ def test_the_printed_summary_names_the_floors_only_off_a_level_walkway():
                                                                                       "R": [583.8, 195.5]}}), notes)
     assert not any("floors" in line for line in level)
     assert "floors (the plates' surfaces, mm): L 0 -> 389; R 584 -> 196" in stairs
+
+
+def test_the_shear_and_centre_of_pressure_are_the_connectors_own(set_a, monkeypatch):
+    """The friction computed after the run from the recorded states equals what Exudyn's rolling-disc connectors
+    apply (their ForceLocal output in the pre-step, turned into the lab frame), and the simulated centre of pressure
+    stays under the measured foot."""
+    import exudyn as exu
+
+    import mobilebody.model.simulate as simulate
+    from mobilebody.model.simulate import simulate_walk, simulation_window
+
+    motion, _, _, p, pig, feet, rotation = set_a
+    plates = motion.force_plates_at_marker_rate()
+    start, stop, _ = simulation_window(motion, plates)
+    applied, track = [], simulate._track_step
+
+    def track_and_ask(mbs_, t, model, *args):
+        ok = track(mbs_, t, model, *args)
+        row = {}
+        for side in "LR":
+            force = np.zeros(3)
+            for c in model.contacts_of[side]:
+                if mbs_.GetObjectParameter(c.number, "activeConnector"):
+                    local = np.asarray(mbs_.GetObjectOutput(c.number, exu.OutputVariableType.ForceLocal))
+                    turn = np.asarray(mbs_.GetObjectOutput(c.number, exu.OutputVariableType.RotationMatrix))
+                    force += turn.reshape(3, 3) @ local
+            row[side] = force
+        applied.append(row)
+        return ok
+
+    monkeypatch.setattr(simulate, "_track_step", track_and_ask)
+    result = simulate_walk(motion, pig, p.body_mass, feet, start=start, stop=start + 60, plates=plates,
+                           foot_rotation=rotation)
+    for side in "LR":
+        exudyn = np.array([row[side] for row in applied])[:len(result.time)]
+        loaded = result.contact_normal[side].sum(axis=1) > 20.0
+        if not loaded.any():
+            continue
+        difference = np.abs(exudyn[loaded, :2] - result.contact_shear[side][loaded])
+        assert np.median(difference) < 1e-6 and np.percentile(difference, 95) < 1.0, side
+        assert np.abs(result.contact_shear[side][loaded]).max() > 5.0            # there is friction to compare
+        cop, measured = result.contact_cop[side], result.cop_measured[side]
+        both = np.isfinite(cop).all(axis=1) & np.isfinite(measured).all(axis=1)
+        assert both.sum() > 10 and np.median(np.linalg.norm(cop[both] - measured[both], axis=1)) < 0.08

@@ -105,6 +105,9 @@ class SimulationResult:
     wall_time: float                     # s
     real_time_factor: float              # simulated time / wall time
     metrics: dict = field(default_factory=dict)
+    contact_shear: dict = field(default_factory=dict)    # side → (T, 2) simulated friction on the foot (lab x, y), N
+    contact_cop: dict = field(default_factory=dict)      # side → (T, 2) simulated centre of pressure (x, y), m
+    cop_measured: dict = field(default_factory=dict)     # side → (T, 2) measured centre of pressure, m (NaN off)
 
 
 def _secant_stiffness(foot: ElasticFoot, load: float) -> float:
@@ -950,7 +953,10 @@ def _contact_normals(model: _Model, recording: _Recording) -> dict:
     instants, from the recorded coordinates and rates by the body's kinematics, all instants at once: the penalty
     law ``-k g - d ġ`` of ``ObjectConnectorRollingDiscPenalty`` (Exudyn's own output to 1e-12 N) at each circle's
     lowest point, with the stiffness fraction the run had there (``k`` by it, ``d`` by its root), where the law
-    acts.  Asked of Exudyn in the pre-step, the force cost a marker evaluation of the tree per touching circle."""
+    acts.  Also per foot (keyed by side and ``"shear"`` / ``"cop"``): the friction on it (T, 2; lab x, y, N), the
+    connector's regularised Coulomb law at the contact points' slip, and its centre of pressure (T, 2; m, NaN
+    where it carries less than :data:`~mobilebody.constants.CONTACT_THRESHOLD`).  Asked of Exudyn in the
+    pre-step, the force cost a marker evaluation of the tree per touching circle."""
     q, qd = np.asarray(recording.q), np.asarray(recording.qd)
     ramps = np.asarray(recording.ramps, dtype=float).reshape(len(q), len(model.contacts))
     floors = np.asarray(recording.floors, dtype=float).reshape(len(q), 2)
@@ -958,6 +964,8 @@ def _contact_normals(model: _Model, recording: _Recording) -> dict:
     rest = np.zeros((T, 9))
     pelvis = model.body.pelvis_chain().motion(FrameState.at_rest(T), q[:, :6], qd[:, :6], rest[:, :6])[-1]
     loads = {(c.side, c.circle): np.zeros(T) for c in model.contacts}
+    shear = {side: np.zeros((T, 2)) for side in "LR"}
+    moment = {side: np.zeros((T, 2)) for side in "LR"}       # Σ f_n (x, y) of the contact points, for the COP
     for i, side in enumerate("LR"):
         cols = leg_coordinates(i)
         hind = model.body.leg_chain(i).motion(pelvis, q[:, cols], qd[:, cols], rest)[-1]
@@ -976,8 +984,19 @@ def _contact_normals(model: _Model, recording: _Recording) -> dict:
             rate = (link.v + cross(link.w, arm + lowest))[:, 2]
             acts = ramps[:, j] >= 0.0
             ramp = np.where(acts, ramps[:, j], 0.0)
-            normal = -(contact.stiffness * ramp) * gap - (contact.damping * np.sqrt(ramp)) * rate
-            loads[(side, contact.circle)] += np.where(acts, normal, 0.0)
+            normal = np.where(acts, -(contact.stiffness * ramp) * gap - (contact.damping * np.sqrt(ramp)) * rate, 0.0)
+            loads[(side, contact.circle)] += normal
+            # regularised Coulomb friction against the contact point's slip in the floor's plane (the connector's
+            # linear proportional zone): -μ f_n v_t / max(|v_t|, zone)
+            slip = (link.v + cross(link.w, arm + lowest))[:, :2]
+            speed = np.maximum(np.linalg.norm(slip, axis=1), contact.friction_zone)
+            shear[side] -= (contact.friction * normal / speed)[:, None] * slip
+            moment[side] += normal[:, None] * (link.r + arm + lowest)[:, :2]
+    for side in "LR":
+        loads[(side, "shear")] = shear[side]
+        total = loads[(side, "hind")] + loads[(side, "fore")]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            loads[(side, "cop")] = np.where((total > CONTACT_THRESHOLD)[:, None], moment[side] / total[:, None], np.nan)
     return loads
 
 
@@ -989,16 +1008,21 @@ def _collect_result(trial, plates, reference: _Reference, recording: _Recording,
     t_rec = np.asarray(recording.t)
     q_rec = np.asarray(recording.q)
     # the measured ground reactions at the recorded instants
-    ground, _, _ = assign_plates(trial, plates)
+    ground, cops, _ = assign_plates(trial, plates)
     grf = {s: np.stack([np.interp(t_rec, t_samples, ground["force"][s][:, k]) for k in range(3)], axis=-1)
            for s in "LR"}
+    nearest = np.clip(np.round(np.interp(t_rec, t_samples, np.arange(len(t_samples)))).astype(int), 0,
+                      trial.n_frames - 1)
     recording.contact = _contact_normals(model, recording)
     normals = {s: np.column_stack([recording.contact[(s, "hind")], recording.contact[(s, "fore")]]) for s in "LR"}
     q_measured = np.stack([np.interp(t_rec, t_samples, reference.q[:, k]) for k in range(24)], axis=-1)
     tracking, feed_forward = recording.pelvis_forces(model.P, model.D)
     result = SimulationResult(t_rec + float(trial.time[reference.start]), q_rec, q_measured, normals, grf,
                               tracking + feed_forward, tracking, run.wall_time,
-                              run.duration / run.wall_time)
+                              run.duration / run.wall_time,
+                              contact_shear={s: recording.contact[(s, "shear")] for s in "LR"},
+                              contact_cop={s: recording.contact[(s, "cop")] for s in "LR"},
+                              cop_measured={s: cops[s][nearest, :2] for s in "LR"})
     result.metrics = _metrics(result, body_mass, _known_grf(trial, plates, t_rec, t_samples, settle))
     result.metrics.update(run.statistics, steps=run.steps)
     # the issue's check: no simulated load while the measured foot swings (the events themselves, no margin)

@@ -33,6 +33,13 @@ def _table(result) -> dict[str, np.ndarray]:
         table[f"{s}_hind_contact_N"] = result.contact_normal[s][:, 0]
         table[f"{s}_fore_contact_N"] = result.contact_normal[s][:, 1]
         table[f"{s}_grf_vertical_measured_N"] = result.grf_measured[s][:, 2]
+        for k, axis in enumerate("xy"):
+            if result.contact_shear:
+                table[f"{s}_shear_{axis}_N"] = result.contact_shear[s][:, k]
+            table[f"{s}_grf_{axis}_measured_N"] = result.grf_measured[s][:, k]
+            if result.contact_cop:
+                table[f"{s}_cop_{axis}_m"] = result.contact_cop[s][:, k]
+                table[f"{s}_cop_{axis}_measured_m"] = result.cop_measured[s][:, k]
     for k, name in enumerate(COORDINATES[:6]):
         table[f"residual_{name}"] = result.residual_force[:, k]
     return table
@@ -83,13 +90,23 @@ def simulation_lines(result, notes: dict) -> list[str]:
     return lines
 
 
+def _progression(result) -> np.ndarray:
+    """Unit vector (2,) along the walk in the floor's plane: the pelvis's travel over the run."""
+    travel = result.q[-1, :2] - result.q[0, :2]
+    length = float(np.linalg.norm(travel))
+    return travel / length if length > 0 else np.array([1.0, 0.0])
+
+
 def simulation_figure(result, body_mass: float, title: str):
+    """Per foot, simulated against measured vertical GRF; both feet's shear and centre of pressure along the walk;
+    the pelvis's residual actuators."""
     from matplotlib.figure import Figure
 
     weight = body_mass * STANDARD_GRAVITY
-    fig = Figure(figsize=(8.27, 9.5))
+    fig = Figure(figsize=(8.27, 11.69))
+    rows = 5
     for k, side in enumerate("LR"):
-        ax = fig.add_subplot(3, 1, k + 1)
+        ax = fig.add_subplot(rows, 1, k + 1)
         normal = result.contact_normal[side] / weight
         ax.plot(result.time, result.grf_measured[side][:, 2] / weight, color="k", lw=2.5, alpha=0.4,
                 label="measured (force plates)")
@@ -97,19 +114,42 @@ def simulation_figure(result, body_mass: float, title: str):
         ax.plot(result.time, normal[:, 0], color="tab:orange", lw=0.7, ls="--", label="hind-foot circle")
         ax.plot(result.time, normal[:, 1], color="tab:green", lw=0.7, ls="--", label="fore-foot circle")
         m = result.metrics.get(side, {})
-        ax.set_ylabel(f"{side} vertical GRF (BW)")
+        ax.set_ylabel(f"{side} vertical GRF (BW)", fontsize=8)
         ax.set_title(f"{side}: RMS {m.get('vertical_grf_rms_bw', np.nan):.2f} BW where measured", fontsize=9)
         if k == 0:
             ax.legend(fontsize=7)
             fig.suptitle(f"{title} (real-time factor {result.real_time_factor:.2f})", fontsize=10)
-    ax = fig.add_subplot(3, 1, 3)
+    along = _progression(result)
+    colours = {"L": "tab:red", "R": "tab:blue"}
+    ax = fig.add_subplot(rows, 1, 3)
+    for side in "LR":
+        ax.plot(result.time, result.grf_measured[side][:, :2] @ along / weight, color=colours[side], lw=2.5,
+                alpha=0.35, label=f"{side} measured")
+        if result.contact_shear:
+            ax.plot(result.time, result.contact_shear[side] @ along / weight, color=colours[side], lw=1,
+                    label=f"{side} simulated (friction)")
+    ax.set_ylabel("shear along the walk (BW)", fontsize=8)
+    ax.set_title("anterior-posterior ground reaction", fontsize=9)
+    ax.legend(fontsize=7, ncol=2)
+    ax = fig.add_subplot(rows, 1, 4)
+    for side in "LR":
+        ax.plot(result.time, result.cop_measured[side] @ along if result.cop_measured else np.nan * result.time,
+                color=colours[side], lw=2.5, alpha=0.35, label=f"{side} measured")
+        if result.contact_cop:
+            ax.plot(result.time, result.contact_cop[side] @ along, color=colours[side], lw=1,
+                    label=f"{side} simulated")
+    ax.set_ylabel("COP along the walk (m)", fontsize=8)
+    ax.set_title("centre of pressure path", fontsize=9)
+    ax.legend(fontsize=7, ncol=2)
+    ax = fig.add_subplot(rows, 1, 5)
     for k, axis in enumerate("xyz"):
         ax.plot(result.time, result.residual_force[:, k] / weight, lw=1, label=f"pelvis {axis}")
     m = result.metrics
-    ax.set_ylabel("pelvis residual force (BW)")
+    ax.set_ylabel("pelvis residual force (BW)", fontsize=8)
     ax.set_title(f"residual force RMS {m.get('residual_force_rms_bw', np.nan):.2f} BW (of its parts, the inverse "
                  f"dynamics' own fed forward {m.get('inverse_dynamics_residual_force_rms_bw', np.nan):.2f}, the "
                  f"tracking {m.get('tracking_residual_force_rms_bw', np.nan):.2f}: they partly cancel)", fontsize=8)
     ax.set_xlabel("time (s)")
     ax.legend(fontsize=7)
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
     return fig

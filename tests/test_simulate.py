@@ -346,3 +346,26 @@ def test_the_shear_and_centre_of_pressure_are_the_connectors_own(set_a, monkeypa
         cop, measured = result.contact_cop[side], result.cop_measured[side]
         both = np.isfinite(cop).all(axis=1) & np.isfinite(measured).all(axis=1)
         assert both.sum() > 10 and np.median(np.linalg.norm(cop[both] - measured[both], axis=1)) < 0.08
+
+
+def test_the_stance_feet_do_not_chatter(set_a):
+    """The simulated shear along the walk, where the plates measure it, beats zero shear on both feet of btk set A,
+    and the friction changes smoothly from step to step (a friction zone too narrow chatters at +-1 BW)."""
+    from mobilebody.constants import STANDARD_GRAVITY
+    from mobilebody.model.inverse_dynamics import leg_inverse_dynamics
+    from mobilebody.model.simulate import identified_feet, simulate_walk, simulation_window
+
+    motion, static, static_pig, p, pig, _, rotation = set_a
+    # the identified feet, as `mobilebody simulate` stands on them (the starting geometry hides the chatter)
+    feet, _ = identified_feet(motion, pig, leg_inverse_dynamics(motion, pig, p.body_mass), static, static_pig,
+                              p.body_mass)
+    plates = motion.force_plates_at_marker_rate()
+    start, stop, _ = simulation_window(motion, plates)
+    result = simulate_walk(motion, pig, p.body_mass, feet, start=start, stop=stop, plates=plates,
+                           foot_rotation=rotation)
+    weight = p.body_mass * STANDARD_GRAVITY
+    for side in "LR":
+        m = result.metrics[side]
+        assert m["ap_shear_rms_bw"] < m["ap_shear_zero_rms_bw"], side
+        steps = np.diff(result.contact_shear[side], axis=0)
+        assert np.sqrt(np.mean(steps ** 2)) < 0.05 * weight, side

@@ -1038,7 +1038,7 @@ def _collect_result(trial, plates, reference: _Reference, recording: _Recording,
 def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot], *, start: int, stop: int,
                   plates=None, step: float = 2e-3, gains: TrackingGains = TrackingGains(), friction: float = 0.8,
                   foot_rotation: dict | None = None, divergence: tuple = (0.15, np.radians(45.0)),
-                  penetration: float = 0.04, contact_stiffness: float | str = "heel pad", friction_zone: float = 0.05,
+                  penetration: float = 0.04, contact_stiffness: float | str = "heel pad", friction_zone: float = 0.2,
                   tolerance: float = 1e-2, modified_newton: bool = True, settle: float = 0.05,
                   solver_options: dict | None = None, reduce: bool = True, floor: str = "plates",
                   feet_first: bool = False, progress=None) -> SimulationResult:
@@ -1061,6 +1061,11 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     stand in the measured loaded stance (:func:`floor_heights`): on btk set A the right foot's vertical GRF then
     falls from 0.42 to 0.18 BW RMS and the left's from 0.29 to 0.27, but the residual actuators supply more
     (0.33 -> 0.47 BW), and on set B the right foot's rises (0.23 -> 0.27 BW), so it is not the default.
+    ``friction_zone`` (m/s): the slip speed up to which the circles' friction grows linearly.  Narrower, the
+    friction of a foot at rest chatters from step to step (0.05: ±1 BW on btk set A's right foot through its
+    stance, an anterior-posterior shear error of 0.34 BW where zero shear scores 0.09); at 0.2 set A's shear errs
+    by 0.05 BW on either foot, while the GRF, residual and tracking figures move by less than 0.02 BW, 0.2 mm and
+    0.05 deg (btk set B's right foot still chatters: 0.20 BW against 0.08).
     ``feet_first``: after the reduction, move the legs' joints and the pelvis's height so that the chain's feet
     stand at the measured foot poses (:func:`feet_at_measured_poses`, below 6 Hz).  The chain from the pelvis down
     puts them 5–8 mm off on btk set A (up to 21 mm, more after the reduction).  With the default gains: set A GRF
@@ -1136,12 +1141,19 @@ def _known_grf(trial, plates, t_rec, t_samples, settle: float) -> dict:
 def _metrics(r: SimulationResult, body_mass: float, known: dict) -> dict:
     weight = body_mass * G
     out = {"duration_s": float(r.time[-1] - r.time[0]), "real_time_factor": float(r.real_time_factor)}
+    travel = r.q[-1, :2] - r.q[0, :2]
+    along = travel / max(float(np.linalg.norm(travel)), 1e-9)          # the walk's direction on the floor
     for s in "LR":
         mask = known[s]
         simulated = r.contact_normal[s].sum(axis=1)[mask]
         measured = r.grf_measured[s][mask, 2]
         rms = float(np.sqrt(np.mean((simulated - measured) ** 2))) if mask.any() else float("nan")
+        shear = r.grf_measured[s][mask, :2] @ along
+        shear_error = (r.contact_shear[s][mask] @ along - shear) if r.contact_shear else np.full(mask.sum(), np.nan)
         out[s] = {"vertical_grf_rms_N": rms, "vertical_grf_rms_bw": rms / weight,
+                  # the shear along the walk, and what zero shear would score
+                  "ap_shear_rms_bw": float(np.sqrt(np.mean(shear_error ** 2)) / weight) if mask.any() else np.nan,
+                  "ap_shear_zero_rms_bw": float(np.sqrt(np.mean(shear ** 2)) / weight) if mask.any() else np.nan,
                   "compared_fraction": float(mask.mean()),
                   "peak_simulated_bw": float(simulated.max() / weight) if mask.any() else float("nan"),
                   "peak_measured_bw": float(measured.max() / weight) if mask.any() else float("nan")}

@@ -1064,8 +1064,10 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     ``friction_zone`` (m/s): the slip speed up to which the circles' friction grows linearly.  Narrower, the
     friction of a foot at rest chatters from step to step (0.05: ±1 BW on btk set A's right foot through its
     stance, an anterior-posterior shear error of 0.34 BW where zero shear scores 0.09); at 0.2 set A's shear errs
-    by 0.05 BW on either foot, while the GRF, residual and tracking figures move by less than 0.02 BW, 0.2 mm and
-    0.05 deg (btk set B's right foot still chatters: 0.20 BW against 0.08).
+    by 0.04 and 0.03 BW on its feet (zero shear: 0.08 and 0.09; metrics ``ap_shear_rms_bw``), set B's by 0.04 and
+    0.04 (0.07, 0.08), while the GRF, residual and tracking figures move by less than 0.02 BW, 0.2 mm and 0.05 deg.
+    Set B's right foot, which strikes at the run's start, still chatters for its first 40 ms (the start from the
+    measured state, which ``settle`` leaves out of the comparisons).
     ``feet_first``: after the reduction, move the legs' joints and the pelvis's height so that the chain's feet
     stand at the measured foot poses (:func:`feet_at_measured_poses`, below 6 Hz).  The chain from the pelvis down
     puts them 5–8 mm off on btk set A (up to 21 mm, more after the reduction).  With the default gains: set A GRF

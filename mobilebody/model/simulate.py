@@ -1055,8 +1055,8 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     centre of mass to the plates first (:func:`.residuals.reduce_residuals`; reported in ``metrics``).
     ``floor``: ``"plates"`` (default) lays each foot's floor, stance by stance, at the surface of the plate it
     stands on (:func:`plate_floors`: the lab's z = 0 on a level walkway and off the plates, each step's height on a
-    staircase with plates set in its steps — pyCGM's sample walk: residual actuators 1.06 -> 0.27 BW where every
-    load is measured, pelvis 20.8 -> 4.0 mm, since on z = 0 its feet never touch); ``"lab"`` keeps the lab's z = 0;
+    staircase with plates set in its steps — pyCGM's sample walk: residual actuators 1.06 -> 0.28 BW where every
+    load is measured, pelvis 20.8 -> 4.1 mm, since on z = 0 its feet never touch); ``"lab"`` keeps the lab's z = 0;
     ``"stance"`` lays each foot's floor where its circles
     stand in the measured loaded stance (:func:`floor_heights`): on btk set A the right foot's vertical GRF then
     falls from 0.42 to 0.18 BW RMS and the left's from 0.29 to 0.27, but the residual actuators supply more

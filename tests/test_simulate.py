@@ -253,15 +253,16 @@ def test_each_stance_stands_on_its_own_step(stairs):
     the stance (an independent measurement) then lies a marker's radius and a heel pad above it, on every step."""
     from mobilebody.model.simulate import plate_floors
     from mobilebody.preprocess.gait import gait_events, stance
+    from mobilebody.trial import missing_runs
 
     motion = stairs[0]
     floors = plate_floors(motion, motion.force_plates_at_marker_rate())
     standing = stance(gait_events(motion), motion.n_frames)
     steps = []
     for i, side in enumerate("LR"):
-        edges = np.flatnonzero(np.diff(np.concatenate([[0], standing[side].astype(np.int8), [0]])))
         heel = motion.marker(side + "HEE")[:, 2]
-        for a, b in zip(edges[::2], edges[1::2]):
+        for a, length in missing_runs(standing[side]):
+            b = a + length
             if np.ptp(floors[a:b, i]) == 0 and floors[a, i] != 0.0:     # a stance on a raised plate
                 steps.append(floors[a, i])
                 assert 0.01 < np.nanmin(heel[a:b]) - floors[a, i] < 0.08, (side, motion.frames[a])

@@ -23,7 +23,7 @@ their size can be judged.
 Solver.  Generalised-α with modified Newton and Newton matrices of :func:`_newton_jacobian_function` (mass matrix,
 joint gains and the touching circles' analytic terms, rather than Exudyn's numerical differentiation of every
 circle through the tree's marker kinematics); the circles' normal forces are computed after the run from the
-recorded states (:func:`_contact_normals`).
+recorded states (:func:`_contact_loads`).
 
 Residuals first.  Before the run the pelvis trajectory is adjusted within 5 mm and 2° so that the inverse
 dynamics balances the plates where every load is measured (:mod:`.residuals`, as OpenSim's RRA): the feed-forward
@@ -48,6 +48,7 @@ from ..errors import MobileBodyError
 from ..kinematics.frames import time_derivatives
 from ..preprocess import lowpass
 from ..preprocess.gait import cycles, gait_events, stance
+from ..trial import missing_runs
 from .foot import ElasticFoot, LoopClosureError, identify_stance, stance_data
 from .inverse_dynamics import (
     FOOT_TO_MODEL,
@@ -324,7 +325,7 @@ class _Recording:
     """What the pre-step function records each step: solver time (s), the 26 coordinates and their rates, the
     drive's rows ``(q, qd, Q)`` it applied and each contact's stiffness fraction where its law acts (-1 elsewhere;
     in the order of the model's contacts).  ``contact``: each foot's normal forces of the hind and fore circles (N,
-    keyed by side and circle), from :func:`_contact_normals` after the run."""
+    keyed by side and circle), from :func:`_contact_loads` after the run."""
 
     t: list = field(default_factory=list)
     q: list = field(default_factory=list)
@@ -419,10 +420,9 @@ def _low_passed(x: np.ndarray, rate: float, cutoff: float) -> np.ndarray:
     rows on its own; stretches too short to filter keep their values."""
     out = x.copy()
     finite = np.isfinite(x).all(axis=1)
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], finite.astype(np.int8), [0]])))
-    for a, b in zip(edges[::2], edges[1::2]):   # loop over the finite stretches (one in a complete trial)
-        if b - a > 12:
-            out[a:b] = lowpass(x[a:b], rate, cutoff)
+    for a, length in missing_runs(finite):   # loop over the finite stretches (one in a complete trial)
+        if length > 12:
+            out[a:a + length] = lowpass(x[a:a + length], rate, cutoff)
     return out
 
 
@@ -529,9 +529,9 @@ def plate_floors(trial, plates) -> np.ndarray:
     standing = stance(gait_events(trial), trial.n_frames)
     out = np.zeros((trial.n_frames, 2))
     for i, side in enumerate("LR"):
-        edges = np.flatnonzero(np.diff(np.concatenate([[0], standing[side].astype(np.int8), [0]])))
         previous_end = 0
-        for a, b in zip(edges[::2], edges[1::2]):     # loop over the foot's stances (a few per trial)
+        for a, length in missing_runs(standing[side]):     # loop over the foot's stances (a few per trial)
+            b = a + length
             height = cops[side][a:b, 2]
             height = height[np.isfinite(height)]
             out[previous_end:b, i] = float(np.median(height)) if height.size else 0.0
@@ -745,7 +745,7 @@ def _switch_contacts(mbs_, t: float, contacts: tuple[_Contact, ...], on: bool, r
                      floor: float = 0.0) -> bool:
     """One pre-step of one foot's circles: switch them on or off with the measured stance, ramp their stiffness,
     park the ones far above the floor; append to ``ramps`` each circle's stiffness fraction where its contact law
-    acts (-1 where it does not: its normal force is then zero; :func:`_contact_normals` computes the others after
+    acts (-1 where it does not: its normal force is then zero; :func:`_contact_loads` computes the others after
     the run); False (with ``recording.failure`` set) when a circle penetrates the floor.  ``data``: the system's
     data coordinates (the circles' gaps of the last step); ``floor``: the height (m) of the floor the coming stance
     stands on, laid when the circles are switched on (a stair's steps differ)."""
@@ -948,7 +948,7 @@ def _solve(trial, start: int, model: _Model, ss, steps: int, recording: _Recordi
     return _Run(wall, float(ss.timeIntegration.endTime), steps, solver_statistics)
 
 
-def _contact_normals(model: _Model, recording: _Recording) -> dict:
+def _contact_loads(model: _Model, recording: _Recording) -> dict:
     """Each foot's normal forces (T,) of its hind and fore circles (N; keyed by side and circle) at the recorded
     instants, from the recorded coordinates and rates by the body's kinematics, all instants at once: the penalty
     law ``-k g - d ġ`` of ``ObjectConnectorRollingDiscPenalty`` (Exudyn's own output to 1e-12 N) at each circle's
@@ -1013,7 +1013,7 @@ def _collect_result(trial, plates, reference: _Reference, recording: _Recording,
            for s in "LR"}
     nearest = np.clip(np.round(np.interp(t_rec, t_samples, np.arange(len(t_samples)))).astype(int), 0,
                       trial.n_frames - 1)
-    recording.contact = _contact_normals(model, recording)
+    recording.contact = _contact_loads(model, recording)
     normals = {s: np.column_stack([recording.contact[(s, "hind")], recording.contact[(s, "fore")]]) for s in "LR"}
     q_measured = np.stack([np.interp(t_rec, t_samples, reference.q[:, k]) for k in range(24)], axis=-1)
     tracking, feed_forward = recording.pelvis_forces(model.P, model.D)

@@ -131,6 +131,11 @@ class Smoothed:
 
 
 # ----------------------------------------------------------------------------------------------- structure
+#: work on series shorter than this (samples; steady stretches: on average) runs in the calling thread: handing
+#: a task to a thread costs more than such a series' filtering (a 3,000-frame trial is slower on two threads)
+PARALLEL_SAMPLES = 8_000
+
+
 def _zeroed(values: np.ndarray, keep: np.ndarray, order: str) -> np.ndarray:
     """``np.where(keep, values, 0.0)`` as a copy in memory ``order`` zeroed in place, several times faster than
     ``np.where`` with the mask ``keep`` broadcast over the coordinates."""
@@ -807,11 +812,6 @@ def _ranked_runs(mask: np.ndarray, from_end: bool) -> tuple[np.ndarray, np.ndarr
     if from_end:
         rank = np.searchsorted(rows, rows, side="right") - 1 - np.arange(rows.size)
     return rows, starts, ends, rank
-
-
-#: steady stretches shorter than this on average (samples) run in the calling thread: handing a task to a thread
-#: costs more than such a stretch's filtering (a 3,000-frame trial is slower on two threads than on one)
-PARALLEL_SAMPLES = 8_000
 
 
 def _worth_threads(stretches: list[tuple[int, int, int]]) -> bool:

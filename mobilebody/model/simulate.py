@@ -1067,7 +1067,9 @@ def simulate_walk(trial, result, body_mass: float, feet: dict[str, ElasticFoot],
     by 0.04 and 0.03 BW on its feet (zero shear: 0.08 and 0.09; metrics ``ap_shear_rms_bw``), set B's by 0.04 and
     0.04 (0.07, 0.08), while the GRF, residual and tracking figures move by less than 0.02 BW, 0.2 mm and 0.05 deg.
     Set B's right foot, which strikes at the run's start, still chatters for its first 40 ms (the start from the
-    measured state, which ``settle`` leaves out of the comparisons).
+    measured state, which ``settle`` leaves out of the comparisons).  On walks the zone was not chosen on
+    (synthetic 7, 21, 31, 32, pyCGM's stairs) the shear error falls 1.1–7× to 0.06–0.15 BW, still above zero
+    shear's 0.02–0.06.
     ``feet_first``: after the reduction, move the legs' joints and the pelvis's height so that the chain's feet
     stand at the measured foot poses (:func:`feet_at_measured_poses`, below 6 Hz).  The chain from the pelvis down
     puts them 5–8 mm off on btk set A (up to 21 mm, more after the reduction).  With the default gains: set A GRF
